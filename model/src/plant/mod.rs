@@ -1,0 +1,1 @@
+//! The plant simulator (being written).

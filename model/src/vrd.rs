@@ -1,0 +1,1 @@
+//! VRD profile synthesis and direct kinematics (being written).
