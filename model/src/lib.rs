@@ -11,8 +11,11 @@
 //! - [`drum_export`]: the helical centreline of the real drum as CSV, DXF, SVG.
 //! - [`config`]: the typed, validated crane configuration (TOML).
 
+pub mod config;
 pub mod drum_export;
+pub mod elastic;
 pub mod hmcm;
 pub mod jet;
 pub mod plant;
+pub mod statics;
 pub mod vrd;

@@ -1,0 +1,454 @@
+//! The crane configuration: typed, documented, validated in one place.
+//!
+//! One TOML file describes a crane (DESIGN.md §4 "Configuration"). The paper's
+//! prototype is `config/prototype.toml`, embedded here as [`PROTOTYPE_TOML`].
+//! `config/prototype.toml` documents every key with unit, default and range; the
+//! same ranges are enforced by [`CraneConfig::validate`], the one place where
+//! values are checked. Unknown keys, missing required keys and out-of-range values
+//! are [`ConfigError`]s naming the key, the value and what is allowed.
+
+use crate::elastic::CableElasticity;
+use crate::hmcm::Hmcm;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// The prototype's configuration file, embedded in every binary.
+pub const PROTOTYPE_TOML: &str = include_str!("../../config/prototype.toml");
+
+/// Configuration errors; the message is one line naming the key and what is allowed.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum ConfigError {
+    /// TOML syntax, unknown key, missing key or wrong type.
+    #[error("{source_name}: line {line}: {message}")]
+    Parse {
+        /// File name or "<prototype>".
+        source_name: String,
+        /// 1-based line of the problem.
+        line: usize,
+        /// The parser's message (names the key).
+        message: String,
+    },
+    /// A value outside its range.
+    #[error("{source_name}: {key} = {value} is out of range: {allowed}")]
+    OutOfRange {
+        /// File name or "<prototype>".
+        source_name: String,
+        /// Dotted key, e.g. `modules.x.c_d_m`.
+        key: String,
+        /// The offending value.
+        value: String,
+        /// What is allowed.
+        allowed: String,
+    },
+}
+
+/// The whole crane.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CraneConfig {
+    /// The payload.
+    pub load: LoadConfig,
+    /// The lower frame.
+    #[serde(default)]
+    pub frame: FrameConfig,
+    /// The two module geometries: `x` is HMCM 3, `y` HMCMs 1 and 2.
+    pub modules: PerAxis<ModuleConfig>,
+    /// The two motors.
+    #[serde(default)]
+    pub axes: PerAxis<AxisConfig>,
+    /// Tension limits.
+    #[serde(default)]
+    pub limits: LimitsConfig,
+}
+
+/// A pair of values, one per crane axis.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerAxis<T> {
+    /// Axis x: HMCM 3 and motor 2.
+    pub x: T,
+    /// Axis y: HMCMs 1 and 2 and motor 1.
+    pub y: T,
+}
+
+/// Crane axes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Axis {
+    /// HMCM 3 (load along x), motor 2.
+    X,
+    /// HMCMs 1 and 2 (frame along y), motor 1.
+    Y,
+}
+
+impl Axis {
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Axis::X => "x",
+            Axis::Y => "y",
+        }
+    }
+}
+
+impl<T> PerAxis<T> {
+    /// The value of one axis.
+    pub fn get(&self, axis: Axis) -> &T {
+        match axis {
+            Axis::X => &self.x,
+            Axis::Y => &self.y,
+        }
+    }
+}
+
+/// The payload.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoadConfig {
+    /// Payload mass (kg). Required. Range (0, 10000].
+    pub mass_kg: f64,
+}
+
+/// The lower frame (carries HMCM 3 and motor 2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrameConfig {
+    /// Frame mass with HMCM 3 and motor 2 (kg). Default 1.0 (assumption). Range [0, 100000].
+    #[serde(default = "d::frame_mass")]
+    pub mass_kg: f64,
+}
+
+impl Default for FrameConfig {
+    fn default() -> Self {
+        Self { mass_kg: d::frame_mass() }
+    }
+}
+
+/// Geometry and cable of one HMCM.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModuleConfig {
+    /// Shaft-to-idle-pulley distance `c_d` (m). Required. Range [0.01, 100].
+    pub c_d_m: f64,
+    /// Depth `d_L` of the load's line below the pulleys (m). Required. Range (pulley_radius_m, 100].
+    pub d_l_m: f64,
+    /// Idle pulley radius `r`, to the cable centreline (m). Required. Range [0, 1].
+    pub pulley_radius_m: f64,
+    /// Constant-radius drum radius `r1`, to the cable centreline (m). Required. Range (0, 1].
+    pub crd_radius_m: f64,
+    /// Cable diameter `2f` (m). Default 0.001 (assumption). Range [0, 0.05].
+    #[serde(default = "d::cable_diameter")]
+    pub cable_diameter_m: f64,
+    /// Cable axial stiffness `EA` (N). Default 13000 (paper). Range [1, 1e10].
+    #[serde(default = "d::cable_ea")]
+    pub cable_ea_n: f64,
+    /// Inertia of VRD + CRD + shaft (kg·m²). Default 2e-5 (assumption). Range [0, 1000].
+    #[serde(default = "d::drum_inertia")]
+    pub drum_inertia_kg_m2: f64,
+    /// Inertia of one idle pulley (kg·m²). Default 1e-6 (assumption). Range [0, 100].
+    #[serde(default = "d::pulley_inertia")]
+    pub pulley_inertia_kg_m2: f64,
+    /// Lower end of the working range in the module frame (m). Default −0.35. Inside (−c_d, c_d).
+    #[serde(default = "d::working_min")]
+    pub working_min_m: f64,
+    /// Upper end of the working range (m). Default 0.35. Inside (−c_d, c_d), above `working_min_m`.
+    #[serde(default = "d::working_max")]
+    pub working_max_m: f64,
+    /// Groove pitch of the helical drum per turn (m). Default 0.002 (assumption). Range (0, 0.1].
+    #[serde(default = "d::groove_pitch")]
+    pub groove_pitch_m: f64,
+}
+
+impl ModuleConfig {
+    /// The module's kinematic geometry.
+    pub fn hmcm(&self) -> Hmcm {
+        Hmcm {
+            c_d_m: self.c_d_m,
+            d_l_m: self.d_l_m,
+            pulley_radius_m: self.pulley_radius_m,
+            crd_radius_m: self.crd_radius_m,
+        }
+    }
+
+    /// The cable's elasticity.
+    pub fn elasticity(&self) -> CableElasticity {
+        CableElasticity { ea_n: self.cable_ea_n }
+    }
+}
+
+/// Stepping mode of an L293D-driven stepper (no current control: no microsteps).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum StepMode {
+    /// Full steps (phase order 1010, 0110, 0101, 1001).
+    Full,
+    /// Half steps (twice the resolution).
+    #[default]
+    Half,
+}
+
+/// One motor and its drum-angle limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AxisConfig {
+    /// Full steps per motor revolution. Default 200. Range [4, 100000].
+    #[serde(default = "d::steps_per_rev")]
+    pub steps_per_rev: u32,
+    /// Full or half steps. Default half.
+    #[serde(default)]
+    pub step_mode: StepMode,
+    /// Motor revolutions per drum revolution. Default 1.0 (assumption). Range [0.01, 100].
+    #[serde(default = "d::gear_ratio")]
+    pub gear_ratio: f64,
+    /// Largest drum speed (rad/s). Default 30 (assumption). Range (0, 1e4].
+    #[serde(default = "d::dalpha_max")]
+    pub dalpha_max_rad_s: f64,
+    /// Largest drum acceleration (rad/s²). Default 150 (assumption). Range (0, 1e6].
+    #[serde(default = "d::ddalpha_max")]
+    pub ddalpha_max_rad_s2: f64,
+    /// Largest drum jerk (rad/s³). Default 1500 (assumption). Range (0, 1e8].
+    #[serde(default = "d::jerk_max")]
+    pub jerk_max_rad_s3: f64,
+}
+
+impl Default for AxisConfig {
+    fn default() -> Self {
+        Self {
+            steps_per_rev: d::steps_per_rev(),
+            step_mode: StepMode::default(),
+            gear_ratio: d::gear_ratio(),
+            dalpha_max_rad_s: d::dalpha_max(),
+            ddalpha_max_rad_s2: d::ddalpha_max(),
+            jerk_max_rad_s3: d::jerk_max(),
+        }
+    }
+}
+
+impl AxisConfig {
+    /// Motor steps (in the configured mode) per motor revolution.
+    pub fn steps_per_motor_rev(&self) -> u32 {
+        match self.step_mode {
+            StepMode::Full => self.steps_per_rev,
+            StepMode::Half => 2 * self.steps_per_rev,
+        }
+    }
+
+    /// Drum angle of one motor step (rad).
+    pub fn drum_rad_per_step(&self) -> f64 {
+        std::f64::consts::TAU / (self.steps_per_motor_rev() as f64 * self.gear_ratio)
+    }
+}
+
+/// Tension limits of every cable.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsConfig {
+    /// Taut margin: lowest tension in a plan (N). Default 0.5. Range (0, tension_max_n).
+    #[serde(default = "d::tension_min")]
+    pub tension_min_n: f64,
+    /// Highest tension (N). Default 40. Range (tension_min_n, 1e7].
+    #[serde(default = "d::tension_max")]
+    pub tension_max_n: f64,
+}
+
+impl Default for LimitsConfig {
+    fn default() -> Self {
+        Self { tension_min_n: d::tension_min(), tension_max_n: d::tension_max() }
+    }
+}
+
+/// Defaults of the optional keys (the prototype's values or documented assumptions).
+mod d {
+    pub fn frame_mass() -> f64 {
+        1.0
+    }
+    pub fn cable_diameter() -> f64 {
+        0.001
+    }
+    pub fn cable_ea() -> f64 {
+        13_000.0
+    }
+    pub fn drum_inertia() -> f64 {
+        2e-5
+    }
+    pub fn pulley_inertia() -> f64 {
+        1e-6
+    }
+    pub fn working_min() -> f64 {
+        -0.35
+    }
+    pub fn working_max() -> f64 {
+        0.35
+    }
+    pub fn groove_pitch() -> f64 {
+        0.002
+    }
+    pub fn steps_per_rev() -> u32 {
+        200
+    }
+    pub fn gear_ratio() -> f64 {
+        1.0
+    }
+    pub fn dalpha_max() -> f64 {
+        30.0
+    }
+    pub fn ddalpha_max() -> f64 {
+        150.0
+    }
+    pub fn jerk_max() -> f64 {
+        1500.0
+    }
+    pub fn tension_min() -> f64 {
+        0.5
+    }
+    pub fn tension_max() -> f64 {
+        40.0
+    }
+}
+
+/// Range check of one value: `lo`/`hi` with inclusiveness flags.
+struct Check<'a> {
+    source: &'a str,
+}
+
+impl Check<'_> {
+    fn range(&self, key: &str, v: f64, lo: f64, lo_incl: bool, hi: f64, hi_incl: bool, unit: &str) -> Result<(), ConfigError> {
+        let ok_lo = if lo_incl { v >= lo } else { v > lo };
+        let ok_hi = if hi_incl { v <= hi } else { v < hi };
+        if v.is_finite() && ok_lo && ok_hi {
+            return Ok(());
+        }
+        let allowed = format!(
+            "allowed {}{lo}, {hi}{} {unit}",
+            if lo_incl { "[" } else { "(" },
+            if hi_incl { "]" } else { ")" }
+        );
+        Err(self.err(key, v.to_string(), allowed))
+    }
+
+    fn err(&self, key: &str, value: String, allowed: String) -> ConfigError {
+        ConfigError::OutOfRange { source_name: self.source.to_string(), key: key.to_string(), value, allowed }
+    }
+}
+
+impl CraneConfig {
+    /// The embedded prototype configuration.
+    pub fn prototype() -> Self {
+        Self::from_toml(PROTOTYPE_TOML, "<prototype>").expect("the embedded prototype configuration is valid")
+    }
+
+    /// Parses and validates a configuration; `source_name` names it in errors.
+    pub fn from_toml(text: &str, source_name: &str) -> Result<Self, ConfigError> {
+        let cfg: CraneConfig = toml::from_str(text).map_err(|e| {
+            let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1)).unwrap_or(0);
+            let message = e.message().lines().next().unwrap_or("invalid configuration").to_string();
+            ConfigError::Parse { source_name: source_name.to_string(), line, message }
+        })?;
+        cfg.validate(source_name)?;
+        Ok(cfg)
+    }
+
+    /// Serializes to TOML (without the comments of the shipped file).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_default()
+    }
+
+    /// Checks every value against its documented range: the one place where they are checked.
+    pub fn validate(&self, source_name: &str) -> Result<(), ConfigError> {
+        let c = Check { source: source_name };
+        c.range("load.mass_kg", self.load.mass_kg, 0.0, false, 1e4, true, "kg")?;
+        c.range("frame.mass_kg", self.frame.mass_kg, 0.0, true, 1e5, true, "kg")?;
+        for axis in [Axis::X, Axis::Y] {
+            let m = self.modules.get(axis);
+            let k = |f: &str| format!("modules.{}.{f}", axis.name());
+            c.range(&k("c_d_m"), m.c_d_m, 0.01, true, 100.0, true, "m")?;
+            c.range(&k("pulley_radius_m"), m.pulley_radius_m, 0.0, true, 1.0, true, "m")?;
+            c.range(&k("d_l_m"), m.d_l_m, m.pulley_radius_m, false, 100.0, true, "m (above pulley_radius_m)")?;
+            c.range(&k("crd_radius_m"), m.crd_radius_m, 0.0, false, 1.0, true, "m")?;
+            c.range(&k("cable_diameter_m"), m.cable_diameter_m, 0.0, true, 0.05, true, "m")?;
+            c.range(&k("cable_ea_n"), m.cable_ea_n, 1.0, true, 1e10, true, "N")?;
+            c.range(&k("drum_inertia_kg_m2"), m.drum_inertia_kg_m2, 0.0, true, 1e3, true, "kg m^2")?;
+            c.range(&k("pulley_inertia_kg_m2"), m.pulley_inertia_kg_m2, 0.0, true, 100.0, true, "kg m^2")?;
+            c.range(&k("working_min_m"), m.working_min_m, -m.c_d_m, false, m.c_d_m, false, "m (inside the span)")?;
+            c.range(&k("working_max_m"), m.working_max_m, m.working_min_m, false, m.c_d_m, false, "m (above working_min_m, inside the span)")?;
+            c.range(&k("groove_pitch_m"), m.groove_pitch_m, 0.0, false, 0.1, true, "m")?;
+            let a = self.axes.get(axis);
+            let k = |f: &str| format!("axes.{}.{f}", axis.name());
+            c.range(&k("steps_per_rev"), a.steps_per_rev as f64, 4.0, true, 1e5, true, "steps")?;
+            c.range(&k("gear_ratio"), a.gear_ratio, 0.01, true, 100.0, true, "")?;
+            c.range(&k("dalpha_max_rad_s"), a.dalpha_max_rad_s, 0.0, false, 1e4, true, "rad/s")?;
+            c.range(&k("ddalpha_max_rad_s2"), a.ddalpha_max_rad_s2, 0.0, false, 1e6, true, "rad/s^2")?;
+            c.range(&k("jerk_max_rad_s3"), a.jerk_max_rad_s3, 0.0, false, 1e8, true, "rad/s^3")?;
+        }
+        c.range("limits.tension_max_n", self.limits.tension_max_n, 0.0, false, 1e7, true, "N")?;
+        c.range("limits.tension_min_n", self.limits.tension_min_n, 0.0, false, self.limits.tension_max_n, false, "N (below tension_max_n)")?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prototype_parses_with_paper_values() {
+        let c = CraneConfig::prototype();
+        assert_eq!(c.load.mass_kg, 0.55);
+        assert_eq!(c.modules.x.hmcm(), Hmcm::PROTOTYPE);
+        assert_eq!(c.modules.y.hmcm(), Hmcm::PROTOTYPE);
+        assert_eq!(c.modules.x.cable_ea_n, 13_000.0);
+        assert_eq!(c.axes.y.steps_per_motor_rev(), 400);
+    }
+
+    #[test]
+    fn round_trips_through_toml() {
+        let c = CraneConfig::prototype();
+        let back = CraneConfig::from_toml(&c.to_toml(), "rt").unwrap();
+        assert_eq!(c, back);
+    }
+
+    #[test]
+    fn defaults_fill_optional_keys() {
+        let minimal = "[load]\nmass_kg = 1.0\n[modules.x]\nc_d_m = 0.5\nd_l_m = 0.4\npulley_radius_m = 0.01\ncrd_radius_m = 0.01\n[modules.y]\nc_d_m = 0.6\nd_l_m = 0.5\npulley_radius_m = 0.01\ncrd_radius_m = 0.01\n";
+        let c = CraneConfig::from_toml(minimal, "min").unwrap();
+        assert_eq!(c.frame.mass_kg, 1.0);
+        assert_eq!(c.axes.x.steps_per_rev, 200);
+        assert_eq!(c.modules.y.working_max_m, 0.35);
+    }
+
+    fn err_of(text: &str) -> String {
+        CraneConfig::from_toml(text, "t.toml").unwrap_err().to_string()
+    }
+
+    #[test]
+    fn unknown_key_names_it_and_its_line() {
+        let text = PROTOTYPE_TOML.replace("mass_kg = 0.55", "mass_kg = 0.55\nmass_lb = 1.2");
+        let e = err_of(&text);
+        assert!(e.contains("mass_lb") && e.contains("line "), "{e}");
+        assert!(!e.contains('\n'), "one line: {e}");
+    }
+
+    #[test]
+    fn missing_required_key_is_named() {
+        let text = PROTOTYPE_TOML.replacen("c_d_m = 0.5\n", "", 1);
+        let e = err_of(&text);
+        assert!(e.contains("c_d_m"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_names_key_value_and_range() {
+        let text = PROTOTYPE_TOML.replacen("crd_radius_m = 0.010", "crd_radius_m = -0.01", 1);
+        let e = err_of(&text);
+        assert!(e.contains("modules.x.crd_radius_m") && e.contains("-0.01") && e.contains("(0, 1]"), "{e}");
+        let text = PROTOTYPE_TOML.replacen("working_max_m = 0.35", "working_max_m = 0.6", 1);
+        let e = err_of(&text);
+        assert!(e.contains("modules.x.working_max_m") && e.contains("0.6"), "{e}");
+        let text = PROTOTYPE_TOML.replace("tension_min_n = 0.5", "tension_min_n = 50");
+        assert!(err_of(&text).contains("limits.tension_min_n"));
+        let text = PROTOTYPE_TOML.replacen("step_mode = \"half\"", "step_mode = \"quarter\"", 1);
+        let e = err_of(&text);
+        assert!(e.contains("quarter") || e.contains("variant"), "{e}");
+        let text = PROTOTYPE_TOML.replace("mass_kg = 0.55", "mass_kg = \"heavy\"");
+        assert!(err_of(&text).contains("line 10"), "{}", err_of(&text));
+    }
+}
