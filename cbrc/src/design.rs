@@ -1,0 +1,395 @@
+//! `cbrc design`: the paper's analyses as commands, for the prototype or a user's
+//! own geometry (`--config`). Each prints one JSON object with `--json`, a short
+//! human summary otherwise, and draws a plot with `--plot FILE.svg` where a picture helps.
+
+use crate::plot::{LinePlot, Series};
+use anyhow::{anyhow, bail, Context, Result};
+use cbrc_model::config::{Axis, CraneConfig};
+use cbrc_model::elastic::{accuracy_errors_m_per_n, compensated_alpha, stretched_position};
+use cbrc_model::hmcm::{ArcModel, Hmcm};
+use cbrc_model::statics::{max_t1, normalized_tensions};
+use clap::{Args, Subcommand, ValueEnum};
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+
+/// The design subcommands.
+#[derive(Debug, Subcommand)]
+pub enum DesignCommand {
+    /// Inverse kinematics: the drum angle that puts the load at --x (eq. 15–17).
+    Ik(IkArgs),
+    /// Forward kinematics: the load position for drum angle --alpha.
+    Fk(FkArgs),
+    /// Static tensions over the span, normalized as the paper's Fig. 7.
+    Tension(TensionArgs),
+    /// Maximum of T1 and where it lies, against d (the paper's Fig. 8).
+    TensionSweep(TensionSweepArgs),
+    /// Synthesize the VRD profile and export the drum's helical centreline.
+    Vrd(VrdArgs),
+    /// Accuracy errors from cable stretch (Fig. 10), with and without compensation.
+    Errors(ErrorsArgs),
+}
+
+/// Options every design command takes.
+#[derive(Debug, Args)]
+pub struct CommonArgs {
+    /// Crane configuration (TOML); default: the paper's prototype, embedded.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A crane axis on the command line.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum AxisArg {
+    /// HMCM 3: the load along x.
+    X,
+    /// HMCMs 1 and 2: the frame along y.
+    Y,
+}
+
+impl From<AxisArg> for Axis {
+    fn from(a: AxisArg) -> Axis {
+        match a {
+            AxisArg::X => Axis::X,
+            AxisArg::Y => Axis::Y,
+        }
+    }
+}
+
+/// Arguments of `design ik`.
+#[derive(Debug, Args)]
+pub struct IkArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Axis (module) to compute.
+    #[arg(long, value_enum, default_value = "x")]
+    axis: AxisArg,
+    /// Load position in the module frame (m, origin at the shaft, within ±c_d).
+    #[arg(long, allow_negative_numbers = true)]
+    x: f64,
+}
+
+/// Arguments of `design fk`.
+#[derive(Debug, Args)]
+pub struct FkArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Axis (module) to compute.
+    #[arg(long, value_enum, default_value = "x")]
+    axis: AxisArg,
+    /// Drum angle (rad, 0 with the load under the right pulley P_b2).
+    #[arg(long, allow_negative_numbers = true)]
+    alpha: f64,
+}
+
+/// Arguments of `design tension`.
+#[derive(Debug, Args)]
+pub struct TensionArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Depth ratio d = d_L / (2 c_d), > 0; default: from the configuration's y module.
+    #[arg(long, allow_negative_numbers = true)]
+    d: Option<f64>,
+    /// Number of points along the span (2 to 1000000).
+    #[arg(long, default_value_t = 101)]
+    points: usize,
+    /// Write a plot of T1/mg and T2/mg over s to this SVG file.
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+}
+
+/// Arguments of `design tension-sweep`.
+#[derive(Debug, Args)]
+pub struct TensionSweepArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Smallest depth ratio d (> 0).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.05)]
+    d_min: f64,
+    /// Largest depth ratio d (> d-min).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1.0)]
+    d_max: f64,
+    /// Number of d values (2 to 100000).
+    #[arg(long, default_value_t = 96)]
+    steps: usize,
+    /// Write a plot of the maximum and its position against d to this SVG file.
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+}
+
+/// Arguments of `design vrd`.
+#[derive(Debug, Args)]
+pub struct VrdArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Axis (module) whose drum to synthesize.
+    #[arg(long, value_enum, default_value = "x")]
+    axis: AxisArg,
+    /// Include the cable arcs on the idle pulleys in g(α) (default: neglected, as the paper).
+    #[arg(long)]
+    exact_arcs: bool,
+    /// Number of profile points (100 to 1000000).
+    #[arg(long, default_value_t = 4000)]
+    points: usize,
+    /// Output file: .csv (3-D centreline), .dxf (3-D polyline) or .svg (planar profile).
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+}
+
+/// Arguments of `design errors`.
+#[derive(Debug, Args)]
+pub struct ErrorsArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Axis (module) to compute.
+    #[arg(long, value_enum, default_value = "x")]
+    axis: AxisArg,
+    /// Number of points along the span, s from 0.05 to 0.95 (2 to 100000).
+    #[arg(long, default_value_t = 91)]
+    points: usize,
+    /// Write a plot of Λx and Λy over s to this SVG file.
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+}
+
+/// Runs one design command.
+pub fn run(cmd: DesignCommand) -> Result<()> {
+    match cmd {
+        DesignCommand::Ik(a) => ik(&a),
+        DesignCommand::Fk(a) => fk(&a),
+        DesignCommand::Tension(a) => tension(&a),
+        DesignCommand::TensionSweep(a) => tension_sweep(&a),
+        DesignCommand::Vrd(a) => vrd(&a),
+        DesignCommand::Errors(a) => errors(&a),
+    }
+}
+
+/// Loads the configuration named on the command line, or the embedded prototype.
+/// A file that cannot be read is an input error (exit 2), named with its path.
+pub fn load_config(path: Option<&Path>) -> Result<CraneConfig> {
+    match path {
+        None => Ok(CraneConfig::prototype()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| anyhow!("cannot read config {}: {e}", p.display()))?;
+            Ok(CraneConfig::from_toml(&text, &p.display().to_string())?)
+        }
+    }
+}
+
+/// Prints `value` as one JSON object, or the human text.
+fn emit(json_out: bool, value: Value, human: impl FnOnce() -> String) {
+    if json_out {
+        println!("{value}");
+    } else {
+        println!("{}", human());
+    }
+}
+
+/// The mass each module of an axis carries (kg): HMCM 3 the load; HMCMs 1 and 2
+/// half of the frame and load each.
+pub fn module_load_kg(cfg: &CraneConfig, axis: Axis) -> f64 {
+    match axis {
+        Axis::X => cfg.load.mass_kg,
+        Axis::Y => 0.5 * (cfg.load.mass_kg + cfg.frame.mass_kg),
+    }
+}
+
+fn geometry(cfg: &CraneConfig, axis: Axis) -> Result<Hmcm> {
+    let g = cfg.modules.get(axis).hmcm();
+    g.validate()?;
+    Ok(g)
+}
+
+fn ik(a: &IkArgs) -> Result<()> {
+    let cfg = load_config(a.common.config.as_deref())?;
+    let axis: Axis = a.axis.into();
+    let g = geometry(&cfg, axis)?;
+    let alpha = g.inverse_kinematics(a.x, ArcModel::Exact)?;
+    let x = g.forward_kinematics(alpha.v, ArcModel::Exact)?;
+    let m = cfg.modules.get(axis);
+    let in_working = (m.working_min_m..=m.working_max_m).contains(&a.x);
+    let steps = alpha.v / cfg.axes.get(axis).drum_rad_per_step();
+    emit(
+        a.common.json,
+        json!({
+            "axis": axis.name(), "x_m": a.x, "s": g.normalized_s(a.x),
+            "alpha_rad": alpha.v, "l_l_m": g.c_d_m - a.x,
+            "dx_dalpha_m_per_rad": x.d1, "d2x_dalpha2_m_per_rad2": x.d2,
+            "motor_steps": steps, "in_working_range": in_working,
+        }),
+        || {
+            format!(
+                "axis {}: x = {:.6} m (s = {:.4}{}) -> alpha = {:.6} rad ({:.1} motor steps), l_L = {:.6} m, dx/dalpha = {:.6e} m/rad",
+                axis.name(), a.x, g.normalized_s(a.x), if in_working { "" } else { ", outside the working range" },
+                alpha.v, steps, g.c_d_m - a.x, x.d1
+            )
+        },
+    );
+    Ok(())
+}
+
+fn fk(a: &FkArgs) -> Result<()> {
+    let cfg = load_config(a.common.config.as_deref())?;
+    let axis: Axis = a.axis.into();
+    let g = geometry(&cfg, axis)?;
+    let x = g.forward_kinematics(a.alpha, ArcModel::Exact)?;
+    emit(
+        a.common.json,
+        json!({
+            "axis": axis.name(), "alpha_rad": a.alpha, "x_m": x.v, "s": g.normalized_s(x.v),
+            "l_l_m": g.c_d_m - x.v, "dx_dalpha_m_per_rad": x.d1, "d2x_dalpha2_m_per_rad2": x.d2,
+        }),
+        || format!("axis {}: alpha = {:.6} rad -> x = {:.6} m (s = {:.4}), dx/dalpha = {:.6e} m/rad", axis.name(), a.alpha, x.v, g.normalized_s(x.v), x.d1),
+    );
+    Ok(())
+}
+
+fn check_count(name: &str, n: usize, lo: usize, hi: usize) -> Result<()> {
+    if n < lo || n > hi {
+        bail!("--{name} = {n} is out of range: allowed {lo} to {hi}");
+    }
+    Ok(())
+}
+
+fn linspace(a: f64, b: f64, n: usize) -> Vec<f64> {
+    (0..n).map(|i| if i + 1 == n { b } else { a + (b - a) * i as f64 / (n - 1) as f64 }).collect()
+}
+
+fn tension(a: &TensionArgs) -> Result<()> {
+    let cfg = load_config(a.common.config.as_deref())?;
+    check_count("points", a.points, 2, 1_000_000)?;
+    let d = match a.d {
+        Some(d) => d,
+        None => {
+            let m = &cfg.modules.y;
+            m.d_l_m / (2.0 * m.c_d_m)
+        }
+    };
+    if !(d.is_finite() && d > 0.0) {
+        bail!("--d = {d} is out of range: d = d_L / (2 c_d) must be > 0");
+    }
+    let s = linspace(0.0, 1.0, a.points);
+    let (mut t1, mut t2) = (Vec::with_capacity(s.len()), Vec::with_capacity(s.len()));
+    for &si in &s {
+        let (a1, a2) = normalized_tensions(si, d)?;
+        t1.push(a1);
+        t2.push(a2);
+    }
+    if let Some(p) = &a.plot {
+        LinePlot {
+            title: &format!("Static cable tensions over the span, d = {d:.3} (paper Fig. 7)"),
+            x_label: "s = (x + c_d) / (2 c_d)  [-]",
+            y_label: "tension / (m g)  [-]",
+            series: vec![
+                Series { name: "T1 / mg (cable 1, VRD)".into(), points: s.iter().copied().zip(t1.iter().copied()).collect() },
+                Series { name: "T2 / mg (cable 2, CRD)".into(), points: s.iter().copied().zip(t2.iter().copied()).collect() },
+            ],
+        }
+        .write_svg(p)?;
+    }
+    let (mx, smx) = max_t1(d, 2000)?;
+    emit(a.common.json, json!({ "d": d, "s": s, "t1": t1, "t2": t2 }), || {
+        format!("d = {d:.4}: T1/mg from {:.4} (s = 0) to {:.4} (s = 1), maximum {mx:.4} at s = {smx:.4}; mid-span {:.4}", t1[0], t1[t1.len() - 1], normalized_tensions(0.5, d).map(|t| t.0).unwrap_or(f64::NAN))
+    });
+    Ok(())
+}
+
+fn tension_sweep(a: &TensionSweepArgs) -> Result<()> {
+    let _cfg = load_config(a.common.config.as_deref())?;
+    check_count("steps", a.steps, 2, 100_000)?;
+    if !(a.d_min.is_finite() && a.d_min > 0.0) {
+        bail!("--d-min = {} is out of range: must be > 0", a.d_min);
+    }
+    if !(a.d_max.is_finite() && a.d_max > a.d_min) {
+        bail!("--d-max = {} is out of range: must be greater than --d-min = {}", a.d_max, a.d_min);
+    }
+    let ds = linspace(a.d_min, a.d_max, a.steps);
+    let mut t1_max = Vec::with_capacity(ds.len());
+    let mut s_at = Vec::with_capacity(ds.len());
+    for &d in &ds {
+        let (m, s) = max_t1(d, 2000)?;
+        t1_max.push(m);
+        s_at.push(s);
+    }
+    // Where the maximum's position jumps to the span end.
+    let jump = ds.iter().zip(&s_at).find(|(_, &s)| s == 0.0).map(|(&d, _)| d);
+    if let Some(p) = &a.plot {
+        LinePlot {
+            title: "Maximum of T1 over the span, and its position (paper Fig. 8)",
+            x_label: "d = d_L / (2 c_d)  [-]",
+            y_label: "T1max / (m g) and s at the maximum  [-]",
+            series: vec![
+                Series { name: "T1max / mg".into(), points: ds.iter().copied().zip(t1_max.iter().copied()).collect() },
+                Series { name: "s at the maximum".into(), points: ds.iter().copied().zip(s_at.iter().copied()).collect() },
+            ],
+        }
+        .write_svg(p)?;
+    }
+    emit(a.common.json, json!({ "d": ds, "t1_max": t1_max, "s_at_max": s_at, "jump_d": jump }), || {
+        let mut out = String::from("       d   T1max/mg   s at max\n");
+        for i in 0..ds.len() {
+            out.push_str(&format!("{:8.4} {:10.5} {:10.5}\n", ds[i], t1_max[i], s_at[i]));
+        }
+        match jump {
+            Some(d) => out.push_str(&format!("the maximum moves to the span end (s = 0, T1 = mg) from d = {d:.4} on")),
+            None => out.push_str("the maximum stays inside the span over this range"),
+        }
+        out
+    });
+    Ok(())
+}
+
+fn vrd(_a: &VrdArgs) -> Result<()> {
+    Err(crate::SystemError("design vrd is being wired".into()).into())
+}
+
+fn errors(a: &ErrorsArgs) -> Result<()> {
+    let cfg = load_config(a.common.config.as_deref())?;
+    check_count("points", a.points, 2, 100_000)?;
+    let axis: Axis = a.axis.into();
+    let g = geometry(&cfg, axis)?;
+    let elastic = cfg.modules.get(axis).elasticity();
+    let mass = module_load_kg(&cfg, axis);
+    let s = linspace(0.05, 0.95, a.points);
+    let mut rows: Vec<[f64; 7]> = Vec::with_capacity(s.len());
+    for &si in &s {
+        let x = g.x_from_s(si);
+        let (lx, ly) = accuracy_errors_m_per_n(&g, &elastic, x, mass)?;
+        let a_nom = g.inverse_kinematics(x, ArcModel::Exact)?.v;
+        let (p_nom, _) = stretched_position(&g, &elastic, a_nom, mass)?;
+        let (_, p_comp) = compensated_alpha(&g, &elastic, x, mass).with_context(|| format!("compensating at x = {x} m"))?;
+        rows.push([si, x, lx, ly, (p_nom[0] - x).abs(), (p_comp[0] - x).abs(), -(p_comp[1] + g.d_l_m)]);
+    }
+    let col = |k: usize| rows.iter().map(|r| r[k]).collect::<Vec<_>>();
+    let max_of = |k: usize| rows.iter().map(|r| r[k]).fold(0.0, f64::max);
+    if let Some(p) = &a.plot {
+        LinePlot {
+            title: &format!("Accuracy errors from cable stretch, axis {} (paper Fig. 10)", axis.name()),
+            x_label: "s = (x + c_d) / (2 c_d)  [-]",
+            y_label: "error per newton of load  [mm/N]",
+            series: vec![
+                Series { name: "Λx (horizontal)".into(), points: rows.iter().map(|r| (r[0], r[2] * 1e3)).collect() },
+                Series { name: "Λy (vertical)".into(), points: rows.iter().map(|r| (r[0], r[3] * 1e3)).collect() },
+            ],
+        }
+        .write_svg(p)?;
+    }
+    emit(
+        a.common.json,
+        json!({
+            "axis": axis.name(), "mass_kg": mass, "ea_n": elastic.ea_n,
+            "s": col(0), "x_m": col(1), "lambda_x_m_per_n": col(2), "lambda_y_m_per_n": col(3),
+            "error_uncompensated_m": col(4), "error_compensated_m": col(5), "sag_m": col(6),
+            "max_error_uncompensated_m": max_of(4), "max_error_compensated_m": max_of(5), "max_sag_m": max_of(6),
+        }),
+        || {
+            format!(
+                "axis {}, {mass:.3} kg per module, EA = {} N: max Λx = {:.3e} m/N, max Λy = {:.3e} m/N; horizontal error {:.3} mm uncompensated, {:.2e} mm compensated; vertical sag up to {:.3} mm (one motor cannot correct it)",
+                axis.name(), elastic.ea_n, max_of(2), max_of(3), max_of(4) * 1e3, max_of(5) * 1e3, max_of(6) * 1e3
+            )
+        },
+    );
+    Ok(())
+}

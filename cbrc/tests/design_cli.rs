@@ -1,0 +1,102 @@
+//! The `cbrc design` commands run as a user runs them: the real binary, its exit
+//! codes, its stdout (one JSON object with --json) and its files.
+
+use serde_json::Value;
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn cbrc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cbrc")).args(args).output().expect("run cbrc")
+}
+
+fn json_of(args: &[&str]) -> Value {
+    let out = cbrc(args);
+    assert!(out.status.success(), "cbrc {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(text.trim_end().lines().count(), 1, "one JSON line on stdout: {text}");
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("cbrc-design-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// Bad input: exit code 2, one line on stderr naming the problem, nothing on stdout.
+fn assert_input_error(args: &[&str], must_contain: &str) {
+    let out = cbrc(args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "cbrc {args:?}: {err}");
+    assert!(err.contains(must_contain), "cbrc {args:?}: stderr {err:?} should name {must_contain:?}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
+    assert!(out.stdout.is_empty());
+}
+
+#[test]
+fn ik_and_fk_round_trip_through_the_binary() {
+    let ik = json_of(&["design", "ik", "--axis", "x", "--x", "-0.2", "--json"]);
+    let alpha = ik["alpha_rad"].as_f64().unwrap();
+    assert!((ik["l_l_m"].as_f64().unwrap() - 0.7).abs() < 1e-12);
+    let fk = json_of(&["design", "fk", "--axis", "x", "--alpha", &alpha.to_string(), "--json"]);
+    assert!((fk["x_m"].as_f64().unwrap() + 0.2).abs() < 1e-9);
+    assert!((fk["dx_dalpha_m_per_rad"].as_f64().unwrap() - ik["dx_dalpha_m_per_rad"].as_f64().unwrap()).abs() < 1e-12);
+    // The prototype's span end under P_b1 is about 63.5 rad (10 turns).
+    let end = json_of(&["design", "ik", "--axis", "y", "--x", "-0.5", "--json"]);
+    assert!((end["alpha_rad"].as_f64().unwrap() - 63.45).abs() < 0.05);
+}
+
+#[test]
+fn tension_reproduces_fig7_mid_span() {
+    let v = json_of(&["design", "tension", "--d", "0.5", "--points", "101", "--json"]);
+    let s = v["s"].as_array().unwrap();
+    let t1 = v["t1"].as_array().unwrap();
+    assert_eq!(s.len(), 101);
+    assert_eq!(v["t2"].as_array().unwrap().len(), 101);
+    let mid = t1[50].as_f64().unwrap();
+    let theta = (0.5f64 / 0.5).atan();
+    assert!((mid - 1.0 / (2.0 * theta.cos())).abs() < 1e-12);
+    assert!((t1[0].as_f64().unwrap() - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn tension_sweep_shows_the_jump_near_0_30_and_plots() {
+    let plot = tmp("sweep.svg");
+    let v = json_of(&["design", "tension-sweep", "--d-min", "0.1", "--d-max", "0.6", "--steps", "51", "--json", "--plot", plot.to_str().unwrap()]);
+    let d = v["d"].as_array().unwrap();
+    let s = v["s_at_max"].as_array().unwrap();
+    let jump = d.iter().zip(s).find(|(_, s)| s.as_f64().unwrap() == 0.0).map(|(d, _)| d.as_f64().unwrap()).unwrap();
+    assert!((jump - 0.30).abs() <= 0.011, "jump at {jump}");
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("T1max"));
+}
+
+#[test]
+fn errors_report_compensation() {
+    let v = json_of(&["design", "errors", "--axis", "y", "--points", "19", "--json"]);
+    assert_eq!(v["lambda_x_m_per_n"].as_array().unwrap().len(), 19);
+    let unc = v["max_error_uncompensated_m"].as_f64().unwrap();
+    let comp = v["max_error_compensated_m"].as_f64().unwrap();
+    assert!(unc > 1e-5 && comp < 1e-9, "{unc} {comp}");
+}
+
+#[test]
+fn bad_input_exits_2_with_one_line() {
+    assert_input_error(&["design", "tension", "--d", "-1"], "--d = -1");
+    assert_input_error(&["design", "ik", "--x", "0.7"], "outside the span");
+    assert_input_error(&["design", "fk", "--alpha", "-3"], "alpha = -3");
+    assert_input_error(&["design", "tension-sweep", "--d-min", "0.5", "--d-max", "0.2"], "--d-max");
+    let cfg = tmp("unknown.toml");
+    std::fs::write(&cfg, cbrc_model_proto().replace("mass_kg = 0.55", "mass_kg = 0.55\ncolour = \"red\"")).unwrap();
+    assert_input_error(&["design", "ik", "--x", "0", "--config", cfg.to_str().unwrap()], "colour");
+    let cfg = tmp("negative.toml");
+    std::fs::write(&cfg, cbrc_model_proto().replacen("pulley_radius_m = 0.015", "pulley_radius_m = -0.015", 1)).unwrap();
+    assert_input_error(&["design", "ik", "--x", "0", "--config", cfg.to_str().unwrap()], "modules.x.pulley_radius_m");
+    assert_input_error(&["design", "ik", "--x", "0", "--config", "/nonexistent/crane.toml"], "/nonexistent/crane.toml");
+    assert_input_error(&["design", "ik", "--x", "zero"], "zero");
+}
+
+fn cbrc_model_proto() -> String {
+    std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/prototype.toml")).unwrap()
+}
