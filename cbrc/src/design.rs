@@ -7,7 +7,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::elastic::{accuracy_errors_m_per_n, compensated_alpha, stretched_position};
 use cbrc_model::hmcm::{ArcModel, Hmcm};
-use cbrc_model::statics::{max_t1, normalized_tensions};
+use cbrc_model::statics::{critical_depth_ratio, max_t1, normalized_tensions};
 use clap::{Args, Subcommand, ValueEnum};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -241,7 +241,16 @@ fn fk(a: &FkArgs) -> Result<()> {
             "axis": axis.name(), "alpha_rad": a.alpha, "x_m": x.v, "s": g.normalized_s(x.v),
             "l_l_m": g.c_d_m - x.v, "dx_dalpha_m_per_rad": x.d1, "d2x_dalpha2_m_per_rad2": x.d2,
         }),
-        || format!("axis {}: alpha = {:.6} rad -> x = {:.6} m (s = {:.4}), dx/dalpha = {:.6e} m/rad", axis.name(), a.alpha, x.v, g.normalized_s(x.v), x.d1),
+        || {
+            format!(
+                "axis {}: alpha = {:.6} rad -> x = {:.6} m (s = {:.4}), dx/dalpha = {:.6e} m/rad",
+                axis.name(),
+                a.alpha,
+                x.v,
+                g.normalized_s(x.v),
+                x.d1
+            )
+        },
     );
     Ok(())
 }
@@ -283,15 +292,26 @@ fn tension(a: &TensionArgs) -> Result<()> {
             x_label: "s = (x + c_d) / (2 c_d)  [-]",
             y_label: "tension / (m g)  [-]",
             series: vec![
-                Series { name: "T1 / mg (cable 1, VRD)".into(), points: s.iter().copied().zip(t1.iter().copied()).collect() },
-                Series { name: "T2 / mg (cable 2, CRD)".into(), points: s.iter().copied().zip(t2.iter().copied()).collect() },
+                Series {
+                    name: "T1 / mg (cable 1, VRD)".into(),
+                    points: s.iter().copied().zip(t1.iter().copied()).collect(),
+                },
+                Series {
+                    name: "T2 / mg (cable 2, CRD)".into(),
+                    points: s.iter().copied().zip(t2.iter().copied()).collect(),
+                },
             ],
         }
         .write_svg(p)?;
     }
     let (mx, smx) = max_t1(d, 2000)?;
     emit(a.common.json, json!({ "d": d, "s": s, "t1": t1, "t2": t2 }), || {
-        format!("d = {d:.4}: T1/mg from {:.4} (s = 0) to {:.4} (s = 1), maximum {mx:.4} at s = {smx:.4}; mid-span {:.4}", t1[0], t1[t1.len() - 1], normalized_tensions(0.5, d).map(|t| t.0).unwrap_or(f64::NAN))
+        format!(
+            "d = {d:.4}: T1/mg from {:.4} (s = 0) to {:.4} (s = 1), maximum {mx:.4} at s = {smx:.4}; mid-span {:.4}",
+            t1[0],
+            t1[t1.len() - 1],
+            normalized_tensions(0.5, d).map(|t| t.0).unwrap_or(f64::NAN)
+        )
     });
     Ok(())
 }
@@ -322,22 +342,33 @@ fn tension_sweep(a: &TensionSweepArgs) -> Result<()> {
             y_label: "T1max / (m g) and s at the maximum  [-]",
             series: vec![
                 Series { name: "T1max / mg".into(), points: ds.iter().copied().zip(t1_max.iter().copied()).collect() },
-                Series { name: "s at the maximum".into(), points: ds.iter().copied().zip(s_at.iter().copied()).collect() },
+                Series {
+                    name: "s at the maximum".into(),
+                    points: ds.iter().copied().zip(s_at.iter().copied()).collect(),
+                },
             ],
         }
         .write_svg(p)?;
     }
-    emit(a.common.json, json!({ "d": ds, "t1_max": t1_max, "s_at_max": s_at, "jump_d": jump }), || {
-        let mut out = String::from("       d   T1max/mg   s at max\n");
-        for i in 0..ds.len() {
-            out.push_str(&format!("{:8.4} {:10.5} {:10.5}\n", ds[i], t1_max[i], s_at[i]));
-        }
-        match jump {
-            Some(d) => out.push_str(&format!("the maximum moves to the span end (s = 0, T1 = mg) from d = {d:.4} on")),
-            None => out.push_str("the maximum stays inside the span over this range"),
-        }
-        out
-    });
+    let d_star = critical_depth_ratio();
+    emit(
+        a.common.json,
+        json!({ "d": ds, "t1_max": t1_max, "s_at_max": s_at, "jump_d_on_grid": jump, "jump_d": d_star }),
+        || {
+            let mut out = String::from("       d   T1max/mg   s at max\n");
+            for i in 0..ds.len() {
+                out.push_str(&format!("{:8.4} {:10.5} {:10.5}\n", ds[i], t1_max[i], s_at[i]));
+            }
+            match jump {
+                Some(d) => out.push_str(&format!(
+                    "on this grid the maximum is at the span end (s = 0, T1 = mg) from d = {d:.4} on; "
+                )),
+                None => out.push_str("on this grid the maximum stays inside the span; "),
+            }
+            out.push_str(&format!("the jump lies at d = {d_star:.5}"));
+            out
+        },
+    );
     Ok(())
 }
 
@@ -359,7 +390,8 @@ fn errors(a: &ErrorsArgs) -> Result<()> {
         let (lx, ly) = accuracy_errors_m_per_n(&g, &elastic, x, mass)?;
         let a_nom = g.inverse_kinematics(x, ArcModel::Exact)?.v;
         let (p_nom, _) = stretched_position(&g, &elastic, a_nom, mass)?;
-        let (_, p_comp) = compensated_alpha(&g, &elastic, x, mass).with_context(|| format!("compensating at x = {x} m"))?;
+        let (_, p_comp) =
+            compensated_alpha(&g, &elastic, x, mass).with_context(|| format!("compensating at x = {x} m"))?;
         rows.push([si, x, lx, ly, (p_nom[0] - x).abs(), (p_comp[0] - x).abs(), -(p_comp[1] + g.d_l_m)]);
     }
     let col = |k: usize| rows.iter().map(|r| r[k]).collect::<Vec<_>>();

@@ -63,7 +63,19 @@ fn tension_reproduces_fig7_mid_span() {
 #[test]
 fn tension_sweep_shows_the_jump_near_0_30_and_plots() {
     let plot = tmp("sweep.svg");
-    let v = json_of(&["design", "tension-sweep", "--d-min", "0.1", "--d-max", "0.6", "--steps", "51", "--json", "--plot", plot.to_str().unwrap()]);
+    let v = json_of(&[
+        "design",
+        "tension-sweep",
+        "--d-min",
+        "0.1",
+        "--d-max",
+        "0.6",
+        "--steps",
+        "51",
+        "--json",
+        "--plot",
+        plot.to_str().unwrap(),
+    ]);
     let d = v["d"].as_array().unwrap();
     let s = v["s_at_max"].as_array().unwrap();
     let jump = d.iter().zip(s).find(|(_, s)| s.as_f64().unwrap() == 0.0).map(|(d, _)| d.as_f64().unwrap()).unwrap();
@@ -91,7 +103,8 @@ fn bad_input_exits_2_with_one_line() {
     std::fs::write(&cfg, cbrc_model_proto().replace("mass_kg = 0.55", "mass_kg = 0.55\ncolour = \"red\"")).unwrap();
     assert_input_error(&["design", "ik", "--x", "0", "--config", cfg.to_str().unwrap()], "colour");
     let cfg = tmp("negative.toml");
-    std::fs::write(&cfg, cbrc_model_proto().replacen("pulley_radius_m = 0.015", "pulley_radius_m = -0.015", 1)).unwrap();
+    std::fs::write(&cfg, cbrc_model_proto().replacen("pulley_radius_m = 0.015", "pulley_radius_m = -0.015", 1))
+        .unwrap();
     assert_input_error(&["design", "ik", "--x", "0", "--config", cfg.to_str().unwrap()], "modules.x.pulley_radius_m");
     assert_input_error(&["design", "ik", "--x", "0", "--config", "/nonexistent/crane.toml"], "/nonexistent/crane.toml");
     assert_input_error(&["design", "ik", "--x", "zero"], "zero");

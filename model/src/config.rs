@@ -312,17 +312,23 @@ struct Check<'a> {
 }
 
 impl Check<'_> {
-    fn range(&self, key: &str, v: f64, lo: f64, lo_incl: bool, hi: f64, hi_incl: bool, unit: &str) -> Result<(), ConfigError> {
+    fn range(
+        &self,
+        key: &str,
+        v: f64,
+        lo: f64,
+        lo_incl: bool,
+        hi: f64,
+        hi_incl: bool,
+        unit: &str,
+    ) -> Result<(), ConfigError> {
         let ok_lo = if lo_incl { v >= lo } else { v > lo };
         let ok_hi = if hi_incl { v <= hi } else { v < hi };
         if v.is_finite() && ok_lo && ok_hi {
             return Ok(());
         }
-        let allowed = format!(
-            "allowed {}{lo}, {hi}{} {unit}",
-            if lo_incl { "[" } else { "(" },
-            if hi_incl { "]" } else { ")" }
-        );
+        let allowed =
+            format!("allowed {}{lo}, {hi}{} {unit}", if lo_incl { "[" } else { "(" }, if hi_incl { "]" } else { ")" });
         Err(self.err(key, v.to_string(), allowed))
     }
 
@@ -370,7 +376,15 @@ impl CraneConfig {
             c.range(&k("drum_inertia_kg_m2"), m.drum_inertia_kg_m2, 0.0, true, 1e3, true, "kg m^2")?;
             c.range(&k("pulley_inertia_kg_m2"), m.pulley_inertia_kg_m2, 0.0, true, 100.0, true, "kg m^2")?;
             c.range(&k("working_min_m"), m.working_min_m, -m.c_d_m, false, m.c_d_m, false, "m (inside the span)")?;
-            c.range(&k("working_max_m"), m.working_max_m, m.working_min_m, false, m.c_d_m, false, "m (above working_min_m, inside the span)")?;
+            c.range(
+                &k("working_max_m"),
+                m.working_max_m,
+                m.working_min_m,
+                false,
+                m.c_d_m,
+                false,
+                "m (above working_min_m, inside the span)",
+            )?;
             c.range(&k("groove_pitch_m"), m.groove_pitch_m, 0.0, false, 0.1, true, "m")?;
             let a = self.axes.get(axis);
             let k = |f: &str| format!("axes.{}.{f}", axis.name());
@@ -381,7 +395,15 @@ impl CraneConfig {
             c.range(&k("jerk_max_rad_s3"), a.jerk_max_rad_s3, 0.0, false, 1e8, true, "rad/s^3")?;
         }
         c.range("limits.tension_max_n", self.limits.tension_max_n, 0.0, false, 1e7, true, "N")?;
-        c.range("limits.tension_min_n", self.limits.tension_min_n, 0.0, false, self.limits.tension_max_n, false, "N (below tension_max_n)")?;
+        c.range(
+            "limits.tension_min_n",
+            self.limits.tension_min_n,
+            0.0,
+            false,
+            self.limits.tension_max_n,
+            false,
+            "N (below tension_max_n)",
+        )?;
         Ok(())
     }
 }

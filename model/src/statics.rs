@@ -85,6 +85,23 @@ pub fn max_t1(d: f64, grid: usize) -> Result<(f64, f64), StaticsError> {
     Ok(if v > best { (v, s) } else { (best, best_s) })
 }
 
+/// The depth ratio `d*` at which Fig. 8's maximum jumps: for `d < d*` the maximum of
+/// `T1/mg` lies inside the span and exceeds 1; from `d*` on it is 1, at the span end
+/// under `P_b1`. Found by bisection on "the maximum exceeds 1".
+pub fn critical_depth_ratio() -> f64 {
+    let interior = |d: f64| max_t1(d, 400).map(|(m, _)| m > 1.0 + 1e-12).unwrap_or(false);
+    let (mut lo, mut hi) = (0.05, 1.0);
+    for _ in 0..50 {
+        let mid = 0.5 * (lo + hi);
+        if interior(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
 /// Tensions `(T1, T2)` (N) that make the two cables at load position `(x, z)` supply
 /// the in-plane force `(f_x, f_z)` (N) on the load: solves `T1·u1 + T2·u2 = f`.
 /// Negative results mean a cable would have to push: the caller decides (slack).
@@ -171,7 +188,8 @@ mod tests {
         for k in 0..=60 {
             let d = 0.05 + k as f64 * 0.01;
             let (m, s) = max_t1(d, 400).unwrap();
-            let brute = (0..=200_000).map(|i| normalized_tensions(i as f64 / 200_000.0, d).unwrap().0).fold(f64::MIN, f64::max);
+            let brute =
+                (0..=200_000).map(|i| normalized_tensions(i as f64 / 200_000.0, d).unwrap().0).fold(f64::MIN, f64::max);
             assert!((m - brute).abs() < 1e-8, "d={d}: {m} vs {brute}");
             if let Some(prev) = last_s {
                 if prev > 0.2 && s < 1e-9 && jump_at.is_none() {
@@ -188,6 +206,17 @@ mod tests {
         }
         let j = jump_at.expect("the maximum's position jumps");
         assert!((j - 0.30).abs() <= 0.011, "jump at d = {j}");
+    }
+
+    #[test]
+    fn critical_depth_ratio_is_about_0_30() {
+        let d = critical_depth_ratio();
+        assert!((d - 0.30).abs() < 0.006, "d* = {d}");
+        // Brute force on both sides: an interior maximum above 1 just below, none just above.
+        let brute =
+            |d: f64| (1..=100_000).map(|i| normalized_tensions(i as f64 / 100_000.0, d).unwrap().0).fold(0.0, f64::max);
+        assert!(brute(d - 1e-3) > 1.0);
+        assert!(brute(d + 1e-3) <= 1.0 + 1e-12);
     }
 
     #[test]
