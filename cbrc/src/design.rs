@@ -5,9 +5,12 @@
 use crate::plot::{LinePlot, Series};
 use anyhow::{anyhow, bail, Context, Result};
 use cbrc_model::config::{Axis, CraneConfig};
+use cbrc_model::drum_export::{helix_centreline, to_csv, to_dxf, to_svg};
 use cbrc_model::elastic::{accuracy_errors_m_per_n, compensated_alpha, stretched_position};
 use cbrc_model::hmcm::{ArcModel, Hmcm};
+use cbrc_model::jet::Jet;
 use cbrc_model::statics::{critical_depth_ratio, max_t1, normalized_tensions};
+use cbrc_model::vrd::{feasible_range, round_trip, synthesize, DrumGeometry};
 use clap::{Args, Subcommand, ValueEnum};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -372,8 +375,91 @@ fn tension_sweep(a: &TensionSweepArgs) -> Result<()> {
     Ok(())
 }
 
-fn vrd(_a: &VrdArgs) -> Result<()> {
-    Err(crate::SystemError("design vrd is being wired".into()).into())
+/// The output formats of `design vrd`, by file extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum DrumFormat {
+    Csv,
+    Dxf,
+    Svg,
+}
+
+fn drum_format(path: &Path) -> Result<DrumFormat> {
+    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        Some("csv") => Ok(DrumFormat::Csv),
+        Some("dxf") => Ok(DrumFormat::Dxf),
+        Some("svg") => Ok(DrumFormat::Svg),
+        _ => bail!("--out {}: unknown extension; allowed .csv, .dxf or .svg", path.display()),
+    }
+}
+
+/// The wound-cable law of a module as the closure VRD synthesis takes; outside the
+/// span it returns NaN, which synthesis reports as infeasible.
+fn wound_cable_law(g: Hmcm, arcs: ArcModel) -> impl Fn(f64) -> Jet {
+    move |alpha| g.wound_cable(alpha, arcs).unwrap_or(Jet { v: f64::NAN, d1: f64::NAN, d2: f64::NAN })
+}
+
+fn vrd(a: &VrdArgs) -> Result<()> {
+    let cfg = load_config(a.common.config.as_deref())?;
+    check_count("points", a.points, 100, 1_000_000)?;
+    let format = drum_format(&a.out)?;
+    let axis: Axis = a.axis.into();
+    let m = cfg.modules.get(axis);
+    let g = geometry(&cfg, axis)?;
+    let arcs = if a.exact_arcs { ArcModel::Exact } else { ArcModel::Neglected };
+    let drum = DrumGeometry {
+        c_d_m: g.c_d_m,
+        pulley_radius_m: g.pulley_radius_m,
+        cable_half_thickness_m: 0.5 * m.cable_diameter_m,
+    };
+    let law = wound_cable_law(g, arcs);
+    // The working range: α grows towards −x, so the working maximum gives the smallest angle.
+    let alpha_start = g.inverse_kinematics(m.working_max_m, arcs)?.v;
+    let alpha_end = g.inverse_kinematics(m.working_min_m, arcs)?.v;
+    let feasible = feasible_range(&drum, &law, 0.0, g.alpha_max_rad(arcs), 20_000)?;
+    let covering = feasible.containing(alpha_start, alpha_end);
+    let profile = synthesize(&drum, &law, alpha_start, alpha_end, a.points)
+        .with_context(|| format!("the VRD of axis {} cannot be built over its working range", axis.name()))?;
+    let rt = round_trip(&drum, &law, alpha_start, alpha_end, a.points)?;
+    let (r_min, r_max) = profile.radius_range_m();
+    let (h_min, h_max) = profile.lever_arm_range_m();
+    // How far apart the two wound-cable laws are over the working range, at equal drum angle.
+    let other = if a.exact_arcs { ArcModel::Neglected } else { ArcModel::Exact };
+    let mut arcs_diff_m: f64 = 0.0;
+    for i in 0..=400 {
+        let alpha = alpha_start + (alpha_end - alpha_start) * i as f64 / 400.0;
+        let d = (g.wound_cable(alpha, arcs)?.v - g.wound_cable(alpha, other)?.v).abs();
+        arcs_diff_m = arcs_diff_m.max(d);
+    }
+    let text = match format {
+        DrumFormat::Csv => to_csv(&helix_centreline(&profile, m.groove_pitch_m)?)?,
+        DrumFormat::Dxf => to_dxf(&helix_centreline(&profile, m.groove_pitch_m)?)?,
+        DrumFormat::Svg => to_svg(&profile, 900)?,
+    };
+    std::fs::write(&a.out, text).with_context(|| format!("cannot write {}", a.out.display()))?;
+    let turns = (alpha_end - alpha_start) / std::f64::consts::TAU;
+    let (f_lo, f_hi) = covering.or(feasible.largest()).unwrap_or((f64::NAN, f64::NAN));
+    emit(
+        a.common.json,
+        json!({
+            "axis": axis.name(), "arcs": if a.exact_arcs { "exact" } else { "neglected" },
+            "alpha_min_rad": alpha_start, "alpha_max_rad": alpha_end, "turns": turns,
+            "radius_min_m": r_min, "radius_max_m": r_max,
+            "lever_arm_min_m": h_min, "lever_arm_max_m": h_max,
+            "feasible": covering.is_some(),
+            "feasible_alpha_min_rad": f_lo, "feasible_alpha_max_rad": f_hi,
+            "round_trip_max_rel_err": rt.max_rel_err, "wound_m": rt.wound_m,
+            "arc_models_max_diff_m": arcs_diff_m,
+            "groove_pitch_m": m.groove_pitch_m, "points": a.points, "out": a.out.display().to_string(),
+        }),
+        || {
+            format!(
+                "axis {} VRD ({} arcs): alpha {:.4} to {:.4} rad ({:.2} turns, feasible {:.4} to {:.4} rad), surface radius {:.2} to {:.2} mm, {:.4} m of cable wound; round trip max rel. error {:.2e}; arcs neglected vs exact differ by up to {:.3} mm; wrote {}",
+                axis.name(), if a.exact_arcs { "exact" } else { "neglected" }, alpha_start, alpha_end, turns, f_lo, f_hi,
+                r_min * 1e3, r_max * 1e3, rt.wound_m, rt.max_rel_err, arcs_diff_m * 1e3, a.out.display()
+            )
+        },
+    );
+    Ok(())
 }
 
 fn errors(a: &ErrorsArgs) -> Result<()> {

@@ -2,7 +2,7 @@
 //! codes, its stdout (one JSON object with --json) and its files.
 
 use serde_json::Value;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn cbrc(args: &[&str]) -> Output {
@@ -17,10 +17,29 @@ fn json_of(args: &[&str]) -> Value {
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
 }
 
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("cbrc-design-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+/// A file path in its own scratch directory, removed when the value is dropped.
+struct Scratch {
+    _dir: tempfile::TempDir,
+    path: PathBuf,
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        &self.path
+    }
+}
+
+fn tmp(name: &str) -> Scratch {
+    let dir = tempfile::Builder::new().prefix("cbrc-design-cli-").tempdir().unwrap();
+    let path = dir.path().join(name);
+    Scratch { _dir: dir, path }
 }
 
 /// Bad input: exit code 2, one line on stderr naming the problem, nothing on stdout.
@@ -112,4 +131,56 @@ fn bad_input_exits_2_with_one_line() {
 
 fn cbrc_model_proto() -> String {
     std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/prototype.toml")).unwrap()
+}
+
+#[test]
+fn vrd_writes_every_format_and_round_trips() {
+    for ext in ["csv", "dxf", "svg"] {
+        let out = tmp(&format!("drum.{ext}"));
+        let v =
+            json_of(&["design", "vrd", "--axis", "x", "--out", out.to_str().unwrap(), "--points", "2000", "--json"]);
+        assert_eq!(v["feasible"], Value::Bool(true));
+        assert!(v["round_trip_max_rel_err"].as_f64().unwrap() <= 1e-6);
+        assert!(v["alpha_max_rad"].as_f64().unwrap() > v["alpha_min_rad"].as_f64().unwrap());
+        assert!(v["radius_min_m"].as_f64().unwrap() > 0.0);
+        assert_eq!(v["points"].as_u64(), Some(2000));
+        let text = std::fs::read_to_string(&out).unwrap();
+        match ext {
+            "csv" => {
+                let mut lines = text.lines();
+                assert_eq!(lines.next(), Some("x_m,y_m,z_m"));
+                let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|f| f.parse().unwrap()).collect()).collect();
+                assert_eq!(rows.len(), 2000);
+                // A helix: z grows by the groove pitch per turn, monotonically.
+                assert!(rows.windows(2).all(|w| w[1][2] > w[0][2]));
+                let turns = v["turns"].as_f64().unwrap();
+                let pitch = v["groove_pitch_m"].as_f64().unwrap();
+                assert!(
+                    (rows[1999][2] - turns * pitch).abs() < 0.05 * turns * pitch,
+                    "{} vs {}",
+                    rows[1999][2],
+                    turns * pitch
+                );
+            }
+            "dxf" => assert_eq!(text.matches("\nVERTEX\n").count(), 2000),
+            _ => assert!(text.starts_with("<svg") && text.trim_end().ends_with("</svg>")),
+        }
+    }
+    let exact =
+        json_of(&["design", "vrd", "--axis", "y", "--exact-arcs", "--out", tmp("y.svg").to_str().unwrap(), "--json"]);
+    assert!(exact["round_trip_max_rel_err"].as_f64().unwrap() <= 1e-6);
+    assert!(exact["arc_models_max_diff_m"].as_f64().unwrap() > 1e-3);
+}
+
+#[test]
+fn vrd_refuses_an_impossible_drum_and_unknown_formats() {
+    let cfg = tmp("wide-crd.toml");
+    std::fs::write(&cfg, cbrc_model_proto().replacen("crd_radius_m = 0.010", "crd_radius_m = 0.2", 1)).unwrap();
+    let out = tmp("never.svg");
+    assert_input_error(
+        &["design", "vrd", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()],
+        "c_d = 0.5",
+    );
+    assert!(!out.exists());
+    assert_input_error(&["design", "vrd", "--out", tmp("drum.step").to_str().unwrap()], ".csv, .dxf or .svg");
 }

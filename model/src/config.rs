@@ -306,34 +306,48 @@ mod d {
     }
 }
 
-/// Range check of one value: `lo`/`hi` with inclusiveness flags.
+/// One end of an allowed range.
+#[derive(Clone, Copy)]
+enum End {
+    /// The end value is allowed.
+    Incl(f64),
+    /// The end value is not allowed.
+    Excl(f64),
+}
+use End::{Excl, Incl};
+
+/// Range checks that name the configuration source in their errors.
 struct Check<'a> {
     source: &'a str,
 }
 
 impl Check<'_> {
-    fn range(
-        &self,
-        key: &str,
-        v: f64,
-        lo: f64,
-        lo_incl: bool,
-        hi: f64,
-        hi_incl: bool,
-        unit: &str,
-    ) -> Result<(), ConfigError> {
-        let ok_lo = if lo_incl { v >= lo } else { v > lo };
-        let ok_hi = if hi_incl { v <= hi } else { v < hi };
+    fn range(&self, key: &str, v: f64, lo: End, hi: End, unit: &str) -> Result<(), ConfigError> {
+        let ok_lo = match lo {
+            Incl(l) => v >= l,
+            Excl(l) => v > l,
+        };
+        let ok_hi = match hi {
+            Incl(h) => v <= h,
+            Excl(h) => v < h,
+        };
         if v.is_finite() && ok_lo && ok_hi {
             return Ok(());
         }
-        let allowed =
-            format!("allowed {}{lo}, {hi}{} {unit}", if lo_incl { "[" } else { "(" }, if hi_incl { "]" } else { ")" });
-        Err(self.err(key, v.to_string(), allowed))
-    }
-
-    fn err(&self, key: &str, value: String, allowed: String) -> ConfigError {
-        ConfigError::OutOfRange { source_name: self.source.to_string(), key: key.to_string(), value, allowed }
+        let lo_s = match lo {
+            Incl(l) => format!("[{l}"),
+            Excl(l) => format!("({l}"),
+        };
+        let hi_s = match hi {
+            Incl(h) => format!("{h}]"),
+            Excl(h) => format!("{h})"),
+        };
+        Err(ConfigError::OutOfRange {
+            source_name: self.source.to_string(),
+            key: key.to_string(),
+            value: v.to_string(),
+            allowed: format!("allowed {lo_s}, {hi_s} {unit}").trim_end().to_string(),
+        })
     }
 }
 
@@ -362,46 +376,42 @@ impl CraneConfig {
     /// Checks every value against its documented range: the one place where they are checked.
     pub fn validate(&self, source_name: &str) -> Result<(), ConfigError> {
         let c = Check { source: source_name };
-        c.range("load.mass_kg", self.load.mass_kg, 0.0, false, 1e4, true, "kg")?;
-        c.range("frame.mass_kg", self.frame.mass_kg, 0.0, true, 1e5, true, "kg")?;
+        c.range("load.mass_kg", self.load.mass_kg, Excl(0.0), Incl(1e4), "kg")?;
+        c.range("frame.mass_kg", self.frame.mass_kg, Incl(0.0), Incl(1e5), "kg")?;
         for axis in [Axis::X, Axis::Y] {
             let m = self.modules.get(axis);
             let k = |f: &str| format!("modules.{}.{f}", axis.name());
-            c.range(&k("c_d_m"), m.c_d_m, 0.01, true, 100.0, true, "m")?;
-            c.range(&k("pulley_radius_m"), m.pulley_radius_m, 0.0, true, 1.0, true, "m")?;
-            c.range(&k("d_l_m"), m.d_l_m, m.pulley_radius_m, false, 100.0, true, "m (above pulley_radius_m)")?;
-            c.range(&k("crd_radius_m"), m.crd_radius_m, 0.0, false, 1.0, true, "m")?;
-            c.range(&k("cable_diameter_m"), m.cable_diameter_m, 0.0, true, 0.05, true, "m")?;
-            c.range(&k("cable_ea_n"), m.cable_ea_n, 1.0, true, 1e10, true, "N")?;
-            c.range(&k("drum_inertia_kg_m2"), m.drum_inertia_kg_m2, 0.0, true, 1e3, true, "kg m^2")?;
-            c.range(&k("pulley_inertia_kg_m2"), m.pulley_inertia_kg_m2, 0.0, true, 100.0, true, "kg m^2")?;
-            c.range(&k("working_min_m"), m.working_min_m, -m.c_d_m, false, m.c_d_m, false, "m (inside the span)")?;
+            c.range(&k("c_d_m"), m.c_d_m, Incl(0.01), Incl(100.0), "m")?;
+            c.range(&k("pulley_radius_m"), m.pulley_radius_m, Incl(0.0), Incl(1.0), "m")?;
+            c.range(&k("d_l_m"), m.d_l_m, Excl(m.pulley_radius_m), Incl(100.0), "m (above pulley_radius_m)")?;
+            c.range(&k("crd_radius_m"), m.crd_radius_m, Excl(0.0), Incl(1.0), "m")?;
+            c.range(&k("cable_diameter_m"), m.cable_diameter_m, Incl(0.0), Incl(0.05), "m")?;
+            c.range(&k("cable_ea_n"), m.cable_ea_n, Incl(1.0), Incl(1e10), "N")?;
+            c.range(&k("drum_inertia_kg_m2"), m.drum_inertia_kg_m2, Incl(0.0), Incl(1e3), "kg m^2")?;
+            c.range(&k("pulley_inertia_kg_m2"), m.pulley_inertia_kg_m2, Incl(0.0), Incl(100.0), "kg m^2")?;
+            c.range(&k("working_min_m"), m.working_min_m, Excl(-m.c_d_m), Excl(m.c_d_m), "m (inside the span)")?;
             c.range(
                 &k("working_max_m"),
                 m.working_max_m,
-                m.working_min_m,
-                false,
-                m.c_d_m,
-                false,
+                Excl(m.working_min_m),
+                Excl(m.c_d_m),
                 "m (above working_min_m, inside the span)",
             )?;
-            c.range(&k("groove_pitch_m"), m.groove_pitch_m, 0.0, false, 0.1, true, "m")?;
+            c.range(&k("groove_pitch_m"), m.groove_pitch_m, Excl(0.0), Incl(0.1), "m")?;
             let a = self.axes.get(axis);
             let k = |f: &str| format!("axes.{}.{f}", axis.name());
-            c.range(&k("steps_per_rev"), a.steps_per_rev as f64, 4.0, true, 1e5, true, "steps")?;
-            c.range(&k("gear_ratio"), a.gear_ratio, 0.01, true, 100.0, true, "")?;
-            c.range(&k("dalpha_max_rad_s"), a.dalpha_max_rad_s, 0.0, false, 1e4, true, "rad/s")?;
-            c.range(&k("ddalpha_max_rad_s2"), a.ddalpha_max_rad_s2, 0.0, false, 1e6, true, "rad/s^2")?;
-            c.range(&k("jerk_max_rad_s3"), a.jerk_max_rad_s3, 0.0, false, 1e8, true, "rad/s^3")?;
+            c.range(&k("steps_per_rev"), a.steps_per_rev as f64, Incl(4.0), Incl(1e5), "steps")?;
+            c.range(&k("gear_ratio"), a.gear_ratio, Incl(0.01), Incl(100.0), "")?;
+            c.range(&k("dalpha_max_rad_s"), a.dalpha_max_rad_s, Excl(0.0), Incl(1e4), "rad/s")?;
+            c.range(&k("ddalpha_max_rad_s2"), a.ddalpha_max_rad_s2, Excl(0.0), Incl(1e6), "rad/s^2")?;
+            c.range(&k("jerk_max_rad_s3"), a.jerk_max_rad_s3, Excl(0.0), Incl(1e8), "rad/s^3")?;
         }
-        c.range("limits.tension_max_n", self.limits.tension_max_n, 0.0, false, 1e7, true, "N")?;
+        c.range("limits.tension_max_n", self.limits.tension_max_n, Excl(0.0), Incl(1e7), "N")?;
         c.range(
             "limits.tension_min_n",
             self.limits.tension_min_n,
-            0.0,
-            false,
-            self.limits.tension_max_n,
-            false,
+            Excl(0.0),
+            Excl(self.limits.tension_max_n),
             "N (below tension_max_n)",
         )?;
         Ok(())

@@ -183,7 +183,7 @@ impl Hmcm {
                 break;
             }
             let mut next = l - resid / f.d1;
-            if !(next > lo && next < hi) || !next.is_finite() {
+            if !(next > lo && next < hi && next.is_finite()) {
                 next = 0.5 * (lo + hi);
             }
             if (next - l).abs() < 1e-16 {
