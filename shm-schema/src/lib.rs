@@ -1,5 +1,594 @@
-//! Message types, service names and schema descriptions shared by the cbrc
-//! processes over iceoryx2.
+//! The messages the cbrc processes exchange over iceoryx2 shared memory, their
+//! service names, and the schema descriptions the recorder embeds in logs.
 //!
-//! Not built yet: the [stack] issue fills this crate. Nothing here pretends to
-//! work; the crate exists so the workspace has its final shape.
+//! No logic lives here: only types, names and descriptions. Every message is
+//! `#[repr(C)]`, `ZeroCopySend` with an explicit `type_name` (`cbrc::<Name>`), built
+//! only from 8-byte fields (`u64`, `i64`, `f64` and arrays of them, or of other
+//! messages), so it has no padding — the [`Message::FIELD_BYTES`] of every message
+//! equals its size, which a test checks. A struct without padding has a CDR
+//! encoding that is its own bytes after the 4-byte encapsulation header
+//! (NOTES.md, "mcap"), so the recorder writes the shared-memory bytes as they are and
+//! standard tools decode them with the `ros2msg` text of [`Message::ros2msg`].
+//!
+//! Times are `CLOCK_MONOTONIC` nanoseconds (`t_ns`); every publisher numbers its
+//! messages (`seq`). Units are SI and in the field names.
+
+#![warn(missing_docs)]
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Version of this schema; bumped on any change of a message's layout.
+pub const SCHEMA_VERSION: u64 = 1;
+
+/// Default instance name (the `<instance>` of `cbrc/<instance>/<topic>`).
+pub const DEFAULT_INSTANCE: &str = "crane0";
+
+/// Most knots a [`Trajectory`] carries.
+pub const MAX_KNOTS: usize = 512;
+
+/// Number of states in the estimator's covariance diagonal.
+pub const ESTIMATOR_STATES: usize = 12;
+
+/// Bytes of a parameter name in [`Command`].
+pub const PARAM_NAME_BYTES: usize = 48;
+
+/// Bytes of the text in a [`CommandReply`].
+pub const REPLY_TEXT_BYTES: usize = 120;
+
+/// A message type: its schema name, field layout and ros2msg description.
+pub trait Message: Copy + core::fmt::Debug + 'static {
+    /// Schema name, e.g. `cbrc/HalSteps` (also the recorder's schema name).
+    const SCHEMA_NAME: &'static str;
+    /// Sum of the sizes of the fields: equal to `size_of::<Self>()` when there is no padding.
+    const FIELD_BYTES: usize;
+    /// `(name, rust type)` of each field, in order.
+    const FIELDS: &'static [(&'static str, &'static str)];
+    /// The message's ros2msg text (without dependencies).
+    fn ros2msg_own() -> String {
+        fields_to_ros2msg(Self::FIELDS)
+    }
+    /// The full ros2msg schema text, with the definitions of nested messages appended
+    /// in the `=====` / `MSG: pkg/Name` form that MCAP readers expect.
+    fn ros2msg() -> String;
+}
+
+fn fields_to_ros2msg(fields: &[(&str, &str)]) -> String {
+    let mut out = String::new();
+    for (name, ty) in fields {
+        out.push_str(&ros2_type(ty));
+        out.push(' ');
+        out.push_str(name);
+        out.push('\n');
+    }
+    out
+}
+
+/// The ros2msg type of one of our Rust field types.
+fn ros2_type(rust: &str) -> String {
+    let rust = rust.replace(' ', "");
+    if let Some(inner) = rust.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
+        let (elem, n) = inner.split_once(';').unwrap_or((inner, "0"));
+        let n = match n {
+            "MAX_KNOTS" => MAX_KNOTS.to_string(),
+            "ESTIMATOR_STATES" => ESTIMATOR_STATES.to_string(),
+            "PARAM_NAME_BYTES" => PARAM_NAME_BYTES.to_string(),
+            "REPLY_TEXT_BYTES" => REPLY_TEXT_BYTES.to_string(),
+            other => other.to_string(),
+        };
+        return format!("{}[{n}]", ros2_type(elem));
+    }
+    match rust.as_str() {
+        "f64" => "float64".into(),
+        "u64" => "uint64".into(),
+        "i64" => "int64".into(),
+        "u8" => "uint8".into(),
+        other => format!("cbrc/{other}"),
+    }
+}
+
+macro_rules! message {
+    ($(#[$m:meta])* $name:ident = $type_name:literal { $($(#[$fm:meta])* $f:ident : $t:ty),* $(,)? } $(deps [$($dep:ty),*])?) => {
+        $(#[$m])*
+        #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+        #[type_name($type_name)]
+        #[repr(C)]
+        pub struct $name {
+            $($(#[$fm])* pub $f: $t,)*
+        }
+
+        impl Message for $name {
+            const SCHEMA_NAME: &'static str = concat!("cbrc/", stringify!($name));
+            const FIELD_BYTES: usize = 0 $(+ core::mem::size_of::<$t>())*;
+            const FIELDS: &'static [(&'static str, &'static str)] = &[$((stringify!($f), stringify!($t))),*];
+            fn ros2msg() -> String {
+                #[allow(unused_mut)]
+                let mut text = Self::ros2msg_own();
+                $($(
+                    text.push_str("================================================================================\n");
+                    text.push_str(&format!("MSG: {}\n", <$dep as Message>::SCHEMA_NAME));
+                    text.push_str(&<$dep as Message>::ros2msg_own());
+                )*)?
+                text
+            }
+        }
+
+        impl Default for $name {
+            fn default() -> Self {
+                // All fields are plain numbers: zero is a valid value of each.
+                // SAFETY: every field is an integer, a float or an array of those (or of
+                // messages built the same way), for which the all-zero bit pattern is valid.
+                unsafe { core::mem::zeroed() }
+            }
+        }
+    };
+}
+
+/// Lifecycle state of the HAL (DESIGN.md §4 "Safety"), as carried in `hal_state` / `state`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u64)]
+pub enum HalState {
+    /// Motors off; needs `reset` to become `Idle`.
+    Disabled = 0,
+    /// Motors on, at rest, accepting motion.
+    Idle = 1,
+    /// Executing a trajectory.
+    Moving = 2,
+    /// Bringing the axes to rest within the limits.
+    Stopping = 3,
+    /// A fault stopped the motion; needs `reset`.
+    Fault = 4,
+    /// Emergency stop; needs `reset`.
+    EStop = 5,
+}
+
+impl HalState {
+    /// From the wire value; `None` for an unknown code.
+    pub fn from_code(code: u64) -> Option<Self> {
+        Some(match code {
+            0 => Self::Disabled,
+            1 => Self::Idle,
+            2 => Self::Moving,
+            3 => Self::Stopping,
+            4 => Self::Fault,
+            5 => Self::EStop,
+            _ => return None,
+        })
+    }
+
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Disabled => "disabled",
+            Self::Idle => "idle",
+            Self::Moving => "moving",
+            Self::Stopping => "stopping",
+            Self::Fault => "fault",
+            Self::EStop => "estop",
+        }
+    }
+}
+
+/// Fault bits of [`HalStatus::faults`].
+pub mod fault {
+    /// A cable's tension fell below the slack threshold.
+    pub const SLACK_CABLE: u64 = 1 << 0;
+    /// A cable's tension exceeded the limit.
+    pub const OVER_TENSION: u64 = 1 << 1;
+    /// The commanded or estimated position left the workspace.
+    pub const OUTSIDE_WORKSPACE: u64 = 1 << 2;
+    /// Estimated step loss beyond the bound.
+    pub const STEP_LOSS: u64 = 1 << 3;
+    /// Link to the MCU lost.
+    pub const MCU_LINK: u64 = 1 << 4;
+    /// Link to the load cell lost.
+    pub const LOAD_CELL_LINK: u64 = 1 << 5;
+    /// A streak of control-loop overruns.
+    pub const OVERRUN_STREAK: u64 = 1 << 6;
+    /// The planner's heartbeat stopped during a move.
+    pub const PLANNER_LOST: u64 = 1 << 7;
+}
+
+message! {
+    /// `hal/steps`, at the control rate: the step position of each axis and what was commanded.
+    HalSteps = "cbrc::HalSteps" {
+        /// Time of the control cycle (ns, CLOCK_MONOTONIC).
+        t_ns: u64,
+        /// Sequence number of this publisher.
+        seq: u64,
+        /// Executed commanded step position per axis `[x, y]` (motor steps).
+        steps: [i64; 2],
+        /// Commanded drum angle per axis (rad).
+        commanded_alpha_rad: [f64; 2],
+        /// [`HalState`] code.
+        hal_state: u64,
+        /// Plan being executed (0: none).
+        plan_id: u64,
+    }
+}
+
+message! {
+    /// `hal/tension`: one load-cell sample.
+    HalTension = "cbrc::HalTension" {
+        /// Time the HAL published it (ns).
+        t_ns: u64,
+        /// Sequence number of this publisher.
+        seq: u64,
+        /// Time the sample was taken (ns); may lag `t_ns`.
+        sample_t_ns: u64,
+        /// Index of the load cell in the configuration.
+        cell_index: u64,
+        /// Cable: `10 × module + cable` (module 1..3, cable 1..2), e.g. 31 = HMCM 3 cable 1.
+        cable_code: u64,
+        /// Calibrated tension (N).
+        tension_n: f64,
+        /// Raw reading (ADC counts).
+        raw: f64,
+    }
+}
+
+message! {
+    /// `hal/status`, at 10 Hz and on change: lifecycle, faults, loop timing.
+    HalStatus = "cbrc::HalStatus" {
+        /// Time (ns).
+        t_ns: u64,
+        /// Sequence number of this publisher.
+        seq: u64,
+        /// [`SCHEMA_VERSION`] of the publisher.
+        schema_version: u64,
+        /// [`HalState`] code.
+        state: u64,
+        /// [`fault`] bits.
+        faults: u64,
+        /// Plan being executed (0: none).
+        plan_id: u64,
+        /// Knots of the current plan not yet executed.
+        queue_knots: u64,
+        /// Control cycles since start.
+        cycles: u64,
+        /// Control cycles that missed their deadline.
+        overruns: u64,
+        /// Median period of the last status interval (ns).
+        period_p50_ns: u64,
+        /// Largest deviation of the period from nominal in the last interval (ns).
+        jitter_max_ns: u64,
+        /// Process id of the HAL.
+        pid: u64,
+    }
+}
+
+message! {
+    /// One knot of a trajectory: time from the plan's start and the drum states.
+    Knot = "cbrc::Knot" {
+        /// Time since the plan's start (s).
+        t_s: f64,
+        /// Drum angles `[x, y]` (rad).
+        alpha_rad: [f64; 2],
+        /// Drum speeds (rad/s).
+        dalpha_rad_s: [f64; 2],
+        /// Drum accelerations (rad/s²).
+        ddalpha_rad_s2: [f64; 2],
+    }
+}
+
+message! {
+    /// `planner/trajectory`: a whole planned move.
+    Trajectory = "cbrc::Trajectory" {
+        /// Time of publication (ns).
+        t_ns: u64,
+        /// Sequence number of this publisher.
+        seq: u64,
+        /// Plan id (never 0).
+        plan_id: u64,
+        /// Number of valid knots in `knots`.
+        n_knots: u64,
+        /// The knots; only the first `n_knots` are valid.
+        knots: [Knot; MAX_KNOTS],
+    }
+    deps [Knot]
+}
+
+message! {
+    /// `planner/status`: the outcome of one planning request.
+    PlannerStatus = "cbrc::PlannerStatus" {
+        /// Time (ns).
+        t_ns: u64,
+        /// Sequence number of this publisher.
+        seq: u64,
+        /// Plan id (0 when none was produced).
+        plan_id: u64,
+        /// 1 when a feasible plan was produced.
+        feasible: u64,
+        /// Planner mode code.
+        mode: u64,
+        /// QP solves used.
+        qp_solves: u64,
+        /// Planning time (ms).
+        solve_ms: f64,
+        /// Predicted duration (s).
+        duration_s: f64,
+        /// Predicted lowest cable tension (N).
+        min_tension_n: f64,
+        /// Predicted highest cable tension (N).
+        max_tension_n: f64,
+        /// Predicted largest swing angle (rad).
+        max_swing_rad: f64,
+        /// Error code (0: none).
+        error_code: u64,
+    }
+}
+
+message! {
+    /// `estimator/state`, at the control rate.
+    EstimatorState = "cbrc::EstimatorState" {
+        /// Time of the estimate (ns).
+        t_ns: u64,
+        /// Sequence number of this publisher.
+        seq: u64,
+        /// Drum angles `[x, y]` (rad).
+        alpha_rad: [f64; 2],
+        /// Drum speeds (rad/s).
+        dalpha_rad_s: [f64; 2],
+        /// Load position in the crane frame `[x, y]` (m).
+        load_pos_m: [f64; 2],
+        /// Load velocity (m/s).
+        load_vel_m_s: [f64; 2],
+        /// Frame position `[x, y]` (m).
+        frame_pos_m: [f64; 2],
+        /// Frame velocity (m/s).
+        frame_vel_m_s: [f64; 2],
+        /// Swing angles: the frame's along x, the load's along y (rad).
+        swing_rad: [f64; 2],
+        /// Swing rates (rad/s).
+        swing_rate_rad_s: [f64; 2],
+        /// Step-loss offsets per axis (motor steps).
+        step_loss_steps: [f64; 2],
+        /// Estimated load mass (kg).
+        load_mass_kg: f64,
+        /// Diagonal of the state covariance (state units squared).
+        cov_diag: [f64; ESTIMATOR_STATES],
+        /// Flag bits (estimator-defined).
+        flags: u64,
+        /// Tension samples rejected as outliers so far.
+        outliers: u64,
+    }
+}
+
+message! {
+    /// `sim/truth`, at the control rate from the sim backend: the simulator's true state.
+    SimTruth = "cbrc::SimTruth" {
+        /// Time (ns).
+        t_ns: u64,
+        /// Sequence number of this publisher.
+        seq: u64,
+        /// True drum angles (rad).
+        alpha_rad: [f64; 2],
+        /// True drum speeds (rad/s).
+        omega_rad_s: [f64; 2],
+        /// Load position in the crane frame `[x, y, z]` (m).
+        load_pos_m: [f64; 3],
+        /// Load velocity (m/s).
+        load_vel_m_s: [f64; 3],
+        /// Frame position `[x, y, z]` (m).
+        frame_pos_m: [f64; 3],
+        /// Swing angles: the frame's along x, the load's along y (rad).
+        swing_rad: [f64; 2],
+        /// Swing rates (rad/s).
+        swing_rate_rad_s: [f64; 2],
+        /// Tensions of the six cables, HMCM 1 cables 1–2, HMCM 2, HMCM 3 (N).
+        tensions_n: [f64; 6],
+        /// Lost steps per axis (motor steps).
+        lost_steps: [i64; 2],
+        /// Bit `i` set: cable `i` (order of `tensions_n`) is slack.
+        slack_mask: u64,
+    }
+}
+
+/// Kinds of [`Command`].
+pub mod command {
+    /// Move to `(x_m, y_m)` with planner mode `mode`.
+    pub const MOVE: u64 = 1;
+    /// Bring the axes to rest within the limits.
+    pub const STOP: u64 = 2;
+    /// Emergency stop: motors off at once.
+    pub const ESTOP: u64 = 3;
+    /// Clear `Fault`, `EStop` or `Disabled` to `Idle`.
+    pub const RESET: u64 = 4;
+    /// Read parameter `param_name`.
+    pub const PARAM_GET: u64 = 5;
+    /// Set parameter `param_name` to `value`.
+    pub const PARAM_SET: u64 = 6;
+    /// Plan from the current state to rest at the current position (damp a swing).
+    pub const DAMP: u64 = 7;
+    /// List parameters (reply text carries one entry per request `index`).
+    pub const PARAM_LIST: u64 = 8;
+}
+
+message! {
+    /// `cmd/*` requests (request-response).
+    Command = "cbrc::Command" {
+        /// A [`command`] kind.
+        kind: u64,
+        /// Caller's id, echoed in the reply.
+        request_id: u64,
+        /// Target x (m) for a move.
+        x_m: f64,
+        /// Target y (m) for a move.
+        y_m: f64,
+        /// Planner mode code for a move.
+        mode: u64,
+        /// Parameter value for a set.
+        value: f64,
+        /// Index for a list.
+        index: u64,
+        /// Parameter name, UTF-8, zero-padded.
+        param_name: [u8; PARAM_NAME_BYTES],
+    }
+}
+
+message! {
+    /// Reply to a [`Command`].
+    CommandReply = "cbrc::CommandReply" {
+        /// The request's id.
+        request_id: u64,
+        /// 1 accepted, 0 refused.
+        accepted: u64,
+        /// Plan id or other numeric result.
+        code: u64,
+        /// Parameter value (get/set/list).
+        value: f64,
+        /// Human-readable text, UTF-8, zero-padded (the reason of a refusal names the limit).
+        text: [u8; REPLY_TEXT_BYTES],
+    }
+}
+
+/// Topics, each the `<topic>` of `cbrc/<instance>/<topic>`.
+pub mod topic {
+    /// [`crate::HalSteps`].
+    pub const HAL_STEPS: &str = "hal/steps";
+    /// [`crate::HalTension`].
+    pub const HAL_TENSION: &str = "hal/tension";
+    /// [`crate::HalStatus`].
+    pub const HAL_STATUS: &str = "hal/status";
+    /// [`crate::Trajectory`].
+    pub const PLANNER_TRAJECTORY: &str = "planner/trajectory";
+    /// [`crate::PlannerStatus`].
+    pub const PLANNER_STATUS: &str = "planner/status";
+    /// [`crate::EstimatorState`].
+    pub const ESTIMATOR_STATE: &str = "estimator/state";
+    /// [`crate::SimTruth`].
+    pub const SIM_TRUTH: &str = "sim/truth";
+    /// Commands to the planner (request-response [`crate::Command`] → [`crate::CommandReply`]).
+    pub const CMD_PLANNER: &str = "cmd/planner";
+    /// Commands to the HAL (request-response).
+    pub const CMD_HAL: &str = "cmd/hal";
+}
+
+/// Why an instance name is refused.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BadInstance(pub String);
+
+impl core::fmt::Display for BadInstance {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "instance name {:?} is not allowed: use 1 to 32 of A-Z a-z 0-9 _ -", self.0)
+    }
+}
+
+impl std::error::Error for BadInstance {}
+
+/// Checks an instance name: 1 to 32 characters of `A-Z a-z 0-9 _ -`.
+pub fn check_instance(instance: &str) -> Result<(), BadInstance> {
+    let ok = !instance.is_empty()
+        && instance.len() <= 32
+        && instance.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if ok {
+        Ok(())
+    } else {
+        Err(BadInstance(instance.to_string()))
+    }
+}
+
+/// The service name `cbrc/<instance>/<topic>`.
+pub fn service_name(instance: &str, topic: &str) -> Result<String, BadInstance> {
+    check_instance(instance)?;
+    Ok(format!("cbrc/{instance}/{topic}"))
+}
+
+/// Writes `text` into a zero-padded fixed byte field, cut at a character boundary.
+pub fn put_text<const N: usize>(text: &str) -> [u8; N] {
+    let mut out = [0u8; N];
+    let mut end = text.len().min(N);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    out[..end].copy_from_slice(&text.as_bytes()[..end]);
+    out
+}
+
+/// Reads a zero-padded fixed byte field as text (invalid UTF-8 is replaced).
+pub fn get_text(bytes: &[u8]) -> String {
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    String::from_utf8_lossy(&bytes[..end]).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::size_of;
+
+    fn no_padding<T: Message>() {
+        assert_eq!(size_of::<T>(), T::FIELD_BYTES, "{} has padding", T::SCHEMA_NAME);
+        assert_eq!(size_of::<T>() % 8, 0);
+    }
+
+    #[test]
+    fn every_message_is_free_of_padding() {
+        no_padding::<HalSteps>();
+        no_padding::<HalTension>();
+        no_padding::<HalStatus>();
+        no_padding::<Knot>();
+        no_padding::<Trajectory>();
+        no_padding::<PlannerStatus>();
+        no_padding::<EstimatorState>();
+        no_padding::<SimTruth>();
+        no_padding::<Command>();
+        no_padding::<CommandReply>();
+    }
+
+    #[test]
+    fn a_padded_struct_would_be_caught() {
+        message! {
+            /// Deliberately padded: a check of the check.
+            Padded = "cbrc::Padded" { a: u8, b: u64 }
+        }
+        assert_ne!(size_of::<Padded>(), Padded::FIELD_BYTES);
+    }
+
+    #[test]
+    fn ros2msg_names_every_field_with_its_type() {
+        let t = Trajectory::ros2msg();
+        assert!(
+            t.starts_with("uint64 t_ns\nuint64 seq\nuint64 plan_id\nuint64 n_knots\ncbrc/Knot[512] knots\n"),
+            "{t}"
+        );
+        assert!(t.contains("MSG: cbrc/Knot\nfloat64 t_s\nfloat64[2] alpha_rad\n"), "{t}");
+        let s = SimTruth::ros2msg();
+        assert!(s.contains("int64[2] lost_steps") && s.contains("float64[6] tensions_n"));
+        assert!(CommandReply::ros2msg().contains("uint8[120] text"));
+        assert!(EstimatorState::ros2msg().contains("float64[12] cov_diag"));
+    }
+
+    #[test]
+    fn type_names_are_explicit() {
+        use iceoryx2::prelude::ZeroCopySend;
+        // SAFETY: reading the type name has no preconditions beyond the derive.
+        assert_eq!(unsafe { HalSteps::type_name() }, "cbrc::HalSteps");
+        assert_eq!(unsafe { Trajectory::type_name() }, "cbrc::Trajectory");
+    }
+
+    #[test]
+    fn service_names_and_instances() {
+        assert_eq!(service_name("crane0", topic::HAL_STEPS).unwrap(), "cbrc/crane0/hal/steps");
+        assert!(service_name("", topic::HAL_STEPS).is_err());
+        assert!(service_name("a/b", topic::HAL_STEPS).is_err());
+        assert!(service_name(&"x".repeat(33), topic::HAL_STEPS).is_err());
+    }
+
+    #[test]
+    fn fixed_text_round_trips_and_cuts_at_char_boundaries() {
+        let b: [u8; 8] = put_text("planner.t_min");
+        assert_eq!(get_text(&b), "planner.");
+        let b: [u8; 4] = put_text("aéé");
+        assert_eq!(get_text(&b), "aé");
+        assert_eq!(get_text(&put_text::<16>("ok")), "ok");
+    }
+
+    #[test]
+    fn hal_state_codes_round_trip() {
+        for s in
+            [HalState::Disabled, HalState::Idle, HalState::Moving, HalState::Stopping, HalState::Fault, HalState::EStop]
+        {
+            assert_eq!(HalState::from_code(s as u64), Some(s));
+        }
+        assert_eq!(HalState::from_code(99), None);
+    }
+}
