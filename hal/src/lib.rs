@@ -1,5 +1,14 @@
-//! The hardware abstraction layer: backends (simulated crane, serial MCU),
-//! the safety supervisor and the control loop.
+//! The hardware abstraction layer of cbrc: what the `cbrc-hal` process runs.
 //!
-//! Not built yet: the [stack] and [hardware] issues fill this crate. Nothing
-//! here pretends to work.
+//! - [`lifecycle`]: the HAL's states and the rules between them (DESIGN.md §4 "Safety").
+//! - [`interp`]: the planner's knots turned into drum angles at any instant.
+//! - [`stop`]: bringing moving axes to rest within the jerk and acceleration limits.
+//! - [`timing`]: absolute-deadline sleeps and the loop's period statistics.
+//!
+//! Everything here that the control loop calls is allocation-free and non-blocking
+//! (except the deadline sleep itself, which is the loop's clock).
+
+pub mod interp;
+pub mod lifecycle;
+pub mod stop;
+pub mod timing;
