@@ -5,6 +5,7 @@
 //! machine (I/O) exit with code 1. `--json` output is one JSON object on stdout and
 //! nothing else on stdout.
 
+mod cmd_sim;
 mod design;
 mod plot;
 
@@ -24,6 +25,79 @@ enum Command {
     /// Design a crane from the paper's analyses: kinematics, tensions, VRD profile, errors.
     #[command(subcommand)]
     Design(design::DesignCommand),
+    /// Run a trajectory or a naive move on the simulated crane and report swing and tensions.
+    Sim(SimCommand),
+    /// Benchmarks, printing JSON with --json.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+/// `cbrc sim` with the configuration option.
+#[derive(Debug, clap::Args)]
+struct SimCommand {
+    /// Crane configuration (TOML); default: the paper's prototype, embedded.
+    #[arg(long, value_name = "FILE")]
+    config: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    sim: cmd_sim::SimArgs,
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// Simulated seconds per wall second of the plant at a 1 kHz control rate, one core.
+    Sim(BenchSimArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct BenchSimArgs {
+    /// Crane configuration (TOML); default: the paper's prototype, embedded.
+    #[arg(long, value_name = "FILE")]
+    config: Option<std::path::PathBuf>,
+    /// Simulated seconds per repetition.
+    #[arg(long, default_value_t = 20.0)]
+    seconds: f64,
+    /// Repetitions (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    repeat: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+fn plant_params(config: Option<&std::path::Path>) -> anyhow::Result<cbrc_model::plant::PlantParams> {
+    let cfg = design::load_config(config)?;
+    Ok(cbrc_model::plant::PlantParams::from_config(&cfg)?)
+}
+
+fn bench_sim(a: &BenchSimArgs) -> anyhow::Result<()> {
+    if !(a.seconds.is_finite() && a.seconds > 0.0 && a.seconds <= 3600.0) || !(1..=100).contains(&a.repeat) {
+        anyhow::bail!("--seconds must lie in (0, 3600] and --repeat in 1..=100 (got {} and {})", a.seconds, a.repeat);
+    }
+    let params = plant_params(a.config.as_deref())?;
+    let mut runs = Vec::with_capacity(a.repeat);
+    for _ in 0..a.repeat {
+        runs.push(cbrc_model::plant::bench_realtime_factor(&params, a.seconds)?);
+    }
+    runs.sort_by(f64::total_cmp);
+    let median = runs[runs.len() / 2];
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "realtime_factor_median": median, "realtime_factor_runs": runs,
+                "simulated_s_per_run": a.seconds, "control_rate_hz": 1000.0,
+                "physics_dt_s": params.physics_dt_max_s,
+            })
+        );
+    } else {
+        println!(
+            "plant: {median:.0}x real time (median of {} runs of {} s simulated; 1 kHz control, physics step {} ms)",
+            a.repeat,
+            a.seconds,
+            params.physics_dt_max_s * 1e3
+        );
+    }
+    Ok(())
 }
 
 /// An error caused by the machine rather than by the input (exit code 1).
@@ -57,6 +131,8 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Design(cmd) => design::run(cmd),
+        Command::Sim(c) => plant_params(c.config.as_deref()).and_then(|p| cmd_sim::run(&c.sim, &p)),
+        Command::Bench(BenchCommand::Sim(a)) => bench_sim(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -180,11 +180,22 @@ impl ModuleConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum StepMode {
-    /// Full steps (phase order 1010, 0110, 0101, 1001).
+    /// Full steps, both phases always on (phase order 1010, 0110, 0101, 1001).
     Full,
-    /// Half steps (twice the resolution).
+    /// Half steps: one and two phases on in turn (twice the resolution; the one-phase
+    /// positions have 1/√2 of the torque).
     #[default]
     Half,
+}
+
+impl StepMode {
+    /// Motor steps per full step: 1 or 2.
+    pub fn steps_per_full_step(self) -> u32 {
+        match self {
+            StepMode::Full => 1,
+            StepMode::Half => 2,
+        }
+    }
 }
 
 /// One motor and its drum-angle limits.
@@ -227,10 +238,7 @@ impl Default for AxisConfig {
 impl AxisConfig {
     /// Motor steps (in the configured mode) per motor revolution.
     pub fn steps_per_motor_rev(&self) -> u32 {
-        match self.step_mode {
-            StepMode::Full => self.steps_per_rev,
-            StepMode::Half => 2 * self.steps_per_rev,
-        }
+        self.steps_per_rev * self.step_mode.steps_per_full_step()
     }
 
     /// Drum angle of one motor step (rad).

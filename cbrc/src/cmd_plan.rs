@@ -1,0 +1,292 @@
+//! `cbrc plan` and `cbrc bench planner`: the planner library (`cbrc_planner`) on the command
+//! line. A thin layer: parse, call the library, print one JSON object (`--json`) or a short
+//! human summary, write the plot and the trajectory CSV when asked.
+//!
+//! Residual swing, swing and tensions are measured by running the plan on the plant
+//! simulator (`cbrc_model::plant`), as `cbrc sim` would; the planner's own nonlinear model's
+//! figures are under `"model"` in the JSON.
+
+use crate::plot::{LinePlot, Series};
+use anyhow::{anyhow, Context, Result};
+use cbrc_model::config::{Axis, CraneConfig};
+use cbrc_planner::bench::{self, MOVES};
+use cbrc_planner::plant_eval::{plant_params, run_on_plant, snap_to_steps};
+use cbrc_planner::{CraneState, PlanMode, PlanRequest, Planner, PlannerParams};
+use clap::ValueEnum;
+use serde_json::{json, Value};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// A plan mode on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ModeArg {
+    /// Minimum-time QP plan, zero residual swing.
+    SwingFree,
+    /// Minimum-time QP plan robust to ±15 % pendulum length and ±20 % load mass.
+    Robust,
+    /// Time-optimal jerk-limited move (rsruckig), no swing control.
+    TimeOptimal,
+    /// The time-optimal move ZV-shaped.
+    Zv,
+    /// The time-optimal move ZVD-shaped.
+    Zvd,
+}
+
+impl From<ModeArg> for PlanMode {
+    fn from(m: ModeArg) -> Self {
+        match m {
+            ModeArg::SwingFree => PlanMode::SwingFree,
+            ModeArg::Robust => PlanMode::Robust,
+            ModeArg::TimeOptimal => PlanMode::TimeOptimal,
+            ModeArg::Zv => PlanMode::Zv,
+            ModeArg::Zvd => PlanMode::Zvd,
+        }
+    }
+}
+
+fn parse_xy(s: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 2 {
+        return Err(format!("{s:?} is not X,Y (two numbers in metres separated by a comma)"));
+    }
+    let num = |p: &str| p.parse::<f64>().map_err(|_| format!("{p:?} in {s:?} is not a number"));
+    let v = [num(parts[0])?, num(parts[1])?];
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(format!("{s:?}: positions must be finite"));
+    }
+    Ok(v)
+}
+
+/// Arguments of `cbrc plan`.
+#[derive(Debug, clap::Args)]
+pub struct PlanArgs {
+    /// Start position X,Y in the crane frame (m): x along HMCM 3, y along HMCMs 1 and 2, each in its module frame.
+    #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
+    pub from: [f64; 2],
+    /// Goal position X,Y (m).
+    #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
+    pub to: [f64; 2],
+    /// How to plan.
+    #[arg(long, value_enum, default_value = "swing-free")]
+    pub mode: ModeArg,
+    /// Print one JSON object on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Write a plot of the commanded positions and the load's swing displacement (plant) to this SVG file.
+    #[arg(long, value_name = "FILE.svg")]
+    pub plot: Option<PathBuf>,
+    /// Write the trajectory as CSV (t,alpha_x,alpha_y,dalpha_x,dalpha_y,ddalpha_x,ddalpha_y,x,y,ddx,ddy).
+    #[arg(long, value_name = "FILE.csv")]
+    pub trajectory_out: Option<PathBuf>,
+    /// Sample period of the CSV (s), from 1e-4 to 1.
+    #[arg(long, default_value_t = 0.005)]
+    pub dt: f64,
+    /// Crane configuration (TOML); default: the paper's prototype, embedded. The caller loads it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+}
+
+/// Arguments of `cbrc bench planner`.
+#[derive(Debug, clap::Args)]
+pub struct BenchPlannerArgs {
+    /// Print one JSON object on stdout instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Crane configuration (TOML); default: the embedded prototype. The caller loads it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+}
+
+fn limits_json(planner: &Planner) -> Value {
+    let l = |axis: Axis| {
+        let l = planner.model().axis(axis).limits;
+        json!({
+            "alpha_min_rad": l.alpha_min_rad, "alpha_max_rad": l.alpha_max_rad,
+            "dalpha_max": l.dalpha_max_rad_s, "ddalpha_max": l.ddalpha_max_rad_s2, "jerk_max": l.jerk_max_rad_s3,
+        })
+    };
+    json!({ "x": l(Axis::X), "y": l(Axis::Y) })
+}
+
+fn lengths_json(planner: &Planner) -> Value {
+    let m = planner.model();
+    json!({ "x": m.axis(Axis::X).swing.length_m, "y": m.axis(Axis::Y).swing.length_m })
+}
+
+/// `cbrc plan`.
+pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
+    if !(args.dt.is_finite() && (1e-4..=1.0).contains(&args.dt)) {
+        return Err(anyhow!("--dt = {} is out of range: allowed 1e-4 to 1 s", args.dt));
+    }
+    let mode: PlanMode = args.mode.into();
+    let planner = Planner::new(cfg, PlannerParams::default())?;
+    let pp = plant_params(cfg);
+    let start = CraneState::at_rest(planner.model(), args.from[0], args.from[1]);
+    let plan = start.map(|s| snap_to_steps(&pp, &s)).and_then(|start| {
+        planner.plan(&PlanRequest { start, goal_m: args.to, mode }).map(|p| (start, p))
+    });
+    let (start, plan) = match plan {
+        Ok(v) => v,
+        Err(e) => {
+            if args.json {
+                println!(
+                    "{}",
+                    json!({ "mode": mode.name(), "feasible": false, "error": e.to_string(),
+                            "pendulum_lengths_m": lengths_json(&planner), "limits": limits_json(&planner) })
+                );
+            }
+            return Err(e.into());
+        }
+    };
+    let mut swing_trace = Vec::new();
+    let plant = run_on_plant(&pp, &plan.trajectory, &start, 5.0, Some(&mut swing_trace))?;
+    let rows = plan.trajectory.rows(planner.model(), args.dt)?;
+    if let Some(path) = &args.trajectory_out {
+        let mut csv = String::from("t,alpha_x,alpha_y,dalpha_x,dalpha_y,ddalpha_x,ddalpha_y,x,y,ddx,ddy\n");
+        for r in &rows {
+            let _ = writeln!(
+                csv,
+                "{},{},{},{},{},{},{},{},{},{},{}",
+                r.t_s,
+                r.alpha.x.alpha_rad,
+                r.alpha.y.alpha_rad,
+                r.alpha.x.dalpha_rad_s,
+                r.alpha.y.dalpha_rad_s,
+                r.alpha.x.ddalpha_rad_s2,
+                r.alpha.y.ddalpha_rad_s2,
+                r.position_m[0],
+                r.position_m[1],
+                r.accel_m_s2[0],
+                r.accel_m_s2[1]
+            );
+        }
+        std::fs::write(path, csv).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if let Some(path) = &args.plot {
+        let len = 0.5 * (planner.model().axis(Axis::X).swing.length_m + planner.model().axis(Axis::Y).swing.length_m);
+        LinePlot {
+            title: &format!("cbrc plan ({}), {:.3} s", mode.name(), plan.duration_s),
+            x_label: "time  [s]",
+            y_label: "position, swing displacement  [m]",
+            series: vec![
+                Series { name: "x (commanded)".into(), points: rows.iter().map(|r| (r.t_s, r.position_m[0])).collect() },
+                Series { name: "y (commanded)".into(), points: rows.iter().map(|r| (r.t_s, r.position_m[1])).collect() },
+                Series {
+                    name: "swing displacement ℓ·|φ| (plant)".into(),
+                    points: swing_trace.iter().step_by(5).map(|&(t, s)| (t, len * s)).collect(),
+                },
+            ],
+        }
+        .write_svg(path)?;
+    }
+    let ev = &plan.evaluation;
+    let value = json!({
+        "mode": mode.name(),
+        "feasible": true,
+        "duration_s": plan.duration_s,
+        "solve_ms": plan.solve_ms,
+        "qp_solves": plan.qp_solves,
+        "max_swing_rad": plant.max_swing_motion_rad,
+        "residual_swing_m": plant.residual_swing_m,
+        "min_tension_n": plant.min_tension_n,
+        "max_tension_n": plant.max_tension_n,
+        "slack_events": plant.slack_events,
+        "steps_lost": plant.steps_lost,
+        "pendulum_lengths_m": lengths_json(&planner),
+        "limits": limits_json(&planner),
+        "baselines": {
+            "time_optimal_s": plan.baselines.time_optimal_s,
+            "zv_s": plan.baselines.zv_s,
+            "zvd_s": plan.baselines.zvd_s,
+        },
+        "model": {
+            "max_swing_rad": ev.max_swing_rad(),
+            "residual_swing_m": ev.residual_swing_m,
+            "min_tension_n": ev.min_tension_n,
+            "max_tension_n": ev.max_tension_n,
+            "scp_iterations": plan.scp_iterations,
+        },
+    });
+    if args.json {
+        println!("{value}");
+    } else {
+        println!(
+            "{}: {:.3} s (time-optimal {:.3} s, ZV {:.3} s, ZVD {:.3} s), planned in {:.1} ms with {} QP solves; \
+             on the plant: residual swing {:.2} mm, max swing {:.4} rad, tensions {:.3} to {:.3} N",
+            mode.name(),
+            plan.duration_s,
+            plan.baselines.time_optimal_s,
+            plan.baselines.zv_s,
+            plan.baselines.zvd_s,
+            plan.solve_ms,
+            plan.qp_solves,
+            plant.residual_swing_m * 1e3,
+            plant.max_swing_motion_rad,
+            plant.min_tension_n,
+            plant.max_tension_n
+        );
+    }
+    Ok(())
+}
+
+/// `cbrc bench planner`.
+pub fn run_bench(args: &BenchPlannerArgs, cfg: &CraneConfig) -> Result<()> {
+    let planner = Planner::new(cfg, PlannerParams::default())?;
+    let pp = plant_params(cfg);
+    let report = bench::run(&planner, &pp, &[PlanMode::SwingFree, PlanMode::Robust])?;
+    let stats = |mode: PlanMode| report.modes.iter().find(|(m, _, _)| *m == mode).map(|(_, s, _)| s.clone());
+    let (sf, rb) = match (stats(PlanMode::SwingFree), stats(PlanMode::Robust)) {
+        (Some(a), Some(b)) => (a, b),
+        _ => return Err(anyhow!("the benchmark produced no statistics")),
+    };
+    let block = |s: &bench::ModeStats, zvd: bool| {
+        let mut v = json!({
+            "plan_ms_p50": s.plan_ms_p50,
+            "plan_ms_p99": s.plan_ms_p99,
+            "duration_ratio_to_time_optimal": s.duration_ratio_to_time_optimal,
+            "duration_ratio_to_zv": s.duration_ratio_to_zv,
+            "residual_swing_m_max": s.residual_swing_m_max,
+            "min_tension_margin_n": s.min_tension_margin_n,
+            "fraction_within_0_9_zv": s.fraction_within_0_9_zv,
+            "model_min_tension_margin_n": s.model_min_tension_margin_n,
+            "max_swing_rad": s.max_swing_rad,
+            "moves_with_slack": s.moves_with_slack,
+            "failures": s.failures,
+        });
+        if zvd {
+            v["duration_ratio_to_zvd"] = json!(s.duration_ratio_to_zvd);
+            v["fraction_within_zvd"] = json!(s.fraction_within_zvd);
+            v["residual_swing_off_nominal_m_max"] = json!(s.residual_swing_off_nominal_m_max);
+        }
+        v
+    };
+    if args.json {
+        println!("{}", json!({ "moves": report.moves, "swing_free": block(&sf, false), "robust": block(&rb, true) }));
+        return Ok(());
+    }
+    let mut out = format!("{} moves; plant simulator for swing and tensions\n", MOVES.len());
+    for (name, s) in [("swing-free", &sf), ("robust", &rb)] {
+        let _ = writeln!(
+            out,
+            "{name:>10}: plan p50 {:.1} ms, p99 {:.1} ms; duration / time-optimal {:.3}, / ZV {:.3} (≤ 0.9 on {:.0} %), / ZVD {:.3}; \
+             residual max {:.2} mm (off-nominal {:.2} mm); tension margin {:.3} N (model {:.3} N); {} moves with slack; {} failures",
+            s.plan_ms_p50,
+            s.plan_ms_p99,
+            s.duration_ratio_to_time_optimal,
+            s.duration_ratio_to_zv,
+            100.0 * s.fraction_within_0_9_zv,
+            s.duration_ratio_to_zvd,
+            s.residual_swing_m_max * 1e3,
+            s.residual_swing_off_nominal_m_max * 1e3,
+            s.min_tension_margin_n,
+            s.model_min_tension_margin_n,
+            s.moves_with_slack,
+            s.failures.len()
+        );
+        for f in &s.failures {
+            let _ = writeln!(out, "            {f}");
+        }
+    }
+    print!("{out}");
+    Ok(())
+}

@@ -1,0 +1,500 @@
+//! Commanded drum-angle trajectories for the simulator: parsed from CSV, or the naive
+//! (unshaped) jerk-limited move of `cbrc sim --from/--to`.
+//!
+//! # CSV format
+//! A header line naming the columns, then one knot a line; fields separated by commas,
+//! surrounding spaces ignored, blank lines skipped. Required columns: `t` (s), `alpha_x`
+//! and `alpha_y` (drum angles, rad); other columns are ignored. Time must increase
+//! strictly; times are taken relative to the first knot. Between knots the angles are
+//! interpolated linearly (so a trajectory should be sampled at least at the control rate).
+//! Every error names the line (1-based, counting the header and blank lines) and the column.
+
+use super::params::NaiveMoveLimits;
+use std::fmt;
+use thiserror::Error;
+
+/// Errors of reading or building a trajectory.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum TrajectoryError {
+    /// No header line, or a header but no knots.
+    #[error("the trajectory is empty: {what}")]
+    Empty {
+        /// What is missing.
+        what: &'static str,
+    },
+    /// A required column is not in the header.
+    #[error("line {line}: missing column {column:?} (the header must name t, alpha_x and alpha_y)")]
+    MissingColumn {
+        /// Line of the header.
+        line: usize,
+        /// The missing column.
+        column: &'static str,
+    },
+    /// A required column appears twice in the header.
+    #[error("line {line}: column {column:?} appears twice, at fields {first} and {second}")]
+    DuplicateColumn {
+        /// Line of the header.
+        line: usize,
+        /// The column.
+        column: String,
+        /// 1-based field of the first occurrence.
+        first: usize,
+        /// 1-based field of the second.
+        second: usize,
+    },
+    /// A line with another number of fields than the header.
+    #[error("line {line}: {found} fields, the header has {expected}")]
+    FieldCount {
+        /// The line.
+        line: usize,
+        /// Fields in the header.
+        expected: usize,
+        /// Fields on this line.
+        found: usize,
+    },
+    /// A field that is not a number.
+    #[error("line {line}, column {column:?} (field {field}): {text:?} is not a number")]
+    BadNumber {
+        /// The line.
+        line: usize,
+        /// The column's name.
+        column: &'static str,
+        /// 1-based field index.
+        field: usize,
+        /// The text found.
+        text: String,
+    },
+    /// NaN or infinite.
+    #[error("line {line}, column {column:?} (field {field}): {value} is not finite")]
+    NotFinite {
+        /// The line.
+        line: usize,
+        /// The column's name.
+        column: &'static str,
+        /// 1-based field index.
+        field: usize,
+        /// The value.
+        value: f64,
+    },
+    /// Time not strictly increasing.
+    #[error("line {line}, column \"t\": time {t_s} s does not increase (previous knot, line {previous_line}: {previous_t_s} s)")]
+    NonMonotoneTime {
+        /// The line.
+        line: usize,
+        /// Its time (s).
+        t_s: f64,
+        /// The previous knot's line.
+        previous_line: usize,
+        /// The previous time (s).
+        previous_t_s: f64,
+    },
+    /// An angle outside the range the plant accepts.
+    #[error(
+        "line {line}, column {column:?}: {value} rad is outside the allowed drum angles [{min_rad}, {max_rad}] rad"
+    )]
+    OutOfRange {
+        /// The line (0 for a generated trajectory).
+        line: usize,
+        /// The column's name.
+        column: &'static str,
+        /// The value (rad).
+        value: f64,
+        /// Lowest allowed (rad).
+        min_rad: f64,
+        /// Highest allowed (rad).
+        max_rad: f64,
+    },
+    /// Bad limits or end points of a generated move.
+    #[error("invalid move: {what} = {value} ({allowed})")]
+    BadMove {
+        /// Which quantity.
+        what: &'static str,
+        /// The value.
+        value: f64,
+        /// What is allowed.
+        allowed: &'static str,
+    },
+}
+
+/// A commanded trajectory of both drum angles: knots `(t, α_x, α_y)`, linear in between.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    t_s: Vec<f64>,
+    alpha_rad: [Vec<f64>; 2],
+    lines: Vec<usize>,
+}
+
+const COLUMNS: [&str; 3] = ["t", "alpha_x", "alpha_y"];
+
+impl Trajectory {
+    /// Parses CSV text (see the module docs).
+    pub fn from_csv(text: &str) -> Result<Self, TrajectoryError> {
+        let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l)).filter(|(_, l)| !l.trim().is_empty());
+        let (hline, header) = lines.next().ok_or(TrajectoryError::Empty { what: "no header line" })?;
+        let names: Vec<&str> = header.split(',').map(str::trim).collect();
+        let mut idx = [0usize; 3];
+        for (k, col) in COLUMNS.iter().enumerate() {
+            let mut found = names.iter().enumerate().filter(|(_, n)| *n == col).map(|(i, _)| i);
+            idx[k] = found.next().ok_or(TrajectoryError::MissingColumn { line: hline, column: col })?;
+            if let Some(second) = found.next() {
+                return Err(TrajectoryError::DuplicateColumn {
+                    line: hline,
+                    column: col.to_string(),
+                    first: idx[k] + 1,
+                    second: second + 1,
+                });
+            }
+        }
+        let mut t = Vec::new();
+        let mut ax = Vec::new();
+        let mut ay = Vec::new();
+        let mut src = Vec::new();
+        for (line, l) in lines {
+            let fields: Vec<&str> = l.split(',').map(str::trim).collect();
+            if fields.len() != names.len() {
+                return Err(TrajectoryError::FieldCount { line, expected: names.len(), found: fields.len() });
+            }
+            let mut v = [0.0; 3];
+            for k in 0..3 {
+                let text = fields[idx[k]];
+                let x: f64 = text.parse().map_err(|_| TrajectoryError::BadNumber {
+                    line,
+                    column: COLUMNS[k],
+                    field: idx[k] + 1,
+                    text: text.to_string(),
+                })?;
+                if !x.is_finite() {
+                    return Err(TrajectoryError::NotFinite { line, column: COLUMNS[k], field: idx[k] + 1, value: x });
+                }
+                v[k] = x;
+            }
+            if let (Some(&prev), Some(&pl)) = (t.last(), src.last()) {
+                if v[0] <= prev {
+                    return Err(TrajectoryError::NonMonotoneTime {
+                        line,
+                        t_s: v[0],
+                        previous_line: pl,
+                        previous_t_s: prev,
+                    });
+                }
+            }
+            t.push(v[0]);
+            ax.push(v[1]);
+            ay.push(v[2]);
+            src.push(line);
+        }
+        if t.is_empty() {
+            return Err(TrajectoryError::Empty { what: "a header but no knots" });
+        }
+        let t0 = t[0];
+        for x in &mut t {
+            *x -= t0;
+        }
+        Ok(Self { t_s: t, alpha_rad: [ax, ay], lines: src })
+    }
+
+    /// A trajectory from knots: times (s, strictly increasing, relative to the first) and
+    /// both drum angles (rad). Errors report the knot index + 1 as the line.
+    pub fn from_knots(t_s: Vec<f64>, alpha_x_rad: Vec<f64>, alpha_y_rad: Vec<f64>) -> Result<Self, TrajectoryError> {
+        if t_s.is_empty() {
+            return Err(TrajectoryError::Empty { what: "no knots" });
+        }
+        let n = t_s.len();
+        for (found, _) in [(alpha_x_rad.len(), 0), (alpha_y_rad.len(), 1)] {
+            if found != n {
+                return Err(TrajectoryError::FieldCount { line: 0, expected: n, found });
+            }
+        }
+        for i in 0..n {
+            for (k, v) in [t_s[i], alpha_x_rad[i], alpha_y_rad[i]].into_iter().enumerate() {
+                if !v.is_finite() {
+                    return Err(TrajectoryError::NotFinite { line: i + 1, column: COLUMNS[k], field: k + 1, value: v });
+                }
+            }
+            if i > 0 && t_s[i] <= t_s[i - 1] {
+                return Err(TrajectoryError::NonMonotoneTime {
+                    line: i + 1,
+                    t_s: t_s[i],
+                    previous_line: i,
+                    previous_t_s: t_s[i - 1],
+                });
+            }
+        }
+        let t0 = t_s[0];
+        Ok(Self {
+            t_s: t_s.iter().map(|t| t - t0).collect(),
+            alpha_rad: [alpha_x_rad, alpha_y_rad],
+            lines: (1..=n).collect(),
+        })
+    }
+
+    /// Duration from the first to the last knot (s).
+    pub fn duration_s(&self) -> f64 {
+        self.t_s.last().copied().unwrap_or(0.0)
+    }
+
+    /// Number of knots.
+    pub fn len(&self) -> usize {
+        self.t_s.len()
+    }
+
+    /// Whether there are no knots (never true for a parsed trajectory).
+    pub fn is_empty(&self) -> bool {
+        self.t_s.is_empty()
+    }
+
+    /// The drum angles `[α_x, α_y]` (rad) at `t_s` after the first knot, linear between
+    /// knots, held before the first and after the last.
+    pub fn sample(&self, t_s: f64) -> [f64; 2] {
+        let t = &self.t_s;
+        let i = t.partition_point(|&x| x <= t_s);
+        if i == 0 {
+            return [self.alpha_rad[0][0], self.alpha_rad[1][0]];
+        }
+        if i == t.len() {
+            return [self.alpha_rad[0][i - 1], self.alpha_rad[1][i - 1]];
+        }
+        let f = (t_s - t[i - 1]) / (t[i] - t[i - 1]);
+        let lerp = |v: &[f64]| v[i - 1] + f * (v[i] - v[i - 1]);
+        [lerp(&self.alpha_rad[0]), lerp(&self.alpha_rad[1])]
+    }
+
+    /// Checks every angle of axis `axis` (0 = x, 1 = y) against `[min_rad, max_rad]`,
+    /// naming the first offending line.
+    pub fn check_range(&self, axis: usize, min_rad: f64, max_rad: f64) -> Result<(), TrajectoryError> {
+        let column = COLUMNS[1 + axis.min(1)];
+        for (i, &v) in self.alpha_rad[axis.min(1)].iter().enumerate() {
+            if v < min_rad || v > max_rad {
+                return Err(TrajectoryError::OutOfRange { line: self.lines[i], column, value: v, min_rad, max_rad });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A symmetric jerk-limited rest-to-rest profile (double S: jerk ±j, acceleration ≤ a,
+/// speed ≤ v), seven segments; optionally stretched in time to a longer duration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SCurve {
+    start: f64,
+    end: f64,
+    /// Segment start times and states `(t, p, v, a)` relative to the start, with the jerk of each segment.
+    seg_t: [f64; 8],
+    seg_state: [[f64; 3]; 8],
+    jerk: [f64; 7],
+}
+
+impl SCurve {
+    /// The minimum-time profile from `start` to `end` (rad) within `limits`.
+    pub fn new(start: f64, end: f64, limits: &NaiveMoveLimits) -> Result<Self, TrajectoryError> {
+        for (what, v) in [("start", start), ("end", end)] {
+            if !v.is_finite() {
+                return Err(TrajectoryError::BadMove { what, value: v, allowed: "finite" });
+            }
+        }
+        for (what, v) in [("v_max", limits.v_max_rad_s), ("a_max", limits.a_max_rad_s2), ("j_max", limits.j_max_rad_s3)]
+        {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(TrajectoryError::BadMove { what, value: v, allowed: "finite and > 0" });
+            }
+        }
+        let dist = (end - start).abs();
+        let (v, a, j) = (limits.v_max_rad_s, limits.a_max_rad_s2, limits.j_max_rad_s3);
+        // Jerk time tj and acceleration-phase duration ta (includes both jerk segments), cruise tv.
+        let (mut tj, mut ta) =
+            if v * j >= a * a { (a / j, a / j + v / a) } else { ((v / j).sqrt(), 2.0 * (v / j).sqrt()) };
+        let mut tv = dist / v - ta;
+        if tv < 0.0 {
+            tv = 0.0;
+            if dist >= 2.0 * a * a * a / (j * j) {
+                tj = a / j;
+                ta = 0.5 * tj + (0.25 * tj * tj + dist / a).sqrt();
+            } else {
+                tj = (0.5 * dist / j).cbrt();
+                ta = 2.0 * tj;
+            }
+        }
+        let tc = (ta - 2.0 * tj).max(0.0);
+        let sign = if end >= start { 1.0 } else { -1.0 };
+        let durs = [tj, tc, tj, tv, tj, tc, tj];
+        let jerk = [j, 0.0, -j, 0.0, -j, 0.0, j].map(|x| x * sign);
+        Ok(Self::from_segments(start, end, durs, jerk))
+    }
+
+    fn from_segments(start: f64, end: f64, durs: [f64; 7], jerk: [f64; 7]) -> Self {
+        let mut seg_t = [0.0; 8];
+        let mut seg_state = [[0.0; 3]; 8];
+        for k in 0..7 {
+            let [p, v, a] = seg_state[k];
+            let (t, jk) = (durs[k], jerk[k]);
+            seg_state[k + 1] =
+                [p + v * t + a * t * t / 2.0 + jk * t * t * t / 6.0, v + a * t + jk * t * t / 2.0, a + jk * t];
+            seg_t[k + 1] = seg_t[k] + t;
+        }
+        Self { start, end, seg_t, seg_state, jerk }
+    }
+
+    /// The same path stretched in time to `duration_s` (≥ the present duration): speeds scale
+    /// by 1/k, accelerations by 1/k², jerks by 1/k³, so every limit still holds.
+    pub fn stretched(&self, duration_s: f64) -> Self {
+        let d = self.duration_s();
+        if !(duration_s > d && d > 0.0) {
+            return *self;
+        }
+        let k = duration_s / d;
+        let mut durs = [0.0; 7];
+        for (i, x) in durs.iter_mut().enumerate() {
+            *x = (self.seg_t[i + 1] - self.seg_t[i]) * k;
+        }
+        Self::from_segments(self.start, self.end, durs, self.jerk.map(|j| j / (k * k * k)))
+    }
+
+    /// Duration (s).
+    pub fn duration_s(&self) -> f64 {
+        self.seg_t[7]
+    }
+
+    /// Position (rad), speed (rad/s) and acceleration (rad/s²) at `t_s` (held outside the profile).
+    pub fn eval(&self, t_s: f64) -> [f64; 3] {
+        if t_s >= self.seg_t[7] {
+            return [self.end, 0.0, 0.0];
+        }
+        if t_s <= 0.0 {
+            return [self.start, 0.0, 0.0];
+        }
+        let k = (0..7).rev().find(|&k| t_s >= self.seg_t[k]).unwrap_or(0);
+        let t = t_s - self.seg_t[k];
+        let [p, v, a] = self.seg_state[k];
+        let j = self.jerk[k];
+        [self.start + p + v * t + a * t * t / 2.0 + j * t * t * t / 6.0, v + a * t + j * t * t / 2.0, a + j * t]
+    }
+}
+
+impl fmt::Display for SCurve {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "S-curve {} → {} rad in {:.4} s", self.start, self.end, self.duration_s())
+    }
+}
+
+/// The naive move: a minimum-time S-curve per axis from `from_rad = [α_x, α_y]` to `to_rad`
+/// within `limits`, the shorter stretched in time to the longer's duration so that both
+/// axes start and stop together; sampled every `sample_dt_s` into a [`Trajectory`]. Returns
+/// the trajectory and the two profiles (for reference calculations).
+pub fn naive_move(
+    from_rad: [f64; 2],
+    to_rad: [f64; 2],
+    limits: &NaiveMoveLimits,
+    sample_dt_s: f64,
+) -> Result<(Trajectory, [SCurve; 2]), TrajectoryError> {
+    if !(sample_dt_s.is_finite() && (1e-5..=0.1).contains(&sample_dt_s)) {
+        return Err(TrajectoryError::BadMove { what: "sample_dt_s", value: sample_dt_s, allowed: "1e-5 to 0.1 s" });
+    }
+    let cx = SCurve::new(from_rad[0], to_rad[0], limits)?;
+    let cy = SCurve::new(from_rad[1], to_rad[1], limits)?;
+    let dur = cx.duration_s().max(cy.duration_s());
+    let curves = [cx.stretched(dur), cy.stretched(dur)];
+    // Knots every sample_dt_s and one at the end: i·dt < dur for i < n ≤ dur/dt + 1.
+    let n = (dur / sample_dt_s).ceil().max(1.0) as usize;
+    let mut t = Vec::with_capacity(n + 1);
+    let (mut ax, mut ay) = (Vec::with_capacity(n + 1), Vec::with_capacity(n + 1));
+    for i in 0..=n {
+        let ti = if i == n { dur.max(sample_dt_s) } else { i as f64 * sample_dt_s };
+        t.push(ti);
+        ax.push(curves[0].eval(ti)[0]);
+        ay.push(curves[1].eval(ti)[0]);
+    }
+    Ok((Trajectory::from_knots(t, ax, ay)?, curves))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_and_ignores_other_columns() {
+        let text = "t, alpha_dot_x ,alpha_x,alpha_y,note\n0.5,9,1.0,2.0,x\n\n1.5, 9, 3.0, 2.5 ,y\n";
+        let tr = Trajectory::from_csv(text).unwrap();
+        assert_eq!(tr.len(), 2);
+        assert_eq!(tr.duration_s(), 1.0);
+        assert_eq!(tr.sample(0.5), [2.0, 2.25]);
+        assert_eq!(tr.sample(-1.0), [1.0, 2.0]);
+        assert_eq!(tr.sample(9.0), [3.0, 2.5]);
+        assert!(matches!(
+            tr.check_range(1, 0.0, 2.4),
+            Err(TrajectoryError::OutOfRange { line: 4, column: "alpha_y", .. })
+        ));
+    }
+
+    #[test]
+    fn bad_files_name_line_and_column() {
+        let cases: [(&str, &str); 9] = [
+            ("", "empty"),
+            ("t,alpha_x,alpha_y\n", "no knots"),
+            ("t,alpha_x\n0,1\n", "line 1: missing column \"alpha_y\""),
+            ("time,alpha_x,alpha_y\n0,1,2\n", "line 1: missing column \"t\""),
+            ("t,alpha_x,alpha_y\n0,1,2\n1,x1,2\n", "line 3, column \"alpha_x\" (field 2): \"x1\""),
+            ("t,alpha_x,alpha_y\n0,1,2\n1,1,NaN\n", "line 3, column \"alpha_y\" (field 3): NaN is not finite"),
+            (
+                "t,alpha_x,alpha_y\n0,1,2\n\n0,1,2\n",
+                "line 4, column \"t\": time 0 s does not increase (previous knot, line 2",
+            ),
+            ("t,alpha_x,alpha_y\n0,1,2\n1,1\n", "line 3: 2 fields, the header has 3"),
+            ("t,alpha_x,alpha_y,t\n0,1,2,3\n", "column \"t\" appears twice, at fields 1 and 4"),
+        ];
+        for (text, want) in cases {
+            let e = Trajectory::from_csv(text).unwrap_err().to_string();
+            assert!(e.contains(want), "{text:?}: {e}");
+        }
+        assert!(Trajectory::from_csv("t,alpha_x,alpha_y\n0,inf,2\n")
+            .unwrap_err()
+            .to_string()
+            .contains("inf is not finite"));
+        assert!(Trajectory::from_knots(vec![0.0, 0.0], vec![1.0; 2], vec![1.0; 2]).is_err());
+        assert!(Trajectory::from_knots(vec![0.0], vec![f64::NAN], vec![1.0]).is_err());
+    }
+
+    /// The S-curve against a direct numerical integration of its jerk, and its limits.
+    #[test]
+    fn s_curve_reaches_target_within_limits() {
+        let lim = NaiveMoveLimits { v_max_rad_s: 12.0, a_max_rad_s2: 30.0, j_max_rad_s3: 300.0 };
+        for &(a, b) in &[(10.0, 40.0), (40.0, 10.0), (5.0, 5.5), (5.0, 5.0001), (20.0, 27.0)] {
+            let c = SCurve::new(a, b, &lim).unwrap();
+            let d = c.duration_s();
+            let end = c.eval(d - 1e-12);
+            assert!((end[0] - b).abs() < 1e-9 && end[1].abs() < 1e-8 && end[2].abs() < 1e-6, "{c}: {end:?}");
+            let n = 20_000;
+            let (mut vmax, mut amax) = (0.0f64, 0.0f64);
+            let mut p_int = a;
+            let mut prev = c.eval(0.0);
+            for i in 1..=n {
+                let t = d * i as f64 / n as f64;
+                let s = c.eval(t);
+                vmax = vmax.max(s[1].abs());
+                amax = amax.max(s[2].abs());
+                let jk = (s[2] - prev[2]) / (d / n as f64);
+                assert!(jk.abs() <= 300.0 * (1.0 + 1e-6), "jerk {jk}");
+                p_int += 0.5 * (s[1] + prev[1]) * d / n as f64;
+                prev = s;
+            }
+            assert!(vmax <= 12.0 * (1.0 + 1e-9) && amax <= 30.0 * (1.0 + 1e-9), "{vmax} {amax}");
+            assert!((p_int - b).abs() < 1e-5 * (1.0 + (b - a).abs()), "{p_int} vs {b}");
+        }
+        // Long move: 30 rad at v = 12: 30/12 + a/j... duration = dist/v + v/a + a/j.
+        let c = SCurve::new(0.0, 30.0, &lim).unwrap();
+        assert!((c.duration_s() - (30.0 / 12.0 + 12.0 / 30.0 + 30.0 / 300.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn naive_move_synchronizes_axes() {
+        let lim = NaiveMoveLimits::default();
+        let (tr, c) = naive_move([10.0, 20.0], [12.0, 50.0], &lim, 1e-3).unwrap();
+        assert!((c[0].duration_s() - c[1].duration_s()).abs() < 1e-12);
+        assert!((tr.duration_s() - c[1].duration_s()).abs() < 1e-3 + 1e-12);
+        assert_eq!(tr.sample(1e9), [12.0, 50.0]);
+        let mid = c[0].eval(0.5 * c[0].duration_s());
+        assert!((mid[0] - 11.0).abs() < 1e-9 && mid[1].abs() <= lim.v_max_rad_s);
+        assert!(naive_move([0.0; 2], [1.0; 2], &lim, 0.0).is_err());
+        let bad = NaiveMoveLimits { a_max_rad_s2: -1.0, ..lim };
+        assert!(naive_move([0.0; 2], [1.0; 2], &bad, 1e-3).is_err());
+    }
+}
