@@ -70,7 +70,7 @@ fn plant_params(config: Option<&std::path::Path>) -> anyhow::Result<cbrc_model::
 }
 
 fn bench_sim(a: &BenchSimArgs) -> anyhow::Result<()> {
-    if !(a.seconds.is_finite() && a.seconds > 0.0 && a.seconds <= 3600.0) || !(1..=100).contains(&a.repeat) {
+    if !(a.seconds.is_finite() && a.seconds > 0.0 && a.seconds <= 3600.0 && (1..=100).contains(&a.repeat)) {
         anyhow::bail!("--seconds must lie in (0, 3600] and --repeat in 1..=100 (got {} and {})", a.seconds, a.repeat);
     }
     let params = plant_params(a.config.as_deref())?;

@@ -1,0 +1,91 @@
+//! `cbrc eval estimator`: runs the plant simulator with its sensors through the estimator's
+//! evaluation scenarios in lockstep and prints the errors against the simulator's truth (a table,
+//! or one JSON object with `--json`). The logic lives in `cbrc_estimator::eval`; this is the
+//! command-line layer.
+
+use anyhow::Context;
+use cbrc_estimator::eval::{self, ScenarioResult};
+use cbrc_model::config::CraneConfig;
+use serde_json::json;
+
+/// Arguments of `cbrc eval estimator`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct EvalEstimatorArgs {
+    /// Scenario to run: one of the standard five (workspace, push, step_loss, noise_x3,
+    /// mass_off), a robustness scenario (late_out_of_order, cell_lost, all_cells_lost, outliers,
+    /// unknown_swing, push_during_move, workspace_aggressive, mass_light, single_hmcm1,
+    /// single_hmcm3), or "all". Default: the standard five.
+    #[arg(long, value_name = "NAME")]
+    pub scenario: Option<String>,
+    /// Print one JSON object on stdout and nothing else there.
+    #[arg(long)]
+    pub json: bool,
+    /// Skip the speed benchmark (`updates_per_s` is then null).
+    #[arg(long)]
+    pub no_bench: bool,
+}
+
+/// Runs the evaluation on the crane `cfg`.
+pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
+    let scenarios = match args.scenario.as_deref() {
+        None => eval::standard_scenarios(),
+        Some("all") => eval::all_scenarios(),
+        Some(name) => vec![eval::scenario(name)?],
+    };
+    let mut results: Vec<ScenarioResult> = Vec::with_capacity(scenarios.len());
+    for s in &scenarios {
+        let (r, _, _) = eval::run_scenario(cfg, s, false).with_context(|| format!("scenario {}", s.name))?;
+        results.push(r);
+    }
+    let updates_per_s = if args.no_bench { None } else { Some(eval::bench_updates_per_s()?) };
+    if args.json {
+        let list: Vec<_> = results
+            .iter()
+            .map(|r| {
+                json!({
+                    "name": r.name,
+                    "pos_rmse_m": r.pos_rmse_m,
+                    "swing_rmse_rad": r.swing_rmse_rad,
+                    "mass_err_rel": r.mass_err_rel,
+                    "step_loss_detect_ms": r.step_loss_detect_ms,
+                    "pos_max_err_m": r.pos_max_err_m,
+                    "frame_swing_rmse_rad": r.frame_swing_rmse_rad,
+                    "load_swing_rmse_rad": r.load_swing_rmse_rad,
+                    "slips_missed": r.slips_missed,
+                    "step_loss_false_alarms": r.false_alarms,
+                    "nees_mean": r.nees.mean,
+                    "nees_bounds_95": [r.nees.lower_95, r.nees.upper_95],
+                    "samples_gated": r.counters.samples_gated,
+                    "samples_invalid": r.counters.samples_invalid,
+                    "samples_too_old": r.counters.samples_too_old,
+                    "open_loop_at_end": r.open_loop_at_end,
+                    "simulated_s": r.simulated_s,
+                })
+            })
+            .collect();
+        println!("{}", json!({ "scenarios": list, "updates_per_s": updates_per_s }));
+    } else {
+        println!(
+            "{:<22} {:>10} {:>10} {:>9} {:>10} {:>9} {:>6} {:>7}",
+            "scenario", "pos_rmse", "pos_max", "swing", "mass_err", "slip_det", "gated", "NEES"
+        );
+        for r in &results {
+            println!(
+                "{:<22} {:>8.3}mm {:>8.2}mm {:>8.3}° {:>9.3}% {:>9} {:>6} {:>7.1}",
+                r.name,
+                r.pos_rmse_m * 1e3,
+                r.pos_max_err_m * 1e3,
+                r.swing_rmse_rad.to_degrees(),
+                r.mass_err_rel * 100.0,
+                r.step_loss_detect_ms.map_or("-".to_string(), |v| format!("{v:.0}ms")),
+                r.counters.samples_gated,
+                r.nees.mean
+            );
+        }
+        match updates_per_s {
+            Some(u) => println!("estimator: {u:.0} updates/s on one core (replay of the workspace scenario)"),
+            None => println!("estimator speed: not measured (--no-bench)"),
+        }
+    }
+    Ok(())
+}
