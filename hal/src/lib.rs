@@ -8,6 +8,7 @@
 //! Everything here that the control loop calls is allocation-free and non-blocking
 //! (except the deadline sleep itself, which is the loop's clock).
 
+pub mod control;
 pub mod interp;
 pub mod lifecycle;
 pub mod stop;
