@@ -141,7 +141,7 @@ impl Controller {
         validate(traj)?;
         let n = traj.n_knots as usize;
         let tol = self.params.start_tolerance_rad;
-        for i in 0..2 {
+        for (i, axis) in AXIS.iter().copied().enumerate() {
             let start = traj.knots[0].alpha_rad[i];
             if (start - self.cmd[i].alpha_rad).abs() > tol {
                 return Err(LoadError::StartMismatch {
