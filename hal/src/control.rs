@@ -145,7 +145,7 @@ impl Controller {
             let start = traj.knots[0].alpha_rad[i];
             if (start - self.cmd[i].alpha_rad).abs() > tol {
                 return Err(LoadError::StartMismatch {
-                    axis: AXIS[i],
+                    axis,
                     start_rad: start,
                     at_rad: self.cmd[i].alpha_rad,
                     tol_rad: tol,
@@ -157,7 +157,7 @@ impl Controller {
             {
                 return Err(LoadError::OutsideRange {
                     index,
-                    axis: AXIS[i],
+                    axis,
                     alpha_rad: k.alpha_rad[i],
                     min_rad: lo,
                     max_rad: hi,
