@@ -11,5 +11,6 @@
 pub mod control;
 pub mod interp;
 pub mod lifecycle;
+pub mod sim_backend;
 pub mod stop;
 pub mod timing;

@@ -253,6 +253,10 @@ message! {
         jitter_max_ns: u64,
         /// Process id of the HAL.
         pid: u64,
+        /// Trajectories refused since start (malformed, not starting where the axes are, outside the range, wrong state).
+        rejected_plans: u64,
+        /// Simulated time of the sim backend (ns; 0 with hardware).
+        sim_time_ns: u64,
     }
 }
 

@@ -1,0 +1,96 @@
+//! The sim backend: the HAL drives `cbrc_model::plant` instead of motors, and reads
+//! its step counts and load cells as it would read the MCU and the OpenScale board.
+//! It also exposes the simulator's truth for `sim/truth`.
+
+use cbrc_model::config::CraneConfig;
+use cbrc_model::hmcm::ArcModel;
+use cbrc_model::plant::{command_range, Axis, LoadCellSample, Plant, PlantError, PlantParams, Start};
+use cbrc_shm_schema::{HalTension, SimTruth};
+
+/// The simulated crane behind the HAL.
+pub struct SimBackend {
+    plant: Plant,
+    ranges: [(i64, i64); 2],
+    dt_s: f64,
+}
+
+impl SimBackend {
+    /// A plant from the configuration, at rest at `start_m = [x, y]` (crane frame, m),
+    /// stepped every `dt_s`, with noise seeded by `seed`.
+    pub fn new(cfg: &CraneConfig, start_m: [f64; 2], dt_s: f64, seed: u64) -> Result<Self, PlantError> {
+        let params = PlantParams::from_config(cfg)?;
+        let mut steps = [0i64; 2];
+        let mut ranges = [(0, 0); 2];
+        for axis in Axis::BOTH {
+            let alpha = params
+                .hmcm(axis)
+                .inverse_kinematics(start_m[axis as usize], ArcModel::Exact)
+                .map_err(|e| PlantError::InvalidParam {
+                    field: format!("start.{}", axis.name()),
+                    value: start_m[axis as usize].to_string(),
+                    allowed: e.to_string(),
+                })?
+                .v;
+            steps[axis as usize] = params.steps_from_alpha(axis, alpha);
+            let r = command_range(&params, axis)?;
+            ranges[axis as usize] = r.steps;
+        }
+        let plant = Plant::new(&params, seed, Start::at_rest(steps))?;
+        Ok(Self { plant, ranges, dt_s })
+    }
+
+    /// Executed step positions `[x, y]` (motor steps).
+    pub fn steps(&self) -> [i64; 2] {
+        self.plant.step_counts()
+    }
+
+    /// Simulated time (ns).
+    pub fn time_ns(&self) -> u64 {
+        self.plant.time_ns()
+    }
+
+    /// One control period towards `targets`, clamped to the plant's accepted range.
+    pub fn step(&mut self, targets: [i64; 2]) -> Result<(), PlantError> {
+        let t = [0, 1].map(|i| targets[i].clamp(self.ranges[i].0, self.ranges[i].1));
+        self.plant.step(self.dt_s, t)
+    }
+
+    /// The load-cell samples completed in the last period.
+    pub fn samples(&self) -> &[LoadCellSample] {
+        self.plant.load_cell_samples()
+    }
+
+    /// A load-cell sample as the `hal/tension` message; `sample_t_ns` maps simulated time to
+    /// the HAL's clock through `clock_offset_ns` (wall time at simulated time 0).
+    pub fn tension_msg(s: &LoadCellSample, t_ns: u64, seq: u64, clock_offset_ns: u64) -> HalTension {
+        HalTension {
+            t_ns,
+            seq,
+            sample_t_ns: clock_offset_ns + s.t_ns,
+            cell_index: s.cell as u64,
+            cable_code: 10 * s.cable.module as u64 + s.cable.cable as u64,
+            tension_n: s.value_n,
+            raw: s.raw_counts as f64,
+        }
+    }
+
+    /// The simulator's truth as the `sim/truth` message.
+    pub fn truth_msg(&self, t_ns: u64, seq: u64) -> SimTruth {
+        let tr = self.plant.truth();
+        let slack_mask = tr.slack.iter().enumerate().fold(0u64, |m, (i, &s)| if s { m | (1 << i) } else { m });
+        SimTruth {
+            t_ns,
+            seq,
+            alpha_rad: tr.alpha_rad,
+            omega_rad_s: tr.omega_rad_s,
+            load_pos_m: tr.load_pos_m,
+            load_vel_m_s: tr.load_vel_m_s,
+            frame_pos_m: tr.frame_pos_m,
+            swing_rad: [tr.frame_swing_rad, tr.load_swing_rad],
+            swing_rate_rad_s: [tr.frame_swing_rate_rad_s, tr.load_swing_rate_rad_s],
+            tensions_n: tr.tensions_n,
+            lost_steps: tr.lost_steps,
+            slack_mask,
+        }
+    }
+}
