@@ -120,11 +120,11 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
     }
     let mode: PlanMode = args.mode.into();
     let planner = Planner::new(cfg, PlannerParams::default())?;
-    let pp = plant_params(cfg);
+    let pp = plant_params(cfg)?;
     let start = CraneState::at_rest(planner.model(), args.from[0], args.from[1]);
-    let plan = start.map(|s| snap_to_steps(&pp, &s)).and_then(|start| {
-        planner.plan(&PlanRequest { start, goal_m: args.to, mode }).map(|p| (start, p))
-    });
+    let plan = start
+        .map(|s| snap_to_steps(&pp, &s))
+        .and_then(|start| planner.plan(&PlanRequest { start, goal_m: args.to, mode }).map(|p| (start, p)));
     let (start, plan) = match plan {
         Ok(v) => v,
         Err(e) => {
@@ -169,8 +169,14 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
             x_label: "time  [s]",
             y_label: "position, swing displacement  [m]",
             series: vec![
-                Series { name: "x (commanded)".into(), points: rows.iter().map(|r| (r.t_s, r.position_m[0])).collect() },
-                Series { name: "y (commanded)".into(), points: rows.iter().map(|r| (r.t_s, r.position_m[1])).collect() },
+                Series {
+                    name: "x (commanded)".into(),
+                    points: rows.iter().map(|r| (r.t_s, r.position_m[0])).collect(),
+                },
+                Series {
+                    name: "y (commanded)".into(),
+                    points: rows.iter().map(|r| (r.t_s, r.position_m[1])).collect(),
+                },
                 Series {
                     name: "swing displacement ℓ·|φ| (plant)".into(),
                     points: swing_trace.iter().step_by(5).map(|&(t, s)| (t, len * s)).collect(),
@@ -232,7 +238,7 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
 /// `cbrc bench planner`.
 pub fn run_bench(args: &BenchPlannerArgs, cfg: &CraneConfig) -> Result<()> {
     let planner = Planner::new(cfg, PlannerParams::default())?;
-    let pp = plant_params(cfg);
+    let pp = plant_params(cfg)?;
     let report = bench::run(&planner, &pp, &[PlanMode::SwingFree, PlanMode::Robust])?;
     let stats = |mode: PlanMode| report.modes.iter().find(|(m, _, _)| *m == mode).map(|(_, s, _)| s.clone());
     let (sf, rb) = match (stats(PlanMode::SwingFree), stats(PlanMode::Robust)) {

@@ -5,6 +5,7 @@
 //! machine (I/O) exit with code 1. `--json` output is one JSON object on stdout and
 //! nothing else on stdout.
 
+mod cmd_eval;
 mod cmd_sim;
 mod design;
 mod plot;
@@ -27,6 +28,9 @@ enum Command {
     Design(design::DesignCommand),
     /// Run a trajectory or a naive move on the simulated crane and report swing and tensions.
     Sim(SimCommand),
+    /// Evaluate a part of the stack against the simulator's truth.
+    #[command(subcommand)]
+    Eval(EvalCommand),
     /// Benchmarks, printing JSON with --json.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -40,6 +44,21 @@ struct SimCommand {
     config: Option<std::path::PathBuf>,
     #[command(flatten)]
     sim: cmd_sim::SimArgs,
+}
+
+#[derive(Debug, Subcommand)]
+enum EvalCommand {
+    /// Run the plant through scenarios, feed the estimator in lockstep, compare with the truth.
+    Estimator(EvalEstimatorCommand),
+}
+
+#[derive(Debug, clap::Args)]
+struct EvalEstimatorCommand {
+    /// Crane configuration (TOML); default: the paper's prototype, embedded.
+    #[arg(long, value_name = "FILE")]
+    config: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    eval: cmd_eval::EvalEstimatorArgs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -133,6 +152,9 @@ fn main() -> ExitCode {
         Command::Design(cmd) => design::run(cmd),
         Command::Sim(c) => plant_params(c.config.as_deref()).and_then(|p| cmd_sim::run(&c.sim, &p)),
         Command::Bench(BenchCommand::Sim(a)) => bench_sim(&a),
+        Command::Eval(EvalCommand::Estimator(c)) => {
+            design::load_config(c.config.as_deref()).and_then(|cfg| cmd_eval::run(&c.eval, &cfg))
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

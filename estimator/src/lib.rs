@@ -1,4 +1,21 @@
-//! The state estimator: fuses stepper step counts with load-cell tension.
+//! The state estimator of cbrc: fuses stepper step counts with load-cell tensions (DESIGN.md
+//! §3.8, §4). The library is pure and deterministic (no clock, no I/O, no allocation per
+//! update), so the same code runs online in the `cbrc-estimator` process (later) and in replay.
 //!
-//! Not built yet: the [estimator] issue fills this crate. Nothing here
-//! pretends to work.
+//! - [`filter`]: the [`filter::Estimator`] (an EKF with window-averaged tension measurements,
+//!   late/out-of-order samples, gating, missing-cell fallback, step-loss detection).
+//! - [`model`]: parameters, state vector, process and measurement models.
+//! - [`observability`]: which states a load-cell placement observes (linearized Gramian).
+//! - [`eval`]: scenarios against the plant simulator in lockstep (`cbrc eval estimator`) and
+//!   the speed benchmark.
+//! - [`kin`], [`dual`]: the kinematics tables and forward-mode derivatives the model uses.
+
+// Index loops over fixed-size state vectors read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
+
+pub mod dual;
+pub mod eval;
+pub mod filter;
+pub mod kin;
+pub mod model;
+pub mod observability;

@@ -1,0 +1,1010 @@
+//! The estimator: an extended Kalman filter on the state of [`crate::model`], with
+//! integrated (window-averaged) tension measurements, late and out-of-order samples, gating,
+//! a missing-cell fallback and the step-loss detector.
+//!
+//! # Use (the same code online and in replay)
+//! Each control period call [`Estimator::step`] with the period's end time, the step counts
+//! and the commanded trajectory there; give every load-cell sample to [`Estimator::tension`]
+//! as it arrives, before or after the step that covers its timestamp. [`Estimator::estimate`]
+//! is the output. Everything is deterministic: no clock, no I/O, and nothing allocates after
+//! [`Estimator::new`] (fixed-size nalgebra types, fixed-capacity rings).
+//!
+//! # Window-averaged tension
+//! A load-cell sample is the mean tension over its conversion window (block averaging of the
+//! HX711's conversions), not a point value. The filter keeps, per cell, the integral of the
+//! modelled tension since the window began as a state (`ACC0 + c`), propagated with its
+//! covariance; a sample at `t` is then the linear measurement `I(t) / (t − t_start)`, and the
+//! integral restarts. This is exact for a linearized model and keeps the correlation between the
+//! window's mean and the present state (which a "point sample at mid-window" would not).
+//!
+//! # Late and out-of-order samples
+//! A ring of the last [`HISTORY`] control periods keeps the filter's state, covariance and inputs
+//! after each period. A sample older than the present is applied by rolling back to the period
+//! that contains it, applying it (and any later samples already applied, in timestamp order) and
+//! re-running the periods since. A sample older than the ring is dropped and counted.
+//!
+//! # Step loss
+//! The step counts do not see a slip, the tension does: a slip during a move is a violent
+//! hesitation of the drum that rings the cables (several newtons against a model error of about
+//! 0.2 N during moves). When the normalized innovations of a cell exceed the step-loss threshold
+//! while the axis it watches moves, the filter flags a suspected step loss on that axis and adds
+//! the uncertainty of a lost electrical cycle along the slip's signature (the rotor one cycle
+//! behind the field in the direction of motion, the pendulum kicked by the pivot's jump), with its
+//! mean one cycle behind. The tensions that follow (static level and swing) then estimate the
+//! offset; once it is resolved within a quarter cycle it snaps to whole cycles.
+
+use crate::model::{idx, Command, EstimatorParams, ModelEval, ParamError, Physics, MAX_CELLS, N};
+use nalgebra::{SMatrix, SVector};
+
+/// State vector.
+pub type StateVec = SVector<f64, N>;
+/// Covariance matrix.
+pub type CovMat = SMatrix<f64, N, N>;
+
+/// Control periods kept for late samples.
+pub const HISTORY: usize = 256;
+/// Samples kept for replay after a rollback.
+const EVENT_LOG: usize = 64;
+/// Samples waiting for their time.
+const PENDING: usize = 32;
+/// Largest gap between two control periods the filter integrates (s); longer is rejected.
+const MAX_GAP_S: f64 = 1.0;
+/// Integration sub-step (s).
+const MAX_SUBSTEP_S: f64 = 1.0e-3;
+
+/// What happened to a tension sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SampleOutcome {
+    /// Queued: its timestamp is after the filter's time; it is applied when a step reaches it.
+    Queued,
+    /// Applied now (if it was late, after a rollback and replay).
+    Applied,
+    /// Outside the innovation gate: rejected and counted.
+    Gated,
+    /// Not finite, negative beyond noise or absurdly large, or for a cell that is not configured.
+    Invalid,
+    /// Older than the history ring or than the last reset: dropped and counted.
+    TooOld,
+    /// Its window overlaps a gap (a sample was lost before it): used only to restart the window.
+    WindowRestart,
+}
+
+/// Errors of a step input; the filter's state is unchanged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepRejection {
+    /// The time does not increase.
+    TimeNotIncreasing,
+    /// The time jumps forward by more than the largest gap.
+    GapTooLong,
+    /// The command is not finite or absurd.
+    BadCommand,
+    /// The step counts jump implausibly within the period.
+    BadCounts,
+}
+
+/// Counters of everything the filter rejected or did (never reset except by [`Estimator::new`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Counters {
+    /// Control periods processed (including replays).
+    pub steps: u64,
+    /// Tension samples applied.
+    pub samples_applied: u64,
+    /// Tension samples rejected by the innovation gate.
+    pub samples_gated: u64,
+    /// Tension samples not finite, absurd, or for an unknown cell.
+    pub samples_invalid: u64,
+    /// Tension samples older than the history.
+    pub samples_too_old: u64,
+    /// Samples whose window spanned a lost sample (used only to restart the window).
+    pub window_restarts: u64,
+    /// Rollbacks for late samples.
+    pub rollbacks: u64,
+    /// Step inputs rejected.
+    pub steps_rejected: u64,
+    /// Step-loss suspicions raised.
+    pub step_loss_suspicions: u64,
+    /// Offsets snapped to a new whole number of cycles (confirmed step losses).
+    pub step_loss_confirmed: u64,
+    /// Disturbances (persistent innovations) that re-opened the swing uncertainty.
+    pub disturbances: u64,
+}
+
+/// Flags of the estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Flags {
+    /// Per axis `[x, y]`: a step loss is suspected (a slip-like transient while moving), not yet resolved.
+    pub step_loss_suspected: [bool; 2],
+    /// Per axis: the offset is a non-zero whole number of electrical cycles (steps were lost).
+    pub step_loss: [bool; 2],
+    /// Per configured cell: no valid sample for longer than its timeout.
+    pub cell_missing: [bool; MAX_CELLS],
+    /// No load cell delivers: the filter runs open loop on the step counts, its covariance growing.
+    pub open_loop: bool,
+    /// The estimated drum angle left the modelled range (the estimate is clamped there).
+    pub out_of_range: bool,
+}
+
+/// The filter's output (SI units; crane frame as in DESIGN.md §2 and the plant).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StateEstimate {
+    /// Time of the estimate (ns).
+    pub t_ns: u64,
+    /// Drum angles `[α_x, α_y]` (rad).
+    pub alpha_rad: [f64; 2],
+    /// Drum rates (rad/s).
+    pub alpha_rate_rad_s: [f64; 2],
+    /// Step-loss offsets `counts·rad_per_step − α` (rad).
+    pub step_offset_rad: [f64; 2],
+    /// The offsets in motor steps.
+    pub step_offset_steps: [f64; 2],
+    /// Frame swing `ψ` about HMCM 1/2's pulley line and load swing `φ` about HMCM 3's `[ψ, φ]` (rad).
+    pub swing_rad: [f64; 2],
+    /// Their rates (rad/s).
+    pub swing_rate_rad_s: [f64; 2],
+    /// Load mass (kg).
+    pub load_mass_kg: f64,
+    /// Load position `(x, y, z)` (m).
+    pub load_pos_m: [f64; 3],
+    /// Load velocity (m/s).
+    pub load_vel_m_s: [f64; 3],
+    /// Frame centre position (m).
+    pub frame_pos_m: [f64; 3],
+    /// Frame velocity (m/s).
+    pub frame_vel_m_s: [f64; 3],
+    /// Standard deviations of the state (same order as [`crate::model::STATE_NAMES`]).
+    pub sigma: [f64; N],
+    /// Standard deviation of the load's horizontal position `(x, y)` (m).
+    pub load_pos_sigma_m: [f64; 2],
+    /// Flags.
+    pub flags: Flags,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct CellState {
+    /// Configured.
+    active: bool,
+    /// Start of the running window (ns); `None` until the first sample.
+    window_start_ns: Option<u64>,
+    /// Time of the last valid sample (ns).
+    last_sample_ns: Option<u64>,
+    /// Consecutive gated samples.
+    gated_run: u32,
+    /// Recent normalized innovations squared (decaying sum) for the step-loss detector.
+    nis_recent: f64,
+    /// Consecutive slip-sized innovations while moving.
+    slip_run: u32,
+    /// A longer decaying NIS sum (factor 0.9, mean 10 when consistent) for the disturbance detector.
+    nis_long: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Snapshot {
+    t_ns: u64,
+    x: StateVec,
+    p: CovMat,
+    cells: [CellState; MAX_CELLS],
+    last_cmd: Command,
+    last_counts: [i64; 2],
+    ring_var: [f64; 2],
+    /// The inputs of the period that ended at `t_ns`.
+    cmd: Command,
+    counts: [i64; 2],
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Sample {
+    t_ns: u64,
+    cell: usize,
+    value_n: f64,
+}
+
+/// Per-axis step-loss bookkeeping.
+#[derive(Debug, Clone, Copy, Default)]
+struct SlipState {
+    suspected: bool,
+    suspected_since_ns: u64,
+    /// Offset in whole cycles after the last snap.
+    cycles: i64,
+}
+
+/// The state estimator. See the module documentation.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    phys: Physics,
+    x: StateVec,
+    p: CovMat,
+    t_ns: u64,
+    started: bool,
+    last_cmd: Command,
+    last_counts: [i64; 2],
+    cells: [CellState; MAX_CELLS],
+    cell_cfg: [Option<crate::model::LoadCellSpec>; MAX_CELLS],
+    history: Box<[Snapshot]>,
+    hist_len: usize,
+    hist_head: usize,
+    events: [Sample; EVENT_LOG],
+    ev_len: usize,
+    ev_head: usize,
+    pending: [Sample; PENDING],
+    pend_len: usize,
+    slip: [SlipState; 2],
+    counters: Counters,
+    flags: Flags,
+    replaying: bool,
+    /// Cycle size per axis (rad).
+    cycle_rad: [f64; 2],
+    /// No disturbance inflation before this time (ns).
+    disturbance_until_ns: u64,
+    /// Variance of the unmodelled in-plane ringing per axis (N²).
+    ring_var: [f64; 2],
+    /// Last innovation and its variance per cell `(ν (N), S (N²), predicted (N))`.
+    last_innovation: [(f64, f64, f64); MAX_CELLS],
+}
+
+impl Estimator {
+    /// A filter for `params`, starting at `t0_ns` with the step counts `counts` and the drum at
+    /// rest there (offsets zero: the axes are homed), the swing unknown (zero mean, the initial
+    /// covariance of the tuning), the load mass the configured one (with its initial uncertainty).
+    pub fn new(params: EstimatorParams, t0_ns: u64, counts: [i64; 2]) -> Result<Self, ParamError> {
+        let phys = Physics::new(params)?;
+        let p = &phys.p;
+        let t = p.tuning;
+        let mut x = StateVec::zeros();
+        let alpha = [counts[0] as f64 * p.rad_per_step[0], counts[1] as f64 * p.rad_per_step[1]];
+        x[idx::ALPHA_X] = alpha[0];
+        x[idx::ALPHA_Y] = alpha[1];
+        x[idx::MASS] = p.load_mass_kg;
+        let mut cov = CovMat::zeros();
+        for a in 0..2 {
+            let [ia, iv, io, is, isr] = idx::AXIS[a];
+            let step = p.rad_per_step[a];
+            cov[(ia, ia)] = (t.count_sigma_steps * step).powi(2);
+            cov[(iv, iv)] = 1e-4;
+            cov[(io, io)] = (t.initial_offset_sigma_steps * step).powi(2);
+            cov[(is, is)] = t.initial_swing_sigma_rad.powi(2);
+            cov[(isr, isr)] = t.initial_swing_rate_sigma_rad_s.powi(2);
+        }
+        cov[(idx::MASS, idx::MASS)] = (t.initial_mass_sigma_rel * p.load_mass_kg).powi(2);
+        let mut cell_cfg = [None; MAX_CELLS];
+        let mut cells = [CellState {
+            active: false,
+            window_start_ns: None,
+            last_sample_ns: None,
+            gated_run: 0,
+            nis_recent: 0.0,
+            nis_long: 0.0,
+            slip_run: 0,
+        }; MAX_CELLS];
+        for (i, c) in p.cells.iter().enumerate().take(MAX_CELLS) {
+            cell_cfg[i] = Some(*c);
+            cells[i].active = true;
+        }
+        let cmd = Command::hold(alpha);
+        let snap = Snapshot {
+            t_ns: t0_ns,
+            x,
+            p: cov,
+            cells,
+            last_cmd: cmd,
+            last_counts: counts,
+            ring_var: [0.0; 2],
+            cmd,
+            counts,
+        };
+        let cycle_rad =
+            [p.rad_per_step[0] * f64::from(p.steps_per_cycle[0]), p.rad_per_step[1] * f64::from(p.steps_per_cycle[1])];
+        let mut e = Self {
+            phys,
+            x,
+            p: cov,
+            t_ns: t0_ns,
+            started: true,
+            last_cmd: cmd,
+            last_counts: counts,
+            cells,
+            cell_cfg,
+            history: vec![snap; HISTORY].into_boxed_slice(),
+            hist_len: 0,
+            hist_head: 0,
+            events: [Sample::default(); EVENT_LOG],
+            ev_len: 0,
+            ev_head: 0,
+            pending: [Sample::default(); PENDING],
+            pend_len: 0,
+            slip: [SlipState::default(); 2],
+            counters: Counters::default(),
+            flags: Flags::default(),
+            replaying: false,
+            cycle_rad,
+            last_innovation: [(0.0, 0.0, 0.0); MAX_CELLS],
+            ring_var: [0.0; 2],
+            disturbance_until_ns: 0,
+        };
+        e.push_history(cmd, counts);
+        Ok(e)
+    }
+
+    /// The model the filter runs on.
+    pub fn physics(&self) -> &Physics {
+        &self.phys
+    }
+
+    /// The state vector (see [`crate::model::idx`]).
+    pub fn state(&self) -> &StateVec {
+        &self.x
+    }
+
+    /// The covariance.
+    pub fn covariance(&self) -> &CovMat {
+        &self.p
+    }
+
+    /// The filter's time (ns).
+    pub fn time_ns(&self) -> u64 {
+        self.t_ns
+    }
+
+    /// The last tension innovation of cell `c`: `(ν, S, predicted)` (N, N², N).
+    pub fn last_innovation(&self, c: usize) -> (f64, f64, f64) {
+        self.last_innovation.get(c).copied().unwrap_or((0.0, 0.0, 0.0))
+    }
+
+    /// Counters of what was processed and rejected.
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// One control period ending at `t_ns`: the step counts `[x, y]` at its end and the commanded
+    /// trajectory there. Samples queued for times within the period are applied at their times.
+    pub fn step(&mut self, t_ns: u64, counts: [i64; 2], cmd: Command) -> Result<(), StepRejection> {
+        let rej = |s: &mut Self, r| {
+            s.counters.steps_rejected += 1;
+            Err(r)
+        };
+        if !self.started || t_ns <= self.t_ns {
+            return rej(self, StepRejection::TimeNotIncreasing);
+        }
+        let dt = (t_ns - self.t_ns) as f64 * 1e-9;
+        if dt > MAX_GAP_S {
+            return rej(self, StepRejection::GapTooLong);
+        }
+        if !cmd.is_plausible() {
+            return rej(self, StepRejection::BadCommand);
+        }
+        for a in 0..2 {
+            let jump = counts[a].abs_diff(self.last_counts[a]) as f64 * self.phys.p.rad_per_step[a];
+            if jump.is_nan() || jump > 200.0 * dt + 1.0 {
+                return rej(self, StepRejection::BadCounts);
+            }
+        }
+        self.run_period(t_ns, counts, cmd);
+        self.push_history(cmd, counts);
+        Ok(())
+    }
+
+    /// A load-cell sample of cell `cell` (index into the configured cells) with timestamp `t_ns`
+    /// (the end of its averaging window) and value `value_n` (N).
+    pub fn tension(&mut self, t_ns: u64, cell: usize, value_n: f64) -> SampleOutcome {
+        let ok_cell = cell < MAX_CELLS && self.cells[cell].active;
+        let max_n = 1e5;
+        if !ok_cell || !value_n.is_finite() || value_n.abs() > max_n {
+            self.counters.samples_invalid += 1;
+            return SampleOutcome::Invalid;
+        }
+        let s = Sample { t_ns, cell, value_n };
+        if t_ns > self.t_ns {
+            return self.enqueue(s);
+        }
+        // Late: roll back to the period containing t_ns.
+        let oldest = if self.hist_len == 0 { self.t_ns } else { self.hist_at(self.hist_len - 1).t_ns };
+        if t_ns < oldest || self.hist_len < 2 {
+            self.counters.samples_too_old += 1;
+            return SampleOutcome::TooOld;
+        }
+        // Find the newest snapshot with time < t_ns (the start of the period containing it).
+        let mut back = 0;
+        while back + 1 < self.hist_len && self.hist_at(back).t_ns >= t_ns {
+            back += 1;
+        }
+        self.counters.rollbacks += 1;
+        // Re-queue the applied samples newer than the restore point, then this one.
+        let restore_t = self.hist_at(back).t_ns;
+        let mut i = 0;
+        while i < self.ev_len {
+            let e = self.ev_at(i);
+            if e.t_ns > restore_t {
+                let _ = self.enqueue(e);
+            }
+            i += 1;
+        }
+        self.drop_events_after(restore_t);
+        let _ = self.enqueue(s);
+        // Restore and replay the periods after it.
+        let snap = *self.hist_at(back);
+        self.restore(&snap);
+        let replay: [Option<(u64, Command, [i64; 2])>; HISTORY] = std::array::from_fn(|k| {
+            if k < back {
+                let sn = self.hist_at(back - 1 - k);
+                Some((sn.t_ns, sn.cmd, sn.counts))
+            } else {
+                None
+            }
+        });
+        // Drop the replayed periods from the ring; replay pushes them again.
+        self.hist_head = (self.hist_head + HISTORY - back) % HISTORY;
+        self.hist_len -= back;
+        self.replaying = true;
+        let before = self.counters;
+        for (t, cmd, counts) in replay.iter().flatten() {
+            self.run_period(*t, *counts, *cmd);
+            self.push_history(*cmd, *counts);
+        }
+        self.replaying = false;
+        // Report how this sample fared.
+        let after = self.counters;
+        if after.samples_gated > before.samples_gated {
+            SampleOutcome::Gated
+        } else if after.window_restarts > before.window_restarts {
+            SampleOutcome::WindowRestart
+        } else {
+            SampleOutcome::Applied
+        }
+    }
+
+    fn enqueue(&mut self, s: Sample) -> SampleOutcome {
+        if self.pend_len == PENDING {
+            // Full: drop the oldest pending one.
+            self.counters.samples_too_old += 1;
+            for i in 1..PENDING {
+                self.pending[i - 1] = self.pending[i];
+            }
+            self.pend_len -= 1;
+        }
+        // Insert sorted by time.
+        let mut i = self.pend_len;
+        while i > 0 && self.pending[i - 1].t_ns > s.t_ns {
+            self.pending[i] = self.pending[i - 1];
+            i -= 1;
+        }
+        self.pending[i] = s;
+        self.pend_len += 1;
+        SampleOutcome::Queued
+    }
+
+    fn restore(&mut self, s: &Snapshot) {
+        self.t_ns = s.t_ns;
+        self.x = s.x;
+        self.p = s.p;
+        self.cells = s.cells;
+        self.last_cmd = s.last_cmd;
+        self.last_counts = s.last_counts;
+        self.ring_var = s.ring_var;
+    }
+
+    fn hist_at(&self, back: usize) -> &Snapshot {
+        &self.history[(self.hist_head + HISTORY - 1 - back) % HISTORY]
+    }
+
+    fn push_history(&mut self, cmd: Command, counts: [i64; 2]) {
+        let s = Snapshot {
+            t_ns: self.t_ns,
+            x: self.x,
+            p: self.p,
+            cells: self.cells,
+            last_cmd: self.last_cmd,
+            last_counts: self.last_counts,
+            ring_var: self.ring_var,
+            cmd,
+            counts,
+        };
+        self.history[self.hist_head] = s;
+        self.hist_head = (self.hist_head + 1) % HISTORY;
+        self.hist_len = (self.hist_len + 1).min(HISTORY);
+    }
+
+    fn ev_at(&self, i: usize) -> Sample {
+        self.events[(self.ev_head + EVENT_LOG - self.ev_len + i) % EVENT_LOG]
+    }
+
+    fn drop_events_after(&mut self, t: u64) {
+        // Events are in time order of application; keep those at or before t.
+        let mut keep = 0;
+        while keep < self.ev_len && self.ev_at(keep).t_ns <= t {
+            keep += 1;
+        }
+        let drop = self.ev_len - keep;
+        self.ev_head = (self.ev_head + EVENT_LOG - drop) % EVENT_LOG;
+        self.ev_len = keep;
+    }
+
+    fn log_event(&mut self, s: Sample) {
+        self.events[self.ev_head] = s;
+        self.ev_head = (self.ev_head + 1) % EVENT_LOG;
+        self.ev_len = (self.ev_len + 1).min(EVENT_LOG);
+    }
+
+    /// Runs one period to `t_ns`, applying the pending samples inside it at their times.
+    fn run_period(&mut self, t_ns: u64, counts: [i64; 2], cmd: Command) {
+        let t0 = self.t_ns;
+        let c0 = self.last_cmd;
+        let span = (t_ns - t0) as f64;
+        let interp = |t: u64| -> Command {
+            let f = (t - t0) as f64 / span;
+            let mut c = cmd;
+            for a in 0..2 {
+                c.alpha_rad[a] = c0.alpha_rad[a] + f * (cmd.alpha_rad[a] - c0.alpha_rad[a]);
+                c.rate_rad_s[a] = c0.rate_rad_s[a] + f * (cmd.rate_rad_s[a] - c0.rate_rad_s[a]);
+                c.accel_rad_s2[a] = c0.accel_rad_s2[a] + f * (cmd.accel_rad_s2[a] - c0.accel_rad_s2[a]);
+            }
+            c
+        };
+        while self.pend_len > 0 && self.pending[0].t_ns <= t_ns {
+            let s = self.pending[0];
+            for i in 1..self.pend_len {
+                self.pending[i - 1] = self.pending[i];
+            }
+            self.pend_len -= 1;
+            if s.t_ns < self.t_ns {
+                // Older than the filter after a replay that could not reach it.
+                self.counters.samples_too_old += 1;
+                continue;
+            }
+            self.predict_to(s.t_ns, &interp(s.t_ns));
+            self.apply_sample(s);
+        }
+        self.predict_to(t_ns, &cmd);
+        self.update_ringing(counts, (t_ns - t0) as f64 * 1e-9);
+        self.count_update(counts);
+        self.last_cmd = cmd;
+        self.last_counts = counts;
+        self.counters.steps += 1;
+        self.housekeeping();
+    }
+
+    /// Integrates from the filter's time to `t_ns` with the command `cmd`.
+    fn predict_to(&mut self, t_ns: u64, cmd: &Command) {
+        if t_ns <= self.t_ns {
+            return;
+        }
+        let total = (t_ns - self.t_ns) as f64 * 1e-9;
+        let n = (total / MAX_SUBSTEP_S).ceil().max(1.0) as usize;
+        let h = total / n as f64;
+        for _ in 0..n {
+            self.predict(h, cmd);
+        }
+        self.t_ns = t_ns;
+    }
+
+    /// One Euler–Cromer step of `h` seconds with its exact discrete covariance propagation.
+    fn predict(&mut self, h: f64, cmd: &Command) {
+        let ph = &self.phys;
+        let e: ModelEval = ph.eval(self.x.as_slice(), cmd);
+        let kp = ph.kp;
+        let kd = ph.kd;
+        // Sparse Jacobian A of the continuous dynamics (accelerations), as (row, col, value).
+        let mut trip = [(0usize, 0usize, 0.0f64); 64];
+        let mut nt = 0;
+        let mut push = |r: usize, c: usize, v: f64| {
+            if v != 0.0 && nt < 64 {
+                trip[nt] = (r, c, v);
+                nt += 1;
+            }
+        };
+        let mut acc = [0.0; N];
+        for a in 0..2 {
+            let [ia, iv, io, is, isr] = idx::AXIS[a];
+            acc[iv] = e.axis[a].alpha_acc.v;
+            push(iv, ia, -kp);
+            push(iv, io, -kp);
+            push(iv, iv, -kd);
+            let sw = e.swing_acc[a];
+            acc[isr] = sw.v;
+            for (k, &gk) in sw.g.iter().enumerate() {
+                push(isr, k, gk);
+            }
+            let _ = is;
+        }
+        // Tension integrals.
+        for c in 0..MAX_CELLS {
+            if let Some(cfg) = self.cell_cfg[c] {
+                let t = e.tensions[cfg.cable.index()];
+                acc[idx::ACC0 + c] = t.v;
+                for (k, &gk) in t.g.iter().enumerate() {
+                    push(idx::ACC0 + c, k, gk);
+                }
+            }
+        }
+        // State: velocities first (v += h a), then positions with the new velocities (Euler–Cromer).
+        // Discrete map: v' = v + h a(x); p' = p + h v'. Linearized: F = I + h A_v + h E (I + h A_v),
+        // built as the composition of two sparse maps: G1 = I + h A_v (velocity rows), G2 = I + h E.
+        let x = &mut self.x;
+        for a in 0..2 {
+            let [ia, iv, _, is, isr] = idx::AXIS[a];
+            x[iv] += h * acc[iv];
+            x[isr] += h * acc[isr];
+            x[ia] += h * x[iv];
+            x[is] += h * x[isr];
+        }
+        for c in 0..MAX_CELLS {
+            x[idx::ACC0 + c] += h * acc[idx::ACC0 + c];
+        }
+        // P ← G1 P G1ᵀ (G1 rows: velocity and accumulator rows get h·A).
+        let p = &mut self.p;
+        let mut rows = CovMat::zeros();
+        for &(r, c, v) in &trip[..nt] {
+            let s = h * v;
+            for j in 0..N {
+                rows[(r, j)] += s * p[(c, j)];
+            }
+        }
+        // B = P + rows (= G1 P); then P' = B G1ᵀ = B + B·(h A)ᵀ.
+        *p += rows;
+        let mut cols = CovMat::zeros();
+        for &(r, c, v) in &trip[..nt] {
+            let s = h * v;
+            for i in 0..N {
+                cols[(i, r)] += s * p[(i, c)];
+            }
+        }
+        *p += cols;
+        // G2: position rows p += h v (α += h α̇, swing += h rate).
+        for a in 0..2 {
+            let [ia, iv, _, is, isr] = idx::AXIS[a];
+            for (pi, vi) in [(ia, iv), (is, isr)] {
+                for j in 0..N {
+                    let add = h * p[(vi, j)];
+                    p[(pi, j)] += add;
+                }
+                for i in 0..N {
+                    let add = h * p[(i, vi)];
+                    p[(i, pi)] += add;
+                }
+            }
+        }
+        // Process noise.
+        let t = &self.phys.p.tuning;
+        for a in 0..2 {
+            let [_, iv, io, _, isr] = idx::AXIS[a];
+            p[(iv, iv)] += t.q_drum_accel * h;
+            p[(isr, isr)] += t.q_swing_accel * h;
+            p[(io, io)] += t.q_offset * h;
+        }
+        p[(idx::MASS, idx::MASS)] += t.q_mass * h;
+    }
+
+    /// The step counts as a measurement of `α + off`, one scalar update per axis.
+    fn count_update(&mut self, counts: [i64; 2]) {
+        for a in 0..2 {
+            let [ia, _, io, _, _] = idx::AXIS[a];
+            let step = self.phys.p.rad_per_step[a];
+            let z = counts[a] as f64 * step;
+            let r = (self.phys.p.tuning.count_sigma_steps * step).powi(2);
+            let nu = z - self.x[ia] - self.x[io];
+            let mut ph = [0.0; N];
+            for (i, v) in ph.iter_mut().enumerate() {
+                *v = self.p[(i, ia)] + self.p[(i, io)];
+            }
+            let s = ph[ia] + ph[io] + r;
+            self.scalar_update(&ph, s, nu);
+        }
+    }
+
+    /// `x += K ν`, `P −= K (PH)ᵀ` with `K = PH / S`.
+    fn scalar_update(&mut self, ph: &[f64; N], s: f64, nu: f64) {
+        if !(s > 0.0 && s.is_finite() && nu.is_finite()) {
+            return;
+        }
+        let inv = 1.0 / s;
+        for i in 0..N {
+            self.x[i] += ph[i] * inv * nu;
+        }
+        for i in 0..N {
+            let ki = ph[i] * inv;
+            for j in 0..N {
+                self.p[(i, j)] -= ki * ph[j];
+            }
+        }
+    }
+
+    /// Applies one tension sample at the filter's present time (= its timestamp).
+    fn apply_sample(&mut self, s: Sample) {
+        let c = s.cell;
+        let Some(cfg) = self.cell_cfg[c] else {
+            return;
+        };
+        self.log_event(s);
+        let ia = idx::ACC0 + c;
+        let start = self.cells[c].window_start_ns;
+        let restart = |e: &mut Self| {
+            e.cells[c].window_start_ns = Some(s.t_ns);
+            e.x[ia] = 0.0;
+            for j in 0..N {
+                e.p[(ia, j)] = 0.0;
+                e.p[(j, ia)] = 0.0;
+            }
+        };
+        let Some(t0) = start else {
+            restart(self);
+            self.cells[c].last_sample_ns = Some(s.t_ns);
+            return;
+        };
+        let dur = s.t_ns.saturating_sub(t0) as f64 * 1e-9;
+        if !(dur > 0.5 * cfg.window_s && dur < 1.5 * cfg.window_s) {
+            self.counters.window_restarts += 1;
+            restart(self);
+            self.cells[c].last_sample_ns = Some(s.t_ns);
+            return;
+        }
+        let inv = 1.0 / dur;
+        let pred = self.x[ia] * inv;
+        let nu = s.value_n - pred;
+        let r = cfg.noise_sigma_n.powi(2) + self.model_var(c, &self.last_cmd);
+        let mut ph = [0.0; N];
+        for (i, v) in ph.iter_mut().enumerate() {
+            *v = self.p[(i, ia)] * inv;
+        }
+        let sv = ph[ia] * inv + r;
+        let nis = nu * nu / sv;
+        self.last_innovation[c] = (nu, sv, pred);
+        let gate = self.phys.p.tuning.gate_sigma;
+        self.cells[c].last_sample_ns = Some(s.t_ns);
+        self.cells[c].nis_recent = 0.6 * self.cells[c].nis_recent + nis;
+        self.cells[c].nis_long = 0.9 * self.cells[c].nis_long + nis.min(100.0);
+        self.step_loss_check(c, nu);
+        self.disturbance_check(c, s.t_ns);
+        let recent_slip =
+            self.slip.iter().any(|sl| sl.suspected && self.t_ns.saturating_sub(sl.suspected_since_ns) < 500_000_000);
+        if nis > gate * gate && (self.cells[c].gated_run < 5 || recent_slip) {
+            self.cells[c].gated_run += 1;
+            self.counters.samples_gated += 1;
+            restart(self);
+            return;
+        }
+        self.cells[c].gated_run = 0;
+        let sv = ph[ia] * inv + r;
+        self.scalar_update(&ph, sv, nu);
+        self.counters.samples_applied += 1;
+        restart(self);
+    }
+
+    /// Tension model error (N, standard deviation) at the command: the unmodelled in-plane
+    /// elastic ringing grows with the drum rates and accelerations.
+    fn model_var(&self, c: usize, cmd: &Command) -> f64 {
+        let t = &self.phys.p.tuning;
+        let own = self.cell_axis(c);
+        let mut v = t.model_sigma_n.powi(2);
+        for a in 0..2 {
+            let coupling = if a == own { 1.0 } else { t.ring_cross_coupling };
+            v += coupling * self.ring_var[a]
+                + (t.model_sigma_per_accel_n * cmd.accel_rad_s2[a]).powi(2)
+                + coupling * (t.model_sigma_per_rate_n * cmd.rate_rad_s[a]).powi(2);
+        }
+        v
+    }
+
+    /// The in-plane ringing left by the steps of the period just run (see [`crate::model::Tuning::ring_n_per_m`]).
+    fn update_ringing(&mut self, counts: [i64; 2], dt_s: f64) {
+        let t = &self.phys.p.tuning;
+        let decay = (-2.0 * dt_s / t.ring_time_s).exp();
+        for a in 0..2 {
+            let steps = counts[a].abs_diff(self.last_counts[a]) as f64;
+            let rate = steps / dt_s.max(1e-9);
+            let k = self.phys.kin[a].eval(self.x[idx::AXIS[a][0]]);
+            let amp = t.ring_n_per_m * k.d1_m_per_rad.abs() * self.phys.p.rad_per_step[a];
+            let w = 1.0 / (1.0 + (rate / t.ring_corner_hz).powi(2));
+            self.ring_var[a] = self.ring_var[a] * decay + steps * 0.5 * amp * amp * w;
+        }
+    }
+
+    /// Which axis a cell watches for slips (HMCM 3 → x; HMCMs 1/2 → y).
+    fn cell_axis(&self, c: usize) -> usize {
+        match self.cell_cfg[c] {
+            Some(cfg) if cfg.cable.module == 3 => 0,
+            _ => 1,
+        }
+    }
+
+    fn step_loss_check(&mut self, c: usize, nu: f64) {
+        let a = self.cell_axis(c);
+        let rate = self.last_cmd.rate_rad_s[a];
+        let t = self.phys.p.tuning;
+        let moving = rate.abs() > t.slip_min_rate_rad_s;
+        let big = nu.abs() > t.slip_innovation_n || self.cells[c].nis_recent > t.slip_nis_threshold;
+        self.cells[c].slip_run = if big && moving { self.cells[c].slip_run + 1 } else { 0 };
+        if self.slip[a].suspected || self.cells[c].slip_run < t.slip_run_samples {
+            return;
+        }
+        // Suspect a slip: one electrical cycle behind in the direction of motion.
+        self.slip[a].suspected = true;
+        self.slip[a].suspected_since_ns = self.t_ns;
+        self.counters.step_loss_suspicions += 1;
+        let sign = rate.signum();
+        let cyc = self.cycle_rad[a];
+        let ph = &self.phys;
+        let [ia, iv, io, is, _] = idx::AXIS[a];
+        let k = ph.kin[a].eval(self.x[ia]);
+        let (gain, ell) = if a == 0 {
+            let m = self.x[idx::MASS];
+            (m / (m + ph.p.frame_mass_kg), ph.ell_m[0])
+        } else {
+            (1.0, ph.ell_m[1])
+        };
+        // Signature of +1 cycle of offset (rotor one more cycle behind the field in +α).
+        let mut g = [0.0; N];
+        g[io] = 1.0;
+        g[ia] = -1.0;
+        g[is] = gain * k.d1_m_per_rad / ell;
+        let _ = iv;
+        let mean = sign * cyc;
+        for i in 0..N {
+            self.x[i] += g[i] * mean;
+        }
+        let var = (t.slip_sigma_cycles * cyc).powi(2);
+        for i in 0..N {
+            for j in 0..N {
+                self.p[(i, j)] += var * g[i] * g[j];
+            }
+        }
+    }
+
+    /// A disturbance (a push) shows as innovations persistently larger than their variance: the
+    /// decaying sum of NIS passes its threshold. The swing the cell sees then gets its initial
+    /// uncertainty back (at most every 0.3 s), so the filter re-acquires it from the tensions.
+    fn disturbance_check(&mut self, c: usize, t_ns: u64) {
+        let t = self.phys.p.tuning;
+        // While the drums step, the ringing (colored, only roughly modelled) dominates: only a
+        // far larger excess counts then.
+        let ringing = self.ring_var[0] + self.ring_var[1] > (2.0 * t.model_sigma_n).powi(2);
+        let thresh = if ringing { 10.0 * t.disturbance_nis_threshold } else { t.disturbance_nis_threshold };
+        if self.cells[c].nis_long < thresh || t_ns < self.disturbance_until_ns {
+            return;
+        }
+        self.disturbance_until_ns = t_ns.saturating_add(300_000_000);
+        self.counters.disturbances += 1;
+        let module = self.cell_cfg[c].map_or(0, |cfg| cfg.cable.module);
+        // HMCM 1/2 cells see both swings; HMCM 3 cells the frame's.
+        let swings: &[usize] = if module == 3 { &[0] } else { &[0, 1] };
+        for &a in swings {
+            let [_, _, _, is, isr] = idx::AXIS[a];
+            self.p[(is, is)] += (0.5 * t.initial_swing_sigma_rad).powi(2);
+            self.p[(isr, isr)] += (0.5 * t.initial_swing_rate_sigma_rad_s).powi(2);
+        }
+        self.cells[c].nis_long = 0.0;
+    }
+
+    fn housekeeping(&mut self) {
+        // Cells: missing if no sample for 3 windows + 0.5 s.
+        let mut any = false;
+        let mut all_missing = true;
+        for c in 0..MAX_CELLS {
+            let Some(cfg) = self.cell_cfg[c] else {
+                continue;
+            };
+            any = true;
+            let timeout = (3.0 * cfg.window_s + 0.5) * 1e9;
+            let last = self.cells[c].last_sample_ns;
+            let missing = match last {
+                Some(t) => (self.t_ns.saturating_sub(t)) as f64 > timeout,
+                None => (self.t_ns.saturating_sub(self.history_start())) as f64 > timeout,
+            };
+            self.flags.cell_missing[c] = missing;
+            if !missing {
+                all_missing = false;
+            }
+            // A window running far too long: restart its integral (it can no longer be used).
+            if let Some(t0) = self.cells[c].window_start_ns {
+                if (self.t_ns - t0.min(self.t_ns)) as f64 * 1e-9 > 3.0 * cfg.window_s {
+                    let ia = idx::ACC0 + c;
+                    self.cells[c].window_start_ns = None;
+                    self.x[ia] = 0.0;
+                    for j in 0..N {
+                        self.p[(ia, j)] = 0.0;
+                        self.p[(j, ia)] = 0.0;
+                    }
+                }
+            }
+        }
+        self.flags.open_loop = !any || all_missing;
+        // Step loss: resolve suspicions and snap offsets to whole cycles.
+        for a in 0..2 {
+            let [ia, _, io, _, _] = idx::AXIS[a];
+            let cyc = self.cycle_rad[a];
+            let off = self.x[io];
+            let sd = self.p[(io, io)].max(0.0).sqrt();
+            let k = (off / cyc).round();
+            if sd < 0.25 * cyc && (off - k * cyc).abs() < 0.3 * cyc {
+                let ki = k as i64;
+                if self.slip[a].suspected || ki != self.slip[a].cycles {
+                    if ki != self.slip[a].cycles {
+                        self.counters.step_loss_confirmed += 1;
+                    }
+                    self.slip[a].cycles = ki;
+                    self.slip[a].suspected = false;
+                    // Snap along the offset/angle pair (counts fix α + off).
+                    let d = k * cyc - off;
+                    self.x[io] += d;
+                    self.x[ia] -= d;
+                }
+            }
+            self.flags.step_loss[a] = self.slip[a].cycles != 0;
+            self.flags.step_loss_suspected[a] = self.slip[a].suspected;
+        }
+        let inr = self.phys.kin[0].contains(self.x[idx::ALPHA_X]) && self.phys.kin[1].contains(self.x[idx::ALPHA_Y]);
+        self.flags.out_of_range = !inr;
+        // Keep P symmetric and its diagonal non-negative.
+        for i in 0..N {
+            for j in 0..i {
+                let v = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
+                self.p[(i, j)] = v;
+                self.p[(j, i)] = v;
+            }
+            if self.p[(i, i)].is_nan() || self.p[(i, i)] < 0.0 {
+                self.p[(i, i)] = 0.0;
+            }
+        }
+        if !self.x.iter().all(|v| v.is_finite()) {
+            self.flags.out_of_range = true;
+        }
+    }
+
+    fn history_start(&self) -> u64 {
+        if self.hist_len == 0 {
+            self.t_ns
+        } else {
+            self.hist_at(self.hist_len - 1).t_ns
+        }
+    }
+
+    /// The present estimate.
+    pub fn estimate(&self) -> StateEstimate {
+        let ph = &self.phys;
+        let x = &self.x;
+        let m = x[idx::MASS];
+        let al = [x[idx::ALPHA_X], x[idx::ALPHA_Y]];
+        let rate = [x[idx::RATE_X], x[idx::RATE_Y]];
+        let pos = ph.module_positions_m(al, m);
+        let k = [ph.kin[0].eval(al[0]), ph.kin[1].eval(al[1])];
+        let [ell_f, ell_l] = ph.ell_m;
+        let (psi, dpsi, phi, dphi) = (x[idx::PSI], x[idx::PSI_RATE], x[idx::PHI], x[idx::PHI_RATE]);
+        let (sp, cp) = psi.sin_cos();
+        let (sf, cf) = phi.sin_cos();
+        let frame_pos = [ell_f * sp, pos[1], -ell_f * cp];
+        let frame_vel = [ell_f * cp * dpsi, k[1].d1_m_per_rad * rate[1], ell_f * sp * dpsi];
+        let load_pos = [frame_pos[0] + pos[0], frame_pos[1] + ell_l * sf, frame_pos[2] - ell_l * cf];
+        let load_vel = [
+            frame_vel[0] + k[0].d1_m_per_rad * rate[0],
+            frame_vel[1] + ell_l * cf * dphi,
+            frame_vel[2] + ell_l * sf * dphi,
+        ];
+        // σ of the horizontal load position: x = ℓ_f sin ψ + R_x(α_x), y = F_y(α_y) + ℓ_l sin φ.
+        let jx = [(idx::PSI, ell_f * cp), (idx::ALPHA_X, k[0].d1_m_per_rad)];
+        let jy = [(idx::ALPHA_Y, k[1].d1_m_per_rad), (idx::PHI, ell_l * cf)];
+        let var = |j: &[(usize, f64); 2]| {
+            let mut v = 0.0;
+            for &(a, ga) in j {
+                for &(b, gb) in j {
+                    v += ga * gb * self.p[(a, b)];
+                }
+            }
+            v.max(0.0).sqrt()
+        };
+        let p = &ph.p;
+        StateEstimate {
+            t_ns: self.t_ns,
+            alpha_rad: al,
+            alpha_rate_rad_s: rate,
+            step_offset_rad: [x[idx::OFF_X], x[idx::OFF_Y]],
+            step_offset_steps: [x[idx::OFF_X] / p.rad_per_step[0], x[idx::OFF_Y] / p.rad_per_step[1]],
+            swing_rad: [psi, phi],
+            swing_rate_rad_s: [dpsi, dphi],
+            load_mass_kg: m,
+            load_pos_m: load_pos,
+            load_vel_m_s: load_vel,
+            frame_pos_m: frame_pos,
+            frame_vel_m_s: frame_vel,
+            sigma: std::array::from_fn(|i| self.p[(i, i)].max(0.0).sqrt()),
+            load_pos_sigma_m: [var(&jx), var(&jy)],
+            flags: self.flags,
+        }
+    }
+}

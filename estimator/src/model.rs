@@ -1,0 +1,669 @@
+//! The filter's model of the crane: its parameters, its state vector, the process model (drum
+//! tracking, the two pendulum modes) and the measurement models (step counts; the tension of any
+//! of the six cables, with its Jacobian).
+//!
+//! # State (SI units, index constants in [`idx`])
+//! | index | state | unit |
+//! |---|---|---|
+//! | 0, 1 | `α_x`, `α̇_x`: HMCM 3's drum angle and rate | rad, rad/s |
+//! | 2 | `off_x`: step-loss offset of axis x, `counts·rad_per_step − α_x` | rad |
+//! | 3, 4 | `ψ`, `ψ̇`: the frame's (with the load) out-of-plane swing about HMCM 1/2's pulley line, + towards +x | rad, rad/s |
+//! | 5, 6 | `α_y`, `α̇_y`: the drum angle and rate of HMCMs 1/2's shaft | rad, rad/s |
+//! | 7 | `off_y` | rad |
+//! | 8, 9 | `φ`, `φ̇`: the load's swing about HMCM 3's pulley line, + towards +y | rad, rad/s |
+//! | 10 | `m`: load mass | kg |
+//! | 11, 12 | integral of the modelled tension of load cell 0, 1 over its running conversion window | N·s |
+//!
+//! # Process model
+//! The rotor follows the commanded trajectory `(α_c, α̇_c, α̈_c)` less the offset through a
+//! second-order tracking loop, `α̈ = α̈_c + k_p (α_c − off − α) + k_d (α̇_c − α̇)` (the stepper's
+//! field pulls the rotor towards the commanded detent; `off` shifts the detent by whole
+//! electrical cycles when steps are lost). The pendulums are linear, driven by their pivots'
+//! accelerations `a = x''(α) α̇² + x'(α) α̈_c` (DESIGN.md §3.8, and the plant's equations):
+//! `ℓ_l φ̈ = −g sin φ − 2ζ ω_l ℓ_l φ̇ − a_Fy cos φ` (the frame's y acceleration drives the load)
+//! and `ℓ_f ψ̈ = −g sin ψ − 2ζ ω_f ℓ_f ψ̇ − (m/(m_f + m)) a_Rx cos ψ` (the reaction of the load's
+//! x acceleration relative to the frame drives the frame and load together). The commanded drum
+//! acceleration drives the pendulums: the rotor's following error rings far above the swing.
+//!
+//! # Tension model
+//! In-plane the cables are taken as rigid (the in-plane elastic modes, about 22 Hz, are left to
+//! the measurement noise), so each module's cables supply exactly the force its body needs:
+//! HMCM 3 the load's `m (a_Lx, g cos φ + ℓ_l φ̇² + ℓ_f ψ̇²)` with `a_Lx = a_Rx + a_Fx`,
+//! `a_Fx = ℓ_f ψ̈` (this is how an HMCM-3 cell sees the frame swing to first order), HMCMs 1/2
+//! together the total force on frame and load, `(m_f a_Fy + m (a_Fy + ℓ_l φ̈), (m_f + m)(g cos ψ
+//! + ℓ_f ψ̇²) + m ℓ_l φ̇²)` (the load's y swing to first order), split between modules 1 and 2 by
+//! the frame's roll and yaw balance of HMCM 3's cable forces at their tangent points, as in the
+//! plant. `T1 u1 + T2 u2 = f` with the exact tangent directions at the stretched position.
+
+use crate::dual::{Dual, NG};
+use crate::kin::{GeoTable, KinError, KinTable};
+use cbrc_model::config::{CraneConfig, StepMode};
+use cbrc_model::hmcm::{ArcModel, Hmcm};
+use cbrc_model::plant::{AveragingMode, CableId, PlantParams};
+use thiserror::Error;
+
+/// Largest number of load cells the filter fuses (each has one accumulator state).
+pub const MAX_CELLS: usize = 2;
+/// Dimension of the state vector.
+pub const N: usize = 11 + MAX_CELLS;
+
+/// Indices into the state vector.
+pub mod idx {
+    /// HMCM 3's drum angle `α_x` (rad).
+    pub const ALPHA_X: usize = 0;
+    /// `α̇_x` (rad/s).
+    pub const RATE_X: usize = 1;
+    /// Step-loss offset of axis x (rad).
+    pub const OFF_X: usize = 2;
+    /// Frame swing `ψ` (rad).
+    pub const PSI: usize = 3;
+    /// `ψ̇` (rad/s).
+    pub const PSI_RATE: usize = 4;
+    /// Drum angle of HMCMs 1/2 `α_y` (rad).
+    pub const ALPHA_Y: usize = 5;
+    /// `α̇_y` (rad/s).
+    pub const RATE_Y: usize = 6;
+    /// Step-loss offset of axis y (rad).
+    pub const OFF_Y: usize = 7;
+    /// Load swing `φ` (rad).
+    pub const PHI: usize = 8;
+    /// `φ̇` (rad/s).
+    pub const PHI_RATE: usize = 9;
+    /// Load mass (kg).
+    pub const MASS: usize = 10;
+    /// First accumulator (N·s); cell `c` uses `ACC0 + c`.
+    pub const ACC0: usize = 11;
+    /// Per-axis `[α, α̇, off, swing, swing rate]` indices, axis x then y.
+    pub const AXIS: [[usize; 5]; 2] =
+        [[ALPHA_X, RATE_X, OFF_X, PSI, PSI_RATE], [ALPHA_Y, RATE_Y, OFF_Y, PHI, PHI_RATE]];
+}
+
+/// The state names, in index order (for reports).
+pub const STATE_NAMES: [&str; N] = [
+    "alpha_x",
+    "alpha_rate_x",
+    "step_offset_x",
+    "frame_swing_psi",
+    "frame_swing_rate",
+    "alpha_y",
+    "alpha_rate_y",
+    "step_offset_y",
+    "load_swing_phi",
+    "load_swing_rate",
+    "load_mass",
+    "cell0_window_integral",
+    "cell1_window_integral",
+];
+
+/// Errors of the parameters.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum ParamError {
+    /// A value out of range.
+    #[error("invalid estimator parameter {field} = {value} (allowed: {allowed})")]
+    Invalid {
+        /// The field.
+        field: String,
+        /// Its value.
+        value: String,
+        /// What is allowed.
+        allowed: String,
+    },
+    /// A module geometry that the kinematics rejects.
+    #[error(transparent)]
+    Kin(#[from] KinError),
+}
+
+fn bad(field: impl Into<String>, value: impl std::fmt::Display, allowed: impl Into<String>) -> ParamError {
+    ParamError::Invalid { field: field.into(), value: value.to_string(), allowed: allowed.into() }
+}
+
+fn check(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), ParamError> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(bad(field, v, format!("finite, [{lo}, {hi}]")))
+    }
+}
+
+/// One load cell as the filter sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoadCellSpec {
+    /// The cable it measures.
+    pub cable: CableId,
+    /// Length of the window each sample averages over (s): block averaging of
+    /// `averaging_n` conversions of the HX711's period. Consecutive windows are contiguous.
+    pub window_s: f64,
+    /// Standard deviation of one sample's noise (N).
+    pub noise_sigma_n: f64,
+}
+
+/// Noise and robustness tuning (defaults documented per field).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tuning {
+    /// Standard deviation of a step count as a measure of `α + off` (motor steps): rotor lag and
+    /// ringing about the detent. Default 0.3.
+    pub count_sigma_steps: f64,
+    /// Bandwidth of the drum tracking loop (Hz). Default 25.
+    pub tracking_hz: f64,
+    /// Damping ratio of the tracking loop. Default 1.0.
+    pub tracking_zeta: f64,
+    /// White drum-acceleration noise density ((rad/s²)²/Hz). Default 10.
+    pub q_drum_accel: f64,
+    /// White swing angular-acceleration noise density ((rad/s²)²/Hz): unmodelled forces. Default 1e-5.
+    pub q_swing_accel: f64,
+    /// Random walk of the step-loss offsets (rad²/s). Default 1e-9.
+    pub q_offset: f64,
+    /// Random walk of the load mass (kg²/s). Default 1e-8.
+    pub q_mass: f64,
+    /// Tension model error at rest added to each cell's noise (N, standard deviation). Default 0.03.
+    pub model_sigma_n: f64,
+    /// Tension model error per drum rate (N per rad/s, standard deviation): the ringing of fast
+    /// stepping, beyond the step model. Default 0 (listening to the cells during moves, whose
+    /// error is strongly colored, did worse than the open-loop swing prediction).
+    pub model_sigma_per_rate_n: f64,
+    /// Tension model error per drum acceleration (N per rad/s², standard deviation). Default 0.002.
+    pub model_sigma_per_accel_n: f64,
+    /// In-plane ringing of a cable per metre of the load's step-wise displacement (N/m): each motor
+    /// step jerks the load by `x'(α)·rad_per_step` and rings the cables' in-plane mode (about 22 Hz),
+    /// which the rigid-cable model does not have; its variance is added to the cells' noise.
+    /// Default 20000 (calibrated on the plant: the ringing is colored, so this is about three times
+    /// the single-step amplitude of about 1 N a half step on the prototype).
+    pub ring_n_per_m: f64,
+    /// Decay time of the ringing's amplitude (s). Default 0.25 (calibrated; 2 % damping at 22 Hz would be 0.36).
+    pub ring_time_s: f64,
+    /// Step rate above which successive steps' ringing cancels, as `1/(1 + (f/f_c)²)` (Hz). Default 40.
+    pub ring_corner_hz: f64,
+    /// Fraction of the other axis's ringing variance a cell sees. Default 0.3.
+    pub ring_cross_coupling: f64,
+    /// Step-loss detector: a tension innovation this large (N), [`Self::slip_run_samples`] in a row while the cell's
+    /// axis moves, is a slip's ringing (newtons; the step ringing at speed stays below). Default 2.5.
+    pub slip_innovation_n: f64,
+    /// Consecutive slip-sized innovations (of one cell) that raise the step-loss flag. Default 1.
+    pub slip_run_samples: u32,
+    /// The step-loss detector watches only while the axis turns faster than this (rad/s): slips
+    /// happen under load at speed, and the step ringing near standstill is as large. Default 5.
+    pub slip_min_rate_rad_s: f64,
+    /// Uncertainty of the number of cycles lost at a detection (cycles, standard deviation), about
+    /// its mean of one cycle behind. Default 1.
+    pub slip_sigma_cycles: f64,
+    /// Step-loss detector threshold on a cell's decaying sum of normalized innovations squared
+    /// (`nis_k + 0.6 nis_{k−1} + …`) while its axis moves. Default 400.
+    pub slip_nis_threshold: f64,
+    /// Disturbance detector threshold on a cell's longer decaying NIS sum (factor 0.9, each term
+    /// capped at 100; its mean is 10 without a disturbance). Default 25.
+    pub disturbance_nis_threshold: f64,
+    /// Innovation gate (standard deviations): samples beyond it are rejected and counted (up to
+    /// five in a row; then the sample is used, the disturbance detector having re-opened the
+    /// swing). Default 6.
+    pub gate_sigma: f64,
+    /// Initial standard deviation of the swing angles (rad). Default 0.05 (about 3°).
+    pub initial_swing_sigma_rad: f64,
+    /// Initial standard deviation of the swing rates (rad/s). Default 0.2.
+    pub initial_swing_rate_sigma_rad_s: f64,
+    /// Initial standard deviation of the load mass, relative to the configured mass. Default 0.5.
+    pub initial_mass_sigma_rel: f64,
+    /// Initial standard deviation of the step-loss offsets (motor steps). Default 0.5 (homed).
+    pub initial_offset_sigma_steps: f64,
+}
+
+impl Default for Tuning {
+    fn default() -> Self {
+        Self {
+            count_sigma_steps: 0.3,
+            tracking_hz: 25.0,
+            tracking_zeta: 1.0,
+            q_drum_accel: 10.0,
+            q_swing_accel: 1e-5,
+            q_offset: 1e-9,
+            q_mass: 1e-8,
+            model_sigma_n: 0.03,
+            model_sigma_per_rate_n: 0.0,
+            model_sigma_per_accel_n: 0.002,
+            ring_n_per_m: 20000.0,
+            ring_time_s: 0.25,
+            ring_corner_hz: 40.0,
+            ring_cross_coupling: 0.3,
+            slip_innovation_n: 2.5,
+            slip_run_samples: 1,
+            slip_min_rate_rad_s: 5.0,
+            slip_sigma_cycles: 1.0,
+            slip_nis_threshold: 400.0,
+            disturbance_nis_threshold: 25.0,
+            gate_sigma: 6.0,
+            initial_swing_sigma_rad: 0.05,
+            initial_swing_rate_sigma_rad_s: 0.2,
+            initial_mass_sigma_rel: 0.5,
+            initial_offset_sigma_steps: 0.5,
+        }
+    }
+}
+
+/// Everything the filter needs to know about the crane and its sensors (SI units).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EstimatorParams {
+    /// Geometry of HMCMs 1 and 2 (axis y).
+    pub hmcm12: Hmcm,
+    /// Geometry of HMCM 3 (axis x).
+    pub hmcm3: Hmcm,
+    /// Frame mass with HMCM 3 and motor 2 (kg), taken as known.
+    pub frame_mass_kg: f64,
+    /// The configured load mass (kg): the filter's prior; the filter estimates the true one.
+    pub load_mass_kg: f64,
+    /// Distance of HMCM 1's and 2's planes from the frame's centre (m).
+    pub frame_half_width_m: f64,
+    /// Gravity (m/s²).
+    pub gravity_m_s2: f64,
+    /// Cable axial stiffness `EA` (N), for the static stretch.
+    pub cable_ea_n: f64,
+    /// Damping ratio of both swing modes.
+    pub swing_damping_ratio: f64,
+    /// Drum angle of one motor step `[x, y]` (rad).
+    pub rad_per_step: [f64; 2],
+    /// Motor steps per electrical cycle `[x, y]` (8 half steps or 4 full steps): the quantum of step loss.
+    pub steps_per_cycle: [u32; 2],
+    /// The load cells, at most [`MAX_CELLS`].
+    pub cells: Vec<LoadCellSpec>,
+    /// Noise and robustness tuning.
+    pub tuning: Tuning,
+}
+
+impl EstimatorParams {
+    /// From a crane configuration and the load cells. The frame's half width is taken as HMCM 3's
+    /// `c_d` (its pulleys at the attachment points, the plant's assumption); the swing damping
+    /// ratio is 0.002 (DESIGN.md §3.8: the swing lasts for minutes).
+    pub fn from_config(cfg: &CraneConfig, cells: Vec<LoadCellSpec>) -> Self {
+        let per_cycle = |m: StepMode| match m {
+            StepMode::Half => 8,
+            StepMode::Full => 4,
+        };
+        Self {
+            hmcm12: cfg.modules.y.hmcm(),
+            hmcm3: cfg.modules.x.hmcm(),
+            frame_mass_kg: cfg.frame.mass_kg,
+            load_mass_kg: cfg.load.mass_kg,
+            frame_half_width_m: cfg.modules.x.c_d_m,
+            gravity_m_s2: cbrc_model::statics::G_M_PER_S2,
+            cable_ea_n: cfg.modules.x.cable_ea_n,
+            swing_damping_ratio: 0.002,
+            rad_per_step: [cfg.axes.x.drum_rad_per_step(), cfg.axes.y.drum_rad_per_step()],
+            steps_per_cycle: [per_cycle(cfg.axes.x.step_mode), per_cycle(cfg.axes.y.step_mode)],
+            cells,
+            tuning: Tuning::default(),
+        }
+    }
+
+    /// From the simulator's parameters (what a simulated crane is), with its load cells. Only
+    /// block averaging is modelled; a moving-average cell is an error.
+    pub fn from_plant(p: &PlantParams) -> Result<Self, ParamError> {
+        let mut cells = Vec::new();
+        for (i, c) in p.load_cells.iter().enumerate() {
+            if c.averaging == AveragingMode::Moving && c.averaging_n > 1 {
+                return Err(bad(
+                    format!("load_cells[{i}].averaging"),
+                    "moving",
+                    "block averaging (overlapping windows are not modelled)",
+                ));
+            }
+            let period = c.rate.period_ns() as f64 * 1e-9;
+            cells.push(LoadCellSpec {
+                cable: c.cable,
+                window_s: period * f64::from(c.averaging_n),
+                noise_sigma_n: c.noise_sigma_n / f64::from(c.averaging_n).sqrt() + 0.5 * c.lsb_n,
+            });
+        }
+        let per_cycle = 4 * p.stepper.step_mode.steps_per_full_step();
+        let spr = |a| 1.0 / p.steps_per_rad(a);
+        use cbrc_model::plant::Axis;
+        Ok(Self {
+            hmcm12: p.hmcm12,
+            hmcm3: p.hmcm3,
+            frame_mass_kg: p.frame_mass_kg,
+            load_mass_kg: p.load_mass_kg,
+            frame_half_width_m: p.frame_half_width_m,
+            gravity_m_s2: p.gravity_m_s2,
+            cable_ea_n: p.cable_ea_n,
+            swing_damping_ratio: p.swing_damping_ratio,
+            rad_per_step: [spr(Axis::X), spr(Axis::Y)],
+            steps_per_cycle: [per_cycle, per_cycle],
+            cells,
+            tuning: Tuning::default(),
+        })
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        for (name, h) in [("hmcm12", &self.hmcm12), ("hmcm3", &self.hmcm3)] {
+            h.validate().map_err(|e| bad(name, format!("{h:?}"), e.to_string()))?;
+        }
+        check("frame_mass_kg", self.frame_mass_kg, 1e-6, 1e5)?;
+        check("load_mass_kg", self.load_mass_kg, 1e-6, 1e4)?;
+        check("frame_half_width_m", self.frame_half_width_m, 1e-3, 100.0)?;
+        check("gravity_m_s2", self.gravity_m_s2, 0.1, 100.0)?;
+        check("cable_ea_n", self.cable_ea_n, 1.0, 1e10)?;
+        check("swing_damping_ratio", self.swing_damping_ratio, 0.0, 0.99)?;
+        for a in 0..2 {
+            check(&format!("rad_per_step[{a}]"), self.rad_per_step[a], 1e-7, 1.0)?;
+            if !(1..=64).contains(&self.steps_per_cycle[a]) {
+                return Err(bad(format!("steps_per_cycle[{a}]"), self.steps_per_cycle[a], "1 to 64"));
+            }
+        }
+        if self.cells.len() > MAX_CELLS {
+            return Err(bad("cells", format!("{} cells", self.cells.len()), format!("0 to {MAX_CELLS} cells")));
+        }
+        for (i, c) in self.cells.iter().enumerate() {
+            if !CableId::ALL.contains(&c.cable) {
+                return Err(bad(format!("cells[{i}].cable"), c.cable, "hmcm<1..3>.cable<1..2>"));
+            }
+            check(&format!("cells[{i}].window_s"), c.window_s, 1e-4, 10.0)?;
+            check(&format!("cells[{i}].noise_sigma_n"), c.noise_sigma_n, 1e-6, 1e3)?;
+        }
+        let t = &self.tuning;
+        for (f, v, lo, hi) in [
+            ("tuning.count_sigma_steps", t.count_sigma_steps, 1e-3, 100.0),
+            ("tuning.tracking_hz", t.tracking_hz, 0.1, 100.0),
+            ("tuning.tracking_zeta", t.tracking_zeta, 0.05, 10.0),
+            ("tuning.q_drum_accel", t.q_drum_accel, 0.0, 1e8),
+            ("tuning.q_swing_accel", t.q_swing_accel, 0.0, 1e3),
+            ("tuning.q_offset", t.q_offset, 0.0, 1.0),
+            ("tuning.q_mass", t.q_mass, 0.0, 1.0),
+            ("tuning.model_sigma_n", t.model_sigma_n, 0.0, 1e3),
+            ("tuning.gate_sigma", t.gate_sigma, 1.0, 1e3),
+            ("tuning.slip_nis_threshold", t.slip_nis_threshold, 1.0, 1e12),
+            ("tuning.slip_innovation_n", t.slip_innovation_n, 1e-3, 1e6),
+            ("tuning.slip_min_rate_rad_s", t.slip_min_rate_rad_s, 0.0, 1e4),
+            ("tuning.slip_sigma_cycles", t.slip_sigma_cycles, 0.01, 100.0),
+            ("tuning.disturbance_nis_threshold", t.disturbance_nis_threshold, 1.0, 1e12),
+            ("tuning.model_sigma_per_accel_n", t.model_sigma_per_accel_n, 0.0, 1e3),
+            ("tuning.model_sigma_per_rate_n", t.model_sigma_per_rate_n, 0.0, 1e3),
+            ("tuning.ring_n_per_m", t.ring_n_per_m, 0.0, 1e9),
+            ("tuning.ring_time_s", t.ring_time_s, 1e-3, 100.0),
+            ("tuning.ring_corner_hz", t.ring_corner_hz, 1e-3, 1e6),
+            ("tuning.ring_cross_coupling", t.ring_cross_coupling, 0.0, 1.0),
+            ("tuning.initial_swing_sigma_rad", t.initial_swing_sigma_rad, 1e-6, 1.0),
+            ("tuning.initial_swing_rate_sigma_rad_s", t.initial_swing_rate_sigma_rad_s, 1e-6, 10.0),
+            ("tuning.initial_mass_sigma_rel", t.initial_mass_sigma_rel, 1e-4, 10.0),
+            ("tuning.initial_offset_sigma_steps", t.initial_offset_sigma_steps, 1e-3, 1e4),
+        ] {
+            check(f, v, lo, hi)?;
+        }
+        Ok(())
+    }
+}
+
+/// The commanded trajectory at one instant, per axis `[x, y]`: the filter's input.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Command {
+    /// Commanded drum angles (rad).
+    pub alpha_rad: [f64; 2],
+    /// Commanded drum rates (rad/s).
+    pub rate_rad_s: [f64; 2],
+    /// Commanded drum accelerations (rad/s²).
+    pub accel_rad_s2: [f64; 2],
+}
+
+impl Command {
+    /// At rest at the drum angles `alpha_rad`.
+    pub fn hold(alpha_rad: [f64; 2]) -> Self {
+        Self { alpha_rad, rate_rad_s: [0.0; 2], accel_rad_s2: [0.0; 2] }
+    }
+
+    /// All fields finite and of plausible size (|α| ≤ 1e6 rad, |α̇| ≤ 1e4 rad/s, |α̈| ≤ 1e7 rad/s²).
+    pub fn is_plausible(&self) -> bool {
+        (0..2).all(|a| {
+            self.alpha_rad[a].is_finite()
+                && self.alpha_rad[a].abs() <= 1e6
+                && self.rate_rad_s[a].is_finite()
+                && self.rate_rad_s[a].abs() <= 1e4
+                && self.accel_rad_s2[a].is_finite()
+                && self.accel_rad_s2[a].abs() <= 1e7
+        })
+    }
+}
+
+/// The model with its tables and derived constants, built once.
+#[derive(Debug, Clone)]
+pub struct Physics {
+    /// The parameters.
+    pub p: EstimatorParams,
+    /// Kinematics tables `[HMCM 3, HMCM 1/2]`.
+    pub kin: [KinTable; 2],
+    /// Cable-geometry tables at the static depth `[HMCM 3, HMCM 1/2]`.
+    pub geo: [GeoTable; 2],
+    /// Pendulum lengths `[ℓ_f (frame about HMCM 1/2's line), ℓ_l (load about HMCM 3's)]` (m), with the static sag.
+    pub ell_m: [f64; 2],
+    /// Tracking gains `k_p` (1/s²) and `k_d` (1/s).
+    pub kp: f64,
+    /// See `kp`.
+    pub kd: f64,
+}
+
+/// Per-axis kinematic quantities at a state, as duals.
+#[derive(Debug, Clone, Copy)]
+pub struct AxisKin {
+    /// Position along the module (m): the load's `R_x` for x, the frame's `F_y` for y.
+    pub pos: Dual,
+    /// Its rate (m/s).
+    pub vel: Dual,
+    /// Its acceleration (m/s²) from the tracking law.
+    pub acc: Dual,
+    /// Drum acceleration from the tracking law (rad/s²).
+    pub alpha_acc: Dual,
+}
+
+/// Everything the tension model computes at one state.
+#[derive(Debug, Clone, Copy)]
+pub struct ModelEval {
+    /// Axis x and y kinematics.
+    pub axis: [AxisKin; 2],
+    /// `ψ̈`, `φ̈` (rad/s²).
+    pub swing_acc: [Dual; 2],
+    /// The six tensions in [`CableId::ALL`] order (N), negative if a cable would have to push.
+    pub tensions: [Dual; 6],
+}
+
+impl Physics {
+    /// Builds the tables; fails on invalid parameters.
+    pub fn new(p: EstimatorParams) -> Result<Self, ParamError> {
+        p.validate()?;
+        let lim = |h: &Hmcm| 0.97 * h.c_d_m;
+        let w3 = p.load_mass_kg * p.gravity_m_s2;
+        let w12 = 0.5 * (p.frame_mass_kg + p.load_mass_kg) * p.gravity_m_s2;
+        let kin3 = KinTable::new(&p.hmcm3, lim(&p.hmcm3), p.cable_ea_n)?;
+        let kin12 = KinTable::new(&p.hmcm12, lim(&p.hmcm12), p.cable_ea_n)?;
+        let mid = |h: &Hmcm| h.inverse_kinematics(0.0, ArcModel::Exact).map(|j| j.v).unwrap_or(0.0);
+        let sag3 = -kin3.stretch_shift_m(mid(&p.hmcm3), w3)[1];
+        let sag12 = -kin12.stretch_shift_m(mid(&p.hmcm12), w12)[1];
+        let ell_l = p.hmcm3.d_l_m + sag3;
+        let ell_f = p.hmcm12.d_l_m + sag12;
+        let geo = [GeoTable::new(&p.hmcm3, lim(&p.hmcm3), -ell_l), GeoTable::new(&p.hmcm12, lim(&p.hmcm12), -ell_f)];
+        let w = std::f64::consts::TAU * p.tuning.tracking_hz;
+        let kp = w * w;
+        let kd = 2.0 * p.tuning.tracking_zeta * w;
+        Ok(Self { kin: [kin3, kin12], geo, ell_m: [ell_f, ell_l], kp, kd, p })
+    }
+
+    /// The pendulum angular frequencies `[ω_f, ω_l]` (rad/s).
+    pub fn swing_omega_rad_s(&self) -> [f64; 2] {
+        [(self.p.gravity_m_s2 / self.ell_m[0]).sqrt(), (self.p.gravity_m_s2 / self.ell_m[1]).sqrt()]
+    }
+
+    /// Positions along the modules `[R_x, F_y]` (m) of the drum angles, with the static stretch's
+    /// shift for a load of `mass_kg` (plain values).
+    pub fn module_positions_m(&self, alpha_rad: [f64; 2], mass_kg: f64) -> [f64; 2] {
+        let g = self.p.gravity_m_s2;
+        let w = [mass_kg * g, 0.5 * (self.p.frame_mass_kg + mass_kg) * g];
+        let mut out = [0.0; 2];
+        for a in 0..2 {
+            out[a] = self.kin[a].eval(alpha_rad[a]).x_m + self.kin[a].stretch_shift_m(alpha_rad[a], w[a])[0];
+        }
+        out
+    }
+
+    /// One Euler–Cromer step of `h` seconds of the mechanical states (the first [`NG`]): the
+    /// rates first, `v += h a(x)`, then the angles with the new rates (the filter's integrator).
+    pub fn propagate(&self, x: &[f64; NG], cmd: &Command, h: f64) -> [f64; NG] {
+        let e = self.eval(x, cmd);
+        let mut y = *x;
+        for a in 0..2 {
+            let [ia, iv, _, is, isr] = idx::AXIS[a];
+            y[iv] += h * e.axis[a].alpha_acc.v;
+            y[isr] += h * e.swing_acc[a].v;
+            y[ia] += h * y[iv];
+            y[is] += h * y[isr];
+        }
+        y
+    }
+
+    /// Evaluates the model at the state `x` (the first [`NG`] entries are used) and the command.
+    pub fn eval(&self, x: &[f64], cmd: &Command) -> ModelEval {
+        let d: [Dual; NG] = std::array::from_fn(|i| Dual::var(x.get(i).copied().unwrap_or(0.0), i));
+        let p = &self.p;
+        let g = p.gravity_m_s2;
+        let m = d[idx::MASS];
+        let mf = p.frame_mass_kg;
+        let total = m + mf;
+        let weights = [m * g, total * (0.5 * g)];
+        let mut axis =
+            [AxisKin { pos: Dual::c(0.0), vel: Dual::c(0.0), acc: Dual::c(0.0), alpha_acc: Dual::c(0.0) }; 2];
+        for a in 0..2 {
+            let [ia, iv, io, _, _] = idx::AXIS[a];
+            let (al, rate, off) = (d[ia], d[iv], d[io]);
+            let acc = (rate - cmd.rate_rad_s[a]) * (-self.kd)
+                + (al + off - cmd.alpha_rad[a]) * (-self.kp)
+                + cmd.accel_rad_s2[a];
+            let k = self.kin[a].eval(al.v);
+            let shift = self.kin[a].stretch_shift_m(al.v, 1.0)[0];
+            let pos = Dual { v: k.x_m, g: al.g.map(|v| v * k.d1_m_per_rad) } + weights[a] * shift;
+            let x1 = Dual { v: k.d1_m_per_rad, g: al.g.map(|v| v * k.d2_m_per_rad2) };
+            let vel = x1 * rate;
+            // The pivot's acceleration uses the commanded drum acceleration: the rotor's
+            // following error rings far above the swing and the cables' in-plane modes and
+            // averages out of both; the tracking law only holds α to the command.
+            let accel = rate.sq() * k.d2_m_per_rad2 + x1 * cmd.accel_rad_s2[a];
+            axis[a] = AxisKin { pos, vel, acc: accel, alpha_acc: acc };
+        }
+        let [ell_f, ell_l] = self.ell_m;
+        let [wf, wl] = self.swing_omega_rad_s();
+        let z = p.swing_damping_ratio;
+        let (psi, dpsi, phi, dphi) = (d[idx::PSI], d[idx::PSI_RATE], d[idx::PHI], d[idx::PHI_RATE]);
+        let gain = m / total;
+        // ℓ_f ψ̈ = −g sin ψ − 2ζω_f ℓ_f ψ̇ − (m/M) a_Rx cos ψ;
+        // ℓ_l φ̈ = −g sin φ − 2ζω_l ℓ_l φ̇ − a_Fy cos φ (a pendulum on a horizontally driven pivot).
+        let (cphi, sphi) = (phi.cos(), phi.sin());
+        let (cpsi, spsi) = (psi.cos(), psi.sin());
+        let t_psi = spsi * (-g) + dpsi * (-2.0 * z * wf * ell_f) - gain * axis[0].acc * cpsi;
+        let t_phi = sphi * (-g) + dphi * (-2.0 * z * wl * ell_l) - axis[1].acc * cphi;
+        let swing_acc = [t_psi * (1.0 / ell_f), t_phi * (1.0 / ell_l)];
+        // Accelerations of the frame and of the load relative to it, exact for the two pendulums.
+        let (psidd, phidd) = (swing_acc[0], swing_acc[1]);
+        let a_f = [(psidd * cpsi - dpsi.sq() * spsi) * ell_f, axis[1].acc, (psidd * spsi + dpsi.sq() * cpsi) * ell_f];
+        let a_l = [
+            a_f[0] + axis[0].acc,
+            a_f[1] + (phidd * cphi - dphi.sq() * sphi) * ell_l,
+            a_f[2] + (phidd * sphi + dphi.sq() * cphi) * ell_l,
+        ];
+        // HMCM 3 supplies m (a_L + g ẑ) in its plane turned by φ: along x and along (0, −sin φ, cos φ).
+        let f3 = [m * a_l[0], m * (cphi * (a_l[2] + g) - sphi * a_l[1])];
+        let (gv, gd) = self.geo[0].eval(axis[0].pos.v);
+        let rx = axis[0].pos;
+        let unit3: [[Dual; 2]; 2] = std::array::from_fn(|j| {
+            std::array::from_fn(|k| Dual { v: gv.unit[j][k], g: rx.g.map(|v| v * gd.unit[j][k]) })
+        });
+        let tx3: [Dual; 2] =
+            std::array::from_fn(|j| Dual { v: gv.tangent_x_m[j], g: rx.g.map(|v| v * gd.tangent_x_m[j]) });
+        let t3 = solve2(&unit3, f3);
+        // HMCMs 1/2 supply the total m_f a_F + m a_L + (m_f + m) g ẑ in their plane turned by ψ:
+        // along y and along (−sin ψ, 0, cos ψ).
+        let f_tot = [mf * a_f[0] + m * a_l[0], mf * a_f[1] + m * a_l[1], mf * (a_f[2] + g) + m * (a_l[2] + g)];
+        let f12 = [f_tot[1], f_tot[2] * cpsi - f_tot[0] * spsi];
+        let half = [f12[0] * 0.5, f12[1] * 0.5];
+        let (hv, hd) = self.geo[1].eval(axis[1].pos.v);
+        let fy = axis[1].pos;
+        let unit12: [[Dual; 2]; 2] = std::array::from_fn(|j| {
+            std::array::from_fn(|k| Dual { v: hv.unit[j][k], g: fy.g.map(|v| v * hd.unit[j][k]) })
+        });
+        let base = solve2(&unit12, half);
+        // Roll/yaw split: dd = Σ T3_j x_tj / w u3_j with u3 = (u_x, −u_z sin φ, u_z cos φ).
+        let inv_w = 1.0 / p.frame_half_width_m;
+        let mut dd_y = Dual::c(0.0);
+        let mut dd_z = Dual::c(0.0);
+        for j in 0..2 {
+            let wgt = t3[j] * tx3[j] * inv_w;
+            dd_y = dd_y - wgt * unit3[j][1] * sphi;
+            dd_z = dd_z + wgt * unit3[j][1] * cphi;
+        }
+        // du = dd_y / 2, dw = dd_z / (2 cos ψ) (the plant's in-plane components of the balance).
+        let du = dd_y * 0.5;
+        let dw = dd_z * 0.5 / cpsi;
+        let dt = solve2(&unit12, [du, dw]);
+        let tensions = [base[0] - dt[0], base[1] - dt[1], base[0] + dt[0], base[1] + dt[1], t3[0], t3[1]];
+        ModelEval { axis, swing_acc, tensions }
+    }
+}
+
+/// Solves `T1 u1 + T2 u2 = f` on duals.
+#[inline]
+fn solve2(u: &[[Dual; 2]; 2], f: [Dual; 2]) -> [Dual; 2] {
+    let det = u[0][0] * u[1][1] - u[0][1] * u[1][0];
+    let inv = Dual::c(1.0) / det;
+    [(f[0] * u[1][1] - f[1] * u[1][0]) * inv, (u[0][0] * f[1] - u[0][1] * f[0]) * inv]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn phys() -> Physics {
+        let cells = vec![
+            LoadCellSpec { cable: CableId { module: 1, cable: 1 }, window_s: 0.0125, noise_sigma_n: 0.02 },
+            LoadCellSpec { cable: CableId { module: 3, cable: 1 }, window_s: 0.0125, noise_sigma_n: 0.02 },
+        ];
+        Physics::new(EstimatorParams::from_config(&CraneConfig::prototype(), cells)).unwrap()
+    }
+
+    /// The Jacobian of every tension against central finite differences of the model.
+    #[test]
+    fn tension_jacobian_matches_finite_differences() {
+        let ph = phys();
+        let cmd = Command { alpha_rad: [20.0, 40.0], rate_rad_s: [3.0, -5.0], accel_rad_s2: [10.0, -20.0] };
+        let x = [20.01, 2.9, 0.002, 0.03, -0.05, 40.02, -5.1, -0.001, -0.04, 0.1, 0.7];
+        let e = ph.eval(&x, &cmd);
+        for i in 0..NG {
+            let h = 1e-6 * (1.0 + x[i].abs());
+            let mut a = x;
+            let mut b = x;
+            a[i] += h;
+            b[i] -= h;
+            let (ea, eb) = (ph.eval(&a, &cmd), ph.eval(&b, &cmd));
+            for c in 0..6 {
+                let fd = (ea.tensions[c].v - eb.tensions[c].v) / (2.0 * h);
+                let an = e.tensions[c].g[i];
+                // The geometry table's slope is piecewise constant: allow its interpolation error.
+                assert!((fd - an).abs() < 2e-3 * (1.0 + fd.abs()), "state {i} cable {c}: {an} vs {fd}");
+            }
+        }
+    }
+
+    /// At rest the model is the statics of eq. (23) with exact cable directions, and the
+    /// modules 1 and 2 share frame + load.
+    #[test]
+    fn static_tensions_balance_the_weights() {
+        let ph = phys();
+        let h3 = ph.p.hmcm3;
+        let ax = h3.inverse_kinematics(0.1, ArcModel::Exact).unwrap().v;
+        let ay = ph.p.hmcm12.inverse_kinematics(-0.2, ArcModel::Exact).unwrap().v;
+        let x = [ax, 0.0, 0.0, 0.0, 0.0, ay, 0.0, 0.0, 0.0, 0.0, 0.55];
+        let e = ph.eval(&x, &Command::hold([ax, ay]));
+        let pos = ph.module_positions_m([ax, ay], 0.55);
+        let (t1, t2) =
+            cbrc_model::statics::tensions_for_force(&h3, [pos[0], -ph.ell_m[1]], [0.0, 0.55 * 9.80665]).unwrap();
+        assert!((e.tensions[4].v - t1).abs() < 1e-6 && (e.tensions[5].v - t2).abs() < 1e-6);
+        // The four HMCM 1/2 cables carry frame + load vertically.
+        let h12 = ph.p.hmcm12;
+        let g1 = crate::kin::cable_geometry(&h12, [pos[1], -ph.ell_m[0]]);
+        let up: f64 = (0..4).map(|i| e.tensions[i].v * g1.unit[i % 2][1]).sum();
+        assert!((up - 1.55 * 9.80665).abs() < 1e-6, "{up}");
+        // Off-centre load towards +x: module 2 carries more.
+        assert!(e.tensions[2].v > e.tensions[0].v);
+    }
+}

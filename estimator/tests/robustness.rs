@@ -1,0 +1,154 @@
+//! Robustness cases of the [estimator] issue: late and out-of-order samples, a lost load cell,
+//! outliers, NaN and absurd inputs, an unknown swing at start-up, determinism.
+
+use cbrc_estimator::eval::{run_scenario, scenario};
+use cbrc_estimator::filter::{Estimator, SampleOutcome, StepRejection};
+use cbrc_estimator::model::{idx, Command, EstimatorParams, LoadCellSpec};
+use cbrc_model::config::CraneConfig;
+use cbrc_model::plant::CableId;
+
+fn cfg() -> CraneConfig {
+    CraneConfig::prototype()
+}
+
+#[test]
+fn late_and_out_of_order_samples_give_the_in_time_result() {
+    let (late, _, _) = run_scenario(&cfg(), &scenario("late_out_of_order").unwrap(), false).unwrap();
+    let (base, _, _) = run_scenario(&cfg(), &scenario("workspace").unwrap(), false).unwrap();
+    eprintln!(
+        "late/out of order: pos {:.3} mm vs in time {:.3} mm; {} rollbacks, {} too old",
+        late.pos_rmse_m * 1e3,
+        base.pos_rmse_m * 1e3,
+        late.counters.rollbacks,
+        late.counters.samples_too_old
+    );
+    assert!(late.counters.rollbacks > 1000, "samples did arrive late");
+    assert!(late.pos_rmse_m <= 1e-3);
+    assert!((late.pos_rmse_m / base.pos_rmse_m - 1.0).abs() < 0.05);
+    assert!(late.swing_rmse_rad <= 0.0087);
+}
+
+#[test]
+fn a_lost_cell_is_flagged_and_the_filter_goes_on() {
+    let (r, tr, _) = run_scenario(&cfg(), &scenario("cell_lost").unwrap(), true).unwrap();
+    let last = tr.last().unwrap().est;
+    eprintln!("cell 1 lost at 6 s: pos {:.3} mm, flags {:?}", r.pos_rmse_m * 1e3, last.flags);
+    assert!(last.flags.cell_missing[1] && !last.flags.cell_missing[0] && !last.flags.open_loop);
+    assert!(r.pos_rmse_m <= 1e-3);
+}
+
+#[test]
+fn all_cells_lost_runs_open_loop_with_growing_covariance() {
+    let (r, tr, _) = run_scenario(&cfg(), &scenario("all_cells_lost").unwrap(), true).unwrap();
+    let at = |t: f64| tr.iter().find(|row| row.t_s >= t).unwrap().est;
+    let (before, after) = (at(5.9), tr.last().unwrap().est);
+    eprintln!(
+        "all cells lost at 6 s: pos {:.3} mm; σ(ψ, φ, m) before {:.2e} {:.2e} {:.2e}, at the end {:.2e} {:.2e} {:.2e}",
+        r.pos_rmse_m * 1e3,
+        before.sigma[idx::PSI],
+        before.sigma[idx::PHI],
+        before.sigma[idx::MASS],
+        after.sigma[idx::PSI],
+        after.sigma[idx::PHI],
+        after.sigma[idx::MASS]
+    );
+    assert!(after.flags.open_loop && !before.flags.open_loop);
+    for i in [idx::PSI, idx::PHI, idx::PSI_RATE, idx::PHI_RATE, idx::MASS] {
+        assert!(after.sigma[i] > before.sigma[i], "state {i} covariance grows open loop");
+    }
+}
+
+#[test]
+fn outliers_are_rejected_and_counted() {
+    let (r, _, _) = run_scenario(&cfg(), &scenario("outliers").unwrap(), false).unwrap();
+    eprintln!(
+        "outliers: {} invalid (NaN, 1e9 N), {} gated, pos {:.3} mm, swing {:.3}°",
+        r.counters.samples_invalid,
+        r.counters.samples_gated,
+        r.pos_rmse_m * 1e3,
+        r.swing_rmse_rad.to_degrees()
+    );
+    // Every 17th sample is corrupted; two in three of those are NaN or 1e9 N.
+    assert!(r.counters.samples_invalid >= 180);
+    assert!(r.counters.samples_gated > 0);
+    assert!(r.mass_err_rel < 0.05);
+    assert!(r.swing_rmse_rad <= 0.0087);
+}
+
+#[test]
+fn unknown_start_swing_is_found() {
+    let (r, tr, _) = run_scenario(&cfg(), &scenario("unknown_swing").unwrap(), true).unwrap();
+    let last = tr.last().unwrap();
+    let e = [last.est.swing_rad[0] - last.truth.frame_swing_rad, last.est.swing_rad[1] - last.truth.load_swing_rad];
+    eprintln!("start swing (1.7°, −2.9°): pos {:.3} mm, final swing errors {:?} rad", r.pos_rmse_m * 1e3, e);
+    assert!(e[0].abs() < 0.002 && e[1].abs() < 0.002);
+    assert!(r.pos_rmse_m <= 1e-3);
+}
+
+fn estimator() -> Estimator {
+    let cells = vec![LoadCellSpec { cable: CableId { module: 1, cable: 1 }, window_s: 0.0125, noise_sigma_n: 0.02 }];
+    Estimator::new(EstimatorParams::from_config(&cfg(), cells), 0, [2000, 2000]).unwrap()
+}
+
+#[test]
+fn nan_and_absurd_inputs_are_rejected_and_counted() {
+    let mut e = estimator();
+    let cmd = Command::hold([2000.0 * 0.0157, 2000.0 * 0.0157]);
+    assert_eq!(e.step(1_000_000, [2000, 2000], cmd), Ok(()));
+    let before = *e.state();
+    assert_eq!(e.tension(900_000, 0, f64::NAN), SampleOutcome::Invalid);
+    assert_eq!(e.tension(900_000, 0, f64::INFINITY), SampleOutcome::Invalid);
+    assert_eq!(e.tension(900_000, 0, 1e9), SampleOutcome::Invalid);
+    assert_eq!(e.tension(900_000, 7, 5.0), SampleOutcome::Invalid);
+    assert_eq!(e.counters().samples_invalid, 4);
+    assert_eq!(e.step(1_000_000, [2000, 2000], cmd), Err(StepRejection::TimeNotIncreasing));
+    assert_eq!(e.step(500_000, [2000, 2000], cmd), Err(StepRejection::TimeNotIncreasing));
+    assert_eq!(e.step(10_000_000_000, [2000, 2000], cmd), Err(StepRejection::GapTooLong));
+    let mut bad = cmd;
+    bad.rate_rad_s[0] = f64::NAN;
+    assert_eq!(e.step(2_000_000, [2000, 2000], bad), Err(StepRejection::BadCommand));
+    assert_eq!(e.step(2_000_000, [2000, 9_000_000], cmd), Err(StepRejection::BadCounts));
+    assert_eq!(e.step(2_000_000, [i64::MIN, i64::MAX], cmd), Err(StepRejection::BadCounts));
+    assert_eq!(e.counters().steps_rejected, 6);
+    assert_eq!(*e.state(), before, "rejected inputs leave the state alone");
+    // A sample older than the history is dropped and counted, never a panic.
+    for k in 2..400u64 {
+        e.step(k * 1_000_000, [2000, 2000], cmd).unwrap();
+    }
+    assert_eq!(e.tension(1_000, 0, 5.0), SampleOutcome::TooOld);
+    assert_eq!(e.counters().samples_too_old, 1);
+    assert!(e.state().iter().all(|v| v.is_finite()));
+}
+
+proptest::proptest! {
+    /// Whatever arrives, the filter neither panics nor produces non-finite numbers.
+    #[test]
+    fn arbitrary_inputs_never_panic(
+        seq in proptest::collection::vec((0u64..3_000_000, -1e12f64..1e12, 0usize..3, -50i64..50), 1..200)
+    ) {
+        let mut e = estimator();
+        let mut t = 0u64;
+        let mut counts = [2000i64, 2000];
+        for (dt, v, cell, dc) in seq {
+            t += dt;
+            counts[0] += dc;
+            let cmd = Command::hold([counts[0] as f64 * 0.0157, 2000.0 * 0.0157]);
+            let _ = e.tension(t.saturating_sub(dt / 2), cell, v);
+            let _ = e.step(t, counts, cmd);
+            proptest::prop_assert!(e.state().iter().all(|x| x.is_finite()));
+            let est = e.estimate();
+            proptest::prop_assert!(est.load_pos_m.iter().all(|x| x.is_finite()));
+        }
+    }
+}
+
+#[test]
+fn runs_are_deterministic() {
+    let s = scenario("late_out_of_order").unwrap();
+    let (a, ta, _) = run_scenario(&cfg(), &s, true).unwrap();
+    let (b, tb, _) = run_scenario(&cfg(), &s, true).unwrap();
+    assert_eq!(a, b);
+    for (x, y) in ta.iter().zip(&tb) {
+        assert_eq!(x.est, y.est);
+    }
+}

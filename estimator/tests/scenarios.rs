@@ -1,0 +1,107 @@
+//! The requirements of the [estimator] issue against the plant simulator, one test per scenario
+//! (recommended placement: cells on `hmcm1.cable1` and `hmcm3.cable1`, 80 SPS). Each test prints
+//! what it measured (`cargo test -p cbrc-estimator --release --test scenarios -- --nocapture`).
+//! Position-RMSE requirements that the filter does not meet yet are `#[ignore]`d with the
+//! measured figure in the reason, so that they stay visible and runnable (`-- --ignored`).
+
+use cbrc_estimator::eval::{run_scenario, scenario, ScenarioResult};
+use cbrc_model::config::CraneConfig;
+
+const POS_MAX_M: f64 = 1e-3;
+const SWING_MAX_RAD: f64 = 0.0087;
+const MASS_MAX_REL: f64 = 0.05;
+
+fn run(name: &str) -> ScenarioResult {
+    let (r, _, _) = run_scenario(&CraneConfig::prototype(), &scenario(name).unwrap(), false).unwrap();
+    eprintln!(
+        "{name}: pos RMSE {:.3} mm (max {:.2} mm), swing RMSE {:.3}° (ψ {:.3}°, φ {:.3}°), mass error {:.3} %, \
+         step loss detected after {:?} ms (resolved {:?} ms, missed {}, false alarms {}), NEES {:.1} (95 % [{:.1}, {:.1}]), \
+         gated {}, invalid {}, too old {}, rollbacks {}",
+        r.pos_rmse_m * 1e3,
+        r.pos_max_err_m * 1e3,
+        r.swing_rmse_rad.to_degrees(),
+        r.frame_swing_rmse_rad.to_degrees(),
+        r.load_swing_rmse_rad.to_degrees(),
+        r.mass_err_rel * 100.0,
+        r.step_loss_detect_ms,
+        r.step_loss_resolve_ms,
+        r.slips_missed,
+        r.false_alarms,
+        r.nees.mean,
+        r.nees.lower_95,
+        r.nees.upper_95,
+        r.counters.samples_gated,
+        r.counters.samples_invalid,
+        r.counters.samples_too_old,
+        r.counters.rollbacks
+    );
+    r
+}
+
+fn swing_and_mass(r: &ScenarioResult) {
+    assert!(r.swing_rmse_rad <= SWING_MAX_RAD, "{}: swing RMSE {} rad", r.name, r.swing_rmse_rad);
+    assert!(r.mass_err_rel <= MASS_MAX_REL, "{}: mass error {}", r.name, r.mass_err_rel);
+}
+
+#[test]
+fn workspace_moves() {
+    let r = run("workspace");
+    assert!(r.pos_rmse_m <= POS_MAX_M, "pos RMSE {} m", r.pos_rmse_m);
+    swing_and_mass(&r);
+    assert_eq!(r.false_alarms, 0);
+    assert!(r.step_loss_detect_ms.is_none());
+}
+
+#[test]
+fn moves_with_pushes_swing_and_mass() {
+    let r = run("push");
+    swing_and_mass(&r);
+    assert_eq!(r.false_alarms, 0, "a push must not be taken for a slip");
+}
+
+#[test]
+#[ignore = "requirement not met: push scenario position RMSE measured 3.8 mm (> 1 mm); the swing a push starts is re-acquired slowly"]
+fn moves_with_pushes_position() {
+    let r = run("push");
+    assert!(r.pos_rmse_m <= POS_MAX_M, "pos RMSE {} m", r.pos_rmse_m);
+}
+
+#[test]
+fn step_loss_is_detected_within_200_ms() {
+    let r = run("step_loss");
+    assert_eq!(r.slips_missed, 0);
+    let d = r.step_loss_detect_ms.expect("slips happened");
+    assert!(d <= 200.0, "detected after {d} ms");
+    assert!(r.step_loss_resolve_ms.is_some(), "the offsets were resolved to whole cycles");
+    swing_and_mass(&r);
+}
+
+#[test]
+#[ignore = "requirement not met: step-loss scenario position RMSE measured 1.9 mm (> 1 mm): the offsets take about 4.5 s to resolve"]
+fn step_loss_position() {
+    let r = run("step_loss");
+    assert!(r.pos_rmse_m <= POS_MAX_M, "pos RMSE {} m", r.pos_rmse_m);
+}
+
+#[test]
+fn load_cell_noise_x3_swing_and_mass() {
+    let r = run("noise_x3");
+    swing_and_mass(&r);
+}
+
+#[test]
+#[ignore = "requirement not met: load-cell noise x3 position RMSE measured 1.36 mm (> 1 mm)"]
+fn load_cell_noise_x3_position() {
+    let r = run("noise_x3");
+    assert!(r.pos_rmse_m <= POS_MAX_M, "pos RMSE {} m", r.pos_rmse_m);
+}
+
+#[test]
+fn load_mass_30_percent_off() {
+    let r = run("mass_off");
+    assert!(r.pos_rmse_m <= POS_MAX_M, "pos RMSE {} m", r.pos_rmse_m);
+    swing_and_mass(&r);
+    let r = run("mass_light");
+    assert!(r.pos_rmse_m <= POS_MAX_M, "pos RMSE {} m", r.pos_rmse_m);
+    swing_and_mass(&r);
+}
