@@ -9,6 +9,7 @@ mod cmd_eval;
 mod cmd_sim;
 mod design;
 mod plot;
+mod stack;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -28,6 +29,32 @@ enum Command {
     Design(design::DesignCommand),
     /// Run a trajectory or a naive move on the simulated crane and report swing and tensions.
     Sim(SimCommand),
+    /// Start the stack (HAL, estimator, planner, recorder) and supervise it until Ctrl-C.
+    Up(stack::UpArgs),
+    /// Stop a running stack and wait until it is gone.
+    Down {
+        #[command(flatten)]
+        inst: stack::InstanceArgs,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Processes, HAL state, loop timing and the last plan of a running stack.
+    Status {
+        #[command(flatten)]
+        inst: stack::InstanceArgs,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Move the load to (--x, --y) with a planned trajectory.
+    Move(stack::MoveArgs),
+    /// Bring the axes to rest within the limits.
+    Stop(HalCmdArgs),
+    /// Emergency stop: the motors stop within one control period.
+    Estop(HalCmdArgs),
+    /// Clear a fault, an e-stop or the disabled state.
+    Reset(HalCmdArgs),
     /// Evaluate a part of the stack against the simulator's truth.
     #[command(subcommand)]
     Eval(EvalCommand),
@@ -44,6 +71,16 @@ struct SimCommand {
     config: Option<std::path::PathBuf>,
     #[command(flatten)]
     sim: cmd_sim::SimArgs,
+}
+
+/// Options of the HAL commands.
+#[derive(Debug, clap::Args)]
+struct HalCmdArgs {
+    #[command(flatten)]
+    inst: stack::InstanceArgs,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -152,6 +189,13 @@ fn main() -> ExitCode {
         Command::Design(cmd) => design::run(cmd),
         Command::Sim(c) => plant_params(c.config.as_deref()).and_then(|p| cmd_sim::run(&c.sim, &p)),
         Command::Bench(BenchCommand::Sim(a)) => bench_sim(&a),
+        Command::Up(a) => stack::up(&a),
+        Command::Down { inst, json } => stack::down(&inst, json),
+        Command::Status { inst, json } => stack::status(&inst, json),
+        Command::Move(a) => stack::move_to(&a),
+        Command::Stop(a) => stack::hal_command(&a.inst, stack::HalCommand::Stop, a.json),
+        Command::Estop(a) => stack::hal_command(&a.inst, stack::HalCommand::EStop, a.json),
+        Command::Reset(a) => stack::hal_command(&a.inst, stack::HalCommand::Reset, a.json),
         Command::Eval(EvalCommand::Estimator(c)) => {
             design::load_config(c.config.as_deref()).and_then(|cfg| cmd_eval::run(&c.eval, &cfg))
         }

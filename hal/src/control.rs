@@ -133,8 +133,9 @@ impl Controller {
         self.lifecycle.apply(event)
     }
 
-    /// Accepts a new trajectory starting at `now_ns`, or says why not.
-    pub fn load_trajectory(&mut self, traj: &Trajectory, now_ns: u64) -> Result<(), LoadError> {
+    /// Accepts a new trajectory starting at `start_ns` (until then the axes hold the
+    /// trajectory's first knot, which is where they are), or says why not.
+    pub fn load_trajectory(&mut self, traj: &Trajectory, start_ns: u64) -> Result<(), LoadError> {
         if !matches!(self.state(), HalState::Idle | HalState::Moving) {
             return Err(Refusal::MotionNotAllowed(self.state().name()).into());
         }
@@ -167,7 +168,7 @@ impl Controller {
         self.lifecycle.apply(Event::Motion)?;
         *self.traj = *traj;
         self.plan_id = traj.plan_id;
-        self.plan_start_ns = now_ns;
+        self.plan_start_ns = start_ns;
         self.interp = Interpolator::default();
         Ok(())
     }

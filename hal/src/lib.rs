@@ -4,6 +4,8 @@
 //! - [`interp`]: the planner's knots turned into drum angles at any instant.
 //! - [`stop`]: bringing moving axes to rest within the jerk and acceleration limits.
 //! - [`timing`]: absolute-deadline sleeps and the loop's period statistics.
+//! - [`sim_backend`]: the simulated crane behind the HAL.
+//! - [`process`]: the `cbrc-hal` process: ports, the control loop, commands, faults.
 //!
 //! Everything here that the control loop calls is allocation-free and non-blocking
 //! (except the deadline sleep itself, which is the loop's clock).
@@ -11,6 +13,7 @@
 pub mod control;
 pub mod interp;
 pub mod lifecycle;
+pub mod process;
 pub mod sim_backend;
 pub mod stop;
 pub mod timing;

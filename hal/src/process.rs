@@ -1,4 +1,4 @@
-//! `cbrc-hal`: the HAL process. Owns the control loop (default 1 kHz, absolute-deadline
+//! The `cbrc-hal` process (its binary is a thin wrapper in the `cbrc` crate). Owns the control loop (default 1 kHz, absolute-deadline
 //! sleeps), executes the planner's trajectories on the backend (the simulated crane by
 //! default), publishes `hal/steps`, `hal/tension`, `hal/status` and `sim/truth`, serves
 //! `cmd/hal` (reset, stop, e-stop) and keeps the lifecycle and safety rules of DESIGN.md §4.
@@ -9,11 +9,11 @@
 //! are brought to rest within the limits first, then the process exits.
 
 use anyhow::{anyhow, Context, Result};
-use cbrc_hal::control::{ControlParams, Controller};
-use cbrc_hal::lifecycle::Event;
-use cbrc_hal::sim_backend::SimBackend;
-use cbrc_hal::stop::BrakeLimits;
-use cbrc_hal::timing::{monotonic_ns, Deadline, PeriodStats};
+use crate::control::{ControlParams, Controller};
+use crate::lifecycle::Event;
+use crate::sim_backend::SimBackend;
+use crate::stop::BrakeLimits;
+use crate::timing::{monotonic_ns, Deadline, PeriodStats};
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::hmcm::ArcModel;
 use cbrc_shm_schema::{
@@ -100,7 +100,9 @@ fn reply(request_id: u64, accepted: bool, text: &str) -> CommandReply {
     CommandReply { request_id, accepted: accepted as u64, code: 0, value: 0.0, text: put_text(text) }
 }
 
-fn main() -> std::process::ExitCode {
+/// Runs the HAL process with the command line of this process; the exit code is 2 for
+/// bad input and failures to start.
+pub fn main() -> std::process::ExitCode {
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
@@ -203,7 +205,7 @@ fn run() -> Result<()> {
             newest = Some(t);
         }
         if let Some(t) = newest {
-            if stopping_for_exit || ctl.load_trajectory(&t, now).is_err() {
+            if stopping_for_exit || ctl.load_trajectory(&t, t.start_t_ns.max(now)).is_err() {
                 rejected += 1;
             }
         }

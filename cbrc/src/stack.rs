@@ -1,0 +1,575 @@
+//! The stack as a user runs it: `cbrc up` starts and supervises the processes,
+//! `cbrc down`, `cbrc status`, `cbrc move`, `cbrc stop`, `cbrc estop`, `cbrc reset`
+//! talk to a running stack through iceoryx2 and the supervisor's state file.
+//!
+//! The supervisor (`cbrc up`) spawns each process as a child (binaries found next to
+//! the `cbrc` executable), reaps them, restarts one that died with exponential backoff
+//! (0.5 s doubling to 10 s, reset after 30 s of uptime), cleans up the iceoryx2
+//! resources of dead nodes, and prints one status line a second. On SIGINT/SIGTERM
+//! it stops the HAL first (which brings the axes to rest), then the planner and the
+//! estimator, and the recorder last, so the log holds the whole shutdown.
+//! Its state file, `<runtime dir>/cbrc-<instance>.json`, names the supervisor's and
+//! the children's pids for `down` and `status`.
+
+use anyhow::{anyhow, bail, Context, Result};
+use cbrc_shm_schema::{command, get_text, topic, Command, CommandReply, HalState, HalStatus, PlannerStatus};
+use clap::Args;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::process::{Child, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// Options naming the instance.
+#[derive(Debug, Args, Clone)]
+pub struct InstanceArgs {
+    /// Instance name (services cbrc/<instance>/...); default $CBRC_INSTANCE or crane0.
+    #[arg(long)]
+    pub instance: Option<String>,
+}
+
+/// Arguments of `cbrc up`.
+#[derive(Debug, Args, Clone)]
+pub struct UpArgs {
+    #[command(flatten)]
+    pub inst: InstanceArgs,
+    /// Crane configuration (TOML); default: the embedded prototype.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// HAL backend: sim (the simulated crane).
+    #[arg(long, default_value = "sim")]
+    pub backend: String,
+    /// Record every topic to this MCAP file (starts cbrc-recorder).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
+    /// No live status line.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The supervisor's state file.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StateFile {
+    /// Supervisor pid.
+    pub supervisor_pid: u32,
+    /// Instance.
+    pub instance: String,
+    /// Children: name and pid.
+    pub processes: Vec<ProcEntry>,
+    /// Recording file, if any.
+    pub record: Option<String>,
+}
+
+/// One supervised process.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ProcEntry {
+    /// Binary name.
+    pub name: String,
+    /// Current pid.
+    pub pid: u32,
+    /// Restarts so far.
+    pub restarts: u32,
+}
+
+/// Where the state file of an instance lives.
+pub fn state_path(instance: &str) -> PathBuf {
+    let dir = std::env::var_os("XDG_RUNTIME_DIR").map(PathBuf::from).unwrap_or_else(std::env::temp_dir);
+    dir.join(format!("cbrc-{instance}.json"))
+}
+
+fn alive(pid: u32) -> bool {
+    // SAFETY: signal 0 only checks for the process's existence.
+    unsafe { libc::kill(pid as libc::pid_t, 0) == 0 }
+}
+
+/// The running stack of an instance, or an input error saying none runs.
+pub fn running(instance: &str) -> Result<StateFile> {
+    let path = state_path(instance);
+    let text = std::fs::read_to_string(&path).map_err(|_| {
+        anyhow!("no stack is running for instance {instance} (no {}): start one with cbrc up", path.display())
+    })?;
+    let st: StateFile =
+        serde_json::from_str(&text).map_err(|e| anyhow!("state file {} is not readable: {e}", path.display()))?;
+    if !alive(st.supervisor_pid) {
+        bail!(
+            "no stack is running for instance {instance}: its supervisor (pid {}) is gone; remove {}",
+            st.supervisor_pid,
+            path.display()
+        );
+    }
+    Ok(st)
+}
+
+/// The path of a sibling binary of the running `cbrc`.
+pub fn sibling_binary(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot locate the cbrc executable")?;
+    let p = exe.parent().map(|d| d.join(name)).unwrap_or_else(|| PathBuf::from(name));
+    if p.exists() {
+        Ok(p)
+    } else {
+        Err(crate::SystemError(format!(
+            "cannot find {name} next to {}: build the workspace (cargo build --release)",
+            exe.display()
+        ))
+        .into())
+    }
+}
+
+struct Supervised {
+    name: &'static str,
+    args: Vec<String>,
+    child: Option<Child>,
+    restarts: u32,
+    started: Instant,
+    restart_at: Option<Instant>,
+    backoff: Duration,
+}
+
+impl Supervised {
+    fn spawn(&mut self, quiet: bool) -> Result<()> {
+        let bin = sibling_binary(self.name)?;
+        let mut cmd = std::process::Command::new(&bin);
+        cmd.args(&self.args).stdin(Stdio::null());
+        if quiet {
+            cmd.stdout(Stdio::null());
+        }
+        let child = cmd.spawn().map_err(|e| crate::SystemError(format!("cannot start {}: {e}", bin.display())))?;
+        self.child = Some(child);
+        self.started = Instant::now();
+        self.restart_at = None;
+        Ok(())
+    }
+
+    fn pid(&self) -> u32 {
+        self.child.as_ref().map(|c| c.id()).unwrap_or(0)
+    }
+
+    fn signal(&self, sig: libc::c_int) {
+        if let Some(c) = &self.child {
+            // SAFETY: sending a signal to our own child.
+            unsafe { libc::kill(c.id() as libc::pid_t, sig) };
+        }
+    }
+
+    /// Reaps the child if it exited.
+    fn reap(&mut self) -> Option<ExitStatus> {
+        let c = self.child.as_mut()?;
+        match c.try_wait() {
+            Ok(Some(status)) => {
+                self.child = None;
+                Some(status)
+            }
+            _ => None,
+        }
+    }
+
+    fn wait_exit(&mut self, timeout: Duration) -> bool {
+        let t0 = Instant::now();
+        while self.child.is_some() && t0.elapsed() < timeout {
+            if self.reap().is_some() {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.child.is_none()
+    }
+}
+
+fn write_state(path: &Path, instance: &str, procs: &[Supervised], record: Option<&Path>) {
+    let st = StateFile {
+        supervisor_pid: std::process::id(),
+        instance: instance.to_string(),
+        processes: procs
+            .iter()
+            .map(|p| ProcEntry { name: p.name.to_string(), pid: p.pid(), restarts: p.restarts })
+            .collect(),
+        record: record.map(|r| r.display().to_string()),
+    };
+    let tmp = path.with_extension("json.tmp");
+    if std::fs::write(&tmp, serde_json::to_string_pretty(&st).unwrap_or_default()).is_ok() {
+        let _ = std::fs::rename(&tmp, path);
+    }
+}
+
+/// The processes of a stack, in start order.
+fn process_table(a: &UpArgs, instance: &str) -> Vec<Supervised> {
+    let mut common = vec!["--instance".to_string(), instance.to_string()];
+    if let Some(c) = &a.config {
+        common.push("--config".into());
+        common.push(c.display().to_string());
+    }
+    let mk = |name: &'static str, extra: Vec<String>| Supervised {
+        name,
+        args: extra,
+        child: None,
+        restarts: 0,
+        started: Instant::now(),
+        restart_at: None,
+        backoff: Duration::from_millis(500),
+    };
+    let mut v = Vec::new();
+    if let Some(r) = &a.record {
+        v.push(mk(
+            "cbrc-recorder",
+            vec!["--instance".into(), instance.to_string(), "--out".into(), r.display().to_string()],
+        ));
+    }
+    let mut hal = common.clone();
+    hal.extend(["--backend".to_string(), a.backend.clone()]);
+    v.push(mk("cbrc-hal", hal));
+    v.push(mk("cbrc-estimator", common.clone()));
+    v.push(mk("cbrc-planner", common));
+    v
+}
+
+/// `cbrc up`: runs the supervisor in the foreground until SIGINT/SIGTERM.
+pub fn up(a: &UpArgs) -> Result<()> {
+    let instance = cbrc_ipc::instance(a.inst.instance.as_deref())?;
+    if a.backend != "sim" {
+        bail!("--backend {:?} is not available: allowed sim", a.backend);
+    }
+    if let Some(c) = &a.config {
+        crate::design::load_config(Some(c))?;
+    }
+    let path = state_path(&instance);
+    if let Ok(st) = running(&instance) {
+        bail!("a stack is already running for instance {instance} (supervisor pid {})", st.supervisor_pid);
+    }
+    let terminating = cbrc_ipc::install_termination_flag();
+    let node = cbrc_ipc::node("cbrc-supervisor")?;
+    cbrc_ipc::cleanup_dead_nodes(&node);
+    let sub_hal = cbrc_ipc::subscriber::<HalStatus>(&node, &instance, topic::HAL_STATUS)?;
+    let mut procs = process_table(a, &instance);
+    for p in &mut procs {
+        p.spawn(a.quiet)?;
+    }
+    write_state(&path, &instance, &procs, a.record.as_deref());
+    if !a.quiet {
+        let names: Vec<String> = procs.iter().map(|p| format!("{} (pid {})", p.name, p.pid())).collect();
+        eprintln!("cbrc up: instance {instance}: {}", names.join(", "));
+    }
+    let t0 = Instant::now();
+    let mut last_line = Instant::now();
+    let mut hal_status: Option<HalStatus> = None;
+    while !terminating() {
+        std::thread::sleep(Duration::from_millis(50));
+        while let Ok(Some(s)) = sub_hal.receive() {
+            hal_status = Some(*s);
+        }
+        let mut changed = false;
+        for p in &mut procs {
+            if let Some(status) = p.reap() {
+                cbrc_ipc::cleanup_dead_nodes(&node);
+                if p.started.elapsed() > Duration::from_secs(30) {
+                    p.backoff = Duration::from_millis(500);
+                }
+                eprintln!("cbrc up: {} exited ({status}); restarting in {:.1} s", p.name, p.backoff.as_secs_f64());
+                p.restart_at = Some(Instant::now() + p.backoff);
+                p.backoff = (p.backoff * 2).min(Duration::from_secs(10));
+            }
+            if p.child.is_none() && p.restart_at.is_some_and(|t| Instant::now() >= t) {
+                p.restarts += 1;
+                if let Err(e) = p.spawn(a.quiet) {
+                    eprintln!("cbrc up: {e:#}");
+                    p.restart_at = Some(Instant::now() + p.backoff);
+                }
+                changed = true;
+            }
+        }
+        if changed {
+            write_state(&path, &instance, &procs, a.record.as_deref());
+        }
+        if !a.quiet && last_line.elapsed() >= Duration::from_secs(1) {
+            last_line = Instant::now();
+            let hal = match &hal_status {
+                Some(s) => format!(
+                    "hal {} plan {} period {:.3} ms jitter {:.0} µs overruns {}",
+                    HalState::from_code(s.state).map(|x| x.name()).unwrap_or("?"),
+                    s.plan_id,
+                    s.period_p50_ns as f64 * 1e-6,
+                    s.jitter_max_ns as f64 * 1e-3,
+                    s.overruns
+                ),
+                None => "hal: no status yet".into(),
+            };
+            let down: Vec<&str> = procs.iter().filter(|p| p.child.is_none()).map(|p| p.name).collect();
+            let procs_s =
+                if down.is_empty() { "all processes up".to_string() } else { format!("down: {}", down.join(", ")) };
+            eprintln!("[{:>5.0} s] {hal} | {procs_s}", t0.elapsed().as_secs_f64());
+        }
+    }
+    shutdown(&mut procs);
+    cbrc_ipc::cleanup_dead_nodes(&node);
+    let _ = std::fs::remove_file(&path);
+    if !a.quiet {
+        eprintln!("cbrc up: stopped");
+    }
+    Ok(())
+}
+
+/// Stops the processes in order: HAL (axes to rest), estimator and planner, recorder last.
+fn shutdown(procs: &mut [Supervised]) {
+    let order: [&[&str]; 3] = [&["cbrc-hal"], &["cbrc-estimator", "cbrc-planner"], &["cbrc-recorder"]];
+    for group in order {
+        for p in procs.iter_mut().filter(|p| group.contains(&p.name)) {
+            p.restart_at = None;
+            p.signal(libc::SIGTERM);
+        }
+        for p in procs.iter_mut().filter(|p| group.contains(&p.name)) {
+            if !p.wait_exit(Duration::from_secs(15)) {
+                eprintln!("cbrc up: {} did not stop in 15 s; killing it", p.name);
+                p.signal(libc::SIGKILL);
+                p.wait_exit(Duration::from_secs(2));
+            }
+        }
+    }
+}
+
+/// `cbrc down`: stops the stack of an instance and waits until it is gone.
+pub fn down(a: &InstanceArgs, json_out: bool) -> Result<()> {
+    let instance = cbrc_ipc::instance(a.instance.as_deref())?;
+    let st = running(&instance)?;
+    // SAFETY: asking the supervisor to stop.
+    unsafe { libc::kill(st.supervisor_pid as libc::pid_t, libc::SIGTERM) };
+    let t0 = Instant::now();
+    while alive(st.supervisor_pid) && t0.elapsed() < Duration::from_secs(40) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    if alive(st.supervisor_pid) {
+        return Err(
+            crate::SystemError(format!("the supervisor (pid {}) did not stop within 40 s", st.supervisor_pid)).into()
+        );
+    }
+    let left = cbrc_ipc::services_of(&instance);
+    if json_out {
+        println!("{}", json!({ "instance": instance, "stopped": true, "services_left": left }));
+    } else if left.is_empty() {
+        println!("instance {instance} stopped; no services left");
+    } else {
+        println!("instance {instance} stopped; services still present: {}", left.join(", "));
+    }
+    Ok(())
+}
+
+/// Sends one command and waits for its reply.
+pub fn request(instance: &str, topic_name: &str, cmd: Command, timeout: Duration) -> Result<CommandReply> {
+    let node = cbrc_ipc::node(&format!("cbrc-cli-{}", std::process::id()))?;
+    let client = cbrc_ipc::command_client(&node, instance, topic_name)?;
+    let pending = client.send_copy(cmd).map_err(|e| anyhow!("cannot send the command: {e:?}"))?;
+    let t0 = Instant::now();
+    loop {
+        if let Ok(Some(r)) = pending.receive() {
+            return Ok(*r);
+        }
+        if t0.elapsed() > timeout {
+            return Err(crate::SystemError(format!(
+                "no reply from {topic_name} within {:.1} s",
+                timeout.as_secs_f64()
+            ))
+            .into());
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Which HAL command.
+#[derive(Debug, Clone, Copy)]
+pub enum HalCommand {
+    /// Bring the axes to rest.
+    Stop,
+    /// Emergency stop.
+    EStop,
+    /// Clear fault, e-stop or disabled.
+    Reset,
+}
+
+/// `cbrc stop | estop | reset`.
+pub fn hal_command(a: &InstanceArgs, which: HalCommand, json_out: bool) -> Result<()> {
+    let instance = cbrc_ipc::instance(a.instance.as_deref())?;
+    running(&instance)?;
+    let kind = match which {
+        HalCommand::Stop => command::STOP,
+        HalCommand::EStop => command::ESTOP,
+        HalCommand::Reset => command::RESET,
+    };
+    let r = request(
+        &instance,
+        topic::CMD_HAL,
+        Command { kind, request_id: 1, ..Default::default() },
+        Duration::from_secs(2),
+    )?;
+    let text = get_text(&r.text);
+    if json_out {
+        println!("{}", json!({ "accepted": r.accepted == 1, "message": text }));
+    } else {
+        println!("{text}");
+    }
+    if r.accepted != 1 {
+        bail!("refused: {text}");
+    }
+    Ok(())
+}
+
+/// Arguments of `cbrc move`.
+#[derive(Debug, Args, Clone)]
+pub struct MoveArgs {
+    #[command(flatten)]
+    pub inst: InstanceArgs,
+    /// Goal x of the load (m, crane frame).
+    #[arg(long, allow_negative_numbers = true)]
+    pub x: f64,
+    /// Goal y of the load (m, crane frame).
+    #[arg(long, allow_negative_numbers = true)]
+    pub y: f64,
+    /// Planner mode: swing-free, robust, time-optimal, zv or zvd.
+    #[arg(long, default_value = "swing-free")]
+    pub mode: String,
+    /// Wait until the move is done (the HAL idle again).
+    #[arg(long)]
+    pub wait: bool,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+const MODES: [&str; 5] = ["swing-free", "robust", "time-optimal", "zv", "zvd"];
+
+/// Latest message of a subscriber within `timeout`.
+fn latest<T: Copy + core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + cbrc_shm_schema::Message>(
+    sub: &cbrc_ipc::Sub<T>,
+    timeout: Duration,
+) -> Option<T> {
+    let t0 = Instant::now();
+    let mut last = None;
+    loop {
+        while let Ok(Some(s)) = sub.receive() {
+            last = Some(*s);
+        }
+        if last.is_some() || t0.elapsed() > timeout {
+            return last;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// `cbrc move`.
+pub fn move_to(a: &MoveArgs) -> Result<()> {
+    let instance = cbrc_ipc::instance(a.inst.instance.as_deref())?;
+    let mode = MODES
+        .iter()
+        .position(|&m| m == a.mode)
+        .ok_or_else(|| anyhow!("--mode {:?} is not a planner mode: allowed {}", a.mode, MODES.join(", ")))?;
+    if !(a.x.is_finite() && a.y.is_finite()) {
+        bail!("--x and --y must be finite numbers (m)");
+    }
+    running(&instance)?;
+    let node = cbrc_ipc::node(&format!("cbrc-move-{}", std::process::id()))?;
+    let sub = cbrc_ipc::subscriber::<HalStatus>(&node, &instance, topic::HAL_STATUS)?;
+    let cmd =
+        Command { kind: command::MOVE, request_id: 1, x_m: a.x, y_m: a.y, mode: mode as u64, ..Default::default() };
+    let r = request(&instance, topic::CMD_PLANNER, cmd, Duration::from_secs(20))?;
+    let text = get_text(&r.text);
+    if r.accepted != 1 {
+        bail!("move refused: {text}");
+    }
+    let plan_id = r.code;
+    let mut final_state = None;
+    if a.wait {
+        let deadline = Instant::now() + Duration::from_secs_f64(r.value + 15.0);
+        let mut started = false;
+        while Instant::now() < deadline {
+            if let Some(s) = latest(&sub, Duration::from_millis(200)) {
+                if s.plan_id == plan_id {
+                    started = true;
+                }
+                let state = HalState::from_code(s.state);
+                if (started || Instant::now() + Duration::from_secs(14) > deadline) && s.plan_id != plan_id {
+                    final_state = state;
+                    if state != Some(HalState::Moving) {
+                        break;
+                    }
+                }
+            }
+        }
+        match final_state {
+            Some(HalState::Idle) => {}
+            Some(s) => bail!("plan {plan_id} ended with the HAL {}", s.name()),
+            None => return Err(crate::SystemError(format!("plan {plan_id} did not finish in time")).into()),
+        }
+    }
+    if a.json {
+        println!(
+            "{}",
+            json!({ "accepted": true, "plan_id": plan_id, "duration_s": r.value, "message": text,
+                    "final_state": final_state.map(|s| s.name()) })
+        );
+    } else {
+        println!("{text}{}", if a.wait { "; done" } else { "" });
+    }
+    Ok(())
+}
+
+/// `cbrc status`.
+pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
+    let instance = cbrc_ipc::instance(a.instance.as_deref())?;
+    let st = running(&instance)?;
+    let node = cbrc_ipc::node(&format!("cbrc-status-{}", std::process::id()))?;
+    let sub_hal = cbrc_ipc::subscriber::<HalStatus>(&node, &instance, topic::HAL_STATUS)?;
+    let sub_plan = cbrc_ipc::subscriber::<PlannerStatus>(&node, &instance, topic::PLANNER_STATUS)?;
+    let hal = latest(&sub_hal, Duration::from_millis(400));
+    let plan = latest(&sub_plan, Duration::from_millis(300));
+    let procs: Vec<_> = st
+        .processes
+        .iter()
+        .map(|p| json!({ "name": p.name, "pid": p.pid, "alive": alive(p.pid), "restarts": p.restarts }))
+        .collect();
+    let hal_j = hal.map(|s| {
+        json!({
+            "state": HalState::from_code(s.state).map(|x| x.name()), "faults": s.faults, "plan_id": s.plan_id,
+            "cycles": s.cycles, "overruns": s.overruns, "period_p50_ms": s.period_p50_ns as f64 * 1e-6,
+            "jitter_max_us": s.jitter_max_ns as f64 * 1e-3, "rejected_plans": s.rejected_plans,
+        })
+    });
+    let plan_j = plan.map(|p| {
+        json!({ "plan_id": p.plan_id, "feasible": p.feasible == 1, "duration_s": p.duration_s, "solve_ms": p.solve_ms,
+                "min_tension_n": p.min_tension_n, "max_tension_n": p.max_tension_n })
+    });
+    if json_out {
+        println!(
+            "{}",
+            json!({ "instance": instance, "supervisor_pid": st.supervisor_pid, "processes": procs, "hal": hal_j, "last_plan": plan_j })
+        );
+    } else {
+        println!("instance {instance}, supervisor pid {}", st.supervisor_pid);
+        for p in &st.processes {
+            println!(
+                "  {:<15} pid {:<8} {}{}",
+                p.name,
+                p.pid,
+                if alive(p.pid) { "running" } else { "not running" },
+                if p.restarts > 0 { format!(", {} restarts", p.restarts) } else { String::new() }
+            );
+        }
+        match hal {
+            Some(s) => println!(
+                "  hal: {}, faults {:#x}, period {:.3} ms, jitter max {:.0} µs, {} overruns in {} cycles",
+                HalState::from_code(s.state).map(|x| x.name()).unwrap_or("?"),
+                s.faults,
+                s.period_p50_ns as f64 * 1e-6,
+                s.jitter_max_ns as f64 * 1e-3,
+                s.overruns,
+                s.cycles
+            ),
+            None => println!("  hal: no status"),
+        }
+        if let Some(p) = plan {
+            if p.plan_id != 0 {
+                println!(
+                    "  last plan {}: {:.3} s, solved in {:.1} ms, tensions {:.2} to {:.2} N",
+                    p.plan_id, p.duration_s, p.solve_ms, p.min_tension_n, p.max_tension_n
+                );
+            }
+        }
+    }
+    Ok(())
+}
