@@ -6,6 +6,7 @@
 //! nothing else on stdout.
 
 mod cmd_eval;
+mod cmd_plan;
 mod cmd_sim;
 mod design;
 mod plot;
@@ -27,6 +28,8 @@ enum Command {
     /// Design a crane from the paper's analyses: kinematics, tensions, VRD profile, errors.
     #[command(subcommand)]
     Design(design::DesignCommand),
+    /// Plan a swing-free, tension-safe, minimum-time move (and compare with the baselines).
+    Plan(cmd_plan::PlanArgs),
     /// Run a trajectory or a naive move on the simulated crane and report swing and tensions.
     Sim(SimCommand),
     /// Start the stack (HAL, estimator, planner, recorder) and supervise it until Ctrl-C.
@@ -102,6 +105,8 @@ struct EvalEstimatorCommand {
 enum BenchCommand {
     /// Simulated seconds per wall second of the plant at a 1 kHz control rate, one core.
     Sim(BenchSimArgs),
+    /// Plan times, durations against the baselines, residual swing and tension margins over a fixed move set.
+    Planner(cmd_plan::BenchPlannerArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -189,6 +194,10 @@ fn main() -> ExitCode {
         Command::Design(cmd) => design::run(cmd),
         Command::Sim(c) => plant_params(c.config.as_deref()).and_then(|p| cmd_sim::run(&c.sim, &p)),
         Command::Bench(BenchCommand::Sim(a)) => bench_sim(&a),
+        Command::Bench(BenchCommand::Planner(a)) => {
+            design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_bench(&a, &cfg))
+        }
+        Command::Plan(a) => design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_plan(&a, &cfg)),
         Command::Up(a) => stack::up(&a),
         Command::Down { inst, json } => stack::down(&inst, json),
         Command::Status { inst, json } => stack::status(&inst, json),

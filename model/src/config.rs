@@ -59,6 +59,34 @@ pub struct CraneConfig {
     /// Tension limits.
     #[serde(default)]
     pub limits: LimitsConfig,
+    /// The load cells: each on a named cable. Default: DESIGN.md §3.8's recommended placement,
+    /// one on cable 1 of HMCM 1 and one on cable 1 of HMCM 3, at 80 samples/s.
+    #[serde(default = "d::load_cells")]
+    pub load_cells: Vec<LoadCellConfig>,
+}
+
+/// One load cell (a Phidgets micro load cell on an HX711, read through an OpenScale board).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoadCellConfig {
+    /// The cable it measures: `hmcm<module>.cable<cable>`, module 1 to 3, cable 1 (to the VRD) or 2 (to the CRD). Required.
+    pub cable: String,
+    /// HX711 conversions per second: 10 (the OpenScale default) or 80 (RATE jumper). Default 80.
+    #[serde(default = "d::rate_sps")]
+    pub rate_sps: u32,
+    /// Conversions averaged per reported reading (OpenScale's averaging, in blocks). Default 1. Range [1, 64].
+    #[serde(default = "d::averaging")]
+    pub averaging: u32,
+}
+
+impl LoadCellConfig {
+    /// `(module, cable)` of a valid cable name.
+    pub fn cable_id(&self) -> Option<(u8, u8)> {
+        let rest = self.cable.trim().strip_prefix("hmcm")?;
+        let (m, c) = rest.split_once(".cable")?;
+        let (m, c): (u8, u8) = (m.parse().ok()?, c.parse().ok()?);
+        ((1..=3).contains(&m) && (1..=2).contains(&c)).then_some((m, c))
+    }
 }
 
 /// A pair of values, one per crane axis.
@@ -312,6 +340,17 @@ mod d {
     pub fn tension_max() -> f64 {
         40.0
     }
+    pub fn rate_sps() -> u32 {
+        80
+    }
+    pub fn averaging() -> u32 {
+        1
+    }
+    pub fn load_cells() -> Vec<super::LoadCellConfig> {
+        ["hmcm1.cable1", "hmcm3.cable1"]
+            .map(|c| super::LoadCellConfig { cable: c.to_string(), rate_sps: rate_sps(), averaging: averaging() })
+            .to_vec()
+    }
 }
 
 /// One end of an allowed range.
@@ -330,6 +369,10 @@ struct Check<'a> {
 }
 
 impl Check<'_> {
+    fn err(&self, key: &str, value: String, allowed: String) -> ConfigError {
+        ConfigError::OutOfRange { source_name: self.source.to_string(), key: key.to_string(), value, allowed }
+    }
+
     fn range(&self, key: &str, v: f64, lo: End, hi: End, unit: &str) -> Result<(), ConfigError> {
         let ok_lo = match lo {
             Incl(l) => v >= l,
@@ -414,6 +457,32 @@ impl CraneConfig {
             c.range(&k("ddalpha_max_rad_s2"), a.ddalpha_max_rad_s2, Excl(0.0), Incl(1e6), "rad/s^2")?;
             c.range(&k("jerk_max_rad_s3"), a.jerk_max_rad_s3, Excl(0.0), Incl(1e8), "rad/s^3")?;
         }
+        for (i, cell) in self.load_cells.iter().enumerate() {
+            if cell.cable_id().is_none() {
+                return Err(c.err(
+                    &format!("load_cells[{i}].cable"),
+                    format!("{:?}", cell.cable),
+                    "allowed hmcm1..3.cable1..2, e.g. \"hmcm1.cable1\"".into(),
+                ));
+            }
+            if cell.rate_sps != 10 && cell.rate_sps != 80 {
+                return Err(c.err(
+                    &format!("load_cells[{i}].rate_sps"),
+                    cell.rate_sps.to_string(),
+                    "allowed 10 or 80".into(),
+                ));
+            }
+            c.range(
+                &format!("load_cells[{i}].averaging"),
+                cell.averaging as f64,
+                Incl(1.0),
+                Incl(64.0),
+                "conversions",
+            )?;
+        }
+        if self.load_cells.len() > 4 {
+            return Err(c.err("load_cells", self.load_cells.len().to_string(), "allowed 0 to 4 load cells".into()));
+        }
         c.range("limits.tension_max_n", self.limits.tension_max_n, Excl(0.0), Incl(1e7), "N")?;
         c.range(
             "limits.tension_min_n",
@@ -490,5 +559,10 @@ mod tests {
         assert!(e.contains("quarter") || e.contains("variant"), "{e}");
         let text = PROTOTYPE_TOML.replace("mass_kg = 0.55", "mass_kg = \"heavy\"");
         assert!(err_of(&text).contains("line 10"), "{}", err_of(&text));
+        let text = PROTOTYPE_TOML.replace("cable = \"hmcm3.cable1\"", "cable = \"hmcm4.cable1\"");
+        let e = err_of(&text);
+        assert!(e.contains("load_cells[1].cable") && e.contains("hmcm4.cable1"), "{e}");
+        let text = PROTOTYPE_TOML.replacen("rate_sps = 80", "rate_sps = 40", 1);
+        assert!(err_of(&text).contains("load_cells[0].rate_sps"));
     }
 }

@@ -1,0 +1,127 @@
+//! Errors of the planner: every failure is a value naming what failed, with the
+//! offending numbers, never a panic.
+
+use thiserror::Error;
+
+/// Everything that can go wrong while planning.
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum PlannerError {
+    /// The crane configuration cannot be used by the planner.
+    #[error("configuration: {0}")]
+    Config(String),
+    /// A planner parameter is out of its range.
+    #[error("planner parameter {name} = {value} is out of range: {allowed}")]
+    Parameter {
+        /// Parameter name.
+        name: &'static str,
+        /// Offending value.
+        value: f64,
+        /// What is allowed.
+        allowed: String,
+    },
+    /// A requested position (start or goal) is outside the working range of its axis.
+    #[error("{which} {axis} = {value_m} m is outside the working range [{min_m}, {max_m}] m of axis {axis}")]
+    OutsideWorkspace {
+        /// "start" or "goal".
+        which: &'static str,
+        /// Axis name ("x" or "y").
+        axis: &'static str,
+        /// Requested position (m).
+        value_m: f64,
+        /// Lower end of the working range (m).
+        min_m: f64,
+        /// Upper end of the working range (m).
+        max_m: f64,
+    },
+    /// The start state violates a limit (speed, acceleration, swing) that the plan must respect.
+    #[error("start state: {quantity} = {value} on axis {axis} is outside its limit ±{limit}")]
+    StartOutsideLimits {
+        /// Axis name.
+        axis: &'static str,
+        /// Which quantity, with its unit (e.g. "dalpha (rad/s)").
+        quantity: &'static str,
+        /// Offending value.
+        value: f64,
+        /// The limit (magnitude).
+        limit: f64,
+    },
+    /// At rest at a position, a cable's static tension is outside the tension limits:
+    /// no plan can start or end there.
+    #[error(
+        "{which}: cable {cable} of {module} carries {tension_n:.3} N at rest at {axis} = {position_m} m, \
+         outside the tension limits [{min_n}, {max_n}] N"
+    )]
+    StaticTension {
+        /// "start" or "goal".
+        which: &'static str,
+        /// Module name ("HMCM 3" or "HMCMs 1/2").
+        module: &'static str,
+        /// Cable number (1 or 2).
+        cable: u8,
+        /// Axis name.
+        axis: &'static str,
+        /// Position (m).
+        position_m: f64,
+        /// Static tension (N).
+        tension_n: f64,
+        /// tension_min_n (N).
+        min_n: f64,
+        /// tension_max_n (N).
+        max_n: f64,
+    },
+    /// No plan meets every constraint within the longest horizon tried; `constraint`
+    /// names the group of constraints that cannot be met (found by relaxing each group).
+    #[error("infeasible: no plan within {horizon_s:.3} s meets the {constraint} constraint ({detail})")]
+    Infeasible {
+        /// Longest horizon tried (s).
+        horizon_s: f64,
+        /// The binding constraint group, e.g. "tension_min_n", "swing bound", "jerk_max_rad_s3".
+        constraint: String,
+        /// What was found.
+        detail: String,
+    },
+    /// The QP solver stopped without a usable answer.
+    #[error("QP solver (clarabel) returned {status} on axis {axis} at horizon {horizon_s:.3} s ({stage})")]
+    Solver {
+        /// The clarabel status, as text.
+        status: String,
+        /// Axis name.
+        axis: &'static str,
+        /// Horizon of the failed solve (s).
+        horizon_s: f64,
+        /// Which stage of planning.
+        stage: &'static str,
+    },
+    /// The sequential convex programming did not converge to a plan that passes the nonlinear check.
+    #[error("no convergence after {iterations} SCP iterations at {horizon_s:.3} s: {detail}")]
+    NoConvergence {
+        /// Iterations run.
+        iterations: usize,
+        /// Horizon (s).
+        horizon_s: f64,
+        /// What failed in the last nonlinear check.
+        detail: String,
+    },
+    /// The time-optimal baseline (rsruckig) failed.
+    #[error("rsruckig: {0}")]
+    Ruckig(String),
+    /// A kinematics evaluation failed (position outside the span).
+    #[error("kinematics on axis {axis}: {detail}")]
+    Kinematics {
+        /// Axis name.
+        axis: &'static str,
+        /// The model's message.
+        detail: String,
+    },
+    /// The plant simulator refused or failed a run.
+    #[error("plant simulator: {0}")]
+    Plant(String),
+    /// A request the mode cannot serve (e.g. input shaping from a moving start).
+    #[error("mode {mode}: {detail}")]
+    Unsupported {
+        /// Mode name.
+        mode: &'static str,
+        /// Why.
+        detail: String,
+    },
+}

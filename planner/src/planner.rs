@@ -1,0 +1,1134 @@
+//! The planner: checks a request, computes the baselines, and for the QP modes finds the
+//! shortest feasible horizon and a smooth plan at it.
+//!
+//! # Scheme
+//! 1. **Checks** (errors naming the constraint): start and goal inside the working range,
+//!    start state within the drum and swing limits, static tensions along the path within
+//!    `[T_min, T_max]`.
+//! 2. **Baselines** ([`crate::baseline`]): time-optimal (rsruckig), ZV, ZVD durations.
+//! 3. **Minimum time per axis.** In the linear model the axes are independent except
+//!    through the shared horizon (and, weakly, HMCM 1/2's tension split), so each axis is
+//!    searched as its own QP, both axes in parallel threads (two cores). The search starts at
+//!    the axis' time-optimal duration (a lower bound: the QP keeps the same drum limits and
+//!    adds constraints), tries a first horizon a third of a swing period longer (robust: half a
+//!    period), widens by ×1.6 steps until feasible, then bisects to `max(time_tol_s, 1.5 %)`.
+//!    Each trial is one QP on the coarse `search_grid_steps` grid with the terminal
+//!    conditions as L1 penalties (always feasible, no reliance on the solver's infeasibility
+//!    detection; feasible ⇔ total slack ≤ 1e-5), linearized about the best plan so far,
+//!    time-scaled to the trial horizon (the time-optimal move at first; an infeasible verdict
+//!    obtained with that first reference is re-tried with the better one).
+//! 4. **Smooth plan at the common horizon** `T = max(T_x, T_y)` on `grid_steps` by
+//!    sequential convex programming: linearize along the current trajectory (kinematics,
+//!    all six tensions with numerical Jacobians of the nonlinear model, and defects that make
+//!    each QP step reproduce the nonlinear swing along it), solve with hard terminal
+//!    conditions and the smoothness objective plus a proximal term (a soft trust region),
+//!    run the result through the nonlinear model, and stop when it passes: end amplitude
+//!    within `residual_tol_m` (robust: off-nominal models within `1.3 × robust_residual_m`),
+//!    swing within its bound, every tension in `[T_min, T_max]`. The two axes are solved as
+//!    two parallel QPs, each allowed half of the slack of every tension row that involves
+//!    both (superposition keeps the linearized row feasible); if that split is infeasible,
+//!    as one joint QP. If the horizon is infeasible, it grows by `max(time_tol_s, 1 %)`.
+
+use crate::baseline::{time_optimal, Shaper, TimeOptimalMove};
+use crate::dynamics::{
+    cable_tensions, cable_tensions_with, CableGeometry, KinematicState, SwingParams, SwingState, Tensions,
+};
+use crate::error::PlannerError;
+use crate::evaluate::{evaluate, simulate, Evaluation};
+use crate::model::{AxisModel, CraneModel, SwingMode};
+use crate::params::{PlanMode, PlannerParams};
+use crate::qp::{AxisBlock, AxisSolution, Linearization, ModelSpec, Objective, Qp, QpOutcome, TensionRow, Terminal};
+use crate::trajectory::{AxisSample, Trajectory};
+use cbrc_model::config::{Axis, CraneConfig, PerAxis};
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// The state of the crane at the start of a plan.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct CraneState {
+    /// Drum states of both axes.
+    pub alpha: PerAxis<AxisSample>,
+    /// Swing angles and rates.
+    #[serde(skip)]
+    pub swing: SwingState,
+}
+
+impl CraneState {
+    /// At rest, not swinging, at crane-frame position `(x_m, y_m)`.
+    pub fn at_rest(model: &CraneModel, x_m: f64, y_m: f64) -> Result<Self, PlannerError> {
+        let ax = model.axis(Axis::X).alpha_of(x_m, "start")?;
+        let ay = model.axis(Axis::Y).alpha_of(y_m, "start")?;
+        Ok(Self { alpha: PerAxis { x: AxisSample::rest(ax), y: AxisSample::rest(ay) }, swing: SwingState::default() })
+    }
+}
+
+/// A request: from a state to rest at a goal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanRequest {
+    /// Where the crane is.
+    pub start: CraneState,
+    /// Goal `(x, y)` in the crane frame (m).
+    pub goal_m: [f64; 2],
+    /// How to plan.
+    pub mode: PlanMode,
+}
+
+/// Durations of the baselines for the same move and drum limits (s).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Baselines {
+    /// rsruckig, both axes synchronized, no swing or tension constraints.
+    pub time_optimal_s: f64,
+    /// That move ZV-shaped.
+    pub zv_s: f64,
+    /// That move ZVD-shaped.
+    pub zvd_s: f64,
+}
+
+/// A plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// The mode that made it.
+    pub mode: PlanMode,
+    /// The drum-angle trajectory.
+    pub trajectory: Trajectory,
+    /// Its duration (s).
+    pub duration_s: f64,
+    /// QP solves spent.
+    pub qp_solves: usize,
+    /// SCP iterations of the final horizon.
+    pub scp_iterations: usize,
+    /// Wall time of planning (ms).
+    pub solve_ms: f64,
+    /// The plan on the planner's nonlinear model (nominal), with a 5 s tail.
+    pub evaluation: Evaluation,
+    /// Baseline durations.
+    pub baselines: Baselines,
+    /// The start state.
+    pub start: CraneState,
+    /// Goal drum angles (rad).
+    pub goal_alpha_rad: PerAxis<f64>,
+}
+
+/// The planner of one crane.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    model: CraneModel,
+    params: PlannerParams,
+}
+
+/// One axis of a QP plan.
+#[derive(Debug, Clone)]
+struct AxisTask {
+    axis: Axis,
+    start: AxisSample,
+    goal: f64,
+    /// One swing model per variant (index 0 nominal).
+    modes: Vec<(SwingMode, Terminal)>,
+}
+
+/// Why a final horizon failed.
+enum FinalFail {
+    Infeasible(Axis),
+    Solver(Axis, String),
+    NoConvergence(String),
+}
+
+/// Result of one axis' minimum-time search: horizon (s), knots, QP solves.
+type SearchResult = Result<(f64, Vec<AxisSample>, usize), PlannerError>;
+
+/// Feasibility threshold of the total normalized terminal slack.
+const SLACK_TOL: f64 = 1e-5;
+
+impl Planner {
+    /// A planner for a configuration.
+    pub fn new(cfg: &CraneConfig, params: PlannerParams) -> Result<Self, PlannerError> {
+        Self::from_model(CraneModel::from_config(cfg)?, params)
+    }
+
+    /// A planner for a model.
+    pub fn from_model(model: CraneModel, params: PlannerParams) -> Result<Self, PlannerError> {
+        params.validate()?;
+        Ok(Self { model, params })
+    }
+
+    /// The crane model.
+    pub fn model(&self) -> &CraneModel {
+        &self.model
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &PlannerParams {
+        &self.params
+    }
+
+    /// Plans a move.
+    pub fn plan(&self, req: &PlanRequest) -> Result<Plan, PlannerError> {
+        let t0 = Instant::now();
+        let goal = self.check_request(req)?;
+        let mv = time_optimal(&self.model, &req.start.alpha, &goal)?;
+        let baselines = Baselines {
+            time_optimal_s: mv.duration_s,
+            zv_s: mv.shaped_duration_s(&self.model, Shaper::Zv),
+            zvd_s: mv.shaped_duration_s(&self.model, Shaper::Zvd),
+        };
+        let mut qp_solves = 0;
+        let mut scp_iterations = 0;
+        let trajectory = match req.mode {
+            PlanMode::TimeOptimal => mv.trajectory(),
+            PlanMode::Zv | PlanMode::Zvd => {
+                let at_rest = [Axis::X, Axis::Y].iter().all(|&a| {
+                    let s = req.start.alpha.get(a);
+                    s.dalpha_rad_s == 0.0 && s.ddalpha_rad_s2 == 0.0
+                });
+                if !at_rest {
+                    return Err(PlannerError::Unsupported {
+                        mode: req.mode.name(),
+                        detail: "input shaping needs the axes at rest at the start".into(),
+                    });
+                }
+                mv.shaped(&self.model, if req.mode == PlanMode::Zv { Shaper::Zv } else { Shaper::Zvd })?
+            }
+            PlanMode::SwingFree | PlanMode::Robust => {
+                let (tr, solves, iters) = self.plan_qp(req, &goal, &mv, req.mode == PlanMode::Robust)?;
+                qp_solves = solves;
+                scp_iterations = iters;
+                tr
+            }
+        };
+        let evaluation = evaluate(&self.model, &trajectory, req.start.swing)?;
+        Ok(Plan {
+            mode: req.mode,
+            duration_s: trajectory.duration_s(),
+            trajectory,
+            qp_solves,
+            scp_iterations,
+            solve_ms: t0.elapsed().as_secs_f64() * 1e3,
+            evaluation,
+            baselines,
+            start: req.start,
+            goal_alpha_rad: goal,
+        })
+    }
+
+    /// Checks the request; returns the goal drum angles.
+    fn check_request(&self, req: &PlanRequest) -> Result<PerAxis<f64>, PlannerError> {
+        let m = &self.model;
+        let goal = PerAxis {
+            x: m.axis(Axis::X).alpha_of(req.goal_m[0], "goal")?,
+            y: m.axis(Axis::Y).alpha_of(req.goal_m[1], "goal")?,
+        };
+        let mut start_pos = [0.0; 2];
+        for (i, axis) in [Axis::X, Axis::Y].into_iter().enumerate() {
+            let am = m.axis(axis);
+            let s = req.start.alpha.get(axis);
+            let l = am.limits;
+            let tol = 1e-9;
+            if !(s.alpha_rad.is_finite()
+                && s.alpha_rad >= l.alpha_min_rad - tol
+                && s.alpha_rad <= l.alpha_max_rad + tol)
+            {
+                let x = am.position_of(s.alpha_rad).unwrap_or(f64::NAN);
+                return Err(PlannerError::OutsideWorkspace {
+                    which: "start",
+                    axis: axis.name(),
+                    value_m: x,
+                    min_m: am.working_min_m,
+                    max_m: am.working_max_m,
+                });
+            }
+            start_pos[i] = am.position_of(s.alpha_rad)?;
+            let lim = |q: &'static str, v: f64, lim: f64| {
+                if v.is_finite() && v.abs() <= lim * (1.0 + 1e-9) {
+                    Ok(())
+                } else {
+                    Err(PlannerError::StartOutsideLimits { axis: axis.name(), quantity: q, value: v, limit: lim })
+                }
+            };
+            lim("dalpha (rad/s)", s.dalpha_rad_s, l.dalpha_max_rad_s)?;
+            lim("ddalpha (rad/s^2)", s.ddalpha_rad_s2, l.ddalpha_max_rad_s2)?;
+            let (phi, dphi) = req.start.swing.of(axis);
+            lim("swing angle (rad)", phi, self.params.swing_max_rad)?;
+            lim("swing rate (rad/s)", dphi, 10.0)?;
+        }
+        // Static tensions along the straight path, at rest.
+        let p = SwingParams::nominal(m);
+        for i in 0..=40 {
+            let f = i as f64 / 40.0;
+            let x = start_pos[0] + f * (req.goal_m[0] - start_pos[0]);
+            let y = start_pos[1] + f * (req.goal_m[1] - start_pos[1]);
+            let k = KinematicState { x_m: x, y_m: y, ..Default::default() };
+            let t = cable_tensions(m, &p, m.load_mass_kg, &k, &SwingState::default(), m.frame_half_width_m)?;
+            let which = if i == 0 {
+                "start"
+            } else if i == 40 {
+                "goal"
+            } else {
+                "path"
+            };
+            for (c, &tn) in t.cables_n.iter().enumerate() {
+                if !(tn >= m.tension_min_n && tn <= m.tension_max_n) {
+                    let (module, cable) = Tensions::name(c);
+                    let (axis, pos) = if c < 4 { (Axis::Y, y) } else { (Axis::X, x) };
+                    return Err(PlannerError::StaticTension {
+                        which,
+                        module,
+                        cable,
+                        axis: axis.name(),
+                        position_m: pos,
+                        tension_n: tn,
+                        min_n: m.tension_min_n,
+                        max_n: m.tension_max_n,
+                    });
+                }
+            }
+        }
+        Ok(goal)
+    }
+
+    /// The swing-model variants: index 0 nominal, then (robust) shorter and longer pendulums.
+    fn variants(&self, robust: bool) -> Vec<SwingParams> {
+        let nominal = SwingParams::nominal(&self.model);
+        let mut v = vec![nominal];
+        if robust && self.params.robust_length_fraction > 0.0 {
+            let mmax = self.model.load_mass_kg * (1.0 + self.params.robust_mass_fraction);
+            let cmax = self.model.x_gain_for_mass(mmax).max(nominal.x.gain);
+            for f in [1.0 - self.params.robust_length_fraction, 1.0 + self.params.robust_length_fraction] {
+                v.push(SwingParams {
+                    x: SwingMode { length_m: nominal.x.length_m * f, gain: cmax, ..nominal.x },
+                    y: SwingMode { length_m: nominal.y.length_m * f, ..nominal.y },
+                });
+            }
+        }
+        v
+    }
+
+    fn mass_cases(&self, robust: bool) -> Vec<f64> {
+        let m = self.model.load_mass_kg;
+        if robust && self.params.robust_mass_fraction > 0.0 {
+            vec![m * (1.0 - self.params.robust_mass_fraction), m * (1.0 + self.params.robust_mass_fraction)]
+        } else {
+            vec![m]
+        }
+    }
+
+    fn plan_qp(
+        &self,
+        req: &PlanRequest,
+        goal: &PerAxis<f64>,
+        mv: &TimeOptimalMove,
+        robust: bool,
+    ) -> Result<(Trajectory, usize, usize), PlannerError> {
+        let variants = self.variants(robust);
+        let tasks: Vec<AxisTask> = [Axis::X, Axis::Y]
+            .into_iter()
+            .map(|axis| AxisTask {
+                axis,
+                start: *req.start.alpha.get(axis),
+                goal: *goal.get(axis),
+                modes: variants
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| {
+                        let mode = match axis {
+                            Axis::X => p.x,
+                            Axis::Y => p.y,
+                        };
+                        // Each of the two modes gets 1/√2 of the budget: the residual is their hypot.
+                        let term = if i == 0 {
+                            Terminal::Zero
+                        } else {
+                            Terminal::Amplitude {
+                                max_m: self.params.robust_residual_m * std::f64::consts::FRAC_1_SQRT_2,
+                            }
+                        };
+                        (mode, term)
+                    })
+                    .collect(),
+            })
+            .collect();
+        let mut solves = 0usize;
+        let n = self.params.grid_steps;
+        let period = self.model.axis(Axis::X).swing.period_s().max(self.model.axis(Axis::Y).swing.period_s());
+        let mut horizons = [0.0f64; 2];
+        let t_search = Instant::now();
+        let mut refs: Vec<Option<(f64, Vec<AxisSample>)>> = vec![None, None];
+        let searches: Vec<Option<SearchResult>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = tasks
+                .iter()
+                .map(|task| {
+                    let variants = &variants;
+                    scope.spawn(move || {
+                        if self.trivial(task, &req.start.swing) {
+                            return None;
+                        }
+                        let lb = *mv.independent_s.get(task.axis);
+                        let mut solves = 0;
+                        Some(
+                            self.search_axis(task, &req.start, lb, mv, variants, robust, period, &mut solves)
+                                .map(|(t, r)| (t, r, solves)),
+                        )
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join().unwrap_or_else(|_| {
+                        Some(Err(PlannerError::Solver {
+                            status: "search thread failed".into(),
+                            axis: "x/y",
+                            horizon_s: 0.0,
+                            stage: "minimum-time search",
+                        }))
+                    })
+                })
+                .collect()
+        });
+        for (i, r) in searches.into_iter().enumerate() {
+            if let Some(r) = r {
+                let (t, knots, s) = r?;
+                solves += s;
+                horizons[i] = t;
+                refs[i] = Some((t, knots));
+            }
+        }
+        let mut horizon = horizons[0].max(horizons[1]);
+        let debug = std::env::var_os("CBRC_PLANNER_DEBUG").is_some();
+        if debug {
+            eprintln!(
+                "search: horizons {horizons:?}, {solves} solves, {:.2} ms",
+                t_search.elapsed().as_secs_f64() * 1e3
+            );
+        }
+        if horizon <= 0.0 {
+            // At rest at the goal, not swinging: the empty plan.
+            let knots = vec![req.start.alpha; 2];
+            return Ok((Trajectory { dt_s: 1e-3, knots }, solves, 0));
+        }
+        let mut last_err = None;
+        for _attempt in 0..8 {
+            let start_refs: Vec<Vec<AxisSample>> = tasks
+                .iter()
+                .zip(&refs)
+                .map(|(task, r)| match r {
+                    Some((t, knots)) => resample(&time_scale(knots, *t, horizon), horizon, n),
+                    None => vec![task.start; n + 1],
+                })
+                .collect();
+            match self.final_scp(&tasks, &req.start, horizon, start_refs, &variants, robust, &mut solves) {
+                Ok((traj, iters)) => return Ok((traj, solves, iters)),
+                Err(FinalFail::Infeasible(axis)) => {
+                    last_err = Some(PlannerError::Infeasible {
+                        horizon_s: horizon,
+                        constraint: "minimum-time search".into(),
+                        detail: format!("axis {} infeasible at the final horizon", axis.name()),
+                    })
+                }
+                Err(FinalFail::Solver(axis, status)) => {
+                    last_err = Some(PlannerError::Solver {
+                        status,
+                        axis: axis.name(),
+                        horizon_s: horizon,
+                        stage: "final plan",
+                    })
+                }
+                Err(FinalFail::NoConvergence(detail)) => {
+                    last_err = Some(PlannerError::NoConvergence {
+                        iterations: self.params.max_scp_iterations,
+                        horizon_s: horizon,
+                        detail,
+                    })
+                }
+            }
+            horizon += self.params.time_tol_s.max(0.01 * horizon);
+        }
+        Err(last_err.unwrap_or(PlannerError::Infeasible {
+            horizon_s: horizon,
+            constraint: "final plan".into(),
+            detail: "no attempt succeeded".into(),
+        }))
+    }
+
+    /// An axis at rest at its goal without swing needs no plan.
+    fn trivial(&self, task: &AxisTask, swing: &SwingState) -> bool {
+        let (phi, dphi) = swing.of(task.axis);
+        task.start.dalpha_rad_s == 0.0
+            && task.start.ddalpha_rad_s2 == 0.0
+            && (task.start.alpha_rad - task.goal).abs() < 1e-12
+            && phi == 0.0
+            && dphi == 0.0
+    }
+
+    /// Minimum feasible horizon of one axis: widen from the lower bound, then bisect.
+    #[allow(clippy::too_many_arguments)]
+    fn search_axis(
+        &self,
+        task: &AxisTask,
+        start: &CraneState,
+        lower_bound_s: f64,
+        mv: &TimeOptimalMove,
+        variants: &[SwingParams],
+        robust: bool,
+        period_s: f64,
+        solves: &mut usize,
+    ) -> Result<(f64, Vec<AxisSample>), PlannerError> {
+        let n = self.params.search_grid_steps;
+        let tol = self.params.time_tol_s;
+        let init_ref = |t: f64| -> Vec<AxisSample> {
+            // The time-optimal move of this axis, time-scaled to the horizon t.
+            let topt = mv.duration_s;
+            if topt <= 0.0 {
+                return vec![task.start; n + 1];
+            }
+            let knots: Vec<AxisSample> =
+                (0..=n).map(|k| *mv.sample(k as f64 * topt / n as f64).get(task.axis)).collect();
+            time_scale(&knots, topt, t)
+        };
+        let first_step = if robust { 0.5 } else { 0.33 } * period_s;
+        let cap = lower_bound_s + 4.0 * period_s + 2.0 * lower_bound_s;
+        let mut lo = lower_bound_s;
+        let mut t = lower_bound_s + first_step;
+        let mut step = first_step;
+        let mut best: Option<(f64, Vec<AxisSample>)> = None;
+        let mut last_fail;
+        while best.is_none() {
+            let r = init_ref(t);
+            match self.try_horizon(task, start, t, &r, variants, robust, solves)? {
+                Ok(sol) => best = Some((t, knots_of(&sol))),
+                Err(why) => {
+                    last_fail = why;
+                    lo = t;
+                    if t >= cap {
+                        return Err(self.diagnose(task, start, t, &r, variants, robust, solves, &last_fail));
+                    }
+                    step *= 1.6;
+                    t = (t + step).min(cap);
+                }
+            }
+        }
+        let Some((mut hi, mut knots)) = best else {
+            return Err(PlannerError::Infeasible {
+                horizon_s: t,
+                constraint: "minimum-time search".into(),
+                detail: format!("no feasible horizon on axis {}", task.axis.name()),
+            });
+        };
+        // The widening trials were linearized about the time-scaled time-optimal move, a
+        // poor reference for a swing-free plan: their "infeasible" is not trusted, and the
+        // bisection restarts from the lower bound with the feasible plan as reference.
+        let mut retry = if lo > lower_bound_s { Some(lo) } else { None };
+        lo = lower_bound_s;
+        while hi - lo > tol.max(0.015 * hi) {
+            let mid = retry.take().unwrap_or(0.5 * (lo + hi));
+            let r = time_scale(&knots, hi, mid);
+            match self.try_horizon(task, start, mid, &r, variants, robust, solves)? {
+                Ok(sol) => {
+                    hi = mid;
+                    knots = knots_of(&sol);
+                }
+                Err(_) => lo = mid,
+            }
+        }
+        Ok((hi, knots))
+    }
+
+    /// One trial of the search: the soft-terminal QP at horizon `t`, linearized about `r`.
+    /// `Ok(Ok(solution))` when the terminal slack vanishes, `Ok(Err(reason))` otherwise.
+    #[allow(clippy::too_many_arguments)]
+    fn try_horizon(
+        &self,
+        task: &AxisTask,
+        start: &CraneState,
+        t: f64,
+        r: &[AxisSample],
+        variants: &[SwingParams],
+        robust: bool,
+        solves: &mut usize,
+    ) -> Result<Result<AxisSolution, String>, PlannerError> {
+        self.try_horizon_with(task, start, t, r, variants, robust, solves, true, self.params.swing_max_rad)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn try_horizon_with(
+        &self,
+        task: &AxisTask,
+        start: &CraneState,
+        t: f64,
+        r: &[AxisSample],
+        variants: &[SwingParams],
+        robust: bool,
+        solves: &mut usize,
+        with_tension: bool,
+        swing_max_rad: f64,
+    ) -> Result<Result<AxisSolution, String>, PlannerError> {
+        let n = r.len().saturating_sub(1).max(1);
+        let h = t / n as f64;
+        let other = other_axis(task.axis);
+        let other_knots = vec![*start.alpha.get(other); n + 1];
+        let traj = assemble(task.axis, r, &other_knots, h);
+        let sims = self.simulate_variants(&traj, start.swing, variants)?;
+        let (lin, models) = self.linearize(task, start, r, &sims, h)?;
+        let rows = if with_tension {
+            let (rx, ry) = match task.axis {
+                Axis::X => (r, &other_knots[..]),
+                Axis::Y => (&other_knots[..], r),
+            };
+            let vars = match task.axis {
+                Axis::X => [Some(0), None],
+                Axis::Y => [None, Some(0)],
+            };
+            self.tension_rows(rx, ry, &sims[0], vars, robust)?
+        } else {
+            Vec::new()
+        };
+        let qp = Qp {
+            n,
+            h_s: h,
+            swing_max_rad,
+            blocks: vec![AxisBlock {
+                limits: self.model.axis(task.axis).limits,
+                start: task.start,
+                goal_alpha_rad: task.goal,
+                models: &models,
+                lin: &lin,
+            }],
+            tension: &rows,
+            objective: Objective::Feasibility,
+            soft_terminal: true,
+            prox_weight: 1e-3,
+            fast: true,
+        };
+        *solves += 1;
+        let outcome = qp.solve();
+        if std::env::var_os("CBRC_PLANNER_DEBUG").is_some() {
+            let what = match &outcome {
+                QpOutcome::Solved(s) => {
+                    s.first().map(|s| format!("slack {:.2e} ({})", s.slack, s.worst_slack.1)).unwrap_or_default()
+                }
+                other => format!("{other:?}"),
+            };
+            eprintln!("trial axis {} at {t:.3} s: {what}", task.axis.name());
+        }
+        Ok(match outcome {
+            QpOutcome::Solved(mut sols) if !sols.is_empty() => {
+                let sol = sols.swap_remove(0);
+                if sol.slack <= SLACK_TOL {
+                    Ok(sol)
+                } else {
+                    Err(format!("{} off by {:.2e}", sol.worst_slack.1, sol.worst_slack.0))
+                }
+            }
+            QpOutcome::Solved(_) => Err("empty solution".into()),
+            QpOutcome::Infeasible => Err("infeasible".into()),
+            QpOutcome::Failed(s) => Err(format!("solver: {s}")),
+        })
+    }
+
+    /// Names the constraint group that makes an axis infeasible at the longest horizon.
+    #[allow(clippy::too_many_arguments)]
+    fn diagnose(
+        &self,
+        task: &AxisTask,
+        start: &CraneState,
+        t: f64,
+        r: &[AxisSample],
+        variants: &[SwingParams],
+        robust: bool,
+        solves: &mut usize,
+        last_fail: &str,
+    ) -> PlannerError {
+        let feasible = |with_tension: bool, swing: f64, solves: &mut usize| {
+            matches!(self.try_horizon_with(task, start, t, r, variants, robust, solves, with_tension, swing), Ok(Ok(_)))
+        };
+        let axis = task.axis.name();
+        let (constraint, detail) = if feasible(false, self.params.swing_max_rad, solves) {
+            (
+                "tension".to_string(),
+                format!(
+                    "cable tensions cannot stay within [tension_min_n, tension_max_n] = [{}, {}] N on axis {axis}",
+                    self.model.tension_min_n, self.model.tension_max_n
+                ),
+            )
+        } else if feasible(true, 0.6, solves) {
+            (
+                "swing bound".to_string(),
+                format!("swing_max_rad = {} rad is too small for axis {axis}", self.params.swing_max_rad),
+            )
+        } else {
+            (
+                "drum limits".to_string(),
+                format!(
+                    "axis {axis} cannot reach rest at the goal without residual swing within the drum limits (dalpha_max, ddalpha_max, jerk_max): {last_fail}"
+                ),
+            )
+        };
+        PlannerError::Infeasible { horizon_s: t, constraint, detail }
+    }
+
+    /// Simulates the nonlinear model along `traj` for every variant: swing state at each knot.
+    fn simulate_variants(
+        &self,
+        traj: &Trajectory,
+        start: SwingState,
+        variants: &[SwingParams],
+    ) -> Result<Vec<Vec<SwingState>>, PlannerError> {
+        let substeps = ((traj.dt_s / 4e-3).ceil() as usize).clamp(2, 16);
+        variants
+            .iter()
+            .map(|p| {
+                simulate(&self.model, p, self.model.load_mass_kg, traj, start, substeps, 0.0, false).map(|s| s.knots)
+            })
+            .collect()
+    }
+
+    /// Linearization of one axis about reference `r`: the exciting acceleration and each
+    /// swing model with its defects along the nonlinear simulation `sims` (one per variant).
+    fn linearize(
+        &self,
+        task: &AxisTask,
+        start: &CraneState,
+        r: &[AxisSample],
+        sims: &[Vec<SwingState>],
+        h_s: f64,
+    ) -> Result<(Linearization, Vec<ModelSpec>), PlannerError> {
+        let am: &AxisModel = self.model.axis(task.axis);
+        if r.len() < 2 || sims.iter().any(|s| s.len() != r.len()) {
+            return Err(PlannerError::Kinematics {
+                axis: task.axis.name(),
+                detail: format!("reference of {} knots does not match its simulation", r.len()),
+            });
+        }
+        let n = r.len() - 1;
+        let mut lin = Linearization::default();
+        for s in r {
+            let k = am.kin(s.alpha_rad)?;
+            let (a, v, c) = (s.alpha_rad, s.dalpha_rad_s, s.ddalpha_rad_s2);
+            let c_alpha = k.d2 * c + k.d3 * v * v;
+            lin.alpha.push(a);
+            lin.u_coef.push([c_alpha, 2.0 * k.d2 * v, k.d1, -k.d2 * v * v - c_alpha * a]);
+            lin.u_hat.push(k.accel(v, c));
+        }
+        let mut models = Vec::with_capacity(task.modes.len());
+        for (v, &(mode, terminal)) in task.modes.iter().enumerate() {
+            let d = crate::discretize::discretize(&mode, h_s);
+            let z: Vec<[f64; 2]> = sims[v]
+                .iter()
+                .map(|s| {
+                    let (p, d) = s.of(task.axis);
+                    [p, d]
+                })
+                .collect();
+            let defects: Vec<[f64; 2]> = (0..n)
+                .map(|k| {
+                    let pred = d.step(z[k], lin.u_hat[k], lin.u_hat[k + 1]);
+                    [z[k + 1][0] - pred[0], z[k + 1][1] - pred[1]]
+                })
+                .collect();
+            lin.phi_hat.push(z.iter().map(|q| q[0]).collect());
+            lin.dphi_hat.push(z.iter().map(|q| q[1]).collect());
+            let (p0, d0) = start.swing.of(task.axis);
+            models.push(ModelSpec { mode, start: [p0, d0], terminal, defects });
+        }
+        Ok((lin, models))
+    }
+
+    /// Linearized rows of all six cable tensions at knots `1..=N` along references `rx`, `ry`
+    /// and the nominal simulation `sim`; `vars[axis]` is the QP block of each axis that is a
+    /// variable (`None`: held at its reference). Values from the nonlinear model; Jacobians
+    /// by forward differences of it. In robust mode for the lightest and heaviest load.
+    fn tension_rows(
+        &self,
+        rx: &[AxisSample],
+        ry: &[AxisSample],
+        sim: &[SwingState],
+        vars: [Option<usize>; 2],
+        robust: bool,
+    ) -> Result<Vec<TensionRow>, PlannerError> {
+        let m = &self.model;
+        let n = rx.len().min(ry.len()).min(sim.len()).saturating_sub(1);
+        let lo = m.tension_min_n + self.params.tension_margin_n;
+        let hi = m.tension_max_n - self.params.tension_margin_n;
+        let c0 = m.axis(Axis::X).swing.gain;
+        let nominal = SwingParams::nominal(m);
+        let w = m.frame_half_width_m;
+        let mut rows = Vec::with_capacity(6 * n);
+        for mass in self.mass_cases(robust) {
+            let cm = m.x_gain_for_mass(mass);
+            let ratio = if c0 > 0.0 { cm / c0 } else { 1.0 };
+            let params = SwingParams { x: SwingMode { gain: cm, ..nominal.x }, y: nominal.y };
+            for k in 1..=n {
+                let kx = m.axis(Axis::X).kin(rx[k].alpha_rad)?;
+                let ky = m.axis(Axis::Y).kin(ry[k].alpha_rad)?;
+                let ks = KinematicState {
+                    x_m: kx.x_m,
+                    xdd_m_s2: kx.accel(rx[k].dalpha_rad_s, rx[k].ddalpha_rad_s2),
+                    y_m: ky.x_m,
+                    ydd_m_s2: ky.accel(ry[k].dalpha_rad_s, ry[k].ddalpha_rad_s2),
+                };
+                let mut sw = sim[k];
+                sw.phi_x_rad *= ratio;
+                sw.dphi_x_rad_s *= ratio;
+                let geo = CableGeometry::at(m, ks.x_m, ks.y_m);
+                let t0 = cable_tensions_with(&geo, m, &params, mass, &ks, &sw, w)?.cables_n;
+                let mut jac: Vec<(usize, [[f64; 4]; 6])> = Vec::new();
+                for (axis, bi) in [(Axis::X, vars[0]), (Axis::Y, vars[1])] {
+                    let Some(bi) = bi else { continue };
+                    let d1 = if axis == Axis::X { kx.d1 } else { ky.d1 };
+                    let sc = if axis == Axis::X { ratio } else { 1.0 };
+                    let mut j = [[0.0; 4]; 6];
+                    let steps = [1e-5, 1e-3, 1e-6, 1e-5];
+                    for (q, &dq) in steps.iter().enumerate() {
+                        let (mut kp, mut sp) = (ks, sw);
+                        match (axis, q) {
+                            (Axis::X, 0) => kp.x_m += dq,
+                            (Axis::X, 1) => kp.xdd_m_s2 += dq,
+                            (Axis::X, 2) => sp.phi_x_rad += dq * sc,
+                            (Axis::X, _) => sp.dphi_x_rad_s += dq * sc,
+                            (Axis::Y, 0) => kp.y_m += dq,
+                            (Axis::Y, 1) => kp.ydd_m_s2 += dq,
+                            (Axis::Y, 2) => sp.phi_y_rad += dq,
+                            (Axis::Y, _) => sp.dphi_y_rad_s += dq,
+                        }
+                        let tp = if q == 0 {
+                            cable_tensions(m, &params, mass, &kp, &sp, w)?.cables_n
+                        } else {
+                            cable_tensions_with(&geo, m, &params, mass, &kp, &sp, w)?.cables_n
+                        };
+                        for c in 0..6 {
+                            j[c][q] = (tp[c] - t0[c]) / dq * if q == 0 { d1 } else { 1.0 };
+                        }
+                    }
+                    jac.push((bi, j));
+                }
+                for c in 0..6 {
+                    rows.push(TensionRow {
+                        k,
+                        t_hat: t0[c],
+                        terms: jac.iter().map(|(bi, j)| (*bi, j[c])).collect(),
+                        lo_n: lo,
+                        hi_n: hi,
+                    });
+                }
+            }
+        }
+        Ok(rows)
+    }
+
+    /// SCP at a fixed horizon with the smoothness objective.
+    #[allow(clippy::too_many_arguments)]
+    fn final_scp(
+        &self,
+        tasks: &[AxisTask],
+        start: &CraneState,
+        horizon: f64,
+        mut refs: Vec<Vec<AxisSample>>,
+        variants: &[SwingParams],
+        robust: bool,
+        solves: &mut usize,
+    ) -> Result<(Trajectory, usize), FinalFail> {
+        let n = self.params.grid_steps;
+        let h = horizon / n as f64;
+        let mut last = String::new();
+        for it in 0..self.params.max_scp_iterations {
+            let traj = assemble(Axis::X, &refs[0], &refs[1], h);
+            let sims = self
+                .simulate_variants(&traj, start.swing, variants)
+                .map_err(|e| FinalFail::NoConvergence(e.to_string()))?;
+            let mut new_refs = refs.clone();
+            let mut lins = Vec::new();
+            let mut block_of = [None, None];
+            for (i, task) in tasks.iter().enumerate() {
+                if self.trivial(task, &start.swing) {
+                    continue;
+                }
+                block_of[i] = Some(lins.len());
+                lins.push((
+                    i,
+                    self.linearize(task, start, &refs[i], &sims, h)
+                        .map_err(|e| FinalFail::NoConvergence(e.to_string()))?,
+                ));
+            }
+            let rows = self
+                .tension_rows(&refs[0], &refs[1], &sims[0], block_of, robust)
+                .map_err(|e| FinalFail::NoConvergence(e.to_string()))?;
+            let blocks = || -> Vec<AxisBlock> {
+                lins.iter()
+                    .map(|(i, (lin, models))| AxisBlock {
+                        limits: self.model.axis(tasks[*i].axis).limits,
+                        start: tasks[*i].start,
+                        goal_alpha_rad: tasks[*i].goal,
+                        models,
+                        lin,
+                    })
+                    .collect()
+            };
+            let qp = Qp {
+                n,
+                h_s: h,
+                swing_max_rad: self.params.swing_max_rad,
+                blocks: blocks(),
+                tension: &rows,
+                objective: Objective::Smooth,
+                soft_terminal: false,
+                prox_weight: 1e-2,
+                fast: true,
+            };
+            // The axes couple only through tension rows with terms of both (HMCMs 1/2 carry
+            // the frame and, by the lever rule, feel the load's x). Solve them as two QPs in
+            // parallel, each allowed half of every coupled row's slack (`T̂ − T_min` and
+            // `T_max − T̂`): by superposition the sum of both changes keeps the linearized row
+            // feasible. If that split is infeasible, solve the joint QP.
+            let split_rows = |bi: usize| -> Vec<TensionRow> {
+                rows.iter()
+                    .filter(|r| r.terms.iter().any(|t| t.0 == bi))
+                    .map(|r| {
+                        let k = r.terms.len() as f64;
+                        TensionRow {
+                            terms: r.terms.iter().filter(|t| t.0 == bi).map(|t| (0, t.1)).collect(),
+                            lo_n: r.t_hat - (r.t_hat - r.lo_n) / k,
+                            hi_n: r.t_hat + (r.hi_n - r.t_hat) / k,
+                            ..r.clone()
+                        }
+                    })
+                    .collect()
+            };
+            let mut outcomes: Vec<(usize, QpOutcome)> = Vec::new();
+            if lins.len() == 2 {
+                *solves += 2;
+                let all = blocks();
+                outcomes = std::thread::scope(|scope| {
+                    let handles: Vec<_> = all
+                        .into_iter()
+                        .enumerate()
+                        .map(|(bi, block)| {
+                            let own = split_rows(bi);
+                            let task_i = lins[bi].0;
+                            scope.spawn(move || {
+                                let single = Qp {
+                                    n,
+                                    h_s: h,
+                                    swing_max_rad: self.params.swing_max_rad,
+                                    blocks: vec![block],
+                                    tension: &own,
+                                    objective: Objective::Smooth,
+                                    soft_terminal: false,
+                                    prox_weight: 1e-2,
+                                    fast: true,
+                                };
+                                (task_i, single.solve())
+                            })
+                        })
+                        .collect();
+                    handles
+                        .into_iter()
+                        .map(|hd| hd.join().unwrap_or((0, QpOutcome::Failed("solve thread failed".into()))))
+                        .collect()
+                });
+            }
+            if lins.len() < 2 || outcomes.iter().any(|(_, o)| !matches!(o, QpOutcome::Solved(_))) {
+                *solves += 1;
+                outcomes = match qp.solve() {
+                    QpOutcome::Solved(sols) => {
+                        lins.iter().zip(sols).map(|((i, _), s)| (*i, QpOutcome::Solved(vec![s]))).collect()
+                    }
+                    other => vec![(lins.first().map(|l| l.0).unwrap_or(0), other)],
+                };
+            }
+            for (i, out) in outcomes {
+                match out {
+                    QpOutcome::Solved(sols) => {
+                        if let Some(sol) = sols.first() {
+                            new_refs[i] = knots_of(sol);
+                        }
+                    }
+                    QpOutcome::Infeasible => return Err(FinalFail::Infeasible(tasks[i].axis)),
+                    QpOutcome::Failed(s) => return Err(FinalFail::Solver(tasks[i].axis, s)),
+                }
+            }
+            refs = new_refs;
+            let traj = assemble(Axis::X, &refs[0], &refs[1], h);
+            match self.check(&traj, start, variants, robust) {
+                Ok(()) => return Ok((traj, it + 1)),
+                Err(why) => {
+                    if std::env::var_os("CBRC_PLANNER_DEBUG").is_some() {
+                        eprintln!("scp iteration {it} at {horizon:.3} s: {why}");
+                    }
+                    last = why
+                }
+            }
+        }
+        Err(FinalFail::NoConvergence(last))
+    }
+
+    /// The nonlinear check of a candidate plan.
+    fn check(
+        &self,
+        traj: &Trajectory,
+        start: &CraneState,
+        variants: &[SwingParams],
+        robust: bool,
+    ) -> Result<(), String> {
+        let m = &self.model;
+        let substeps = ((traj.dt_s / 2.5e-3).ceil() as usize).clamp(2, 16);
+        let masses = self.mass_cases(robust);
+        for (v, p) in variants.iter().enumerate() {
+            for &mass in if v == 0 { &masses[..] } else { &masses[..0] } {
+                let params = SwingParams { x: SwingMode { gain: m.x_gain_for_mass(mass), ..p.x }, y: p.y };
+                let ev =
+                    simulate(m, &params, mass, traj, start.swing, substeps, 0.0, true).map_err(|e| e.to_string())?.eval;
+                let swing_tol = self.params.swing_max_rad * 1.02 + 1e-4;
+                if ev.max_swing_rad() > swing_tol {
+                    return Err(format!(
+                        "swing {:.4} rad above the bound {:.4} rad",
+                        ev.max_swing_rad(),
+                        self.params.swing_max_rad
+                    ));
+                }
+                if ev.min_tension_n < m.tension_min_n || ev.max_tension_n > m.tension_max_n {
+                    return Err(format!(
+                        "tension in [{:.3}, {:.3}] N, outside [{}, {}] N (mass {mass} kg)",
+                        ev.min_tension_n, ev.max_tension_n, m.tension_min_n, m.tension_max_n
+                    ));
+                }
+                if ev.end_amplitude_m > self.params.residual_tol_m * (mass / m.load_mass_kg).max(1.0) {
+                    return Err(format!("residual swing {:.2e} m", ev.end_amplitude_m));
+                }
+            }
+            if v > 0 {
+                let ev = simulate(m, p, m.load_mass_kg, traj, start.swing, substeps, 0.0, false)
+                    .map_err(|e| e.to_string())?
+                    .eval;
+                if ev.end_amplitude_m > self.params.robust_residual_m * 1.3 + 1e-4 {
+                    return Err(format!("robust variant {v}: residual swing {:.2e} m", ev.end_amplitude_m));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn other_axis(a: Axis) -> Axis {
+    match a {
+        Axis::X => Axis::Y,
+        Axis::Y => Axis::X,
+    }
+}
+
+/// Knots of a QP solution.
+fn knots_of(sol: &AxisSolution) -> Vec<AxisSample> {
+    (0..sol.alpha.len())
+        .map(|k| AxisSample { alpha_rad: sol.alpha[k], dalpha_rad_s: sol.v[k], ddalpha_rad_s2: sol.a[k] })
+        .collect()
+}
+
+/// The knots of a trajectory of horizon `from_s`, time-scaled to horizon `to_s`.
+fn time_scale(knots: &[AxisSample], from_s: f64, to_s: f64) -> Vec<AxisSample> {
+    let s = if to_s > 0.0 { from_s / to_s } else { 1.0 };
+    knots
+        .iter()
+        .map(|k| AxisSample {
+            alpha_rad: k.alpha_rad,
+            dalpha_rad_s: k.dalpha_rad_s * s,
+            ddalpha_rad_s2: k.ddalpha_rad_s2 * s * s,
+        })
+        .collect()
+}
+
+/// Knots of a constant-jerk trajectory of horizon `horizon_s` resampled onto `n` steps.
+fn resample(knots: &[AxisSample], horizon_s: f64, n: usize) -> Vec<AxisSample> {
+    let m = knots.len().saturating_sub(1);
+    if m == n || m == 0 {
+        return knots.to_vec();
+    }
+    let h = horizon_s / m as f64;
+    (0..=n)
+        .map(|k| {
+            let t = horizon_s * k as f64 / n as f64;
+            let i = ((t / h).floor() as usize).min(m - 1);
+            let tau = t - i as f64 * h;
+            let j = (knots[i + 1].ddalpha_rad_s2 - knots[i].ddalpha_rad_s2) / h;
+            knots[i].advance(tau, j)
+        })
+        .collect()
+}
+
+/// A two-axis trajectory from per-axis knots (`a` is axis `first`).
+fn assemble(first: Axis, a: &[AxisSample], b: &[AxisSample], h: f64) -> Trajectory {
+    let knots = a
+        .iter()
+        .zip(b)
+        .map(|(p, q)| match first {
+            Axis::X => PerAxis { x: *p, y: *q },
+            Axis::Y => PerAxis { x: *q, y: *p },
+        })
+        .collect();
+    Trajectory { dt_s: h, knots }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn planner() -> Planner {
+        Planner::new(&CraneConfig::prototype(), PlannerParams::default()).unwrap()
+    }
+
+    /// A swing-free plan respects every drum limit, ends at rest at the goal, leaves no swing
+    /// on the planner's nonlinear model, and lies between the time-optimal and ZV durations.
+    #[test]
+    fn swing_free_plan_is_consistent() {
+        let p = planner();
+        let m = p.model();
+        let start = CraneState::at_rest(m, -0.25, 0.2).unwrap();
+        let plan = p.plan(&PlanRequest { start, goal_m: [0.2, -0.15], mode: PlanMode::SwingFree }).unwrap();
+        for axis in [Axis::X, Axis::Y] {
+            let l = m.axis(axis).limits;
+            let (v, a, j) = plan.trajectory.peaks(axis);
+            assert!(v <= l.dalpha_max_rad_s * (1.0 + 1e-6), "{axis:?} speed {v}");
+            assert!(a <= l.ddalpha_max_rad_s2 * (1.0 + 1e-6), "{axis:?} accel {a}");
+            assert!(j <= l.jerk_max_rad_s3 * (1.0 + 1e-5), "{axis:?} jerk {j}");
+            for k in &plan.trajectory.knots {
+                let s = k.get(axis);
+                assert!(s.alpha_rad >= l.alpha_min_rad - 1e-6 && s.alpha_rad <= l.alpha_max_rad + 1e-6);
+            }
+            let last = plan.trajectory.knots.last().unwrap().get(axis);
+            assert!((last.alpha_rad - plan.goal_alpha_rad.get(axis)).abs() < 1e-6);
+            assert!(last.dalpha_rad_s.abs() < 1e-6 && last.ddalpha_rad_s2.abs() < 1e-5);
+        }
+        let ev = plan.evaluation;
+        assert!(ev.end_amplitude_m <= p.params().residual_tol_m, "{ev:?}");
+        assert!(ev.residual_swing_m <= 2.0 * p.params().residual_tol_m, "{ev:?}");
+        assert!(ev.max_swing_rad() <= p.params().swing_max_rad * 1.03);
+        assert!(ev.min_tension_n >= m.tension_min_n);
+        assert!(plan.duration_s >= plan.baselines.time_optimal_s && plan.duration_s <= plan.baselines.zv_s);
+        assert!(plan.qp_solves >= 3);
+    }
+
+    /// A robust plan's off-nominal models (pendulums 15 % shorter and longer) keep their
+    /// residual within the budget on the planner's model.
+    #[test]
+    fn robust_plan_covers_the_length_range() {
+        let p = planner();
+        let m = p.model();
+        let start = CraneState::at_rest(m, 0.1, -0.2).unwrap();
+        let plan = p.plan(&PlanRequest { start, goal_m: [-0.2, 0.2], mode: PlanMode::Robust }).unwrap();
+        assert!(plan.duration_s <= plan.baselines.zvd_s);
+        let nominal = SwingParams::nominal(m);
+        for f in [0.85, 0.925, 1.075, 1.15] {
+            let params = SwingParams {
+                x: SwingMode { length_m: nominal.x.length_m * f, ..nominal.x },
+                y: SwingMode { length_m: nominal.y.length_m * f, ..nominal.y },
+            };
+            let ev = crate::evaluate::evaluate_with(m, &params, m.load_mass_kg, &plan.trajectory, start.swing).unwrap();
+            assert!(ev.residual_swing_m <= 1.3 * p.params().robust_residual_m, "×{f}: {}", ev.residual_swing_m);
+        }
+    }
+
+    #[test]
+    fn modes_parse_and_print() {
+        for m in PlanMode::ALL {
+            assert_eq!(m.name().parse::<PlanMode>().unwrap(), m);
+        }
+        assert!("fast".parse::<PlanMode>().is_err());
+    }
+}

@@ -1,0 +1,808 @@
+//! The QP of one axis at a fixed horizon, solved with clarabel.
+//!
+//! # Variables (per axis, grid `t_k = k h`, `k = 0..=N`)
+//! Drum angle `α_k`, speed `v_k`, acceleration `a_k`, the kinematic acceleration `u_k` that
+//! drives the swing (`ẍ` on axis x, `ÿ` on axis y), each swing model's `φ_k`, `φ̇_k`, and the
+//! jerk `j_k` held over step `k` (`k < N`). Internally every variable is divided by a scale
+//! (its limit) so that the solver sees numbers of order one.
+//!
+//! # Constraints
+//! - exact triple integrator: `α_{k+1} = α_k + h v_k + h²/2 a_k + h³/6 j_k`, `v_{k+1} = v_k + h a_k
+//!   + h²/2 j_k`, `a_{k+1} = a_k + h j_k`;
+//! - `u_k` linearized about the reference `(α̂, v̂, â)`:
+//!   `u_k = x'(α̂) a_k + x''(α̂) v̂ (2 v_k − v̂) + (x''(α̂) â + x'''(α̂) v̂²)(α_k − α̂_k)`;
+//! - each swing model exactly discretized with a first-order hold on `u`
+//!   ([`crate::discretize`]), plus a defect `e_k` that makes the step reproduce the nonlinear
+//!   model along the reference (so at convergence the QP's swing is the nonlinear swing);
+//! - start state fixed; at the end the axis at rest at the goal and every `Terminal::Zero`
+//!   model's `φ_N = φ̇_N = 0`, every `Terminal::Amplitude` model's
+//!   `ℓ ‖(φ_N, φ̇_N/ω)‖ ≤ A` (a second-order cone);
+//! - boxes on `α`, `v`, `a`, `j` (the axis limits) and `|φ_k| ≤ φ_max` for every model;
+//! - tension rows `T_min ≤ T̂ + Σ_axes ∂T/∂(α, u, φ, φ̇) · (· − ·̂) ≤ T_max`, with `T̂` and the
+//!   Jacobians from the nonlinear model ([`crate::dynamics::cable_tensions`], numerical
+//!   derivatives); with both axes in one QP (the final plan) they couple the axes.
+//!
+//! With `soft_terminal` the terminal equalities become L1 penalties (slack `σ ≥ 0`), so the
+//! problem is always feasible and the total slack measures how far the horizon is from
+//! feasible: this is the test of the minimum-time search.
+
+use crate::discretize::discretize;
+use crate::model::{AxisLimits, SwingMode};
+use crate::trajectory::AxisSample;
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT, SupportedConeT::NonnegativeConeT,
+    SupportedConeT::SecondOrderConeT, SupportedConeT::ZeroConeT,
+};
+
+/// What the end of the horizon demands of a swing model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Terminal {
+    /// `φ_N = φ̇_N = 0`.
+    Zero,
+    /// Free-swing amplitude `ℓ ‖(φ_N, φ̇_N/ω)‖ ≤ max_m` (m).
+    Amplitude { max_m: f64 },
+}
+
+/// One swing model of the axis (nominal or a robust variant).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct ModelSpec {
+    /// The linear mode.
+    pub mode: SwingMode,
+    /// Start `(φ, φ̇)`.
+    pub start: [f64; 2],
+    /// End condition.
+    pub terminal: Terminal,
+    /// Defects `e_k` (N of them), added to each step.
+    pub defects: Vec<[f64; 2]>,
+}
+
+/// One linearized tension constraint at knot `k`: `lo ≤ T̂ + Σ_axes J·(z − ẑ) ≤ hi` with
+/// `z = (α, u, φ, φ̇)` of each axis' nominal swing model.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct TensionRow {
+    /// Knot.
+    pub k: usize,
+    /// Tension at the reference (N), from the nonlinear model.
+    pub t_hat: f64,
+    /// `(block, [∂T/∂α (N/rad), ∂T/∂u (N per m/s²), ∂T/∂φ (N/rad), ∂T/∂φ̇ (N s/rad)])` per axis block.
+    pub terms: Vec<(usize, [f64; 4])>,
+    /// Lower bound (N), or −∞.
+    pub lo_n: f64,
+    /// Upper bound (N), or +∞.
+    pub hi_n: f64,
+}
+
+/// Reference (linearization point) of one axis.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub(crate) struct Linearization {
+    /// `α̂_k` (rad).
+    pub alpha: Vec<f64>,
+    /// `u_k = c[0] α_k + c[1] v_k + c[2] a_k + c[3]`.
+    pub u_coef: Vec<[f64; 4]>,
+    /// `û_k` (m/s²).
+    pub u_hat: Vec<f64>,
+    /// `φ̂_k` of each model.
+    pub phi_hat: Vec<Vec<f64>>,
+    /// `φ̂̇_k` of each model.
+    pub dphi_hat: Vec<Vec<f64>>,
+}
+
+/// The objective.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Objective {
+    /// Minimum terminal slack (with `soft_terminal`), tiny regularization.
+    Feasibility,
+    /// Smoothness: `∫ (j/j_max)² + w_a (a/a_max)² + w_φ (φ/φ_max)²`, normalized by the horizon.
+    Smooth,
+}
+
+/// One axis block of a QP.
+pub(crate) struct AxisBlock<'a> {
+    pub limits: AxisLimits,
+    pub start: AxisSample,
+    pub goal_alpha_rad: f64,
+    pub models: &'a [ModelSpec],
+    pub lin: &'a Linearization,
+}
+
+/// A QP over one or more axis blocks that share the grid and the tension rows.
+pub(crate) struct Qp<'a> {
+    pub n: usize,
+    pub h_s: f64,
+    pub swing_max_rad: f64,
+    pub blocks: Vec<AxisBlock<'a>>,
+    pub tension: &'a [TensionRow],
+    pub objective: Objective,
+    pub soft_terminal: bool,
+    /// Proximal weight on `(α − α̂)` (a soft trust region).
+    pub prox_weight: f64,
+    /// Looser solver tolerances (the search's trials).
+    pub fast: bool,
+}
+
+/// The solution of one axis block, in physical units.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct AxisSolution {
+    pub alpha: Vec<f64>,
+    pub v: Vec<f64>,
+    pub a: Vec<f64>,
+    /// Total terminal slack (normalized units: rad, rad/s, rad/s², rad), 0 with hard terminal.
+    pub slack: f64,
+    /// The largest single slack and its name.
+    pub worst_slack: (f64, &'static str),
+}
+
+/// How a solve ended.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum QpOutcome {
+    Solved(Vec<AxisSolution>),
+    Infeasible,
+    Failed(String),
+}
+
+#[derive(Default)]
+struct Section {
+    i: Vec<usize>,
+    j: Vec<usize>,
+    v: Vec<f64>,
+    b: Vec<f64>,
+}
+
+impl Section {
+    fn row(&mut self, entries: &[(usize, f64)], rhs: f64) {
+        let r = self.b.len();
+        for &(c, val) in entries {
+            if val != 0.0 {
+                self.i.push(r);
+                self.j.push(c);
+                self.v.push(val);
+            }
+        }
+        self.b.push(rhs);
+    }
+}
+
+/// Variable layout of one block (columns from `base`).
+struct Layout {
+    base: usize,
+    n: usize,
+    models: usize,
+    slacks: usize,
+}
+
+impl Layout {
+    fn alpha(&self, k: usize) -> usize {
+        self.base + k
+    }
+    fn v(&self, k: usize) -> usize {
+        self.base + (self.n + 1) + k
+    }
+    fn a(&self, k: usize) -> usize {
+        self.base + 2 * (self.n + 1) + k
+    }
+    fn u(&self, k: usize) -> usize {
+        self.base + 3 * (self.n + 1) + k
+    }
+    fn phi(&self, m: usize, k: usize) -> usize {
+        self.base + (4 + 2 * m) * (self.n + 1) + k
+    }
+    fn dphi(&self, m: usize, k: usize) -> usize {
+        self.base + (5 + 2 * m) * (self.n + 1) + k
+    }
+    fn jerk(&self, k: usize) -> usize {
+        self.base + (4 + 2 * self.models) * (self.n + 1) + k
+    }
+    fn slack(&self, i: usize) -> usize {
+        self.base + (4 + 2 * self.models) * (self.n + 1) + self.n + i
+    }
+}
+
+/// Weight of the normalized terminal slack in the feasibility objective.
+const SLACK_WEIGHT: f64 = 1e3;
+
+impl Qp<'_> {
+    fn layout(&self, block: &AxisBlock, base: usize, scale: &mut Vec<f64>) -> Layout {
+        let zero_models = block.models.iter().filter(|m| m.terminal == Terminal::Zero).count();
+        let amp_models = block.models.len() - zero_models;
+        let slacks = if self.soft_terminal { 3 + 2 * zero_models + amp_models } else { 0 };
+        let l = &block.limits;
+        let n = self.n;
+        let alpha_s = (l.alpha_max_rad - l.alpha_min_rad).abs().max(1.0);
+        let u_s = Self::u_scale(block);
+        scale.extend(std::iter::repeat_n(alpha_s, n + 1));
+        scale.extend(std::iter::repeat_n(l.dalpha_max_rad_s, n + 1));
+        scale.extend(std::iter::repeat_n(l.ddalpha_max_rad_s2, n + 1));
+        scale.extend(std::iter::repeat_n(u_s, n + 1));
+        for m in block.models {
+            scale.extend(std::iter::repeat_n(self.swing_max_rad, n + 1));
+            scale.extend(std::iter::repeat_n(self.swing_max_rad * m.mode.omega_rad_s(), n + 1));
+        }
+        scale.extend(std::iter::repeat_n(l.jerk_max_rad_s3, n));
+        scale.extend(std::iter::repeat_n(1.0, slacks));
+        Layout { base, n, models: block.models.len(), slacks }
+    }
+
+    /// Scale of the exciting acceleration of a block (m/s²): `max |x'| · α̈_max`.
+    fn u_scale(block: &AxisBlock) -> f64 {
+        let u_s = block.lin.u_coef.iter().map(|c| c[2].abs()).fold(0.0, f64::max) * block.limits.ddalpha_max_rad_s2;
+        if u_s.is_finite() && u_s > 0.0 {
+            u_s
+        } else {
+            1.0
+        }
+    }
+
+    /// How far a tension row can move from `T̂` within the boxes (N): rows whose bounds are
+    /// farther are left out of the QP (the nonlinear check covers them).
+    fn reach(&self, row: &TensionRow) -> f64 {
+        let mut reach = 0.0;
+        for &(bi, d) in &row.terms {
+            let Some(block) = self.blocks.get(bi) else { continue };
+            let l = &block.limits;
+            let w = block.models.first().map(|m| m.mode.omega_rad_s()).unwrap_or(1.0);
+            reach += d[1].abs() * 2.0 * Self::u_scale(block)
+                + d[2].abs() * 2.0 * self.swing_max_rad
+                + d[3].abs() * 2.0 * self.swing_max_rad * w
+                + d[0].abs() * 0.3 * (l.alpha_max_rad - l.alpha_min_rad).abs();
+        }
+        reach
+    }
+
+    /// Builds and solves the QP.
+    pub fn solve(&self) -> QpOutcome {
+        let t_build = std::time::Instant::now();
+        let n = self.n;
+        let consistent = n > 0
+            && self.h_s.is_finite()
+            && self.h_s > 0.0
+            && self.blocks.iter().all(|b| {
+                b.lin.alpha.len() == n + 1
+                    && b.lin.u_coef.len() == n + 1
+                    && b.lin.u_hat.len() == n + 1
+                    && b.lin.phi_hat.len() >= b.models.len().min(1)
+                    && b.lin.phi_hat.iter().chain(&b.lin.dphi_hat).all(|v| v.len() == n + 1)
+                    && b.lin.dphi_hat.len() == b.lin.phi_hat.len()
+            });
+        if !consistent {
+            return QpOutcome::Failed("inconsistent problem data (grid and linearization lengths)".into());
+        }
+        let h = self.h_s;
+        let mut sc = Vec::new();
+        let mut lays = Vec::with_capacity(self.blocks.len());
+        for b in &self.blocks {
+            let base = sc.len();
+            let lay = self.layout(b, base, &mut sc);
+            lays.push(lay);
+        }
+        let nv = sc.len();
+        let e = |c: usize, coef: f64| (c, coef * sc[c]);
+        let mut eq = Section::default();
+        let mut ineq = Section::default();
+        let mut soc = Section::default();
+        let mut soc_dims = Vec::new();
+        let mut p_diag = vec![0.0; nv];
+        let mut q = vec![0.0; nv];
+        let mut slack_names: Vec<Vec<&'static str>> = Vec::new();
+        let soft = self.soft_terminal;
+        let horizon = h * n as f64;
+        let norm = 1.0 / horizon.max(1e-6);
+
+        for (block, lay) in self.blocks.iter().zip(&lays) {
+            // Start state.
+            eq.row(&[e(lay.alpha(0), 1.0)], block.start.alpha_rad);
+            eq.row(&[e(lay.v(0), 1.0)], block.start.dalpha_rad_s);
+            eq.row(&[e(lay.a(0), 1.0)], block.start.ddalpha_rad_s2);
+            for (m, spec) in block.models.iter().enumerate() {
+                eq.row(&[e(lay.phi(m, 0), 1.0)], spec.start[0]);
+                eq.row(&[e(lay.dphi(m, 0), 1.0)], spec.start[1]);
+            }
+            // Triple integrator.
+            for k in 0..n {
+                let (a0, v0, c0, j0) = (lay.alpha(k), lay.v(k), lay.a(k), lay.jerk(k));
+                eq.row(
+                    &[e(lay.alpha(k + 1), 1.0), e(a0, -1.0), e(v0, -h), e(c0, -0.5 * h * h), e(j0, -h * h * h / 6.0)],
+                    0.0,
+                );
+                eq.row(&[e(lay.v(k + 1), 1.0), e(v0, -1.0), e(c0, -h), e(j0, -0.5 * h * h)], 0.0);
+                eq.row(&[e(lay.a(k + 1), 1.0), e(c0, -1.0), e(j0, -h)], 0.0);
+            }
+            // Linearized exciting acceleration.
+            for k in 0..=n {
+                let c = block.lin.u_coef[k];
+                eq.row(&[e(lay.u(k), 1.0), e(lay.alpha(k), -c[0]), e(lay.v(k), -c[1]), e(lay.a(k), -c[2])], c[3]);
+            }
+            // Swing models.
+            for (m, spec) in block.models.iter().enumerate() {
+                let d = discretize(&spec.mode, h);
+                for k in 0..n {
+                    let def = spec.defects.get(k).copied().unwrap_or([0.0; 2]);
+                    for (r, &def_r) in def.iter().enumerate() {
+                        let next = if r == 0 { lay.phi(m, k + 1) } else { lay.dphi(m, k + 1) };
+                        eq.row(
+                            &[
+                                e(next, 1.0),
+                                e(lay.phi(m, k), -d.phi[r][0]),
+                                e(lay.dphi(m, k), -d.phi[r][1]),
+                                e(lay.u(k), -d.gamma0[r]),
+                                e(lay.u(k + 1), -d.gamma1[r]),
+                            ],
+                            def_r,
+                        );
+                    }
+                }
+            }
+            // Terminal conditions.
+            let mut names: Vec<&'static str> = Vec::new();
+            let term = |eq: &mut Section,
+                        ineq: &mut Section,
+                        names: &mut Vec<&'static str>,
+                        var: usize,
+                        coef: f64,
+                        target: f64,
+                        name: &'static str| {
+                if soft {
+                    let s = lay.slack(names.len());
+                    names.push(name);
+                    // coef·x − target ≤ σ and −(coef·x − target) ≤ σ.
+                    ineq.row(&[e(var, coef), e(s, -1.0)], target);
+                    ineq.row(&[e(var, -coef), e(s, -1.0)], -target);
+                } else {
+                    eq.row(&[e(var, coef)], target);
+                }
+            };
+            term(&mut eq, &mut ineq, &mut names, lay.alpha(n), 1.0, block.goal_alpha_rad, "goal angle");
+            term(&mut eq, &mut ineq, &mut names, lay.v(n), 1.0, 0.0, "rest speed");
+            term(&mut eq, &mut ineq, &mut names, lay.a(n), 1.0, 0.0, "rest acceleration");
+            for (m, spec) in block.models.iter().enumerate() {
+                let w = spec.mode.omega_rad_s();
+                match spec.terminal {
+                    Terminal::Zero => {
+                        term(&mut eq, &mut ineq, &mut names, lay.phi(m, n), 1.0, 0.0, "residual swing angle");
+                        term(&mut eq, &mut ineq, &mut names, lay.dphi(m, n), 1.0 / w, 0.0, "residual swing rate");
+                    }
+                    Terminal::Amplitude { max_m } => {
+                        // (max/ℓ + σ, φ_N, φ̇_N/ω) in the second-order cone; s = b − A x.
+                        let mut first = vec![];
+                        if soft {
+                            let s = lay.slack(names.len());
+                            names.push("robust residual swing");
+                            first.push(e(s, -1.0));
+                            // σ ≥ 0 (the L1 slacks get it from their two rows).
+                            ineq.row(&[e(s, -1.0)], 0.0);
+                        }
+                        soc.row(&first, max_m / spec.mode.length_m);
+                        soc.row(&[e(lay.phi(m, n), -1.0)], 0.0);
+                        soc.row(&[e(lay.dphi(m, n), -1.0 / w)], 0.0);
+                        soc_dims.push(3);
+                    }
+                }
+            }
+            slack_names.push(names);
+            // Boxes: x ≤ hi and −x ≤ −lo.
+            let l = &block.limits;
+            let boxed = |ineq: &mut Section, var: usize, lo: f64, hi: f64| {
+                ineq.row(&[e(var, 1.0)], hi);
+                ineq.row(&[e(var, -1.0)], -lo);
+            };
+            for k in 1..=n {
+                boxed(&mut ineq, lay.alpha(k), l.alpha_min_rad, l.alpha_max_rad);
+                boxed(&mut ineq, lay.v(k), -l.dalpha_max_rad_s, l.dalpha_max_rad_s);
+                boxed(&mut ineq, lay.a(k), -l.ddalpha_max_rad_s2, l.ddalpha_max_rad_s2);
+                for m in 0..block.models.len() {
+                    boxed(&mut ineq, lay.phi(m, k), -self.swing_max_rad, self.swing_max_rad);
+                }
+            }
+            for k in 0..n {
+                boxed(&mut ineq, lay.jerk(k), -l.jerk_max_rad_s3, l.jerk_max_rad_s3);
+            }
+            // Objective in scaled variables.
+            let jerk_w = match self.objective {
+                Objective::Smooth => 1.0,
+                Objective::Feasibility => 1e-4,
+            };
+            for k in 0..n {
+                p_diag[lay.jerk(k)] += 2.0 * jerk_w * h * norm;
+            }
+            if self.objective == Objective::Smooth {
+                for k in 0..=n {
+                    p_diag[lay.a(k)] += 2.0 * 0.05 * h * norm;
+                    for m in 0..block.models.len() {
+                        p_diag[lay.phi(m, k)] += 2.0 * 0.05 * h * norm;
+                    }
+                }
+            }
+            if self.prox_weight > 0.0 {
+                for k in 0..=n {
+                    // w (α − α̂)² in scaled units: w (x̃ − α̂/s)².
+                    let c = lay.alpha(k);
+                    let w = self.prox_weight / (n + 1) as f64;
+                    p_diag[c] += 2.0 * w;
+                    q[c] += -2.0 * w * block.lin.alpha[k] / sc[c];
+                }
+            }
+            for i in 0..lay.slacks {
+                q[lay.slack(i)] += SLACK_WEIGHT;
+            }
+        }
+        // Tensions: rows whose bound is out of reach of every move the boxes allow (within a
+        // trust band of the reference angle) are left out; the nonlinear check covers them.
+        for row in self.tension {
+            if row.k > n {
+                continue;
+            }
+            let k = row.k;
+            let mut base = row.t_hat;
+            let mut ent = Vec::with_capacity(4 * row.terms.len());
+            let reach = self.reach(row);
+            for &(bi, d) in &row.terms {
+                let (Some(block), Some(lay)) = (self.blocks.get(bi), lays.get(bi)) else { continue };
+                if block.models.is_empty() {
+                    continue;
+                }
+                let lin = block.lin;
+                base -=
+                    d[0] * lin.alpha[k] + d[1] * lin.u_hat[k] + d[2] * lin.phi_hat[0][k] + d[3] * lin.dphi_hat[0][k];
+                ent.extend_from_slice(&[
+                    e(lay.alpha(k), d[0]),
+                    e(lay.u(k), d[1]),
+                    e(lay.phi(0, k), d[2]),
+                    e(lay.dphi(0, k), d[3]),
+                ]);
+            }
+            if row.hi_n.is_finite() && row.t_hat + reach > row.hi_n {
+                ineq.row(&ent, row.hi_n - base);
+            }
+            if row.lo_n.is_finite() && row.t_hat - reach < row.lo_n {
+                let neg: Vec<(usize, f64)> = ent.iter().map(|&(c, v)| (c, -v)).collect();
+                ineq.row(&neg, base - row.lo_n);
+            }
+        }
+
+        // Assemble A = [eq; ineq; soc].
+        let (m_eq, m_in, m_soc) = (eq.b.len(), ineq.b.len(), soc.b.len());
+        let nnz = eq.i.len() + ineq.i.len() + soc.i.len();
+        let (mut ai, mut aj, mut av) = (Vec::with_capacity(nnz), Vec::with_capacity(nnz), Vec::with_capacity(nnz));
+        let mut b = Vec::with_capacity(m_eq + m_in + m_soc);
+        for (sec, off) in [(&eq, 0), (&ineq, m_eq), (&soc, m_eq + m_in)] {
+            ai.extend(sec.i.iter().map(|r| r + off));
+            aj.extend_from_slice(&sec.j);
+            av.extend_from_slice(&sec.v);
+            b.extend_from_slice(&sec.b);
+        }
+        if !(av.iter().all(|v| v.is_finite()) && b.iter().all(|v| v.is_finite()) && q.iter().all(|v| v.is_finite())) {
+            return QpOutcome::Failed("non-finite problem data".into());
+        }
+        let m_total = b.len();
+        let a_mat = CscMatrix::new_from_triplets(m_total, nv, ai, aj, av);
+        let idx: Vec<usize> = (0..nv).filter(|&i| p_diag[i] != 0.0).collect();
+        let p_mat =
+            CscMatrix::new_from_triplets(nv, nv, idx.clone(), idx.clone(), idx.iter().map(|&i| p_diag[i]).collect());
+        let mut cones: Vec<SupportedConeT<f64>> = vec![ZeroConeT(m_eq), NonnegativeConeT(m_in)];
+        cones.extend(soc_dims.iter().map(|&d| SecondOrderConeT(d)));
+        // Fast solves (the search's trials, the final SCP steps: the nonlinear check follows)
+        // run without iterative refinement and with tolerances of 1e-6; a fast solve that
+        // ends in any failure status is repeated with refinement and 1e-7 before giving up.
+        let debug = std::env::var_os("CBRC_PLANNER_DEBUG").is_some();
+        let mut attempt = if self.fast { 0 } else { 1 };
+        let (status, x) = loop {
+            let fast = attempt == 0;
+            let tol = if fast { 1e-6 } else { 1e-7 };
+            let settings = DefaultSettings::<f64> {
+                verbose: std::env::var_os("CBRC_PLANNER_VERBOSE").is_some(),
+                max_iter: 100,
+                presolve_enable: false,
+                tol_gap_abs: tol,
+                tol_gap_rel: tol,
+                tol_feas: tol,
+                iterative_refinement_enable: !fast,
+                iterative_refinement_max_iter: 3,
+                ..DefaultSettings::default()
+            };
+            let solved = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                let t0 = std::time::Instant::now();
+                let mut solver =
+                    DefaultSolver::new(&p_mat, &q, &a_mat, &b, &cones, settings).map_err(|e| e.to_string())?;
+                solver.solve();
+                if debug {
+                    eprintln!(
+                        "qp: {:.2} ms (build {:.2} ms), n={nv} m={m_total} status={:?} iters={} fast={fast}",
+                        t0.elapsed().as_secs_f64() * 1e3,
+                        t_build.elapsed().as_secs_f64() * 1e3 - t0.elapsed().as_secs_f64() * 1e3,
+                        solver.solution.status,
+                        solver.solution.iterations
+                    );
+                }
+                Ok::<_, String>((solver.solution.status, solver.solution.x.clone()))
+            }));
+            let (status, x) = match solved {
+                Ok(Ok(v)) => v,
+                Ok(Err(e)) => return QpOutcome::Failed(format!("setup: {e}")),
+                Err(_) => return QpOutcome::Failed("solver failed internally".into()),
+            };
+            let usable = matches!(
+                status,
+                SolverStatus::Solved
+                    | SolverStatus::AlmostSolved
+                    | SolverStatus::PrimalInfeasible
+                    | SolverStatus::AlmostPrimalInfeasible
+            );
+            if usable || attempt == 1 {
+                break (status, x);
+            }
+            attempt = 1;
+        };
+        match status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {}
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => return QpOutcome::Infeasible,
+            // DualInfeasible (unbounded), MaxIterations, MaxTime, NumericalError,
+            // InsufficientProgress, CallbackTerminated, Unsolved: no usable answer.
+            other => return QpOutcome::Failed(format!("{other:?}")),
+        }
+        if x.len() != nv || !x.iter().all(|v| v.is_finite()) {
+            return QpOutcome::Failed("non-finite solution".into());
+        }
+        let phys = |c: usize| x[c] * sc[c];
+        let sols = lays
+            .iter()
+            .zip(&slack_names)
+            .map(|(lay, names)| {
+                let mut worst = (0.0, "none");
+                let mut slack = 0.0;
+                for (i, name) in names.iter().enumerate() {
+                    let s = phys(lay.slack(i)).max(0.0);
+                    slack += s;
+                    if s > worst.0 {
+                        worst = (s, *name);
+                    }
+                }
+                AxisSolution {
+                    alpha: (0..=n).map(|k| phys(lay.alpha(k))).collect(),
+                    v: (0..=n).map(|k| phys(lay.v(k))).collect(),
+                    a: (0..=n).map(|k| phys(lay.a(k))).collect(),
+                    slack,
+                    worst_slack: worst,
+                }
+            })
+            .collect();
+        QpOutcome::Solved(sols)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// With linear kinematics (`u = c·α̈`), the QP's rest-to-rest solution, replayed through
+    /// an independent Runge–Kutta integration of the continuous pendulum driven by the
+    /// solution's piecewise-linear acceleration, ends without swing and within the limits.
+    #[test]
+    fn rest_to_rest_solution_is_swing_free_in_continuous_time() {
+        let n = 50;
+        let c = 0.02; // m/rad
+        let mode = SwingMode { length_m: 0.5, gain: 1.0, damping_ratio: 0.0 };
+        let limits = AxisLimits {
+            alpha_min_rad: 0.0,
+            alpha_max_rad: 40.0,
+            dalpha_max_rad_s: 30.0,
+            ddalpha_max_rad_s2: 150.0,
+            jerk_max_rad_s3: 1500.0,
+        };
+        let lin = Linearization {
+            alpha: vec![5.0; n + 1],
+            u_coef: vec![[0.0, 0.0, c, 0.0]; n + 1],
+            u_hat: vec![0.0; n + 1],
+            phi_hat: vec![vec![0.0; n + 1]],
+            dphi_hat: vec![vec![0.0; n + 1]],
+        };
+        let models = vec![ModelSpec { mode, start: [0.0, 0.0], terminal: Terminal::Zero, defects: vec![] }];
+        let horizon = 2.2;
+        let h = horizon / n as f64;
+        let qp = Qp {
+            n,
+            h_s: h,
+            swing_max_rad: 0.2,
+            blocks: vec![AxisBlock {
+                limits,
+                start: AxisSample::rest(5.0),
+                goal_alpha_rad: 35.0,
+                models: &models,
+                lin: &lin,
+            }],
+            tension: &[],
+            objective: Objective::Smooth,
+            soft_terminal: false,
+            prox_weight: 0.0,
+            fast: false,
+        };
+        let QpOutcome::Solved(sol) = qp.solve() else { panic!("not solved") };
+        let s = &sol[0];
+        assert!((s.alpha[n] - 35.0).abs() < 1e-6 && s.v[n].abs() < 1e-6 && s.a[n].abs() < 1e-6);
+        for k in 0..=n {
+            assert!(s.v[k].abs() <= 30.0 + 1e-6 && s.a[k].abs() <= 150.0 + 1e-6);
+            if k < n {
+                assert!(((s.a[k + 1] - s.a[k]) / h).abs() <= 1500.0 * (1.0 + 1e-6));
+            }
+        }
+        // Continuous pendulum φ̈ = −(g/ℓ) φ − c α̈(t)/ℓ, α̈ linear between knots.
+        let w2 = crate::model::G_M_S2 / 0.5;
+        let acc = |t: f64| {
+            let k = ((t / h).floor() as usize).min(n - 1);
+            let tau = (t - k as f64 * h) / h;
+            s.a[k] + (s.a[k + 1] - s.a[k]) * tau
+        };
+        let f = |t: f64, z: [f64; 2]| [z[1], -w2 * z[0] - c * acc(t) / 0.5];
+        let (mut z, dt) = ([0.0f64, 0.0f64], h / 40.0);
+        let mut peak: f64 = 0.0;
+        for i in 0..(n * 40) {
+            let t = i as f64 * dt;
+            let k1 = f(t, z);
+            let k2 = f(t + dt / 2.0, [z[0] + dt / 2.0 * k1[0], z[1] + dt / 2.0 * k1[1]]);
+            let k3 = f(t + dt / 2.0, [z[0] + dt / 2.0 * k2[0], z[1] + dt / 2.0 * k2[1]]);
+            let k4 = f(t + dt, [z[0] + dt * k3[0], z[1] + dt * k3[1]]);
+            for j in 0..2 {
+                z[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+            }
+            peak = peak.max(z[0].abs());
+        }
+        assert!(peak > 0.01, "the move swings on the way: {peak}");
+        assert!(peak <= 0.2 * 1.01, "swing bound: {peak}");
+        let amp = 0.5 * z[0].hypot(z[1] / w2.sqrt());
+        assert!(amp < 1e-6, "residual amplitude {amp} m");
+    }
+
+    /// Too short a horizon: the hard problem is infeasible, the soft one reports the slack.
+    #[test]
+    fn infeasible_and_soft_terminal() {
+        let n = 20;
+        let limits = AxisLimits {
+            alpha_min_rad: 0.0,
+            alpha_max_rad: 40.0,
+            dalpha_max_rad_s: 30.0,
+            ddalpha_max_rad_s2: 150.0,
+            jerk_max_rad_s3: 1500.0,
+        };
+        let lin = Linearization {
+            alpha: vec![5.0; n + 1],
+            u_coef: vec![[0.0, 0.0, 0.02, 0.0]; n + 1],
+            u_hat: vec![0.0; n + 1],
+            phi_hat: vec![vec![0.0; n + 1]],
+            dphi_hat: vec![vec![0.0; n + 1]],
+        };
+        let models = vec![ModelSpec {
+            mode: SwingMode { length_m: 0.5, gain: 1.0, damping_ratio: 0.0 },
+            start: [0.0, 0.0],
+            terminal: Terminal::Zero,
+            defects: vec![],
+        }];
+        let mk = |soft| Qp {
+            n,
+            h_s: 0.3 / n as f64,
+            swing_max_rad: 0.2,
+            blocks: vec![AxisBlock {
+                limits,
+                start: AxisSample::rest(5.0),
+                goal_alpha_rad: 35.0,
+                models: &models,
+                lin: &lin,
+            }],
+            tension: &[],
+            objective: Objective::Feasibility,
+            soft_terminal: soft,
+            prox_weight: 0.0,
+            fast: true,
+        };
+        assert!(matches!(mk(false).solve(), QpOutcome::Infeasible | QpOutcome::Failed(_)));
+        let QpOutcome::Solved(s) = mk(true).solve() else { panic!("soft problem not solved") };
+        assert!(s[0].slack > 1.0 && s[0].worst_slack.1 == "goal angle", "{:?}", s[0].worst_slack);
+    }
+}
+
+#[cfg(test)]
+mod robust_tests {
+    use super::*;
+
+    fn solve_with(models: &[ModelSpec], horizon: f64) -> f64 {
+        let n = 20;
+        let limits = AxisLimits {
+            alpha_min_rad: 0.0,
+            alpha_max_rad: 40.0,
+            dalpha_max_rad_s: 30.0,
+            ddalpha_max_rad_s2: 150.0,
+            jerk_max_rad_s3: 1500.0,
+        };
+        let lin = Linearization {
+            alpha: vec![20.0; n + 1],
+            u_coef: vec![[0.0, 0.0, 0.02, 0.0]; n + 1],
+            u_hat: vec![0.0; n + 1],
+            phi_hat: vec![vec![0.0; n + 1]; models.len()],
+            dphi_hat: vec![vec![0.0; n + 1]; models.len()],
+        };
+        let qp = Qp {
+            n,
+            h_s: horizon / n as f64,
+            swing_max_rad: 0.2,
+            blocks: vec![AxisBlock { limits, start: AxisSample::rest(20.0), goal_alpha_rad: 21.0, models, lin: &lin }],
+            tension: &[],
+            objective: Objective::Feasibility,
+            soft_terminal: true,
+            prox_weight: 1e-3,
+            fast: true,
+        };
+        match qp.solve() {
+            QpOutcome::Solved(s) => s[0].slack,
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// Loose amplitude models next to the nominal one do not change what is feasible.
+    #[test]
+    fn loose_robust_models_do_not_constrain() {
+        let mode = |l: f64| SwingMode { length_m: l, gain: 1.0, damping_ratio: 0.0 };
+        let nominal = ModelSpec { mode: mode(0.5), start: [0.0; 2], terminal: Terminal::Zero, defects: vec![] };
+        let loose = |l: f64| ModelSpec {
+            mode: mode(l),
+            start: [0.0; 2],
+            terminal: Terminal::Amplitude { max_m: 1.0 },
+            defects: vec![],
+        };
+        let one = solve_with(std::slice::from_ref(&nominal), 1.2);
+        let three = solve_with(&[nominal.clone(), loose(0.425), loose(0.575)], 1.2);
+        assert!(one < 1e-6, "{one}");
+        assert!(three < 1e-6, "{three}");
+    }
+}
+
+#[cfg(test)]
+mod soc_slack_tests {
+    use super::*;
+
+    /// The slack of a soft amplitude condition is never negative (it would tighten the cone).
+    #[test]
+    fn soft_amplitude_slack_is_nonnegative() {
+        let n = 20;
+        let limits = AxisLimits {
+            alpha_min_rad: 0.0,
+            alpha_max_rad: 40.0,
+            dalpha_max_rad_s: 30.0,
+            ddalpha_max_rad_s2: 150.0,
+            jerk_max_rad_s3: 1500.0,
+        };
+        let mode = |l: f64| SwingMode { length_m: l, gain: 1.0, damping_ratio: 0.0 };
+        let models = vec![
+            ModelSpec { mode: mode(0.5), start: [0.0; 2], terminal: Terminal::Zero, defects: vec![] },
+            ModelSpec {
+                mode: mode(0.6),
+                start: [0.0; 2],
+                terminal: Terminal::Amplitude { max_m: 0.01 },
+                defects: vec![],
+            },
+        ];
+        let lin = Linearization {
+            alpha: vec![20.0; n + 1],
+            u_coef: vec![[0.0, 0.0, 0.02, 0.0]; n + 1],
+            u_hat: vec![0.0; n + 1],
+            phi_hat: vec![vec![0.0; n + 1]; 2],
+            dphi_hat: vec![vec![0.0; n + 1]; 2],
+        };
+        let qp = Qp {
+            n,
+            h_s: 1.5 / n as f64,
+            swing_max_rad: 0.2,
+            blocks: vec![AxisBlock {
+                limits,
+                start: AxisSample::rest(20.0),
+                goal_alpha_rad: 21.0,
+                models: &models,
+                lin: &lin,
+            }],
+            tension: &[],
+            objective: Objective::Feasibility,
+            soft_terminal: true,
+            prox_weight: 1e-3,
+            fast: true,
+        };
+        let QpOutcome::Solved(s) = qp.solve() else { panic!("not solved") };
+        assert!(s[0].slack < 1e-6 && s[0].slack >= 0.0, "{}", s[0].slack);
+    }
+}
