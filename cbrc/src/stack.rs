@@ -483,9 +483,10 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
                     started = true;
                 }
                 let state = HalState::from_code(s.state);
+                // Done when the plan has run (or never showed up) and the HAL has settled.
                 if (started || Instant::now() + Duration::from_secs(14) > deadline) && s.plan_id != plan_id {
                     final_state = state;
-                    if state != Some(HalState::Moving) {
+                    if !matches!(state, Some(HalState::Moving | HalState::Stopping)) {
                         break;
                     }
                 }

@@ -182,7 +182,14 @@ impl Controller {
                 let (s, done) = self.interp.sample(&self.traj, t);
                 self.cmd = s;
                 if done {
-                    let at_rest = s.iter().all(|a| a.dalpha_rad_s == 0.0 && a.ddalpha_rad_s2 == 0.0);
+                    // A plan ends at rest; rounding in the planner leaves residues far below a step.
+                    let at_rest = s.iter().all(|a| a.dalpha_rad_s.abs() < 1e-6 && a.ddalpha_rad_s2.abs() < 1e-4);
+                    if at_rest {
+                        for a in &mut self.cmd {
+                            a.dalpha_rad_s = 0.0;
+                            a.ddalpha_rad_s2 = 0.0;
+                        }
+                    }
                     let event = if at_rest { Event::Finished } else { Event::Stop };
                     let _ = self.lifecycle.apply(event);
                 }

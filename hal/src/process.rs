@@ -8,12 +8,12 @@
 //! is written only on lifecycle changes, which are rare). On SIGTERM or SIGINT the axes
 //! are brought to rest within the limits first, then the process exits.
 
-use anyhow::{anyhow, Context, Result};
 use crate::control::{ControlParams, Controller};
 use crate::lifecycle::Event;
 use crate::sim_backend::SimBackend;
 use crate::stop::BrakeLimits;
 use crate::timing::{monotonic_ns, Deadline, PeriodStats};
+use anyhow::{anyhow, Context, Result};
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::hmcm::ArcModel;
 use cbrc_shm_schema::{
@@ -149,7 +149,6 @@ fn run() -> Result<()> {
     let mut stats = PeriodStats::default();
     let mut deadline = Deadline::new(period_ns);
     let start_ns = monotonic_ns();
-    let sim_clock_offset_ns = start_ns;
     let (mut seq_steps, mut seq_tension, mut seq_status, mut seq_truth) = (0u64, 0u64, 0u64, 0u64);
     let (mut cycles, mut overruns, mut overrun_streak, mut rejected) = (0u64, 0u64, 0u64, 0u64);
     let mut last_woke = 0u64;
@@ -235,12 +234,17 @@ fn run() -> Result<()> {
             seq: seq_steps,
             steps: sim.steps(),
             commanded_alpha_rad: [cmd[0].alpha_rad, cmd[1].alpha_rad],
+            commanded_dalpha_rad_s: [cmd[0].dalpha_rad_s, cmd[1].dalpha_rad_s],
+            commanded_ddalpha_rad_s2: [cmd[0].ddalpha_rad_s2, cmd[1].ddalpha_rad_s2],
             hal_state: ctl.state() as u64,
             plan_id: ctl.plan_id(),
         });
         for s in sim.samples() {
             seq_tension += 1;
-            let _ = pub_tension.send_copy(SimBackend::tension_msg(s, now, seq_tension, sim_clock_offset_ns));
+            // The sample's time on this process's clock: as far before now as it was before the
+            // end of the simulated period.
+            let sample_t = now.saturating_sub(sim.time_ns().saturating_sub(s.t_ns));
+            let _ = pub_tension.send_copy(SimBackend::tension_msg(s, now, seq_tension, sample_t));
             if ctl.state() == HalState::Moving {
                 if s.value_n < slack_n {
                     let _ = ctl.command(Event::Fault(fault::SLACK_CABLE));

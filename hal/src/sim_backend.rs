@@ -60,13 +60,12 @@ impl SimBackend {
         self.plant.load_cell_samples()
     }
 
-    /// A load-cell sample as the `hal/tension` message; `sample_t_ns` maps simulated time to
-    /// the HAL's clock through `clock_offset_ns` (wall time at simulated time 0).
-    pub fn tension_msg(s: &LoadCellSample, t_ns: u64, seq: u64, clock_offset_ns: u64) -> HalTension {
+    /// A load-cell sample as the `hal/tension` message, taken at `sample_t_ns` on the HAL's clock.
+    pub fn tension_msg(s: &LoadCellSample, t_ns: u64, seq: u64, sample_t_ns: u64) -> HalTension {
         HalTension {
             t_ns,
             seq,
-            sample_t_ns: clock_offset_ns + s.t_ns,
+            sample_t_ns,
             cell_index: s.cell as u64,
             cable_code: 10 * s.cable.module as u64 + s.cable.cable as u64,
             tension_n: s.value_n,

@@ -87,9 +87,14 @@ pub fn instance(arg: Option<&str>) -> Result<String, IpcError> {
     Ok(name)
 }
 
+/// Silences iceoryx2's warnings (a missing config file is expected: the defaults are used).
+fn quiet() {
+    iceoryx2::prelude::set_log_level(LogLevel::Error);
+}
+
 /// A node named `name` (e.g. `cbrc-hal`), iceoryx2's signal handling disabled.
 pub fn node(name: &str) -> Result<CbrcNode, IpcError> {
-    iceoryx2::prelude::set_log_level(LogLevel::Error);
+    quiet();
     let node_name: NodeName = name.try_into().map_err(|e| iox("node name", name, e))?;
     NodeBuilder::new()
         .name(&node_name)
@@ -172,6 +177,7 @@ pub fn cleanup_dead_nodes(node: &CbrcNode) {
 
 /// Names of the live services of an instance (`cbrc/<instance>/...`).
 pub fn services_of(instance: &str) -> Vec<String> {
+    quiet();
     let prefix = format!("cbrc/{instance}/");
     let mut out = Vec::new();
     let _ = Svc::list(Config::global_config(), |s| {

@@ -24,10 +24,10 @@ pub const SCHEMA_VERSION: u64 = 1;
 pub const DEFAULT_INSTANCE: &str = "crane0";
 
 /// Most knots a [`Trajectory`] carries.
-pub const MAX_KNOTS: usize = 512;
+pub const MAX_KNOTS: usize = 2048;
 
 /// Number of states in the estimator's covariance diagonal.
-pub const ESTIMATOR_STATES: usize = 12;
+pub const ESTIMATOR_STATES: usize = 16;
 
 /// Bytes of a parameter name in [`Command`].
 pub const PARAM_NAME_BYTES: usize = 48;
@@ -199,6 +199,10 @@ message! {
         steps: [i64; 2],
         /// Commanded drum angle per axis (rad).
         commanded_alpha_rad: [f64; 2],
+        /// Commanded drum speed per axis (rad/s).
+        commanded_dalpha_rad_s: [f64; 2],
+        /// Commanded drum acceleration per axis (rad/s²).
+        commanded_ddalpha_rad_s2: [f64; 2],
         /// [`HalState`] code.
         hal_state: u64,
         /// Plan being executed (0: none).
@@ -283,6 +287,8 @@ message! {
         seq: u64,
         /// Plan id (never 0).
         plan_id: u64,
+        /// When the HAL is to start executing it (ns, CLOCK_MONOTONIC); 0 or a past time: at once.
+        start_t_ns: u64,
         /// Number of valid knots in `knots`.
         n_knots: u64,
         /// The knots; only the first `n_knots` are valid.
@@ -348,9 +354,10 @@ message! {
         step_loss_steps: [f64; 2],
         /// Estimated load mass (kg).
         load_mass_kg: f64,
-        /// Diagonal of the state covariance (state units squared).
+        /// Diagonal of the state covariance (state units squared; unused entries 0).
         cov_diag: [f64; ESTIMATOR_STATES],
-        /// Flag bits (estimator-defined).
+        /// Flag bits: 0/1 step loss suspected x/y, 2/3 step loss confirmed x/y, 4.. load cell i
+        /// missing, 12 open loop (no load cell), 13 position out of range.
         flags: u64,
         /// Tension samples rejected as outliers so far.
         outliers: u64,
@@ -551,14 +558,16 @@ mod tests {
     fn ros2msg_names_every_field_with_its_type() {
         let t = Trajectory::ros2msg();
         assert!(
-            t.starts_with("uint64 t_ns\nuint64 seq\nuint64 plan_id\nuint64 n_knots\ncbrc/Knot[512] knots\n"),
+            t.starts_with(
+                "uint64 t_ns\nuint64 seq\nuint64 plan_id\nuint64 start_t_ns\nuint64 n_knots\ncbrc/Knot[2048] knots\n"
+            ),
             "{t}"
         );
         assert!(t.contains("MSG: cbrc/Knot\nfloat64 t_s\nfloat64[2] alpha_rad\n"), "{t}");
         let s = SimTruth::ros2msg();
         assert!(s.contains("int64[2] lost_steps") && s.contains("float64[6] tensions_n"));
         assert!(CommandReply::ros2msg().contains("uint8[120] text"));
-        assert!(EstimatorState::ros2msg().contains("float64[12] cov_diag"));
+        assert!(EstimatorState::ros2msg().contains("float64[16] cov_diag"));
     }
 
     #[test]

@@ -1,0 +1,255 @@
+//! `cbrc-planner`: the planner process (it lives in the `cbrc` crate, next to the
+//! supervisor that starts it; the planning itself is `cbrc_planner`). Serves `cmd/planner` (move, damp), plans from
+//! the HAL's commanded drum state and the estimator's swing state, publishes
+//! `planner/trajectory` and `planner/status` (also every 100 ms as the heartbeat the
+//! HAL watches). Planning runs here, never in the control loop.
+//!
+//! A plan starts at a time a little in the future (`start_t_ns`): the swing state is
+//! propagated to that instant (free linear pendulum), so a damping plan meets the
+//! swing where it will be, not where it was when the request came.
+
+use anyhow::{anyhow, Context, Result};
+use cbrc_model::config::{Axis, CraneConfig, PerAxis};
+use cbrc_planner::dynamics::SwingState;
+use cbrc_planner::trajectory::AxisSample;
+use cbrc_planner::{CraneState, PlanMode, PlanRequest, Planner, PlannerParams};
+use cbrc_shm_schema::{
+    command, put_text, topic, CommandReply, EstimatorState, HalState, HalSteps, Knot, PlannerStatus, Trajectory,
+    MAX_KNOTS,
+};
+use clap::Parser;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// The cbrc planner process.
+#[derive(Debug, Parser)]
+#[command(name = "cbrc-planner", version)]
+struct Args {
+    /// Instance name; default $CBRC_INSTANCE or crane0.
+    #[arg(long)]
+    instance: Option<String>,
+    /// Crane configuration (TOML); default: the embedded prototype.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Estimates older than this (ms) refuse new moves.
+    #[arg(long, default_value_t = 250)]
+    estimate_timeout_ms: u64,
+    /// Lead time between the end of planning and the plan's start (ms).
+    #[arg(long, default_value_t = 30)]
+    lead_ms: u64,
+}
+
+fn mode_code(m: PlanMode) -> u64 {
+    PlanMode::ALL.iter().position(|&x| x == m).unwrap_or(0) as u64
+}
+
+fn mode_of(code: u64) -> Option<PlanMode> {
+    PlanMode::ALL.get(code as usize).copied()
+}
+
+fn reply(request_id: u64, accepted: bool, code: u64, value: f64, text: &str) -> CommandReply {
+    CommandReply { request_id, accepted: accepted as u64, code, value, text: put_text(text) }
+}
+
+/// Free linear pendulum: the swing state after `dt_s`.
+fn propagate(s: SwingState, omega: [f64; 2], dt_s: f64) -> SwingState {
+    let go = |phi: f64, dphi: f64, w: f64| {
+        let (sn, cs) = (w * dt_s).sin_cos();
+        (phi * cs + dphi / w * sn, -phi * w * sn + dphi * cs)
+    };
+    let (px, dpx) = go(s.phi_x_rad, s.dphi_x_rad_s, omega[0]);
+    let (py, dpy) = go(s.phi_y_rad, s.dphi_y_rad_s, omega[1]);
+    SwingState { phi_x_rad: px, dphi_x_rad_s: dpx, phi_y_rad: py, dphi_y_rad_s: dpy }
+}
+
+fn to_message(plan: &cbrc_planner::Plan, plan_id: u64, start_t_ns: u64, now: u64, seq: u64) -> Box<Trajectory> {
+    let mut msg: Box<Trajectory> = Box::default();
+    let traj = &plan.trajectory;
+    let n = traj.knots.len();
+    let knot = |t_s: f64, s: PerAxis<AxisSample>| Knot {
+        t_s,
+        alpha_rad: [s.x.alpha_rad, s.y.alpha_rad],
+        dalpha_rad_s: [s.x.dalpha_rad_s, s.y.dalpha_rad_s],
+        ddalpha_rad_s2: [s.x.ddalpha_rad_s2, s.y.ddalpha_rad_s2],
+    };
+    if n <= MAX_KNOTS {
+        for (k, s) in traj.knots.iter().enumerate() {
+            msg.knots[k] = knot(k as f64 * traj.dt_s, *s);
+        }
+        msg.n_knots = n as u64;
+    } else {
+        // Too many knots (a baseline on a 1 ms grid): resample uniformly; the HAL's quintic
+        // Hermite follows the piecewise-cubic motion between them closely.
+        let dur = traj.duration_s();
+        for k in 0..MAX_KNOTS {
+            let t = dur * k as f64 / (MAX_KNOTS - 1) as f64;
+            msg.knots[k] = knot(t, traj.sample(t));
+        }
+        msg.n_knots = MAX_KNOTS as u64;
+    }
+    msg.t_ns = now;
+    msg.seq = seq;
+    msg.plan_id = plan_id;
+    msg.start_t_ns = start_t_ns;
+    msg
+}
+
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("cbrc-planner: error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn monotonic_ns() -> u64 {
+    cbrc_hal::timing::monotonic_ns()
+}
+
+fn run() -> Result<()> {
+    let args = Args::parse();
+    let terminating = cbrc_ipc::install_termination_flag();
+    let cfg = match &args.config {
+        None => CraneConfig::prototype(),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read config {}", p.display()))?;
+            CraneConfig::from_toml(&text, &p.display().to_string())?
+        }
+    };
+    let planner = Planner::new(&cfg, PlannerParams::default()).map_err(|e| anyhow!("{e}"))?;
+    let g = cbrc_model::statics::G_M_PER_S2;
+    let omega = [(g / cfg.modules.y.d_l_m).sqrt(), (g / cfg.modules.x.d_l_m).sqrt()];
+    let instance = cbrc_ipc::instance(args.instance.as_deref())?;
+    let node = cbrc_ipc::node("cbrc-planner")?;
+    let sub_steps = cbrc_ipc::subscriber::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
+    let sub_est = cbrc_ipc::subscriber::<EstimatorState>(&node, &instance, topic::ESTIMATOR_STATE)?;
+    let pub_traj = cbrc_ipc::publisher::<Trajectory>(&node, &instance, topic::PLANNER_TRAJECTORY)?;
+    let pub_status = cbrc_ipc::publisher::<PlannerStatus>(&node, &instance, topic::PLANNER_STATUS)?;
+    let server = cbrc_ipc::command_server(&node, &instance, topic::CMD_PLANNER)?;
+    eprintln!("cbrc-planner: instance {instance}, ready");
+
+    let mut last_steps: Option<HalSteps> = None;
+    let mut last_est: Option<(EstimatorState, u64)> = None;
+    let mut status = PlannerStatus::default();
+    let (mut seq_status, mut seq_traj, mut next_plan_id) = (0u64, 0u64, 1u64);
+    let mut last_beat = Instant::now() - Duration::from_secs(1);
+    while !terminating() {
+        while let Ok(Some(s)) = sub_steps.receive() {
+            last_steps = Some(*s);
+        }
+        while let Ok(Some(e)) = sub_est.receive() {
+            last_est = Some((*e, monotonic_ns()));
+        }
+        while let Ok(Some(req)) = server.receive() {
+            let c = *req;
+            let r = match c.kind {
+                command::MOVE | command::DAMP => {
+                    let now = monotonic_ns();
+                    let est_age_ms = last_est.map(|(_, t)| now.saturating_sub(t) / 1_000_000);
+                    match (last_steps, last_est, est_age_ms) {
+                        (None, _, _) => reply(c.request_id, false, 0, 0.0, "no HAL steps received: is cbrc-hal running?"),
+                        (_, None, _) => reply(c.request_id, false, 0, 0.0, "no state estimate received: moves are refused until estimates arrive"),
+                        (_, _, Some(age)) if age > args.estimate_timeout_ms => reply(
+                            c.request_id,
+                            false,
+                            0,
+                            0.0,
+                            &format!("state estimate is {age} ms old (limit {} ms): moves are refused until estimates return", args.estimate_timeout_ms),
+                        ),
+                        (Some(steps), Some((est, _)), _) if steps.hal_state != HalState::Idle as u64 => {
+                            let _ = est;
+                            let name = HalState::from_code(steps.hal_state).map(|s| s.name()).unwrap_or("unknown");
+                            reply(c.request_id, false, 0, 0.0, &format!("the HAL is {name}: moves are accepted when it is idle"))
+                        }
+                        (Some(steps), Some((est, _)), _) => {
+                            let mode = if c.kind == command::DAMP { Some(PlanMode::SwingFree) } else { mode_of(c.mode) };
+                            match mode {
+                                None => reply(c.request_id, false, 0, 0.0, "unknown planner mode code"),
+                                Some(mode) => {
+                                    let t0 = Instant::now();
+                                    let alpha = PerAxis {
+                                        x: AxisSample::rest(steps.commanded_alpha_rad[0]),
+                                        y: AxisSample::rest(steps.commanded_alpha_rad[1]),
+                                    };
+                                    let swing_now = SwingState {
+                                        phi_x_rad: est.swing_rad[0],
+                                        dphi_x_rad_s: est.swing_rate_rad_s[0],
+                                        phi_y_rad: est.swing_rad[1],
+                                        dphi_y_rad_s: est.swing_rate_rad_s[1],
+                                    };
+                                    let goal = if c.kind == command::DAMP {
+                                        let m = planner.model();
+                                        let at = |axis: Axis, a: f64| m.axis(axis).position_of(a).unwrap_or(f64::NAN);
+                                        [at(Axis::X, alpha.x.alpha_rad), at(Axis::Y, alpha.y.alpha_rad)]
+                                    } else {
+                                        [c.x_m, c.y_m]
+                                    };
+                                    // Plan for a start a little ahead: the swing as it will be then.
+                                    let mut lead_s = 0.06 + args.lead_ms as f64 * 1e-3;
+                                    let mut result = None;
+                                    for _ in 0..2 {
+                                        let start = CraneState { alpha, swing: propagate(swing_now, omega, lead_s) };
+                                        let req = PlanRequest { start, goal_m: goal, mode };
+                                        let t_req = Instant::now();
+                                        let r = planner.plan(&req);
+                                        let took = t_req.elapsed().as_secs_f64();
+                                        if took + args.lead_ms as f64 * 1e-3 <= lead_s || r.is_err() {
+                                            result = Some(r);
+                                            break;
+                                        }
+                                        lead_s = took * 1.5 + args.lead_ms as f64 * 1e-3;
+                                        result = Some(r);
+                                    }
+                                    let t_start = now + (lead_s * 1e9) as u64;
+                                    match result.expect("planned at least once") {
+                                        Err(e) => {
+                                            status = PlannerStatus { feasible: 0, mode: mode_code(mode), error_code: 1, solve_ms: t0.elapsed().as_secs_f64() * 1e3, ..status };
+                                            reply(c.request_id, false, 0, 0.0, &e.to_string())
+                                        }
+                                        Ok(plan) => {
+                                            let id = next_plan_id;
+                                            next_plan_id += 1;
+                                            seq_traj += 1;
+                                            let msg = to_message(&plan, id, t_start, monotonic_ns(), seq_traj);
+                                            let _ = pub_traj.send_copy(*msg);
+                                            let ev = &plan.evaluation;
+                                            status = PlannerStatus {
+                                                plan_id: id,
+                                                feasible: 1,
+                                                mode: mode_code(mode),
+                                                qp_solves: plan.qp_solves as u64,
+                                                solve_ms: plan.solve_ms,
+                                                duration_s: plan.duration_s,
+                                                min_tension_n: ev.min_tension_n,
+                                                max_tension_n: ev.max_tension_n,
+                                                max_swing_rad: ev.max_swing_rad(),
+                                                error_code: 0,
+                                                ..status
+                                            };
+                                            reply(c.request_id, true, id, plan.duration_s, &format!("plan {id}: {} s, {:.1} ms", plan.duration_s, plan.solve_ms))
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+                _ => reply(c.request_id, false, 0, 0.0, "unknown command for the planner: allowed move, damp"),
+            };
+            let _ = req.send_copy(r);
+            last_beat = Instant::now() - Duration::from_secs(1);
+        }
+        if last_beat.elapsed() >= Duration::from_millis(100) {
+            seq_status += 1;
+            status.t_ns = monotonic_ns();
+            status.seq = seq_status;
+            let _ = pub_status.send_copy(status);
+            last_beat = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    eprintln!("cbrc-planner: exiting");
+    Ok(())
+}
