@@ -8,6 +8,7 @@
 mod cmd_eval;
 mod cmd_plan;
 mod cmd_sim;
+mod demo;
 mod design;
 mod plot;
 mod stack;
@@ -32,6 +33,8 @@ enum Command {
     Plan(cmd_plan::PlanArgs),
     /// Run a trajectory or a naive move on the simulated crane and report swing and tensions.
     Sim(SimCommand),
+    /// The main job: the stack on the simulated crane, a pick-and-place sequence, a table and a plot.
+    Demo(demo::DemoArgs),
     /// Start the stack (HAL, estimator, planner, recorder) and supervise it until Ctrl-C.
     Up(stack::UpArgs),
     /// Stop a running stack and wait until it is gone.
@@ -198,6 +201,7 @@ fn main() -> ExitCode {
             design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_bench(&a, &cfg))
         }
         Command::Plan(a) => design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_plan(&a, &cfg)),
+        Command::Demo(a) => demo::run(&a),
         Command::Up(a) => stack::up(&a),
         Command::Down { inst, json } => stack::down(&inst, json),
         Command::Status { inst, json } => stack::status(&inst, json),

@@ -10,7 +10,7 @@ use criterion::{black_box, criterion_group, criterion_main, Criterion, Throughpu
 
 fn params() -> EstimatorParams {
     let cfg = CraneConfig::prototype();
-    EstimatorParams::from_plant(&plant_params(&cfg, Placement::Recommended, 1.0)).unwrap()
+    EstimatorParams::from_plant(&plant_params(&cfg, Placement::Recommended, 1.0).unwrap()).unwrap()
 }
 
 fn bench(c: &mut Criterion) {

@@ -169,8 +169,8 @@ pub struct ScenarioResult {
     pub false_alarms: u64,
     /// Largest position error over the run after the settling time (m).
     pub pos_max_err_m: f64,
-    /// Mean normalized estimation error squared over the states the report calls observable,
-    /// and its 95 % bounds for the number of samples (chi-square, per-sample dof).
+    /// Mean normalized estimation error squared over [`NEES_STATES`] (one sample per 0.5 s), and
+    /// its 95 % bounds for the number of samples (chi-square, per-sample dof).
     pub nees: NeesStats,
     /// The filter's counters at the end.
     pub counters: crate::filter::Counters,
@@ -302,28 +302,14 @@ pub fn scenario(name: &str) -> Result<Scenario, EvalError> {
     })
 }
 
-/// The plant's parameters for a crane configuration: geometry, masses, steps and EA from `cfg`,
-/// everything the configuration does not have (stepper, friction, damping) the plant's defaults.
-/// Load cells at 80 SPS without averaging (OpenScale with the rate jumper, averaging 1): the
-/// 2.5 outputs per second of the default 10 SPS × 4 cannot show a slip within 200 ms.
-pub fn plant_params(cfg: &CraneConfig, placement: Placement, noise_factor: f64) -> PlantParams {
-    let mut p = PlantParams {
-        hmcm12: cfg.modules.y.hmcm(),
-        hmcm3: cfg.modules.x.hmcm(),
-        frame_mass_kg: cfg.frame.mass_kg,
-        load_mass_kg: cfg.load.mass_kg,
-        frame_half_width_m: cfg.modules.x.c_d_m,
-        cable_ea_n: cfg.modules.x.cable_ea_n,
-        drum_inertia_kg_m2: cfg.modules.x.drum_inertia_kg_m2,
-        pulley_inertia_kg_m2: cfg.modules.x.pulley_inertia_kg_m2,
-        gear_ratio_x: cfg.axes.x.gear_ratio,
-        ..PlantParams::default()
-    };
-    p.stepper.full_steps_per_rev = cfg.axes.x.steps_per_rev - cfg.axes.x.steps_per_rev % 4;
-    p.stepper.step_mode = match cfg.axes.x.step_mode {
-        cbrc_model::config::StepMode::Half => cbrc_model::plant::StepMode::Half,
-        cbrc_model::config::StepMode::Full => cbrc_model::plant::StepMode::Full,
-    };
+/// The plant's parameters for a crane configuration: [`PlantParams::from_config`] (geometry,
+/// masses, steps, gear ratio and EA from `cfg`, everything the configuration does not have the
+/// plant's documented defaults; a configuration the simulator cannot represent is an error), with
+/// the evaluation's load cells on top: at 80 SPS without averaging (OpenScale with the rate
+/// jumper, averaging 1; the 2.5 outputs per second of the default 10 SPS × 4 cannot show a slip
+/// within 200 ms), the noise `noise_factor` times the default.
+pub fn plant_params(cfg: &CraneConfig, placement: Placement, noise_factor: f64) -> Result<PlantParams, EvalError> {
+    let mut p = PlantParams::from_config(cfg)?;
     p.load_cells = placement
         .cables()
         .into_iter()
@@ -338,7 +324,7 @@ pub fn plant_params(cfg: &CraneConfig, placement: Placement, noise_factor: f64) 
             c
         })
         .collect();
-    p
+    Ok(p)
 }
 
 /// One piece of the commanded trajectory.
@@ -435,7 +421,7 @@ pub fn run_scenario(
     s: &Scenario,
     keep_trace: bool,
 ) -> Result<(ScenarioResult, Vec<TraceRow>, Recording), EvalError> {
-    let mut pp = plant_params(cfg, s.placement, s.noise_factor);
+    let mut pp = plant_params(cfg, s.placement, s.noise_factor)?;
     let configured = pp.clone();
     pp.load_mass_kg *= s.mass_factor;
     let mut ep = EstimatorParams::from_plant(&configured)?;
@@ -703,7 +689,7 @@ pub fn bench_updates_per_s() -> Result<f64, EvalError> {
     let cfg = CraneConfig::prototype();
     let s = scenario("workspace")?;
     let (_, _, rec) = run_scenario(&cfg, &s, false)?;
-    let mut pp = plant_params(&cfg, s.placement, s.noise_factor);
+    let mut pp = plant_params(&cfg, s.placement, s.noise_factor)?;
     pp.load_mass_kg = cfg.load.mass_kg;
     let ep = EstimatorParams::from_plant(&pp)?;
     let mut best = 0.0f64;

@@ -554,7 +554,7 @@ impl Estimator {
         }
         self.predict_to(t_ns, &cmd);
         self.update_ringing(counts, (t_ns - t0) as f64 * 1e-9);
-        self.count_update(counts);
+        self.count_update(counts, &cmd);
         self.last_cmd = cmd;
         self.last_counts = counts;
         self.counters.steps += 1;
@@ -672,14 +672,16 @@ impl Estimator {
         p[(idx::MASS, idx::MASS)] += t.q_mass * h;
     }
 
-    /// The step counts as a measurement of `α + off`, one scalar update per axis.
-    fn count_update(&mut self, counts: [i64; 2]) {
+    /// The step counts as a measurement of `α + off + τ α̇_c` (the counts are the commanded
+    /// steps; the rotor trails them by the tracking lag), one scalar update per axis.
+    fn count_update(&mut self, counts: [i64; 2], cmd: &Command) {
         for a in 0..2 {
             let [ia, _, io, _, _] = idx::AXIS[a];
             let step = self.phys.p.rad_per_step[a];
             let z = counts[a] as f64 * step;
             let r = (self.phys.p.tuning.count_sigma_steps * step).powi(2);
-            let nu = z - self.x[ia] - self.x[io];
+            let lead = self.phys.p.tuning.tracking_lag_s * cmd.rate_rad_s[a];
+            let nu = z - self.x[ia] - self.x[io] - lead;
             let mut ph = [0.0; N];
             for (i, v) in ph.iter_mut().enumerate() {
                 *v = self.p[(i, ia)] + self.p[(i, io)];
@@ -739,19 +741,25 @@ impl Estimator {
         let pred = self.x[ia] * inv;
         let nu = s.value_n - pred;
         let r = cfg.noise_sigma_n.powi(2) + self.model_var(c, &self.last_cmd);
+        let t = self.phys.p.tuning;
+        let sv = self.p[(ia, ia)] * inv * inv + r;
+        let nis = nu * nu / sv;
+        self.last_innovation[c] = (nu, sv, pred);
+        self.cells[c].last_sample_ns = Some(s.t_ns);
+        self.cells[c].nis_recent = 0.6 * self.cells[c].nis_recent + nis;
+        // Each term capped: one spike (an outlier) cannot pass the disturbance threshold alone, a
+        // push's run of large innovations does within a few samples.
+        self.cells[c].nis_long = 0.9 * self.cells[c].nis_long + nis.min(t.disturbance_nis_cap);
+        self.step_loss_check(c, nu);
+        self.disturbance_check(c, s.t_ns);
+        // The covariance may have been re-opened: the innovation's variance from the present one.
         let mut ph = [0.0; N];
         for (i, v) in ph.iter_mut().enumerate() {
             *v = self.p[(i, ia)] * inv;
         }
         let sv = ph[ia] * inv + r;
         let nis = nu * nu / sv;
-        self.last_innovation[c] = (nu, sv, pred);
-        let gate = self.phys.p.tuning.gate_sigma;
-        self.cells[c].last_sample_ns = Some(s.t_ns);
-        self.cells[c].nis_recent = 0.6 * self.cells[c].nis_recent + nis;
-        self.cells[c].nis_long = 0.9 * self.cells[c].nis_long + nis.min(100.0);
-        self.step_loss_check(c, nu);
-        self.disturbance_check(c, s.t_ns);
+        let gate = t.gate_sigma;
         let recent_slip =
             self.slip.iter().any(|sl| sl.suspected && self.t_ns.saturating_sub(sl.suspected_since_ns) < 500_000_000);
         if nis > gate * gate && (self.cells[c].gated_run < 5 || recent_slip) {
@@ -761,7 +769,6 @@ impl Estimator {
             return;
         }
         self.cells[c].gated_run = 0;
-        let sv = ph[ia] * inv + r;
         self.scalar_update(&ph, sv, nu);
         self.counters.samples_applied += 1;
         restart(self);
@@ -849,25 +856,30 @@ impl Estimator {
 
     /// A disturbance (a push) shows as innovations persistently larger than their variance: the
     /// decaying sum of NIS passes its threshold. The swing the cell sees then gets its initial
-    /// uncertainty back (at most every 0.3 s), so the filter re-acquires it from the tensions.
+    /// uncertainty back (scaled by [`crate::model::Tuning::disturbance_reopen_rel`], at most every
+    /// [`crate::model::Tuning::disturbance_holdoff_s`]), so the filter re-acquires it from the tensions.
     fn disturbance_check(&mut self, c: usize, t_ns: u64) {
         let t = self.phys.p.tuning;
         // While the drums step, the ringing (colored, only roughly modelled) dominates: only a
-        // far larger excess counts then.
+        // larger excess counts then ([`crate::model::Tuning::disturbance_ringing_factor`]).
         let ringing = self.ring_var[0] + self.ring_var[1] > (2.0 * t.model_sigma_n).powi(2);
-        let thresh = if ringing { 10.0 * t.disturbance_nis_threshold } else { t.disturbance_nis_threshold };
+        let thresh = if ringing {
+            t.disturbance_ringing_factor * t.disturbance_nis_threshold
+        } else {
+            t.disturbance_nis_threshold
+        };
         if self.cells[c].nis_long < thresh || t_ns < self.disturbance_until_ns {
             return;
         }
-        self.disturbance_until_ns = t_ns.saturating_add(300_000_000);
+        self.disturbance_until_ns = t_ns.saturating_add((t.disturbance_holdoff_s * 1e9) as u64);
         self.counters.disturbances += 1;
         let module = self.cell_cfg[c].map_or(0, |cfg| cfg.cable.module);
         // HMCM 1/2 cells see both swings; HMCM 3 cells the frame's.
         let swings: &[usize] = if module == 3 { &[0] } else { &[0, 1] };
         for &a in swings {
             let [_, _, _, is, isr] = idx::AXIS[a];
-            self.p[(is, is)] += (0.5 * t.initial_swing_sigma_rad).powi(2);
-            self.p[(isr, isr)] += (0.5 * t.initial_swing_rate_sigma_rad_s).powi(2);
+            self.p[(is, is)] += (t.disturbance_reopen_rel * t.initial_swing_sigma_rad).powi(2);
+            self.p[(isr, isr)] += (t.disturbance_reopen_rel * t.initial_swing_rate_sigma_rad_s).powi(2);
         }
         self.cells[c].nis_long = 0.0;
     }

@@ -15,10 +15,11 @@
 //! | 11, 12 | integral of the modelled tension of load cell 0, 1 over its running conversion window | N·s |
 //!
 //! # Process model
-//! The rotor follows the commanded trajectory `(α_c, α̇_c, α̈_c)` less the offset through a
-//! second-order tracking loop, `α̈ = α̈_c + k_p (α_c − off − α) + k_d (α̇_c − α̇)` (the stepper's
-//! field pulls the rotor towards the commanded detent; `off` shifts the detent by whole
-//! electrical cycles when steps are lost). The pendulums are linear, driven by their pivots'
+//! The rotor follows the commanded trajectory `(α_c, α̇_c, α̈_c)`, delayed by the lag `τ` of the
+//! phase currents and the load angle ([`Tuning::tracking_lag_s`]), less the offset, through a
+//! second-order tracking loop, `α̈ = α̈_c + k_p (α_c − τ α̇_c − off − α) + k_d (α̇_c − τ α̈_c − α̇)`
+//! (the stepper's field pulls the rotor towards the commanded detent; `off` shifts the detent by
+//! whole electrical cycles when steps are lost). The pendulums are linear, driven by their pivots'
 //! accelerations `a = x''(α) α̇² + x'(α) α̈_c` (DESIGN.md §3.8, and the plant's equations):
 //! `ℓ_l φ̈ = −g sin φ − 2ζ ω_l ℓ_l φ̇ − a_Fy cos φ` (the frame's y acceleration drives the load)
 //! and `ℓ_f ψ̈ = −g sin ψ − 2ζ ω_f ℓ_f ψ̇ − (m/(m_f + m)) a_Rx cos ψ` (the reaction of the load's
@@ -147,9 +148,16 @@ pub struct Tuning {
     pub tracking_hz: f64,
     /// Damping ratio of the tracking loop. Default 1.0.
     pub tracking_zeta: f64,
+    /// Lag of the rotor behind the commanded trajectory at constant speed (s): the phase currents
+    /// follow the step pattern through `L/R` (1 ms on the prototype's drivers) and the rotor trails
+    /// the field by its load angle. The tracking law follows `α_c(t − τ)`, and the step counts
+    /// (which are the commanded steps) lead the rotor by `τ α̇_c`. Default 1.7 ms (calibrated on the
+    /// plant: without it the drum angles carried a bias of about one step at cruise).
+    pub tracking_lag_s: f64,
     /// White drum-acceleration noise density ((rad/s²)²/Hz). Default 10.
     pub q_drum_accel: f64,
-    /// White swing angular-acceleration noise density ((rad/s²)²/Hz): unmodelled forces. Default 1e-5.
+    /// White swing angular-acceleration noise density ((rad/s²)²/Hz): unmodelled forces. Default 4e-6
+    /// (calibrated on the plant for a consistent NEES once the tracking lag is modelled).
     pub q_swing_accel: f64,
     /// Random walk of the step-loss offsets (rad²/s). Default 1e-9.
     pub q_offset: f64,
@@ -190,8 +198,19 @@ pub struct Tuning {
     /// (`nis_k + 0.6 nis_{k−1} + …`) while its axis moves. Default 400.
     pub slip_nis_threshold: f64,
     /// Disturbance detector threshold on a cell's longer decaying NIS sum (factor 0.9, each term
-    /// capped at 100; its mean is 10 without a disturbance). Default 25.
+    /// capped at [`Self::disturbance_nis_cap`]; its mean is about 10 without a disturbance). Default 25.
     pub disturbance_nis_threshold: f64,
+    /// Cap of each sample's NIS in the disturbance detector's sum: a single outlier adds at most
+    /// this, a push's run of large innovations passes the threshold in a few samples. Default 12.
+    pub disturbance_nis_cap: f64,
+    /// Factor on the disturbance threshold while the modelled step ringing exceeds twice
+    /// [`Self::model_sigma_n`] (its NIS is unreliable: the ringing is colored). Default 10.
+    pub disturbance_ringing_factor: f64,
+    /// Shortest time between two disturbance re-openings (s). Default 0.3.
+    pub disturbance_holdoff_s: f64,
+    /// Swing uncertainty added at a disturbance, relative to the initial one (standard deviations).
+    /// Default 0.5.
+    pub disturbance_reopen_rel: f64,
     /// Innovation gate (standard deviations): samples beyond it are rejected and counted (up to
     /// five in a row; then the sample is used, the disturbance detector having re-opened the
     /// swing). Default 6.
@@ -212,8 +231,9 @@ impl Default for Tuning {
             count_sigma_steps: 0.3,
             tracking_hz: 25.0,
             tracking_zeta: 1.0,
+            tracking_lag_s: 1.7e-3,
             q_drum_accel: 10.0,
-            q_swing_accel: 1e-5,
+            q_swing_accel: 4e-6,
             q_offset: 1e-9,
             q_mass: 1e-8,
             model_sigma_n: 0.03,
@@ -229,6 +249,10 @@ impl Default for Tuning {
             slip_sigma_cycles: 1.0,
             slip_nis_threshold: 400.0,
             disturbance_nis_threshold: 25.0,
+            disturbance_nis_cap: 12.0,
+            disturbance_holdoff_s: 0.3,
+            disturbance_ringing_factor: 10.0,
+            disturbance_reopen_rel: 0.5,
             gate_sigma: 6.0,
             initial_swing_sigma_rad: 0.05,
             initial_swing_rate_sigma_rad_s: 0.2,
@@ -362,6 +386,7 @@ impl EstimatorParams {
             ("tuning.count_sigma_steps", t.count_sigma_steps, 1e-3, 100.0),
             ("tuning.tracking_hz", t.tracking_hz, 0.1, 100.0),
             ("tuning.tracking_zeta", t.tracking_zeta, 0.05, 10.0),
+            ("tuning.tracking_lag_s", t.tracking_lag_s, 0.0, 0.1),
             ("tuning.q_drum_accel", t.q_drum_accel, 0.0, 1e8),
             ("tuning.q_swing_accel", t.q_swing_accel, 0.0, 1e3),
             ("tuning.q_offset", t.q_offset, 0.0, 1.0),
@@ -373,6 +398,10 @@ impl EstimatorParams {
             ("tuning.slip_min_rate_rad_s", t.slip_min_rate_rad_s, 0.0, 1e4),
             ("tuning.slip_sigma_cycles", t.slip_sigma_cycles, 0.01, 100.0),
             ("tuning.disturbance_nis_threshold", t.disturbance_nis_threshold, 1.0, 1e12),
+            ("tuning.disturbance_nis_cap", t.disturbance_nis_cap, 1.0, 1e12),
+            ("tuning.disturbance_holdoff_s", t.disturbance_holdoff_s, 0.0, 100.0),
+            ("tuning.disturbance_ringing_factor", t.disturbance_ringing_factor, 1.0, 1e6),
+            ("tuning.disturbance_reopen_rel", t.disturbance_reopen_rel, 0.0, 100.0),
             ("tuning.model_sigma_per_accel_n", t.model_sigma_per_accel_n, 0.0, 1e3),
             ("tuning.model_sigma_per_rate_n", t.model_sigma_per_rate_n, 0.0, 1e3),
             ("tuning.ring_n_per_m", t.ring_n_per_m, 0.0, 1e9),
@@ -528,8 +557,10 @@ impl Physics {
         for a in 0..2 {
             let [ia, iv, io, _, _] = idx::AXIS[a];
             let (al, rate, off) = (d[ia], d[iv], d[io]);
-            let acc = (rate - cmd.rate_rad_s[a]) * (-self.kd)
-                + (al + off - cmd.alpha_rad[a]) * (-self.kp)
+            // The rotor follows the command delayed by the lag τ: α_c(t − τ) ≈ α_c − τ α̇_c.
+            let lag = p.tuning.tracking_lag_s;
+            let acc = (rate - (cmd.rate_rad_s[a] - lag * cmd.accel_rad_s2[a])) * (-self.kd)
+                + (al + off - (cmd.alpha_rad[a] - lag * cmd.rate_rad_s[a])) * (-self.kp)
                 + cmd.accel_rad_s2[a];
             let k = self.kin[a].eval(al.v);
             let shift = self.kin[a].stretch_shift_m(al.v, 1.0)[0];

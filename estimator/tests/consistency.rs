@@ -5,7 +5,6 @@ use cbrc_estimator::eval::{run_scenario, scenario};
 use cbrc_model::config::CraneConfig;
 
 #[test]
-#[ignore = "requirement not met: the filter is over-confident; mean NEES measured about 21 on 7 states (95 % bounds 6.0–8.0) with one cell on hmcm1.cable1"]
 fn single_cell_nees_within_95_percent_bounds() {
     let (r, _, _) = run_scenario(&CraneConfig::prototype(), &scenario("single_hmcm1").unwrap(), false).unwrap();
     eprintln!(

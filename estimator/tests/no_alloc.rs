@@ -31,7 +31,7 @@ static GLOBAL: Counting = Counting;
 fn updates_do_not_allocate() {
     let cfg = CraneConfig::prototype();
     let (_, _, rec) = run_scenario(&cfg, &scenario("late_out_of_order").unwrap(), false).unwrap();
-    let mut pp = plant_params(&cfg, Placement::Recommended, 1.0);
+    let mut pp = plant_params(&cfg, Placement::Recommended, 1.0).unwrap();
     pp.load_mass_kg = cfg.load.mass_kg;
     let mut est = Estimator::new(EstimatorParams::from_plant(&pp).unwrap(), 0, rec.start_counts).unwrap();
     let before = ALLOCS.load(Ordering::Relaxed);

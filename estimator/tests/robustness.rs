@@ -40,21 +40,33 @@ fn a_lost_cell_is_flagged_and_the_filter_goes_on() {
 #[test]
 fn all_cells_lost_runs_open_loop_with_growing_covariance() {
     let (r, tr, _) = run_scenario(&cfg(), &scenario("all_cells_lost").unwrap(), true).unwrap();
+    // The same trajectory and seed with both cells delivering, for the same instants.
+    let (_, with_cells, _) = run_scenario(&cfg(), &scenario("workspace").unwrap(), true).unwrap();
     let at = |t: f64| tr.iter().find(|row| row.t_s >= t).unwrap().est;
     let (before, after) = (at(5.9), tr.last().unwrap().est);
+    let reference = with_cells.last().unwrap().est;
     eprintln!(
-        "all cells lost at 6 s: pos {:.3} mm; σ(ψ, φ, m) before {:.2e} {:.2e} {:.2e}, at the end {:.2e} {:.2e} {:.2e}",
+        "all cells lost at 6 s: pos {:.3} mm; σ(ψ, φ, m) before {:.2e} {:.2e} {:.2e}, at the end {:.2e} {:.2e} {:.2e} \
+         (with the cells {:.2e} {:.2e} {:.2e})",
         r.pos_rmse_m * 1e3,
         before.sigma[idx::PSI],
         before.sigma[idx::PHI],
         before.sigma[idx::MASS],
         after.sigma[idx::PSI],
         after.sigma[idx::PHI],
-        after.sigma[idx::MASS]
+        after.sigma[idx::MASS],
+        reference.sigma[idx::PSI],
+        reference.sigma[idx::PHI],
+        reference.sigma[idx::MASS]
     );
     assert!(after.flags.open_loop && !before.flags.open_loop);
+    // Open loop the mass is never informed again: its σ grows from the loss on. The swings'
+    // covariance rotates with the pendulum (and the lightly damped pendulum's σ settles at its
+    // open-loop stationary value), so they are compared with the run that keeps its cells, at the
+    // same instant of the same trajectory.
+    assert!(after.sigma[idx::MASS] > before.sigma[idx::MASS], "the mass covariance grows open loop");
     for i in [idx::PSI, idx::PHI, idx::PSI_RATE, idx::PHI_RATE, idx::MASS] {
-        assert!(after.sigma[i] > before.sigma[i], "state {i} covariance grows open loop");
+        assert!(after.sigma[i] > reference.sigma[i], "state {i}: open loop is less certain than with the cells");
     }
 }
 

@@ -60,7 +60,7 @@ fn moves_with_pushes_swing_and_mass() {
 }
 
 #[test]
-#[ignore = "requirement not met: push scenario position RMSE measured 3.8 mm (> 1 mm); the swing a push starts is re-acquired slowly"]
+#[ignore = "requirement not met: push scenario position RMSE measured 3.7 mm (> 1 mm): a 25 mm swing gives the cells about 0.1 N, below the step ringing (0.2-0.4 N) early in the hold, so the swing is re-acquired only after about 1 s"]
 fn moves_with_pushes_position() {
     let r = run("push");
     assert!(r.pos_rmse_m <= POS_MAX_M, "pos RMSE {} m", r.pos_rmse_m);
@@ -77,7 +77,7 @@ fn step_loss_is_detected_within_200_ms() {
 }
 
 #[test]
-#[ignore = "requirement not met: step-loss scenario position RMSE measured 1.9 mm (> 1 mm): the offsets take about 4.5 s to resolve"]
+#[ignore = "requirement not met: step-loss scenario position RMSE measured 1.85 mm (> 1 mm): the plant loses two cycles per slip and the offsets take about 4.5 s to resolve (the tensions inform them only at rest)"]
 fn step_loss_position() {
     let r = run("step_loss");
     assert!(r.pos_rmse_m <= POS_MAX_M, "pos RMSE {} m", r.pos_rmse_m);
@@ -90,7 +90,7 @@ fn load_cell_noise_x3_swing_and_mass() {
 }
 
 #[test]
-#[ignore = "requirement not met: load-cell noise x3 position RMSE measured 1.36 mm (> 1 mm)"]
+#[ignore = "requirement not met: load-cell noise x3 position RMSE measured 1.30 mm (> 1 mm): the load swing is noise-limited at rest"]
 fn load_cell_noise_x3_position() {
     let r = run("noise_x3");
     assert!(r.pos_rmse_m <= POS_MAX_M, "pos RMSE {} m", r.pos_rmse_m);

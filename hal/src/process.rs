@@ -96,6 +96,9 @@ fn control_params(cfg: &CraneConfig, period_s: f64) -> Result<ControlParams> {
     })
 }
 
+/// Consecutive out-of-band samples of one load cell that make a slack or over-tension fault.
+const SLACK_SAMPLES: u32 = 3;
+
 fn reply(request_id: u64, accepted: bool, text: &str) -> CommandReply {
     CommandReply { request_id, accepted: accepted as u64, code: 0, value: 0.0, text: put_text(text) }
 }
@@ -156,6 +159,8 @@ fn run() -> Result<()> {
     let mut last_planner_ns = start_ns;
     let mut last_state = ctl.state();
     let mut stopping_for_exit = false;
+    let mut out_of_band = [0u32; 8];
+    let mut prev_cycle_ns = 0u64;
     eprintln!("cbrc-hal: instance {instance}, {} Hz, sim backend, state {}", args.rate_hz, last_state.name());
 
     loop {
@@ -222,7 +227,9 @@ fn run() -> Result<()> {
         let targets = ctl.cycle(now);
         let targets =
             if ctl.state() == HalState::EStop || ctl.state() == HalState::Disabled { sim.steps() } else { targets };
-        if let Err(e) = sim.step(targets) {
+        let dt_s = if prev_cycle_ns == 0 { period_s } else { (now - prev_cycle_ns) as f64 * 1e-9 };
+        prev_cycle_ns = now;
+        if let Err(e) = sim.step(dt_s, targets) {
             let _ = ctl.command(Event::Fault(fault::OUTSIDE_WORKSPACE));
             let _ = e;
         }
@@ -245,12 +252,14 @@ fn run() -> Result<()> {
             // end of the simulated period.
             let sample_t = now.saturating_sub(sim.time_ns().saturating_sub(s.t_ns));
             let _ = pub_tension.send_copy(SimBackend::tension_msg(s, now, seq_tension, sample_t));
-            if ctl.state() == HalState::Moving {
-                if s.value_n < slack_n {
-                    let _ = ctl.command(Event::Fault(fault::SLACK_CABLE));
-                } else if s.value_n > over_n {
-                    let _ = ctl.command(Event::Fault(fault::OVER_TENSION));
-                }
+            // A slack or over-tensioned cable is a fault when it persists for SLACK_SAMPLES
+            // samples of its cell: single low readings are the steppers' ringing, not slack.
+            let run = &mut out_of_band[s.cell.min(out_of_band.len() - 1)];
+            let bad = s.value_n < slack_n || s.value_n > over_n;
+            *run = if bad { run.saturating_add(1) } else { 0 };
+            if ctl.state() == HalState::Moving && *run >= SLACK_SAMPLES {
+                let bits = if s.value_n < slack_n { fault::SLACK_CABLE } else { fault::OVER_TENSION };
+                let _ = ctl.command(Event::Fault(bits));
             }
         }
         seq_truth += 1;

@@ -49,10 +49,12 @@ impl SimBackend {
         self.plant.time_ns()
     }
 
-    /// One control period towards `targets`, clamped to the plant's accepted range.
-    pub fn step(&mut self, targets: [i64; 2]) -> Result<(), PlantError> {
+    /// One control period of `dt_s` (the time since the previous one: the simulated crane
+    /// keeps pace with the HAL's clock, so a late cycle is a longer step, not a burst of
+    /// steps in one nominal period) towards `targets`, clamped to the plant's accepted range.
+    pub fn step(&mut self, dt_s: f64, targets: [i64; 2]) -> Result<(), PlantError> {
         let t = [0, 1].map(|i| targets[i].clamp(self.ranges[i].0, self.ranges[i].1));
-        self.plant.step(self.dt_s, t)
+        self.plant.step(dt_s.clamp(0.2 * self.dt_s, 0.05), t)
     }
 
     /// The load-cell samples completed in the last period.

@@ -751,23 +751,24 @@ impl PlantParams {
                 step_mode: ax.step_mode,
                 ..d.stepper.clone()
             },
+            // The naive move uses the crane's drum limits (the tighter of the two axes).
             naive_move_limits: NaiveMoveLimits {
-                v_max_rad_s: d
-                    .naive_move_limits
-                    .v_max_rad_s
-                    .min(lim(CfgAxis::X).dalpha_max_rad_s)
-                    .min(lim(CfgAxis::Y).dalpha_max_rad_s),
-                a_max_rad_s2: d
-                    .naive_move_limits
-                    .a_max_rad_s2
-                    .min(lim(CfgAxis::X).ddalpha_max_rad_s2)
-                    .min(lim(CfgAxis::Y).ddalpha_max_rad_s2),
-                j_max_rad_s3: d
-                    .naive_move_limits
-                    .j_max_rad_s3
-                    .min(lim(CfgAxis::X).jerk_max_rad_s3)
-                    .min(lim(CfgAxis::Y).jerk_max_rad_s3),
+                v_max_rad_s: lim(CfgAxis::X).dalpha_max_rad_s.min(lim(CfgAxis::Y).dalpha_max_rad_s),
+                a_max_rad_s2: lim(CfgAxis::X).ddalpha_max_rad_s2.min(lim(CfgAxis::Y).ddalpha_max_rad_s2),
+                j_max_rad_s3: lim(CfgAxis::X).jerk_max_rad_s3.min(lim(CfgAxis::Y).jerk_max_rad_s3),
             },
+            load_cells: cfg
+                .load_cells
+                .iter()
+                .map(|c| {
+                    let (module, cable) = c.cable_id().unwrap_or((1, 1));
+                    LoadCellParams {
+                        rate: if c.rate_sps == 80 { Hx711Rate::Sps80 } else { Hx711Rate::Sps10 },
+                        averaging_n: c.averaging,
+                        ..LoadCellParams::on(CableId { module, cable })
+                    }
+                })
+                .collect(),
             ..d
         };
         p.validate()?;
@@ -788,6 +789,14 @@ mod from_config_tests {
         assert_eq!(p.load_mass_kg, d.load_mass_kg);
         assert_eq!(p.cable_ea_n, d.cable_ea_n);
         assert_eq!(p.stepper.step_mode, StepMode::Half);
+        // The configuration's load cells: DESIGN §3.8's placement at 80 samples/s.
+        assert_eq!(p.load_cells.len(), 2);
+        assert_eq!(
+            (p.load_cells[0].cable, p.load_cells[1].cable),
+            (CableId { module: 1, cable: 1 }, CableId { module: 3, cable: 1 })
+        );
+        assert!(p.load_cells.iter().all(|c| c.rate == Hx711Rate::Sps80 && c.averaging_n == 1));
+        assert_eq!(p.naive_move_limits.a_max_rad_s2, 150.0);
     }
 
     #[test]

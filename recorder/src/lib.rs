@@ -1,0 +1,31 @@
+//! The cbrc recorder: subscribes to every publish-subscribe topic of an instance and writes
+//! an MCAP log that standard tools open without this project's code (DESIGN.md §4 "Logs").
+//!
+//! - [`qos`]: the quality-of-service settings of every topic ([`qos_for`]), which every
+//!   process must apply when it opens a service, and [`open_topic`] which does it.
+//! - [`wire`]: the record format of one message (CDR encapsulation header followed by the
+//!   struct's bytes) and [`decode`], its inverse.
+//! - [`topics`]: the recorded topics and their schemas.
+//! - [`recorder`]: the process's work ([`run`]): an iceoryx2 polling loop on the calling thread
+//!   and an MCAP writer thread joined by a crossbeam channel.
+//! - [`reader`]: [`read_log`] (counts, times, schemas; lenient with unfinished files),
+//!   [`for_each_message`], and [`recover`] (rewrites an unfinished file with its summary).
+//! - [`signal`]: the SIGINT/SIGTERM flag the binary uses to stop.
+//!
+//! Request-response services (`cmd/*`) cannot be observed by a third party in iceoryx2 and are
+//! not recorded.
+
+#![warn(missing_docs)]
+
+pub mod qos;
+pub mod reader;
+pub mod recorder;
+pub mod signal;
+pub mod topics;
+pub mod wire;
+mod writer;
+
+pub use qos::{open_topic, qos_for, Qos, QosError};
+pub use reader::{for_each_message, read_log, recover, LogEnd, LogSummary, ReadError, RecordedMessage, TopicSummary};
+pub use recorder::{run, RecordError, RecorderConfig, RecorderStats, TopicStats};
+pub use wire::{decode, encode, DecodeError, Recordable, CDR_HEADER};
