@@ -239,13 +239,13 @@ pub struct AxisConfig {
     /// Motor revolutions per drum revolution. Default 1.0 (assumption). Range [0.01, 100].
     #[serde(default = "d::gear_ratio")]
     pub gear_ratio: f64,
-    /// Largest drum speed (rad/s). Default 30 (assumption). Range (0, 1e4].
+    /// Largest drum speed (rad/s). Default 20 (assumption, pull-out torque). Range (0, 1e4].
     #[serde(default = "d::dalpha_max")]
     pub dalpha_max_rad_s: f64,
-    /// Largest drum acceleration (rad/s²). Default 150 (assumption). Range (0, 1e6].
+    /// Largest drum acceleration (rad/s²). Default 50 (assumption, pull-out torque). Range (0, 1e6].
     #[serde(default = "d::ddalpha_max")]
     pub ddalpha_max_rad_s2: f64,
-    /// Largest drum jerk (rad/s³). Default 1500 (assumption). Range (0, 1e8].
+    /// Largest drum jerk (rad/s³). Default 500 (assumption). Range (0, 1e8].
     #[serde(default = "d::jerk_max")]
     pub jerk_max_rad_s3: f64,
 }
@@ -326,13 +326,13 @@ mod d {
         1.0
     }
     pub fn dalpha_max() -> f64 {
-        30.0
+        20.0
     }
     pub fn ddalpha_max() -> f64 {
-        150.0
+        50.0
     }
     pub fn jerk_max() -> f64 {
-        1500.0
+        500.0
     }
     pub fn tension_min() -> f64 {
         0.5

@@ -796,7 +796,7 @@ mod from_config_tests {
             (CableId { module: 1, cable: 1 }, CableId { module: 3, cable: 1 })
         );
         assert!(p.load_cells.iter().all(|c| c.rate == Hx711Rate::Sps80 && c.averaging_n == 1));
-        assert_eq!(p.naive_move_limits.a_max_rad_s2, 150.0);
+        assert_eq!(p.naive_move_limits.a_max_rad_s2, 50.0);
     }
 
     #[test]

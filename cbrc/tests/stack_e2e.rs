@@ -1,0 +1,239 @@
+//! End-to-end tests of the stack: the real binaries (`cbrc up` and the four processes it
+//! starts) under a unique instance name, commanded through the real CLI, observed through
+//! iceoryx2 from this test process. Each test stops its stack and checks that nothing of
+//! its instance is left. They run one at a time (a lock): several 1 kHz stacks at once
+//! would only measure the machine's load.
+
+use cbrc_shm_schema::{topic, HalState, HalSteps, SimTruth};
+use serde_json::Value;
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn cbrc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cbrc")).args(args).output().expect("run cbrc")
+}
+
+fn json(args: &[&str]) -> Value {
+    let out = cbrc(args);
+    assert!(out.status.success(), "cbrc {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("cbrc {args:?}: not JSON: {e}"))
+}
+
+/// A running stack; stopped (and checked clean) on drop.
+struct Stack {
+    instance: String,
+    up: Option<Child>,
+}
+
+impl Stack {
+    fn start(tag: &str) -> Stack {
+        let instance = format!("e2e{}{tag}", std::process::id());
+        let up = Command::new(env!("CARGO_BIN_EXE_cbrc"))
+            .args(["up", "--quiet", "--instance", &instance])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start cbrc up");
+        let s = Stack { instance, up: Some(up) };
+        let t0 = Instant::now();
+        loop {
+            let out = cbrc(&["status", "--json", "--instance", &s.instance]);
+            if out.status.success() {
+                let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+                if v["hal"].is_object() {
+                    break;
+                }
+            }
+            assert!(t0.elapsed() < Duration::from_secs(30), "stack {} did not come up", s.instance);
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        std::thread::sleep(Duration::from_millis(500)); // first estimates
+        s
+    }
+
+    fn args<'a>(&'a self, a: &[&'a str]) -> Vec<&'a str> {
+        let mut v = a.to_vec();
+        v.extend(["--instance", &self.instance]);
+        v
+    }
+
+    fn pid_of(&self, name: &str) -> u32 {
+        let v = json(&self.args(&["status", "--json"]));
+        v["processes"].as_array().unwrap().iter().find(|p| p["name"] == name).unwrap()["pid"].as_u64().unwrap() as u32
+    }
+}
+
+impl Drop for Stack {
+    fn drop(&mut self) {
+        let _ = cbrc(&["down", "--instance", &self.instance]);
+        if let Some(mut c) = self.up.take() {
+            let t0 = Instant::now();
+            while t0.elapsed() < Duration::from_secs(30) {
+                if let Ok(Some(_)) = c.try_wait() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        if !std::thread::panicking() {
+            assert!(cbrc_ipc::services_of(&self.instance).is_empty(), "services of {} left", self.instance);
+        }
+    }
+}
+
+/// Observes `sim/truth` and `hal/steps` of an instance from this process.
+struct Observer {
+    _node: cbrc_ipc::CbrcNode,
+    truth: cbrc_ipc::Sub<SimTruth>,
+    steps: cbrc_ipc::Sub<HalSteps>,
+}
+
+impl Observer {
+    fn new(instance: &str) -> Observer {
+        let node = cbrc_ipc::node(&format!("e2e-observer-{}", std::process::id())).unwrap();
+        let truth = cbrc_ipc::subscriber::<SimTruth>(&node, instance, topic::SIM_TRUTH).unwrap();
+        let steps = cbrc_ipc::subscriber::<HalSteps>(&node, instance, topic::HAL_STEPS).unwrap();
+        Observer { _node: node, truth, steps }
+    }
+
+    fn truth_for(&self, d: Duration) -> Vec<SimTruth> {
+        let t0 = Instant::now();
+        let mut v = Vec::new();
+        while t0.elapsed() < d {
+            while let Ok(Some(s)) = self.truth.receive() {
+                v.push(*s);
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        v
+    }
+}
+
+#[test]
+fn moves_complete_swing_free_through_separate_processes() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = Stack::start("mv");
+    let v = json(&stack.args(&["status", "--json"]));
+    let pids: Vec<u64> = v["processes"].as_array().unwrap().iter().map(|p| p["pid"].as_u64().unwrap()).collect();
+    assert_eq!(pids.len(), 3, "hal, estimator, planner: {v}");
+    let mut uniq = pids.clone();
+    uniq.sort();
+    uniq.dedup();
+    assert_eq!(uniq.len(), 3, "separate processes");
+    assert!(!pids.contains(&v["supervisor_pid"].as_u64().unwrap()));
+    json(&stack.args(&["reset", "--json"]));
+    let obs = Observer::new(&stack.instance);
+    let goal = [0.2, -0.15];
+    let m = json(&stack.args(&["move", "--x", "0.2", "--y", "-0.15", "--wait", "--json"]));
+    assert_eq!(m["accepted"], true);
+    assert_eq!(m["final_state"], "idle");
+    // The 5 s after the motion: residual swing and position error on the simulator's truth
+    // (what arrived during the motion is dropped first).
+    while let Ok(Some(_)) = obs.truth.receive() {}
+    let window = obs.truth_for(Duration::from_secs(5));
+    assert!(window.len() > 3000, "truth at the control rate: {}", window.len());
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for s in &window {
+        for k in 0..2 {
+            lo[k] = lo[k].min(s.load_pos_m[k]);
+            hi[k] = hi[k].max(s.load_pos_m[k]);
+        }
+    }
+    let rest = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
+    let residual =
+        window.iter().map(|s| (s.load_pos_m[0] - rest[0]).hypot(s.load_pos_m[1] - rest[1])).fold(0.0, f64::max);
+    let pos_error = (rest[0] - goal[0]).hypot(rest[1] - goal[1]);
+    eprintln!("residual swing {:.3} mm, position error {:.3} mm", residual * 1e3, pos_error * 1e3);
+    assert!(residual <= 2e-3, "residual swing {residual} m");
+    assert!(pos_error <= 1e-3, "position error {pos_error} m");
+    assert_eq!(window.last().unwrap().lost_steps, [0, 0]);
+}
+
+#[test]
+fn estop_is_honoured_within_one_control_period() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = Stack::start("es");
+    json(&stack.args(&["reset", "--json"]));
+    let obs = Observer::new(&stack.instance);
+    let m = json(&stack.args(&["move", "--x", "-0.3", "--y", "0.3", "--json"]));
+    assert_eq!(m["accepted"], true);
+    std::thread::sleep(Duration::from_millis(700));
+    while let Ok(Some(_)) = obs.steps.receive() {}
+    let sent = Instant::now();
+    json(&stack.args(&["estop", "--json"]));
+    let took = sent.elapsed();
+    // Every steps message from the first one in EStop on has the same step position.
+    let mut after: Vec<HalSteps> = Vec::new();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_millis(300) {
+        while let Ok(Some(s)) = obs.steps.receive() {
+            if s.hal_state == HalState::EStop as u64 || !after.is_empty() {
+                after.push(*s);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(after.len() > 100, "steps after the e-stop: {}", after.len());
+    assert!(after.iter().all(|s| s.steps == after[0].steps && s.hal_state == HalState::EStop as u64));
+    eprintln!("e-stop command round trip {:?}", took);
+    let refused = cbrc(&stack.args(&["move", "--x", "0", "--y", "0"]));
+    assert_eq!(refused.status.code(), Some(2), "a move after an e-stop is refused");
+}
+
+#[test]
+fn a_killed_planner_brings_the_load_to_rest_and_is_restarted() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = Stack::start("pk");
+    json(&stack.args(&["reset", "--json"]));
+    let obs = Observer::new(&stack.instance);
+    let planner = stack.pid_of("cbrc-planner");
+    json(&stack.args(&["move", "--x", "0.3", "--y", "0.3", "--json"]));
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: killing the planner child of the stack under test.
+    unsafe { libc::kill(planner as libc::pid_t, libc::SIGKILL) };
+    while let Ok(Some(_)) = obs.truth.receive() {}
+    let truth = obs.truth_for(Duration::from_secs(4));
+    // The HAL braked within its limits and holds: its commanded steps no longer change.
+    let mut steps = Vec::new();
+    while let Ok(Some(s)) = obs.steps.receive() {
+        steps.push(*s);
+    }
+    let tail = &steps[steps.len().saturating_sub(200)..];
+    assert!(tail.iter().all(|s| s.steps == tail[0].steps && s.hal_state == HalState::Idle as u64), "at rest and idle");
+    let last = truth.last().unwrap();
+    assert!(last.omega_rad_s.iter().all(|w| w.abs() < 0.05), "drums at rest: {:?}", last.omega_rad_s);
+    let max_swing = truth.iter().map(|s| s.swing_rad[0].hypot(s.swing_rad[1])).fold(0.0, f64::max);
+    let min_tension = truth.iter().flat_map(|s| s.tensions_n).fold(f64::INFINITY, f64::min);
+    eprintln!("planner killed: max swing {max_swing:.4} rad, min tension {min_tension:.3} N while braking");
+    assert!(max_swing < 0.3, "swing bounded: {max_swing}");
+    let t0 = Instant::now();
+    loop {
+        let v = json(&stack.args(&["status", "--json"]));
+        let p = v["processes"].as_array().unwrap().iter().find(|p| p["name"] == "cbrc-planner").unwrap().clone();
+        if p["restarts"].as_u64() == Some(1) && p["alive"] == true && p["pid"].as_u64() != Some(planner as u64) {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "planner not restarted: {v}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+#[test]
+fn commands_without_a_stack_fail_clearly() {
+    for args in [&["status"][..], &["move", "--x", "0", "--y", "0"], &["estop"], &["down"]] {
+        let mut a = args.to_vec();
+        a.extend(["--instance", "e2enostack"]);
+        let out = cbrc(&a);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{a:?}: {err}");
+        assert!(err.contains("no stack is running for instance e2enostack"), "{a:?}: {err}");
+    }
+    let out = cbrc(&["move", "--x", "0", "--y", "0", "--mode", "fast", "--instance", "e2enostack"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("allowed swing-free"));
+}
