@@ -62,6 +62,24 @@ fn propagate(s: SwingState, omega: [f64; 2], dt_s: f64) -> SwingState {
     SwingState { phi_x_rad: px, dphi_x_rad_s: dpx, phi_y_rad: py, dphi_y_rad_s: dpy }
 }
 
+/// The estimated swing to plan from. A move uses a swing mode's estimate only when it is
+/// significant (its normalized squared amplitude above 11.8, the 99.7 % point of a
+/// chi-square with 2 degrees of freedom): planning to cancel estimation noise would
+/// excite a swing that is not there. A damping request always uses the estimate.
+fn significant_swing(est: &EstimatorState, always: bool) -> SwingState {
+    // Covariance diagonal order of the estimator: ψ at 3, ψ̇ at 4, φ at 8, φ̇ at 9.
+    let keep = |angle: f64, rate: f64, var_a: f64, var_r: f64| {
+        let nis = angle * angle / var_a.max(1e-12) + rate * rate / var_r.max(1e-12);
+        always || nis > 11.8
+    };
+    let c = &est.cov_diag;
+    let (px, dpx) = (est.swing_rad[0], est.swing_rate_rad_s[0]);
+    let (py, dpy) = (est.swing_rad[1], est.swing_rate_rad_s[1]);
+    let (px, dpx) = if keep(px, dpx, c[3], c[4]) { (px, dpx) } else { (0.0, 0.0) };
+    let (py, dpy) = if keep(py, dpy, c[8], c[9]) { (py, dpy) } else { (0.0, 0.0) };
+    SwingState { phi_x_rad: px, dphi_x_rad_s: dpx, phi_y_rad: py, dphi_y_rad_s: dpy }
+}
+
 fn to_message(plan: &cbrc_planner::Plan, plan_id: u64, start_t_ns: u64, now: u64, seq: u64) -> Box<Trajectory> {
     let mut msg: Box<Trajectory> = Box::default();
     let traj = &plan.trajectory;
@@ -173,12 +191,7 @@ fn run() -> Result<()> {
                                         x: AxisSample::rest(steps.commanded_alpha_rad[0]),
                                         y: AxisSample::rest(steps.commanded_alpha_rad[1]),
                                     };
-                                    let swing_now = SwingState {
-                                        phi_x_rad: est.swing_rad[0],
-                                        dphi_x_rad_s: est.swing_rate_rad_s[0],
-                                        phi_y_rad: est.swing_rad[1],
-                                        dphi_y_rad_s: est.swing_rate_rad_s[1],
-                                    };
+                                    let swing_now = significant_swing(&est, c.kind == command::DAMP);
                                     let goal = if c.kind == command::DAMP {
                                         let m = planner.model();
                                         let at = |axis: Axis, a: f64| m.axis(axis).position_of(a).unwrap_or(f64::NAN);
