@@ -11,6 +11,7 @@ mod cmd_sim;
 mod demo;
 mod design;
 mod plot;
+mod services;
 mod stack;
 
 use clap::{Parser, Subcommand};
@@ -61,6 +62,9 @@ enum Command {
     Estop(HalCmdArgs),
     /// Clear a fault, an e-stop or the disabled state.
     Reset(HalCmdArgs),
+    /// systemd unit files for a permanent install.
+    #[command(subcommand)]
+    Services(ServicesCommand),
     /// Evaluate a part of the stack against the simulator's truth.
     #[command(subcommand)]
     Eval(EvalCommand),
@@ -87,6 +91,12 @@ struct HalCmdArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Debug, Subcommand)]
+enum ServicesCommand {
+    /// Write one unit per process and a target grouping them.
+    Install(services::InstallArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -203,6 +213,7 @@ fn main() -> ExitCode {
         Command::Plan(a) => design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_plan(&a, &cfg)),
         Command::Demo(a) => demo::run(&a),
         Command::Up(a) => stack::up(&a),
+        Command::Services(ServicesCommand::Install(a)) => services::install(&a),
         Command::Down { inst, json } => stack::down(&inst, json),
         Command::Status { inst, json } => stack::status(&inst, json),
         Command::Move(a) => stack::move_to(&a),

@@ -1,0 +1,163 @@
+//! `cbrc services install`: systemd unit files for a permanent install — one service per
+//! process and a target that groups them, in the order and with the dependencies of the
+//! supervisor (`cbrc up`): the recorder first, the HAL, then the estimator and the planner;
+//! systemd restarts a process that dies. systemd stops in the reverse order: the planner
+//! and the estimator first — a HAL that loses the planner's heartbeat while moving brakes
+//! within its limits — then the HAL (which brings the axes to rest on SIGTERM), the
+//! recorder last.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `cbrc services install`.
+#[derive(Debug, Args)]
+pub struct InstallArgs {
+    /// Install as user units (~/.config/systemd/user) instead of system units (/etc/systemd/system).
+    #[arg(long)]
+    user: bool,
+    /// Write the unit files into this directory instead.
+    #[arg(long, value_name = "DIR")]
+    dir: Option<PathBuf>,
+    /// Instance name of the installed stack.
+    #[arg(long, default_value = "crane0")]
+    instance: String,
+    /// Crane configuration the processes read (an absolute path; default: the embedded prototype).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Record every topic to this MCAP file (adds the recorder unit).
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
+}
+
+/// One unit: description, command line, units it needs to start after.
+fn unit(description: &str, exec: &str, after: &[&str], target: &str) -> String {
+    let after: Vec<String> = after.iter().map(|a| format!("{a}.service")).collect();
+    let after_line = if after.is_empty() {
+        String::new()
+    } else {
+        format!("After={}\nWants={}\n", after.join(" "), after.join(" "))
+    };
+    format!(
+        "# Written by `cbrc services install`.\n[Unit]\nDescription={description}\nPartOf={target}.target\n{after_line}\n[Service]\nExecStart={exec}\nRestart=on-failure\nRestartSec=1\nKillSignal=SIGTERM\nTimeoutStopSec=20\n\n[Install]\nWantedBy={target}.target\n",
+        description = description,
+        exec = exec,
+        after_line = after_line,
+        target = target
+    )
+}
+
+/// The unit files (file name, text) of a stack.
+pub fn units(bin_dir: &Path, instance: &str, config: Option<&Path>, record: Option<&Path>) -> Vec<(String, String)> {
+    let target = format!("cbrc-{instance}");
+    let common = match config {
+        Some(c) => format!(" --instance {instance} --config {}", c.display()),
+        None => format!(" --instance {instance}"),
+    };
+    let bin = |n: &str| bin_dir.join(n).display().to_string();
+    let mut out = Vec::new();
+    let mut hal_after: Vec<String> = Vec::new();
+    if let Some(r) = record {
+        let name = format!("cbrc-recorder-{instance}");
+        let exec = format!("{} --instance {instance} --out {} --overwrite", bin("cbrc-recorder"), r.display());
+        out.push((format!("{name}.service"), unit("cbrc recorder (MCAP log of every topic)", &exec, &[], &target)));
+        hal_after.push(name);
+    }
+    let hal = format!("cbrc-hal-{instance}");
+    let refs: Vec<&str> = hal_after.iter().map(String::as_str).collect();
+    out.push((
+        format!("{hal}.service"),
+        unit(
+            &hal,
+            "cbrc HAL (control loop, safety, backend)",
+            &format!("{}{common} --backend sim", bin("cbrc-hal")),
+            &refs,
+            &target,
+        ),
+    ));
+    for (n, d) in [("cbrc-estimator", "cbrc estimator"), ("cbrc-planner", "cbrc planner")] {
+        let name = format!("{n}-{instance}");
+        out.push((format!("{name}.service"), unit(d, &format!("{}{common}", bin(n)), &[hal.as_str()], &target)));
+    }
+    let wants: Vec<String> = out.iter().map(|(f, _)| f.clone()).collect();
+    out.push((
+        format!("{target}.target"),
+        format!("# Written by `cbrc services install`.\n[Unit]\nDescription=cbrc crane control stack, instance {instance}\nWants={}\n\n[Install]\nWantedBy=multi-user.target\n", wants.join(" ")),
+    ));
+    out
+}
+
+/// Writes the unit files and says how to start them.
+pub fn install(a: &InstallArgs) -> Result<()> {
+    cbrc_shm_schema::check_instance(&a.instance)?;
+    if let Some(c) = &a.config {
+        if !c.is_absolute() {
+            bail!("--config {} must be an absolute path (systemd starts the processes elsewhere)", c.display());
+        }
+        crate::design::load_config(Some(c))?;
+    }
+    if let Some(r) = &a.record {
+        if !r.is_absolute() {
+            bail!("--record {} must be an absolute path", r.display());
+        }
+    }
+    let dir = match (&a.dir, a.user) {
+        (Some(d), _) => d.clone(),
+        (None, true) => {
+            let home = std::env::var_os("HOME").context("HOME is not set: use --dir")?;
+            PathBuf::from(home).join(".config/systemd/user")
+        }
+        (None, false) => PathBuf::from("/etc/systemd/system"),
+    };
+    let exe = std::env::current_exe().context("cannot locate the cbrc executable")?;
+    let bin_dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    for n in ["cbrc-hal", "cbrc-estimator", "cbrc-planner"] {
+        crate::stack::sibling_binary(n)?;
+    }
+    if a.record.is_some() {
+        crate::stack::sibling_binary("cbrc-recorder")?;
+    }
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let files = units(&bin_dir, &a.instance, a.config.as_deref(), a.record.as_deref());
+    for (name, text) in &files {
+        let p = dir.join(name);
+        std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?;
+        println!("wrote {}", p.display());
+    }
+    let user = if a.user { " --user" } else { "" };
+    println!("start with: systemctl{user} daemon-reload && systemctl{user} enable --now cbrc-{}.target", a.instance);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_unit_per_process_and_a_target() {
+        let u = units(
+            Path::new("/opt/cbrc"),
+            "crane7",
+            Some(Path::new("/etc/cbrc/crane.toml")),
+            Some(Path::new("/var/log/c.mcap")),
+        );
+        let names: Vec<&str> = u.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "cbrc-recorder-crane7.service",
+                "cbrc-hal-crane7.service",
+                "cbrc-estimator-crane7.service",
+                "cbrc-planner-crane7.service",
+                "cbrc-crane7.target"
+            ]
+        );
+        let hal = &u[1].1;
+        assert!(
+            hal.contains("ExecStart=/opt/cbrc/cbrc-hal --instance crane7 --config /etc/cbrc/crane.toml --backend sim")
+        );
+        assert!(hal.contains("After=cbrc-recorder-crane7.service") && hal.contains("PartOf=cbrc-crane7.target"));
+        assert!(u[2].1.contains("After=cbrc-hal-crane7.service") && u[2].1.contains("Restart=on-failure"));
+        assert!(u[4].1.contains("Wants=cbrc-recorder-crane7.service cbrc-hal-crane7.service"));
+    }
+}
