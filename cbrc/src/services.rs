@@ -68,7 +68,6 @@ pub fn units(bin_dir: &Path, instance: &str, config: Option<&Path>, record: Opti
     out.push((
         format!("{hal}.service"),
         unit(
-            &hal,
             "cbrc HAL (control loop, safety, backend)",
             &format!("{}{common} --backend sim", bin("cbrc-hal")),
             &refs,
