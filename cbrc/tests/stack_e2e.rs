@@ -237,3 +237,53 @@ fn commands_without_a_stack_fail_clearly() {
     let out = cbrc(&["move", "--x", "0", "--y", "0", "--mode", "fast", "--instance", "e2enostack"]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("allowed swing-free"));
 }
+
+#[test]
+fn a_killed_estimator_blocks_moves_until_it_is_back_and_a_killed_hal_restarts_disabled() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = Stack::start("ek");
+    json(&stack.args(&["reset", "--json"]));
+    // Estimator killed: a move right after is refused for want of estimates ...
+    let est = stack.pid_of("cbrc-estimator");
+    // SAFETY: killing the estimator child of the stack under test.
+    unsafe { libc::kill(est as libc::pid_t, libc::SIGKILL) };
+    std::thread::sleep(Duration::from_millis(350));
+    let out = cbrc(&stack.args(&["move", "--x", "0.1", "--y", "0.1"]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("estimate"), "{err}");
+    // ... and accepted once the supervisor has restarted it and estimates flow again.
+    let t0 = Instant::now();
+    loop {
+        let out = cbrc(&stack.args(&["move", "--x", "0.1", "--y", "0.1", "--wait", "--json"]));
+        if out.status.success() {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(15),
+            "moves still refused: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    // HAL killed: restarted by the supervisor in `disabled`, moves refused until a reset.
+    let hal = stack.pid_of("cbrc-hal");
+    // SAFETY: killing the HAL child of the stack under test.
+    unsafe { libc::kill(hal as libc::pid_t, libc::SIGKILL) };
+    let t0 = Instant::now();
+    loop {
+        let v = json(&stack.args(&["status", "--json"]));
+        let p = v["processes"].as_array().unwrap().iter().find(|p| p["name"] == "cbrc-hal").unwrap().clone();
+        if p["restarts"].as_u64() == Some(1) && p["alive"] == true && v["hal"]["state"] == "disabled" {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(15), "HAL not back disabled: {v}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let out = cbrc(&stack.args(&["move", "--x", "0", "--y", "0"]));
+    assert_eq!(out.status.code(), Some(2), "a disabled HAL refuses: {}", String::from_utf8_lossy(&out.stderr));
+    json(&stack.args(&["reset", "--json"]));
+    let m = json(&stack.args(&["move", "--x", "0", "--y", "0", "--wait", "--json"]));
+    assert_eq!(m["final_state"], "idle");
+}
