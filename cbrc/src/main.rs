@@ -5,6 +5,7 @@
 //! machine (I/O) exit with code 1. `--json` output is one JSON object on stdout and
 //! nothing else on stdout.
 
+mod bench_ipc;
 mod cmd_eval;
 mod cmd_plan;
 mod cmd_sim;
@@ -120,6 +121,8 @@ enum BenchCommand {
     Sim(BenchSimArgs),
     /// Plan times, durations against the baselines, residual swing and tension margins over a fixed move set.
     Planner(cmd_plan::BenchPlannerArgs),
+    /// Cross-process latency of hal/steps (busy poll and event) and the HAL loop's jitter with the stack running.
+    Ipc(bench_ipc::BenchIpcArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -207,6 +210,7 @@ fn main() -> ExitCode {
         Command::Design(cmd) => design::run(cmd),
         Command::Sim(c) => plant_params(c.config.as_deref()).and_then(|p| cmd_sim::run(&c.sim, &p)),
         Command::Bench(BenchCommand::Sim(a)) => bench_sim(&a),
+        Command::Bench(BenchCommand::Ipc(a)) => bench_ipc::run(&a),
         Command::Bench(BenchCommand::Planner(a)) => {
             design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_bench(&a, &cfg))
         }

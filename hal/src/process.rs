@@ -282,6 +282,10 @@ fn run() -> Result<()> {
                 overruns,
                 period_p50_ns: p50,
                 jitter_max_ns: jitter,
+                jitter_p99_ns: stats
+                    .quantile_ns(0.99)
+                    .saturating_sub(period_ns)
+                    .max(period_ns.saturating_sub(stats.quantile_ns(0.01))),
                 pid: std::process::id() as u64,
                 rejected_plans: rejected,
                 sim_time_ns: sim.time_ns(),

@@ -255,6 +255,8 @@ message! {
         period_p50_ns: u64,
         /// Largest deviation of the period from nominal in the last interval (ns).
         jitter_max_ns: u64,
+        /// 99th percentile of the deviation of the period from nominal in the last interval (ns).
+        jitter_p99_ns: u64,
         /// Process id of the HAL.
         pid: u64,
         /// Trajectories refused since start (malformed, not starting where the axes are, outside the range, wrong state).
