@@ -63,6 +63,9 @@ enum Command {
     Estop(HalCmdArgs),
     /// Clear a fault, an e-stop or the disabled state.
     Reset(HalCmdArgs),
+    /// Live planner parameters of a running stack: list, get, set.
+    #[command(subcommand)]
+    Param(stack::ParamCommand),
     /// systemd unit files for a permanent install.
     #[command(subcommand)]
     Services(ServicesCommand),
@@ -217,6 +220,7 @@ fn main() -> ExitCode {
         Command::Plan(a) => design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_plan(&a, &cfg)),
         Command::Demo(a) => demo::run(&a),
         Command::Up(a) => stack::up(&a),
+        Command::Param(c) => stack::param(&c),
         Command::Services(ServicesCommand::Install(a)) => services::install(&a),
         Command::Down { inst, json } => stack::down(&inst, json),
         Command::Status { inst, json } => stack::status(&inst, json),

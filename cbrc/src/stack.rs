@@ -574,3 +574,118 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
     }
     Ok(())
 }
+
+/// `cbrc param` subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum ParamCommand {
+    /// Every live planner parameter with its value (names carry the unit: _rad, _n, _m, _s).
+    List {
+        #[command(flatten)]
+        inst: InstanceArgs,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// One parameter's value.
+    Get {
+        /// Parameter name.
+        name: String,
+        #[command(flatten)]
+        inst: InstanceArgs,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Set a parameter; validated, refused values name the allowed range; takes effect with the next plan.
+    Set {
+        /// Parameter name.
+        name: String,
+        /// New value.
+        #[arg(allow_negative_numbers = true)]
+        value: f64,
+        #[command(flatten)]
+        inst: InstanceArgs,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn param_request(instance: &str, kind: u64, name: &str, value: f64, index: u64) -> Result<CommandReply> {
+    if name.len() > cbrc_shm_schema::PARAM_NAME_BYTES {
+        bail!("parameter name {name:?} is longer than {} bytes", cbrc_shm_schema::PARAM_NAME_BYTES);
+    }
+    let cmd = Command {
+        kind,
+        request_id: 1,
+        value,
+        index,
+        param_name: cbrc_shm_schema::put_text(name),
+        ..Default::default()
+    };
+    request(instance, topic::CMD_PLANNER, cmd, Duration::from_secs(5))
+}
+
+/// `cbrc param list | get | set`.
+pub fn param(cmd: &ParamCommand) -> Result<()> {
+    match cmd {
+        ParamCommand::List { inst, json: j } => {
+            let instance = cbrc_ipc::instance(inst.instance.as_deref())?;
+            running(&instance)?;
+            let mut out = Vec::new();
+            let mut index = 0u64;
+            loop {
+                let r = param_request(&instance, command::PARAM_LIST, "", 0.0, index)?;
+                if r.accepted != 1 {
+                    break;
+                }
+                out.push((get_text(&r.text), r.value));
+                index += 1;
+                if index >= r.code {
+                    break;
+                }
+            }
+            if *j {
+                let m: serde_json::Map<String, serde_json::Value> =
+                    out.iter().map(|(n, v)| (n.clone(), json!(v))).collect();
+                println!("{}", json!({ "planner": m }));
+            } else {
+                for (n, v) in &out {
+                    println!("planner.{n} = {v}");
+                }
+            }
+            Ok(())
+        }
+        ParamCommand::Get { name, inst, json: j } => {
+            let instance = cbrc_ipc::instance(inst.instance.as_deref())?;
+            running(&instance)?;
+            let name = name.strip_prefix("planner.").unwrap_or(name);
+            let r = param_request(&instance, command::PARAM_GET, name, 0.0, 0)?;
+            if r.accepted != 1 {
+                bail!("{}", get_text(&r.text));
+            }
+            if *j {
+                println!("{}", json!({ "name": name, "value": r.value }));
+            } else {
+                println!("planner.{name} = {}", r.value);
+            }
+            Ok(())
+        }
+        ParamCommand::Set { name, value, inst, json: j } => {
+            let instance = cbrc_ipc::instance(inst.instance.as_deref())?;
+            running(&instance)?;
+            let name = name.strip_prefix("planner.").unwrap_or(name);
+            let r = param_request(&instance, command::PARAM_SET, name, *value, 0)?;
+            let text = get_text(&r.text);
+            if r.accepted != 1 {
+                bail!("refused: {text}");
+            }
+            if *j {
+                println!("{}", json!({ "name": name, "value": value, "message": text }));
+            } else {
+                println!("{text}");
+            }
+            Ok(())
+        }
+    }
+}

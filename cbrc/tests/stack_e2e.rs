@@ -128,6 +128,14 @@ fn moves_complete_swing_free_through_separate_processes() {
     assert_eq!(uniq.len(), 3, "separate processes");
     assert!(!pids.contains(&v["supervisor_pid"].as_u64().unwrap()));
     json(&stack.args(&["reset", "--json"]));
+    // Live planner parameters: typed, validated, refused values name the range.
+    let set = json(&stack.args(&["param", "set", "tension_margin_n", "0.06", "--json"]));
+    assert_eq!(set["value"], 0.06);
+    let got = json(&stack.args(&["param", "get", "planner.tension_margin_n", "--json"]));
+    assert_eq!(got["value"], 0.06);
+    let bad = cbrc(&stack.args(&["param", "set", "swing_max_rad", "5"]));
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("(0, 0.6]"));
     let obs = Observer::new(&stack.instance);
     let goal = [0.2, -0.15];
     let m = json(&stack.args(&["move", "--x", "0.2", "--y", "-0.15", "--wait", "--json"]));

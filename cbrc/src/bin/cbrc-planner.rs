@@ -14,8 +14,8 @@ use cbrc_planner::dynamics::SwingState;
 use cbrc_planner::trajectory::AxisSample;
 use cbrc_planner::{CraneState, PlanMode, PlanRequest, Planner, PlannerParams};
 use cbrc_shm_schema::{
-    command, put_text, topic, CommandReply, EstimatorState, HalState, HalSteps, Knot, PlannerStatus, Trajectory,
-    MAX_KNOTS,
+    command, get_text, put_text, topic, CommandReply, EstimatorState, HalState, HalSteps, Knot, PlannerStatus,
+    Trajectory, MAX_KNOTS,
 };
 use clap::Parser;
 use std::path::PathBuf;
@@ -80,6 +80,37 @@ fn significant_swing(est: &EstimatorState, always: bool) -> SwingState {
     SwingState { phi_x_rad: px, dphi_x_rad_s: dpx, phi_y_rad: py, dphi_y_rad_s: dpy }
 }
 
+/// Names of the planner's live parameters (the fields of `PlannerParams`; each name carries its unit).
+fn param_names(p: &PlannerParams) -> Vec<String> {
+    match serde_json::to_value(p) {
+        Ok(serde_json::Value::Object(m)) => m.keys().cloned().collect(),
+        _ => Vec::new(),
+    }
+}
+
+fn param_value(p: &PlannerParams, name: &str) -> Option<f64> {
+    serde_json::to_value(p).ok()?.get(name)?.as_f64()
+}
+
+/// `p` with `name` set to `value`, type-checked (integers stay integers) and validated; the
+/// error names the parameter and its allowed range.
+fn with_param(p: &PlannerParams, name: &str, value: f64) -> Result<PlannerParams, String> {
+    let mut v = serde_json::to_value(p).map_err(|e| e.to_string())?;
+    let old = v.get(name).cloned().ok_or_else(|| format!("unknown planner parameter {name:?}: see cbrc param list"))?;
+    let new = if old.is_u64() {
+        if value.fract() != 0.0 || value < 0.0 {
+            return Err(format!("{name} = {value} is not allowed: {name} is a whole number"));
+        }
+        serde_json::json!(value as u64)
+    } else {
+        serde_json::json!(value)
+    };
+    v[name] = new;
+    let p: PlannerParams = serde_json::from_value(v).map_err(|e| format!("{name} = {value}: {e}"))?;
+    p.validate().map_err(|e| e.to_string())?;
+    Ok(p)
+}
+
 fn to_message(plan: &cbrc_planner::Plan, plan_id: u64, start_t_ns: u64, now: u64, seq: u64) -> Box<Trajectory> {
     let mut msg: Box<Trajectory> = Box::default();
     let traj = &plan.trajectory;
@@ -136,7 +167,8 @@ fn run() -> Result<()> {
             CraneConfig::from_toml(&text, &p.display().to_string())?
         }
     };
-    let planner = Planner::new(&cfg, PlannerParams::default()).map_err(|e| anyhow!("{e}"))?;
+    let mut params = PlannerParams::default();
+    let mut planner = Planner::new(&cfg, params.clone()).map_err(|e| anyhow!("{e}"))?;
     let g = cbrc_model::statics::G_M_PER_S2;
     let omega = [(g / cfg.modules.y.d_l_m).sqrt(), (g / cfg.modules.x.d_l_m).sqrt()];
     let instance = cbrc_ipc::instance(args.instance.as_deref())?;
@@ -249,7 +281,58 @@ fn run() -> Result<()> {
                         }
                     }
                 }
-                _ => reply(c.request_id, false, 0, 0.0, "unknown command for the planner: allowed move, damp"),
+                command::PARAM_LIST => {
+                    let names = param_names(&params);
+                    match names.get(c.index as usize) {
+                        Some(n) => reply(
+                            c.request_id,
+                            true,
+                            names.len() as u64,
+                            param_value(&params, n).unwrap_or(f64::NAN),
+                            n,
+                        ),
+                        None => reply(c.request_id, false, names.len() as u64, 0.0, "index past the last parameter"),
+                    }
+                }
+                command::PARAM_GET => {
+                    let name = get_text(&c.param_name);
+                    match param_value(&params, &name) {
+                        Some(v) => reply(c.request_id, true, 0, v, &name),
+                        None => reply(
+                            c.request_id,
+                            false,
+                            0,
+                            0.0,
+                            &format!("unknown planner parameter {name:?}: see cbrc param list"),
+                        ),
+                    }
+                }
+                command::PARAM_SET => {
+                    let name = get_text(&c.param_name);
+                    match with_param(&params, &name, c.value)
+                        .and_then(|p| Planner::new(&cfg, p.clone()).map(|pl| (p, pl)).map_err(|e| e.to_string()))
+                    {
+                        Ok((p, pl)) => {
+                            params = p;
+                            planner = pl;
+                            reply(
+                                c.request_id,
+                                true,
+                                0,
+                                c.value,
+                                &format!("{name} = {}: takes effect with the next plan", c.value),
+                            )
+                        }
+                        Err(e) => reply(c.request_id, false, 0, c.value, &e),
+                    }
+                }
+                _ => reply(
+                    c.request_id,
+                    false,
+                    0,
+                    0.0,
+                    "unknown command for the planner: allowed move, damp, param list/get/set",
+                ),
             };
             let _ = req.send_copy(r);
             last_beat = Instant::now() - Duration::from_secs(1);
