@@ -3,7 +3,7 @@
 //! human summary otherwise, and draws a plot with `--plot FILE.svg` where a picture helps.
 
 use crate::plot::{LinePlot, Series};
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{bail, Context, Result};
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::drum_export::{helix_centreline, to_csv, to_dxf, to_svg};
 use cbrc_model::elastic::{accuracy_errors_m_per_n, compensated_alpha, stretched_position};
@@ -169,16 +169,10 @@ pub fn run(cmd: DesignCommand) -> Result<()> {
     }
 }
 
-/// Loads the configuration named on the command line, or the embedded prototype.
-/// A file that cannot be read is an input error (exit 2), named with its path.
+/// Loads the configuration named on the command line, or the embedded prototype
+/// (see [`crate::config_file::load`]).
 pub fn load_config(path: Option<&Path>) -> Result<CraneConfig> {
-    match path {
-        None => Ok(CraneConfig::prototype()),
-        Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| anyhow!("cannot read config {}: {e}", p.display()))?;
-            Ok(CraneConfig::from_toml(&text, &p.display().to_string())?)
-        }
-    }
+    crate::config_file::load(path)
 }
 
 /// Prints `value` as one JSON object, or the human text.

@@ -9,6 +9,7 @@ mod bench_ipc;
 mod cmd_eval;
 mod cmd_plan;
 mod cmd_sim;
+mod config_file;
 mod demo;
 mod design;
 mod plot;

@@ -17,8 +17,8 @@ use anyhow::{anyhow, Context, Result};
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::hmcm::ArcModel;
 use cbrc_shm_schema::{
-    command, fault, put_text, topic, CommandReply, HalState, HalStatus, HalSteps, HalTension, PlannerStatus, SimTruth,
-    Trajectory,
+    command, fault, topic, CommandReply, HalState, HalStatus, HalSteps, HalTension, PlannerStatus, SimTruth,
+    Trajectory, REPLY_TEXT_BYTES,
 };
 use clap::Parser;
 use std::path::PathBuf;
@@ -99,8 +99,30 @@ fn control_params(cfg: &CraneConfig, period_s: f64) -> Result<ControlParams> {
 /// Consecutive out-of-band samples of one load cell that make a slack or over-tension fault.
 const SLACK_SAMPLES: u32 = 3;
 
-fn reply(request_id: u64, accepted: bool, text: &str) -> CommandReply {
-    CommandReply { request_id, accepted: accepted as u64, code: 0, value: 0.0, text: put_text(text) }
+/// A command reply whose text is formatted straight into the message's fixed field: the
+/// control loop answers commands without allocating (text past the field is cut).
+fn reply(request_id: u64, accepted: bool, text: std::fmt::Arguments) -> CommandReply {
+    struct Field {
+        bytes: [u8; REPLY_TEXT_BYTES],
+        len: usize,
+    }
+    impl std::fmt::Write for Field {
+        fn write_str(&mut self, s: &str) -> std::fmt::Result {
+            for ch in s.chars() {
+                let mut buf = [0u8; 4];
+                let enc = ch.encode_utf8(&mut buf).as_bytes();
+                if self.len + enc.len() > self.bytes.len() {
+                    break;
+                }
+                self.bytes[self.len..self.len + enc.len()].copy_from_slice(enc);
+                self.len += enc.len();
+            }
+            Ok(())
+        }
+    }
+    let mut f = Field { bytes: [0; REPLY_TEXT_BYTES], len: 0 };
+    let _ = std::fmt::write(&mut f, text);
+    CommandReply { request_id, accepted: accepted as u64, code: 0, value: 0.0, text: f.bytes }
 }
 
 /// Runs the HAL process with the command line of this process; the exit code is 2 for
@@ -191,17 +213,20 @@ fn run() -> Result<()> {
                 _ => (None, "unknown"),
             };
             let r = match event {
-                Some(Event::Stop) if ctl.state() != HalState::Moving => reply(c.request_id, true, "already at rest"),
+                Some(Event::Stop) if ctl.state() != HalState::Moving => {
+                    reply(c.request_id, true, format_args!("already at rest"))
+                }
                 Some(ev) => match ctl.command(ev) {
-                    Ok(s) => reply(c.request_id, true, &format!("{what}: {}", s.name())),
-                    Err(e) => reply(c.request_id, false, &e.to_string()),
+                    Ok(s) => reply(c.request_id, true, format_args!("{what}: {}", s.name())),
+                    Err(e) => reply(c.request_id, false, format_args!("{e}")),
                 },
-                None => reply(c.request_id, false, "unknown command for the HAL: allowed reset, stop, estop"),
+                None => {
+                    reply(c.request_id, false, format_args!("unknown command for the HAL: allowed reset, stop, estop"))
+                }
             };
             let _ = req.send_copy(r);
         }
-        while let Ok(Some(s)) = sub_planner.receive() {
-            let _ = s.seq;
+        while let Ok(Some(_)) = sub_planner.receive() {
             last_planner_ns = now;
         }
         let mut newest: Option<iceoryx2::sample::Sample<cbrc_ipc::Svc, Trajectory, ()>> = None;
@@ -229,9 +254,8 @@ fn run() -> Result<()> {
             if ctl.state() == HalState::EStop || ctl.state() == HalState::Disabled { sim.steps() } else { targets };
         let dt_s = if prev_cycle_ns == 0 { period_s } else { (now - prev_cycle_ns) as f64 * 1e-9 };
         prev_cycle_ns = now;
-        if let Err(e) = sim.step(dt_s, targets) {
+        if sim.step(dt_s, targets).is_err() {
             let _ = ctl.command(Event::Fault(fault::OUTSIDE_WORKSPACE));
-            let _ = e;
         }
 
         let cmd = ctl.commanded();

@@ -5,13 +5,15 @@
 //! re-processed by the filter), publishes `estimator/state` after every step message.
 //! A new HAL (its sequence numbers restart) re-initializes the filter.
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, Result};
 use cbrc_estimator::filter::Estimator;
 use cbrc_estimator::model::{Command, EstimatorParams};
-use cbrc_model::config::CraneConfig;
 use cbrc_model::plant::PlantParams;
 use cbrc_shm_schema::{topic, EstimatorState, HalSteps, HalTension, ESTIMATOR_STATES};
 use clap::Parser;
+
+#[path = "../config_file.rs"]
+mod config_file;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -75,13 +77,7 @@ fn main() -> std::process::ExitCode {
 fn run() -> Result<()> {
     let args = Args::parse();
     let terminating = cbrc_ipc::install_termination_flag();
-    let cfg = match &args.config {
-        None => CraneConfig::prototype(),
-        Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read config {}", p.display()))?;
-            CraneConfig::from_toml(&text, &p.display().to_string())?
-        }
-    };
+    let cfg = config_file::load(args.config.as_deref())?;
     let plant = PlantParams::from_config(&cfg)?;
     let params = EstimatorParams::from_plant(&plant).map_err(|e| anyhow!("estimator parameters: {e}"))?;
     let instance = cbrc_ipc::instance(args.instance.as_deref())?;

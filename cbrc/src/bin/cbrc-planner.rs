@@ -8,8 +8,8 @@
 //! propagated to that instant (free linear pendulum), so a damping plan meets the
 //! swing where it will be, not where it was when the request came.
 
-use anyhow::{anyhow, Context, Result};
-use cbrc_model::config::{Axis, CraneConfig, PerAxis};
+use anyhow::{anyhow, Result};
+use cbrc_model::config::{Axis, PerAxis};
 use cbrc_planner::dynamics::SwingState;
 use cbrc_planner::trajectory::AxisSample;
 use cbrc_planner::{CraneState, PlanMode, PlanRequest, Planner, PlannerParams};
@@ -18,6 +18,9 @@ use cbrc_shm_schema::{
     Trajectory, MAX_KNOTS,
 };
 use clap::Parser;
+
+#[path = "../config_file.rs"]
+mod config_file;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -160,13 +163,7 @@ fn monotonic_ns() -> u64 {
 fn run() -> Result<()> {
     let args = Args::parse();
     let terminating = cbrc_ipc::install_termination_flag();
-    let cfg = match &args.config {
-        None => CraneConfig::prototype(),
-        Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read config {}", p.display()))?;
-            CraneConfig::from_toml(&text, &p.display().to_string())?
-        }
-    };
+    let cfg = config_file::load(args.config.as_deref())?;
     let mut params = PlannerParams::default();
     let mut planner = Planner::new(&cfg, params.clone()).map_err(|e| anyhow!("{e}"))?;
     let g = cbrc_model::statics::G_M_PER_S2;
@@ -208,8 +205,7 @@ fn run() -> Result<()> {
                             0.0,
                             &format!("state estimate is {age} ms old (limit {} ms): moves are refused until estimates return", args.estimate_timeout_ms),
                         ),
-                        (Some(steps), Some((est, _)), _) if steps.hal_state != HalState::Idle as u64 => {
-                            let _ = est;
+                        (Some(steps), Some(_), _) if steps.hal_state != HalState::Idle as u64 => {
                             let name = HalState::from_code(steps.hal_state).map(|s| s.name()).unwrap_or("unknown");
                             reply(c.request_id, false, 0, 0.0, &format!("the HAL is {name}: moves are accepted when it is idle"))
                         }
