@@ -209,10 +209,11 @@ fn process_table(a: &UpArgs, instance: &str) -> Vec<Supervised> {
     };
     let mut v = Vec::new();
     if let Some(r) = &a.record {
-        v.push(mk(
-            "cbrc-recorder",
-            vec!["--instance".into(), instance.to_string(), "--out".into(), r.display().to_string()],
-        ));
+        let mut args = vec!["--instance".into(), instance.to_string(), "--out".into(), r.display().to_string()];
+        if let Some(c) = &a.config {
+            args.extend(["--config".to_string(), c.display().to_string()]);
+        }
+        v.push(mk("cbrc-recorder", args));
     }
     let mut hal = common.clone();
     hal.extend(["--backend".to_string(), a.backend.clone()]);

@@ -17,8 +17,8 @@ use anyhow::{anyhow, Context, Result};
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::hmcm::ArcModel;
 use cbrc_shm_schema::{
-    command, fault, topic, CommandReply, HalState, HalStatus, HalSteps, HalTension, PlannerStatus, SimTruth,
-    Trajectory, REPLY_TEXT_BYTES,
+    command, fault, topic, CommandRecord, CommandReply, HalState, HalStatus, HalSteps, HalTension, PlannerStatus,
+    SimTruth, Trajectory, REPLY_TEXT_BYTES,
 };
 use clap::Parser;
 use std::path::PathBuf;
@@ -165,6 +165,7 @@ fn run() -> Result<()> {
     let pub_tension = cbrc_ipc::publisher::<HalTension>(&node, &instance, topic::HAL_TENSION)?;
     let pub_status = cbrc_ipc::publisher::<HalStatus>(&node, &instance, topic::HAL_STATUS)?;
     let pub_truth = cbrc_ipc::publisher::<SimTruth>(&node, &instance, topic::SIM_TRUTH)?;
+    let pub_commands = cbrc_ipc::publisher::<CommandRecord>(&node, &instance, topic::HAL_COMMANDS)?;
     let sub_traj = cbrc_ipc::subscriber::<Trajectory>(&node, &instance, topic::PLANNER_TRAJECTORY)?;
     let sub_planner = cbrc_ipc::subscriber::<PlannerStatus>(&node, &instance, topic::PLANNER_STATUS)?;
     let server = cbrc_ipc::command_server(&node, &instance, topic::CMD_HAL)?;
@@ -175,6 +176,7 @@ fn run() -> Result<()> {
     let mut deadline = Deadline::new(period_ns);
     let start_ns = monotonic_ns();
     let (mut seq_steps, mut seq_tension, mut seq_status, mut seq_truth) = (0u64, 0u64, 0u64, 0u64);
+    let mut seq_commands = 0u64;
     let (mut cycles, mut overruns, mut overrun_streak, mut rejected) = (0u64, 0u64, 0u64, 0u64);
     let mut last_woke = 0u64;
     let mut last_status_ns = 0u64;
@@ -225,6 +227,8 @@ fn run() -> Result<()> {
                 }
             };
             let _ = req.send_copy(r);
+            seq_commands += 1;
+            let _ = pub_commands.send_copy(CommandRecord { t_ns: now, seq: seq_commands, request: c, reply: r });
         }
         while let Ok(Some(_)) = sub_planner.receive() {
             last_planner_ns = now;
@@ -258,18 +262,8 @@ fn run() -> Result<()> {
             let _ = ctl.command(Event::Fault(fault::OUTSIDE_WORKSPACE));
         }
 
-        let cmd = ctl.commanded();
-        seq_steps += 1;
-        let _ = pub_steps.send_copy(HalSteps {
-            t_ns: now,
-            seq: seq_steps,
-            steps: sim.steps(),
-            commanded_alpha_rad: [cmd[0].alpha_rad, cmd[1].alpha_rad],
-            commanded_dalpha_rad_s: [cmd[0].dalpha_rad_s, cmd[1].dalpha_rad_s],
-            commanded_ddalpha_rad_s2: [cmd[0].ddalpha_rad_s2, cmd[1].ddalpha_rad_s2],
-            hal_state: ctl.state() as u64,
-            plan_id: ctl.plan_id(),
-        });
+        // This cycle's load-cell samples go out before its step message: the estimator applies
+        // a cycle's samples before its step (cbrc_estimator::stream), in a replay too.
         for s in sim.samples() {
             seq_tension += 1;
             // The sample's time on this process's clock: as far before now as it was before the
@@ -286,6 +280,18 @@ fn run() -> Result<()> {
                 let _ = ctl.command(Event::Fault(bits));
             }
         }
+        let cmd = ctl.commanded();
+        seq_steps += 1;
+        let _ = pub_steps.send_copy(HalSteps {
+            t_ns: now,
+            seq: seq_steps,
+            steps: sim.steps(),
+            commanded_alpha_rad: [cmd[0].alpha_rad, cmd[1].alpha_rad],
+            commanded_dalpha_rad_s: [cmd[0].dalpha_rad_s, cmd[1].dalpha_rad_s],
+            commanded_ddalpha_rad_s2: [cmd[0].ddalpha_rad_s2, cmd[1].ddalpha_rad_s2],
+            hal_state: ctl.state() as u64,
+            plan_id: ctl.plan_id(),
+        });
         seq_truth += 1;
         let _ = pub_truth.send_copy(sim.truth_msg(now, seq_truth));
 

@@ -72,6 +72,8 @@ pub fn qos(topic: &str) -> Qos {
         t if t == HAL_STEPS || t == SIM_TRUTH || t == ESTIMATOR_STATE => (1, 4096),
         t if t == HAL_TENSION => (1, 1024),
         t if t == PLANNER_TRAJECTORY => (1, 4),
+        // A late subscriber still gets every parameter's value (there are fewer than 64).
+        t if t == PLANNER_PARAMS => (64, 256),
         _ => (1, 64),
     };
     Qos { max_publishers: 2, max_subscribers: 8, history_size, subscriber_buffer }

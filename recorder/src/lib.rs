@@ -10,22 +10,27 @@
 //!   and an MCAP writer thread joined by a crossbeam channel.
 //! - [`reader`]: [`read_log`] (counts, times, schemas; lenient with unfinished files),
 //!   [`for_each_message`], and [`recover`] (rewrites an unfinished file with its summary).
+//! - [`fields`]: the flat column layout of any message and its values (export, plot).
 //! - [`signal`]: the SIGINT/SIGTERM flag the binary uses to stop.
+//! - [`writer`]: [`LogWriter`], the MCAP side (also used by `cbrc replay`).
 //!
-//! Request-response services (`cmd/*`) cannot be observed by a third party in iceoryx2 and are
-//! not recorded.
+//! Request-response services (`cmd/*`) cannot be observed by a third party in iceoryx2: the
+//! servers publish what they handled (`hal/commands`, `planner/commands`, `planner/params`) and
+//! those topics are recorded.
 
 #![warn(missing_docs)]
 
+pub mod fields;
 pub mod qos;
 pub mod reader;
 pub mod recorder;
 pub mod signal;
 pub mod topics;
 pub mod wire;
-mod writer;
+pub mod writer;
 
 pub use qos::{open_topic, qos_for, Qos, QosError};
 pub use reader::{for_each_message, read_log, recover, LogEnd, LogSummary, ReadError, RecordedMessage, TopicSummary};
 pub use recorder::{run, RecordError, RecorderConfig, RecorderStats, TopicStats};
 pub use wire::{decode, encode, DecodeError, Recordable, CDR_HEADER};
+pub use writer::{LogWriter, META_CONFIG, META_START, META_STATS};

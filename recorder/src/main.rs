@@ -29,6 +29,10 @@ struct Args {
     /// Replace an existing output file.
     #[arg(long)]
     overwrite: bool,
+    /// The crane configuration the stack runs with, embedded in the log for replays; default:
+    /// the embedded prototype.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
 }
 
 fn main() -> Result<()> {
@@ -50,6 +54,7 @@ fn main() -> Result<()> {
     config.flush_every = Duration::from_millis(args.flush_ms);
     config.poll_every = Duration::from_micros(args.poll_us);
     config.overwrite = args.overwrite;
+    config.crane_config = args.config;
     let out = config.out.clone();
     let instance = config.instance.clone();
     let stats = run(&config, &stop_requested, &mut || {

@@ -63,6 +63,10 @@ pub const TRAJECTORY_BUFFER: usize = 4;
 /// HAL on `planner/trajectory`) opts out with `subscriber_builder().history_request(0)` or
 /// checks `t_ns`/`plan_id`. The recorder records the history sample like any other.
 pub const HISTORY: usize = 1;
+/// Subscriber buffer of `planner/params` (every parameter at the planner's start).
+pub const PARAMS_BUFFER: usize = 256;
+/// History of `planner/params`: a late subscriber still receives every parameter's value.
+pub const PARAMS_HISTORY: usize = 64;
 
 /// The settings of one publish-subscribe service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -119,7 +123,10 @@ pub fn qos_for(topic: &str) -> Option<Qos> {
     Some(match topic {
         topic::HAL_STEPS | topic::ESTIMATOR_STATE | topic::SIM_TRUTH => Qos::with(CONTROL_RATE_BUFFER, HISTORY),
         topic::HAL_TENSION => Qos::with(TENSION_BUFFER, HISTORY),
-        topic::HAL_STATUS | topic::PLANNER_STATUS => Qos::with(STATUS_BUFFER, HISTORY),
+        topic::HAL_STATUS | topic::PLANNER_STATUS | topic::HAL_COMMANDS | topic::PLANNER_COMMANDS => {
+            Qos::with(STATUS_BUFFER, HISTORY)
+        }
+        topic::PLANNER_PARAMS => Qos::with(PARAMS_BUFFER, PARAMS_HISTORY),
         topic::PLANNER_TRAJECTORY => Qos::with(TRAJECTORY_BUFFER, HISTORY),
         _ => return None,
     })

@@ -25,7 +25,8 @@ use iceoryx2::prelude::{ipc, NodeName, SignalHandlingMode, ZeroCopySend};
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 use cbrc_shm_schema::{
-    topic, EstimatorState, HalStatus, HalSteps, HalTension, PlannerStatus, SimTruth, Trajectory, SCHEMA_VERSION,
+    topic, CommandRecord, EstimatorState, HalStatus, HalSteps, HalTension, ParamRecord, PlannerStatus, SimTruth,
+    Trajectory, SCHEMA_VERSION,
 };
 
 use crate::qos::{open_topic, QosError};
@@ -59,6 +60,9 @@ pub struct RecorderConfig {
     pub flush_every: Duration,
     /// Poll period of the subscribers.
     pub poll_every: Duration,
+    /// The crane configuration file the stack runs with, embedded in the log (metadata
+    /// [`crate::META_CONFIG`]) so a replay uses the same; `None`: the embedded prototype.
+    pub crane_config: Option<PathBuf>,
 }
 
 impl RecorderConfig {
@@ -70,6 +74,7 @@ impl RecorderConfig {
             overwrite: false,
             flush_every: DEFAULT_FLUSH,
             poll_every: DEFAULT_POLL,
+            crane_config: None,
         }
     }
 }
@@ -351,6 +356,8 @@ fn open_ports(
             topic::PLANNER_STATUS => Port::<PlannerStatus>::open(node, instance, index, spec)?,
             topic::ESTIMATOR_STATE => Port::<EstimatorState>::open(node, instance, index, spec)?,
             topic::SIM_TRUTH => Port::<SimTruth>::open(node, instance, index, spec)?,
+            topic::HAL_COMMANDS | topic::PLANNER_COMMANDS => Port::<CommandRecord>::open(node, instance, index, spec)?,
+            topic::PLANNER_PARAMS => Port::<ParamRecord>::open(node, instance, index, spec)?,
             other => return Err(RecordError::Config(format!("no message type known for topic {other}"))),
         };
         ports.push(port);
@@ -442,7 +449,20 @@ pub fn run(
     start_meta.insert("start_monotonic_ns".to_string(), monotonic_ns().to_string());
     start_meta.insert("pid".to_string(), std::process::id().to_string());
     start_meta.insert("flush_ms".to_string(), config.flush_every.as_millis().to_string());
-    let writer = LogWriter::create(&config.out, config.overwrite, &config.instance, &specs, start_meta)?;
+    let mut config_meta = BTreeMap::new();
+    match &config.crane_config {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).map_err(|source| RecordError::Io { path: p.to_path_buf(), source })?;
+            config_meta.insert("path".to_string(), p.display().to_string());
+            config_meta.insert("toml".to_string(), text);
+        }
+        None => {
+            config_meta.insert("source".to_string(), "embedded prototype".to_string());
+        }
+    }
+    let mut writer = LogWriter::create(&config.out, config.overwrite, &config.instance, &specs, start_meta)?;
+    writer.write_metadata(crate::META_CONFIG, config_meta)?;
 
     let (tx, rx) = bounded::<ToWriter>(WRITER_QUEUE);
     let (pool_tx, pool_rx) = bounded::<Vec<u8>>(POOL_BUFFERS);

@@ -2,11 +2,13 @@
 //! the schema the recorder embeds for it.
 //!
 //! The `cmd/*` topics are request-response services: iceoryx2 delivers a request to the
-//! servers only and a response to its client only, so a third process cannot observe them and
-//! they are not recorded (a future `cmd/log` topic published by the servers could be).
+//! servers only and a response to its client only, so a third process cannot observe them.
+//! The servers publish each handled command with its reply on `hal/commands` and
+//! `planner/commands`, and the planner its parameters on `planner/params`: those are recorded.
 
 use cbrc_shm_schema::{
-    topic, EstimatorState, HalStatus, HalSteps, HalTension, Message, PlannerStatus, SimTruth, Trajectory,
+    topic, CommandRecord, EstimatorState, HalStatus, HalSteps, HalTension, Message, ParamRecord, PlannerStatus,
+    SimTruth, Trajectory,
 };
 
 use crate::wire::Recordable;
@@ -43,7 +45,7 @@ pub fn starts_with_time_and_seq<T: Message>() -> bool {
 }
 
 /// The recorded topics, in the order of their index (the recorder's channel order).
-pub fn recorded_topics() -> [TopicSpec; 7] {
+pub fn recorded_topics() -> [TopicSpec; 10] {
     [
         TopicSpec::of::<HalSteps>(topic::HAL_STEPS),
         TopicSpec::of::<HalTension>(topic::HAL_TENSION),
@@ -52,6 +54,9 @@ pub fn recorded_topics() -> [TopicSpec; 7] {
         TopicSpec::of::<PlannerStatus>(topic::PLANNER_STATUS),
         TopicSpec::of::<EstimatorState>(topic::ESTIMATOR_STATE),
         TopicSpec::of::<SimTruth>(topic::SIM_TRUTH),
+        TopicSpec::of::<CommandRecord>(topic::HAL_COMMANDS),
+        TopicSpec::of::<CommandRecord>(topic::PLANNER_COMMANDS),
+        TopicSpec::of::<ParamRecord>(topic::PLANNER_PARAMS),
     ]
 }
 
@@ -73,6 +78,8 @@ mod tests {
         assert!(starts_with_time_and_seq::<PlannerStatus>());
         assert!(starts_with_time_and_seq::<EstimatorState>());
         assert!(starts_with_time_and_seq::<SimTruth>());
+        assert!(starts_with_time_and_seq::<CommandRecord>());
+        assert!(starts_with_time_and_seq::<ParamRecord>());
         assert!(!starts_with_time_and_seq::<cbrc_shm_schema::CommandReply>());
     }
 

@@ -7,8 +7,8 @@
 //! between a message and those bytes without any per-field work.
 
 use cbrc_shm_schema::{
-    Command, CommandReply, EstimatorState, HalStatus, HalSteps, HalTension, Knot, Message, PlannerStatus, SimTruth,
-    Trajectory,
+    Command, CommandRecord, CommandReply, EstimatorState, HalStatus, HalSteps, HalTension, Knot, Message, ParamRecord,
+    PlannerStatus, SimTruth, Trajectory,
 };
 
 /// The CDR encapsulation header of every record: representation `CDR_LE` (`00 01`), options 0.
@@ -57,7 +57,9 @@ recordable!(
     EstimatorState,
     SimTruth,
     Command,
-    CommandReply
+    CommandReply,
+    CommandRecord,
+    ParamRecord
 );
 
 /// Why bytes could not be decoded into a message.

@@ -1,6 +1,9 @@
 //! The MCAP side of the recorder: one schema per message type (`ros2msg`), one channel per
 //! topic (`cdr`, topic = service name), zstd-compressed chunks, a flush (which closes the
 //! current chunk) at a fixed period, and the summary and index on [`LogWriter::finish`].
+//! Also used by `cbrc replay` and the replay benchmark to write logs of the same form.
+//! The output depends only on what is written (no clock, no process id), so the same calls
+//! give byte-identical files.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -15,6 +18,9 @@ use crate::topics::{TopicSpec, MESSAGE_ENCODING, SCHEMA_ENCODING};
 
 /// Name of the metadata record written when the file is opened.
 pub const META_START: &str = "cbrc-recorder";
+/// Name of the metadata record with the configuration the stack ran with (`path` and `toml`,
+/// or `source = "embedded prototype"`).
+pub const META_CONFIG: &str = "cbrc-config";
 /// Name of the metadata record with the recorder's counters, written by `finish`.
 pub const META_STATS: &str = "cbrc-recorder-stats";
 
@@ -22,7 +28,7 @@ pub const META_STATS: &str = "cbrc-recorder-stats";
 const FILE_BUFFER_BYTES: usize = 256 * 1024;
 
 /// An open MCAP log.
-pub(crate) struct LogWriter {
+pub struct LogWriter {
     path: PathBuf,
     mcap: mcap::Writer<BufWriter<File>>,
     channels: Vec<u16>,
@@ -66,6 +72,11 @@ impl LogWriter {
         w.mcap.write_metadata(&Metadata { name: META_START.into(), metadata: start_meta }).map_err(|e| w.err(e))?;
         w.mcap.flush().map_err(|e| w.err(e))?;
         Ok(w)
+    }
+
+    /// Writes a metadata record `name` (e.g. the configuration the stack ran with).
+    pub fn write_metadata(&mut self, name: &str, metadata: BTreeMap<String, String>) -> Result<(), RecordError> {
+        self.mcap.write_metadata(&Metadata { name: name.into(), metadata }).map_err(|e| self.err(e))
     }
 
     fn err(&self, e: mcap::McapError) -> RecordError {

@@ -18,7 +18,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this schema; bumped on any change of a message's layout.
-pub const SCHEMA_VERSION: u64 = 1;
+pub const SCHEMA_VERSION: u64 = 2;
 
 /// Default instance name (the `<instance>` of `cbrc/<instance>/<topic>`).
 pub const DEFAULT_INSTANCE: &str = "crane0";
@@ -68,13 +68,7 @@ fn ros2_type(rust: &str) -> String {
     let rust = rust.replace(' ', "");
     if let Some(inner) = rust.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
         let (elem, n) = inner.split_once(';').unwrap_or((inner, "0"));
-        let n = match n {
-            "MAX_KNOTS" => MAX_KNOTS.to_string(),
-            "ESTIMATOR_STATES" => ESTIMATOR_STATES.to_string(),
-            "PARAM_NAME_BYTES" => PARAM_NAME_BYTES.to_string(),
-            "REPLY_TEXT_BYTES" => REPLY_TEXT_BYTES.to_string(),
-            other => other.to_string(),
-        };
+        let n = array_len_constant(n).map_or_else(|| n.to_string(), |v| v.to_string());
         return format!("{}[{n}]", ros2_type(elem));
     }
     match rust.as_str() {
@@ -454,6 +448,71 @@ message! {
     }
 }
 
+message! {
+    /// `hal/commands`, `planner/commands`: every command a server handled, with its reply.
+    /// Request-response services cannot be observed by a third process in iceoryx2, so each
+    /// server publishes what it did and the recorder logs it.
+    CommandRecord = "cbrc::CommandRecord" {
+        /// Time the reply was sent (ns).
+        t_ns: u64,
+        /// Sequence number of this publisher.
+        seq: u64,
+        /// The request.
+        request: Command,
+        /// The reply sent.
+        reply: CommandReply,
+    }
+    deps [Command, CommandReply]
+}
+
+message! {
+    /// `planner/params`: the value of one planner parameter, published for every parameter when
+    /// the planner starts and for each accepted change.
+    ParamRecord = "cbrc::ParamRecord" {
+        /// Time (ns).
+        t_ns: u64,
+        /// Sequence number of this publisher.
+        seq: u64,
+        /// Revision of the parameter set: 0 at start, +1 for each accepted change.
+        revision: u64,
+        /// Parameter name, UTF-8, zero-padded.
+        name: [u8; PARAM_NAME_BYTES],
+        /// Value (the parameter's unit, see `cbrc param list`).
+        value: f64,
+    }
+}
+
+/// The field table ([`Message::FIELDS`]) of the message with schema name `schema_name`
+/// (`cbrc/HalSteps`, ...), for readers that walk a message's bytes by name.
+pub fn fields_of(schema_name: &str) -> Option<&'static [(&'static str, &'static str)]> {
+    fn f<T: Message>(name: &str) -> Option<&'static [(&'static str, &'static str)]> {
+        (name == T::SCHEMA_NAME).then_some(T::FIELDS)
+    }
+    f::<HalSteps>(schema_name)
+        .or_else(|| f::<HalTension>(schema_name))
+        .or_else(|| f::<HalStatus>(schema_name))
+        .or_else(|| f::<Knot>(schema_name))
+        .or_else(|| f::<Trajectory>(schema_name))
+        .or_else(|| f::<PlannerStatus>(schema_name))
+        .or_else(|| f::<EstimatorState>(schema_name))
+        .or_else(|| f::<SimTruth>(schema_name))
+        .or_else(|| f::<Command>(schema_name))
+        .or_else(|| f::<CommandReply>(schema_name))
+        .or_else(|| f::<CommandRecord>(schema_name))
+        .or_else(|| f::<ParamRecord>(schema_name))
+}
+
+/// The value of an array-length constant used in a field type (`MAX_KNOTS`, ...).
+pub fn array_len_constant(name: &str) -> Option<usize> {
+    Some(match name {
+        "MAX_KNOTS" => MAX_KNOTS,
+        "ESTIMATOR_STATES" => ESTIMATOR_STATES,
+        "PARAM_NAME_BYTES" => PARAM_NAME_BYTES,
+        "REPLY_TEXT_BYTES" => REPLY_TEXT_BYTES,
+        _ => return None,
+    })
+}
+
 /// Topics, each the `<topic>` of `cbrc/<instance>/<topic>`.
 pub mod topic {
     /// [`crate::HalSteps`].
@@ -474,6 +533,12 @@ pub mod topic {
     pub const CMD_PLANNER: &str = "cmd/planner";
     /// Commands to the HAL (request-response).
     pub const CMD_HAL: &str = "cmd/hal";
+    /// [`crate::CommandRecord`]: the commands the HAL handled.
+    pub const HAL_COMMANDS: &str = "hal/commands";
+    /// [`crate::CommandRecord`]: the commands the planner handled.
+    pub const PLANNER_COMMANDS: &str = "planner/commands";
+    /// [`crate::ParamRecord`]: the planner's parameter values.
+    pub const PLANNER_PARAMS: &str = "planner/params";
 }
 
 /// Why an instance name is refused.
@@ -545,6 +610,17 @@ mod tests {
         no_padding::<SimTruth>();
         no_padding::<Command>();
         no_padding::<CommandReply>();
+        no_padding::<CommandRecord>();
+        no_padding::<ParamRecord>();
+    }
+
+    #[test]
+    fn every_message_is_found_by_its_schema_name() {
+        assert_eq!(fields_of("cbrc/HalSteps").unwrap()[0], ("t_ns", "u64"));
+        assert_eq!(fields_of("cbrc/CommandRecord").unwrap()[2], ("request", "Command"));
+        assert!(fields_of("cbrc/Nope").is_none());
+        assert_eq!(array_len_constant("MAX_KNOTS"), Some(MAX_KNOTS));
+        assert!(CommandRecord::ros2msg().contains("MSG: cbrc/CommandReply\nuint64 request_id"));
     }
 
     #[test]

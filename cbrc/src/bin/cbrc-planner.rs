@@ -14,8 +14,8 @@ use cbrc_planner::dynamics::SwingState;
 use cbrc_planner::trajectory::AxisSample;
 use cbrc_planner::{CraneState, PlanMode, PlanRequest, Planner, PlannerParams};
 use cbrc_shm_schema::{
-    command, get_text, put_text, topic, CommandReply, EstimatorState, HalState, HalSteps, Knot, PlannerStatus,
-    Trajectory, MAX_KNOTS,
+    command, get_text, put_text, topic, CommandRecord, CommandReply, EstimatorState, HalState, HalSteps, Knot,
+    ParamRecord, PlannerStatus, Trajectory, MAX_KNOTS,
 };
 use clap::Parser;
 
@@ -175,6 +175,26 @@ fn run() -> Result<()> {
     let pub_traj = cbrc_ipc::publisher::<Trajectory>(&node, &instance, topic::PLANNER_TRAJECTORY)?;
     let pub_status = cbrc_ipc::publisher::<PlannerStatus>(&node, &instance, topic::PLANNER_STATUS)?;
     let server = cbrc_ipc::command_server(&node, &instance, topic::CMD_PLANNER)?;
+    let pub_commands = cbrc_ipc::publisher::<CommandRecord>(&node, &instance, topic::PLANNER_COMMANDS)?;
+    let pub_params = cbrc_ipc::publisher::<ParamRecord>(&node, &instance, topic::PLANNER_PARAMS)?;
+    let (mut seq_commands, mut seq_params, mut param_revision) = (0u64, 0u64, 0u64);
+    let mut publish_params = |params: &PlannerParams, revision: u64, only: Option<&str>| {
+        for name in param_names(params) {
+            if only.is_some_and(|o| o != name) {
+                continue;
+            }
+            seq_params += 1;
+            let _ = pub_params.send_copy(ParamRecord {
+                t_ns: monotonic_ns(),
+                seq: seq_params,
+                revision,
+                name: put_text(&name),
+                value: param_value(params, &name).unwrap_or(f64::NAN),
+            });
+        }
+    };
+    // The log starts with every parameter's value.
+    publish_params(&params, param_revision, None);
     eprintln!("cbrc-planner: instance {instance}, ready");
 
     let mut last_steps: Option<HalSteps> = None;
@@ -311,6 +331,8 @@ fn run() -> Result<()> {
                         Ok((p, pl)) => {
                             params = p;
                             planner = pl;
+                            param_revision += 1;
+                            publish_params(&params, param_revision, Some(&name));
                             reply(
                                 c.request_id,
                                 true,
@@ -331,6 +353,9 @@ fn run() -> Result<()> {
                 ),
             };
             let _ = req.send_copy(r);
+            seq_commands += 1;
+            let _ =
+                pub_commands.send_copy(CommandRecord { t_ns: monotonic_ns(), seq: seq_commands, request: c, reply: r });
             last_beat = Instant::now() - Duration::from_secs(1);
         }
         if last_beat.elapsed() >= Duration::from_millis(100) {
