@@ -7,12 +7,14 @@
 
 mod bench_ipc;
 mod cmd_eval;
+mod cmd_log;
 mod cmd_plan;
 mod cmd_sim;
 mod config_file;
 mod demo;
 mod design;
 mod plot;
+mod replay;
 mod services;
 mod stack;
 
@@ -76,6 +78,12 @@ enum Command {
     /// Benchmarks, printing JSON with --json.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Tools on recorded MCAP logs: info, plot, export, recover.
+    #[command(subcommand)]
+    Log(cmd_log::LogCommand),
+    /// Replay a log's sensor topics through the estimator (lockstep, deterministic) and compare
+    /// with the recorded estimates and the simulator's truth; or republish it into a stack.
+    Replay(replay::ReplayArgs),
 }
 
 /// `cbrc sim` with the configuration option.
@@ -220,6 +228,8 @@ fn main() -> ExitCode {
         }
         Command::Plan(a) => design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_plan(&a, &cfg)),
         Command::Demo(a) => demo::run(&a),
+        Command::Log(c) => cmd_log::run(&c),
+        Command::Replay(a) => replay::run(&a),
         Command::Up(a) => stack::up(&a),
         Command::Param(c) => stack::param(&c),
         Command::Services(ServicesCommand::Install(a)) => services::install(&a),

@@ -122,11 +122,19 @@ impl StreamEstimator {
 
     /// Applies the queued samples of cycles up to `steps.t_ns`, then the step update; returns
     /// the `estimator/state` message to publish, or `None` when the filter refused the step.
+    /// The first message (and the first of a new HAL) starts the filter and returns its
+    /// initial estimate, so the first published state marks where the filter started.
     pub fn on_steps(&mut self, steps: &HalSteps) -> Option<EstimatorState> {
-        if self.filter.is_none() || steps.seq <= self.last_steps_seq {
-            self.start(steps);
-        }
+        let starting = self.filter.is_none() || steps.seq <= self.last_steps_seq;
         self.last_steps_seq = steps.seq;
+        if starting {
+            // The filter starts at this message's time and counts: its first estimate is the
+            // start itself (there is no period to integrate yet).
+            self.start(steps);
+            let filter = self.filter.as_ref()?;
+            self.state_seq += 1;
+            return Some(state_message(&filter.estimate(), self.state_seq, 0));
+        }
         let mut kept = 0;
         for i in 0..self.pending_len {
             let s = self.pending[i];

@@ -1,0 +1,349 @@
+//! `cbrc log`: tools on recorded MCAP logs — `info` (topics, counts, rates, time range,
+//! schemas), `plot` (fields against time, SVG), `export` (one topic to CSV), `recover`
+//! (rewrite an unfinished file with its summary and index). Every message type is handled
+//! through its field layout (`cbrc_recorder::fields`), not per-type code.
+
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use cbrc_recorder::fields::{read, Layout, Value};
+use cbrc_recorder::{for_each_message, read_log, recover, LogEnd, LogSummary, TopicSummary};
+use clap::Subcommand;
+
+/// `cbrc log …`.
+#[derive(Debug, Subcommand)]
+pub enum LogCommand {
+    /// Topics, message counts, rates, time range, schema names and encodings of a log.
+    Info {
+        /// The MCAP log.
+        log: PathBuf,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Plot fields of one topic against time, as SVG.
+    Plot {
+        /// The MCAP log.
+        log: PathBuf,
+        /// Topic, e.g. `estimator/state` (the `cbrc/<instance>/` prefix may be left out).
+        #[arg(long)]
+        topic: String,
+        /// Field to plot, e.g. `load_pos_m[0]` (or `load_pos_m.0`), or an array (`load_pos_m`)
+        /// for all its elements; repeat for more curves.
+        #[arg(long = "field", required = true)]
+        fields: Vec<String>,
+        /// Output SVG file.
+        #[arg(short = 'o', long = "out", value_name = "FILE.svg")]
+        out: PathBuf,
+    },
+    /// Export one topic to CSV: one row per message (a trajectory: one row per knot).
+    Export {
+        /// The MCAP log.
+        log: PathBuf,
+        /// Topic, e.g. `hal/steps`.
+        #[arg(long)]
+        topic: String,
+        /// Output CSV file.
+        #[arg(short = 'o', long = "out", value_name = "FILE.csv")]
+        out: PathBuf,
+        /// Print a JSON summary instead of the text line (and no progress bar).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Rewrite an unfinished log (killed recorder, power loss) with its summary and index.
+    Recover {
+        /// The unfinished MCAP log.
+        input: PathBuf,
+        /// The finished file to write (must not exist).
+        #[arg(short = 'o', long = "out", value_name = "OUT.mcap")]
+        out: PathBuf,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// Runs a `cbrc log` command.
+pub fn run(cmd: &LogCommand) -> Result<()> {
+    match cmd {
+        LogCommand::Info { log, json } => info(log, *json),
+        LogCommand::Plot { log, topic, fields, out } => plot(log, topic, fields, out),
+        LogCommand::Export { log, topic, out, json } => export(log, topic, out, *json),
+        LogCommand::Recover { input, out, json } => recover_cmd(input, out, *json),
+    }
+}
+
+/// A progress bar on stderr over `total` items, hidden when stderr is not a terminal or
+/// `quiet` (JSON output).
+pub fn progress(total: u64, what: &str, quiet: bool) -> indicatif::ProgressBar {
+    if quiet || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(total);
+    let style = indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta} left)")
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> ");
+    bar.set_style(style);
+    bar.set_message(what.to_string());
+    bar
+}
+
+fn rate_hz(t: &TopicSummary) -> Option<f64> {
+    match (t.first_log_time, t.last_log_time) {
+        (Some(a), Some(b)) if b > a && t.count > 1 => Some((t.count - 1) as f64 / ((b - a) as f64 * 1e-9)),
+        _ => None,
+    }
+}
+
+/// The log's time range `(first, last)` in ns over all topics.
+pub fn time_range(s: &LogSummary) -> Option<(u64, u64)> {
+    let first = s.topics.values().filter_map(|t| t.first_log_time).min()?;
+    let last = s.topics.values().filter_map(|t| t.last_log_time).max()?;
+    Some((first, last))
+}
+
+/// The topic of `s` named `name` (full or without the `cbrc/<instance>/` prefix), or an error
+/// listing the topics there are.
+pub fn find_topic<'a>(s: &'a LogSummary, name: &str) -> Result<&'a TopicSummary> {
+    match s.topic(name.trim_matches('/')) {
+        Some(t) => Ok(t),
+        None => {
+            let names: Vec<&str> = s.topics.values().map(|t| t.topic.as_str()).collect();
+            bail!("{}: no topic {name:?}: the log has {}", s.path.display(), names.join(", "))
+        }
+    }
+}
+
+fn info(path: &Path, json: bool) -> Result<()> {
+    let s = read_log(path)?;
+    let range = time_range(&s);
+    let (complete, end_reason) = match &s.end {
+        LogEnd::Complete => (true, None),
+        LogEnd::Unfinished { reason } => (false, Some(reason.clone())),
+    };
+    let config = s.metadata.get(cbrc_recorder::META_CONFIG).map(|m| {
+        m.get("path").cloned().unwrap_or_else(|| m.get("source").cloned().unwrap_or_else(|| "unknown".into()))
+    });
+    if json {
+        let topics: Vec<serde_json::Value> = s
+            .topics
+            .values()
+            .map(|t| {
+                serde_json::json!({
+                    "topic": t.topic, "schema": t.schema_name, "schema_encoding": t.schema_encoding,
+                    "message_encoding": t.message_encoding, "count": t.count, "rate_hz": rate_hz(t),
+                    "first_ns": t.first_log_time, "last_ns": t.last_log_time,
+                    "log_time_regressions": t.log_time_regressions,
+                })
+            })
+            .collect();
+        let out = serde_json::json!({
+            "path": s.path.display().to_string(),
+            "complete": complete,
+            "end_reason": end_reason,
+            "library": s.library,
+            "profile": s.profile,
+            "indexed_chunks": s.indexed_chunks,
+            "summary_message_count": s.summary_message_count,
+            "messages": s.message_count(),
+            "start_ns": range.map(|r| r.0),
+            "end_ns": range.map(|r| r.1),
+            "duration_s": range.map(|r| (r.1 - r.0) as f64 * 1e-9),
+            "topics": topics,
+            "metadata": s.metadata.keys().collect::<Vec<_>>(),
+            "config": config,
+            "recorder_stats": s.metadata.get(cbrc_recorder::META_STATS),
+        });
+        println!("{out}");
+        return Ok(());
+    }
+    println!("{}", s.path.display());
+    match &s.end {
+        LogEnd::Complete => println!("  complete, {} indexed chunks, written by {}", s.indexed_chunks, s.library),
+        LogEnd::Unfinished { reason } => {
+            println!("  UNFINISHED ({reason}): read up to the last complete chunk; `cbrc log recover` rewrites it")
+        }
+    }
+    if let Some((a, b)) = range {
+        println!("  {} messages over {:.3} s (log time {a} .. {b} ns)", s.message_count(), (b - a) as f64 * 1e-9);
+    }
+    if let Some(c) = &config {
+        println!("  configuration: {c}");
+    }
+    println!("  {:<34} {:<22} {:>9} {:>10}  encoding", "topic", "schema", "messages", "rate Hz");
+    for t in s.topics.values() {
+        let rate = rate_hz(t).map_or("-".to_string(), |r| format!("{r:.1}"));
+        println!(
+            "  {:<34} {:<22} {:>9} {:>10}  {}/{}",
+            t.topic, t.schema_name, t.count, rate, t.schema_encoding, t.message_encoding
+        );
+    }
+    if let Some(stats) = s.metadata.get(cbrc_recorder::META_STATS) {
+        let lost: Vec<String> =
+            stats.iter().filter(|(k, v)| k.contains("dropped") && v.as_str() != "0").map(|(k, v)| format!("{k}={v}")).collect();
+        if !lost.is_empty() {
+            println!("  recorder: {}", lost.join(" "));
+        }
+    }
+    Ok(())
+}
+
+fn layout_of(s: &LogSummary, t: &TopicSummary) -> Result<Layout> {
+    Layout::of(&t.schema_name).with_context(|| format!("{}: topic {}", s.path.display(), t.topic))
+}
+
+fn csv_field(v: &Value) -> String {
+    let text = v.to_string();
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text
+    }
+}
+
+fn export(path: &Path, topic: &str, out: &Path, json: bool) -> Result<()> {
+    let s = read_log(path)?;
+    let t = find_topic(&s, topic)?.clone();
+    let layout = layout_of(&s, &t)?;
+    let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut w = BufWriter::new(file);
+    let mut header: Vec<&str> = layout.columns.iter().map(|c| c.name.as_str()).collect();
+    if let Some(r) = &layout.repeated {
+        header.extend(r.columns.iter().map(|c| c.name.as_str()));
+    }
+    writeln!(w, "{}", header.join(",")).with_context(|| format!("writing {}", out.display()))?;
+    let bar = progress(t.count, &format!("export {}", t.topic), json);
+    let (mut messages, mut rows) = (0u64, 0u64);
+    let mut write_err: Option<std::io::Error> = None;
+    let mut line = String::new();
+    for_each_message(path, |m| {
+        if m.topic != t.topic {
+            return Ok(());
+        }
+        let body = layout.body(m.data).map_err(|e| e.to_string())?;
+        line.clear();
+        for (i, c) in layout.columns.iter().enumerate() {
+            if i > 0 {
+                line.push(',');
+            }
+            line.push_str(&csv_field(&read(c, body, 0)));
+        }
+        let result = match &layout.repeated {
+            None => {
+                rows += 1;
+                writeln!(w, "{line}")
+            }
+            Some(r) => (0..layout.repeated_rows(body)).try_for_each(|k| {
+                rows += 1;
+                let elem: Vec<String> =
+                    r.columns.iter().map(|c| csv_field(&read(c, body, r.offset + k * r.stride))).collect();
+                writeln!(w, "{line},{}", elem.join(","))
+            }),
+        };
+        if let Err(e) = result {
+            write_err = Some(e);
+            return Err(format!("writing {}", out.display()));
+        }
+        messages += 1;
+        bar.inc(1);
+        Ok(())
+    })
+    .map_err(|e| match write_err.take() {
+        Some(io) => anyhow::Error::new(io).context(format!("writing {}", out.display())),
+        None => anyhow::Error::new(e),
+    })?;
+    w.flush().with_context(|| format!("writing {}", out.display()))?;
+    bar.finish_and_clear();
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"topic": t.topic, "messages": messages, "rows": rows, "columns": header.len(),
+                               "out": out.display().to_string()})
+        );
+    } else {
+        println!("{}: {messages} messages, {rows} rows, {} columns -> {}", t.topic, header.len(), out.display());
+    }
+    Ok(())
+}
+
+fn plot(path: &Path, topic: &str, fields: &[String], out: &Path) -> Result<()> {
+    let s = read_log(path)?;
+    let t = find_topic(&s, topic)?.clone();
+    let layout = layout_of(&s, &t)?;
+    let mut picked = Vec::new();
+    for f in fields {
+        let idx = layout.select(f);
+        if idx.is_empty() {
+            let names: Vec<&str> = layout
+                .columns
+                .iter()
+                .filter(|c| !matches!(c.scalar, cbrc_recorder::fields::Scalar::Text(_)))
+                .map(|c| c.name.as_str())
+                .collect();
+            bail!("topic {} has no numeric field {f:?}: allowed {}", t.topic, names.join(", "));
+        }
+        for i in idx {
+            if matches!(layout.columns[i].scalar, cbrc_recorder::fields::Scalar::Text(_)) {
+                bail!("field {} of {} is text and cannot be plotted", layout.columns[i].name, t.topic);
+            }
+            picked.push(i);
+        }
+    }
+    let t0 = t.first_log_time.unwrap_or(0);
+    let mut series: Vec<crate::plot::Series> = picked
+        .iter()
+        .map(|&i| crate::plot::Series { name: layout.columns[i].name.clone(), points: Vec::new() })
+        .collect();
+    for_each_message(path, |m| {
+        if m.topic != t.topic {
+            return Ok(());
+        }
+        let body = layout.body(m.data).map_err(|e| e.to_string())?;
+        let x = m.log_time.saturating_sub(t0) as f64 * 1e-9;
+        for (s, &i) in series.iter_mut().zip(&picked) {
+            if let Some(y) = read(&layout.columns[i], body, 0).as_f64() {
+                s.points.push((x, y));
+            }
+        }
+        Ok(())
+    })?;
+    if series.iter().all(|s| s.points.is_empty()) {
+        bail!("topic {} has no messages in {}", t.topic, path.display());
+    }
+    let names: Vec<&str> = series.iter().map(|s| s.name.as_str()).collect();
+    let title = format!("{}: {}", t.topic, names.join(", "));
+    let y_label = names.join(", ");
+    crate::plot::LinePlot { title: &title, x_label: "time since the topic's first message (s)", y_label: &y_label, series }
+        .write_svg(out)?;
+    println!("{} -> {}", title, out.display());
+    Ok(())
+}
+
+fn recover_cmd(input: &Path, out: &Path, json: bool) -> Result<()> {
+    let before = recover(input, out)?;
+    let after = read_log(out)?;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "input": input.display().to_string(), "out": out.display().to_string(),
+                "input_complete": before.end == LogEnd::Complete, "messages": after.message_count(),
+                "indexed_chunks": after.indexed_chunks, "complete": after.end == LogEnd::Complete,
+            })
+        );
+    } else {
+        let how = match &before.end {
+            LogEnd::Complete => "was already complete".to_string(),
+            LogEnd::Unfinished { reason } => format!("was unfinished ({reason})"),
+        };
+        println!(
+            "{} {how}: {} messages rewritten to {} ({} indexed chunks)",
+            input.display(),
+            after.message_count(),
+            out.display(),
+            after.indexed_chunks
+        );
+    }
+    Ok(())
+}
