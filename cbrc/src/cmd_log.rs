@@ -180,8 +180,11 @@ fn info(path: &Path, json: bool) -> Result<()> {
         );
     }
     if let Some(stats) = s.metadata.get(cbrc_recorder::META_STATS) {
-        let lost: Vec<String> =
-            stats.iter().filter(|(k, v)| k.contains("dropped") && v.as_str() != "0").map(|(k, v)| format!("{k}={v}")).collect();
+        let lost: Vec<String> = stats
+            .iter()
+            .filter(|(k, v)| k.contains("dropped") && v.as_str() != "0")
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect();
         if !lost.is_empty() {
             println!("  recorder: {}", lost.join(" "));
         }
@@ -314,8 +317,13 @@ fn plot(path: &Path, topic: &str, fields: &[String], out: &Path) -> Result<()> {
     let names: Vec<&str> = series.iter().map(|s| s.name.as_str()).collect();
     let title = format!("{}: {}", t.topic, names.join(", "));
     let y_label = names.join(", ");
-    crate::plot::LinePlot { title: &title, x_label: "time since the topic's first message (s)", y_label: &y_label, series }
-        .write_svg(out)?;
+    crate::plot::LinePlot {
+        title: &title,
+        x_label: "time since the topic's first message (s)",
+        y_label: &y_label,
+        series,
+    }
+    .write_svg(out)?;
     println!("{} -> {}", title, out.display());
     Ok(())
 }

@@ -135,6 +135,8 @@ enum BenchCommand {
     Planner(cmd_plan::BenchPlannerArgs),
     /// Cross-process latency of hal/steps (busy poll and event) and the HAL loop's jitter with the stack running.
     Ipc(bench_ipc::BenchIpcArgs),
+    /// Replay of a simulated log through the estimator: messages per second and speed-up.
+    Replay(replay::BenchReplayArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -223,6 +225,7 @@ fn main() -> ExitCode {
         Command::Sim(c) => plant_params(c.config.as_deref()).and_then(|p| cmd_sim::run(&c.sim, &p)),
         Command::Bench(BenchCommand::Sim(a)) => bench_sim(&a),
         Command::Bench(BenchCommand::Ipc(a)) => bench_ipc::run(&a),
+        Command::Bench(BenchCommand::Replay(a)) => replay::bench(&a),
         Command::Bench(BenchCommand::Planner(a)) => {
             design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_bench(&a, &cfg))
         }

@@ -73,11 +73,14 @@ struct LogInputs {
     log_s: f64,
 }
 
-/// FNV-1a over a message's bytes: equal hashes of equal-length messages mean equal bits.
+/// FNV-1a over a message's 8-byte words (every message is a whole number of words): equal
+/// hashes of two estimates mean equal bits, short of a 2⁻⁶⁴ collision.
 fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= b as u64;
+    for w in bytes.chunks(8) {
+        let mut word = [0u8; 8];
+        word[..w.len()].copy_from_slice(w);
+        h ^= u64::from_le_bytes(word);
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
     h
@@ -139,10 +142,9 @@ fn read_inputs(path: &Path) -> Result<(LogInputs, Option<String>)> {
 fn estimator_params(a: &ReplayArgs, recorded: Option<&str>) -> Result<(EstimatorParams, String)> {
     let (cfg, source) = match (&a.estimator_config, recorded) {
         (Some(p), _) => (crate::config_file::load(Some(p))?, p.display().to_string()),
-        (None, Some(text)) => (
-            CraneConfig::from_toml(text, "the configuration recorded in the log")?,
-            "recorded in the log".to_string(),
-        ),
+        (None, Some(text)) => {
+            (CraneConfig::from_toml(text, "the configuration recorded in the log")?, "recorded in the log".to_string())
+        }
         (None, None) => (CraneConfig::prototype(), "embedded prototype".to_string()),
     };
     let plant = PlantParams::from_config(&cfg)?;
@@ -441,4 +443,190 @@ fn realtime(a: &ReplayArgs, inputs: &LogInputs, wall0: Instant) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Arguments of `cbrc bench replay`.
+#[derive(Debug, clap::Args)]
+pub struct BenchReplayArgs {
+    /// Length of the simulated log (minutes); 0.1 to 120.
+    #[arg(long, default_value_t = 10.0)]
+    pub minutes: f64,
+    /// Keep the generated log here instead of a temporary file.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub keep: Option<PathBuf>,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Writes a simulated log of at least `minutes`: the estimator evaluation's `workspace` moves,
+/// repeated, on the plant with its load cells, published in the HAL's order (a cycle's samples,
+/// then its steps and truth), with the estimates a `cbrc-estimator` would have published.
+/// Returns the number of messages written.
+fn write_simulated_log(path: &Path, minutes: f64) -> Result<u64> {
+    use cbrc_estimator::eval::{run_scenario, scenario};
+    let cfg = CraneConfig::prototype();
+    let mut sc = scenario("workspace")?;
+    let one = run_scenario(&cfg, &sc, false)?.2.periods.len() as f64 * 1e-3;
+    let repeats = (minutes * 60.0 / one).ceil().max(1.0) as usize;
+    let base = sc.waypoints.clone();
+    sc.waypoints = (0..repeats).flat_map(|_| base.iter().copied()).collect();
+    let (_, trace, rec) = run_scenario(&cfg, &sc, true)?;
+    let (params, _) = estimator_params(
+        &ReplayArgs {
+            log: PathBuf::new(),
+            out: None,
+            estimator_config: None,
+            realtime: false,
+            rate: 1.0,
+            instance: None,
+            json: true,
+        },
+        None,
+    )?;
+    let mut online = StreamEstimator::new(params).map_err(|e| anyhow!("estimator parameters: {e}"))?;
+    let specs = [
+        TopicSpec::of::<HalSteps>(topic::HAL_STEPS),
+        TopicSpec::of::<HalTension>(topic::HAL_TENSION),
+        TopicSpec::of::<EstimatorState>(topic::ESTIMATOR_STATE),
+        TopicSpec::of::<SimTruth>(topic::SIM_TRUTH),
+    ];
+    let mut meta = BTreeMap::new();
+    meta.insert("generator".to_string(), "cbrc bench replay".to_string());
+    let writer = LogWriter::create(path, true, "bench", &specs, meta)?;
+    let mut out = Output { writer, buf: Vec::with_capacity(1024) };
+    let mut config_meta = BTreeMap::new();
+    config_meta.insert("source".to_string(), "embedded prototype".to_string());
+    out.writer.write_metadata(META_CONFIG, config_meta)?;
+    let (mut seq_t, mut n) = (0u64, 0u64);
+    for (k, ((t_ns, counts, cmd, samples), row)) in rec.periods.iter().zip(&trace).enumerate() {
+        for smp in samples {
+            seq_t += 1;
+            let m = HalTension {
+                t_ns: *t_ns,
+                seq: seq_t,
+                sample_t_ns: smp.t_ns,
+                cell_index: smp.cell as u64,
+                cable_code: 0,
+                tension_n: smp.value_n,
+                raw: smp.raw_counts as f64,
+            };
+            online.on_tension(&m);
+            out.write(OUT_TENSION, m.t_ns, m.seq, &m)?;
+            n += 1;
+        }
+        let s = HalSteps {
+            t_ns: *t_ns,
+            seq: k as u64 + 1,
+            steps: *counts,
+            commanded_alpha_rad: cmd.alpha_rad,
+            commanded_dalpha_rad_s: cmd.rate_rad_s,
+            commanded_ddalpha_rad_s2: cmd.accel_rad_s2,
+            hal_state: cbrc_shm_schema::HalState::Moving as u64,
+            plan_id: 0,
+        };
+        out.write(OUT_STEPS, s.t_ns, s.seq, &s)?;
+        let h = &row.truth;
+        let truth = SimTruth {
+            t_ns: *t_ns,
+            seq: k as u64 + 1,
+            alpha_rad: h.alpha_rad,
+            omega_rad_s: h.omega_rad_s,
+            load_pos_m: h.load_pos_m,
+            load_vel_m_s: h.load_vel_m_s,
+            frame_pos_m: h.frame_pos_m,
+            swing_rad: [h.frame_swing_rad, h.load_swing_rad],
+            swing_rate_rad_s: [h.frame_swing_rate_rad_s, h.load_swing_rate_rad_s],
+            lost_steps: h.lost_steps,
+            ..Default::default()
+        };
+        out.write(3, truth.t_ns, truth.seq, &truth)?;
+        n += 2;
+        if let Some(state) = online.on_steps(&s) {
+            out.write(OUT_STATE, state.t_ns, state.seq, &state)?;
+            n += 1;
+        }
+        if k % 100 == 99 {
+            out.writer.flush()?;
+        }
+    }
+    out.writer.finish(BTreeMap::new())?;
+    Ok(n)
+}
+
+/// `cbrc bench replay`: the replay of a simulated log (default 10 minutes), best of three.
+pub fn bench(a: &BenchReplayArgs) -> Result<()> {
+    if !(a.minutes.is_finite() && (0.1..=120.0).contains(&a.minutes)) {
+        bail!("--minutes must lie in [0.1, 120], got {}", a.minutes);
+    }
+    let dir = tempfile_dir()?;
+    let path = a.keep.clone().unwrap_or_else(|| dir.join("bench-replay.mcap"));
+    let t0 = Instant::now();
+    let written = write_simulated_log(&path, a.minutes)?;
+    let gen_s = t0.elapsed().as_secs_f64();
+    let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    let args = ReplayArgs {
+        log: path.clone(),
+        out: None,
+        estimator_config: None,
+        realtime: false,
+        rate: 1.0,
+        instance: None,
+        json: true,
+    };
+    let mut runs = Vec::new();
+    let mut last = None;
+    for _ in 0..3 {
+        let wall0 = Instant::now();
+        let (inputs, recorded) = read_inputs(&path)?;
+        let read_s = wall0.elapsed().as_secs_f64();
+        let (params, source) = estimator_params(&args, recorded.as_deref())?;
+        let (report, cmp) = lockstep(&args, &inputs, params, source, wall0)?;
+        runs.push((report.wall_s, read_s));
+        last = Some((report, cmp));
+    }
+    if a.keep.is_none() {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    let (report, cmp) = last.expect("three runs");
+    runs.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let (best_wall, best_read) = runs[0];
+    let v = serde_json::json!({
+        "log_s": report.log_s,
+        "log_bytes": bytes,
+        "log_messages": written,
+        "replayed_messages": report.messages,
+        "wall_s_best": best_wall,
+        "wall_s_runs": runs.iter().map(|r| r.0).collect::<Vec<_>>(),
+        "read_s_best": best_read,
+        "messages_per_s": report.messages as f64 / best_wall,
+        "speedup": report.log_s / best_wall,
+        "identical_to_online": cmp.identical,
+        "compared": cmp.compared,
+        "generate_s": gen_s,
+    });
+    if a.json {
+        println!("{v}");
+    } else {
+        println!(
+            "replay of a {:.1}-minute simulated log ({} messages, {:.1} MB): {:.0}x real time, {:.2} M messages/s \
+             (best of 3: {:.3} s, of which reading {:.3} s); {} of {} estimates identical to the online ones",
+            report.log_s / 60.0,
+            written,
+            bytes as f64 / 1e6,
+            report.log_s / best_wall,
+            report.messages as f64 / best_wall / 1e6,
+            best_wall,
+            best_read,
+            cmp.identical,
+            cmp.compared
+        );
+    }
+    Ok(())
+}
+
+fn tempfile_dir() -> Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!("cbrc-bench-replay-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    Ok(dir)
 }

@@ -77,6 +77,11 @@ pub fn state_path(instance: &str) -> PathBuf {
     dir.join(format!("cbrc-{instance}.json"))
 }
 
+/// The file the recorder creates once it subscribes to every topic (see [`up`]).
+fn recorder_ready_path(instance: &str) -> PathBuf {
+    state_path(instance).with_extension("recorder-ready")
+}
+
 fn alive(pid: u32) -> bool {
     // SAFETY: signal 0 only checks for the process's existence.
     unsafe { libc::kill(pid as libc::pid_t, 0) == 0 }
@@ -210,6 +215,7 @@ fn process_table(a: &UpArgs, instance: &str) -> Vec<Supervised> {
     let mut v = Vec::new();
     if let Some(r) = &a.record {
         let mut args = vec!["--instance".into(), instance.to_string(), "--out".into(), r.display().to_string()];
+        args.extend(["--ready-file".to_string(), recorder_ready_path(instance).display().to_string()]);
         if let Some(c) = &a.config {
             args.extend(["--config".to_string(), c.display().to_string()]);
         }
@@ -241,8 +247,16 @@ pub fn up(a: &UpArgs) -> Result<()> {
     cbrc_ipc::cleanup_dead_nodes(&node);
     let sub_hal = cbrc_ipc::subscriber::<HalStatus>(&node, &instance, topic::HAL_STATUS)?;
     let mut procs = process_table(a, &instance);
+    let ready = recorder_ready_path(&instance);
+    let _ = std::fs::remove_file(&ready);
     for p in &mut procs {
         p.spawn(a.quiet)?;
+        if p.name == "cbrc-recorder" {
+            // The log must hold every message from the first one: the others start only once
+            // the recorder subscribes to every topic (a late subscriber gets one sample of
+            // history, and a replay could not start where the online estimator did).
+            wait_for_file(&ready, Duration::from_secs(20), p)?;
+        }
     }
     write_state(&path, &instance, &procs, a.record.as_deref());
     if !a.quiet {
@@ -305,6 +319,23 @@ pub fn up(a: &UpArgs) -> Result<()> {
     if !a.quiet {
         eprintln!("cbrc up: stopped");
     }
+    Ok(())
+}
+
+/// Waits until `path` exists, failing if `p` exits first or `timeout` passes.
+fn wait_for_file(path: &Path, timeout: Duration, p: &mut Supervised) -> Result<()> {
+    let t0 = Instant::now();
+    while !path.exists() {
+        if let Some(status) = p.reap() {
+            bail!("{} exited before it was ready ({status})", p.name);
+        }
+        if t0.elapsed() > timeout {
+            p.signal(libc::SIGTERM);
+            return Err(crate::SystemError(format!("{} was not ready within {timeout:?}", p.name)).into());
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = std::fs::remove_file(path);
     Ok(())
 }
 

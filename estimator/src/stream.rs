@@ -32,8 +32,10 @@ use cbrc_shm_schema::{EstimatorState, HalSteps, HalTension, ESTIMATOR_STATES};
 use crate::filter::{Estimator, StateEstimate};
 use crate::model::{Command, EstimatorParams, ParamError};
 
-/// Tension samples held for a later cycle before the oldest is applied early (and counted).
-pub const PENDING_SAMPLES: usize = 64;
+/// Tension samples held for a later cycle before the oldest is applied early (and counted):
+/// as many as the `hal/tension` subscriber buffers, so an estimator that fell behind (a
+/// backlog of step messages) still applies every sample in its own cycle.
+pub const PENDING_SAMPLES: usize = 1024;
 
 /// Bits of [`EstimatorState::flags`].
 pub mod flag {

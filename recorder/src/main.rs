@@ -33,6 +33,10 @@ struct Args {
     /// the embedded prototype.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
+    /// Create this (empty) file once subscribed to every topic: a supervisor starts the
+    /// publishers after it so the log holds every message from the first.
+    #[arg(long, value_name = "FILE")]
+    ready_file: Option<PathBuf>,
 }
 
 fn main() -> Result<()> {
@@ -57,8 +61,14 @@ fn main() -> Result<()> {
     config.crane_config = args.config;
     let out = config.out.clone();
     let instance = config.instance.clone();
+    let ready_file = args.ready_file.clone();
     let stats = run(&config, &stop_requested, &mut || {
         eprintln!("cbrc-recorder: recording cbrc/{instance}/* to {}", out.display());
+        if let Some(f) = &ready_file {
+            if let Err(e) = std::fs::write(f, b"") {
+                eprintln!("cbrc-recorder: cannot create the ready file {}: {e}", f.display());
+            }
+        }
     })
     .with_context(|| format!("recording instance {} to {}", config.instance, config.out.display()))?;
     eprintln!("{} -> {}", stats.summary_line(), config.out.display());

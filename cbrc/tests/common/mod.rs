@@ -1,0 +1,93 @@
+//! Helpers of the end-to-end tests: the `cbrc` binary, its JSON output, and a running stack
+//! under a unique instance name that is stopped and checked clean on drop.
+
+#![allow(dead_code)]
+
+use serde_json::Value;
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+pub static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+pub fn cbrc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cbrc")).args(args).output().expect("run cbrc")
+}
+
+pub fn json(args: &[&str]) -> Value {
+    let out = cbrc(args);
+    assert!(out.status.success(), "cbrc {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("cbrc {args:?}: not JSON: {e}"))
+}
+
+/// A running stack; stopped (and checked clean) on drop.
+pub struct Stack {
+    pub instance: String,
+    up: Option<Child>,
+}
+
+impl Stack {
+    pub fn start(tag: &str) -> Stack {
+        Self::start_with(tag, &[])
+    }
+
+    /// A stack started with extra `cbrc up` arguments (e.g. `--record FILE`).
+    pub fn start_with(tag: &str, extra: &[&str]) -> Stack {
+        let instance = format!("e2e{}{tag}", std::process::id());
+        let up = Command::new(env!("CARGO_BIN_EXE_cbrc"))
+            .args(["up", "--quiet", "--instance", &instance])
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start cbrc up");
+        let s = Stack { instance, up: Some(up) };
+        let t0 = Instant::now();
+        loop {
+            let out = cbrc(&["status", "--json", "--instance", &s.instance]);
+            if out.status.success() {
+                let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+                if v["hal"].is_object() {
+                    break;
+                }
+            }
+            assert!(t0.elapsed() < Duration::from_secs(30), "stack {} did not come up", s.instance);
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        std::thread::sleep(Duration::from_millis(500)); // first estimates
+        s
+    }
+
+    pub fn args<'a>(&'a self, a: &[&'a str]) -> Vec<&'a str> {
+        let mut v = a.to_vec();
+        v.extend(["--instance", &self.instance]);
+        v
+    }
+
+    #[allow(dead_code)]
+    pub fn pid_of(&self, name: &str) -> u32 {
+        let v = json(&self.args(&["status", "--json"]));
+        v["processes"].as_array().unwrap().iter().find(|p| p["name"] == name).unwrap()["pid"].as_u64().unwrap() as u32
+    }
+}
+
+impl Drop for Stack {
+    fn drop(&mut self) {
+        let _ = cbrc(&["down", "--instance", &self.instance]);
+        if let Some(mut c) = self.up.take() {
+            let t0 = Instant::now();
+            while t0.elapsed() < Duration::from_secs(30) {
+                if let Ok(Some(_)) = c.try_wait() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        if !std::thread::panicking() {
+            assert!(cbrc_ipc::services_of(&self.instance).is_empty(), "services of {} left", self.instance);
+        }
+    }
+}

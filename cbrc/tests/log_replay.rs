@@ -1,0 +1,230 @@
+//! End-to-end tests of the logs: a real stack records a run with commands and a parameter
+//! change; the log is read back with `cbrc log info` (every topic, the expected counts and
+//! rates), replayed through the estimator with `cbrc replay` (bit for bit the online
+//! estimates, byte-identical output files), exported and plotted; a truncated copy is
+//! recovered; foreign and corrupted files give clear errors.
+
+mod common;
+use common::{cbrc, json, Stack, ONE_AT_A_TIME};
+use serde_json::Value;
+use std::path::Path;
+use std::time::Duration;
+
+fn topic<'a>(info: &'a Value, suffix: &str) -> &'a Value {
+    info["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"].as_str().unwrap().ends_with(&format!("/{suffix}")))
+        .unwrap_or_else(|| panic!("topic {suffix} missing from {info}"))
+}
+
+fn count(info: &Value, suffix: &str) -> u64 {
+    topic(info, suffix)["count"].as_u64().unwrap()
+}
+
+fn rate(info: &Value, suffix: &str) -> f64 {
+    topic(info, suffix)["rate_hz"].as_f64().unwrap()
+}
+
+/// Records a run: reset, one parameter change, two moves; returns the log's path.
+fn record_run(dir: &Path) -> std::path::PathBuf {
+    let log = dir.join("run.mcap");
+    let log_s = log.display().to_string();
+    let stack = Stack::start_with("log", &["--record", &log_s]);
+    json(&stack.args(&["reset", "--json"]));
+    let out = cbrc(&stack.args(&["param", "set", "planner.grid_steps", "36"]));
+    assert!(out.status.success(), "param set: {}", String::from_utf8_lossy(&out.stderr));
+    // An invalid value is refused, and the refusal is recorded too.
+    let out = cbrc(&stack.args(&["param", "set", "planner.grid_steps", "-3"]));
+    assert!(!out.status.success());
+    for (x, y) in [("0.30", "0.25"), ("0.10", "0.10")] {
+        let m = json(&stack.args(&["move", "--x", x, "--y", y, "--wait", "--json"]));
+        assert_eq!(m["final_state"], "idle", "{m}");
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    drop(stack); // `cbrc down`: the recorder finishes the file last
+    assert!(log.exists());
+    log
+}
+
+#[test]
+fn a_recorded_run_reads_back_replays_bit_for_bit_and_exports() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let log = record_run(dir.path());
+    let log_s = log.to_str().unwrap();
+
+    // Every topic present with the expected count and rate.
+    let info = json(&["log", "info", log_s, "--json"]);
+    assert_eq!(info["complete"], true, "{info}");
+    assert!(info["indexed_chunks"].as_u64().unwrap() > 0);
+    assert_eq!(info["config"], "embedded prototype");
+    let dur = info["duration_s"].as_f64().unwrap();
+    assert!(dur > 4.0, "{info}");
+    for t in info["topics"].as_array().unwrap() {
+        assert_eq!(t["schema_encoding"], "ros2msg", "{t}");
+        assert_eq!(t["message_encoding"], "cdr", "{t}");
+        assert!(t["schema"].as_str().unwrap().starts_with("cbrc/"), "{t}");
+    }
+    let steps = count(&info, "hal/steps");
+    // The HAL runs at 1 kHz (missed deadlines on a loaded machine lower the mean rate a little).
+    assert!((850.0..=1005.0).contains(&rate(&info, "hal/steps")), "{info}");
+    // Two cells at 80 samples/s.
+    assert!((150.0..=170.0).contains(&rate(&info, "hal/tension")), "{info}");
+    assert!((9.0..=12.0).contains(&rate(&info, "hal/status")), "{info}");
+    // Truth goes out with every step message; the recorder's two subscriptions connect to the
+    // HAL's publishers a few cycles apart at start-up.
+    assert!(count(&info, "sim/truth").abs_diff(steps) <= 50, "{info}");
+    // The estimator publishes one state per step message from its start.
+    let states = count(&info, "estimator/state");
+    assert!(states <= steps && states + 500 > steps, "{states} states for {steps} steps");
+    assert_eq!(count(&info, "planner/trajectory"), 2);
+    assert!(count(&info, "planner/status") as f64 >= 9.0 * dur);
+    // reset on the HAL; set (accepted), set (refused), and two moves on the planner.
+    assert_eq!(count(&info, "hal/commands"), 1);
+    assert_eq!(count(&info, "planner/commands"), 4);
+    let n_params = count(&info, "planner/params");
+    assert!(n_params >= 2);
+
+    // The parameter change is in the log: the accepted set with revision 1, both commands
+    // with their replies.
+    let params_csv = dir.path().join("params.csv");
+    json(&["log", "export", log_s, "--topic", "planner/params", "-o", params_csv.to_str().unwrap(), "--json"]);
+    let text = std::fs::read_to_string(&params_csv).unwrap();
+    assert!(text.starts_with("t_ns,seq,revision,name,value\n"), "{text}");
+    let changed: Vec<Vec<&str>> =
+        text.lines().skip(1).map(|l| l.split(',').collect::<Vec<_>>()).filter(|f| f[2] == "1").collect();
+    assert_eq!(changed.len(), 1, "{text}");
+    assert_eq!(changed[0][3..], ["grid_steps", "36.0"], "{text}");
+    let cmds_csv = dir.path().join("cmds.csv");
+    json(&["log", "export", log_s, "--topic", "planner/commands", "-o", cmds_csv.to_str().unwrap(), "--json"]);
+    let text = std::fs::read_to_string(&cmds_csv).unwrap();
+    assert!(text.lines().next().unwrap().contains("request.kind,") && text.contains("reply.text"));
+    assert!(text.contains("grid_steps = 36"), "{text}");
+    assert_eq!(text.lines().count(), 5, "{text}");
+
+    // Replay: the same estimates, bit for bit, and the same output bytes twice.
+    let out1 = dir.path().join("r1.mcap");
+    let out2 = dir.path().join("r2.mcap");
+    let r = json(&["replay", log_s, "--json", "-o", out1.to_str().unwrap()]);
+    json(&["replay", log_s, "--json", "-o", out2.to_str().unwrap()]);
+    let vs = &r["vs_recorded"];
+    assert_eq!(vs["compared"].as_u64().unwrap(), states, "{r}");
+    assert_eq!(vs["identical"], vs["compared"], "{r}");
+    assert_eq!(vs["pos_max_abs_m"].as_f64().unwrap(), 0.0);
+    assert!(r["vs_truth"]["pos_rmse_m"].as_f64().unwrap() < 0.01, "{r}");
+    assert!(r["speedup"].as_f64().unwrap() > 1.0, "{r}");
+    assert_eq!(std::fs::read(&out1).unwrap(), std::fs::read(&out2).unwrap(), "replay output differs between runs");
+    let rinfo = json(&["log", "info", out1.to_str().unwrap(), "--json"]);
+    assert_eq!(count(&rinfo, "estimator/state"), states);
+    // Another estimator configuration gives other estimates (the comparison can fail).
+    let other = dir.path().join("heavier.toml");
+    let proto = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/prototype.toml")).unwrap();
+    assert!(proto.contains("[load]"));
+    let heavier = edit_load_mass(&proto, 1.3);
+    std::fs::write(&other, heavier).unwrap();
+    let r2 = json(&["replay", log_s, "--json", "--estimator-config", other.to_str().unwrap()]);
+    assert!(r2["vs_recorded"]["identical"].as_u64().unwrap() < states, "{r2}");
+
+    // Export and plot.
+    let csv = dir.path().join("steps.csv");
+    let e = json(&["log", "export", log_s, "--topic", "hal/steps", "-o", csv.to_str().unwrap(), "--json"]);
+    assert_eq!(e["rows"].as_u64().unwrap(), steps);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().count() as u64, steps + 1);
+    assert!(text.starts_with("t_ns,seq,steps[0],steps[1],commanded_alpha_rad[0]"));
+    let svg = dir.path().join("pos.svg");
+    let out = cbrc(&[
+        "log",
+        "plot",
+        log_s,
+        "--topic",
+        "estimator/state",
+        "--field",
+        "load_pos_m",
+        "-o",
+        svg.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
+    let out = cbrc(&["log", "plot", log_s, "--topic", "estimator/state", "--field", "nope", "-o", "x.svg"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("allowed t_ns, seq"));
+
+    // A truncated copy (a killed recorder) recovers into a complete, indexed file.
+    let bytes = std::fs::read(&log).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let ci = json(&["log", "info", cut.to_str().unwrap(), "--json"]);
+    assert_eq!(ci["complete"], false);
+    let fixed = dir.path().join("fixed.mcap");
+    let rec = json(&["log", "recover", cut.to_str().unwrap(), "-o", fixed.to_str().unwrap(), "--json"]);
+    assert_eq!(rec["complete"], true);
+    let fi = json(&["log", "info", fixed.to_str().unwrap(), "--json"]);
+    assert_eq!(fi["complete"], true);
+    assert!(fi["indexed_chunks"].as_u64().unwrap() > 0);
+    assert_eq!(fi["messages"], ci["messages"]);
+    // The recovered file replays too (its estimates are a prefix of the run's).
+    let rr = json(&["replay", fixed.to_str().unwrap(), "--json"]);
+    assert_eq!(rr["vs_recorded"]["identical"], rr["vs_recorded"]["compared"], "{rr}");
+}
+
+/// `text` with the `[load]` table's `mass_kg` scaled by `factor`.
+fn edit_load_mass(text: &str, factor: f64) -> String {
+    let mut in_load = false;
+    let mut out = String::new();
+    for line in text.lines() {
+        if line.trim_start().starts_with('[') {
+            in_load = line.trim() == "[load]";
+        }
+        match line.split_once('=') {
+            Some((k, v)) if in_load && k.trim() == "mass_kg" => {
+                let v: f64 = v.split('#').next().unwrap().trim().parse().unwrap();
+                out.push_str(&format!("mass_kg = {}\n", v * factor));
+            }
+            _ => {
+                out.push_str(line);
+                out.push('\n');
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn foreign_truncated_and_corrupted_files_give_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = dir.path().join("notes.txt");
+    std::fs::write(&text, "this is not a log\n").unwrap();
+    for args in [
+        vec!["log", "info", text.to_str().unwrap()],
+        vec!["replay", text.to_str().unwrap()],
+        vec!["log", "export", text.to_str().unwrap(), "--topic", "hal/steps", "-o", "/dev/null"],
+    ] {
+        let out = cbrc(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("not an MCAP file"), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+    }
+    let missing = dir.path().join("missing.mcap");
+    let out = cbrc(&["log", "info", missing.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.mcap"));
+
+    // A log without hal/steps cannot be replayed, and says so.
+    let empty = dir.path().join("empty.mcap");
+    {
+        let specs = [cbrc_recorder::topics::TopicSpec::of::<cbrc_shm_schema::HalStatus>("hal/status")];
+        let w = cbrc_recorder::LogWriter::create(&empty, false, "t", &specs, Default::default()).unwrap();
+        w.finish(Default::default()).unwrap();
+    }
+    let out = cbrc(&["replay", empty.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no topic \"hal/steps\""), "{out:?}");
+    let out = cbrc(&["log", "export", empty.to_str().unwrap(), "--topic", "nope", "-o", "/dev/null"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("the log has cbrc/t/hal/status"), "{out:?}");
+    let out = cbrc(&["replay", empty.to_str().unwrap(), "--rate", "5"]);
+    assert_eq!(out.status.code(), Some(2), "--rate without --realtime");
+}
