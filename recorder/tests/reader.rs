@@ -135,3 +135,91 @@ fn decode_checks_header_and_length() {
     assert!(e.to_string().contains("encapsulation"), "{e}");
     assert!(decode::<HalTension>(&b).is_err());
 }
+
+mod corrupted {
+    //! Property test of the reader path: any corruption of a valid log (bytes overwritten,
+    //! a range cut out, garbage spliced in) gives a summary or a `ReadError`, never a panic,
+    //! and every message read decodes or is refused with a `DecodeError`.
+
+    use super::*;
+    use proptest::prelude::*;
+
+    fn log_bytes() -> &'static [u8] {
+        static BYTES: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+        BYTES.get_or_init(|| {
+            let dir = tempfile::tempdir().unwrap();
+            let p = dir.path().join("valid.mcap");
+            write_log(&p, 200);
+            std::fs::read(&p).unwrap()
+        })
+    }
+
+    #[derive(Debug, Clone)]
+    enum Damage {
+        Overwrite { at: usize, bytes: Vec<u8> },
+        Cut { from: usize, len: usize },
+        Splice { at: usize, bytes: Vec<u8> },
+    }
+
+    fn damage() -> impl Strategy<Value = Damage> {
+        let n = log_bytes().len();
+        prop_oneof![
+            (0..n, proptest::collection::vec(any::<u8>(), 1..16))
+                .prop_map(|(at, bytes)| Damage::Overwrite { at, bytes }),
+            (0..n, 1..512usize).prop_map(|(from, len)| Damage::Cut { from, len }),
+            (0..n, proptest::collection::vec(any::<u8>(), 1..64)).prop_map(|(at, bytes)| Damage::Splice { at, bytes }),
+        ]
+    }
+
+    fn apply(d: &Damage) -> Vec<u8> {
+        let mut v = log_bytes().to_vec();
+        match d {
+            Damage::Overwrite { at, bytes } => {
+                for (i, b) in bytes.iter().enumerate() {
+                    if let Some(x) = v.get_mut(at + i) {
+                        *x = *b;
+                    }
+                }
+            }
+            Damage::Cut { from, len } => {
+                let end = (from + len).min(v.len());
+                v.drain(*from..end);
+            }
+            Damage::Splice { at, bytes } => {
+                let tail = v.split_off(*at);
+                v.extend_from_slice(bytes);
+                v.extend_from_slice(&tail);
+            }
+        }
+        v
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+        #[test]
+        fn damaged_logs_never_panic(d in damage()) {
+            let dir = tempfile::tempdir().unwrap();
+            let p = dir.path().join("damaged.mcap");
+            std::fs::write(&p, apply(&d)).unwrap();
+            let _ = read_log(&p);
+            let _ = cbrc_recorder::for_each_message(&p, |m| {
+                // Either a message or a clear refusal; the layout reader likewise.
+                let _ = decode::<HalSteps>(m.data);
+                if let Ok(l) = cbrc_recorder::fields::Layout::of(m.schema_name) {
+                    if let Ok(body) = l.body(m.data) {
+                        for c in &l.columns {
+                            let _ = cbrc_recorder::fields::read(c, body, 0);
+                        }
+                    }
+                }
+                Ok(())
+            });
+            let fixed = dir.path().join("fixed.mcap");
+            if recover(&p, &fixed).is_ok() {
+                // What recover writes is a complete file.
+                let s = read_log(&fixed).unwrap();
+                prop_assert_eq!(s.end, LogEnd::Complete);
+            }
+        }
+    }
+}
