@@ -108,17 +108,16 @@ fn latency_run(mode: &str, n: usize) -> Result<(f64, f64, f64)> {
     while publ.update_connections().is_ok() && t0.elapsed() < Duration::from_millis(300) {
         std::thread::sleep(Duration::from_millis(10));
     }
+    let mut deadline = cbrc_hal::timing::Deadline::new(1_000_000);
     for k in 0..=n {
         // seq 0 is a warm-up message.
         let _ = publ.send_copy(HalSteps { t_ns: now_ns(), seq: k as u64, ..Default::default() });
         if mode == "event" {
             let _ = notifier.notify();
         }
-        // 1 kHz like the control loop, so the child's buffer never overflows.
-        let until = Instant::now() + Duration::from_micros(1000);
-        while Instant::now() < until {
-            std::hint::spin_loop();
-        }
+        // 1 kHz like the control loop (absolute-deadline sleeps, as the HAL does), so the child's
+        // buffer never overflows and only the receiver occupies a core.
+        deadline.wait();
     }
     let mut lat = String::new();
     out.read_line(&mut lat)?;
@@ -130,10 +129,43 @@ fn latency_run(mode: &str, n: usize) -> Result<(f64, f64, f64)> {
     Ok(percentiles(v))
 }
 
-fn jitter_run(seconds: f64) -> Result<(f64, f64, f64, u64)> {
+/// CPU time (utime + stime) of process `pid` so far (s), from `/proc/<pid>/stat`.
+fn cpu_time_s(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the command name (which is in parentheses and may contain spaces).
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    Some(ticks / hz.max(1) as f64)
+}
+
+/// CPU time of every process of the instance's stack, by name.
+fn stack_cpu(instance: &str) -> Vec<(String, u32, f64)> {
+    match crate::stack::running(instance) {
+        Ok(st) => st.processes.iter().filter_map(|p| Some((p.name.clone(), p.pid, cpu_time_s(p.pid)?))).collect(),
+        Err(_) => Vec::new(),
+    }
+}
+
+/// What the 60-s run of the whole stack measured.
+struct JitterRun {
+    period_p50_us: f64,
+    jitter_p99_us: f64,
+    jitter_max_us: f64,
+    overruns: u64,
+    /// Per process: CPU share of one core over the window (%).
+    cpu_percent: Vec<(String, f64)>,
+}
+
+fn jitter_run(seconds: f64) -> Result<JitterRun> {
     let instance = format!("benchj{}", std::process::id());
+    let dir = std::env::temp_dir().join(format!("cbrc-bench-ipc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let log = dir.join("bench.mcap");
     let mut up = Command::new(std::env::current_exe()?)
-        .args(["up", "--quiet", "--instance", &instance])
+        .args(["up", "--quiet", "--instance", &instance, "--record", &log.display().to_string()])
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -146,13 +178,17 @@ fn jitter_run(seconds: f64) -> Result<(f64, f64, f64, u64)> {
     let mut last_overruns = 0;
     let start = Instant::now();
     let mut begun: Option<Instant> = None;
+    let mut cpu0 = Vec::new();
     while start.elapsed() < Duration::from_secs_f64(seconds + 20.0) {
         while let Ok(Some(s)) = sub.receive() {
             // Skip the first 2 s (start-up of the other processes).
             if s.cycles < 2000 {
                 continue;
             }
-            begun.get_or_insert_with(Instant::now);
+            if begun.is_none() {
+                begun = Some(Instant::now());
+                cpu0 = stack_cpu(&instance);
+            }
             first_overruns.get_or_insert(s.overruns);
             last_overruns = s.overruns;
             p50.push(s.period_p50_ns);
@@ -164,16 +200,32 @@ fn jitter_run(seconds: f64) -> Result<(f64, f64, f64, u64)> {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    let window_s = begun.map_or(0.0, |b| b.elapsed().as_secs_f64());
+    let cpu1 = stack_cpu(&instance);
+    let cpu_percent = cpu1
+        .iter()
+        .filter_map(|(name, pid, t1)| {
+            let (_, _, t0) = cpu0.iter().find(|(n, p, _)| n == name && p == pid)?;
+            Some((name.clone(), 100.0 * (t1 - t0) / window_s.max(1e-9)))
+        })
+        .collect();
     // SAFETY: stopping our own child.
     unsafe { libc::kill(up.id() as libc::pid_t, libc::SIGTERM) };
     let _ = up.wait();
+    let _ = std::fs::remove_dir_all(&dir);
     if p99.is_empty() {
         bail!("no HAL status received: the stack did not run");
     }
     p50.sort_unstable();
     p99.sort_unstable();
     let med = |v: &Vec<u64>| v[v.len() / 2] as f64 * 1e-3;
-    Ok((med(&p50), med(&p99), max as f64 * 1e-3, last_overruns - first_overruns.unwrap_or(0)))
+    Ok(JitterRun {
+        period_p50_us: med(&p50),
+        jitter_p99_us: med(&p99),
+        jitter_max_us: max as f64 * 1e-3,
+        overruns: last_overruns - first_overruns.unwrap_or(0),
+        cpu_percent,
+    })
 }
 
 /// Runs the benchmark (or the echo child).
@@ -192,20 +244,30 @@ pub fn run(a: &BenchIpcArgs) -> Result<()> {
     let event = latency_run("event", a.messages)?;
     let jitter = if a.jitter_s > 0.0 { Some(jitter_run(a.jitter_s)?) } else { None };
     if a.json {
-        let j = jitter.map(|(_p50_period, p99, max, _)| json!({ "p50": _p50_period - 1000.0, "p99": p99, "max": max }));
+        let j = jitter
+            .as_ref()
+            .map(|j| json!({ "p50": j.period_p50_us - 1000.0, "p99": j.jitter_p99_us, "max": j.jitter_max_us }));
+        let cpu = jitter.as_ref().map(|j| j.cpu_percent.iter().cloned().collect::<std::collections::BTreeMap<_, _>>());
         println!(
             "{}",
             json!({
                 "latency_us": { "busy": { "p50": busy.0, "p99": busy.1, "p999": busy.2 },
                                 "event": { "p50": event.0, "p99": event.1, "p999": event.2 } },
-                "loop_jitter_us": j, "overruns": jitter.map(|j| j.3), "messages": a.messages, "jitter_s": a.jitter_s,
+                "loop_jitter_us": j, "overruns": jitter.as_ref().map(|j| j.overruns), "cpu_percent": cpu,
+                "messages": a.messages, "jitter_s": a.jitter_s,
             })
         );
     } else {
         println!("hal/steps latency, busy poll: p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs", busy.0, busy.1, busy.2);
         println!("hal/steps latency, event:     p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs", event.0, event.1, event.2);
-        if let Some((p50, p99, max, ov)) = jitter {
-            println!("HAL loop: median period {p50:.1} µs, jitter p99 {p99:.1} µs (median of 100 ms intervals), max {max:.1} µs, {ov} overruns in {} s", a.jitter_s);
+        if let Some(j) = &jitter {
+            println!(
+                "HAL loop: median period {:.1} µs, jitter p99 {:.1} µs (median of 100 ms intervals), max {:.1} µs, \
+                 {} overruns in {} s",
+                j.period_p50_us, j.jitter_p99_us, j.jitter_max_us, j.overruns, a.jitter_s
+            );
+            let cpu: Vec<String> = j.cpu_percent.iter().map(|(n, p)| format!("{n} {p:.1} %")).collect();
+            println!("CPU (share of one core, stack recording to MCAP): {}", cpu.join(", "));
         }
     }
     Ok(())

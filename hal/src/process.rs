@@ -48,6 +48,10 @@ struct Args {
     /// Planner heartbeat timeout (ms): moving without planner status this long brings the axes to rest.
     #[arg(long, default_value_t = 500)]
     planner_timeout_ms: u64,
+    /// Real-time priority of the control loop (SCHED_FIFO, 1 to 99; 0: the normal scheduler).
+    /// Needs CAP_SYS_NICE or root; without it the loop runs normally and says so once.
+    #[arg(long, default_value_t = 80)]
+    rt_priority: i32,
 }
 
 fn load_config(path: Option<&std::path::Path>) -> Result<CraneConfig> {
@@ -172,6 +176,15 @@ fn run() -> Result<()> {
     // A trajectory published before this HAL started is not for it: drop the history.
     while let Ok(Some(_)) = sub_traj.receive() {}
 
+    if !(0..=99).contains(&args.rt_priority) {
+        return Err(anyhow!("--rt-priority {} is out of range: allowed 0 (off) to 99", args.rt_priority));
+    }
+    if args.rt_priority > 0 {
+        match crate::timing::request_realtime(args.rt_priority) {
+            Ok(()) => eprintln!("cbrc-hal: control loop at SCHED_FIFO priority {}, memory locked", args.rt_priority),
+            Err(e) => eprintln!("cbrc-hal: running without real-time scheduling: {e}"),
+        }
+    }
     let mut stats = PeriodStats::default();
     let mut deadline = Deadline::new(period_ns);
     let start_ns = monotonic_ns();

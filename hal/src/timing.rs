@@ -27,6 +27,23 @@ pub fn sleep_until_ns(deadline_ns: u64) {
     }
 }
 
+/// Puts the calling thread under `SCHED_FIFO` at `priority` (1–99) and locks the process's
+/// memory (`mlockall`), so the control loop wakes on time and never page-faults. The loop sleeps
+/// between cycles, so a real-time priority does not starve the machine. Errors (no permission:
+/// CAP_SYS_NICE / RLIMIT_RTPRIO) say which call failed; the caller may run on without.
+pub fn request_realtime(priority: i32) -> Result<(), String> {
+    let param = libc::sched_param { sched_priority: priority };
+    // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        return Err(format!("sched_setscheduler(SCHED_FIFO, {priority}): {}", std::io::Error::last_os_error()));
+    }
+    // SAFETY: mlockall has no memory-safety preconditions.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+        return Err(format!("mlockall: {} (SCHED_FIFO is set)", std::io::Error::last_os_error()));
+    }
+    Ok(())
+}
+
 /// A periodic absolute deadline.
 #[derive(Debug, Clone, Copy)]
 pub struct Deadline {
