@@ -5,6 +5,8 @@
 //! Latency: this process publishes `HalSteps` messages stamped with `CLOCK_MONOTONIC` (a
 //! clock all processes share); a child (`cbrc bench ipc --echo`, the same binary) receives
 //! them — busy-polling, or woken by an iceoryx2 event — and records now − stamp, one way.
+//! Sender and receiver run under SCHED_FIFO when permitted (`--rt-priority`), as the HAL's
+//! loop does: otherwise the figure measures the machine's other load, not the transport.
 //! Jitter: `cbrc up` runs the stack for `--jitter-s`; the HAL's status carries each 100 ms
 //! interval's median period, 99th percentile and largest deviation from nominal; reported are
 //! the median over intervals of the interval p99 and the largest deviation seen.
@@ -28,6 +30,10 @@ pub struct BenchIpcArgs {
     /// Seconds of the stack's loop-jitter measurement (0 skips it).
     #[arg(long, default_value_t = 60.0)]
     jitter_s: f64,
+    /// Real-time priority (SCHED_FIFO) of the latency runs' sender and receiver, as the HAL's
+    /// control loop has; 0: the normal scheduler. Needs CAP_SYS_NICE or root.
+    #[arg(long, default_value_t = 80)]
+    rt_priority: i32,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -61,6 +67,11 @@ fn event_service(
     node.service_builder(&sn).event().open_or_create().map_err(|e| anyhow!("event service {name}: {e:?}"))
 }
 
+/// Busy mode starts spinning this long after the previous message (the period is 1 ms).
+const SPIN_FROM_NS: u64 = 800_000;
+/// ... and stops spinning this long after it.
+const SPIN_MAX_NS: u64 = 5_000_000;
+
 /// The receiving child: prints `ready`, then one line with the latencies in ns.
 fn echo(mode: &str, instance: &str, n: usize) -> Result<()> {
     let node = cbrc_ipc::node(&format!("cbrc-bench-echo-{}", std::process::id()))?;
@@ -70,12 +81,25 @@ fn echo(mode: &str, instance: &str, n: usize) -> Result<()> {
     println!("ready");
     let mut lat = Vec::with_capacity(n);
     let deadline = Instant::now() + Duration::from_secs(120);
+    // Busy mode spins from shortly before each message is due (the sender's period is 1 ms)
+    // until it arrives, and sleeps in between: a real-time thread spinning without a pause
+    // would be throttled by the kernel (sched_rt_runtime_us) for tens of ms each second.
+    let mut last_ns = now_ns();
     while lat.len() < n && Instant::now() < deadline {
         if mode == "event" {
             let _ = listener.timed_wait(|_| {}, Duration::from_millis(100));
+        } else {
+            let now = now_ns();
+            if now < last_ns + SPIN_FROM_NS {
+                cbrc_hal::timing::sleep_until_ns(last_ns + SPIN_FROM_NS);
+            } else if now > last_ns + SPIN_MAX_NS {
+                // The sender is late or gone: poll gently.
+                std::thread::sleep(Duration::from_micros(100));
+            }
         }
         while let Ok(Some(s)) = sub.receive() {
             let t = now_ns();
+            last_ns = t;
             if s.seq > 0 {
                 lat.push(t.saturating_sub(s.t_ns));
             }
@@ -240,8 +264,19 @@ pub fn run(a: &BenchIpcArgs) -> Result<()> {
             a.jitter_s
         );
     }
-    let busy = latency_run("busy", a.messages)?;
-    let event = latency_run("event", a.messages)?;
+    if !(0..=99).contains(&a.rt_priority) {
+        bail!("--rt-priority must be 0 (off) to 99, got {}", a.rt_priority);
+    }
+    // The latency runs on their own thread: its real-time policy is inherited by the receiving
+    // child it starts, not by the stack the jitter run starts from the main thread.
+    let (busy, event, realtime) = std::thread::scope(|sc| {
+        sc.spawn(|| -> Result<_> {
+            let realtime = a.rt_priority > 0 && cbrc_hal::timing::request_realtime(a.rt_priority).is_ok();
+            Ok((latency_run("busy", a.messages)?, latency_run("event", a.messages)?, realtime))
+        })
+        .join()
+        .map_err(|_| anyhow!("the latency thread panicked"))?
+    })?;
     let jitter = if a.jitter_s > 0.0 { Some(jitter_run(a.jitter_s)?) } else { None };
     if a.json {
         let j = jitter
@@ -254,10 +289,13 @@ pub fn run(a: &BenchIpcArgs) -> Result<()> {
                 "latency_us": { "busy": { "p50": busy.0, "p99": busy.1, "p999": busy.2 },
                                 "event": { "p50": event.0, "p99": event.1, "p999": event.2 } },
                 "loop_jitter_us": j, "overruns": jitter.as_ref().map(|j| j.overruns), "cpu_percent": cpu,
+                "latency_realtime": realtime,
                 "messages": a.messages, "jitter_s": a.jitter_s,
             })
         );
     } else {
+        let how = if realtime { "SCHED_FIFO" } else { "normal scheduler" };
+        println!("latency runs under the {how}");
         println!("hal/steps latency, busy poll: p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs", busy.0, busy.1, busy.2);
         println!("hal/steps latency, event:     p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs", event.0, event.1, event.2);
         if let Some(j) = &jitter {
