@@ -5,7 +5,6 @@
 //! would only measure the machine's load.
 
 use cbrc_shm_schema::{topic, HalState, HalSteps, SimTruth};
-use serde_json::Value;
 use std::time::{Duration, Instant};
 
 mod common;

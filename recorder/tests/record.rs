@@ -257,8 +257,10 @@ fn sigterm_finishes_a_complete_indexed_file_with_every_message() {
     let summary = mcap::Summary::read(&bytes).unwrap().expect("summary section");
     let st = summary.stats.as_ref().expect("statistics");
     assert_eq!(st.message_count, total);
-    assert_eq!(st.channel_count, 7);
-    assert_eq!(st.schema_count, 7);
+    let topics = cbrc_recorder::topics::recorded_topics();
+    assert_eq!(st.channel_count as usize, topics.len());
+    let schemas: std::collections::BTreeSet<&str> = topics.iter().map(|t| t.schema_name).collect();
+    assert_eq!(st.schema_count as usize, schemas.len());
     assert!(!summary.chunk_indexes.is_empty());
     let mut indexed = 0u64;
     let mut indexed_entries = 0u64;
