@@ -533,7 +533,8 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
     });
     let plan_j = plan.map(|p| {
         json!({ "plan_id": p.plan_id, "feasible": p.feasible == 1, "duration_s": p.duration_s, "solve_ms": p.solve_ms,
-                "min_tension_n": p.min_tension_n, "max_tension_n": p.max_tension_n })
+                "min_tension_n": p.min_tension_n, "max_tension_n": p.max_tension_n,
+                "params_hash": format!("{:016x}", p.params_hash) })
     });
     if json_out {
         println!(

@@ -72,7 +72,9 @@ fn parse_xy(s: &str) -> Result<[f64; 2]> {
     }
 }
 
-fn control_params(cfg: &CraneConfig, period_s: f64) -> Result<ControlParams> {
+/// The control parameters of a configuration at a control period (the HAL process's; also
+/// used by lockstep simulations that run the same control logic).
+pub fn control_params(cfg: &CraneConfig, period_s: f64) -> Result<ControlParams> {
     let mut rad_per_step = [0.0; 2];
     let mut brake = [BrakeLimits { jerk_max_rad_s3: 1.0, accel_max_rad_s2: 1.0 }; 2];
     let mut alpha_range_rad = [(0.0, 0.0); 2];

@@ -63,6 +63,64 @@ pub struct CraneConfig {
     /// one on cable 1 of HMCM 1 and one on cable 1 of HMCM 3, at 80 samples/s.
     #[serde(default = "d::load_cells")]
     pub load_cells: Vec<LoadCellConfig>,
+    /// Measured swing modes (written by `cbrc calibrate swing`). Default: none, the
+    /// rope-length prediction is used.
+    #[serde(default, skip_serializing_if = "SwingConfig::is_empty")]
+    pub swing: SwingConfig,
+    /// Planner parameters (`[planner]`, the fields of `cbrc_planner::PlannerParams`, written
+    /// by `cbrc tune`). Default: empty, the planner's defaults. Kept as a table here (`model`
+    /// does not know the planner); `cbrc_planner::PlannerParams::from_config` parses it with
+    /// unknown keys refused and validates every value against its range.
+    #[serde(default, skip_serializing_if = "toml::Table::is_empty")]
+    pub planner: toml::Table,
+}
+
+/// Measured swing modes; each key is optional and overrides the rope-length prediction.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwingConfig {
+    /// Mode x: the frame with the load swinging along x about HMCM 1/2's pulley line
+    /// (pendulum length `modules.y.d_l_m`).
+    #[serde(default, skip_serializing_if = "SwingModeConfig::is_empty")]
+    pub x: SwingModeConfig,
+    /// Mode y: the load swinging along y about HMCM 3's pulley line (length `modules.x.d_l_m`).
+    #[serde(default, skip_serializing_if = "SwingModeConfig::is_empty")]
+    pub y: SwingModeConfig,
+}
+
+impl SwingConfig {
+    /// Whether nothing was measured.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty() && self.y.is_empty()
+    }
+
+    /// The mode of one axis.
+    pub fn get(&self, axis: Axis) -> &SwingModeConfig {
+        match axis {
+            Axis::X => &self.x,
+            Axis::Y => &self.y,
+        }
+    }
+}
+
+/// One measured swing mode.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwingModeConfig {
+    /// Undamped natural frequency `ω₀/2π` (Hz). Default: none (the prediction
+    /// `√(g/d_L)/2π` of [`CraneConfig::predicted_swing_hz`]). Range [0.5, 2] × the prediction.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frequency_hz: Option<f64>,
+    /// Viscous damping ratio `ζ` (dimensionless). Default: none (0.002 assumed). Range [0, 0.5].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damping_ratio: Option<f64>,
+}
+
+impl SwingModeConfig {
+    /// Whether nothing was measured.
+    pub fn is_empty(&self) -> bool {
+        self.frequency_hz.is_none() && self.damping_ratio.is_none()
+    }
 }
 
 /// One load cell (a Phidgets micro load cell on an HX711, read through an OpenScale board).
@@ -424,6 +482,22 @@ impl CraneConfig {
         toml::to_string_pretty(self).unwrap_or_default()
     }
 
+    /// The rope-length prediction of a swing mode's undamped natural frequency `√(g/d_L)/2π`
+    /// (Hz): mode x swings on the y modules' depth, mode y on the x module's.
+    pub fn predicted_swing_hz(&self, mode: Axis) -> f64 {
+        let d_l = match mode {
+            Axis::X => self.modules.y.d_l_m,
+            Axis::Y => self.modules.x.d_l_m,
+        };
+        (crate::statics::G_M_PER_S2 / d_l).sqrt() / std::f64::consts::TAU
+    }
+
+    /// A swing mode's undamped natural frequency (Hz): the measured one when configured,
+    /// else the rope-length prediction.
+    pub fn swing_hz(&self, mode: Axis) -> f64 {
+        self.swing.get(mode).frequency_hz.unwrap_or_else(|| self.predicted_swing_hz(mode))
+    }
+
     /// Checks every value against its documented range: the one place where they are checked.
     pub fn validate(&self, source_name: &str) -> Result<(), ConfigError> {
         let c = Check { source: source_name };
@@ -482,6 +556,23 @@ impl CraneConfig {
         }
         if self.load_cells.len() > 4 {
             return Err(c.err("load_cells", self.load_cells.len().to_string(), "allowed 0 to 4 load cells".into()));
+        }
+        for mode in [Axis::X, Axis::Y] {
+            let m = self.swing.get(mode);
+            let k = |f: &str| format!("swing.{}.{f}", mode.name());
+            if let Some(f) = m.frequency_hz {
+                let p = self.predicted_swing_hz(mode);
+                c.range(
+                    &k("frequency_hz"),
+                    f,
+                    Incl(0.5 * p),
+                    Incl(2.0 * p),
+                    &format!("Hz (0.5 to 2 x the rope-length prediction {p:.4} Hz)"),
+                )?;
+            }
+            if let Some(z) = m.damping_ratio {
+                c.range(&k("damping_ratio"), z, Incl(0.0), Incl(0.5), "")?;
+            }
         }
         c.range("limits.tension_max_n", self.limits.tension_max_n, Excl(0.0), Incl(1e7), "N")?;
         c.range(

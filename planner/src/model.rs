@@ -252,6 +252,19 @@ pub fn effective_length_m(cfg: &CraneConfig, axis: Axis, mass_kg: f64) -> f64 {
     geom.d_l_m + sag
 }
 
+/// A swing mode with the configuration's measured values (`[swing.x]`, `[swing.y]`, written
+/// by `cbrc calibrate swing`) in place of the predicted ones: a measured undamped frequency
+/// `f₀` sets the equivalent length `g / (2π f₀)²`, a measured damping ratio replaces the
+/// assumed one.
+pub fn measured_swing(cfg: &CraneConfig, mode: Axis, predicted: SwingMode) -> SwingMode {
+    let m = cfg.swing.get(mode);
+    let length_m = m
+        .frequency_hz
+        .map(|f| G_M_S2 / (std::f64::consts::TAU * f).powi(2))
+        .unwrap_or(predicted.length_m);
+    SwingMode { length_m, damping_ratio: m.damping_ratio.unwrap_or(predicted.damping_ratio), ..predicted }
+}
+
 /// Number of table intervals over the α range of an axis.
 const TABLE_INTERVALS: usize = 1200;
 
@@ -297,17 +310,21 @@ impl CraneModel {
         };
         // x swing: frame + load on HMCMs 1/2 (length d_L of the y modules plus the static
         // stretch), gain m/(M_f+m).
-        let x_swing = SwingMode {
-            length_m: effective_length_m(cfg, Axis::Y, 0.5 * (mf + m)),
-            gain: m / (mf + m),
-            damping_ratio: DEFAULT_SWING_DAMPING,
-        };
+        let x_swing = measured_swing(
+            cfg,
+            Axis::X,
+            SwingMode {
+                length_m: effective_length_m(cfg, Axis::Y, 0.5 * (mf + m)),
+                gain: m / (mf + m),
+                damping_ratio: DEFAULT_SWING_DAMPING,
+            },
+        );
         // y swing: the load on HMCM 3 (length d_L of the x module plus the stretch), gain 1.
-        let y_swing = SwingMode {
-            length_m: effective_length_m(cfg, Axis::X, m),
-            gain: 1.0,
-            damping_ratio: DEFAULT_SWING_DAMPING,
-        };
+        let y_swing = measured_swing(
+            cfg,
+            Axis::Y,
+            SwingMode { length_m: effective_length_m(cfg, Axis::X, m), gain: 1.0, damping_ratio: DEFAULT_SWING_DAMPING },
+        );
         Ok(Self {
             axes: PerAxis { x: build(Axis::X, x_swing)?, y: build(Axis::Y, y_swing)? },
             load_mass_kg: m,

@@ -106,30 +106,191 @@ impl Default for PlannerParams {
 }
 
 impl PlannerParams {
+    /// The `[planner]` table of a configuration over the defaults: unknown keys and wrong
+    /// types are refused naming the key (and the known keys), every value is validated.
+    pub fn from_config(cfg: &cbrc_model::config::CraneConfig) -> Result<Self, PlannerError> {
+        Self::from_table(&cfg.planner)
+    }
+
+    /// A `[planner]` table over the defaults (see [`PlannerParams::from_config`]).
+    pub fn from_table(table: &toml::Table) -> Result<Self, PlannerError> {
+        let p: PlannerParams = toml::Value::Table(table.clone()).try_into().map_err(|e: toml::de::Error| {
+            PlannerError::Config(format!(
+                "[planner]: {}; the keys are {}",
+                e.message().lines().next().unwrap_or("invalid table"),
+                Self::NAMES.join(", ")
+            ))
+        })?;
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// The parameter names (the `[planner]` keys), in declaration order.
+    pub const NAMES: [&'static str; 10] = [
+        "grid_steps",
+        "search_grid_steps",
+        "swing_max_rad",
+        "tension_margin_n",
+        "residual_tol_m",
+        "robust_length_fraction",
+        "robust_mass_fraction",
+        "robust_residual_m",
+        "time_tol_s",
+        "max_scp_iterations",
+    ];
+
+    /// Whether a parameter is a whole number.
+    pub fn is_integer(name: &str) -> bool {
+        matches!(name, "grid_steps" | "search_grid_steps" | "max_scp_iterations")
+    }
+
+    /// The value of a parameter by name (integers as `f64`).
+    pub fn get(&self, name: &str) -> Option<f64> {
+        Some(match name {
+            "grid_steps" => self.grid_steps as f64,
+            "search_grid_steps" => self.search_grid_steps as f64,
+            "swing_max_rad" => self.swing_max_rad,
+            "tension_margin_n" => self.tension_margin_n,
+            "residual_tol_m" => self.residual_tol_m,
+            "robust_length_fraction" => self.robust_length_fraction,
+            "robust_mass_fraction" => self.robust_mass_fraction,
+            "robust_residual_m" => self.robust_residual_m,
+            "time_tol_s" => self.time_tol_s,
+            "max_scp_iterations" => self.max_scp_iterations as f64,
+            _ => return None,
+        })
+    }
+
+    /// Sets a parameter by name (not validated: call [`PlannerParams::validate`]); an
+    /// integer parameter must be given a whole, non-negative value.
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), PlannerError> {
+        let whole = |v: f64| -> Result<usize, PlannerError> {
+            if v.is_finite() && v >= 0.0 && v.fract() == 0.0 {
+                Ok(v as usize)
+            } else {
+                Err(PlannerError::Config(format!("{name} = {v} is not allowed: {name} is a whole number")))
+            }
+        };
+        match name {
+            "grid_steps" => self.grid_steps = whole(value)?,
+            "search_grid_steps" => self.search_grid_steps = whole(value)?,
+            "swing_max_rad" => self.swing_max_rad = value,
+            "tension_margin_n" => self.tension_margin_n = value,
+            "residual_tol_m" => self.residual_tol_m = value,
+            "robust_length_fraction" => self.robust_length_fraction = value,
+            "robust_mass_fraction" => self.robust_mass_fraction = value,
+            "robust_residual_m" => self.robust_residual_m = value,
+            "time_tol_s" => self.time_tol_s = value,
+            "max_scp_iterations" => self.max_scp_iterations = whole(value)?,
+            _ => {
+                return Err(PlannerError::Config(format!(
+                    "unknown planner parameter {name:?}: the parameters are {}",
+                    Self::NAMES.join(", ")
+                )))
+            }
+        }
+        Ok(())
+    }
+
+    /// The allowed range `(lo, lo_inclusive, hi)` of a parameter (the one table
+    /// [`PlannerParams::validate`] checks against).
+    pub fn range(name: &str) -> Option<(f64, bool, f64)> {
+        Some(match name {
+            "grid_steps" | "search_grid_steps" => (10.0, true, 1000.0),
+            "swing_max_rad" => (0.0, false, 0.6),
+            "tension_margin_n" => (0.0, true, 100.0),
+            "residual_tol_m" => (0.0, false, 0.1),
+            "robust_length_fraction" => (0.0, true, 0.5),
+            "robust_mass_fraction" => (0.0, true, 0.9),
+            "robust_residual_m" => (0.0, false, 0.1),
+            "time_tol_s" => (1e-4, true, 1.0),
+            "max_scp_iterations" => (1.0, true, 100.0),
+            _ => return None,
+        })
+    }
+
+    /// A 64-bit FNV-1a hash of the parameter values (their bit patterns, in [`PlannerParams::NAMES`]
+    /// order): the same parameters give the same revision in every process.
+    pub fn revision(&self) -> u64 {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for name in Self::NAMES {
+            for b in self.get(name).unwrap_or(f64::NAN).to_bits().to_le_bytes() {
+                h ^= u64::from(b);
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+        h
+    }
+
     /// Checks every parameter against its range.
     pub fn validate(&self) -> Result<(), PlannerError> {
-        let check = |name: &'static str, v: f64, lo: f64, lo_incl: bool, hi: f64| {
+        for name in Self::NAMES {
+            let (lo, lo_incl, hi) = Self::range(name).unwrap_or((f64::NAN, true, f64::NAN));
+            let v = self.get(name).unwrap_or(f64::NAN);
             let ok = v.is_finite() && (if lo_incl { v >= lo } else { v > lo }) && v <= hi;
-            if ok {
-                Ok(())
-            } else {
-                Err(PlannerError::Parameter {
+            if !ok {
+                return Err(PlannerError::Parameter {
                     name,
                     value: v,
                     allowed: format!("{}{lo}, {hi}]", if lo_incl { "[" } else { "(" }),
-                })
+                });
             }
-        };
-        check("grid_steps", self.grid_steps as f64, 10.0, true, 1000.0)?;
-        check("search_grid_steps", self.search_grid_steps as f64, 10.0, true, 1000.0)?;
-        check("swing_max_rad", self.swing_max_rad, 0.0, false, 0.6)?;
-        check("tension_margin_n", self.tension_margin_n, 0.0, true, 100.0)?;
-        check("residual_tol_m", self.residual_tol_m, 0.0, false, 0.1)?;
-        check("robust_length_fraction", self.robust_length_fraction, 0.0, true, 0.5)?;
-        check("robust_mass_fraction", self.robust_mass_fraction, 0.0, true, 0.9)?;
-        check("robust_residual_m", self.robust_residual_m, 0.0, false, 0.1)?;
-        check("time_tol_s", self.time_tol_s, 1e-4, true, 1.0)?;
-        check("max_scp_iterations", self.max_scp_iterations as f64, 1.0, true, 100.0)?;
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_get_set_and_ranges_agree() {
+        let json = serde_json_names();
+        assert_eq!(json, PlannerParams::NAMES.to_vec(), "NAMES follows the struct");
+        let mut p = PlannerParams::default();
+        for name in PlannerParams::NAMES {
+            let (lo, incl, hi) = PlannerParams::range(name).unwrap();
+            assert!(p.get(name).is_some());
+            p.set(name, hi).unwrap();
+            assert_eq!(p.get(name), Some(hi));
+            p.validate().unwrap();
+            let below = if incl { lo - 1.0 } else { lo };
+            if p.set(name, below.max(0.0)).is_ok() && (below >= 0.0 || !PlannerParams::is_integer(name)) {
+                let e = p.validate().unwrap_err().to_string();
+                assert!(e.contains(name), "{e}");
+            }
+            p = PlannerParams::default();
+        }
+        assert!(p.set("grid_steps", 40.5).unwrap_err().to_string().contains("whole number"));
+        assert!(p.set("nope", 1.0).unwrap_err().to_string().contains("swing_max_rad"));
+    }
+
+    fn serde_json_names() -> Vec<String> {
+        // The field order of the serialized struct (toml keeps it).
+        let t = toml::Value::try_from(PlannerParams::default()).unwrap();
+        t.as_table().unwrap().keys().cloned().collect()
+    }
+
+    #[test]
+    fn table_over_defaults_refuses_unknown_keys_and_bad_values() {
+        let t: toml::Table = toml::from_str("swing_max_rad = 0.1\ngrid_steps = 30").unwrap();
+        let p = PlannerParams::from_table(&t).unwrap();
+        assert_eq!((p.swing_max_rad, p.grid_steps, p.time_tol_s), (0.1, 30, 0.01));
+        let t: toml::Table = toml::from_str("swing_max = 0.1").unwrap();
+        let e = PlannerParams::from_table(&t).unwrap_err().to_string();
+        assert!(e.contains("swing_max") && e.contains("swing_max_rad"), "{e}");
+        let t: toml::Table = toml::from_str("swing_max_rad = 0.9").unwrap();
+        let e = PlannerParams::from_table(&t).unwrap_err().to_string();
+        assert!(e.contains("swing_max_rad") && e.contains("(0, 0.6]"), "{e}");
+    }
+
+    #[test]
+    fn revision_changes_with_any_value() {
+        let a = PlannerParams::default();
+        let mut b = a.clone();
+        assert_eq!(a.revision(), b.revision());
+        b.tension_margin_n += 1e-9;
+        assert_ne!(a.revision(), b.revision());
     }
 }

@@ -18,7 +18,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this schema; bumped on any change of a message's layout.
-pub const SCHEMA_VERSION: u64 = 1;
+pub const SCHEMA_VERSION: u64 = 2;
 
 /// Default instance name (the `<instance>` of `cbrc/<instance>/<topic>`).
 pub const DEFAULT_INSTANCE: &str = "crane0";
@@ -326,6 +326,9 @@ message! {
         max_swing_rad: f64,
         /// Error code (0: none).
         error_code: u64,
+        /// The planner parameters this plan was made with: `cbrc_planner::PlannerParams::revision`,
+        /// a hash of every value (0 before the first plan).
+        params_hash: u64,
     }
 }
 

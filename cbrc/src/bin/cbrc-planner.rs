@@ -14,13 +14,16 @@ use cbrc_planner::dynamics::SwingState;
 use cbrc_planner::trajectory::AxisSample;
 use cbrc_planner::{CraneState, PlanMode, PlanRequest, Planner, PlannerParams};
 use cbrc_shm_schema::{
-    command, get_text, put_text, topic, CommandReply, EstimatorState, HalState, HalSteps, Knot, PlannerStatus,
-    Trajectory, MAX_KNOTS,
+    command, get_text, put_text, topic, CommandReply, EstimatorState, HalState, HalSteps, PlannerStatus, Trajectory,
 };
 use clap::Parser;
 
 #[path = "../config_file.rs"]
 mod config_file;
+#[path = "../plan_link.rs"]
+#[allow(dead_code)]
+mod plan_link;
+use plan_link::{significant_swing, to_message};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -65,24 +68,6 @@ fn propagate(s: SwingState, omega: [f64; 2], dt_s: f64) -> SwingState {
     SwingState { phi_x_rad: px, dphi_x_rad_s: dpx, phi_y_rad: py, dphi_y_rad_s: dpy }
 }
 
-/// The estimated swing to plan from. A move uses a swing mode's estimate only when it is
-/// significant (its normalized squared amplitude above 11.8, the 99.7 % point of a
-/// chi-square with 2 degrees of freedom): planning to cancel estimation noise would
-/// excite a swing that is not there. A damping request always uses the estimate.
-fn significant_swing(est: &EstimatorState, always: bool) -> SwingState {
-    // Covariance diagonal order of the estimator: ψ at 3, ψ̇ at 4, φ at 8, φ̇ at 9.
-    let keep = |angle: f64, rate: f64, var_a: f64, var_r: f64| {
-        let nis = angle * angle / var_a.max(1e-12) + rate * rate / var_r.max(1e-12);
-        always || nis > 11.8
-    };
-    let c = &est.cov_diag;
-    let (px, dpx) = (est.swing_rad[0], est.swing_rate_rad_s[0]);
-    let (py, dpy) = (est.swing_rad[1], est.swing_rate_rad_s[1]);
-    let (px, dpx) = if keep(px, dpx, c[3], c[4]) { (px, dpx) } else { (0.0, 0.0) };
-    let (py, dpy) = if keep(py, dpy, c[8], c[9]) { (py, dpy) } else { (0.0, 0.0) };
-    SwingState { phi_x_rad: px, dphi_x_rad_s: dpx, phi_y_rad: py, dphi_y_rad_s: dpy }
-}
-
 /// Names of the planner's live parameters (the fields of `PlannerParams`; each name carries its unit).
 fn param_names(p: &PlannerParams) -> Vec<String> {
     match serde_json::to_value(p) {
@@ -114,38 +99,6 @@ fn with_param(p: &PlannerParams, name: &str, value: f64) -> Result<PlannerParams
     Ok(p)
 }
 
-fn to_message(plan: &cbrc_planner::Plan, plan_id: u64, start_t_ns: u64, now: u64, seq: u64) -> Box<Trajectory> {
-    let mut msg: Box<Trajectory> = Box::default();
-    let traj = &plan.trajectory;
-    let n = traj.knots.len();
-    let knot = |t_s: f64, s: PerAxis<AxisSample>| Knot {
-        t_s,
-        alpha_rad: [s.x.alpha_rad, s.y.alpha_rad],
-        dalpha_rad_s: [s.x.dalpha_rad_s, s.y.dalpha_rad_s],
-        ddalpha_rad_s2: [s.x.ddalpha_rad_s2, s.y.ddalpha_rad_s2],
-    };
-    if n <= MAX_KNOTS {
-        for (k, s) in traj.knots.iter().enumerate() {
-            msg.knots[k] = knot(k as f64 * traj.dt_s, *s);
-        }
-        msg.n_knots = n as u64;
-    } else {
-        // Too many knots (a baseline on a 1 ms grid): resample uniformly; the HAL's quintic
-        // Hermite follows the piecewise-cubic motion between them closely.
-        let dur = traj.duration_s();
-        for k in 0..MAX_KNOTS {
-            let t = dur * k as f64 / (MAX_KNOTS - 1) as f64;
-            msg.knots[k] = knot(t, traj.sample(t));
-        }
-        msg.n_knots = MAX_KNOTS as u64;
-    }
-    msg.t_ns = now;
-    msg.seq = seq;
-    msg.plan_id = plan_id;
-    msg.start_t_ns = start_t_ns;
-    msg
-}
-
 fn main() -> std::process::ExitCode {
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -164,7 +117,7 @@ fn run() -> Result<()> {
     let args = Args::parse();
     let terminating = cbrc_ipc::install_termination_flag();
     let cfg = config_file::load(args.config.as_deref())?;
-    let mut params = PlannerParams::default();
+    let mut params = PlannerParams::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
     let mut planner = Planner::new(&cfg, params.clone()).map_err(|e| anyhow!("{e}"))?;
     let g = cbrc_model::statics::G_M_PER_S2;
     let omega = [(g / cfg.modules.y.d_l_m).sqrt(), (g / cfg.modules.x.d_l_m).sqrt()];
@@ -246,7 +199,7 @@ fn run() -> Result<()> {
                                     let t_start = now + (lead_s * 1e9) as u64;
                                     match result.expect("planned at least once") {
                                         Err(e) => {
-                                            status = PlannerStatus { feasible: 0, mode: mode_code(mode), error_code: 1, solve_ms: t0.elapsed().as_secs_f64() * 1e3, ..status };
+                                            status = PlannerStatus { feasible: 0, mode: mode_code(mode), error_code: 1, solve_ms: t0.elapsed().as_secs_f64() * 1e3, params_hash: planner.params().revision(), ..status };
                                             reply(c.request_id, false, 0, 0.0, &e.to_string())
                                         }
                                         Ok(plan) => {
@@ -267,6 +220,7 @@ fn run() -> Result<()> {
                                                 max_tension_n: ev.max_tension_n,
                                                 max_swing_rad: ev.max_swing_rad(),
                                                 error_code: 0,
+                                                params_hash: planner.params().revision(),
                                                 ..status
                                             };
                                             reply(c.request_id, true, id, plan.duration_s, &format!("plan {id}: {} s, {:.1} ms", plan.duration_s, plan.solve_ms))
