@@ -246,28 +246,32 @@ mod tests {
 
     #[test]
     fn names_get_set_and_ranges_agree() {
-        let json = serde_json_names();
-        assert_eq!(json, PlannerParams::NAMES.to_vec(), "NAMES follows the struct");
-        let mut p = PlannerParams::default();
+        let mut fields = serde_names();
+        fields.sort();
+        let mut names = PlannerParams::NAMES.map(String::from).to_vec();
+        names.sort();
+        assert_eq!(fields, names, "NAMES lists every field");
         for name in PlannerParams::NAMES {
             let (lo, incl, hi) = PlannerParams::range(name).unwrap();
+            let mut p = PlannerParams::default();
             assert!(p.get(name).is_some());
             p.set(name, hi).unwrap();
             assert_eq!(p.get(name), Some(hi));
             p.validate().unwrap();
-            let below = if incl { lo - 1.0 } else { lo };
-            if p.set(name, below.max(0.0)).is_ok() && (below >= 0.0 || !PlannerParams::is_integer(name)) {
-                let e = p.validate().unwrap_err().to_string();
-                assert!(e.contains(name), "{e}");
+            p.set(name, (2.0 * hi).ceil()).unwrap();
+            let e = p.validate().unwrap_err().to_string();
+            assert!(e.contains(name) && e.contains(&format!("{hi}]")), "{e}");
+            if !incl {
+                p.set(name, lo).unwrap();
+                assert!(p.validate().is_err(), "{name} = {lo} is outside its open range");
             }
-            p = PlannerParams::default();
         }
+        let mut p = PlannerParams::default();
         assert!(p.set("grid_steps", 40.5).unwrap_err().to_string().contains("whole number"));
         assert!(p.set("nope", 1.0).unwrap_err().to_string().contains("swing_max_rad"));
     }
 
-    fn serde_json_names() -> Vec<String> {
-        // The field order of the serialized struct (toml keeps it).
+    fn serde_names() -> Vec<String> {
         let t = toml::Value::try_from(PlannerParams::default()).unwrap();
         t.as_table().unwrap().keys().cloned().collect()
     }
