@@ -6,12 +6,15 @@
 //! nothing else on stdout.
 
 mod bench_ipc;
+mod closed_loop;
 mod cmd_eval;
 mod cmd_plan;
 mod cmd_sim;
 mod config_file;
 mod demo;
 mod design;
+mod moves;
+mod plan_link;
 mod plot;
 mod services;
 mod stack;

@@ -18,7 +18,13 @@ impl SimBackend {
     /// A plant from the configuration, at rest at `start_m = [x, y]` (crane frame, m),
     /// stepped every `dt_s`, with noise seeded by `seed`.
     pub fn new(cfg: &CraneConfig, start_m: [f64; 2], dt_s: f64, seed: u64) -> Result<Self, PlantError> {
-        let params = PlantParams::from_config(cfg)?;
+        Self::with_params(&PlantParams::from_config(cfg)?, start_m, dt_s, seed)
+    }
+
+    /// As [`SimBackend::new`] with the plant's parameters given (a plant that differs from
+    /// the configuration, e.g. with other pendulum lengths, for lockstep evaluations).
+    pub fn with_params(params: &PlantParams, start_m: [f64; 2], dt_s: f64, seed: u64) -> Result<Self, PlantError> {
+        let params = params.clone();
         let mut steps = [0i64; 2];
         let mut ranges = [(0, 0); 2];
         for axis in Axis::BOTH {
@@ -37,6 +43,16 @@ impl SimBackend {
         }
         let plant = Plant::new(&params, seed, Start::at_rest(steps))?;
         Ok(Self { plant, ranges, dt_s })
+    }
+
+    /// The simulated crane (its truth, rest position, tension extrema).
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// The simulated crane, mutable (to reset its tension extrema).
+    pub fn plant_mut(&mut self) -> &mut Plant {
+        &mut self.plant
     }
 
     /// Executed step positions `[x, y]` (motor steps).

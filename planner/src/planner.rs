@@ -136,6 +136,10 @@ enum FinalFail {
 /// Result of one axis' minimum-time search: horizon (s), knots, QP solves.
 type SearchResult = Result<(f64, Vec<AxisSample>, usize), PlannerError>;
 
+/// Largest excursion beyond a drum-angle limit that [`Planner::plan`] snaps back onto it (rad):
+/// a ten-thousandth of a motor step, far above the QP's accuracy and far below anything real.
+pub const LIMIT_SNAP_RAD: f64 = 1e-6;
+
 /// Feasibility threshold of the total normalized terminal slack.
 const SLACK_TOL: f64 = 1e-5;
 
@@ -195,6 +199,7 @@ impl Planner {
                 tr
             }
         };
+        let trajectory = self.snap_into_limits(trajectory);
         let evaluation = evaluate(&self.model, &trajectory, req.start.swing)?;
         Ok(Plan {
             mode: req.mode,
@@ -208,6 +213,29 @@ impl Planner {
             start: req.start,
             goal_alpha_rad: goal,
         })
+    }
+
+    /// The trajectory with every knot that lies outside an axis' drum-angle limits by less than
+    /// [`LIMIT_SNAP_RAD`] moved onto the limit. The QPs meet their terminal conditions to solver
+    /// accuracy (about 1e-8 rad), so a move to the end of the working range would otherwise end
+    /// a hair beyond it, where the HAL refuses the trajectory and the next move's start check
+    /// refuses the start.
+    fn snap_into_limits(&self, mut traj: Trajectory) -> Trajectory {
+        for axis in [Axis::X, Axis::Y] {
+            let l = self.model.axis(axis).limits;
+            for k in &mut traj.knots {
+                let a = match axis {
+                    Axis::X => &mut k.x.alpha_rad,
+                    Axis::Y => &mut k.y.alpha_rad,
+                };
+                if *a < l.alpha_min_rad && *a > l.alpha_min_rad - LIMIT_SNAP_RAD {
+                    *a = l.alpha_min_rad;
+                } else if *a > l.alpha_max_rad && *a < l.alpha_max_rad + LIMIT_SNAP_RAD {
+                    *a = l.alpha_max_rad;
+                }
+            }
+        }
+        traj
     }
 
     /// Checks the request; returns the goal drum angles.
