@@ -14,10 +14,12 @@ mod config_file;
 mod demo;
 mod design;
 mod moves;
+#[allow(dead_code)] // `significant_swing` is for the planner process, which includes the module too
 mod plan_link;
 mod plot;
 mod services;
 mod stack;
+mod tune;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -79,6 +81,8 @@ enum Command {
     /// Benchmarks, printing JSON with --json.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Tune planner parameters in closed loop on the simulated crane over a move set.
+    Tune(tune::TuneArgs),
 }
 
 /// `cbrc sim` with the configuration option.
@@ -130,6 +134,8 @@ enum BenchCommand {
     Planner(cmd_plan::BenchPlannerArgs),
     /// Cross-process latency of hal/steps (busy poll and event) and the HAL loop's jitter with the stack running.
     Ipc(bench_ipc::BenchIpcArgs),
+    /// Closed-loop tuning candidates evaluated per second on the default move set.
+    Tune(tune::BenchTuneArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -218,6 +224,8 @@ fn main() -> ExitCode {
         Command::Sim(c) => plant_params(c.config.as_deref()).and_then(|p| cmd_sim::run(&c.sim, &p)),
         Command::Bench(BenchCommand::Sim(a)) => bench_sim(&a),
         Command::Bench(BenchCommand::Ipc(a)) => bench_ipc::run(&a),
+        Command::Bench(BenchCommand::Tune(a)) => tune::bench(&a),
+        Command::Tune(a) => tune::run(&a),
         Command::Bench(BenchCommand::Planner(a)) => {
             design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_bench(&a, &cfg))
         }
