@@ -159,10 +159,20 @@ impl<'a> Lockstep<'a> {
         if !(opts.length_scale.is_finite() && (0.5..=1.5).contains(&opts.length_scale)) {
             anyhow::bail!("pendulum length scale {} is outside [0.5, 1.5]", opts.length_scale);
         }
-        let planner = Planner::new(cfg, params.clone()).map_err(|e| anyhow!("{e}"))?;
         let nominal = PlantParams::from_config(cfg)?;
-        let plant = with_length_scale(&nominal, opts.length_scale);
-        let sim = SimBackend::with_params(&plant, start_m, CONTROL_DT_S, opts.seed)?;
+        Self::with_plant(cfg, params, &with_length_scale(&nominal, opts.length_scale), start_m, opts)
+    }
+
+    /// As [`Lockstep::new`] with the plant's parameters given (`opts.length_scale` is not applied).
+    pub fn with_plant(
+        cfg: &'a CraneConfig,
+        params: &PlannerParams,
+        plant: &PlantParams,
+        start_m: [f64; 2],
+        opts: &LoopOptions,
+    ) -> Result<Self> {
+        let planner = Planner::new(cfg, params.clone()).map_err(|e| anyhow!("{e}"))?;
+        let sim = SimBackend::with_params(plant, start_m, CONTROL_DT_S, opts.seed)?;
         let mut ctl = Controller::new(cbrc_hal::process::control_params(cfg, CONTROL_DT_S)?, sim.steps());
         ctl.command(Event::Reset).map_err(|e| anyhow!("HAL reset refused: {e}"))?;
         let ep = estimator_params(cfg)?;
@@ -177,12 +187,14 @@ impl<'a> Lockstep<'a> {
         self.t_ns as f64 * 1e-9
     }
 
-    /// The plant.
+    /// The plant (tests that look inside a run).
+    #[cfg(test)]
     pub fn sim(&self) -> &SimBackend {
         &self.sim
     }
 
-    /// The estimator.
+    /// The estimator (tests that look inside a run).
+    #[cfg(test)]
     pub fn estimator(&self) -> &Estimator {
         &self.est
     }
@@ -213,6 +225,12 @@ impl<'a> Lockstep<'a> {
             each(self);
         }
         Ok(())
+    }
+
+    /// Whether the HAL is idle (no move in progress).
+    #[cfg(test)]
+    pub fn idle(&self) -> bool {
+        self.ctl.state() == HalState::Idle
     }
 
     /// Where the HAL commands the load (m).

@@ -6,6 +6,7 @@
 //! nothing else on stdout.
 
 mod bench_ipc;
+mod calibrate;
 mod closed_loop;
 mod cmd_eval;
 mod cmd_plan;
@@ -19,6 +20,7 @@ mod plan_link;
 mod plot;
 mod services;
 mod stack;
+mod swing_id;
 mod tune;
 
 use clap::{Parser, Subcommand};
@@ -83,6 +85,9 @@ enum Command {
     Bench(BenchCommand),
     /// Tune planner parameters in closed loop on the simulated crane over a move set.
     Tune(tune::TuneArgs),
+    /// Identify the crane from a test: the swing modes' frequency and damping.
+    #[command(subcommand)]
+    Calibrate(calibrate::CalibrateCommand),
 }
 
 /// `cbrc sim` with the configuration option.
@@ -226,6 +231,7 @@ fn main() -> ExitCode {
         Command::Bench(BenchCommand::Ipc(a)) => bench_ipc::run(&a),
         Command::Bench(BenchCommand::Tune(a)) => tune::bench(&a),
         Command::Tune(a) => tune::run(&a),
+        Command::Calibrate(calibrate::CalibrateCommand::Swing(a)) => calibrate::run_swing(&a),
         Command::Bench(BenchCommand::Planner(a)) => {
             design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_bench(&a, &cfg))
         }
