@@ -119,7 +119,7 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
         return Err(anyhow!("--dt = {} is out of range: allowed 1e-4 to 1 s", args.dt));
     }
     let mode: PlanMode = args.mode.into();
-    let planner = Planner::new(cfg, PlannerParams::default())?;
+    let planner = Planner::new(cfg, PlannerParams::from_config(cfg)?)?;
     let pp = plant_params(cfg)?;
     let start = CraneState::at_rest(planner.model(), args.from[0], args.from[1]);
     let plan = start
@@ -237,7 +237,7 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
 
 /// `cbrc bench planner`.
 pub fn run_bench(args: &BenchPlannerArgs, cfg: &CraneConfig) -> Result<()> {
-    let planner = Planner::new(cfg, PlannerParams::default())?;
+    let planner = Planner::new(cfg, PlannerParams::from_config(cfg)?)?;
     let pp = plant_params(cfg)?;
     let report = bench::run(&planner, &pp, &[PlanMode::SwingFree, PlanMode::Robust])?;
     let stats = |mode: PlanMode| report.modes.iter().find(|(m, _, _)| *m == mode).map(|(_, s, _)| s.clone());

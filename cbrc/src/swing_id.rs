@@ -36,6 +36,9 @@ pub struct ModeFit {
     pub rms_residual: f64,
     /// Fraction of the signal's variance the model explains.
     pub r_squared: f64,
+    /// Signal-to-noise ratio of the fundamental: its amplitude over the residual's RMS, times
+    /// `√(N_eff / 2)` with `N_eff` the samples weighted by the decay (the matched filter's SNR).
+    pub snr: f64,
     /// Samples used.
     pub samples: usize,
     /// Length of the record (s).
@@ -60,13 +63,20 @@ pub enum IdError {
     /// A value that is not a number, or times not increasing.
     #[error("the record is not a time series: {0}")]
     Invalid(String),
-    /// The fit explains too little: no free swing in the record.
-    #[error("no free swing found: the damped sinusoid explains {r2_pct:.0} % of the signal's variance (at least 50 % needed); swing the load and record it at rest")]
+    /// The fitted swing is not above the noise: no free swing in the record.
+    #[error("no free swing found: the fitted swing's signal-to-noise ratio is {snr:.1} (at least {MIN_SNR} needed; it explains {r2_pct:.0} % of the variance); swing the load harder and record it at rest")]
     NoSwing {
+        /// The SNR found.
+        snr: f64,
         /// Explained variance (%).
         r2_pct: f64,
     },
 }
+
+/// Smallest matched-filter SNR of an accepted fit. The largest of the scanned frequencies
+/// of pure noise has an SNR of about √(2 ln M) ≈ 3.5 for M ≈ 500 scanned lines; 10 leaves no
+/// doubt that a swing is there.
+pub const MIN_SNR: f64 = 10.0;
 
 /// Solves `A x = b` (n ≤ 8) by Gaussian elimination with partial pivoting; `None` if singular.
 fn solve(mut a: [[f64; 8]; 8], mut b: [f64; 8], n: usize) -> Option<[f64; 8]> {
@@ -238,17 +248,24 @@ pub fn fit_damped_sinusoid(t_s: &[f64], y: &[f64], predicted_hz: f64, harmonic: 
     let mean = y.iter().sum::<f64>() / y.len() as f64;
     let tss: f64 = y.iter().map(|v| (v - mean) * (v - mean)).sum();
     let r_squared = if tss > 0.0 { 1.0 - rss / tss } else { 0.0 };
-    if !(r_squared >= 0.5) {
-        return Err(IdError::NoSwing { r2_pct: 100.0 * r_squared.max(0.0) });
+    let amplitude = x[2].hypot(x[3]);
+    let rms_residual = (rss / y.len() as f64).sqrt();
+    // Samples weighted by the squared decay: N (1 − e^{−2σT}) / (2σT).
+    let decay = 2.0 * s * duration_s;
+    let n_eff = y.len() as f64 * if decay.abs() > 1e-9 { (1.0 - (-decay).exp()) / decay } else { 1.0 };
+    let snr = amplitude * (n_eff.max(0.0) / 2.0).sqrt() / rms_residual.max(1e-300);
+    if !(snr >= MIN_SNR) {
+        return Err(IdError::NoSwing { snr, r2_pct: 100.0 * r_squared.max(0.0) });
     }
     let w0 = w.hypot(s);
     Ok(ModeFit {
         frequency_hz: w0 / std::f64::consts::TAU,
         damped_frequency_hz: w / std::f64::consts::TAU,
         damping_ratio: s / w0,
-        amplitude: x[2].hypot(x[3]),
-        rms_residual: (rss / y.len() as f64).sqrt(),
+        amplitude,
+        rms_residual,
         r_squared,
+        snr,
         samples: y.len(),
         duration_s,
     })
