@@ -156,18 +156,13 @@ pub fn analyze(cfg: &CraneConfig, rec: &Record) -> Vec<ModeReport> {
             let from_estimator = fit_damped_sinusoid(&t, &y, guess, false).map_err(|e| e.to_string());
             let chosen = from_tension
                 .iter()
-                .find_map(|(_, cable, f)| f.as_ref().ok().map(|f| (f.frequency_hz, f.damping_ratio, format!("load cell {cable}"))))
+                .find_map(|(_, cable, f)| {
+                    f.as_ref().ok().map(|f| (f.frequency_hz, f.damping_ratio, format!("load cell {cable}")))
+                })
                 .or_else(|| {
                     from_estimator.as_ref().ok().map(|f| (f.frequency_hz, f.damping_ratio, "estimator".to_string()))
                 });
-            ModeReport {
-                mode: mode.name(),
-                predicted_hz,
-                configured_hz: guess,
-                from_tension,
-                from_estimator,
-                chosen,
-            }
+            ModeReport { mode: mode.name(), predicted_hz, configured_hz: guess, from_tension, from_estimator, chosen }
         })
         .collect()
 }
@@ -270,7 +265,9 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
     } else {
         let p = a.log.as_ref().ok_or_else(|| anyhow!("give a LOG or --live"))?;
         if !p.exists() {
-            return Err(std::io::Error::new(std::io::ErrorKind::NotFound, format!("log {} not found", p.display())).into());
+            return Err(
+                std::io::Error::new(std::io::ErrorKind::NotFound, format!("log {} not found", p.display())).into()
+            );
         }
         record_from_log(p, cfg.load_cells.len())?
     };
@@ -278,7 +275,9 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
     if reports.iter().all(|r| r.chosen.is_none()) {
         let why: Vec<String> = reports
             .iter()
-            .map(|r| format!("mode {}: estimator: {}", r.mode, r.from_estimator.as_ref().err().cloned().unwrap_or_default()))
+            .map(|r| {
+                format!("mode {}: estimator: {}", r.mode, r.from_estimator.as_ref().err().cloned().unwrap_or_default())
+            })
             .collect();
         bail!("no swing mode could be identified ({})", why.join("; "));
     }
@@ -317,8 +316,12 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
         );
     } else {
         for r in &reports {
-            println!("mode {} (rope-length prediction {:.4} Hz, configured {:.4} Hz):", r.mode, r.predicted_hz, r.configured_hz);
-            let line = |what: &str, f: &Result<ModeFit, String>| match f {
+            println!(
+                "mode {} (rope-length prediction {:.4} Hz, configured {:.4} Hz):",
+                r.mode, r.predicted_hz, r.configured_hz
+            );
+            let line = |what: &str, f: &Result<ModeFit, String>| {
+                match f {
                 Ok(f) => println!(
                     "  {what:<26} {:.4} Hz ({:+.2} % from the prediction), damping ratio {:.4}, R^2 {:.3}, {} samples over {:.1} s",
                     f.frequency_hz,
@@ -329,12 +332,17 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
                     f.duration_s
                 ),
                 Err(e) => println!("  {what:<26} not identified: {e}"),
+            }
             };
             for (_, cable, f) in &r.from_tension {
                 line(&format!("load cell {cable}:"), f);
             }
             if r.from_tension.is_empty() {
-                println!("  no load cell sees mode {} to first order (one on HMCM {} would)", r.mode, if r.mode == "x" { "3" } else { "1 or 2" });
+                println!(
+                    "  no load cell sees mode {} to first order (one on HMCM {} would)",
+                    r.mode,
+                    if r.mode == "x" { "3" } else { "1 or 2" }
+                );
             }
             line("estimator:", &r.from_estimator);
             match &r.chosen {
@@ -352,7 +360,7 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::closed_loop::{LoopOptions, Lockstep, CONTROL_DT_S};
+    use crate::closed_loop::{Lockstep, LoopOptions, CONTROL_DT_S};
     use crate::swing_id::zero_crossing_estimate;
     use cbrc_model::plant::PlantParams;
     use cbrc_planner::{PlanMode, PlannerParams};
@@ -373,7 +381,15 @@ mod tests {
             n += 1;
             let t_ns = (ls.time_s() * 1e9).round() as u64;
             for s in ls.sim().samples() {
-                rec.on_tension(0, &HalTension { sample_t_ns: s.t_ns, cell_index: s.cell as u64, tension_n: s.value_n, ..Default::default() });
+                rec.on_tension(
+                    0,
+                    &HalTension {
+                        sample_t_ns: s.t_ns,
+                        cell_index: s.cell as u64,
+                        tension_n: s.value_n,
+                        ..Default::default()
+                    },
+                );
             }
             let e = ls.estimator().estimate();
             rec.on_estimate(0, &EstimatorState { t_ns, swing_rad: e.swing_rad, ..Default::default() });
@@ -404,15 +420,17 @@ mod tests {
         for (k, r) in reports.iter().enumerate() {
             // The known values: the plant's pendulum (its length at rest, the static stretch
             // included) and the damping set in it.
-            let rest = Lockstep::with_plant(&cfg, &PlannerParams::default(), &plant, [0.0, 0.0], &LoopOptions::default())
-                .unwrap()
-                .sim()
-                .plant()
-                .truth();
+            let rest =
+                Lockstep::with_plant(&cfg, &PlannerParams::default(), &plant, [0.0, 0.0], &LoopOptions::default())
+                    .unwrap()
+                    .sim()
+                    .plant()
+                    .truth();
             let len = if k == 0 { rest.frame_pendulum_length_m } else { rest.load_pendulum_length_m };
             let f_known = (plant.gravity_m_s2 / len).sqrt() / std::f64::consts::TAU;
             // Independent check of the known value: zero crossings and log decrement of the truth.
-            let (t, y): (Vec<f64>, Vec<f64>) = truth[k].iter().filter(|(t, _)| *t > rec.last_motion_s + 1.0).copied().unzip();
+            let (t, y): (Vec<f64>, Vec<f64>) =
+                truth[k].iter().filter(|(t, _)| *t > rec.last_motion_s + 1.0).copied().unzip();
             let (fd_zc, z_zc) = zero_crossing_estimate(&t, &y).unwrap();
             let f_zc = fd_zc / (1.0 - z_zc * z_zc).sqrt();
             assert!((f_zc / f_known - 1.0).abs() < 3e-3, "mode {}: truth {f_zc} Hz, pendulum {f_known} Hz", r.mode);

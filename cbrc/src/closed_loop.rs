@@ -121,11 +121,8 @@ impl SetScore {
     /// Summarizes move scores.
     pub fn of(moves: Vec<MoveScore>, simulated_s: f64) -> Self {
         let ok: Vec<&MoveScore> = moves.iter().filter(|m| m.error.is_none()).collect();
-        let duration_s_mean = if ok.is_empty() {
-            f64::NAN
-        } else {
-            ok.iter().map(|m| m.duration_s).sum::<f64>() / ok.len() as f64
-        };
+        let duration_s_mean =
+            if ok.is_empty() { f64::NAN } else { ok.iter().map(|m| m.duration_s).sum::<f64>() / ok.len() as f64 };
         Self {
             duration_s_mean,
             residual_swing_m_max: moves.iter().map(|m| m.residual_swing_m).fold(0.0, f64::max),

@@ -260,16 +260,15 @@ mod tests {
         assert!(e.contains("\"far\"") && e.contains("x = 0.5") && e.contains("[-0.35, 0.35]"), "{e}");
         let e = parse_moves("[[move]]\nto = [0.1, 0]\n", "m.toml", &cfg).unwrap_err().to_string();
         assert!(e.contains("no `from`"), "{e}");
-        let e = parse_moves("[[move]]\nfrom = [0, 0]\nto = [0.1, 0]\nspeed = 3\n", "m.toml", &cfg)
-            .unwrap_err()
-            .to_string();
+        let e =
+            parse_moves("[[move]]\nfrom = [0, 0]\nto = [0.1, 0]\nspeed = 3\n", "m.toml", &cfg).unwrap_err().to_string();
         assert!(e.contains("speed") && e.contains("line"), "{e}");
         let e = parse_moves("", "m.toml", &cfg).unwrap_err().to_string();
         assert!(e.contains("0 moves"), "{e}");
         let e = parse_moves("[[move]]\nfrom = [0.1, 0]\nto = [0.1, 0]\n", "m.toml", &cfg).unwrap_err().to_string();
         assert!(e.contains("go somewhere"), "{e}");
-        let ok = parse_moves("[[move]]\nfrom = [0, 0]\nto = [0.1, 0]\n[[move]]\nto = [0.1, 0.2]\n", "m.toml", &cfg)
-            .unwrap();
+        let ok =
+            parse_moves("[[move]]\nfrom = [0, 0]\nto = [0.1, 0]\n[[move]]\nto = [0.1, 0.2]\n", "m.toml", &cfg).unwrap();
         assert_eq!(ok[1].from_m, [0.1, 0.0]);
         assert_eq!(ok[1].name, "move 2");
     }

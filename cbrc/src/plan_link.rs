@@ -65,4 +65,3 @@ pub fn to_message(plan: &cbrc_planner::Plan, plan_id: u64, start_t_ns: u64, now:
     msg.start_t_ns = start_t_ns;
     msg
 }
-

@@ -135,9 +135,8 @@ impl ParamRange {
     /// Parses `NAME=LO:HI[:N]`, checked against the parameter's allowed range.
     pub fn parse(s: &str) -> Result<Self> {
         let names = PlannerParams::NAMES.join(", ");
-        let (name, range) = s
-            .split_once('=')
-            .ok_or_else(|| anyhow!("--param {s:?}: expected NAME=LO:HI[:N], NAME one of {names}"))?;
+        let (name, range) =
+            s.split_once('=').ok_or_else(|| anyhow!("--param {s:?}: expected NAME=LO:HI[:N], NAME one of {names}"))?;
         let name = name.trim().strip_prefix("planner.").unwrap_or(name.trim());
         let name = *PlannerParams::NAMES
             .iter()
@@ -152,7 +151,9 @@ impl ParamRange {
         };
         let (lo, hi) = (num(parts[0], "LO")?, num(parts[1], "HI")?);
         let n = match parts.get(2) {
-            Some(t) => t.trim().parse::<usize>().map_err(|_| anyhow!("--param {s:?}: N {t:?} is not a whole number"))?,
+            Some(t) => {
+                t.trim().parse::<usize>().map_err(|_| anyhow!("--param {s:?}: N {t:?} is not a whole number"))?
+            }
             None => 4,
         };
         let (a_lo, incl, a_hi) = PlannerParams::range(name).unwrap_or((f64::NAN, true, f64::NAN));
@@ -341,7 +342,12 @@ impl Tuner<'_> {
             .length_scales
             .iter()
             .map(|&s| {
-                run_set(self.cfg, params, self.moves, &LoopOptions { mode: self.mode, seed: self.seed, length_scale: s })
+                run_set(
+                    self.cfg,
+                    params,
+                    self.moves,
+                    &LoopOptions { mode: self.mode, seed: self.seed, length_scale: s },
+                )
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Aggregate::of(&runs))
@@ -454,8 +460,12 @@ impl Outcome {
             self.all.iter().filter(|e| e.agg.failures == 0 && e.agg.duration_s_mean.is_finite()).collect();
         let dominated = |a: &Evaluated| {
             ok.iter().any(|b| {
-                let (bt, br, at, ar) =
-                    (b.agg.duration_s_mean, b.agg.residual_swing_m_max, a.agg.duration_s_mean, a.agg.residual_swing_m_max);
+                let (bt, br, at, ar) = (
+                    b.agg.duration_s_mean,
+                    b.agg.residual_swing_m_max,
+                    a.agg.duration_s_mean,
+                    a.agg.residual_swing_m_max,
+                );
                 bt <= at && br <= ar && (bt < at || br < ar)
             })
         };
@@ -659,9 +669,9 @@ fn progress_bar(total: u64, hidden: bool) -> indicatif::ProgressBar {
         return indicatif::ProgressBar::hidden();
     }
     let pb = indicatif::ProgressBar::new(total);
-    if let Ok(style) =
-        indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} candidates, ETA {eta}")
-    {
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} candidates, ETA {eta}",
+    ) {
         pb.set_style(style);
     }
     pb
@@ -1059,7 +1069,11 @@ mod tests {
         let out = edit_config(text, &base, &best).unwrap();
         assert!(out.starts_with(text), "the input is kept as it was, the table appended");
         let added = &out[text.len()..];
-        assert!(added.contains("[planner]") && added.contains("swing_max_rad = 0.1333") && added.contains("grid_steps = 30"));
+        assert!(
+            added.contains("[planner]")
+                && added.contains("swing_max_rad = 0.1333")
+                && added.contains("grid_steps = 30")
+        );
         assert_eq!(added.lines().filter(|l| l.contains(" = ")).count(), 2, "{added}");
         let cfg = CraneConfig::from_toml(&out, "out").unwrap();
         assert_eq!(PlannerParams::from_config(&cfg).unwrap(), best);
@@ -1095,7 +1109,13 @@ mod tests {
             objective: t,
         };
         let out = Outcome {
-            all: vec![mk(0, 2.0, 1e-3, 0), mk(1, 1.5, 2e-3, 0), mk(2, 1.8, 2e-3, 0), mk(3, 1.0, 1e-4, 1), mk(4, 2.5, 5e-4, 0)],
+            all: vec![
+                mk(0, 2.0, 1e-3, 0),
+                mk(1, 1.5, 2e-3, 0),
+                mk(2, 1.8, 2e-3, 0),
+                mk(3, 1.0, 1e-4, 1),
+                mk(4, 2.5, 5e-4, 0),
+            ],
             elapsed_s: 1.0,
         };
         let f: Vec<usize> = out.pareto().iter().map(|e| e.index).collect();

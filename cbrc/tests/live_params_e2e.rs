@@ -136,8 +136,7 @@ fn a_live_parameter_change_shows_in_the_next_plan_and_the_log_and_a_free_swing_i
     // the bound is loose because the estimator's swing, used where a load cell's tension does
     // not show the swing above its noise, is pulled towards its model's frequency).
     let cal_out = dir.path().join("calibrated.toml");
-    let from_log =
-        json(&["calibrate", "swing", log.to_str().unwrap(), "--out", cal_out.to_str().unwrap(), "--json"]);
+    let from_log = json(&["calibrate", "swing", log.to_str().unwrap(), "--out", cal_out.to_str().unwrap(), "--json"]);
     for (what, v) in [("live", &live), ("log", &from_log)] {
         for mode in ["x", "y"] {
             let m = &v["modes"][mode];

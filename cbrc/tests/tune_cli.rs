@@ -22,7 +22,8 @@ const PROTOTYPE: &str = include_str!("../../config/prototype.toml");
 /// planned, and a wide tension margin.
 fn poor_config(dir: &std::path::Path) -> std::path::PathBuf {
     let p = dir.join("poor.toml");
-    let text = format!("{PROTOTYPE}\n# Deliberately poor.\n[planner]\nswing_max_rad = 0.03 # rad\ntension_margin_n = 1.5\n");
+    let text =
+        format!("{PROTOTYPE}\n# Deliberately poor.\n[planner]\nswing_max_rad = 0.03 # rad\ntension_margin_n = 1.5\n");
     std::fs::write(&p, text).unwrap();
     p
 }
@@ -193,7 +194,10 @@ fn bad_input_is_refused_with_what_is_allowed() {
     };
     check(&["tune", "--param", "swing=0:1"], &["unknown parameter", "swing_max_rad", "tension_margin_n"]);
     check(&["tune", "--param", "swing_max_rad=0.1:0.9"], &["(0, 0.6]"]);
-    check(&["tune", "--param", "grid_steps=10:20:9", "--param", "time_tol_s=0.01:0.1:9", "--budget", "10"], &["81 points"]);
+    check(
+        &["tune", "--param", "grid_steps=10:20:9", "--param", "time_tol_s=0.01:0.1:9", "--budget", "10"],
+        &["81 points"],
+    );
     check(&["tune", "--objective", "fastest"], &["allowed time, swing"]);
     check(&["tune", "--robust", "80"], &["(0, 50]"]);
     check(&["tune", "--mode", "zv"], &["swing-free, robust"]);

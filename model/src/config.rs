@@ -656,4 +656,27 @@ mod tests {
         let text = PROTOTYPE_TOML.replacen("rate_sps = 80", "rate_sps = 40", 1);
         assert!(err_of(&text).contains("load_cells[0].rate_sps"));
     }
+
+    #[test]
+    fn measured_swing_modes_are_validated_and_override_the_prediction() {
+        let c = CraneConfig::prototype();
+        let p = c.predicted_swing_hz(Axis::X);
+        assert!((p - (G_M_PER_S2_TEST / 0.5).sqrt() / std::f64::consts::TAU).abs() < 1e-12);
+        assert_eq!(c.swing_hz(Axis::Y), c.predicted_swing_hz(Axis::Y));
+        let text = format!("{PROTOTYPE_TOML}\n[swing.x]\nfrequency_hz = 0.72\ndamping_ratio = 0.01\n");
+        let m = CraneConfig::from_toml(&text, "m").unwrap();
+        assert_eq!(m.swing_hz(Axis::X), 0.72);
+        assert_eq!(m.swing.x.damping_ratio, Some(0.01));
+        assert!(m.swing.y.is_empty());
+        assert_eq!(CraneConfig::from_toml(&m.to_toml(), "rt").unwrap(), m, "round trip");
+        // 4.43 is the angular frequency in rad/s: a unit mistake, refused with the range.
+        let e = err_of(&format!("{PROTOTYPE_TOML}\n[swing.y]\nfrequency_hz = 4.43\n"));
+        assert!(e.contains("swing.y.frequency_hz") && e.contains("4.43") && e.contains("prediction"), "{e}");
+        let e = err_of(&format!("{PROTOTYPE_TOML}\n[swing.x]\ndamping_ratio = 0.9\n"));
+        assert!(e.contains("swing.x.damping_ratio") && e.contains("[0, 0.5]"), "{e}");
+        let e = err_of(&format!("{PROTOTYPE_TOML}\n[swing.x]\nfreq = 0.7\n"));
+        assert!(e.contains("freq"), "{e}");
+    }
+
+    const G_M_PER_S2_TEST: f64 = 9.80665;
 }

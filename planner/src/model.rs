@@ -258,10 +258,7 @@ pub fn effective_length_m(cfg: &CraneConfig, axis: Axis, mass_kg: f64) -> f64 {
 /// assumed one.
 pub fn measured_swing(cfg: &CraneConfig, mode: Axis, predicted: SwingMode) -> SwingMode {
     let m = cfg.swing.get(mode);
-    let length_m = m
-        .frequency_hz
-        .map(|f| G_M_S2 / (std::f64::consts::TAU * f).powi(2))
-        .unwrap_or(predicted.length_m);
+    let length_m = m.frequency_hz.map(|f| G_M_S2 / (std::f64::consts::TAU * f).powi(2)).unwrap_or(predicted.length_m);
     SwingMode { length_m, damping_ratio: m.damping_ratio.unwrap_or(predicted.damping_ratio), ..predicted }
 }
 
@@ -323,7 +320,11 @@ impl CraneModel {
         let y_swing = measured_swing(
             cfg,
             Axis::Y,
-            SwingMode { length_m: effective_length_m(cfg, Axis::X, m), gain: 1.0, damping_ratio: DEFAULT_SWING_DAMPING },
+            SwingMode {
+                length_m: effective_length_m(cfg, Axis::X, m),
+                gain: 1.0,
+                damping_ratio: DEFAULT_SWING_DAMPING,
+            },
         );
         Ok(Self {
             axes: PerAxis { x: build(Axis::X, x_swing)?, y: build(Axis::Y, y_swing)? },
