@@ -396,7 +396,7 @@ mod tests {
             let tr = ls.sim().plant().truth();
             if !ls.idle() {
                 rec.last_motion_s = ls.time_s();
-            } else if n % 5 == 0 {
+            } else if n.is_multiple_of(5) {
                 truth[0].push((ls.time_s(), tr.frame_swing_rad));
                 truth[1].push((ls.time_s(), tr.load_swing_rad));
             }

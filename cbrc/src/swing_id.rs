@@ -79,6 +79,8 @@ pub enum IdError {
 pub const MIN_SNR: f64 = 10.0;
 
 /// Solves `A x = b` (n ≤ 8) by Gaussian elimination with partial pivoting; `None` if singular.
+// Index loops are the clearest form of the elimination.
+#[allow(clippy::needless_range_loop)]
 fn solve(mut a: [[f64; 8]; 8], mut b: [f64; 8], n: usize) -> Option<[f64; 8]> {
     for col in 0..n {
         let piv = (col..n).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
@@ -131,6 +133,7 @@ impl Problem<'_> {
     }
 
     /// Residual sum of squares and the amplitudes at `(ω, σ)`.
+    #[allow(clippy::needless_range_loop)]
     fn residual(&self, w: f64, s: f64) -> (f64, [f64; 8]) {
         let mut ata = [[0.0; 8]; 8];
         let mut atb = [0.0; 8];
@@ -254,7 +257,7 @@ pub fn fit_damped_sinusoid(t_s: &[f64], y: &[f64], predicted_hz: f64, harmonic: 
     let decay = 2.0 * s * duration_s;
     let n_eff = y.len() as f64 * if decay.abs() > 1e-9 { (1.0 - (-decay).exp()) / decay } else { 1.0 };
     let snr = amplitude * (n_eff.max(0.0) / 2.0).sqrt() / rms_residual.max(1e-300);
-    if !(snr >= MIN_SNR) {
+    if snr.is_nan() || snr < MIN_SNR {
         return Err(IdError::NoSwing { snr, r2_pct: 100.0 * r_squared.max(0.0) });
     }
     let w0 = w.hypot(s);

@@ -1090,11 +1090,7 @@ mod tests {
     fn pareto_front_is_the_non_dominated_set() {
         let mk = |i: usize, t: f64, r: f64, failures: usize| Evaluated {
             index: i,
-            params: {
-                let mut p = PlannerParams::default();
-                p.time_tol_s = 0.001 * (i + 1) as f64;
-                p
-            },
+            params: PlannerParams { time_tol_s: 0.001 * (i + 1) as f64, ..Default::default() },
             agg: Aggregate {
                 duration_s_mean: t,
                 residual_swing_m_max: r,

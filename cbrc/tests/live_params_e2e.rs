@@ -92,8 +92,7 @@ fn a_live_parameter_change_shows_in_the_next_plan_and_the_log_and_a_free_swing_i
     assert!(set["message"].as_str().unwrap().contains("next plan"), "{set}");
     std::thread::sleep(Duration::from_millis(250));
     assert_eq!(hash_of(&json(&stack.args(&["status", "--json"]))), default_hash, "no plan yet");
-    let mut changed = PlannerParams::default();
-    changed.tension_margin_n = 0.3;
+    let changed = PlannerParams { tension_margin_n: 0.3, ..Default::default() };
     let changed_hash = format!("{:016x}", changed.revision());
     assert_ne!(changed_hash, default_hash);
     json(&stack.args(&["move", "--x", "-0.2", "--y", "0.15", "--wait", "--json"]));
