@@ -6,6 +6,8 @@
 //! nothing else on stdout.
 
 mod bench_ipc;
+mod calibrate;
+mod closed_loop;
 mod cmd_eval;
 mod cmd_log;
 mod cmd_plan;
@@ -13,10 +15,15 @@ mod cmd_sim;
 mod config_file;
 mod demo;
 mod design;
+mod moves;
+#[allow(dead_code)] // `significant_swing` is for the planner process, which includes the module too
+mod plan_link;
 mod plot;
 mod replay;
 mod services;
 mod stack;
+mod swing_id;
+mod tune;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -84,6 +91,11 @@ enum Command {
     /// Replay a log's sensor topics through the estimator (lockstep, deterministic) and compare
     /// with the recorded estimates and the simulator's truth; or republish it into a stack.
     Replay(replay::ReplayArgs),
+    /// Tune planner parameters in closed loop on the simulated crane over a move set.
+    Tune(tune::TuneArgs),
+    /// Identify the crane from a test: the swing modes' frequency and damping.
+    #[command(subcommand)]
+    Calibrate(calibrate::CalibrateCommand),
 }
 
 /// `cbrc sim` with the configuration option.
@@ -137,6 +149,8 @@ enum BenchCommand {
     Ipc(bench_ipc::BenchIpcArgs),
     /// Replay of a simulated log through the estimator: messages per second and speed-up.
     Replay(replay::BenchReplayArgs),
+    /// Closed-loop tuning candidates evaluated per second on the default move set.
+    Tune(tune::BenchTuneArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -226,6 +240,9 @@ fn main() -> ExitCode {
         Command::Bench(BenchCommand::Sim(a)) => bench_sim(&a),
         Command::Bench(BenchCommand::Ipc(a)) => bench_ipc::run(&a),
         Command::Bench(BenchCommand::Replay(a)) => replay::bench(&a),
+        Command::Bench(BenchCommand::Tune(a)) => tune::bench(&a),
+        Command::Tune(a) => tune::run(&a),
+        Command::Calibrate(calibrate::CalibrateCommand::Swing(a)) => calibrate::run_swing(&a),
         Command::Bench(BenchCommand::Planner(a)) => {
             design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_bench(&a, &cfg))
         }

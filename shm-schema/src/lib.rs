@@ -320,6 +320,9 @@ message! {
         max_swing_rad: f64,
         /// Error code (0: none).
         error_code: u64,
+        /// The planner parameters this plan was made with: `cbrc_planner::PlannerParams::revision`,
+        /// a hash of every value (0 before the first plan).
+        params_hash: u64,
     }
 }
 
