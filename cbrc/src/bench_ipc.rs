@@ -68,7 +68,7 @@ fn event_service(
 }
 
 /// Busy mode starts spinning this long after the previous message (the period is 1 ms).
-const SPIN_FROM_NS: u64 = 800_000;
+const SPIN_FROM_NS: u64 = 500_000;
 /// ... and stops spinning this long after it.
 const SPIN_MAX_NS: u64 = 5_000_000;
 

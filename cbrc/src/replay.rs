@@ -398,11 +398,21 @@ fn realtime(a: &ReplayArgs, inputs: &LogInputs, wall0: Instant) -> Result<()> {
     let pub_tension = cbrc_ipc::publisher::<HalTension>(&node, &instance, topic::HAL_TENSION)?;
     let pub_truth = cbrc_ipc::publisher::<SimTruth>(&node, &instance, topic::SIM_TRUTH)?;
     let terminating = cbrc_ipc::install_termination_flag();
-    let t_log0 = inputs.steps[0].t_ns;
+    // Start where the recorded estimator started, so a fresh estimator fed this stream starts
+    // at the same message (and reproduces the recorded estimates).
+    let start_t = inputs.recorded.first().map_or(0, |r| r.t_ns);
+    let first = inputs.steps.iter().position(|s| s.t_ns >= start_t).unwrap_or(0);
+    let t_log0 = inputs.steps[first].t_ns;
     let start = Instant::now();
     let (mut ti, mut hi, mut messages) = (0usize, 0usize, 0u64);
+    while inputs.tension.get(ti).is_some_and(|t| t.t_ns < t_log0) {
+        ti += 1;
+    }
+    while inputs.truth.get(hi).is_some_and(|h| h.t_ns < t_log0) {
+        hi += 1;
+    }
     let bar = progress(inputs.steps.len() as u64, "replay --realtime", a.json);
-    for (k, s) in inputs.steps.iter().enumerate() {
+    for (k, s) in inputs.steps.iter().enumerate().skip(first) {
         if terminating() {
             break;
         }

@@ -152,6 +152,10 @@ fn a_recorded_run_reads_back_replays_bit_for_bit_and_exports() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("allowed t_ns, seq"));
 
+    // --realtime into a lone cbrc-estimator process: the process reproduces the recorded
+    // estimates too (the same StreamEstimator, fed through iceoryx2).
+    realtime_into_an_estimator_process(&log, states);
+
     // A truncated copy (a killed recorder) recovers into a complete, indexed file.
     let bytes = std::fs::read(&log).unwrap();
     let cut = dir.path().join("cut.mcap");
@@ -227,4 +231,61 @@ fn foreign_truncated_and_corrupted_files_give_clear_errors() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("the log has cbrc/t/hal/status"), "{out:?}");
     let out = cbrc(&["replay", empty.to_str().unwrap(), "--rate", "5"]);
     assert_eq!(out.status.code(), Some(2), "--rate without --realtime");
+}
+
+/// Runs `cbrc replay --realtime` into a `cbrc-estimator` of its own instance and compares
+/// the states it publishes with those recorded in `log`.
+fn realtime_into_an_estimator_process(log: &Path, recorded_states: u64) {
+    use cbrc_shm_schema::{topic, EstimatorState};
+    use std::io::{BufRead, BufReader};
+    let instance = format!("rt{}", std::process::id());
+    let node = cbrc_ipc::node(&format!("e2e-replay-observer-{}", std::process::id())).unwrap();
+    let sub = cbrc_ipc::subscriber::<EstimatorState>(&node, &instance, topic::ESTIMATOR_STATE).unwrap();
+    let mut est = std::process::Command::new(env!("CARGO_BIN_EXE_cbrc-estimator"))
+        .args(["--instance", &instance])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut err = BufReader::new(est.stderr.take().unwrap());
+    let mut line = String::new();
+    err.read_line(&mut line).unwrap();
+    assert!(line.contains("ready"), "{line}");
+    let mut replay = std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
+        .args(["replay", log.to_str().unwrap(), "--realtime", "--rate", "20", "--instance", &instance, "--json"])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Drain while it runs (the subscriber holds 4096 states).
+    let mut got = Vec::new();
+    let mut done_at: Option<std::time::Instant> = None;
+    while done_at.is_none_or(|t| t.elapsed() < Duration::from_millis(500)) {
+        while let Ok(Some(s)) = sub.receive() {
+            got.push(*s);
+        }
+        if done_at.is_none() {
+            if let Some(status) = replay.try_wait().unwrap() {
+                assert!(status.success(), "replay --realtime failed: {status}");
+                done_at = Some(std::time::Instant::now());
+            }
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    // SAFETY: stopping our own child.
+    unsafe { libc::kill(est.id() as i32, libc::SIGTERM) };
+    let _ = est.wait();
+    drop(sub);
+    drop(node);
+    let mut recorded = Vec::new();
+    cbrc_recorder::for_each_message(log, |m| {
+        if m.topic.ends_with("/estimator/state") {
+            recorded.push(cbrc_recorder::decode::<EstimatorState>(m.data).map_err(|e| e.to_string())?);
+        }
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(recorded.len() as u64, recorded_states);
+    assert!(got.len() as u64 + 5 >= recorded_states, "{} states from the process, {recorded_states} recorded", got.len());
+    let same = got.iter().zip(&recorded).filter(|(a, b)| a == b).count();
+    assert_eq!(same, got.len().min(recorded.len()), "the process's states differ from the recorded ones");
+    assert!(cbrc_ipc::services_of(&instance).is_empty() || std::thread::panicking());
 }
