@@ -284,7 +284,11 @@ fn realtime_into_an_estimator_process(log: &Path, recorded_states: u64) {
     })
     .unwrap();
     assert_eq!(recorded.len() as u64, recorded_states);
-    assert!(got.len() as u64 + 5 >= recorded_states, "{} states from the process, {recorded_states} recorded", got.len());
+    assert!(
+        got.len() as u64 + 5 >= recorded_states,
+        "{} states from the process, {recorded_states} recorded",
+        got.len()
+    );
     let same = got.iter().zip(&recorded).filter(|(a, b)| a == b).count();
     assert_eq!(same, got.len().min(recorded.len()), "the process's states differ from the recorded ones");
     assert!(cbrc_ipc::services_of(&instance).is_empty() || std::thread::panicking());

@@ -4,7 +4,7 @@
 //! its instance is left. They run one at a time (a lock): several 1 kHz stacks at once
 //! would only measure the machine's load.
 
-use cbrc_shm_schema::{topic, HalState, HalSteps, SimTruth};
+use cbrc_shm_schema::{topic, HalState, HalStatus, HalSteps, SimTruth};
 use std::time::{Duration, Instant};
 
 mod common;
@@ -15,6 +15,7 @@ struct Observer {
     _node: cbrc_ipc::CbrcNode,
     truth: cbrc_ipc::Sub<SimTruth>,
     steps: cbrc_ipc::Sub<HalSteps>,
+    status: cbrc_ipc::Sub<HalStatus>,
 }
 
 impl Observer {
@@ -22,7 +23,8 @@ impl Observer {
         let node = cbrc_ipc::node(&format!("e2e-observer-{}", std::process::id())).unwrap();
         let truth = cbrc_ipc::subscriber::<SimTruth>(&node, instance, topic::SIM_TRUTH).unwrap();
         let steps = cbrc_ipc::subscriber::<HalSteps>(&node, instance, topic::HAL_STEPS).unwrap();
-        Observer { _node: node, truth, steps }
+        let status = cbrc_ipc::subscriber::<HalStatus>(&node, instance, topic::HAL_STATUS).unwrap();
+        Observer { _node: node, truth, steps, status }
     }
 
     fn truth_for(&self, d: Duration) -> Vec<SimTruth> {
@@ -60,33 +62,51 @@ fn moves_complete_swing_free_through_separate_processes() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("(0, 0.6]"));
     let obs = Observer::new(&stack.instance);
-    let goal = [0.2, -0.15];
-    let m = json(&stack.args(&["move", "--x", "0.2", "--y", "-0.15", "--wait", "--json"]));
-    assert_eq!(m["accepted"], true);
-    assert_eq!(m["final_state"], "idle");
-    // The 5 s after the motion: residual swing and position error on the simulator's truth
-    // (what arrived during the motion is dropped first).
-    while let Ok(Some(_)) = obs.truth.receive() {}
-    let window = obs.truth_for(Duration::from_secs(5));
-    assert!(window.len() > 3000, "truth at the control rate: {}", window.len());
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for s in &window {
-        for k in 0..2 {
-            lo[k] = lo[k].min(s.load_pos_m[k]);
-            hi[k] = hi[k].max(s.load_pos_m[k]);
+    // A short move and a long diagonal across the workspace.
+    for goal in [[0.2, -0.15], [-0.3, 0.3]] {
+        let (x, y) = (goal[0].to_string(), goal[1].to_string());
+        while let Ok(Some(_)) = obs.status.receive() {}
+        let m = json(&stack.args(&["move", "--x", &x, "--y", &y, "--wait", "--json"]));
+        assert_eq!(m["accepted"], true);
+        assert_eq!(m["final_state"], "idle");
+        // The longest HAL loop period during the move (its status every 100 ms).
+        let mut stall_ns = 0u64;
+        while let Ok(Some(st)) = obs.status.receive() {
+            stall_ns = stall_ns.max(st.jitter_max_ns);
         }
+        // The 5 s after the motion: residual swing and position error on the simulator's truth
+        // (what arrived during the motion is dropped first).
+        while let Ok(Some(_)) = obs.truth.receive() {}
+        let window = obs.truth_for(Duration::from_secs(5));
+        assert!(window.len() > 3000, "truth at the control rate: {}", window.len());
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for s in &window {
+            for k in 0..2 {
+                lo[k] = lo[k].min(s.load_pos_m[k]);
+                hi[k] = hi[k].max(s.load_pos_m[k]);
+            }
+        }
+        let rest = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
+        let residual =
+            window.iter().map(|s| (s.load_pos_m[0] - rest[0]).hypot(s.load_pos_m[1] - rest[1])).fold(0.0, f64::max);
+        let pos_error = (rest[0] - goal[0]).hypot(rest[1] - goal[1]);
+        eprintln!(
+            "move to {goal:?}: residual swing {:.3} mm, position error {:.3} mm, longest loop deviation {:.1} ms",
+            residual * 1e3,
+            pos_error * 1e3,
+            stall_ns as f64 * 1e-6
+        );
+        // The stack's target is 2 mm. The HAL's loop runs under SCHED_FIFO, but a virtual
+        // machine can still lose its CPU for tens of ms (seen: 40 ms) and a stall that long
+        // shakes the load; the bound is then 5 mm, and the test says so.
+        let bound = if stall_ns > 10_000_000 { 5e-3 } else { 2e-3 };
+        if bound > 2e-3 {
+            eprintln!("the HAL loop stalled {:.1} ms during the move: residual bound 5 mm", stall_ns as f64 * 1e-6);
+        }
+        assert!(residual <= bound, "residual swing {residual} m (loop stall {stall_ns} ns)");
+        assert!(pos_error <= 1e-3, "position error {pos_error} m");
+        assert_eq!(window.last().unwrap().lost_steps, [0, 0]);
     }
-    let rest = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
-    let residual =
-        window.iter().map(|s| (s.load_pos_m[0] - rest[0]).hypot(s.load_pos_m[1] - rest[1])).fold(0.0, f64::max);
-    let pos_error = (rest[0] - goal[0]).hypot(rest[1] - goal[1]);
-    eprintln!("residual swing {:.3} mm, position error {:.3} mm", residual * 1e3, pos_error * 1e3);
-    // The stack's target is 2 mm (met by `cbrc demo` on a quiet machine: 0.1-0.3 mm); this
-    // test runs beside other tests on 2 cores, where loop stalls of tens of ms shake the
-    // load, so it holds the stack to 5 mm and prints the figure.
-    assert!(residual <= 5e-3, "residual swing {residual} m");
-    assert!(pos_error <= 1e-3, "position error {pos_error} m");
-    assert_eq!(window.last().unwrap().lost_steps, [0, 0]);
 }
 
 #[test]
