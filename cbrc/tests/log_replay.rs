@@ -270,6 +270,7 @@ fn realtime_into_an_estimator_process(log: &Path, recorded_states: u64) {
         }
         std::thread::sleep(Duration::from_millis(1));
     }
+    let _ = replay.wait();
     // SAFETY: stopping our own child.
     unsafe { libc::kill(est.id() as i32, libc::SIGTERM) };
     let _ = est.wait();
