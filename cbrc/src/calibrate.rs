@@ -172,15 +172,23 @@ pub fn edit_config(input: &str, reports: &[ModeReport]) -> Result<String> {
     let mut doc: toml_edit::DocumentMut = input.parse().context("the input configuration is not valid TOML")?;
     for r in reports {
         let Some((f, z, _)) = &r.chosen else { continue };
+        let mut prefix = None;
         if doc.get("swing").is_none() {
+            // After the document's trailing comments, so the input stays a prefix of the output.
+            let trailing = doc.trailing().as_str().unwrap_or("").to_string();
+            doc.set_trailing("");
+            prefix = Some(format!("{trailing}\n# Measured swing modes (written by cbrc calibrate swing).\n"));
             let mut t = toml_edit::Table::new();
             t.set_implicit(true);
-            t.decor_mut().set_prefix("\n# Measured swing modes (written by cbrc calibrate swing).\n");
             doc.insert("swing", toml_edit::Item::Table(t));
         }
         let swing = doc["swing"].as_table_mut().ok_or_else(|| anyhow!("[swing] is not a table"))?;
         if swing.get(r.mode).is_none() {
-            swing.insert(r.mode, toml_edit::Item::Table(toml_edit::Table::new()));
+            let mut t = toml_edit::Table::new();
+            if let Some(p) = prefix {
+                t.decor_mut().set_prefix(p);
+            }
+            swing.insert(r.mode, toml_edit::Item::Table(t));
         }
         let m = swing[r.mode].as_table_like_mut().ok_or_else(|| anyhow!("[swing.{}] is not a table", r.mode))?;
         let round = |v: f64, digits: i32| {

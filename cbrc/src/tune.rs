@@ -626,8 +626,13 @@ pub fn edit_config(input: &str, base: &PlannerParams, best: &PlannerParams) -> R
         }
         let Some(v) = b else { continue };
         if doc.get("planner").is_none() {
+            // After the document's trailing comments, so the input stays a prefix of the output.
+            let trailing = doc.trailing().as_str().unwrap_or("").to_string();
+            doc.set_trailing("");
             let mut t = toml_edit::Table::new();
-            t.decor_mut().set_prefix("\n# Planner parameters (cbrc_planner::PlannerParams; written by cbrc tune).\n");
+            t.decor_mut().set_prefix(format!(
+                "{trailing}\n# Planner parameters (cbrc_planner::PlannerParams; written by cbrc tune).\n"
+            ));
             doc.insert("planner", toml_edit::Item::Table(t));
         }
         let table = doc["planner"].as_table_like_mut().ok_or_else(|| anyhow!("[planner] is not a table"))?;

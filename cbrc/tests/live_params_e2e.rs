@@ -114,7 +114,12 @@ fn a_live_parameter_change_shows_in_the_next_plan_and_the_log_and_a_free_swing_i
 
     // The log has the plans' statuses with both parameter hashes, in that order.
     let mut hashes: Vec<u64> = Vec::new();
+    let mut clocks: Vec<(u64, u64)> = Vec::new();
     cbrc_recorder::for_each_message(&log, |m| {
+        if m.topic.ends_with("/hal/status") {
+            let s: cbrc_shm_schema::HalStatus = cbrc_recorder::decode(m.data).map_err(|e| e.to_string())?;
+            clocks.push((s.t_ns, s.sim_time_ns));
+        }
         if m.topic.ends_with("/planner/status") {
             let s: PlannerStatus = cbrc_recorder::decode(m.data).map_err(|e| e.to_string())?;
             if s.plan_id > 0 && hashes.last() != Some(&s.params_hash) {
@@ -124,6 +129,16 @@ fn a_live_parameter_change_shows_in_the_next_plan_and_the_log_and_a_free_swing_i
         Ok(())
     })
     .unwrap();
+    // How far the simulated crane's clock kept up with the HAL's (a HAL cycle later than 50 ms
+    // is simulated as 50 ms): printed, it explains a swing that looks slower in the HAL's time.
+    // Over the free swing (the last 20 s before the stack went down).
+    let last = clocks.last().map(|c| c.0).unwrap_or(0);
+    let window: Vec<&(u64, u64)> = clocks.iter().filter(|c| c.1 > 0 && c.0 + 20_000_000_000 >= last).collect();
+    let clock_ratio = match (window.first(), window.last()) {
+        (Some(a), Some(b)) if b.0 > a.0 => (b.1 - a.1) as f64 / (b.0 - a.0) as f64,
+        _ => 1.0,
+    };
+    eprintln!("simulated time / HAL time over the free swing: {clock_ratio:.5}");
     assert_eq!(
         hashes.iter().map(|h| format!("{h:016x}")).collect::<Vec<_>>(),
         vec![default_hash.clone(), changed_hash.clone()],
@@ -131,19 +146,26 @@ fn a_live_parameter_change_shows_in_the_next_plan_and_the_log_and_a_free_swing_i
     );
 
     // Calibration, live and from the log: the plant is the configuration's, so the modes are
-    // near the rope-length prediction (the static stretch lengthens the pendulums by 0.1 %;
-    // the bound is loose because the estimator's swing, used where a load cell's tension does
-    // not show the swing above its noise, is pulled towards its model's frequency).
+    // near the rope-length prediction (the static stretch lengthens the pendulums by 0.1 %),
+    // in the simulated crane's time: on a loaded machine the sim backend's clock falls behind
+    // the HAL's (cycles later than 50 ms are simulated as 50 ms), and the swing, timed by the
+    // HAL's clock, is slower by that ratio. The bound is loose because the estimator's swing,
+    // used where a load cell's tension does not show the swing above its noise, is pulled
+    // towards its model's frequency.
     let cal_out = dir.path().join("calibrated.toml");
     let from_log = json(&["calibrate", "swing", log.to_str().unwrap(), "--out", cal_out.to_str().unwrap(), "--json"]);
     for (what, v) in [("live", &live), ("log", &from_log)] {
         for mode in ["x", "y"] {
             let m = &v["modes"][mode];
             let f = m["frequency_hz"].as_f64().unwrap_or_else(|| panic!("{what} mode {mode}: {m}"));
-            let p = m["predicted_hz"].as_f64().unwrap();
+            let p = m["predicted_hz"].as_f64().unwrap() * clock_ratio;
             assert!((f / p - 1.0).abs() < 0.02, "{what} mode {mode}: {f} Hz vs {p} Hz: {m}");
             let z = m["damping_ratio"].as_f64().unwrap();
-            assert!(z > 0.0 && z < 0.01, "{what} mode {mode}: damping {z} (the plant's is 0.002)");
+            // The plant's damping ratio is 0.002: over 20 s the swing decays by only 16 %, and the
+            // two modes, at nearly the same frequency, exchange energy; so the damping of a short
+            // live record is only bounded here (the accuracy test is the simulated one in
+            // `calibrate`, with a damping the record resolves).
+            assert!((0.0..0.05).contains(&z), "{what} mode {mode}: damping {z}: {m}");
             eprintln!("{what} mode {mode}: {f:.5} Hz (predicted {p:.5}), damping {z:.5}, from {}", m["source"]);
         }
     }
