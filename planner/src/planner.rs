@@ -137,8 +137,9 @@ enum FinalFail {
 type SearchResult = Result<(f64, Vec<AxisSample>, usize), PlannerError>;
 
 /// Largest excursion beyond a drum-angle limit that [`Planner::plan`] snaps back onto it (rad):
-/// a ten-thousandth of a motor step, far above the QP's accuracy and far below anything real.
-pub const LIMIT_SNAP_RAD: f64 = 1e-6;
+/// under a hundredth of a motor step (0.0157 rad on the prototype), above the QP's accuracy on
+/// its inequality rows (excursions of 7e-6 rad were seen on plans that start swinging).
+pub const LIMIT_SNAP_RAD: f64 = 1e-4;
 
 /// Feasibility threshold of the total normalized terminal slack.
 const SLACK_TOL: f64 = 1e-5;
@@ -217,8 +218,8 @@ impl Planner {
 
     /// The trajectory with every knot that lies outside an axis' drum-angle limits by less than
     /// [`LIMIT_SNAP_RAD`] moved onto the limit. The QPs meet their terminal conditions to solver
-    /// accuracy (about 1e-8 rad), so a move to the end of the working range would otherwise end
-    /// a hair beyond it, where the HAL refuses the trajectory and the next move's start check
+    /// accuracy (1e-8 rad on the terminal conditions, some 1e-6 on the limits), so a move to the
+    /// end of the working range would otherwise end or pass a hair beyond it, where the HAL refuses the trajectory and the next move's start check
     /// refuses the start.
     fn snap_into_limits(&self, mut traj: Trajectory) -> Trajectory {
         for axis in [Axis::X, Axis::Y] {
