@@ -34,7 +34,7 @@
 //! evaluation is deterministic for `--seed` (the plant's noise), and candidates are generated
 //! and ranked without regard to which thread finished first: the same seed gives the same result.
 
-use crate::closed_loop::{run_set, LoopOptions, SetScore};
+use crate::closed_loop::{run_set, LoopOptions, MoveScore, SetScore};
 use crate::moves::{load_moves, Move};
 use anyhow::{anyhow, bail, Context, Result};
 use cbrc_model::config::CraneConfig;
@@ -279,6 +279,8 @@ pub struct Aggregate {
     pub slack_events: u64,
     /// Simulated seconds.
     pub simulated_s: f64,
+    /// The moves of the nominal run.
+    pub moves: Vec<MoveScore>,
 }
 
 impl Aggregate {
@@ -292,6 +294,7 @@ impl Aggregate {
             failures: runs.iter().map(|r| r.failures).sum(),
             slack_events: runs.iter().map(|r| r.slack_events).sum(),
             simulated_s: runs.iter().map(|r| r.simulated_s).sum(),
+            moves: runs.first().map(|r| r.moves.clone()).unwrap_or_default(),
         }
     }
 }
@@ -666,6 +669,7 @@ fn entry(e: &Evaluated) -> serde_json::Value {
         "peak_tension_n": e.agg.peak_tension_n,
         "failures": e.agg.failures,
         "slack_events": e.agg.slack_events,
+        "moves": e.agg.moves,
     })
 }
 
@@ -819,6 +823,7 @@ pub fn run(a: &TuneArgs) -> Result<()> {
             default.agg.min_tension_margin_n,
             best.agg.min_tension_margin_n,
         );
+        print_moves(default, best);
         if !best.feasible {
             println!(
                 "no candidate met the limits (residual <= {} mm, margin >= {min_margin_n} N, no failed move, no slack)",
@@ -870,6 +875,36 @@ fn print_table(ranges: &[ParamRange], ranked: &[&Evaluated], default: &Evaluated
     }
     let pos = ranked.iter().position(|e| e.index == default.index).map(|p| p + 1).unwrap_or(0);
     println!("{}   (the input configuration)", row(format!("{pos}"), default));
+}
+
+/// The nominal run's moves of the input configuration and of the best candidate side by side.
+fn print_moves(default: &Evaluated, best: &Evaluated) {
+    println!("\nper move (nominal plant): input configuration -> best");
+    println!("{:<22} {:>17} {:>19} {:>19}", "move", "duration s", "residual mm", "margin N");
+    let cell = |m: &MoveScore, f: &dyn Fn(&MoveScore) -> f64, scale: f64| {
+        if m.error.is_some() {
+            "failed".to_string()
+        } else {
+            format!("{:.3}", f(m) * scale)
+        }
+    };
+    for (a, b) in default.agg.moves.iter().zip(&best.agg.moves) {
+        println!(
+            "{:<22} {:>8} -> {:<6} {:>9} -> {:<6} {:>9} -> {:<6}",
+            a.name,
+            cell(a, &|m| m.duration_s, 1.0),
+            cell(b, &|m| m.duration_s, 1.0),
+            cell(a, &|m| m.residual_swing_m, 1e3),
+            cell(b, &|m| m.residual_swing_m, 1e3),
+            cell(a, &|m| m.min_tension_margin_n, 1.0),
+            cell(b, &|m| m.min_tension_margin_n, 1.0),
+        );
+    }
+    for (which, e) in [("input configuration", default), ("best", best)] {
+        for m in e.agg.moves.iter().filter(|m| m.error.is_some()) {
+            println!("  {which}: {} failed: {}", m.name, m.error.as_deref().unwrap_or_default());
+        }
+    }
 }
 
 fn write_plot(path: &Path, out: &Outcome, default: &Evaluated, best: &Evaluated, pareto: &[&Evaluated]) -> Result<()> {
@@ -1104,6 +1139,7 @@ mod tests {
                 failures,
                 slack_events: 0,
                 simulated_s: 1.0,
+                moves: Vec::new(),
             },
             feasible: failures == 0,
             score: t,
