@@ -81,7 +81,8 @@ pub struct TuneArgs {
     /// Search method.
     #[arg(long, value_enum, default_value = "grid")]
     pub search: Search,
-    /// Most candidates to evaluate besides the default (grid: a cap; random, nelder-mead: the count). Default 24.
+    /// Candidates to evaluate besides the default: for grid a cap (default none), for random and
+    /// nelder-mead the count (default 24; nelder-mead needs at least one more than the parameters).
     #[arg(long)]
     pub budget: Option<usize>,
     /// Objective: time, swing, or weighted:time=A,swing=B,margin=C.
@@ -530,6 +531,13 @@ pub fn search(
             tuner.evaluate_batch(&batch, 0, progress)?
         }
         Search::NelderMead => {
+            if budget_n < ranges.len() + 1 {
+                bail!(
+                    "--budget {budget_n}: nelder-mead needs at least {} evaluations for {} parameters (its first simplex)",
+                    ranges.len() + 1,
+                    ranges.len()
+                );
+            }
             progress.set_length(budget_n as u64 + 1);
             nelder_mead(tuner, base, ranges, budget_n, progress)?
         }

@@ -199,6 +199,7 @@ fn bad_input_is_refused_with_what_is_allowed() {
         &["81 points"],
     );
     check(&["tune", "--objective", "fastest"], &["allowed time, swing"]);
+    check(&["tune", "--search", "nelder-mead", "--budget", "2"], &["at least 4 evaluations for 3 parameters"]);
     check(&["tune", "--robust", "80"], &["(0, 50]"]);
     check(&["tune", "--mode", "zv"], &["swing-free, robust"]);
     let bad = dir.path().join("bad.toml");
