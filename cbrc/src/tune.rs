@@ -34,7 +34,7 @@
 //! evaluation is deterministic for `--seed` (the plant's noise), and candidates are generated
 //! and ranked without regard to which thread finished first: the same seed gives the same result.
 
-use crate::closed_loop::{run_set, LoopOptions, SetScore};
+use crate::closed_loop::{run_set, LoopOptions, MoveScore, SetScore};
 use crate::moves::{load_moves, Move};
 use anyhow::{anyhow, bail, Context, Result};
 use cbrc_model::config::CraneConfig;
@@ -81,7 +81,8 @@ pub struct TuneArgs {
     /// Search method.
     #[arg(long, value_enum, default_value = "grid")]
     pub search: Search,
-    /// Most candidates to evaluate besides the default (grid: a cap; random, nelder-mead: the count). Default 24.
+    /// Candidates to evaluate besides the default: for grid a cap (default none), for random and
+    /// nelder-mead the count (default 24; nelder-mead needs at least one more than the parameters).
     #[arg(long)]
     pub budget: Option<usize>,
     /// Objective: time, swing, or weighted:time=A,swing=B,margin=C.
@@ -279,6 +280,8 @@ pub struct Aggregate {
     pub slack_events: u64,
     /// Simulated seconds.
     pub simulated_s: f64,
+    /// The moves of the nominal run.
+    pub moves: Vec<MoveScore>,
 }
 
 impl Aggregate {
@@ -292,6 +295,7 @@ impl Aggregate {
             failures: runs.iter().map(|r| r.failures).sum(),
             slack_events: runs.iter().map(|r| r.slack_events).sum(),
             simulated_s: runs.iter().map(|r| r.simulated_s).sum(),
+            moves: runs.first().map(|r| r.moves.clone()).unwrap_or_default(),
         }
     }
 }
@@ -527,6 +531,13 @@ pub fn search(
             tuner.evaluate_batch(&batch, 0, progress)?
         }
         Search::NelderMead => {
+            if budget_n < ranges.len() + 1 {
+                bail!(
+                    "--budget {budget_n}: nelder-mead needs at least {} evaluations for {} parameters (its first simplex)",
+                    ranges.len() + 1,
+                    ranges.len()
+                );
+            }
             progress.set_length(budget_n as u64 + 1);
             nelder_mead(tuner, base, ranges, budget_n, progress)?
         }
@@ -626,8 +637,13 @@ pub fn edit_config(input: &str, base: &PlannerParams, best: &PlannerParams) -> R
         }
         let Some(v) = b else { continue };
         if doc.get("planner").is_none() {
+            // After the document's trailing comments, so the input stays a prefix of the output.
+            let trailing = doc.trailing().as_str().unwrap_or("").to_string();
+            doc.set_trailing("");
             let mut t = toml_edit::Table::new();
-            t.decor_mut().set_prefix("\n# Planner parameters (cbrc_planner::PlannerParams; written by cbrc tune).\n");
+            t.decor_mut().set_prefix(format!(
+                "{trailing}\n# Planner parameters (cbrc_planner::PlannerParams; written by cbrc tune).\n"
+            ));
             doc.insert("planner", toml_edit::Item::Table(t));
         }
         let table = doc["planner"].as_table_like_mut().ok_or_else(|| anyhow!("[planner] is not a table"))?;
@@ -661,6 +677,7 @@ fn entry(e: &Evaluated) -> serde_json::Value {
         "peak_tension_n": e.agg.peak_tension_n,
         "failures": e.agg.failures,
         "slack_events": e.agg.slack_events,
+        "moves": e.agg.moves,
     })
 }
 
@@ -814,6 +831,7 @@ pub fn run(a: &TuneArgs) -> Result<()> {
             default.agg.min_tension_margin_n,
             best.agg.min_tension_margin_n,
         );
+        print_moves(default, best);
         if !best.feasible {
             println!(
                 "no candidate met the limits (residual <= {} mm, margin >= {min_margin_n} N, no failed move, no slack)",
@@ -865,6 +883,36 @@ fn print_table(ranges: &[ParamRange], ranked: &[&Evaluated], default: &Evaluated
     }
     let pos = ranked.iter().position(|e| e.index == default.index).map(|p| p + 1).unwrap_or(0);
     println!("{}   (the input configuration)", row(format!("{pos}"), default));
+}
+
+/// The nominal run's moves of the input configuration and of the best candidate side by side.
+fn print_moves(default: &Evaluated, best: &Evaluated) {
+    println!("\nper move (nominal plant): input configuration -> best");
+    println!("{:<22} {:>17} {:>19} {:>19}", "move", "duration s", "residual mm", "margin N");
+    let cell = |m: &MoveScore, f: &dyn Fn(&MoveScore) -> f64, scale: f64| {
+        if m.error.is_some() {
+            "failed".to_string()
+        } else {
+            format!("{:.3}", f(m) * scale)
+        }
+    };
+    for (a, b) in default.agg.moves.iter().zip(&best.agg.moves) {
+        println!(
+            "{:<22} {:>8} -> {:<6} {:>9} -> {:<6} {:>9} -> {:<6}",
+            a.name,
+            cell(a, &|m| m.duration_s, 1.0),
+            cell(b, &|m| m.duration_s, 1.0),
+            cell(a, &|m| m.residual_swing_m, 1e3),
+            cell(b, &|m| m.residual_swing_m, 1e3),
+            cell(a, &|m| m.min_tension_margin_n, 1.0),
+            cell(b, &|m| m.min_tension_margin_n, 1.0),
+        );
+    }
+    for (which, e) in [("input configuration", default), ("best", best)] {
+        for m in e.agg.moves.iter().filter(|m| m.error.is_some()) {
+            println!("  {which}: {} failed: {}", m.name, m.error.as_deref().unwrap_or_default());
+        }
+    }
 }
 
 fn write_plot(path: &Path, out: &Outcome, default: &Evaluated, best: &Evaluated, pareto: &[&Evaluated]) -> Result<()> {
@@ -1099,6 +1147,7 @@ mod tests {
                 failures,
                 slack_events: 0,
                 simulated_s: 1.0,
+                moves: Vec::new(),
             },
             feasible: failures == 0,
             score: t,
