@@ -1,0 +1,199 @@
+//! The MCU's step queues, in MCU clock ticks, as the firmware executes them: each axis runs
+//! its segments in order; a segment's first step comes `interval_ticks` after the axis's
+//! previous step (or its step clock), and each following interval is `add_ticks` longer.
+//! Used by `cbrc-mcu-emu` and by the host to predict step times.
+
+use crate::msg::{RejectReason, Segment, AXES};
+use crate::QUEUE_CAPACITY;
+
+/// Checks a segment's fields: axis 0 or 1, interval ≥ 1, count ≥ 1, every interval ≥ 1.
+pub fn validate(seg: &Segment) -> Result<(), RejectReason> {
+    if seg.axis as usize >= AXES {
+        return Err(RejectReason::BadAxis);
+    }
+    let last = seg.interval_ticks as i64 + (seg.count as i64 - 1) * seg.add_ticks as i64;
+    if seg.interval_ticks == 0 || seg.count == 0 || last < 1 || last > u32::MAX as i64 {
+        return Err(RejectReason::BadArgument);
+    }
+    Ok(())
+}
+
+/// The step times (ticks after the base) of a segment, for checks: `t_i = Σ_{k≤i} (interval + k·add)`.
+pub fn step_offsets(seg: &Segment) -> impl Iterator<Item = u64> + '_ {
+    let mut t = 0u64;
+    let mut iv = seg.interval_ticks as i64;
+    (0..seg.count).map(move |_| {
+        t += iv.max(1) as u64;
+        iv += seg.add_ticks as i64;
+        t
+    })
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Running {
+    remaining: u16,
+    interval: i64,
+    add: i64,
+    dir: i32,
+}
+
+/// One axis: its queue, the running segment, its step clock and position.
+#[derive(Debug, Clone)]
+pub struct AxisQueue {
+    queue: [Segment; QUEUE_CAPACITY as usize],
+    head: usize,
+    len: usize,
+    running: Option<Running>,
+    /// When the next step is due (ticks), while running.
+    next_step_ticks: u64,
+    /// The previous step's time or the step clock (ticks).
+    last_step_ticks: u64,
+    position: i32,
+}
+
+impl Default for AxisQueue {
+    fn default() -> Self {
+        Self {
+            queue: [Segment { axis: 0, dir_positive: true, interval_ticks: 1, count: 1, add_ticks: 0 };
+                QUEUE_CAPACITY as usize],
+            head: 0,
+            len: 0,
+            running: None,
+            next_step_ticks: 0,
+            last_step_ticks: 0,
+            position: 0,
+        }
+    }
+}
+
+impl AxisQueue {
+    /// Free queue slots.
+    pub fn free(&self) -> u8 {
+        QUEUE_CAPACITY - self.len as u8
+    }
+    /// Executed step position.
+    pub fn position(&self) -> i32 {
+        self.position
+    }
+    /// Whether a segment runs.
+    pub fn moving(&self) -> bool {
+        self.running.is_some()
+    }
+    /// Queued segments, not counting the running one.
+    pub fn queued(&self) -> usize {
+        self.len
+    }
+
+    fn start_next(&mut self) {
+        if self.len == 0 {
+            self.running = None;
+            return;
+        }
+        let s = self.queue[self.head];
+        self.head = (self.head + 1) % QUEUE_CAPACITY as usize;
+        self.len -= 1;
+        let r = Running {
+            remaining: s.count,
+            interval: s.interval_ticks as i64,
+            add: s.add_ticks as i64,
+            dir: if s.dir_positive { 1 } else { -1 },
+        };
+        self.next_step_ticks = self.last_step_ticks + r.interval.max(1) as u64;
+        self.running = Some(r);
+    }
+}
+
+/// Both axes.
+#[derive(Debug, Clone, Default)]
+pub struct Steppers {
+    pub axes: [AxisQueue; AXES],
+}
+
+impl Steppers {
+    /// Queues a checked segment; returns the free slots left on its axis.
+    pub fn push(&mut self, seg: Segment) -> Result<u8, RejectReason> {
+        validate(&seg)?;
+        let a = &mut self.axes[seg.axis as usize];
+        if a.len == QUEUE_CAPACITY as usize {
+            return Err(RejectReason::QueueFull);
+        }
+        let i = (a.head + a.len) % QUEUE_CAPACITY as usize;
+        a.queue[i] = seg;
+        a.len += 1;
+        if a.running.is_none() {
+            a.start_next();
+        }
+        Ok(a.free())
+    }
+
+    /// Sets an idle axis's step clock.
+    pub fn set_step_clock(&mut self, axis: u8, clock_ticks: u64) -> Result<(), RejectReason> {
+        let a = self.axes.get_mut(axis as usize).ok_or(RejectReason::BadAxis)?;
+        if a.running.is_some() || a.len > 0 {
+            return Err(RejectReason::Busy);
+        }
+        a.last_step_ticks = clock_ticks;
+        Ok(())
+    }
+
+    /// Empties the queues and stops (positions kept).
+    pub fn clear(&mut self) {
+        for a in &mut self.axes {
+            a.len = 0;
+            a.running = None;
+        }
+    }
+
+    /// The time of the next due step on any axis.
+    pub fn next_due(&self) -> Option<u64> {
+        self.axes.iter().filter(|a| a.running.is_some()).map(|a| a.next_step_ticks).min()
+    }
+
+    /// Executes every step due at or before `now_ticks`, calling `on_step(axis, step_ticks, position)`.
+    pub fn advance_to(&mut self, now_ticks: u64, mut on_step: impl FnMut(usize, u64, i32)) {
+        for (i, a) in self.axes.iter_mut().enumerate() {
+            while let Some(mut r) = a.running {
+                if a.next_step_ticks > now_ticks {
+                    break;
+                }
+                a.position = a.position.wrapping_add(r.dir);
+                a.last_step_ticks = a.next_step_ticks;
+                on_step(i, a.last_step_ticks, a.position);
+                r.remaining -= 1;
+                if r.remaining == 0 {
+                    a.running = None;
+                    a.start_next();
+                } else {
+                    r.interval += r.add;
+                    a.next_step_ticks = a.last_step_ticks + r.interval.max(1) as u64;
+                    a.running = Some(r);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn klipper_times() {
+        let seg = Segment { axis: 0, dir_positive: false, interval_ticks: 100, count: 4, add_ticks: -10 };
+        assert_eq!(step_offsets(&seg).collect::<Vec<_>>(), vec![100, 190, 270, 340]);
+        let mut s = Steppers::default();
+        s.set_step_clock(0, 1000).unwrap();
+        assert_eq!(s.push(seg), Ok(QUEUE_CAPACITY));
+        let mut times = Vec::new();
+        s.advance_to(1300, |_, t, _| times.push(t));
+        assert_eq!(times, vec![1100, 1190, 1270]);
+        assert_eq!(s.set_step_clock(0, 0), Err(RejectReason::Busy));
+        s.advance_to(10_000, |_, t, _| times.push(t));
+        assert_eq!(times, vec![1100, 1190, 1270, 1340]);
+        assert_eq!(s.axes[0].position(), -4);
+        assert!(!s.axes[0].moving());
+        let bad = Segment { axis: 0, dir_positive: true, interval_ticks: 10, count: 3, add_ticks: -5 };
+        assert_eq!(s.push(bad), Err(RejectReason::BadArgument));
+        assert_eq!(s.push(Segment { axis: 2, ..seg }), Err(RejectReason::BadAxis));
+    }
+}
