@@ -7,11 +7,19 @@
  * seen on the coil pins (a change of an axis's 4-bit coil pattern to a neighbouring phase) is
  * logged to FILE as "<cycle> <axis> <position> <pattern>" (cycle: simulated CPU cycles at
  * 16 MHz; position: signed steps counted from the pins). The log is flushed every 10 ms of
- * simulated time and at exit. On SIGTERM/SIGINT a summary goes to stderr:
+ * simulated time and at exit. The first line "clock0 <cycle>" is the cycle at which the
+ * firmware started its clock (its PC2 marker): MCU tick t is cycle clock0 + 8 t. On SIGTERM/SIGINT a summary goes to stderr:
  * "axis <n> steps <count> position <pos> transitions <pin changes>".
+ * The pty bridge is the harness's own (not simavr's uart_pty thread): bytes are moved between
+ * the pty and the simulated UART in the simulation loop every 0.1 ms of simulated time, so the
+ * latency is that of a real UART plus at most 0.1 ms, and no thread touches the simulator.
  * By default the simulation is paced to the wall clock (it never runs ahead of real time), so
  * the firmware's watchdog and the host's timers agree; --no-realtime runs as fast as it can. */
+#include <errno.h>
+#include <fcntl.h>
+#include <pty.h>
 #include <signal.h>
+#include <termios.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -21,7 +29,7 @@
 #include "sim_avr.h"
 #include "sim_elf.h"
 #include "avr_ioport.h"
-#include "uart_pty.h"
+#include "avr_uart.h"
 
 static volatile sig_atomic_t stop_requested;
 static void on_signal(int sig) { (void)sig; stop_requested = 1; }
@@ -39,6 +47,73 @@ static FILE *logf;
 static axis_watch_t watch[2] = {{0, 4, 0, 0xFF, 0, 0, 0, 0}, {1, 0, 0, 0xFF, 0, 0, 0, 0}};
 /* Half-step sequence; the full-step patterns are its odd entries. */
 static const uint8_t half_table[8] = {0x1, 0x5, 0x4, 0x6, 0x2, 0xA, 0x8, 0x9};
+
+static uint64_t clock0_cycle;
+static int clock0_seen;
+
+/* PC2 rises right after the firmware starts Timer1: the origin of its clock. */
+static void on_port_c(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    (void)param;
+    if (!clock0_seen && (value & 0x04u)) {
+        clock0_seen = 1;
+        clock0_cycle = avr->cycle;
+        if (logf) fprintf(logf, "clock0 %llu\n", (unsigned long long)clock0_cycle);
+    }
+}
+
+/* The pty bridge. */
+static int pty_master = -1;
+static avr_irq_t *uart_in;
+static int uart_xon = 1;
+static uint8_t rx_buf[4096];
+static size_t rx_len, rx_done;
+static long tx_dropped;
+
+static void on_uart_out(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    (void)param;
+    uint8_t b = (uint8_t)value;
+    if (write(pty_master, &b, 1) != 1) tx_dropped++;
+}
+static void on_xon(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)value; (void)param;
+    uart_xon = 1;
+}
+static void on_xoff(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)value; (void)param;
+    uart_xon = 0;
+}
+
+static int bridge_open(char *name) {
+    int slave;
+    if (openpty(&pty_master, &slave, name, NULL, NULL) < 0) return -1;
+    struct termios t;
+    tcgetattr(slave, &t);
+    cfmakeraw(&t);
+    tcsetattr(slave, TCSANOW, &t);
+    close(slave); /* the host opens it by name */
+    fcntl(pty_master, F_SETFL, fcntl(pty_master, F_GETFL) | O_NONBLOCK);
+    uint32_t f = 0;
+    avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &f);
+    f &= ~(uint32_t)(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);
+    avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &f);
+    uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_uart_out, NULL);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON), on_xon, NULL);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF), on_xoff, NULL);
+    return 0;
+}
+
+/* Host -> AVR: read what the pty has, feed the UART while its input fifo has room. */
+static void bridge_poll(void) {
+    if (rx_done == rx_len) {
+        rx_done = rx_len = 0;
+        ssize_t n = read(pty_master, rx_buf, sizeof rx_buf);
+        if (n > 0) rx_len = (size_t)n;
+    }
+    while (uart_xon && rx_done < rx_len) avr_raise_irq(uart_in, rx_buf[rx_done++]);
+}
 
 static int phase_of(uint8_t pattern) {
     for (int i = 0; i < 8; i++)
@@ -130,16 +205,19 @@ int main(int argc, char **argv) {
     }
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), IOPORT_IRQ_PIN_ALL), on_port, &watch[0]);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), IOPORT_IRQ_PIN_ALL), on_port, &watch[1]);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('C'), IOPORT_IRQ_PIN_ALL), on_port_c, NULL);
 
-    static uart_pty_t pty;
-    uart_pty_init(avr, &pty);
-    uart_pty_connect(&pty, '0');
+    char pty_name[256];
+    if (bridge_open(pty_name) != 0) {
+        fprintf(stderr, "cbrc-sim: cannot open a pseudo-terminal: %s\n", strerror(errno));
+        return 1;
+    }
     fflush(stdout);
     if (saved >= 0) {
         dup2(saved, 1);
         close(saved);
     }
-    printf("PTY %s\n", pty.port[0].slavename);
+    printf("PTY %s\n", pty_name);
     fflush(stdout);
 
     signal(SIGTERM, on_signal);
@@ -155,10 +233,11 @@ int main(int argc, char **argv) {
             break;
         }
         if (avr->cycle >= next_check) {
-            next_check = avr->cycle + hz / 2000; /* every 0.5 ms simulated */
+            next_check = avr->cycle + hz / 10000; /* every 0.1 ms simulated */
+            bridge_poll();
             if (realtime) {
                 double ahead = (double)avr->cycle / (double)hz - (wall_s() - t0);
-                if (ahead > 0.001) usleep((useconds_t)(ahead * 1e6));
+                if (ahead > 0.0002) usleep((useconds_t)(ahead * 1e6));
             }
             if (logf && avr->cycle >= next_flush) {
                 next_flush = avr->cycle + hz / 100;
@@ -172,6 +251,6 @@ int main(int argc, char **argv) {
         fprintf(stderr, "axis %d steps %ld position %ld transitions %ld bad %ld\n", i, watch[i].steps, watch[i].position,
                 watch[i].transitions, watch[i].bad);
     fprintf(stderr, "simulated %.3f s in %.3f s wall\n", sim_s, wall_s() - t0);
-    uart_pty_stop(&pty);
+    if (tx_dropped) fprintf(stderr, "cbrc-sim: %ld bytes to the host dropped (pty full)\n", tx_dropped);
     return 0;
 }

@@ -1,9 +1,9 @@
 /* cbrc firmware for the prototype: ATmega328P (Arduino UNO) at 16 MHz, two steppers through
  * two L293D, UART at 250000 baud, the protocol of docs/protocol.md.
  *
- * Time: Timer1 at clk/8 = 2 MHz (0.5 us ticks), extended to 32 bits by its overflow interrupt.
- * Steps: axis 0 is driven from the OCR1A compare interrupt, axis 1 from OCR1B; each executes
- * its queue of (interval, count, add) segments. Pins: firmware/README.md.
+ * Time: Timer2 at clk/8 = 2 MHz (0.5 us ticks), extended to 32 bits by its overflow interrupt.
+ * Steps: one Timer1 one-shot interrupt runs the due steps of both axes and arms itself for the
+ * next one; each axis executes its queue of (interval, count, add) segments. Pins: firmware/README.md.
  * Safety: a software watchdog stops and de-energizes the motors when no valid frame came for
  * WATCHDOG_MS while enabled; the AVR's hardware watchdog resets a hung firmware (the pins then
  * float low: coils off). */
@@ -24,7 +24,12 @@
 #define QUEUE_CAPACITY 16u
 #define WATCHDOG_MS 250u
 #define WATCHDOG_TICKS ((uint32_t)WATCHDOG_MS * (CLOCK_HZ / 1000ul))
-#define STEP_TOLERANCE_TICKS 100u
+#define STEP_TOLERANCE_TICKS 200u
+/* The shortest step interval accepted (ticks): above this rate on both axes the step interrupt
+ * would starve the main loop. */
+#ifndef MIN_INTERVAL_TICKS
+#define MIN_INTERVAL_TICKS 200u
+#endif
 /* A step due within this many ticks is waited for in the interrupt instead of rescheduled
  * (setting a compare just ahead of the counter could miss it). */
 #define MARGIN_TICKS 24
@@ -36,6 +41,11 @@
 #define FAULT_ESTOP 2u
 #define FAULT_RX_OVERFLOW 4u
 #define FAULT_STEP_LATE 8u
+#define FAULT_OVERRUN 16u
+/* Faults that stop the motors and refuse Enable and QueueStep until Reset. */
+#define FAULT_BLOCKING (FAULT_WATCHDOG | FAULT_ESTOP | FAULT_OVERRUN)
+/* A step this late means the step interrupt cannot keep up (the rate is above the maximum). */
+#define OVERRUN_TICKS 2000u
 
 #if HALF_STEP
 #define PHASES 8u
@@ -69,17 +79,23 @@ typedef struct {
 } axis_t;
 
 static volatile axis_t axes[2];
-static volatile uint16_t clock_hi;
 static volatile uint16_t late_steps;
 static volatile uint8_t faults;
 static uint8_t enabled;
 
-/* ---- time ---- */
+/* ---- time ----
+ * The clock is Timer2 at clk/8 (2 MHz), its 8-bit counter extended by its overflow interrupt.
+ * Timer1 (also clk/8) is only a one-shot for the next step (TCNT1 restarted from 0 each time):
+ * a relative delay, not a compare against a free-running counter, because simavr 1.6 restarts
+ * a normal-mode timer whenever OCR1x is written; relative one-shots behave the same there and
+ * on the chip. */
+static volatile uint32_t clock_ovf;
+
 static uint32_t now_locked(void) {
-    uint16_t hi = clock_hi;
-    uint16_t lo = TCNT1;
-    if ((TIFR1 & _BV(TOV1)) && lo < 0x8000u) hi++;
-    return ((uint32_t)hi << 16) | lo;
+    uint32_t hi = clock_ovf;
+    uint8_t lo = TCNT2;
+    if ((TIFR2 & _BV(TOV2)) && lo < 0x80u) hi++;
+    return (hi << 8) | lo;
 }
 
 static uint32_t now_ticks(void) {
@@ -90,7 +106,7 @@ static uint32_t now_ticks(void) {
     return t;
 }
 
-ISR(TIMER1_OVF_vect) { clock_hi++; }
+ISR(TIMER2_OVF_vect) { clock_ovf++; }
 
 /* ---- coils ---- */
 static void write_coils(uint8_t axis, uint8_t pattern) {
@@ -131,70 +147,76 @@ static uint8_t load_next(volatile axis_t *a) {
     return 1;
 }
 
-static void set_compare(uint8_t axis, uint16_t v) {
-    if (axis == 0) {
-        OCR1A = v;
-        TIFR1 = _BV(OCF1A);
-        TIMSK1 |= _BV(OCIE1A);
+/* Arms Timer1 to fire `ahead` ticks from now, a little early (the interrupt waits the rest). */
+static void program_oneshot(int32_t ahead) {
+    int32_t d = ahead - MARGIN_TICKS / 2;
+    if (d < 1) d = 1;
+    if (d > 0xFFF0) d = 0xFFF0;
+    TCNT1 = 0;
+    OCR1A = (uint16_t)d;
+    TIFR1 = _BV(OCF1A);
+    TIMSK1 = _BV(OCIE1A);
+}
+
+static void overrun(void) {
+    axes[0].len = axes[1].len = 0;
+    axes[0].running = axes[1].running = 0;
+    faults |= FAULT_OVERRUN;
+}
+
+static void step_axis(volatile axis_t *a, uint8_t axis) {
+    uint32_t late = now_locked() - a->next_time;
+    if (late > STEP_TOLERANCE_TICKS) {
+        if (late_steps != 0xFFFFu) late_steps++;
+        faults |= FAULT_STEP_LATE;
+        if (late > OVERRUN_TICKS) {
+            overrun();
+            return;
+        }
+    }
+    a->phase = (uint8_t)((a->phase + (uint8_t)a->dir) & (PHASES - 1u));
+    write_coils(axis, phase_pattern[a->phase]);
+    a->position += a->dir;
+    a->last_time = a->next_time;
+    if (--a->remaining == 0) {
+        load_next(a);
     } else {
-        OCR1B = v;
-        TIFR1 = _BV(OCF1B);
-        TIMSK1 |= _BV(OCIE1B);
+        a->interval += a->add;
+        a->next_time += (uint32_t)a->interval;
     }
 }
 
-static void stop_compare(uint8_t axis) {
-    TIMSK1 &= (uint8_t)~(axis == 0 ? _BV(OCIE1A) : _BV(OCIE1B));
-}
-
-/* Schedules the compare for a's next step (interrupts off). */
-static void schedule(uint8_t axis, volatile axis_t *a) {
-    uint32_t now = now_locked();
-    if ((int32_t)(a->next_time - now) > MARGIN_TICKS) set_compare(axis, (uint16_t)a->next_time);
-    else set_compare(axis, (uint16_t)(TCNT1 + 8u));
-}
-
-static void axis_isr(uint8_t axis) {
-    volatile axis_t *a = &axes[axis];
-    if (!a->running) {
-        stop_compare(axis);
-        return;
-    }
-    uint32_t now = now_locked();
-    int32_t ahead = (int32_t)(a->next_time - now);
-    if (ahead > MARGIN_TICKS) {
-        /* A compare match one timer period early (the 16-bit compare of a 32-bit time). */
-        set_compare(axis, (uint16_t)a->next_time);
-        return;
-    }
-    for (;;) {
+/* Runs the steps that are due (interrupts off) and arms the one-shot for the next one. At most
+ * four steps per call, so the clock's overflow interrupt is never held off for long. */
+static void run_steps(void) {
+    for (uint8_t n = 0;; n++) {
+        uint32_t now = now_locked();
+        int8_t best = -1;
+        int32_t best_ahead = 0;
+        for (uint8_t i = 0; i < 2; i++) {
+            if (!axes[i].running) continue;
+            int32_t ahead = (int32_t)(axes[i].next_time - now);
+            if (best < 0 || ahead < best_ahead) {
+                best = (int8_t)i;
+                best_ahead = ahead;
+            }
+        }
+        if (best < 0) {
+            TIMSK1 = 0;
+            return;
+        }
+        if (best_ahead > MARGIN_TICKS || n >= 4) {
+            program_oneshot(best_ahead);
+            return;
+        }
+        volatile axis_t *a = &axes[(uint8_t)best];
         while ((int32_t)(a->next_time - now_locked()) > 0) {
         }
-        uint32_t late = now_locked() - a->next_time;
-        if (late > STEP_TOLERANCE_TICKS) {
-            if (late_steps != 0xFFFFu) late_steps++;
-            faults |= FAULT_STEP_LATE;
-        }
-        a->phase = (uint8_t)((a->phase + (uint8_t)a->dir) & (PHASES - 1u));
-        write_coils(axis, phase_pattern[a->phase]);
-        a->position += a->dir;
-        a->last_time = a->next_time;
-        if (--a->remaining == 0) {
-            if (!load_next(a)) {
-                stop_compare(axis);
-                return;
-            }
-        } else {
-            a->interval += a->add;
-            a->next_time += (uint32_t)a->interval;
-        }
-        if ((int32_t)(a->next_time - now_locked()) > MARGIN_TICKS) break;
+        step_axis(a, (uint8_t)best);
     }
-    set_compare(axis, (uint16_t)a->next_time);
 }
 
-ISR(TIMER1_COMPA_vect) { axis_isr(0); }
-ISR(TIMER1_COMPB_vect) { axis_isr(1); }
+ISR(TIMER1_COMPA_vect) { run_steps(); }
 
 static void clear_queues(void) {
     uint8_t s = SREG;
@@ -202,8 +224,8 @@ static void clear_queues(void) {
     for (uint8_t i = 0; i < 2; i++) {
         axes[i].len = 0;
         axes[i].running = 0;
-        stop_compare(i);
     }
+    TIMSK1 = 0;
     SREG = s;
 }
 
@@ -293,7 +315,7 @@ static uint8_t handle(const uint8_t *p, uint8_t *r) {
         return 13;
     }
     case CMD_ENABLE:
-        if (faults & (FAULT_WATCHDOG | FAULT_ESTOP)) goto reject_fault;
+        if (faults & FAULT_BLOCKING) goto reject_fault;
         enabled = 1;
         coils_enable(1);
         goto done;
@@ -329,9 +351,12 @@ static uint8_t handle(const uint8_t *p, uint8_t *r) {
         uint16_t count = proto_get_u16(p + 7);
         int16_t add = (int16_t)proto_get_u16(p + 9);
         if (axis > 1) { r[2] = REJ_BAD_AXIS; goto reject; }
-        int64_t last = (int64_t)interval + ((int64_t)count - 1) * add;
-        if (interval == 0 || count == 0 || last < 1 || last > 0xFFFFFFFFll) { r[2] = REJ_BAD_ARGUMENT; goto reject; }
-        if (faults & (FAULT_WATCHDOG | FAULT_ESTOP)) goto reject_fault;
+        int32_t last = (int32_t)interval + ((int32_t)count - 1) * add;
+        if (interval < MIN_INTERVAL_TICKS || interval > 0x7FFFFFFFul || count == 0 || last < (int32_t)MIN_INTERVAL_TICKS) {
+            r[2] = REJ_BAD_ARGUMENT;
+            goto reject;
+        }
+        if (faults & FAULT_BLOCKING) goto reject_fault;
         if (!enabled) { r[2] = REJ_NOT_ENABLED; goto reject; }
         volatile axis_t *a = &axes[axis];
         uint8_t s = SREG;
@@ -358,7 +383,7 @@ static uint8_t handle(const uint8_t *p, uint8_t *r) {
                 a->next_time = now + 2u * MARGIN_TICKS;
                 a->last_time = a->next_time - (uint32_t)a->interval;
             }
-            schedule(axis, a);
+            run_steps();
         }
         uint8_t free_slots = (uint8_t)(QUEUE_CAPACITY - a->len);
         SREG = s;
@@ -403,14 +428,18 @@ int main(void) {
     /* Coil pins and enables as outputs, low. */
     DDRD |= 0xF0u;
     DDRB |= 0x0Fu;
-    DDRC |= 0x03u;
+    DDRC |= 0x07u;
     PORTD &= 0x0Fu;
     PORTB &= 0xF0u;
     PORTC &= (uint8_t)~0x03u;
     uart_init();
     TCCR1A = 0;
-    TCCR1B = _BV(CS11); /* clk/8 */
-    TIMSK1 = _BV(TOIE1);
+    TCCR1B = _BV(CS11); /* normal mode, clk/8: the step one-shot (restarted from 0 each time) */
+    TIMSK1 = 0;
+    TCCR2A = 0;
+    TCCR2B = _BV(CS21); /* clk/8: the clock */
+    PORTC |= _BV(2);    /* clock-start marker on PC2 (A2): the simulator's time origin */
+    TIMSK2 = _BV(TOIE2);
     proto_decoder_init(&decoder);
     proto_link_init(&link);
     wdt_enable(WDTO_250MS);

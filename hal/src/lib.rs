@@ -4,6 +4,7 @@
 //! - [`interp`]: the planner's knots turned into drum angles at any instant.
 //! - [`stop`]: bringing moving axes to rest within the jerk and acceleration limits.
 //! - [`timing`]: absolute-deadline sleeps and the loop's period statistics.
+//! - [`mcu_io`]: the serial I/O thread of the MCU link (port, protocol, reconnects).
 //! - [`sim_backend`]: the simulated crane behind the HAL.
 //! - [`process`]: the `cbrc-hal` process: ports, the control loop, commands, faults.
 //!
@@ -13,6 +14,7 @@
 pub mod control;
 pub mod interp;
 pub mod lifecycle;
+pub mod mcu_io;
 pub mod process;
 pub mod sim_backend;
 pub mod stop;

@@ -36,6 +36,8 @@ pub const RESPONSE_CACHE: usize = 8;
 pub const QUEUE_CAPACITY: u8 = 16;
 /// Without a valid frame for this long while enabled, the MCU stops and disables the motors.
 pub const WATCHDOG_MS: u16 = 250;
-/// A step runs at most this many ticks (50 µs) after its scheduled time at rates up to the
+/// A step runs at most this many ticks (100 µs) after its scheduled time at rates up to the
 /// documented maximum; later steps are counted as late.
-pub const STEP_TOLERANCE_TICKS: u32 = 100;
+pub const STEP_TOLERANCE_TICKS: u32 = 200;
+/// The shortest step interval the firmware accepts (ticks; 10 kHz per axis).
+pub const MIN_INTERVAL_TICKS: u32 = 200;

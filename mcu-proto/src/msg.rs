@@ -84,6 +84,9 @@ pub mod faults {
     pub const RX_OVERFLOW: u8 = 4;
     /// A step ran later than the protocol's tolerance.
     pub const STEP_LATE: u8 = 8;
+    /// A step came more than 1 ms late (steps faster than the firmware can run): the queues
+    /// were cleared; Enable and QueueStep are refused until Reset.
+    pub const OVERRUN: u8 = 16;
 }
 
 /// One step segment: `count` steps, the first `interval_ticks` after the axis's previous step

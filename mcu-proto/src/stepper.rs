@@ -4,15 +4,17 @@
 //! Used by `cbrc-mcu-emu` and by the host to predict step times.
 
 use crate::msg::{RejectReason, Segment, AXES};
-use crate::QUEUE_CAPACITY;
+use crate::{MIN_INTERVAL_TICKS, QUEUE_CAPACITY};
 
-/// Checks a segment's fields: axis 0 or 1, interval ≥ 1, count ≥ 1, every interval ≥ 1.
+/// Checks a segment's fields as the firmware does: axis 0 or 1, count ≥ 1, the first and the
+/// last interval at least [`MIN_INTERVAL_TICKS`] (and the first below 2³¹).
 pub fn validate(seg: &Segment) -> Result<(), RejectReason> {
     if seg.axis as usize >= AXES {
         return Err(RejectReason::BadAxis);
     }
+    let min = MIN_INTERVAL_TICKS as i64;
     let last = seg.interval_ticks as i64 + (seg.count as i64 - 1) * seg.add_ticks as i64;
-    if seg.interval_ticks == 0 || seg.count == 0 || last < 1 || last > u32::MAX as i64 {
+    if (seg.interval_ticks as i64) < min || seg.interval_ticks > i32::MAX as u32 || seg.count == 0 || last < min {
         return Err(RejectReason::BadArgument);
     }
     Ok(())
@@ -179,21 +181,23 @@ mod tests {
 
     #[test]
     fn klipper_times() {
-        let seg = Segment { axis: 0, dir_positive: false, interval_ticks: 100, count: 4, add_ticks: -10 };
-        assert_eq!(step_offsets(&seg).collect::<Vec<_>>(), vec![100, 190, 270, 340]);
+        let seg = Segment { axis: 0, dir_positive: false, interval_ticks: 300, count: 4, add_ticks: -10 };
+        assert_eq!(step_offsets(&seg).collect::<Vec<_>>(), vec![300, 590, 870, 1140]);
         let mut s = Steppers::default();
         s.set_step_clock(0, 1000).unwrap();
         assert_eq!(s.push(seg), Ok(QUEUE_CAPACITY));
         let mut times = Vec::new();
-        s.advance_to(1300, |_, t, _| times.push(t));
-        assert_eq!(times, vec![1100, 1190, 1270]);
+        s.advance_to(1870, |_, t, _| times.push(t));
+        assert_eq!(times, vec![1300, 1590, 1870]);
         assert_eq!(s.set_step_clock(0, 0), Err(RejectReason::Busy));
         s.advance_to(10_000, |_, t, _| times.push(t));
-        assert_eq!(times, vec![1100, 1190, 1270, 1340]);
+        assert_eq!(times, vec![1300, 1590, 1870, 2140]);
         assert_eq!(s.axes[0].position(), -4);
         assert!(!s.axes[0].moving());
-        let bad = Segment { axis: 0, dir_positive: true, interval_ticks: 10, count: 3, add_ticks: -5 };
+        let bad = Segment { axis: 0, dir_positive: true, interval_ticks: 210, count: 3, add_ticks: -6 };
         assert_eq!(s.push(bad), Err(RejectReason::BadArgument));
+        assert_eq!(s.push(Segment { interval_ticks: 199, count: 1, ..bad }), Err(RejectReason::BadArgument));
+        assert_eq!(s.push(Segment { interval_ticks: 200, count: 1, ..bad }), Ok(QUEUE_CAPACITY));
         assert_eq!(s.push(Segment { axis: 2, ..seg }), Err(RejectReason::BadAxis));
     }
 }

@@ -1,0 +1,369 @@
+//! The serial I/O thread of the MCU link: owns the port and the protocol's host link
+//! ([`cbrc_mcu_proto::link::HostLink`]), joined to its user (the control loop) by bounded
+//! crossbeam channels so the user never blocks: it `try_send`s commands and `try_recv`s events.
+//!
+//! The thread submits the user's commands in order as the link's window and the MCU's free
+//! queue slots allow, polls `GetStatus` and `GetPosition` (which also feed the watchdog and the
+//! clock fit), and on a failed link or a vanished port closes the port, reopens it every
+//! `reopen_interval_ms` (waiting `open_delay_ms` after each open: the UNO resets when its port
+//! opens) and connects again. Every command it was given is either answered or reported
+//! [`McuEvent::Lost`]; nothing is dropped silently.
+
+use cbrc_mcu_proto::clock::ClockSync;
+use cbrc_mcu_proto::link::{HostLink, LinkConfig, LinkEvent, LinkState};
+use cbrc_mcu_proto::msg::{Command, IdentifyInfo, Response, StatusInfo, AXES};
+use cbrc_mcu_proto::{CLOCK_HZ, PROTOCOL_VERSION, QUEUE_CAPACITY};
+use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError, TrySendError};
+use std::collections::VecDeque;
+use std::io::{ErrorKind, Read, Write};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// How the I/O thread runs.
+#[derive(Debug, Clone)]
+pub struct McuIoConfig {
+    pub port: PathBuf,
+    pub baud: u32,
+    /// Wait after opening the port before talking (ms): 1500 for an UNO (reset on open), 0 for a pty.
+    pub open_delay_ms: u64,
+    /// Between two attempts to open the port (ms).
+    pub reopen_interval_ms: u64,
+    /// `GetStatus` and `GetPosition` period (ms), below half the MCU watchdog.
+    pub poll_period_ms: u64,
+    pub link: LinkConfig,
+}
+
+impl McuIoConfig {
+    /// Defaults for a port at `baud`.
+    pub fn new(port: impl Into<PathBuf>, baud: u32) -> Self {
+        Self {
+            port: port.into(),
+            baud,
+            open_delay_ms: 0,
+            reopen_interval_ms: 500,
+            poll_period_ms: 20,
+            link: LinkConfig::default(),
+        }
+    }
+}
+
+/// Why the link is down.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LinkDown {
+    /// The port could not be opened or failed (`ErrorKind` of the error).
+    Port(ErrorKind),
+    /// No answer within the retransmission limit.
+    NoAnswer,
+    /// The MCU speaks another protocol version.
+    Version { mcu: u16, host: u16 },
+}
+
+/// What the I/O thread reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum McuEvent {
+    /// Connected (first time, after a reset or a reopen): the MCU's queues and positions are new.
+    Connected(IdentifyInfo),
+    /// The MCU reset (its queues and positions are gone); a reconnect follows.
+    McuReset,
+    /// The link is down; the thread keeps trying to reconnect.
+    Down(LinkDown),
+    /// A user command was answered (`mcu_ticks`: its answer's clock extended to 64 bits, if any).
+    Answer { command: Command, response: Response },
+    /// A user command will not be executed or its effect is gone.
+    Lost(Command),
+    /// A polled status, its clock extended to 64 bits.
+    Status { status: StatusInfo, mcu_ticks: u64 },
+    /// Polled step positions at MCU time `mcu_ticks` (extended).
+    Position { steps: [i32; AXES], mcu_ticks: u64 },
+}
+
+/// The user's end of the I/O thread.
+pub struct McuIo {
+    tx: Sender<Command>,
+    rx: Receiver<McuEvent>,
+    stop: Arc<AtomicBool>,
+    clock: Arc<std::sync::Mutex<ClockSync>>,
+    handle: Option<JoinHandle<()>>,
+}
+
+/// Commands the user may have queued for the thread.
+pub const COMMAND_CHANNEL: usize = 512;
+/// Events the thread may have queued for the user.
+pub const EVENT_CHANNEL: usize = 4096;
+
+impl McuIo {
+    /// Starts the thread.
+    pub fn start(cfg: McuIoConfig) -> std::io::Result<Self> {
+        let (tx, cmd_rx) = bounded(COMMAND_CHANNEL);
+        let (ev_tx, rx) = bounded(EVENT_CHANNEL);
+        let stop = Arc::new(AtomicBool::new(false));
+        let clock = Arc::new(std::sync::Mutex::new(ClockSync::new(CLOCK_HZ)));
+        let (s, c) = (stop.clone(), clock.clone());
+        let handle = std::thread::Builder::new().name("mcu-io".into()).spawn(move || run(cfg, cmd_rx, ev_tx, s, c))?;
+        Ok(Self { tx, rx, stop, clock, handle: Some(handle) })
+    }
+
+    /// Queues a command without blocking; gives it back if the channel is full or the thread has ended.
+    pub fn send(&self, command: Command) -> Result<(), Command> {
+        self.tx.try_send(command).map_err(|e| match e {
+            TrySendError::Full(c) | TrySendError::Disconnected(c) => c,
+        })
+    }
+
+    /// The next event, without blocking.
+    pub fn try_event(&self) -> Option<McuEvent> {
+        self.rx.try_recv().ok()
+    }
+
+    /// The next event, waiting at most `timeout` (for tests and tools, not the control loop).
+    pub fn event_timeout(&self, timeout: Duration) -> Option<McuEvent> {
+        self.rx.recv_timeout(timeout).ok()
+    }
+
+    /// The MCU clock (extended ticks) at host time `at`, from the clock fit.
+    pub fn mcu_ticks_at(&self, at: Instant) -> Option<u64> {
+        let c = self.clock.try_lock().ok()?;
+        c.mcu_ticks_at(host_ns(at))
+    }
+
+    /// The clock fit itself.
+    pub fn clock_estimate(&self) -> Option<cbrc_mcu_proto::clock::ClockEstimate> {
+        self.clock.lock().ok()?.estimate()
+    }
+}
+
+impl Drop for McuIo {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+fn epoch() -> Instant {
+    static EPOCH: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
+    *EPOCH.get_or_init(Instant::now)
+}
+
+/// Host time (ns) on the I/O thread's clock.
+pub fn host_ns(at: Instant) -> u64 {
+    at.saturating_duration_since(epoch()).as_nanos() as u64
+}
+
+fn now_ns() -> u64 {
+    host_ns(Instant::now())
+}
+
+struct Session {
+    port: Box<dyn serialport::SerialPort>,
+    link: HostLink,
+    /// Free MCU queue slots per axis, as last reported, and QueueSteps unanswered since.
+    reported_free: [u8; AXES],
+    queued_unanswered: [u8; AXES],
+    next_poll_ns: u64,
+    poll_toggle: bool,
+}
+
+fn open(cfg: &McuIoConfig, seq: u8) -> Result<Session, ErrorKind> {
+    let port = serialport::new(cfg.port.to_string_lossy(), cfg.baud)
+        .timeout(Duration::from_micros(250))
+        .open()
+        .map_err(|e| match e.kind {
+            serialport::ErrorKind::Io(k) => k,
+            serialport::ErrorKind::NoDevice => ErrorKind::NotFound,
+            _ => ErrorKind::Other,
+        })?;
+    if cfg.open_delay_ms > 0 {
+        std::thread::sleep(Duration::from_millis(cfg.open_delay_ms));
+    }
+    let _ = port.clear(serialport::ClearBuffer::All);
+    Ok(Session {
+        port,
+        link: HostLink::new(cfg.link, seq, now_ns()),
+        reported_free: [QUEUE_CAPACITY; AXES],
+        queued_unanswered: [0; AXES],
+        next_poll_ns: 0,
+        poll_toggle: false,
+    })
+}
+
+fn run(
+    cfg: McuIoConfig,
+    cmd_rx: Receiver<Command>,
+    ev: Sender<McuEvent>,
+    stop: Arc<AtomicBool>,
+    clock: Arc<std::sync::Mutex<ClockSync>>,
+) {
+    let mut pending: VecDeque<Command> = VecDeque::with_capacity(COMMAND_CHANNEL);
+    let mut session: Option<Session> = None;
+    let mut next_open = Instant::now();
+    let mut seq_base: u8 = (now_ns() >> 10) as u8;
+    let mut buf = [0u8; 512];
+    let mut out = Vec::with_capacity(256);
+    let mut disconnected = false;
+    // The user's commands pending are not sent while down; they are reported lost at a down
+    // (the MCU state they assumed is gone).
+    let lose_pending = |pending: &mut VecDeque<Command>, ev: &Sender<McuEvent>| {
+        while let Some(c) = pending.pop_front() {
+            let _ = ev.send(McuEvent::Lost(c));
+        }
+    };
+    while !stop.load(Ordering::Relaxed) {
+        loop {
+            match cmd_rx.try_recv() {
+                Ok(c) => pending.push_back(c),
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => {
+                    disconnected = true;
+                    break;
+                }
+            }
+        }
+        if disconnected && pending.is_empty() {
+            break;
+        }
+        let Some(s) = session.as_mut() else {
+            lose_pending(&mut pending, &ev);
+            if Instant::now() >= next_open {
+                match open(&cfg, seq_base) {
+                    Ok(s) => session = Some(s),
+                    Err(k) => {
+                        let _ = ev.try_send(McuEvent::Down(LinkDown::Port(k)));
+                        next_open = Instant::now() + Duration::from_millis(cfg.reopen_interval_ms);
+                    }
+                }
+                seq_base = seq_base.wrapping_add(64);
+            }
+            std::thread::sleep(Duration::from_millis(2));
+            continue;
+        };
+        let mut down: Option<LinkDown> = None;
+        // Receive.
+        match s.port.read(&mut buf) {
+            Ok(0) => {}
+            Ok(n) => s.link.on_bytes(&buf[..n], now_ns()),
+            Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => {}
+            Err(e) if e.kind() == ErrorKind::Interrupted => {}
+            Err(e) => down = Some(LinkDown::Port(e.kind())),
+        }
+        let now = now_ns();
+        s.link.poll(now);
+        // Events.
+        while let Some(e) = s.link.next_event() {
+            match e {
+                LinkEvent::Connected(info) => {
+                    if let Ok(mut c) = clock.lock() {
+                        c.reset();
+                    }
+                    s.reported_free = [info.queue_capacity; AXES];
+                    s.queued_unanswered = [0; AXES];
+                    if info.protocol_version != PROTOCOL_VERSION {
+                        down = Some(LinkDown::Version { mcu: info.protocol_version, host: PROTOCOL_VERSION });
+                    }
+                    let _ = ev.send(McuEvent::Connected(info));
+                }
+                LinkEvent::McuReset => {
+                    lose_pending(&mut pending, &ev);
+                    let _ = ev.send(McuEvent::McuReset);
+                }
+                LinkEvent::Lost { command, .. } => {
+                    if let Command::QueueStep(q) = command {
+                        let a = &mut s.queued_unanswered[q.axis as usize % AXES];
+                        *a = a.saturating_sub(1);
+                    }
+                    if !is_poll(&command) {
+                        let _ = ev.send(McuEvent::Lost(command));
+                    }
+                }
+                LinkEvent::Failed { .. } => down = Some(LinkDown::NoAnswer),
+                LinkEvent::Response { command, response, sent_ns, received_ns, retransmitted, .. } => {
+                    let mut ext = 0;
+                    if let (Some(t), Ok(mut c)) = (response.clock_ticks(), clock.lock()) {
+                        if !retransmitted {
+                            c.add_sample(sent_ns, received_ns, t);
+                        }
+                        ext = c.extend(t);
+                    }
+                    match (command, response) {
+                        (Command::QueueStep(q), r) => {
+                            let a = q.axis as usize % AXES;
+                            s.queued_unanswered[a] = s.queued_unanswered[a].saturating_sub(1);
+                            if let Response::Queued { free_slots, .. } = r {
+                                s.reported_free[a] = free_slots;
+                            }
+                            let _ = ev.send(McuEvent::Answer { command, response });
+                        }
+                        (Command::GetStatus, Response::Status(st)) if is_poll(&command) => {
+                            // Only the slots not taken by QueueSteps still unanswered are free.
+                            s.reported_free = st.queue_free;
+                            let _ = ev.send(McuEvent::Status { status: st, mcu_ticks: ext });
+                        }
+                        (Command::GetPosition, Response::Position { steps, .. }) => {
+                            let _ = ev.send(McuEvent::Position { steps, mcu_ticks: ext });
+                        }
+                        _ => {
+                            let _ = ev.send(McuEvent::Answer { command, response });
+                        }
+                    }
+                }
+            }
+        }
+        if down.is_none() && s.link.state() == LinkState::Ready {
+            // Polls first when due (the watchdog and the positions), then the user's commands.
+            if now >= s.next_poll_ns {
+                let c = if s.poll_toggle { Command::GetPosition } else { Command::GetStatus };
+                if s.link.submit(c, now).is_ok() {
+                    s.poll_toggle = !s.poll_toggle;
+                    s.next_poll_ns = now + cfg.poll_period_ms * 500_000;
+                }
+            }
+            while let Some(c) = pending.front().copied() {
+                if let Command::QueueStep(q) = c {
+                    let a = q.axis as usize % AXES;
+                    if s.reported_free[a] <= s.queued_unanswered[a] {
+                        break;
+                    }
+                }
+                if s.link.submit(c, now).is_err() {
+                    break;
+                }
+                if let Command::QueueStep(q) = c {
+                    s.queued_unanswered[q.axis as usize % AXES] += 1;
+                }
+                pending.pop_front();
+            }
+        }
+        s.link.take_tx(&mut out);
+        if !out.is_empty() {
+            if let Err(e) = s.port.write_all(&out) {
+                down = Some(LinkDown::Port(e.kind()));
+            }
+            out.clear();
+        }
+        if let Some(d) = down {
+            // Report everything unanswered as lost, close, and reopen later.
+            s.link.reconnect(now);
+            while let Some(e) = s.link.next_event() {
+                if let LinkEvent::Lost { command, .. } = e {
+                    if !is_poll(&command) {
+                        let _ = ev.send(McuEvent::Lost(command));
+                    }
+                }
+            }
+            lose_pending(&mut pending, &ev);
+            let _ = ev.send(McuEvent::Down(d));
+            session = None;
+            next_open = Instant::now() + Duration::from_millis(cfg.reopen_interval_ms);
+        }
+    }
+}
+
+/// Polls are the thread's own commands (a user's GetStatus is answered as an Answer too,
+/// but the thread cannot tell them apart: all GetStatus/GetPosition are polls here).
+fn is_poll(c: &Command) -> bool {
+    matches!(c, Command::GetStatus | Command::GetPosition)
+}
