@@ -5,6 +5,7 @@
 //! - [`stop`]: bringing moving axes to rest within the jerk and acceleration limits.
 //! - [`timing`]: absolute-deadline sleeps and the loop's period statistics.
 //! - [`mcu_io`]: the serial I/O thread of the MCU link (port, protocol, reconnects).
+//! - [`openscale`]: the OpenScale load-cell reader (banner, CSV lines, calibration).
 //! - [`sim_backend`]: the simulated crane behind the HAL.
 //! - [`process`]: the `cbrc-hal` process: ports, the control loop, commands, faults.
 //!
@@ -15,6 +16,7 @@ pub mod control;
 pub mod interp;
 pub mod lifecycle;
 pub mod mcu_io;
+pub mod openscale;
 pub mod process;
 pub mod sim_backend;
 pub mod stop;

@@ -81,6 +81,18 @@ impl AxisQueue {
     pub fn moving(&self) -> bool {
         self.running.is_some()
     }
+    /// When the next step is due (ticks), while running.
+    pub fn next_step_ticks(&self) -> Option<u64> {
+        self.running.map(|_| self.next_step_ticks)
+    }
+
+    /// Moves the running segment's next step to `at_ticks` (its later steps follow from there).
+    pub fn rebase_next(&mut self, at_ticks: u64) {
+        if self.running.is_some() {
+            self.next_step_ticks = at_ticks;
+        }
+    }
+
     /// Queued segments, not counting the running one.
     pub fn queued(&self) -> usize {
         self.len

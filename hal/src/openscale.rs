@@ -1,0 +1,331 @@
+//! The OpenScale reader: parses the SparkFun OpenScale board's output (firmware 1.2, NOTES.md):
+//! a banner ending in `Readings:`, then lines `millis,weight,unit,[raw,]localC,remoteC,` with
+//! CRLF, every field comma-terminated, units `lbs` or `kg`. The weight becomes a tension with the
+//! configured tare and scale. Malformed lines are counted and skipped.
+//!
+//! The reader never writes to the board: a stray `x` opens its menu and stops the stream, so
+//! [`OpenScaleReader`] opens the port and only reads.
+
+use crossbeam_channel::{bounded, Receiver, Sender};
+use std::io::{ErrorKind, Read};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// Newtons per kilogram-force.
+pub const N_PER_KG: f64 = 9.80665;
+/// Newtons per pound-force.
+pub const N_PER_LB: f64 = 4.448_221_615_260_5;
+/// The longest line accepted (bytes); longer ones are malformed.
+pub const MAX_LINE: usize = 160;
+
+/// The unit the board prints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Unit {
+    Kg,
+    Lbs,
+}
+
+/// Calibration: `tension_n = (weight − tare) · scale_n_per_unit`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Calibration {
+    /// The board's reading with the cable unloaded (board units).
+    pub tare: f64,
+    /// Newtons per board unit; `None`: the unit's weight (9.80665 N/kg, 4.4482 N/lb).
+    pub scale_n_per_unit: Option<f64>,
+}
+
+impl Default for Calibration {
+    fn default() -> Self {
+        Self { tare: 0.0, scale_n_per_unit: None }
+    }
+}
+
+/// A calibration that is not usable.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CalibrationError {
+    #[error("load-cell tare {0} is not finite")]
+    Tare(f64),
+    #[error("load-cell scale {0} N per unit out of range: allowed finite and non-zero")]
+    Scale(f64),
+}
+
+impl Calibration {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), CalibrationError> {
+        if !self.tare.is_finite() {
+            return Err(CalibrationError::Tare(self.tare));
+        }
+        if let Some(s) = self.scale_n_per_unit {
+            if !s.is_finite() || s == 0.0 {
+                return Err(CalibrationError::Scale(s));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One reading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reading {
+    /// The board's clock (ms since its reset).
+    pub millis: u64,
+    pub weight: f64,
+    pub unit: Unit,
+    pub raw: Option<i64>,
+    pub local_c: f64,
+    pub remote_c: f64,
+    /// The calibrated tension (N).
+    pub tension_n: f64,
+}
+
+/// Why a line is not a reading.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum LineError {
+    #[error("OpenScale line {line:?}: {fields} comma-terminated fields, expected 5 or 6")]
+    FieldCount { line: String, fields: usize },
+    #[error("OpenScale line {line:?}: field {field} = {value:?} is not {expected}")]
+    Field { line: String, field: &'static str, value: String, expected: &'static str },
+    #[error("OpenScale line of more than {max} bytes")]
+    TooLong { max: usize },
+}
+
+/// Parses one line (without CRLF) with the calibration.
+pub fn parse_line(line: &str, cal: &Calibration) -> Result<Reading, LineError> {
+    let Some(body) = line.strip_suffix(',') else {
+        return Err(LineError::FieldCount { line: line.into(), fields: 0 });
+    };
+    let f: Vec<&str> = body.split(',').collect();
+    if f.len() != 5 && f.len() != 6 {
+        return Err(LineError::FieldCount { line: line.into(), fields: f.len() });
+    }
+    let bad = |field: &'static str, value: &str, expected: &'static str| LineError::Field {
+        line: line.into(),
+        field,
+        value: value.into(),
+        expected,
+    };
+    let num = |field: &'static str, v: &str| -> Result<f64, LineError> {
+        v.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| bad(field, v, "a finite number"))
+    };
+    let millis = f[0].trim().parse::<u64>().map_err(|_| bad("millis", f[0], "a whole number of ms"))?;
+    let weight = num("weight", f[1])?;
+    let unit = match f[2].trim() {
+        "kg" => Unit::Kg,
+        "lbs" => Unit::Lbs,
+        u => return Err(bad("unit", u, "kg or lbs")),
+    };
+    let (raw, t) = if f.len() == 6 {
+        (Some(f[3].trim().parse::<i64>().map_err(|_| bad("raw", f[3], "an integer count"))?), 4)
+    } else {
+        (None, 3)
+    };
+    let local_c = num("localC", f[t])?;
+    let remote_c = num("remoteC", f[t + 1])?;
+    let scale = cal.scale_n_per_unit.unwrap_or(match unit {
+        Unit::Kg => N_PER_KG,
+        Unit::Lbs => N_PER_LB,
+    });
+    Ok(Reading { millis, weight, unit, raw, local_c, remote_c, tension_n: (weight - cal.tare) * scale })
+}
+
+/// The streaming parser: bytes in, readings out.
+#[derive(Debug, Clone)]
+pub struct OpenScaleParser {
+    cal: Calibration,
+    line: Vec<u8>,
+    overlong: bool,
+    streaming: bool,
+    /// Lines that were neither banner nor a reading.
+    pub malformed: u64,
+    /// Banner lines seen (before `Readings:`).
+    pub banner_lines: u64,
+    /// Readings parsed.
+    pub readings: u64,
+}
+
+impl OpenScaleParser {
+    /// A parser with `cal`.
+    pub fn new(cal: Calibration) -> Self {
+        Self {
+            cal,
+            line: Vec::with_capacity(MAX_LINE),
+            overlong: false,
+            streaming: false,
+            malformed: 0,
+            banner_lines: 0,
+            readings: 0,
+        }
+    }
+
+    /// Whether the banner's `Readings:` (or a first good reading) has been seen.
+    pub fn streaming(&self) -> bool {
+        self.streaming
+    }
+
+    /// Feeds bytes; calls `out` for each reading.
+    pub fn feed(&mut self, bytes: &[u8], mut out: impl FnMut(Reading)) {
+        for &b in bytes {
+            match b {
+                b'\n' | b'\r' => {
+                    if !self.line.is_empty() || self.overlong {
+                        self.finish_line(&mut out);
+                    }
+                }
+                _ if self.line.len() >= MAX_LINE => self.overlong = true,
+                _ => self.line.push(b),
+            }
+        }
+    }
+
+    fn finish_line(&mut self, out: &mut impl FnMut(Reading)) {
+        let overlong = std::mem::take(&mut self.overlong);
+        let text = String::from_utf8_lossy(&self.line).into_owned();
+        self.line.clear();
+        if overlong {
+            self.malformed += 1;
+            return;
+        }
+        if text.trim() == "Readings:" {
+            self.streaming = true;
+            self.banner_lines += 1;
+            return;
+        }
+        match parse_line(text.trim(), &self.cal) {
+            Ok(r) => {
+                self.streaming = true;
+                self.readings += 1;
+                out(r)
+            }
+            Err(_) if !self.streaming => self.banner_lines += 1,
+            Err(_) => self.malformed += 1,
+        }
+    }
+}
+
+/// Reads a board on a serial port in its own thread; readings come through a bounded channel.
+pub struct OpenScaleReader {
+    rx: Receiver<Reading>,
+    stop: Arc<AtomicBool>,
+    malformed: Arc<AtomicU64>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl OpenScaleReader {
+    /// Opens `port` at `baud` (the board's default is 9600) and starts reading.
+    pub fn start(port: PathBuf, baud: u32, cal: Calibration) -> Result<Self, crate::openscale::OpenError> {
+        cal.validate()?;
+        let p = serialport::new(port.to_string_lossy(), baud)
+            .timeout(Duration::from_millis(20))
+            .open()
+            .map_err(|e| OpenError::Port { port: port.clone(), reason: e.to_string() })?;
+        let (tx, rx) = bounded(1024);
+        let stop = Arc::new(AtomicBool::new(false));
+        let malformed = Arc::new(AtomicU64::new(0));
+        let (s, m) = (stop.clone(), malformed.clone());
+        let handle = std::thread::Builder::new()
+            .name("openscale".into())
+            .spawn(move || read_loop(p, OpenScaleParser::new(cal), tx, s, m))
+            .map_err(|e| OpenError::Port { port, reason: e.to_string() })?;
+        Ok(Self { rx, stop, malformed, handle: Some(handle) })
+    }
+
+    /// The next reading, without blocking.
+    pub fn try_reading(&self) -> Option<Reading> {
+        self.rx.try_recv().ok()
+    }
+
+    /// The next reading, waiting at most `timeout` (tests and tools).
+    pub fn reading_timeout(&self, timeout: Duration) -> Option<Reading> {
+        self.rx.recv_timeout(timeout).ok()
+    }
+
+    /// Malformed lines so far.
+    pub fn malformed(&self) -> u64 {
+        self.malformed.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for OpenScaleReader {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// The reader could not start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OpenError {
+    #[error("cannot open the load-cell port {port}: {reason}")]
+    Port { port: PathBuf, reason: String },
+    #[error(transparent)]
+    Calibration(#[from] CalibrationError),
+}
+
+fn read_loop(
+    mut port: Box<dyn serialport::SerialPort>,
+    mut parser: OpenScaleParser,
+    tx: Sender<Reading>,
+    stop: Arc<AtomicBool>,
+    malformed: Arc<AtomicU64>,
+) {
+    let mut buf = [0u8; 256];
+    while !stop.load(Ordering::Relaxed) {
+        match port.read(&mut buf) {
+            Ok(n) => parser.feed(&buf[..n], |r| {
+                let _ = tx.try_send(r);
+            }),
+            Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted) => {}
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+        malformed.store(parser.malformed, Ordering::Relaxed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_lines_units_tare_and_scale() {
+        let cal = Calibration::default();
+        let r = parse_line("1234,1.500,kg,24.50,0.00,", &cal).unwrap();
+        assert_eq!((r.millis, r.unit, r.raw), (1234, Unit::Kg, None));
+        assert!((r.tension_n - 1.5 * N_PER_KG).abs() < 1e-9);
+        let r = parse_line("9,2.000,lbs,8421804,24.50,0.00,", &cal).unwrap();
+        assert_eq!(r.raw, Some(8421804));
+        assert!((r.tension_n - 2.0 * N_PER_LB).abs() < 1e-9);
+        let cal = Calibration { tare: 0.5, scale_n_per_unit: Some(10.0) };
+        assert!((parse_line("1,2.5,kg,20.0,0.0,", &cal).unwrap().tension_n - 20.0).abs() < 1e-9);
+        assert_eq!(
+            parse_line("1,2.5,g,20.0,0.0,", &cal).unwrap_err().to_string(),
+            "OpenScale line \"1,2.5,g,20.0,0.0,\": field unit = \"g\" is not kg or lbs"
+        );
+        assert!(matches!(parse_line("1,2.5,kg,20.0,0.0", &cal), Err(LineError::FieldCount { .. })));
+        assert!(matches!(parse_line("1,nan,kg,20.0,0.0,", &cal), Err(LineError::Field { field: "weight", .. })));
+        assert_eq!(
+            Calibration { tare: 0.0, scale_n_per_unit: Some(0.0) }.validate(),
+            Err(CalibrationError::Scale(0.0))
+        );
+    }
+
+    #[test]
+    fn stream_banner_malformed_and_split_lines() {
+        let mut p = OpenScaleParser::new(Calibration::default());
+        let mut got = Vec::new();
+        let text = "\r\nSerial Load Cell Converter version 1.2\r\nBy SparkFun Electronics\r\nReadings:\r\n\
+                    10,1.000,kg,24.50,0.00,\r\n11,garbage,kg,1,1,\r\n\x00\x7e\x7e\r\n12,1.2";
+        p.feed(text.as_bytes(), |r| got.push(r));
+        p.feed(b"50,kg,24.50,0.00,\r\n", |r| got.push(r));
+        p.feed(&[b'9'; 400], |r| got.push(r));
+        p.feed(b"\r\n13,1.000,kg,24.50,0.00,\r\n", |r| got.push(r));
+        assert_eq!(got.iter().map(|r| r.millis).collect::<Vec<_>>(), vec![10, 12, 13]);
+        assert!((got[1].weight - 1.25).abs() < 1e-12);
+        assert_eq!(p.malformed, 3, "the garbage field, the binary line, the overlong line");
+        assert_eq!(p.banner_lines, 3);
+    }
+}

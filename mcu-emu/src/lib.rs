@@ -1,0 +1,248 @@
+//! The MCU emulator: the firmware's behaviour (`firmware/src/main.c`) in Rust, for tests and for
+//! `cbrc demo --backend serial-emu` where no simulator of the AVR is wanted.
+//!
+//! - [`Emulator`]: the link (via [`cbrc_mcu_proto::device::McuLink`]), the commands, the step
+//!   queues ([`cbrc_mcu_proto::stepper`]), the watchdog; pure logic, time passed in (MCU ticks).
+//! - [`pty`]: pseudo-terminals (openpty) for the binary.
+//! - [`openscale`]: the OpenScale board's output (banner and CSV lines).
+//! - [`faults`]: per-frame link faults (drop, duplicate, corrupt) for fault-injection tests.
+
+pub mod faults;
+pub mod openscale;
+pub mod pty;
+
+use cbrc_mcu_proto::device::{Action, McuLink};
+use cbrc_mcu_proto::frame::Decoder;
+use cbrc_mcu_proto::msg::{faults as fault, flags, Command, IdentifyInfo, RejectReason, Response, StatusInfo};
+use cbrc_mcu_proto::stepper::{validate, Steppers};
+use cbrc_mcu_proto::{CLOCK_HZ, PROTOCOL_VERSION, QUEUE_CAPACITY, STEP_TOLERANCE_TICKS, WATCHDOG_MS};
+
+/// The build id the emulator reports (`0xE3E3E3E3`: not a firmware commit).
+pub const EMULATOR_BUILD: u32 = 0xE3E3_E3E3;
+
+/// The emulated MCU.
+#[derive(Debug, Clone)]
+pub struct Emulator {
+    link: McuLink,
+    decoder: Decoder,
+    steppers: Steppers,
+    enabled: bool,
+    faults: u8,
+    late_steps: u16,
+    last_valid_ticks: u64,
+    /// Steps executed so far, per axis (counted, for tests).
+    pub steps_executed: [u64; 2],
+}
+
+impl Default for Emulator {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Emulator {
+    /// A freshly booted MCU (unsynced, disabled, positions 0).
+    pub fn new() -> Self {
+        Self {
+            link: McuLink::new(),
+            decoder: Decoder::new(),
+            steppers: Steppers::default(),
+            enabled: false,
+            faults: 0,
+            late_steps: 0,
+            last_valid_ticks: 0,
+            steps_executed: [0; 2],
+        }
+    }
+
+    /// Executed step positions.
+    pub fn positions(&self) -> [i32; 2] {
+        [self.steppers.axes[0].position(), self.steppers.axes[1].position()]
+    }
+
+    /// Whether the coils are energized.
+    pub fn enabled(&self) -> bool {
+        self.enabled
+    }
+
+    /// Latched faults.
+    pub fn faults(&self) -> u8 {
+        self.faults
+    }
+
+    /// Bytes from the host at MCU time `now_ticks`; answers are appended to `out`.
+    pub fn receive(&mut self, bytes: &[u8], now_ticks: u64, out: &mut Vec<u8>) {
+        let mut frames = Vec::new();
+        self.decoder.feed(bytes, |r| {
+            if let Ok(f) = r {
+                frames.push(f);
+            }
+        });
+        for f in frames {
+            let action = self.link.on_frame(&f);
+            if self.link.feeds_watchdog() {
+                self.last_valid_ticks = now_ticks;
+            }
+            match action {
+                Action::Execute { seq, command } => {
+                    let r = self.execute(command, now_ticks);
+                    let (b, n) = self.link.complete(seq, &r);
+                    out.extend_from_slice(&b[..n]);
+                }
+                Action::Reply { bytes, len } => out.extend_from_slice(&bytes[..len]),
+            }
+        }
+    }
+
+    fn motors_off(&mut self) {
+        self.steppers.clear();
+        self.enabled = false;
+    }
+
+    fn execute(&mut self, c: Command, now: u64) -> Response {
+        let clock_ticks = now as u32;
+        let blocking = fault::WATCHDOG | fault::ESTOP | fault::OVERRUN;
+        let reject = |reason: RejectReason| Response::Rejected { command_id: c.id(), reason: reason as u8 };
+        match c {
+            Command::Identify { .. } => Response::Identify(IdentifyInfo {
+                protocol_version: PROTOCOL_VERSION,
+                build: EMULATOR_BUILD,
+                clock_hz: CLOCK_HZ,
+                queue_capacity: QUEUE_CAPACITY,
+                watchdog_ms: WATCHDOG_MS,
+                step_mode: 1,
+                axes: 2,
+            }),
+            Command::GetClock => Response::Clock { clock_ticks },
+            Command::GetStatus => Response::Status(StatusInfo {
+                clock_ticks,
+                flags: (if self.enabled { flags::ENABLED } else { 0 })
+                    | (if self.steppers.axes[0].moving() { flags::AXIS0_MOVING } else { 0 })
+                    | (if self.steppers.axes[1].moving() { flags::AXIS1_MOVING } else { 0 }),
+                faults: self.faults,
+                queue_free: [self.steppers.axes[0].free(), self.steppers.axes[1].free()],
+                rx_errors: (self.decoder.stats().bad_crc + self.decoder.stats().bad_length).min(u16::MAX as u64) as u16,
+                late_steps: self.late_steps,
+            }),
+            Command::GetPosition => Response::Position { clock_ticks, steps: self.positions() },
+            Command::Enable => {
+                if self.faults & blocking != 0 {
+                    return reject(RejectReason::FaultLatched);
+                }
+                self.enabled = true;
+                Response::Done { clock_ticks }
+            }
+            Command::Disable => {
+                self.motors_off();
+                Response::Done { clock_ticks }
+            }
+            Command::EStop => {
+                self.motors_off();
+                self.faults |= fault::ESTOP;
+                Response::Done { clock_ticks }
+            }
+            Command::Reset => {
+                self.motors_off();
+                self.faults = 0;
+                self.late_steps = 0;
+                Response::Done { clock_ticks }
+            }
+            Command::SetStepClock { axis, clock_ticks: c32 } => {
+                // The 32-bit clock near now.
+                let ext = (now as i64 + c32.wrapping_sub(now as u32) as i32 as i64).max(0) as u64;
+                match self.steppers.set_step_clock(axis, ext) {
+                    Ok(()) => Response::Done { clock_ticks },
+                    Err(r) => reject(r),
+                }
+            }
+            Command::QueueStep(seg) => {
+                if let Err(r) = validate(&seg) {
+                    return reject(r);
+                }
+                if self.faults & blocking != 0 {
+                    return reject(RejectReason::FaultLatched);
+                }
+                if !self.enabled {
+                    return reject(RejectReason::NotEnabled);
+                }
+                let a = seg.axis as usize;
+                let idle = !self.steppers.axes[a].moving() && self.steppers.axes[a].queued() == 0;
+                match self.steppers.push(seg) {
+                    Ok(free_slots) => {
+                        if idle {
+                            // A first step already past the tolerance starts now instead (as the firmware).
+                            if let Some(due) = self.steppers.axes[a].next_step_ticks() {
+                                if due + (STEP_TOLERANCE_TICKS as u64) < now {
+                                    self.late_steps = self.late_steps.saturating_add(1);
+                                    self.faults |= fault::STEP_LATE;
+                                    self.steppers.axes[a].rebase_next(now + 48);
+                                }
+                            }
+                        }
+                        Response::Queued { axis: seg.axis, free_slots }
+                    }
+                    Err(r) => reject(r),
+                }
+            }
+        }
+    }
+
+    /// Runs the steps due at `now_ticks` (calling `on_step(axis, tick, position)`) and the watchdog.
+    pub fn advance(&mut self, now_ticks: u64, mut on_step: impl FnMut(usize, u64, i32)) {
+        let counts = &mut self.steps_executed;
+        self.steppers.advance_to(now_ticks, |a, t, p| {
+            counts[a] += 1;
+            on_step(a, t, p)
+        });
+        let watchdog_ticks = WATCHDOG_MS as u64 * (CLOCK_HZ as u64 / 1000);
+        if self.enabled && now_ticks.saturating_sub(self.last_valid_ticks) > watchdog_ticks {
+            self.motors_off();
+            self.faults |= fault::WATCHDOG;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cbrc_mcu_proto::link::{HostLink, LinkConfig, LinkEvent};
+    use cbrc_mcu_proto::msg::Segment;
+
+    fn exchange(host: &mut HostLink, mcu: &mut Emulator, now_ticks: u64) {
+        let mut tx = Vec::new();
+        host.take_tx(&mut tx);
+        let mut back = Vec::new();
+        mcu.receive(&tx, now_ticks, &mut back);
+        host.on_bytes(&back, now_ticks * 500);
+    }
+
+    #[test]
+    fn executes_segments_and_watchdog_stops() {
+        let mut host = HostLink::new(LinkConfig::default(), 3, 0);
+        let mut mcu = Emulator::new();
+        exchange(&mut host, &mut mcu, 10);
+        assert!(matches!(host.next_event(), Some(LinkEvent::Connected(_))));
+        host.submit(Command::Enable, 0).unwrap();
+        host.submit(Command::SetStepClock { axis: 1, clock_ticks: 1000 }, 0).unwrap();
+        exchange(&mut host, &mut mcu, 20);
+        let s = Segment { axis: 1, dir_positive: false, interval_ticks: 500, count: 10, add_ticks: 0 };
+        host.submit(Command::QueueStep(s), 0).unwrap();
+        exchange(&mut host, &mut mcu, 30);
+        let mut times = Vec::new();
+        mcu.advance(1000 + 5000, |_, t, _| times.push(t));
+        assert_eq!(times, (1..=10).map(|k| 1000 + 500 * k).collect::<Vec<u64>>());
+        assert_eq!(mcu.positions(), [0, -10]);
+        // No frames for longer than the watchdog: motors off, WATCHDOG latched, Enable refused.
+        mcu.advance(30 + 600_000, |_, _, _| {});
+        assert!(!mcu.enabled());
+        assert_eq!(mcu.faults() & fault::WATCHDOG, fault::WATCHDOG);
+        while host.next_event().is_some() {}
+        host.submit(Command::Enable, 0).unwrap();
+        exchange(&mut host, &mut mcu, 600_100);
+        let ev: Vec<_> = std::iter::from_fn(|| host.next_event()).collect();
+        assert!(
+            ev.iter().any(|e| matches!(e, LinkEvent::Response { response: Response::Rejected { reason: 4, .. }, .. })),
+            "{ev:?}"
+        );
+    }
+}

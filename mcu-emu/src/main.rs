@@ -1,0 +1,214 @@
+//! `cbrc-mcu-emu`: the MCU protocol on a pseudo-terminal, its motors driving the plant simulator,
+//! and one OpenScale emulator per configured load cell on its own pseudo-terminal.
+//!
+//! Prints `MCU <path>` and then `SCALE <cell> <path>` lines on stdout (flushed), then runs until
+//! SIGTERM/SIGINT. SIGUSR1 resets the emulated MCU (as the UNO does when its port is opened):
+//! queues, positions and the link's sync are lost; the crane itself stays where it is.
+
+use anyhow::{anyhow, Context, Result};
+use cbrc_hal::sim_backend::SimBackend;
+use cbrc_mcu_emu::faults::{FaultRates, FaultyPipe};
+use cbrc_mcu_emu::openscale::{self, Unit};
+use cbrc_mcu_emu::pty::Pty;
+use cbrc_mcu_emu::Emulator;
+use cbrc_mcu_proto::CLOCK_HZ;
+use cbrc_model::config::CraneConfig;
+use clap::Parser;
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// The cbrc MCU and OpenScale emulator.
+#[derive(Debug, Parser)]
+#[command(name = "cbrc-mcu-emu", version)]
+struct Args {
+    /// Crane configuration (TOML); default: the embedded prototype.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Start position `X,Y` (m, crane frame).
+    #[arg(long, default_value = "0,0", allow_hyphen_values = true)]
+    start: String,
+    /// Seed of the plant's noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Unit the OpenScale boards print: kg or lbs.
+    #[arg(long, default_value = "kg")]
+    unit: String,
+    /// Print the raw HX711 field in the OpenScale lines.
+    #[arg(long)]
+    raw: bool,
+    /// Frames dropped, per mille, each direction.
+    #[arg(long, default_value_t = 0)]
+    drop: u32,
+    /// Frames duplicated, per mille, each direction.
+    #[arg(long, default_value_t = 0)]
+    duplicate: u32,
+    /// Frames with a flipped bit, per mille, each direction.
+    #[arg(long, default_value_t = 0)]
+    corrupt: u32,
+    /// Garbage bytes sent when the host first talks (as a bootloader's noise).
+    #[arg(long, default_value_t = 0)]
+    garbage: usize,
+    /// Seed of the link faults.
+    #[arg(long, default_value_t = 7)]
+    fault_seed: u64,
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+static RESET: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_stop(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+extern "C" fn on_reset(_: libc::c_int) {
+    RESET.store(true, Ordering::Relaxed);
+}
+
+fn parse_xy(s: &str) -> Result<[f64; 2]> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| anyhow!("--start {s:?}: {e}; expected X,Y in metres"))?;
+    match v.as_slice() {
+        [x, y] if x.is_finite() && y.is_finite() => Ok([*x, *y]),
+        _ => Err(anyhow!("--start {s:?}: expected X,Y in metres")),
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("cbrc-mcu-emu: error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn run() -> Result<()> {
+    let args = Args::parse();
+    let unit = match args.unit.as_str() {
+        "kg" => Unit::Kg,
+        "lbs" => Unit::Lbs,
+        u => return Err(anyhow!("--unit {u:?}: allowed kg or lbs")),
+    };
+    for (name, v) in [("--drop", args.drop), ("--duplicate", args.duplicate), ("--corrupt", args.corrupt)] {
+        if v > 1000 {
+            return Err(anyhow!("{name} {v}: per mille, allowed 0 to 1000"));
+        }
+    }
+    let cfg = match &args.config {
+        None => CraneConfig::prototype(),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read config {}", p.display()))?;
+            CraneConfig::from_toml(&text, &p.display().to_string())?
+        }
+    };
+    let dt_s = 0.001;
+    let mut plant = SimBackend::new(&cfg, parse_xy(&args.start)?, dt_s, args.seed)?;
+    // SAFETY: the handlers only store to atomics.
+    unsafe {
+        libc::signal(libc::SIGTERM, on_stop as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGINT, on_stop as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGUSR1, on_reset as *const () as libc::sighandler_t);
+    }
+    let mcu_pty = Pty::open().context("cannot open a pseudo-terminal")?;
+    let scales: Vec<Pty> =
+        (0..cfg.load_cells.len()).map(|_| Pty::open()).collect::<std::io::Result<_>>().context("pseudo-terminal")?;
+    {
+        let mut out = std::io::stdout().lock();
+        writeln!(out, "MCU {}", mcu_pty.path())?;
+        for (i, s) in scales.iter().enumerate() {
+            writeln!(out, "SCALE {i} {}", s.path())?;
+        }
+        out.flush()?;
+    }
+    let rates = FaultRates { drop: args.drop, duplicate: args.duplicate, corrupt: args.corrupt };
+    let mut pipe_in = FaultyPipe::new(rates, args.fault_seed);
+    let mut pipe_out = FaultyPipe::new(rates, args.fault_seed.rotate_left(21));
+    let mut mcu = Emulator::new();
+    let mut base_steps = plant.steps();
+    let t0 = Instant::now();
+    let mut buf = [0u8; 1024];
+    let (mut raw_in, mut faulty_in, mut out, mut faulty_out) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut garbage_left = args.garbage;
+    let mut rng = args.fault_seed | 1;
+    for s in &scales {
+        s.write(openscale::banner(unit).as_bytes())?;
+    }
+    let mut next_plant = Duration::ZERO;
+    // A board that received `x` shows its menu and stops streaming (as the real one does).
+    let mut in_menu = vec![false; scales.len()];
+    while !STOP.load(Ordering::Relaxed) {
+        if RESET.swap(false, Ordering::Relaxed) {
+            mcu = Emulator::new();
+            base_steps = plant.steps();
+            eprintln!("cbrc-mcu-emu: MCU reset");
+        }
+        let elapsed = t0.elapsed();
+        let now_ticks = (elapsed.as_nanos() * CLOCK_HZ as u128 / 1_000_000_000) as u64;
+        raw_in.clear();
+        loop {
+            let n = mcu_pty.read(&mut buf)?;
+            if n == 0 {
+                break;
+            }
+            raw_in.extend_from_slice(&buf[..n]);
+        }
+        if !raw_in.is_empty() && garbage_left > 0 {
+            let g: Vec<u8> = (0..garbage_left)
+                .map(|_| {
+                    rng ^= rng << 13;
+                    rng ^= rng >> 7;
+                    rng ^= rng << 17;
+                    (rng >> 24) as u8
+                })
+                .collect();
+            mcu_pty.write(&g)?;
+            garbage_left = 0;
+        }
+        faulty_in.clear();
+        pipe_in.pass(&raw_in, &mut faulty_in);
+        out.clear();
+        mcu.receive(&faulty_in, now_ticks, &mut out);
+        faulty_out.clear();
+        pipe_out.pass(&out, &mut faulty_out);
+        if !faulty_out.is_empty() {
+            mcu_pty.write(&faulty_out)?;
+        }
+        mcu.advance(now_ticks, |_, _, _| {});
+        if elapsed >= next_plant {
+            next_plant += Duration::from_secs_f64(dt_s);
+            let p = mcu.positions();
+            let targets = [base_steps[0] + p[0] as i64, base_steps[1] + p[1] as i64];
+            if let Err(e) = plant.step(dt_s, targets) {
+                eprintln!("cbrc-mcu-emu: plant: {e}");
+            }
+            for (i, pty) in scales.iter().enumerate() {
+                let n = pty.read(&mut buf)?;
+                if !in_menu[i] && buf[..n].contains(&b'x') {
+                    in_menu[i] = true;
+                    eprintln!("cbrc-mcu-emu: scale {i} received x: menu open, stream stopped");
+                    pty.write(openscale::MENU.as_bytes())?;
+                }
+            }
+            for s in plant.samples() {
+                if in_menu.get(s.cell).copied().unwrap_or(true) {
+                    continue;
+                }
+                if let Some(pty) = scales.get(s.cell) {
+                    let raw = args.raw.then_some(s.raw_counts);
+                    pty.write(openscale::line(elapsed.as_millis() as u64, s.value_n, unit, raw, 24.5).as_bytes())?;
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    eprintln!(
+        "cbrc-mcu-emu: stopped; steps executed {:?}, link faults in {:?} out {:?}",
+        mcu.steps_executed, pipe_in.counts, pipe_out.counts
+    );
+    Ok(())
+}
