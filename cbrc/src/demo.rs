@@ -25,7 +25,7 @@ pub struct DemoArgs {
     /// The MCAP log of every topic (replaced if it exists).
     #[arg(long, value_name = "FILE.mcap", default_value = "cbrc-demo.mcap")]
     record: PathBuf,
-    /// HAL backend: sim.
+    /// HAL backend: sim, or serial-emu (the serial backend over a pty to cbrc-mcu-emu).
     #[arg(long, default_value = "sim")]
     backend: String,
     /// The SVG plot of the load's path and the cable tensions.
@@ -77,8 +77,8 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         .iter()
         .position(|&m| m == a.mode)
         .with_context(|| format!("--mode {:?}: allowed {}", a.mode, MODES.join(", ")))?;
-    if a.backend != "sim" {
-        bail!("--backend {:?} is not available: allowed sim", a.backend);
+    if a.backend != "sim" && a.backend != "serial-emu" {
+        bail!("--backend {:?} is not available: allowed sim or serial-emu", a.backend);
     }
     let instance = format!("demo{}", std::process::id());
     let mut cmd = std::process::Command::new(sibling_binary("cbrc")?);

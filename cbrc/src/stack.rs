@@ -36,7 +36,8 @@ pub struct UpArgs {
     /// Crane configuration (TOML); default: the embedded prototype.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// HAL backend: sim (the simulated crane).
+    /// HAL backend: sim (the simulated crane) or serial-emu (the serial backend over a pty to
+    /// cbrc-mcu-emu, whose motors drive the simulated crane).
     #[arg(long, default_value = "sim")]
     pub backend: String,
     /// Record every topic to this MCAP file (starts cbrc-recorder).
@@ -192,7 +193,7 @@ fn write_state(path: &Path, instance: &str, procs: &[Supervised], record: Option
 }
 
 /// The processes of a stack, in start order.
-fn process_table(a: &UpArgs, instance: &str) -> Vec<Supervised> {
+fn process_table(a: &UpArgs, instance: &str, emu: Option<&EmuPorts>) -> Vec<Supervised> {
     let mut common = vec!["--instance".to_string(), instance.to_string()];
     if let Some(c) = &a.config {
         common.push("--config".into());
@@ -215,18 +216,79 @@ fn process_table(a: &UpArgs, instance: &str) -> Vec<Supervised> {
         ));
     }
     let mut hal = common.clone();
-    hal.extend(["--backend".to_string(), a.backend.clone()]);
+    match emu {
+        None => hal.extend(["--backend".to_string(), a.backend.clone()]),
+        Some(e) => {
+            hal.extend(["--backend", "serial", "--open-delay-ms", "0", "--port"].map(String::from));
+            hal.push(e.mcu.clone());
+            for s in &e.scales {
+                hal.push("--load-cell".into());
+                hal.push(s.clone());
+            }
+        }
+    }
     v.push(mk("cbrc-hal", hal));
     v.push(mk("cbrc-estimator", common.clone()));
     v.push(mk("cbrc-planner", common));
     v
 }
 
+/// The ports of a running `cbrc-mcu-emu`, which is killed and reaped on drop.
+struct EmuPorts {
+    child: Child,
+    mcu: String,
+    scales: Vec<String>,
+}
+
+impl Drop for EmuPorts {
+    fn drop(&mut self) {
+        // SAFETY: signalling our own child.
+        unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(3) {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `cbrc-mcu-emu` for `instance` and reads its pseudo-terminals.
+fn start_emulator(a: &UpArgs, instance: &str) -> Result<EmuPorts> {
+    use std::io::BufRead;
+    let bin = sibling_binary("cbrc-mcu-emu")?;
+    let mut cmd = std::process::Command::new(&bin);
+    cmd.args(["--instance", instance]).stdin(Stdio::null()).stdout(Stdio::piped());
+    if let Some(c) = &a.config {
+        cmd.arg("--config").arg(c);
+    }
+    let mut child = cmd.spawn().map_err(|e| crate::SystemError(format!("cannot start {}: {e}", bin.display())))?;
+    let out = child.stdout.take().context("emulator stdout")?;
+    let mut ports = EmuPorts { child, mcu: String::new(), scales: Vec::new() };
+    for line in std::io::BufReader::new(out).lines() {
+        let line = line.context("reading the emulator's ports")?;
+        if let Some(p) = line.strip_prefix("MCU ") {
+            ports.mcu = p.trim().to_string();
+        } else if let Some(rest) = line.strip_prefix("SCALE ") {
+            ports.scales.push(rest.split_whitespace().nth(1).unwrap_or_default().to_string());
+        } else if line.trim() == "READY" {
+            break;
+        }
+    }
+    if ports.mcu.is_empty() {
+        bail!("cbrc-mcu-emu did not report its MCU port");
+    }
+    Ok(ports)
+}
+
 /// `cbrc up`: runs the supervisor in the foreground until SIGINT/SIGTERM.
 pub fn up(a: &UpArgs) -> Result<()> {
     let instance = cbrc_ipc::instance(a.inst.instance.as_deref())?;
-    if a.backend != "sim" {
-        bail!("--backend {:?} is not available: allowed sim", a.backend);
+    if a.backend != "sim" && a.backend != "serial-emu" {
+        bail!("--backend {:?} is not available: allowed sim or serial-emu", a.backend);
     }
     if let Some(c) = &a.config {
         crate::design::load_config(Some(c))?;
@@ -239,7 +301,8 @@ pub fn up(a: &UpArgs) -> Result<()> {
     let node = cbrc_ipc::node("cbrc-supervisor")?;
     cbrc_ipc::cleanup_dead_nodes(&node);
     let sub_hal = cbrc_ipc::subscriber::<HalStatus>(&node, &instance, topic::HAL_STATUS)?;
-    let mut procs = process_table(a, &instance);
+    let emu = if a.backend == "serial-emu" { Some(start_emulator(a, &instance)?) } else { None };
+    let mut procs = process_table(a, &instance, emu.as_ref());
     for p in &mut procs {
         p.spawn(a.quiet)?;
     }

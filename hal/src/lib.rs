@@ -6,6 +6,7 @@
 //! - [`timing`]: absolute-deadline sleeps and the loop's period statistics.
 //! - [`mcu_io`]: the serial I/O thread of the MCU link (port, protocol, reconnects).
 //! - [`openscale`]: the OpenScale load-cell reader (banner, CSV lines, calibration).
+//! - [`serial_backend`]: the MCU over a serial port and the OpenScale boards behind the HAL.
 //! - [`sim_backend`]: the simulated crane behind the HAL.
 //! - [`process`]: the `cbrc-hal` process: ports, the control loop, commands, faults.
 //!
@@ -18,6 +19,7 @@ pub mod lifecycle;
 pub mod mcu_io;
 pub mod openscale;
 pub mod process;
+pub mod serial_backend;
 pub mod sim_backend;
 pub mod stop;
 pub mod timing;

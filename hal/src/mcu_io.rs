@@ -123,15 +123,14 @@ impl McuIo {
         self.rx.recv_timeout(timeout).ok()
     }
 
-    /// The MCU clock (extended ticks) at host time `at`, from the clock fit.
-    pub fn mcu_ticks_at(&self, at: Instant) -> Option<u64> {
-        let c = self.clock.try_lock().ok()?;
-        c.mcu_ticks_at(host_ns(at))
-    }
-
-    /// The clock fit itself.
+    /// The clock fit (host times are `CLOCK_MONOTONIC` ns, as [`crate::timing::monotonic_ns`]).
     pub fn clock_estimate(&self) -> Option<cbrc_mcu_proto::clock::ClockEstimate> {
         self.clock.lock().ok()?.estimate()
+    }
+
+    /// The clock fit if the I/O thread is not updating it right now (never blocks).
+    pub fn try_clock_estimate(&self) -> Option<cbrc_mcu_proto::clock::ClockEstimate> {
+        self.clock.try_lock().ok()?.estimate()
     }
 }
 
@@ -144,18 +143,8 @@ impl Drop for McuIo {
     }
 }
 
-fn epoch() -> Instant {
-    static EPOCH: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
-    *EPOCH.get_or_init(Instant::now)
-}
-
-/// Host time (ns) on the I/O thread's clock.
-pub fn host_ns(at: Instant) -> u64 {
-    at.saturating_duration_since(epoch()).as_nanos() as u64
-}
-
 fn now_ns() -> u64 {
-    host_ns(Instant::now())
+    crate::timing::monotonic_ns()
 }
 
 struct Session {

@@ -10,6 +10,8 @@
 
 use crate::control::{ControlParams, Controller};
 use crate::lifecycle::Event;
+use crate::openscale::Calibration;
+use crate::serial_backend::{SerialBackend, SerialConfig};
 use crate::sim_backend::SimBackend;
 use crate::stop::BrakeLimits;
 use crate::timing::{monotonic_ns, Deadline, PeriodStats};
@@ -33,9 +35,30 @@ struct Args {
     /// Crane configuration (TOML); default: the embedded prototype.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// Backend: "sim" (the simulated crane).
+    /// Backend: "sim" (the simulated crane) or "serial" (the MCU on --port, OpenScale boards on --load-cell).
     #[arg(long, default_value = "sim")]
     backend: String,
+    /// Serial backend: the MCU's port (e.g. /dev/ttyACM0, or a pty of cbrc-mcu-emu).
+    #[arg(long, value_name = "PATH")]
+    port: Option<PathBuf>,
+    /// Serial backend: the MCU's baud rate.
+    #[arg(long, default_value_t = cbrc_mcu_proto::BAUD)]
+    baud: u32,
+    /// Serial backend: wait after opening the MCU port (ms); the UNO resets on open (1500), a pty needs 0.
+    #[arg(long, default_value_t = 1500)]
+    open_delay_ms: u64,
+    /// Serial backend: an OpenScale board's port, one per configured load cell, in order.
+    #[arg(long = "load-cell", value_name = "PATH")]
+    load_cells: Vec<PathBuf>,
+    /// Serial backend: the OpenScale boards' baud rate.
+    #[arg(long, default_value_t = 9600)]
+    load_cell_baud: u32,
+    /// Serial backend: the OpenScale reading with the cable unloaded (board units).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    load_cell_tare: f64,
+    /// Serial backend: newtons per board unit (default: the unit's weight, 9.80665 N/kg or 4.448 N/lb).
+    #[arg(long, allow_hyphen_values = true)]
+    load_cell_scale: Option<f64>,
     /// Control rate (Hz), 100 to 5000.
     #[arg(long, default_value_t = 1000.0)]
     rate_hz: f64,
@@ -96,6 +119,12 @@ fn control_params(cfg: &CraneConfig, period_s: f64) -> Result<ControlParams> {
     })
 }
 
+/// The crane behind the HAL.
+enum Backend {
+    Sim(Box<SimBackend>),
+    Serial(Box<SerialBackend>),
+}
+
 /// Consecutive out-of-band samples of one load cell that make a slack or over-tension fault.
 const SLACK_SAMPLES: u32 = 3;
 
@@ -140,11 +169,16 @@ pub fn main() -> std::process::ExitCode {
 fn run() -> Result<()> {
     let args = Args::parse();
     let terminating = cbrc_ipc::install_termination_flag();
-    if args.backend != "sim" {
-        return Err(anyhow!(
-            "--backend {:?} is not available: allowed \"sim\" (the serial backend comes with the hardware path)",
-            args.backend
-        ));
+    let serial = match args.backend.as_str() {
+        "sim" => false,
+        "serial" => true,
+        b => return Err(anyhow!("--backend {b:?} is not available: allowed \"sim\" or \"serial\"")),
+    };
+    if serial && args.port.is_none() {
+        return Err(anyhow!("--backend serial needs --port PATH (the MCU's serial port)"));
+    }
+    if !serial && (args.port.is_some() || !args.load_cells.is_empty()) {
+        return Err(anyhow!("--port and --load-cell are for --backend serial"));
     }
     if !(100.0..=5000.0).contains(&args.rate_hz) {
         return Err(anyhow!("--rate-hz {} is out of range: allowed 100 to 5000", args.rate_hz));
@@ -154,8 +188,30 @@ fn run() -> Result<()> {
     let period_ns = (1e9 / args.rate_hz).round() as u64;
     let period_s = period_ns as f64 * 1e-9;
     let params = control_params(&cfg, period_s)?;
-    let mut sim = SimBackend::new(&cfg, parse_xy(&args.start)?, period_s, args.seed)?;
-    let mut ctl = Controller::new(params, sim.steps());
+    let start_m = parse_xy(&args.start)?;
+    let mut backend = if serial {
+        let cal = Calibration { tare: args.load_cell_tare, scale_n_per_unit: args.load_cell_scale };
+        cal.validate()?;
+        let cable_codes =
+            cfg.load_cells.iter().map(|c| c.cable_id().map_or(0, |(m, k)| 10 * m as u64 + k as u64)).collect();
+        let sc = SerialConfig {
+            port: args.port.clone().unwrap_or_default(),
+            baud: args.baud,
+            open_delay_ms: args.open_delay_ms,
+            load_cells: args.load_cells.clone(),
+            load_cell_baud: args.load_cell_baud,
+            calibration: cal,
+            cable_codes,
+        };
+        Backend::Serial(Box::new(SerialBackend::new(&sc, SimBackend::start_steps(&cfg, start_m)?, monotonic_ns())?))
+    } else {
+        Backend::Sim(Box::new(SimBackend::new(&cfg, start_m, period_s, args.seed)?))
+    };
+    let initial_steps = match &backend {
+        Backend::Sim(s) => s.steps(),
+        Backend::Serial(s) => s.planned(),
+    };
+    let mut ctl = Controller::new(params, initial_steps);
     let slack_n = 0.5 * cfg.limits.tension_min_n;
     let over_n = cfg.limits.tension_max_n;
 
@@ -183,11 +239,33 @@ fn run() -> Result<()> {
     let mut stopping_for_exit = false;
     let mut out_of_band = [0u32; 8];
     let mut prev_cycle_ns = 0u64;
-    eprintln!("cbrc-hal: instance {instance}, {} Hz, sim backend, state {}", args.rate_hz, last_state.name());
+    let mut busy_until_ns = 0u64;
+    eprintln!(
+        "cbrc-hal: instance {instance}, {} Hz, {} backend, state {}",
+        args.rate_hz,
+        args.backend,
+        last_state.name()
+    );
 
     loop {
         let tick = deadline.wait();
         let now = tick.woke_ns;
+        // The serial backend's controller runs ahead of the clock by the queue's lead: what it
+        // commands for `sched` is queued on the MCU now and executed then.
+        let sched = if let Backend::Serial(s) = &mut backend {
+            s.poll(now);
+            let bits = s.take_faults();
+            if bits != 0 {
+                if ctl.state() != HalState::Fault {
+                    // A lifecycle change: one line on stderr.
+                    eprintln!("cbrc-hal: serial backend fault {bits:#x} ({})", s.diagnosis());
+                }
+                let _ = ctl.command(Event::Fault(bits));
+            }
+            SerialBackend::schedule_time(now)
+        } else {
+            now
+        };
         cycles += 1;
         if last_woke != 0 {
             stats.record(now - last_woke);
@@ -217,7 +295,16 @@ fn run() -> Result<()> {
                     reply(c.request_id, true, format_args!("already at rest"))
                 }
                 Some(ev) => match ctl.command(ev) {
-                    Ok(s) => reply(c.request_id, true, format_args!("{what}: {}", s.name())),
+                    Ok(s) => {
+                        if let Backend::Serial(b) = &mut backend {
+                            match ev {
+                                Event::EStop => b.estop(),
+                                Event::Reset => b.reset_mcu(),
+                                _ => {}
+                            }
+                        }
+                        reply(c.request_id, true, format_args!("{what}: {}", s.name()))
+                    }
                     Err(e) => reply(c.request_id, false, format_args!("{e}")),
                 },
                 None => {
@@ -234,7 +321,7 @@ fn run() -> Result<()> {
             newest = Some(t);
         }
         if let Some(t) = newest {
-            if stopping_for_exit || ctl.load_trajectory(&t, t.start_t_ns.max(now)).is_err() {
+            if stopping_for_exit || ctl.load_trajectory(&t, t.start_t_ns.max(sched)).is_err() {
                 rejected += 1;
             }
         }
@@ -249,47 +336,82 @@ fn run() -> Result<()> {
             }
         }
 
-        let targets = ctl.cycle(now);
-        let targets =
-            if ctl.state() == HalState::EStop || ctl.state() == HalState::Disabled { sim.steps() } else { targets };
+        let targets = ctl.cycle(sched);
+        let held = ctl.state() == HalState::EStop || ctl.state() == HalState::Disabled;
         let dt_s = if prev_cycle_ns == 0 { period_s } else { (now - prev_cycle_ns) as f64 * 1e-9 };
         prev_cycle_ns = now;
-        if sim.step(dt_s, targets).is_err() {
-            let _ = ctl.command(Event::Fault(fault::OUTSIDE_WORKSPACE));
-        }
+        let executed = match &mut backend {
+            Backend::Sim(sim) => {
+                let targets = if held { sim.steps() } else { targets };
+                if sim.step(dt_s, targets).is_err() {
+                    let _ = ctl.command(Event::Fault(fault::OUTSIDE_WORKSPACE));
+                }
+                sim.steps()
+            }
+            Backend::Serial(s) => {
+                if ctl.state() == HalState::EStop {
+                    s.estop();
+                } else {
+                    s.set_enabled(!held);
+                }
+                if !held {
+                    s.schedule(sched, targets);
+                }
+                s.steps(now)
+            }
+        };
 
         let cmd = ctl.commanded();
         seq_steps += 1;
         let _ = pub_steps.send_copy(HalSteps {
             t_ns: now,
             seq: seq_steps,
-            steps: sim.steps(),
+            steps: executed,
             commanded_alpha_rad: [cmd[0].alpha_rad, cmd[1].alpha_rad],
             commanded_dalpha_rad_s: [cmd[0].dalpha_rad_s, cmd[1].dalpha_rad_s],
             commanded_ddalpha_rad_s2: [cmd[0].ddalpha_rad_s2, cmd[1].ddalpha_rad_s2],
             hal_state: ctl.state() as u64,
             plan_id: ctl.plan_id(),
         });
-        for s in sim.samples() {
-            seq_tension += 1;
-            // The sample's time on this process's clock: as far before now as it was before the
-            // end of the simulated period.
-            let sample_t = now.saturating_sub(sim.time_ns().saturating_sub(s.t_ns));
-            let _ = pub_tension.send_copy(SimBackend::tension_msg(s, now, seq_tension, sample_t));
-            // A slack or over-tensioned cable is a fault when it persists for SLACK_SAMPLES
-            // samples of its cell: single low readings are the steppers' ringing, not slack.
-            let run = &mut out_of_band[s.cell.min(out_of_band.len() - 1)];
-            let bad = s.value_n < slack_n || s.value_n > over_n;
+        // Load-cell samples as (cell, tension); a slack or over-tensioned cable is a fault when it
+        // persists for SLACK_SAMPLES samples of its cell: single low readings are the steppers'
+        // ringing, not slack.
+        let mut check = |cell: usize, value_n: f64, ctl: &mut Controller| {
+            let run = &mut out_of_band[cell.min(out_of_band.len() - 1)];
+            let bad = value_n < slack_n || value_n > over_n;
             *run = if bad { run.saturating_add(1) } else { 0 };
             if ctl.state() == HalState::Moving && *run >= SLACK_SAMPLES {
-                let bits = if s.value_n < slack_n { fault::SLACK_CABLE } else { fault::OVER_TENSION };
+                let bits = if value_n < slack_n { fault::SLACK_CABLE } else { fault::OVER_TENSION };
                 let _ = ctl.command(Event::Fault(bits));
             }
+        };
+        match &backend {
+            Backend::Sim(sim) => {
+                for s in sim.samples() {
+                    seq_tension += 1;
+                    // The sample's time on this process's clock: as far before now as it was before
+                    // the end of the simulated period.
+                    let sample_t = now.saturating_sub(sim.time_ns().saturating_sub(s.t_ns));
+                    let _ = pub_tension.send_copy(SimBackend::tension_msg(s, now, seq_tension, sample_t));
+                    check(s.cell, s.value_n, &mut ctl);
+                }
+                seq_truth += 1;
+                let _ = pub_truth.send_copy(sim.truth_msg(now, seq_truth));
+            }
+            Backend::Serial(s) => {
+                seq_tension = s.tension_msgs(now, seq_tension, |m| {
+                    let _ = pub_tension.send_copy(m);
+                    check(m.cell_index as usize, m.tension_n, &mut ctl);
+                });
+            }
         }
-        seq_truth += 1;
-        let _ = pub_truth.send_copy(sim.truth_msg(now, seq_truth));
 
-        let state = ctl.state();
+        // With the serial backend the controller runs `lead` ahead of the crane: the state
+        // published says Moving until the queued motion has been executed.
+        if matches!(ctl.state(), HalState::Moving | HalState::Stopping) {
+            busy_until_ns = sched;
+        }
+        let state = if ctl.state() == HalState::Idle && now < busy_until_ns { HalState::Moving } else { ctl.state() };
         if state != last_state || now.saturating_sub(last_status_ns) >= 100_000_000 {
             seq_status += 1;
             let p50 = stats.quantile_ns(0.5);
@@ -312,7 +434,10 @@ fn run() -> Result<()> {
                     .max(period_ns.saturating_sub(stats.quantile_ns(0.01))),
                 pid: std::process::id() as u64,
                 rejected_plans: rejected,
-                sim_time_ns: sim.time_ns(),
+                sim_time_ns: match &backend {
+                    Backend::Sim(sim) => sim.time_ns(),
+                    Backend::Serial(_) => 0,
+                },
             });
             stats.clear();
             last_status_ns = now;

@@ -19,6 +19,18 @@ impl SimBackend {
     /// stepped every `dt_s`, with noise seeded by `seed`.
     pub fn new(cfg: &CraneConfig, start_m: [f64; 2], dt_s: f64, seed: u64) -> Result<Self, PlantError> {
         let params = PlantParams::from_config(cfg)?;
+        let (steps, ranges) = Self::start(&params, start_m)?;
+        let plant = Plant::new(&params, seed, Start::at_rest(steps))?;
+        Ok(Self { plant, ranges, dt_s })
+    }
+
+    /// The absolute step positions `[x, y]` of the crane at `start_m` (as the sim backend starts).
+    pub fn start_steps(cfg: &CraneConfig, start_m: [f64; 2]) -> Result<[i64; 2], PlantError> {
+        Ok(Self::start(&PlantParams::from_config(cfg)?, start_m)?.0)
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn start(params: &PlantParams, start_m: [f64; 2]) -> Result<([i64; 2], [(i64, i64); 2]), PlantError> {
         let mut steps = [0i64; 2];
         let mut ranges = [(0, 0); 2];
         for axis in Axis::BOTH {
@@ -32,11 +44,10 @@ impl SimBackend {
                 })?
                 .v;
             steps[axis as usize] = params.steps_from_alpha(axis, alpha);
-            let r = command_range(&params, axis)?;
+            let r = command_range(params, axis)?;
             ranges[axis as usize] = r.steps;
         }
-        let plant = Plant::new(&params, seed, Start::at_rest(steps))?;
-        Ok(Self { plant, ranges, dt_s })
+        Ok((steps, ranges))
     }
 
     /// Executed step positions `[x, y]` (motor steps).

@@ -1,8 +1,9 @@
 //! `cbrc-mcu-emu`: the MCU protocol on a pseudo-terminal, its motors driving the plant simulator,
 //! and one OpenScale emulator per configured load cell on its own pseudo-terminal.
 //!
-//! Prints `MCU <path>` and then `SCALE <cell> <path>` lines on stdout (flushed), then runs until
-//! SIGTERM/SIGINT. SIGUSR1 resets the emulated MCU (as the UNO does when its port is opened):
+//! Prints `MCU <path>`, then `SCALE <cell> <path>` lines, then `READY` on stdout (flushed), then
+//! runs until SIGTERM/SIGINT. With `--instance` it publishes the plant's truth on `sim/truth` of
+//! that instance (as the sim backend does), so evaluations see the same crane. SIGUSR1 resets the emulated MCU (as the UNO does when its port is opened):
 //! queues, positions and the link's sync are lost; the crane itself stays where it is.
 
 use anyhow::{anyhow, Context, Result};
@@ -53,6 +54,9 @@ struct Args {
     /// Seed of the link faults.
     #[arg(long, default_value_t = 7)]
     fault_seed: u64,
+    /// Publish the plant's truth on `cbrc/<instance>/sim/truth`.
+    #[arg(long)]
+    instance: Option<String>,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -114,6 +118,15 @@ fn run() -> Result<()> {
         libc::signal(libc::SIGINT, on_stop as *const () as libc::sighandler_t);
         libc::signal(libc::SIGUSR1, on_reset as *const () as libc::sighandler_t);
     }
+    let truth = match &args.instance {
+        Some(i) => {
+            let node = cbrc_ipc::node("cbrc-mcu-emu")?;
+            let p = cbrc_ipc::publisher::<cbrc_shm_schema::SimTruth>(&node, i, cbrc_shm_schema::topic::SIM_TRUTH)?;
+            Some((node, p))
+        }
+        None => None,
+    };
+    let mut truth_seq = 0u64;
     let mcu_pty = Pty::open().context("cannot open a pseudo-terminal")?;
     let scales: Vec<Pty> =
         (0..cfg.load_cells.len()).map(|_| Pty::open()).collect::<std::io::Result<_>>().context("pseudo-terminal")?;
@@ -123,6 +136,7 @@ fn run() -> Result<()> {
         for (i, s) in scales.iter().enumerate() {
             writeln!(out, "SCALE {i} {}", s.path())?;
         }
+        writeln!(out, "READY")?;
         out.flush()?;
     }
     let rates = FaultRates { drop: args.drop, duplicate: args.duplicate, corrupt: args.corrupt };
@@ -149,6 +163,31 @@ fn run() -> Result<()> {
         }
         let elapsed = t0.elapsed();
         let now_ticks = (elapsed.as_nanos() * CLOCK_HZ as u128 / 1_000_000_000) as u64;
+        // The plant in 1 ms steps up to now, the MCU's steps executed up to each step's instant
+        // (a late loop catches up without bunching the steps).
+        while next_plant <= elapsed {
+            let plant_ticks = (next_plant.as_nanos() * CLOCK_HZ as u128 / 1_000_000_000) as u64;
+            mcu.advance(plant_ticks, |_, _, _| {});
+            next_plant += Duration::from_secs_f64(dt_s);
+            let p = mcu.positions();
+            let targets = [base_steps[0] + p[0] as i64, base_steps[1] + p[1] as i64];
+            if let Err(e) = plant.step(dt_s, targets) {
+                eprintln!("cbrc-mcu-emu: plant: {e}");
+            }
+            if let Some((_, p)) = &truth {
+                truth_seq += 1;
+                let _ = p.send_copy(plant.truth_msg(cbrc_hal::timing::monotonic_ns(), truth_seq));
+            }
+            for s in plant.samples() {
+                if in_menu.get(s.cell).copied().unwrap_or(true) {
+                    continue;
+                }
+                if let Some(pty) = scales.get(s.cell) {
+                    let raw = args.raw.then_some(s.raw_counts);
+                    pty.write(openscale::line(next_plant.as_millis() as u64, s.value_n, unit, raw, 24.5).as_bytes())?;
+                }
+            }
+        }
         raw_in.clear();
         loop {
             let n = mcu_pty.read(&mut buf)?;
@@ -172,36 +211,20 @@ fn run() -> Result<()> {
         faulty_in.clear();
         pipe_in.pass(&raw_in, &mut faulty_in);
         out.clear();
+        // Steps due by now first, so an answer's positions are those at its clock.
+        mcu.advance(now_ticks, |_, _, _| {});
         mcu.receive(&faulty_in, now_ticks, &mut out);
         faulty_out.clear();
         pipe_out.pass(&out, &mut faulty_out);
         if !faulty_out.is_empty() {
             mcu_pty.write(&faulty_out)?;
         }
-        mcu.advance(now_ticks, |_, _, _| {});
-        if elapsed >= next_plant {
-            next_plant += Duration::from_secs_f64(dt_s);
-            let p = mcu.positions();
-            let targets = [base_steps[0] + p[0] as i64, base_steps[1] + p[1] as i64];
-            if let Err(e) = plant.step(dt_s, targets) {
-                eprintln!("cbrc-mcu-emu: plant: {e}");
-            }
-            for (i, pty) in scales.iter().enumerate() {
-                let n = pty.read(&mut buf)?;
-                if !in_menu[i] && buf[..n].contains(&b'x') {
-                    in_menu[i] = true;
-                    eprintln!("cbrc-mcu-emu: scale {i} received x: menu open, stream stopped");
-                    pty.write(openscale::MENU.as_bytes())?;
-                }
-            }
-            for s in plant.samples() {
-                if in_menu.get(s.cell).copied().unwrap_or(true) {
-                    continue;
-                }
-                if let Some(pty) = scales.get(s.cell) {
-                    let raw = args.raw.then_some(s.raw_counts);
-                    pty.write(openscale::line(elapsed.as_millis() as u64, s.value_n, unit, raw, 24.5).as_bytes())?;
-                }
+        for (i, pty) in scales.iter().enumerate() {
+            let n = pty.read(&mut buf)?;
+            if !in_menu[i] && buf[..n].contains(&b'x') {
+                in_menu[i] = true;
+                eprintln!("cbrc-mcu-emu: scale {i} received x: menu open, stream stopped");
+                pty.write(openscale::MENU.as_bytes())?;
             }
         }
         std::thread::sleep(Duration::from_micros(200));

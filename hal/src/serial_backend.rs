@@ -1,0 +1,427 @@
+//! The serial backend: the HAL drives the MCU (the UNO firmware, or `cbrc-mcu-emu`) through the
+//! I/O thread of [`crate::mcu_io`] and reads the OpenScale boards through
+//! [`crate::openscale::OpenScaleReader`]s. Everything the control loop calls here is
+//! non-blocking and allocation-free (bounded channels, fixed rings).
+//!
+//! Scheduling: the control loop evaluates its targets `lead` ahead (110 ms: the queue is kept
+//! at least 100 ms ahead, plus one window) and every 10 ms window turns each axis's step delta
+//! into at most two `QueueStep` segments (one step at its exact time, then evenly spaced steps
+//! to the window's end) in MCU ticks through the clock fit. The executed position at any instant
+//! is predicted from the queued segments and checked against the MCU's polled positions.
+//!
+//! Faults: the link down, an MCU reset, a command lost, or a position read back that differs
+//! from the schedule by more than [`POSITION_TOLERANCE_STEPS`] raise `MCU_LINK`; a load-cell
+//! board silent for a second raises `LOAD_CELL_LINK`. The MCU's own watchdog stops the motors.
+
+use crate::mcu_io::{McuEvent, McuIo, McuIoConfig};
+use crate::openscale::{Calibration, OpenError, OpenScaleReader, Reading};
+use cbrc_mcu_proto::clock::ClockEstimate;
+use cbrc_mcu_proto::msg::{Command, Response, Segment};
+use cbrc_mcu_proto::MIN_INTERVAL_TICKS;
+use cbrc_shm_schema::{fault, HalTension};
+use std::path::PathBuf;
+
+/// Steps queued ahead of the executed position (ns).
+pub const LEAD_NS: u64 = 110_000_000;
+/// One scheduling window (ns).
+pub const WINDOW_NS: u64 = 10_000_000;
+/// Largest accepted difference between the schedule and the MCU's read-back position (steps).
+pub const POSITION_TOLERANCE_STEPS: i64 = 2;
+/// A load-cell board silent this long is a lost link (ns).
+pub const LOAD_CELL_TIMEOUT_NS: u64 = 1_000_000_000;
+const RING: usize = 256;
+
+/// Where the serial backend talks.
+#[derive(Debug, Clone)]
+pub struct SerialConfig {
+    pub port: PathBuf,
+    pub baud: u32,
+    /// Wait after opening the MCU port (ms): 1500 for an UNO (it resets on open).
+    pub open_delay_ms: u64,
+    /// One OpenScale port per configured load cell, in configuration order.
+    pub load_cells: Vec<PathBuf>,
+    pub load_cell_baud: u32,
+    pub calibration: Calibration,
+    /// `10 · module + cable` of each configured load cell, for `hal/tension`.
+    pub cable_codes: Vec<u64>,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Seg {
+    first_tick: u64,
+    interval: u64,
+    count: u64,
+    dir: i64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct AxisPlan {
+    /// Absolute step position planned up to the last window.
+    planned: i64,
+    /// MCU tick of the last planned step (None: set the step clock first).
+    last_step_tick: Option<u64>,
+    ring: [Seg; RING],
+    head: usize,
+    len: usize,
+    /// Absolute position before the oldest segment in the ring.
+    base_pos: i64,
+}
+
+impl AxisPlan {
+    fn new(pos: i64) -> Self {
+        Self { planned: pos, last_step_tick: None, ring: [Seg::default(); RING], head: 0, len: 0, base_pos: pos }
+    }
+
+    fn push(&mut self, s: Seg) {
+        if self.len == RING {
+            // Forget the oldest: fold it into the base.
+            let o = self.ring[self.head];
+            self.base_pos += o.dir * o.count as i64;
+            self.head = (self.head + 1) % RING;
+            self.len -= 1;
+        }
+        self.ring[(self.head + self.len) % RING] = s;
+        self.len += 1;
+    }
+
+    /// The planned position at MCU tick `t`.
+    fn position_at(&self, t: u64) -> i64 {
+        let mut p = self.base_pos;
+        for i in 0..self.len {
+            let s = self.ring[(self.head + i) % RING];
+            if t < s.first_tick {
+                break;
+            }
+            let done = ((t - s.first_tick) / s.interval.max(1) + 1).min(s.count);
+            p += s.dir * done as i64;
+        }
+        p
+    }
+
+    /// Folds segments that ended before `t` into the base.
+    fn forget_before(&mut self, t: u64) {
+        while self.len > 0 {
+            let s = self.ring[self.head];
+            if s.first_tick + s.interval * s.count.saturating_sub(1) >= t {
+                break;
+            }
+            self.base_pos += s.dir * s.count as i64;
+            self.head = (self.head + 1) % RING;
+            self.len -= 1;
+        }
+    }
+}
+
+/// The serial backend.
+pub struct SerialBackend {
+    io: McuIo,
+    scales: Vec<OpenScaleReader>,
+    cable_codes: Vec<u64>,
+    last_reading_ns: Vec<u64>,
+    readings: Vec<(usize, Reading)>,
+    plan: [AxisPlan; 2],
+    /// Absolute step position of MCU position 0.
+    mcu_zero: [i64; 2],
+    connected: bool,
+    enabled_sent: Option<bool>,
+    estop_sent: bool,
+    last_rejection: Option<(Command, Response)>,
+    /// Axis, planned and read-back positions (relative to the MCU's zero) and the MCU tick.
+    last_mismatch: Option<(usize, i64, i32, u64)>,
+    clock: Option<ClockEstimate>,
+    next_window_ns: u64,
+    window_start_ns: u64,
+    pending_faults: u64,
+    /// Events seen (diagnostics): answers, lost commands, resets, downs, position mismatches.
+    pub counts: [u64; 5],
+    started_ns: u64,
+}
+
+/// The backend could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum SerialError {
+    #[error("cannot start the MCU I/O thread: {0}")]
+    Io(#[from] std::io::Error),
+    #[error(transparent)]
+    LoadCell(#[from] OpenError),
+    #[error("{given} load-cell ports given but the configuration has {configured} load cells")]
+    LoadCellCount { given: usize, configured: usize },
+}
+
+impl SerialBackend {
+    /// Starts the I/O threads; `start_steps` is where the crane is (absolute steps).
+    pub fn new(cfg: &SerialConfig, start_steps: [i64; 2], now_ns: u64) -> Result<Self, SerialError> {
+        if !cfg.load_cells.is_empty() && cfg.load_cells.len() != cfg.cable_codes.len() {
+            return Err(SerialError::LoadCellCount { given: cfg.load_cells.len(), configured: cfg.cable_codes.len() });
+        }
+        let mut io_cfg = McuIoConfig::new(&cfg.port, cfg.baud);
+        io_cfg.open_delay_ms = cfg.open_delay_ms;
+        let io = McuIo::start(io_cfg)?;
+        let scales = cfg
+            .load_cells
+            .iter()
+            .map(|p| OpenScaleReader::start(p.clone(), cfg.load_cell_baud, cfg.calibration))
+            .collect::<Result<Vec<_>, _>>()?;
+        let n = scales.len();
+        Ok(Self {
+            io,
+            scales,
+            cable_codes: cfg.cable_codes.clone(),
+            last_reading_ns: vec![now_ns; n],
+            readings: Vec::with_capacity(64),
+            plan: [AxisPlan::new(start_steps[0]), AxisPlan::new(start_steps[1])],
+            mcu_zero: start_steps,
+            connected: false,
+            enabled_sent: None,
+            estop_sent: false,
+            last_rejection: None,
+            last_mismatch: None,
+            clock: None,
+            next_window_ns: 0,
+            window_start_ns: 0,
+            pending_faults: 0,
+            counts: [0; 5],
+            started_ns: now_ns,
+        })
+    }
+
+    /// The counters as text (for the one stderr line of a fault).
+    pub fn diagnosis(&self) -> String {
+        let c = self.counts;
+        format!(
+            "answers {}, lost {}, MCU resets {}, link down {}, position mismatches {} (last: axis, planned, read, tick {:?}), \
+             last rejection {:?}",
+            c[0], c[1], c[2], c[3], c[4], self.last_mismatch, self.last_rejection
+        )
+    }
+
+    /// Whether the MCU is connected and the clock fit is usable.
+    pub fn ready(&self) -> bool {
+        self.connected && self.clock.is_some()
+    }
+
+    fn ticks_at(&self, host_ns: u64) -> Option<u64> {
+        let e = self.clock?;
+        let v = e.ticks_at_ref + e.ticks_per_ns * (host_ns as f64 - e.host_ref_ns as f64);
+        Some(v.max(0.0) as u64)
+    }
+
+    /// Faults raised since the last call (fault bits of `cbrc_shm_schema::fault`).
+    pub fn take_faults(&mut self) -> u64 {
+        std::mem::take(&mut self.pending_faults)
+    }
+
+    /// Drains the I/O threads' events (call once a cycle).
+    pub fn poll(&mut self, now_ns: u64) {
+        if let Some(e) = self.io.try_clock_estimate() {
+            self.clock = Some(e);
+        }
+        while let Some(ev) = self.io.try_event() {
+            match ev {
+                McuEvent::Connected(_) => {
+                    // A fresh MCU: position 0 is where the crane is now (as planned), no step clock yet.
+                    self.connected = true;
+                    self.enabled_sent = None;
+                    for (i, p) in self.plan.iter_mut().enumerate() {
+                        self.mcu_zero[i] = p.planned;
+                        *p = AxisPlan::new(p.planned);
+                    }
+                }
+                McuEvent::McuReset => {
+                    self.counts[2] += 1;
+                    self.connected = false;
+                    self.clock = None;
+                    self.pending_faults |= fault::MCU_LINK;
+                }
+                McuEvent::Down(_) => {
+                    self.counts[3] += 1;
+                    self.connected = false;
+                    self.clock = None;
+                    self.pending_faults |= fault::MCU_LINK;
+                }
+                McuEvent::Lost(_) => {
+                    self.counts[1] += 1;
+                    self.pending_faults |= fault::MCU_LINK;
+                }
+                McuEvent::Answer { command, response } => {
+                    self.counts[0] += 1;
+                    if matches!(response, Response::Rejected { .. }) {
+                        self.last_rejection = Some((command, response));
+                        self.pending_faults |= fault::MCU_LINK;
+                    }
+                }
+                McuEvent::Position { steps, mcu_ticks } => {
+                    for (i, p) in self.plan.iter().enumerate() {
+                        let want = p.position_at(mcu_ticks);
+                        if (want - (self.mcu_zero[i] + steps[i] as i64)).abs() > POSITION_TOLERANCE_STEPS {
+                            self.counts[4] += 1;
+                            self.last_mismatch = Some((i, want - self.mcu_zero[i], steps[i], mcu_ticks));
+                            self.pending_faults |= fault::MCU_LINK;
+                        }
+                    }
+                }
+                McuEvent::Status { .. } => {}
+            }
+        }
+        self.readings.clear();
+        for (i, s) in self.scales.iter().enumerate() {
+            while let Some(r) = s.try_reading() {
+                self.last_reading_ns[i] = now_ns;
+                if self.readings.len() < self.readings.capacity() {
+                    self.readings.push((i, r));
+                }
+            }
+            if now_ns.saturating_sub(self.last_reading_ns[i].max(self.started_ns)) > LOAD_CELL_TIMEOUT_NS {
+                self.pending_faults |= fault::LOAD_CELL_LINK;
+                self.last_reading_ns[i] = now_ns;
+            }
+        }
+        if let Some(t) = self.ticks_at(now_ns) {
+            for p in &mut self.plan {
+                p.forget_before(t.saturating_sub(4_000_000));
+            }
+        }
+    }
+
+    /// Keeps the MCU's coils as the lifecycle wants them.
+    pub fn set_enabled(&mut self, on: bool) {
+        if self.connected && self.enabled_sent != Some(on) {
+            let c = if on { Command::Enable } else { Command::Disable };
+            if self.io.send(c).is_ok() {
+                self.enabled_sent = Some(on);
+            }
+        }
+    }
+
+    /// After the operator's reset: clears the MCU's latched faults and queues; the coils are
+    /// enabled again by [`Self::set_enabled`].
+    pub fn reset_mcu(&mut self) {
+        let _ = self.io.send(Command::Reset);
+        self.enabled_sent = None;
+        self.estop_sent = false;
+    }
+
+    /// Stops the motors at once (the MCU clears its queues).
+    pub fn estop(&mut self) {
+        if !self.estop_sent {
+            let _ = self.io.send(Command::EStop);
+            self.estop_sent = true;
+            self.enabled_sent = Some(false);
+        }
+    }
+
+    /// The time the control loop should evaluate its targets for (`now + lead`).
+    pub fn schedule_time(now_ns: u64) -> u64 {
+        now_ns + LEAD_NS
+    }
+
+    /// Queues steps towards `targets` (absolute steps at `sched_ns = now + lead`) once a window.
+    pub fn schedule(&mut self, sched_ns: u64, targets: [i64; 2]) {
+        if !self.ready() || self.enabled_sent != Some(true) {
+            self.next_window_ns = 0;
+            return;
+        }
+        if self.next_window_ns == 0 {
+            self.window_start_ns = sched_ns;
+            self.next_window_ns = sched_ns + WINDOW_NS;
+            return;
+        }
+        if sched_ns < self.next_window_ns {
+            return;
+        }
+        let (w0, w1) = (self.window_start_ns, sched_ns);
+        self.window_start_ns = sched_ns;
+        self.next_window_ns = sched_ns + WINDOW_NS;
+        let (Some(t0), Some(t1)) = (self.ticks_at(w0), self.ticks_at(w1)) else { return };
+        let min = MIN_INTERVAL_TICKS as u64;
+        for (axis, (p, target)) in self.plan.iter_mut().zip(targets).enumerate() {
+            let want = target - p.planned;
+            if want == 0 {
+                continue;
+            }
+            let span = t1.saturating_sub(t0).max(1);
+            // At most one step per minimum interval; the rest waits for the next window.
+            let n = (want.unsigned_abs()).min(span / min).max(1);
+            let dir = want.signum();
+            let even = (span / n).max(min);
+            let first_tick = t0 + even / 2;
+            let mut cmds = [None, None, None];
+            match p.last_step_tick {
+                Some(last) if first_tick >= last + min && first_tick - last < (1 << 30) => {
+                    let first = first_tick - last;
+                    if n == 1 || first == even {
+                        cmds[0] = Some(seg(axis, dir, first, n));
+                    } else {
+                        cmds[0] = Some(seg(axis, dir, first, 1));
+                        cmds[1] = Some(seg(axis, dir, even, n - 1));
+                    }
+                }
+                Some(last) if first_tick < last + min => {
+                    // Right after the previous step: start one minimum interval after it.
+                    cmds[0] = Some(seg(axis, dir, min, 1));
+                    if n > 1 {
+                        cmds[1] = Some(seg(axis, dir, even, n - 1));
+                    }
+                }
+                _ => {
+                    cmds[0] = Some(Command::SetStepClock { axis: axis as u8, clock_ticks: (first_tick - even) as u32 });
+                    cmds[1] = Some(seg(axis, dir, even, n));
+                }
+            }
+            let mut t = p.last_step_tick.unwrap_or(first_tick - even);
+            for c in cmds.into_iter().flatten() {
+                if self.io.send(c).is_err() {
+                    self.pending_faults |= fault::MCU_LINK;
+                    continue;
+                }
+                if let Command::QueueStep(s) = c {
+                    let first = t + s.interval_ticks as u64;
+                    p.push(Seg { first_tick: first, interval: s.interval_ticks as u64, count: s.count as u64, dir });
+                    t = first + s.interval_ticks as u64 * (s.count as u64 - 1);
+                }
+            }
+            p.last_step_tick = Some(t);
+            p.planned += dir * n as i64;
+        }
+    }
+
+    /// The executed step position at `now_ns` (from the schedule; checked against the MCU).
+    pub fn steps(&self, now_ns: u64) -> [i64; 2] {
+        match self.ticks_at(now_ns) {
+            Some(t) => [self.plan[0].position_at(t), self.plan[1].position_at(t)],
+            None => [self.plan[0].base_pos, self.plan[1].base_pos],
+        }
+    }
+
+    /// The position the schedule has reached (what the MCU will be at once its queue ran).
+    pub fn planned(&self) -> [i64; 2] {
+        [self.plan[0].planned, self.plan[1].planned]
+    }
+
+    /// This cycle's load-cell readings as `hal/tension` messages.
+    pub fn tension_msgs(&self, now_ns: u64, mut seq: u64, mut out: impl FnMut(HalTension)) -> u64 {
+        for &(cell, r) in &self.readings {
+            seq += 1;
+            out(HalTension {
+                t_ns: now_ns,
+                seq,
+                sample_t_ns: now_ns,
+                cell_index: cell as u64,
+                cable_code: self.cable_codes.get(cell).copied().unwrap_or(0),
+                tension_n: r.tension_n,
+                raw: r.raw.map_or(r.weight, |x| x as f64),
+            });
+        }
+        seq
+    }
+}
+
+fn seg(axis: usize, dir: i64, interval: u64, count: u64) -> Command {
+    Command::QueueStep(Segment {
+        axis: axis as u8,
+        dir_positive: dir > 0,
+        interval_ticks: interval.min(i32::MAX as u64) as u32,
+        count: count.min(u16::MAX as u64) as u16,
+        add_ticks: 0,
+    })
+}
