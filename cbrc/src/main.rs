@@ -13,6 +13,7 @@ mod config_file;
 mod demo;
 mod design;
 mod plot;
+mod ports;
 mod services;
 mod stack;
 
@@ -73,6 +74,12 @@ enum Command {
     /// Evaluate a part of the stack against the simulator's truth.
     #[command(subcommand)]
     Eval(EvalCommand),
+    /// Serial ports with USB vendor and product (find the UNO and the OpenScale boards).
+    Ports {
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Benchmarks, printing JSON with --json.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -220,6 +227,7 @@ fn main() -> ExitCode {
         }
         Command::Plan(a) => design::load_config(a.config.as_deref()).and_then(|cfg| cmd_plan::run_plan(&a, &cfg)),
         Command::Demo(a) => demo::run(&a),
+        Command::Ports { json } => ports::run(json),
         Command::Up(a) => stack::up(&a),
         Command::Param(c) => stack::param(&c),
         Command::Services(ServicesCommand::Install(a)) => services::install(&a),

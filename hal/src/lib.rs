@@ -7,6 +7,7 @@
 //! - [`mcu_io`]: the serial I/O thread of the MCU link (port, protocol, reconnects).
 //! - [`openscale`]: the OpenScale load-cell reader (banner, CSV lines, calibration).
 //! - [`serial_backend`]: the MCU over a serial port and the OpenScale boards behind the HAL.
+//! - [`ports`]: the serial ports with their USB vendor and product (`cbrc ports`).
 //! - [`sim_backend`]: the simulated crane behind the HAL.
 //! - [`process`]: the `cbrc-hal` process: ports, the control loop, commands, faults.
 //!
@@ -18,6 +19,7 @@ pub mod interp;
 pub mod lifecycle;
 pub mod mcu_io;
 pub mod openscale;
+pub mod ports;
 pub mod process;
 pub mod serial_backend;
 pub mod sim_backend;

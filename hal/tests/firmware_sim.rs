@@ -412,3 +412,48 @@ fn firmware_step_rate_and_link_throughput_figures() {
         eprintln!("FIGURE {l}");
     }
 }
+
+/// The HAL's serial backend (scheduler, clock fit, read-back check) driving the real firmware:
+/// a ramp of 400 steps per axis scheduled 110 ms ahead is executed, no fault is raised, and the
+/// pins show exactly the planned steps.
+#[test]
+fn serial_backend_drives_the_firmware() {
+    use cbrc_hal::serial_backend::{SerialBackend, SerialConfig};
+    use cbrc_hal::timing::monotonic_ns;
+    build_firmware();
+    let sim = Sim::start("backend");
+    let cfg = SerialConfig {
+        port: sim.pty.clone().into(),
+        baud: BAUD,
+        open_delay_ms: 0,
+        load_cells: vec![],
+        load_cell_baud: 9600,
+        calibration: Default::default(),
+        cable_codes: vec![],
+    };
+    let start = [5000i64, 7000];
+    let mut b = SerialBackend::new(&cfg, start, monotonic_ns()).unwrap();
+    let t0 = monotonic_ns();
+    let mut faults = 0;
+    while monotonic_ns() - t0 < 2_000_000_000 {
+        let now = monotonic_ns();
+        b.poll(now);
+        faults |= b.take_faults();
+        b.set_enabled(true);
+        let sched = SerialBackend::schedule_time(now);
+        let f = (((sched - t0) as f64 * 1e-9 - 0.5) / 0.6).clamp(0.0, 1.0);
+        let d = (f * 400.0).round() as i64;
+        b.schedule(sched, [start[0] + d, start[1] - d]);
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert_eq!(faults, 0, "{}", b.diagnosis());
+    assert_eq!(b.planned(), [start[0] + 400, start[1] - 400]);
+    assert_eq!(b.steps(monotonic_ns()), b.planned());
+    drop(b);
+    let (_, steps, stderr) = sim.finish();
+    for (axis, want) in [(0usize, 400i64), (1, -400)] {
+        let got: Vec<_> = steps.iter().filter(|s| s.1 == axis).collect();
+        assert_eq!(got.len(), 400, "axis {axis} steps on the pins; {stderr}");
+        assert_eq!(got.last().map(|s| s.2), Some(want), "axis {axis} position on the pins");
+    }
+}

@@ -1,0 +1,134 @@
+//! The HAL's serial backend against `cbrc-mcu-emu` over real pseudo-terminals: a ramp of steps
+//! scheduled ahead is executed and read back without a fault; tensions come from the OpenScale
+//! boards; the port vanishing and the MCU resetting mid-move raise `MCU_LINK`.
+
+use cbrc_hal::openscale::Calibration;
+use cbrc_hal::serial_backend::{SerialBackend, SerialConfig};
+use cbrc_hal::timing::monotonic_ns;
+use cbrc_mcu_proto::BAUD;
+use cbrc_shm_schema::fault;
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command as Proc, Stdio};
+use std::time::Duration;
+
+struct Emu {
+    child: Child,
+    mcu: String,
+    scales: Vec<String>,
+}
+
+impl Emu {
+    fn start() -> Emu {
+        let mut child = Proc::new(env!("CARGO_BIN_EXE_cbrc-mcu-emu"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("start cbrc-mcu-emu");
+        let mut e = Emu { mcu: String::new(), scales: vec![], child };
+        let out = e.child.stdout.take().unwrap();
+        for line in BufReader::new(out).lines() {
+            let line = line.unwrap();
+            if let Some(p) = line.strip_prefix("MCU ") {
+                e.mcu = p.trim().into();
+            } else if let Some(r) = line.strip_prefix("SCALE ") {
+                e.scales.push(r.split_whitespace().nth(1).unwrap().into());
+            } else if line == "READY" {
+                break;
+            }
+        }
+        e
+    }
+}
+
+impl Drop for Emu {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+const START: [i64; 2] = [1000, -2000];
+
+fn backend(emu: &Emu) -> SerialBackend {
+    let cfg = SerialConfig {
+        port: emu.mcu.clone().into(),
+        baud: BAUD,
+        open_delay_ms: 0,
+        load_cells: emu.scales.iter().map(Into::into).collect(),
+        load_cell_baud: 9600,
+        calibration: Calibration::default(),
+        cable_codes: vec![11, 31],
+    };
+    SerialBackend::new(&cfg, START, monotonic_ns()).unwrap()
+}
+
+/// Runs a 1 kHz loop for `dur_s`: a ramp of `steps` steps per axis between 0.4 s and 0.9 s
+/// (schedule time). Returns the faults raised and the tension messages seen.
+fn run(b: &mut SerialBackend, dur_s: f64, steps: i64, mut at: impl FnMut(f64)) -> (u64, u64) {
+    let t0 = monotonic_ns();
+    let mut faults = 0;
+    let mut tensions = 0;
+    loop {
+        let now = monotonic_ns();
+        let t = (now - t0) as f64 * 1e-9;
+        if t > dur_s {
+            break;
+        }
+        at(t);
+        b.poll(now);
+        faults |= b.take_faults();
+        b.set_enabled(true);
+        let sched = SerialBackend::schedule_time(now);
+        let ts = (sched - t0) as f64 * 1e-9;
+        let f = ((ts - 0.4) / 0.5).clamp(0.0, 1.0);
+        let d = (f * steps as f64).round() as i64;
+        b.schedule(sched, [START[0] + d, START[1] - d]);
+        b.tension_msgs(now, 0, |m| {
+            assert!(m.tension_n.is_finite());
+            tensions += 1;
+        });
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    (faults, tensions)
+}
+
+#[test]
+fn ramp_executes_and_reads_back_without_fault() {
+    let emu = Emu::start();
+    let mut b = backend(&emu);
+    let (faults, tensions) = run(&mut b, 1.6, 400, |_| {});
+    assert_eq!(faults, 0, "{}", b.diagnosis());
+    assert_eq!(b.planned(), [START[0] + 400, START[1] - 400]);
+    assert_eq!(b.steps(monotonic_ns()), b.planned(), "executed = planned once the queue ran");
+    assert!(tensions > 100, "OpenScale tensions: {tensions} in 1.6 s from 2 boards at 80 Hz");
+}
+
+#[test]
+fn port_vanishing_mid_move_faults() {
+    let mut emu = Emu::start();
+    let mut b = backend(&emu);
+    let mut killed = false;
+    let (faults, _) = run(&mut b, 1.8, 400, |t| {
+        if t > 0.6 && !killed {
+            let _ = emu.child.kill();
+            let _ = emu.child.wait();
+            killed = true;
+        }
+    });
+    assert_ne!(faults & fault::MCU_LINK, 0, "{}", b.diagnosis());
+}
+
+#[test]
+fn mcu_reset_mid_move_faults() {
+    let emu = Emu::start();
+    let mut b = backend(&emu);
+    let mut reset = false;
+    let (faults, _) = run(&mut b, 1.8, 400, |t| {
+        if t > 0.6 && !reset {
+            unsafe { libc::kill(emu.child.id() as i32, libc::SIGUSR1) };
+            reset = true;
+        }
+    });
+    assert_ne!(faults & fault::MCU_LINK, 0, "{}", b.diagnosis());
+    assert!(b.diagnosis().contains("MCU resets 1"), "{}", b.diagnosis());
+}
