@@ -19,7 +19,7 @@ struct Emu {
 
 impl Emu {
     fn start() -> Emu {
-        let mut child = Proc::new(env!("CARGO_BIN_EXE_cbrc-mcu-emu"))
+        let child = Proc::new(env!("CARGO_BIN_EXE_cbrc-mcu-emu"))
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
