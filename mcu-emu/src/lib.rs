@@ -5,8 +5,10 @@
 //!   queues ([`cbrc_mcu_proto::stepper`]), the watchdog; pure logic, time passed in (MCU ticks).
 //! - [`pty`]: pseudo-terminals (openpty) for the binary.
 //! - [`openscale`]: the OpenScale board's output (banner and CSV lines).
+//! - [`cli`]: the `cbrc-mcu-emu` process (ptys, plant, OpenScale boards, signals).
 //! - [`faults`]: per-frame link faults (drop, duplicate, corrupt) for fault-injection tests.
 
+pub mod cli;
 pub mod faults;
 pub mod openscale;
 pub mod pty;
@@ -187,13 +189,19 @@ impl Emulator {
         }
     }
 
-    /// Runs the steps due at `now_ticks` (calling `on_step(axis, tick, position)`) and the watchdog.
+    /// Runs the steps due at `now_ticks` (calling `on_step(axis, tick, position)`).
     pub fn advance(&mut self, now_ticks: u64, mut on_step: impl FnMut(usize, u64, i32)) {
         let counts = &mut self.steps_executed;
         self.steppers.advance_to(now_ticks, |a, t, p| {
             counts[a] += 1;
             on_step(a, t, p)
         });
+    }
+
+    /// The watchdog at `now_ticks`: call after [`Self::receive`] has taken every byte that
+    /// arrived by then (the chip receives continuously; an emulator that stalled must not
+    /// count its own stall as the host's silence).
+    pub fn watchdog(&mut self, now_ticks: u64) {
         let watchdog_ticks = WATCHDOG_MS as u64 * (CLOCK_HZ as u64 / 1000);
         if self.enabled && now_ticks.saturating_sub(self.last_valid_ticks) > watchdog_ticks {
             self.motors_off();
@@ -234,6 +242,7 @@ mod tests {
         assert_eq!(mcu.positions(), [0, -10]);
         // No frames for longer than the watchdog: motors off, WATCHDOG latched, Enable refused.
         mcu.advance(30 + 600_000, |_, _, _| {});
+        mcu.watchdog(30 + 600_000);
         assert!(!mcu.enabled());
         assert_eq!(mcu.faults() & fault::WATCHDOG, fault::WATCHDOG);
         while host.next_event().is_some() {}

@@ -1,4 +1,4 @@
-//! `cbrc-mcu-emu`: the MCU protocol on a pseudo-terminal, its motors driving the plant simulator,
+//! The `cbrc-mcu-emu` process (its binary is a thin wrapper in the `cbrc` crate): the MCU protocol on a pseudo-terminal, its motors driving the plant simulator,
 //! and one OpenScale emulator per configured load cell on its own pseudo-terminal.
 //!
 //! Prints `MCU <path>`, then `SCALE <cell> <path>` lines, then `READY` on stdout (flushed), then
@@ -6,12 +6,12 @@
 //! that instance (as the sim backend does), so evaluations see the same crane. SIGUSR1 resets the emulated MCU (as the UNO does when its port is opened):
 //! queues, positions and the link's sync are lost; the crane itself stays where it is.
 
+use crate::faults::{FaultRates, FaultyPipe};
+use crate::openscale::{self, Unit};
+use crate::pty::Pty;
+use crate::Emulator;
 use anyhow::{anyhow, Context, Result};
 use cbrc_hal::sim_backend::SimBackend;
-use cbrc_mcu_emu::faults::{FaultRates, FaultyPipe};
-use cbrc_mcu_emu::openscale::{self, Unit};
-use cbrc_mcu_emu::pty::Pty;
-use cbrc_mcu_emu::Emulator;
 use cbrc_mcu_proto::CLOCK_HZ;
 use cbrc_model::config::CraneConfig;
 use clap::Parser;
@@ -81,7 +81,8 @@ fn parse_xy(s: &str) -> Result<[f64; 2]> {
     }
 }
 
-fn main() -> std::process::ExitCode {
+/// Runs the emulator with the command line of this process; exit code 2 for bad input.
+pub fn main() -> std::process::ExitCode {
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
@@ -214,6 +215,7 @@ fn run() -> Result<()> {
         // Steps due by now first, so an answer's positions are those at its clock.
         mcu.advance(now_ticks, |_, _, _| {});
         mcu.receive(&faulty_in, now_ticks, &mut out);
+        mcu.watchdog(now_ticks);
         faulty_out.clear();
         pipe_out.pass(&out, &mut faulty_out);
         if !faulty_out.is_empty() {

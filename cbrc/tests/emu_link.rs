@@ -31,11 +31,13 @@ impl Emu {
         r.read_line(&mut line).unwrap();
         let mcu = line.strip_prefix("MCU ").expect("MCU <path> line").trim().to_string();
         let mut scales = Vec::new();
-        for _ in 0..2 {
+        loop {
             line.clear();
-            r.read_line(&mut line).unwrap();
+            assert!(r.read_line(&mut line).unwrap() > 0, "the emulator ended before READY");
             if let Some(rest) = line.strip_prefix("SCALE ") {
                 scales.push(rest.split_whitespace().nth(1).unwrap().to_string());
+            } else if line.trim() == "READY" {
+                break;
             }
         }
         Emu { child, mcu, scales }
