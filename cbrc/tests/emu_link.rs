@@ -1,6 +1,6 @@
 //! `cbrc-mcu-emu` on a real pseudo-terminal, driven by the HAL's serial I/O thread: segments
-//! execute; with dropped, duplicated and corrupted frames and garbage at start every command is
-//! answered exactly once; an MCU reset mid-move and the port vanishing mid-move are reported,
+//! execute; with dropped, duplicated, corrupted and reordered frames and garbage at start every
+//! command is answered exactly once; an MCU reset mid-move and the port vanishing mid-move are reported,
 //! every command answered or reported lost, and nothing panics.
 
 use cbrc_hal::mcu_io::{LinkDown, McuEvent, McuIo, McuIoConfig};
@@ -185,7 +185,18 @@ fn clean_link_executes_segments() {
 
 #[test]
 fn faulty_link_still_executes_every_command_once() {
-    let t = run_clean_move(&["--drop", "60", "--duplicate", "60", "--corrupt", "60", "--garbage", "300"]);
+    let t = run_clean_move(&[
+        "--drop",
+        "60",
+        "--duplicate",
+        "60",
+        "--corrupt",
+        "60",
+        "--reorder",
+        "60",
+        "--garbage",
+        "300",
+    ]);
     assert_eq!(t.resets, 0);
     assert!(t.downs.is_empty(), "{:?}", t.downs);
 }

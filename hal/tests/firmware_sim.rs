@@ -20,6 +20,14 @@ fn firmware_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware")
 }
 
+/// The tests run one at a time: they share `firmware/build` (one make at a time) and each paces
+/// a simulator to the wall clock on a 2-core machine.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn build_firmware() {
     make(&[]);
 }
@@ -188,6 +196,7 @@ fn queue(io: &McuIo, s: Segment) {
 
 #[test]
 fn firmware_executes_queued_segments_on_time() {
+    let _one = one_at_a_time();
     build_firmware();
     let sim = Sim::start("segments");
     let io = connect(&sim);
@@ -256,6 +265,7 @@ fn firmware_executes_queued_segments_on_time() {
 
 #[test]
 fn firmware_watchdog_stops_motors_and_latches() {
+    let _one = one_at_a_time();
     build_firmware();
     let sim = Sim::start("watchdog");
     let io = connect(&sim);
@@ -322,6 +332,7 @@ fn step_trial(io: &McuIo, axes: &[u8], interval_ticks: u32, count: u16) -> Optio
 /// link's command rate at 250000 baud. Only the step counts are asserted.
 #[test]
 fn firmware_step_rate_and_link_throughput_figures() {
+    let _one = one_at_a_time();
     // The bench build has no step-rate limit, to find where the firmware really stops coping.
     make(&["B=build-bench", "MIN_INTERVAL_TICKS=1"]);
     let sim = Sim::start_in("build-bench", "figures");
@@ -420,6 +431,7 @@ fn firmware_step_rate_and_link_throughput_figures() {
 fn serial_backend_drives_the_firmware() {
     use cbrc_hal::serial_backend::{SerialBackend, SerialConfig};
     use cbrc_hal::timing::monotonic_ns;
+    let _one = one_at_a_time();
     build_firmware();
     let sim = Sim::start("backend");
     let cfg = SerialConfig {

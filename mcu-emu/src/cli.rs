@@ -48,6 +48,9 @@ struct Args {
     /// Frames with a flipped bit, per mille, each direction.
     #[arg(long, default_value_t = 0)]
     corrupt: u32,
+    /// Frames held back behind the next one (reordered), per mille, each direction.
+    #[arg(long, default_value_t = 0)]
+    reorder: u32,
     /// Garbage bytes sent when the host first talks (as a bootloader's noise).
     #[arg(long, default_value_t = 0)]
     garbage: usize,
@@ -99,7 +102,12 @@ fn run() -> Result<()> {
         "lbs" => Unit::Lbs,
         u => return Err(anyhow!("--unit {u:?}: allowed kg or lbs")),
     };
-    for (name, v) in [("--drop", args.drop), ("--duplicate", args.duplicate), ("--corrupt", args.corrupt)] {
+    for (name, v) in [
+        ("--drop", args.drop),
+        ("--duplicate", args.duplicate),
+        ("--corrupt", args.corrupt),
+        ("--reorder", args.reorder),
+    ] {
         if v > 1000 {
             return Err(anyhow!("{name} {v}: per mille, allowed 0 to 1000"));
         }
@@ -140,7 +148,7 @@ fn run() -> Result<()> {
         writeln!(out, "READY")?;
         out.flush()?;
     }
-    let rates = FaultRates { drop: args.drop, duplicate: args.duplicate, corrupt: args.corrupt };
+    let rates = FaultRates { drop: args.drop, duplicate: args.duplicate, corrupt: args.corrupt, reorder: args.reorder };
     let mut pipe_in = FaultyPipe::new(rates, args.fault_seed);
     let mut pipe_out = FaultyPipe::new(rates, args.fault_seed.rotate_left(21));
     let mut mcu = Emulator::new();
@@ -211,6 +219,9 @@ fn run() -> Result<()> {
         }
         faulty_in.clear();
         pipe_in.pass(&raw_in, &mut faulty_in);
+        if raw_in.is_empty() {
+            pipe_in.flush(&mut faulty_in);
+        }
         out.clear();
         // Steps due by now first, so an answer's positions are those at its clock.
         mcu.advance(now_ticks, |_, _, _| {});
@@ -218,6 +229,9 @@ fn run() -> Result<()> {
         mcu.watchdog(now_ticks);
         faulty_out.clear();
         pipe_out.pass(&out, &mut faulty_out);
+        if out.is_empty() {
+            pipe_out.flush(&mut faulty_out);
+        }
         if !faulty_out.is_empty() {
             mcu_pty.write(&faulty_out)?;
         }
