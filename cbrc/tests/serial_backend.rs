@@ -132,3 +132,53 @@ fn mcu_reset_mid_move_faults() {
     assert_ne!(faults & fault::MCU_LINK, 0, "{}", b.diagnosis());
     assert!(b.diagnosis().contains("MCU resets 1"), "{}", b.diagnosis());
 }
+
+#[test]
+fn estop_mid_move_stops_and_reset_rebases_the_plan() {
+    let emu = Emu::start();
+    let mut b = backend(&emu);
+    let t0 = monotonic_ns();
+    let mut faults_after_reset = 0;
+    let mut stopped_at = None;
+    let mut reset_done = false;
+    loop {
+        let now = monotonic_ns();
+        let t = (now - t0) as f64 * 1e-9;
+        if t > 2.0 {
+            break;
+        }
+        b.poll(now);
+        let f = b.take_faults();
+        if reset_done {
+            faults_after_reset |= f;
+        }
+        let sched = SerialBackend::schedule_time(now);
+        if t < 0.7 {
+            b.set_enabled(true);
+            let ts = (sched - t0) as f64 * 1e-9;
+            let d = (((ts - 0.4) / 0.5).clamp(0.0, 1.0) * 400.0).round() as i64;
+            b.schedule(sched, [START[0] + d, START[1] - d]);
+        } else if t < 1.2 {
+            b.estop();
+            stopped_at.get_or_insert(now);
+        } else {
+            if !reset_done {
+                b.reset_mcu();
+                reset_done = true;
+            }
+            b.set_enabled(true);
+            // The HAL holds where the crane is: the rebased plan.
+            let hold = b.planned();
+            b.schedule(sched, hold);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let p = b.planned();
+    // Stopped part-way through the ramp: fewer than 400 steps, more than none.
+    let moved = p[0] - START[0];
+    assert!(moved > 0 && moved < 400, "moved {moved} of 400 before the e-stop");
+    // Both axes step at the same instants; the e-stop may fall between the two steps of one.
+    assert!((p[1] - START[1] + moved).abs() <= 1, "both axes stopped together: {p:?}");
+    assert_eq!(b.steps(monotonic_ns()), p, "the plan was rebased on the MCU's positions");
+    assert_eq!(faults_after_reset, 0, "{}", b.diagnosis());
+}

@@ -446,7 +446,9 @@ int main(void) {
     sei();
     for (;;) {
         wdt_reset();
-        while (rx_tail != rx_head) {
+        /* One frame's worth of bytes at most, then the watchdogs again: a host that keeps the
+         * receive ring busy must not starve them. */
+        for (uint8_t n = 0; n < PROTO_MAX_FRAME && rx_tail != rx_head; n++) {
             uint8_t b = rx_ring[rx_tail];
             rx_tail = (uint8_t)((rx_tail + 1u) & 63u);
             proto_decoder_push(&decoder, b, on_frame, 0);

@@ -125,7 +125,13 @@ pub struct SerialBackend {
     connected: bool,
     enabled_sent: Option<bool>,
     estop_sent: bool,
+    /// The MCU's queues were cleared (disable, e-stop, reset): the plan is rebased on a
+    /// read-back position instead of checked against it: the second one from now (the first
+    /// may have been asked before the MCU cleared its queues). 0: none pending.
+    resync_pending: u8,
     last_rejection: Option<(Command, Response)>,
+    /// Cycles that asked for motion while the MCU could not take it.
+    no_mcu_motion: u64,
     /// Axis, planned and read-back positions (relative to the MCU's zero) and the MCU tick.
     last_mismatch: Option<(usize, i64, i32, u64)>,
     clock: Option<ClockEstimate>,
@@ -174,7 +180,9 @@ impl SerialBackend {
             connected: false,
             enabled_sent: None,
             estop_sent: false,
+            resync_pending: 0,
             last_rejection: None,
+            no_mcu_motion: 0,
             last_mismatch: None,
             clock: None,
             next_window_ns: 0,
@@ -190,8 +198,8 @@ impl SerialBackend {
         let c = self.counts;
         format!(
             "answers {}, lost {}, MCU resets {}, link down {}, position mismatches {} (last: axis, planned, read, tick {:?}), \
-             last rejection {:?}",
-            c[0], c[1], c[2], c[3], c[4], self.last_mismatch, self.last_rejection
+             last rejection {:?}, cycles of motion without a ready MCU {}",
+            c[0], c[1], c[2], c[3], c[4], self.last_mismatch, self.last_rejection, self.no_mcu_motion
         )
     }
 
@@ -250,6 +258,16 @@ impl SerialBackend {
                         self.pending_faults |= fault::MCU_LINK;
                     }
                 }
+                McuEvent::Position { steps, .. } if self.resync_pending > 0 => {
+                    self.resync_pending -= 1;
+                    if self.resync_pending == 0 {
+                        // Rebase: the executed steps are what the MCU says; new segments start
+                        // from a new step clock.
+                        for (i, p) in self.plan.iter_mut().enumerate() {
+                            *p = AxisPlan::new(self.mcu_zero[i] + steps[i] as i64);
+                        }
+                    }
+                }
                 McuEvent::Position { steps, mcu_ticks } => {
                     for (i, p) in self.plan.iter().enumerate() {
                         let want = p.position_at(mcu_ticks);
@@ -288,6 +306,9 @@ impl SerialBackend {
         if self.connected && self.enabled_sent != Some(on) {
             let c = if on { Command::Enable } else { Command::Disable };
             if self.io.send(c).is_ok() {
+                if !on {
+                    self.resync_pending = 2;
+                }
                 self.enabled_sent = Some(on);
             }
         }
@@ -299,6 +320,7 @@ impl SerialBackend {
         let _ = self.io.send(Command::Reset);
         self.enabled_sent = None;
         self.estop_sent = false;
+        self.resync_pending = 2;
     }
 
     /// Stops the motors at once (the MCU clears its queues).
@@ -306,6 +328,7 @@ impl SerialBackend {
         if !self.estop_sent {
             let _ = self.io.send(Command::EStop);
             self.estop_sent = true;
+            self.resync_pending = 2;
             self.enabled_sent = Some(false);
         }
     }
@@ -317,8 +340,13 @@ impl SerialBackend {
 
     /// Queues steps towards `targets` (absolute steps at `sched_ns = now + lead`) once a window.
     pub fn schedule(&mut self, sched_ns: u64, targets: [i64; 2]) {
-        if !self.ready() || self.enabled_sent != Some(true) {
+        if !self.ready() || self.enabled_sent != Some(true) || self.resync_pending > 0 {
             self.next_window_ns = 0;
+            // Motion asked of an MCU that cannot take it is a fault, not a silent no-op.
+            if targets != self.planned() {
+                self.pending_faults |= fault::MCU_LINK;
+                self.no_mcu_motion += 1;
+            }
             return;
         }
         if self.next_window_ns == 0 {
