@@ -76,7 +76,7 @@ impl Sim {
     }
 
     /// Stops the harness and returns its log: the clock origin (cycle) and the steps.
-    fn finish(mut self) -> (u64, Vec<(u64, usize, i64)>, String) {
+    fn finish(mut self) -> (u64, Vec<(u64, usize, i64, u8)>, String) {
         self.terminate();
         let mut stderr = String::new();
         if let Some(mut e) = self.child.stderr.take() {
@@ -90,7 +90,12 @@ impl Sim {
             let f: Vec<&str> = l.split(' ').collect();
             match f.as_slice() {
                 ["clock0", c] => clock0 = c.parse().unwrap(),
-                [c, a, p, _] => steps.push((c.parse().unwrap(), a.parse().unwrap(), p.parse().unwrap())),
+                [c, a, p, pat] => steps.push((
+                    c.parse().unwrap(),
+                    a.parse().unwrap(),
+                    p.parse().unwrap(),
+                    u8::from_str_radix(pat, 16).unwrap(),
+                )),
                 _ => panic!("bad log line {l:?}"),
             }
         }
@@ -468,4 +473,37 @@ fn serial_backend_drives_the_firmware() {
         assert_eq!(got.len(), 400, "axis {axis} steps on the pins; {stderr}");
         assert_eq!(got.last().map(|s| s.2), Some(want), "axis {axis} position on the pins");
     }
+}
+
+/// The half-step build (`make HALF_STEP=1`): identifies as half-step, and a segment's steps are
+/// half steps on the pins (the harness sees single-coil phases between the full-step ones).
+#[test]
+fn half_step_firmware_steps_half_steps() {
+    let _one = one_at_a_time();
+    make(&["B=build-half", "HALF_STEP=1"]);
+    let sim = Sim::start_in("build-half", "half");
+    let io = McuIo::start(McuIoConfig::new(&sim.pty, BAUD)).unwrap();
+    let t = Instant::now();
+    let info = loop {
+        assert!(t.elapsed() < Duration::from_secs(5), "no connection");
+        if let Some(McuEvent::Connected(info)) = io.event_timeout(Duration::from_millis(100)) {
+            break info;
+        }
+    };
+    assert_eq!(info.step_mode, 2, "half steps");
+    io.send(Command::Enable).unwrap();
+    answer(&io, "Enable");
+    let base = mcu_clock(&io).wrapping_add(CLOCK_HZ / 10);
+    io.send(Command::SetStepClock { axis: 1, clock_ticks: base }).unwrap();
+    answer(&io, "SetStepClock");
+    queue(&io, Segment { axis: 1, dir_positive: false, interval_ticks: 1000, count: 37, add_ticks: 0 });
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(read_positions(&io), [0, -37]);
+    drop(io);
+    let (_, steps, stderr) = sim.finish();
+    let got: Vec<_> = steps.iter().filter(|s| s.1 == 1).collect();
+    assert_eq!(got.len(), 37, "{stderr}");
+    // Half steps alternate one and two energized coils.
+    let ones = got.iter().filter(|s| s.3.count_ones() == 1).count();
+    assert!((18..=19).contains(&ones), "{ones} single-coil phases of 37");
 }
