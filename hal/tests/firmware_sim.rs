@@ -43,6 +43,9 @@ fn make(args: &[&str]) {
     );
 }
 
+/// A step seen on the coil pins: simulated cycle, axis, position, coil pattern.
+type PinStep = (u64, usize, i64, u8);
+
 /// The simavr harness as a child process; killed (SIGTERM, then SIGKILL) and reaped on drop.
 struct Sim {
     child: Child,
@@ -76,7 +79,7 @@ impl Sim {
     }
 
     /// Stops the harness and returns its log: the clock origin (cycle) and the steps.
-    fn finish(mut self) -> (u64, Vec<(u64, usize, i64, u8)>, String) {
+    fn finish(mut self) -> (u64, Vec<PinStep>, String) {
         self.terminate();
         let mut stderr = String::new();
         if let Some(mut e) = self.child.stderr.take() {
