@@ -20,6 +20,7 @@ mod moves;
 mod plan_link;
 mod plot;
 mod replay;
+mod ports;
 mod services;
 mod stack;
 mod swing_id;
@@ -82,6 +83,12 @@ enum Command {
     /// Evaluate a part of the stack against the simulator's truth.
     #[command(subcommand)]
     Eval(EvalCommand),
+    /// Serial ports with USB vendor and product (find the UNO and the OpenScale boards).
+    Ports {
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Benchmarks, printing JSON with --json.
     #[command(subcommand)]
     Bench(BenchCommand),
@@ -250,6 +257,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => demo::run(&a),
         Command::Log(c) => cmd_log::run(&c),
         Command::Replay(a) => replay::run(&a),
+        Command::Ports { json } => ports::run(json),
         Command::Up(a) => stack::up(&a),
         Command::Param(c) => stack::param(&c),
         Command::Services(ServicesCommand::Install(a)) => services::install(&a),

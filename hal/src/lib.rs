@@ -4,6 +4,10 @@
 //! - [`interp`]: the planner's knots turned into drum angles at any instant.
 //! - [`stop`]: bringing moving axes to rest within the jerk and acceleration limits.
 //! - [`timing`]: absolute-deadline sleeps and the loop's period statistics.
+//! - [`mcu_io`]: the serial I/O thread of the MCU link (port, protocol, reconnects).
+//! - [`openscale`]: the OpenScale load-cell reader (banner, CSV lines, calibration).
+//! - [`serial_backend`]: the MCU over a serial port and the OpenScale boards behind the HAL.
+//! - [`ports`]: the serial ports with their USB vendor and product (`cbrc ports`).
 //! - [`sim_backend`]: the simulated crane behind the HAL.
 //! - [`process`]: the `cbrc-hal` process: ports, the control loop, commands, faults.
 //!
@@ -13,7 +17,11 @@
 pub mod control;
 pub mod interp;
 pub mod lifecycle;
+pub mod mcu_io;
+pub mod openscale;
+pub mod ports;
 pub mod process;
+pub mod serial_backend;
 pub mod sim_backend;
 pub mod stop;
 pub mod timing;

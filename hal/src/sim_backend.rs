@@ -24,7 +24,28 @@ impl SimBackend {
     /// As [`SimBackend::new`] with the plant's parameters given (a plant that differs from
     /// the configuration, e.g. with other pendulum lengths, for lockstep evaluations).
     pub fn with_params(params: &PlantParams, start_m: [f64; 2], dt_s: f64, seed: u64) -> Result<Self, PlantError> {
-        let params = params.clone();
+        let (steps, ranges) = Self::start(params, start_m)?;
+        let plant = Plant::new(params, seed, Start::at_rest(steps))?;
+        Ok(Self { plant, ranges, dt_s })
+    }
+
+    /// The simulated crane (its truth, rest position, tension extrema).
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// The simulated crane, mutable (to reset its tension extrema).
+    pub fn plant_mut(&mut self) -> &mut Plant {
+        &mut self.plant
+    }
+
+    /// The absolute step positions `[x, y]` of the crane at `start_m` (as the sim backend starts).
+    pub fn start_steps(cfg: &CraneConfig, start_m: [f64; 2]) -> Result<[i64; 2], PlantError> {
+        Ok(Self::start(&PlantParams::from_config(cfg)?, start_m)?.0)
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn start(params: &PlantParams, start_m: [f64; 2]) -> Result<([i64; 2], [(i64, i64); 2]), PlantError> {
         let mut steps = [0i64; 2];
         let mut ranges = [(0, 0); 2];
         for axis in Axis::BOTH {
@@ -38,21 +59,10 @@ impl SimBackend {
                 })?
                 .v;
             steps[axis as usize] = params.steps_from_alpha(axis, alpha);
-            let r = command_range(&params, axis)?;
+            let r = command_range(params, axis)?;
             ranges[axis as usize] = r.steps;
         }
-        let plant = Plant::new(&params, seed, Start::at_rest(steps))?;
-        Ok(Self { plant, ranges, dt_s })
-    }
-
-    /// The simulated crane (its truth, rest position, tension extrema).
-    pub fn plant(&self) -> &Plant {
-        &self.plant
-    }
-
-    /// The simulated crane, mutable (to reset its tension extrema).
-    pub fn plant_mut(&mut self) -> &mut Plant {
-        &mut self.plant
+        Ok((steps, ranges))
     }
 
     /// Executed step positions `[x, y]` (motor steps).
