@@ -19,8 +19,8 @@ mod moves;
 #[allow(dead_code)] // `significant_swing` is for the planner process, which includes the module too
 mod plan_link;
 mod plot;
-mod replay;
 mod ports;
+mod replay;
 mod services;
 mod stack;
 mod swing_id;

@@ -56,7 +56,7 @@ fn backend(emu: &Emu) -> SerialBackend {
         open_delay_ms: 0,
         load_cells: emu.scales.iter().map(Into::into).collect(),
         load_cell_baud: 9600,
-        calibration: Calibration::default(),
+        calibrations: vec![Calibration::default(); 2],
         cable_codes: vec![11, 31],
     };
     SerialBackend::new(&cfg, START, monotonic_ns()).unwrap()

@@ -53,10 +53,12 @@ struct Args {
     /// Serial backend: the OpenScale boards' baud rate.
     #[arg(long, default_value_t = 9600)]
     load_cell_baud: u32,
-    /// Serial backend: the OpenScale reading with the cable unloaded (board units).
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
-    load_cell_tare: f64,
-    /// Serial backend: newtons per board unit (default: the unit's weight, 9.80665 N/kg or 4.448 N/lb).
+    /// Serial backend: the OpenScale reading with the cable unloaded (board units), for every
+    /// cell; default: each cell's `tare` in the configuration.
+    #[arg(long, allow_hyphen_values = true)]
+    load_cell_tare: Option<f64>,
+    /// Serial backend: newtons per board unit, for every cell; default: each cell's
+    /// `scale_n_per_unit` in the configuration (else the unit's weight, 9.80665 N/kg or 4.448 N/lb).
     #[arg(long, allow_hyphen_values = true)]
     load_cell_scale: Option<f64>,
     /// Control rate (Hz), 100 to 5000.
@@ -85,6 +87,19 @@ fn load_config(path: Option<&std::path::Path>) -> Result<CraneConfig> {
             Ok(CraneConfig::from_toml(&text, &p.display().to_string())?)
         }
     }
+}
+
+/// The calibration of each configured load cell's OpenScale board: the configuration's `tare`
+/// and `scale_n_per_unit`, each overridden for every cell by the command line when given.
+fn load_cell_calibrations(cfg: &CraneConfig, tare: Option<f64>, scale: Option<f64>) -> Result<Vec<Calibration>> {
+    cfg.load_cells
+        .iter()
+        .map(|c| {
+            let cal = Calibration { tare: tare.unwrap_or(c.tare), scale_n_per_unit: scale.or(c.scale_n_per_unit) };
+            cal.validate()?;
+            Ok(cal)
+        })
+        .collect()
 }
 
 fn parse_xy(s: &str) -> Result<[f64; 2]> {
@@ -196,8 +211,7 @@ fn run() -> Result<()> {
     let params = control_params(&cfg, period_s)?;
     let start_m = parse_xy(&args.start)?;
     let mut backend = if serial {
-        let cal = Calibration { tare: args.load_cell_tare, scale_n_per_unit: args.load_cell_scale };
-        cal.validate()?;
+        let calibrations = load_cell_calibrations(&cfg, args.load_cell_tare, args.load_cell_scale)?;
         let cable_codes =
             cfg.load_cells.iter().map(|c| c.cable_id().map_or(0, |(m, k)| 10 * m as u64 + k as u64)).collect();
         let sc = SerialConfig {
@@ -206,7 +220,7 @@ fn run() -> Result<()> {
             open_delay_ms: args.open_delay_ms,
             load_cells: args.load_cells.clone(),
             load_cell_baud: args.load_cell_baud,
-            calibration: cal,
+            calibrations,
             cable_codes,
         };
         Backend::Serial(Box::new(SerialBackend::new(&sc, SimBackend::start_steps(&cfg, start_m)?, monotonic_ns())?))
@@ -476,4 +490,30 @@ fn run() -> Result<()> {
     }
     eprintln!("cbrc-hal: axes at rest, exiting ({cycles} cycles, {overruns} overruns)");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn load_cell_calibrations_come_from_the_config_and_the_command_line_overrides_them() {
+        let mut cfg = CraneConfig::prototype();
+        cfg.load_cells[0].tare = 0.25;
+        cfg.load_cells[1].scale_n_per_unit = Some(4.4482);
+        cfg.validate("test").unwrap();
+        let c = load_cell_calibrations(&cfg, None, None).unwrap();
+        assert_eq!(c[0], Calibration { tare: 0.25, scale_n_per_unit: None });
+        assert_eq!(c[1], Calibration { tare: 0.0, scale_n_per_unit: Some(4.4482) });
+        let c = load_cell_calibrations(&cfg, Some(-0.5), Some(9.0)).unwrap();
+        assert!(c.iter().all(|c| *c == Calibration { tare: -0.5, scale_n_per_unit: Some(9.0) }));
+        assert!(load_cell_calibrations(&cfg, None, Some(0.0)).is_err());
+        // The configuration refuses what the board could not use, naming the key.
+        cfg.load_cells[1].scale_n_per_unit = Some(0.0);
+        let e = cfg.validate("test").unwrap_err().to_string();
+        assert!(e.contains("load_cells[1].scale_n_per_unit"), "{e}");
+        cfg.load_cells[1].scale_n_per_unit = None;
+        cfg.load_cells[0].tare = f64::NAN;
+        assert!(cfg.validate("test").unwrap_err().to_string().contains("load_cells[0].tare"));
+    }
 }

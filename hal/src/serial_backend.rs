@@ -41,7 +41,8 @@ pub struct SerialConfig {
     /// One OpenScale port per configured load cell, in configuration order.
     pub load_cells: Vec<PathBuf>,
     pub load_cell_baud: u32,
-    pub calibration: Calibration,
+    /// The calibration of each load cell's board, in configuration order (missing: the default).
+    pub calibrations: Vec<Calibration>,
     /// `10 · module + cable` of each configured load cell, for `hal/tension`.
     pub cable_codes: Vec<u64>,
 }
@@ -166,7 +167,11 @@ impl SerialBackend {
         let scales = cfg
             .load_cells
             .iter()
-            .map(|p| OpenScaleReader::start(p.clone(), cfg.load_cell_baud, cfg.calibration))
+            .enumerate()
+            .map(|(i, p)| {
+                let cal = cfg.calibrations.get(i).copied().unwrap_or_default();
+                OpenScaleReader::start(p.clone(), cfg.load_cell_baud, cal)
+            })
             .collect::<Result<Vec<_>, _>>()?;
         let n = scales.len();
         Ok(Self {

@@ -448,7 +448,7 @@ fn serial_backend_drives_the_firmware() {
         open_delay_ms: 0,
         load_cells: vec![],
         load_cell_baud: 9600,
-        calibration: Default::default(),
+        calibrations: Vec::new(),
         cable_codes: vec![],
     };
     let start = [5000i64, 7000];

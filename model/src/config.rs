@@ -135,6 +135,15 @@ pub struct LoadCellConfig {
     /// Conversions averaged per reported reading (OpenScale's averaging, in blocks). Default 1. Range [1, 64].
     #[serde(default = "d::averaging")]
     pub averaging: u32,
+    /// The OpenScale board's reading with the cable unloaded, in the board's units (kg or lbs, as
+    /// it prints). Default 0. Any finite value. Used by the serial backend (`tension = (reading −
+    /// tare) · scale`).
+    #[serde(default)]
+    pub tare: f64,
+    /// Newtons per board unit. Default: the unit's weight (9.80665 N/kg, 4.4482 N/lb). Range
+    /// (0, 1e6] in magnitude (negative: a cell mounted in compression).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale_n_per_unit: Option<f64>,
 }
 
 impl LoadCellConfig {
@@ -406,7 +415,13 @@ mod d {
     }
     pub fn load_cells() -> Vec<super::LoadCellConfig> {
         ["hmcm1.cable1", "hmcm3.cable1"]
-            .map(|c| super::LoadCellConfig { cable: c.to_string(), rate_sps: rate_sps(), averaging: averaging() })
+            .map(|c| super::LoadCellConfig {
+                cable: c.to_string(),
+                rate_sps: rate_sps(),
+                averaging: averaging(),
+                tare: 0.0,
+                scale_n_per_unit: None,
+            })
             .to_vec()
     }
 }
@@ -553,6 +568,22 @@ impl CraneConfig {
                 Incl(64.0),
                 "conversions",
             )?;
+            if !cell.tare.is_finite() {
+                return Err(c.err(
+                    &format!("load_cells[{i}].tare"),
+                    cell.tare.to_string(),
+                    "allowed any finite value".into(),
+                ));
+            }
+            if let Some(s) = cell.scale_n_per_unit {
+                c.range(
+                    &format!("load_cells[{i}].scale_n_per_unit (magnitude)"),
+                    s.abs(),
+                    Excl(0.0),
+                    Incl(1e6),
+                    "N/unit",
+                )?;
+            }
         }
         if self.load_cells.len() > 4 {
             return Err(c.err("load_cells", self.load_cells.len().to_string(), "allowed 0 to 4 load cells".into()));
