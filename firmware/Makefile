@@ -3,6 +3,7 @@
 #   make HALF_STEP=1  half steps instead of full steps
 #   make B=build-bench MIN_INTERVAL_TICKS=1  no step-rate limit (to measure the real maximum)
 #   make host-test  the codec checked against ../mcu-proto/testdata/vectors.txt
+#   make fuzz-test  property test of the decoder and link under ASan/UBSan (test/fuzz_decoder.c)
 MCU := atmega328p
 F_CPU := 16000000UL
 HALF_STEP ?= 0
@@ -38,7 +39,14 @@ $(B)/host-test: test/host_test.c src/proto.c src/proto.h | $(B)
 host-test: $(B)/host-test
 	./$(B)/host-test ../mcu-proto/testdata/vectors.txt
 
+$(B)/fuzz-decoder: test/fuzz_decoder.c src/proto.c src/proto.h | $(B)
+	cc -O1 -g -Wall -Wextra -Werror -std=c99 -fsanitize=address,undefined -fno-sanitize-recover=all \
+		-o $@ test/fuzz_decoder.c src/proto.c
+
+fuzz-test: $(B)/fuzz-decoder
+	./$(B)/fuzz-decoder
+
 clean:
 	rm -rf $(B)
 
-.PHONY: all clean host-test
+.PHONY: all clean host-test fuzz-test
