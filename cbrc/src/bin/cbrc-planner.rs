@@ -119,8 +119,8 @@ fn run() -> Result<()> {
     let cfg = config_file::load(args.config.as_deref())?;
     let mut params = PlannerParams::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
     let mut planner = Planner::new(&cfg, params.clone()).map_err(|e| anyhow!("{e}"))?;
-    let g = cbrc_model::statics::G_M_PER_S2;
-    let omega = [(g / cfg.modules.y.d_l_m).sqrt(), (g / cfg.modules.x.d_l_m).sqrt()];
+    // The swing modes' angular frequencies: measured ([swing.x|y]) or the rope-length prediction.
+    let omega = [Axis::X, Axis::Y].map(|m| std::f64::consts::TAU * cfg.swing_hz(m));
     let instance = cbrc_ipc::instance(args.instance.as_deref())?;
     let node = cbrc_ipc::node("cbrc-planner")?;
     let sub_steps = cbrc_ipc::subscriber::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
