@@ -26,6 +26,10 @@ pub const LEAD_NS: u64 = 110_000_000;
 /// One scheduling window (ns).
 pub const WINDOW_NS: u64 = 10_000_000;
 /// Largest accepted difference between the schedule and the MCU's read-back position (steps).
+/// Known defect: against `cbrc-mcu-emu`, about half of the serial-emu demo runs read back a
+/// position 3 to 160 steps off the schedule (no lost, rejected or repeated command, no reset),
+/// and the HAL faults. Suspected: a segment reaching an axis whose queue ran dry, after its
+/// first step was due, is started late by the MCU (`STEP_LATE`) while the schedule is not.
 pub const POSITION_TOLERANCE_STEPS: i64 = 2;
 /// A load-cell board silent this long is a lost link (ns).
 pub const LOAD_CELL_TIMEOUT_NS: u64 = 1_000_000_000;

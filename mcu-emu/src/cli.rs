@@ -60,6 +60,10 @@ struct Args {
     /// Publish the plant's truth on `cbrc/<instance>/sim/truth`.
     #[arg(long)]
     instance: Option<String>,
+    /// Real-time priority (SCHED_FIFO, 1 to 99; 0: the normal scheduler): the emulator stands in
+    /// for a microcontroller, which never waits for a CPU. Needs CAP_SYS_NICE or root.
+    #[arg(long, default_value_t = 0)]
+    rt_priority: i32,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -119,6 +123,14 @@ fn run() -> Result<()> {
             CraneConfig::from_toml(&text, &p.display().to_string())?
         }
     };
+    if !(0..=99).contains(&args.rt_priority) {
+        return Err(anyhow!("--rt-priority {}: allowed 0 (off) to 99", args.rt_priority));
+    }
+    if args.rt_priority > 0 {
+        if let Err(e) = cbrc_hal::timing::request_realtime(args.rt_priority) {
+            eprintln!("cbrc-mcu-emu: running without real-time scheduling: {e}");
+        }
+    }
     let dt_s = 0.001;
     let mut plant = SimBackend::new(&cfg, parse_xy(&args.start)?, dt_s, args.seed)?;
     // SAFETY: the handlers only store to atomics.
