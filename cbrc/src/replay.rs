@@ -54,6 +54,13 @@ pub struct ReplayArgs {
     pub json: bool,
 }
 
+impl ReplayArgs {
+    /// A lockstep replay of `log` with the recorded configuration, no output file, quiet.
+    fn lockstep_of(log: PathBuf) -> Self {
+        Self { log, out: None, estimator_config: None, realtime: false, rate: 1.0, instance: None, json: true }
+    }
+}
+
 /// A recorded estimate, reduced to what the comparison needs.
 #[derive(Debug, Clone, Copy)]
 struct RecordedState {
@@ -482,18 +489,7 @@ fn write_simulated_log(path: &Path, minutes: f64) -> Result<u64> {
     let base = sc.waypoints.clone();
     sc.waypoints = (0..repeats).flat_map(|_| base.iter().copied()).collect();
     let (_, trace, rec) = run_scenario(&cfg, &sc, true)?;
-    let (params, _) = estimator_params(
-        &ReplayArgs {
-            log: PathBuf::new(),
-            out: None,
-            estimator_config: None,
-            realtime: false,
-            rate: 1.0,
-            instance: None,
-            json: true,
-        },
-        None,
-    )?;
+    let (params, _) = estimator_params(&ReplayArgs::lockstep_of(PathBuf::new()), None)?;
     let mut online = StreamEstimator::new(params).map_err(|e| anyhow!("estimator parameters: {e}"))?;
     let specs = [
         TopicSpec::of::<HalSteps>(topic::HAL_STEPS),
@@ -575,15 +571,7 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
     let written = write_simulated_log(&path, a.minutes)?;
     let gen_s = t0.elapsed().as_secs_f64();
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-    let args = ReplayArgs {
-        log: path.clone(),
-        out: None,
-        estimator_config: None,
-        realtime: false,
-        rate: 1.0,
-        instance: None,
-        json: true,
-    };
+    let args = ReplayArgs::lockstep_of(path.clone());
     let mut runs = Vec::new();
     let mut last = None;
     for _ in 0..3 {
