@@ -68,8 +68,26 @@ fn a_recorded_run_reads_back_replays_bit_for_bit_and_exports() {
         assert!(t["schema"].as_str().unwrap().starts_with("cbrc/"), "{t}");
     }
     let steps = count(&info, "hal/steps");
-    // The HAL runs at 1 kHz (missed deadlines on a loaded machine lower the mean rate a little).
-    assert!((850.0..=1005.0).contains(&rate(&info, "hal/steps")), "{info}");
+    // One step message per HAL cycle: between two recorded statuses, exactly as many as the
+    // HAL's cycle counter advanced (a cycle that misses its deadline is skipped, not bunched).
+    let (mut statuses, mut step_times) = (Vec::new(), Vec::new());
+    cbrc_recorder::for_each_message(&log, |m| {
+        if m.topic.ends_with("/hal/status") {
+            statuses.push(cbrc_recorder::decode::<cbrc_shm_schema::HalStatus>(m.data).map_err(|e| e.to_string())?);
+        } else if m.topic.ends_with("/hal/steps") {
+            step_times.push(m.log_time);
+        }
+        Ok(())
+    })
+    .unwrap();
+    let (first, last) = (statuses[0], statuses[statuses.len() - 1]);
+    let between = step_times.iter().filter(|&&t| t > first.t_ns && t <= last.t_ns).count() as u64;
+    assert_eq!(between, last.cycles - first.cycles, "step messages vs the HAL's cycle counter");
+    let hal_rate = (last.cycles - first.cycles) as f64 / ((last.t_ns - first.t_ns) as f64 * 1e-9);
+    assert!((rate(&info, "hal/steps") / hal_rate - 1.0).abs() < 0.02, "log rate vs HAL cycles: {info}");
+    // The loop runs at 1 kHz; deadlines missed on a loaded machine lower its mean rate.
+    assert!((500.0..=1005.0).contains(&hal_rate), "HAL rate {hal_rate} Hz");
+    eprintln!("hal/steps: {steps} messages, {hal_rate:.1} Hz; {} HAL overruns", last.overruns - first.overruns);
     // Two cells at 80 samples/s.
     assert!((150.0..=170.0).contains(&rate(&info, "hal/tension")), "{info}");
     assert!((9.0..=12.0).contains(&rate(&info, "hal/status")), "{info}");
