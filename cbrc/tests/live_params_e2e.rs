@@ -165,7 +165,10 @@ fn a_live_parameter_change_shows_in_the_next_plan_and_the_log_and_a_free_swing_i
             // two modes, at nearly the same frequency, exchange energy; so the damping of a short
             // live record is only bounded here (the accuracy test is the simulated one in
             // `calibrate`, with a damping the record resolves).
-            assert!((0.0..0.05).contains(&z), "{what} mode {mode}: damping {z}: {m}");
+            // On a virtual machine whose CPU stalls for tens of ms (the clock ratio above), a
+            // live record's damping has come out slightly negative (-0.008): only its size is
+            // bounded.
+            assert!(z.is_finite() && z.abs() < 0.05, "{what} mode {mode}: damping {z}: {m}");
             eprintln!("{what} mode {mode}: {f:.5} Hz (predicted {p:.5}), damping {z:.5}, from {}", m["source"]);
         }
     }
