@@ -508,15 +508,7 @@ fn write_simulated_log(path: &Path, minutes: f64) -> Result<u64> {
     for (k, ((t_ns, counts, cmd, samples), row)) in rec.periods.iter().zip(&trace).enumerate() {
         for smp in samples {
             seq_t += 1;
-            let m = HalTension {
-                t_ns: *t_ns,
-                seq: seq_t,
-                sample_t_ns: smp.t_ns,
-                cell_index: smp.cell as u64,
-                cable_code: 0,
-                tension_n: smp.value_n,
-                raw: smp.raw_counts as f64,
-            };
+            let m = cbrc_hal::sim_backend::SimBackend::tension_msg(smp, *t_ns, seq_t, smp.t_ns);
             online.on_tension(&m);
             out.write(OUT_TENSION, m.t_ns, m.seq, &m)?;
             n += 1;
@@ -532,20 +524,7 @@ fn write_simulated_log(path: &Path, minutes: f64) -> Result<u64> {
             plan_id: 0,
         };
         out.write(OUT_STEPS, s.t_ns, s.seq, &s)?;
-        let h = &row.truth;
-        let truth = SimTruth {
-            t_ns: *t_ns,
-            seq: k as u64 + 1,
-            alpha_rad: h.alpha_rad,
-            omega_rad_s: h.omega_rad_s,
-            load_pos_m: h.load_pos_m,
-            load_vel_m_s: h.load_vel_m_s,
-            frame_pos_m: h.frame_pos_m,
-            swing_rad: [h.frame_swing_rad, h.load_swing_rad],
-            swing_rate_rad_s: [h.frame_swing_rate_rad_s, h.load_swing_rate_rad_s],
-            lost_steps: h.lost_steps,
-            ..Default::default()
-        };
+        let truth = cbrc_hal::sim_backend::SimBackend::truth_message(&row.truth, *t_ns, k as u64 + 1);
         out.write(3, truth.t_ns, truth.seq, &truth)?;
         n += 2;
         if let Some(state) = online.on_steps(&s) {

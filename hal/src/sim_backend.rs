@@ -4,7 +4,7 @@
 
 use cbrc_model::config::CraneConfig;
 use cbrc_model::hmcm::ArcModel;
-use cbrc_model::plant::{command_range, Axis, LoadCellSample, Plant, PlantError, PlantParams, Start};
+use cbrc_model::plant::{command_range, Axis, LoadCellSample, Plant, PlantError, PlantParams, Start, Truth};
 use cbrc_shm_schema::{HalTension, SimTruth};
 
 /// The simulated crane behind the HAL.
@@ -103,7 +103,11 @@ impl SimBackend {
 
     /// The simulator's truth as the `sim/truth` message.
     pub fn truth_msg(&self, t_ns: u64, seq: u64) -> SimTruth {
-        let tr = self.plant.truth();
+        Self::truth_message(&self.plant.truth(), t_ns, seq)
+    }
+
+    /// The `sim/truth` message of a plant truth `tr` (also for logs made from lockstep runs).
+    pub fn truth_message(tr: &Truth, t_ns: u64, seq: u64) -> SimTruth {
         let slack_mask = tr.slack.iter().enumerate().fold(0u64, |m, (i, &s)| if s { m | (1 << i) } else { m });
         SimTruth {
             t_ns,

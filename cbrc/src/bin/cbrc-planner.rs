@@ -69,33 +69,14 @@ fn propagate(s: SwingState, omega: [f64; 2], dt_s: f64) -> SwingState {
     SwingState { phi_x_rad: px, dphi_x_rad_s: dpx, phi_y_rad: py, dphi_y_rad_s: dpy }
 }
 
-/// Names of the planner's live parameters (the fields of `PlannerParams`; each name carries its unit).
-fn param_names(p: &PlannerParams) -> Vec<String> {
-    match serde_json::to_value(p) {
-        Ok(serde_json::Value::Object(m)) => m.keys().cloned().collect(),
-        _ => Vec::new(),
-    }
-}
-
-fn param_value(p: &PlannerParams, name: &str) -> Option<f64> {
-    serde_json::to_value(p).ok()?.get(name)?.as_f64()
-}
-
-/// `p` with `name` set to `value`, type-checked (integers stay integers) and validated; the
-/// error names the parameter and its allowed range.
+/// `p` with `name` set to `value` (integers stay integers) and validated; the error names the
+/// parameter and its allowed range.
 fn with_param(p: &PlannerParams, name: &str, value: f64) -> Result<PlannerParams, String> {
-    let mut v = serde_json::to_value(p).map_err(|e| e.to_string())?;
-    let old = v.get(name).cloned().ok_or_else(|| format!("unknown planner parameter {name:?}: see cbrc param list"))?;
-    let new = if old.is_u64() {
-        if value.fract() != 0.0 || value < 0.0 {
-            return Err(format!("{name} = {value} is not allowed: {name} is a whole number"));
-        }
-        serde_json::json!(value as u64)
-    } else {
-        serde_json::json!(value)
-    };
-    v[name] = new;
-    let p: PlannerParams = serde_json::from_value(v).map_err(|e| format!("{name} = {value}: {e}"))?;
+    let mut p = p.clone();
+    p.set(name, value).map_err(|e| match e {
+        cbrc_planner::PlannerError::Config(m) => m,
+        e => e.to_string(),
+    })?;
     p.validate().map_err(|e| e.to_string())?;
     Ok(p)
 }
@@ -133,7 +114,7 @@ fn run() -> Result<()> {
     let pub_params = cbrc_ipc::publisher::<ParamRecord>(&node, &instance, topic::PLANNER_PARAMS)?;
     let (mut seq_commands, mut seq_params, mut param_revision) = (0u64, 0u64, 0u64);
     let mut publish_params = |params: &PlannerParams, revision: u64, only: Option<&str>| {
-        for name in param_names(params) {
+        for name in PlannerParams::NAMES {
             if only.is_some_and(|o| o != name) {
                 continue;
             }
@@ -142,8 +123,8 @@ fn run() -> Result<()> {
                 t_ns: monotonic_ns(),
                 seq: seq_params,
                 revision,
-                name: put_text(&name),
-                value: param_value(params, &name).unwrap_or(f64::NAN),
+                name: put_text(name),
+                value: params.get(name).unwrap_or(f64::NAN),
             });
         }
     };
@@ -253,21 +234,15 @@ fn run() -> Result<()> {
                     }
                 }
                 command::PARAM_LIST => {
-                    let names = param_names(&params);
+                    let names = PlannerParams::NAMES;
                     match names.get(c.index as usize) {
-                        Some(n) => reply(
-                            c.request_id,
-                            true,
-                            names.len() as u64,
-                            param_value(&params, n).unwrap_or(f64::NAN),
-                            n,
-                        ),
+                        Some(n) => reply(c.request_id, true, names.len() as u64, params.get(n).unwrap_or(f64::NAN), n),
                         None => reply(c.request_id, false, names.len() as u64, 0.0, "index past the last parameter"),
                     }
                 }
                 command::PARAM_GET => {
                     let name = get_text(&c.param_name);
-                    match param_value(&params, &name) {
+                    match params.get(&name) {
                         Some(v) => reply(c.request_id, true, 0, v, &name),
                         None => reply(
                             c.request_id,
