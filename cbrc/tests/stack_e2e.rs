@@ -62,11 +62,10 @@ fn moves_complete_swing_free_through_separate_processes() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("(0, 0.6]"));
     let obs = Observer::new(&stack.instance);
-    // A short move and a long diagonal across the workspace.
-    // Short moves and long diagonals. A move during which the HAL's loop stalled (this VM
-    // loses its CPU for tens to hundreds of ms now and then, SCHED_FIFO or not) says nothing
-    // about the controller: it is printed, not judged.
-    let mut measured = 0;
+    // Short moves and long diagonals. This VM loses its CPU for tens to hundreds of ms now
+    // and then, SCHED_FIFO or not; the sim backend then executes the missed periods at their
+    // own times (as an MCU executes its queue), so every move is judged, stalls or not. The
+    // longest loop period of each move is printed.
     for goal in [[0.2, -0.15], [-0.3, 0.3], [0.25, 0.2], [-0.2, -0.25]] {
         let (x, y) = (goal[0].to_string(), goal[1].to_string());
         while let Ok(Some(_)) = obs.status.receive() {}
@@ -100,18 +99,11 @@ fn moves_complete_swing_free_through_separate_processes() {
             pos_error * 1e3,
             stall_ns as f64 * 1e-6
         );
-        if stall_ns > 10_000_000 {
-            eprintln!("the HAL loop stalled {:.1} ms during this move: not judged", stall_ns as f64 * 1e-6);
-            continue;
-        }
-        measured += 1;
         // The stack's targets.
         assert!(residual <= 2e-3, "residual swing {residual} m");
         assert!(pos_error <= 1e-3, "position error {pos_error} m");
         assert_eq!(window.last().unwrap().lost_steps, [0, 0]);
     }
-    // On a VM that stalls during every move nothing can be judged; the figures are printed.
-    eprintln!("{measured} of 4 moves judged against 2 mm / 1 mm; {} stalled", 4 - measured);
 }
 
 #[test]

@@ -148,6 +148,9 @@ enum Backend {
 
 /// Consecutive out-of-band samples of one load cell that make a slack or over-tension fault.
 const SLACK_SAMPLES: u32 = 3;
+/// Most missed control periods the sim backend executes after a late cycle (1 s at 1 kHz);
+/// a longer stall ends in one long step of the simulated crane.
+const MAX_CATCH_UP_PERIODS: u64 = 1000;
 
 /// A command reply whose text is formatted straight into the message's fixed field: the
 /// control loop answers commands without allocating (text past the field is cut).
@@ -369,81 +372,98 @@ fn run() -> Result<()> {
             }
         }
 
-        let targets = ctl.cycle(sched);
-        let held = ctl.state() == HalState::EStop || ctl.state() == HalState::Disabled;
-        let dt_s = if prev_cycle_ns == 0 { period_s } else { (now - prev_cycle_ns) as f64 * 1e-9 };
-        prev_cycle_ns = now;
-        let executed = match &mut backend {
-            Backend::Sim(sim) => {
-                let targets = if held { sim.steps() } else { targets };
-                if sim.step(dt_s, targets).is_err() {
-                    let _ = ctl.command(Event::Fault(fault::OUTSIDE_WORKSPACE));
-                }
-                sim.steps()
+        // The sim backend is the MCU too: when this loop was late (a stall of the host), the
+        // missed periods are executed now, one by one at their own times, as an MCU would have
+        // executed its queue meanwhile. The simulated crane then moves as it would have without
+        // the stall; only the messages of those periods are published late.
+        let catch_up = match &backend {
+            Backend::Sim(_) if prev_cycle_ns != 0 => {
+                ((now - prev_cycle_ns) / period_ns).saturating_sub(1).min(MAX_CATCH_UP_PERIODS)
             }
-            Backend::Serial(s) => {
-                if ctl.state() == HalState::EStop {
-                    s.estop();
-                } else {
-                    s.set_enabled(!held);
-                }
-                if !held {
-                    s.schedule(sched, targets);
-                }
-                s.steps(now)
-            }
+            _ => 0,
         };
+        for sub in 0..=catch_up {
+            let (now, sched) = if sub < catch_up {
+                let t = prev_cycle_ns + period_ns;
+                (t, t)
+            } else {
+                (now, sched)
+            };
+            let targets = ctl.cycle(sched);
+            let held = ctl.state() == HalState::EStop || ctl.state() == HalState::Disabled;
+            let dt_s = if prev_cycle_ns == 0 { period_s } else { (now - prev_cycle_ns) as f64 * 1e-9 };
+            prev_cycle_ns = now;
+            let executed = match &mut backend {
+                Backend::Sim(sim) => {
+                    let targets = if held { sim.steps() } else { targets };
+                    if sim.step(dt_s, targets).is_err() {
+                        let _ = ctl.command(Event::Fault(fault::OUTSIDE_WORKSPACE));
+                    }
+                    sim.steps()
+                }
+                Backend::Serial(s) => {
+                    if ctl.state() == HalState::EStop {
+                        s.estop();
+                    } else {
+                        s.set_enabled(!held);
+                    }
+                    if !held {
+                        s.schedule(sched, targets);
+                    }
+                    s.steps(now)
+                }
+            };
 
-        // This cycle's load-cell samples go out before its step message: the estimator applies
-        // a cycle's samples before its step (cbrc_estimator::stream), in a replay too.
-        // Load-cell samples as (cell, tension); a slack or over-tensioned cable is a fault when it
-        // persists for SLACK_SAMPLES samples of its cell: single low readings are the steppers'
-        // ringing, not slack.
-        let mut check = |cell: usize, value_n: f64, ctl: &mut Controller| {
-            let run = &mut out_of_band[cell.min(out_of_band.len() - 1)];
-            let bad = value_n < slack_n || value_n > over_n;
-            *run = if bad { run.saturating_add(1) } else { 0 };
-            if ctl.state() == HalState::Moving && *run >= SLACK_SAMPLES {
-                let bits = if value_n < slack_n { fault::SLACK_CABLE } else { fault::OVER_TENSION };
-                let _ = ctl.command(Event::Fault(bits));
-            }
-        };
-        match &backend {
-            Backend::Sim(sim) => {
-                for s in sim.samples() {
-                    seq_tension += 1;
-                    // The sample's time on this process's clock: as far before now as it was before
-                    // the end of the simulated period.
-                    let sample_t = now.saturating_sub(sim.time_ns().saturating_sub(s.t_ns));
-                    let _ = pub_tension.send_copy(SimBackend::tension_msg(s, now, seq_tension, sample_t));
-                    check(s.cell, s.value_n, &mut ctl);
+            // This cycle's load-cell samples go out before its step message: the estimator applies
+            // a cycle's samples before its step (cbrc_estimator::stream), in a replay too.
+            // Load-cell samples as (cell, tension); a slack or over-tensioned cable is a fault when it
+            // persists for SLACK_SAMPLES samples of its cell: single low readings are the steppers'
+            // ringing, not slack.
+            let mut check = |cell: usize, value_n: f64, ctl: &mut Controller| {
+                let run = &mut out_of_band[cell.min(out_of_band.len() - 1)];
+                let bad = value_n < slack_n || value_n > over_n;
+                *run = if bad { run.saturating_add(1) } else { 0 };
+                if ctl.state() == HalState::Moving && *run >= SLACK_SAMPLES {
+                    let bits = if value_n < slack_n { fault::SLACK_CABLE } else { fault::OVER_TENSION };
+                    let _ = ctl.command(Event::Fault(bits));
+                }
+            };
+            match &backend {
+                Backend::Sim(sim) => {
+                    for s in sim.samples() {
+                        seq_tension += 1;
+                        // The sample's time on this process's clock: as far before now as it was before
+                        // the end of the simulated period.
+                        let sample_t = now.saturating_sub(sim.time_ns().saturating_sub(s.t_ns));
+                        let _ = pub_tension.send_copy(SimBackend::tension_msg(s, now, seq_tension, sample_t));
+                        check(s.cell, s.value_n, &mut ctl);
+                    }
+                }
+                Backend::Serial(s) => {
+                    seq_tension = s.tension_msgs(now, seq_tension, |m| {
+                        let _ = pub_tension.send_copy(m);
+                        check(m.cell_index as usize, m.tension_n, &mut ctl);
+                    });
                 }
             }
-            Backend::Serial(s) => {
-                seq_tension = s.tension_msgs(now, seq_tension, |m| {
-                    let _ = pub_tension.send_copy(m);
-                    check(m.cell_index as usize, m.tension_n, &mut ctl);
-                });
+
+            let cmd = ctl.commanded();
+            seq_steps += 1;
+            let _ = pub_steps.send_copy(HalSteps {
+                t_ns: now,
+                seq: seq_steps,
+                steps: executed,
+                commanded_alpha_rad: [cmd[0].alpha_rad, cmd[1].alpha_rad],
+                commanded_dalpha_rad_s: [cmd[0].dalpha_rad_s, cmd[1].dalpha_rad_s],
+                commanded_ddalpha_rad_s2: [cmd[0].ddalpha_rad_s2, cmd[1].ddalpha_rad_s2],
+                hal_state: ctl.state() as u64,
+                plan_id: ctl.plan_id(),
+            });
+            if let Backend::Sim(sim) = &backend {
+                seq_truth += 1;
+                let _ = pub_truth.send_copy(sim.truth_msg(now, seq_truth));
             }
         }
-
-        let cmd = ctl.commanded();
-        seq_steps += 1;
-        let _ = pub_steps.send_copy(HalSteps {
-            t_ns: now,
-            seq: seq_steps,
-            steps: executed,
-            commanded_alpha_rad: [cmd[0].alpha_rad, cmd[1].alpha_rad],
-            commanded_dalpha_rad_s: [cmd[0].dalpha_rad_s, cmd[1].dalpha_rad_s],
-            commanded_ddalpha_rad_s2: [cmd[0].ddalpha_rad_s2, cmd[1].ddalpha_rad_s2],
-            hal_state: ctl.state() as u64,
-            plan_id: ctl.plan_id(),
-        });
-        if let Backend::Sim(sim) = &backend {
-            seq_truth += 1;
-            let _ = pub_truth.send_copy(sim.truth_msg(now, seq_truth));
-        }
-
         // With the serial backend the controller runs `lead` ahead of the crane: the state
         // published says Moving until the queued motion has been executed.
         if matches!(ctl.state(), HalState::Moving | HalState::Stopping) {
