@@ -67,8 +67,9 @@ impl FromStr for PlanMode {
 pub struct PlannerParams {
     /// Grid steps `N` of the QP horizon (fixed: the horizon changes the step). Default 40. Range [10, 1000].
     pub grid_steps: usize,
-    /// Grid steps of the minimum-time search (a coarser grid: the search's solves are many,
-    /// the final plan is on `grid_steps`). Default 20. Range [10, 1000].
+    /// Grid steps of the minimum-time search's coarse stage (a coarser grid: its solves are
+    /// many; its last two or three trials and the final plan are on `grid_steps`). Default 20.
+    /// Range [10, 1000].
     pub search_grid_steps: usize,
     /// Bound on every swing angle during the motion (rad). Default 0.2. Range (0, 0.6].
     pub swing_max_rad: f64,
@@ -82,7 +83,8 @@ pub struct PlannerParams {
     pub robust_mass_fraction: f64,
     /// Robust mode: bound on the residual amplitude of the off-nominal models (m). Default 0.003. Range (0, 0.1].
     pub robust_residual_m: f64,
-    /// Resolution of the minimum-time search (s). Default 0.01. Range [1e-4, 1].
+    /// Resolution of the minimum-time search's coarse stage, at least (s; it also narrows to
+    /// 1.5 % of the horizon). Default 0.01. Range [1e-4, 1].
     pub time_tol_s: f64,
     /// Most SCP iterations at one horizon. Default 8. Range [1, 100].
     pub max_scp_iterations: usize,

@@ -11,8 +11,12 @@
 //!    searched as its own QP, both axes in parallel threads (two cores). The search starts at
 //!    the axis' time-optimal duration (a lower bound: the QP keeps the same drum limits and
 //!    adds constraints), tries a first horizon a third of a swing period longer (robust: half a
-//!    period), widens by ×1.6 steps until feasible, then bisects to `max(time_tol_s, 1.5 %)`.
-//!    Each trial is one QP on the coarse `search_grid_steps` grid with the terminal
+//!    period), widens by ×1.6 steps until feasible, then narrows the bracket: by bisection
+//!    until two infeasible trials give the line along which the terminal slack falls to
+//!    zero, then at that line's zero. Those trials are QPs on the coarse `search_grid_steps`
+//!    grid; the axes that can set the common horizon then take two or three trials on the
+//!    final `grid_steps` grid just below the coarse estimate, guided by the same line (the
+//!    final grid reaches 1–1.5 % shorter horizons). Each trial is one QP with the terminal
 //!    conditions as L1 penalties (always feasible, no reliance on the solver's infeasibility
 //!    detection; feasible ⇔ total slack ≤ 1e-5), linearized about the best plan so far,
 //!    time-scaled to the trial horizon (the time-optimal move at first; an infeasible verdict
@@ -135,6 +139,17 @@ enum FinalFail {
 
 /// Result of one axis' minimum-time search: horizon (s), knots, QP solves.
 type SearchResult = Result<(f64, Vec<AxisSample>, usize), PlannerError>;
+/// The coarse search of one axis: its bracket, the axis' lower bound (s) and the QP solves.
+type CoarseResult = Result<(Bracket, f64, usize), PlannerError>;
+
+fn thread_failed() -> PlannerError {
+    PlannerError::Solver {
+        status: "search thread failed".into(),
+        axis: "x/y",
+        horizon_s: 0.0,
+        stage: "minimum-time search",
+    }
+}
 
 /// Largest excursion beyond a drum-angle limit that [`Planner::plan`] snaps back onto it (rad):
 /// under a hundredth of a motor step (0.0157 rad on the prototype), above the QP's accuracy on
@@ -143,6 +158,42 @@ pub const LIMIT_SNAP_RAD: f64 = 1e-4;
 
 /// Feasibility threshold of the total normalized terminal slack.
 const SLACK_TOL: f64 = 1e-5;
+/// Resolution of the coarse stage of the minimum-time search, relative to the horizon.
+const COARSE_TOL: f64 = 0.015;
+/// The fine stage's first trial, this far below the coarse estimate (relative).
+const FINE_FIRST: f64 = 0.012;
+/// The fine stage's second trial after a feasible first one, this far below it (relative).
+const FINE_FIRST_HIT_STEP: f64 = 0.006;
+/// The fine stage's second trial after an infeasible first one, this far above the slack
+/// line's zero (relative).
+const FINE_NUDGE: f64 = 0.002;
+/// Most trials of one narrowing stage.
+const MAX_NARROW_TRIALS: usize = 8;
+
+/// An infeasible trial of the minimum-time search: why, and its terminal slack (infinite
+/// when the solver gave no solution).
+#[derive(Debug, Clone)]
+struct Miss {
+    reason: String,
+    slack: f64,
+}
+
+impl Miss {
+    fn unmeasured(reason: String) -> Self {
+        Self { reason, slack: f64::INFINITY }
+    }
+}
+
+/// A bracket of the minimum-time search: `hi_s` feasible with `knots`, `lo_s` not known to be,
+/// and the slope of the terminal slack against the horizon when measured (1/s).
+struct Bracket {
+    lo_s: f64,
+    hi_s: f64,
+    knots: Vec<AxisSample>,
+    slope: Option<f64>,
+    /// Where the slack line reaches zero, when measured (s).
+    estimate_s: Option<f64>,
+}
 
 impl Planner {
     /// A planner for a configuration.
@@ -202,6 +253,7 @@ impl Planner {
         };
         let trajectory = self.snap_into_limits(trajectory);
         let evaluation = evaluate(&self.model, &trajectory, req.start.swing)?;
+
         Ok(Plan {
             mode: req.mode,
             duration_s: trajectory.duration_s(),
@@ -381,7 +433,8 @@ impl Planner {
         let mut horizons = [0.0f64; 2];
         let t_search = Instant::now();
         let mut refs: Vec<Option<(f64, Vec<AxisSample>)>> = vec![None, None];
-        let searches: Vec<Option<SearchResult>> = std::thread::scope(|scope| {
+        // Phase 1, both axes in parallel: the coarse search.
+        let coarse: Vec<Option<CoarseResult>> = std::thread::scope(|scope| {
             let handles: Vec<_> = tasks
                 .iter()
                 .map(|task| {
@@ -394,24 +447,49 @@ impl Planner {
                         let mut solves = 0;
                         Some(
                             self.search_axis(task, &req.start, lb, mv, variants, robust, period, &mut solves)
+                                .map(|b| (b, lb, solves)),
+                        )
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Some(Err(thread_failed())))).collect()
+        });
+        let mut brackets: Vec<Option<(Bracket, f64)>> = Vec::with_capacity(2);
+        for r in coarse {
+            match r {
+                Some(r) => {
+                    let (b, lb, s) = r?;
+                    solves += s;
+                    brackets.push(Some((b, lb)));
+                }
+                None => brackets.push(None),
+            }
+        }
+        // Phase 2: the fine stage, only for the axes that can set the common horizon (within
+        // 3 % of the longer one; refining gains at most about 2 %); the others keep their
+        // coarse result, feasible and shorter.
+        let longest = brackets.iter().flatten().map(|(b, _)| b.hi_s).fold(0.0, f64::max);
+        let refine = self.params.grid_steps > self.params.search_grid_steps;
+        let searches: Vec<Option<SearchResult>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = tasks
+                .iter()
+                .zip(brackets)
+                .map(|(task, b)| {
+                    let variants = &variants;
+                    scope.spawn(move || {
+                        let (b, lb) = b?;
+                        if !refine || b.hi_s < 0.97 * longest {
+                            return Some(Ok((b.hi_s, b.knots, 0)));
+                        }
+                        let mut solves = 0;
+                        Some(
+                            self.refine_axis(task, &req.start, lb, b, variants, robust, &mut solves)
                                 .map(|(t, r)| (t, r, solves)),
                         )
                     })
                 })
                 .collect();
-            handles
-                .into_iter()
-                .map(|h| {
-                    h.join().unwrap_or_else(|_| {
-                        Some(Err(PlannerError::Solver {
-                            status: "search thread failed".into(),
-                            axis: "x/y",
-                            horizon_s: 0.0,
-                            stage: "minimum-time search",
-                        }))
-                    })
-                })
-                .collect()
+            handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Some(Err(thread_failed())))).collect()
         });
         for (i, r) in searches.into_iter().enumerate() {
             if let Some(r) = r {
@@ -500,9 +578,8 @@ impl Planner {
         robust: bool,
         period_s: f64,
         solves: &mut usize,
-    ) -> Result<(f64, Vec<AxisSample>), PlannerError> {
+    ) -> Result<Bracket, PlannerError> {
         let n = self.params.search_grid_steps;
-        let tol = self.params.time_tol_s;
         let init_ref = |t: f64| -> Vec<AxisSample> {
             // The time-optimal move of this axis, time-scaled to the horizon t.
             let topt = mv.duration_s;
@@ -528,14 +605,14 @@ impl Planner {
                     last_fail = why;
                     lo = t;
                     if t >= cap {
-                        return Err(self.diagnose(task, start, t, &r, variants, robust, solves, &last_fail));
+                        return Err(self.diagnose(task, start, t, &r, variants, robust, solves, &last_fail.reason));
                     }
                     step *= 1.6;
                     t = (t + step).min(cap);
                 }
             }
         }
-        let Some((mut hi, mut knots)) = best else {
+        let Some((hi, knots)) = best else {
             return Err(PlannerError::Infeasible {
                 horizon_s: t,
                 constraint: "minimum-time search".into(),
@@ -544,21 +621,147 @@ impl Planner {
         };
         // The widening trials were linearized about the time-scaled time-optimal move, a
         // poor reference for a swing-free plan: their "infeasible" is not trusted, and the
-        // bisection restarts from the lower bound with the feasible plan as reference.
-        let mut retry = if lo > lower_bound_s { Some(lo) } else { None };
-        lo = lower_bound_s;
-        while hi - lo > tol.max(0.015 * hi) {
-            let mid = retry.take().unwrap_or(0.5 * (lo + hi));
-            let r = time_scale(&knots, hi, mid);
-            match self.try_horizon(task, start, mid, &r, variants, robust, solves)? {
-                Ok(sol) => {
-                    hi = mid;
-                    knots = knots_of(&sol);
+        // search restarts from the lower bound with the feasible plan as reference.
+        let retry = if lo > lower_bound_s { Some(lo) } else { None };
+        let refine = self.params.grid_steps > n;
+        let coarse = Bracket { lo_s: lower_bound_s, hi_s: hi, knots, slope: None, estimate_s: None };
+        self.narrow(task, start, coarse, retry, COARSE_TOL, refine, variants, robust, solves)
+    }
+
+    /// The last steps of the minimum-time search, on the final grid. A coarse grid's
+    /// piecewise-constant jerk cannot follow the time-optimal profile closely: on the
+    /// prototype's long moves the 40-step grid reaches 1–1.5 % shorter horizons than the
+    /// 20-step one (a 160-step grid only 0.3 % more). Two or three trials: FINE_FIRST below
+    /// the coarse estimate; then, if that was feasible, FINE_FIRST_HIT_STEP lower (and if
+    /// that misses, where the slack line through the miss reaches zero), and if it missed,
+    /// just above where the coarse slack line through that miss reaches zero. The shortest
+    /// feasible one stands; if none is, the coarse search narrows its bracket to the end.
+    #[allow(clippy::too_many_arguments)]
+    fn refine_axis(
+        &self,
+        task: &AxisTask,
+        start: &CraneState,
+        lower_bound_s: f64,
+        coarse: Bracket,
+        variants: &[SwingParams],
+        robust: bool,
+        solves: &mut usize,
+    ) -> Result<(f64, Vec<AxisSample>), PlannerError> {
+        let hi = coarse.hi_s;
+        let base = coarse.estimate_s.unwrap_or(hi).min(hi);
+        let first = (base * (1.0 - FINE_FIRST)).max(lower_bound_s);
+        let fine_knots = resample(&coarse.knots, hi, self.params.grid_steps);
+        let r = time_scale(&fine_knots, hi, first);
+        match self.try_horizon(task, start, first, &r, variants, robust, solves)? {
+            Ok(sol) => {
+                let knots = knots_of(&sol);
+                let second = (first * (1.0 - FINE_FIRST_HIT_STEP)).max(lower_bound_s);
+                let r = time_scale(&knots, first, second);
+                let miss = match self.try_horizon(task, start, second, &r, variants, robust, solves)? {
+                    Ok(sol) => return Ok((second, knots_of(&sol))),
+                    Err(miss) => miss,
+                };
+                // Between a hit and a miss: one more trial where the slack line through the
+                // miss (at the coarse slope) reaches zero, if that gains over 0.1 %.
+                if let Some(k) = coarse.slope.filter(|&k| k > 0.0 && miss.slack.is_finite()) {
+                    let third = second + miss.slack / k + FINE_NUDGE * hi;
+                    if third < first * (1.0 - 0.001) {
+                        let r = time_scale(&knots, first, third);
+                        if let Ok(sol) = self.try_horizon(task, start, third, &r, variants, robust, solves)? {
+                            return Ok((third, knots_of(&sol)));
+                        }
+                    }
                 }
-                Err(_) => lo = mid,
+                return Ok((first, knots));
+            }
+            Err(miss) => {
+                if let Some(k) = coarse.slope.filter(|&k| k > 0.0 && miss.slack.is_finite()) {
+                    let second = first + miss.slack / k + FINE_NUDGE * hi;
+                    if second < hi {
+                        let r = time_scale(&fine_knots, hi, second);
+                        if let Ok(sol) = self.try_horizon(task, start, second, &r, variants, robust, solves)? {
+                            return Ok((second, knots_of(&sol)));
+                        }
+                    }
+                }
             }
         }
-        Ok((hi, knots))
+        // Nothing shorter on the final grid: the coarse search, stopped once it had its line,
+        // narrows its bracket to the end instead.
+        let b = self.narrow(task, start, coarse, None, COARSE_TOL, false, variants, robust, solves)?;
+        Ok((b.hi_s, b.knots))
+    }
+
+    /// Shrinks `b` (its `hi_s` feasible with `b.knots`, `lo_s` a lower bound or an infeasible
+    /// horizon) to a width of `max(time_tol_s, rel_tol · hi)`, trying `first` first when given;
+    /// with `until_line`, it stops as soon as the slack line below is measured.
+    ///
+    /// A trial's terminal slack (the L1 miss of the terminal conditions) falls about linearly
+    /// to zero at the shortest feasible horizon (on the prototype's long diagonal: 0.279 and
+    /// 0.267 per second over 2.81–2.96 s). So once two infeasible trials (or one and the slope
+    /// of an earlier bracket) give that line, the next trial is where it reaches zero, half a
+    /// tolerance above it after an infeasible trial and below after a feasible one: the
+    /// bracket then closes in about two trials. Trials are kept inside the bracket's middle
+    /// 80 %; without a line, bisection.
+    #[allow(clippy::too_many_arguments)]
+    fn narrow(
+        &self,
+        task: &AxisTask,
+        start: &CraneState,
+        mut b: Bracket,
+        mut first: Option<f64>,
+        rel_tol: f64,
+        until_line: bool,
+        variants: &[SwingParams],
+        robust: bool,
+        solves: &mut usize,
+    ) -> Result<Bracket, PlannerError> {
+        // The two highest infeasible trials (horizon, slack), highest last.
+        let mut misses: [Option<(f64, f64)>; 2] = [None, None];
+        let mut last_feasible = true;
+        for _ in 0..MAX_NARROW_TRIALS {
+            let w = b.hi_s - b.lo_s;
+            let tol = self.params.time_tol_s.max(rel_tol * b.hi_s);
+            if w <= tol {
+                break;
+            }
+            let measured = matches!(misses, [Some((t0, s0)), Some((t1, s1))] if s0 > s1 && t1 > t0);
+            let estimate = match misses {
+                [Some((t0, s0)), Some((t1, s1))] if measured => {
+                    b.slope = Some((s0 - s1) / (t1 - t0));
+                    Some(t1 + s1 * (t1 - t0) / (s0 - s1))
+                }
+                [_, Some((t1, s1))] => b.slope.filter(|&k| k > 0.0).map(|k| t1 + s1 / k),
+                _ => None,
+            };
+            b.estimate_s = estimate.or(b.estimate_s);
+            if until_line && measured {
+                break;
+            }
+            let target = match (first.take(), estimate) {
+                (Some(t), _) => t,
+                (None, Some(e)) if last_feasible => e - 0.4 * tol,
+                (None, Some(e)) => e + 0.4 * tol,
+                (None, None) => 0.5 * (b.lo_s + b.hi_s),
+            };
+            let mid = target.clamp(b.lo_s + 0.1 * w, b.hi_s - 0.1 * w);
+            let r = time_scale(&b.knots, b.hi_s, mid);
+            match self.try_horizon(task, start, mid, &r, variants, robust, solves)? {
+                Ok(sol) => {
+                    b.hi_s = mid;
+                    b.knots = knots_of(&sol);
+                    last_feasible = true;
+                }
+                Err(miss) => {
+                    b.lo_s = mid;
+                    last_feasible = false;
+                    if miss.slack.is_finite() && miss.slack > 0.0 {
+                        misses = [misses[1], Some((mid, miss.slack))];
+                    }
+                }
+            }
+        }
+        Ok(b)
     }
 
     /// One trial of the search: the soft-terminal QP at horizon `t`, linearized about `r`.
@@ -573,7 +776,7 @@ impl Planner {
         variants: &[SwingParams],
         robust: bool,
         solves: &mut usize,
-    ) -> Result<Result<AxisSolution, String>, PlannerError> {
+    ) -> Result<Result<AxisSolution, Miss>, PlannerError> {
         self.try_horizon_with(task, start, t, r, variants, robust, solves, true, self.params.swing_max_rad)
     }
 
@@ -589,7 +792,7 @@ impl Planner {
         solves: &mut usize,
         with_tension: bool,
         swing_max_rad: f64,
-    ) -> Result<Result<AxisSolution, String>, PlannerError> {
+    ) -> Result<Result<AxisSolution, Miss>, PlannerError> {
         let n = r.len().saturating_sub(1).max(1);
         let h = t / n as f64;
         let other = other_axis(task.axis);
@@ -597,6 +800,7 @@ impl Planner {
         let traj = assemble(task.axis, r, &other_knots, h);
         let sims = self.simulate_variants(&traj, start.swing, variants)?;
         let (lin, models) = self.linearize(task, start, r, &sims, h)?;
+
         let rows = if with_tension {
             let (rx, ry) = match task.axis {
                 Axis::X => (r, &other_knots[..]),
@@ -644,12 +848,15 @@ impl Planner {
                 if sol.slack <= SLACK_TOL {
                     Ok(sol)
                 } else {
-                    Err(format!("{} off by {:.2e}", sol.worst_slack.1, sol.worst_slack.0))
+                    Err(Miss {
+                        reason: format!("{} off by {:.2e}", sol.worst_slack.1, sol.worst_slack.0),
+                        slack: sol.slack,
+                    })
                 }
             }
-            QpOutcome::Solved(_) => Err("empty solution".into()),
-            QpOutcome::Infeasible => Err("infeasible".into()),
-            QpOutcome::Failed(s) => Err(format!("solver: {s}")),
+            QpOutcome::Solved(_) => Err(Miss::unmeasured("empty solution".into())),
+            QpOutcome::Infeasible => Err(Miss::unmeasured("infeasible".into())),
+            QpOutcome::Failed(s) => Err(Miss::unmeasured(format!("solver: {s}"))),
         })
     }
 

@@ -12,20 +12,16 @@ fn setup() -> (Planner, cbrc_model::plant::PlantParams) {
 
 /// Swing-free plans: residual swing ≤ 1 mm on the plant, swing within its bound, no lost
 /// steps, the planner's model keeps every cable in `[T_min, T_max]`, and the duration is at
-/// most 0.9 × the ZV-shaped move (1.0 × for the speed-limited long diagonal). Moves: a long
-/// diagonal, a medium move, a short one.
+/// most 0.9 × the ZV-shaped move. Moves: a long diagonal, a medium move, a short one.
 #[test]
 fn swing_free_on_the_plant() {
     let (planner, pp) = setup();
     let bound = planner.params().swing_max_rad;
     let m = planner.model();
     // The long diagonal is limited by the drum speed (with the default 20 rad/s), where the
-    // swing-free plan needs about 0.3 of a period more than the time-optimal move and ZV 0.5:
-    // it must beat ZV but not by 10 %; the "0.9 × ZV on 90 % of the set" is the
-    // benchmark's (`cbrc bench planner`).
-    for (from, to, zv_factor) in
-        [([-0.3, -0.3], [0.3, 0.3], 1.0), ([0.0, 0.0], [0.2, -0.1], 0.9), ([0.1, 0.1], [0.12, 0.1], 0.9)]
-    {
+    // swing-free plan needs about 0.27 of a period more than the time-optimal move and ZV 0.5:
+    // it is the tightest of the three (0.898 × ZV; a 160-step grid would give 0.892).
+    for (from, to) in [([-0.3, -0.3], [0.3, 0.3]), ([0.0, 0.0], [0.2, -0.1]), ([0.1, 0.1], [0.12, 0.1])] {
         let start = snap_to_steps(&pp, &CraneState::at_rest(m, from[0], from[1]).unwrap());
         let plan = planner.plan(&PlanRequest { start, goal_m: to, mode: PlanMode::SwingFree }).unwrap();
         let r = run_on_plant(&pp, &plan.trajectory, &start, 5.0, None).unwrap();
@@ -35,7 +31,7 @@ fn swing_free_on_the_plant() {
         let ev = plan.evaluation;
         assert!(ev.min_tension_n >= m.tension_min_n && ev.max_tension_n <= m.tension_max_n, "{ev:?}");
         assert!(
-            plan.duration_s <= zv_factor * plan.baselines.zv_s,
+            plan.duration_s <= 0.9 * plan.baselines.zv_s,
             "{from:?}->{to:?}: {} vs ZV {}",
             plan.duration_s,
             plan.baselines.zv_s
