@@ -33,6 +33,8 @@
 /* A step due within this many ticks is waited for in the interrupt instead of rescheduled
  * (setting a compare just ahead of the counter could miss it). */
 #define MARGIN_TICKS 24
+/* A late segment on an idle axis starts this long after its command (docs/protocol.md). */
+#define LATE_START_TICKS (2u * MARGIN_TICKS)
 
 #define FLAG_ENABLED 1u
 #define FLAG_AXIS0_MOVING 2u
@@ -372,15 +374,19 @@ static uint8_t handle(const uint8_t *p, uint8_t *r) {
         q->add = add;
         q->dir = p[2];
         a->len++;
+        uint32_t start_delay = 0;
         if (!a->running) {
             load_next(a);
             /* A first step already past the tolerance (the host queued too late or never set
-             * the step clock): start now instead of a burst of catch-up steps, and say so. */
+             * the step clock): start LATE_START_TICKS from now instead of a burst of catch-up
+             * steps, count it, and tell the host by how much every later step moved. */
             uint32_t now = now_locked();
             if ((int32_t)(now - a->next_time) > (int32_t)STEP_TOLERANCE_TICKS) {
                 if (late_steps != 0xFFFFu) late_steps++;
                 faults |= FAULT_STEP_LATE;
-                a->next_time = now + 2u * MARGIN_TICKS;
+                uint32_t at = now + LATE_START_TICKS;
+                start_delay = at - a->next_time;
+                a->next_time = at;
                 a->last_time = a->next_time - (uint32_t)a->interval;
             }
             run_steps();
@@ -390,7 +396,8 @@ static uint8_t handle(const uint8_t *p, uint8_t *r) {
         r[0] = RSP_QUEUED;
         r[1] = axis;
         r[2] = free_slots;
-        return 3;
+        proto_put_u32(r + 3, start_delay);
+        return 7;
     }
     default:
         r[2] = REJ_UNKNOWN_COMMAND;

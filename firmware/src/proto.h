@@ -1,4 +1,4 @@
-/* cbrc host<->MCU protocol, version 1 (docs/protocol.md): frame codec, CRC-16/CCITT-FALSE,
+/* cbrc host<->MCU protocol, version 2 (docs/protocol.md): frame codec, CRC-16/CCITT-FALSE,
  * the MCU side of the link (sequence check, response cache) and message layouts.
  * Plain C99 with no AVR dependency, so the host test (firmware/test/host_test.c) checks the
  * same code against the shared vectors (mcu-proto/testdata/vectors.txt). */
@@ -6,7 +6,7 @@
 #define CBRC_PROTO_H
 #include <stdint.h>
 
-#define PROTO_VERSION 1u
+#define PROTO_VERSION 2u
 #define PROTO_SYNC 0x7Eu
 #define PROTO_MAX_PAYLOAD 24u
 #define PROTO_OVERHEAD 5u

@@ -5,9 +5,20 @@
 //!
 //! Scheduling: the control loop evaluates its targets `lead` ahead (110 ms: the queue is kept
 //! at least 100 ms ahead, plus one window) and every 10 ms window turns each axis's step delta
-//! into at most two `QueueStep` segments (one step at its exact time, then evenly spaced steps
-//! to the window's end) in MCU ticks through the clock fit. The executed position at any instant
-//! is predicted from the queued segments and checked against the MCU's polled positions.
+//! into `QueueStep` segments in MCU ticks through the clock fit ([`window_segments`]): one
+//! segment of evenly spaced steps from the axis's previous step to the window's nominal last
+//! step while the axis keeps moving, two (the first step at its exact time, then evenly spaced
+//! steps) when it starts from rest. One segment per window and axis keeps the MCU's 16-slot
+//! queue 160 ms deep, more than the lead: the queue never fills and the lead is kept.
+//!
+//! The executed position at any instant is predicted from the queued segments. A segment that
+//! reaches an idle axis after its first step was due (the host, its I/O thread, the link or an
+//! emulator stalled for longer than the lead) is started late by the MCU, whose `Queued`
+//! answer gives the delay: that segment and every later one of the axis are moved by it in the
+//! model (the following windows then catch up at most 1/7 faster than planned). The MCU's
+//! polled positions are checked against the model made of the segments answered before the
+//! position was read (answers come in the MCU's order of execution), so a segment whose late
+//! start is not yet known is never counted.
 //!
 //! Faults: the link down, an MCU reset, a command lost, or a position read back that differs
 //! from the schedule by more than [`POSITION_TOLERANCE_STEPS`] raise `MCU_LINK`; a load-cell
@@ -26,11 +37,20 @@ pub const LEAD_NS: u64 = 110_000_000;
 /// One scheduling window (ns).
 pub const WINDOW_NS: u64 = 10_000_000;
 /// Largest accepted difference between the schedule and the MCU's read-back position (steps).
-/// Known defect: against `cbrc-mcu-emu`, about half of the serial-emu demo runs read back a
-/// position 3 to 160 steps off the schedule (no lost, rejected or repeated command, no reset),
-/// and the HAL faults. Suspected: a segment reaching an axis whose queue ran dry, after its
-/// first step was due, is started late by the MCU (`STEP_LATE`) while the schedule is not.
+/// The model is exact (segments in ticks, late starts applied from the MCU's answers, only
+/// answered segments counted), so any difference is a step the MCU did not execute as
+/// scheduled; the tolerance covers a step due within [`cbrc_mcu_proto::STEP_TOLERANCE_TICKS`]
+/// of the read and one due within the late-start tolerance of its segment's arrival.
+///
+/// Fixed defect (protocol v1): the MCU started a late segment late without saying so, and its
+/// 16-slot queue, filled at two segments per 10 ms window, held only about 77 ms of steps
+/// (not the 100 ms lead): a stall of the emulator or the I/O thread over about 80 ms ran an
+/// axis dry, the next segment started late, and the read-back was off the schedule by the
+/// delay (3 to 160 steps) in about half of the serial-emu demo runs.
 pub const POSITION_TOLERANCE_STEPS: i64 = 2;
+/// The following windows run at most this much faster than planned (as intervals: 7/8 of the
+/// planned one) to make up a late start's delay.
+pub const CATCH_UP_INTERVAL: (u64, u64) = (7, 8);
 /// A load-cell board silent this long is a lost link (ns).
 pub const LOAD_CELL_TIMEOUT_NS: u64 = 1_000_000_000;
 const RING: usize = 256;
@@ -57,6 +77,8 @@ struct Seg {
     interval: u64,
     count: u64,
     dir: i64,
+    /// The axis's `QueueStep` number (the n-th sent since start): its answer is the n-th.
+    id: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -89,18 +111,37 @@ impl AxisPlan {
         self.len += 1;
     }
 
-    /// The planned position at MCU tick `t`.
-    fn position_at(&self, t: u64) -> i64 {
+    /// The planned position at MCU tick `t`, counting the segments numbered below `until_id`.
+    fn position_at(&self, t: u64, until_id: u64) -> i64 {
         let mut p = self.base_pos;
         for i in 0..self.len {
             let s = self.ring[(self.head + i) % RING];
-            if t < s.first_tick {
+            if t < s.first_tick || s.id >= until_id {
                 break;
             }
             let done = ((t - s.first_tick) / s.interval.max(1) + 1).min(s.count);
             p += s.dir * done as i64;
         }
         p
+    }
+
+    /// The MCU started segment `id` late by `delay` ticks: it and every later segment move.
+    /// Returns whether the segment is in this plan (not one of a plan since rebased).
+    fn delay_from(&mut self, id: u64, delay: u64) -> bool {
+        let mut found = false;
+        for i in 0..self.len {
+            let s = &mut self.ring[(self.head + i) % RING];
+            if s.id >= id {
+                found |= s.id == id;
+                s.first_tick += delay;
+            }
+        }
+        if found {
+            if let Some(t) = &mut self.last_step_tick {
+                *t += delay;
+            }
+        }
+        found
     }
 
     /// Folds segments that ended before `t` into the base.
@@ -139,6 +180,12 @@ pub struct SerialBackend {
     no_mcu_motion: u64,
     /// Axis, planned and read-back positions (relative to the MCU's zero) and the MCU tick.
     last_mismatch: Option<(usize, i64, i32, u64)>,
+    /// Per axis: `QueueStep`s sent to the I/O thread, and answered (or reported lost) since.
+    queue_sent: [u64; 2],
+    queue_answered: [u64; 2],
+    /// Segments the MCU started late (applied to the plan), and the largest delay (ticks).
+    pub late_starts: u64,
+    pub max_start_delay_ticks: u64,
     clock: Option<ClockEstimate>,
     next_window_ns: u64,
     window_start_ns: u64,
@@ -193,6 +240,10 @@ impl SerialBackend {
             last_rejection: None,
             no_mcu_motion: 0,
             last_mismatch: None,
+            queue_sent: [0; 2],
+            queue_answered: [0; 2],
+            late_starts: 0,
+            max_start_delay_ticks: 0,
             clock: None,
             next_window_ns: 0,
             window_start_ns: 0,
@@ -207,8 +258,17 @@ impl SerialBackend {
         let c = self.counts;
         format!(
             "answers {}, lost {}, MCU resets {}, link down {}, position mismatches {} (last: axis, planned, read, tick {:?}), \
-             last rejection {:?}, cycles of motion without a ready MCU {}",
-            c[0], c[1], c[2], c[3], c[4], self.last_mismatch, self.last_rejection, self.no_mcu_motion
+             last rejection {:?}, cycles of motion without a ready MCU {}, late starts {} (longest {} ticks)",
+            c[0],
+            c[1],
+            c[2],
+            c[3],
+            c[4],
+            self.last_mismatch,
+            self.last_rejection,
+            self.no_mcu_motion,
+            self.late_starts,
+            self.max_start_delay_ticks
         )
     }
 
@@ -256,12 +316,27 @@ impl SerialBackend {
                     self.clock = None;
                     self.pending_faults |= fault::MCU_LINK;
                 }
-                McuEvent::Lost(_) => {
+                McuEvent::Lost(command) => {
+                    if let Command::QueueStep(q) = command {
+                        self.queue_answered[q.axis as usize % 2] += 1;
+                    }
                     self.counts[1] += 1;
                     self.pending_faults |= fault::MCU_LINK;
                 }
                 McuEvent::Answer { command, response } => {
                     self.counts[0] += 1;
+                    if let Command::QueueStep(q) = command {
+                        let a = q.axis as usize % 2;
+                        let id = self.queue_answered[a];
+                        self.queue_answered[a] += 1;
+                        if let Response::Queued { start_delay_ticks, .. } = response {
+                            let d = start_delay_ticks as u64;
+                            if d > 0 && self.plan[a].delay_from(id, d) {
+                                self.late_starts += 1;
+                                self.max_start_delay_ticks = self.max_start_delay_ticks.max(d);
+                            }
+                        }
+                    }
                     if matches!(response, Response::Rejected { .. }) {
                         self.last_rejection = Some((command, response));
                         self.pending_faults |= fault::MCU_LINK;
@@ -279,7 +354,9 @@ impl SerialBackend {
                 }
                 McuEvent::Position { steps, mcu_ticks } => {
                     for (i, p) in self.plan.iter().enumerate() {
-                        let want = p.position_at(mcu_ticks);
+                        // Answers come in the MCU's order: the segments answered so far are
+                        // those it had taken when it read the position.
+                        let want = p.position_at(mcu_ticks, self.queue_answered[i]);
                         if (want - (self.mcu_zero[i] + steps[i] as i64)).abs() > POSITION_TOLERANCE_STEPS {
                             self.counts[4] += 1;
                             self.last_mismatch = Some((i, want - self.mcu_zero[i], steps[i], mcu_ticks));
@@ -370,62 +447,42 @@ impl SerialBackend {
         self.window_start_ns = sched_ns;
         self.next_window_ns = sched_ns + WINDOW_NS;
         let (Some(t0), Some(t1)) = (self.ticks_at(w0), self.ticks_at(w1)) else { return };
-        let min = MIN_INTERVAL_TICKS as u64;
         for (axis, (p, target)) in self.plan.iter_mut().zip(targets).enumerate() {
             let want = target - p.planned;
             if want == 0 {
                 continue;
             }
-            let span = t1.saturating_sub(t0).max(1);
-            // At most one step per minimum interval; the rest waits for the next window.
-            let n = (want.unsigned_abs()).min(span / min).max(1);
+            let w = window_segments(axis as u8, p.last_step_tick, t0, t1, want);
             let dir = want.signum();
-            let even = (span / n).max(min);
-            let first_tick = t0 + even / 2;
-            let mut cmds = [None, None, None];
-            match p.last_step_tick {
-                Some(last) if first_tick >= last + min && first_tick - last < (1 << 30) => {
-                    let first = first_tick - last;
-                    if n == 1 || first == even {
-                        cmds[0] = Some(seg(axis, dir, first, n));
-                    } else {
-                        cmds[0] = Some(seg(axis, dir, first, 1));
-                        cmds[1] = Some(seg(axis, dir, even, n - 1));
-                    }
-                }
-                Some(last) if first_tick < last + min => {
-                    // Right after the previous step: start one minimum interval after it.
-                    cmds[0] = Some(seg(axis, dir, min, 1));
-                    if n > 1 {
-                        cmds[1] = Some(seg(axis, dir, even, n - 1));
-                    }
-                }
-                _ => {
-                    cmds[0] = Some(Command::SetStepClock { axis: axis as u8, clock_ticks: (first_tick - even) as u32 });
-                    cmds[1] = Some(seg(axis, dir, even, n));
-                }
-            }
-            let mut t = p.last_step_tick.unwrap_or(first_tick - even);
-            for c in cmds.into_iter().flatten() {
+            let mut t = p.last_step_tick.unwrap_or(w.step_clock);
+            for c in w.commands.into_iter().flatten() {
                 if self.io.send(c).is_err() {
                     self.pending_faults |= fault::MCU_LINK;
                     continue;
                 }
                 if let Command::QueueStep(s) = c {
                     let first = t + s.interval_ticks as u64;
-                    p.push(Seg { first_tick: first, interval: s.interval_ticks as u64, count: s.count as u64, dir });
+                    let id = self.queue_sent[axis];
+                    self.queue_sent[axis] += 1;
+                    p.push(Seg {
+                        first_tick: first,
+                        interval: s.interval_ticks as u64,
+                        count: s.count as u64,
+                        dir,
+                        id,
+                    });
                     t = first + s.interval_ticks as u64 * (s.count as u64 - 1);
                 }
             }
             p.last_step_tick = Some(t);
-            p.planned += dir * n as i64;
+            p.planned += dir * w.steps as i64;
         }
     }
 
     /// The executed step position at `now_ns` (from the schedule; checked against the MCU).
     pub fn steps(&self, now_ns: u64) -> [i64; 2] {
         match self.ticks_at(now_ns) {
-            Some(t) => [self.plan[0].position_at(t), self.plan[1].position_at(t)],
+            Some(t) => [self.plan[0].position_at(t, u64::MAX), self.plan[1].position_at(t, u64::MAX)],
             None => [self.plan[0].base_pos, self.plan[1].base_pos],
         }
     }
@@ -453,12 +510,178 @@ impl SerialBackend {
     }
 }
 
-fn seg(axis: usize, dir: i64, interval: u64, count: u64) -> Command {
+/// One window's commands for one axis (see [`window_segments`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Window {
+    /// In order; `SetStepClock` first when there is one.
+    pub commands: [Option<Command>; 2],
+    /// The step clock set (ticks), if `commands` sets one.
+    pub step_clock: u64,
+    /// Steps scheduled (at most one per minimum interval; the rest waits for the next window).
+    pub steps: u64,
+}
+
+/// The segments of `axis` for the window `[t0, t1]` (MCU ticks) that move it by `want`
+/// steps, after its previous step at `last` (None: no step yet; set the step clock). The
+/// window's nominal steps are evenly spaced, half an interval from its ends.
+///
+/// - Moving on (the previous step about one interval before the first nominal one): one
+///   segment of evenly spaced steps from the previous step to the nominal last one (each step
+///   within half an interval change of its nominal time). Behind the nominal times (after a
+///   late start) its interval is at least [`CATCH_UP_INTERVAL`] of the nominal one (half for a
+///   single step): the delay is made up over the following windows, not in a burst.
+/// - Starting from rest (the previous step long before): the first step at its nominal time,
+///   then the others evenly spaced.
+/// - No previous step, or one more than 2³⁰ ticks ago: the step clock one interval before the
+///   first nominal step, then one segment.
+///
+/// Every interval is at least [`MIN_INTERVAL_TICKS`].
+pub fn window_segments(axis: u8, last: Option<u64>, t0: u64, t1: u64, want: i64) -> Window {
+    let min = MIN_INTERVAL_TICKS as u64;
+    let span = t1.saturating_sub(t0).max(1);
+    let n = want.unsigned_abs().min(span / min).max(1);
+    let dir = want.signum();
+    let even = (span / n).max(min);
+    let first_tick = t0 + even / 2;
+    let last_nominal = first_tick + even * (n - 1);
+    let commands = match last {
+        Some(last) if first_tick.saturating_sub(last) < (1 << 30) => {
+            let ideal = (last_nominal as i64 - last as i64 + n as i64 / 2).div_euclid(n as i64);
+            if n > 1 && (ideal - even as i64) * (n as i64 - 1) > even as i64 / 2 {
+                // From rest: the first step on time, then the rest.
+                [Some(seg(axis, dir, first_tick - last, 1)), Some(seg(axis, dir, even, n - 1))]
+            } else {
+                let floor = if n > 1 { even * CATCH_UP_INTERVAL.0 / CATCH_UP_INTERVAL.1 } else { even / 2 };
+                let iv = (ideal.max(0) as u64).max(floor).max(min);
+                [Some(seg(axis, dir, iv, n)), None]
+            }
+        }
+        _ => {
+            let clock = first_tick - even;
+            return Window {
+                commands: [
+                    Some(Command::SetStepClock { axis, clock_ticks: clock as u32 }),
+                    Some(seg(axis, dir, even, n)),
+                ],
+                step_clock: clock,
+                steps: n,
+            };
+        }
+    };
+    Window { commands, step_clock: 0, steps: n }
+}
+
+fn seg(axis: u8, dir: i64, interval: u64, count: u64) -> Command {
     Command::QueueStep(Segment {
-        axis: axis as u8,
+        axis,
         dir_positive: dir > 0,
         interval_ticks: interval.min(i32::MAX as u64) as u32,
         count: count.min(u16::MAX as u64) as u16,
         add_ticks: 0,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn segs(w: &Window) -> Vec<Segment> {
+        w.commands
+            .iter()
+            .flatten()
+            .filter_map(|c| match c {
+                Command::QueueStep(s) => Some(*s),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// The step times of a window's segments after the previous step at `last`.
+    fn times(last: u64, w: &Window) -> Vec<u64> {
+        let mut t = last;
+        let mut v = Vec::new();
+        for s in segs(w) {
+            for _ in 0..s.count {
+                t += s.interval_ticks as u64;
+                v.push(t);
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn a_moving_axis_gets_one_segment_per_window_near_the_nominal_times() {
+        // 10 ms windows (20000 ticks); 10 steps after 8 (intervals 2000 after 2500).
+        let (t0, t1) = (100_000u64, 120_000u64);
+        let last = t0 - 1250;
+        let w = window_segments(1, Some(last), t0, t1, -10);
+        let s = segs(&w);
+        assert_eq!(s.len(), 1, "{w:?}");
+        assert_eq!((s[0].axis, s[0].dir_positive, s[0].count), (1, false, 10));
+        for (k, t) in times(last, &w).into_iter().enumerate() {
+            let nominal = t0 + 1000 + 2000 * k as u64;
+            assert!(t.abs_diff(nominal) <= 1000, "step {k} at {t}, nominal {nominal}");
+        }
+        assert_eq!(w.steps, 10);
+    }
+
+    #[test]
+    fn an_axis_at_rest_starts_on_time() {
+        let (t0, t1) = (100_000u64, 120_000u64);
+        let w = window_segments(0, Some(20_000), t0, t1, 4);
+        assert_eq!(times(20_000, &w), vec![102_500, 107_500, 112_500, 117_500]);
+        assert_eq!(segs(&w).len(), 2);
+        // No step yet: the step clock one interval before the first step.
+        let w = window_segments(0, None, t0, t1, 4);
+        assert_eq!(w.commands[0], Some(Command::SetStepClock { axis: 0, clock_ticks: 97_500 }));
+        assert_eq!(times(w.step_clock, &w), vec![102_500, 107_500, 112_500, 117_500]);
+    }
+
+    #[test]
+    fn a_late_axis_catches_up_over_windows_without_a_burst() {
+        // The previous step 30 ms late (a late start): every interval stays at least 7/8 of the
+        // nominal 2000 ticks, and the delay shrinks window after window.
+        let mut last = 100_000 + 60_000 - 1000;
+        let mut delay = Vec::new();
+        for k in 0..40u64 {
+            let t0 = 100_000 + 20_000 * k;
+            let w = window_segments(0, Some(last), t0, t0 + 20_000, 10);
+            let s = segs(&w);
+            assert_eq!(s.len(), 1);
+            assert!(s[0].interval_ticks >= 1750, "{s:?}");
+            last = *times(last, &w).last().unwrap();
+            delay.push(last as i64 - (t0 + 19_000) as i64);
+        }
+        assert!(delay.windows(2).all(|d| d[1] <= d[0]), "{delay:?}");
+        assert!(delay[0] > 50_000 && *delay.last().unwrap() <= 1000, "{delay:?}");
+    }
+
+    #[test]
+    fn every_interval_respects_the_minimum() {
+        for want in [1i64, 2, 99, 100, 101, 1000, -1000] {
+            for last in [None, Some(0u64), Some(99_000), Some(100_000), Some(130_000)] {
+                let w = window_segments(0, last, 100_000, 120_000, want);
+                assert!(segs(&w).iter().all(|s| cbrc_mcu_proto::stepper::validate(s).is_ok()), "{w:?}");
+                assert_eq!(w.steps, want.unsigned_abs().min(100));
+            }
+        }
+    }
+
+    #[test]
+    fn a_late_start_moves_the_segment_and_the_later_ones_and_unanswered_ones_do_not_count() {
+        let mut p = AxisPlan::new(0);
+        p.push(Seg { first_tick: 1000, interval: 500, count: 2, dir: 1, id: 0 });
+        p.push(Seg { first_tick: 3000, interval: 500, count: 2, dir: 1, id: 1 });
+        p.push(Seg { first_tick: 4000, interval: 500, count: 2, dir: 1, id: 2 });
+        p.last_step_tick = Some(4500);
+        assert_eq!(p.position_at(4600, u64::MAX), 6);
+        assert_eq!(p.position_at(4600, 1), 2, "segments 1 and 2 unanswered");
+        assert!(p.delay_from(1, 10_000));
+        assert_eq!(p.position_at(4600, u64::MAX), 2);
+        assert_eq!(p.position_at(13_000, u64::MAX), 3);
+        assert_eq!(p.position_at(14_600, u64::MAX), 6);
+        assert_eq!(p.last_step_tick, Some(14_500));
+        assert!(!p.delay_from(7, 10), "not in this plan");
+        assert_eq!(p.last_step_tick, Some(14_500));
+    }
 }

@@ -5,6 +5,14 @@
 //! runs until SIGTERM/SIGINT. With `--instance` it publishes the plant's truth on `sim/truth` of
 //! that instance (as the sim backend does), so evaluations see the same crane. SIGUSR1 resets the emulated MCU (as the UNO does when its port is opened):
 //! queues, positions and the link's sync are lost; the crane itself stays where it is.
+//!
+//! The emulator's loop can be stalled by the machine (a VM stalls processes for tens of ms).
+//! After a stall it runs the steps that came due at their own ticks (the plant sees them on
+//! time, as from an MCU that never stalls) and then executes the commands that arrived during
+//! the stall at the current tick: to the host, a stall of the emulator looks like a link that
+//! delivered late, which the protocol handles (late starts are reported in `Queued`).
+//! `--trace FILE` writes one line per `QueueStep` (tick, axis, queue depth, lead, start delay)
+//! and per loop stall over 5 ms.
 
 use crate::faults::{FaultRates, FaultyPipe};
 use crate::openscale::{self, Unit};
@@ -64,6 +72,10 @@ struct Args {
     /// for a microcontroller, which never waits for a CPU. Needs CAP_SYS_NICE or root.
     #[arg(long, default_value_t = 0)]
     rt_priority: i32,
+    /// Diagnosis: write every QueueStep taken (MCU tick, axis, segments queued before it, lead
+    /// of the queue in ms, start delay in ticks) and every loop stall over 5 ms to FILE.
+    #[arg(long, value_name = "FILE")]
+    trace: Option<PathBuf>,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -163,8 +175,16 @@ fn run() -> Result<()> {
     let rates = FaultRates { drop: args.drop, duplicate: args.duplicate, corrupt: args.corrupt, reorder: args.reorder };
     let mut pipe_in = FaultyPipe::new(rates, args.fault_seed);
     let mut pipe_out = FaultyPipe::new(rates, args.fault_seed.rotate_left(21));
+    let mut trace = match &args.trace {
+        Some(p) => {
+            Some(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("--trace {}", p.display()))?))
+        }
+        None => None,
+    };
     let mut mcu = Emulator::new();
+    mcu.set_tracing(trace.is_some());
     let mut base_steps = plant.steps();
+    let mut last_loop = Duration::ZERO;
     let t0 = Instant::now();
     let mut buf = [0u8; 1024];
     let (mut raw_in, mut faulty_in, mut out, mut faulty_out) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -179,11 +199,19 @@ fn run() -> Result<()> {
     while !STOP.load(Ordering::Relaxed) {
         if RESET.swap(false, Ordering::Relaxed) {
             mcu = Emulator::new();
+            mcu.set_tracing(trace.is_some());
             base_steps = plant.steps();
             eprintln!("cbrc-mcu-emu: MCU reset");
         }
         let elapsed = t0.elapsed();
         let now_ticks = (elapsed.as_nanos() * CLOCK_HZ as u128 / 1_000_000_000) as u64;
+        if let Some(f) = &mut trace {
+            let gap = elapsed.saturating_sub(last_loop);
+            if gap > Duration::from_millis(5) {
+                writeln!(f, "stall {:.1} ms until tick {now_ticks}", gap.as_secs_f64() * 1e3)?;
+            }
+        }
+        last_loop = elapsed;
         // The plant in 1 ms steps up to now, the MCU's steps executed up to each step's instant
         // (a late loop catches up without bunching the steps).
         while next_plant <= elapsed {
@@ -239,6 +267,17 @@ fn run() -> Result<()> {
         mcu.advance(now_ticks, |_, _, _| {});
         mcu.receive(&faulty_in, now_ticks, &mut out);
         mcu.watchdog(now_ticks);
+        if let Some(f) = &mut trace {
+            for q in mcu.take_trace() {
+                let lead_ms =
+                    q.end_before.map_or(f64::NAN, |e| (e as f64 - q.now_ticks as f64) * 1e3 / CLOCK_HZ as f64);
+                writeln!(
+                    f,
+                    "queue tick {} axis {} queued {} lead {lead_ms:.1} ms start_delay {}",
+                    q.now_ticks, q.axis, q.queued_before, q.start_delay_ticks
+                )?;
+            }
+        }
         faulty_out.clear();
         pipe_out.pass(&out, &mut faulty_out);
         if out.is_empty() {
@@ -257,9 +296,12 @@ fn run() -> Result<()> {
         }
         std::thread::sleep(Duration::from_micros(200));
     }
+    if let Some(f) = &mut trace {
+        f.flush()?;
+    }
     eprintln!(
-        "cbrc-mcu-emu: stopped; steps executed {:?}, link faults in {:?} out {:?}",
-        mcu.steps_executed, pipe_in.counts, pipe_out.counts
+        "cbrc-mcu-emu: stopped; steps executed {:?}, late starts {}, link faults in {:?} out {:?}",
+        mcu.steps_executed, mcu.late_starts, pipe_in.counts, pipe_out.counts
     );
     Ok(())
 }

@@ -7,6 +7,10 @@
 //! - [`openscale`]: the OpenScale board's output (banner and CSV lines).
 //! - [`cli`]: the `cbrc-mcu-emu` process (ptys, plant, OpenScale boards, signals).
 //! - [`faults`]: per-frame link faults (drop, duplicate, corrupt) for fault-injection tests.
+//!
+//! A late segment (one reaching an idle axis after its first step was due) starts late, as on
+//! the firmware, and its `Queued` answer says by how much ([`cbrc_mcu_proto::stepper::Steppers::push`]).
+//! [`Emulator::set_tracing`] records every `QueueStep`'s arrival ([`QueueTrace`]) for diagnosis.
 
 pub mod cli;
 pub mod faults;
@@ -17,7 +21,7 @@ use cbrc_mcu_proto::device::{Action, McuLink};
 use cbrc_mcu_proto::frame::Decoder;
 use cbrc_mcu_proto::msg::{faults as fault, flags, Command, IdentifyInfo, RejectReason, Response, StatusInfo};
 use cbrc_mcu_proto::stepper::{validate, Steppers};
-use cbrc_mcu_proto::{CLOCK_HZ, PROTOCOL_VERSION, QUEUE_CAPACITY, STEP_TOLERANCE_TICKS, WATCHDOG_MS};
+use cbrc_mcu_proto::{CLOCK_HZ, PROTOCOL_VERSION, QUEUE_CAPACITY, WATCHDOG_MS};
 
 /// The build id the emulator reports (`0xE3E3E3E3`: not a firmware commit).
 pub const EMULATOR_BUILD: u32 = 0xE3E3_E3E3;
@@ -34,6 +38,24 @@ pub struct Emulator {
     last_valid_ticks: u64,
     /// Steps executed so far, per axis (counted, for tests).
     pub steps_executed: [u64; 2],
+    /// Segments that started late (counted, for tests and the exit line).
+    pub late_starts: u64,
+    trace: Option<Vec<QueueTrace>>,
+}
+
+/// A `QueueStep` as the emulated MCU took it (see [`Emulator::set_tracing`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct QueueTrace {
+    /// When it was executed (MCU ticks).
+    pub now_ticks: u64,
+    pub axis: u8,
+    /// Segments queued on the axis before it (not counting the running one).
+    pub queued_before: usize,
+    /// When the axis's last step before it was due (None: the axis was idle): its lead is this
+    /// minus `now_ticks`.
+    pub end_before: Option<u64>,
+    /// What the answer said (0: on time).
+    pub start_delay_ticks: u32,
 }
 
 impl Default for Emulator {
@@ -54,7 +76,19 @@ impl Emulator {
             late_steps: 0,
             last_valid_ticks: 0,
             steps_executed: [0; 2],
+            late_starts: 0,
+            trace: None,
         }
+    }
+
+    /// Starts (or stops) recording every `QueueStep` taken.
+    pub fn set_tracing(&mut self, on: bool) {
+        self.trace = on.then(Vec::new);
+    }
+
+    /// The `QueueStep`s recorded since the last call.
+    pub fn take_trace(&mut self) -> Vec<QueueTrace> {
+        self.trace.as_mut().map(std::mem::take).unwrap_or_default()
     }
 
     /// Executed step positions.
@@ -167,21 +201,30 @@ impl Emulator {
                 if !self.enabled {
                     return reject(RejectReason::NotEnabled);
                 }
-                let a = seg.axis as usize;
-                let idle = !self.steppers.axes[a].moving() && self.steppers.axes[a].queued() == 0;
-                match self.steppers.push(seg) {
-                    Ok(free_slots) => {
-                        if idle {
-                            // A first step already past the tolerance starts now instead (as the firmware).
-                            if let Some(due) = self.steppers.axes[a].next_step_ticks() {
-                                if due + (STEP_TOLERANCE_TICKS as u64) < now {
-                                    self.late_steps = self.late_steps.saturating_add(1);
-                                    self.faults |= fault::STEP_LATE;
-                                    self.steppers.axes[a].rebase_next(now + 48);
-                                }
-                            }
+                let a = &self.steppers.axes[seg.axis as usize];
+                let (queued_before, end_before) = (a.queued(), a.end_ticks());
+                match self.steppers.push(seg, now) {
+                    Ok(p) => {
+                        if p.start_delay_ticks > 0 {
+                            // Started late (as the firmware): counted, flagged and reported.
+                            self.late_steps = self.late_steps.saturating_add(1);
+                            self.faults |= fault::STEP_LATE;
+                            self.late_starts += 1;
                         }
-                        Response::Queued { axis: seg.axis, free_slots }
+                        if let Some(t) = &mut self.trace {
+                            t.push(QueueTrace {
+                                now_ticks: now,
+                                axis: seg.axis,
+                                queued_before,
+                                end_before,
+                                start_delay_ticks: p.start_delay_ticks,
+                            });
+                        }
+                        Response::Queued {
+                            axis: seg.axis,
+                            free_slots: p.free_slots,
+                            start_delay_ticks: p.start_delay_ticks,
+                        }
                     }
                     Err(r) => reject(r),
                 }
@@ -253,5 +296,36 @@ mod tests {
             ev.iter().any(|e| matches!(e, LinkEvent::Response { response: Response::Rejected { reason: 4, .. }, .. })),
             "{ev:?}"
         );
+    }
+
+    #[test]
+    fn a_late_segment_starts_late_and_its_answer_says_by_how_much() {
+        let mut host = HostLink::new(LinkConfig::default(), 9, 0);
+        let mut mcu = Emulator::new();
+        mcu.set_tracing(true);
+        exchange(&mut host, &mut mcu, 10);
+        host.submit(Command::Enable, 0).unwrap();
+        host.submit(Command::SetStepClock { axis: 0, clock_ticks: 1000 }, 0).unwrap();
+        exchange(&mut host, &mut mcu, 20);
+        // First step due at 1500; the segment arrives at 9000.
+        let s = Segment { axis: 0, dir_positive: true, interval_ticks: 500, count: 4, add_ticks: 0 };
+        host.submit(Command::QueueStep(s), 0).unwrap();
+        exchange(&mut host, &mut mcu, 9000);
+        let start = 9000 + cbrc_mcu_proto::LATE_START_TICKS as u64;
+        let delay = (start - 1500) as u32;
+        let ev: Vec<_> = std::iter::from_fn(|| host.next_event()).collect();
+        assert!(
+            ev.iter().any(|e| matches!(e, LinkEvent::Response {
+                response: Response::Queued { axis: 0, start_delay_ticks, .. }, ..
+            } if *start_delay_ticks == delay)),
+            "{ev:?}"
+        );
+        let mut times = Vec::new();
+        mcu.advance(start + 5000, |_, t, _| times.push(t));
+        assert_eq!(times, (0..4).map(|k| start + 500 * k).collect::<Vec<u64>>());
+        assert_eq!((mcu.late_starts, mcu.faults() & fault::STEP_LATE), (1, fault::STEP_LATE));
+        let t = mcu.take_trace();
+        assert_eq!(t.len(), 1);
+        assert_eq!((t[0].now_ticks, t[0].end_before, t[0].start_delay_ticks), (9000, None, delay));
     }
 }

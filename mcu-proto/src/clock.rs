@@ -1,10 +1,16 @@
 //! The host's estimate of the MCU clock: a least-squares line `mcu_ticks = offset + rate · host_ns`
 //! through timestamped replies (the host's send/receive midpoint against the MCU clock the reply
 //! carries), over the last [`CLOCK_SAMPLES`] samples; retransmitted commands are not used
-//! (Karn's rule: their timing is ambiguous). The 32-bit MCU clock is extended to 64 bits.
+//! (Karn's rule: their timing is ambiguous). A sample's midpoint is off the true time of its
+//! answer by at most half its round trip, so the fit uses only the samples whose round trip is
+//! at most twice the shortest held plus [`RTT_SLACK_NS`]: a reply held up by a stalled host
+//! thread, a stalled emulator or a slow USB frame (tens of ms) does not pull the line. The
+//! 32-bit MCU clock is extended to 64 bits.
 
 /// Samples kept for the fit.
 pub const CLOCK_SAMPLES: usize = 32;
+/// A sample is used when its round trip is at most twice the shortest held plus this (ns).
+pub const RTT_SLACK_NS: u64 = 2_000_000;
 
 /// The fitted relation.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -76,29 +82,33 @@ impl ClockSync {
             return None;
         }
         let s = &self.samples[..self.n];
-        let host_ref_ns = s.iter().map(|x| x.0).min().unwrap_or(0);
-        let tick_ref = s.iter().map(|x| x.1).min().unwrap_or(0);
+        let min_rtt_ns = s.iter().map(|x| x.2).min().unwrap_or(0);
+        let limit = min_rtt_ns.saturating_mul(2).saturating_add(RTT_SLACK_NS);
+        let used = || s.iter().filter(move |x| x.2 <= limit);
+        let host_ref_ns = used().map(|x| x.0).min().unwrap_or(0);
+        let tick_ref = used().map(|x| x.1).min().unwrap_or(0);
         let nominal = self.nominal_hz * 1e-9;
-        let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
-        for &(h, t, _) in s {
+        let (mut sx, mut sy, mut sxx, mut sxy, mut count) = (0.0, 0.0, 0.0, 0.0, 0usize);
+        for &(h, t, _) in used() {
             let x = (h - host_ref_ns) as f64;
             let y = (t - tick_ref) as f64;
             sx += x;
             sy += y;
             sxx += x * x;
             sxy += x * y;
+            count += 1;
         }
-        let n = self.n as f64;
+        let n = count as f64;
         let var = sxx - sx * sx / n;
         // Below 10 ms of spread the slope is noise: keep the nominal rate.
-        let slope = if self.n >= 2 && var > n * 1e14 { (sxy - sx * sy / n) / var } else { nominal };
+        let slope = if count >= 2 && var > n * 1e14 { (sxy - sx * sy / n) / var } else { nominal };
         let intercept = sy / n - slope * sx / n;
         Some(ClockEstimate {
             ticks_at_ref: tick_ref as f64 + intercept,
             host_ref_ns,
             ticks_per_ns: slope,
             drift_ppm: (slope / nominal - 1.0) * 1e6,
-            min_rtt_ns: s.iter().map(|x| x.2).min().unwrap_or(0),
+            min_rtt_ns,
         })
     }
 
@@ -140,6 +150,27 @@ mod tests {
         assert!((got - want).abs() < 200.0, "{got} vs {want}");
         let back = c.host_ns_at(got as u64).unwrap() as f64;
         assert!((back - 2.5e9).abs() < 1000.0, "{back}");
+    }
+
+    #[test]
+    fn replies_held_up_by_a_stall_do_not_move_the_fit() {
+        // A 1:1000 clock (2 MHz), replies within 1 ms; then four replies each held up 30 to
+        // 120 ms (a stalled thread), answered at the end of the hold-up.
+        let mut c = ClockSync::new(2_000_000);
+        let rate = 2e-3;
+        for k in 0..28u64 {
+            let sent = 1_000_000_000 + k * 10_000_000;
+            c.add_sample(sent, sent + 800_000, (rate * (sent + 400_000) as f64) as u32);
+        }
+        for k in 0..4u64 {
+            let sent = 1_280_000_000 + k * 10_000_000;
+            let answered_at = 1_400_000_000;
+            c.add_sample(sent, answered_at, (rate * (answered_at - 100_000) as f64) as u32);
+        }
+        let got = c.mcu_ticks_at(1_500_000_000).unwrap() as f64;
+        let want = rate * 1.5e9;
+        // Within the good samples' half round trip (400 µs = 800 ticks); all samples: ~20 ms off.
+        assert!((got - want).abs() < 800.0, "{got} vs {want}");
     }
 
     #[test]

@@ -19,7 +19,7 @@ pub mod msg;
 pub mod stepper;
 
 /// The protocol version carried by `Identify`.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 /// The MCU clock the step times count in (Hz): Timer1 of a 16 MHz ATmega328P with prescaler 8.
 pub const CLOCK_HZ: u32 = 2_000_000;
 /// The UART's baud rate.
@@ -39,5 +39,9 @@ pub const WATCHDOG_MS: u16 = 250;
 /// A step runs at most this many ticks (100 µs) after its scheduled time at rates up to the
 /// documented maximum; later steps are counted as late.
 pub const STEP_TOLERANCE_TICKS: u32 = 200;
+/// A segment that reaches an idle axis after its first step was due by more than
+/// [`STEP_TOLERANCE_TICKS`] starts this many ticks after the command instead (no burst of
+/// catch-up steps); `Queued` reports the delay.
+pub const LATE_START_TICKS: u32 = 48;
 /// The shortest step interval the firmware accepts (ticks; 10 kHz per axis).
 pub const MIN_INTERVAL_TICKS: u32 = 200;

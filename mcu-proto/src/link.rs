@@ -8,7 +8,10 @@
 //!   however slowly it drains, and the MCU's response cache still holds any answer the host lacks.
 //! - Acks: a command is acknowledged by the response carrying its sequence number; a response
 //!   of the wrong kind, or for a sequence not in flight (a duplicate, a stale frame), is counted
-//!   and dropped.
+//!   and dropped. Responses are delivered in sequence order, the MCU's order of execution: one
+//!   that arrives while an older command's answer is missing (lost on the way) is held until
+//!   that answer comes (a retransmission), so the user sees, for instance, a queued segment's
+//!   answer before the answer of a position read executed after it.
 //! - Retransmission: go-back-N. When the oldest frame in flight is unanswered for the
 //!   retransmit timeout, or a `Nak` arrives (at most once per hold-off), every frame in flight is
 //!   sent again in order; the MCU answers duplicates from its cache without executing them.
@@ -109,6 +112,8 @@ struct InFlight {
     first_sent_ns: u64,
     last_sent_ns: u64,
     retransmitted: bool,
+    /// The answer and when it arrived, held while an older frame is unanswered.
+    answer: Option<(Response, u64)>,
 }
 
 /// The host side of the link.
@@ -241,6 +246,7 @@ impl HostLink {
             first_sent_ns: now_ns,
             last_sent_ns: now_ns,
             retransmitted: false,
+            answer: None,
         });
         seq
     }
@@ -278,7 +284,7 @@ impl HostLink {
 
     fn go_back(&mut self, now_ns: u64) {
         self.last_goback_ns = Some(now_ns);
-        for f in self.in_flight.iter_mut() {
+        for f in self.in_flight.iter_mut().filter(|f| f.answer.is_none()) {
             self.tx.extend_from_slice(&f.frame[..f.len]);
             f.last_sent_ns = now_ns;
             f.retransmitted = true;
@@ -349,7 +355,7 @@ impl HostLink {
             }
             _ => {}
         }
-        let Some(i) = self.in_flight.iter().position(|f| f.seq == frame.seq) else {
+        let Some(i) = self.in_flight.iter().position(|f| f.seq == frame.seq && f.answer.is_none()) else {
             self.stats.duplicates_dropped += 1;
             return;
         };
@@ -365,21 +371,26 @@ impl HostLink {
             }
             return;
         }
-        self.in_flight.remove(i);
         self.rounds_without_progress = 0;
         self.stats.responses += 1;
         if let (LinkState::Connecting, Response::Identify(info)) = (self.state, response) {
+            self.in_flight.remove(i);
             self.state = LinkState::Ready;
             self.events.push_back(LinkEvent::Connected(info));
             return;
         }
-        self.events.push_back(LinkEvent::Response {
-            seq: f.seq,
-            command: f.command,
-            response,
-            sent_ns: f.first_sent_ns,
-            received_ns: now_ns,
-            retransmitted: f.retransmitted,
-        });
+        self.in_flight[i].answer = Some((response, now_ns));
+        // Deliver in order: every answered frame at the front.
+        while let Some(&InFlight { answer: Some((response, received_ns)), .. }) = self.in_flight.front() {
+            let Some(f) = self.in_flight.pop_front() else { break };
+            self.events.push_back(LinkEvent::Response {
+                seq: f.seq,
+                command: f.command,
+                response,
+                sent_ns: f.first_sent_ns,
+                received_ns,
+                retransmitted: f.retransmitted,
+            });
+        }
     }
 }

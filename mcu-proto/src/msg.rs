@@ -160,10 +160,14 @@ pub enum Response {
     Done {
         clock_ticks: u32,
     },
-    /// A segment was queued; `free_slots` remain on its axis.
+    /// A segment was queued; `free_slots` remain on its axis. `start_delay_ticks` is 0 unless
+    /// the segment reached an idle axis after its first step was due by more than
+    /// [`crate::STEP_TOLERANCE_TICKS`]: then its first step (and so every later step of the axis)
+    /// was moved that many ticks later, to [`crate::LATE_START_TICKS`] after the command.
     Queued {
         axis: u8,
         free_slots: u8,
+        start_delay_ticks: u32,
     },
     Clock {
         clock_ticks: u32,
@@ -359,7 +363,9 @@ impl Response {
                 .put(&i.watchdog_ms.to_le_bytes())
                 .put(&[i.step_mode, i.axes]),
             Response::Done { clock_ticks } | Response::Clock { clock_ticks } => w.put(&clock_ticks.to_le_bytes()),
-            Response::Queued { axis, free_slots } => w.put(&[axis, free_slots]),
+            Response::Queued { axis, free_slots, start_delay_ticks } => {
+                w.put(&[axis, free_slots]).put(&start_delay_ticks.to_le_bytes())
+            }
             Response::Status(s) => w
                 .put(&s.clock_ticks.to_le_bytes())
                 .put(&[s.flags, s.faults, s.queue_free[0], s.queue_free[1]])
@@ -400,8 +406,8 @@ impl Response {
             }
             0x82 => Response::Done { clock_ticks: R::new(p, 5)?.u32() },
             0x83 => {
-                let mut r = R::new(p, 3)?;
-                Response::Queued { axis: r.u8(), free_slots: r.u8() }
+                let mut r = R::new(p, 7)?;
+                Response::Queued { axis: r.u8(), free_slots: r.u8(), start_delay_ticks: r.u32() }
             }
             0x84 => Response::Clock { clock_ticks: R::new(p, 5)?.u32() },
             0x85 => {

@@ -56,7 +56,11 @@ fn response() -> impl Strategy<Value = Response> {
             })
         ),
         any::<u32>().prop_map(|clock_ticks| Response::Done { clock_ticks }),
-        (any::<u8>(), any::<u8>()).prop_map(|(axis, free_slots)| Response::Queued { axis, free_slots }),
+        (any::<u8>(), any::<u8>(), any::<u32>()).prop_map(|(axis, free_slots, start_delay_ticks)| Response::Queued {
+            axis,
+            free_slots,
+            start_delay_ticks
+        }),
         any::<u32>().prop_map(|clock_ticks| Response::Clock { clock_ticks }),
         (any::<u32>(), any::<[u8; 4]>(), any::<u16>(), any::<u16>()).prop_map(|(c, b, e, l)| Response::Status(
             StatusInfo {
@@ -283,10 +287,10 @@ fn run_link(seed: u64, p: [u32; 4], n: u32) -> (Vec<u32>, Vec<u32>, Vec<LinkEven
                     let resp = match command {
                         Command::QueueStep(s) => {
                             executed.push(s.interval_ticks - 1);
-                            Response::Queued { axis: 0, free_slots: 16 }
+                            Response::Queued { axis: 0, free_slots: 16, start_delay_ticks: 0 }
                         }
                         Command::Identify { .. } => Response::Identify(IdentifyInfo {
-                            protocol_version: 1,
+                            protocol_version: cbrc_mcu_proto::PROTOCOL_VERSION,
                             build: 0,
                             clock_hz: 2_000_000,
                             queue_capacity: 16,
@@ -323,20 +327,19 @@ proptest! {
     #![proptest_config(config(48))]
 
     /// Dropped, duplicated, reordered and corrupted frames in both directions: every command is
-    /// executed exactly once, in order, and answered exactly once.
+    /// executed exactly once, in order, and answered exactly once, in order.
     #[test]
     fn link_survives_faults(seed in any::<u64>(), drop in 0u32..250, dup in 0u32..250, reorder in 0u32..250, corrupt in 0u32..150) {
         let n = 300;
-        let (executed, mut answered, other, retransmitted) = run_link(seed, [drop, dup, reorder, corrupt], n);
+        let (executed, answered, other, retransmitted) = run_link(seed, [drop, dup, reorder, corrupt], n);
         prop_assert!(drop < 50 || retransmitted > 0, "drops without retransmission");
         let want: Vec<u32> = (0..n).collect();
         let missing: Vec<_> = want.iter().filter(|w| !executed.contains(w)).collect();
         let twice: Vec<_> = executed.windows(2).filter(|w| w[0] >= w[1]).collect();
         prop_assert_eq!(&executed, &want, "missing {:?}, out of order/twice {:?}, other events {:?}", missing, twice, other);
-        answered.sort_unstable();
-        let dup: Vec<_> = answered.windows(2).filter(|w| w[0] == w[1]).collect();
+        let dup: Vec<_> = answered.windows(2).filter(|w| w[0] >= w[1]).collect();
         let unanswered: Vec<_> = want.iter().filter(|w| !answered.contains(w)).collect();
-        prop_assert_eq!(&answered, &want, "answered twice {:?}, unanswered {:?}", dup, unanswered);
+        prop_assert_eq!(&answered, &want, "answered twice or out of order {:?}, unanswered {:?}", dup, unanswered);
         prop_assert!(other.is_empty(), "{:?}", other);
     }
 }
@@ -355,7 +358,7 @@ fn mcu_reset_reports_lost_commands_and_reconnects() {
     let mut host = HostLink::new(LinkConfig::default(), 10, 0);
     let mut mcu = McuLink::new();
     let ident = Response::Identify(IdentifyInfo {
-        protocol_version: 1,
+        protocol_version: cbrc_mcu_proto::PROTOCOL_VERSION,
         build: 0,
         clock_hz: 2_000_000,
         queue_capacity: 16,

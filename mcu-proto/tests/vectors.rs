@@ -46,7 +46,7 @@ fn list() -> Vec<(u8, Msg)> {
         (
             0,
             R(Response::Identify(IdentifyInfo {
-                protocol_version: 1,
+                protocol_version: 2,
                 build: 0xDEAD_BEEF,
                 clock_hz: 2_000_000,
                 queue_capacity: 16,
@@ -56,7 +56,8 @@ fn list() -> Vec<(u8, Msg)> {
             })),
         ),
         (4, R(Response::Done { clock_ticks: 123_456 })),
-        (9, R(Response::Queued { axis: 0, free_slots: 15 })),
+        (9, R(Response::Queued { axis: 0, free_slots: 15, start_delay_ticks: 0 })),
+        (10, R(Response::Queued { axis: 1, free_slots: 3, start_delay_ticks: 0x0001_7E48 })),
         (1, R(Response::Clock { clock_ticks: u32::MAX })),
         (
             2,
@@ -91,7 +92,7 @@ const PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/vectors.txt");
 
 #[test]
 fn vectors_file_matches_the_codec() {
-    let header = "# cbrc protocol v1 test vectors: <frame bytes, hex> ; <cmd|rsp> seq=<n> <message>\n\
+    let header = "# cbrc protocol v2 test vectors: <frame bytes, hex> ; <cmd|rsp> seq=<n> <message>\n\
                   # Checked by mcu-proto/tests/vectors.rs (Rust) and `make -C firmware host-test` (C).\n";
     let want: String = header.to_string() + &list().iter().map(|(s, m)| line(*s, m) + "\n").collect::<String>();
     if std::env::var_os("CBRC_WRITE_VECTORS").is_some() {
