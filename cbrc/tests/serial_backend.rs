@@ -1,6 +1,8 @@
 //! The HAL's serial backend against `cbrc-mcu-emu` over real pseudo-terminals: a ramp of steps
 //! scheduled ahead is executed and read back without a fault; tensions come from the OpenScale
-//! boards; the port vanishing and the MCU resetting mid-move raise `MCU_LINK`.
+//! boards; an emulator stalled for longer than the lead starts segments late, says so, and the
+//! schedule follows without a fault; the port vanishing and the MCU resetting mid-move raise
+//! `MCU_LINK`.
 
 use cbrc_hal::openscale::Calibration;
 use cbrc_hal::serial_backend::{SerialBackend, SerialConfig};
@@ -101,6 +103,32 @@ fn ramp_executes_and_reads_back_without_fault() {
     assert_eq!(b.planned(), [START[0] + 400, START[1] - 400]);
     assert_eq!(b.steps(monotonic_ns()), b.planned(), "executed = planned once the queue ran");
     assert!(tensions > 100, "OpenScale tensions: {tensions} in 1.6 s from 2 boards at 80 Hz");
+}
+
+#[test]
+fn stall_longer_than_the_lead_starts_late_and_the_schedule_follows() {
+    let emu = Emu::start();
+    let mut b = backend(&emu);
+    let pid = emu.child.id() as libc::pid_t;
+    let mut stopped: Option<f64> = None;
+    let mut resumed = false;
+    // Stopped for 180 ms mid-ramp (the queue holds about 110 ms): the axes run dry, the
+    // segments that arrive after the stall start late and their answers say by how much.
+    let (faults, _) = run(&mut b, 2.0, 400, |t| {
+        // SAFETY: signalling our own child.
+        if t > 0.55 && stopped.is_none() {
+            unsafe { libc::kill(pid, libc::SIGSTOP) };
+            stopped = Some(t);
+        } else if stopped.is_some_and(|s| t > s + 0.18) && !resumed {
+            unsafe { libc::kill(pid, libc::SIGCONT) };
+            resumed = true;
+        }
+    });
+    assert!(resumed);
+    assert_eq!(faults, 0, "{}", b.diagnosis());
+    assert!(b.late_starts >= 1, "no late start after a 180 ms stall: {}", b.diagnosis());
+    assert_eq!(b.planned(), [START[0] + 400, START[1] - 400]);
+    assert_eq!(b.steps(monotonic_ns()), b.planned(), "executed = planned once the queue ran");
 }
 
 #[test]

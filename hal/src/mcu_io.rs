@@ -17,7 +17,7 @@ use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError, TrySendError};
 use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -86,6 +86,7 @@ pub struct McuIo {
     rx: Receiver<McuEvent>,
     stop: Arc<AtomicBool>,
     clock: Arc<std::sync::Mutex<ClockSync>>,
+    longest_gap_ns: Arc<AtomicU64>,
     handle: Option<JoinHandle<()>>,
 }
 
@@ -101,9 +102,11 @@ impl McuIo {
         let (ev_tx, rx) = bounded(EVENT_CHANNEL);
         let stop = Arc::new(AtomicBool::new(false));
         let clock = Arc::new(std::sync::Mutex::new(ClockSync::new(CLOCK_HZ)));
-        let (s, c) = (stop.clone(), clock.clone());
-        let handle = std::thread::Builder::new().name("mcu-io".into()).spawn(move || run(cfg, cmd_rx, ev_tx, s, c))?;
-        Ok(Self { tx, rx, stop, clock, handle: Some(handle) })
+        let longest_gap_ns = Arc::new(AtomicU64::new(0));
+        let (s, c, g) = (stop.clone(), clock.clone(), longest_gap_ns.clone());
+        let handle =
+            std::thread::Builder::new().name("mcu-io".into()).spawn(move || run(cfg, cmd_rx, ev_tx, s, c, g))?;
+        Ok(Self { tx, rx, stop, clock, longest_gap_ns, handle: Some(handle) })
     }
 
     /// Queues a command without blocking; gives it back if the channel is full or the thread has ended.
@@ -126,6 +129,12 @@ impl McuIo {
     /// The clock fit (host times are `CLOCK_MONOTONIC` ns, as [`crate::timing::monotonic_ns`]).
     pub fn clock_estimate(&self) -> Option<cbrc_mcu_proto::clock::ClockEstimate> {
         self.clock.lock().ok()?.estimate()
+    }
+
+    /// The longest time between two passes of the thread's loop so far (ns): a stalled thread
+    /// (machine, scheduler) delays every command and answer by as much.
+    pub fn longest_gap_ns(&self) -> u64 {
+        self.longest_gap_ns.load(Ordering::Relaxed)
     }
 
     /// The clock fit if the I/O thread is not updating it right now (never blocks).
@@ -186,7 +195,9 @@ fn run(
     ev: Sender<McuEvent>,
     stop: Arc<AtomicBool>,
     clock: Arc<std::sync::Mutex<ClockSync>>,
+    longest_gap_ns: Arc<AtomicU64>,
 ) {
+    let mut last_pass_ns = now_ns();
     let mut pending: VecDeque<Command> = VecDeque::with_capacity(COMMAND_CHANNEL);
     let mut session: Option<Session> = None;
     let mut next_open = Instant::now();
@@ -228,6 +239,7 @@ fn run(
                 seq_base = seq_base.wrapping_add(64);
             }
             std::thread::sleep(Duration::from_millis(2));
+            last_pass_ns = now_ns();
             continue;
         };
         let mut down: Option<LinkDown> = None;
@@ -240,6 +252,10 @@ fn run(
             Err(e) => down = Some(LinkDown::Port(e.kind())),
         }
         let now = now_ns();
+        if now - last_pass_ns > longest_gap_ns.load(Ordering::Relaxed) {
+            longest_gap_ns.store(now - last_pass_ns, Ordering::Relaxed);
+        }
+        last_pass_ns = now;
         s.link.poll(now);
         // Events.
         while let Some(e) = s.link.next_event() {

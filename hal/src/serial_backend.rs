@@ -258,7 +258,7 @@ impl SerialBackend {
         let c = self.counts;
         format!(
             "answers {}, lost {}, MCU resets {}, link down {}, position mismatches {} (last: axis, planned, read, tick {:?}), \
-             last rejection {:?}, cycles of motion without a ready MCU {}, late starts {} (longest {} ticks)",
+             last rejection {:?}, cycles of motion without a ready MCU {}, late starts {} (longest {} ticks), longest I/O thread stall {} ms",
             c[0],
             c[1],
             c[2],
@@ -268,7 +268,8 @@ impl SerialBackend {
             self.last_rejection,
             self.no_mcu_motion,
             self.late_starts,
-            self.max_start_delay_ticks
+            self.max_start_delay_ticks,
+            self.io.longest_gap_ns() / 1_000_000
         )
     }
 

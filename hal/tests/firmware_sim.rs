@@ -146,7 +146,7 @@ fn connect(sim: &Sim) -> McuIo {
     let t = Instant::now();
     while t.elapsed() < Duration::from_secs(5) {
         if let Some(McuEvent::Connected(info)) = io.event_timeout(Duration::from_millis(100)) {
-            assert_eq!(info.protocol_version, 1);
+            assert_eq!(info.protocol_version, cbrc_mcu_proto::PROTOCOL_VERSION);
             assert_eq!(info.clock_hz, CLOCK_HZ);
             assert_eq!(info.axes, 2);
             return io;
@@ -268,6 +268,44 @@ fn firmware_executes_queued_segments_on_time() {
             worst = worst.max(late);
         }
         eprintln!("axis {axis}: {} steps, all within {worst} ticks ({} µs) of schedule", got.len(), worst / 2);
+    }
+}
+
+#[test]
+fn firmware_starts_a_late_segment_late_and_reports_the_delay() {
+    let _one = one_at_a_time();
+    build_firmware();
+    let sim = Sim::start("late");
+    let io = connect(&sim);
+    io.send(Command::Enable).unwrap();
+    assert!(matches!(answer(&io, "Enable"), Response::Done { .. }));
+    // The step clock 100 ms in the past: the segment's first step is long overdue on arrival.
+    let clock = mcu_clock(&io).wrapping_sub(CLOCK_HZ / 10);
+    io.send(Command::SetStepClock { axis: 1, clock_ticks: clock }).unwrap();
+    assert!(matches!(answer(&io, "SetStepClock"), Response::Done { .. }));
+    let seg = Segment { axis: 1, dir_positive: true, interval_ticks: 1000, count: 20, add_ticks: 0 };
+    io.send(Command::QueueStep(seg)).unwrap();
+    let delay = match answer(&io, "QueueStep") {
+        Response::Queued { axis: 1, start_delay_ticks, .. } => start_delay_ticks,
+        r => panic!("QueueStep answered {r:?}"),
+    };
+    assert!(delay > CLOCK_HZ / 10, "a segment due 100 ms ago reported a start delay of {delay} ticks");
+    // Behind it, a segment follows the late one: no delay of its own.
+    io.send(Command::QueueStep(Segment { count: 5, ..seg })).unwrap();
+    assert!(matches!(answer(&io, "QueueStep"), Response::Queued { start_delay_ticks: 0, .. }));
+    let st = wait_status(&io, |s| s.flags & 0b100 == 0 && s.queue_free[1] == 16, Duration::from_secs(5));
+    assert_eq!((st.late_steps, st.faults & faults::STEP_LATE), (1, faults::STEP_LATE), "{st:?}");
+    assert_eq!(read_positions(&io)[1], 25);
+    drop(io);
+    let (clock0, steps, stderr) = sim.finish();
+    let got: Vec<_> = steps.iter().filter(|s| s.1 == 1).collect();
+    assert_eq!(got.len(), 25, "{stderr}");
+    // Every step where the delay puts it: the first at clock + interval + delay.
+    let first = clock as u64 + 1000 + delay as u64;
+    for (k, g) in got.iter().enumerate() {
+        let tick = (g.0 - clock0) as i64 / 8;
+        let late = tick - (first + 1000 * k as u64) as i64;
+        assert!((0..=STEP_TOLERANCE_TICKS as i64).contains(&late), "step {k} at tick {tick}, {late} ticks off the delayed schedule");
     }
 }
 

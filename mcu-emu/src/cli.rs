@@ -266,7 +266,9 @@ fn run() -> Result<()> {
         // Steps due by now first, so an answer's positions are those at its clock.
         mcu.advance(now_ticks, |_, _, _| {});
         mcu.receive(&faulty_in, now_ticks, &mut out);
-        mcu.watchdog(now_ticks);
+        if let Some(last) = mcu.watchdog(now_ticks) {
+            eprintln!("cbrc-mcu-emu: watchdog: no valid frame from tick {last} to {now_ticks}: motors off");
+        }
         if let Some(f) = &mut trace {
             for q in mcu.take_trace() {
                 let lead_ms =

@@ -244,12 +244,15 @@ impl Emulator {
     /// The watchdog at `now_ticks`: call after [`Self::receive`] has taken every byte that
     /// arrived by then (the chip receives continuously; an emulator that stalled must not
     /// count its own stall as the host's silence).
-    pub fn watchdog(&mut self, now_ticks: u64) {
+    /// Returns the tick of the last valid frame when it trips.
+    pub fn watchdog(&mut self, now_ticks: u64) -> Option<u64> {
         let watchdog_ticks = WATCHDOG_MS as u64 * (CLOCK_HZ as u64 / 1000);
         if self.enabled && now_ticks.saturating_sub(self.last_valid_ticks) > watchdog_ticks {
             self.motors_off();
             self.faults |= fault::WATCHDOG;
+            return Some(self.last_valid_ticks);
         }
+        None
     }
 }
 
