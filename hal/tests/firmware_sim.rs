@@ -305,7 +305,10 @@ fn firmware_starts_a_late_segment_late_and_reports_the_delay() {
     for (k, g) in got.iter().enumerate() {
         let tick = (g.0 - clock0) as i64 / 8;
         let late = tick - (first + 1000 * k as u64) as i64;
-        assert!((0..=STEP_TOLERANCE_TICKS as i64).contains(&late), "step {k} at tick {tick}, {late} ticks off the delayed schedule");
+        assert!(
+            (0..=STEP_TOLERANCE_TICKS as i64).contains(&late),
+            "step {k} at tick {tick}, {late} ticks off the delayed schedule"
+        );
     }
 }
 
