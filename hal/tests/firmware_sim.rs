@@ -300,11 +300,12 @@ fn firmware_starts_a_late_segment_late_and_reports_the_delay() {
     let (clock0, steps, stderr) = sim.finish();
     let got: Vec<_> = steps.iter().filter(|s| s.1 == 1).collect();
     assert_eq!(got.len(), 25, "{stderr}");
-    // Every step where the delay puts it: the first at clock + interval + delay.
-    let first = clock as u64 + 1000 + delay as u64;
+    // Every step where the delay puts it: the first at clock + interval + delay (the 32-bit
+    // MCU clock: `clock` wraps below zero when the test starts within 100 ms of boot).
+    let first = clock.wrapping_add(1000).wrapping_add(delay);
     for (k, g) in got.iter().enumerate() {
         let tick = (g.0 - clock0) as i64 / 8;
-        let late = tick - (first + 1000 * k as u64) as i64;
+        let late = (tick as u32).wrapping_sub(first.wrapping_add(1000 * k as u32)) as i32 as i64;
         assert!(
             (0..=STEP_TOLERANCE_TICKS as i64).contains(&late),
             "step {k} at tick {tick}, {late} ticks off the delayed schedule"
