@@ -7,10 +7,12 @@
 //! queues, positions and the link's sync are lost; the crane itself stays where it is.
 //!
 //! The emulator's loop can be stalled by the machine (a VM stalls processes for tens of ms).
-//! After a stall it runs the steps that came due at their own ticks (the plant sees them on
-//! time, as from an MCU that never stalls) and then executes the commands that arrived during
-//! the stall at the current tick: to the host, a stall of the emulator looks like a link that
-//! delivered late, which the protocol handles (late starts are reported in `Queued`).
+//! A real MCU receives by interrupt whatever its main loop does, so after a stall the bytes
+//! that came meanwhile are taken as received when the stall began, and then the steps that
+//! came due run at their own ticks (the plant sees them on time, as from an MCU that never
+//! stalls). Answers go out after the stall, so to the host it looks like a link that answered
+//! late. A segment that the host itself sent after its first step was due is still started
+//! late and says so in `Queued`.
 //! `--trace FILE` writes one line per `QueueStep` (tick, axis, queue depth, lead, start delay)
 //! and per loop stall over 5 ms.
 
@@ -76,6 +78,14 @@ struct Args {
     /// of the queue in ms, start delay in ticks) and every loop stall over 5 ms to FILE.
     #[arg(long, value_name = "FILE")]
     trace: Option<PathBuf>,
+}
+
+/// A loop gap longer than this is a stall of the process (its loop sleeps 0.2 ms).
+const STALL_GAP: Duration = Duration::from_millis(2);
+
+/// The MCU clock's tick at `t` since the start.
+fn ticks_of(t: Duration) -> u64 {
+    (t.as_nanos() * CLOCK_HZ as u128 / 1_000_000_000) as u64
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -204,89 +214,104 @@ fn run() -> Result<()> {
             eprintln!("cbrc-mcu-emu: MCU reset");
         }
         let elapsed = t0.elapsed();
-        let now_ticks = (elapsed.as_nanos() * CLOCK_HZ as u128 / 1_000_000_000) as u64;
+        let now_ticks = ticks_of(elapsed);
         if let Some(f) = &mut trace {
             let gap = elapsed.saturating_sub(last_loop);
             if gap > Duration::from_millis(5) {
                 writeln!(f, "stall {:.1} ms until tick {now_ticks}", gap.as_secs_f64() * 1e3)?;
             }
         }
+        // A real MCU's UART takes bytes by interrupt as they come, whatever its main loop does.
+        // After a stall of this process (not of an MCU: of the machine), the bytes that came
+        // meanwhile count as received when the stall began (the earliest they can have come),
+        // and only then are the stall's periods run: a segment the host sent in time is queued
+        // before its first step is due, as on the real board. Otherwise the plant first, then
+        // the link at the current tick.
+        let stalled = elapsed.saturating_sub(last_loop) > STALL_GAP;
+        let io_ticks = if stalled { ticks_of(last_loop) } else { now_ticks };
         last_loop = elapsed;
-        // The plant in 1 ms steps up to now, the MCU's steps executed up to each step's instant
-        // (a late loop catches up without bunching the steps).
-        while next_plant <= elapsed {
-            let plant_ticks = (next_plant.as_nanos() * CLOCK_HZ as u128 / 1_000_000_000) as u64;
-            mcu.advance(plant_ticks, |_, _, _| {});
-            next_plant += Duration::from_secs_f64(dt_s);
-            let p = mcu.positions();
-            let targets = [base_steps[0] + p[0] as i64, base_steps[1] + p[1] as i64];
-            if let Err(e) = plant.step(dt_s, targets) {
-                eprintln!("cbrc-mcu-emu: plant: {e}");
-            }
-            if let Some((_, p)) = &truth {
-                truth_seq += 1;
-                let _ = p.send_copy(plant.truth_msg(cbrc_hal::timing::monotonic_ns(), truth_seq));
-            }
-            for s in plant.samples() {
-                if in_menu.get(s.cell).copied().unwrap_or(true) {
-                    continue;
+        for phase in 0..2 {
+            if (phase == 0) != stalled {
+                // The plant in 1 ms steps up to now, the MCU's steps executed up to each step's instant
+                // (a late loop catches up without bunching the steps).
+                while next_plant <= elapsed {
+                    let plant_ticks = ticks_of(next_plant);
+                    mcu.advance(plant_ticks, |_, _, _| {});
+                    next_plant += Duration::from_secs_f64(dt_s);
+                    let p = mcu.positions();
+                    let targets = [base_steps[0] + p[0] as i64, base_steps[1] + p[1] as i64];
+                    if let Err(e) = plant.step(dt_s, targets) {
+                        eprintln!("cbrc-mcu-emu: plant: {e}");
+                    }
+                    if let Some((_, p)) = &truth {
+                        truth_seq += 1;
+                        let _ = p.send_copy(plant.truth_msg(cbrc_hal::timing::monotonic_ns(), truth_seq));
+                    }
+                    for s in plant.samples() {
+                        if in_menu.get(s.cell).copied().unwrap_or(true) {
+                            continue;
+                        }
+                        if let Some(pty) = scales.get(s.cell) {
+                            let raw = args.raw.then_some(s.raw_counts);
+                            pty.write(
+                                openscale::line(next_plant.as_millis() as u64, s.value_n, unit, raw, 24.5).as_bytes(),
+                            )?;
+                        }
+                    }
                 }
-                if let Some(pty) = scales.get(s.cell) {
-                    let raw = args.raw.then_some(s.raw_counts);
-                    pty.write(openscale::line(next_plant.as_millis() as u64, s.value_n, unit, raw, 24.5).as_bytes())?;
+            } else {
+                raw_in.clear();
+                loop {
+                    let n = mcu_pty.read(&mut buf)?;
+                    if n == 0 {
+                        break;
+                    }
+                    raw_in.extend_from_slice(&buf[..n]);
+                }
+                if !raw_in.is_empty() && garbage_left > 0 {
+                    let g: Vec<u8> = (0..garbage_left)
+                        .map(|_| {
+                            rng ^= rng << 13;
+                            rng ^= rng >> 7;
+                            rng ^= rng << 17;
+                            (rng >> 24) as u8
+                        })
+                        .collect();
+                    mcu_pty.write(&g)?;
+                    garbage_left = 0;
+                }
+                faulty_in.clear();
+                pipe_in.pass(&raw_in, &mut faulty_in);
+                if raw_in.is_empty() {
+                    pipe_in.flush(&mut faulty_in);
+                }
+                out.clear();
+                // Steps due by then first, so an answer's positions are those at its clock.
+                mcu.advance(io_ticks, |_, _, _| {});
+                mcu.receive(&faulty_in, io_ticks, &mut out);
+                if let Some(last) = mcu.watchdog(io_ticks) {
+                    eprintln!("cbrc-mcu-emu: watchdog: no valid frame from tick {last} to {io_ticks}: motors off");
+                }
+                if let Some(f) = &mut trace {
+                    for q in mcu.take_trace() {
+                        let lead_ms =
+                            q.end_before.map_or(f64::NAN, |e| (e as f64 - q.now_ticks as f64) * 1e3 / CLOCK_HZ as f64);
+                        writeln!(
+                            f,
+                            "queue tick {} axis {} queued {} lead {lead_ms:.1} ms start_delay {}",
+                            q.now_ticks, q.axis, q.queued_before, q.start_delay_ticks
+                        )?;
+                    }
+                }
+                faulty_out.clear();
+                pipe_out.pass(&out, &mut faulty_out);
+                if out.is_empty() {
+                    pipe_out.flush(&mut faulty_out);
+                }
+                if !faulty_out.is_empty() {
+                    mcu_pty.write(&faulty_out)?;
                 }
             }
-        }
-        raw_in.clear();
-        loop {
-            let n = mcu_pty.read(&mut buf)?;
-            if n == 0 {
-                break;
-            }
-            raw_in.extend_from_slice(&buf[..n]);
-        }
-        if !raw_in.is_empty() && garbage_left > 0 {
-            let g: Vec<u8> = (0..garbage_left)
-                .map(|_| {
-                    rng ^= rng << 13;
-                    rng ^= rng >> 7;
-                    rng ^= rng << 17;
-                    (rng >> 24) as u8
-                })
-                .collect();
-            mcu_pty.write(&g)?;
-            garbage_left = 0;
-        }
-        faulty_in.clear();
-        pipe_in.pass(&raw_in, &mut faulty_in);
-        if raw_in.is_empty() {
-            pipe_in.flush(&mut faulty_in);
-        }
-        out.clear();
-        // Steps due by now first, so an answer's positions are those at its clock.
-        mcu.advance(now_ticks, |_, _, _| {});
-        mcu.receive(&faulty_in, now_ticks, &mut out);
-        if let Some(last) = mcu.watchdog(now_ticks) {
-            eprintln!("cbrc-mcu-emu: watchdog: no valid frame from tick {last} to {now_ticks}: motors off");
-        }
-        if let Some(f) = &mut trace {
-            for q in mcu.take_trace() {
-                let lead_ms =
-                    q.end_before.map_or(f64::NAN, |e| (e as f64 - q.now_ticks as f64) * 1e3 / CLOCK_HZ as f64);
-                writeln!(
-                    f,
-                    "queue tick {} axis {} queued {} lead {lead_ms:.1} ms start_delay {}",
-                    q.now_ticks, q.axis, q.queued_before, q.start_delay_ticks
-                )?;
-            }
-        }
-        faulty_out.clear();
-        pipe_out.pass(&out, &mut faulty_out);
-        if out.is_empty() {
-            pipe_out.flush(&mut faulty_out);
-        }
-        if !faulty_out.is_empty() {
-            mcu_pty.write(&faulty_out)?;
         }
         for (i, pty) in scales.iter().enumerate() {
             let n = pty.read(&mut buf)?;
