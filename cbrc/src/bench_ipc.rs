@@ -7,6 +7,10 @@
 //! them — busy-polling, or woken by an iceoryx2 event — and records now − stamp, one way.
 //! Sender and receiver run under SCHED_FIFO when permitted (`--rt-priority`), as the HAL's
 //! loop does: otherwise the figure measures the machine's other load, not the transport.
+//! Machine floor: before them, on the same thread and policy, 3000 absolute 1 ms sleeps (how
+//! late they wake) and 2 s of spinning on the clock (how often the thread loses the CPU), with
+//! the hypervisor's steal time and the kernel's preemption model: what no program could beat
+//! here.
 //! Jitter: `cbrc up` runs the stack for `--jitter-s`; the HAL's status carries each 100 ms
 //! interval's median period, 99th percentile and largest deviation from nominal; reported are
 //! the median over intervals of the interval p99 and the largest deviation seen.
@@ -153,6 +157,100 @@ fn latency_run(mode: &str, n: usize) -> Result<(f64, f64, f64)> {
     Ok(percentiles(v))
 }
 
+/// What the machine itself allows a real-time thread, measured with the latency runs' policy:
+/// the floor under both figures of this benchmark.
+struct MachineFloor {
+    /// Lateness of absolute-deadline 1 ms sleeps (µs): p50, p99, p99.9, max.
+    timer_wake_us: (f64, f64, f64, f64),
+    /// A thread spinning on the clock: share of 1 ms windows in which it lost the CPU for over
+    /// 50 µs (%), and the longest such gap (µs).
+    spin_windows_gap_over_50us_percent: f64,
+    spin_gap_max_us: f64,
+    /// Time stolen by the hypervisor during these measurements (% of all CPU time).
+    steal_percent: Option<f64>,
+    /// The kernel's preemption model as the kernel states it.
+    kernel: String,
+}
+
+/// Steal and total jiffies of all CPUs, from `/proc/stat`.
+fn steal_and_total() -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let v: Vec<u64> = stat.lines().next()?.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect();
+    Some((*v.get(7)?, v.iter().sum()))
+}
+
+/// The kernel's preemption model: the live one where debugfs shows it, else the build's
+/// `CONFIG_PREEMPT*` choice from `/proc/config.gz`, else the version string.
+fn preemption_model() -> String {
+    if let Ok(m) = std::fs::read_to_string("/sys/kernel/debug/sched/preempt") {
+        return format!("preempt {}", m.trim());
+    }
+    let version = std::fs::read_to_string("/proc/sys/kernel/version").unwrap_or_default().trim().to_string();
+    let mut config = String::new();
+    let read = std::fs::File::open("/proc/config.gz")
+        .and_then(|f| std::io::Read::read_to_string(&mut flate2::read::GzDecoder::new(f), &mut config));
+    if read.is_err() {
+        return if version.is_empty() { "unknown".into() } else { version };
+    }
+    let chosen: Vec<&str> = config
+        .lines()
+        .filter(|l| {
+            ["CONFIG_PREEMPT_NONE=y", "CONFIG_PREEMPT_VOLUNTARY=y", "CONFIG_PREEMPT=y", "CONFIG_PREEMPT_RT=y"]
+                .contains(l)
+                || *l == "CONFIG_PREEMPT_DYNAMIC=y"
+        })
+        .map(|l| l.trim_start_matches("CONFIG_").trim_end_matches("=y"))
+        .collect();
+    format!("{} ({version})", chosen.join(" + "))
+}
+
+/// Measures [`MachineFloor`]: `wakeups` 1 ms sleeps, then `spin_s` of spinning in 200 ms
+/// bursts with 50 ms pauses (a real-time thread that never pauses is throttled by the kernel).
+fn machine_floor(wakeups: usize, spin_s: f64) -> MachineFloor {
+    let st0 = steal_and_total();
+    let mut late = Vec::with_capacity(wakeups);
+    let mut due = now_ns();
+    for _ in 0..wakeups {
+        due += 1_000_000;
+        cbrc_hal::timing::sleep_until_ns(due);
+        late.push(now_ns().saturating_sub(due));
+    }
+    let (p50, p99, p999) = percentiles(late.clone());
+    let max = late.iter().max().copied().unwrap_or(0) as f64 * 1e-3;
+    let (mut windows, mut bad, mut gap_max) = (0u64, 0u64, 0u64);
+    let bursts = (spin_s / 0.2).ceil().max(1.0) as usize;
+    for _ in 0..bursts {
+        let start = now_ns();
+        let (mut prev, mut window_start, mut window_bad) = (start, start, false);
+        while prev - start < 200_000_000 {
+            let t = now_ns();
+            let gap = t - prev;
+            gap_max = gap_max.max(gap);
+            window_bad |= gap > 50_000;
+            if t - window_start >= 1_000_000 {
+                windows += 1;
+                bad += u64::from(window_bad);
+                window_bad = false;
+                window_start = t;
+            }
+            prev = t;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let steal_percent = match (st0, steal_and_total()) {
+        (Some((s0, t0)), Some((s1, t1))) if t1 > t0 => Some(100.0 * (s1 - s0) as f64 / (t1 - t0) as f64),
+        _ => None,
+    };
+    let kernel = preemption_model();
+    MachineFloor {
+        timer_wake_us: (p50, p99, p999, max),
+        spin_windows_gap_over_50us_percent: if windows > 0 { 100.0 * bad as f64 / windows as f64 } else { f64::NAN },
+        spin_gap_max_us: gap_max as f64 * 1e-3,
+        steal_percent,
+        kernel,
+    }
+}
+
 /// CPU time (utime + stime) of process `pid` so far (s), from `/proc/<pid>/stat`.
 fn cpu_time_s(pid: u32) -> Option<f64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
@@ -269,10 +367,11 @@ pub fn run(a: &BenchIpcArgs) -> Result<()> {
     }
     // The latency runs on their own thread: its real-time policy is inherited by the receiving
     // child it starts, not by the stack the jitter run starts from the main thread.
-    let (busy, event, realtime) = std::thread::scope(|sc| {
+    let (floor, busy, event, realtime) = std::thread::scope(|sc| {
         sc.spawn(|| -> Result<_> {
             let realtime = a.rt_priority > 0 && cbrc_hal::timing::request_realtime(a.rt_priority).is_ok();
-            Ok((latency_run("busy", a.messages)?, latency_run("event", a.messages)?, realtime))
+            let floor = machine_floor(3000, 2.0);
+            Ok((floor, latency_run("busy", a.messages)?, latency_run("event", a.messages)?, realtime))
         })
         .join()
         .map_err(|_| anyhow!("the latency thread panicked"))?
@@ -290,12 +389,34 @@ pub fn run(a: &BenchIpcArgs) -> Result<()> {
                                 "event": { "p50": event.0, "p99": event.1, "p999": event.2 } },
                 "loop_jitter_us": j, "overruns": jitter.as_ref().map(|j| j.overruns), "cpu_percent": cpu,
                 "latency_realtime": realtime,
+                "machine": {
+                    "timer_wake_us": { "p50": floor.timer_wake_us.0, "p99": floor.timer_wake_us.1,
+                                       "p999": floor.timer_wake_us.2, "max": floor.timer_wake_us.3 },
+                    "spin_windows_gap_over_50us_percent": floor.spin_windows_gap_over_50us_percent,
+                    "spin_gap_max_us": floor.spin_gap_max_us,
+                    "steal_percent": floor.steal_percent,
+                    "kernel": floor.kernel,
+                },
                 "messages": a.messages, "jitter_s": a.jitter_s,
             })
         );
     } else {
         let how = if realtime { "SCHED_FIFO" } else { "normal scheduler" };
         println!("latency runs under the {how}");
+        let w = floor.timer_wake_us;
+        println!(
+            "machine floor: 1 ms sleeps wake late by p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs, max {:.1} µs; \
+             a spinning thread lost the CPU for over 50 µs in {:.2} % of 1 ms windows (longest {:.1} µs); \
+             steal {}; kernel {}",
+            w.0,
+            w.1,
+            w.2,
+            w.3,
+            floor.spin_windows_gap_over_50us_percent,
+            floor.spin_gap_max_us,
+            floor.steal_percent.map_or("unknown".into(), |p| format!("{p:.2} %")),
+            floor.kernel
+        );
         println!("hal/steps latency, busy poll: p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs", busy.0, busy.1, busy.2);
         println!("hal/steps latency, event:     p50 {:.1} µs, p99 {:.1} µs, p99.9 {:.1} µs", event.0, event.1, event.2);
         if let Some(j) = &jitter {

@@ -238,3 +238,27 @@ fn a_killed_estimator_blocks_moves_until_it_is_back_and_a_killed_hal_restarts_di
     let m = json(&stack.args(&["move", "--x", "0", "--y", "0", "--wait", "--json"]));
     assert_eq!(m["final_state"], "idle");
 }
+
+/// `cbrc bench ipc` without the stack run (`--jitter-s 0`): the latency of both modes and the
+/// machine's floor under them, as JSON with ordered percentiles; bad arguments refused.
+#[test]
+fn bench_ipc_reports_latency_and_the_machine_floor() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let v = json(&["bench", "ipc", "--messages", "300", "--jitter-s", "0", "--json"]);
+    for mode in ["busy", "event"] {
+        let l = &v["latency_us"][mode];
+        let (p50, p99, p999) = (l["p50"].as_f64().unwrap(), l["p99"].as_f64().unwrap(), l["p999"].as_f64().unwrap());
+        assert!(p50 > 0.0 && p50 <= p99 && p99 <= p999, "{mode}: {l}");
+    }
+    let m = &v["machine"];
+    let w = &m["timer_wake_us"];
+    let (p50, p99, max) = (w["p50"].as_f64().unwrap(), w["p99"].as_f64().unwrap(), w["max"].as_f64().unwrap());
+    assert!(p50 > 0.0 && p50 <= p99 && p99 <= max, "{w}");
+    let share = m["spin_windows_gap_over_50us_percent"].as_f64().unwrap();
+    assert!((0.0..=100.0).contains(&share), "{m}");
+    assert!(!m["kernel"].as_str().unwrap().is_empty(), "{m}");
+    assert!(v["loop_jitter_us"].is_null());
+    let bad = cbrc(&["bench", "ipc", "--messages", "5"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--messages must be 100 to 1000000"));
+}

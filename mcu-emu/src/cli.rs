@@ -7,11 +7,11 @@
 //! queues, positions and the link's sync are lost; the crane itself stays where it is.
 //!
 //! The emulator's loop can be stalled by the machine (a VM stalls processes for tens of ms).
-//! A real MCU receives by interrupt whatever its main loop does, so after a stall the bytes
-//! that came meanwhile are taken as received when the stall began, and then the steps that
-//! came due run at their own ticks (the plant sees them on time, as from an MCU that never
-//! stalls). Answers go out after the stall, so to the host it looks like a link that answered
-//! late. A segment that the host itself sent after its first step was due is still started
+//! A real MCU receives by interrupt whatever its main loop does, so after a stall the steps
+//! that came due run at their own ticks (the plant sees them on time, as from an MCU that never
+//! stalls) and the bytes that came meanwhile are received during those periods at the line's
+//! rate from the stall's start. Answers go out after the stall, so to the host it looks like a
+//! link that answered late. A segment that the host itself sent after its first step was due is still started
 //! late and says so in `Queued`.
 //! `--trace FILE` writes one line per `QueueStep` (tick, axis, queue depth, lead, start delay)
 //! and per loop stall over 5 ms.
@@ -78,6 +78,90 @@ struct Args {
     /// of the queue in ms, start delay in ticks) and every loop stall over 5 ms to FILE.
     #[arg(long, value_name = "FILE")]
     trace: Option<PathBuf>,
+}
+
+/// Bytes the serial line carries in 1 ms at the protocol's 250000 baud (10 bits a byte).
+const LINE_BYTES_PER_MS: usize = 25;
+
+/// Reads what the host sent, injects the configured garbage and link faults, and appends the
+/// bytes the MCU is to receive to `to_mcu`.
+fn read_link(
+    pty: &Pty,
+    buf: &mut [u8],
+    raw_in: &mut Vec<u8>,
+    garbage_left: &mut usize,
+    rng: &mut u64,
+    pipe_in: &mut FaultyPipe,
+    to_mcu: &mut Vec<u8>,
+) -> Result<()> {
+    raw_in.clear();
+    loop {
+        let n = pty.read(buf)?;
+        if n == 0 {
+            break;
+        }
+        raw_in.extend_from_slice(&buf[..n]);
+    }
+    if !raw_in.is_empty() && *garbage_left > 0 {
+        let g: Vec<u8> = (0..*garbage_left)
+            .map(|_| {
+                *rng ^= *rng << 13;
+                *rng ^= *rng >> 7;
+                *rng ^= *rng << 17;
+                (*rng >> 24) as u8
+            })
+            .collect();
+        pty.write(&g)?;
+        *garbage_left = 0;
+    }
+    pipe_in.pass(raw_in, to_mcu);
+    if raw_in.is_empty() {
+        pipe_in.flush(to_mcu);
+    }
+    Ok(())
+}
+
+/// The MCU's side of the serial line.
+struct Link<'a> {
+    mcu: &'a mut Emulator,
+    pty: &'a Pty,
+    pipe_out: &'a mut FaultyPipe,
+    out: &'a mut Vec<u8>,
+    faulty_out: &'a mut Vec<u8>,
+    trace: Option<&'a mut std::io::BufWriter<std::fs::File>>,
+}
+
+impl Link<'_> {
+    /// The MCU at `ticks`: executes the steps due by then (so an answer's positions are those
+    /// at its clock), receives `bytes`, checks its watchdog, and sends its answers.
+    fn answer(&mut self, bytes: &[u8], ticks: u64) -> Result<()> {
+        self.out.clear();
+        self.mcu.advance(ticks, |_, _, _| {});
+        self.mcu.receive(bytes, ticks, self.out);
+        if let Some(last) = self.mcu.watchdog(ticks) {
+            eprintln!("cbrc-mcu-emu: watchdog: no valid frame from tick {last} to {ticks}: motors off");
+        }
+        if let Some(f) = self.trace.as_deref_mut() {
+            for q in self.mcu.take_trace() {
+                let lead_ms =
+                    q.end_before.map_or(f64::NAN, |e| (e as f64 - q.now_ticks as f64) * 1e3 / CLOCK_HZ as f64);
+                writeln!(
+                    f,
+                    "queue tick {} axis {} queued {} lead {lead_ms:.1} ms start_delay {}",
+                    q.now_ticks, q.axis, q.queued_before, q.start_delay_ticks
+                )?;
+            }
+        }
+        self.faulty_out.clear();
+        self.pipe_out.pass(self.out, self.faulty_out);
+        if self.out.is_empty() {
+            self.pipe_out.flush(self.faulty_out);
+        }
+        if !self.faulty_out.is_empty() {
+            self.pty.write(self.faulty_out)?;
+        }
+        Ok(())
+    }
 }
 
 /// A loop gap longer than this is a stall of the process (its loop sleeps 0.2 ms).
@@ -197,7 +281,7 @@ fn run() -> Result<()> {
     let mut last_loop = Duration::ZERO;
     let t0 = Instant::now();
     let mut buf = [0u8; 1024];
-    let (mut raw_in, mut faulty_in, mut out, mut faulty_out) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut raw_in, mut pending, mut out, mut faulty_out) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut garbage_left = args.garbage;
     let mut rng = args.fault_seed | 1;
     for s in &scales {
@@ -222,97 +306,60 @@ fn run() -> Result<()> {
             }
         }
         // A real MCU's UART takes bytes by interrupt as they come, whatever its main loop does.
-        // After a stall of this process (not of an MCU: of the machine), the bytes that came
-        // meanwhile count as received when the stall began (the earliest they can have come),
-        // and only then are the stall's periods run: a segment the host sent in time is queued
-        // before its first step is due, as on the real board. Otherwise the plant first, then
-        // the link at the current tick.
+        // After a stall of this process (of the machine, not of an MCU), the bytes that came
+        // meanwhile are handed to the MCU during the stall's periods at the line's rate from
+        // the stall's start (the earliest they can have come), each period's steps executed
+        // first: a segment the host sent in time is queued before its first step is due, and
+        // the queue frees as it would have. Otherwise the plant first, then the link now.
         let stalled = elapsed.saturating_sub(last_loop) > STALL_GAP;
-        let io_ticks = if stalled { ticks_of(last_loop) } else { now_ticks };
         last_loop = elapsed;
-        for phase in 0..2 {
-            if (phase == 0) != stalled {
-                // The plant in 1 ms steps up to now, the MCU's steps executed up to each step's instant
-                // (a late loop catches up without bunching the steps).
-                while next_plant <= elapsed {
-                    let plant_ticks = ticks_of(next_plant);
-                    mcu.advance(plant_ticks, |_, _, _| {});
-                    next_plant += Duration::from_secs_f64(dt_s);
-                    let p = mcu.positions();
-                    let targets = [base_steps[0] + p[0] as i64, base_steps[1] + p[1] as i64];
-                    if let Err(e) = plant.step(dt_s, targets) {
-                        eprintln!("cbrc-mcu-emu: plant: {e}");
-                    }
-                    if let Some((_, p)) = &truth {
-                        truth_seq += 1;
-                        let _ = p.send_copy(plant.truth_msg(cbrc_hal::timing::monotonic_ns(), truth_seq));
-                    }
-                    for s in plant.samples() {
-                        if in_menu.get(s.cell).copied().unwrap_or(true) {
-                            continue;
-                        }
-                        if let Some(pty) = scales.get(s.cell) {
-                            let raw = args.raw.then_some(s.raw_counts);
-                            pty.write(
-                                openscale::line(next_plant.as_millis() as u64, s.value_n, unit, raw, 24.5).as_bytes(),
-                            )?;
-                        }
-                    }
+        let mut link = Link {
+            mcu: &mut mcu,
+            pty: &mcu_pty,
+            pipe_out: &mut pipe_out,
+            out: &mut out,
+            faulty_out: &mut faulty_out,
+            trace: trace.as_mut(),
+        };
+        pending.clear();
+        if stalled {
+            read_link(&mcu_pty, &mut buf, &mut raw_in, &mut garbage_left, &mut rng, &mut pipe_in, &mut pending)?;
+        }
+        let mut delivered = 0;
+        // The plant in 1 ms steps up to now, the MCU's steps executed up to each step's instant
+        // (a late loop catches up without bunching the steps).
+        while next_plant <= elapsed {
+            let plant_ticks = ticks_of(next_plant);
+            if stalled {
+                let chunk = &pending[delivered..(delivered + LINE_BYTES_PER_MS).min(pending.len())];
+                delivered += chunk.len();
+                link.answer(chunk, plant_ticks)?;
+            }
+            link.mcu.advance(plant_ticks, |_, _, _| {});
+            next_plant += Duration::from_secs_f64(dt_s);
+            let p = link.mcu.positions();
+            let targets = [base_steps[0] + p[0] as i64, base_steps[1] + p[1] as i64];
+            if let Err(e) = plant.step(dt_s, targets) {
+                eprintln!("cbrc-mcu-emu: plant: {e}");
+            }
+            if let Some((_, p)) = &truth {
+                truth_seq += 1;
+                let _ = p.send_copy(plant.truth_msg(cbrc_hal::timing::monotonic_ns(), truth_seq));
+            }
+            for s in plant.samples() {
+                if in_menu.get(s.cell).copied().unwrap_or(true) {
+                    continue;
                 }
-            } else {
-                raw_in.clear();
-                loop {
-                    let n = mcu_pty.read(&mut buf)?;
-                    if n == 0 {
-                        break;
-                    }
-                    raw_in.extend_from_slice(&buf[..n]);
-                }
-                if !raw_in.is_empty() && garbage_left > 0 {
-                    let g: Vec<u8> = (0..garbage_left)
-                        .map(|_| {
-                            rng ^= rng << 13;
-                            rng ^= rng >> 7;
-                            rng ^= rng << 17;
-                            (rng >> 24) as u8
-                        })
-                        .collect();
-                    mcu_pty.write(&g)?;
-                    garbage_left = 0;
-                }
-                faulty_in.clear();
-                pipe_in.pass(&raw_in, &mut faulty_in);
-                if raw_in.is_empty() {
-                    pipe_in.flush(&mut faulty_in);
-                }
-                out.clear();
-                // Steps due by then first, so an answer's positions are those at its clock.
-                mcu.advance(io_ticks, |_, _, _| {});
-                mcu.receive(&faulty_in, io_ticks, &mut out);
-                if let Some(last) = mcu.watchdog(io_ticks) {
-                    eprintln!("cbrc-mcu-emu: watchdog: no valid frame from tick {last} to {io_ticks}: motors off");
-                }
-                if let Some(f) = &mut trace {
-                    for q in mcu.take_trace() {
-                        let lead_ms =
-                            q.end_before.map_or(f64::NAN, |e| (e as f64 - q.now_ticks as f64) * 1e3 / CLOCK_HZ as f64);
-                        writeln!(
-                            f,
-                            "queue tick {} axis {} queued {} lead {lead_ms:.1} ms start_delay {}",
-                            q.now_ticks, q.axis, q.queued_before, q.start_delay_ticks
-                        )?;
-                    }
-                }
-                faulty_out.clear();
-                pipe_out.pass(&out, &mut faulty_out);
-                if out.is_empty() {
-                    pipe_out.flush(&mut faulty_out);
-                }
-                if !faulty_out.is_empty() {
-                    mcu_pty.write(&faulty_out)?;
+                if let Some(pty) = scales.get(s.cell) {
+                    let raw = args.raw.then_some(s.raw_counts);
+                    pty.write(openscale::line(next_plant.as_millis() as u64, s.value_n, unit, raw, 24.5).as_bytes())?;
                 }
             }
         }
+        if !stalled {
+            read_link(&mcu_pty, &mut buf, &mut raw_in, &mut garbage_left, &mut rng, &mut pipe_in, &mut pending)?;
+        }
+        link.answer(&pending[delivered..], now_ticks)?;
         for (i, pty) in scales.iter().enumerate() {
             let n = pty.read(&mut buf)?;
             if !in_menu[i] && buf[..n].contains(&b'x') {
