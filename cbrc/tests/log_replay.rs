@@ -69,7 +69,7 @@ fn a_recorded_run_reads_back_replays_bit_for_bit_and_exports() {
     }
     let steps = count(&info, "hal/steps");
     // One step message per HAL cycle: between two recorded statuses, exactly as many as the
-    // HAL's cycle counter advanced (a cycle that misses its deadline is skipped, not bunched).
+    // HAL's cycle counter advanced (the sim backend executes the periods a late loop missed).
     let (mut statuses, mut step_times) = (Vec::new(), Vec::new());
     cbrc_recorder::for_each_message(&log, |m| {
         if m.topic.ends_with("/hal/status") {
@@ -85,8 +85,8 @@ fn a_recorded_run_reads_back_replays_bit_for_bit_and_exports() {
     assert_eq!(between, last.cycles - first.cycles, "step messages vs the HAL's cycle counter");
     let hal_rate = (last.cycles - first.cycles) as f64 / ((last.t_ns - first.t_ns) as f64 * 1e-9);
     assert!((rate(&info, "hal/steps") / hal_rate - 1.0).abs() < 0.02, "log rate vs HAL cycles: {info}");
-    // The loop runs at 1 kHz; deadlines missed on a loaded machine lower its mean rate.
-    assert!((500.0..=1005.0).contains(&hal_rate), "HAL rate {hal_rate} Hz");
+    // The loop runs at 1 kHz, and the sim backend executes the periods a late loop missed.
+    assert!((985.0..=1005.0).contains(&hal_rate), "HAL rate {hal_rate} Hz");
     eprintln!("hal/steps: {steps} messages, {hal_rate:.1} Hz; {} HAL overruns", last.overruns - first.overruns);
     // Two cells at 80 samples/s.
     assert!((150.0..=170.0).contains(&rate(&info, "hal/tension")), "{info}");

@@ -300,7 +300,6 @@ fn run() -> Result<()> {
         } else {
             now
         };
-        cycles += 1;
         if last_woke != 0 {
             stats.record(now - last_woke);
         }
@@ -389,6 +388,8 @@ fn run() -> Result<()> {
             } else {
                 (now, sched)
             };
+            // Control periods executed, the sim backend's caught-up ones included.
+            cycles += 1;
             let targets = ctl.cycle(sched);
             let held = ctl.state() == HalState::EStop || ctl.state() == HalState::Disabled;
             let dt_s = if prev_cycle_ns == 0 { period_s } else { (now - prev_cycle_ns) as f64 * 1e-9 };

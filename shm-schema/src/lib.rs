@@ -241,7 +241,8 @@ message! {
         plan_id: u64,
         /// Knots of the current plan not yet executed.
         queue_knots: u64,
-        /// Control cycles since start.
+        /// Control periods executed since start (with the sim backend, the periods a late loop
+        /// missed are executed when it runs again and counted).
         cycles: u64,
         /// Control cycles that missed their deadline.
         overruns: u64,
