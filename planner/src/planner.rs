@@ -14,9 +14,9 @@
 //!    period), widens by ×1.6 steps until feasible, then narrows the bracket: by bisection
 //!    until two infeasible trials give the line along which the terminal slack falls to
 //!    zero, then at that line's zero. Those trials are QPs on the coarse `search_grid_steps`
-//!    grid; the axes that can set the common horizon then take two or three trials on the
-//!    final `grid_steps` grid just below the coarse estimate, guided by the same line (the
-//!    final grid reaches 1–1.5 % shorter horizons). Each trial is one QP with the terminal
+//!    grid; in swing-free mode the axes that can set the common horizon then take two or
+//!    three trials on the final `grid_steps` grid just below the coarse estimate, guided by
+//!    the same line (the final grid reaches 1–1.5 % shorter horizons). Each trial is one QP with the terminal
 //!    conditions as L1 penalties (always feasible, no reliance on the solver's infeasibility
 //!    detection; feasible ⇔ total slack ≤ 1e-5), linearized about the best plan so far,
 //!    time-scaled to the trial horizon (the time-optimal move at first; an infeasible verdict
@@ -467,9 +467,11 @@ impl Planner {
         }
         // Phase 2: the fine stage, only for the axes that can set the common horizon (within
         // 3 % of the longer one; refining gains at most about 2 %); the others keep their
-        // coarse result, feasible and shorter.
+        // coarse result, feasible and shorter. Not in robust mode: its several models make
+        // the fine trials miss more often (measured: plan p99 ×2–3) for a gain its ZVD target
+        // does not need.
         let longest = brackets.iter().flatten().map(|(b, _)| b.hi_s).fold(0.0, f64::max);
-        let refine = self.params.grid_steps > self.params.search_grid_steps;
+        let refine = !robust && self.params.grid_steps > self.params.search_grid_steps;
         let searches: Vec<Option<SearchResult>> = std::thread::scope(|scope| {
             let handles: Vec<_> = tasks
                 .iter()
@@ -623,7 +625,7 @@ impl Planner {
         // poor reference for a swing-free plan: their "infeasible" is not trusted, and the
         // search restarts from the lower bound with the feasible plan as reference.
         let retry = if lo > lower_bound_s { Some(lo) } else { None };
-        let refine = self.params.grid_steps > n;
+        let refine = !robust && self.params.grid_steps > n;
         let coarse = Bracket { lo_s: lower_bound_s, hi_s: hi, knots, slope: None, estimate_s: None };
         self.narrow(task, start, coarse, retry, COARSE_TOL, refine, variants, robust, solves)
     }
