@@ -148,8 +148,8 @@ enum Backend {
 
 /// Consecutive out-of-band samples of one load cell that make a slack or over-tension fault.
 const SLACK_SAMPLES: u32 = 3;
-/// Most missed control periods the sim backend executes after a late cycle (1 s at 1 kHz);
-/// a longer stall ends in one long step of the simulated crane.
+/// Most missed control periods run after a late cycle (1 s at 1 kHz); a longer stall ends in
+/// one long step of the simulated crane, or one long window of the MCU's schedule.
 const MAX_CATCH_UP_PERIODS: u64 = 1000;
 
 /// A command reply whose text is formatted straight into the message's fixed field: the
@@ -371,20 +371,25 @@ fn run() -> Result<()> {
             }
         }
 
-        // The sim backend is the MCU too: when this loop was late (a stall of the host), the
-        // missed periods are executed now, one by one at their own times, as an MCU would have
-        // executed its queue meanwhile. The simulated crane then moves as it would have without
-        // the stall; only the messages of those periods are published late.
-        let catch_up = match &backend {
-            Backend::Sim(_) if prev_cycle_ns != 0 => {
-                ((now - prev_cycle_ns) / period_ns).saturating_sub(1).min(MAX_CATCH_UP_PERIODS)
-            }
-            _ => 0,
+        // When this loop was late (a stall of the host), the periods it missed are run now, one
+        // by one at their own times. The sim backend is the MCU too: it executes them as an MCU
+        // would have executed its queue meanwhile, so the simulated crane moves as it would
+        // have without the stall. The serial backend schedules them `lead` ahead as usual, so a
+        // stall shorter than the lead changes nothing of the motion (without this, the MCU got
+        // one segment across the whole stall: a straight line through the trajectory, a jump in
+        // speed at each end, and slips of the motors). Only the periods' messages are late.
+        let catch_up = if prev_cycle_ns != 0 {
+            ((now - prev_cycle_ns) / period_ns).saturating_sub(1).min(MAX_CATCH_UP_PERIODS)
+        } else {
+            0
         };
         for sub in 0..=catch_up {
             let (now, sched) = if sub < catch_up {
                 let t = prev_cycle_ns + period_ns;
-                (t, t)
+                match &backend {
+                    Backend::Sim(_) => (t, t),
+                    Backend::Serial(_) => (t, SerialBackend::schedule_time(t)),
+                }
             } else {
                 (now, sched)
             };
