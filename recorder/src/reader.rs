@@ -7,6 +7,13 @@
 //! lenient at the end: a file without its footer is read up to the last complete chunk, which
 //! holds everything the recorder flushed before it died, and is reported as
 //! [`LogEnd::Unfinished`]. A file that does not start with the MCAP magic is refused.
+//!
+//! The framing is read here rather than through `mcap`'s streaming reader, for speed (a
+//! replay reads hundreds of megabytes): the file in large blocks into one buffer, each zstd
+//! chunk decompressed at once into one reused buffer, message records taken apart in place
+//! (no allocation per message). Every other record is parsed by `mcap::parse_record`, and
+//! chunks of other compressions go through `mcap`'s chunk reader. Chunk CRCs are not checked
+//! (as `mcap`'s readers by default).
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -14,7 +21,6 @@ use std::io::{BufWriter, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
 use mcap::records::{MessageHeader, Record};
-use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::{McapError, WriteOptions, MAGIC};
 
 /// Largest record the reader accepts when the file is smaller (a limit on allocations).
@@ -137,6 +143,8 @@ pub struct RecordedMessage<'a> {
     pub topic: &'a str,
     /// The channel's schema name.
     pub schema_name: &'a str,
+    /// The channel's id (stable for the file: callers may key per-topic state on it).
+    pub channel_id: u16,
     /// MCAP sequence (the message's `seq`, low 32 bits).
     pub sequence: u32,
     /// Log time (the message's `t_ns`).
@@ -152,7 +160,7 @@ trait Visitor {
     fn schema(&mut self, _id: u16, _name: &str, _encoding: &str, _data: &[u8]) -> Result<(), ReadError> {
         Ok(())
     }
-    fn channel(&mut self, _channel: &mcap::records::Channel) -> Result<(), ReadError> {
+    fn channel(&mut self, _channel: &mcap::records::Channel, _schema_name: &str) -> Result<(), ReadError> {
         Ok(())
     }
     fn message(&mut self, _header: &MessageHeader, _m: &RecordedMessage<'_>) -> Result<(), ReadError> {
@@ -184,6 +192,321 @@ fn ends_with_magic(file: &mut File, len: u64) -> std::io::Result<bool> {
     Ok(tail[..] == MAGIC[..])
 }
 
+/// Bytes asked of the file per read: few, large reads.
+const READ_BYTES: usize = 1 << 20;
+/// Opcode and length in front of every record.
+const OPCODE_LEN_BYTES: usize = 9;
+/// A message record's header: channel id, sequence, log time, publish time.
+const MESSAGE_HEADER_BYTES: usize = 2 + 4 + 8 + 8;
+/// A chunk record's fixed fields: start and end time, uncompressed size and CRC, the length of
+/// the compression name, and (after the name) the compressed size.
+const CHUNK_HEADER_BYTES: usize = 8 + 8 + 8 + 4 + 4 + 8;
+/// Index of "no topic" in the channel table.
+const NO_TOPIC: u32 = u32::MAX;
+
+fn le_u64(b: &[u8], at: usize) -> u64 {
+    let mut w = [0u8; 8];
+    w.copy_from_slice(&b[at..at + 8]);
+    u64::from_le_bytes(w)
+}
+
+fn le_u32(b: &[u8], at: usize) -> u32 {
+    let mut w = [0u8; 4];
+    w.copy_from_slice(&b[at..at + 4]);
+    u32::from_le_bytes(w)
+}
+
+/// The file, read in large blocks into one reused buffer; records are borrowed from it.
+struct Source {
+    file: File,
+    buf: Vec<u8>,
+    start: usize,
+    end: usize,
+    /// Bytes read from the file so far.
+    read: u64,
+}
+
+impl Source {
+    /// Makes `n` bytes available from `start`; `Ok(false)` when the file ends first.
+    fn fill(&mut self, n: usize) -> std::io::Result<bool> {
+        if self.end - self.start >= n {
+            return Ok(true);
+        }
+        self.buf.copy_within(self.start..self.end, 0);
+        self.end -= self.start;
+        self.start = 0;
+        let want = n.max(READ_BYTES);
+        if self.buf.len() < want {
+            self.buf.resize(want, 0);
+        }
+        while self.end < n {
+            match self.file.read(&mut self.buf[self.end..]) {
+                Ok(0) => return Ok(false),
+                Ok(k) => {
+                    self.end += k;
+                    self.read += k as u64;
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(true)
+    }
+
+    fn available(&self) -> &[u8] {
+        &self.buf[self.start..self.end]
+    }
+
+    fn take(&mut self, n: usize) -> &[u8] {
+        let s = self.start;
+        self.start += n;
+        &self.buf[s..s + n]
+    }
+
+    /// File offset of the next unread byte.
+    fn offset(&self) -> u64 {
+        self.read - (self.end - self.start) as u64
+    }
+}
+
+/// Why a scan stopped early.
+enum Halt {
+    /// The bytes stop making sense as records (a cut or partly written file): the read ends here
+    /// and the file is reported unfinished (or not MCAP, before its header).
+    Framing(String),
+    /// An error the caller gets as it is.
+    Fatal(ReadError),
+}
+
+impl From<ReadError> for Halt {
+    fn from(e: ReadError) -> Self {
+        Halt::Fatal(e)
+    }
+}
+
+/// What a scan has learnt so far.
+struct ScanState<'p> {
+    path: &'p Path,
+    summary: LogSummary,
+    schemas: BTreeMap<u16, Schema>,
+    /// Channel id → index into `topics` (`NO_TOPIC` when undeclared).
+    channel_topic: Vec<u32>,
+    topics: Vec<TopicSummary>,
+    /// Topic name → index into `topics`.
+    topic_index: BTreeMap<String, usize>,
+    seen_header: bool,
+    seen_footer: bool,
+    in_summary: bool,
+    /// Largest decompressed chunk accepted (a limit on allocations).
+    limit: usize,
+}
+
+impl ScanState<'_> {
+    fn corrupt(&self, reason: String) -> Halt {
+        Halt::Fatal(ReadError::Corrupt { path: self.path.to_path_buf(), reason })
+    }
+
+    fn parse<'b>(&self, opcode: u8, body: &'b [u8]) -> Result<Record<'b>, Halt> {
+        mcap::parse_record(opcode, body).map_err(|e| self.corrupt(format!("bad record 0x{opcode:02x}: {e}")))
+    }
+
+    /// One message (the hot path: no parsing beyond its fixed header, no allocation).
+    fn message(&mut self, visitor: &mut dyn Visitor, header: MessageHeader, data: &[u8]) -> Result<(), Halt> {
+        let index = self.channel_topic.get(usize::from(header.channel_id)).copied().unwrap_or(NO_TOPIC);
+        if index == NO_TOPIC {
+            return Err(self.corrupt(format!("message on undeclared channel {}", header.channel_id)));
+        }
+        let index = index as usize;
+        let t = &self.topics[index];
+        let m = RecordedMessage {
+            topic: &t.topic,
+            schema_name: &t.schema_name,
+            channel_id: header.channel_id,
+            sequence: header.sequence,
+            log_time: header.log_time,
+            publish_time: header.publish_time,
+            data,
+        };
+        visitor.message(&header, &m)?;
+        let t = &mut self.topics[index];
+        if t.last_log_time.is_some_and(|last| header.log_time < last) {
+            t.log_time_regressions += 1;
+        }
+        t.count += 1;
+        t.first_log_time = Some(t.first_log_time.map_or(header.log_time, |f| f.min(header.log_time)));
+        t.last_log_time = Some(header.log_time.max(t.last_log_time.unwrap_or(0)));
+        Ok(())
+    }
+
+    /// A message record's body.
+    fn message_record(&mut self, visitor: &mut dyn Visitor, body: &[u8]) -> Result<(), Halt> {
+        if body.len() < MESSAGE_HEADER_BYTES {
+            // Let the parser name what is missing.
+            self.parse(mcap::records::op::MESSAGE, body)?;
+            return Err(self.corrupt("message record too short".into()));
+        }
+        let header = MessageHeader {
+            channel_id: u16::from_le_bytes([body[0], body[1]]),
+            sequence: le_u32(body, 2),
+            log_time: le_u64(body, 6),
+            publish_time: le_u64(body, 14),
+        };
+        self.message(visitor, header, &body[MESSAGE_HEADER_BYTES..])
+    }
+
+    /// Any record but a chunk (a chunk inside a chunk is ignored, as the MCAP readers do).
+    /// Returns whether the scan goes on (it stops after the footer).
+    fn record(&mut self, visitor: &mut dyn Visitor, record: Record<'_>) -> Result<bool, Halt> {
+        match record {
+            Record::Header(h) => {
+                self.seen_header = true;
+                self.summary.profile = h.profile;
+                self.summary.library = h.library;
+            }
+            // The summary section repeats schemas and channels: the first ones count.
+            Record::Schema { header, data } if !self.in_summary && !self.schemas.contains_key(&header.id) => {
+                visitor.schema(header.id, &header.name, &header.encoding, &data)?;
+                self.schemas.insert(header.id, Schema { name: header.name, encoding: header.encoding });
+            }
+            Record::Channel(c) if !self.in_summary && self.channel_topic[usize::from(c.id)] == NO_TOPIC => {
+                if c.schema_id != 0 && !self.schemas.contains_key(&c.schema_id) {
+                    return Err(
+                        self.corrupt(format!("channel {} ({}) names unknown schema {}", c.id, c.topic, c.schema_id))
+                    );
+                }
+                let schema = self.schemas.get(&c.schema_id);
+                let schema_name = schema.map(|s| s.name.clone()).unwrap_or_default();
+                visitor.channel(&c, &schema_name)?;
+                let t = TopicSummary {
+                    topic: c.topic.clone(),
+                    channel_id: c.id,
+                    schema_name,
+                    schema_encoding: schema.map(|s| s.encoding.clone()).unwrap_or_default(),
+                    message_encoding: c.message_encoding.clone(),
+                    count: 0,
+                    first_log_time: None,
+                    last_log_time: None,
+                    log_time_regressions: 0,
+                };
+                // A second channel of the same topic starts the topic's summary afresh.
+                let index = match self.topic_index.get(&c.topic) {
+                    Some(&i) => {
+                        self.topics[i] = t;
+                        i
+                    }
+                    None => {
+                        self.topics.push(t);
+                        self.topic_index.insert(c.topic, self.topics.len() - 1);
+                        self.topics.len() - 1
+                    }
+                };
+                self.channel_topic[usize::from(c.id)] = index as u32;
+            }
+            Record::Message { header, data } => self.message(visitor, header, &data)?,
+            Record::Metadata(m) if !self.in_summary => {
+                visitor.metadata(&m)?;
+                self.summary.metadata.insert(m.name, m.metadata);
+            }
+            Record::ChunkIndex(_) => self.summary.indexed_chunks += 1,
+            Record::Statistics(s) => self.summary.summary_message_count = Some(s.message_count),
+            Record::DataEnd(_) => self.in_summary = true,
+            Record::Footer(_) => {
+                self.seen_footer = true;
+                return Ok(false);
+            }
+            _ => {}
+        }
+        Ok(true)
+    }
+
+    /// The records of one chunk, decompressed.
+    fn chunk_records(&mut self, visitor: &mut dyn Visitor, records: &[u8]) -> Result<(), Halt> {
+        let mut pos = 0;
+        while pos < records.len() {
+            if records.len() - pos < OPCODE_LEN_BYTES {
+                return Err(Halt::Framing("a chunk ends inside a record's opcode and length".into()));
+            }
+            let opcode = records[pos];
+            let len = le_u64(records, pos + 1);
+            let start = pos + OPCODE_LEN_BYTES;
+            if len > (records.len() - start) as u64 {
+                return Err(Halt::Framing(format!("a record of {len} bytes overruns its chunk")));
+            }
+            let body = &records[start..start + len as usize];
+            pos = start + len as usize;
+            if opcode == mcap::records::op::MESSAGE {
+                self.message_record(visitor, body)?;
+            } else if opcode != mcap::records::op::CHUNK {
+                let record = self.parse(opcode, body)?;
+                self.record(visitor, record)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// A chunk record's body: zstd and uncompressed chunks decompressed at once into `buf`
+    /// (reused), other compressions through the `mcap` crate's chunk reader.
+    fn chunk(
+        &mut self,
+        visitor: &mut dyn Visitor,
+        body: &[u8],
+        zstd: &mut Option<zstd::bulk::Decompressor<'static>>,
+        buf: &mut Vec<u8>,
+    ) -> Result<(), Halt> {
+        if body.len() < CHUNK_HEADER_BYTES {
+            return Err(Halt::Framing(format!("a chunk record of {} bytes is shorter than its header", body.len())));
+        }
+        let uncompressed = le_u64(body, 16);
+        let name_len = le_u32(body, 28) as usize;
+        if name_len > body.len() - CHUNK_HEADER_BYTES {
+            return Err(Halt::Framing(format!("a chunk's compression name of {name_len} bytes overruns it")));
+        }
+        let name = &body[32..32 + name_len];
+        let compressed = le_u64(body, 32 + name_len);
+        let data_start = CHUNK_HEADER_BYTES + name_len;
+        if compressed > (body.len() - data_start) as u64 {
+            return Err(Halt::Framing(format!("a chunk's {compressed} compressed bytes overrun it")));
+        }
+        let data = &body[data_start..data_start + compressed as usize];
+        match name {
+            b"" => self.chunk_records(visitor, data),
+            b"zstd" => {
+                let size = usize::try_from(uncompressed).ok().filter(|&n| n <= self.limit).ok_or_else(|| {
+                    Halt::Framing(format!("a chunk claims {uncompressed} uncompressed bytes, more than the limit"))
+                })?;
+                if zstd.is_none() {
+                    *zstd = Some(zstd::bulk::Decompressor::new().map_err(|e| Halt::Framing(format!("zstd: {e}")))?);
+                }
+                let Some(dec) = zstd.as_mut() else {
+                    return Err(Halt::Framing("zstd decompressor unavailable".into()));
+                };
+                buf.clear();
+                buf.reserve(size);
+                let n = dec
+                    .decompress_to_buffer(data, buf)
+                    .map_err(|e| Halt::Framing(format!("zstd chunk does not decompress: {e}")))?;
+                if n != size {
+                    return Err(Halt::Framing(format!("a chunk decompressed to {n} bytes, its header says {size}")));
+                }
+                self.chunk_records(visitor, buf)
+            }
+            _ => {
+                let Record::Chunk { header, data } = self.parse(mcap::records::op::CHUNK, body)? else {
+                    return Err(self.corrupt("chunk record".into()));
+                };
+                let reader = mcap::read::ChunkReader::new(header, &data).map_err(|e| Halt::Framing(e.to_string()))?;
+                for record in reader {
+                    let record = record.map_err(|e| Halt::Framing(e.to_string()))?;
+                    if !matches!(record, Record::Chunk { .. }) {
+                        self.record(visitor, record)?;
+                    }
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
 fn scan(path: &Path, visitor: &mut dyn Visitor) -> Result<LogSummary, ReadError> {
     let mut file = File::open(path).map_err(io_err(path))?;
     let len = file.metadata().map_err(io_err(path))?.len();
@@ -191,159 +514,101 @@ fn scan(path: &Path, visitor: &mut dyn Visitor) -> Result<LogSummary, ReadError>
         return Err(ReadError::NotMcap { path: path.to_path_buf(), reason: format!("{len} bytes") });
     }
     let magic_at_end = ends_with_magic(&mut file, len).map_err(io_err(path))?;
-    // Records inside chunks are decompressed and may be larger than the file: the limit only
-    // stops a corrupt length (such as the placeholder of a chunk being written) from making
-    // the reader allocate without bound.
-    let limit = usize::try_from(len.max(MAX_RECORD_BYTES)).unwrap_or(usize::MAX);
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default().with_skip_end_magic(true).with_record_length_limit(limit),
-    );
-    let mut summary = LogSummary {
-        path: path.to_path_buf(),
-        end: LogEnd::Complete,
-        profile: String::new(),
-        library: String::new(),
-        topics: BTreeMap::new(),
-        metadata: BTreeMap::new(),
-        indexed_chunks: 0,
-        summary_message_count: None,
+    let mut src = Source { file, buf: Vec::new(), start: 0, end: 0, read: 0 };
+    let mut st = ScanState {
+        path,
+        summary: LogSummary {
+            path: path.to_path_buf(),
+            end: LogEnd::Complete,
+            profile: String::new(),
+            library: String::new(),
+            topics: BTreeMap::new(),
+            metadata: BTreeMap::new(),
+            indexed_chunks: 0,
+            summary_message_count: None,
+        },
+        schemas: BTreeMap::new(),
+        channel_topic: vec![NO_TOPIC; usize::from(u16::MAX) + 1],
+        topics: Vec::new(),
+        topic_index: BTreeMap::new(),
+        seen_header: false,
+        seen_footer: false,
+        in_summary: false,
+        // Chunks are decompressed and may be larger than the file: the limit only stops a
+        // corrupt length (such as the placeholder of a chunk being written) from making the
+        // reader allocate without bound.
+        limit: usize::try_from(len.max(MAX_RECORD_BYTES)).unwrap_or(usize::MAX),
     };
-    let mut schemas: BTreeMap<u16, Schema> = BTreeMap::new();
-    // channel id -> topic name (key of `summary.topics`)
-    let mut channels: BTreeMap<u16, String> = BTreeMap::new();
-    let mut offset: u64 = 0;
-    let mut seen_header = false;
-    let mut seen_footer = false;
-    let mut in_summary = false;
-    while let Some(event) = reader.next_event() {
-        let event = match event {
-            Ok(e) => e,
-            Err(e) => {
-                if !seen_header {
-                    let reason = match e {
-                        McapError::BadMagic => "no MCAP magic at the start".to_string(),
-                        other => other.to_string(),
-                    };
-                    return Err(ReadError::NotMcap { path: path.to_path_buf(), reason });
-                }
-                summary.end = LogEnd::Unfinished {
-                    reason: format!("read stopped after {offset} of {len} bytes: {e} (the rest is a partly written chunk or record)"),
-                };
-                return Ok(summary);
-            }
+    if !src.fill(MAGIC.len()).map_err(io_err(path))? || src.take(MAGIC.len()) != MAGIC {
+        return Err(ReadError::NotMcap { path: path.to_path_buf(), reason: "no MCAP magic at the start".into() });
+    }
+    let mut zstd = None;
+    let mut chunk_buf = Vec::new();
+    let halt = loop {
+        match src.fill(OPCODE_LEN_BYTES) {
+            Ok(true) => {}
+            Ok(false) if src.available().is_empty() => break None,
+            Ok(false) => break Some(Halt::Framing("the file ends inside a record's opcode and length".into())),
+            Err(e) => break Some(Halt::Fatal(io_err(path)(e))),
+        }
+        let head = src.available();
+        let opcode = head[0];
+        let rlen = le_u64(head, 1);
+        let remaining = len.saturating_sub(src.offset() + OPCODE_LEN_BYTES as u64);
+        if rlen > remaining {
+            break Some(Halt::Framing(format!(
+                "record 0x{opcode:02x} of {rlen} bytes at offset {} runs past the end of the file",
+                src.offset()
+            )));
+        }
+        let total = OPCODE_LEN_BYTES + rlen as usize;
+        match src.fill(total) {
+            Ok(true) => {}
+            Ok(false) => break Some(Halt::Framing("the file ends inside a record".into())),
+            Err(e) => break Some(Halt::Fatal(io_err(path)(e))),
+        }
+        let body = &src.take(total)[OPCODE_LEN_BYTES..];
+        let step = match opcode {
+            mcap::records::op::CHUNK => st.chunk(visitor, body, &mut zstd, &mut chunk_buf).map(|()| true),
+            mcap::records::op::MESSAGE => st.message_record(visitor, body).map(|()| true),
+            _ => st.parse(opcode, body).and_then(|r| st.record(visitor, r)),
         };
-        match event {
-            LinearReadEvent::ReadRequest(need) => {
-                let buf = reader.insert(need);
-                let n = loop {
-                    match file.read(buf) {
-                        Ok(n) => break n,
-                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-                        Err(e) => return Err(io_err(path)(e)),
-                    }
-                };
-                offset += n as u64;
-                reader.notify_read(n);
-            }
-            LinearReadEvent::Record { data, opcode } => {
-                let record = match mcap::parse_record(opcode, data) {
-                    Ok(r) => r,
-                    Err(e) => {
-                        return Err(ReadError::Corrupt {
-                            path: path.to_path_buf(),
-                            reason: format!("bad record 0x{opcode:02x}: {e}"),
-                        })
-                    }
-                };
-                match record {
-                    Record::Header(h) => {
-                        seen_header = true;
-                        summary.profile = h.profile;
-                        summary.library = h.library;
-                    }
-                    // The summary section repeats schemas and channels: the first ones count.
-                    Record::Schema { header, data } if !in_summary && !schemas.contains_key(&header.id) => {
-                        visitor.schema(header.id, &header.name, &header.encoding, &data)?;
-                        schemas.insert(header.id, Schema { name: header.name, encoding: header.encoding });
-                    }
-                    Record::Channel(c) if !in_summary && !channels.contains_key(&c.id) => {
-                        if c.schema_id != 0 && !schemas.contains_key(&c.schema_id) {
-                            return Err(ReadError::Corrupt {
-                                path: path.to_path_buf(),
-                                reason: format!("channel {} ({}) names unknown schema {}", c.id, c.topic, c.schema_id),
-                            });
-                        }
-                        visitor.channel(&c)?;
-                        let schema = schemas.get(&c.schema_id);
-                        summary.topics.insert(
-                            c.topic.clone(),
-                            TopicSummary {
-                                topic: c.topic.clone(),
-                                channel_id: c.id,
-                                schema_name: schema.map(|s| s.name.clone()).unwrap_or_default(),
-                                schema_encoding: schema.map(|s| s.encoding.clone()).unwrap_or_default(),
-                                message_encoding: c.message_encoding.clone(),
-                                count: 0,
-                                first_log_time: None,
-                                last_log_time: None,
-                                log_time_regressions: 0,
-                            },
-                        );
-                        channels.insert(c.id, c.topic);
-                    }
-                    Record::Message { header, data } => {
-                        let Some(topic) = channels.get(&header.channel_id) else {
-                            return Err(ReadError::Corrupt {
-                                path: path.to_path_buf(),
-                                reason: format!("message on undeclared channel {}", header.channel_id),
-                            });
-                        };
-                        let Some(t) = summary.topics.get_mut(topic) else {
-                            return Err(ReadError::Corrupt {
-                                path: path.to_path_buf(),
-                                reason: "channel table".into(),
-                            });
-                        };
-                        let m = RecordedMessage {
-                            topic: &t.topic,
-                            schema_name: &t.schema_name,
-                            sequence: header.sequence,
-                            log_time: header.log_time,
-                            publish_time: header.publish_time,
-                            data: &data,
-                        };
-                        visitor.message(&header, &m)?;
-                        if t.last_log_time.is_some_and(|last| header.log_time < last) {
-                            t.log_time_regressions += 1;
-                        }
-                        t.count += 1;
-                        t.first_log_time = Some(t.first_log_time.map_or(header.log_time, |f| f.min(header.log_time)));
-                        t.last_log_time = Some(header.log_time.max(t.last_log_time.unwrap_or(0)));
-                    }
-                    Record::Metadata(m) if !in_summary => {
-                        visitor.metadata(&m)?;
-                        summary.metadata.insert(m.name, m.metadata);
-                    }
-                    Record::ChunkIndex(_) => summary.indexed_chunks += 1,
-                    Record::Statistics(s) => summary.summary_message_count = Some(s.message_count),
-                    Record::DataEnd(_) => in_summary = true,
-                    Record::Footer(_) => seen_footer = true,
-                    _ => {}
-                }
-            }
+        match step {
+            Ok(true) => {}
+            Ok(false) => break None,
+            Err(h) => break Some(h),
+        }
+    };
+    let offset = src.offset();
+    match halt {
+        None => {}
+        Some(Halt::Fatal(e)) => return Err(e),
+        Some(Halt::Framing(reason)) if !st.seen_header => {
+            return Err(ReadError::NotMcap { path: path.to_path_buf(), reason });
+        }
+        Some(Halt::Framing(reason)) => {
+            st.summary.end = LogEnd::Unfinished {
+                reason: format!(
+                    "read stopped after {offset} of {len} bytes: {reason} (the rest is a partly written chunk or record)"
+                ),
+            };
         }
     }
-    if !seen_header {
+    if !st.seen_header {
         return Err(ReadError::NotMcap { path: path.to_path_buf(), reason: "no header record".into() });
     }
-    if !(seen_footer && magic_at_end) {
-        summary.end = LogEnd::Unfinished {
-            reason: if seen_footer {
+    if matches!(st.summary.end, LogEnd::Complete) && !(st.seen_footer && magic_at_end) {
+        st.summary.end = LogEnd::Unfinished {
+            reason: if st.seen_footer {
                 "footer present but no end magic".into()
             } else {
                 format!("no footer after {offset} bytes: the writer did not finish (killed?)")
             },
         };
+    }
+    let mut summary = st.summary;
+    for t in st.topics {
+        summary.topics.insert(t.topic.clone(), t);
     }
     Ok(summary)
 }
@@ -391,7 +656,7 @@ impl Visitor for Rewrite {
         }
         self.w.add_schema_with_id(id, name, encoding, data).map(|_| ()).map_err(|e| self.err(e))
     }
-    fn channel(&mut self, c: &mcap::records::Channel) -> Result<(), ReadError> {
+    fn channel(&mut self, c: &mcap::records::Channel, _schema_name: &str) -> Result<(), ReadError> {
         self.w
             .add_channel_with_id(c.id, c.schema_id, &c.topic, &c.message_encoding, &c.metadata)
             .map(|_| ())
