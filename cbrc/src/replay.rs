@@ -10,8 +10,23 @@
 //! received, which is the time of the first recorded estimate; a recorded estimate whose
 //! sequence number goes back marks a restarted estimator process, and the replay restarts its
 //! filter at the same step message.
+//!
+//! # Two threads
+//!
+//! The lockstep replay is pipelined: a decoder thread reads the file (decompression, message
+//! checks, the recorded estimates' hashes) and hands the inputs over in batches through a
+//! bounded channel (the batches' buffers go back to it for reuse), while the calling thread
+//! runs the filter and the comparison. Each topic is consumed in file order, and a step
+//! message is only processed once everything its processing depends on has arrived: the next
+//! tension sample after it, the recorded estimate and the true state of its time, and — for
+//! the restarts — a recorded estimate later than it. That is the same computation as reading
+//! the whole log first (what [`replay_buffered`] does) under three assumptions, which the
+//! pipelined replay checks at the end: the topics it picked when their channels appeared are
+//! the ones the whole log's summary picks, the recorded configuration it started with is the
+//! log's last one, and the recorded estimates' times never go back. Should one fail (or
+//! anything go wrong), the replay is done again buffered, whose result (or error) stands.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -22,7 +37,9 @@ use cbrc_model::config::CraneConfig;
 use cbrc_model::plant::PlantParams;
 use cbrc_recorder::topics::TopicSpec;
 use cbrc_recorder::wire::as_bytes;
-use cbrc_recorder::{decode, for_each_message, read_log, LogWriter, Recordable, CDR_HEADER, META_CONFIG};
+use cbrc_recorder::{
+    decode, read_log, scan_log, LogSummary, LogVisitor, LogWriter, Recordable, RecordedMessage, CDR_HEADER, META_CONFIG,
+};
 use cbrc_shm_schema::{topic, EstimatorState, HalSteps, HalTension, SimTruth};
 
 use crate::cmd_log::{find_topic, progress};
@@ -70,14 +87,12 @@ struct RecordedState {
     load_pos_m: [f64; 2],
 }
 
-/// The inputs and references read from a log.
-struct LogInputs {
-    steps: Vec<HalSteps>,
-    tension: Vec<HalTension>,
-    truth: Vec<SimTruth>,
-    recorded: Vec<RecordedState>,
-    instance: String,
-    log_s: f64,
+/// A true state, reduced to what the comparison needs.
+#[derive(Debug, Clone, Copy)]
+struct TruthPoint {
+    t_ns: u64,
+    load_pos_m: [f64; 2],
+    swing_rad: [f64; 2],
 }
 
 /// FNV-1a over a message's 8-byte words (every message is a whole number of words): equal
@@ -93,54 +108,263 @@ fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
-fn read_inputs(path: &Path) -> Result<(LogInputs, Option<String>)> {
-    let summary = read_log(path)?;
-    let steps_topic = find_topic(&summary, topic::HAL_STEPS)?.topic.clone();
-    let tension_topic = summary.topic(topic::HAL_TENSION).map(|t| t.topic.clone());
-    let state_topic = summary.topic(topic::ESTIMATOR_STATE).map(|t| t.topic.clone());
-    let truth_topic = summary.topic(topic::SIM_TRUTH).map(|t| t.topic.clone());
-    let instance = steps_topic
-        .strip_prefix("cbrc/")
-        .and_then(|r| r.strip_suffix(&format!("/{}", topic::HAL_STEPS)))
-        .unwrap_or(cbrc_shm_schema::DEFAULT_INSTANCE)
-        .to_string();
-    let config_toml = summary.metadata.get(META_CONFIG).and_then(|m| m.get("toml").cloned());
-    let n = |t: &Option<String>| t.as_ref().and_then(|t| summary.topics.get(t)).map_or(0, |t| t.count as usize);
-    let mut inputs = LogInputs {
-        steps: Vec::with_capacity(summary.topics.get(&steps_topic).map_or(0, |t| t.count as usize)),
-        tension: Vec::with_capacity(n(&tension_topic)),
-        truth: Vec::with_capacity(n(&truth_topic)),
-        recorded: Vec::with_capacity(n(&state_topic)),
-        instance,
-        log_s: 0.0,
-    };
-    let is = |t: &Option<String>, name: &str| t.as_deref() == Some(name);
-    for_each_message(path, |m| {
-        let bad = |e: cbrc_recorder::DecodeError| format!("{} message {}: {e}", m.topic, m.sequence);
-        if m.topic == steps_topic {
-            inputs.steps.push(decode::<HalSteps>(m.data).map_err(bad)?);
-        } else if is(&tension_topic, m.topic) {
-            inputs.tension.push(decode::<HalTension>(m.data).map_err(bad)?);
-        } else if is(&truth_topic, m.topic) {
-            inputs.truth.push(decode::<SimTruth>(m.data).map_err(bad)?);
-        } else if is(&state_topic, m.topic) {
-            let s = decode::<EstimatorState>(m.data).map_err(bad)?;
-            inputs.recorded.push(RecordedState {
-                t_ns: s.t_ns,
-                seq: s.seq,
-                hash: fnv1a(as_bytes(&s)),
-                load_pos_m: s.load_pos_m,
-            });
+/// The inputs a replay reads, by kind; `Other` is everything else.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Steps,
+    Tension,
+    State,
+    Truth,
+    Other,
+}
+
+/// The topic (suffix) of each kind, in `Kind` order.
+const KIND_TOPICS: [(&str, Kind); 4] = [
+    (topic::HAL_STEPS, Kind::Steps),
+    (topic::HAL_TENSION, Kind::Tension),
+    (topic::ESTIMATOR_STATE, Kind::State),
+    (topic::SIM_TRUTH, Kind::Truth),
+];
+
+/// Whether `name` is `suffix` or ends with `/suffix` (the rule of [`LogSummary::topic`]).
+fn has_suffix(name: &str, suffix: &str) -> bool {
+    name == suffix
+        || (name.len() > suffix.len()
+            && name.ends_with(suffix)
+            && name.as_bytes()[name.len() - suffix.len() - 1] == b'/')
+}
+
+/// Which channels a replay reads as which kind. Of several topics with a kind's suffix the
+/// first in name order counts, as [`LogSummary::topic`] picks it: from a summary when the
+/// whole log was read first ([`Router::fixed`]), else among the channels declared so far.
+#[derive(Debug, Clone)]
+struct Router {
+    /// Per channel id.
+    kinds: Vec<Kind>,
+    /// The channels declared so far.
+    channels: Vec<(u16, String)>,
+    /// Per kind (in `KIND_TOPICS` order), the topic read.
+    chosen: [Option<String>; 4],
+    fixed: bool,
+    /// Per kind, whether a message was read.
+    routed: [bool; 4],
+    /// A kind's topic changed after some of its messages were read (a pipelined replay is
+    /// then not the buffered one).
+    changed_late: bool,
+}
+
+impl Router {
+    fn new(chosen: [Option<String>; 4], fixed: bool) -> Self {
+        Self {
+            kinds: vec![Kind::Other; usize::from(u16::MAX) + 1],
+            channels: Vec::new(),
+            chosen,
+            fixed,
+            routed: [false; 4],
+            changed_late: false,
+        }
+    }
+
+    /// The topics of a whole log's summary.
+    fn fixed(summary: &LogSummary) -> Self {
+        Self::new(KIND_TOPICS.map(|(t, _)| summary.topic(t).map(|t| t.topic.clone())), true)
+    }
+
+    fn channel(&mut self, id: u16, name: &str) {
+        self.channels.push((id, name.to_string()));
+        if !self.fixed {
+            for (k, (suffix, _)) in KIND_TOPICS.iter().enumerate() {
+                if has_suffix(name, suffix) && self.chosen[k].as_deref().is_none_or(|c| name < c) {
+                    self.changed_late |= self.routed[k];
+                    self.chosen[k] = Some(name.to_string());
+                }
+            }
+        }
+        for (id, name) in &self.channels {
+            let k = self.chosen.iter().position(|c| c.as_deref() == Some(name.as_str()));
+            self.kinds[usize::from(*id)] = k.map_or(Kind::Other, |k| KIND_TOPICS[k].1);
+        }
+    }
+
+    fn kind(&mut self, channel_id: u16) -> Kind {
+        let k = self.kinds[usize::from(channel_id)];
+        if let Some(i) = KIND_TOPICS.iter().position(|(_, kk)| *kk == k) {
+            self.routed[i] = true;
+        }
+        k
+    }
+
+    fn steps_topic(&self) -> Option<&str> {
+        self.chosen[0].as_deref()
+    }
+}
+
+/// Inputs read from a stretch of the log, handed from the decoder to the filter.
+#[derive(Default)]
+struct Batch {
+    steps: Vec<HalSteps>,
+    tension: Vec<HalTension>,
+    recorded: Vec<RecordedState>,
+    truth: Vec<TruthPoint>,
+    /// The whole true states, when asked for (`--realtime` republishes them).
+    truth_full: Vec<SimTruth>,
+    /// The `toml` of each configuration record (`None`: a record without one).
+    configs: Vec<Option<String>>,
+    /// The steps topic, when it was (re)chosen in this stretch.
+    steps_topic: Option<String>,
+    /// Bytes of the file read.
+    offset: u64,
+}
+
+impl Batch {
+    fn messages(&self) -> usize {
+        self.steps.len() + self.tension.len() + self.recorded.len() + self.truth.len()
+    }
+}
+
+/// Messages per batch (about 5 ms of a 1 kHz log's four topics... times a thousand).
+const BATCH_MESSAGES: usize = 4096;
+
+/// The scan's visitor: decodes the replayed topics into batches and hands each full one to
+/// `sink`.
+struct Decoder<S: FnMut(&mut Batch) -> Result<(), String>> {
+    router: Router,
+    batch: Batch,
+    keep_full_truth: bool,
+    sink: S,
+}
+
+impl<S: FnMut(&mut Batch) -> Result<(), String>> Decoder<S> {
+    fn flush(&mut self) -> Result<(), String> {
+        (self.sink)(&mut self.batch)
+    }
+}
+
+impl<S: FnMut(&mut Batch) -> Result<(), String>> LogVisitor for Decoder<S> {
+    fn channel(&mut self, id: u16, name: &str, _schema_name: &str) -> Result<(), String> {
+        let before = self.router.steps_topic().map(str::to_string);
+        self.router.channel(id, name);
+        if self.router.steps_topic() != before.as_deref() {
+            self.batch.steps_topic = self.router.steps_topic().map(str::to_string);
         }
         Ok(())
-    })
-    .with_context(|| format!("reading {}", path.display()))?;
-    if inputs.steps.is_empty() {
-        bail!("{}: no hal/steps messages: nothing to replay", path.display());
     }
-    let (a, b) = (inputs.steps[0].t_ns, inputs.steps[inputs.steps.len() - 1].t_ns);
-    inputs.log_s = b.saturating_sub(a) as f64 * 1e-9;
-    Ok((inputs, config_toml))
+
+    fn metadata(&mut self, name: &str, values: &BTreeMap<String, String>) -> Result<(), String> {
+        if name == META_CONFIG {
+            self.batch.configs.push(values.get("toml").cloned());
+        }
+        Ok(())
+    }
+
+    fn message(&mut self, m: &RecordedMessage<'_>) -> Result<(), String> {
+        let bad = |e: cbrc_recorder::DecodeError| format!("{} message {}: {e}", m.topic, m.sequence);
+        let b = &mut self.batch;
+        match self.router.kind(m.channel_id) {
+            Kind::Steps => b.steps.push(decode::<HalSteps>(m.data).map_err(bad)?),
+            Kind::Tension => b.tension.push(decode::<HalTension>(m.data).map_err(bad)?),
+            Kind::Truth => {
+                let h = decode::<SimTruth>(m.data).map_err(bad)?;
+                b.truth.push(TruthPoint {
+                    t_ns: h.t_ns,
+                    load_pos_m: [h.load_pos_m[0], h.load_pos_m[1]],
+                    swing_rad: h.swing_rad,
+                });
+                if self.keep_full_truth {
+                    b.truth_full.push(h);
+                }
+            }
+            Kind::State => {
+                let s = decode::<EstimatorState>(m.data).map_err(bad)?;
+                b.recorded.push(RecordedState {
+                    t_ns: s.t_ns,
+                    seq: s.seq,
+                    hash: fnv1a(as_bytes(&s)),
+                    load_pos_m: s.load_pos_m,
+                });
+            }
+            Kind::Other => {}
+        }
+        Ok(())
+    }
+
+    fn position(&mut self, offset: u64) -> Result<(), String> {
+        self.batch.offset = offset;
+        if self.batch.messages() >= BATCH_MESSAGES {
+            self.flush()?;
+        }
+        Ok(())
+    }
+}
+
+/// The replay's inputs as far as they have been read, each topic in file order.
+#[derive(Default)]
+struct Inputs {
+    steps: VecDeque<HalSteps>,
+    tension: VecDeque<HalTension>,
+    recorded: VecDeque<RecordedState>,
+    truth: VecDeque<TruthPoint>,
+    /// Whole true states (`--realtime` only).
+    truth_full: Vec<SimTruth>,
+    /// Times of the recorded estimates whose sequence number went back (a restarted
+    /// estimator), not yet reached.
+    restarts: VecDeque<u64>,
+    prev_seq: u64,
+    first_recorded_t: Option<u64>,
+    last_recorded_t: Option<u64>,
+    recorded_total: u64,
+    first_step_t: Option<u64>,
+    last_step_t: u64,
+    steps_total: u64,
+    /// The configuration records read so far, last one last.
+    configs: Vec<Option<String>>,
+    steps_topic: Option<String>,
+    /// The whole log has been read.
+    ended: bool,
+    /// A recorded estimate's time went back.
+    recorded_regressed: bool,
+    offset: u64,
+}
+
+impl Inputs {
+    /// Takes over a batch's contents (its buffers stay with it, for reuse).
+    fn take(&mut self, b: &mut Batch) {
+        for s in &b.steps {
+            self.first_step_t.get_or_insert(s.t_ns);
+            self.last_step_t = s.t_ns;
+        }
+        self.steps_total += b.steps.len() as u64;
+        self.steps.extend(b.steps.drain(..));
+        self.tension.extend(b.tension.drain(..));
+        for r in &b.recorded {
+            if r.seq <= self.prev_seq {
+                self.restarts.push_back(r.t_ns);
+            }
+            self.prev_seq = r.seq;
+            self.first_recorded_t.get_or_insert(r.t_ns);
+            self.recorded_regressed |= self.last_recorded_t.is_some_and(|l| r.t_ns < l);
+            self.last_recorded_t = Some(r.t_ns);
+        }
+        self.recorded_total += b.recorded.len() as u64;
+        self.recorded.extend(b.recorded.drain(..));
+        self.truth.extend(b.truth.drain(..));
+        self.truth_full.append(&mut b.truth_full);
+        self.configs.append(&mut b.configs);
+        if let Some(t) = b.steps_topic.take() {
+            self.steps_topic = Some(t);
+        }
+        self.offset = b.offset;
+    }
+
+    /// Time span of the step messages (s).
+    fn log_s(&self) -> f64 {
+        self.last_step_t.saturating_sub(self.first_step_t.unwrap_or(0)) as f64 * 1e-9
+    }
+
+    /// The `toml` of the last configuration record read.
+    fn config_toml(&self) -> Option<&str> {
+        self.configs.last().and_then(|c| c.as_deref())
+    }
 }
 
 /// The estimator parameters: from `--estimator-config`, else the configuration recorded in the
@@ -159,6 +383,15 @@ fn estimator_params(a: &ReplayArgs, recorded: Option<&str>) -> Result<(Estimator
     Ok((params, source))
 }
 
+/// The instance of a steps topic `cbrc/<instance>/hal/steps`.
+fn instance_of(steps_topic: &str) -> String {
+    steps_topic
+        .strip_prefix("cbrc/")
+        .and_then(|r| r.strip_suffix(&format!("/{}", topic::HAL_STEPS)))
+        .unwrap_or(cbrc_shm_schema::DEFAULT_INSTANCE)
+        .to_string()
+}
+
 /// Comparison accumulators.
 #[derive(Default)]
 struct Compare {
@@ -169,6 +402,8 @@ struct Compare {
     truth_n: u64,
     truth_pos_se: f64,
     truth_swing_se: f64,
+    /// Recorded estimates in the log.
+    recorded: u64,
 }
 
 /// What a replay measured.
@@ -186,6 +421,17 @@ pub struct ReplayReport {
     pub estimates: u64,
     /// Where the estimator's parameters came from.
     pub estimator_config: String,
+}
+
+/// Where a lockstep replay's time went (s).
+#[derive(Debug, Clone, Copy, Default)]
+struct Timing {
+    /// The decoder thread's work (reading, decompressing, decoding), waits excluded.
+    decode_s: f64,
+    /// The filter thread's work (filter, comparison, output), waits excluded.
+    filter_s: f64,
+    /// Whether the pipelined replay stood (else the buffered one ran).
+    pipelined: bool,
 }
 
 struct Output {
@@ -223,6 +469,330 @@ impl Output {
     }
 }
 
+/// A produced estimate waiting for the recorded estimate and the true state of its time.
+struct Pending {
+    state: EstimatorState,
+    recorded_done: bool,
+}
+
+/// The lockstep replay: the filter fed from [`Inputs`] as far as they allow.
+struct Lockstep<'a> {
+    args: &'a ReplayArgs,
+    /// The parameters and their label, once the first step is processed.
+    params_source: Option<String>,
+    /// The configuration `toml` the parameters came from (`--estimator-config` aside).
+    used_config: Option<Option<String>>,
+    est: Option<StreamEstimator>,
+    out: Option<Output>,
+    pending: Option<Pending>,
+    cmp: Compare,
+    messages: u64,
+    estimates: u64,
+}
+
+impl<'a> Lockstep<'a> {
+    fn new(args: &'a ReplayArgs) -> Self {
+        Self {
+            args,
+            params_source: None,
+            used_config: None,
+            est: None,
+            out: None,
+            pending: None,
+            cmp: Compare::default(),
+            messages: 0,
+            estimates: 0,
+        }
+    }
+
+    /// The estimator and the output file, from what has been read when the first step is due.
+    fn start(&mut self, q: &Inputs) -> Result<()> {
+        let recorded = q.config_toml();
+        let (params, source) = estimator_params(self.args, recorded)?;
+        self.used_config = Some(recorded.map(str::to_string));
+        self.est = Some(StreamEstimator::new(params).map_err(|e| anyhow!("estimator parameters: {e}"))?);
+        if let Some(p) = &self.args.out {
+            let instance = q.steps_topic.as_deref().map_or_else(|| instance_of(""), instance_of);
+            self.out = Some(Output::create(p, &instance, &self.args.log, &source)?);
+        }
+        self.params_source = Some(source);
+        Ok(())
+    }
+
+    /// Compares a produced estimate with the recorded and true ones of its time; `false` when
+    /// the inputs do not reach that far yet.
+    fn compare(&mut self, q: &mut Inputs, p: &mut Pending) -> bool {
+        let state = &p.state;
+        if !p.recorded_done {
+            while q.recorded.front().is_some_and(|r| r.t_ns < state.t_ns) {
+                q.recorded.pop_front();
+            }
+            if q.recorded.is_empty() && !q.ended {
+                return false;
+            }
+            if let Some(r) = q.recorded.front().filter(|r| r.t_ns == state.t_ns) {
+                self.cmp.compared += 1;
+                self.cmp.identical += (r.hash == fnv1a(as_bytes(state))) as u64;
+                let d = (state.load_pos_m[0] - r.load_pos_m[0]).hypot(state.load_pos_m[1] - r.load_pos_m[1]);
+                self.cmp.pos_max_abs_m = self.cmp.pos_max_abs_m.max(d);
+                self.cmp.pos_sum_abs_m += d;
+                q.recorded.pop_front();
+            }
+            p.recorded_done = true;
+        }
+        while q.truth.front().is_some_and(|h| h.t_ns < state.t_ns) {
+            q.truth.pop_front();
+        }
+        if q.truth.is_empty() && !q.ended {
+            return false;
+        }
+        if let Some(h) = q.truth.front().filter(|h| h.t_ns == state.t_ns) {
+            let c = &mut self.cmp;
+            c.truth_n += 1;
+            c.truth_pos_se +=
+                (state.load_pos_m[0] - h.load_pos_m[0]).powi(2) + (state.load_pos_m[1] - h.load_pos_m[1]).powi(2);
+            c.truth_swing_se +=
+                ((state.swing_rad[0] - h.swing_rad[0]).powi(2) + (state.swing_rad[1] - h.swing_rad[1]).powi(2)) / 2.0;
+        }
+        true
+    }
+
+    /// Processes the step messages whose inputs have all been read; returns when the inputs
+    /// end (or run out before the whole log is read).
+    fn advance(&mut self, q: &mut Inputs) -> Result<()> {
+        loop {
+            if let Some(mut p) = self.pending.take() {
+                if !self.compare(q, &mut p) {
+                    self.pending = Some(p);
+                    return Ok(());
+                }
+            }
+            let Some(&s) = q.steps.front() else { return Ok(()) };
+            // The online filter started at the first recorded estimate.
+            let Some(start_t) = q.first_recorded_t.or(q.ended.then_some(0)) else { return Ok(()) };
+            if self.est.is_none() {
+                self.start(q)?;
+            }
+            let Some(est) = self.est.as_mut() else { return Ok(()) };
+            // Samples published before this step message (stamped up to its cycle).
+            while let Some(t) = q.tension.front().filter(|t| t.t_ns <= s.t_ns) {
+                let t = *t;
+                q.tension.pop_front();
+                if s.t_ns < start_t {
+                    continue;
+                }
+                est.on_tension(&t);
+                self.messages += 1;
+                if let Some(o) = self.out.as_mut() {
+                    o.write(OUT_TENSION, t.t_ns, t.seq, &t)?;
+                }
+            }
+            if q.tension.is_empty() && !q.ended {
+                return Ok(());
+            }
+            if s.t_ns < start_t {
+                q.steps.pop_front();
+                continue;
+            }
+            // A restart not yet read could still lie at or before this step.
+            if q.restarts.is_empty() && !q.ended && q.last_recorded_t.is_none_or(|l| l <= s.t_ns) {
+                return Ok(());
+            }
+            q.steps.pop_front();
+            if q.restarts.front().is_some_and(|&r| s.t_ns >= r) {
+                est.restart();
+                q.restarts.pop_front();
+            }
+            self.messages += 1;
+            if let Some(o) = self.out.as_mut() {
+                o.write(OUT_STEPS, s.t_ns, s.seq, &s)?;
+            }
+            let Some(state) = est.on_steps(&s) else { continue };
+            self.estimates += 1;
+            if let Some(o) = self.out.as_mut() {
+                o.write(OUT_STATE, state.t_ns, state.seq, &state)?;
+            }
+            self.pending = Some(Pending { state, recorded_done: false });
+        }
+    }
+
+    /// Finishes the output file and reports.
+    fn finish(mut self, q: &Inputs, wall0: Instant) -> Result<(ReplayReport, Compare)> {
+        if let Some(o) = self.out.take() {
+            let mut stats = BTreeMap::new();
+            stats.insert("estimates".to_string(), self.estimates.to_string());
+            stats.insert("messages".to_string(), self.messages.to_string());
+            o.writer.finish(stats)?;
+        }
+        let wall_s = wall0.elapsed().as_secs_f64();
+        let log_s = q.log_s();
+        let source = match self.params_source {
+            Some(s) => s,
+            None => estimator_params(self.args, q.config_toml())?.1,
+        };
+        let report = ReplayReport {
+            messages: self.messages,
+            wall_s,
+            log_s,
+            speedup: log_s / wall_s.max(1e-9),
+            estimates: self.estimates,
+            estimator_config: source,
+        };
+        self.cmp.recorded = q.recorded_total;
+        Ok((report, self.cmp))
+    }
+}
+
+/// Reads the whole log (a summary pass, then the messages of the topics it names) without
+/// running anything; `keep_full_truth` keeps the whole `sim/truth` messages.
+fn read_buffered(path: &Path, keep_full_truth: bool) -> Result<Inputs> {
+    let summary = read_log(path)?;
+    let steps_topic = find_topic(&summary, topic::HAL_STEPS)?.topic.clone();
+    let mut q = Inputs::default();
+    let mut dec = Decoder {
+        router: Router::fixed(&summary),
+        batch: Batch::default(),
+        keep_full_truth,
+        sink: |b: &mut Batch| {
+            q.take(b);
+            Ok(())
+        },
+    };
+    let read =
+        scan_log(path, &mut dec).and_then(|s| dec.flush().map(|()| s).map_err(cbrc_recorder::ReadError::Visitor));
+    read.with_context(|| format!("reading {}", path.display()))?;
+    drop(dec);
+    q.ended = true;
+    q.steps_topic = Some(steps_topic);
+    q.configs = vec![summary.metadata.get(META_CONFIG).and_then(|m| m.get("toml").cloned())];
+    if q.steps_total == 0 {
+        bail!("{}: no hal/steps messages: nothing to replay", path.display());
+    }
+    Ok(q)
+}
+
+/// The lockstep replay with the whole log read first.
+fn replay_buffered(a: &ReplayArgs, wall0: Instant) -> Result<(ReplayReport, Compare, Timing)> {
+    let mut q = read_buffered(&a.log, false)?;
+    let decode_s = wall0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let mut ls = Lockstep::new(a);
+    let bar = progress(q.steps.len() as u64, "replay", a.json);
+    ls.advance(&mut q)?;
+    bar.finish_and_clear();
+    let filter_s = t1.elapsed().as_secs_f64();
+    let (report, cmp) = ls.finish(&q, wall0)?;
+    Ok((report, cmp, Timing { decode_s, filter_s, pipelined: false }))
+}
+
+/// What the decoder thread hands over.
+enum Feed {
+    Batch(Batch),
+    /// The end of the log: the summary (or the error that stopped the read), the final
+    /// routing, and the decoder's working time (s).
+    End(Box<Result<LogSummary, cbrc_recorder::ReadError>>, Box<Router>, f64),
+}
+
+/// Batches in flight between the threads.
+const BATCHES_IN_FLIGHT: usize = 4;
+
+/// The decoder thread: scans `path`, sending batches to `tx` (reusing those that come back on
+/// `recycle`).
+fn decoder_thread(path: &Path, tx: crossbeam_channel::Sender<Feed>, recycle: crossbeam_channel::Receiver<Batch>) {
+    let t0 = Instant::now();
+    let mut waited = Duration::ZERO;
+    let mut dec = Decoder {
+        router: Router::new(Default::default(), false),
+        batch: Batch::default(),
+        keep_full_truth: false,
+        sink: |b: &mut Batch| {
+            let next = recycle.try_recv().unwrap_or_default();
+            let full = std::mem::replace(b, next);
+            let w = Instant::now();
+            let sent = tx.send(Feed::Batch(full)).map_err(|_| "the replay stopped".to_string());
+            waited += w.elapsed();
+            sent
+        },
+    };
+    let res = scan_log(path, &mut dec).and_then(|s| dec.flush().map(|()| s).map_err(cbrc_recorder::ReadError::Visitor));
+    let router = dec.router.clone();
+    drop(dec);
+    let work = t0.elapsed().saturating_sub(waited).as_secs_f64();
+    let _ = tx.send(Feed::End(Box::new(res), Box::new(router), work));
+}
+
+/// The pipelined lockstep replay; `None` when its result may differ from the buffered one's
+/// (see the module documentation) or anything failed: the caller then replays buffered.
+fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Compare, Timing)> {
+    let file_len = std::fs::metadata(&a.log).ok()?.len();
+    let result = std::thread::scope(|scope| {
+        let (tx, rx) = crossbeam_channel::bounded::<Feed>(BATCHES_IN_FLIGHT);
+        let (recycle_tx, recycle_rx) = crossbeam_channel::bounded::<Batch>(BATCHES_IN_FLIGHT + 2);
+        let path = a.log.as_path();
+        let decoder = scope.spawn(move || decoder_thread(path, tx, recycle_rx));
+        let mut q = Inputs::default();
+        let mut ls = Lockstep::new(a);
+        let bar = progress(file_len, "replay", a.json);
+        let mut waited = Duration::ZERO;
+        let outcome = loop {
+            let w = Instant::now();
+            let feed = rx.recv();
+            waited += w.elapsed();
+            match feed {
+                Ok(Feed::Batch(mut b)) => {
+                    q.take(&mut b);
+                    let _ = recycle_tx.try_send(b);
+                    bar.set_position(q.offset);
+                    if ls.advance(&mut q).is_err() {
+                        break None;
+                    }
+                }
+                Ok(Feed::End(res, router, decode_s)) => {
+                    q.ended = true;
+                    break Some((res, router, decode_s));
+                }
+                Err(_) => break None,
+            }
+        };
+        drop(rx);
+        let joined = decoder.join().is_ok();
+        let (res, router, decode_s) = outcome.filter(|_| joined)?;
+        let summary = (*res).ok()?;
+        ls.advance(&mut q).ok()?;
+        bar.finish_and_clear();
+        // The assumptions of the pipelined replay, checked against the whole log.
+        let same_topics = KIND_TOPICS
+            .iter()
+            .zip(&router.chosen)
+            .all(|((t, _), c)| summary.topic(t).map(|t| t.topic.as_str()) == c.as_deref());
+        let final_config = summary.metadata.get(META_CONFIG).and_then(|m| m.get("toml").cloned());
+        let same_config = a.estimator_config.is_some() || ls.used_config.as_ref().is_none_or(|c| *c == final_config);
+        let exact = same_topics && same_config && !router.changed_late && !q.recorded_regressed;
+        if !exact || q.steps_total == 0 || router.steps_topic().is_none() {
+            return None;
+        }
+        let filter_s = wall0.elapsed().saturating_sub(waited).as_secs_f64();
+        let (report, cmp) = ls.finish(&q, wall0).ok()?;
+        Some((report, cmp, Timing { decode_s, filter_s, pipelined: true }))
+    });
+    if result.is_none() {
+        // The buffered replay writes the output afresh.
+        if let Some(o) = &a.out {
+            let _ = std::fs::remove_file(o);
+        }
+    }
+    result
+}
+
+/// The lockstep replay: pipelined, or buffered when the pipelined one cannot stand.
+fn replay_lockstep(a: &ReplayArgs) -> Result<(ReplayReport, Compare, Timing)> {
+    let wall0 = Instant::now();
+    match replay_pipelined(a, wall0) {
+        Some(r) => Ok(r),
+        None => replay_buffered(a, wall0),
+    }
+}
+
 /// Runs `cbrc replay`.
 pub fn run(a: &ReplayArgs) -> Result<()> {
     if !(a.rate.is_finite() && (0.01..=1000.0).contains(&a.rate)) {
@@ -236,20 +806,19 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             bail!("{} exists: choose another output file", o.display());
         }
     }
-    let wall0 = Instant::now();
-    let (inputs, recorded_config) = read_inputs(&a.log)?;
     if a.realtime {
+        let wall0 = Instant::now();
+        let inputs = read_buffered(&a.log, true)?;
         return realtime(a, &inputs, wall0);
     }
-    let (params, source) = estimator_params(a, recorded_config.as_deref())?;
-    let (report, cmp) = lockstep(a, &inputs, params, source, wall0)?;
+    let (report, cmp, _) = replay_lockstep(a)?;
     let vs_recorded = (cmp.compared > 0).then(|| {
         serde_json::json!({
             "pos_max_abs_m": cmp.pos_max_abs_m,
             "pos_mean_abs_m": cmp.pos_sum_abs_m / cmp.compared as f64,
             "compared": cmp.compared,
             "identical": cmp.identical,
-            "recorded": inputs.recorded.len(),
+            "recorded": cmp.recorded,
         })
     });
     let vs_truth = (cmp.truth_n > 0).then(|| {
@@ -294,111 +863,9 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     Ok(())
 }
 
-fn lockstep(
-    a: &ReplayArgs,
-    inputs: &LogInputs,
-    params: EstimatorParams,
-    source: String,
-    wall0: Instant,
-) -> Result<(ReplayReport, Compare)> {
-    let mut est = StreamEstimator::new(params).map_err(|e| anyhow!("estimator parameters: {e}"))?;
-    let mut out = match &a.out {
-        Some(p) => Some(Output::create(p, &inputs.instance, &a.log, &source)?),
-        None => None,
-    };
-    // Where the online filter started and restarted: the first recorded estimate, and each
-    // recorded estimate whose sequence number went back.
-    let mut restarts: Vec<u64> = Vec::new();
-    let mut prev_seq = 0u64;
-    for r in &inputs.recorded {
-        if r.seq <= prev_seq {
-            restarts.push(r.t_ns);
-        }
-        prev_seq = r.seq;
-    }
-    let start_t = inputs.recorded.first().map_or(0, |r| r.t_ns);
-    let mut next_restart = 0usize;
-    let (mut ti, mut ri, mut hi) = (0usize, 0usize, 0usize);
-    let mut cmp = Compare::default();
-    let (mut messages, mut estimates) = (0u64, 0u64);
-    let bar = progress(inputs.steps.len() as u64, "replay", a.json);
-    for (k, s) in inputs.steps.iter().enumerate() {
-        if k % 4096 == 0 {
-            bar.set_position(k as u64);
-        }
-        // Samples published before this step message (stamped up to its cycle).
-        while let Some(t) = inputs.tension.get(ti).filter(|t| t.t_ns <= s.t_ns) {
-            ti += 1;
-            if s.t_ns < start_t {
-                continue;
-            }
-            est.on_tension(t);
-            messages += 1;
-            if let Some(o) = out.as_mut() {
-                o.write(OUT_TENSION, t.t_ns, t.seq, t)?;
-            }
-        }
-        if s.t_ns < start_t {
-            continue;
-        }
-        if restarts.get(next_restart).is_some_and(|&r| s.t_ns >= r) {
-            est.restart();
-            next_restart += 1;
-        }
-        messages += 1;
-        if let Some(o) = out.as_mut() {
-            o.write(OUT_STEPS, s.t_ns, s.seq, s)?;
-        }
-        let Some(state) = est.on_steps(s) else { continue };
-        estimates += 1;
-        if let Some(o) = out.as_mut() {
-            o.write(OUT_STATE, state.t_ns, state.seq, &state)?;
-        }
-        // The recorded estimate of the same time, if any.
-        while inputs.recorded.get(ri).is_some_and(|r| r.t_ns < state.t_ns) {
-            ri += 1;
-        }
-        if let Some(r) = inputs.recorded.get(ri).filter(|r| r.t_ns == state.t_ns) {
-            cmp.compared += 1;
-            cmp.identical += (r.hash == fnv1a(as_bytes(&state))) as u64;
-            let d = (state.load_pos_m[0] - r.load_pos_m[0]).hypot(state.load_pos_m[1] - r.load_pos_m[1]);
-            cmp.pos_max_abs_m = cmp.pos_max_abs_m.max(d);
-            cmp.pos_sum_abs_m += d;
-            ri += 1;
-        }
-        while inputs.truth.get(hi).is_some_and(|h| h.t_ns < state.t_ns) {
-            hi += 1;
-        }
-        if let Some(h) = inputs.truth.get(hi).filter(|h| h.t_ns == state.t_ns) {
-            cmp.truth_n += 1;
-            cmp.truth_pos_se +=
-                (state.load_pos_m[0] - h.load_pos_m[0]).powi(2) + (state.load_pos_m[1] - h.load_pos_m[1]).powi(2);
-            cmp.truth_swing_se +=
-                ((state.swing_rad[0] - h.swing_rad[0]).powi(2) + (state.swing_rad[1] - h.swing_rad[1]).powi(2)) / 2.0;
-        }
-    }
-    bar.finish_and_clear();
-    if let Some(o) = out {
-        let mut stats = BTreeMap::new();
-        stats.insert("estimates".to_string(), estimates.to_string());
-        stats.insert("messages".to_string(), messages.to_string());
-        o.writer.finish(stats)?;
-    }
-    let wall_s = wall0.elapsed().as_secs_f64();
-    let report = ReplayReport {
-        messages,
-        wall_s,
-        log_s: inputs.log_s,
-        speedup: inputs.log_s / wall_s.max(1e-9),
-        estimates,
-        estimator_config: source,
-    };
-    Ok((report, cmp))
-}
-
 /// `--realtime`: publishes the sensor topics (and `sim/truth`) into a running stack at the
 /// log's pace, each cycle's samples before its step message as the HAL does.
-fn realtime(a: &ReplayArgs, inputs: &LogInputs, wall0: Instant) -> Result<()> {
+fn realtime(a: &ReplayArgs, inputs: &Inputs, wall0: Instant) -> Result<()> {
     let instance = cbrc_ipc::instance(a.instance.as_deref())?;
     let node = cbrc_ipc::node("cbrc-replay")?;
     let pub_steps = cbrc_ipc::publisher::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
@@ -407,7 +874,7 @@ fn realtime(a: &ReplayArgs, inputs: &LogInputs, wall0: Instant) -> Result<()> {
     let terminating = cbrc_ipc::install_termination_flag();
     // Start where the recorded estimator started, so a fresh estimator fed this stream starts
     // at the same message (and reproduces the recorded estimates).
-    let start_t = inputs.recorded.first().map_or(0, |r| r.t_ns);
+    let start_t = inputs.first_recorded_t.unwrap_or(0);
     let first = inputs.steps.iter().position(|s| s.t_ns >= start_t).unwrap_or(0);
     let t_log0 = inputs.steps[first].t_ns;
     let start = Instant::now();
@@ -415,7 +882,7 @@ fn realtime(a: &ReplayArgs, inputs: &LogInputs, wall0: Instant) -> Result<()> {
     while inputs.tension.get(ti).is_some_and(|t| t.t_ns < t_log0) {
         ti += 1;
     }
-    while inputs.truth.get(hi).is_some_and(|h| h.t_ns < t_log0) {
+    while inputs.truth_full.get(hi).is_some_and(|h| h.t_ns < t_log0) {
         hi += 1;
     }
     let bar = progress(inputs.steps.len() as u64, "replay --realtime", a.json);
@@ -434,7 +901,7 @@ fn realtime(a: &ReplayArgs, inputs: &LogInputs, wall0: Instant) -> Result<()> {
         }
         pub_steps.send_copy(*s).map_err(|e| anyhow!("publishing hal/steps: {e:?}"))?;
         messages += 1;
-        while let Some(h) = inputs.truth.get(hi).filter(|h| h.t_ns <= s.t_ns) {
+        while let Some(h) = inputs.truth_full.get(hi).filter(|h| h.t_ns <= s.t_ns) {
             hi += 1;
             pub_truth.send_copy(*h).map_err(|e| anyhow!("publishing sim/truth: {e:?}"))?;
         }
@@ -448,15 +915,16 @@ fn realtime(a: &ReplayArgs, inputs: &LogInputs, wall0: Instant) -> Result<()> {
         println!(
             "{}",
             serde_json::json!({
-                "messages": messages, "wall_s": wall_s, "log_s": inputs.log_s,
-                "speedup": inputs.log_s / wall_s.max(1e-9), "instance": instance,
+                "messages": messages, "wall_s": wall_s, "log_s": inputs.log_s(),
+                "speedup": inputs.log_s() / wall_s.max(1e-9), "instance": instance,
                 "vs_recorded": null, "vs_truth": null,
             })
         );
     } else {
         println!(
             "published {messages} messages ({:.1} s of log) into instance {instance} in {wall_s:.1} s (rate {})",
-            inputs.log_s, a.rate
+            inputs.log_s(),
+            a.rate
         );
     }
     Ok(())
@@ -471,6 +939,9 @@ pub struct BenchReplayArgs {
     /// Keep the generated log here instead of a temporary file.
     #[arg(long, value_name = "FILE.mcap")]
     pub keep: Option<PathBuf>,
+    /// Timed replays (the median and the best are reported); 1 to 50.
+    #[arg(long, default_value_t = 5)]
+    pub runs: usize,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -539,10 +1010,48 @@ fn write_simulated_log(path: &Path, minutes: f64) -> Result<u64> {
     Ok(n)
 }
 
-/// `cbrc bench replay`: the replay of a simulated log (default 10 minutes), best of three.
+/// The decoding alone, as the pipelined replay's decoder thread does it (s).
+fn decode_only(path: &Path) -> Result<f64> {
+    let t0 = Instant::now();
+    let mut dec = Decoder {
+        router: Router::new(Default::default(), false),
+        batch: Batch::default(),
+        keep_full_truth: false,
+        sink: |b: &mut Batch| {
+            b.steps.clear();
+            b.tension.clear();
+            b.recorded.clear();
+            b.truth.clear();
+            b.configs.clear();
+            Ok(())
+        },
+    };
+    scan_log(path, &mut dec).with_context(|| format!("reading {}", path.display()))?;
+    Ok(t0.elapsed().as_secs_f64())
+}
+
+/// The 1-minute load average, if the system says.
+fn load_average() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg").ok()?.split_whitespace().next()?.parse().ok()
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    match s.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => s[n / 2],
+        n => 0.5 * (s[n / 2 - 1] + s[n / 2]),
+    }
+}
+
+/// `cbrc bench replay`: the replay of a simulated log (default 10 minutes), `--runs` times.
 pub fn bench(a: &BenchReplayArgs) -> Result<()> {
     if !(a.minutes.is_finite() && (0.1..=120.0).contains(&a.minutes)) {
         bail!("--minutes must lie in [0.1, 120], got {}", a.minutes);
+    }
+    if !(1..=50).contains(&a.runs) {
+        bail!("--runs must lie in [1, 50], got {}", a.runs);
     }
     let dir = tempfile_dir()?;
     let path = a.keep.clone().unwrap_or_else(|| dir.join("bench-replay.mcap"));
@@ -550,53 +1059,72 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
     let written = write_simulated_log(&path, a.minutes)?;
     let gen_s = t0.elapsed().as_secs_f64();
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    let load_before = load_average();
+    let read_s: Vec<f64> = (0..3).map(|_| decode_only(&path)).collect::<Result<_>>()?;
     let args = ReplayArgs::lockstep_of(path.clone());
     let mut runs = Vec::new();
     let mut last = None;
-    for _ in 0..3 {
-        let wall0 = Instant::now();
-        let (inputs, recorded) = read_inputs(&path)?;
-        let read_s = wall0.elapsed().as_secs_f64();
-        let (params, source) = estimator_params(&args, recorded.as_deref())?;
-        let (report, cmp) = lockstep(&args, &inputs, params, source, wall0)?;
-        runs.push((report.wall_s, read_s));
+    for _ in 0..a.runs {
+        let (report, cmp, timing) = replay_lockstep(&args)?;
+        runs.push((report.wall_s, timing));
         last = Some((report, cmp));
     }
+    let load_after = load_average();
     if a.keep.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }
-    let (report, cmp) = last.expect("three runs");
-    runs.sort_by(|x, y| x.0.total_cmp(&y.0));
-    let (best_wall, best_read) = runs[0];
+    let (report, cmp) = last.expect("at least one run");
+    let walls: Vec<f64> = runs.iter().map(|r| r.0).collect();
+    let best_wall = walls.iter().copied().fold(f64::INFINITY, f64::min);
+    let median_wall = median(&walls);
+    let decode_s = median(&runs.iter().map(|r| r.1.decode_s).collect::<Vec<_>>());
+    let filter_s = median(&runs.iter().map(|r| r.1.filter_s).collect::<Vec<_>>());
+    let best_read = read_s.iter().copied().fold(f64::INFINITY, f64::min);
     let v = serde_json::json!({
         "log_s": report.log_s,
         "log_bytes": bytes,
         "log_messages": written,
         "replayed_messages": report.messages,
         "wall_s_best": best_wall,
-        "wall_s_runs": runs.iter().map(|r| r.0).collect::<Vec<_>>(),
+        "wall_s_median": median_wall,
+        "wall_s_runs": walls,
         "read_s_best": best_read,
+        "decode_s_median": decode_s,
+        "filter_s_median": filter_s,
+        "pipelined": runs.iter().all(|r| r.1.pipelined),
         "messages_per_s": report.messages as f64 / best_wall,
+        "messages_per_s_median": report.messages as f64 / median_wall,
         "speedup": report.log_s / best_wall,
+        "speedup_median": report.log_s / median_wall,
         "identical_to_online": cmp.identical,
         "compared": cmp.compared,
         "generate_s": gen_s,
+        "load_average_1m": [load_before, load_after],
     });
     if a.json {
         println!("{v}");
     } else {
         println!(
-            "replay of a {:.1}-minute simulated log ({} messages, {:.1} MB): {:.0}x real time, {:.2} M messages/s \
-             (best of 3: {:.3} s, of which reading {:.3} s); {} of {} estimates identical to the online ones",
+            "replay of a {:.1}-minute simulated log ({} messages, {:.1} MB): {:.0}x real time (median of {}; best \
+             {:.0}x), {:.2} M messages/s (median {:.3} s: decoding {:.3} s and filter {:.3} s on two threads; \
+             decoding alone {:.3} s); {} of {} estimates identical to the online ones; load average {}",
             report.log_s / 60.0,
             written,
             bytes as f64 / 1e6,
+            report.log_s / median_wall,
+            a.runs,
             report.log_s / best_wall,
-            report.messages as f64 / best_wall / 1e6,
-            best_wall,
+            report.messages as f64 / median_wall / 1e6,
+            median_wall,
+            decode_s,
+            filter_s,
             best_read,
             cmp.identical,
-            cmp.compared
+            cmp.compared,
+            match (load_before, load_after) {
+                (Some(b), Some(a)) => format!("{b:.2} before, {a:.2} after"),
+                _ => "unknown".to_string(),
+            }
         );
     }
     Ok(())

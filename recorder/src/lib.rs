@@ -9,7 +9,7 @@
 //! - [`recorder`]: the process's work ([`run`]): an iceoryx2 polling loop on the calling thread
 //!   and an MCAP writer thread joined by a crossbeam channel.
 //! - [`reader`]: [`read_log`] (counts, times, schemas; lenient with unfinished files),
-//!   [`for_each_message`], and [`recover`] (rewrites an unfinished file with its summary).
+//!   [`for_each_message`], [`scan_log`] (channels, metadata and messages in one pass), and [`recover`] (rewrites an unfinished file with its summary).
 //! - [`fields`]: the flat column layout of any message and its values (export, plot).
 //! - [`signal`]: the SIGINT/SIGTERM flag the binary uses to stop.
 //! - [`writer`]: [`LogWriter`], the MCAP side (also used by `cbrc replay`).
@@ -30,7 +30,10 @@ pub mod wire;
 pub mod writer;
 
 pub use qos::{open_topic, qos_for, Qos, QosError};
-pub use reader::{for_each_message, read_log, recover, LogEnd, LogSummary, ReadError, RecordedMessage, TopicSummary};
+pub use reader::{
+    for_each_message, read_log, recover, scan_log, LogEnd, LogSummary, LogVisitor, ReadError, RecordedMessage,
+    TopicSummary,
+};
 pub use recorder::{run, RecordError, RecorderConfig, RecorderStats, TopicStats};
 pub use wire::{decode, encode, DecodeError, Recordable, CDR_HEADER};
 pub use writer::{LogWriter, META_CONFIG, META_START, META_STATS};

@@ -169,6 +169,10 @@ trait Visitor {
     fn metadata(&mut self, _metadata: &mcap::records::Metadata) -> Result<(), ReadError> {
         Ok(())
     }
+    /// After each record of the file (a chunk with all its messages): the bytes read so far.
+    fn position(&mut self, _offset: u64) -> Result<(), ReadError> {
+        Ok(())
+    }
 }
 
 struct Schema {
@@ -578,6 +582,9 @@ fn scan(path: &Path, visitor: &mut dyn Visitor) -> Result<LogSummary, ReadError>
             Ok(false) => break None,
             Err(h) => break Some(h),
         }
+        if let Err(e) = visitor.position(src.offset()) {
+            break Some(Halt::Fatal(e));
+        }
     };
     let offset = src.offset();
     match halt {
@@ -627,6 +634,49 @@ impl<F: FnMut(&RecordedMessage<'_>) -> Result<(), String>> Visitor for Each<F> {
     fn message(&mut self, _header: &MessageHeader, m: &RecordedMessage<'_>) -> Result<(), ReadError> {
         (self.0)(m).map_err(ReadError::Visitor)
     }
+}
+
+/// What [`scan_log`] reports to its caller, in file order. An `Err` from any method stops the
+/// read with [`ReadError::Visitor`].
+pub trait LogVisitor {
+    /// A channel of the data section, declared before its first message: its id, topic and
+    /// schema name (empty without a schema).
+    fn channel(&mut self, _id: u16, _topic: &str, _schema_name: &str) -> Result<(), String> {
+        Ok(())
+    }
+    /// A metadata record of the data section.
+    fn metadata(&mut self, _name: &str, _values: &BTreeMap<String, String>) -> Result<(), String> {
+        Ok(())
+    }
+    /// One message.
+    fn message(&mut self, m: &RecordedMessage<'_>) -> Result<(), String>;
+    /// After each record of the file (a chunk is one, with all its messages): the bytes of the
+    /// file read so far.
+    fn position(&mut self, _offset: u64) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+struct Public<'v, V: ?Sized>(&'v mut V);
+impl<V: LogVisitor + ?Sized> Visitor for Public<'_, V> {
+    fn channel(&mut self, c: &mcap::records::Channel, schema_name: &str) -> Result<(), ReadError> {
+        self.0.channel(c.id, &c.topic, schema_name).map_err(ReadError::Visitor)
+    }
+    fn message(&mut self, _header: &MessageHeader, m: &RecordedMessage<'_>) -> Result<(), ReadError> {
+        self.0.message(m).map_err(ReadError::Visitor)
+    }
+    fn metadata(&mut self, metadata: &mcap::records::Metadata) -> Result<(), ReadError> {
+        self.0.metadata(&metadata.name, &metadata.metadata).map_err(ReadError::Visitor)
+    }
+    fn position(&mut self, offset: u64) -> Result<(), ReadError> {
+        self.0.position(offset).map_err(ReadError::Visitor)
+    }
+}
+
+/// Reads the log once, telling `visitor` its channels, metadata and messages in file order,
+/// and returns what [`read_log`] returns.
+pub fn scan_log<V: LogVisitor + ?Sized>(path: impl AsRef<Path>, visitor: &mut V) -> Result<LogSummary, ReadError> {
+    scan(path.as_ref(), &mut Public(visitor))
 }
 
 /// Calls `f` with every message of the log in file order (as [`read_log`], which it returns);
