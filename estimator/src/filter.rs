@@ -33,6 +33,7 @@
 //! mean one cycle behind. The tensions that follow (static level and swing) then estimate the
 //! offset; once it is resolved within a quarter cycle it snaps to whole cycles.
 
+use crate::dual::NG;
 use crate::model::{idx, Command, EstimatorParams, ModelEval, ParamError, Physics, MAX_CELLS, N};
 use nalgebra::{SMatrix, SVector};
 
@@ -51,6 +52,9 @@ const PENDING: usize = 32;
 const MAX_GAP_S: f64 = 1.0;
 /// Integration sub-step (s).
 const MAX_SUBSTEP_S: f64 = 1.0e-3;
+/// Rows of the dynamics' Jacobian that are not zero: two velocity rows per axis and the
+/// accumulators.
+const JAC_ROWS: usize = 4 + MAX_CELLS;
 
 /// What happened to a tension sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -196,6 +200,36 @@ struct Sample {
     t_ns: u64,
     cell: usize,
     value_n: f64,
+}
+
+/// The non-zero rows of a sparse matrix (at most [`JAC_ROWS`], each with at most [`NG`]
+/// non-zero entries), in the order pushed.
+#[derive(Default)]
+struct SparseRows {
+    index: [usize; JAC_ROWS],
+    entries: [[(usize, f64); NG]; JAC_ROWS],
+    len: [usize; JAC_ROWS],
+    n: usize,
+}
+
+impl SparseRows {
+    /// Appends row `r` with the entries `(column, value)` that are not zero.
+    fn push(&mut self, r: usize, cols: impl IntoIterator<Item = (usize, f64)>) {
+        let k = self.n;
+        self.index[k] = r;
+        for (c, v) in cols {
+            if v != 0.0 {
+                self.entries[k][self.len[k]] = (c, v);
+                self.len[k] += 1;
+            }
+        }
+        self.n += 1;
+    }
+
+    /// The rows' entries, in the order pushed.
+    fn rows(&self) -> impl Iterator<Item = &[(usize, f64)]> {
+        self.entries[..self.n].iter().zip(&self.len).map(|(e, &l)| &e[..l])
+    }
 }
 
 /// Per-axis step-loss bookkeeping.
@@ -581,37 +615,24 @@ impl Estimator {
         let e: ModelEval = ph.eval(self.x.as_slice(), cmd);
         let kp = ph.kp;
         let kd = ph.kd;
-        // Sparse Jacobian A of the continuous dynamics (accelerations), as (row, col, value).
-        let mut trip = [(0usize, 0usize, 0.0f64); 64];
-        let mut nt = 0;
-        let mut push = |r: usize, c: usize, v: f64| {
-            if v != 0.0 && nt < 64 {
-                trip[nt] = (r, c, v);
-                nt += 1;
-            }
-        };
+        // The sparse Jacobian A of the continuous dynamics: its rows (the velocity rows and the
+        // accumulators) and, per row, its non-zero entries (column, value) in column order.
+        let mut jac = SparseRows::default();
         let mut acc = [0.0; N];
         for a in 0..2 {
-            let [ia, iv, io, is, isr] = idx::AXIS[a];
+            let [ia, iv, io, _, isr] = idx::AXIS[a];
             acc[iv] = e.axis[a].alpha_acc.v;
-            push(iv, ia, -kp);
-            push(iv, io, -kp);
-            push(iv, iv, -kd);
+            jac.push(iv, [(ia, -kp), (io, -kp), (iv, -kd)]);
             let sw = e.swing_acc[a];
             acc[isr] = sw.v;
-            for (k, &gk) in sw.g.iter().enumerate() {
-                push(isr, k, gk);
-            }
-            let _ = is;
+            jac.push(isr, sw.g.into_iter().enumerate());
         }
         // Tension integrals.
         for c in 0..MAX_CELLS {
             if let Some(cfg) = self.cell_cfg[c] {
                 let t = e.tensions[cfg.cable.index()];
                 acc[idx::ACC0 + c] = t.v;
-                for (k, &gk) in t.g.iter().enumerate() {
-                    push(idx::ACC0 + c, k, gk);
-                }
+                jac.push(idx::ACC0 + c, t.g.into_iter().enumerate());
             }
         }
         // State: velocities first (v += h a), then positions with the new velocities (Euler–Cromer).
@@ -628,25 +649,38 @@ impl Estimator {
         for c in 0..MAX_CELLS {
             x[idx::ACC0 + c] += h * acc[idx::ACC0 + c];
         }
-        // P ← G1 P G1ᵀ (G1 rows: velocity and accumulator rows get h·A).
+        // P ← G1 P G1ᵀ: B = G1 P = P + (h A) P (only A's rows change), then P' = B G1ᵀ =
+        // B + B (h A)ᵀ (only A's rows' columns change). Each sum runs over A's entries in order
+        // from zero, and all of one product is formed before it is added.
         let p = &mut self.p;
-        let mut rows = CovMat::zeros();
-        for &(r, c, v) in &trip[..nt] {
-            let s = h * v;
-            for j in 0..N {
-                rows[(r, j)] += s * p[(c, j)];
+        let mut sums = [[0.0f64; N]; JAC_ROWS];
+        for (sum, row) in sums.iter_mut().zip(jac.rows()) {
+            for &(c, v) in row {
+                let s = h * v;
+                for (j, sj) in sum.iter_mut().enumerate() {
+                    *sj += s * p[(c, j)];
+                }
             }
         }
-        // B = P + rows (= G1 P); then P' = B G1ᵀ = B + B·(h A)ᵀ.
-        *p += rows;
-        let mut cols = CovMat::zeros();
-        for &(r, c, v) in &trip[..nt] {
-            let s = h * v;
-            for i in 0..N {
-                cols[(i, r)] += s * p[(i, c)];
+        for (sum, &r) in sums.iter().zip(&jac.index[..jac.n]) {
+            for (j, sj) in sum.iter().enumerate() {
+                p[(r, j)] += sj;
             }
         }
-        *p += cols;
+        let mut sums = [[0.0f64; N]; JAC_ROWS];
+        for (sum, row) in sums.iter_mut().zip(jac.rows()) {
+            for &(c, v) in row {
+                let s = h * v;
+                for (si, pc) in sum.iter_mut().zip(p.column(c).iter()) {
+                    *si += s * pc;
+                }
+            }
+        }
+        for (sum, &r) in sums.iter().zip(&jac.index[..jac.n]) {
+            for (pc, si) in p.column_mut(r).iter_mut().zip(sum.iter()) {
+                *pc += si;
+            }
+        }
         // G2: position rows p += h v (α += h α̇, swing += h rate).
         for a in 0..2 {
             let [ia, iv, _, is, isr] = idx::AXIS[a];
@@ -700,10 +734,11 @@ impl Estimator {
         for i in 0..N {
             self.x[i] += ph[i] * inv * nu;
         }
-        for i in 0..N {
-            let ki = ph[i] * inv;
-            for j in 0..N {
-                self.p[(i, j)] -= ki * ph[j];
+        let k: [f64; N] = std::array::from_fn(|i| ph[i] * inv);
+        // Column by column (the storage order); each element as `p_ij −= k_i · ph_j`.
+        for (j, &phj) in ph.iter().enumerate() {
+            for (pij, &ki) in self.p.column_mut(j).iter_mut().zip(k.iter()) {
+                *pij -= ki * phj;
             }
         }
     }
