@@ -52,8 +52,8 @@ const PENDING: usize = 32;
 const MAX_GAP_S: f64 = 1.0;
 /// Integration sub-step (s).
 const MAX_SUBSTEP_S: f64 = 1.0e-3;
-/// Rows of the dynamics' Jacobian that are not zero: two velocity rows per axis and the
-/// accumulators.
+/// Rows of the dynamics' Jacobian that are not zero: two velocity rows per axis (`2a`, `2a + 1`)
+/// and the accumulators (`4 + c`).
 const JAC_ROWS: usize = 4 + MAX_CELLS;
 
 /// What happened to a tension sample.
@@ -202,33 +202,68 @@ struct Sample {
     value_n: f64,
 }
 
-/// The non-zero rows of a sparse matrix (at most [`JAC_ROWS`], each with at most [`NG`]
-/// non-zero entries), in the order pushed.
-#[derive(Default)]
-struct SparseRows {
-    index: [usize; JAC_ROWS],
-    entries: [[(usize, f64); NG]; JAC_ROWS],
-    len: [usize; JAC_ROWS],
-    n: usize,
+/// One non-zero row of the dynamics' Jacobian: a drum's tracking law (its three entries in
+/// the order the sums take them) or a gradient of the model (its non-zero entries in column
+/// order).
+#[derive(Clone, Copy)]
+enum JacRow<'a> {
+    Drum(usize, [(usize, f64); 3]),
+    Grad(usize, &'a [f64; NG]),
 }
 
-impl SparseRows {
-    /// Appends row `r` with the entries `(column, value)` that are not zero.
-    fn push(&mut self, r: usize, cols: impl IntoIterator<Item = (usize, f64)>) {
-        let k = self.n;
-        self.index[k] = r;
-        for (c, v) in cols {
-            if v != 0.0 {
-                self.entries[k][self.len[k]] = (c, v);
-                self.len[k] += 1;
-            }
+impl JacRow<'_> {
+    fn index(&self) -> usize {
+        match *self {
+            JacRow::Drum(r, _) | JacRow::Grad(r, _) => r,
         }
-        self.n += 1;
     }
 
-    /// The rows' entries, in the order pushed.
-    fn rows(&self) -> impl Iterator<Item = &[(usize, f64)]> {
-        self.entries[..self.n].iter().zip(&self.len).map(|(e, &l)| &e[..l])
+    /// Calls `f(column, value)` for the non-zero entries, in order.
+    #[inline(always)]
+    fn for_each(&self, mut f: impl FnMut(usize, f64)) {
+        match self {
+            JacRow::Drum(_, e) => {
+                for &(c, v) in e {
+                    if v != 0.0 {
+                        f(c, v);
+                    }
+                }
+            }
+            JacRow::Grad(_, g) => {
+                for (c, &v) in g.iter().enumerate() {
+                    if v != 0.0 {
+                        f(c, v);
+                    }
+                }
+            }
+        }
+    }
+
+    /// `Σ (h·v) M[:, c]` over the entries `(c, v)` in order, from zero, of the columns `cols`
+    /// of a matrix `M` (column-major).
+    #[inline(always)]
+    fn combine_columns(&self, h: f64, cols: &[[f64; N]; N]) -> [f64; N] {
+        let mut acc = [0.0f64; N];
+        self.for_each(|c, v| {
+            let s = h * v;
+            for (a, m) in acc.iter_mut().zip(&cols[c]) {
+                *a += s * m;
+            }
+        });
+        acc
+    }
+
+    /// `Σ (h·v) M[c, :]` over the entries `(c, v)` in order, from zero (the rows of `M`).
+    #[inline(always)]
+    fn combine_rows(&self, h: f64, cols: &[[f64; N]; N]) -> [f64; N] {
+        let mut acc = [0.0f64; N];
+        self.for_each(|c, v| {
+            let s = h * v;
+            for (a, col) in acc.iter_mut().zip(cols) {
+                *a += s * col[c];
+            }
+        });
+        acc
     }
 }
 
@@ -273,6 +308,9 @@ pub struct Estimator {
     ring_var: [f64; 2],
     /// Last innovation and its variance per cell `(ν (N), S (N²), predicted (N))`.
     last_innovation: [(f64, f64, f64); MAX_CELLS],
+    /// `p` equals its transpose bit for bit (as after [`Self::housekeeping`]): a row may then be
+    /// read as the column it equals, in storage order.
+    p_symmetric: bool,
 }
 
 impl Estimator {
@@ -353,6 +391,7 @@ impl Estimator {
             last_innovation: [(0.0, 0.0, 0.0); MAX_CELLS],
             ring_var: [0.0; 2],
             disturbance_until_ns: 0,
+            p_symmetric: true,
         };
         e.push_history(cmd, counts);
         Ok(e)
@@ -509,6 +548,8 @@ impl Estimator {
         self.t_ns = s.t_ns;
         self.x = s.x;
         self.p = s.p;
+        // Every snapshot holds a symmetrized covariance (pushed after housekeeping, or the first).
+        self.p_symmetric = true;
         self.cells = s.cells;
         self.last_cmd = s.last_cmd;
         self.last_counts = s.last_counts;
@@ -617,22 +658,21 @@ impl Estimator {
         let kd = ph.kd;
         // The sparse Jacobian A of the continuous dynamics: its rows (the velocity rows and the
         // accumulators) and, per row, its non-zero entries (column, value) in column order.
-        let mut jac = SparseRows::default();
+        let mut jac: [Option<JacRow<'_>>; JAC_ROWS] = [None; JAC_ROWS];
         let mut acc = [0.0; N];
         for a in 0..2 {
             let [ia, iv, io, _, isr] = idx::AXIS[a];
-            acc[iv] = e.axis[a].alpha_acc.v;
-            jac.push(iv, [(ia, -kp), (io, -kp), (iv, -kd)]);
-            let sw = e.swing_acc[a];
-            acc[isr] = sw.v;
-            jac.push(isr, sw.g.into_iter().enumerate());
+            acc[iv] = e.axis[a].alpha_acc;
+            jac[2 * a] = Some(JacRow::Drum(iv, [(ia, -kp), (io, -kp), (iv, -kd)]));
+            acc[isr] = e.swing_acc[a].v;
+            jac[2 * a + 1] = Some(JacRow::Grad(isr, &e.swing_acc[a].g));
         }
         // Tension integrals.
         for c in 0..MAX_CELLS {
             if let Some(cfg) = self.cell_cfg[c] {
-                let t = e.tensions[cfg.cable.index()];
+                let t = &e.tensions[cfg.cable.index()];
                 acc[idx::ACC0 + c] = t.v;
-                jac.push(idx::ACC0 + c, t.g.into_iter().enumerate());
+                jac[4 + c] = Some(JacRow::Grad(idx::ACC0 + c, &t.g));
             }
         }
         // State: velocities first (v += h a), then positions with the new velocities (Euler–Cromer).
@@ -652,49 +692,53 @@ impl Estimator {
         // P ← G1 P G1ᵀ: B = G1 P = P + (h A) P (only A's rows change), then P' = B G1ᵀ =
         // B + B (h A)ᵀ (only A's rows' columns change). Each sum runs over A's entries in order
         // from zero, and all of one product is formed before it is added.
-        let p = &mut self.p;
+        let symmetric = self.p_symmetric;
+        self.p_symmetric = false;
+        // The covariance's columns (column-major storage): `pc[j][i]` is `P[(i, j)]`.
+        let pc = &mut self.p.data.0;
         let mut sums = [[0.0f64; N]; JAC_ROWS];
-        for (sum, row) in sums.iter_mut().zip(jac.rows()) {
-            for &(c, v) in row {
-                let s = h * v;
-                for (j, sj) in sum.iter_mut().enumerate() {
-                    *sj += s * p[(c, j)];
+        for (sum, row) in sums.iter_mut().zip(&jac) {
+            if let Some(row) = row {
+                // Row c of a symmetric P is read as column c (the same values), in storage order.
+                *sum = if symmetric { row.combine_columns(h, pc) } else { row.combine_rows(h, pc) };
+            }
+        }
+        for (sum, row) in sums.iter().zip(&jac) {
+            if let Some(row) = row {
+                let r = row.index();
+                for (col, sj) in pc.iter_mut().zip(sum) {
+                    col[r] += sj;
                 }
             }
         }
-        for (sum, &r) in sums.iter().zip(&jac.index[..jac.n]) {
-            for (j, sj) in sum.iter().enumerate() {
-                p[(r, j)] += sj;
+        let mut sums = [[0.0f64; N]; JAC_ROWS];
+        for (sum, row) in sums.iter_mut().zip(&jac) {
+            if let Some(row) = row {
+                *sum = row.combine_columns(h, pc);
             }
         }
-        let mut sums = [[0.0f64; N]; JAC_ROWS];
-        for (sum, row) in sums.iter_mut().zip(jac.rows()) {
-            for &(c, v) in row {
-                let s = h * v;
-                for (si, pc) in sum.iter_mut().zip(p.column(c).iter()) {
-                    *si += s * pc;
+        for (sum, row) in sums.iter().zip(&jac) {
+            if let Some(row) = row {
+                for (pi, si) in pc[row.index()].iter_mut().zip(sum) {
+                    *pi += si;
                 }
             }
         }
-        for (sum, &r) in sums.iter().zip(&jac.index[..jac.n]) {
-            for (pc, si) in p.column_mut(r).iter_mut().zip(sum.iter()) {
-                *pc += si;
-            }
-        }
-        // G2: position rows p += h v (α += h α̇, swing += h rate).
+        // G2: position rows p += h v (α += h α̇, swing += h rate), then their columns.
         for a in 0..2 {
             let [ia, iv, _, is, isr] = idx::AXIS[a];
             for (pi, vi) in [(ia, iv), (is, isr)] {
-                for j in 0..N {
-                    let add = h * p[(vi, j)];
-                    p[(pi, j)] += add;
+                for col in pc.iter_mut() {
+                    let add = h * col[vi];
+                    col[pi] += add;
                 }
-                for i in 0..N {
-                    let add = h * p[(i, vi)];
-                    p[(i, pi)] += add;
+                let from = pc[vi];
+                for (to, f) in pc[pi].iter_mut().zip(from) {
+                    *to += h * f;
                 }
             }
         }
+        let p = &mut self.p;
         // Process noise.
         let t = &self.phys.p.tuning;
         for a in 0..2 {
@@ -731,13 +775,14 @@ impl Estimator {
             return;
         }
         let inv = 1.0 / s;
+        self.p_symmetric = false;
         for i in 0..N {
             self.x[i] += ph[i] * inv * nu;
         }
         let k: [f64; N] = std::array::from_fn(|i| ph[i] * inv);
         // Column by column (the storage order); each element as `p_ij −= k_i · ph_j`.
-        for (j, &phj) in ph.iter().enumerate() {
-            for (pij, &ki) in self.p.column_mut(j).iter_mut().zip(k.iter()) {
+        for (col, &phj) in self.p.data.0.iter_mut().zip(ph) {
+            for (pij, &ki) in col.iter_mut().zip(&k) {
                 *pij -= ki * phj;
             }
         }
@@ -882,6 +927,7 @@ impl Estimator {
             self.x[i] += g[i] * mean;
         }
         let var = (t.slip_sigma_cycles * cyc).powi(2);
+        self.p_symmetric = false;
         for i in 0..N {
             for j in 0..N {
                 self.p[(i, j)] += var * g[i] * g[j];
@@ -989,6 +1035,7 @@ impl Estimator {
                 self.p[(i, i)] = 0.0;
             }
         }
+        self.p_symmetric = true;
         if !self.x.iter().all(|v| v.is_finite()) {
             self.flags.out_of_range = true;
         }

@@ -471,12 +471,13 @@ pub struct Physics {
 pub struct AxisKin {
     /// Position along the module (m): the load's `R_x` for x, the frame's `F_y` for y.
     pub pos: Dual,
-    /// Its rate (m/s).
-    pub vel: Dual,
+    /// Its rate (m/s); a plain value (the filter does not need its gradient).
+    pub vel: f64,
     /// Its acceleration (m/s²) from the tracking law.
     pub acc: Dual,
-    /// Drum acceleration from the tracking law (rad/s²).
-    pub alpha_acc: Dual,
+    /// Drum acceleration from the tracking law (rad/s²); a plain value: its Jacobian row is the
+    /// tracking law's constant gains, which the filter uses directly.
+    pub alpha_acc: f64,
 }
 
 /// Everything the tension model computes at one state.
@@ -535,7 +536,7 @@ impl Physics {
         let mut y = *x;
         for a in 0..2 {
             let [ia, iv, _, is, isr] = idx::AXIS[a];
-            y[iv] += h * e.axis[a].alpha_acc.v;
+            y[iv] += h * e.axis[a].alpha_acc;
             y[isr] += h * e.swing_acc[a].v;
             y[ia] += h * y[iv];
             y[is] += h * y[isr];
@@ -552,21 +553,20 @@ impl Physics {
         let mf = p.frame_mass_kg;
         let total = m + mf;
         let weights = [m * g, total * (0.5 * g)];
-        let mut axis =
-            [AxisKin { pos: Dual::c(0.0), vel: Dual::c(0.0), acc: Dual::c(0.0), alpha_acc: Dual::c(0.0) }; 2];
+        let mut axis = [AxisKin { pos: Dual::c(0.0), vel: 0.0, acc: Dual::c(0.0), alpha_acc: 0.0 }; 2];
         for a in 0..2 {
             let [ia, iv, io, _, _] = idx::AXIS[a];
             let (al, rate, off) = (d[ia], d[iv], d[io]);
             // The rotor follows the command delayed by the lag τ: α_c(t − τ) ≈ α_c − τ α̇_c.
             let lag = p.tuning.tracking_lag_s;
-            let acc = (rate - (cmd.rate_rad_s[a] - lag * cmd.accel_rad_s2[a])) * (-self.kd)
-                + (al + off - (cmd.alpha_rad[a] - lag * cmd.rate_rad_s[a])) * (-self.kp)
+            let acc = (rate.v - (cmd.rate_rad_s[a] - lag * cmd.accel_rad_s2[a])) * (-self.kd)
+                + (al.v + off.v - (cmd.alpha_rad[a] - lag * cmd.rate_rad_s[a])) * (-self.kp)
                 + cmd.accel_rad_s2[a];
             let k = self.kin[a].eval(al.v);
             let shift = self.kin[a].stretch_shift_m(al.v, 1.0)[0];
             let pos = Dual { v: k.x_m, g: al.g.map(|v| v * k.d1_m_per_rad) } + weights[a] * shift;
             let x1 = Dual { v: k.d1_m_per_rad, g: al.g.map(|v| v * k.d2_m_per_rad2) };
-            let vel = x1 * rate;
+            let vel = x1.v * rate.v;
             // The pivot's acceleration uses the commanded drum acceleration: the rotor's
             // following error rings far above the swing and the cables' in-plane modes and
             // averages out of both; the tracking law only holds α to the command.
