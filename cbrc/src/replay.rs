@@ -95,15 +95,30 @@ struct TruthPoint {
     swing_rad: [f64; 2],
 }
 
-/// FNV-1a over a message's 8-byte words (every message is a whole number of words): equal
-/// hashes of two estimates mean equal bits, short of a 2⁻⁶⁴ collision.
+/// A hash of a message's bytes (every message is a whole number of 8-byte words): FNV-1a on
+/// four interleaved lanes of words (a quarter of the dependent multiplications of one lane),
+/// folded into one. Equal hashes of two estimates mean equal bits, short of a 2⁻⁶⁴ collision.
 fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for w in bytes.chunks(8) {
+    const PRIME: u64 = 0x0000_0100_0000_01b3;
+    let mut lanes = [0xcbf2_9ce4_8422_2325u64; 4];
+    let mut words = bytes.chunks_exact(32);
+    for block in &mut words {
+        for (lane, w) in lanes.iter_mut().zip(block.chunks_exact(8)) {
+            let mut word = [0u8; 8];
+            word.copy_from_slice(w);
+            *lane = (*lane ^ u64::from_le_bytes(word)).wrapping_mul(PRIME);
+        }
+    }
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for w in words.remainder().chunks(8).map(|w| {
         let mut word = [0u8; 8];
         word[..w.len()].copy_from_slice(w);
-        h ^= u64::from_le_bytes(word);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        u64::from_le_bytes(word)
+    }) {
+        h = (h ^ w).wrapping_mul(PRIME);
+    }
+    for lane in lanes {
+        h = (h ^ lane).wrapping_mul(PRIME);
     }
     h
 }
@@ -430,8 +445,25 @@ struct Timing {
     decode_s: f64,
     /// The filter thread's work (filter, comparison, output), waits excluded.
     filter_s: f64,
+    /// CPU time of the decoder's work (on a loaded machine less than `decode_s`).
+    decode_cpu_s: f64,
+    /// CPU time of the filter thread's work.
+    filter_cpu_s: f64,
     /// Whether the pipelined replay stood (else the buffered one ran).
     pipelined: bool,
+}
+
+/// CPU time of the calling thread (s); 0 where the system does not say.
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable `timespec` for the duration of the call, and
+    // CLOCK_THREAD_CPUTIME_ID is a clock every Linux kernel has; nothing else is touched.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc == 0 {
+        ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    } else {
+        0.0
+    }
 }
 
 struct Output {
@@ -673,8 +705,10 @@ fn read_buffered(path: &Path, keep_full_truth: bool) -> Result<Inputs> {
 
 /// The lockstep replay with the whole log read first.
 fn replay_buffered(a: &ReplayArgs, wall0: Instant) -> Result<(ReplayReport, Compare, Timing)> {
+    let cpu0 = thread_cpu_s();
     let mut q = read_buffered(&a.log, false)?;
     let decode_s = wall0.elapsed().as_secs_f64();
+    let cpu1 = thread_cpu_s();
     let t1 = Instant::now();
     let mut ls = Lockstep::new(a);
     let bar = progress(q.steps.len() as u64, "replay", a.json);
@@ -682,15 +716,17 @@ fn replay_buffered(a: &ReplayArgs, wall0: Instant) -> Result<(ReplayReport, Comp
     bar.finish_and_clear();
     let filter_s = t1.elapsed().as_secs_f64();
     let (report, cmp) = ls.finish(&q, wall0)?;
-    Ok((report, cmp, Timing { decode_s, filter_s, pipelined: false }))
+    let timing =
+        Timing { decode_s, filter_s, decode_cpu_s: cpu1 - cpu0, filter_cpu_s: thread_cpu_s() - cpu1, pipelined: false };
+    Ok((report, cmp, timing))
 }
 
 /// What the decoder thread hands over.
 enum Feed {
     Batch(Batch),
     /// The end of the log: the summary (or the error that stopped the read), the final
-    /// routing, and the decoder's working time (s).
-    End(Box<Result<LogSummary, cbrc_recorder::ReadError>>, Box<Router>, f64),
+    /// routing, and the decoder's working time and CPU time (s).
+    End(Box<Result<LogSummary, cbrc_recorder::ReadError>>, Box<Router>, f64, f64),
 }
 
 /// Batches in flight between the threads.
@@ -700,6 +736,7 @@ const BATCHES_IN_FLIGHT: usize = 4;
 /// `recycle`).
 fn decoder_thread(path: &Path, tx: crossbeam_channel::Sender<Feed>, recycle: crossbeam_channel::Receiver<Batch>) {
     let t0 = Instant::now();
+    let cpu0 = thread_cpu_s();
     let mut waited = Duration::ZERO;
     let mut dec = Decoder {
         router: Router::new(Default::default(), false),
@@ -718,13 +755,14 @@ fn decoder_thread(path: &Path, tx: crossbeam_channel::Sender<Feed>, recycle: cro
     let router = dec.router.clone();
     drop(dec);
     let work = t0.elapsed().saturating_sub(waited).as_secs_f64();
-    let _ = tx.send(Feed::End(Box::new(res), Box::new(router), work));
+    let _ = tx.send(Feed::End(Box::new(res), Box::new(router), work, thread_cpu_s() - cpu0));
 }
 
 /// The pipelined lockstep replay; `None` when its result may differ from the buffered one's
 /// (see the module documentation) or anything failed: the caller then replays buffered.
 fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Compare, Timing)> {
     let file_len = std::fs::metadata(&a.log).ok()?.len();
+    let cpu0 = thread_cpu_s();
     let result = std::thread::scope(|scope| {
         let (tx, rx) = crossbeam_channel::bounded::<Feed>(BATCHES_IN_FLIGHT);
         let (recycle_tx, recycle_rx) = crossbeam_channel::bounded::<Batch>(BATCHES_IN_FLIGHT + 2);
@@ -747,16 +785,16 @@ fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Com
                         break None;
                     }
                 }
-                Ok(Feed::End(res, router, decode_s)) => {
+                Ok(Feed::End(res, router, decode_s, decode_cpu_s)) => {
                     q.ended = true;
-                    break Some((res, router, decode_s));
+                    break Some((res, router, decode_s, decode_cpu_s));
                 }
                 Err(_) => break None,
             }
         };
         drop(rx);
         let joined = decoder.join().is_ok();
-        let (res, router, decode_s) = outcome.filter(|_| joined)?;
+        let (res, router, decode_s, decode_cpu_s) = outcome.filter(|_| joined)?;
         let summary = (*res).ok()?;
         ls.advance(&mut q).ok()?;
         bar.finish_and_clear();
@@ -773,7 +811,8 @@ fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Com
         }
         let filter_s = wall0.elapsed().saturating_sub(waited).as_secs_f64();
         let (report, cmp) = ls.finish(&q, wall0).ok()?;
-        Some((report, cmp, Timing { decode_s, filter_s, pipelined: true }))
+        let filter_cpu_s = thread_cpu_s() - cpu0;
+        Some((report, cmp, Timing { decode_s, filter_s, decode_cpu_s, filter_cpu_s, pipelined: true }))
     });
     if result.is_none() {
         // The buffered replay writes the output afresh.
@@ -1079,6 +1118,10 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
     let median_wall = median(&walls);
     let decode_s = median(&runs.iter().map(|r| r.1.decode_s).collect::<Vec<_>>());
     let filter_s = median(&runs.iter().map(|r| r.1.filter_s).collect::<Vec<_>>());
+    let decode_cpu_s = median(&runs.iter().map(|r| r.1.decode_cpu_s).collect::<Vec<_>>());
+    let filter_cpu_s = median(&runs.iter().map(|r| r.1.filter_cpu_s).collect::<Vec<_>>());
+    // What two otherwise idle cores would take: the busier thread's CPU time.
+    let busier_cpu_s = median(&runs.iter().map(|r| r.1.decode_cpu_s.max(r.1.filter_cpu_s)).collect::<Vec<_>>());
     let best_read = read_s.iter().copied().fold(f64::INFINITY, f64::min);
     let v = serde_json::json!({
         "log_s": report.log_s,
@@ -1091,6 +1134,10 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
         "read_s_best": best_read,
         "decode_s_median": decode_s,
         "filter_s_median": filter_s,
+        "decode_cpu_s_median": decode_cpu_s,
+        "filter_cpu_s_median": filter_cpu_s,
+        "busier_thread_cpu_s_median": busier_cpu_s,
+        "speedup_on_idle_cores_median": report.log_s / busier_cpu_s,
         "pipelined": runs.iter().all(|r| r.1.pipelined),
         "messages_per_s": report.messages as f64 / best_wall,
         "messages_per_s_median": report.messages as f64 / median_wall,
