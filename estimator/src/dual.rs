@@ -1,37 +1,68 @@
 //! A forward-mode dual number with a fixed-size gradient over the filter's mechanical states,
 //! so that the tension model is written once and its Jacobian row comes with it (the tests
 //! compare it with finite differences). Fixed-size arrays: no allocation.
+//!
+//! The gradient leaves out the two step-loss offsets: they enter the model only through the
+//! drum's tracking law, whose Jacobian row the filter takes from its gains, so every other
+//! derivative with respect to them is zero. Nine entries instead of eleven make every operation
+//! cheaper (the model's evaluation is most of the filter's time).
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
-/// Number of states a [`Dual`] differentiates with respect to (the mechanical states and the
-/// mass; the accumulators do not enter the tension model).
+/// Number of states the model reads (the mechanical states and the mass; the accumulators do
+/// not enter the tension model).
 pub const NG: usize = 11;
 
-/// A value and its gradient with respect to the first [`NG`] filter states.
+/// Entries of a [`Dual`]'s gradient.
+pub const NGRAD: usize = 9;
+
+/// The state of each gradient entry, in state order: the first [`NG`] states but the step-loss
+/// offsets (2 and 7, see [`crate::model::idx`]).
+pub const GRAD_STATES: [usize; NGRAD] = [0, 1, 3, 4, 5, 6, 8, 9, 10];
+
+/// The gradient entry of each of the first [`NG`] states (`None`: not differentiated).
+const GRAD_SLOT: [Option<usize>; NG] =
+    [Some(0), Some(1), None, Some(2), Some(3), Some(4), Some(5), None, Some(6), Some(7), Some(8)];
+
+/// A value and its gradient with respect to the states [`GRAD_STATES`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Dual {
     /// The value.
     pub v: f64,
-    /// The gradient.
-    pub g: [f64; NG],
+    /// The gradient: entry `k` is the derivative with respect to state `GRAD_STATES[k]`.
+    pub g: [f64; NGRAD],
 }
 
 impl Dual {
     /// A constant.
     #[inline]
     pub const fn c(v: f64) -> Self {
-        Self { v, g: [0.0; NG] }
+        Self { v, g: [0.0; NGRAD] }
     }
 
-    /// The independent variable number `i` with value `v`.
+    /// State `i` as the independent variable, with value `v` (a constant when `i` is not
+    /// differentiated).
     #[inline]
     pub fn var(v: f64, i: usize) -> Self {
-        let mut g = [0.0; NG];
-        if i < NG {
-            g[i] = 1.0;
+        let mut g = [0.0; NGRAD];
+        if let Some(Some(k)) = GRAD_SLOT.get(i) {
+            g[*k] = 1.0;
         }
         Self { v, g }
+    }
+
+    /// The derivative with respect to state `i` (zero for a state not differentiated).
+    #[inline]
+    pub fn d(&self, i: usize) -> f64 {
+        match GRAD_SLOT.get(i) {
+            Some(Some(k)) => self.g[*k],
+            _ => 0.0,
+        }
+    }
+
+    /// The gradient with respect to each of the first [`NG`] states.
+    pub fn state_gradient(&self) -> [f64; NG] {
+        std::array::from_fn(|i| self.d(i))
     }
 
     /// `f(self)` given `f` and `f'` at `self.v`.
@@ -58,6 +89,13 @@ impl Dual {
         self.chain(c, -s)
     }
 
+    /// Sine and cosine (one evaluation of both).
+    #[inline]
+    pub fn sin_cos(self) -> (Self, Self) {
+        let (s, c) = self.v.sin_cos();
+        (self.chain(s, c), self.chain(c, -s))
+    }
+
     /// Square.
     #[inline]
     pub fn sq(self) -> Self {
@@ -67,8 +105,8 @@ impl Dual {
     /// `a·self + b·o` in one pass.
     #[inline]
     pub fn lin(self, a: f64, o: Dual, b: f64) -> Self {
-        let mut g = [0.0; NG];
-        for i in 0..NG {
+        let mut g = [0.0; NGRAD];
+        for i in 0..NGRAD {
             g[i] = a * self.g[i] + b * o.g[i];
         }
         Self { v: a * self.v + b * o.v, g }
@@ -80,7 +118,7 @@ impl Add for Dual {
     #[inline]
     fn add(self, o: Dual) -> Dual {
         let mut g = self.g;
-        for i in 0..NG {
+        for i in 0..NGRAD {
             g[i] += o.g[i];
         }
         Dual { v: self.v + o.v, g }
@@ -92,7 +130,7 @@ impl Sub for Dual {
     #[inline]
     fn sub(self, o: Dual) -> Dual {
         let mut g = self.g;
-        for i in 0..NG {
+        for i in 0..NGRAD {
             g[i] -= o.g[i];
         }
         Dual { v: self.v - o.v, g }
@@ -111,8 +149,8 @@ impl Mul for Dual {
     type Output = Dual;
     #[inline]
     fn mul(self, o: Dual) -> Dual {
-        let mut g = [0.0; NG];
-        for i in 0..NG {
+        let mut g = [0.0; NGRAD];
+        for i in 0..NGRAD {
             g[i] = self.g[i] * o.v + self.v * o.g[i];
         }
         Dual { v: self.v * o.v, g }
@@ -125,8 +163,8 @@ impl Div for Dual {
     fn div(self, o: Dual) -> Dual {
         let inv = 1.0 / o.v;
         let q = self.v * inv;
-        let mut g = [0.0; NG];
-        for i in 0..NG {
+        let mut g = [0.0; NGRAD];
+        for i in 0..NGRAD {
             g[i] = (self.g[i] - q * o.g[i]) * inv;
         }
         Dual { v: q, g }
@@ -174,8 +212,10 @@ mod tests {
         let f =
             |x: [Dual; 3]| (x[0] * x[1] + x[2].sin() * 2.0 - x[1] / (x[0] + 3.0)).sq() + x[2].cos() * x[0] - (-x[1]);
         let p = [0.3, -1.2, 0.7];
-        let d = f([Dual::var(p[0], 0), Dual::var(p[1], 1), Dual::var(p[2], 2)]);
-        for i in 0..3 {
+        // States 0, 1 and 3 (2 is an offset, not differentiated).
+        let states = [0, 1, 3];
+        let d = f([Dual::var(p[0], states[0]), Dual::var(p[1], states[1]), Dual::var(p[2], states[2])]);
+        for (i, &state) in states.iter().enumerate() {
             let h = 1e-6;
             let mut a = p;
             let mut b = p;
@@ -183,7 +223,18 @@ mod tests {
             b[i] -= h;
             let fa = f(a.map(Dual::c)).v;
             let fb = f(b.map(Dual::c)).v;
-            assert!((d.g[i] - (fa - fb) / (2.0 * h)).abs() < 1e-7, "{i}");
+            assert!((d.d(state) - (fa - fb) / (2.0 * h)).abs() < 1e-7, "{i}");
         }
+    }
+
+    #[test]
+    fn gradient_slots_are_the_states_but_the_offsets() {
+        for (k, &state) in GRAD_STATES.iter().enumerate() {
+            assert_eq!(GRAD_SLOT[state], Some(k));
+            assert_eq!(Dual::var(1.0, state).d(state), 1.0);
+        }
+        assert_eq!(GRAD_SLOT.iter().filter(|s| s.is_none()).count(), NG - NGRAD);
+        assert_eq!(Dual::var(1.0, 2).g, [0.0; NGRAD]);
+        assert_eq!(Dual::var(1.0, 7).g, [0.0; NGRAD]);
     }
 }

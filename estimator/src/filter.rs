@@ -33,7 +33,7 @@
 //! mean one cycle behind. The tensions that follow (static level and swing) then estimate the
 //! offset; once it is resolved within a quarter cycle it snaps to whole cycles.
 
-use crate::dual::NG;
+use crate::dual::{GRAD_STATES, NGRAD};
 use crate::model::{idx, Command, EstimatorParams, ModelEval, ParamError, Physics, MAX_CELLS, N};
 use nalgebra::{SMatrix, SVector};
 
@@ -204,11 +204,11 @@ struct Sample {
 
 /// One non-zero row of the dynamics' Jacobian: a drum's tracking law (its three entries in
 /// the order the sums take them) or a gradient of the model (its non-zero entries in column
-/// order).
+/// order; the states it leaves out have zero derivatives).
 #[derive(Clone, Copy)]
 enum JacRow<'a> {
     Drum(usize, [(usize, f64); 3]),
-    Grad(usize, &'a [f64; NG]),
+    Grad(usize, &'a [f64; NGRAD]),
 }
 
 impl JacRow<'_> {
@@ -230,7 +230,7 @@ impl JacRow<'_> {
                 }
             }
             JacRow::Grad(_, g) => {
-                for (c, &v) in g.iter().enumerate() {
+                for (&c, &v) in GRAD_STATES.iter().zip(g.iter()) {
                     if v != 0.0 {
                         f(c, v);
                     }

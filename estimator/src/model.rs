@@ -464,6 +464,8 @@ pub struct Physics {
     pub kp: f64,
     /// See `kp`.
     pub kd: f64,
+    /// `[ω_f, ω_l]` (rad/s), see [`Self::swing_omega_rad_s`].
+    swing_omega: [f64; 2],
 }
 
 /// Per-axis kinematic quantities at a state, as duals.
@@ -509,12 +511,13 @@ impl Physics {
         let w = std::f64::consts::TAU * p.tuning.tracking_hz;
         let kp = w * w;
         let kd = 2.0 * p.tuning.tracking_zeta * w;
-        Ok(Self { kin: [kin3, kin12], geo, ell_m: [ell_f, ell_l], kp, kd, p })
+        let swing_omega = [(p.gravity_m_s2 / ell_f).sqrt(), (p.gravity_m_s2 / ell_l).sqrt()];
+        Ok(Self { kin: [kin3, kin12], geo, ell_m: [ell_f, ell_l], kp, kd, swing_omega, p })
     }
 
     /// The pendulum angular frequencies `[ω_f, ω_l]` (rad/s).
     pub fn swing_omega_rad_s(&self) -> [f64; 2] {
-        [(self.p.gravity_m_s2 / self.ell_m[0]).sqrt(), (self.p.gravity_m_s2 / self.ell_m[1]).sqrt()]
+        self.swing_omega
     }
 
     /// Positions along the modules `[R_x, F_y]` (m) of the drum angles, with the static stretch's
@@ -574,24 +577,25 @@ impl Physics {
             axis[a] = AxisKin { pos, vel, acc: accel, alpha_acc: acc };
         }
         let [ell_f, ell_l] = self.ell_m;
-        let [wf, wl] = self.swing_omega_rad_s();
+        let [wf, wl] = self.swing_omega;
         let z = p.swing_damping_ratio;
         let (psi, dpsi, phi, dphi) = (d[idx::PSI], d[idx::PSI_RATE], d[idx::PHI], d[idx::PHI_RATE]);
         let gain = m / total;
         // ℓ_f ψ̈ = −g sin ψ − 2ζω_f ℓ_f ψ̇ − (m/M) a_Rx cos ψ;
         // ℓ_l φ̈ = −g sin φ − 2ζω_l ℓ_l φ̇ − a_Fy cos φ (a pendulum on a horizontally driven pivot).
-        let (cphi, sphi) = (phi.cos(), phi.sin());
-        let (cpsi, spsi) = (psi.cos(), psi.sin());
+        let (sphi, cphi) = phi.sin_cos();
+        let (spsi, cpsi) = psi.sin_cos();
         let t_psi = spsi * (-g) + dpsi * (-2.0 * z * wf * ell_f) - gain * axis[0].acc * cpsi;
         let t_phi = sphi * (-g) + dphi * (-2.0 * z * wl * ell_l) - axis[1].acc * cphi;
         let swing_acc = [t_psi * (1.0 / ell_f), t_phi * (1.0 / ell_l)];
         // Accelerations of the frame and of the load relative to it, exact for the two pendulums.
         let (psidd, phidd) = (swing_acc[0], swing_acc[1]);
-        let a_f = [(psidd * cpsi - dpsi.sq() * spsi) * ell_f, axis[1].acc, (psidd * spsi + dpsi.sq() * cpsi) * ell_f];
+        let (dpsi2, dphi2) = (dpsi.sq(), dphi.sq());
+        let a_f = [(psidd * cpsi - dpsi2 * spsi) * ell_f, axis[1].acc, (psidd * spsi + dpsi2 * cpsi) * ell_f];
         let a_l = [
             a_f[0] + axis[0].acc,
-            a_f[1] + (phidd * cphi - dphi.sq() * sphi) * ell_l,
-            a_f[2] + (phidd * sphi + dphi.sq() * cphi) * ell_l,
+            a_f[1] + (phidd * cphi - dphi2 * sphi) * ell_l,
+            a_f[2] + (phidd * sphi + dphi2 * cphi) * ell_l,
         ];
         // HMCM 3 supplies m (a_L + g ẑ) in its plane turned by φ: along x and along (0, −sin φ, cos φ).
         let f3 = [m * a_l[0], m * (cphi * (a_l[2] + g) - sphi * a_l[1])];
@@ -619,9 +623,9 @@ impl Physics {
         let mut dd_y = Dual::c(0.0);
         let mut dd_z = Dual::c(0.0);
         for j in 0..2 {
-            let wgt = t3[j] * tx3[j] * inv_w;
-            dd_y = dd_y - wgt * unit3[j][1] * sphi;
-            dd_z = dd_z + wgt * unit3[j][1] * cphi;
+            let wu = t3[j] * tx3[j] * inv_w * unit3[j][1];
+            dd_y = dd_y - wu * sphi;
+            dd_z = dd_z + wu * cphi;
         }
         // du = dd_y / 2, dw = dd_z / (2 cos ψ) (the plant's in-plane components of the balance).
         let du = dd_y * 0.5;
@@ -652,6 +656,13 @@ mod tests {
         Physics::new(EstimatorParams::from_config(&CraneConfig::prototype(), cells)).unwrap()
     }
 
+    /// The gradient leaves out exactly the step-loss offsets.
+    #[test]
+    fn gradient_states_are_all_but_the_offsets() {
+        let left_out: Vec<usize> = (0..NG).filter(|i| !crate::dual::GRAD_STATES.contains(i)).collect();
+        assert_eq!(left_out, [idx::OFF_X, idx::OFF_Y]);
+    }
+
     /// The Jacobian of every tension against central finite differences of the model.
     #[test]
     fn tension_jacobian_matches_finite_differences() {
@@ -668,7 +679,7 @@ mod tests {
             let (ea, eb) = (ph.eval(&a, &cmd), ph.eval(&b, &cmd));
             for c in 0..6 {
                 let fd = (ea.tensions[c].v - eb.tensions[c].v) / (2.0 * h);
-                let an = e.tensions[c].g[i];
+                let an = e.tensions[c].d(i);
                 // The geometry table's slope is piecewise constant: allow its interpolation error.
                 assert!((fd - an).abs() < 2e-3 * (1.0 + fd.abs()), "state {i} cable {c}: {an} vs {fd}");
             }

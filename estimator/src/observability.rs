@@ -241,7 +241,7 @@ fn gramian(ph: &Physics, k: usize, alpha0: [f64; 2], horizon_s: f64) -> M {
         }
         if step % every == 0 {
             for c in &p.cells {
-                let g = e.tensions[c.cable.index()].g;
+                let g = e.tensions[c.cable.index()].state_gradient();
                 let row = V::from_iterator(g.iter().copied());
                 let r = c.noise_sigma_n.powi(2) + p.tuning.model_sigma_n.powi(2);
                 info += row * row.transpose() / r;
