@@ -760,10 +760,8 @@ impl Estimator {
             let r = (self.phys.p.tuning.count_sigma_steps * step).powi(2);
             let lead = self.phys.p.tuning.tracking_lag_s * cmd.rate_rad_s[a];
             let nu = z - self.x[ia] - self.x[io] - lead;
-            let mut ph = [0.0; N];
-            for (i, v) in ph.iter_mut().enumerate() {
-                *v = self.p[(i, ia)] + self.p[(i, io)];
-            }
+            let cols = &self.p.data.0;
+            let ph: [f64; N] = std::array::from_fn(|i| cols[ia][i] + cols[io][i]);
             let s = ph[ia] + ph[io] + r;
             self.scalar_update(&ph, s, nu);
         }
@@ -1025,14 +1023,15 @@ impl Estimator {
         let inr = self.phys.kin[0].contains(self.x[idx::ALPHA_X]) && self.phys.kin[1].contains(self.x[idx::ALPHA_Y]);
         self.flags.out_of_range = !inr;
         // Keep P symmetric and its diagonal non-negative.
+        let pc = &mut self.p.data.0;
         for i in 0..N {
             for j in 0..i {
-                let v = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
-                self.p[(i, j)] = v;
-                self.p[(j, i)] = v;
+                let v = 0.5 * (pc[j][i] + pc[i][j]);
+                pc[j][i] = v;
+                pc[i][j] = v;
             }
-            if self.p[(i, i)].is_nan() || self.p[(i, i)] < 0.0 {
-                self.p[(i, i)] = 0.0;
+            if pc[i][i].is_nan() || pc[i][i] < 0.0 {
+                pc[i][i] = 0.0;
             }
         }
         self.p_symmetric = true;
@@ -1056,8 +1055,8 @@ impl Estimator {
         let m = x[idx::MASS];
         let al = [x[idx::ALPHA_X], x[idx::ALPHA_Y]];
         let rate = [x[idx::RATE_X], x[idx::RATE_Y]];
-        let pos = ph.module_positions_m(al, m);
         let k = [ph.kin[0].eval(al[0]), ph.kin[1].eval(al[1])];
+        let pos = ph.module_positions_with(&k, al, m);
         let [ell_f, ell_l] = ph.ell_m;
         let (psi, dpsi, phi, dphi) = (x[idx::PSI], x[idx::PSI_RATE], x[idx::PHI], x[idx::PHI_RATE]);
         let (sp, cp) = psi.sin_cos();

@@ -37,7 +37,7 @@
 //! plant. `T1 u1 + T2 u2 = f` with the exact tangent directions at the stretched position.
 
 use crate::dual::{Dual, NG};
-use crate::kin::{GeoTable, KinError, KinTable};
+use crate::kin::{GeoTable, KinError, KinJet, KinTable};
 use cbrc_model::config::{CraneConfig, StepMode};
 use cbrc_model::hmcm::{ArcModel, Hmcm};
 use cbrc_model::plant::{AveragingMode, CableId, PlantParams};
@@ -523,11 +523,16 @@ impl Physics {
     /// Positions along the modules `[R_x, F_y]` (m) of the drum angles, with the static stretch's
     /// shift for a load of `mass_kg` (plain values).
     pub fn module_positions_m(&self, alpha_rad: [f64; 2], mass_kg: f64) -> [f64; 2] {
+        self.module_positions_with(&[self.kin[0].eval(alpha_rad[0]), self.kin[1].eval(alpha_rad[1])], alpha_rad, mass_kg)
+    }
+
+    /// [`Self::module_positions_m`] with the kinematics at `alpha_rad` already evaluated (`k`).
+    pub fn module_positions_with(&self, k: &[KinJet; 2], alpha_rad: [f64; 2], mass_kg: f64) -> [f64; 2] {
         let g = self.p.gravity_m_s2;
         let w = [mass_kg * g, 0.5 * (self.p.frame_mass_kg + mass_kg) * g];
         let mut out = [0.0; 2];
         for a in 0..2 {
-            out[a] = self.kin[a].eval(alpha_rad[a]).x_m + self.kin[a].stretch_shift_m(alpha_rad[a], w[a])[0];
+            out[a] = k[a].x_m + self.kin[a].stretch_shift_m(alpha_rad[a], w[a])[0];
         }
         out
     }
