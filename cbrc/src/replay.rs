@@ -123,6 +123,30 @@ fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
+/// The message bytes of a record of `T` (after the CDR header), checked as [`decode`] checks
+/// them.
+fn body_of<T: Recordable>(data: &[u8]) -> Result<&[u8], cbrc_recorder::DecodeError> {
+    match data.split_at_checked(CDR_HEADER.len()) {
+        Some((header, body)) if header == CDR_HEADER && body.len() == T::SIZE => Ok(body),
+        // Not a valid record: `decode` says why.
+        _ => decode::<T>(data).map(|_| &data[CDR_HEADER.len()..]),
+    }
+}
+
+/// The little-endian `u64` at byte `at` of a message (0 past its end).
+fn u64_at(body: &[u8], at: usize) -> u64 {
+    let mut w = [0u8; 8];
+    if let Some(b) = body.get(at..at + 8) {
+        w.copy_from_slice(b);
+    }
+    u64::from_le_bytes(w)
+}
+
+/// The `f64` at byte `at` of a message (0 past its end).
+fn f64_at(body: &[u8], at: usize) -> f64 {
+    f64::from_bits(u64_at(body, at))
+}
+
 /// The inputs a replay reads, by kind; `Other` is everything else.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Kind {
@@ -278,24 +302,34 @@ impl<S: FnMut(&mut Batch) -> Result<(), String>> LogVisitor for Decoder<S> {
         match self.router.kind(m.channel_id) {
             Kind::Steps => b.steps.push(decode::<HalSteps>(m.data).map_err(bad)?),
             Kind::Tension => b.tension.push(decode::<HalTension>(m.data).map_err(bad)?),
-            Kind::Truth => {
+            Kind::Truth if self.keep_full_truth => {
                 let h = decode::<SimTruth>(m.data).map_err(bad)?;
                 b.truth.push(TruthPoint {
                     t_ns: h.t_ns,
                     load_pos_m: [h.load_pos_m[0], h.load_pos_m[1]],
                     swing_rad: h.swing_rad,
                 });
-                if self.keep_full_truth {
-                    b.truth_full.push(h);
-                }
+                b.truth_full.push(h);
+            }
+            // The fields compared, read in place (the whole messages are not needed).
+            Kind::Truth => {
+                let body = body_of::<SimTruth>(m.data).map_err(bad)?;
+                let pos = std::mem::offset_of!(SimTruth, load_pos_m);
+                let swing = std::mem::offset_of!(SimTruth, swing_rad);
+                b.truth.push(TruthPoint {
+                    t_ns: u64_at(body, std::mem::offset_of!(SimTruth, t_ns)),
+                    load_pos_m: [f64_at(body, pos), f64_at(body, pos + 8)],
+                    swing_rad: [f64_at(body, swing), f64_at(body, swing + 8)],
+                });
             }
             Kind::State => {
-                let s = decode::<EstimatorState>(m.data).map_err(bad)?;
+                let body = body_of::<EstimatorState>(m.data).map_err(bad)?;
+                let pos = std::mem::offset_of!(EstimatorState, load_pos_m);
                 b.recorded.push(RecordedState {
-                    t_ns: s.t_ns,
-                    seq: s.seq,
-                    hash: fnv1a(as_bytes(&s)),
-                    load_pos_m: s.load_pos_m,
+                    t_ns: u64_at(body, std::mem::offset_of!(EstimatorState, t_ns)),
+                    seq: u64_at(body, std::mem::offset_of!(EstimatorState, seq)),
+                    hash: fnv1a(body),
+                    load_pos_m: [f64_at(body, pos), f64_at(body, pos + 8)],
                 });
             }
             Kind::Other => {}
@@ -312,13 +346,74 @@ impl<S: FnMut(&mut Batch) -> Result<(), String>> LogVisitor for Decoder<S> {
     }
 }
 
+/// A first-in first-out queue of values that arrive in vectors: each vector is kept as it came
+/// (no copy per value), and once consumed it is kept, emptied, to be handed back for reuse.
+struct Fifo<T> {
+    chunks: VecDeque<Vec<T>>,
+    /// Values of the first chunk already taken.
+    head: usize,
+    /// Emptied vectors.
+    spare: Vec<Vec<T>>,
+}
+
+impl<T> Default for Fifo<T> {
+    fn default() -> Self {
+        Self { chunks: VecDeque::new(), head: 0, spare: Vec::new() }
+    }
+}
+
+impl<T: Copy> Fifo<T> {
+    /// Appends the values of `v`, leaving a spare (empty) vector in its place.
+    fn append(&mut self, v: &mut Vec<T>) {
+        if !v.is_empty() {
+            let spare = self.spare.pop().unwrap_or_default();
+            self.chunks.push_back(std::mem::replace(v, spare));
+        }
+    }
+
+    fn front(&self) -> Option<&T> {
+        self.chunks.front().and_then(|c| c.get(self.head))
+    }
+
+    fn pop_front(&mut self) -> Option<T> {
+        let chunk = self.chunks.front()?;
+        let v = *chunk.get(self.head)?;
+        self.head += 1;
+        if self.head == chunk.len() {
+            if let Some(mut done) = self.chunks.pop_front() {
+                done.clear();
+                self.spare.push(done);
+            }
+            self.head = 0;
+        }
+        Some(v)
+    }
+
+    fn is_empty(&self) -> bool {
+        self.front().is_none()
+    }
+
+    fn len(&self) -> usize {
+        self.chunks.iter().map(Vec::len).sum::<usize>() - self.head
+    }
+
+    /// The values, in order, as one vector.
+    fn to_vec(&self) -> Vec<T> {
+        let mut out = Vec::with_capacity(self.len());
+        for (i, c) in self.chunks.iter().enumerate() {
+            out.extend_from_slice(if i == 0 { &c[self.head..] } else { c });
+        }
+        out
+    }
+}
+
 /// The replay's inputs as far as they have been read, each topic in file order.
 #[derive(Default)]
 struct Inputs {
-    steps: VecDeque<HalSteps>,
-    tension: VecDeque<HalTension>,
-    recorded: VecDeque<RecordedState>,
-    truth: VecDeque<TruthPoint>,
+    steps: Fifo<HalSteps>,
+    tension: Fifo<HalTension>,
+    recorded: Fifo<RecordedState>,
+    truth: Fifo<TruthPoint>,
     /// Whole true states (`--realtime` only).
     truth_full: Vec<SimTruth>,
     /// Times of the recorded estimates whose sequence number went back (a restarted
@@ -349,8 +444,8 @@ impl Inputs {
             self.last_step_t = s.t_ns;
         }
         self.steps_total += b.steps.len() as u64;
-        self.steps.extend(b.steps.drain(..));
-        self.tension.extend(b.tension.drain(..));
+        self.steps.append(&mut b.steps);
+        self.tension.append(&mut b.tension);
         for r in &b.recorded {
             if r.seq <= self.prev_seq {
                 self.restarts.push_back(r.t_ns);
@@ -361,8 +456,8 @@ impl Inputs {
             self.last_recorded_t = Some(r.t_ns);
         }
         self.recorded_total += b.recorded.len() as u64;
-        self.recorded.extend(b.recorded.drain(..));
-        self.truth.extend(b.truth.drain(..));
+        self.recorded.append(&mut b.recorded);
+        self.truth.append(&mut b.truth);
         self.truth_full.append(&mut b.truth_full);
         self.configs.append(&mut b.configs);
         if let Some(t) = b.steps_topic.take() {
@@ -914,18 +1009,19 @@ fn realtime(a: &ReplayArgs, inputs: &Inputs, wall0: Instant) -> Result<()> {
     // Start where the recorded estimator started, so a fresh estimator fed this stream starts
     // at the same message (and reproduces the recorded estimates).
     let start_t = inputs.first_recorded_t.unwrap_or(0);
-    let first = inputs.steps.iter().position(|s| s.t_ns >= start_t).unwrap_or(0);
-    let t_log0 = inputs.steps[first].t_ns;
+    let (steps, tension) = (inputs.steps.to_vec(), inputs.tension.to_vec());
+    let first = steps.iter().position(|s| s.t_ns >= start_t).unwrap_or(0);
+    let t_log0 = steps[first].t_ns;
     let start = Instant::now();
     let (mut ti, mut hi, mut messages) = (0usize, 0usize, 0u64);
-    while inputs.tension.get(ti).is_some_and(|t| t.t_ns < t_log0) {
+    while tension.get(ti).is_some_and(|t| t.t_ns < t_log0) {
         ti += 1;
     }
     while inputs.truth_full.get(hi).is_some_and(|h| h.t_ns < t_log0) {
         hi += 1;
     }
-    let bar = progress(inputs.steps.len() as u64, "replay --realtime", a.json);
-    for (k, s) in inputs.steps.iter().enumerate().skip(first) {
+    let bar = progress(steps.len() as u64, "replay --realtime", a.json);
+    for (k, s) in steps.iter().enumerate().skip(first) {
         if terminating() {
             break;
         }
@@ -933,7 +1029,7 @@ fn realtime(a: &ReplayArgs, inputs: &Inputs, wall0: Instant) -> Result<()> {
         if let Some(wait) = due.checked_sub(start.elapsed()) {
             std::thread::sleep(wait);
         }
-        while let Some(t) = inputs.tension.get(ti).filter(|t| t.t_ns <= s.t_ns) {
+        while let Some(t) = tension.get(ti).filter(|t| t.t_ns <= s.t_ns) {
             ti += 1;
             pub_tension.send_copy(*t).map_err(|e| anyhow!("publishing hal/tension: {e:?}"))?;
             messages += 1;
