@@ -1278,3 +1278,110 @@ fn tempfile_dir() -> Result<PathBuf> {
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     Ok(dir)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn same_compare(a: &Compare, b: &Compare) {
+        assert_eq!((a.compared, a.identical, a.truth_n, a.recorded), (b.compared, b.identical, b.truth_n, b.recorded));
+        assert_eq!(a.pos_max_abs_m.to_bits(), b.pos_max_abs_m.to_bits());
+        assert_eq!(a.pos_sum_abs_m.to_bits(), b.pos_sum_abs_m.to_bits());
+        assert_eq!(a.truth_pos_se.to_bits(), b.truth_pos_se.to_bits());
+        assert_eq!(a.truth_swing_se.to_bits(), b.truth_swing_se.to_bits());
+    }
+
+    /// The pipelined replay is the buffered one: the same comparisons, bit for bit, and the same
+    /// output file, byte for byte (and again on a second run).
+    #[test]
+    fn pipelined_and_buffered_replays_agree_byte_for_byte() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("sim.mcap");
+        write_simulated_log(&log, 0.1).unwrap();
+        let out = |name: &str| dir.path().join(name);
+        let mut a = ReplayArgs::lockstep_of(log.clone());
+        a.out = Some(out("p1.mcap"));
+        let (rp, cp, tp) = replay_pipelined(&a, Instant::now()).expect("the pipelined replay stands");
+        assert!(tp.pipelined);
+        a.out = Some(out("p2.mcap"));
+        let (rp2, cp2, _) = replay_pipelined(&a, Instant::now()).expect("the pipelined replay stands");
+        a.out = Some(out("b.mcap"));
+        let (rb, cb, tb) = replay_buffered(&a, Instant::now()).unwrap();
+        assert!(!tb.pipelined);
+        for (r, c) in [(&rp, &cp), (&rp2, &cp2)] {
+            assert_eq!(
+                (r.messages, r.estimates, &r.estimator_config),
+                (rb.messages, rb.estimates, &rb.estimator_config)
+            );
+            assert_eq!(r.log_s.to_bits(), rb.log_s.to_bits());
+            same_compare(c, &cb);
+        }
+        // The log's estimates were made by the same filter: all reproduced.
+        assert!(cb.compared > 20_000 && cb.identical == cb.compared && cb.recorded == cb.compared, "{}", cb.compared);
+        let bytes = |n: &str| std::fs::read(out(n)).unwrap();
+        assert_eq!(bytes("p1.mcap"), bytes("b.mcap"));
+        assert_eq!(bytes("p2.mcap"), bytes("b.mcap"));
+    }
+
+    /// A log whose recorded estimates go back in time breaks an assumption of the pipelined
+    /// replay: it declines, and the replay is the buffered one.
+    #[test]
+    fn recorded_times_going_back_fall_back_to_the_buffered_replay() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("back.mcap");
+        let specs =
+            [TopicSpec::of::<HalSteps>(topic::HAL_STEPS), TopicSpec::of::<EstimatorState>(topic::ESTIMATOR_STATE)];
+        let mut w = LogWriter::create(&log, false, "t", &specs, BTreeMap::new()).unwrap();
+        let ms = 1_000_000u64;
+        let rec = |w: &mut LogWriter, i: usize, t_ns: u64, seq: u64, bytes: &[u8]| {
+            let mut data = CDR_HEADER.to_vec();
+            data.extend_from_slice(bytes);
+            w.write(i, seq as u32, t_ns, t_ns, &data).unwrap();
+        };
+        for k in 1..=50u64 {
+            let s = HalSteps { t_ns: k * ms, seq: k, steps: [2900, 2900], ..Default::default() };
+            rec(&mut w, 0, s.t_ns, s.seq, as_bytes(&s));
+        }
+        for (t, seq) in [(1, 1), (5, 2), (3, 3), (20, 4)] {
+            let e = EstimatorState { t_ns: t * ms, seq, ..Default::default() };
+            rec(&mut w, 1, e.t_ns, e.seq, as_bytes(&e));
+        }
+        w.finish(BTreeMap::new()).unwrap();
+        let a = ReplayArgs::lockstep_of(log);
+        assert!(replay_pipelined(&a, Instant::now()).is_none());
+        let (r, c, t) = replay_lockstep(&a).unwrap();
+        assert!(!t.pipelined);
+        let (rb, cb, _) = replay_buffered(&a, Instant::now()).unwrap();
+        assert_eq!((r.messages, r.estimates), (rb.messages, rb.estimates));
+        same_compare(&c, &cb);
+    }
+
+    #[test]
+    fn topics_by_suffix_and_first_name() {
+        assert!(has_suffix("cbrc/x/hal/steps", "hal/steps") && has_suffix("hal/steps", "hal/steps"));
+        assert!(!has_suffix("cbrc/x/nothal/steps", "hal/steps") && !has_suffix("steps", "hal/steps"));
+        let mut r = Router::new(Default::default(), false);
+        r.channel(3, "cbrc/b/hal/steps");
+        r.channel(4, "cbrc/b/hal/tension");
+        assert_eq!((r.kind(3), r.kind(4), r.kind(5)), (Kind::Steps, Kind::Tension, Kind::Other));
+        assert!(!r.changed_late);
+        // A topic first in name order declared after messages were read: the choice changes.
+        r.channel(5, "cbrc/a/hal/steps");
+        assert_eq!((r.kind(3), r.kind(5)), (Kind::Other, Kind::Steps));
+        assert!(r.changed_late);
+        assert_eq!(instance_of("cbrc/a/hal/steps"), "a");
+    }
+
+    #[test]
+    fn hash_sees_every_byte() {
+        let a = EstimatorState { t_ns: 7, seq: 1, flags: 3, ..Default::default() };
+        let mut b = a;
+        assert_eq!(fnv1a(as_bytes(&a)), fnv1a(as_bytes(&b)));
+        b.outliers = 1;
+        assert_ne!(fnv1a(as_bytes(&a)), fnv1a(as_bytes(&b)));
+        b = a;
+        b.cov_diag[15] = f64::from_bits(1);
+        assert_ne!(fnv1a(as_bytes(&a)), fnv1a(as_bytes(&b)));
+        assert_ne!(fnv1a(&[1, 2, 3]), fnv1a(&[1, 2, 4]));
+    }
+}
