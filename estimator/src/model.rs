@@ -523,7 +523,11 @@ impl Physics {
     /// Positions along the modules `[R_x, F_y]` (m) of the drum angles, with the static stretch's
     /// shift for a load of `mass_kg` (plain values).
     pub fn module_positions_m(&self, alpha_rad: [f64; 2], mass_kg: f64) -> [f64; 2] {
-        self.module_positions_with(&[self.kin[0].eval(alpha_rad[0]), self.kin[1].eval(alpha_rad[1])], alpha_rad, mass_kg)
+        self.module_positions_with(
+            &[self.kin[0].eval(alpha_rad[0]), self.kin[1].eval(alpha_rad[1])],
+            alpha_rad,
+            mass_kg,
+        )
     }
 
     /// [`Self::module_positions_m`] with the kinematics at `alpha_rad` already evaluated (`k`).
