@@ -10,8 +10,23 @@
 //! received, which is the time of the first recorded estimate; a recorded estimate whose
 //! sequence number goes back marks a restarted estimator process, and the replay restarts its
 //! filter at the same step message.
+//!
+//! # Two threads
+//!
+//! The lockstep replay is pipelined: a decoder thread reads the file (decompression, message
+//! checks, the recorded estimates' hashes) and hands the inputs over in batches through a
+//! bounded channel (the batches' buffers go back to it for reuse), while the calling thread
+//! runs the filter and the comparison. Each topic is consumed in file order, and a step
+//! message is only processed once everything its processing depends on has arrived: the next
+//! tension sample after it, the recorded estimate and the true state of its time, and — for
+//! the restarts — a recorded estimate later than it. That is the same computation as reading
+//! the whole log first (what [`replay_buffered`] does) under three assumptions, which the
+//! pipelined replay checks at the end: the topics it picked when their channels appeared are
+//! the ones the whole log's summary picks, the recorded configuration it started with is the
+//! log's last one, and the recorded estimates' times never go back. Should one fail (or
+//! anything go wrong), the replay is done again buffered, whose result (or error) stands.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -22,7 +37,9 @@ use cbrc_model::config::CraneConfig;
 use cbrc_model::plant::PlantParams;
 use cbrc_recorder::topics::TopicSpec;
 use cbrc_recorder::wire::as_bytes;
-use cbrc_recorder::{decode, for_each_message, read_log, LogWriter, Recordable, CDR_HEADER, META_CONFIG};
+use cbrc_recorder::{
+    decode, read_log, scan_log, LogSummary, LogVisitor, LogWriter, Recordable, RecordedMessage, CDR_HEADER, META_CONFIG,
+};
 use cbrc_shm_schema::{topic, EstimatorState, HalSteps, HalTension, SimTruth};
 
 use crate::cmd_log::{find_topic, progress};
@@ -70,77 +87,394 @@ struct RecordedState {
     load_pos_m: [f64; 2],
 }
 
-/// The inputs and references read from a log.
-struct LogInputs {
-    steps: Vec<HalSteps>,
-    tension: Vec<HalTension>,
-    truth: Vec<SimTruth>,
-    recorded: Vec<RecordedState>,
-    instance: String,
-    log_s: f64,
+/// A true state, reduced to what the comparison needs.
+#[derive(Debug, Clone, Copy)]
+struct TruthPoint {
+    t_ns: u64,
+    load_pos_m: [f64; 2],
+    swing_rad: [f64; 2],
 }
 
-/// FNV-1a over a message's 8-byte words (every message is a whole number of words): equal
-/// hashes of two estimates mean equal bits, short of a 2⁻⁶⁴ collision.
+/// A hash of a message's bytes (every message is a whole number of 8-byte words): FNV-1a on
+/// four interleaved lanes of words (a quarter of the dependent multiplications of one lane),
+/// folded into one. Equal hashes of two estimates mean equal bits, short of a 2⁻⁶⁴ collision.
 fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for w in bytes.chunks(8) {
+    const PRIME: u64 = 0x0000_0100_0000_01b3;
+    let mut lanes = [0xcbf2_9ce4_8422_2325u64; 4];
+    let mut words = bytes.chunks_exact(32);
+    for block in &mut words {
+        for (lane, w) in lanes.iter_mut().zip(block.chunks_exact(8)) {
+            let mut word = [0u8; 8];
+            word.copy_from_slice(w);
+            *lane = (*lane ^ u64::from_le_bytes(word)).wrapping_mul(PRIME);
+        }
+    }
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for w in words.remainder().chunks(8).map(|w| {
         let mut word = [0u8; 8];
         word[..w.len()].copy_from_slice(w);
-        h ^= u64::from_le_bytes(word);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        u64::from_le_bytes(word)
+    }) {
+        h = (h ^ w).wrapping_mul(PRIME);
+    }
+    for lane in lanes {
+        h = (h ^ lane).wrapping_mul(PRIME);
     }
     h
 }
 
-fn read_inputs(path: &Path) -> Result<(LogInputs, Option<String>)> {
-    let summary = read_log(path)?;
-    let steps_topic = find_topic(&summary, topic::HAL_STEPS)?.topic.clone();
-    let tension_topic = summary.topic(topic::HAL_TENSION).map(|t| t.topic.clone());
-    let state_topic = summary.topic(topic::ESTIMATOR_STATE).map(|t| t.topic.clone());
-    let truth_topic = summary.topic(topic::SIM_TRUTH).map(|t| t.topic.clone());
-    let instance = steps_topic
-        .strip_prefix("cbrc/")
-        .and_then(|r| r.strip_suffix(&format!("/{}", topic::HAL_STEPS)))
-        .unwrap_or(cbrc_shm_schema::DEFAULT_INSTANCE)
-        .to_string();
-    let config_toml = summary.metadata.get(META_CONFIG).and_then(|m| m.get("toml").cloned());
-    let n = |t: &Option<String>| t.as_ref().and_then(|t| summary.topics.get(t)).map_or(0, |t| t.count as usize);
-    let mut inputs = LogInputs {
-        steps: Vec::with_capacity(summary.topics.get(&steps_topic).map_or(0, |t| t.count as usize)),
-        tension: Vec::with_capacity(n(&tension_topic)),
-        truth: Vec::with_capacity(n(&truth_topic)),
-        recorded: Vec::with_capacity(n(&state_topic)),
-        instance,
-        log_s: 0.0,
-    };
-    let is = |t: &Option<String>, name: &str| t.as_deref() == Some(name);
-    for_each_message(path, |m| {
-        let bad = |e: cbrc_recorder::DecodeError| format!("{} message {}: {e}", m.topic, m.sequence);
-        if m.topic == steps_topic {
-            inputs.steps.push(decode::<HalSteps>(m.data).map_err(bad)?);
-        } else if is(&tension_topic, m.topic) {
-            inputs.tension.push(decode::<HalTension>(m.data).map_err(bad)?);
-        } else if is(&truth_topic, m.topic) {
-            inputs.truth.push(decode::<SimTruth>(m.data).map_err(bad)?);
-        } else if is(&state_topic, m.topic) {
-            let s = decode::<EstimatorState>(m.data).map_err(bad)?;
-            inputs.recorded.push(RecordedState {
-                t_ns: s.t_ns,
-                seq: s.seq,
-                hash: fnv1a(as_bytes(&s)),
-                load_pos_m: s.load_pos_m,
-            });
+/// The message bytes of a record of `T` (after the CDR header), checked as [`decode`] checks
+/// them.
+fn body_of<T: Recordable>(data: &[u8]) -> Result<&[u8], cbrc_recorder::DecodeError> {
+    match data.split_at_checked(CDR_HEADER.len()) {
+        Some((header, body)) if header == CDR_HEADER && body.len() == T::SIZE => Ok(body),
+        // Not a valid record: `decode` says why.
+        _ => decode::<T>(data).map(|_| &data[CDR_HEADER.len()..]),
+    }
+}
+
+/// The little-endian `u64` at byte `at` of a message (0 past its end).
+fn u64_at(body: &[u8], at: usize) -> u64 {
+    let mut w = [0u8; 8];
+    if let Some(b) = body.get(at..at + 8) {
+        w.copy_from_slice(b);
+    }
+    u64::from_le_bytes(w)
+}
+
+/// The `f64` at byte `at` of a message (0 past its end).
+fn f64_at(body: &[u8], at: usize) -> f64 {
+    f64::from_bits(u64_at(body, at))
+}
+
+/// The inputs a replay reads, by kind; `Other` is everything else.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Steps,
+    Tension,
+    State,
+    Truth,
+    Other,
+}
+
+/// The topic (suffix) of each kind, in `Kind` order.
+const KIND_TOPICS: [(&str, Kind); 4] = [
+    (topic::HAL_STEPS, Kind::Steps),
+    (topic::HAL_TENSION, Kind::Tension),
+    (topic::ESTIMATOR_STATE, Kind::State),
+    (topic::SIM_TRUTH, Kind::Truth),
+];
+
+/// Whether `name` is `suffix` or ends with `/suffix` (the rule of [`LogSummary::topic`]).
+fn has_suffix(name: &str, suffix: &str) -> bool {
+    name == suffix
+        || (name.len() > suffix.len()
+            && name.ends_with(suffix)
+            && name.as_bytes()[name.len() - suffix.len() - 1] == b'/')
+}
+
+/// Which channels a replay reads as which kind. Of several topics with a kind's suffix the
+/// first in name order counts, as [`LogSummary::topic`] picks it: from a summary when the
+/// whole log was read first ([`Router::fixed`]), else among the channels declared so far.
+#[derive(Debug, Clone)]
+struct Router {
+    /// Per channel id.
+    kinds: Vec<Kind>,
+    /// The channels declared so far.
+    channels: Vec<(u16, String)>,
+    /// Per kind (in `KIND_TOPICS` order), the topic read.
+    chosen: [Option<String>; 4],
+    fixed: bool,
+    /// Per kind, whether a message was read.
+    routed: [bool; 4],
+    /// A kind's topic changed after some of its messages were read (a pipelined replay is
+    /// then not the buffered one).
+    changed_late: bool,
+}
+
+impl Router {
+    fn new(chosen: [Option<String>; 4], fixed: bool) -> Self {
+        Self {
+            kinds: vec![Kind::Other; usize::from(u16::MAX) + 1],
+            channels: Vec::new(),
+            chosen,
+            fixed,
+            routed: [false; 4],
+            changed_late: false,
+        }
+    }
+
+    /// The topics of a whole log's summary.
+    fn fixed(summary: &LogSummary) -> Self {
+        Self::new(KIND_TOPICS.map(|(t, _)| summary.topic(t).map(|t| t.topic.clone())), true)
+    }
+
+    fn channel(&mut self, id: u16, name: &str) {
+        self.channels.push((id, name.to_string()));
+        if !self.fixed {
+            for (k, (suffix, _)) in KIND_TOPICS.iter().enumerate() {
+                if has_suffix(name, suffix) && self.chosen[k].as_deref().is_none_or(|c| name < c) {
+                    self.changed_late |= self.routed[k];
+                    self.chosen[k] = Some(name.to_string());
+                }
+            }
+        }
+        for (id, name) in &self.channels {
+            let k = self.chosen.iter().position(|c| c.as_deref() == Some(name.as_str()));
+            self.kinds[usize::from(*id)] = k.map_or(Kind::Other, |k| KIND_TOPICS[k].1);
+        }
+    }
+
+    fn kind(&mut self, channel_id: u16) -> Kind {
+        let k = self.kinds[usize::from(channel_id)];
+        if let Some(i) = KIND_TOPICS.iter().position(|(_, kk)| *kk == k) {
+            self.routed[i] = true;
+        }
+        k
+    }
+
+    fn steps_topic(&self) -> Option<&str> {
+        self.chosen[0].as_deref()
+    }
+}
+
+/// Inputs read from a stretch of the log, handed from the decoder to the filter.
+#[derive(Default)]
+struct Batch {
+    steps: Vec<HalSteps>,
+    tension: Vec<HalTension>,
+    recorded: Vec<RecordedState>,
+    truth: Vec<TruthPoint>,
+    /// The whole true states, when asked for (`--realtime` republishes them).
+    truth_full: Vec<SimTruth>,
+    /// The `toml` of each configuration record (`None`: a record without one).
+    configs: Vec<Option<String>>,
+    /// The steps topic, when it was (re)chosen in this stretch.
+    steps_topic: Option<String>,
+    /// Bytes of the file read.
+    offset: u64,
+}
+
+impl Batch {
+    fn messages(&self) -> usize {
+        self.steps.len() + self.tension.len() + self.recorded.len() + self.truth.len()
+    }
+}
+
+/// Messages per batch (about 5 ms of a 1 kHz log's four topics... times a thousand).
+const BATCH_MESSAGES: usize = 4096;
+
+/// The scan's visitor: decodes the replayed topics into batches and hands each full one to
+/// `sink`.
+struct Decoder<S: FnMut(&mut Batch) -> Result<(), String>> {
+    router: Router,
+    batch: Batch,
+    keep_full_truth: bool,
+    sink: S,
+}
+
+impl<S: FnMut(&mut Batch) -> Result<(), String>> Decoder<S> {
+    fn flush(&mut self) -> Result<(), String> {
+        (self.sink)(&mut self.batch)
+    }
+}
+
+impl<S: FnMut(&mut Batch) -> Result<(), String>> LogVisitor for Decoder<S> {
+    fn channel(&mut self, id: u16, name: &str, _schema_name: &str) -> Result<(), String> {
+        let before = self.router.steps_topic().map(str::to_string);
+        self.router.channel(id, name);
+        if self.router.steps_topic() != before.as_deref() {
+            self.batch.steps_topic = self.router.steps_topic().map(str::to_string);
         }
         Ok(())
-    })
-    .with_context(|| format!("reading {}", path.display()))?;
-    if inputs.steps.is_empty() {
-        bail!("{}: no hal/steps messages: nothing to replay", path.display());
     }
-    let (a, b) = (inputs.steps[0].t_ns, inputs.steps[inputs.steps.len() - 1].t_ns);
-    inputs.log_s = b.saturating_sub(a) as f64 * 1e-9;
-    Ok((inputs, config_toml))
+
+    fn metadata(&mut self, name: &str, values: &BTreeMap<String, String>) -> Result<(), String> {
+        if name == META_CONFIG {
+            self.batch.configs.push(values.get("toml").cloned());
+        }
+        Ok(())
+    }
+
+    fn message(&mut self, m: &RecordedMessage<'_>) -> Result<(), String> {
+        let bad = |e: cbrc_recorder::DecodeError| format!("{} message {}: {e}", m.topic, m.sequence);
+        let b = &mut self.batch;
+        match self.router.kind(m.channel_id) {
+            Kind::Steps => b.steps.push(decode::<HalSteps>(m.data).map_err(bad)?),
+            Kind::Tension => b.tension.push(decode::<HalTension>(m.data).map_err(bad)?),
+            Kind::Truth if self.keep_full_truth => {
+                let h = decode::<SimTruth>(m.data).map_err(bad)?;
+                b.truth.push(TruthPoint {
+                    t_ns: h.t_ns,
+                    load_pos_m: [h.load_pos_m[0], h.load_pos_m[1]],
+                    swing_rad: h.swing_rad,
+                });
+                b.truth_full.push(h);
+            }
+            // The fields compared, read in place (the whole messages are not needed).
+            Kind::Truth => {
+                let body = body_of::<SimTruth>(m.data).map_err(bad)?;
+                let pos = std::mem::offset_of!(SimTruth, load_pos_m);
+                let swing = std::mem::offset_of!(SimTruth, swing_rad);
+                b.truth.push(TruthPoint {
+                    t_ns: u64_at(body, std::mem::offset_of!(SimTruth, t_ns)),
+                    load_pos_m: [f64_at(body, pos), f64_at(body, pos + 8)],
+                    swing_rad: [f64_at(body, swing), f64_at(body, swing + 8)],
+                });
+            }
+            Kind::State => {
+                let body = body_of::<EstimatorState>(m.data).map_err(bad)?;
+                let pos = std::mem::offset_of!(EstimatorState, load_pos_m);
+                b.recorded.push(RecordedState {
+                    t_ns: u64_at(body, std::mem::offset_of!(EstimatorState, t_ns)),
+                    seq: u64_at(body, std::mem::offset_of!(EstimatorState, seq)),
+                    hash: fnv1a(body),
+                    load_pos_m: [f64_at(body, pos), f64_at(body, pos + 8)],
+                });
+            }
+            Kind::Other => {}
+        }
+        Ok(())
+    }
+
+    fn position(&mut self, offset: u64) -> Result<(), String> {
+        self.batch.offset = offset;
+        if self.batch.messages() >= BATCH_MESSAGES {
+            self.flush()?;
+        }
+        Ok(())
+    }
+}
+
+/// A first-in first-out queue of values that arrive in vectors: each vector is kept as it came
+/// (no copy per value), and once consumed it is kept, emptied, to be handed back for reuse.
+struct Fifo<T> {
+    chunks: VecDeque<Vec<T>>,
+    /// Values of the first chunk already taken.
+    head: usize,
+    /// Emptied vectors.
+    spare: Vec<Vec<T>>,
+}
+
+impl<T> Default for Fifo<T> {
+    fn default() -> Self {
+        Self { chunks: VecDeque::new(), head: 0, spare: Vec::new() }
+    }
+}
+
+impl<T: Copy> Fifo<T> {
+    /// Appends the values of `v`, leaving a spare (empty) vector in its place.
+    fn append(&mut self, v: &mut Vec<T>) {
+        if !v.is_empty() {
+            let spare = self.spare.pop().unwrap_or_default();
+            self.chunks.push_back(std::mem::replace(v, spare));
+        }
+    }
+
+    fn front(&self) -> Option<&T> {
+        self.chunks.front().and_then(|c| c.get(self.head))
+    }
+
+    fn pop_front(&mut self) -> Option<T> {
+        let chunk = self.chunks.front()?;
+        let v = *chunk.get(self.head)?;
+        self.head += 1;
+        if self.head == chunk.len() {
+            if let Some(mut done) = self.chunks.pop_front() {
+                done.clear();
+                self.spare.push(done);
+            }
+            self.head = 0;
+        }
+        Some(v)
+    }
+
+    fn is_empty(&self) -> bool {
+        self.front().is_none()
+    }
+
+    fn len(&self) -> usize {
+        self.chunks.iter().map(Vec::len).sum::<usize>() - self.head
+    }
+
+    /// The values, in order, as one vector.
+    fn to_vec(&self) -> Vec<T> {
+        let mut out = Vec::with_capacity(self.len());
+        for (i, c) in self.chunks.iter().enumerate() {
+            out.extend_from_slice(if i == 0 { &c[self.head..] } else { c });
+        }
+        out
+    }
+}
+
+/// The replay's inputs as far as they have been read, each topic in file order.
+#[derive(Default)]
+struct Inputs {
+    steps: Fifo<HalSteps>,
+    tension: Fifo<HalTension>,
+    recorded: Fifo<RecordedState>,
+    truth: Fifo<TruthPoint>,
+    /// Whole true states (`--realtime` only).
+    truth_full: Vec<SimTruth>,
+    /// Times of the recorded estimates whose sequence number went back (a restarted
+    /// estimator), not yet reached.
+    restarts: VecDeque<u64>,
+    prev_seq: u64,
+    first_recorded_t: Option<u64>,
+    last_recorded_t: Option<u64>,
+    recorded_total: u64,
+    first_step_t: Option<u64>,
+    last_step_t: u64,
+    steps_total: u64,
+    /// The configuration records read so far, last one last.
+    configs: Vec<Option<String>>,
+    steps_topic: Option<String>,
+    /// The whole log has been read.
+    ended: bool,
+    /// A recorded estimate's time went back.
+    recorded_regressed: bool,
+    offset: u64,
+}
+
+impl Inputs {
+    /// Takes over a batch's contents (its buffers stay with it, for reuse).
+    fn take(&mut self, b: &mut Batch) {
+        for s in &b.steps {
+            self.first_step_t.get_or_insert(s.t_ns);
+            self.last_step_t = s.t_ns;
+        }
+        self.steps_total += b.steps.len() as u64;
+        self.steps.append(&mut b.steps);
+        self.tension.append(&mut b.tension);
+        for r in &b.recorded {
+            if r.seq <= self.prev_seq {
+                self.restarts.push_back(r.t_ns);
+            }
+            self.prev_seq = r.seq;
+            self.first_recorded_t.get_or_insert(r.t_ns);
+            self.recorded_regressed |= self.last_recorded_t.is_some_and(|l| r.t_ns < l);
+            self.last_recorded_t = Some(r.t_ns);
+        }
+        self.recorded_total += b.recorded.len() as u64;
+        self.recorded.append(&mut b.recorded);
+        self.truth.append(&mut b.truth);
+        self.truth_full.append(&mut b.truth_full);
+        self.configs.append(&mut b.configs);
+        if let Some(t) = b.steps_topic.take() {
+            self.steps_topic = Some(t);
+        }
+        self.offset = b.offset;
+    }
+
+    /// Time span of the step messages (s).
+    fn log_s(&self) -> f64 {
+        self.last_step_t.saturating_sub(self.first_step_t.unwrap_or(0)) as f64 * 1e-9
+    }
+
+    /// The `toml` of the last configuration record read.
+    fn config_toml(&self) -> Option<&str> {
+        self.configs.last().and_then(|c| c.as_deref())
+    }
 }
 
 /// The estimator parameters: from `--estimator-config`, else the configuration recorded in the
@@ -159,6 +493,15 @@ fn estimator_params(a: &ReplayArgs, recorded: Option<&str>) -> Result<(Estimator
     Ok((params, source))
 }
 
+/// The instance of a steps topic `cbrc/<instance>/hal/steps`.
+fn instance_of(steps_topic: &str) -> String {
+    steps_topic
+        .strip_prefix("cbrc/")
+        .and_then(|r| r.strip_suffix(&format!("/{}", topic::HAL_STEPS)))
+        .unwrap_or(cbrc_shm_schema::DEFAULT_INSTANCE)
+        .to_string()
+}
+
 /// Comparison accumulators.
 #[derive(Default)]
 struct Compare {
@@ -169,6 +512,8 @@ struct Compare {
     truth_n: u64,
     truth_pos_se: f64,
     truth_swing_se: f64,
+    /// Recorded estimates in the log.
+    recorded: u64,
 }
 
 /// What a replay measured.
@@ -186,6 +531,34 @@ pub struct ReplayReport {
     pub estimates: u64,
     /// Where the estimator's parameters came from.
     pub estimator_config: String,
+}
+
+/// Where a lockstep replay's time went (s).
+#[derive(Debug, Clone, Copy, Default)]
+struct Timing {
+    /// The decoder thread's work (reading, decompressing, decoding), waits excluded.
+    decode_s: f64,
+    /// The filter thread's work (filter, comparison, output), waits excluded.
+    filter_s: f64,
+    /// CPU time of the decoder's work (on a loaded machine less than `decode_s`).
+    decode_cpu_s: f64,
+    /// CPU time of the filter thread's work.
+    filter_cpu_s: f64,
+    /// Whether the pipelined replay stood (else the buffered one ran).
+    pipelined: bool,
+}
+
+/// CPU time of the calling thread (s); 0 where the system does not say.
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable `timespec` for the duration of the call, and
+    // CLOCK_THREAD_CPUTIME_ID is a clock every Linux kernel has; nothing else is touched.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc == 0 {
+        ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    } else {
+        0.0
+    }
 }
 
 struct Output {
@@ -223,6 +596,337 @@ impl Output {
     }
 }
 
+/// A produced estimate waiting for the recorded estimate and the true state of its time.
+struct Pending {
+    state: EstimatorState,
+    recorded_done: bool,
+}
+
+/// The lockstep replay: the filter fed from [`Inputs`] as far as they allow.
+struct Lockstep<'a> {
+    args: &'a ReplayArgs,
+    /// The parameters and their label, once the first step is processed.
+    params_source: Option<String>,
+    /// The configuration `toml` the parameters came from (`--estimator-config` aside).
+    used_config: Option<Option<String>>,
+    est: Option<StreamEstimator>,
+    out: Option<Output>,
+    pending: Option<Pending>,
+    cmp: Compare,
+    messages: u64,
+    estimates: u64,
+}
+
+impl<'a> Lockstep<'a> {
+    fn new(args: &'a ReplayArgs) -> Self {
+        Self {
+            args,
+            params_source: None,
+            used_config: None,
+            est: None,
+            out: None,
+            pending: None,
+            cmp: Compare::default(),
+            messages: 0,
+            estimates: 0,
+        }
+    }
+
+    /// The estimator and the output file, from what has been read when the first step is due.
+    fn start(&mut self, q: &Inputs) -> Result<()> {
+        let recorded = q.config_toml();
+        let (params, source) = estimator_params(self.args, recorded)?;
+        self.used_config = Some(recorded.map(str::to_string));
+        self.est = Some(StreamEstimator::new(params).map_err(|e| anyhow!("estimator parameters: {e}"))?);
+        if let Some(p) = &self.args.out {
+            let instance = q.steps_topic.as_deref().map_or_else(|| instance_of(""), instance_of);
+            self.out = Some(Output::create(p, &instance, &self.args.log, &source)?);
+        }
+        self.params_source = Some(source);
+        Ok(())
+    }
+
+    /// Compares a produced estimate with the recorded and true ones of its time; `false` when
+    /// the inputs do not reach that far yet.
+    fn compare(&mut self, q: &mut Inputs, p: &mut Pending) -> bool {
+        let state = &p.state;
+        if !p.recorded_done {
+            while q.recorded.front().is_some_and(|r| r.t_ns < state.t_ns) {
+                q.recorded.pop_front();
+            }
+            if q.recorded.is_empty() && !q.ended {
+                return false;
+            }
+            if let Some(r) = q.recorded.front().filter(|r| r.t_ns == state.t_ns) {
+                self.cmp.compared += 1;
+                self.cmp.identical += (r.hash == fnv1a(as_bytes(state))) as u64;
+                let d = (state.load_pos_m[0] - r.load_pos_m[0]).hypot(state.load_pos_m[1] - r.load_pos_m[1]);
+                self.cmp.pos_max_abs_m = self.cmp.pos_max_abs_m.max(d);
+                self.cmp.pos_sum_abs_m += d;
+                q.recorded.pop_front();
+            }
+            p.recorded_done = true;
+        }
+        while q.truth.front().is_some_and(|h| h.t_ns < state.t_ns) {
+            q.truth.pop_front();
+        }
+        if q.truth.is_empty() && !q.ended {
+            return false;
+        }
+        if let Some(h) = q.truth.front().filter(|h| h.t_ns == state.t_ns) {
+            let c = &mut self.cmp;
+            c.truth_n += 1;
+            c.truth_pos_se +=
+                (state.load_pos_m[0] - h.load_pos_m[0]).powi(2) + (state.load_pos_m[1] - h.load_pos_m[1]).powi(2);
+            c.truth_swing_se +=
+                ((state.swing_rad[0] - h.swing_rad[0]).powi(2) + (state.swing_rad[1] - h.swing_rad[1]).powi(2)) / 2.0;
+        }
+        true
+    }
+
+    /// Processes the step messages whose inputs have all been read; returns when the inputs
+    /// end (or run out before the whole log is read).
+    fn advance(&mut self, q: &mut Inputs) -> Result<()> {
+        loop {
+            if let Some(mut p) = self.pending.take() {
+                if !self.compare(q, &mut p) {
+                    self.pending = Some(p);
+                    return Ok(());
+                }
+            }
+            let Some(&s) = q.steps.front() else { return Ok(()) };
+            // The online filter started at the first recorded estimate.
+            let Some(start_t) = q.first_recorded_t.or(q.ended.then_some(0)) else { return Ok(()) };
+            if self.est.is_none() {
+                self.start(q)?;
+            }
+            let Some(est) = self.est.as_mut() else { return Ok(()) };
+            // Samples published before this step message (stamped up to its cycle).
+            while let Some(t) = q.tension.front().filter(|t| t.t_ns <= s.t_ns) {
+                let t = *t;
+                q.tension.pop_front();
+                if s.t_ns < start_t {
+                    continue;
+                }
+                est.on_tension(&t);
+                self.messages += 1;
+                if let Some(o) = self.out.as_mut() {
+                    o.write(OUT_TENSION, t.t_ns, t.seq, &t)?;
+                }
+            }
+            if q.tension.is_empty() && !q.ended {
+                return Ok(());
+            }
+            if s.t_ns < start_t {
+                q.steps.pop_front();
+                continue;
+            }
+            // A restart not yet read could still lie at or before this step.
+            if q.restarts.is_empty() && !q.ended && q.last_recorded_t.is_none_or(|l| l <= s.t_ns) {
+                return Ok(());
+            }
+            q.steps.pop_front();
+            if q.restarts.front().is_some_and(|&r| s.t_ns >= r) {
+                est.restart();
+                q.restarts.pop_front();
+            }
+            self.messages += 1;
+            if let Some(o) = self.out.as_mut() {
+                o.write(OUT_STEPS, s.t_ns, s.seq, &s)?;
+            }
+            let Some(state) = est.on_steps(&s) else { continue };
+            self.estimates += 1;
+            if let Some(o) = self.out.as_mut() {
+                o.write(OUT_STATE, state.t_ns, state.seq, &state)?;
+            }
+            self.pending = Some(Pending { state, recorded_done: false });
+        }
+    }
+
+    /// Finishes the output file and reports.
+    fn finish(mut self, q: &Inputs, wall0: Instant) -> Result<(ReplayReport, Compare)> {
+        if let Some(o) = self.out.take() {
+            let mut stats = BTreeMap::new();
+            stats.insert("estimates".to_string(), self.estimates.to_string());
+            stats.insert("messages".to_string(), self.messages.to_string());
+            o.writer.finish(stats)?;
+        }
+        let wall_s = wall0.elapsed().as_secs_f64();
+        let log_s = q.log_s();
+        let source = match self.params_source {
+            Some(s) => s,
+            None => estimator_params(self.args, q.config_toml())?.1,
+        };
+        let report = ReplayReport {
+            messages: self.messages,
+            wall_s,
+            log_s,
+            speedup: log_s / wall_s.max(1e-9),
+            estimates: self.estimates,
+            estimator_config: source,
+        };
+        self.cmp.recorded = q.recorded_total;
+        Ok((report, self.cmp))
+    }
+}
+
+/// Reads the whole log (a summary pass, then the messages of the topics it names) without
+/// running anything; `keep_full_truth` keeps the whole `sim/truth` messages.
+fn read_buffered(path: &Path, keep_full_truth: bool) -> Result<Inputs> {
+    let summary = read_log(path)?;
+    let steps_topic = find_topic(&summary, topic::HAL_STEPS)?.topic.clone();
+    let mut q = Inputs::default();
+    let mut dec = Decoder {
+        router: Router::fixed(&summary),
+        batch: Batch::default(),
+        keep_full_truth,
+        sink: |b: &mut Batch| {
+            q.take(b);
+            Ok(())
+        },
+    };
+    let read =
+        scan_log(path, &mut dec).and_then(|s| dec.flush().map(|()| s).map_err(cbrc_recorder::ReadError::Visitor));
+    read.with_context(|| format!("reading {}", path.display()))?;
+    drop(dec);
+    q.ended = true;
+    q.steps_topic = Some(steps_topic);
+    q.configs = vec![summary.metadata.get(META_CONFIG).and_then(|m| m.get("toml").cloned())];
+    if q.steps_total == 0 {
+        bail!("{}: no hal/steps messages: nothing to replay", path.display());
+    }
+    Ok(q)
+}
+
+/// The lockstep replay with the whole log read first.
+fn replay_buffered(a: &ReplayArgs, wall0: Instant) -> Result<(ReplayReport, Compare, Timing)> {
+    let cpu0 = thread_cpu_s();
+    let mut q = read_buffered(&a.log, false)?;
+    let decode_s = wall0.elapsed().as_secs_f64();
+    let cpu1 = thread_cpu_s();
+    let t1 = Instant::now();
+    let mut ls = Lockstep::new(a);
+    let bar = progress(q.steps.len() as u64, "replay", a.json);
+    ls.advance(&mut q)?;
+    bar.finish_and_clear();
+    let filter_s = t1.elapsed().as_secs_f64();
+    let (report, cmp) = ls.finish(&q, wall0)?;
+    let timing =
+        Timing { decode_s, filter_s, decode_cpu_s: cpu1 - cpu0, filter_cpu_s: thread_cpu_s() - cpu1, pipelined: false };
+    Ok((report, cmp, timing))
+}
+
+/// What the decoder thread hands over.
+enum Feed {
+    Batch(Batch),
+    /// The end of the log: the summary (or the error that stopped the read), the final
+    /// routing, and the decoder's working time and CPU time (s).
+    End(Box<Result<LogSummary, cbrc_recorder::ReadError>>, Box<Router>, f64, f64),
+}
+
+/// Batches in flight between the threads.
+const BATCHES_IN_FLIGHT: usize = 4;
+
+/// The decoder thread: scans `path`, sending batches to `tx` (reusing those that come back on
+/// `recycle`).
+fn decoder_thread(path: &Path, tx: crossbeam_channel::Sender<Feed>, recycle: crossbeam_channel::Receiver<Batch>) {
+    let t0 = Instant::now();
+    let cpu0 = thread_cpu_s();
+    let mut waited = Duration::ZERO;
+    let mut dec = Decoder {
+        router: Router::new(Default::default(), false),
+        batch: Batch::default(),
+        keep_full_truth: false,
+        sink: |b: &mut Batch| {
+            let next = recycle.try_recv().unwrap_or_default();
+            let full = std::mem::replace(b, next);
+            let w = Instant::now();
+            let sent = tx.send(Feed::Batch(full)).map_err(|_| "the replay stopped".to_string());
+            waited += w.elapsed();
+            sent
+        },
+    };
+    let res = scan_log(path, &mut dec).and_then(|s| dec.flush().map(|()| s).map_err(cbrc_recorder::ReadError::Visitor));
+    let router = dec.router.clone();
+    drop(dec);
+    let work = t0.elapsed().saturating_sub(waited).as_secs_f64();
+    let _ = tx.send(Feed::End(Box::new(res), Box::new(router), work, thread_cpu_s() - cpu0));
+}
+
+/// The pipelined lockstep replay; `None` when its result may differ from the buffered one's
+/// (see the module documentation) or anything failed: the caller then replays buffered.
+fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Compare, Timing)> {
+    let file_len = std::fs::metadata(&a.log).ok()?.len();
+    let cpu0 = thread_cpu_s();
+    let result = std::thread::scope(|scope| {
+        let (tx, rx) = crossbeam_channel::bounded::<Feed>(BATCHES_IN_FLIGHT);
+        let (recycle_tx, recycle_rx) = crossbeam_channel::bounded::<Batch>(BATCHES_IN_FLIGHT + 2);
+        let path = a.log.as_path();
+        let decoder = scope.spawn(move || decoder_thread(path, tx, recycle_rx));
+        let mut q = Inputs::default();
+        let mut ls = Lockstep::new(a);
+        let bar = progress(file_len, "replay", a.json);
+        let mut waited = Duration::ZERO;
+        let outcome = loop {
+            let w = Instant::now();
+            let feed = rx.recv();
+            waited += w.elapsed();
+            match feed {
+                Ok(Feed::Batch(mut b)) => {
+                    q.take(&mut b);
+                    let _ = recycle_tx.try_send(b);
+                    bar.set_position(q.offset);
+                    if ls.advance(&mut q).is_err() {
+                        break None;
+                    }
+                }
+                Ok(Feed::End(res, router, decode_s, decode_cpu_s)) => {
+                    q.ended = true;
+                    break Some((res, router, decode_s, decode_cpu_s));
+                }
+                Err(_) => break None,
+            }
+        };
+        drop(rx);
+        let joined = decoder.join().is_ok();
+        let (res, router, decode_s, decode_cpu_s) = outcome.filter(|_| joined)?;
+        let summary = (*res).ok()?;
+        ls.advance(&mut q).ok()?;
+        bar.finish_and_clear();
+        // The assumptions of the pipelined replay, checked against the whole log.
+        let same_topics = KIND_TOPICS
+            .iter()
+            .zip(&router.chosen)
+            .all(|((t, _), c)| summary.topic(t).map(|t| t.topic.as_str()) == c.as_deref());
+        let final_config = summary.metadata.get(META_CONFIG).and_then(|m| m.get("toml").cloned());
+        let same_config = a.estimator_config.is_some() || ls.used_config.as_ref().is_none_or(|c| *c == final_config);
+        let exact = same_topics && same_config && !router.changed_late && !q.recorded_regressed;
+        if !exact || q.steps_total == 0 || router.steps_topic().is_none() {
+            return None;
+        }
+        let filter_s = wall0.elapsed().saturating_sub(waited).as_secs_f64();
+        let (report, cmp) = ls.finish(&q, wall0).ok()?;
+        let filter_cpu_s = thread_cpu_s() - cpu0;
+        Some((report, cmp, Timing { decode_s, filter_s, decode_cpu_s, filter_cpu_s, pipelined: true }))
+    });
+    if result.is_none() {
+        // The buffered replay writes the output afresh.
+        if let Some(o) = &a.out {
+            let _ = std::fs::remove_file(o);
+        }
+    }
+    result
+}
+
+/// The lockstep replay: pipelined, or buffered when the pipelined one cannot stand.
+fn replay_lockstep(a: &ReplayArgs) -> Result<(ReplayReport, Compare, Timing)> {
+    let wall0 = Instant::now();
+    match replay_pipelined(a, wall0) {
+        Some(r) => Ok(r),
+        None => replay_buffered(a, wall0),
+    }
+}
+
 /// Runs `cbrc replay`.
 pub fn run(a: &ReplayArgs) -> Result<()> {
     if !(a.rate.is_finite() && (0.01..=1000.0).contains(&a.rate)) {
@@ -236,20 +940,19 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             bail!("{} exists: choose another output file", o.display());
         }
     }
-    let wall0 = Instant::now();
-    let (inputs, recorded_config) = read_inputs(&a.log)?;
     if a.realtime {
+        let wall0 = Instant::now();
+        let inputs = read_buffered(&a.log, true)?;
         return realtime(a, &inputs, wall0);
     }
-    let (params, source) = estimator_params(a, recorded_config.as_deref())?;
-    let (report, cmp) = lockstep(a, &inputs, params, source, wall0)?;
+    let (report, cmp, _) = replay_lockstep(a)?;
     let vs_recorded = (cmp.compared > 0).then(|| {
         serde_json::json!({
             "pos_max_abs_m": cmp.pos_max_abs_m,
             "pos_mean_abs_m": cmp.pos_sum_abs_m / cmp.compared as f64,
             "compared": cmp.compared,
             "identical": cmp.identical,
-            "recorded": inputs.recorded.len(),
+            "recorded": cmp.recorded,
         })
     });
     let vs_truth = (cmp.truth_n > 0).then(|| {
@@ -294,111 +997,9 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     Ok(())
 }
 
-fn lockstep(
-    a: &ReplayArgs,
-    inputs: &LogInputs,
-    params: EstimatorParams,
-    source: String,
-    wall0: Instant,
-) -> Result<(ReplayReport, Compare)> {
-    let mut est = StreamEstimator::new(params).map_err(|e| anyhow!("estimator parameters: {e}"))?;
-    let mut out = match &a.out {
-        Some(p) => Some(Output::create(p, &inputs.instance, &a.log, &source)?),
-        None => None,
-    };
-    // Where the online filter started and restarted: the first recorded estimate, and each
-    // recorded estimate whose sequence number went back.
-    let mut restarts: Vec<u64> = Vec::new();
-    let mut prev_seq = 0u64;
-    for r in &inputs.recorded {
-        if r.seq <= prev_seq {
-            restarts.push(r.t_ns);
-        }
-        prev_seq = r.seq;
-    }
-    let start_t = inputs.recorded.first().map_or(0, |r| r.t_ns);
-    let mut next_restart = 0usize;
-    let (mut ti, mut ri, mut hi) = (0usize, 0usize, 0usize);
-    let mut cmp = Compare::default();
-    let (mut messages, mut estimates) = (0u64, 0u64);
-    let bar = progress(inputs.steps.len() as u64, "replay", a.json);
-    for (k, s) in inputs.steps.iter().enumerate() {
-        if k % 4096 == 0 {
-            bar.set_position(k as u64);
-        }
-        // Samples published before this step message (stamped up to its cycle).
-        while let Some(t) = inputs.tension.get(ti).filter(|t| t.t_ns <= s.t_ns) {
-            ti += 1;
-            if s.t_ns < start_t {
-                continue;
-            }
-            est.on_tension(t);
-            messages += 1;
-            if let Some(o) = out.as_mut() {
-                o.write(OUT_TENSION, t.t_ns, t.seq, t)?;
-            }
-        }
-        if s.t_ns < start_t {
-            continue;
-        }
-        if restarts.get(next_restart).is_some_and(|&r| s.t_ns >= r) {
-            est.restart();
-            next_restart += 1;
-        }
-        messages += 1;
-        if let Some(o) = out.as_mut() {
-            o.write(OUT_STEPS, s.t_ns, s.seq, s)?;
-        }
-        let Some(state) = est.on_steps(s) else { continue };
-        estimates += 1;
-        if let Some(o) = out.as_mut() {
-            o.write(OUT_STATE, state.t_ns, state.seq, &state)?;
-        }
-        // The recorded estimate of the same time, if any.
-        while inputs.recorded.get(ri).is_some_and(|r| r.t_ns < state.t_ns) {
-            ri += 1;
-        }
-        if let Some(r) = inputs.recorded.get(ri).filter(|r| r.t_ns == state.t_ns) {
-            cmp.compared += 1;
-            cmp.identical += (r.hash == fnv1a(as_bytes(&state))) as u64;
-            let d = (state.load_pos_m[0] - r.load_pos_m[0]).hypot(state.load_pos_m[1] - r.load_pos_m[1]);
-            cmp.pos_max_abs_m = cmp.pos_max_abs_m.max(d);
-            cmp.pos_sum_abs_m += d;
-            ri += 1;
-        }
-        while inputs.truth.get(hi).is_some_and(|h| h.t_ns < state.t_ns) {
-            hi += 1;
-        }
-        if let Some(h) = inputs.truth.get(hi).filter(|h| h.t_ns == state.t_ns) {
-            cmp.truth_n += 1;
-            cmp.truth_pos_se +=
-                (state.load_pos_m[0] - h.load_pos_m[0]).powi(2) + (state.load_pos_m[1] - h.load_pos_m[1]).powi(2);
-            cmp.truth_swing_se +=
-                ((state.swing_rad[0] - h.swing_rad[0]).powi(2) + (state.swing_rad[1] - h.swing_rad[1]).powi(2)) / 2.0;
-        }
-    }
-    bar.finish_and_clear();
-    if let Some(o) = out {
-        let mut stats = BTreeMap::new();
-        stats.insert("estimates".to_string(), estimates.to_string());
-        stats.insert("messages".to_string(), messages.to_string());
-        o.writer.finish(stats)?;
-    }
-    let wall_s = wall0.elapsed().as_secs_f64();
-    let report = ReplayReport {
-        messages,
-        wall_s,
-        log_s: inputs.log_s,
-        speedup: inputs.log_s / wall_s.max(1e-9),
-        estimates,
-        estimator_config: source,
-    };
-    Ok((report, cmp))
-}
-
 /// `--realtime`: publishes the sensor topics (and `sim/truth`) into a running stack at the
 /// log's pace, each cycle's samples before its step message as the HAL does.
-fn realtime(a: &ReplayArgs, inputs: &LogInputs, wall0: Instant) -> Result<()> {
+fn realtime(a: &ReplayArgs, inputs: &Inputs, wall0: Instant) -> Result<()> {
     let instance = cbrc_ipc::instance(a.instance.as_deref())?;
     let node = cbrc_ipc::node("cbrc-replay")?;
     let pub_steps = cbrc_ipc::publisher::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
@@ -407,19 +1008,20 @@ fn realtime(a: &ReplayArgs, inputs: &LogInputs, wall0: Instant) -> Result<()> {
     let terminating = cbrc_ipc::install_termination_flag();
     // Start where the recorded estimator started, so a fresh estimator fed this stream starts
     // at the same message (and reproduces the recorded estimates).
-    let start_t = inputs.recorded.first().map_or(0, |r| r.t_ns);
-    let first = inputs.steps.iter().position(|s| s.t_ns >= start_t).unwrap_or(0);
-    let t_log0 = inputs.steps[first].t_ns;
+    let start_t = inputs.first_recorded_t.unwrap_or(0);
+    let (steps, tension) = (inputs.steps.to_vec(), inputs.tension.to_vec());
+    let first = steps.iter().position(|s| s.t_ns >= start_t).unwrap_or(0);
+    let t_log0 = steps[first].t_ns;
     let start = Instant::now();
     let (mut ti, mut hi, mut messages) = (0usize, 0usize, 0u64);
-    while inputs.tension.get(ti).is_some_and(|t| t.t_ns < t_log0) {
+    while tension.get(ti).is_some_and(|t| t.t_ns < t_log0) {
         ti += 1;
     }
-    while inputs.truth.get(hi).is_some_and(|h| h.t_ns < t_log0) {
+    while inputs.truth_full.get(hi).is_some_and(|h| h.t_ns < t_log0) {
         hi += 1;
     }
-    let bar = progress(inputs.steps.len() as u64, "replay --realtime", a.json);
-    for (k, s) in inputs.steps.iter().enumerate().skip(first) {
+    let bar = progress(steps.len() as u64, "replay --realtime", a.json);
+    for (k, s) in steps.iter().enumerate().skip(first) {
         if terminating() {
             break;
         }
@@ -427,14 +1029,14 @@ fn realtime(a: &ReplayArgs, inputs: &LogInputs, wall0: Instant) -> Result<()> {
         if let Some(wait) = due.checked_sub(start.elapsed()) {
             std::thread::sleep(wait);
         }
-        while let Some(t) = inputs.tension.get(ti).filter(|t| t.t_ns <= s.t_ns) {
+        while let Some(t) = tension.get(ti).filter(|t| t.t_ns <= s.t_ns) {
             ti += 1;
             pub_tension.send_copy(*t).map_err(|e| anyhow!("publishing hal/tension: {e:?}"))?;
             messages += 1;
         }
         pub_steps.send_copy(*s).map_err(|e| anyhow!("publishing hal/steps: {e:?}"))?;
         messages += 1;
-        while let Some(h) = inputs.truth.get(hi).filter(|h| h.t_ns <= s.t_ns) {
+        while let Some(h) = inputs.truth_full.get(hi).filter(|h| h.t_ns <= s.t_ns) {
             hi += 1;
             pub_truth.send_copy(*h).map_err(|e| anyhow!("publishing sim/truth: {e:?}"))?;
         }
@@ -448,15 +1050,16 @@ fn realtime(a: &ReplayArgs, inputs: &LogInputs, wall0: Instant) -> Result<()> {
         println!(
             "{}",
             serde_json::json!({
-                "messages": messages, "wall_s": wall_s, "log_s": inputs.log_s,
-                "speedup": inputs.log_s / wall_s.max(1e-9), "instance": instance,
+                "messages": messages, "wall_s": wall_s, "log_s": inputs.log_s(),
+                "speedup": inputs.log_s() / wall_s.max(1e-9), "instance": instance,
                 "vs_recorded": null, "vs_truth": null,
             })
         );
     } else {
         println!(
             "published {messages} messages ({:.1} s of log) into instance {instance} in {wall_s:.1} s (rate {})",
-            inputs.log_s, a.rate
+            inputs.log_s(),
+            a.rate
         );
     }
     Ok(())
@@ -471,6 +1074,9 @@ pub struct BenchReplayArgs {
     /// Keep the generated log here instead of a temporary file.
     #[arg(long, value_name = "FILE.mcap")]
     pub keep: Option<PathBuf>,
+    /// Timed replays (the median and the best are reported); 1 to 50.
+    #[arg(long, default_value_t = 5)]
+    pub runs: usize,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -539,10 +1145,48 @@ fn write_simulated_log(path: &Path, minutes: f64) -> Result<u64> {
     Ok(n)
 }
 
-/// `cbrc bench replay`: the replay of a simulated log (default 10 minutes), best of three.
+/// The decoding alone, as the pipelined replay's decoder thread does it (s).
+fn decode_only(path: &Path) -> Result<f64> {
+    let t0 = Instant::now();
+    let mut dec = Decoder {
+        router: Router::new(Default::default(), false),
+        batch: Batch::default(),
+        keep_full_truth: false,
+        sink: |b: &mut Batch| {
+            b.steps.clear();
+            b.tension.clear();
+            b.recorded.clear();
+            b.truth.clear();
+            b.configs.clear();
+            Ok(())
+        },
+    };
+    scan_log(path, &mut dec).with_context(|| format!("reading {}", path.display()))?;
+    Ok(t0.elapsed().as_secs_f64())
+}
+
+/// The 1-minute load average, if the system says.
+fn load_average() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg").ok()?.split_whitespace().next()?.parse().ok()
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    match s.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => s[n / 2],
+        n => 0.5 * (s[n / 2 - 1] + s[n / 2]),
+    }
+}
+
+/// `cbrc bench replay`: the replay of a simulated log (default 10 minutes), `--runs` times.
 pub fn bench(a: &BenchReplayArgs) -> Result<()> {
     if !(a.minutes.is_finite() && (0.1..=120.0).contains(&a.minutes)) {
         bail!("--minutes must lie in [0.1, 120], got {}", a.minutes);
+    }
+    if !(1..=50).contains(&a.runs) {
+        bail!("--runs must lie in [1, 50], got {}", a.runs);
     }
     let dir = tempfile_dir()?;
     let path = a.keep.clone().unwrap_or_else(|| dir.join("bench-replay.mcap"));
@@ -550,53 +1194,80 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
     let written = write_simulated_log(&path, a.minutes)?;
     let gen_s = t0.elapsed().as_secs_f64();
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    let load_before = load_average();
+    let read_s: Vec<f64> = (0..3).map(|_| decode_only(&path)).collect::<Result<_>>()?;
     let args = ReplayArgs::lockstep_of(path.clone());
     let mut runs = Vec::new();
     let mut last = None;
-    for _ in 0..3 {
-        let wall0 = Instant::now();
-        let (inputs, recorded) = read_inputs(&path)?;
-        let read_s = wall0.elapsed().as_secs_f64();
-        let (params, source) = estimator_params(&args, recorded.as_deref())?;
-        let (report, cmp) = lockstep(&args, &inputs, params, source, wall0)?;
-        runs.push((report.wall_s, read_s));
+    for _ in 0..a.runs {
+        let (report, cmp, timing) = replay_lockstep(&args)?;
+        runs.push((report.wall_s, timing));
         last = Some((report, cmp));
     }
+    let load_after = load_average();
     if a.keep.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }
-    let (report, cmp) = last.expect("three runs");
-    runs.sort_by(|x, y| x.0.total_cmp(&y.0));
-    let (best_wall, best_read) = runs[0];
+    let (report, cmp) = last.expect("at least one run");
+    let walls: Vec<f64> = runs.iter().map(|r| r.0).collect();
+    let best_wall = walls.iter().copied().fold(f64::INFINITY, f64::min);
+    let median_wall = median(&walls);
+    let decode_s = median(&runs.iter().map(|r| r.1.decode_s).collect::<Vec<_>>());
+    let filter_s = median(&runs.iter().map(|r| r.1.filter_s).collect::<Vec<_>>());
+    let decode_cpu_s = median(&runs.iter().map(|r| r.1.decode_cpu_s).collect::<Vec<_>>());
+    let filter_cpu_s = median(&runs.iter().map(|r| r.1.filter_cpu_s).collect::<Vec<_>>());
+    // What two otherwise idle cores would take: the busier thread's CPU time.
+    let busier_cpu_s = median(&runs.iter().map(|r| r.1.decode_cpu_s.max(r.1.filter_cpu_s)).collect::<Vec<_>>());
+    let best_read = read_s.iter().copied().fold(f64::INFINITY, f64::min);
     let v = serde_json::json!({
         "log_s": report.log_s,
         "log_bytes": bytes,
         "log_messages": written,
         "replayed_messages": report.messages,
         "wall_s_best": best_wall,
-        "wall_s_runs": runs.iter().map(|r| r.0).collect::<Vec<_>>(),
+        "wall_s_median": median_wall,
+        "wall_s_runs": walls,
         "read_s_best": best_read,
+        "decode_s_median": decode_s,
+        "filter_s_median": filter_s,
+        "decode_cpu_s_median": decode_cpu_s,
+        "filter_cpu_s_median": filter_cpu_s,
+        "busier_thread_cpu_s_median": busier_cpu_s,
+        "speedup_on_idle_cores_median": report.log_s / busier_cpu_s,
+        "pipelined": runs.iter().all(|r| r.1.pipelined),
         "messages_per_s": report.messages as f64 / best_wall,
+        "messages_per_s_median": report.messages as f64 / median_wall,
         "speedup": report.log_s / best_wall,
+        "speedup_median": report.log_s / median_wall,
         "identical_to_online": cmp.identical,
         "compared": cmp.compared,
         "generate_s": gen_s,
+        "load_average_1m": [load_before, load_after],
     });
     if a.json {
         println!("{v}");
     } else {
         println!(
-            "replay of a {:.1}-minute simulated log ({} messages, {:.1} MB): {:.0}x real time, {:.2} M messages/s \
-             (best of 3: {:.3} s, of which reading {:.3} s); {} of {} estimates identical to the online ones",
+            "replay of a {:.1}-minute simulated log ({} messages, {:.1} MB): {:.0}x real time (median of {}; best \
+             {:.0}x), {:.2} M messages/s (median {:.3} s: decoding {:.3} s and filter {:.3} s on two threads; \
+             decoding alone {:.3} s); {} of {} estimates identical to the online ones; load average {}",
             report.log_s / 60.0,
             written,
             bytes as f64 / 1e6,
+            report.log_s / median_wall,
+            a.runs,
             report.log_s / best_wall,
-            report.messages as f64 / best_wall / 1e6,
-            best_wall,
+            report.messages as f64 / median_wall / 1e6,
+            median_wall,
+            decode_s,
+            filter_s,
             best_read,
             cmp.identical,
-            cmp.compared
+            cmp.compared,
+            match (load_before, load_after) {
+                (Some(b), Some(a)) => format!("{b:.2} before, {a:.2} after"),
+                _ => "unknown".to_string(),
+            }
         );
     }
     Ok(())
@@ -606,4 +1277,111 @@ fn tempfile_dir() -> Result<PathBuf> {
     let dir = std::env::temp_dir().join(format!("cbrc-bench-replay-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     Ok(dir)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn same_compare(a: &Compare, b: &Compare) {
+        assert_eq!((a.compared, a.identical, a.truth_n, a.recorded), (b.compared, b.identical, b.truth_n, b.recorded));
+        assert_eq!(a.pos_max_abs_m.to_bits(), b.pos_max_abs_m.to_bits());
+        assert_eq!(a.pos_sum_abs_m.to_bits(), b.pos_sum_abs_m.to_bits());
+        assert_eq!(a.truth_pos_se.to_bits(), b.truth_pos_se.to_bits());
+        assert_eq!(a.truth_swing_se.to_bits(), b.truth_swing_se.to_bits());
+    }
+
+    /// The pipelined replay is the buffered one: the same comparisons, bit for bit, and the same
+    /// output file, byte for byte (and again on a second run).
+    #[test]
+    fn pipelined_and_buffered_replays_agree_byte_for_byte() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("sim.mcap");
+        write_simulated_log(&log, 0.1).unwrap();
+        let out = |name: &str| dir.path().join(name);
+        let mut a = ReplayArgs::lockstep_of(log.clone());
+        a.out = Some(out("p1.mcap"));
+        let (rp, cp, tp) = replay_pipelined(&a, Instant::now()).expect("the pipelined replay stands");
+        assert!(tp.pipelined);
+        a.out = Some(out("p2.mcap"));
+        let (rp2, cp2, _) = replay_pipelined(&a, Instant::now()).expect("the pipelined replay stands");
+        a.out = Some(out("b.mcap"));
+        let (rb, cb, tb) = replay_buffered(&a, Instant::now()).unwrap();
+        assert!(!tb.pipelined);
+        for (r, c) in [(&rp, &cp), (&rp2, &cp2)] {
+            assert_eq!(
+                (r.messages, r.estimates, &r.estimator_config),
+                (rb.messages, rb.estimates, &rb.estimator_config)
+            );
+            assert_eq!(r.log_s.to_bits(), rb.log_s.to_bits());
+            same_compare(c, &cb);
+        }
+        // The log's estimates were made by the same filter: all reproduced.
+        assert!(cb.compared > 20_000 && cb.identical == cb.compared && cb.recorded == cb.compared, "{}", cb.compared);
+        let bytes = |n: &str| std::fs::read(out(n)).unwrap();
+        assert_eq!(bytes("p1.mcap"), bytes("b.mcap"));
+        assert_eq!(bytes("p2.mcap"), bytes("b.mcap"));
+    }
+
+    /// A log whose recorded estimates go back in time breaks an assumption of the pipelined
+    /// replay: it declines, and the replay is the buffered one.
+    #[test]
+    fn recorded_times_going_back_fall_back_to_the_buffered_replay() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("back.mcap");
+        let specs =
+            [TopicSpec::of::<HalSteps>(topic::HAL_STEPS), TopicSpec::of::<EstimatorState>(topic::ESTIMATOR_STATE)];
+        let mut w = LogWriter::create(&log, false, "t", &specs, BTreeMap::new()).unwrap();
+        let ms = 1_000_000u64;
+        let rec = |w: &mut LogWriter, i: usize, t_ns: u64, seq: u64, bytes: &[u8]| {
+            let mut data = CDR_HEADER.to_vec();
+            data.extend_from_slice(bytes);
+            w.write(i, seq as u32, t_ns, t_ns, &data).unwrap();
+        };
+        for k in 1..=50u64 {
+            let s = HalSteps { t_ns: k * ms, seq: k, steps: [2900, 2900], ..Default::default() };
+            rec(&mut w, 0, s.t_ns, s.seq, as_bytes(&s));
+        }
+        for (t, seq) in [(1, 1), (5, 2), (3, 3), (20, 4)] {
+            let e = EstimatorState { t_ns: t * ms, seq, ..Default::default() };
+            rec(&mut w, 1, e.t_ns, e.seq, as_bytes(&e));
+        }
+        w.finish(BTreeMap::new()).unwrap();
+        let a = ReplayArgs::lockstep_of(log);
+        assert!(replay_pipelined(&a, Instant::now()).is_none());
+        let (r, c, t) = replay_lockstep(&a).unwrap();
+        assert!(!t.pipelined);
+        let (rb, cb, _) = replay_buffered(&a, Instant::now()).unwrap();
+        assert_eq!((r.messages, r.estimates), (rb.messages, rb.estimates));
+        same_compare(&c, &cb);
+    }
+
+    #[test]
+    fn topics_by_suffix_and_first_name() {
+        assert!(has_suffix("cbrc/x/hal/steps", "hal/steps") && has_suffix("hal/steps", "hal/steps"));
+        assert!(!has_suffix("cbrc/x/nothal/steps", "hal/steps") && !has_suffix("steps", "hal/steps"));
+        let mut r = Router::new(Default::default(), false);
+        r.channel(3, "cbrc/b/hal/steps");
+        r.channel(4, "cbrc/b/hal/tension");
+        assert_eq!((r.kind(3), r.kind(4), r.kind(5)), (Kind::Steps, Kind::Tension, Kind::Other));
+        assert!(!r.changed_late);
+        // A topic first in name order declared after messages were read: the choice changes.
+        r.channel(5, "cbrc/a/hal/steps");
+        assert_eq!((r.kind(3), r.kind(5)), (Kind::Other, Kind::Steps));
+        assert!(r.changed_late);
+        assert_eq!(instance_of("cbrc/a/hal/steps"), "a");
+    }
+
+    #[test]
+    fn hash_sees_every_byte() {
+        let a = EstimatorState { t_ns: 7, seq: 1, flags: 3, ..Default::default() };
+        let mut b = a;
+        assert_eq!(fnv1a(as_bytes(&a)), fnv1a(as_bytes(&b)));
+        b.outliers = 1;
+        assert_ne!(fnv1a(as_bytes(&a)), fnv1a(as_bytes(&b)));
+        b = a;
+        b.cov_diag[15] = f64::from_bits(1);
+        assert_ne!(fnv1a(as_bytes(&a)), fnv1a(as_bytes(&b)));
+        assert_ne!(fnv1a(&[1, 2, 3]), fnv1a(&[1, 2, 4]));
+    }
 }

@@ -33,6 +33,7 @@
 //! mean one cycle behind. The tensions that follow (static level and swing) then estimate the
 //! offset; once it is resolved within a quarter cycle it snaps to whole cycles.
 
+use crate::dual::{GRAD_STATES, NGRAD};
 use crate::model::{idx, Command, EstimatorParams, ModelEval, ParamError, Physics, MAX_CELLS, N};
 use nalgebra::{SMatrix, SVector};
 
@@ -51,6 +52,9 @@ const PENDING: usize = 32;
 const MAX_GAP_S: f64 = 1.0;
 /// Integration sub-step (s).
 const MAX_SUBSTEP_S: f64 = 1.0e-3;
+/// Rows of the dynamics' Jacobian that are not zero: two velocity rows per axis (`2a`, `2a + 1`)
+/// and the accumulators (`4 + c`).
+const JAC_ROWS: usize = 4 + MAX_CELLS;
 
 /// What happened to a tension sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -198,6 +202,71 @@ struct Sample {
     value_n: f64,
 }
 
+/// One non-zero row of the dynamics' Jacobian: a drum's tracking law (its three entries in
+/// the order the sums take them) or a gradient of the model (its non-zero entries in column
+/// order; the states it leaves out have zero derivatives).
+#[derive(Clone, Copy)]
+enum JacRow<'a> {
+    Drum(usize, [(usize, f64); 3]),
+    Grad(usize, &'a [f64; NGRAD]),
+}
+
+impl JacRow<'_> {
+    fn index(&self) -> usize {
+        match *self {
+            JacRow::Drum(r, _) | JacRow::Grad(r, _) => r,
+        }
+    }
+
+    /// Calls `f(column, value)` for the non-zero entries, in order.
+    #[inline(always)]
+    fn for_each(&self, mut f: impl FnMut(usize, f64)) {
+        match self {
+            JacRow::Drum(_, e) => {
+                for &(c, v) in e {
+                    if v != 0.0 {
+                        f(c, v);
+                    }
+                }
+            }
+            JacRow::Grad(_, g) => {
+                for (&c, &v) in GRAD_STATES.iter().zip(g.iter()) {
+                    if v != 0.0 {
+                        f(c, v);
+                    }
+                }
+            }
+        }
+    }
+
+    /// `Σ (h·v) M[:, c]` over the entries `(c, v)` in order, from zero, of the columns `cols`
+    /// of a matrix `M` (column-major).
+    #[inline(always)]
+    fn combine_columns(&self, h: f64, cols: &[[f64; N]; N]) -> [f64; N] {
+        let mut acc = [0.0f64; N];
+        self.for_each(|c, v| {
+            let s = h * v;
+            for (a, m) in acc.iter_mut().zip(&cols[c]) {
+                *a += s * m;
+            }
+        });
+        acc
+    }
+
+    /// `Σ (h·v) M[c, :]` over the entries `(c, v)` in order, from zero (the rows of `M`).
+    #[inline(always)]
+    fn combine_rows(&self, h: f64, cols: &[[f64; N]; N]) -> [f64; N] {
+        let mut acc = [0.0f64; N];
+        self.for_each(|c, v| {
+            let s = h * v;
+            for (a, col) in acc.iter_mut().zip(cols) {
+                *a += s * col[c];
+            }
+        });
+        acc
+    }
+}
+
 /// Per-axis step-loss bookkeeping.
 #[derive(Debug, Clone, Copy, Default)]
 struct SlipState {
@@ -239,6 +308,9 @@ pub struct Estimator {
     ring_var: [f64; 2],
     /// Last innovation and its variance per cell `(ν (N), S (N²), predicted (N))`.
     last_innovation: [(f64, f64, f64); MAX_CELLS],
+    /// `p` equals its transpose bit for bit (as after [`Self::housekeeping`]): a row may then be
+    /// read as the column it equals, in storage order.
+    p_symmetric: bool,
 }
 
 impl Estimator {
@@ -319,6 +391,7 @@ impl Estimator {
             last_innovation: [(0.0, 0.0, 0.0); MAX_CELLS],
             ring_var: [0.0; 2],
             disturbance_until_ns: 0,
+            p_symmetric: true,
         };
         e.push_history(cmd, counts);
         Ok(e)
@@ -475,6 +548,8 @@ impl Estimator {
         self.t_ns = s.t_ns;
         self.x = s.x;
         self.p = s.p;
+        // Every snapshot holds a symmetrized covariance (pushed after housekeeping, or the first).
+        self.p_symmetric = true;
         self.cells = s.cells;
         self.last_cmd = s.last_cmd;
         self.last_counts = s.last_counts;
@@ -581,37 +656,23 @@ impl Estimator {
         let e: ModelEval = ph.eval(self.x.as_slice(), cmd);
         let kp = ph.kp;
         let kd = ph.kd;
-        // Sparse Jacobian A of the continuous dynamics (accelerations), as (row, col, value).
-        let mut trip = [(0usize, 0usize, 0.0f64); 64];
-        let mut nt = 0;
-        let mut push = |r: usize, c: usize, v: f64| {
-            if v != 0.0 && nt < 64 {
-                trip[nt] = (r, c, v);
-                nt += 1;
-            }
-        };
+        // The sparse Jacobian A of the continuous dynamics: its rows (the velocity rows and the
+        // accumulators) and, per row, its non-zero entries (column, value) in column order.
+        let mut jac: [Option<JacRow<'_>>; JAC_ROWS] = [None; JAC_ROWS];
         let mut acc = [0.0; N];
         for a in 0..2 {
-            let [ia, iv, io, is, isr] = idx::AXIS[a];
-            acc[iv] = e.axis[a].alpha_acc.v;
-            push(iv, ia, -kp);
-            push(iv, io, -kp);
-            push(iv, iv, -kd);
-            let sw = e.swing_acc[a];
-            acc[isr] = sw.v;
-            for (k, &gk) in sw.g.iter().enumerate() {
-                push(isr, k, gk);
-            }
-            let _ = is;
+            let [ia, iv, io, _, isr] = idx::AXIS[a];
+            acc[iv] = e.axis[a].alpha_acc;
+            jac[2 * a] = Some(JacRow::Drum(iv, [(ia, -kp), (io, -kp), (iv, -kd)]));
+            acc[isr] = e.swing_acc[a].v;
+            jac[2 * a + 1] = Some(JacRow::Grad(isr, &e.swing_acc[a].g));
         }
         // Tension integrals.
         for c in 0..MAX_CELLS {
             if let Some(cfg) = self.cell_cfg[c] {
-                let t = e.tensions[cfg.cable.index()];
+                let t = &e.tensions[cfg.cable.index()];
                 acc[idx::ACC0 + c] = t.v;
-                for (k, &gk) in t.g.iter().enumerate() {
-                    push(idx::ACC0 + c, k, gk);
-                }
+                jac[4 + c] = Some(JacRow::Grad(idx::ACC0 + c, &t.g));
             }
         }
         // State: velocities first (v += h a), then positions with the new velocities (Euler–Cromer).
@@ -628,39 +689,56 @@ impl Estimator {
         for c in 0..MAX_CELLS {
             x[idx::ACC0 + c] += h * acc[idx::ACC0 + c];
         }
-        // P ← G1 P G1ᵀ (G1 rows: velocity and accumulator rows get h·A).
-        let p = &mut self.p;
-        let mut rows = CovMat::zeros();
-        for &(r, c, v) in &trip[..nt] {
-            let s = h * v;
-            for j in 0..N {
-                rows[(r, j)] += s * p[(c, j)];
+        // P ← G1 P G1ᵀ: B = G1 P = P + (h A) P (only A's rows change), then P' = B G1ᵀ =
+        // B + B (h A)ᵀ (only A's rows' columns change). Each sum runs over A's entries in order
+        // from zero, and all of one product is formed before it is added.
+        let symmetric = self.p_symmetric;
+        self.p_symmetric = false;
+        // The covariance's columns (column-major storage): `pc[j][i]` is `P[(i, j)]`.
+        let pc = &mut self.p.data.0;
+        let mut sums = [[0.0f64; N]; JAC_ROWS];
+        for (sum, row) in sums.iter_mut().zip(&jac) {
+            if let Some(row) = row {
+                // Row c of a symmetric P is read as column c (the same values), in storage order.
+                *sum = if symmetric { row.combine_columns(h, pc) } else { row.combine_rows(h, pc) };
             }
         }
-        // B = P + rows (= G1 P); then P' = B G1ᵀ = B + B·(h A)ᵀ.
-        *p += rows;
-        let mut cols = CovMat::zeros();
-        for &(r, c, v) in &trip[..nt] {
-            let s = h * v;
-            for i in 0..N {
-                cols[(i, r)] += s * p[(i, c)];
+        for (sum, row) in sums.iter().zip(&jac) {
+            if let Some(row) = row {
+                let r = row.index();
+                for (col, sj) in pc.iter_mut().zip(sum) {
+                    col[r] += sj;
+                }
             }
         }
-        *p += cols;
-        // G2: position rows p += h v (α += h α̇, swing += h rate).
+        let mut sums = [[0.0f64; N]; JAC_ROWS];
+        for (sum, row) in sums.iter_mut().zip(&jac) {
+            if let Some(row) = row {
+                *sum = row.combine_columns(h, pc);
+            }
+        }
+        for (sum, row) in sums.iter().zip(&jac) {
+            if let Some(row) = row {
+                for (pi, si) in pc[row.index()].iter_mut().zip(sum) {
+                    *pi += si;
+                }
+            }
+        }
+        // G2: position rows p += h v (α += h α̇, swing += h rate), then their columns.
         for a in 0..2 {
             let [ia, iv, _, is, isr] = idx::AXIS[a];
             for (pi, vi) in [(ia, iv), (is, isr)] {
-                for j in 0..N {
-                    let add = h * p[(vi, j)];
-                    p[(pi, j)] += add;
+                for col in pc.iter_mut() {
+                    let add = h * col[vi];
+                    col[pi] += add;
                 }
-                for i in 0..N {
-                    let add = h * p[(i, vi)];
-                    p[(i, pi)] += add;
+                let from = pc[vi];
+                for (to, f) in pc[pi].iter_mut().zip(from) {
+                    *to += h * f;
                 }
             }
         }
+        let p = &mut self.p;
         // Process noise.
         let t = &self.phys.p.tuning;
         for a in 0..2 {
@@ -682,10 +760,8 @@ impl Estimator {
             let r = (self.phys.p.tuning.count_sigma_steps * step).powi(2);
             let lead = self.phys.p.tuning.tracking_lag_s * cmd.rate_rad_s[a];
             let nu = z - self.x[ia] - self.x[io] - lead;
-            let mut ph = [0.0; N];
-            for (i, v) in ph.iter_mut().enumerate() {
-                *v = self.p[(i, ia)] + self.p[(i, io)];
-            }
+            let cols = &self.p.data.0;
+            let ph: [f64; N] = std::array::from_fn(|i| cols[ia][i] + cols[io][i]);
             let s = ph[ia] + ph[io] + r;
             self.scalar_update(&ph, s, nu);
         }
@@ -697,13 +773,15 @@ impl Estimator {
             return;
         }
         let inv = 1.0 / s;
+        self.p_symmetric = false;
         for i in 0..N {
             self.x[i] += ph[i] * inv * nu;
         }
-        for i in 0..N {
-            let ki = ph[i] * inv;
-            for j in 0..N {
-                self.p[(i, j)] -= ki * ph[j];
+        let k: [f64; N] = std::array::from_fn(|i| ph[i] * inv);
+        // Column by column (the storage order); each element as `p_ij −= k_i · ph_j`.
+        for (col, &phj) in self.p.data.0.iter_mut().zip(ph) {
+            for (pij, &ki) in col.iter_mut().zip(&k) {
+                *pij -= ki * phj;
             }
         }
     }
@@ -847,6 +925,7 @@ impl Estimator {
             self.x[i] += g[i] * mean;
         }
         let var = (t.slip_sigma_cycles * cyc).powi(2);
+        self.p_symmetric = false;
         for i in 0..N {
             for j in 0..N {
                 self.p[(i, j)] += var * g[i] * g[j];
@@ -944,16 +1023,18 @@ impl Estimator {
         let inr = self.phys.kin[0].contains(self.x[idx::ALPHA_X]) && self.phys.kin[1].contains(self.x[idx::ALPHA_Y]);
         self.flags.out_of_range = !inr;
         // Keep P symmetric and its diagonal non-negative.
+        let pc = &mut self.p.data.0;
         for i in 0..N {
             for j in 0..i {
-                let v = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
-                self.p[(i, j)] = v;
-                self.p[(j, i)] = v;
+                let v = 0.5 * (pc[j][i] + pc[i][j]);
+                pc[j][i] = v;
+                pc[i][j] = v;
             }
-            if self.p[(i, i)].is_nan() || self.p[(i, i)] < 0.0 {
-                self.p[(i, i)] = 0.0;
+            if pc[i][i].is_nan() || pc[i][i] < 0.0 {
+                pc[i][i] = 0.0;
             }
         }
+        self.p_symmetric = true;
         if !self.x.iter().all(|v| v.is_finite()) {
             self.flags.out_of_range = true;
         }
@@ -974,8 +1055,8 @@ impl Estimator {
         let m = x[idx::MASS];
         let al = [x[idx::ALPHA_X], x[idx::ALPHA_Y]];
         let rate = [x[idx::RATE_X], x[idx::RATE_Y]];
-        let pos = ph.module_positions_m(al, m);
         let k = [ph.kin[0].eval(al[0]), ph.kin[1].eval(al[1])];
+        let pos = ph.module_positions_with(&k, al, m);
         let [ell_f, ell_l] = ph.ell_m;
         let (psi, dpsi, phi, dphi) = (x[idx::PSI], x[idx::PSI_RATE], x[idx::PHI], x[idx::PHI_RATE]);
         let (sp, cp) = psi.sin_cos();

@@ -37,7 +37,7 @@
 //! plant. `T1 u1 + T2 u2 = f` with the exact tangent directions at the stretched position.
 
 use crate::dual::{Dual, NG};
-use crate::kin::{GeoTable, KinError, KinTable};
+use crate::kin::{GeoTable, KinError, KinJet, KinTable};
 use cbrc_model::config::{CraneConfig, StepMode};
 use cbrc_model::hmcm::{ArcModel, Hmcm};
 use cbrc_model::plant::{AveragingMode, CableId, PlantParams};
@@ -464,6 +464,8 @@ pub struct Physics {
     pub kp: f64,
     /// See `kp`.
     pub kd: f64,
+    /// `[ω_f, ω_l]` (rad/s), see [`Self::swing_omega_rad_s`].
+    swing_omega: [f64; 2],
 }
 
 /// Per-axis kinematic quantities at a state, as duals.
@@ -471,12 +473,13 @@ pub struct Physics {
 pub struct AxisKin {
     /// Position along the module (m): the load's `R_x` for x, the frame's `F_y` for y.
     pub pos: Dual,
-    /// Its rate (m/s).
-    pub vel: Dual,
+    /// Its rate (m/s); a plain value (the filter does not need its gradient).
+    pub vel: f64,
     /// Its acceleration (m/s²) from the tracking law.
     pub acc: Dual,
-    /// Drum acceleration from the tracking law (rad/s²).
-    pub alpha_acc: Dual,
+    /// Drum acceleration from the tracking law (rad/s²); a plain value: its Jacobian row is the
+    /// tracking law's constant gains, which the filter uses directly.
+    pub alpha_acc: f64,
 }
 
 /// Everything the tension model computes at one state.
@@ -508,22 +511,32 @@ impl Physics {
         let w = std::f64::consts::TAU * p.tuning.tracking_hz;
         let kp = w * w;
         let kd = 2.0 * p.tuning.tracking_zeta * w;
-        Ok(Self { kin: [kin3, kin12], geo, ell_m: [ell_f, ell_l], kp, kd, p })
+        let swing_omega = [(p.gravity_m_s2 / ell_f).sqrt(), (p.gravity_m_s2 / ell_l).sqrt()];
+        Ok(Self { kin: [kin3, kin12], geo, ell_m: [ell_f, ell_l], kp, kd, swing_omega, p })
     }
 
     /// The pendulum angular frequencies `[ω_f, ω_l]` (rad/s).
     pub fn swing_omega_rad_s(&self) -> [f64; 2] {
-        [(self.p.gravity_m_s2 / self.ell_m[0]).sqrt(), (self.p.gravity_m_s2 / self.ell_m[1]).sqrt()]
+        self.swing_omega
     }
 
     /// Positions along the modules `[R_x, F_y]` (m) of the drum angles, with the static stretch's
     /// shift for a load of `mass_kg` (plain values).
     pub fn module_positions_m(&self, alpha_rad: [f64; 2], mass_kg: f64) -> [f64; 2] {
+        self.module_positions_with(
+            &[self.kin[0].eval(alpha_rad[0]), self.kin[1].eval(alpha_rad[1])],
+            alpha_rad,
+            mass_kg,
+        )
+    }
+
+    /// [`Self::module_positions_m`] with the kinematics at `alpha_rad` already evaluated (`k`).
+    pub fn module_positions_with(&self, k: &[KinJet; 2], alpha_rad: [f64; 2], mass_kg: f64) -> [f64; 2] {
         let g = self.p.gravity_m_s2;
         let w = [mass_kg * g, 0.5 * (self.p.frame_mass_kg + mass_kg) * g];
         let mut out = [0.0; 2];
         for a in 0..2 {
-            out[a] = self.kin[a].eval(alpha_rad[a]).x_m + self.kin[a].stretch_shift_m(alpha_rad[a], w[a])[0];
+            out[a] = k[a].x_m + self.kin[a].stretch_shift_m(alpha_rad[a], w[a])[0];
         }
         out
     }
@@ -535,7 +548,7 @@ impl Physics {
         let mut y = *x;
         for a in 0..2 {
             let [ia, iv, _, is, isr] = idx::AXIS[a];
-            y[iv] += h * e.axis[a].alpha_acc.v;
+            y[iv] += h * e.axis[a].alpha_acc;
             y[isr] += h * e.swing_acc[a].v;
             y[ia] += h * y[iv];
             y[is] += h * y[isr];
@@ -552,21 +565,20 @@ impl Physics {
         let mf = p.frame_mass_kg;
         let total = m + mf;
         let weights = [m * g, total * (0.5 * g)];
-        let mut axis =
-            [AxisKin { pos: Dual::c(0.0), vel: Dual::c(0.0), acc: Dual::c(0.0), alpha_acc: Dual::c(0.0) }; 2];
+        let mut axis = [AxisKin { pos: Dual::c(0.0), vel: 0.0, acc: Dual::c(0.0), alpha_acc: 0.0 }; 2];
         for a in 0..2 {
             let [ia, iv, io, _, _] = idx::AXIS[a];
             let (al, rate, off) = (d[ia], d[iv], d[io]);
             // The rotor follows the command delayed by the lag τ: α_c(t − τ) ≈ α_c − τ α̇_c.
             let lag = p.tuning.tracking_lag_s;
-            let acc = (rate - (cmd.rate_rad_s[a] - lag * cmd.accel_rad_s2[a])) * (-self.kd)
-                + (al + off - (cmd.alpha_rad[a] - lag * cmd.rate_rad_s[a])) * (-self.kp)
+            let acc = (rate.v - (cmd.rate_rad_s[a] - lag * cmd.accel_rad_s2[a])) * (-self.kd)
+                + (al.v + off.v - (cmd.alpha_rad[a] - lag * cmd.rate_rad_s[a])) * (-self.kp)
                 + cmd.accel_rad_s2[a];
             let k = self.kin[a].eval(al.v);
             let shift = self.kin[a].stretch_shift_m(al.v, 1.0)[0];
             let pos = Dual { v: k.x_m, g: al.g.map(|v| v * k.d1_m_per_rad) } + weights[a] * shift;
             let x1 = Dual { v: k.d1_m_per_rad, g: al.g.map(|v| v * k.d2_m_per_rad2) };
-            let vel = x1 * rate;
+            let vel = x1.v * rate.v;
             // The pivot's acceleration uses the commanded drum acceleration: the rotor's
             // following error rings far above the swing and the cables' in-plane modes and
             // averages out of both; the tracking law only holds α to the command.
@@ -574,24 +586,25 @@ impl Physics {
             axis[a] = AxisKin { pos, vel, acc: accel, alpha_acc: acc };
         }
         let [ell_f, ell_l] = self.ell_m;
-        let [wf, wl] = self.swing_omega_rad_s();
+        let [wf, wl] = self.swing_omega;
         let z = p.swing_damping_ratio;
         let (psi, dpsi, phi, dphi) = (d[idx::PSI], d[idx::PSI_RATE], d[idx::PHI], d[idx::PHI_RATE]);
         let gain = m / total;
         // ℓ_f ψ̈ = −g sin ψ − 2ζω_f ℓ_f ψ̇ − (m/M) a_Rx cos ψ;
         // ℓ_l φ̈ = −g sin φ − 2ζω_l ℓ_l φ̇ − a_Fy cos φ (a pendulum on a horizontally driven pivot).
-        let (cphi, sphi) = (phi.cos(), phi.sin());
-        let (cpsi, spsi) = (psi.cos(), psi.sin());
+        let (sphi, cphi) = phi.sin_cos();
+        let (spsi, cpsi) = psi.sin_cos();
         let t_psi = spsi * (-g) + dpsi * (-2.0 * z * wf * ell_f) - gain * axis[0].acc * cpsi;
         let t_phi = sphi * (-g) + dphi * (-2.0 * z * wl * ell_l) - axis[1].acc * cphi;
         let swing_acc = [t_psi * (1.0 / ell_f), t_phi * (1.0 / ell_l)];
         // Accelerations of the frame and of the load relative to it, exact for the two pendulums.
         let (psidd, phidd) = (swing_acc[0], swing_acc[1]);
-        let a_f = [(psidd * cpsi - dpsi.sq() * spsi) * ell_f, axis[1].acc, (psidd * spsi + dpsi.sq() * cpsi) * ell_f];
+        let (dpsi2, dphi2) = (dpsi.sq(), dphi.sq());
+        let a_f = [(psidd * cpsi - dpsi2 * spsi) * ell_f, axis[1].acc, (psidd * spsi + dpsi2 * cpsi) * ell_f];
         let a_l = [
             a_f[0] + axis[0].acc,
-            a_f[1] + (phidd * cphi - dphi.sq() * sphi) * ell_l,
-            a_f[2] + (phidd * sphi + dphi.sq() * cphi) * ell_l,
+            a_f[1] + (phidd * cphi - dphi2 * sphi) * ell_l,
+            a_f[2] + (phidd * sphi + dphi2 * cphi) * ell_l,
         ];
         // HMCM 3 supplies m (a_L + g ẑ) in its plane turned by φ: along x and along (0, −sin φ, cos φ).
         let f3 = [m * a_l[0], m * (cphi * (a_l[2] + g) - sphi * a_l[1])];
@@ -619,9 +632,9 @@ impl Physics {
         let mut dd_y = Dual::c(0.0);
         let mut dd_z = Dual::c(0.0);
         for j in 0..2 {
-            let wgt = t3[j] * tx3[j] * inv_w;
-            dd_y = dd_y - wgt * unit3[j][1] * sphi;
-            dd_z = dd_z + wgt * unit3[j][1] * cphi;
+            let wu = t3[j] * tx3[j] * inv_w * unit3[j][1];
+            dd_y = dd_y - wu * sphi;
+            dd_z = dd_z + wu * cphi;
         }
         // du = dd_y / 2, dw = dd_z / (2 cos ψ) (the plant's in-plane components of the balance).
         let du = dd_y * 0.5;
@@ -652,6 +665,13 @@ mod tests {
         Physics::new(EstimatorParams::from_config(&CraneConfig::prototype(), cells)).unwrap()
     }
 
+    /// The gradient leaves out exactly the step-loss offsets.
+    #[test]
+    fn gradient_states_are_all_but_the_offsets() {
+        let left_out: Vec<usize> = (0..NG).filter(|i| !crate::dual::GRAD_STATES.contains(i)).collect();
+        assert_eq!(left_out, [idx::OFF_X, idx::OFF_Y]);
+    }
+
     /// The Jacobian of every tension against central finite differences of the model.
     #[test]
     fn tension_jacobian_matches_finite_differences() {
@@ -668,7 +688,7 @@ mod tests {
             let (ea, eb) = (ph.eval(&a, &cmd), ph.eval(&b, &cmd));
             for c in 0..6 {
                 let fd = (ea.tensions[c].v - eb.tensions[c].v) / (2.0 * h);
-                let an = e.tensions[c].g[i];
+                let an = e.tensions[c].d(i);
                 // The geometry table's slope is piecewise constant: allow its interpolation error.
                 assert!((fd - an).abs() < 2e-3 * (1.0 + fd.abs()), "state {i} cable {c}: {an} vs {fd}");
             }
