@@ -215,8 +215,8 @@ fn machine_floor(wakeups: usize, spin_s: f64) -> MachineFloor {
         cbrc_hal::timing::sleep_until_ns(due);
         late.push(now_ns().saturating_sub(due));
     }
-    let (p50, p99, p999) = percentiles(late.clone());
     let max = late.iter().max().copied().unwrap_or(0) as f64 * 1e-3;
+    let (p50, p99, p999) = percentiles(late);
     let (mut windows, mut bad, mut gap_max) = (0u64, 0u64, 0u64);
     let bursts = (spin_s / 0.2).ceil().max(1.0) as usize;
     for _ in 0..bursts {

@@ -5,36 +5,23 @@
 //! a change left the results bit for bit the same.
 //! `cargo bench -p cbrc-estimator --bench updates_min [-- PASSES]`.
 
-use cbrc_estimator::eval::{plant_params, run_scenario, scenario};
+use cbrc_estimator::eval::{feed_recording, updates_bench_input};
 use cbrc_estimator::filter::Estimator;
-use cbrc_estimator::model::EstimatorParams;
-use cbrc_model::config::CraneConfig;
 
 fn main() {
     let passes: usize = std::env::args().skip(1).find_map(|a| a.parse().ok()).unwrap_or(40);
-    let cfg = CraneConfig::prototype();
-    let s = scenario("workspace").unwrap();
-    let (_, _, rec) = run_scenario(&cfg, &s, false).unwrap();
-    let mut pp = plant_params(&cfg, s.placement, s.noise_factor).unwrap();
-    pp.load_mass_kg = cfg.load.mass_kg;
-    let ep = EstimatorParams::from_plant(&pp).unwrap();
+    let (ep, rec) = updates_bench_input().expect("the workspace scenario");
     let run = |check: bool| {
         let mut est = Estimator::new(ep.clone(), 0, rec.start_counts).unwrap();
-        let (mut updates, mut checksum) = (0u64, 0u64);
-        for (t_ns, counts, cmd, samples) in &rec.periods {
-            for smp in samples {
-                std::hint::black_box(est.tension(smp.t_ns, smp.cell, smp.value_n));
-                updates += 1;
-            }
-            let _ = std::hint::black_box(est.step(*t_ns, *counts, *cmd));
-            updates += 1;
+        let mut checksum = 0u64;
+        let updates = feed_recording(&mut est, &rec, |est| {
             if check {
                 let e = est.estimate();
                 for v in e.alpha_rad.iter().chain(&e.swing_rad).chain(&e.sigma).chain(&e.load_pos_m) {
                     checksum = (checksum ^ v.to_bits()).wrapping_mul(0x0000_0100_0000_01b3);
                 }
             }
-        }
+        });
         (updates, checksum)
     };
     let (updates, checksum) = run(true);

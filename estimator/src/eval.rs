@@ -681,30 +681,42 @@ fn nees_summary(v: &[f64]) -> NeesStats {
     NeesStats { dof, mean, lower_95: dof as f64 - 1.96 * sd, upper_95: dof as f64 + 1.96 * sd, samples: v.len() }
 }
 
-/// The updates per second of the estimator on one core, measured by replaying the recorded
-/// inputs of the `workspace` scenario (1 kHz step updates plus the 160 samples per second of
-/// two cells) through a fresh filter, best of three passes. An update is one call of
-/// [`Estimator::step`] or [`Estimator::tension`].
-pub fn bench_updates_per_s() -> Result<f64, EvalError> {
+/// The input of the update benchmarks: the estimator's parameters and the recorded inputs of
+/// the `workspace` scenario (1 kHz step updates plus the 160 samples per second of two cells).
+pub fn updates_bench_input() -> Result<(EstimatorParams, Recording), EvalError> {
     let cfg = CraneConfig::prototype();
     let s = scenario("workspace")?;
     let (_, _, rec) = run_scenario(&cfg, &s, false)?;
     let mut pp = plant_params(&cfg, s.placement, s.noise_factor)?;
     pp.load_mass_kg = cfg.load.mass_kg;
-    let ep = EstimatorParams::from_plant(&pp)?;
+    Ok((EstimatorParams::from_plant(&pp)?, rec))
+}
+
+/// Feeds `rec`'s inputs to `est` in their order, calling `after_step` after each step update;
+/// returns the number of updates (calls of [`Estimator::step`] or [`Estimator::tension`]).
+pub fn feed_recording(est: &mut Estimator, rec: &Recording, mut after_step: impl FnMut(&Estimator)) -> u64 {
+    let mut updates = 0u64;
+    for (t_ns, counts, cmd, samples) in &rec.periods {
+        for smp in samples {
+            std::hint::black_box(est.tension(smp.t_ns, smp.cell, smp.value_n));
+            updates += 1;
+        }
+        let _ = std::hint::black_box(est.step(*t_ns, *counts, *cmd));
+        updates += 1;
+        after_step(est);
+    }
+    updates
+}
+
+/// The updates per second of the estimator on one core, measured by replaying
+/// [`updates_bench_input`] through a fresh filter, best of three passes.
+pub fn bench_updates_per_s() -> Result<f64, EvalError> {
+    let (ep, rec) = updates_bench_input()?;
     let mut best = 0.0f64;
     for _ in 0..3 {
         let mut est = Estimator::new(ep.clone(), 0, rec.start_counts)?;
-        let mut updates = 0u64;
         let t0 = std::time::Instant::now();
-        for (t_ns, counts, cmd, samples) in &rec.periods {
-            for smp in samples {
-                std::hint::black_box(est.tension(smp.t_ns, smp.cell, smp.value_n));
-                updates += 1;
-            }
-            let _ = std::hint::black_box(est.step(*t_ns, *counts, *cmd));
-            updates += 1;
-        }
+        let updates = feed_recording(&mut est, &rec, |_| {});
         let wall = t0.elapsed().as_secs_f64();
         std::hint::black_box(est.estimate());
         best = best.max(updates as f64 / wall.max(1e-9));

@@ -653,37 +653,35 @@ impl Planner {
         let base = coarse.estimate_s.unwrap_or(hi).min(hi);
         let first = (base * (1.0 - FINE_FIRST)).max(lower_bound_s);
         let fine_knots = resample(&coarse.knots, hi, self.params.grid_steps);
-        let r = time_scale(&fine_knots, hi, first);
-        match self.try_horizon(task, start, first, &r, variants, robust, solves)? {
+        // One trial at horizon `t`, linearized about `knots` (of horizon `from_s`) time-scaled to it.
+        let mut trial = |t: f64, knots: &[AxisSample], from_s: f64| {
+            self.try_horizon(task, start, t, &time_scale(knots, from_s, t), variants, robust, solves)
+        };
+        // Just above where the slack line through a miss at `at` reaches zero (coarse slope).
+        let slope = coarse.slope.filter(|&k| k > 0.0);
+        let past_zero = |at: f64, miss: &Miss| {
+            slope.filter(|_| miss.slack.is_finite()).map(|k| at + miss.slack / k + FINE_NUDGE * hi)
+        };
+        match trial(first, &fine_knots, hi)? {
             Ok(sol) => {
                 let knots = knots_of(&sol);
                 let second = (first * (1.0 - FINE_FIRST_HIT_STEP)).max(lower_bound_s);
-                let r = time_scale(&knots, first, second);
-                let miss = match self.try_horizon(task, start, second, &r, variants, robust, solves)? {
+                let miss = match trial(second, &knots, first)? {
                     Ok(sol) => return Ok((second, knots_of(&sol))),
                     Err(miss) => miss,
                 };
-                // Between a hit and a miss: one more trial where the slack line through the
-                // miss (at the coarse slope) reaches zero, if that gains over 0.1 %.
-                if let Some(k) = coarse.slope.filter(|&k| k > 0.0 && miss.slack.is_finite()) {
-                    let third = second + miss.slack / k + FINE_NUDGE * hi;
-                    if third < first * (1.0 - 0.001) {
-                        let r = time_scale(&knots, first, third);
-                        if let Ok(sol) = self.try_horizon(task, start, third, &r, variants, robust, solves)? {
-                            return Ok((third, knots_of(&sol)));
-                        }
+                // Between a hit and a miss: one more trial on the line, if that gains over 0.1 %.
+                if let Some(third) = past_zero(second, &miss).filter(|&t| t < first * (1.0 - 0.001)) {
+                    if let Ok(sol) = trial(third, &knots, first)? {
+                        return Ok((third, knots_of(&sol)));
                     }
                 }
                 return Ok((first, knots));
             }
             Err(miss) => {
-                if let Some(k) = coarse.slope.filter(|&k| k > 0.0 && miss.slack.is_finite()) {
-                    let second = first + miss.slack / k + FINE_NUDGE * hi;
-                    if second < hi {
-                        let r = time_scale(&fine_knots, hi, second);
-                        if let Ok(sol) = self.try_horizon(task, start, second, &r, variants, robust, solves)? {
-                            return Ok((second, knots_of(&sol)));
-                        }
+                if let Some(second) = past_zero(first, &miss).filter(|&t| t < hi) {
+                    if let Ok(sol) = trial(second, &fine_knots, hi)? {
+                        return Ok((second, knots_of(&sol)));
                     }
                 }
             }
@@ -701,7 +699,7 @@ impl Planner {
     /// A trial's terminal slack (the L1 miss of the terminal conditions) falls about linearly
     /// to zero at the shortest feasible horizon (on the prototype's long diagonal: 0.279 and
     /// 0.267 per second over 2.81–2.96 s). So once two infeasible trials (or one and the slope
-    /// of an earlier bracket) give that line, the next trial is where it reaches zero, half a
+    /// of an earlier bracket) give that line, the next trial is where it reaches zero, 0.4 of a
     /// tolerance above it after an infeasible trial and below after a feasible one: the
     /// bracket then closes in about two trials. Trials are kept inside the bracket's middle
     /// 80 %; without a line, bisection.
