@@ -6,6 +6,10 @@
 //! drum's tracking law, whose Jacobian row the filter takes from its gains, so every other
 //! derivative with respect to them is zero. Nine entries instead of eleven make every operation
 //! cheaper (the model's evaluation is most of the filter's time).
+//!
+//! The gradient's length is a parameter: `Dual<0>` carries the value alone, so the same model
+//! code evaluates values only (the filter's steps between two Jacobian refreshes) at the cost of
+//! plain `f64` arithmetic.
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -24,29 +28,42 @@ pub const GRAD_STATES: [usize; NGRAD] = [0, 1, 3, 4, 5, 6, 8, 9, 10];
 const GRAD_SLOT: [Option<usize>; NG] =
     [Some(0), Some(1), None, Some(2), Some(3), Some(4), Some(5), None, Some(6), Some(7), Some(8)];
 
-/// A value and its gradient with respect to the states [`GRAD_STATES`].
+/// A value and its gradient with respect to the states [`GRAD_STATES`] (`K` = [`NGRAD`]), or
+/// the value alone (`K` = 0).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Dual {
+pub struct Dual<const K: usize = NGRAD> {
     /// The value.
     pub v: f64,
     /// The gradient: entry `k` is the derivative with respect to state `GRAD_STATES[k]`.
-    pub g: [f64; NGRAD],
+    pub g: [f64; K],
 }
 
-impl Dual {
+/// The derivative with respect to state `i` in a full gradient `g` (zero for a state not
+/// differentiated).
+#[inline]
+pub fn grad_entry(g: &[f64; NGRAD], i: usize) -> f64 {
+    match GRAD_SLOT.get(i) {
+        Some(Some(k)) => g[*k],
+        _ => 0.0,
+    }
+}
+
+impl<const K: usize> Dual<K> {
     /// A constant.
     #[inline]
     pub const fn c(v: f64) -> Self {
-        Self { v, g: [0.0; NGRAD] }
+        Self { v, g: [0.0; K] }
     }
 
     /// State `i` as the independent variable, with value `v` (a constant when `i` is not
-    /// differentiated).
+    /// differentiated or the gradient is not carried).
     #[inline]
     pub fn var(v: f64, i: usize) -> Self {
-        let mut g = [0.0; NGRAD];
+        let mut g = [0.0; K];
         if let Some(Some(k)) = GRAD_SLOT.get(i) {
-            g[*k] = 1.0;
+            if let Some(e) = g.get_mut(*k) {
+                *e = 1.0;
+            }
         }
         Self { v, g }
     }
@@ -55,7 +72,7 @@ impl Dual {
     #[inline]
     pub fn d(&self, i: usize) -> f64 {
         match GRAD_SLOT.get(i) {
-            Some(Some(k)) => self.g[*k],
+            Some(Some(k)) => self.g.get(*k).copied().unwrap_or(0.0),
             _ => 0.0,
         }
     }
@@ -104,101 +121,101 @@ impl Dual {
 
     /// `a·self + b·o` in one pass.
     #[inline]
-    pub fn lin(self, a: f64, o: Dual, b: f64) -> Self {
-        let mut g = [0.0; NGRAD];
-        for i in 0..NGRAD {
+    pub fn lin(self, a: f64, o: Self, b: f64) -> Self {
+        let mut g = [0.0; K];
+        for i in 0..K {
             g[i] = a * self.g[i] + b * o.g[i];
         }
         Self { v: a * self.v + b * o.v, g }
     }
 }
 
-impl Add for Dual {
-    type Output = Dual;
+impl<const K: usize> Add for Dual<K> {
+    type Output = Dual<K>;
     #[inline]
-    fn add(self, o: Dual) -> Dual {
+    fn add(self, o: Dual<K>) -> Dual<K> {
         let mut g = self.g;
-        for i in 0..NGRAD {
+        for i in 0..K {
             g[i] += o.g[i];
         }
         Dual { v: self.v + o.v, g }
     }
 }
 
-impl Sub for Dual {
-    type Output = Dual;
+impl<const K: usize> Sub for Dual<K> {
+    type Output = Dual<K>;
     #[inline]
-    fn sub(self, o: Dual) -> Dual {
+    fn sub(self, o: Dual<K>) -> Dual<K> {
         let mut g = self.g;
-        for i in 0..NGRAD {
+        for i in 0..K {
             g[i] -= o.g[i];
         }
         Dual { v: self.v - o.v, g }
     }
 }
 
-impl Neg for Dual {
-    type Output = Dual;
+impl<const K: usize> Neg for Dual<K> {
+    type Output = Dual<K>;
     #[inline]
-    fn neg(self) -> Dual {
+    fn neg(self) -> Dual<K> {
         self.chain(-self.v, -1.0)
     }
 }
 
-impl Mul for Dual {
-    type Output = Dual;
+impl<const K: usize> Mul for Dual<K> {
+    type Output = Dual<K>;
     #[inline]
-    fn mul(self, o: Dual) -> Dual {
-        let mut g = [0.0; NGRAD];
-        for i in 0..NGRAD {
+    fn mul(self, o: Dual<K>) -> Dual<K> {
+        let mut g = [0.0; K];
+        for i in 0..K {
             g[i] = self.g[i] * o.v + self.v * o.g[i];
         }
         Dual { v: self.v * o.v, g }
     }
 }
 
-impl Div for Dual {
-    type Output = Dual;
+impl<const K: usize> Div for Dual<K> {
+    type Output = Dual<K>;
     #[inline]
-    fn div(self, o: Dual) -> Dual {
+    fn div(self, o: Dual<K>) -> Dual<K> {
         let inv = 1.0 / o.v;
         let q = self.v * inv;
-        let mut g = [0.0; NGRAD];
-        for i in 0..NGRAD {
+        let mut g = [0.0; K];
+        for i in 0..K {
             g[i] = (self.g[i] - q * o.g[i]) * inv;
         }
         Dual { v: q, g }
     }
 }
 
-impl Add<f64> for Dual {
-    type Output = Dual;
+impl<const K: usize> Add<f64> for Dual<K> {
+    type Output = Dual<K>;
     #[inline]
-    fn add(self, o: f64) -> Dual {
+    fn add(self, o: f64) -> Dual<K> {
         Dual { v: self.v + o, g: self.g }
     }
 }
 
-impl Sub<f64> for Dual {
-    type Output = Dual;
+impl<const K: usize> Sub<f64> for Dual<K> {
+    type Output = Dual<K>;
     #[inline]
-    fn sub(self, o: f64) -> Dual {
+    fn sub(self, o: f64) -> Dual<K> {
         Dual { v: self.v - o, g: self.g }
     }
 }
 
-impl Mul<f64> for Dual {
-    type Output = Dual;
+impl<const K: usize> Mul<f64> for Dual<K> {
+    type Output = Dual<K>;
     #[inline]
-    fn mul(self, o: f64) -> Dual {
+    fn mul(self, o: f64) -> Dual<K> {
         self.chain(self.v * o, o)
     }
 }
 
-impl Mul<Dual> for f64 {
-    type Output = Dual;
+impl<const K: usize> Mul<Dual<K>> for f64 {
+    type Output = Dual<K>;
     #[inline]
-    fn mul(self, o: Dual) -> Dual {
+    fn mul(self, o: Dual<K>) -> Dual<K> {
         o.chain(o.v * self, self)
     }
 }
@@ -231,7 +248,8 @@ mod tests {
     fn gradient_slots_are_the_states_but_the_offsets() {
         for (k, &state) in GRAD_STATES.iter().enumerate() {
             assert_eq!(GRAD_SLOT[state], Some(k));
-            assert_eq!(Dual::var(1.0, state).d(state), 1.0);
+            assert_eq!(Dual::<NGRAD>::var(1.0, state).d(state), 1.0);
+            assert_eq!(Dual::<0>::var(1.0, state).d(state), 0.0);
         }
         assert_eq!(GRAD_SLOT.iter().filter(|s| s.is_none()).count(), NG - NGRAD);
         assert_eq!(Dual::var(1.0, 2).g, [0.0; NGRAD]);

@@ -45,7 +45,7 @@
 //! estimates; the NIS disturbance detector re-opens the swing covariance on larger, persistent
 //! innovations.
 
-use crate::dual::{GRAD_STATES, NGRAD};
+use crate::dual::{grad_entry, GRAD_STATES, NGRAD};
 use crate::model::{idx, Command, EstimatorParams, ModelEval, ParamError, Physics, MAX_CELLS, N};
 use nalgebra::{SMatrix, SVector};
 
@@ -64,6 +64,13 @@ const PENDING: usize = 32;
 const MAX_GAP_S: f64 = 1.0;
 /// Integration sub-step (s).
 const MAX_SUBSTEP_S: f64 = 1.0e-3;
+/// Prediction steps one evaluation of the model's Jacobian serves (the first evaluates it with
+/// the values, the others evaluate the values alone and reuse it). At the 1 kHz control rate
+/// that is 4 ms, against the swing's 1.4 s period and the 0.1 s over which a move's kinematics
+/// change: the covariance's propagation sees a Jacobian at most 3 ms old, the state's always
+/// the exact values. Three quarters of the model's evaluations then skip their gradients, the
+/// largest single cost of an update.
+pub const JACOBIAN_HOLD_STEPS: u32 = 4;
 /// Rows of the dynamics' Jacobian that are not zero: two velocity rows per axis (`2a`, `2a + 1`)
 /// and the accumulators (`4 + c`).
 const JAC_ROWS: usize = 4 + MAX_CELLS;
@@ -221,6 +228,22 @@ impl JumpState {
     }
 }
 
+/// The model's gradients of the last Jacobian evaluation (see [`JACOBIAN_HOLD_STEPS`]).
+#[derive(Debug, Clone, Copy)]
+struct JacobianCache {
+    /// `ψ̈`, `φ̈` with respect to [`GRAD_STATES`].
+    swing_acc: [[f64; NGRAD]; 2],
+    /// Each configured cell's cable tension with respect to [`GRAD_STATES`].
+    cells: [[f64; NGRAD]; MAX_CELLS],
+    /// Prediction steps until the next evaluation (0: the next step evaluates it).
+    steps_left: u32,
+}
+
+impl JacobianCache {
+    /// Empty: the next prediction step evaluates the Jacobian.
+    const STALE: Self = Self { swing_acc: [[0.0; NGRAD]; 2], cells: [[0.0; NGRAD]; MAX_CELLS], steps_left: 0 };
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Snapshot {
     t_ns: u64,
@@ -231,6 +254,7 @@ struct Snapshot {
     last_counts: [i64; 2],
     ring_var: [f64; 2],
     jump: JumpState,
+    jac: JacobianCache,
     /// The inputs of the period that ended at `t_ns`.
     cmd: Command,
     counts: [i64; 2],
@@ -356,6 +380,9 @@ pub struct Estimator {
     /// Per cell, the derivative of its cable's modelled tension with respect to the swing states
     /// [`SWING`] at the last prediction step (N/rad, N·s/rad).
     swing_h: [[f64; 4]; MAX_CELLS],
+    /// The Jacobian the prediction steps use (part of the state a rollback restores, so that a
+    /// replayed period evaluates it at the same steps as the first pass).
+    jac: JacobianCache,
     /// `p` equals its transpose bit for bit (as after [`Self::housekeeping`]): a row may then be
     /// read as the column it equals, in storage order.
     p_symmetric: bool,
@@ -410,6 +437,7 @@ impl Estimator {
             last_counts: counts,
             ring_var: [0.0; 2],
             jump: JumpState::fresh(t0_ns),
+            jac: JacobianCache::STALE,
             cmd,
             counts,
         };
@@ -441,6 +469,7 @@ impl Estimator {
             last_innovation: [(0.0, 0.0, 0.0); MAX_CELLS],
             jump: JumpState::fresh(t0_ns),
             swing_h: [[0.0; 4]; MAX_CELLS],
+            jac: JacobianCache::STALE,
             ring_var: [0.0; 2],
             disturbance_until_ns: 0,
             p_symmetric: true,
@@ -607,6 +636,7 @@ impl Estimator {
         self.last_counts = s.last_counts;
         self.ring_var = s.ring_var;
         self.jump = s.jump;
+        self.jac = s.jac;
         // `swing_h` needs no restoring: a replayed sample is later than the snapshot, so a
         // prediction step sets it before the sample is applied.
     }
@@ -625,6 +655,7 @@ impl Estimator {
             last_counts: self.last_counts,
             ring_var: self.ring_var,
             jump: self.jump,
+            jac: self.jac,
             cmd,
             counts,
         };
@@ -709,27 +740,42 @@ impl Estimator {
     /// One Euler–Cromer step of `h` seconds with its exact discrete covariance propagation.
     fn predict(&mut self, h: f64, cmd: &Command) {
         let ph = &self.phys;
-        let e: ModelEval = ph.eval(self.x.as_slice(), cmd);
+        // The model's values (rates of the state), and its Jacobian every JACOBIAN_HOLD_STEPS.
+        let mut acc = [0.0; N];
+        let (axis_acc, swing_acc, tensions) = if self.jac.steps_left == 0 {
+            let e: ModelEval = ph.eval(self.x.as_slice(), cmd);
+            self.jac.swing_acc = e.swing_acc.map(|d| d.g);
+            for c in 0..MAX_CELLS {
+                if let Some(cfg) = self.cell_cfg[c] {
+                    self.jac.cells[c] = e.tensions[cfg.cable.index()].g;
+                }
+            }
+            self.jac.steps_left = JACOBIAN_HOLD_STEPS - 1;
+            (e.axis.map(|a| a.alpha_acc), e.swing_acc.map(|d| d.v), e.tensions.map(|d| d.v))
+        } else {
+            let e = ph.eval_values(self.x.as_slice(), cmd);
+            self.jac.steps_left -= 1;
+            (e.axis.map(|a| a.alpha_acc), e.swing_acc.map(|d| d.v), e.tensions.map(|d| d.v))
+        };
         let kp = ph.kp;
         let kd = ph.kd;
+        let cache = &self.jac;
         // The sparse Jacobian A of the continuous dynamics: its rows (the velocity rows and the
         // accumulators) and, per row, its non-zero entries (column, value) in column order.
         let mut jac: [Option<JacRow<'_>>; JAC_ROWS] = [None; JAC_ROWS];
-        let mut acc = [0.0; N];
         for a in 0..2 {
             let [ia, iv, io, _, isr] = idx::AXIS[a];
-            acc[iv] = e.axis[a].alpha_acc;
+            acc[iv] = axis_acc[a];
             jac[2 * a] = Some(JacRow::Drum(iv, [(ia, -kp), (io, -kp), (iv, -kd)]));
-            acc[isr] = e.swing_acc[a].v;
-            jac[2 * a + 1] = Some(JacRow::Grad(isr, &e.swing_acc[a].g));
+            acc[isr] = swing_acc[a];
+            jac[2 * a + 1] = Some(JacRow::Grad(isr, &cache.swing_acc[a]));
         }
         // Tension integrals.
         for c in 0..MAX_CELLS {
             if let Some(cfg) = self.cell_cfg[c] {
-                let t = &e.tensions[cfg.cable.index()];
-                acc[idx::ACC0 + c] = t.v;
-                self.swing_h[c] = SWING.map(|i| t.d(i));
-                jac[4 + c] = Some(JacRow::Grad(idx::ACC0 + c, &t.g));
+                acc[idx::ACC0 + c] = tensions[cfg.cable.index()];
+                self.swing_h[c] = SWING.map(|i| grad_entry(&cache.cells[c], i));
+                jac[4 + c] = Some(JacRow::Grad(idx::ACC0 + c, &cache.cells[c]));
             }
         }
         // State: velocities first (v += h a), then positions with the new velocities (Euler–Cromer).

@@ -36,7 +36,7 @@
 //! the frame's roll and yaw balance of HMCM 3's cable forces at their tangent points, as in the
 //! plant. `T1 u1 + T2 u2 = f` with the exact tangent directions at the stretched position.
 
-use crate::dual::{Dual, NG};
+use crate::dual::{Dual, NG, NGRAD};
 use crate::kin::{GeoTable, KinError, KinJet, KinTable};
 use cbrc_model::config::{CraneConfig, StepMode};
 use cbrc_model::hmcm::{ArcModel, Hmcm};
@@ -536,27 +536,28 @@ pub struct Physics {
 
 /// Per-axis kinematic quantities at a state, as duals.
 #[derive(Debug, Clone, Copy)]
-pub struct AxisKin {
+pub struct AxisKin<const K: usize = NGRAD> {
     /// Position along the module (m): the load's `R_x` for x, the frame's `F_y` for y.
-    pub pos: Dual,
+    pub pos: Dual<K>,
     /// Its rate (m/s); a plain value (the filter does not need its gradient).
     pub vel: f64,
     /// Its acceleration (m/s²) from the tracking law.
-    pub acc: Dual,
+    pub acc: Dual<K>,
     /// Drum acceleration from the tracking law (rad/s²); a plain value: its Jacobian row is the
     /// tracking law's constant gains, which the filter uses directly.
     pub alpha_acc: f64,
 }
 
-/// Everything the tension model computes at one state.
+/// Everything the tension model computes at one state: with its Jacobian (`K` = [`NGRAD`],
+/// [`Physics::eval`]) or values alone (`K` = 0, [`Physics::eval_values`]).
 #[derive(Debug, Clone, Copy)]
-pub struct ModelEval {
+pub struct ModelEval<const K: usize = NGRAD> {
     /// Axis x and y kinematics.
-    pub axis: [AxisKin; 2],
+    pub axis: [AxisKin<K>; 2],
     /// `ψ̈`, `φ̈` (rad/s²).
-    pub swing_acc: [Dual; 2],
+    pub swing_acc: [Dual<K>; 2],
     /// The six tensions in [`CableId::ALL`] order (N), negative if a cable would have to push.
-    pub tensions: [Dual; 6],
+    pub tensions: [Dual<K>; 6],
 }
 
 impl Physics {
@@ -610,7 +611,7 @@ impl Physics {
     /// One Euler–Cromer step of `h` seconds of the mechanical states (the first [`NG`]): the
     /// rates first, `v += h a(x)`, then the angles with the new rates (the filter's integrator).
     pub fn propagate(&self, x: &[f64; NG], cmd: &Command, h: f64) -> [f64; NG] {
-        let e = self.eval(x, cmd);
+        let e = self.eval_values(x, cmd);
         let mut y = *x;
         for a in 0..2 {
             let [ia, iv, _, is, isr] = idx::AXIS[a];
@@ -622,9 +623,20 @@ impl Physics {
         y
     }
 
-    /// Evaluates the model at the state `x` (the first [`NG`] entries are used) and the command.
+    /// Evaluates the model at the state `x` (the first [`NG`] entries are used) and the command,
+    /// with the gradients.
     pub fn eval(&self, x: &[f64], cmd: &Command) -> ModelEval {
-        let d: [Dual; NG] = std::array::from_fn(|i| Dual::var(x.get(i).copied().unwrap_or(0.0), i));
+        self.eval_with::<NGRAD>(x, cmd)
+    }
+
+    /// [`Self::eval`] without the gradients: the same values, bit for bit (the same operations
+    /// on the values), at a fraction of the cost.
+    pub fn eval_values(&self, x: &[f64], cmd: &Command) -> ModelEval<0> {
+        self.eval_with::<0>(x, cmd)
+    }
+
+    fn eval_with<const K: usize>(&self, x: &[f64], cmd: &Command) -> ModelEval<K> {
+        let d: [Dual<K>; NG] = std::array::from_fn(|i| Dual::var(x.get(i).copied().unwrap_or(0.0), i));
         let p = &self.p;
         let g = p.gravity_m_s2;
         let m = d[idx::MASS];
@@ -676,10 +688,10 @@ impl Physics {
         let f3 = [m * a_l[0], m * (cphi * (a_l[2] + g) - sphi * a_l[1])];
         let (gv, gd) = self.geo[0].eval(axis[0].pos.v);
         let rx = axis[0].pos;
-        let unit3: [[Dual; 2]; 2] = std::array::from_fn(|j| {
+        let unit3: [[Dual<K>; 2]; 2] = std::array::from_fn(|j| {
             std::array::from_fn(|k| Dual { v: gv.unit[j][k], g: rx.g.map(|v| v * gd.unit[j][k]) })
         });
-        let tx3: [Dual; 2] =
+        let tx3: [Dual<K>; 2] =
             std::array::from_fn(|j| Dual { v: gv.tangent_x_m[j], g: rx.g.map(|v| v * gd.tangent_x_m[j]) });
         let t3 = solve2(&unit3, f3);
         // HMCMs 1/2 supply the total m_f a_F + m a_L + (m_f + m) g ẑ in their plane turned by ψ:
@@ -689,7 +701,7 @@ impl Physics {
         let half = [f12[0] * 0.5, f12[1] * 0.5];
         let (hv, hd) = self.geo[1].eval(axis[1].pos.v);
         let fy = axis[1].pos;
-        let unit12: [[Dual; 2]; 2] = std::array::from_fn(|j| {
+        let unit12: [[Dual<K>; 2]; 2] = std::array::from_fn(|j| {
             std::array::from_fn(|k| Dual { v: hv.unit[j][k], g: fy.g.map(|v| v * hd.unit[j][k]) })
         });
         let base = solve2(&unit12, half);
@@ -713,7 +725,7 @@ impl Physics {
 
 /// Solves `T1 u1 + T2 u2 = f` on duals.
 #[inline]
-fn solve2(u: &[[Dual; 2]; 2], f: [Dual; 2]) -> [Dual; 2] {
+fn solve2<const K: usize>(u: &[[Dual<K>; 2]; 2], f: [Dual<K>; 2]) -> [Dual<K>; 2] {
     let det = u[0][0] * u[1][1] - u[0][1] * u[1][0];
     let inv = Dual::c(1.0) / det;
     [(f[0] * u[1][1] - f[1] * u[1][0]) * inv, (u[0][0] * f[1] - u[0][1] * f[0]) * inv]
@@ -757,6 +769,44 @@ mod tests {
                 let an = e.tensions[c].d(i);
                 // The geometry table's slope is piecewise constant: allow its interpolation error.
                 assert!((fd - an).abs() < 2e-3 * (1.0 + fd.abs()), "state {i} cable {c}: {an} vs {fd}");
+            }
+        }
+    }
+
+    /// The value-only evaluation the filter runs between Jacobian refreshes gives the values of
+    /// the full one bit for bit, over states across the working range, swinging and moving.
+    #[test]
+    fn value_only_evaluation_equals_the_full_one_bit_for_bit() {
+        let ph = phys();
+        for k in 0..200 {
+            let f = k as f64 / 199.0;
+            let w = (7.0 * f).sin();
+            let cmd = Command {
+                alpha_rad: [10.0 + 25.0 * f, 50.0 - 30.0 * f],
+                rate_rad_s: [8.0 * w, -6.0 * w],
+                accel_rad_s2: [40.0 * w, 30.0],
+            };
+            let x = [
+                cmd.alpha_rad[0] + 0.01 * w,
+                cmd.rate_rad_s[0],
+                0.003 * w,
+                0.1 * w,
+                -0.3 * w,
+                cmd.alpha_rad[1] - 0.02,
+                cmd.rate_rad_s[1],
+                0.0,
+                -0.15 * w,
+                0.2,
+                0.4 + 0.3 * f,
+            ];
+            let (full, values) = (ph.eval(&x, &cmd), ph.eval_values(&x, &cmd));
+            for c in 0..6 {
+                assert_eq!(full.tensions[c].v.to_bits(), values.tensions[c].v.to_bits(), "state {k} cable {c}");
+            }
+            for a in 0..2 {
+                assert_eq!(full.swing_acc[a].v.to_bits(), values.swing_acc[a].v.to_bits(), "state {k} swing {a}");
+                assert_eq!(full.axis[a].alpha_acc.to_bits(), values.axis[a].alpha_acc.to_bits());
+                assert_eq!(full.axis[a].pos.v.to_bits(), values.axis[a].pos.v.to_bits());
             }
         }
     }
