@@ -204,6 +204,17 @@ struct CellState {
     nis_long: f64,
 }
 
+/// Whether the covariance's loops run in their AVX build (x86-64 CPUs that have it; the
+/// answer is detected once and cached). The two builds compute the same numbers bit for bit:
+/// AVX only executes four of the same element-wise IEEE multiplications and additions at once
+/// where SSE2 executes two, in the same order, and nothing is fused (no FMA), so a log recorded
+/// on one machine replays identically on another.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn wide_vectors() -> bool {
+    std::arch::is_x86_feature_detected!("avx")
+}
+
 /// The swing states `[ψ, ψ̇, φ, φ̇]` in the order of the swing-jump detector.
 const SWING: [usize; 4] = [idx::PSI, idx::PSI_RATE, idx::PHI, idx::PHI_RATE];
 
@@ -737,8 +748,27 @@ impl Estimator {
         self.t_ns = t_ns;
     }
 
-    /// One Euler–Cromer step of `h` seconds with its exact discrete covariance propagation.
+    /// One Euler–Cromer step of `h` seconds with its exact discrete covariance propagation
+    /// ([`Self::predict_body`], compiled twice: see [`wide_vectors`]).
     fn predict(&mut self, h: f64, cmd: &Command) {
+        #[cfg(target_arch = "x86_64")]
+        if wide_vectors() {
+            // SAFETY: `wide_vectors` checked that this CPU executes AVX instructions.
+            unsafe { self.predict_avx(h, cmd) };
+            return;
+        }
+        self.predict_body(h, cmd);
+    }
+
+    /// [`Self::predict_body`] compiled for AVX.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn predict_avx(&mut self, h: f64, cmd: &Command) {
+        self.predict_body(h, cmd);
+    }
+
+    #[inline(always)]
+    fn predict_body(&mut self, h: f64, cmd: &Command) {
         let ph = &self.phys;
         // The model's values (rates of the state), and its Jacobian every JACOBIAN_HOLD_STEPS.
         let mut acc = [0.0; N];
@@ -870,8 +900,27 @@ impl Estimator {
         }
     }
 
-    /// `x += K ν`, `P −= K (PH)ᵀ` with `K = PH / S`.
+    /// `x += K ν`, `P −= K (PH)ᵀ` with `K = PH / S` ([`Self::scalar_update_body`], compiled
+    /// twice: see [`wide_vectors`]).
     fn scalar_update(&mut self, ph: &[f64; N], s: f64, nu: f64) {
+        #[cfg(target_arch = "x86_64")]
+        if wide_vectors() {
+            // SAFETY: `wide_vectors` checked that this CPU executes AVX instructions.
+            unsafe { self.scalar_update_avx(ph, s, nu) };
+            return;
+        }
+        self.scalar_update_body(ph, s, nu);
+    }
+
+    /// [`Self::scalar_update_body`] compiled for AVX.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx")]
+    unsafe fn scalar_update_avx(&mut self, ph: &[f64; N], s: f64, nu: f64) {
+        self.scalar_update_body(ph, s, nu);
+    }
+
+    #[inline(always)]
+    fn scalar_update_body(&mut self, ph: &[f64; N], s: f64, nu: f64) {
         if !(s > 0.0 && s.is_finite() && nu.is_finite()) {
             return;
         }
