@@ -85,11 +85,11 @@ fn a_recorded_run_reads_back_replays_bit_for_bit_and_exports() {
     assert_eq!(between, last.cycles - first.cycles, "step messages vs the HAL's cycle counter");
     let hal_rate = (last.cycles - first.cycles) as f64 / ((last.t_ns - first.t_ns) as f64 * 1e-9);
     assert!((rate(&info, "hal/steps") / hal_rate - 1.0).abs() < 0.02, "log rate vs HAL cycles: {info}");
-    // The loop runs at 1 kHz, and the sim backend executes the periods a late loop missed. Not
-    // all of them yet: a wake less late than the previous one after an overrun loses a period
-    // (the catch-up counts wake-time gaps, not the deadlines' grid); a fresh-clone CI run saw
-    // 971.7 Hz. The band is the recording's check, the HAL's counting is an open fix.
-    assert!((950.0..=1005.0).contains(&hal_rate), "HAL rate {hal_rate} Hz");
+    // The loop runs at 1 kHz, and the HAL runs every period a late loop missed (counted on the
+    // deadlines' grid: `cbrc_hal::timing::SlotCounter`), so its cycles keep to the wall clock
+    // whatever the host's stalls (the wake-gap count it replaced lost periods: 971.7 Hz in a
+    // fresh-clone CI run). Only a stall beyond the 1 s catch-up cap would drop periods.
+    assert!((990.0..=1010.0).contains(&hal_rate), "HAL rate {hal_rate} Hz");
     eprintln!("hal/steps: {steps} messages, {hal_rate:.1} Hz; {} HAL overruns", last.overruns - first.overruns);
     // Two cells at 80 samples/s.
     assert!((150.0..=170.0).contains(&rate(&info, "hal/tension")), "{info}");

@@ -15,7 +15,7 @@ use crate::openscale::Calibration;
 use crate::serial_backend::{SerialBackend, SerialConfig};
 use crate::sim_backend::SimBackend;
 use crate::stop::BrakeLimits;
-use crate::timing::{monotonic_ns, Deadline, PeriodStats};
+use crate::timing::{monotonic_ns, Deadline, PeriodStats, SlotCounter};
 use anyhow::{anyhow, Context, Result};
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::hmcm::ArcModel;
@@ -315,6 +315,7 @@ fn run() -> Result<()> {
     let mut stopping_for_exit = false;
     let mut out_of_band = [0u32; 8];
     let mut prev_cycle_ns = 0u64;
+    let mut slots = SlotCounter::default();
     let mut busy_until_ns = 0u64;
     eprintln!(
         "cbrc-hal: instance {instance}, {} Hz, {} backend, state {}",
@@ -421,14 +422,13 @@ fn run() -> Result<()> {
         // stall shorter than the lead changes nothing of the motion (without this, the MCU got
         // one segment across the whole stall: a straight line through the trajectory, a jump in
         // speed at each end, and slips of the motors). Only the periods' messages are late.
-        let catch_up = if prev_cycle_ns != 0 {
-            ((now - prev_cycle_ns) / period_ns).saturating_sub(1).min(MAX_CATCH_UP_PERIODS)
-        } else {
-            0
-        };
+        // The periods are the deadlines' grid slots (`SlotCounter`): the missed ones run at their
+        // grid times, after the previous cycle and before `now`.
+        let due = slots.wake(tick.scheduled_ns, now, period_ns, MAX_CATCH_UP_PERIODS);
+        let catch_up = due.missed;
         for sub in 0..=catch_up {
             let (now, sched) = if sub < catch_up {
-                let t = prev_cycle_ns + period_ns;
+                let t = due.first_missed_ns + sub * period_ns;
                 match &backend {
                     Backend::Sim(_) => (t, t),
                     Backend::Serial(_) => (t, SerialBackend::schedule_time(t)),

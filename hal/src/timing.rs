@@ -88,6 +88,45 @@ impl Deadline {
     }
 }
 
+/// The control periods a wake runs, counted on the deadlines' grid (see [`SlotCounter::wake`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DueSlots {
+    /// Periods a stall skipped, to run first at their grid times `first_missed_ns + i · period`.
+    pub missed: u64,
+    /// The grid time of the first skipped period (ns; meaningless when `missed` is 0).
+    pub first_missed_ns: u64,
+}
+
+/// Counts the control periods on the deadlines' grid: every grid slot runs exactly once, the
+/// ones a stall skipped at the wake after it. Counting the gaps between wake times instead loses
+/// a period whenever a wake is less late than the one before it (after a stall that ended
+/// 0.9 periods late, a wake 0.05 periods late follows 1.15 periods later: one gap, two slots).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SlotCounter {
+    /// Grid time of the next slot not yet run (ns); 0 before the first wake.
+    next_slot_ns: u64,
+}
+
+impl SlotCounter {
+    /// A wake at `woke_ns` for the deadline `scheduled_ns` (a grid time, `woke_ns ≥
+    /// scheduled_ns`): the slots not yet run before the last one at or before `woke_ns`, which
+    /// is the wake's own and runs at `woke_ns`. At most `max_missed` are returned (a longer
+    /// stall drops the rest). Every returned grid time lies after the previous wake (whose slot
+    /// ended after it) and at or before `woke_ns`.
+    pub fn wake(&mut self, scheduled_ns: u64, woke_ns: u64, period_ns: u64, max_missed: u64) -> DueSlots {
+        let period_ns = period_ns.max(1);
+        let slot_now_ns = scheduled_ns + woke_ns.saturating_sub(scheduled_ns) / period_ns * period_ns;
+        let first_missed_ns = self.next_slot_ns;
+        let missed = if first_missed_ns == 0 {
+            0
+        } else {
+            (slot_now_ns.saturating_sub(first_missed_ns) / period_ns).min(max_missed)
+        };
+        self.next_slot_ns = slot_now_ns + period_ns;
+        DueSlots { missed, first_missed_ns }
+    }
+}
+
 /// Histogram of loop periods with 1 µs bins up to 20 ms; fixed size, no allocation.
 #[derive(Debug, Clone)]
 pub struct PeriodStats {
@@ -148,6 +187,45 @@ impl PeriodStats {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Wakes (scheduled, woke) in ms on a 1 ms grid; the periods each runs, their times.
+    fn run(wakes: &[(u64, u64)]) -> (Vec<u64>, u64) {
+        let ms = 1_000_000;
+        let mut c = SlotCounter::default();
+        let mut times = Vec::new();
+        let mut last = 0;
+        for &(sched, woke) in wakes {
+            let d = c.wake(sched * ms / 10, woke * ms / 10, ms, 1000);
+            for i in 0..d.missed {
+                let t = d.first_missed_ns + i * ms;
+                assert!(t > last && t <= woke * ms / 10, "caught-up slot at {t} after {last}");
+                times.push(t);
+                last = t;
+            }
+            assert!(woke * ms / 10 >= last);
+            times.push(woke * ms / 10);
+            last = woke * ms / 10;
+        }
+        (times, last)
+    }
+
+    #[test]
+    fn every_grid_slot_runs_once_whatever_the_lateness() {
+        // Times in tenths of a ms: on time, a stall to 5.9 ms (slots 3, 4, 5), a wake 0.5 ms late
+        // for slot 6 that ran into slot 7 (7.05 ms: slots 6 and 7), then on time.
+        let (times, _) = run(&[(10, 10), (20, 20), (30, 59), (60, 71), (80, 80)]);
+        assert_eq!(times.len(), 8, "{times:?}");
+        // The wake-gap count loses slot 6 here: (7.1 - 5.9) / 1 - 1 = 0 caught up.
+        // A stall whose wake is early in its slot is followed by a wake one slot on.
+        let (times, _) = run(&[(10, 10), (20, 39), (40, 40), (50, 50)]);
+        assert_eq!(times.len(), 5, "{times:?}");
+        // A long stall is capped.
+        let ms = 1_000_000;
+        let mut c = SlotCounter::default();
+        c.wake(ms, ms, ms, 10);
+        assert_eq!(c.wake(2 * ms, 100 * ms, ms, 10).missed, 10);
+        assert_eq!(c.wake(101 * ms, 101 * ms, ms, 10).missed, 0);
+    }
 
     #[test]
     fn monotonic_clock_advances_and_sleep_reaches_its_deadline() {
