@@ -242,6 +242,15 @@ pub fn run(a: &DemoArgs) -> Result<()> {
                 m.pos_error_m * 1e3
             );
         }
+        let slack = results.iter().filter(|m| m.min_tension_n <= 0.0).count();
+        if slack > 0 {
+            println!(
+                "{slack} of {} moves had a cable go slack (0.00 N) on the simulated crane: a single motor step rings \
+                 a cable by up to 2-3 N near the x span ends, which the planner's default (step_ripple_factor = 0) \
+                 does not keep above tension_min_n (README, Planning)",
+                results.len()
+            );
+        }
         println!("plot: {}, log: {log}", a.plot.display());
     }
     Ok(())
