@@ -246,8 +246,8 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         if slack > 0 {
             println!(
                 "{slack} of {} moves had a cable go slack (0.00 N) on the simulated crane: a single motor step rings \
-                 a cable by up to 2-3 N near the x span ends, which the planner's default (step_ripple_factor = 0) \
-                 does not keep above tension_min_n (README, Planning)",
+                 a cable by up to 2-3 N near the x span ends, which the planner keeps above tension_min_n only with \
+                 step_ripple_factor = 1 (README, Planning)",
                 results.len()
             );
         }

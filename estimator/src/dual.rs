@@ -38,12 +38,12 @@ pub struct Dual<const K: usize = NGRAD> {
     pub g: [f64; K],
 }
 
-/// The derivative with respect to state `i` in a full gradient `g` (zero for a state not
-/// differentiated).
+/// The derivative with respect to state `i` in a gradient `g` over [`GRAD_STATES`] (zero for a
+/// state not differentiated, or when `g` is not carried).
 #[inline]
-pub fn grad_entry(g: &[f64; NGRAD], i: usize) -> f64 {
+pub fn grad_entry(g: &[f64], i: usize) -> f64 {
     match GRAD_SLOT.get(i) {
-        Some(Some(k)) => g[*k],
+        Some(Some(k)) => g.get(*k).copied().unwrap_or(0.0),
         _ => 0.0,
     }
 }
@@ -71,10 +71,7 @@ impl<const K: usize> Dual<K> {
     /// The derivative with respect to state `i` (zero for a state not differentiated).
     #[inline]
     pub fn d(&self, i: usize) -> f64 {
-        match GRAD_SLOT.get(i) {
-            Some(Some(k)) => self.g.get(*k).copied().unwrap_or(0.0),
-            _ => 0.0,
-        }
+        grad_entry(&self.g, i)
     }
 
     /// The gradient with respect to each of the first [`NG`] states.

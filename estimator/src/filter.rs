@@ -389,9 +389,6 @@ pub struct Estimator {
     last_innovation: [(f64, f64, f64); MAX_CELLS],
     /// The swing-jump detector.
     jump: JumpState,
-    /// Per cell, the derivative of its cable's modelled tension with respect to the swing states
-    /// [`SWING`] at the last prediction step (N/rad, N·s/rad).
-    swing_h: [[f64; 4]; MAX_CELLS],
     /// The Jacobian the prediction steps use (part of the state a rollback restores, so that a
     /// replayed period evaluates it at the same steps as the first pass).
     jac: JacobianCache,
@@ -480,7 +477,6 @@ impl Estimator {
             cycle_rad,
             last_innovation: [(0.0, 0.0, 0.0); MAX_CELLS],
             jump: JumpState::fresh(t0_ns),
-            swing_h: [[0.0; 4]; MAX_CELLS],
             jac: JacobianCache::STALE,
             ring_var: [0.0; 2],
             disturbance_until_ns: 0,
@@ -649,8 +645,6 @@ impl Estimator {
         self.ring_var = s.ring_var;
         self.jump = s.jump;
         self.jac = s.jac;
-        // `swing_h` needs no restoring: a replayed sample is later than the snapshot, so a
-        // prediction step sets it before the sample is applied.
     }
 
     fn hist_at(&self, back: usize) -> &Snapshot {
@@ -782,11 +776,10 @@ impl Estimator {
                 }
             }
             self.jac.steps_left = JACOBIAN_HOLD_STEPS - 1;
-            (e.axis.map(|a| a.alpha_acc), e.swing_acc.map(|d| d.v), e.tensions.map(|d| d.v))
+            e.rates()
         } else {
-            let e = ph.eval_values(self.x.as_slice(), cmd);
             self.jac.steps_left -= 1;
-            (e.axis.map(|a| a.alpha_acc), e.swing_acc.map(|d| d.v), e.tensions.map(|d| d.v))
+            ph.eval_values(self.x.as_slice(), cmd).rates()
         };
         let kp = ph.kp;
         let kd = ph.kd;
@@ -805,7 +798,6 @@ impl Estimator {
         for c in 0..MAX_CELLS {
             if let Some(cfg) = self.cell_cfg[c] {
                 acc[idx::ACC0 + c] = tensions[cfg.cable.index()];
-                self.swing_h[c] = SWING.map(|i| grad_entry(&cache.cells[c], i));
                 jac[4 + c] = Some(JacRow::Grad(idx::ACC0 + c, &cache.cells[c]));
             }
         }
@@ -1061,7 +1053,9 @@ impl Estimator {
                 m[i][j] = w * (g(bi, i) * mg[bi][j] + g(bi + 1, i) * mg[bi + 1][j]);
             }
         }
-        let h = self.swing_h[c];
+        // The cell's tension with respect to the swing states, from the Jacobian the last
+        // prediction step used (N/rad, N·s/rad).
+        let h = SWING.map(|i| grad_entry(&self.jac.cells[c], i));
         for i in 0..4 {
             b[i] += h[i] * nu / s_var;
             for j in 0..4 {
@@ -1409,7 +1403,7 @@ pub fn oscillator_transition(omega: f64, zeta: f64, t: f64) -> [[f64; 2]; 2] {
 
 #[cfg(test)]
 mod tests {
-    use super::{oscillator_transition, Estimator, SWING};
+    use super::{oscillator_transition, Estimator, GRAD_STATES, SWING};
     use crate::model::{EstimatorParams, LoadCellSpec};
     use cbrc_model::config::CraneConfig;
     use cbrc_model::plant::CableId;
@@ -1453,7 +1447,10 @@ mod tests {
                 x = std::array::from_fn(|i| x[i] + hh / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]));
             }
             let c = k % 2;
-            e.swing_h[c] = h_cells[c];
+            for (k, state) in SWING.iter().enumerate() {
+                let slot = GRAD_STATES.iter().position(|s| s == state).unwrap();
+                e.jac.cells[c][slot] = h_cells[c][k];
+            }
             let nu: f64 = (0..4).map(|i| h_cells[c][i] * x[i]).sum();
             e.jump_check(c, nu, s_var, k as u64 * step_ns);
             energy = energy * decay + nu * nu / s_var;

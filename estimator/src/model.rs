@@ -560,6 +560,14 @@ pub struct ModelEval<const K: usize = NGRAD> {
     pub tensions: [Dual<K>; 6],
 }
 
+impl<const K: usize> ModelEval<K> {
+    /// The values the filter integrates: each drum's acceleration (rad/s²), `ψ̈`, `φ̈` (rad/s²)
+    /// and the six tensions (N).
+    pub fn rates(&self) -> ([f64; 2], [f64; 2], [f64; 6]) {
+        (self.axis.map(|a| a.alpha_acc), self.swing_acc.map(|d| d.v), self.tensions.map(|d| d.v))
+    }
+}
+
 impl Physics {
     /// Builds the tables; fails on invalid parameters.
     pub fn new(p: EstimatorParams) -> Result<Self, ParamError> {

@@ -188,8 +188,8 @@ impl PeriodStats {
 mod tests {
     use super::*;
 
-    /// Wakes (scheduled, woke) in ms on a 1 ms grid; the periods each runs, their times.
-    fn run(wakes: &[(u64, u64)]) -> (Vec<u64>, u64) {
+    /// Wakes (scheduled, woke) in tenths of a ms on a 1 ms grid: the times of the periods run.
+    fn run(wakes: &[(u64, u64)]) -> Vec<u64> {
         let ms = 1_000_000;
         let mut c = SlotCounter::default();
         let mut times = Vec::new();
@@ -206,18 +206,18 @@ mod tests {
             times.push(woke * ms / 10);
             last = woke * ms / 10;
         }
-        (times, last)
+        times
     }
 
     #[test]
     fn every_grid_slot_runs_once_whatever_the_lateness() {
-        // Times in tenths of a ms: on time, a stall to 5.9 ms (slots 3, 4, 5), a wake 0.5 ms late
-        // for slot 6 that ran into slot 7 (7.05 ms: slots 6 and 7), then on time.
-        let (times, _) = run(&[(10, 10), (20, 20), (30, 59), (60, 71), (80, 80)]);
+        // On time, a stall to 5.9 ms (slots 3, 4, 5), a wake 1.1 ms late for slot 6 that ran
+        // into slot 7 (7.1 ms: slots 6 and 7), then on time.
+        let times = run(&[(10, 10), (20, 20), (30, 59), (60, 71), (80, 80)]);
         assert_eq!(times.len(), 8, "{times:?}");
         // The wake-gap count loses slot 6 here: (7.1 - 5.9) / 1 - 1 = 0 caught up.
         // A stall whose wake is early in its slot is followed by a wake one slot on.
-        let (times, _) = run(&[(10, 10), (20, 39), (40, 40), (50, 50)]);
+        let times = run(&[(10, 10), (20, 39), (40, 40), (50, 50)]);
         assert_eq!(times.len(), 5, "{times:?}");
         // A long stall is capped.
         let ms = 1_000_000;
