@@ -158,9 +158,9 @@ pub fn run(a: &DemoArgs) -> Result<()> {
                         Some(HalState::Idle) => break t_start.elapsed().as_secs_f64(),
                         Some(HalState::Moving | HalState::Stopping) => {}
                         other => bail!(
-                            "move {} ended with the HAL {:?} (faults {:#x})",
+                            "move {} ended with the HAL in state {} (faults {:#x})",
                             i + 1,
-                            other.map(|x| x.name()),
+                            other.map_or(format!("code {}", s.state), |x| x.name().to_string()),
                             s.faults
                         ),
                     }

@@ -268,7 +268,9 @@ fn start_emulator(a: &UpArgs, instance: &str) -> Result<EmuPorts> {
     use std::io::BufRead;
     let bin = sibling_binary("cbrc-mcu-emu")?;
     let mut cmd = std::process::Command::new(&bin);
-    cmd.args(["--instance", instance]).stdin(Stdio::null()).stdout(Stdio::piped());
+    // The emulator stands in for a microcontroller, which never waits for a CPU: SCHED_FIFO
+    // below the HAL's control loop (80) where permitted (it says so and runs on otherwise).
+    cmd.args(["--instance", instance, "--rt-priority", "70"]).stdin(Stdio::null()).stdout(Stdio::piped());
     if let Some(c) = &a.config {
         cmd.arg("--config").arg(c);
     }

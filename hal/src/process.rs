@@ -253,6 +253,22 @@ fn run() -> Result<()> {
     let period_s = period_ns as f64 * 1e-9;
     let params = control_params(&cfg, period_s)?;
     let start_m = parse_xy(&args.start)?;
+    if !(0..=99).contains(&args.rt_priority) {
+        return Err(anyhow!("--rt-priority {} is out of range: allowed 0 (off) to 99", args.rt_priority));
+    }
+    // Before the backend starts its threads: the serial backend's I/O threads (the MCU link, the
+    // load cells) inherit the control loop's SCHED_FIFO priority, so a busy machine cannot keep
+    // them from the port for longer than the MCU queue's lead. They block on their ports between
+    // bytes, as the loop sleeps between cycles.
+    if args.rt_priority > 0 {
+        match crate::timing::request_realtime(args.rt_priority) {
+            Ok(()) => eprintln!(
+                "cbrc-hal: control loop (and the serial backend's I/O threads) at SCHED_FIFO priority {}, memory locked",
+                args.rt_priority
+            ),
+            Err(e) => eprintln!("cbrc-hal: running without real-time scheduling: {e}"),
+        }
+    }
     let mut backend = if serial {
         let calibrations = load_cell_calibrations(&cfg, args.load_cell_tare, args.load_cell_scale)?;
         let cable_codes =
@@ -292,15 +308,6 @@ fn run() -> Result<()> {
     // A trajectory published before this HAL started is not for it: drop the history.
     while let Ok(Some(_)) = sub_traj.receive() {}
 
-    if !(0..=99).contains(&args.rt_priority) {
-        return Err(anyhow!("--rt-priority {} is out of range: allowed 0 (off) to 99", args.rt_priority));
-    }
-    if args.rt_priority > 0 {
-        match crate::timing::request_realtime(args.rt_priority) {
-            Ok(()) => eprintln!("cbrc-hal: control loop at SCHED_FIFO priority {}, memory locked", args.rt_priority),
-            Err(e) => eprintln!("cbrc-hal: running without real-time scheduling: {e}"),
-        }
-    }
     let mut stats = PeriodStats::default();
     let mut deadline = Deadline::new(period_ns);
     let start_ns = monotonic_ns();
@@ -572,6 +579,9 @@ fn run() -> Result<()> {
         "cbrc-hal: axes at rest, exiting ({cycles} cycles, {overruns} overruns, longest loop gap {:.1} ms)",
         longest_gap_ns as f64 * 1e-6
     );
+    if let Backend::Serial(s) = &backend {
+        eprintln!("cbrc-hal: serial backend at exit: {}", s.diagnosis());
+    }
     Ok(())
 }
 
