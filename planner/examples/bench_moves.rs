@@ -82,6 +82,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
         }
+        if std::env::var_os("BENCH_MOVES_WHERE").is_some() {
+            println!(
+                "      from ({:.4}, {:.4}) to ({:.4}, {:.4}) m, time-optimal {:.3} s",
+                from[0], from[1], to[0], to[1], plan.baselines.time_optimal_s
+            );
+        }
         println!(
             "{i:>4}  {:.3} {:.3}  {:.3} {:.3} {:>5.1} {:>4}   {:>6.3} N ({:.3}, {}){}  {:>4}  {:>6.3}   {:>6.0} {:>6.0}   {:.3} {:.3}",
             plan.duration_s,
