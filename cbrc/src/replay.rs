@@ -11,12 +11,16 @@
 //! sequence number goes back marks a restarted estimator process, and the replay restarts its
 //! filter at the same step message.
 //!
-//! # Two threads
+//! # Three threads
 //!
 //! The lockstep replay is pipelined: a decoder thread reads the file (decompression, message
 //! checks, the recorded estimates' hashes) and hands the inputs over in batches through a
-//! bounded channel (the batches' buffers go back to it for reuse), while the calling thread
-//! runs the filter and the comparison. Each topic is consumed in file order, and a step
+//! bounded channel (the batches' buffers go back to it for reuse); the calling thread runs
+//! the filter ([`StreamEstimator::on_steps_deferred`]) and pairs each estimate due with the
+//! recorded estimate and the true state of its time; a reporting thread ([`Reporting`]) makes
+//! the estimates' messages from what the filter copied out (the same bits, see
+//! [`DueState::message`]), compares them and writes the output, in the filter's order. Each
+//! topic is consumed in file order, and a step
 //! message is only processed once everything its processing depends on has arrived: the next
 //! tension sample after it, the recorded estimate and the true state of its time, and — for
 //! the restarts — a recorded estimate later than it. That is the same computation as reading
@@ -31,8 +35,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
+use cbrc_estimator::filter::Reporter;
 use cbrc_estimator::model::EstimatorParams;
-use cbrc_estimator::stream::StreamEstimator;
+use cbrc_estimator::stream::{DueState, StreamEstimator};
 use cbrc_model::config::CraneConfig;
 use cbrc_model::plant::PlantParams;
 use cbrc_recorder::topics::TopicSpec;
@@ -538,12 +543,16 @@ pub struct ReplayReport {
 struct Timing {
     /// The decoder thread's work (reading, decompressing, decoding), waits excluded.
     decode_s: f64,
-    /// The filter thread's work (filter, comparison, output), waits excluded.
+    /// The filter thread's work (the filter; in the buffered replay also the reporting),
+    /// waits excluded.
     filter_s: f64,
     /// CPU time of the decoder's work (on a loaded machine less than `decode_s`).
     decode_cpu_s: f64,
     /// CPU time of the filter thread's work.
     filter_cpu_s: f64,
+    /// CPU time of the reporting (making, comparing and writing the estimates), on its own
+    /// thread in the pipelined replay, part of the filter thread's in the buffered one.
+    report_cpu_s: f64,
     /// Whether the pipelined replay stood (else the buffered one ran).
     pipelined: bool,
 }
@@ -598,11 +607,103 @@ impl Output {
 
 /// A produced estimate waiting for the recorded estimate and the true state of its time.
 struct Pending {
-    state: EstimatorState,
-    recorded_done: bool,
+    due: DueState,
+    /// The recorded estimate of its time, once looked for.
+    recorded: Option<Option<RecordedState>>,
 }
 
-/// The lockstep replay: the filter fed from [`Inputs`] as far as they allow.
+/// What the filter hands to the reporting side ([`Reporting`]), in the order of the output.
+// `State` is the large variant and nearly every job: boxing it would allocate per estimate.
+#[allow(clippy::large_enum_variant)]
+enum Job {
+    /// The parameters the filter started with (the reporting side builds its [`Reporter`] of
+    /// them), and the output file.
+    Start(Box<(EstimatorParams, Option<Output>)>),
+    Tension(HalTension),
+    Steps(HalSteps),
+    /// An estimate due, with the recorded estimate and the true state of its time.
+    State {
+        due: DueState,
+        recorded: Option<RecordedState>,
+        truth: Option<TruthPoint>,
+    },
+}
+
+/// The reporting side of a replay: makes the estimates' messages ([`DueState::message`]),
+/// compares them with the recorded and true ones, writes the output. The pipelined replay
+/// runs it on a thread of its own; what it computes depends only on the jobs' order.
+#[derive(Default)]
+struct Reporting {
+    reporter: Option<Reporter>,
+    out: Option<Output>,
+    cmp: Compare,
+}
+
+impl Reporting {
+    /// Runs (and empties) `jobs`, keeping their buffer for reuse.
+    fn run(&mut self, jobs: &mut Vec<Job>) -> Result<()> {
+        for job in jobs.drain(..) {
+            match job {
+                Job::Start(b) => {
+                    let (params, out) = *b;
+                    self.reporter = Some(Reporter::new(params).map_err(|e| anyhow!("estimator parameters: {e}"))?);
+                    self.out = out;
+                }
+                Job::Tension(t) => {
+                    if let Some(o) = self.out.as_mut() {
+                        o.write(OUT_TENSION, t.t_ns, t.seq, &t)?;
+                    }
+                }
+                Job::Steps(st) => {
+                    if let Some(o) = self.out.as_mut() {
+                        o.write(OUT_STEPS, st.t_ns, st.seq, &st)?;
+                    }
+                }
+                Job::State { due, recorded, truth } => {
+                    let reporter = self.reporter.as_ref().ok_or_else(|| anyhow!("an estimate before the start"))?;
+                    let state = due.message(reporter);
+                    if let Some(o) = self.out.as_mut() {
+                        o.write(OUT_STATE, state.t_ns, state.seq, &state)?;
+                    }
+                    self.compare(&state, recorded.as_ref(), truth.as_ref());
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn compare(&mut self, state: &EstimatorState, recorded: Option<&RecordedState>, truth: Option<&TruthPoint>) {
+        let c = &mut self.cmp;
+        if let Some(r) = recorded {
+            c.compared += 1;
+            c.identical += (r.hash == fnv1a(as_bytes(state))) as u64;
+            let d = (state.load_pos_m[0] - r.load_pos_m[0]).hypot(state.load_pos_m[1] - r.load_pos_m[1]);
+            c.pos_max_abs_m = c.pos_max_abs_m.max(d);
+            c.pos_sum_abs_m += d;
+        }
+        if let Some(h) = truth {
+            c.truth_n += 1;
+            c.truth_pos_se +=
+                (state.load_pos_m[0] - h.load_pos_m[0]).powi(2) + (state.load_pos_m[1] - h.load_pos_m[1]).powi(2);
+            c.truth_swing_se +=
+                ((state.swing_rad[0] - h.swing_rad[0]).powi(2) + (state.swing_rad[1] - h.swing_rad[1]).powi(2)) / 2.0;
+        }
+    }
+
+    /// Finishes the output file with the replay's counts.
+    fn finish(&mut self, estimates: u64, messages: u64) -> Result<()> {
+        if let Some(o) = self.out.take() {
+            let mut stats = BTreeMap::new();
+            stats.insert("estimates".to_string(), estimates.to_string());
+            stats.insert("messages".to_string(), messages.to_string());
+            o.writer.finish(stats)?;
+        }
+        Ok(())
+    }
+}
+
+/// The lockstep replay: the filter fed from [`Inputs`] as far as they allow; what is to be
+/// reported goes to `jobs`, for the caller to hand to a [`Reporting`].
 struct Lockstep<'a> {
     args: &'a ReplayArgs,
     /// The parameters and their label, once the first step is processed.
@@ -610,9 +711,10 @@ struct Lockstep<'a> {
     /// The configuration `toml` the parameters came from (`--estimator-config` aside).
     used_config: Option<Option<String>>,
     est: Option<StreamEstimator>,
-    out: Option<Output>,
     pending: Option<Pending>,
-    cmp: Compare,
+    jobs: Vec<Job>,
+    /// An output file is written (the inputs go to the reporting side too).
+    writes: bool,
     messages: u64,
     estimates: u64,
 }
@@ -624,9 +726,9 @@ impl<'a> Lockstep<'a> {
             params_source: None,
             used_config: None,
             est: None,
-            out: None,
             pending: None,
-            cmp: Compare::default(),
+            jobs: Vec::with_capacity(JOBS_PER_BATCH + 16),
+            writes: false,
             messages: 0,
             estimates: 0,
         }
@@ -637,62 +739,61 @@ impl<'a> Lockstep<'a> {
         let recorded = q.config_toml();
         let (params, source) = estimator_params(self.args, recorded)?;
         self.used_config = Some(recorded.map(str::to_string));
-        self.est = Some(StreamEstimator::new(params).map_err(|e| anyhow!("estimator parameters: {e}"))?);
-        if let Some(p) = &self.args.out {
-            let instance = q.steps_topic.as_deref().map_or_else(|| instance_of(""), instance_of);
-            self.out = Some(Output::create(p, &instance, &self.args.log, &source)?);
-        }
+        let est = StreamEstimator::new(params.clone()).map_err(|e| anyhow!("estimator parameters: {e}"))?;
+        let out = match &self.args.out {
+            Some(p) => {
+                let instance = q.steps_topic.as_deref().map_or_else(|| instance_of(""), instance_of);
+                Some(Output::create(p, &instance, &self.args.log, &source)?)
+            }
+            None => None,
+        };
+        self.writes = out.is_some();
+        self.jobs.push(Job::Start(Box::new((params, out))));
+        self.est = Some(est);
         self.params_source = Some(source);
         Ok(())
     }
 
-    /// Compares a produced estimate with the recorded and true ones of its time; `false` when
-    /// the inputs do not reach that far yet.
-    fn compare(&mut self, q: &mut Inputs, p: &mut Pending) -> bool {
-        let state = &p.state;
-        if !p.recorded_done {
-            while q.recorded.front().is_some_and(|r| r.t_ns < state.t_ns) {
+    /// Pairs a produced estimate with the recorded estimate and the true state of its time
+    /// and queues it for reporting; `false` when the inputs do not reach that far yet.
+    fn pair(&mut self, q: &mut Inputs, p: &mut Pending) -> bool {
+        let t = p.due.t_ns();
+        if p.recorded.is_none() {
+            while q.recorded.front().is_some_and(|r| r.t_ns < t) {
                 q.recorded.pop_front();
             }
             if q.recorded.is_empty() && !q.ended {
                 return false;
             }
-            if let Some(r) = q.recorded.front().filter(|r| r.t_ns == state.t_ns) {
-                self.cmp.compared += 1;
-                self.cmp.identical += (r.hash == fnv1a(as_bytes(state))) as u64;
-                let d = (state.load_pos_m[0] - r.load_pos_m[0]).hypot(state.load_pos_m[1] - r.load_pos_m[1]);
-                self.cmp.pos_max_abs_m = self.cmp.pos_max_abs_m.max(d);
-                self.cmp.pos_sum_abs_m += d;
+            let r = q.recorded.front().filter(|r| r.t_ns == t).copied();
+            if r.is_some() {
                 q.recorded.pop_front();
             }
-            p.recorded_done = true;
+            p.recorded = Some(r);
         }
-        while q.truth.front().is_some_and(|h| h.t_ns < state.t_ns) {
+        while q.truth.front().is_some_and(|h| h.t_ns < t) {
             q.truth.pop_front();
         }
         if q.truth.is_empty() && !q.ended {
             return false;
         }
-        if let Some(h) = q.truth.front().filter(|h| h.t_ns == state.t_ns) {
-            let c = &mut self.cmp;
-            c.truth_n += 1;
-            c.truth_pos_se +=
-                (state.load_pos_m[0] - h.load_pos_m[0]).powi(2) + (state.load_pos_m[1] - h.load_pos_m[1]).powi(2);
-            c.truth_swing_se +=
-                ((state.swing_rad[0] - h.swing_rad[0]).powi(2) + (state.swing_rad[1] - h.swing_rad[1]).powi(2)) / 2.0;
-        }
+        let truth = q.truth.front().filter(|h| h.t_ns == t).copied();
+        self.jobs.push(Job::State { due: p.due, recorded: p.recorded.flatten(), truth });
         true
     }
 
     /// Processes the step messages whose inputs have all been read; returns when the inputs
-    /// end (or run out before the whole log is read).
+    /// end (or run out before the whole log is read), or when a batch of jobs is full.
     fn advance(&mut self, q: &mut Inputs) -> Result<()> {
         loop {
             if let Some(mut p) = self.pending.take() {
-                if !self.compare(q, &mut p) {
+                if !self.pair(q, &mut p) {
                     self.pending = Some(p);
                     return Ok(());
                 }
+            }
+            if self.jobs.len() >= JOBS_PER_BATCH {
+                return Ok(());
             }
             let Some(&s) = q.steps.front() else { return Ok(()) };
             // The online filter started at the first recorded estimate.
@@ -710,8 +811,8 @@ impl<'a> Lockstep<'a> {
                 }
                 est.on_tension(&t);
                 self.messages += 1;
-                if let Some(o) = self.out.as_mut() {
-                    o.write(OUT_TENSION, t.t_ns, t.seq, &t)?;
+                if self.writes {
+                    self.jobs.push(Job::Tension(t));
                 }
             }
             if q.tension.is_empty() && !q.ended {
@@ -731,26 +832,23 @@ impl<'a> Lockstep<'a> {
                 q.restarts.pop_front();
             }
             self.messages += 1;
-            if let Some(o) = self.out.as_mut() {
-                o.write(OUT_STEPS, s.t_ns, s.seq, &s)?;
+            if self.writes {
+                self.jobs.push(Job::Steps(s));
             }
-            let Some(state) = est.on_steps(&s) else { continue };
+            let Some(due) = est.on_steps_deferred(&s) else { continue };
             self.estimates += 1;
-            if let Some(o) = self.out.as_mut() {
-                o.write(OUT_STATE, state.t_ns, state.seq, &state)?;
-            }
-            self.pending = Some(Pending { state, recorded_done: false });
+            self.pending = Some(Pending { due, recorded: None });
         }
     }
 
-    /// Finishes the output file and reports.
-    fn finish(mut self, q: &Inputs, wall0: Instant) -> Result<(ReplayReport, Compare)> {
-        if let Some(o) = self.out.take() {
-            let mut stats = BTreeMap::new();
-            stats.insert("estimates".to_string(), self.estimates.to_string());
-            stats.insert("messages".to_string(), self.messages.to_string());
-            o.writer.finish(stats)?;
-        }
+    /// Whether [`Self::advance`] stopped for a full batch of jobs (and can go on at once).
+    fn batch_full(&self) -> bool {
+        self.jobs.len() >= JOBS_PER_BATCH
+    }
+
+    /// The report, with the comparison of `reporting` (which has run every job).
+    fn finish(self, q: &Inputs, mut reporting: Reporting, wall0: Instant) -> Result<(ReplayReport, Compare)> {
+        reporting.finish(self.estimates, self.messages)?;
         let wall_s = wall0.elapsed().as_secs_f64();
         let log_s = q.log_s();
         let source = match self.params_source {
@@ -765,10 +863,14 @@ impl<'a> Lockstep<'a> {
             estimates: self.estimates,
             estimator_config: source,
         };
-        self.cmp.recorded = q.recorded_total;
-        Ok((report, self.cmp))
+        let mut cmp = reporting.cmp;
+        cmp.recorded = q.recorded_total;
+        Ok((report, cmp))
     }
 }
+
+/// Jobs handed to the reporting side at once.
+const JOBS_PER_BATCH: usize = 2048;
 
 /// Reads the whole log (a summary pass, then the messages of the topics it names) without
 /// running anything; `keep_full_truth` keeps the whole `sim/truth` messages.
@@ -806,13 +908,28 @@ fn replay_buffered(a: &ReplayArgs, wall0: Instant) -> Result<(ReplayReport, Comp
     let cpu1 = thread_cpu_s();
     let t1 = Instant::now();
     let mut ls = Lockstep::new(a);
+    let mut reporting = Reporting::default();
     let bar = progress(q.steps.len() as u64, "replay", a.json);
-    ls.advance(&mut q)?;
+    loop {
+        ls.advance(&mut q)?;
+        let more = ls.batch_full();
+        reporting.run(&mut ls.jobs)?;
+        bar.set_position(q.steps_total - q.steps.len() as u64);
+        if !more {
+            break;
+        }
+    }
     bar.finish_and_clear();
     let filter_s = t1.elapsed().as_secs_f64();
-    let (report, cmp) = ls.finish(&q, wall0)?;
-    let timing =
-        Timing { decode_s, filter_s, decode_cpu_s: cpu1 - cpu0, filter_cpu_s: thread_cpu_s() - cpu1, pipelined: false };
+    let (report, cmp) = ls.finish(&q, reporting, wall0)?;
+    let timing = Timing {
+        decode_s,
+        filter_s,
+        decode_cpu_s: cpu1 - cpu0,
+        filter_cpu_s: thread_cpu_s() - cpu1,
+        report_cpu_s: 0.0,
+        pipelined: false,
+    };
     Ok((report, cmp, timing))
 }
 
@@ -853,6 +970,25 @@ fn decoder_thread(path: &Path, tx: crossbeam_channel::Sender<Feed>, recycle: cro
     let _ = tx.send(Feed::End(Box::new(res), Box::new(router), work, thread_cpu_s() - cpu0));
 }
 
+/// The reporting thread: runs the filter's batches of jobs in order, sending the emptied
+/// buffers back for reuse; returns the reporting (or the first error) and its CPU time (s).
+fn reporting_thread(
+    rx: crossbeam_channel::Receiver<Vec<Job>>,
+    back: crossbeam_channel::Sender<Vec<Job>>,
+) -> (Result<Reporting>, f64) {
+    let cpu0 = thread_cpu_s();
+    let mut reporting = Reporting::default();
+    let mut res = Ok(());
+    for mut jobs in rx.iter() {
+        if res.is_ok() {
+            res = reporting.run(&mut jobs);
+        }
+        jobs.clear();
+        let _ = back.try_send(jobs);
+    }
+    (res.map(|()| reporting), thread_cpu_s() - cpu0)
+}
+
 /// The pipelined lockstep replay; `None` when its result may differ from the buffered one's
 /// (see the module documentation) or anything failed: the caller then replays buffered.
 fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Compare, Timing)> {
@@ -862,11 +998,36 @@ fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Com
         let (tx, rx) = crossbeam_channel::bounded::<Feed>(BATCHES_IN_FLIGHT);
         let (recycle_tx, recycle_rx) = crossbeam_channel::bounded::<Batch>(BATCHES_IN_FLIGHT + 2);
         let path = a.log.as_path();
+        let (jobs_tx, jobs_rx) = crossbeam_channel::bounded::<Vec<Job>>(BATCHES_IN_FLIGHT);
+        let (jobs_back_tx, jobs_back_rx) = crossbeam_channel::bounded::<Vec<Job>>(BATCHES_IN_FLIGHT + 2);
         let decoder = scope.spawn(move || decoder_thread(path, tx, recycle_rx));
+        let reporting = scope.spawn(move || reporting_thread(jobs_rx, jobs_back_tx));
         let mut q = Inputs::default();
         let mut ls = Lockstep::new(a);
         let bar = progress(file_len, "replay", a.json);
         let mut waited = Duration::ZERO;
+        // Runs the filter as far as the inputs go, handing each batch of jobs over.
+        let run_filter = |ls: &mut Lockstep<'_>, q: &mut Inputs, waited: &mut Duration| -> bool {
+            loop {
+                if ls.advance(q).is_err() {
+                    return false;
+                }
+                let more = ls.batch_full();
+                if !ls.jobs.is_empty() {
+                    let next = jobs_back_rx.try_recv().unwrap_or_else(|_| Vec::with_capacity(JOBS_PER_BATCH + 16));
+                    let full = std::mem::replace(&mut ls.jobs, next);
+                    let w = Instant::now();
+                    let sent = jobs_tx.send(full).is_ok();
+                    *waited += w.elapsed();
+                    if !sent {
+                        return false;
+                    }
+                }
+                if !more {
+                    return true;
+                }
+            }
+        };
         let outcome = loop {
             let w = Instant::now();
             let feed = rx.recv();
@@ -876,7 +1037,7 @@ fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Com
                     q.take(&mut b);
                     let _ = recycle_tx.try_send(b);
                     bar.set_position(q.offset);
-                    if ls.advance(&mut q).is_err() {
+                    if !run_filter(&mut ls, &mut q, &mut waited) {
                         break None;
                     }
                 }
@@ -888,10 +1049,13 @@ fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Com
             }
         };
         drop(rx);
+        let ran = outcome.is_some() && run_filter(&mut ls, &mut q, &mut waited);
+        drop(jobs_tx);
         let joined = decoder.join().is_ok();
-        let (res, router, decode_s, decode_cpu_s) = outcome.filter(|_| joined)?;
+        let (reported, report_cpu_s) = reporting.join().ok()?;
+        let (res, router, decode_s, decode_cpu_s) = outcome.filter(|_| joined && ran)?;
         let summary = (*res).ok()?;
-        ls.advance(&mut q).ok()?;
+        let reporting = reported.ok()?;
         bar.finish_and_clear();
         // The assumptions of the pipelined replay, checked against the whole log.
         let same_topics = KIND_TOPICS
@@ -905,9 +1069,9 @@ fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Com
             return None;
         }
         let filter_s = wall0.elapsed().saturating_sub(waited).as_secs_f64();
-        let (report, cmp) = ls.finish(&q, wall0).ok()?;
+        let (report, cmp) = ls.finish(&q, reporting, wall0).ok()?;
         let filter_cpu_s = thread_cpu_s() - cpu0;
-        Some((report, cmp, Timing { decode_s, filter_s, decode_cpu_s, filter_cpu_s, pipelined: true }))
+        Some((report, cmp, Timing { decode_s, filter_s, decode_cpu_s, filter_cpu_s, report_cpu_s, pipelined: true }))
     });
     if result.is_none() {
         // The buffered replay writes the output afresh.
@@ -1216,8 +1380,18 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
     let filter_s = median(&runs.iter().map(|r| r.1.filter_s).collect::<Vec<_>>());
     let decode_cpu_s = median(&runs.iter().map(|r| r.1.decode_cpu_s).collect::<Vec<_>>());
     let filter_cpu_s = median(&runs.iter().map(|r| r.1.filter_cpu_s).collect::<Vec<_>>());
-    // What two otherwise idle cores would take: the busier thread's CPU time.
-    let busier_cpu_s = median(&runs.iter().map(|r| r.1.decode_cpu_s.max(r.1.filter_cpu_s)).collect::<Vec<_>>());
+    let report_cpu_s = median(&runs.iter().map(|r| r.1.report_cpu_s).collect::<Vec<_>>());
+    // What two otherwise idle cores would take at least: the busiest thread's CPU time, or
+    // half of the three threads' together.
+    let busier_cpu_s = median(
+        &runs
+            .iter()
+            .map(|r| {
+                let t = &r.1;
+                t.decode_cpu_s.max(t.filter_cpu_s).max(0.5 * (t.decode_cpu_s + t.filter_cpu_s + t.report_cpu_s))
+            })
+            .collect::<Vec<_>>(),
+    );
     let best_read = read_s.iter().copied().fold(f64::INFINITY, f64::min);
     let v = serde_json::json!({
         "log_s": report.log_s,
@@ -1232,6 +1406,7 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
         "filter_s_median": filter_s,
         "decode_cpu_s_median": decode_cpu_s,
         "filter_cpu_s_median": filter_cpu_s,
+        "report_cpu_s_median": report_cpu_s,
         "busier_thread_cpu_s_median": busier_cpu_s,
         "speedup_on_idle_cores_median": report.log_s / busier_cpu_s,
         "pipelined": runs.iter().all(|r| r.1.pipelined),

@@ -1338,7 +1338,51 @@ impl Estimator {
 
     /// The present estimate.
     pub fn estimate(&self) -> StateEstimate {
-        let ph = &self.phys;
+        self.estimate_inputs().estimate(&self.phys)
+    }
+
+    /// What [`Self::estimate`] reads of the filter, copied out: the estimate made of it later
+    /// (on another thread, say, with a [`Reporter`]) has the same bits.
+    pub fn estimate_inputs(&self) -> EstimateInputs {
+        let block = |a: usize, b: usize| [[self.p[(a, a)], self.p[(a, b)]], [self.p[(b, a)], self.p[(b, b)]]];
+        EstimateInputs {
+            t_ns: self.t_ns,
+            x: self.x.into(),
+            p_diag: std::array::from_fn(|i| self.p[(i, i)]),
+            p_pos_x: block(idx::PSI, idx::ALPHA_X),
+            p_pos_y: block(idx::ALPHA_Y, idx::PHI),
+            flags: self.flags,
+        }
+    }
+
+    /// The estimate of `inputs` with this filter's model (as a [`Reporter`] of its
+    /// parameters makes it).
+    pub fn reporter_estimate(&self, inputs: &EstimateInputs) -> StateEstimate {
+        inputs.estimate(&self.phys)
+    }
+}
+
+/// The part of the filter an estimate is made of ([`Estimator::estimate_inputs`]): the state,
+/// the covariance's diagonal and its blocks of the horizontal load position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimateInputs {
+    t_ns: u64,
+    x: [f64; N],
+    p_diag: [f64; N],
+    /// `P` over `(ψ, α_x)`, row by row.
+    p_pos_x: [[f64; 2]; 2],
+    /// `P` over `(α_y, φ)`, row by row.
+    p_pos_y: [[f64; 2]; 2],
+    flags: Flags,
+}
+
+impl EstimateInputs {
+    /// Time of the estimate (ns).
+    pub fn t_ns(&self) -> u64 {
+        self.t_ns
+    }
+
+    fn estimate(&self, ph: &Physics) -> StateEstimate {
         let x = &self.x;
         let m = x[idx::MASS];
         let al = [x[idx::ALPHA_X], x[idx::ALPHA_Y]];
@@ -1358,13 +1402,13 @@ impl Estimator {
             frame_vel[2] + ell_l * sf * dphi,
         ];
         // σ of the horizontal load position: x = ℓ_f sin ψ + R_x(α_x), y = F_y(α_y) + ℓ_l sin φ.
-        let jx = [(idx::PSI, ell_f * cp), (idx::ALPHA_X, k[0].d1_m_per_rad)];
-        let jy = [(idx::ALPHA_Y, k[1].d1_m_per_rad), (idx::PHI, ell_l * cf)];
-        let var = |j: &[(usize, f64); 2]| {
+        let jx = [ell_f * cp, k[0].d1_m_per_rad];
+        let jy = [k[1].d1_m_per_rad, ell_l * cf];
+        let sigma = |j: &[f64; 2], block: &[[f64; 2]; 2]| {
             let mut v = 0.0;
-            for &(a, ga) in j {
-                for &(b, gb) in j {
-                    v += ga * gb * self.p[(a, b)];
+            for (ga, row) in j.iter().zip(block) {
+                for (gb, p) in j.iter().zip(row) {
+                    v += ga * gb * p;
                 }
             }
             v.max(0.0).sqrt()
@@ -1383,10 +1427,29 @@ impl Estimator {
             load_vel_m_s: load_vel,
             frame_pos_m: frame_pos,
             frame_vel_m_s: frame_vel,
-            sigma: std::array::from_fn(|i| self.p[(i, i)].max(0.0).sqrt()),
-            load_pos_sigma_m: [var(&jx), var(&jy)],
+            sigma: self.p_diag.map(|d| d.max(0.0).sqrt()),
+            load_pos_sigma_m: [sigma(&jx, &self.p_pos_x), sigma(&jy, &self.p_pos_y)],
             flags: self.flags,
         }
+    }
+}
+
+/// Makes estimates of [`EstimateInputs`] with the model of one set of parameters (a clone of
+/// the filter's, so it can run on another thread).
+#[derive(Debug, Clone)]
+pub struct Reporter {
+    phys: Physics,
+}
+
+impl Reporter {
+    /// A reporter for `params` (the model a filter of them builds).
+    pub fn new(params: EstimatorParams) -> Result<Self, ParamError> {
+        Ok(Self { phys: Physics::new(params)? })
+    }
+
+    /// The estimate of `inputs`, as [`Estimator::estimate`] gives it.
+    pub fn estimate(&self, inputs: &EstimateInputs) -> StateEstimate {
+        inputs.estimate(&self.phys)
     }
 }
 

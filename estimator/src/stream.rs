@@ -29,7 +29,7 @@
 
 use cbrc_shm_schema::{EstimatorState, HalSteps, HalTension, ESTIMATOR_STATES};
 
-use crate::filter::{Estimator, StateEstimate};
+use crate::filter::{EstimateInputs, Estimator, Reporter, StateEstimate};
 use crate::model::{Command, EstimatorParams, ParamError};
 
 /// Tension samples held for a later cycle before the oldest is applied early (and counted):
@@ -127,6 +127,15 @@ impl StreamEstimator {
     /// The first message (and the first of a new HAL) starts the filter and returns its
     /// initial estimate, so the first published state marks where the filter started.
     pub fn on_steps(&mut self, steps: &HalSteps) -> Option<EstimatorState> {
+        let due = self.on_steps_deferred(steps)?;
+        let filter = self.filter.as_ref()?;
+        Some(due.message_with(|i| filter.reporter_estimate(i)))
+    }
+
+    /// [`Self::on_steps`] without making the message: what it is made of, for a [`Reporter`]
+    /// of the same parameters to finish ([`DueState::message`]), here or on another thread,
+    /// with the same bits.
+    pub fn on_steps_deferred(&mut self, steps: &HalSteps) -> Option<DueState> {
         let starting = self.filter.is_none() || steps.seq <= self.last_steps_seq;
         self.last_steps_seq = steps.seq;
         if starting {
@@ -135,7 +144,7 @@ impl StreamEstimator {
             self.start(steps);
             let filter = self.filter.as_ref()?;
             self.state_seq += 1;
-            return Some(state_message(&filter.estimate(), self.state_seq, 0));
+            return Some(DueState { inputs: filter.estimate_inputs(), seq: self.state_seq, outliers: 0 });
         }
         let mut kept = 0;
         for i in 0..self.pending_len {
@@ -162,7 +171,11 @@ impl StreamEstimator {
         }
         self.state_seq += 1;
         let c = filter.counters();
-        Some(state_message(&filter.estimate(), self.state_seq, c.samples_gated + c.samples_invalid))
+        Some(DueState {
+            inputs: filter.estimate_inputs(),
+            seq: self.state_seq,
+            outliers: c.samples_gated + c.samples_invalid,
+        })
     }
 
     fn start(&mut self, steps: &HalSteps) {
@@ -200,6 +213,30 @@ impl StreamEstimator {
     }
 }
 
+/// An `estimator/state` message due, not yet made ([`StreamEstimator::on_steps_deferred`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DueState {
+    inputs: EstimateInputs,
+    seq: u64,
+    outliers: u64,
+}
+
+impl DueState {
+    /// Time of the estimate (ns).
+    pub fn t_ns(&self) -> u64 {
+        self.inputs.t_ns()
+    }
+
+    /// The message, made by `reporter` (of the estimator's parameters).
+    pub fn message(&self, reporter: &Reporter) -> EstimatorState {
+        self.message_with(|i| reporter.estimate(i))
+    }
+
+    fn message_with(&self, estimate: impl FnOnce(&EstimateInputs) -> StateEstimate) -> EstimatorState {
+        state_message(&estimate(&self.inputs), self.seq, self.outliers)
+    }
+}
+
 /// The `estimator/state` message of an estimate (`outliers`: samples rejected so far).
 pub fn state_message(e: &StateEstimate, seq: u64, outliers: u64) -> EstimatorState {
     let mut cov = [0.0; ESTIMATOR_STATES];
@@ -233,5 +270,70 @@ pub fn state_message(e: &StateEstimate, seq: u64, outliers: u64) -> EstimatorSta
         cov_diag: cov,
         flags,
         outliers,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::{run_scenario, scenario};
+    use cbrc_model::config::CraneConfig;
+    use cbrc_model::plant::PlantParams;
+    use cbrc_shm_schema::HalState;
+
+    /// The message's fields as bits.
+    fn bits(s: &EstimatorState) -> Vec<u64> {
+        let mut v = vec![s.t_ns, s.seq, s.flags, s.outliers, s.load_mass_kg.to_bits()];
+        for a in [s.alpha_rad, s.dalpha_rad_s, s.load_pos_m, s.load_vel_m_s, s.frame_pos_m, s.frame_vel_m_s] {
+            v.extend(a.map(f64::to_bits));
+        }
+        for a in [s.swing_rad, s.swing_rate_rad_s, s.step_loss_steps] {
+            v.extend(a.map(f64::to_bits));
+        }
+        v.extend(s.cov_diag.map(f64::to_bits));
+        v
+    }
+
+    #[test]
+    fn deferred_messages_made_elsewhere_have_the_online_bits() {
+        let cfg = CraneConfig::prototype();
+        let params = EstimatorParams::from_plant(&PlantParams::from_config(&cfg).unwrap()).unwrap();
+        let (_, _, rec) = run_scenario(&cfg, &scenario("push").unwrap(), false).unwrap();
+        let mut online = StreamEstimator::new(params.clone()).unwrap();
+        let mut deferred = StreamEstimator::new(params.clone()).unwrap();
+        // A reporter of its own, as the replay's reporting thread builds it.
+        let reporter = Reporter::new(params).unwrap();
+        let (mut seq_t, mut compared) = (0u64, 0usize);
+        for (k, (t_ns, counts, cmd, samples)) in rec.periods.iter().enumerate() {
+            for s in samples {
+                seq_t += 1;
+                let m = HalTension {
+                    t_ns: *t_ns,
+                    seq: seq_t,
+                    sample_t_ns: s.t_ns,
+                    cell_index: s.cell as u64,
+                    cable_code: 10 * s.cable.module as u64 + s.cable.cable as u64,
+                    tension_n: s.value_n,
+                    raw: s.raw_counts as f64,
+                };
+                online.on_tension(&m);
+                deferred.on_tension(&m);
+            }
+            let steps = HalSteps {
+                t_ns: *t_ns,
+                seq: k as u64 + 1,
+                steps: *counts,
+                commanded_alpha_rad: cmd.alpha_rad,
+                commanded_dalpha_rad_s: cmd.rate_rad_s,
+                commanded_ddalpha_rad_s2: cmd.accel_rad_s2,
+                hal_state: HalState::Moving as u64,
+                plan_id: 0,
+            };
+            let a = online.on_steps(&steps);
+            let b = deferred.on_steps_deferred(&steps).map(|d| d.message(&reporter));
+            assert_eq!(a.as_ref().map(bits), b.as_ref().map(bits), "period {k}");
+            compared += a.is_some() as usize;
+        }
+        assert!(compared > 1000, "{compared} estimates compared");
     }
 }
