@@ -18,10 +18,13 @@
 //! window's mean and the present state (which a "point sample at mid-window" would not).
 //!
 //! # Late and out-of-order samples
-//! A ring of the last [`HISTORY`] control periods keeps the filter's state, covariance and inputs
-//! after each period. A sample older than the present is applied by rolling back to the period
-//! that contains it, applying it (and any later samples already applied, in timestamp order) and
-//! re-running the periods since. A sample older than the ring is dropped and counted.
+//! A ring keeps the inputs of the last [`HISTORY`] (and a few more) control periods, and another
+//! the filter's whole state and covariance after every [`SNAPSHOT_EVERY`]-th period. A sample
+//! older than the present is applied by rolling back to the newest snapshot before it, applying
+//! it (and any later samples already applied, in timestamp order) and re-running the periods
+//! since from their inputs. Re-running a period from the state before it gives the state after
+//! it bit for bit, so the rollback's result does not depend on how far back the snapshot lies.
+//! A sample older than the oldest snapshot is dropped and counted.
 //!
 //! # Step loss
 //! The step counts do not see a slip, the tension does: a slip during a move is a violent
@@ -54,8 +57,14 @@ pub type StateVec = SVector<f64, N>;
 /// Covariance matrix.
 pub type CovMat = SMatrix<f64, N, N>;
 
-/// Control periods kept for late samples.
+/// Control periods kept for late samples (at least; a sample this many periods old can still
+/// be rolled back to).
 pub const HISTORY: usize = 256;
+/// A whole snapshot of the filter is kept after every this many periods (copying one is most
+/// of a period's bookkeeping; late samples are rare, and a rollback re-runs at most this many
+/// periods more).
+pub const SNAPSHOT_EVERY: usize = 4;
+
 /// Samples kept for replay after a rollback.
 const EVENT_LOG: usize = 64;
 /// Samples waiting for their time.
@@ -267,7 +276,14 @@ struct Snapshot {
     ring_var: [f64; 2],
     jump: JumpState,
     jac: JacobianCache,
-    /// The inputs of the period that ended at `t_ns`.
+    /// The index of the period that ended at `t_ns` (0: the start).
+    period: u64,
+}
+
+/// The inputs of the period that ended at `t_ns`.
+#[derive(Debug, Clone, Copy)]
+struct PeriodInputs {
+    t_ns: u64,
     cmd: Command,
     counts: [i64; 2],
 }
@@ -370,6 +386,13 @@ pub struct Estimator {
     history: Box<[Snapshot]>,
     hist_len: usize,
     hist_head: usize,
+    inputs: Box<[PeriodInputs]>,
+    in_len: usize,
+    in_head: usize,
+    /// The index the next period pushed to the history gets.
+    period: u64,
+    /// A snapshot every this many periods ([`SNAPSHOT_EVERY`]; tests compare others).
+    snapshot_every: usize,
     events: [Sample; EVENT_LOG],
     ev_len: usize,
     ev_head: usize,
@@ -447,8 +470,7 @@ impl Estimator {
             ring_var: [0.0; 2],
             jump: JumpState::fresh(t0_ns),
             jac: JacobianCache::STALE,
-            cmd,
-            counts,
+            period: 0,
         };
         let cycle_rad =
             [p.rad_per_step[0] * f64::from(p.steps_per_cycle[0]), p.rad_per_step[1] * f64::from(p.steps_per_cycle[1])];
@@ -462,9 +484,15 @@ impl Estimator {
             last_counts: counts,
             cells,
             cell_cfg,
-            history: vec![snap; HISTORY].into_boxed_slice(),
+            // The snapshots reach `HISTORY` periods back, the inputs back to the oldest snapshot.
+            history: vec![snap; HISTORY / SNAPSHOT_EVERY + 1].into_boxed_slice(),
             hist_len: 0,
             hist_head: 0,
+            inputs: vec![PeriodInputs { t_ns: t0_ns, cmd, counts }; HISTORY + SNAPSHOT_EVERY].into_boxed_slice(),
+            in_len: 0,
+            in_head: 0,
+            period: 0,
+            snapshot_every: SNAPSHOT_EVERY,
             events: [Sample::default(); EVENT_LOG],
             ev_len: 0,
             ev_head: 0,
@@ -484,6 +512,17 @@ impl Estimator {
         };
         e.push_history(cmd, counts);
         Ok(e)
+    }
+
+    /// The same filter keeping a snapshot every `k` periods (at most [`SNAPSHOT_EVERY`]), for
+    /// tests that compare spacings.
+    #[cfg(test)]
+    fn with_snapshot_every(mut self, k: usize) -> Self {
+        assert!((1..=SNAPSHOT_EVERY).contains(&k) && self.period == 1);
+        self.history = vec![self.history[0]; HISTORY / k + 1].into_boxed_slice();
+        self.inputs = vec![self.inputs[0]; HISTORY + k].into_boxed_slice();
+        self.snapshot_every = k;
+        self
     }
 
     /// The model the filter runs on.
@@ -557,9 +596,9 @@ impl Estimator {
         if t_ns > self.t_ns {
             return self.enqueue(s);
         }
-        // Late: roll back to the period containing t_ns.
+        // Late: roll back to the newest snapshot before t_ns.
         let oldest = if self.hist_len == 0 { self.t_ns } else { self.hist_at(self.hist_len - 1).t_ns };
-        if t_ns < oldest || self.hist_len < 2 {
+        if t_ns < oldest || self.in_len < 2 {
             self.counters.samples_too_old += 1;
             return SampleOutcome::TooOld;
         }
@@ -583,23 +622,30 @@ impl Estimator {
         let _ = self.enqueue(s);
         // Restore and replay the periods after it.
         let snap = *self.hist_at(back);
-        self.restore(&snap);
-        let replay: [Option<(u64, Command, [i64; 2])>; HISTORY] = std::array::from_fn(|k| {
-            if k < back {
-                let sn = self.hist_at(back - 1 - k);
-                Some((sn.t_ns, sn.cmd, sn.counts))
-            } else {
-                None
-            }
-        });
-        // Drop the replayed periods from the ring; replay pushes them again.
-        self.hist_head = (self.hist_head + HISTORY - back) % HISTORY;
+        let mut newer = 0;
+        while newer < self.in_len && self.in_at(newer).t_ns > restore_t {
+            newer += 1;
+        }
+        let replay: [Option<PeriodInputs>; HISTORY + SNAPSHOT_EVERY] =
+            std::array::from_fn(|k| (k < newer).then(|| *self.in_at(newer - 1 - k)));
+        // Drop the replayed periods and the snapshots after them; the replay pushes them again.
+        let (snapshots, inputs) = (self.history.len(), self.inputs.len());
+        self.hist_head = (self.hist_head + snapshots - back) % snapshots;
         self.hist_len -= back;
+        self.in_head = (self.in_head + inputs - newer) % inputs;
+        self.in_len -= newer;
+        self.restore(&snap);
         self.replaying = true;
         let before = self.counters;
-        for (t, cmd, counts) in replay.iter().flatten() {
-            self.run_period(*t, *counts, *cmd);
-            self.push_history(*cmd, *counts);
+        for inp in replay.iter().flatten() {
+            // A period that ended before the sample's time runs as it first ran: what it counts
+            // is counted already.
+            let counted = self.counters;
+            self.run_period(inp.t_ns, inp.counts, inp.cmd);
+            self.push_history(inp.cmd, inp.counts);
+            if inp.t_ns < t_ns {
+                self.counters = counted;
+            }
         }
         self.replaying = false;
         // Report how this sample fared.
@@ -645,29 +691,44 @@ impl Estimator {
         self.ring_var = s.ring_var;
         self.jump = s.jump;
         self.jac = s.jac;
+        self.period = s.period + 1;
     }
 
+    /// The snapshot `back` places before the newest.
     fn hist_at(&self, back: usize) -> &Snapshot {
-        &self.history[(self.hist_head + HISTORY - 1 - back) % HISTORY]
+        let n = self.history.len();
+        &self.history[(self.hist_head + n - 1 - back) % n]
     }
 
+    /// The inputs of the period `back` places before the newest.
+    fn in_at(&self, back: usize) -> &PeriodInputs {
+        let n = self.inputs.len();
+        &self.inputs[(self.in_head + n - 1 - back) % n]
+    }
+
+    /// Records the period just run (its inputs; the whole state every [`SNAPSHOT_EVERY`]-th).
     fn push_history(&mut self, cmd: Command, counts: [i64; 2]) {
-        let s = Snapshot {
-            t_ns: self.t_ns,
-            x: self.x,
-            p: self.p,
-            cells: self.cells,
-            last_cmd: self.last_cmd,
-            last_counts: self.last_counts,
-            ring_var: self.ring_var,
-            jump: self.jump,
-            jac: self.jac,
-            cmd,
-            counts,
-        };
-        self.history[self.hist_head] = s;
-        self.hist_head = (self.hist_head + 1) % HISTORY;
-        self.hist_len = (self.hist_len + 1).min(HISTORY);
+        let (snapshots, inputs) = (self.history.len(), self.inputs.len());
+        self.inputs[self.in_head] = PeriodInputs { t_ns: self.t_ns, cmd, counts };
+        self.in_head = (self.in_head + 1) % inputs;
+        self.in_len = (self.in_len + 1).min(inputs);
+        if self.period.is_multiple_of(self.snapshot_every as u64) {
+            self.history[self.hist_head] = Snapshot {
+                t_ns: self.t_ns,
+                x: self.x,
+                p: self.p,
+                cells: self.cells,
+                last_cmd: self.last_cmd,
+                last_counts: self.last_counts,
+                ring_var: self.ring_var,
+                jump: self.jump,
+                jac: self.jac,
+                period: self.period,
+            };
+            self.hist_head = (self.hist_head + 1) % snapshots;
+            self.hist_len = (self.hist_len + 1).min(snapshots);
+        }
+        self.period += 1;
     }
 
     fn ev_at(&self, i: usize) -> Sample {
@@ -1329,10 +1390,10 @@ impl Estimator {
     }
 
     fn history_start(&self) -> u64 {
-        if self.hist_len == 0 {
+        if self.in_len == 0 {
             self.t_ns
         } else {
-            self.hist_at(self.hist_len - 1).t_ns
+            self.in_at(self.in_len.min(HISTORY) - 1).t_ns
         }
     }
 
@@ -1466,10 +1527,44 @@ pub fn oscillator_transition(omega: f64, zeta: f64, t: f64) -> [[f64; 2]; 2] {
 
 #[cfg(test)]
 mod tests {
-    use super::{oscillator_transition, Estimator, GRAD_STATES, SWING};
+    use super::{oscillator_transition, Estimator, GRAD_STATES, SNAPSHOT_EVERY, SWING};
     use crate::model::{EstimatorParams, LoadCellSpec};
     use cbrc_model::config::CraneConfig;
-    use cbrc_model::plant::CableId;
+    use cbrc_model::plant::{CableId, PlantParams};
+
+    /// A snapshot after every period (what the filter kept before they became sparse) and one
+    /// after every `SNAPSHOT_EVERY`-th give the same estimates, sample outcomes and counters,
+    /// bit for bit, through a run whose samples arrive late and out of order.
+    #[test]
+    fn sparse_snapshots_roll_back_to_the_same_bits() {
+        use crate::eval::{run_scenario, scenario};
+        let cfg = CraneConfig::prototype();
+        let (_, _, rec) = run_scenario(&cfg, &scenario("late_out_of_order").unwrap(), false).unwrap();
+        let params = EstimatorParams::from_plant(&PlantParams::from_config(&cfg).unwrap()).unwrap();
+        let mut every = Estimator::new(params.clone(), 0, rec.start_counts).unwrap().with_snapshot_every(1);
+        let mut sparse = Estimator::new(params, 0, rec.start_counts).unwrap();
+        assert_eq!(sparse.snapshot_every, SNAPSHOT_EVERY);
+        for (k, (t_ns, counts, cmd, samples)) in rec.periods.iter().enumerate() {
+            for smp in samples {
+                let a = every.tension(smp.t_ns, smp.cell, smp.value_n);
+                let b = sparse.tension(smp.t_ns, smp.cell, smp.value_n);
+                assert_eq!(a, b, "period {k}");
+            }
+            assert_eq!(every.step(*t_ns, *counts, *cmd), sparse.step(*t_ns, *counts, *cmd), "period {k}");
+            let (a, b) = (every.estimate(), sparse.estimate());
+            let bits = |e: &super::StateEstimate| {
+                let mut v: Vec<u64> = e.sigma.iter().map(|x| x.to_bits()).collect();
+                v.extend(e.load_pos_m.iter().chain(&e.swing_rad).chain(&e.alpha_rad).map(|x| x.to_bits()));
+                v.push(e.load_mass_kg.to_bits());
+                v
+            };
+            assert_eq!(bits(&a), bits(&b), "period {k}");
+            assert_eq!(a, b, "period {k}");
+        }
+        assert_eq!(every.counters(), sparse.counters());
+        let rollbacks = sparse.counters().rollbacks;
+        assert!(rollbacks > 1000, "only {rollbacks} rollbacks");
+    }
 
     /// The swing-jump accumulators recover a known swing error from the innovations it makes:
     /// noise-free innovations `ν_k = h_k · δ(t_k)` of a swing error whose value at the last

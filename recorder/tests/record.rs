@@ -316,7 +316,7 @@ fn sigkill_loses_at_most_the_last_flush_period() {
         p.steps.send(steps(i));
         p.truth.send(truth(i));
         sent_at.push(Instant::now());
-        if i % 100 == 0 {
+        if i.is_multiple_of(100) {
             p.status.send(hal_status(i / 100));
         }
         next += period;
