@@ -1246,6 +1246,31 @@ pub struct BenchReplayArgs {
     pub json: bool,
 }
 
+/// Period `k` of a lockstep run's recording as the HAL publishes it: its load-cell samples
+/// into `tension` (sequence numbers counted on from `seq_t`), and the step message returned.
+fn period_messages(
+    k: usize,
+    (t_ns, counts, cmd, samples): &cbrc_estimator::eval::RecordedPeriod,
+    seq_t: &mut u64,
+    tension: &mut Vec<HalTension>,
+) -> HalSteps {
+    tension.clear();
+    for smp in samples {
+        *seq_t += 1;
+        tension.push(cbrc_hal::sim_backend::SimBackend::tension_msg(smp, *t_ns, *seq_t, smp.t_ns));
+    }
+    HalSteps {
+        t_ns: *t_ns,
+        seq: k as u64 + 1,
+        steps: *counts,
+        commanded_alpha_rad: cmd.alpha_rad,
+        commanded_dalpha_rad_s: cmd.rate_rad_s,
+        commanded_ddalpha_rad_s2: cmd.accel_rad_s2,
+        hal_state: cbrc_shm_schema::HalState::Moving as u64,
+        plan_id: 0,
+    }
+}
+
 /// Writes a simulated log of at least `minutes`: the estimator evaluation's `workspace` moves,
 /// repeated, on the plant with its load cells, published in the HAL's order (a cycle's samples,
 /// then its steps and truth), with the estimates a `cbrc-estimator` would have published.
@@ -1275,24 +1300,15 @@ fn write_simulated_log(path: &Path, minutes: f64) -> Result<u64> {
     config_meta.insert("source".to_string(), "embedded prototype".to_string());
     out.writer.write_metadata(META_CONFIG, config_meta)?;
     let (mut seq_t, mut n) = (0u64, 0u64);
-    for (k, ((t_ns, counts, cmd, samples), row)) in rec.periods.iter().zip(&trace).enumerate() {
-        for smp in samples {
-            seq_t += 1;
-            let m = cbrc_hal::sim_backend::SimBackend::tension_msg(smp, *t_ns, seq_t, smp.t_ns);
-            online.on_tension(&m);
-            out.write(OUT_TENSION, m.t_ns, m.seq, &m)?;
+    let mut tension = Vec::new();
+    for (k, (period, row)) in rec.periods.iter().zip(&trace).enumerate() {
+        let t_ns = &period.0;
+        let s = period_messages(k, period, &mut seq_t, &mut tension);
+        for m in &tension {
+            online.on_tension(m);
+            out.write(OUT_TENSION, m.t_ns, m.seq, m)?;
             n += 1;
         }
-        let s = HalSteps {
-            t_ns: *t_ns,
-            seq: k as u64 + 1,
-            steps: *counts,
-            commanded_alpha_rad: cmd.alpha_rad,
-            commanded_dalpha_rad_s: cmd.rate_rad_s,
-            commanded_ddalpha_rad_s2: cmd.accel_rad_s2,
-            hal_state: cbrc_shm_schema::HalState::Moving as u64,
-            plan_id: 0,
-        };
         out.write(OUT_STEPS, s.t_ns, s.seq, &s)?;
         let truth = cbrc_hal::sim_backend::SimBackend::truth_message(&row.truth, *t_ns, k as u64 + 1);
         out.write(3, truth.t_ns, truth.seq, &truth)?;
@@ -1457,6 +1473,37 @@ fn tempfile_dir() -> Result<PathBuf> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The replay's reporting thread makes each estimate from what the filter copied out
+    /// ([`StreamEstimator::on_steps_deferred`], with a [`Reporter`] of its own): the online
+    /// messages' bits, over the push scenario.
+    #[test]
+    fn deferred_messages_made_elsewhere_have_the_online_bits() {
+        use cbrc_estimator::eval::{run_scenario, scenario};
+        let cfg = CraneConfig::prototype();
+        let (params, _) = estimator_params(&ReplayArgs::lockstep_of(PathBuf::new()), None).unwrap();
+        let (_, _, rec) = run_scenario(&cfg, &scenario("push").unwrap(), false).unwrap();
+        let mut online = StreamEstimator::new(params.clone()).unwrap();
+        let mut deferred = StreamEstimator::new(params.clone()).unwrap();
+        let reporter = Reporter::new(params).unwrap();
+        let (mut seq_t, mut compared, mut tension) = (0u64, 0usize, Vec::new());
+        for (k, period) in rec.periods.iter().enumerate() {
+            let steps = period_messages(k, period, &mut seq_t, &mut tension);
+            for m in &tension {
+                online.on_tension(m);
+                deferred.on_tension(m);
+            }
+            let a = online.on_steps(&steps);
+            let b = deferred.on_steps_deferred(&steps).map(|d| d.message(&reporter));
+            assert_eq!(
+                a.as_ref().map(|s| as_bytes(s).to_vec()),
+                b.as_ref().map(|s| as_bytes(s).to_vec()),
+                "period {k}"
+            );
+            compared += a.is_some() as usize;
+        }
+        assert!(compared > 1000, "{compared} estimates compared");
+    }
 
     fn same_compare(a: &Compare, b: &Compare) {
         assert_eq!((a.compared, a.identical, a.truth_n, a.recorded), (b.compared, b.identical, b.truth_n, b.recorded));

@@ -395,10 +395,14 @@ impl Lcg {
 #[derive(Debug, Clone, Default)]
 pub struct Recording {
     /// Per period: time (ns), counts, command, and the samples delivered before it.
-    pub periods: Vec<(u64, [i64; 2], Command, Vec<LoadCellSample>)>,
+    pub periods: Vec<RecordedPeriod>,
     /// The initial counts.
     pub start_counts: [i64; 2],
 }
+
+/// One period of a [`Recording`]: time (ns), counts, command, and the samples delivered
+/// before it.
+pub type RecordedPeriod = (u64, [i64; 2], Command, Vec<LoadCellSample>);
 
 /// Per period: truth and estimate (for tests that look inside a run).
 #[derive(Debug, Clone, Copy)]
