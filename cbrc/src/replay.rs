@@ -792,7 +792,7 @@ impl<'a> Lockstep<'a> {
                     return Ok(());
                 }
             }
-            if self.jobs.len() >= JOBS_PER_BATCH {
+            if self.batch_full() {
                 return Ok(());
             }
             let Some(&s) = q.steps.front() else { return Ok(()) };
@@ -844,6 +844,21 @@ impl<'a> Lockstep<'a> {
     /// Whether [`Self::advance`] stopped for a full batch of jobs (and can go on at once).
     fn batch_full(&self) -> bool {
         self.jobs.len() >= JOBS_PER_BATCH
+    }
+
+    /// Runs the filter as far as the inputs go, handing each batch of jobs to `hand_over`
+    /// (which empties the batch or swaps it for an empty one).
+    fn run(&mut self, q: &mut Inputs, mut hand_over: impl FnMut(&mut Vec<Job>) -> Result<()>) -> Result<()> {
+        loop {
+            self.advance(q)?;
+            let more = self.batch_full();
+            if !self.jobs.is_empty() {
+                hand_over(&mut self.jobs)?;
+            }
+            if !more {
+                return Ok(());
+            }
+        }
     }
 
     /// The report, with the comparison of `reporting` (which has run every job).
@@ -910,15 +925,11 @@ fn replay_buffered(a: &ReplayArgs, wall0: Instant) -> Result<(ReplayReport, Comp
     let mut ls = Lockstep::new(a);
     let mut reporting = Reporting::default();
     let bar = progress(q.steps.len() as u64, "replay", a.json);
-    loop {
-        ls.advance(&mut q)?;
-        let more = ls.batch_full();
-        reporting.run(&mut ls.jobs)?;
-        bar.set_position(q.steps_total - q.steps.len() as u64);
-        if !more {
-            break;
-        }
-    }
+    ls.run(&mut q, |jobs| {
+        // One estimate per step message processed.
+        bar.inc(jobs.iter().filter(|j| matches!(j, Job::State { .. })).count() as u64);
+        reporting.run(jobs)
+    })?;
     bar.finish_and_clear();
     let filter_s = t1.elapsed().as_secs_f64();
     let (report, cmp) = ls.finish(&q, reporting, wall0)?;
@@ -1006,27 +1017,17 @@ fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Com
         let mut ls = Lockstep::new(a);
         let bar = progress(file_len, "replay", a.json);
         let mut waited = Duration::ZERO;
-        // Runs the filter as far as the inputs go, handing each batch of jobs over.
+        // Runs the filter as far as the inputs go, sending each batch of jobs to the reporting
+        // thread (the wait for room counts as waiting).
         let run_filter = |ls: &mut Lockstep<'_>, q: &mut Inputs, waited: &mut Duration| -> bool {
-            loop {
-                if ls.advance(q).is_err() {
-                    return false;
-                }
-                let more = ls.batch_full();
-                if !ls.jobs.is_empty() {
-                    let next = jobs_back_rx.try_recv().unwrap_or_else(|_| Vec::with_capacity(JOBS_PER_BATCH + 16));
-                    let full = std::mem::replace(&mut ls.jobs, next);
-                    let w = Instant::now();
-                    let sent = jobs_tx.send(full).is_ok();
-                    *waited += w.elapsed();
-                    if !sent {
-                        return false;
-                    }
-                }
-                if !more {
-                    return true;
-                }
-            }
+            ls.run(q, |jobs| {
+                let next = jobs_back_rx.try_recv().unwrap_or_else(|_| Vec::with_capacity(JOBS_PER_BATCH + 16));
+                let w = Instant::now();
+                let sent = jobs_tx.send(std::mem::replace(jobs, next));
+                *waited += w.elapsed();
+                sent.map_err(|_| anyhow!("the reporting thread stopped"))
+            })
+            .is_ok()
         };
         let outcome = loop {
             let w = Instant::now();
@@ -1302,7 +1303,6 @@ fn write_simulated_log(path: &Path, minutes: f64) -> Result<u64> {
     let (mut seq_t, mut n) = (0u64, 0u64);
     let mut tension = Vec::new();
     for (k, (period, row)) in rec.periods.iter().zip(&trace).enumerate() {
-        let t_ns = &period.0;
         let s = period_messages(k, period, &mut seq_t, &mut tension);
         for m in &tension {
             online.on_tension(m);
@@ -1310,7 +1310,7 @@ fn write_simulated_log(path: &Path, minutes: f64) -> Result<u64> {
             n += 1;
         }
         out.write(OUT_STEPS, s.t_ns, s.seq, &s)?;
-        let truth = cbrc_hal::sim_backend::SimBackend::truth_message(&row.truth, *t_ns, k as u64 + 1);
+        let truth = cbrc_hal::sim_backend::SimBackend::truth_message(&row.truth, s.t_ns, s.seq);
         out.write(3, truth.t_ns, truth.seq, &truth)?;
         n += 2;
         if let Some(state) = online.on_steps(&s) {

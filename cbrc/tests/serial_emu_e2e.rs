@@ -12,8 +12,9 @@
 //! must handle it as the issue asks of one: finish the moves, or raise `Fault` and say so
 //! (a slack cable after the abrupt stop), never hang or panic. Such a run is checked for that
 //! and not judged on move quality; the demo is run again, up to [`ATTEMPTS`] times in all,
-//! until one run had no late start, and that run must complete without a fault and meet the
-//! sim backend's bounds. Three disturbed runs in a row fail the test.
+//! until one run had neither a late start nor an I/O-thread stall as long as the lead, and
+//! that run must complete without a fault and meet the sim backend's bounds. Three disturbed
+//! runs in a row fail the test.
 
 use serde_json::Value;
 use std::process::Command;
@@ -21,21 +22,24 @@ use std::process::Command;
 /// Runs of the demo before the test gives up on an undisturbed one.
 const ATTEMPTS: usize = 3;
 
+/// The whole number right after `key` in `line`.
+fn number_after(line: &str, key: &str) -> Option<u64> {
+    let rest = &line[line.find(key)? + key.len()..];
+    rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+}
+
 /// The late starts `cbrc-mcu-emu` reports in its exit line.
 fn late_starts(stderr: &str) -> Option<u64> {
-    let line = stderr.lines().find(|l| l.starts_with("cbrc-mcu-emu: stopped"))?;
-    let rest = &line[line.find("late starts ")? + "late starts ".len()..];
-    rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+    number_after(stderr.lines().find(|l| l.starts_with("cbrc-mcu-emu: stopped"))?, "late starts ")
 }
 
 /// The longest stall of the HAL's MCU I/O thread (ms) its serial backend reported, at a
 /// fault or at exit.
 fn io_stall_ms(stderr: &str) -> Option<u64> {
-    let key = "longest I/O thread stall ";
     stderr
         .lines()
         .filter(|l| l.starts_with("cbrc-hal: serial backend"))
-        .filter_map(|l| l[l.find(key)? + key.len()..].split(' ').next()?.parse().ok())
+        .filter_map(|l| number_after(l, "longest I/O thread stall "))
         .max()
 }
 
