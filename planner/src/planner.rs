@@ -45,7 +45,9 @@ use crate::error::PlannerError;
 use crate::evaluate::{evaluate, simulate, Evaluation};
 use crate::model::{AxisModel, CraneModel, SwingMode};
 use crate::params::{PlanMode, PlannerParams};
-use crate::qp::{AxisBlock, AxisSolution, Linearization, ModelSpec, Objective, Qp, QpOutcome, TensionRow, Terminal};
+use crate::qp::{
+    AxisBlock, AxisSolution, Linearization, ModelSpec, Objective, Qp, QpOutcome, SolverCache, TensionRow, Terminal,
+};
 use crate::trajectory::{AxisSample, Trajectory};
 use cbrc_model::config::{Axis, CraneConfig, PerAxis};
 use serde::{Deserialize, Serialize};
@@ -196,6 +198,14 @@ impl Miss {
     fn unmeasured(reason: String) -> Self {
         Self { reason, slack: f64::INFINITY }
     }
+}
+
+/// The trials of one axis' search: how many QPs it solved, and the solver it keeps between
+/// them (one search thread's, for one plan).
+#[derive(Default)]
+struct Trials {
+    solves: usize,
+    cache: SolverCache,
 }
 
 /// A bracket of the minimum-time search: `hi_s` feasible with `knots`, `lo_s` not known to be,
@@ -516,10 +526,10 @@ impl Planner {
                             return None;
                         }
                         let lb = *mv.independent_s.get(task.axis);
-                        let mut solves = 0;
+                        let mut trials = Trials::default();
                         Some(
-                            self.search_axis(task, &req.start, lb, mv, variants, robust, period, &mut solves)
-                                .map(|b| (b, lb, solves)),
+                            self.search_axis(task, &req.start, lb, mv, variants, robust, period, &mut trials)
+                                .map(|b| (b, lb, trials.solves)),
                         )
                     })
                 })
@@ -555,10 +565,10 @@ impl Planner {
                         if !refine || b.hi_s < 0.97 * longest {
                             return Some(Ok((b.hi_s, b.knots, 0)));
                         }
-                        let mut solves = 0;
+                        let mut trials = Trials::default();
                         Some(
-                            self.refine_axis(task, &req.start, lb, b, variants, robust, &mut solves)
-                                .map(|(t, r)| (t, r, solves)),
+                            self.refine_axis(task, &req.start, lb, b, variants, robust, &mut trials)
+                                .map(|(t, r)| (t, r, trials.solves)),
                         )
                     })
                 })
@@ -702,7 +712,7 @@ impl Planner {
         variants: &[SwingParams],
         robust: bool,
         period_s: f64,
-        solves: &mut usize,
+        trials: &mut Trials,
     ) -> Result<Bracket, PlannerError> {
         let n = self.params.search_grid_steps;
         let init_ref = |t: f64| -> Vec<AxisSample> {
@@ -724,13 +734,13 @@ impl Planner {
         let mut last_fail;
         while best.is_none() {
             let r = init_ref(t);
-            match self.try_horizon(task, start, t, &r, variants, robust, solves)? {
+            match self.try_horizon(task, start, t, &r, variants, robust, trials)? {
                 Ok(sol) => best = Some((t, knots_of(&sol))),
                 Err(why) => {
                     last_fail = why;
                     lo = t;
                     if t >= cap {
-                        return Err(self.diagnose(task, start, t, &r, variants, robust, solves, &last_fail.reason));
+                        return Err(self.diagnose(task, start, t, &r, variants, robust, trials, &last_fail.reason));
                     }
                     step *= 1.6;
                     t = (t + step).min(cap);
@@ -750,7 +760,7 @@ impl Planner {
         let retry = if lo > lower_bound_s { Some(lo) } else { None };
         let refine = !robust && self.params.grid_steps > n;
         let coarse = Bracket { lo_s: lower_bound_s, hi_s: hi, knots, slope: None, estimate_s: None };
-        self.narrow(task, start, coarse, retry, COARSE_TOL, refine, variants, robust, solves)
+        self.narrow(task, start, coarse, retry, COARSE_TOL, refine, variants, robust, trials)
     }
 
     /// The last steps of the minimum-time search, on the final grid. A coarse grid's
@@ -770,7 +780,7 @@ impl Planner {
         coarse: Bracket,
         variants: &[SwingParams],
         robust: bool,
-        solves: &mut usize,
+        trials: &mut Trials,
     ) -> Result<(f64, Vec<AxisSample>), PlannerError> {
         let hi = coarse.hi_s;
         let base = coarse.estimate_s.unwrap_or(hi).min(hi);
@@ -778,7 +788,7 @@ impl Planner {
         let fine_knots = resample(&coarse.knots, hi, self.params.grid_steps);
         // One trial at horizon `t`, linearized about `knots` (of horizon `from_s`) time-scaled to it.
         let mut trial = |t: f64, knots: &[AxisSample], from_s: f64| {
-            self.try_horizon(task, start, t, &time_scale(knots, from_s, t), variants, robust, solves)
+            self.try_horizon(task, start, t, &time_scale(knots, from_s, t), variants, robust, trials)
         };
         // Just above where the slack line through a miss at `at` reaches zero (coarse slope).
         let slope = coarse.slope.filter(|&k| k > 0.0);
@@ -811,7 +821,7 @@ impl Planner {
         }
         // Nothing shorter on the final grid: the coarse search, stopped once it had its line,
         // narrows its bracket to the end instead.
-        let b = self.narrow(task, start, coarse, None, COARSE_TOL, false, variants, robust, solves)?;
+        let b = self.narrow(task, start, coarse, None, COARSE_TOL, false, variants, robust, trials)?;
         Ok((b.hi_s, b.knots))
     }
 
@@ -837,7 +847,7 @@ impl Planner {
         until_line: bool,
         variants: &[SwingParams],
         robust: bool,
-        solves: &mut usize,
+        trials: &mut Trials,
     ) -> Result<Bracket, PlannerError> {
         // The two highest infeasible trials (horizon, slack), highest last.
         let mut misses: [Option<(f64, f64)>; 2] = [None, None];
@@ -869,7 +879,7 @@ impl Planner {
             };
             let mid = target.clamp(b.lo_s + 0.1 * w, b.hi_s - 0.1 * w);
             let r = time_scale(&b.knots, b.hi_s, mid);
-            match self.try_horizon(task, start, mid, &r, variants, robust, solves)? {
+            match self.try_horizon(task, start, mid, &r, variants, robust, trials)? {
                 Ok(sol) => {
                     b.hi_s = mid;
                     b.knots = knots_of(&sol);
@@ -898,9 +908,9 @@ impl Planner {
         r: &[AxisSample],
         variants: &[SwingParams],
         robust: bool,
-        solves: &mut usize,
+        trials: &mut Trials,
     ) -> Result<Result<AxisSolution, Miss>, PlannerError> {
-        self.try_horizon_with(task, start, t, r, variants, robust, solves, true, self.params.swing_max_rad)
+        self.try_horizon_with(task, start, t, r, variants, robust, trials, true, self.params.swing_max_rad)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -912,7 +922,7 @@ impl Planner {
         r: &[AxisSample],
         variants: &[SwingParams],
         robust: bool,
-        solves: &mut usize,
+        trials: &mut Trials,
         with_tension: bool,
         swing_max_rad: f64,
     ) -> Result<Result<AxisSolution, Miss>, PlannerError> {
@@ -955,8 +965,8 @@ impl Planner {
             prox_weight: 1e-3,
             fast: true,
         };
-        *solves += 1;
-        let outcome = qp.solve();
+        trials.solves += 1;
+        let outcome = qp.solve_with(&mut trials.cache);
         if std::env::var_os("CBRC_PLANNER_DEBUG").is_some() {
             let what = match &outcome {
                 QpOutcome::Solved(s) => {
@@ -994,14 +1004,14 @@ impl Planner {
         r: &[AxisSample],
         variants: &[SwingParams],
         robust: bool,
-        solves: &mut usize,
+        trials: &mut Trials,
         last_fail: &str,
     ) -> PlannerError {
-        let feasible = |with_tension: bool, swing: f64, solves: &mut usize| {
-            matches!(self.try_horizon_with(task, start, t, r, variants, robust, solves, with_tension, swing), Ok(Ok(_)))
+        let feasible = |with_tension: bool, swing: f64, trials: &mut Trials| {
+            matches!(self.try_horizon_with(task, start, t, r, variants, robust, trials, with_tension, swing), Ok(Ok(_)))
         };
         let axis = task.axis.name();
-        let (constraint, detail) = if feasible(false, self.params.swing_max_rad, solves) {
+        let (constraint, detail) = if feasible(false, self.params.swing_max_rad, trials) {
             (
                 "tension".to_string(),
                 format!(
@@ -1009,7 +1019,7 @@ impl Planner {
                     self.model.tension_min_n, self.model.tension_max_n
                 ),
             )
-        } else if feasible(true, 0.6, solves) {
+        } else if feasible(true, 0.6, trials) {
             (
                 "swing bound".to_string(),
                 format!("swing_max_rad = {} rad is too small for axis {axis}", self.params.swing_max_rad),

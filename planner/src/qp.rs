@@ -157,16 +157,63 @@ struct Section {
 }
 
 impl Section {
+    /// Appends a row. Zero coefficients are stored too: the sparsity then depends on the
+    /// structure of the problem alone, and a kept solver can take the next trial's data
+    /// ([`SolverCache`]).
     fn row(&mut self, entries: &[(usize, f64)], rhs: f64) {
         let r = self.b.len();
         for &(c, val) in entries {
-            if val != 0.0 {
-                self.i.push(r);
-                self.j.push(c);
-                self.v.push(val);
-            }
+            self.i.push(r);
+            self.j.push(c);
+            self.v.push(val);
         }
         self.b.push(rhs);
+    }
+}
+
+/// A clarabel solver kept from one solve for the next of the same structure.
+///
+/// The trials of one axis' minimum-time search differ in the horizon and the reference, not
+/// in the structure of their QP (grid, models, the tension rows kept, the cones), so a solver
+/// set up for one trial can take the next one's data in place (`update_data`): no new
+/// ordering, symbolic factorization, equilibration or allocation. The data are scaled by the
+/// first problem's equilibration, so the bits can differ from a fresh solve's; the sequence
+/// of solves of one search is fixed, so a plan is still the same every time. One cache per
+/// search thread and plan: nothing is shared between plans.
+#[derive(Default)]
+pub(crate) struct SolverCache {
+    kept: Option<Kept>,
+    /// Solves that reused the kept solver.
+    pub reused: usize,
+}
+
+struct Kept {
+    shape: Shape,
+    solver: DefaultSolver<f64>,
+}
+
+/// What must be equal for a solver to take new data: the sparsity of `P` and `A`, the cones
+/// and the tolerance of its settings.
+#[derive(PartialEq)]
+struct Shape {
+    p_colptr: Vec<usize>,
+    p_rowval: Vec<usize>,
+    a_colptr: Vec<usize>,
+    a_rowval: Vec<usize>,
+    cones: (usize, usize, Vec<usize>),
+    tol_bits: u64,
+}
+
+impl Shape {
+    fn of(p: &CscMatrix<f64>, a: &CscMatrix<f64>, m_eq: usize, m_in: usize, soc: &[usize], tol: f64) -> Self {
+        Self {
+            p_colptr: p.colptr.clone(),
+            p_rowval: p.rowval.clone(),
+            a_colptr: a.colptr.clone(),
+            a_rowval: a.rowval.clone(),
+            cones: (m_eq, m_in, soc.to_vec()),
+            tol_bits: tol.to_bits(),
+        }
     }
 }
 
@@ -207,6 +254,21 @@ impl Layout {
 
 /// Weight of the normalized terminal slack in the feasibility objective.
 const SLACK_WEIGHT: f64 = 1e3;
+
+/// Solver tolerance (gap and feasibility, clarabel's `tol_*`) of the minimum-time search's
+/// trials: they only ask whether the terminal slack vanishes (`SLACK_TOL` 1e-5 in the planner,
+/// on slacks of order one when it does not). Measured on the 24 benchmark moves: the same
+/// horizon on every move as at 1e-6, 4 % fewer instructions.
+const TRIAL_TOL: f64 = 1e-5;
+/// Solver tolerance of the other fast solves (the final SCP steps, which the nonlinear check
+/// follows).
+const FAST_TOL: f64 = 1e-6;
+/// Solver tolerance of a repeated solve (with iterative refinement) after a fast one failed.
+const REFINED_TOL: f64 = 1e-7;
+/// Ruiz equilibration passes of clarabel's setup (its default is 10). The variables are
+/// already scaled by their limits (order one); measured on the benchmark moves, 3 passes give
+/// the same horizons as 10 with 4 % fewer instructions; without equilibration some changed.
+const EQUILIBRATE_ITERATIONS: u32 = 3;
 
 impl Qp<'_> {
     fn layout(&self, block: &AxisBlock, base: usize, scale: &mut Vec<f64>) -> Layout {
@@ -256,8 +318,14 @@ impl Qp<'_> {
         reach
     }
 
-    /// Builds and solves the QP.
+    /// Builds and solves the QP with a fresh solver.
     pub fn solve(&self) -> QpOutcome {
+        self.solve_with(&mut SolverCache::default())
+    }
+
+    /// Builds and solves the QP, reusing the solver `cache` kept from the previous solve when
+    /// this problem has the same structure (see [`SolverCache`]).
+    pub fn solve_with(&self, cache: &mut SolverCache) -> QpOutcome {
         let t_build = std::time::Instant::now();
         let n = self.n;
         let consistent = n > 0
@@ -496,14 +564,20 @@ impl Qp<'_> {
         let mut cones: Vec<SupportedConeT<f64>> = vec![ZeroConeT(m_eq), NonnegativeConeT(m_in)];
         cones.extend(soc_dims.iter().map(|&d| SecondOrderConeT(d)));
         // Fast solves (the search's trials, the final SCP steps: the nonlinear check follows)
-        // run without iterative refinement and with tolerances of 1e-6; a fast solve that
-        // ends in any failure status is repeated with refinement and 1e-7 before giving up.
+        // run without iterative refinement, at TRIAL_TOL (trials) or FAST_TOL; a fast solve
+        // that ends in any failure status is repeated with refinement at REFINED_TOL before
+        // giving up.
         let debug = std::env::var_os("CBRC_PLANNER_DEBUG").is_some();
         let mut attempt = if self.fast { 0 } else { 1 };
         let (status, x) = loop {
             let fast = attempt == 0;
-            let tol = if fast { 1e-6 } else { 1e-7 };
+            let tol = match (fast, soft) {
+                (true, true) => TRIAL_TOL,
+                (true, false) => FAST_TOL,
+                (false, _) => REFINED_TOL,
+            };
             let settings = DefaultSettings::<f64> {
+                equilibrate_max_iter: EQUILIBRATE_ITERATIONS,
                 verbose: std::env::var_os("CBRC_PLANNER_VERBOSE").is_some(),
                 max_iter: 100,
                 presolve_enable: false,
@@ -514,24 +588,44 @@ impl Qp<'_> {
                 iterative_refinement_max_iter: 3,
                 ..DefaultSettings::default()
             };
+            // Only the first (fast) attempt keeps or reuses a solver: a repeated one starts afresh.
+            let shape = fast.then(|| Shape::of(&p_mat, &a_mat, m_eq, m_in, &soc_dims, tol));
+            let kept = match (&shape, cache.kept.take()) {
+                (Some(sh), Some(k)) if k.shape == *sh => Some(k),
+                _ => None,
+            };
+            let reused = kept.is_some();
             let solved = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 let t0 = std::time::Instant::now();
-                let mut solver =
-                    DefaultSolver::new(&p_mat, &q, &a_mat, &b, &cones, settings).map_err(|e| e.to_string())?;
+                let mut solver = match kept {
+                    Some(k) => {
+                        let mut solver = k.solver;
+                        solver.update_data(&p_mat, &q, &a_mat, &b).map_err(|e| e.to_string())?;
+                        solver
+                    }
+                    None => DefaultSolver::new(&p_mat, &q, &a_mat, &b, &cones, settings).map_err(|e| e.to_string())?,
+                };
                 solver.solve();
                 if debug {
                     eprintln!(
-                        "qp: {:.2} ms (build {:.2} ms), n={nv} m={m_total} status={:?} iters={} fast={fast}",
+                        "qp: {:.2} ms (build {:.2} ms), n={nv} m={m_total} status={:?} iters={} fast={fast} reused={reused}",
                         t0.elapsed().as_secs_f64() * 1e3,
                         t_build.elapsed().as_secs_f64() * 1e3 - t0.elapsed().as_secs_f64() * 1e3,
                         solver.solution.status,
                         solver.solution.iterations
                     );
                 }
-                Ok::<_, String>((solver.solution.status, solver.solution.x.clone()))
+                let out = (solver.solution.status, solver.solution.x.clone());
+                Ok::<_, String>((out, solver))
             }));
             let (status, x) = match solved {
-                Ok(Ok(v)) => v,
+                Ok(Ok((v, solver))) => {
+                    if let Some(shape) = shape {
+                        cache.kept = Some(Kept { shape, solver });
+                        cache.reused += usize::from(reused);
+                    }
+                    v
+                }
                 Ok(Err(e)) => return QpOutcome::Failed(format!("setup: {e}")),
                 Err(_) => return QpOutcome::Failed("solver failed internally".into()),
             };
@@ -644,6 +738,56 @@ mod tests {
             prox_weight: 0.0,
             fast: false,
         }
+    }
+
+    /// A kept solver takes the data of the next problem of the same structure. The search's
+    /// soft-terminal trials at three horizons, solved in one cache, reuse it and give the
+    /// fresh solvers' terminal slack (so the same verdict: the shortest misses the goal);
+    /// smooth plans at two horizons (a unique optimum) give the fresh solvers' angles; a
+    /// problem of another structure (another grid) is set up afresh.
+    #[test]
+    fn a_kept_solver_solves_the_next_problem_as_a_fresh_one() {
+        let (n, c) = (30, 0.02);
+        let lin = linear_kinematics(n, c);
+        let models = half_metre_pendulum();
+        let problem = |horizon: f64, soft: bool| Qp {
+            soft_terminal: soft,
+            objective: if soft { Objective::Feasibility } else { Objective::Smooth },
+            prox_weight: if soft { 1e-3 } else { 0.0 },
+            fast: true,
+            ..smooth_move_to_35(n, horizon / n as f64, n, &models, &lin)
+        };
+        let both = |cache: &mut SolverCache, horizon: f64, soft: bool| match (
+            problem(horizon, soft).solve_with(cache),
+            problem(horizon, soft).solve(),
+        ) {
+            (QpOutcome::Solved(mut k), QpOutcome::Solved(mut f)) => (k.swap_remove(0), f.swap_remove(0)),
+            other => panic!("{horizon} s not solved: {other:?}"),
+        };
+        let mut cache = SolverCache::default();
+        for (i, horizon) in [2.6, 1.3, 2.2].into_iter().enumerate() {
+            let (k, f) = both(&mut cache, horizon, true);
+            assert_eq!(cache.reused, i, "trial {i}");
+            assert!((k.slack - f.slack).abs() <= 1e-4 * (1.0 + f.slack), "{horizon} s: {} vs {}", k.slack, f.slack);
+            assert_eq!(k.slack > 1e-3, horizon < 1.5, "{horizon} s: slack {}", k.slack);
+        }
+        let mut cache = SolverCache::default();
+        for horizon in [2.6, 2.4] {
+            let (k, f) = both(&mut cache, horizon, false);
+            for j in 0..=n {
+                assert!(
+                    (k.alpha[j] - f.alpha[j]).abs() <= 1e-4,
+                    "{horizon} s, knot {j}: {} vs {}",
+                    k.alpha[j],
+                    f.alpha[j]
+                );
+            }
+        }
+        assert_eq!(cache.reused, 1);
+        let lin_other = linear_kinematics(n + 1, c);
+        let other = Qp { fast: true, ..smooth_move_to_35(n + 1, 2.6 / (n + 1) as f64, n + 1, &models, &lin_other) };
+        assert!(matches!(other.solve_with(&mut cache), QpOutcome::Solved(_)));
+        assert_eq!(cache.reused, 1, "a different grid must not reuse the kept solver");
     }
 
     /// Runge–Kutta substeps per knot interval in [`pendulum_under`].
