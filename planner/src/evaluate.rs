@@ -49,6 +49,9 @@ pub(crate) struct SimResult {
     pub eval: Evaluation,
 }
 
+/// RK4 step of the free swing after the motion (s).
+const TAIL_STEP_S: f64 = 1e-2;
+
 /// Kinematic state (positions, accelerations) commanded by a trajectory at `t_s`.
 pub fn kinematics_at(model: &CraneModel, traj: &Trajectory, t_s: f64) -> Result<KinematicState, PlannerError> {
     let s = traj.sample(t_s);
@@ -132,18 +135,16 @@ pub(crate) fn simulate(
     let end = kinematics_at(model, traj, traj.duration_s())?;
     track_tension(&mut ev, &end, &s, traj.duration_s())?;
     ev.end_amplitude_m = params.free_amplitude_m(&s);
-    // Free swing after the motion, axes at rest.
+    // Free swing after the motion, axes at rest: undriven, smooth, so RK4 takes TAIL_STEP_S
+    // steps (the peak of a 0.7 Hz swing sampled every 10 ms is within 2.5e-4 of the true one).
     let rest = KinematicState { xdd_m_s2: 0.0, ydd_m_s2: 0.0, ..end };
-    let tail_dt = 2.5e-3;
-    let steps = (tail_s.max(0.0) / tail_dt).ceil() as usize;
+    let steps = (tail_s.max(0.0) / TAIL_STEP_S).ceil() as usize;
     let mut peak = params.displacement_m(&s)[0].hypot(params.displacement_m(&s)[1]);
     for i in 0..steps {
-        s = params.rk4_step(&s, tail_dt, [[0.0; 2]; 3]);
+        s = params.rk4_step(&s, TAIL_STEP_S, [[0.0; 2]; 3]);
         let d = params.displacement_m(&s);
         peak = peak.max(d[0].hypot(d[1]));
-        if i % 4 == 0 {
-            track_tension(&mut ev, &rest, &s, traj.duration_s() + (i + 1) as f64 * tail_dt)?;
-        }
+        track_tension(&mut ev, &rest, &s, traj.duration_s() + (i + 1) as f64 * TAIL_STEP_S)?;
     }
     ev.residual_swing_m = if steps > 0 { peak } else { ev.end_amplitude_m };
     Ok(SimResult { knots, eval: ev })

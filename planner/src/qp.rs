@@ -171,6 +171,32 @@ impl Section {
     }
 }
 
+/// The `m × n` CSC matrix of triplets `(rows[i], cols[i], vals[i])` given in nondecreasing row
+/// order, each `(row, column)` at most once (as [`Section::row`] appends them): a counting
+/// sort by column, which keeps each column's rows in increasing order, in O(nnz) (clarabel's
+/// `new_from_triplets` sorts, 2–3 % of a plan's instructions).
+fn csc_from_row_ordered(m: usize, n: usize, rows: &[usize], cols: &[usize], vals: &[f64]) -> CscMatrix<f64> {
+    debug_assert!(rows.windows(2).all(|w| w[0] <= w[1]), "triplets not in row order");
+    let mut colptr = vec![0usize; n + 1];
+    for &c in cols {
+        colptr[c + 1] += 1;
+    }
+    for c in 0..n {
+        colptr[c + 1] += colptr[c];
+    }
+    let mut next = colptr.clone();
+    let mut rowval = vec![0usize; vals.len()];
+    let mut nzval = vec![0.0; vals.len()];
+    for ((&r, &c), &v) in rows.iter().zip(cols).zip(vals) {
+        let at = next[c];
+        debug_assert!(at == colptr[c] || rowval[at - 1] < r, "entry ({r}, {c}) given twice");
+        rowval[at] = r;
+        nzval[at] = v;
+        next[c] += 1;
+    }
+    CscMatrix::new(m, n, colptr, rowval, nzval)
+}
+
 /// A clarabel solver kept from one solve for the next of the same structure.
 ///
 /// The trials of one axis' minimum-time search differ in the horizon and the reference, not
@@ -557,7 +583,7 @@ impl Qp<'_> {
             return QpOutcome::Failed("non-finite problem data".into());
         }
         let m_total = b.len();
-        let a_mat = CscMatrix::new_from_triplets(m_total, nv, ai, aj, av);
+        let a_mat = csc_from_row_ordered(m_total, nv, &ai, &aj, &av);
         let idx: Vec<usize> = (0..nv).filter(|&i| p_diag[i] != 0.0).collect();
         let p_mat =
             CscMatrix::new_from_triplets(nv, nv, idx.clone(), idx.clone(), idx.iter().map(|&i| p_diag[i]).collect());
