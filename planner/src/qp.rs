@@ -620,15 +620,17 @@ impl Qp<'_> {
                 (Some(sh), Some(k)) if k.shape == *sh => Some(k),
                 _ => None,
             };
-            let reused = kept.is_some();
             let solved = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 let t0 = std::time::Instant::now();
-                let mut solver = match kept {
-                    Some(k) => {
-                        let mut solver = k.solver;
-                        solver.update_data(&p_mat, &q, &a_mat, &b).map_err(|e| e.to_string())?;
-                        solver
-                    }
+                // A kept solver that refuses the data (it should not: the shapes are equal) is
+                // replaced by a fresh one.
+                let updated = kept.and_then(|k| {
+                    let mut solver = k.solver;
+                    solver.update_data(&p_mat, &q, &a_mat, &b).is_ok().then_some(solver)
+                });
+                let reused = updated.is_some();
+                let mut solver = match updated {
+                    Some(solver) => solver,
                     None => DefaultSolver::new(&p_mat, &q, &a_mat, &b, &cones, settings).map_err(|e| e.to_string())?,
                 };
                 solver.solve();
@@ -642,10 +644,10 @@ impl Qp<'_> {
                     );
                 }
                 let out = (solver.solution.status, solver.solution.x.clone());
-                Ok::<_, String>((out, solver))
+                Ok::<_, String>((out, solver, reused))
             }));
             let (status, x) = match solved {
-                Ok(Ok((v, solver))) => {
+                Ok(Ok((v, solver, reused))) => {
                     if let Some(shape) = shape {
                         cache.kept = Some(Kept { shape, solver });
                         cache.reused += usize::from(reused);
