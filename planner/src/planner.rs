@@ -183,6 +183,15 @@ const FINE_NUDGE: f64 = 0.002;
 /// 0.66 → 0.31 N; the first move of `cbrc`'s closed-loop test at 0.85: down to 0.15 N, below
 /// what that test allows).
 const HOLD_MIN_GAIN: f64 = 0.2;
+/// The slope of the terminal slack against the horizon (1/s) that the narrowing assumes once,
+/// when it has one infeasible trial and no measured line: its next trial is where that line
+/// through the miss reaches zero (kept inside the bracket), instead of the bracket's middle.
+/// The slopes measured on the benchmark moves are 0.05–0.28 per second; the steepest-looking
+/// guess puts the trial at or below the zero, so it tends to miss again and give the line.
+/// Measured on the 24 benchmark moves: swing-free 359 → 338 QP solves (the most on one move
+/// 24 → 18), robust 423 → 392, durations within ±1 % of the bisection's (one robust move 5 %
+/// longer, still below ZVD), 22 of 24 within 0.9 × ZV either way.
+const GUESSED_SLACK_SLOPE: f64 = 0.3;
 /// Most trials of one narrowing stage.
 const MAX_NARROW_TRIALS: usize = 8;
 
@@ -835,7 +844,8 @@ impl Planner {
     /// of an earlier bracket) give that line, the next trial is where it reaches zero, 0.4 of a
     /// tolerance above it after an infeasible trial and below after a feasible one: the
     /// bracket then closes in about two trials. Trials are kept inside the bracket's middle
-    /// 80 %; without a line, bisection.
+    /// 80 %; with one miss and no line, once where [`GUESSED_SLACK_SLOPE`] through it reaches
+    /// zero; otherwise bisection.
     #[allow(clippy::too_many_arguments)]
     fn narrow(
         &self,
@@ -852,6 +862,7 @@ impl Planner {
         // The two highest infeasible trials (horizon, slack), highest last.
         let mut misses: [Option<(f64, f64)>; 2] = [None, None];
         let mut last_feasible = true;
+        let mut guess_left = true;
         for _ in 0..MAX_NARROW_TRIALS {
             let w = b.hi_s - b.lo_s;
             let tol = self.params.time_tol_s.max(rel_tol * b.hi_s);
@@ -864,7 +875,12 @@ impl Planner {
                     b.slope = Some((s0 - s1) / (t1 - t0));
                     Some(t1 + s1 * (t1 - t0) / (s0 - s1))
                 }
-                [_, Some((t1, s1))] => b.slope.filter(|&k| k > 0.0).map(|k| t1 + s1 / k),
+                [_, Some((t1, s1))] => b.slope.filter(|&k| k > 0.0).map(|k| t1 + s1 / k).or_else(|| {
+                    guess_left.then(|| {
+                        guess_left = false;
+                        t1 + s1 / GUESSED_SLACK_SLOPE
+                    })
+                }),
                 _ => None,
             };
             b.estimate_s = estimate.or(b.estimate_s);
