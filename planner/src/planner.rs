@@ -1509,6 +1509,25 @@ mod tests {
         assert!(plan.qp_solves >= 3);
     }
 
+    /// A plan depends on its request alone: the same request planned again, after another
+    /// one, gives the same trajectory bit for bit (the searches' kept solvers live within
+    /// one plan).
+    #[test]
+    fn a_plan_is_the_same_after_other_plans() {
+        let p = planner();
+        let m = p.model();
+        let req = |from: [f64; 2], to: [f64; 2]| PlanRequest {
+            start: CraneState::at_rest(m, from[0], from[1]).unwrap(),
+            goal_m: to,
+            mode: PlanMode::SwingFree,
+        };
+        let first = p.plan(&req([-0.25, 0.2], [0.2, -0.15])).unwrap();
+        p.plan(&req([0.1, -0.2], [-0.2, 0.25])).unwrap();
+        let again = p.plan(&req([-0.25, 0.2], [0.2, -0.15])).unwrap();
+        assert_eq!(first.qp_solves, again.qp_solves);
+        assert_eq!(first.trajectory.knots, again.trajectory.knots);
+    }
+
     /// A robust plan's off-nominal models (pendulums 15 % shorter and longer) keep their
     /// residual within the budget on the planner's model.
     #[test]
