@@ -218,29 +218,13 @@ struct Kept {
     solver: DefaultSolver<f64>,
 }
 
-/// What must be equal for a solver to take new data: the sparsity of `P` and `A`, the cones
-/// and the tolerance of its settings.
+/// What must be equal, besides the sparsity of `P` and `A` (which clarabel's `update_data`
+/// checks itself, refusing a mismatch), for a solver to take new data: the cones and the
+/// tolerance of its settings.
 #[derive(PartialEq)]
 struct Shape {
-    p_colptr: Vec<usize>,
-    p_rowval: Vec<usize>,
-    a_colptr: Vec<usize>,
-    a_rowval: Vec<usize>,
     cones: (usize, usize, Vec<usize>),
     tol_bits: u64,
-}
-
-impl Shape {
-    fn of(p: &CscMatrix<f64>, a: &CscMatrix<f64>, m_eq: usize, m_in: usize, soc: &[usize], tol: f64) -> Self {
-        Self {
-            p_colptr: p.colptr.clone(),
-            p_rowval: p.rowval.clone(),
-            a_colptr: a.colptr.clone(),
-            a_rowval: a.rowval.clone(),
-            cones: (m_eq, m_in, soc.to_vec()),
-            tol_bits: tol.to_bits(),
-        }
-    }
 }
 
 /// Variable layout of one block (columns from `base`).
@@ -615,15 +599,14 @@ impl Qp<'_> {
                 ..DefaultSettings::default()
             };
             // Only the first (fast) attempt keeps or reuses a solver: a repeated one starts afresh.
-            let shape = fast.then(|| Shape::of(&p_mat, &a_mat, m_eq, m_in, &soc_dims, tol));
+            let shape = fast.then(|| Shape { cones: (m_eq, m_in, soc_dims.clone()), tol_bits: tol.to_bits() });
             let kept = match (&shape, cache.kept.take()) {
                 (Some(sh), Some(k)) if k.shape == *sh => Some(k),
                 _ => None,
             };
             let solved = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 let t0 = std::time::Instant::now();
-                // A kept solver that refuses the data (it should not: the shapes are equal) is
-                // replaced by a fresh one.
+                // A kept solver that refuses the data (another sparsity) is replaced by a fresh one.
                 let updated = kept.and_then(|k| {
                     let mut solver = k.solver;
                     solver.update_data(&p_mat, &q, &a_mat, &b).is_ok().then_some(solver)
