@@ -524,14 +524,22 @@ impl Planner {
         let mut horizons = [0.0f64; 2];
         let t_search = Instant::now();
         let mut refs: Vec<Option<(f64, Vec<AxisSample>)>> = vec![None, None];
+        // An axis at rest, not swinging and less than a motor step from its goal (the start
+        // snapped to whole steps, the goal not) while the other axis makes a real move needs
+        // no search of its own: it keeps the whole horizon (below) and steps at most once or
+        // twice whatever its pace, and its final QP starts from the held start. Its search
+        // took 4–8 trials on the other core for a horizon nothing used.
+        let creeps: [bool; 2] = std::array::from_fn(|i| self.sub_step_at_rest(&tasks[i], &req.start.swing));
+        let skip: [bool; 2] = std::array::from_fn(|i| creeps[i] && !creeps[1 - i]);
         // Phase 1, both axes in parallel: the coarse search.
         let coarse: Vec<Option<CoarseResult>> = std::thread::scope(|scope| {
             let handles: Vec<_> = tasks
                 .iter()
-                .map(|task| {
+                .zip(skip)
+                .map(|(task, skip)| {
                     let variants = &variants;
                     scope.spawn(move || {
-                        if self.trivial(task, &req.start.swing) {
+                        if skip || self.trivial(task, &req.start.swing) {
                             return None;
                         }
                         let lb = *mv.independent_s.get(task.axis);
@@ -615,14 +623,8 @@ impl Planner {
         // it steps at most once or twice whatever its pace, and a quick sub-step move only makes
         // the rounding to whole steps flip back and forth in quick succession (measured: on
         // benchmark move 21 that rang HMCM 3's cable 1 down to 0 N, against 0.78 N creeping).
-        let mut own: [Option<f64>; 2] = std::array::from_fn(|i| {
-            let task = &tasks[i];
-            let (phi, dphi) = req.start.swing.of(task.axis);
-            let at_rest =
-                task.start.dalpha_rad_s == 0.0 && task.start.ddalpha_rad_s2 == 0.0 && phi == 0.0 && dphi == 0.0;
-            let sub_step = (task.goal - task.start.alpha_rad).abs() < self.model.axis(task.axis).step_rad;
-            Some(horizons[i]).filter(|_| refs[i].is_some() && !(at_rest && sub_step))
-        });
+        let mut own: [Option<f64>; 2] =
+            std::array::from_fn(|i| Some(horizons[i]).filter(|_| refs[i].is_some() && !creeps[i]));
         let mut last_err = None;
         for _attempt in 0..8 {
             let h = horizon / n as f64;
@@ -698,6 +700,16 @@ impl Planner {
             constraint: "final plan".into(),
             detail: "no attempt succeeded".into(),
         }))
+    }
+
+    /// An axis at rest and not swinging, less than a motor step from its goal.
+    fn sub_step_at_rest(&self, task: &AxisTask, swing: &SwingState) -> bool {
+        let (phi, dphi) = swing.of(task.axis);
+        task.start.dalpha_rad_s == 0.0
+            && task.start.ddalpha_rad_s2 == 0.0
+            && phi == 0.0
+            && dphi == 0.0
+            && (task.goal - task.start.alpha_rad).abs() < self.model.axis(task.axis).step_rad
     }
 
     /// An axis at rest at its goal without swing needs no plan.

@@ -58,3 +58,44 @@ fn short_axis_of_a_long_move_finishes_early_and_holds_still() {
     assert!(r.residual_swing_m <= 1e-3, "residual {} m", r.residual_swing_m);
     assert_eq!(r.steps_lost, [0, 0]);
 }
+
+/// An axis at rest less than a motor step from its goal (the start snapped to whole steps,
+/// the goal not) while the other makes a long move needs no minimum-time search of its own:
+/// the plan costs the QP solves of the same move with that axis exactly at its goal (one SCP
+/// iteration more at most), and
+/// still brings it to its goal, at rest, by the end.
+#[test]
+fn an_axis_a_sub_step_from_its_goal_is_not_searched() {
+    let cfg = CraneConfig::prototype();
+    let planner = Planner::new(&cfg, PlannerParams::default()).unwrap();
+    let pp = plant_params(&cfg).unwrap();
+    let (from, to) = move_positions(&planner, &MOVES[7]);
+    let start = snap_to_steps(&pp, &CraneState::at_rest(planner.model(), from[0], from[1]).unwrap());
+    let req = PlanRequest { start, goal_m: to, mode: PlanMode::SwingFree };
+    let sub_step = planner.plan(&req).unwrap();
+    let gap = (sub_step.goal_alpha_rad.x - start.alpha.x.alpha_rad).abs();
+    let step_rad = 1.0 / pp.steps_per_rad(plant::Axis::X);
+    assert!(gap > 1e-6 && gap < step_rad, "x is {gap} rad from its goal (a step is {step_rad} rad)");
+
+    let mut exact = start;
+    exact.alpha.x.alpha_rad = sub_step.goal_alpha_rad.x;
+    let at_goal = planner.plan(&PlanRequest { start: exact, ..req }).unwrap();
+    // The final plan may take one SCP iteration more to move x; a search takes 4–8 trials.
+    assert!(
+        sub_step.qp_solves <= at_goal.qp_solves + 1,
+        "x a sub-step away searched on its own: {} QP solves against {}",
+        sub_step.qp_solves,
+        at_goal.qp_solves
+    );
+    // The same horizon (y's search sees x's position through the tension rows: a sub-step apart).
+    assert!(
+        (sub_step.duration_s - at_goal.duration_s).abs() < 1e-3,
+        "{} s against {} s",
+        sub_step.duration_s,
+        at_goal.duration_s
+    );
+
+    let end = sub_step.trajectory.knots.last().unwrap().x;
+    assert!((end.alpha_rad - sub_step.goal_alpha_rad.x).abs() < 1e-6, "x ends at {}", end.alpha_rad);
+    assert!(end.dalpha_rad_s.abs() < 1e-6 && end.ddalpha_rad_s2.abs() < 1e-5);
+}
