@@ -1,5 +1,5 @@
 //! `cbrc demo`: the README's main job. Starts the stack on the simulated crane
-//! (`cbrc up` as a child), runs a pick-and-place sequence across the workspace
+//! (`cbrc up` as a child), runs a pick-and-place sequence across the taut workspace
 //! through the planner, measures every move on the simulator's truth (`sim/truth`:
 //! duration, residual swing — the one definition of `cbrc_model::plant::residual_swing_m`
 //! — lowest and highest cable tension, final position error), writes an SVG plot (and an
@@ -8,7 +8,9 @@
 use crate::plot::{LinePlot, Series};
 use crate::stack::{request, running, sibling_binary};
 use anyhow::{bail, Context, Result};
+use cbrc_model::config::CraneConfig;
 use cbrc_model::plant::{residual_swing_m, RESIDUAL_WINDOW_S};
+use cbrc_planner::{Planner, PlannerParams};
 use cbrc_shm_schema::{command, get_text, topic, Command, HalState, HalStatus, SimTruth};
 use clap::Args;
 use serde_json::json;
@@ -36,8 +38,26 @@ pub struct DemoArgs {
     mode: String,
 }
 
-/// The pick-and-place sequence (crane frame, m): corners of the 0.6 m square, back to the centre.
-const SEQUENCE: [[f64; 2]; 5] = [[0.3, 0.3], [-0.3, 0.3], [-0.3, -0.3], [0.3, -0.3], [0.0, 0.0]];
+/// How far the demo's corners lie inside the taut box, as a fraction of each half width.
+const CORNER_INSET: f64 = 0.1;
+
+/// The pick-and-place sequence (crane frame, m): the four corners of the prototype's taut box
+/// ([`Planner::taut_box_m`] with `step_ripple_factor = 1`: where a single motor step cannot
+/// ring a cable below `tension_min_n`), [`CORNER_INSET`] inside it and rounded to whole
+/// centimetres towards its centre, then back to the origin. Near the x span ends, outside that
+/// box, the simulated steppers ring HMCM 3's cables to 0 N for milliseconds whatever the plan.
+/// Also the planner's `tension_min_n` (N).
+fn sequence() -> Result<([[f64; 2]; 5], f64)> {
+    let cfg = CraneConfig::prototype();
+    let planner = Planner::new(&cfg, PlannerParams { step_ripple_factor: 1.0, ..PlannerParams::default() })?;
+    let [bx, by] = planner.taut_box_m()?.context("the prototype's taut box is empty")?;
+    let inset = |[lo, hi]: [f64; 2]| {
+        let h = CORNER_INSET * 0.5 * (hi - lo);
+        [((lo + h) * 100.0).ceil() / 100.0, ((hi - h) * 100.0).floor() / 100.0]
+    };
+    let ([x0, x1], [y0, y1]) = (inset(bx), inset(by));
+    Ok(([[x1, y1], [x0, y1], [x0, y0], [x1, y0], [0.0, 0.0]], planner.model().tension_min_n))
+}
 
 struct MoveResult {
     goal: [f64; 2],
@@ -80,6 +100,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     if a.backend != "sim" && a.backend != "serial-emu" {
         bail!("--backend {:?} is not available: allowed sim or serial-emu", a.backend);
     }
+    let (sequence, tension_min_n) = sequence()?;
     let instance = format!("demo{}", std::process::id());
     let mut cmd = std::process::Command::new(sibling_binary("cbrc")?);
     cmd.args(["up", "--quiet", "--instance", &instance, "--backend", &a.backend]);
@@ -130,7 +151,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             *hal = Some(*s);
         }
     };
-    for (i, goal) in SEQUENCE.iter().enumerate() {
+    for (i, goal) in sequence.iter().enumerate() {
         drain(&mut trace, &mut hal);
         let begin = trace.len();
         let cmd = Command {
@@ -242,16 +263,46 @@ pub fn run(a: &DemoArgs) -> Result<()> {
                 m.pos_error_m * 1e3
             );
         }
-        let slack = results.iter().filter(|m| m.min_tension_n <= 0.0).count();
-        if slack > 0 {
+        let low = results.iter().filter(|m| m.min_tension_n < tension_min_n).count();
+        if low > 0 {
             println!(
-                "{slack} of {} moves had a cable go slack (0.00 N) on the simulated crane: a single motor step rings \
-                 a cable by up to 2-3 N near the x span ends, which the planner keeps above tension_min_n only with \
-                 step_ripple_factor = 1 (README, Planning)",
+                "{low} of {} moves had a cable below tension_min_n = {tension_min_n} N on the simulated crane, inside \
+                 the taut box where a single motor step cannot ring it that low: the stepping rang it deeper \
+                 (README, Planning)",
                 results.len()
             );
         }
         println!("plot: {}, log: {log}", a.plot.display());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cbrc_planner::{CraneState, PlanMode, PlanRequest};
+
+    /// Every leg of the demo's sequence is a move the planner accepts with the step ripple
+    /// kept above `tension_min_n` (`step_ripple_factor = 1` refuses goals where a single step
+    /// rings a cable below it), and the corners span most of the working area's taut part.
+    #[test]
+    fn the_demo_moves_between_taut_goals() {
+        let (seq, tmin) = sequence().unwrap();
+        assert!(tmin > 0.0);
+        let cfg = CraneConfig::prototype();
+        let planner =
+            Planner::new(&cfg, PlannerParams { step_ripple_factor: 1.0, ..PlannerParams::default() }).unwrap();
+        let mut from = [0.0, 0.0];
+        for goal in seq {
+            let start = CraneState::at_rest(planner.model(), from[0], from[1]).unwrap();
+            let plan = planner.plan(&PlanRequest { start, goal_m: goal, mode: PlanMode::SwingFree });
+            assert!(plan.is_ok(), "{from:?} -> {goal:?}: {:?}", plan.err());
+            from = goal;
+        }
+        let span = |k: usize| {
+            let (lo, hi) = seq.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), g| (l.min(g[k]), h.max(g[k])));
+            hi - lo
+        };
+        assert!(span(0) > 0.3 && span(1) > 0.4, "{seq:?}");
+    }
 }
