@@ -7,7 +7,7 @@
 
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::plant;
-use cbrc_planner::bench::{move_positions, MOVES};
+use cbrc_planner::bench::{move_positions_for, MOVES};
 use cbrc_planner::plant_eval::{plant_params, run_on_plant, snap_to_steps};
 use cbrc_planner::{CraneState, PlanMode, PlanRequest, Planner, PlannerParams};
 
@@ -53,7 +53,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if !only.is_empty() && !only.contains(&i) {
             continue;
         }
-        let (from, to) = move_positions(&boxed, mv);
+        let (from, to) = move_positions_for(&boxed, mv, mode);
         let start = snap_to_steps(&pp, &CraneState::at_rest(planner.model(), from[0], from[1])?);
         let plan = match planner.plan(&PlanRequest { start, goal_m: to, mode }) {
             Ok(p) => p,

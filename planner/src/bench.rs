@@ -122,8 +122,14 @@ pub struct BenchReport {
 /// taut box ([`Planner::taut_box_m`]: where every cable stays taut at rest, step ripple
 /// included), or of the working range when no box is found.
 pub fn move_positions(planner: &Planner, mv: &BenchMove) -> ([f64; 2], [f64; 2]) {
+    move_positions_for(planner, mv, PlanMode::SwingFree)
+}
+
+/// [`move_positions`] in the taut box of `mode` ([`Planner::taut_box_for_m`]: robust mode's
+/// covers its lightest and heaviest load).
+pub fn move_positions_for(planner: &Planner, mv: &BenchMove, mode: PlanMode) -> ([f64; 2], [f64; 2]) {
     let m = planner.model();
-    let taut = planner.taut_box_m().ok().flatten();
+    let taut = planner.taut_box_for_m(mode).ok().flatten();
     let at = |axis: Axis, f: f64| {
         let a = m.axis(axis);
         let [lo, hi] = taut.map_or([a.working_min_m, a.working_max_m], |b| b[usize::from(axis == Axis::Y)]);
@@ -151,7 +157,7 @@ pub fn run(planner: &Planner, plant: &PlantParams, modes: &[PlanMode]) -> Result
         let mut results = Vec::new();
         let mut failures = Vec::new();
         for (i, mv) in MOVES.iter().enumerate() {
-            let (from, to) = move_positions(planner, mv);
+            let (from, to) = move_positions_for(planner, mv, mode);
             let start = snap_to_steps(plant, &CraneState::at_rest(m, from[0], from[1])?);
             let req = PlanRequest { start, goal_m: to, mode };
             // Plan time: the best of three runs of the same request (the plans are identical;

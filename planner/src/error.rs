@@ -48,9 +48,10 @@ pub enum PlannerError {
     /// At rest at a position, a cable's static tension is outside the tension limits:
     /// no plan can start or end there.
     #[error(
-        "{which}: cable {cable} of {module} carries {tension_n:.3} N at rest at {axis} = {position_m} m, \
-         outside [{min_n} N + its step ripple {ripple_n:.3} N, {max_n} N] (tension_min_n plus the ringing of \
-         one motor step, times step_ripple_factor; tension_max_n)"
+        "{which}: cable {cable} of {module} carries {tension_n:.3} N at rest at {axis} = {position_m} m with a \
+         {mass_kg:.3} kg load, outside [{min_n} N + its step ripple {ripple_n:.3} N, {max_n} N] (tension_min_n plus \
+         the ringing of one motor step, times step_ripple_factor; tension_max_n; robust mode checks the lightest \
+         and heaviest load it covers, robust_mass_fraction)"
     )]
     StaticTension {
         /// "start" or "goal".
@@ -65,6 +66,9 @@ pub enum PlannerError {
         position_m: f64,
         /// Static tension (N).
         tension_n: f64,
+        /// The load mass of the check (kg): the configured one, or in robust mode the lightest
+        /// or heaviest load it covers.
+        mass_kg: f64,
         /// The cable's step ripple there, times `step_ripple_factor` (N): the tension must be
         /// at least `min_n` plus this.
         ripple_n: f64,

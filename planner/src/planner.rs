@@ -325,14 +325,42 @@ impl Planner {
         traj
     }
 
+    /// The first cable (index, static tension N, step ripple N) whose tension at rest at
+    /// `(x, y)` with a load of `mass_kg`, less its step ripple, is below `tension_min_n +
+    /// extra_n`, or which is above `tension_max_n`.
+    fn static_violation(
+        &self,
+        x_m: f64,
+        y_m: f64,
+        mass_kg: f64,
+        extra_n: f64,
+    ) -> Result<Option<(usize, f64, f64)>, PlannerError> {
+        let m = &self.model;
+        let k = KinematicState { x_m, y_m, ..Default::default() };
+        let t = cable_tensions(m, &SwingParams::nominal(m), mass_kg, &k, &SwingState::default(), m.frame_half_width_m)?;
+        let ripple = m.step_ripple_n(x_m, y_m);
+        Ok(t.cables_n
+            .iter()
+            .zip(ripple)
+            .position(|(&t, r)| !(t - r >= m.tension_min_n + extra_n && t <= m.tension_max_n))
+            .map(|c| (c, t.cables_n[c], ripple[c])))
+    }
+
     /// The largest box `[[x_lo, x_hi], [y_lo, y_hi]]` (m) around the working area's centre
     /// in which, at rest, every cable's tension less its step ripple stays at least
-    /// `tension_min_n + tension_margin_n`: where a plan may start and end (a grid of
-    /// [`TAUT_GRID`]² points over the working area, the box grown side by side while its new
-    /// edge is all taut). `None` when even the centre is not.
+    /// `tension_min_n + tension_margin_n` with the configured load: where a swing-free plan may
+    /// start and end (a grid of [`TAUT_GRID`]² points over the working area, the box grown
+    /// side by side while its new edge is all taut). `None` when even the centre is not.
     pub fn taut_box_m(&self) -> Result<Option<[[f64; 2]; 2]>, PlannerError> {
+        self.taut_box_for_m(PlanMode::SwingFree)
+    }
+
+    /// [`Self::taut_box_m`] for the loads `mode` plans for: in robust mode the lightest and
+    /// the heaviest load it covers (`robust_mass_fraction`), whose box is smaller where the
+    /// step ripple counts (the ripple does not scale with the load, the static tension does).
+    pub fn taut_box_for_m(&self, mode: PlanMode) -> Result<Option<[[f64; 2]; 2]>, PlannerError> {
         let m = &self.model;
-        let p = SwingParams::nominal(m);
+        let masses = self.mass_cases(mode == PlanMode::Robust);
         let (ax, ay) = (m.axis(Axis::X), m.axis(Axis::Y));
         let at = |a: &AxisModel, i: usize| {
             a.working_min_m + (a.working_max_m - a.working_min_m) * i as f64 / TAUT_GRID as f64
@@ -341,14 +369,11 @@ impl Planner {
         for (i, row) in ok.iter_mut().enumerate() {
             for (j, cell) in row.iter_mut().enumerate() {
                 let (x, y) = (at(ax, i), at(ay, j));
-                let k = KinematicState { x_m: x, y_m: y, ..Default::default() };
-                let t = cable_tensions(m, &p, m.load_mass_kg, &k, &SwingState::default(), m.frame_half_width_m)?;
-                let r = m.step_ripple_n(x, y);
-                *cell = t
-                    .cables_n
-                    .iter()
-                    .zip(r)
-                    .all(|(t, r)| t - r >= m.tension_min_n + self.params.tension_margin_n && *t <= m.tension_max_n);
+                let mut taut = true;
+                for &mass in &masses {
+                    taut &= self.static_violation(x, y, mass, self.params.tension_margin_n)?.is_none();
+                }
+                *cell = taut;
             }
         }
         let c = TAUT_GRID / 2;
@@ -420,15 +445,12 @@ impl Planner {
             lim("swing angle (rad)", phi, self.params.swing_max_rad)?;
             lim("swing rate (rad/s)", dphi, 10.0)?;
         }
-        // Static tensions along the straight path, at rest.
-        let p = SwingParams::nominal(m);
+        // Static tensions along the straight path, at rest, for every load the mode plans for.
+        let masses = self.mass_cases(req.mode == PlanMode::Robust);
         for i in 0..=40 {
             let f = i as f64 / 40.0;
             let x = start_pos[0] + f * (req.goal_m[0] - start_pos[0]);
             let y = start_pos[1] + f * (req.goal_m[1] - start_pos[1]);
-            let k = KinematicState { x_m: x, y_m: y, ..Default::default() };
-            let t = cable_tensions(m, &p, m.load_mass_kg, &k, &SwingState::default(), m.frame_half_width_m)?;
-            let ripple = m.step_ripple_n(x, y);
             let which = if i == 0 {
                 "start"
             } else if i == 40 {
@@ -436,8 +458,8 @@ impl Planner {
             } else {
                 "path"
             };
-            for (c, &tn) in t.cables_n.iter().enumerate() {
-                if !(tn >= m.tension_min_n + ripple[c] && tn <= m.tension_max_n) {
+            for &mass_kg in &masses {
+                if let Some((c, tension_n, ripple_n)) = self.static_violation(x, y, mass_kg, 0.0)? {
                     let (module, cable) = Tensions::name(c);
                     let (axis, pos) = if c < 4 { (Axis::Y, y) } else { (Axis::X, x) };
                     return Err(PlannerError::StaticTension {
@@ -446,8 +468,9 @@ impl Planner {
                         cable,
                         axis: axis.name(),
                         position_m: pos,
-                        tension_n: tn,
-                        ripple_n: ripple[c],
+                        tension_n,
+                        mass_kg,
+                        ripple_n,
                         min_n: m.tension_min_n,
                         max_n: m.tension_max_n,
                     });

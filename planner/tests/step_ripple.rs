@@ -116,3 +116,39 @@ fn taut_box_and_refused_goals_follow_the_factor() {
     assert!(plain.duration_s <= plan.duration_s * (1.0 + 1e-3), "{} vs {}", plain.duration_s, plan.duration_s);
     assert!(plain.evaluation.min_tension_n < plan.evaluation.min_tension_n + 1e-9);
 }
+
+/// Robust mode covers a load `robust_mass_fraction` lighter and heavier; the step ripple does
+/// not scale with the load, its static tension does. So with the ripple counted its taut box
+/// ends earlier towards +x than the swing-free one, a goal between the two is refused at once naming the
+/// lighter load (before, the search ran to its longest horizon and gave up on "the tension
+/// constraint"), and a move to the robust box's corner plans. Without the ripple both boxes
+/// are the whole working area.
+#[test]
+fn robust_mode_keeps_its_lightest_load_taut() {
+    let off = planner(0.0);
+    assert_eq!(off.taut_box_for_m(PlanMode::Robust).unwrap(), off.taut_box_m().unwrap());
+    let p = planner(1.0);
+    let swing_free = p.taut_box_m().unwrap().unwrap();
+    let robust = p.taut_box_for_m(PlanMode::Robust).unwrap().unwrap();
+    // Near +x, where HMCM 3's cable 1 carries little, the lighter load's box ends earlier.
+    // (Each box is grown greedily side by side, so its other sides may differ either way.)
+    assert!(robust[0][1] < swing_free[0][1] - 0.02, "{robust:?} against {swing_free:?}");
+
+    let start = CraneState::at_rest(p.model(), 0.0, 0.0).unwrap();
+    let between = [swing_free[0][1], 0.0];
+    assert!(p.plan(&PlanRequest { start, goal_m: between, mode: PlanMode::SwingFree }).is_ok());
+    let e = p.plan(&PlanRequest { start, goal_m: between, mode: PlanMode::Robust }).unwrap_err();
+    let light = p.model().load_mass_kg * (1.0 - p.params().robust_mass_fraction);
+    match &e {
+        PlannerError::StaticTension { which, mass_kg, .. } => {
+            assert!(*which == "path" || *which == "goal", "{e}");
+            assert!((mass_kg - light).abs() < 1e-12, "{e}");
+        }
+        other => panic!("unexpected {other}"),
+    }
+    assert!(e.to_string().contains("kg load"), "{e}");
+
+    let corner = [robust[0][1], robust[1][1]];
+    let plan = p.plan(&PlanRequest { start, goal_m: corner, mode: PlanMode::Robust }).unwrap();
+    assert!(plan.evaluation.min_rippled_tension_n >= p.model().tension_min_n, "{:?}", plan.evaluation);
+}
