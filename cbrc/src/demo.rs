@@ -10,7 +10,7 @@ use crate::stack::{request, running, sibling_binary};
 use anyhow::{bail, Context, Result};
 use cbrc_model::config::CraneConfig;
 use cbrc_model::plant::{residual_swing_m, RESIDUAL_WINDOW_S};
-use cbrc_planner::{Planner, PlannerParams};
+use cbrc_planner::{PlanMode, Planner, PlannerParams};
 use cbrc_shm_schema::{command, get_text, topic, Command, HalState, HalStatus, SimTruth};
 use clap::Args;
 use serde_json::json;
@@ -46,11 +46,12 @@ const CORNER_INSET: f64 = 0.1;
 /// ring a cable below `tension_min_n`), [`CORNER_INSET`] inside it and rounded to whole
 /// centimetres towards its centre, then back to the origin. Near the x span ends, outside that
 /// box, the simulated steppers ring HMCM 3's cables to 0 N for milliseconds whatever the plan.
-/// Also the planner's `tension_min_n` (N).
-fn sequence() -> Result<([[f64; 2]; 5], f64)> {
+/// Robust mode's box covers the lightest and heaviest load it plans for
+/// ([`Planner::taut_box_for_m`]). Also the planner's `tension_min_n` (N).
+fn sequence(mode: PlanMode) -> Result<([[f64; 2]; 5], f64)> {
     let cfg = CraneConfig::prototype();
     let planner = Planner::new(&cfg, PlannerParams { step_ripple_factor: 1.0, ..PlannerParams::default() })?;
-    let [bx, by] = planner.taut_box_m()?.context("the prototype's taut box is empty")?;
+    let [bx, by] = planner.taut_box_for_m(mode)?.context("the prototype's taut box is empty")?;
     let inset = |[lo, hi]: [f64; 2]| {
         let h = CORNER_INSET * 0.5 * (hi - lo);
         [((lo + h) * 100.0).ceil() / 100.0, ((hi - h) * 100.0).floor() / 100.0]
@@ -100,7 +101,8 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     if a.backend != "sim" && a.backend != "serial-emu" {
         bail!("--backend {:?} is not available: allowed sim or serial-emu", a.backend);
     }
-    let (sequence, tension_min_n) = sequence()?;
+    let box_mode = if a.mode == "robust" { PlanMode::Robust } else { PlanMode::SwingFree };
+    let (sequence, tension_min_n) = sequence(box_mode)?;
     let instance = format!("demo{}", std::process::id());
     let mut cmd = std::process::Command::new(sibling_binary("cbrc")?);
     cmd.args(["up", "--quiet", "--instance", &instance, "--backend", &a.backend]);
@@ -280,29 +282,33 @@ pub fn run(a: &DemoArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cbrc_planner::{CraneState, PlanMode, PlanRequest};
+    use cbrc_planner::{CraneState, PlanRequest};
 
-    /// Every leg of the demo's sequence is a move the planner accepts with the step ripple
-    /// kept above `tension_min_n` (`step_ripple_factor = 1` refuses goals where a single step
-    /// rings a cable below it), and the corners span most of the working area's taut part.
+    /// Every leg of the demo's sequence, swing-free and robust, is a move the planner accepts
+    /// in that mode with the step ripple kept above `tension_min_n` (`step_ripple_factor = 1`
+    /// refuses goals where a single step rings a cable below it, robust mode for its lightest
+    /// load too), and the corners span most of the working area's taut part.
     #[test]
     fn the_demo_moves_between_taut_goals() {
-        let (seq, tmin) = sequence().unwrap();
-        assert!(tmin > 0.0);
         let cfg = CraneConfig::prototype();
         let planner =
             Planner::new(&cfg, PlannerParams { step_ripple_factor: 1.0, ..PlannerParams::default() }).unwrap();
-        let mut from = [0.0, 0.0];
-        for goal in seq {
-            let start = CraneState::at_rest(planner.model(), from[0], from[1]).unwrap();
-            let plan = planner.plan(&PlanRequest { start, goal_m: goal, mode: PlanMode::SwingFree });
-            assert!(plan.is_ok(), "{from:?} -> {goal:?}: {:?}", plan.err());
-            from = goal;
+        for (mode, x_span) in [(PlanMode::SwingFree, 0.3), (PlanMode::Robust, 0.25)] {
+            let (seq, tmin) = sequence(mode).unwrap();
+            assert!(tmin > 0.0);
+            let mut from = [0.0, 0.0];
+            for goal in seq {
+                let start = CraneState::at_rest(planner.model(), from[0], from[1]).unwrap();
+                let plan = planner.plan(&PlanRequest { start, goal_m: goal, mode });
+                assert!(plan.is_ok(), "{mode:?} {from:?} -> {goal:?}: {:?}", plan.err());
+                from = goal;
+            }
+            let span = |k: usize| {
+                let (lo, hi) =
+                    seq.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), g| (l.min(g[k]), h.max(g[k])));
+                hi - lo
+            };
+            assert!(span(0) > x_span && span(1) > 0.4, "{mode:?} {seq:?}");
         }
-        let span = |k: usize| {
-            let (lo, hi) = seq.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), g| (l.min(g[k]), h.max(g[k])));
-            hi - lo
-        };
-        assert!(span(0) > 0.3 && span(1) > 0.4, "{seq:?}");
     }
 }
