@@ -54,7 +54,7 @@ pub enum PlannerError {
          and heaviest load it covers, robust_mass_fraction)"
     )]
     StaticTension {
-        /// "start" or "goal".
+        /// "start", "path" (the straight line between them) or "goal".
         which: &'static str,
         /// Module name ("HMCM 3" or "HMCMs 1/2").
         module: &'static str,

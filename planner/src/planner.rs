@@ -725,24 +725,24 @@ impl Planner {
         }))
     }
 
-    /// An axis at rest and not swinging, less than a motor step from its goal.
-    fn sub_step_at_rest(&self, task: &AxisTask, swing: &SwingState) -> bool {
+    /// An axis that starts at rest and not swinging, within `distance_rad` of its goal.
+    fn at_rest_within(task: &AxisTask, swing: &SwingState, distance_rad: f64) -> bool {
         let (phi, dphi) = swing.of(task.axis);
         task.start.dalpha_rad_s == 0.0
             && task.start.ddalpha_rad_s2 == 0.0
             && phi == 0.0
             && dphi == 0.0
-            && (task.goal - task.start.alpha_rad).abs() < self.model.axis(task.axis).step_rad
+            && (task.goal - task.start.alpha_rad).abs() < distance_rad
+    }
+
+    /// An axis at rest and not swinging, less than a motor step from its goal.
+    fn sub_step_at_rest(&self, task: &AxisTask, swing: &SwingState) -> bool {
+        Self::at_rest_within(task, swing, self.model.axis(task.axis).step_rad)
     }
 
     /// An axis at rest at its goal without swing needs no plan.
     fn trivial(&self, task: &AxisTask, swing: &SwingState) -> bool {
-        let (phi, dphi) = swing.of(task.axis);
-        task.start.dalpha_rad_s == 0.0
-            && task.start.ddalpha_rad_s2 == 0.0
-            && (task.start.alpha_rad - task.goal).abs() < 1e-12
-            && phi == 0.0
-            && dphi == 0.0
+        Self::at_rest_within(task, swing, 1e-12)
     }
 
     /// Minimum feasible horizon of one axis: widen from the lower bound, then bisect.
