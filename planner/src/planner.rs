@@ -369,11 +369,13 @@ impl Planner {
         for (i, row) in ok.iter_mut().enumerate() {
             for (j, cell) in row.iter_mut().enumerate() {
                 let (x, y) = (at(ax, i), at(ay, j));
-                let mut taut = true;
+                *cell = true;
                 for &mass in &masses {
-                    taut &= self.static_violation(x, y, mass, self.params.tension_margin_n)?.is_none();
+                    if self.static_violation(x, y, mass, self.params.tension_margin_n)?.is_some() {
+                        *cell = false;
+                        break;
+                    }
                 }
-                *cell = taut;
             }
         }
         let c = TAUT_GRID / 2;
