@@ -141,6 +141,8 @@ enum FinalFail {
     Infeasible(Axis),
     Solver(Axis, String),
     NoConvergence(String),
+    /// The evaluation of the checked plan failed: passed on as it is.
+    Evaluation(PlannerError),
 }
 
 /// Result of one axis' minimum-time search: horizon (s), knots, QP solves.
@@ -263,8 +265,8 @@ impl Planner {
         };
         let mut qp_solves = 0;
         let mut scp_iterations = 0;
-        let trajectory = match req.mode {
-            PlanMode::TimeOptimal => mv.trajectory(),
+        let (trajectory, evaluation) = match req.mode {
+            PlanMode::TimeOptimal => self.evaluated(mv.trajectory(), req.start.swing)?,
             PlanMode::Zv | PlanMode::Zvd => {
                 let at_rest = [Axis::X, Axis::Y].iter().all(|&a| {
                     let s = req.start.alpha.get(a);
@@ -276,17 +278,16 @@ impl Planner {
                         detail: "input shaping needs the axes at rest at the start".into(),
                     });
                 }
-                mv.shaped(&self.model, if req.mode == PlanMode::Zv { Shaper::Zv } else { Shaper::Zvd })?
+                let shaped = mv.shaped(&self.model, if req.mode == PlanMode::Zv { Shaper::Zv } else { Shaper::Zvd })?;
+                self.evaluated(shaped, req.start.swing)?
             }
             PlanMode::SwingFree | PlanMode::Robust => {
-                let (tr, solves, iters) = self.plan_qp(req, &goal, &mv, req.mode == PlanMode::Robust)?;
+                let (tr, ev, solves, iters) = self.plan_qp(req, &goal, &mv, req.mode == PlanMode::Robust)?;
                 qp_solves = solves;
                 scp_iterations = iters;
-                tr
+                (tr, ev)
             }
         };
-        let trajectory = self.snap_into_limits(trajectory);
-        let evaluation = evaluate(&self.model, &trajectory, req.start.swing)?;
 
         Ok(Plan {
             mode: req.mode,
@@ -323,6 +324,14 @@ impl Planner {
             }
         }
         traj
+    }
+
+    /// The trajectory snapped into the limits ([`Self::snap_into_limits`]) and its evaluation
+    /// on the nonlinear model from swing state `swing`.
+    fn evaluated(&self, traj: Trajectory, swing: SwingState) -> Result<(Trajectory, Evaluation), PlannerError> {
+        let traj = self.snap_into_limits(traj);
+        let ev = evaluate(&self.model, &traj, swing)?;
+        Ok((traj, ev))
     }
 
     /// The first cable (index, static tension N, step ripple N) whose tension at rest at
@@ -514,7 +523,7 @@ impl Planner {
         goal: &PerAxis<f64>,
         mv: &TimeOptimalMove,
         robust: bool,
-    ) -> Result<(Trajectory, usize, usize), PlannerError> {
+    ) -> Result<(Trajectory, Evaluation, usize, usize), PlannerError> {
         let variants = self.variants(robust);
         let tasks: Vec<AxisTask> = [Axis::X, Axis::Y]
             .into_iter()
@@ -636,7 +645,8 @@ impl Planner {
         if horizon <= 0.0 {
             // At rest at the goal, not swinging: the empty plan.
             let knots = vec![req.start.alpha; 2];
-            return Ok((Trajectory { dt_s: 1e-3, knots }, solves, 0));
+            let (traj, ev) = self.evaluated(Trajectory { dt_s: 1e-3, knots }, req.start.swing)?;
+            return Ok((traj, ev, solves, 0));
         }
         // An axis whose own minimum time is shorter than the common horizon runs at its own
         // pace and then holds still at its goal (its end knot `⌈N T_i / T⌉`), instead of being
@@ -689,7 +699,7 @@ impl Planner {
             };
             let failed =
                 match self.final_scp(&tasks, &req.start, horizon, ends, start_refs, &variants, robust, &mut solves) {
-                    Ok((traj, iters)) => return Ok((traj, solves, iters)),
+                    Ok((traj, ev, iters)) => return Ok((traj, ev, solves, iters)),
                     Err(FinalFail::Infeasible(axis)) => {
                         last_err = Some(PlannerError::Infeasible {
                             horizon_s: horizon,
@@ -707,6 +717,7 @@ impl Planner {
                         });
                         vec![axis_index(axis)]
                     }
+                    Err(FinalFail::Evaluation(e)) => return Err(e),
                     Err(FinalFail::NoConvergence(detail)) => {
                         last_err = Some(PlannerError::NoConvergence {
                             iterations: self.params.max_scp_iterations,
@@ -1250,7 +1261,7 @@ impl Planner {
         variants: &[SwingParams],
         robust: bool,
         solves: &mut usize,
-    ) -> Result<(Trajectory, usize), FinalFail> {
+    ) -> Result<(Trajectory, Evaluation, usize), FinalFail> {
         let n = self.params.grid_steps;
         let h = horizon / n as f64;
         let mut last = String::new();
@@ -1373,8 +1384,19 @@ impl Planner {
             }
             refs = new_refs;
             let traj = assemble(Axis::X, &refs[0], &refs[1], h);
-            match self.check(&traj, start, variants, robust) {
-                Ok(()) => return Ok((traj, it + 1)),
+            // The plan's own evaluation (snapped into the limits, 5 s tail) runs on the other
+            // core while the check decides whether this iterate is the plan: 3 % of a median
+            // plan's time, measured; when the check fails it is dropped.
+            let (checked, evaluated) = std::thread::scope(|scope| {
+                let eval = scope.spawn(|| self.evaluated(traj.clone(), start.swing));
+                let checked = self.check(&traj, start, variants, robust);
+                (checked, eval.join().unwrap_or_else(|_| Err(thread_failed())))
+            });
+            match checked {
+                Ok(()) => {
+                    let (traj, ev) = evaluated.map_err(FinalFail::Evaluation)?;
+                    return Ok((traj, ev, it + 1));
+                }
                 Err(why) => {
                     if std::env::var_os("CBRC_PLANNER_DEBUG").is_some() {
                         eprintln!("scp iteration {it} at {horizon:.3} s: {why}");

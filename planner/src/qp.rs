@@ -138,6 +138,8 @@ pub(crate) struct AxisSolution {
     pub slack: f64,
     /// The largest single slack and its name.
     pub worst_slack: (f64, &'static str),
+    /// Largest `|φ_k|` of any swing model over knots `1..=N` (rad).
+    pub max_swing_rad: f64,
 }
 
 /// How a solve ended.
@@ -208,10 +210,16 @@ fn csc_from_row_ordered(m: usize, n: usize, rows: &[usize], cols: &[usize], vals
 /// search thread and plan: nothing is shared between plans.
 #[derive(Default)]
 pub(crate) struct SolverCache {
-    kept: Option<Kept>,
-    /// Solves that reused the kept solver.
+    /// At most [`KEPT_SOLVERS`], the most recently used last.
+    kept: Vec<Kept>,
+    /// Solves that reused a kept solver.
     pub reused: usize,
+    /// Trials whose solution without the angle boxes left them, solved again with them.
+    pub rechecked: usize,
 }
+
+/// Solvers a cache keeps: a trial's relaxed problem and, when that left a box, the whole one.
+const KEPT_SOLVERS: usize = 2;
 
 struct Kept {
     shape: Shape,
@@ -333,9 +341,44 @@ impl Qp<'_> {
         self.solve_with(&mut SolverCache::default())
     }
 
-    /// Builds and solves the QP, reusing the solver `cache` kept from the previous solve when
+    /// Builds and solves the QP, reusing a solver of `cache` kept from an earlier solve when
     /// this problem has the same structure (see [`SolverCache`]).
+    ///
+    /// A trial of the search (soft terminal, fast) is solved first without the drum-angle and
+    /// swing-angle boxes, which seldom bind: if its solution keeps within them it is the
+    /// solution of the whole problem (a relaxation's optimum that is feasible for the original
+    /// is optimal for it), otherwise the whole problem is solved. On the benchmark moves the
+    /// relaxed trial has a sixth fewer rows and the boxes were needed on none of them
+    /// (`a_solve_that_leaves_a_box_is_solved_again_with_it` covers the other case).
     pub fn solve_with(&self, cache: &mut SolverCache) -> QpOutcome {
+        if !self.fast {
+            return self.solve_rows(cache, true);
+        }
+        let relaxed = self.solve_rows(cache, false);
+        match &relaxed {
+            QpOutcome::Solved(sols) if sols.iter().zip(&self.blocks).all(|(s, b)| self.within_angle_boxes(s, b)) => {
+                relaxed
+            }
+            // The relaxation infeasible: so is the whole problem.
+            QpOutcome::Infeasible => relaxed,
+            _ => {
+                cache.rechecked += 1;
+                self.solve_rows(cache, true)
+            }
+        }
+    }
+
+    /// Whether a solution keeps its drum angles within the block's limits and its swing within
+    /// `swing_max_rad`, to the trial's solver accuracy.
+    fn within_angle_boxes(&self, sol: &AxisSolution, block: &AxisBlock) -> bool {
+        let l = &block.limits;
+        let tol_rad = TRIAL_TOL * (l.alpha_max_rad - l.alpha_min_rad).abs().max(1.0);
+        sol.alpha.iter().skip(1).all(|&a| a >= l.alpha_min_rad - tol_rad && a <= l.alpha_max_rad + tol_rad)
+            && sol.max_swing_rad <= self.swing_max_rad * (1.0 + TRIAL_TOL)
+    }
+
+    /// Builds and solves the QP, with or without the boxes on `α` and `φ`.
+    fn solve_rows(&self, cache: &mut SolverCache, with_angle_boxes: bool) -> QpOutcome {
         let t_build = std::time::Instant::now();
         let n = self.n;
         let consistent = n > 0
@@ -479,11 +522,15 @@ impl Qp<'_> {
                 ineq.row(&[e(var, -1.0)], -lo);
             };
             for k in 1..=n {
-                boxed(&mut ineq, lay.alpha(k), l.alpha_min_rad, l.alpha_max_rad);
+                if with_angle_boxes {
+                    boxed(&mut ineq, lay.alpha(k), l.alpha_min_rad, l.alpha_max_rad);
+                }
                 boxed(&mut ineq, lay.v(k), -l.dalpha_max_rad_s, l.dalpha_max_rad_s);
                 boxed(&mut ineq, lay.a(k), -l.ddalpha_max_rad_s2, l.ddalpha_max_rad_s2);
-                for m in 0..block.models.len() {
-                    boxed(&mut ineq, lay.phi(m, k), -self.swing_max_rad, self.swing_max_rad);
+                if with_angle_boxes {
+                    for m in 0..block.models.len() {
+                        boxed(&mut ineq, lay.phi(m, k), -self.swing_max_rad, self.swing_max_rad);
+                    }
                 }
             }
             for k in 0..n {
@@ -600,10 +647,10 @@ impl Qp<'_> {
             };
             // Only the first (fast) attempt keeps or reuses a solver: a repeated one starts afresh.
             let shape = fast.then(|| Shape { cones: (m_eq, m_in, soc_dims.clone()), tol_bits: tol.to_bits() });
-            let kept = match (&shape, cache.kept.take()) {
-                (Some(sh), Some(k)) if k.shape == *sh => Some(k),
-                _ => None,
-            };
+            let kept = shape
+                .as_ref()
+                .and_then(|sh| cache.kept.iter().position(|k| k.shape == *sh))
+                .map(|i| cache.kept.remove(i));
             let solved = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 let t0 = std::time::Instant::now();
                 // A kept solver that refuses the data (another sparsity) is replaced by a fresh one.
@@ -619,7 +666,7 @@ impl Qp<'_> {
                 solver.solve();
                 if debug {
                     eprintln!(
-                        "qp: {:.2} ms (build {:.2} ms), n={nv} m={m_total} status={:?} iters={} fast={fast} reused={reused}",
+                        "qp: {:.2} ms (build {:.2} ms), n={nv} m={m_total} status={:?} iters={} fast={fast} reused={reused} angle_boxes={with_angle_boxes}",
                         t0.elapsed().as_secs_f64() * 1e3,
                         t_build.elapsed().as_secs_f64() * 1e3 - t0.elapsed().as_secs_f64() * 1e3,
                         solver.solution.status,
@@ -632,7 +679,10 @@ impl Qp<'_> {
             let (status, x) = match solved {
                 Ok(Ok((v, solver, reused))) => {
                     if let Some(shape) = shape {
-                        cache.kept = Some(Kept { shape, solver });
+                        if cache.kept.len() >= KEPT_SOLVERS {
+                            cache.kept.remove(0);
+                        }
+                        cache.kept.push(Kept { shape, solver });
                         cache.reused += usize::from(reused);
                     }
                     v
@@ -676,7 +726,12 @@ impl Qp<'_> {
                         worst = (s, *name);
                     }
                 }
+                let max_swing_rad = (0..lay.models)
+                    .flat_map(|m| (1..=n).map(move |k| (m, k)))
+                    .map(|(m, k)| phys(lay.phi(m, k)).abs())
+                    .fold(0.0, f64::max);
                 AxisSolution {
+                    max_swing_rad,
                     alpha: (0..=n).map(|k| phys(lay.alpha(k))).collect(),
                     v: (0..=n).map(|k| phys(lay.v(k))).collect(),
                     a: (0..=n).map(|k| phys(lay.a(k))).collect(),
@@ -748,6 +803,42 @@ mod tests {
             soft_terminal: false,
             prox_weight: 0.0,
             fast: false,
+        }
+    }
+
+    /// A fast solve first leaves the drum-angle and swing-angle boxes out; when its solution
+    /// leaves one, the whole problem is solved again and the answer is the whole problem's.
+    /// Here a smooth 2.6 s move is given 0.8 of the swing its relaxed optimum has.
+    #[test]
+    fn a_solve_that_leaves_a_box_is_solved_again_with_it() {
+        let (n, c) = (30, 0.02);
+        let lin = linear_kinematics(n, c);
+        let models = half_metre_pendulum();
+        let problem = |fast: bool, swing_max_rad: f64| Qp {
+            fast,
+            swing_max_rad,
+            ..smooth_move_to_35(n, 2.6 / n as f64, n, &models, &lin)
+        };
+        let mut cache = SolverCache::default();
+        let QpOutcome::Solved(free) = problem(true, 1.0).solve_with(&mut cache) else {
+            panic!("the loose move is not solved")
+        };
+        assert_eq!(cache.rechecked, 0, "a loose swing bound binds");
+        let bound = 0.8 * free[0].max_swing_rad;
+        assert!(bound > 1e-3, "the move hardly swings: {bound} rad");
+        let QpOutcome::Solved(kept) = problem(true, bound).solve_with(&mut cache) else {
+            panic!("the tight move is not solved")
+        };
+        assert_eq!(cache.rechecked, 1, "the relaxed solution was not checked against the bound");
+        assert!(kept[0].max_swing_rad <= bound * (1.0 + 1e-4), "{} rad above {bound} rad", kept[0].max_swing_rad);
+        let QpOutcome::Solved(full) = problem(false, bound).solve() else { panic!("the whole problem is not solved") };
+        for k in 0..=n {
+            assert!(
+                (kept[0].alpha[k] - full[0].alpha[k]).abs() <= 1e-3,
+                "knot {k}: {} vs {}",
+                kept[0].alpha[k],
+                full[0].alpha[k]
+            );
         }
     }
 
