@@ -1,15 +1,17 @@
 //! The QP of one axis at a fixed horizon, solved with clarabel.
 //!
 //! # Variables (per axis, grid `t_k = k h`, `k = 0..=N`)
-//! Drum angle `α_k`, speed `v_k`, acceleration `a_k`, the kinematic acceleration `u_k` that
-//! drives the swing (`ẍ` on axis x, `ÿ` on axis y), each swing model's `φ_k`, `φ̇_k`, and the
-//! jerk `j_k` held over step `k` (`k < N`). Internally every variable is divided by a scale
-//! (its limit) so that the solver sees numbers of order one.
+//! Drum angle `α_k`, speed `v_k`, acceleration `a_k`, each swing model's `φ_k`, `φ̇_k`, and
+//! the jerk `j_k` held over step `k` (`k < N`). Internally every variable is divided by a
+//! scale (its limit) so that the solver sees numbers of order one. The kinematic acceleration
+//! `u_k` that drives the swing (`ẍ` on axis x, `ÿ` on axis y) is affine in `(α_k, v_k, a_k)`
+//! (below) and substituted where it appears, not a variable: a trial's KKT system is then a
+//! tenth smaller.
 //!
 //! # Constraints
 //! - exact triple integrator: `α_{k+1} = α_k + h v_k + h²/2 a_k + h³/6 j_k`, `v_{k+1} = v_k + h a_k
 //!   + h²/2 j_k`, `a_{k+1} = a_k + h j_k`;
-//! - `u_k` linearized about the reference `(α̂, v̂, â)`:
+//! - `u_k`, linearized about the reference `(α̂, v̂, â)`:
 //!   `u_k = x'(α̂) a_k + x''(α̂) v̂ (2 v_k − v̂) + (x''(α̂) â + x'''(α̂) v̂²)(α_k − α̂_k)`;
 //! - each swing model exactly discretized with a first-order hold on `u`
 //!   ([`crate::discretize`]), plus a defect `e_k` that makes the step reproduce the nonlinear
@@ -253,20 +255,17 @@ impl Layout {
     fn a(&self, k: usize) -> usize {
         self.base + 2 * (self.n + 1) + k
     }
-    fn u(&self, k: usize) -> usize {
-        self.base + 3 * (self.n + 1) + k
-    }
     fn phi(&self, m: usize, k: usize) -> usize {
-        self.base + (4 + 2 * m) * (self.n + 1) + k
+        self.base + (3 + 2 * m) * (self.n + 1) + k
     }
     fn dphi(&self, m: usize, k: usize) -> usize {
-        self.base + (5 + 2 * m) * (self.n + 1) + k
+        self.base + (4 + 2 * m) * (self.n + 1) + k
     }
     fn jerk(&self, k: usize) -> usize {
-        self.base + (4 + 2 * self.models) * (self.n + 1) + k
+        self.base + (3 + 2 * self.models) * (self.n + 1) + k
     }
     fn slack(&self, i: usize) -> usize {
-        self.base + (4 + 2 * self.models) * (self.n + 1) + self.n + i
+        self.base + (3 + 2 * self.models) * (self.n + 1) + self.n + i
     }
 }
 
@@ -296,11 +295,9 @@ impl Qp<'_> {
         let l = &block.limits;
         let n = self.n;
         let alpha_s = (l.alpha_max_rad - l.alpha_min_rad).abs().max(1.0);
-        let u_s = Self::u_scale(block);
         scale.extend(std::iter::repeat_n(alpha_s, n + 1));
         scale.extend(std::iter::repeat_n(l.dalpha_max_rad_s, n + 1));
         scale.extend(std::iter::repeat_n(l.ddalpha_max_rad_s2, n + 1));
-        scale.extend(std::iter::repeat_n(u_s, n + 1));
         for m in block.models {
             scale.extend(std::iter::repeat_n(self.swing_max_rad, n + 1));
             scale.extend(std::iter::repeat_n(self.swing_max_rad * m.mode.omega_rad_s(), n + 1));
@@ -406,6 +403,12 @@ impl Qp<'_> {
         }
         let nv = sc.len();
         let e = |c: usize, coef: f64| (c, coef * sc[c]);
+        // `coef · u_k` of a block, with `u_k = c₀ α_k + c₁ v_k + c₂ a_k + c₃` substituted:
+        // the entries on `α_k, v_k, a_k` and the constant `coef · c₃`.
+        let u_terms = |lay: &Layout, lin: &Linearization, k: usize, coef: f64| {
+            let c = lin.u_coef[k];
+            ([e(lay.alpha(k), coef * c[0]), e(lay.v(k), coef * c[1]), e(lay.a(k), coef * c[2])], coef * c[3])
+        };
         let mut eq = Section::default();
         let mut ineq = Section::default();
         let mut soc = Section::default();
@@ -436,27 +439,28 @@ impl Qp<'_> {
                 eq.row(&[e(lay.v(k + 1), 1.0), e(v0, -1.0), e(c0, -h), e(j0, -0.5 * h * h)], 0.0);
                 eq.row(&[e(lay.a(k + 1), 1.0), e(c0, -1.0), e(j0, -h)], 0.0);
             }
-            // Linearized exciting acceleration.
-            for k in 0..=n {
-                let c = block.lin.u_coef[k];
-                eq.row(&[e(lay.u(k), 1.0), e(lay.alpha(k), -c[0]), e(lay.v(k), -c[1]), e(lay.a(k), -c[2])], c[3]);
-            }
-            // Swing models.
+            // Swing models, driven by the linearized exciting acceleration (substituted).
             for (m, spec) in block.models.iter().enumerate() {
                 let d = discretize(&spec.mode, h);
                 for k in 0..n {
                     let def = spec.defects.get(k).copied().unwrap_or([0.0; 2]);
                     for (r, &def_r) in def.iter().enumerate() {
                         let next = if r == 0 { lay.phi(m, k + 1) } else { lay.dphi(m, k + 1) };
+                        let (u0, c0) = u_terms(lay, block.lin, k, -d.gamma0[r]);
+                        let (u1, c1) = u_terms(lay, block.lin, k + 1, -d.gamma1[r]);
                         eq.row(
                             &[
                                 e(next, 1.0),
                                 e(lay.phi(m, k), -d.phi[r][0]),
                                 e(lay.dphi(m, k), -d.phi[r][1]),
-                                e(lay.u(k), -d.gamma0[r]),
-                                e(lay.u(k + 1), -d.gamma1[r]),
+                                u0[0],
+                                u0[1],
+                                u0[2],
+                                u1[0],
+                                u1[1],
+                                u1[2],
                             ],
-                            def_r,
+                            def_r - c0 - c1,
                         );
                     }
                 }
@@ -583,9 +587,13 @@ impl Qp<'_> {
                 let lin = block.lin;
                 base -=
                     d[0] * lin.alpha[k] + d[1] * lin.u_hat[k] + d[2] * lin.phi_hat[0][k] + d[3] * lin.dphi_hat[0][k];
+                // ∂T/∂u · u_k, substituted: its α_k entry joins ∂T/∂α's.
+                let (u, c) = u_terms(lay, lin, k, d[1]);
+                base += c;
                 ent.extend_from_slice(&[
-                    e(lay.alpha(k), d[0]),
-                    e(lay.u(k), d[1]),
+                    (u[0].0, u[0].1 + e(lay.alpha(k), d[0]).1),
+                    u[1],
+                    u[2],
                     e(lay.phi(0, k), d[2]),
                     e(lay.dphi(0, k), d[3]),
                 ]);
