@@ -216,11 +216,11 @@ pub(crate) struct SolverCache {
     kept: Vec<Kept>,
     /// Solves that reused a kept solver.
     pub reused: usize,
-    /// Trials whose solution without the angle boxes left them, solved again with them.
+    /// Fast solves whose solution without the angle boxes left them, solved again with them.
     pub rechecked: usize,
 }
 
-/// Solvers a cache keeps: a trial's relaxed problem and, when that left a box, the whole one.
+/// Solvers a cache keeps: the relaxed problem's and, when a solution left a box, the whole one's.
 const KEPT_SOLVERS: usize = 2;
 
 struct Kept {
@@ -341,12 +341,12 @@ impl Qp<'_> {
     /// Builds and solves the QP, reusing a solver of `cache` kept from an earlier solve when
     /// this problem has the same structure (see [`SolverCache`]).
     ///
-    /// A trial of the search (soft terminal, fast) is solved first without the drum-angle and
-    /// swing-angle boxes, which seldom bind: if its solution keeps within them it is the
+    /// A fast solve (a search trial or a final SCP step) is made first without the drum-angle
+    /// and swing-angle boxes, which seldom bind: if its solution keeps within them it is the
     /// solution of the whole problem (a relaxation's optimum that is feasible for the original
-    /// is optimal for it), otherwise the whole problem is solved. On the benchmark moves the
-    /// relaxed trial has a sixth fewer rows and the boxes were needed on none of them
-    /// (`a_solve_that_leaves_a_box_is_solved_again_with_it` covers the other case).
+    /// is optimal for it), otherwise the whole problem is solved. A coarse trial then has a
+    /// sixth fewer rows; on the benchmark moves no solve needed the whole problem
+    /// (`a_solve_that_leaves_a_box_is_solved_again_with_it` covers that case).
     pub fn solve_with(&self, cache: &mut SolverCache) -> QpOutcome {
         if !self.fast {
             return self.solve_rows(cache, true);
