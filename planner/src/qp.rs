@@ -294,7 +294,7 @@ impl Qp<'_> {
         let slacks = if self.soft_terminal { 3 + 2 * zero_models + amp_models } else { 0 };
         let l = &block.limits;
         let n = self.n;
-        let alpha_s = (l.alpha_max_rad - l.alpha_min_rad).abs().max(1.0);
+        let alpha_s = Self::alpha_scale(l);
         scale.extend(std::iter::repeat_n(alpha_s, n + 1));
         scale.extend(std::iter::repeat_n(l.dalpha_max_rad_s, n + 1));
         scale.extend(std::iter::repeat_n(l.ddalpha_max_rad_s2, n + 1));
@@ -305,6 +305,11 @@ impl Qp<'_> {
         scale.extend(std::iter::repeat_n(l.jerk_max_rad_s3, n));
         scale.extend(std::iter::repeat_n(1.0, slacks));
         Layout { base, n, models: block.models.len(), slacks }
+    }
+
+    /// Scale of a block's drum angle (rad): its working range, at least 1 rad.
+    fn alpha_scale(l: &AxisLimits) -> f64 {
+        (l.alpha_max_rad - l.alpha_min_rad).abs().max(1.0)
     }
 
     /// Scale of the exciting acceleration of a block (m/s²): `max |x'| · α̈_max`.
@@ -369,7 +374,7 @@ impl Qp<'_> {
     /// `swing_max_rad`, to the trial's solver accuracy.
     fn within_angle_boxes(&self, sol: &AxisSolution, block: &AxisBlock) -> bool {
         let l = &block.limits;
-        let tol_rad = TRIAL_TOL * (l.alpha_max_rad - l.alpha_min_rad).abs().max(1.0);
+        let tol_rad = TRIAL_TOL * Self::alpha_scale(l);
         sol.alpha.iter().skip(1).all(|&a| a >= l.alpha_min_rad - tol_rad && a <= l.alpha_max_rad + tol_rad)
             && sol.max_swing_rad <= self.swing_max_rad * (1.0 + TRIAL_TOL)
     }
