@@ -197,6 +197,8 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
         "min_tension_n": plant.min_tension_n,
         "max_tension_n": plant.max_tension_n,
         "slack_events": plant.slack_events,
+        "min_tension_at_s": plant.min_tension_at.0,
+        "min_tension_cable": cable_name(plant.min_tension_at.1),
         "steps_lost": plant.steps_lost,
         "pendulum_lengths_m": lengths_json(&planner),
         "limits": limits_json(&planner),
@@ -231,8 +233,61 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
             plant.min_tension_n,
             plant.max_tension_n
         );
+        if let Some(warning) = low_tension_warning(cfg, &planner, mode, &plant)? {
+            eprintln!("{warning}");
+        }
     }
     Ok(())
+}
+
+/// The configuration's name of a cable in the plant's order (HMCM 1 cables 1, 2; HMCM 2's; HMCM 3's).
+fn cable_name(index: usize) -> String {
+    format!("hmcm{}.cable{}", index / 2 + 1, index % 2 + 1)
+}
+
+/// A warning when a cable fell below `tension_min_n` on the plant, saying why it can and what
+/// keeps it taut: the plan keeps its smooth tensions above the margin, the steppers' single
+/// steps ring the cables about them.
+fn low_tension_warning(
+    cfg: &CraneConfig,
+    planner: &Planner,
+    mode: PlanMode,
+    plant: &cbrc_planner::plant_eval::PlantReport,
+) -> Result<Option<String>> {
+    let t_min = planner.model().tension_min_n;
+    if plant.min_tension_n >= t_min {
+        return Ok(None);
+    }
+    let (at_s, cable) = plant.min_tension_at;
+    let mut w = format!(
+        "warning: on the plant, cable {} fell to {:.3} N at {at_s:.3} s, below tension_min_n = {t_min} N ({} slack events).",
+        cable_name(cable),
+        plant.min_tension_n,
+        plant.slack_events
+    );
+    let factor = planner.params().step_ripple_factor;
+    if factor < 1.0 {
+        let taut = Planner::new(cfg, PlannerParams { step_ripple_factor: 1.0, ..PlannerParams::from_config(cfg)? })?;
+        let region = match taut.taut_box_for_m(mode)? {
+            Some([x, y]) => {
+                format!("x in [{:.3}, {:.3}] m, y in [{:.3}, {:.3}] m for this mode", x[0], x[1], y[0], y[1])
+            }
+            None => "empty for this configuration".to_string(),
+        };
+        let _ = write!(
+            w,
+            " Each motor step rings the cables about the plan's smooth tensions; with step_ripple_factor = {factor} \
+             (in [planner]) the plan does not keep that ringing above tension_min_n. With 1 it does, and it refuses \
+             goals where one step alone would take a cable below it: the region left is {region}."
+        );
+    } else {
+        let _ = write!(
+            w,
+            " The plan keeps {factor} x one step's modelled ringing above tension_min_n; the ringing of a train of \
+             steps (slow stepping near the cables' axial resonance, steps falling in phase) can go deeper."
+        );
+    }
+    Ok(Some(w))
 }
 
 /// `cbrc bench planner`.
