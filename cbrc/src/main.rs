@@ -139,7 +139,9 @@ enum EvalCommand {
 
 #[derive(Debug, clap::Args)]
 struct EvalEstimatorCommand {
-    /// Crane configuration (TOML); default: the paper's prototype, embedded.
+    /// Crane configuration (TOML); default: the paper's prototype, embedded. Its geometry, masses,
+    /// motors and limits are used; the load cells are each scenario's own (DESIGN.md §3.8's two,
+    /// or the single_* scenarios' one, at 80 SPS), not the file's [[load_cells]].
     #[arg(long, value_name = "FILE")]
     config: Option<std::path::PathBuf>,
     #[command(flatten)]

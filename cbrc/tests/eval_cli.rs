@@ -1,0 +1,75 @@
+//! `cbrc eval estimator` through the real binary: the JSON of the [estimator] issue, a
+//! configuration file, and bad arguments.
+
+use serde_json::Value;
+use std::process::{Command, Output};
+
+fn cbrc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cbrc")).args(args).output().expect("run cbrc")
+}
+
+fn json_of(out: &Output) -> Value {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("one JSON object on stdout")
+}
+
+#[test]
+fn eval_json_has_the_issue_keys_and_a_detected_slip() {
+    let v = json_of(&cbrc(&["eval", "estimator", "--scenario", "step_loss", "--json"]));
+    let list = v["scenarios"].as_array().expect("scenarios");
+    assert_eq!(list.len(), 1);
+    let s = &list[0];
+    assert_eq!(s["name"], "step_loss");
+    for key in ["pos_rmse_m", "swing_rmse_rad", "mass_err_rel", "step_loss_detect_ms"] {
+        assert!(s[key].as_f64().is_some_and(f64::is_finite), "{key} in {s}");
+    }
+    // The scenario slips a whole electrical cycle while moving: found within the issue's 200 ms.
+    let detect_ms = s["step_loss_detect_ms"].as_f64().unwrap();
+    assert!(detect_ms > 0.0 && detect_ms <= 200.0, "{s}");
+    assert!(s["pos_rmse_m"].as_f64().unwrap() < 5e-3, "{s}");
+    assert!(v["updates_per_s"].as_f64().is_some_and(|u| u > 0.0), "{v}");
+}
+
+#[test]
+fn eval_with_a_config_file_and_no_slip_reports_null_detection() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("crane.toml");
+    // The prototype with a heavier load: the filter's configured mass follows the file.
+    let text = include_str!("../../config/prototype.toml").replace("mass_kg = 0.55", "mass_kg = 0.65");
+    assert!(text.contains("mass_kg = 0.65"));
+    std::fs::write(&path, text).unwrap();
+    let v = json_of(&cbrc(&[
+        "eval",
+        "estimator",
+        "--config",
+        path.to_str().unwrap(),
+        "--scenario",
+        "workspace",
+        "--json",
+        "--no-bench",
+    ]));
+    let s = &v["scenarios"][0];
+    assert_eq!(s["name"], "workspace");
+    assert!(s["step_loss_detect_ms"].is_null(), "{s}");
+    assert!(s["mass_err_rel"].as_f64().unwrap() < 0.05, "{s}");
+    assert!(v["updates_per_s"].is_null());
+    // The file was used: the same scenario with the embedded prototype's load differs.
+    let d = json_of(&cbrc(&["eval", "estimator", "--scenario", "workspace", "--json", "--no-bench"]));
+    assert_ne!(s["pos_rmse_m"], d["scenarios"][0]["pos_rmse_m"], "{s} / {d}");
+}
+
+#[test]
+fn bad_scenarios_and_configs_exit_2_naming_what_is_wrong() {
+    let out = cbrc(&["eval", "estimator", "--scenario", "nope", "--no-bench"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("\"nope\"") && err.contains("workspace") && err.contains("single_hmcm1"), "{err}");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(&path, format!("{}\n[bogus]\nx = 1\n", include_str!("../../config/prototype.toml"))).unwrap();
+    let out = cbrc(&["eval", "estimator", "--config", path.to_str().unwrap(), "--no-bench"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("bogus") && err.contains("expected one of"), "{err}");
+    assert!(out.stdout.is_empty());
+}
