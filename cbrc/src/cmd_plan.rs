@@ -260,7 +260,7 @@ fn low_tension_warning(
     }
     let (at_s, cable) = plant.min_tension_at;
     let mut w = format!(
-        "warning: on the plant, cable {} fell to {:.3} N at {at_s:.3} s, below tension_min_n = {t_min} N ({} slack events).",
+        "warning: on the plant, cable {} fell to {:.3} N at {at_s:.3} s, below tension_min_n = {t_min} N (slack events: {}).",
         cable_name(cable),
         plant.min_tension_n,
         plant.slack_events

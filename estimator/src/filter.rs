@@ -1075,7 +1075,8 @@ impl Estimator {
     /// (`h_k` the cable's tension Jacobian on the swings, `Φ` the free pendulums' transition),
     /// which the accumulators [`JumpState`] collect, carried to the present time, over an
     /// exponential window of [`crate::model::Tuning::jump_window_s`]. With the prior
-    /// `Λ₀ = diag(1/σ₀²)` of the initial swing uncertainty, `δ̂ = (M + Λ₀)⁻¹ b` is the jump's
+    /// `Λ₀ = diag(1/σ₀²)` of a jump's size ([`crate::model::Tuning::jump_swing_sigma_rad`] and
+    /// its rate), `δ̂ = (M + Λ₀)⁻¹ b` is the jump's
     /// estimate and `bᵀ δ̂` the test statistic (on white innovations at most χ²(4) on average,
     /// the window's weights making it conservative). Above
     /// [`crate::model::Tuning::jump_threshold`] the jump is applied to the state, its uncertainty
@@ -1128,10 +1129,10 @@ impl Estimator {
             return;
         }
         let prior = [
-            t.initial_swing_sigma_rad,
-            t.initial_swing_rate_sigma_rad_s,
-            t.initial_swing_sigma_rad,
-            t.initial_swing_rate_sigma_rad_s,
+            t.jump_swing_sigma_rad,
+            t.jump_swing_rate_sigma_rad_s,
+            t.jump_swing_sigma_rad,
+            t.jump_swing_rate_sigma_rad_s,
         ];
         let reg = nalgebra::Matrix4::from_fn(|i, j| m[i][j] + if i == j { prior[i].powi(-2) } else { 0.0 });
         let Some(ch) = reg.cholesky() else {
@@ -1306,8 +1307,8 @@ impl Estimator {
         let swings: &[usize] = if module == 3 { &[0] } else { &[0, 1] };
         for &a in swings {
             let [_, _, _, is, isr] = idx::AXIS[a];
-            self.p[(is, is)] += (t.disturbance_reopen_rel * t.initial_swing_sigma_rad).powi(2);
-            self.p[(isr, isr)] += (t.disturbance_reopen_rel * t.initial_swing_rate_sigma_rad_s).powi(2);
+            self.p[(is, is)] += (t.disturbance_reopen_rel * t.jump_swing_sigma_rad).powi(2);
+            self.p[(isr, isr)] += (t.disturbance_reopen_rel * t.jump_swing_rate_sigma_rad_s).powi(2);
         }
         self.cells[c].nis_long = 0.0;
     }
@@ -1615,10 +1616,10 @@ mod tests {
         }
         let t = e.phys.p.tuning;
         let prior = [
-            t.initial_swing_sigma_rad,
-            t.initial_swing_rate_sigma_rad_s,
-            t.initial_swing_sigma_rad,
-            t.initial_swing_rate_sigma_rad_s,
+            t.jump_swing_sigma_rad,
+            t.jump_swing_rate_sigma_rad_s,
+            t.jump_swing_sigma_rad,
+            t.jump_swing_rate_sigma_rad_s,
         ];
         let b = nalgebra::Vector4::from(e.jump.b);
         // Least squares alone (M⁻¹ b): exact for noise-free innovations, up to the integration.

@@ -235,7 +235,8 @@ pub struct Tuning {
     pub disturbance_ringing_factor: f64,
     /// Shortest time between two disturbance re-openings (s). Default 0.3.
     pub disturbance_holdoff_s: f64,
-    /// Swing uncertainty added at a disturbance, relative to the initial one (standard deviations).
+    /// Swing uncertainty added at a disturbance, relative to [`Self::jump_swing_sigma_rad`] and
+    /// [`Self::jump_swing_rate_sigma_rad_s`] (standard deviations).
     /// Default 0.5.
     pub disturbance_reopen_rel: f64,
     /// Swing-jump detector: time constant of its exponential window (s). The detector is a
@@ -261,13 +262,28 @@ pub struct Tuning {
     /// The swing-jump test decides only once its window has collected this long since it started
     /// afresh (s): a few samples fit any four swing states. Default 0.2.
     pub jump_min_age_s: f64,
+    /// Prior standard deviation of a swing jump's angles (rad): the regularization of the
+    /// swing-jump test's estimate, and (times [`Self::disturbance_reopen_rel`]) the swing
+    /// uncertainty the disturbance detector re-opens. Default 0.05 (a push of about 3°).
+    pub jump_swing_sigma_rad: f64,
+    /// Prior standard deviation of a swing jump's rates (rad/s), as [`Self::jump_swing_sigma_rad`].
+    /// Default 0.2.
+    pub jump_swing_rate_sigma_rad_s: f64,
     /// Innovation gate (standard deviations): samples beyond it are rejected and counted (up to
     /// five in a row; then the sample is used, the disturbance detector having re-opened the
     /// swing). Default 6.
     pub gate_sigma: f64,
-    /// Initial standard deviation of the swing angles (rad). Default 0.05 (about 3°).
+    /// Initial standard deviation of the swing angles (rad). Default 0.005 (0.3°, 2.5 mm at the
+    /// load): the stack starts with the load hanging still, and a swing at start-up (a restart
+    /// while it still swings, a bump) is found by the swing-jump test as a push is. The cells
+    /// see the swing weakly (1 to 2.5 N/rad), so a wide prior is learnt slowly: with 0.05 (the
+    /// default until 2026-12-23) the swing was still uncertain by about 1.7 mm after 30 s, and
+    /// position RMSE was 1.30 mm with three times the cells' noise (0.87 mm now) and 1.88 mm
+    /// with a single cell (0.47 mm); an unknown start swing of 1.7° and 2.9° costs 0.98 mm
+    /// instead of 0.89 mm (README, Estimation).
     pub initial_swing_sigma_rad: f64,
-    /// Initial standard deviation of the swing rates (rad/s). Default 0.2.
+    /// Initial standard deviation of the swing rates (rad/s). Default 0.02 (the rate amplitude
+    /// of a free swing of [`Self::initial_swing_sigma_rad`], `ω σ`).
     pub initial_swing_rate_sigma_rad_s: f64,
     /// Initial standard deviation of the load mass, relative to the configured mass. Default 0.5.
     pub initial_mass_sigma_rel: f64,
@@ -311,9 +327,11 @@ impl Default for Tuning {
             jump_threshold: 10.0,
             jump_sample_sigma: 4.0,
             jump_min_age_s: 0.2,
+            jump_swing_sigma_rad: 0.05,
+            jump_swing_rate_sigma_rad_s: 0.2,
             gate_sigma: 6.0,
-            initial_swing_sigma_rad: 0.05,
-            initial_swing_rate_sigma_rad_s: 0.2,
+            initial_swing_sigma_rad: 0.005,
+            initial_swing_rate_sigma_rad_s: 0.02,
             initial_mass_sigma_rel: 0.5,
             initial_offset_sigma_steps: 0.5,
         }
@@ -475,6 +493,8 @@ impl EstimatorParams {
             ("tuning.ring_corner_hz", t.ring_corner_hz, 1e-3, 1e6),
             ("tuning.ring_cross_coupling", t.ring_cross_coupling, 0.0, 1.0),
             ("tuning.initial_swing_sigma_rad", t.initial_swing_sigma_rad, 1e-6, 1.0),
+            ("tuning.jump_swing_sigma_rad", t.jump_swing_sigma_rad, 1e-6, 1.0),
+            ("tuning.jump_swing_rate_sigma_rad_s", t.jump_swing_rate_sigma_rad_s, 1e-6, 10.0),
             ("tuning.initial_swing_rate_sigma_rad_s", t.initial_swing_rate_sigma_rad_s, 1e-6, 10.0),
             ("tuning.initial_mass_sigma_rel", t.initial_mass_sigma_rel, 1e-4, 10.0),
             ("tuning.initial_offset_sigma_steps", t.initial_offset_sigma_steps, 1e-3, 1e4),

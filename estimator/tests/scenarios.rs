@@ -91,7 +91,6 @@ fn load_cell_noise_x3_swing_and_mass() {
 }
 
 #[test]
-#[ignore = "requirement not met: load-cell noise x3 position RMSE measured 1.30 mm (> 1 mm): the load swing is noise-limited at rest"]
 fn load_cell_noise_x3_position() {
     let r = run("noise_x3");
     assert!(r.pos_rmse_m <= POS_MAX_M, "pos RMSE {} m", r.pos_rmse_m);

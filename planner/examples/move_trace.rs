@@ -2,11 +2,11 @@
 //! cable tensions every control period around the lowest tension, and each axis' step times. A
 //! diagnostic for work on the planner.
 //!
-//! `cargo run --release -p cbrc-planner --example move_trace -- (MOVE | --move X0,Y0,X1,Y1) [--factor F] [--window S]`
+//! `cargo run --release -p cbrc-planner --example move_trace -- (MOVE | --move X0,Y0,X1,Y1) [--factor F] [--window S] [--robust]`
 
 use cbrc_model::config::CraneConfig;
 use cbrc_model::plant::{self, Plant, Start};
-use cbrc_planner::bench::{move_positions, MOVES};
+use cbrc_planner::bench::{move_positions_for, MOVES};
 use cbrc_planner::plant_eval::{plant_params, snap_to_steps};
 use cbrc_planner::{CraneState, PlanMode, PlanRequest, Planner, PlannerParams};
 
@@ -15,11 +15,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut window = 0.05;
     let mut index = None;
     let mut custom: Option<([f64; 2], [f64; 2])> = None;
+    let mut mode = PlanMode::SwingFree;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--factor" => factor = args.next().ok_or("--factor needs a value")?.parse()?,
             "--window" => window = args.next().ok_or("--window needs a value")?.parse()?,
+            "--robust" => mode = PlanMode::Robust,
             "--move" => {
                 let v: Vec<f64> = args
                     .next()
@@ -40,10 +42,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let pp = plant_params(&cfg)?;
     let (from, to) = match custom {
         Some(m) => m,
-        None => move_positions(&planner, MOVES.get(index.ok_or("which move?")?).ok_or("no such move")?),
+        None => move_positions_for(&planner, MOVES.get(index.ok_or("which move?")?).ok_or("no such move")?, mode),
     };
     let start = snap_to_steps(&pp, &CraneState::at_rest(planner.model(), from[0], from[1])?);
-    let plan = planner.plan(&PlanRequest { start, goal_m: to, mode: PlanMode::SwingFree })?;
+    let plan = planner.plan(&PlanRequest { start, goal_m: to, mode })?;
     println!("{from:?} -> {to:?}: {:.3} s, model min tension {:.3} N", plan.duration_s, plan.evaluation.min_tension_n);
     let spr = [pp.steps_per_rad(plant::Axis::X), pp.steps_per_rad(plant::Axis::Y)];
     let steps_at = |t: f64| {
