@@ -1,7 +1,8 @@
 //! `cbrc eval estimator`: runs the plant simulator with its sensors through the estimator's
 //! evaluation scenarios in lockstep and prints the errors against the simulator's truth (a table,
-//! or one JSON object with `--json`). The logic lives in `cbrc_estimator::eval`; this is the
-//! command-line layer.
+//! or one JSON object with `--json`), and with `--seeds N` the spread of each scenario's
+//! position RMSE over the plant's noise seeds 1 to N. The logic lives in
+//! `cbrc_estimator::eval`; this is the command-line layer.
 
 use anyhow::Context;
 use cbrc_estimator::eval::{self, ScenarioResult};
@@ -23,6 +24,36 @@ pub struct EvalEstimatorArgs {
     /// Skip the speed benchmark (`updates_per_s` is then null).
     #[arg(long)]
     pub no_bench: bool,
+    /// Also run every scenario with the plant's noise seeds 1 to N (1 to 100) and report the
+    /// spread of its position RMSE: one seed's figure can be lucky. Default 1 (the scenario's
+    /// own seed only).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=100))]
+    pub seeds: u64,
+}
+
+/// Position RMSE of a scenario over the plant's noise seeds `1..=n` (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct SeedSpread {
+    min: f64,
+    median: f64,
+    max: f64,
+    /// Seeds whose position RMSE is at most 1 mm, the requirement.
+    within_1mm: usize,
+}
+
+fn seed_spread(cfg: &CraneConfig, s: &eval::Scenario, n: u64) -> anyhow::Result<SeedSpread> {
+    let mut v = Vec::with_capacity(n as usize);
+    for seed in 1..=n {
+        let mut s = s.clone();
+        s.seed = seed;
+        let (r, _, _) =
+            eval::run_scenario(cfg, &s, false).with_context(|| format!("scenario {} seed {seed}", s.name))?;
+        v.push(r.pos_rmse_m);
+    }
+    v.sort_by(f64::total_cmp);
+    let mid = v.len() / 2;
+    let median = if v.len() % 2 == 1 { v[mid] } else { 0.5 * (v[mid - 1] + v[mid]) };
+    Ok(SeedSpread { min: v[0], median, max: v[v.len() - 1], within_1mm: v.iter().filter(|&&p| p <= 1e-3).count() })
 }
 
 /// Runs the evaluation on the crane `cfg`.
@@ -33,16 +64,19 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
         Some(name) => vec![eval::scenario(name)?],
     };
     let mut results: Vec<ScenarioResult> = Vec::with_capacity(scenarios.len());
+    let mut spreads: Vec<Option<SeedSpread>> = Vec::with_capacity(scenarios.len());
     for s in &scenarios {
         let (r, _, _) = eval::run_scenario(cfg, s, false).with_context(|| format!("scenario {}", s.name))?;
         results.push(r);
+        spreads.push(if args.seeds > 1 { Some(seed_spread(cfg, s, args.seeds)?) } else { None });
     }
     let updates_per_s = if args.no_bench { None } else { Some(eval::bench_updates_per_s()?) };
     if args.json {
         let list: Vec<_> = results
             .iter()
-            .map(|r| {
-                json!({
+            .zip(&spreads)
+            .map(|(r, spread)| {
+                let mut v = json!({
                     "name": r.name,
                     "pos_rmse_m": r.pos_rmse_m,
                     "swing_rmse_rad": r.swing_rmse_rad,
@@ -60,7 +94,17 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
                     "samples_too_old": r.counters.samples_too_old,
                     "open_loop_at_end": r.open_loop_at_end,
                     "simulated_s": r.simulated_s,
-                })
+                });
+                if let Some(sp) = spread {
+                    v["pos_rmse_m_over_seeds"] = json!({
+                        "seeds": args.seeds,
+                        "min": sp.min,
+                        "median": sp.median,
+                        "max": sp.max,
+                        "within_1mm": sp.within_1mm,
+                    });
+                }
+                v
             })
             .collect();
         println!("{}", json!({ "scenarios": list, "updates_per_s": updates_per_s }));
@@ -69,9 +113,19 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
             "{:<22} {:>10} {:>10} {:>9} {:>10} {:>9} {:>6} {:>7}",
             "scenario", "pos_rmse", "pos_max", "swing", "mass_err", "slip_det", "gated", "NEES"
         );
-        for r in &results {
+        for (r, spread) in results.iter().zip(&spreads) {
+            let seeds = spread.map_or(String::new(), |sp| {
+                format!(
+                    "   seeds 1-{}: {:.3}/{:.3}/{:.3} mm (min/median/max), {} within 1 mm",
+                    args.seeds,
+                    sp.min * 1e3,
+                    sp.median * 1e3,
+                    sp.max * 1e3,
+                    sp.within_1mm
+                )
+            });
             println!(
-                "{:<22} {:>8.3}mm {:>8.2}mm {:>8.3}° {:>9.3}% {:>9} {:>6} {:>7.1}",
+                "{:<22} {:>8.3}mm {:>8.2}mm {:>8.3}° {:>9.3}% {:>9} {:>6} {:>7.1}{seeds}",
                 r.name,
                 r.pos_rmse_m * 1e3,
                 r.pos_max_err_m * 1e3,

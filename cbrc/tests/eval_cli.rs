@@ -73,3 +73,24 @@ fn bad_scenarios_and_configs_exit_2_naming_what_is_wrong() {
     assert!(err.contains("bogus") && err.contains("expected one of"), "{err}");
     assert!(out.stdout.is_empty());
 }
+
+#[test]
+fn seeds_report_the_spread_of_the_position_rmse() {
+    let v = json_of(&cbrc(&["eval", "estimator", "--scenario", "noise_x3", "--seeds", "3", "--json", "--no-bench"]));
+    let s = &v["scenarios"][0];
+    let sp = &s["pos_rmse_m_over_seeds"];
+    let f = |k: &str| sp[k].as_f64().unwrap_or_else(|| panic!("{k} in {sp}"));
+    assert_eq!(sp["seeds"], 3);
+    assert!(f("min") <= f("median") && f("median") <= f("max"), "{sp}");
+    assert!(f("min") < f("max"), "three seeds, one figure: {sp}");
+    // The scenario's own seed is 1, one of the three.
+    let own = s["pos_rmse_m"].as_f64().unwrap();
+    assert!(f("min") <= own && own <= f("max"), "{own} outside {sp}");
+    assert!(sp["within_1mm"].as_u64().unwrap() <= 3);
+    // Without --seeds there is no spread; out of range is refused.
+    let v = json_of(&cbrc(&["eval", "estimator", "--scenario", "noise_x3", "--json", "--no-bench"]));
+    assert!(v["scenarios"][0].get("pos_rmse_m_over_seeds").is_none());
+    let out = cbrc(&["eval", "estimator", "--seeds", "0", "--no-bench"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("1..=100"));
+}
