@@ -41,19 +41,25 @@ struct SeedSpread {
     within_1mm: usize,
 }
 
-fn seed_spread(cfg: &CraneConfig, s: &eval::Scenario, n: u64) -> anyhow::Result<SeedSpread> {
+/// The spread over seeds `1..=n` of scenario `s`, whose run with its own seed gave `own`.
+fn seed_spread(cfg: &CraneConfig, s: &eval::Scenario, own: &ScenarioResult, n: u64) -> anyhow::Result<SeedSpread> {
     let mut v = Vec::with_capacity(n as usize);
     for seed in 1..=n {
-        let mut s = s.clone();
-        s.seed = seed;
+        if seed == s.seed {
+            v.push(own.pos_rmse_m);
+            continue;
+        }
+        let s = eval::Scenario { seed, ..s.clone() };
         let (r, _, _) =
             eval::run_scenario(cfg, &s, false).with_context(|| format!("scenario {} seed {seed}", s.name))?;
         v.push(r.pos_rmse_m);
     }
-    v.sort_by(f64::total_cmp);
-    let mid = v.len() / 2;
-    let median = if v.len() % 2 == 1 { v[mid] } else { 0.5 * (v[mid - 1] + v[mid]) };
-    Ok(SeedSpread { min: v[0], median, max: v[v.len() - 1], within_1mm: v.iter().filter(|&&p| p <= 1e-3).count() })
+    Ok(SeedSpread {
+        min: v.iter().copied().fold(f64::INFINITY, f64::min),
+        median: crate::replay::median(&v),
+        max: v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        within_1mm: v.iter().filter(|&&p| p <= 1e-3).count(),
+    })
 }
 
 /// Runs the evaluation on the crane `cfg`.
@@ -67,8 +73,8 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
     let mut spreads: Vec<Option<SeedSpread>> = Vec::with_capacity(scenarios.len());
     for s in &scenarios {
         let (r, _, _) = eval::run_scenario(cfg, s, false).with_context(|| format!("scenario {}", s.name))?;
+        spreads.push(if args.seeds > 1 { Some(seed_spread(cfg, s, &r, args.seeds)?) } else { None });
         results.push(r);
-        spreads.push(if args.seeds > 1 { Some(seed_spread(cfg, s, args.seeds)?) } else { None });
     }
     let updates_per_s = if args.no_bench { None } else { Some(eval::bench_updates_per_s()?) };
     if args.json {

@@ -9,6 +9,7 @@
 use crate::plot::{LinePlot, Series};
 use anyhow::{anyhow, Context, Result};
 use cbrc_model::config::{Axis, CraneConfig};
+use cbrc_model::plant::CableId;
 use cbrc_planner::bench::{self, MOVES};
 use cbrc_planner::plant_eval::{plant_params, run_on_plant, snap_to_steps};
 use cbrc_planner::{CraneState, PlanMode, PlanRequest, Planner, PlannerParams};
@@ -240,9 +241,9 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
     Ok(())
 }
 
-/// The configuration's name of a cable in the plant's order (HMCM 1 cables 1, 2; HMCM 2's; HMCM 3's).
+/// The configuration's name of a cable by its index in the plant's order ([`CableId::ALL`]).
 fn cable_name(index: usize) -> String {
-    format!("hmcm{}.cable{}", index / 2 + 1, index % 2 + 1)
+    CableId::ALL.get(index).map_or_else(|| format!("cable {index}"), CableId::to_string)
 }
 
 /// A warning when a cable fell below `tension_min_n` on the plant, saying why it can and what

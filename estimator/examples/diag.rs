@@ -49,8 +49,9 @@ fn set(t: &mut Tuning, key: &str, v: f64) -> Result<(), String> {
         ring_corner_hz, ring_cross_coupling, slip_innovation_n, slip_min_rate_rad_s, slip_confirm_s, slip_confirm_n,
         slip_attribution_s, slip_mean_cycles, slip_sigma_cycles, slip_nis_threshold, disturbance_nis_threshold,
         disturbance_nis_cap, disturbance_ringing_factor, disturbance_holdoff_s, disturbance_reopen_rel, jump_window_s,
-        jump_threshold, jump_sample_sigma, jump_min_age_s, jump_swing_sigma_rad, jump_swing_rate_sigma_rad_s, gate_sigma, initial_swing_sigma_rad,
-        initial_swing_rate_sigma_rad_s, initial_mass_sigma_rel, initial_offset_sigma_steps; slip_run_samples);
+        jump_threshold, jump_sample_sigma, jump_min_age_s, jump_swing_sigma_rad, jump_swing_rate_sigma_rad_s,
+        gate_sigma, initial_swing_sigma_rad, initial_swing_rate_sigma_rad_s, initial_mass_sigma_rel,
+        initial_offset_sigma_steps; slip_run_samples);
     Ok(())
 }
 

@@ -1128,12 +1128,7 @@ impl Estimator {
         if (t_ns.saturating_sub(self.jump.since_ns) as f64) < t.jump_min_age_s * 1e9 {
             return;
         }
-        let prior = [
-            t.jump_swing_sigma_rad,
-            t.jump_swing_rate_sigma_rad_s,
-            t.jump_swing_sigma_rad,
-            t.jump_swing_rate_sigma_rad_s,
-        ];
+        let prior = t.jump_prior();
         let reg = nalgebra::Matrix4::from_fn(|i, j| m[i][j] + if i == j { prior[i].powi(-2) } else { 0.0 });
         let Some(ch) = reg.cholesky() else {
             return;
@@ -1615,12 +1610,7 @@ mod tests {
             energy = energy * decay + nu * nu / s_var;
         }
         let t = e.phys.p.tuning;
-        let prior = [
-            t.jump_swing_sigma_rad,
-            t.jump_swing_rate_sigma_rad_s,
-            t.jump_swing_sigma_rad,
-            t.jump_swing_rate_sigma_rad_s,
-        ];
+        let prior = t.jump_prior();
         let b = nalgebra::Vector4::from(e.jump.b);
         // Least squares alone (M⁻¹ b): exact for noise-free innovations, up to the integration.
         let m_ls = nalgebra::Matrix4::from_fn(|i, j| e.jump.m[i][j]);

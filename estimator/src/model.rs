@@ -276,11 +276,8 @@ pub struct Tuning {
     /// Initial standard deviation of the swing angles (rad). Default 0.005 (0.3°, 2.5 mm at the
     /// load): the stack starts with the load hanging still, and a swing at start-up (a restart
     /// while it still swings, a bump) is found by the swing-jump test as a push is. The cells
-    /// see the swing weakly (1 to 2.5 N/rad), so a wide prior is learnt slowly: with 0.05 (the
-    /// default until 2026-12-23) the swing was still uncertain by about 1.7 mm after 30 s, and
-    /// position RMSE was 1.30 mm with three times the cells' noise (0.87 mm now) and 1.88 mm
-    /// with a single cell (0.47 mm); an unknown start swing of 1.7° and 2.9° costs 0.98 mm
-    /// instead of 0.89 mm (README, Estimation).
+    /// see the swing weakly (1 to 2.5 N/rad), so a wide prior is learnt slowly; the README's
+    /// Estimation section has the figures of 0.05 against 0.005.
     pub initial_swing_sigma_rad: f64,
     /// Initial standard deviation of the swing rates (rad/s). Default 0.02 (the rate amplitude
     /// of a free swing of [`Self::initial_swing_sigma_rad`], `ω σ`).
@@ -289,6 +286,14 @@ pub struct Tuning {
     pub initial_mass_sigma_rel: f64,
     /// Initial standard deviation of the step-loss offsets (motor steps). Default 0.5 (homed).
     pub initial_offset_sigma_steps: f64,
+}
+
+impl Tuning {
+    /// The swing-jump test's prior standard deviations of `[ψ, ψ̇, φ, φ̇]`.
+    pub fn jump_prior(&self) -> [f64; 4] {
+        let (angle, rate) = (self.jump_swing_sigma_rad, self.jump_swing_rate_sigma_rad_s);
+        [angle, rate, angle, rate]
+    }
 }
 
 impl Default for Tuning {
@@ -492,9 +497,9 @@ impl EstimatorParams {
             ("tuning.ring_time_s", t.ring_time_s, 1e-3, 100.0),
             ("tuning.ring_corner_hz", t.ring_corner_hz, 1e-3, 1e6),
             ("tuning.ring_cross_coupling", t.ring_cross_coupling, 0.0, 1.0),
-            ("tuning.initial_swing_sigma_rad", t.initial_swing_sigma_rad, 1e-6, 1.0),
             ("tuning.jump_swing_sigma_rad", t.jump_swing_sigma_rad, 1e-6, 1.0),
             ("tuning.jump_swing_rate_sigma_rad_s", t.jump_swing_rate_sigma_rad_s, 1e-6, 10.0),
+            ("tuning.initial_swing_sigma_rad", t.initial_swing_sigma_rad, 1e-6, 1.0),
             ("tuning.initial_swing_rate_sigma_rad_s", t.initial_swing_rate_sigma_rad_s, 1e-6, 10.0),
             ("tuning.initial_mass_sigma_rel", t.initial_mass_sigma_rel, 1e-4, 10.0),
             ("tuning.initial_offset_sigma_steps", t.initial_offset_sigma_steps, 1e-3, 1e4),
