@@ -16,7 +16,10 @@
 //! driven by the count's error against the planned count (the response to the smooth motion
 //! is the planner's tension model). A step is never taken away from the planned count, and
 //! never delayed by more than one period of the mode. It prints each move's lowest tension
-//! both ways. `MAX_RATE=R` (steps/s) times only the steps of an axis slower than `R`.
+//! both ways. `MAX_RATE=R` (steps/s) times only the steps of an axis slower than `R`;
+//! `ONLY=i` runs benchmark move `i` alone; `DUMP=FILE` writes the rounded run's rows
+//! `t, T(hmcm1.cable1), T(hmcm3.cable1), q_x, q̇_x/ω_x, q_y, q̇_y/ω_y` (N; steps) every
+//! millisecond, to compare the oscillators' ringing with the cells' cables.
 
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::plant::{self, Plant, PlantParams, Start};
@@ -116,15 +119,15 @@ fn run(
     let mut off_since: [Option<f64>; 2] = [None; 2];
     let (mut tmin, mut tmin_at, mut tmin_cable, mut max_err) = (f64::INFINITY, 0.0, 0, 0.0f64);
     let ticks = ((traj.duration_s() + 1.0) / DT_S).ceil() as u64;
+    let mut dump = match (timing, std::env::var("DUMP")) {
+        (None, Ok(path)) => Some(std::io::BufWriter::new(std::fs::File::create(path)?)),
+        _ => None,
+    };
     for k in 1..=ticks {
         let t = k as f64 * DT_S;
         let (ideal, rate) = ideal_at(t);
         for ax in 0..2 {
             let r = ideal[ax].round() as i64;
-            let Some(tm) = timing else {
-                n[ax] = r;
-                continue;
-            };
             let axis = if ax == 0 { Axis::X } else { Axis::Y };
             let pos = planner.model().axis(axis).position_of(ideal[ax] / spr[ax])?;
             let omega = TAU * interp(if ax == 0 { &FX } else { &FY }, pos);
@@ -134,6 +137,11 @@ fn run(
             z[ax] = (d * (re * c + im * s), d * (im * c - re * s));
             z[ax].0 -= ideal[ax] - prev[ax];
             prev[ax] = ideal[ax];
+            let Some(tm) = timing else {
+                z[ax].0 += (r - n[ax]) as f64;
+                n[ax] = r;
+                continue;
+            };
             if n[ax] == r {
                 off_since[ax] = None;
             } else if off_since[ax].is_none() {
@@ -170,6 +178,11 @@ fn run(
             max_err = max_err.max((n[ax] as f64 - ideal[ax]).abs());
         }
         p.step(DT_S, n)?;
+        if let Some(f) = dump.as_mut() {
+            use std::io::Write;
+            let tr = p.truth().tensions_n;
+            writeln!(f, "{t:.3},{},{},{},{},{},{}", tr[0], tr[4], z[0].0, z[0].1, z[1].0, z[1].1)?;
+        }
         for (c, &tn) in p.truth().tensions_n.iter().enumerate() {
             if tn < tmin {
                 (tmin, tmin_at, tmin_cable) = (tn, t, c);
@@ -209,7 +222,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let planner = Planner::new(&cfg, PlannerParams { step_ripple_factor: factor, ..PlannerParams::default() })?;
     let (mut worst_rounded, mut worst_timed) = (f64::INFINITY, f64::INFINITY);
     println!("move  rounded: lowest N (t s, cable)   timed: lowest N (t s, cable), largest count error (steps)");
+    let only: Option<usize> = std::env::var("ONLY").ok().map(|v| v.parse()).transpose()?;
     for (i, mv) in MOVES.iter().enumerate() {
+        if only.is_some_and(|o| o != i) {
+            continue;
+        }
         let (from, to) = move_positions_for(&planner, mv, mode);
         let start = snap_to_steps(&pp, &CraneState::at_rest(planner.model(), from[0], from[1])?);
         let plan = planner.plan(&PlanRequest { start, goal_m: to, mode })?;
