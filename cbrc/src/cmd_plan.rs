@@ -242,7 +242,7 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
 }
 
 /// The configuration's name of a cable by its index in the plant's order ([`CableId::ALL`]).
-fn cable_name(index: usize) -> String {
+pub(crate) fn cable_name(index: usize) -> String {
     CableId::ALL.get(index).map_or_else(|| format!("cable {index}"), CableId::to_string)
 }
 

@@ -30,6 +30,9 @@ pub enum DesignCommand {
     Vrd(VrdArgs),
     /// Accuracy errors from cable stretch (Fig. 10), with and without compensation.
     Errors(ErrorsArgs),
+    /// Where one motor step cannot slacken a cable: static tension, one step's ripple and the
+    /// margin over tension_min_n along each axis, and the planner's taut box.
+    Taut(TautArgs),
 }
 
 /// Options every design command takes.
@@ -103,6 +106,21 @@ pub struct TensionArgs {
     plot: Option<PathBuf>,
 }
 
+/// Arguments of `design taut`.
+#[derive(Debug, Args)]
+pub struct TautArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Positions along each axis' working range, the other axis at its centre (2 to 10000).
+    #[arg(long, default_value_t = 15)]
+    points: usize,
+    /// Also step each motor of the simulated crane once each way from rest at every position
+    /// (2.5 s of simulation each) and report the lowest tension any cable reached: the ripple
+    /// model checked against the plant.
+    #[arg(long)]
+    plant: bool,
+}
+
 /// Arguments of `design tension-sweep`.
 #[derive(Debug, Args)]
 pub struct TensionSweepArgs {
@@ -166,6 +184,7 @@ pub fn run(cmd: DesignCommand) -> Result<()> {
         DesignCommand::TensionSweep(a) => tension_sweep(&a),
         DesignCommand::Vrd(a) => vrd(&a),
         DesignCommand::Errors(a) => errors(&a),
+        DesignCommand::Taut(a) => taut(&a),
     }
 }
 
@@ -502,6 +521,116 @@ fn errors(a: &ErrorsArgs) -> Result<()> {
                 axis.name(), elastic.ea_n, max_of(2), max_of(3), max_of(4) * 1e3, max_of(5) * 1e3, max_of(6) * 1e3
             )
         },
+    );
+    Ok(())
+}
+
+/// `design taut`: where the steppers' single steps leave every cable taut.
+fn taut(a: &TautArgs) -> Result<()> {
+    use cbrc_planner::plant_eval::{one_step_from_rest, plant_params};
+    use cbrc_planner::{CraneState, PlanMode, Planner, PlannerParams};
+    let cfg = load_config(a.common.config.as_deref())?;
+    check_count("points", a.points, 2, 10_000)?;
+    let params = PlannerParams { step_ripple_factor: 1.0, ..PlannerParams::from_config(&cfg)? };
+    let planner = Planner::new(&cfg, params)?;
+    let m = planner.model();
+    let pp = if a.plant { Some(plant_params(&cfg)?) } else { None };
+    let mut axes = Vec::new();
+    let mut text = format!(
+        "At rest with the configured load ({} kg): each cable's static tension less the tension change of one motor step, against tension_min_n = {:.3} N.\n",
+        m.load_mass_kg, m.tension_min_n
+    );
+    for axis in [Axis::X, Axis::Y] {
+        let profile = planner.taut_profile(axis, a.points)?;
+        let other = match axis {
+            Axis::X => profile[0].y_m,
+            Axis::Y => profile[0].x_m,
+        };
+        let other_name = if axis == Axis::X { "y" } else { "x" };
+        text += &format!(
+            "axis {} ({}), {other_name} at {other:.3} m\n  {:>7}  {:<13} {:>9} {:>9} {:>9}{}\n",
+            axis.name(),
+            if axis == Axis::X { "HMCM 3" } else { "HMCMs 1 and 2" },
+            format!("{} m", axis.name()),
+            "lowest cable",
+            "static N",
+            "ripple N",
+            "margin N",
+            if a.plant { "   plant: lowest N after one step of either motor, cable" } else { "" }
+        );
+        let mut points = Vec::new();
+        for p in &profile {
+            let pos = if axis == Axis::X { p.x_m } else { p.y_m };
+            let mut row = json!({
+                "x_m": p.x_m, "y_m": p.y_m, "cable": crate::cmd_plan::cable_name(p.cable),
+                "static_n": p.static_n, "ripple_n": p.ripple_n, "margin_n": p.margin_n,
+            });
+            let mut line = format!(
+                "  {pos:>7.3}  {:<13} {:>9.3} {:>9.3} {:>9.3}",
+                crate::cmd_plan::cable_name(p.cable),
+                p.static_n,
+                p.ripple_n,
+                p.margin_n
+            );
+            if let Some(pp) = &pp {
+                let state = CraneState::at_rest(m, p.x_m, p.y_m)?;
+                let (mut low, mut low_cable) = (f64::INFINITY, 0);
+                for (stepped, direction) in [(Axis::X, 1), (Axis::X, -1), (Axis::Y, 1), (Axis::Y, -1)] {
+                    let (_, lowest) = one_step_from_rest(pp, &state, stepped, direction)?;
+                    for (c, &t) in lowest.iter().enumerate() {
+                        if t < low {
+                            (low, low_cable) = (t, c);
+                        }
+                    }
+                }
+                row["plant_lowest_n"] = json!(low);
+                row["plant_lowest_cable"] = json!(crate::cmd_plan::cable_name(low_cable));
+                line += &format!(
+                    "   {low:>6.3} {}{}",
+                    crate::cmd_plan::cable_name(low_cable),
+                    if low < m.tension_min_n { "  below tension_min_n" } else { "" }
+                );
+            }
+            text += &line;
+            text.push('\n');
+            points.push(row);
+        }
+        axes.push(json!({ "axis": axis.name(), "other_axis_m": other, "points": points }));
+    }
+    let as_json = |b: Option<[[f64; 2]; 2]>| b.map(|[x, y]| json!({ "x": x, "y": y }));
+    let swing_free = planner.taut_box_for_m(PlanMode::SwingFree)?;
+    let robust = planner.taut_box_for_m(PlanMode::Robust)?;
+    let describe = |b: Option<[[f64; 2]; 2]>| {
+        b.map_or_else(
+            || "none (not even the centre)".to_string(),
+            |[x, y]| format!("x in [{:.3}, {:.3}] m, y in [{:.3}, {:.3}] m", x[0], x[1], y[0], y[1]),
+        )
+    };
+    let (wx, wy) = (m.axis(Axis::X), m.axis(Axis::Y));
+    text += &format!(
+        "Taut box (every cable at least tension_min_n + tension_margin_n = {:.3} N above its ripple, over the whole area): {}; \
+         robust mode's (load {:.0} % lighter and heavier): {}. The working range is x in [{:.3}, {:.3}] m, y in [{:.3}, {:.3}] m.\n\
+         Outside the box one step from rest can take a cable below tension_min_n whatever the plan: with step_ripple_factor = 1 \
+         the planner refuses goals there; with 0 (the default) it plans them and the cables may slacken for milliseconds.",
+        m.tension_min_n + planner.params().tension_margin_n,
+        describe(swing_free),
+        100.0 * planner.params().robust_mass_fraction,
+        describe(robust),
+        wx.working_min_m,
+        wx.working_max_m,
+        wy.working_min_m,
+        wy.working_max_m,
+    );
+    emit(
+        a.common.json,
+        json!({
+            "tension_min_n": m.tension_min_n,
+            "tension_margin_n": planner.params().tension_margin_n,
+            "axes": axes,
+            "taut_box_m": { "swing_free": as_json(swing_free), "robust": as_json(robust) },
+            "working_range_m": { "x": [wx.working_min_m, wx.working_max_m], "y": [wy.working_min_m, wy.working_max_m] },
+        }),
+        || text,
     );
     Ok(())
 }

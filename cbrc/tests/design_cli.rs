@@ -184,3 +184,63 @@ fn vrd_refuses_an_impossible_drum_and_unknown_formats() {
     assert!(!out.exists());
     assert_input_error(&["design", "vrd", "--out", tmp("drum.step").to_str().unwrap()], ".csv, .dxf or .svg");
 }
+
+#[test]
+fn taut_reports_each_positions_margin_the_box_and_the_plants_single_step() {
+    let v = json_of(&["design", "taut", "--points", "15", "--plant", "--json"]);
+    let t_min = v["tension_min_n"].as_f64().unwrap();
+    let extra = v["tension_margin_n"].as_f64().unwrap();
+    assert_eq!(t_min, 0.5);
+    let boxes = &v["taut_box_m"];
+    let swing_free = &boxes["swing_free"];
+    let axes = v["axes"].as_array().unwrap();
+    assert_eq!(axes.len(), 2);
+    for (axis, name) in axes.iter().zip(["x", "y"]) {
+        assert_eq!(axis["axis"], name);
+        let points = axis["points"].as_array().unwrap();
+        assert_eq!(points.len(), 15);
+        let range = v["working_range_m"][name].as_array().unwrap();
+        let pos = |p: &Value| p[format!("{name}_m")].as_f64().unwrap();
+        assert_eq!(pos(&points[0]), range[0].as_f64().unwrap());
+        assert_eq!(pos(&points[14]), range[1].as_f64().unwrap());
+        let [lo, hi] = [0, 1].map(|i| swing_free[name][i].as_f64().unwrap());
+        for p in points {
+            let (st, rip, margin) =
+                (p["static_n"].as_f64().unwrap(), p["ripple_n"].as_f64().unwrap(), p["margin_n"].as_f64().unwrap());
+            assert!((margin - (st - rip - t_min)).abs() < 1e-9, "{p}");
+            assert!(st > 0.0 && rip > 0.0, "{p}");
+            assert!(p["cable"].as_str().unwrap().starts_with("hmcm"), "{p}");
+            // The box is where every cable clears tension_min_n + tension_margin_n over its ripple:
+            // the positions along the centre line inside it do.
+            if (lo..=hi).contains(&pos(p)) {
+                assert!(margin >= extra - 1e-9, "inside the box at {}: {p}", pos(p));
+            }
+            let plant = p["plant_lowest_n"].as_f64().unwrap();
+            assert!((0.0..=st + 0.05).contains(&plant), "{p}");
+            // Where the plant's cable stays taut, its drop is within the README's stated
+            // accuracy of the model (0.35-1.2 x: the model ignores the motor's compliance,
+            // which halves the drop where the VRD's lever arm is long).
+            if plant > 0.01 && p["plant_lowest_cable"] == p["cable"] {
+                let ratio = (st - plant) / rip;
+                assert!((0.35..=1.2).contains(&ratio), "plant drop / model ripple {ratio} at {p}");
+            }
+        }
+    }
+    // At the x span end one step from rest alone takes HMCM 3's cable below tension_min_n on
+    // the plant (whatever the plan), and the box ends before it; at the centre it does not.
+    let x_points = axes[0]["points"].as_array().unwrap();
+    assert!(x_points[14]["plant_lowest_n"].as_f64().unwrap() < t_min, "{}", x_points[14]);
+    assert!(x_points[14]["margin_n"].as_f64().unwrap() < 0.0);
+    assert!(x_points[7]["plant_lowest_n"].as_f64().unwrap() > t_min + 1.0, "{}", x_points[7]);
+    assert!(swing_free["x"][1].as_f64().unwrap() < 0.35);
+    // Robust mode's box (the lighter load) lies within the swing-free one.
+    assert!(boxes["robust"]["x"][1].as_f64().unwrap() <= swing_free["x"][1].as_f64().unwrap());
+    // Without --plant: no plant columns; the text names the box.
+    let quick = json_of(&["design", "taut", "--json"]);
+    assert!(quick["axes"][0]["points"][0].get("plant_lowest_n").is_none());
+    let out = cbrc(&["design", "taut", "--points", "3"]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("Taut box") && text.contains("tension_min_n = 0.500 N"), "{text}");
+    assert_input_error(&["design", "taut", "--points", "1"], "--points = 1 is out of range: allowed 2 to 10000");
+}

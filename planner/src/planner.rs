@@ -166,6 +166,24 @@ pub const LIMIT_SNAP_RAD: f64 = 1e-4;
 
 /// Feasibility threshold of the total normalized terminal slack.
 const SLACK_TOL: f64 = 1e-5;
+/// One position of [`Planner::taut_profile`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TautPoint {
+    /// Load position along x relative to the frame (m).
+    pub x_m: f64,
+    /// Frame position along y (m).
+    pub y_m: f64,
+    /// The cable with the least margin (plant order: HMCM 1 cables 1, 2; HMCM 2 cables 1, 2;
+    /// HMCM 3 cables 1, 2).
+    pub cable: usize,
+    /// Its static tension at rest (N).
+    pub static_n: f64,
+    /// Its tension change from one motor step, `EA/L0 · |du/dα| · Δα` (N).
+    pub ripple_n: f64,
+    /// `static_n − ripple_n − tension_min_n` (N).
+    pub margin_n: f64,
+}
+
 /// Grid intervals per axis of [`Planner::taut_box_m`]'s search (1 cm on the prototype).
 pub const TAUT_GRID: usize = 70;
 /// Resolution of the coarse stage of the minimum-time search, relative to the horizon.
@@ -353,6 +371,56 @@ impl Planner {
             .zip(ripple)
             .position(|(&t, r)| !(t - r >= m.tension_min_n + extra_n && t <= m.tension_max_n))
             .map(|c| (c, t.cables_n[c], ripple[c])))
+    }
+
+    /// Along `axis`' working range, at `points` evenly spaced positions with the other axis at
+    /// its working centre, at rest with the configured load: the cable whose static tension
+    /// less one motor step's ripple (the modelled ripple itself, whatever `step_ripple_factor`)
+    /// is lowest, and that margin over `tension_min_n`. Where the margin is negative one step
+    /// from rest can ring that cable below `tension_min_n` whatever the plan
+    /// (`cbrc design taut`).
+    pub fn taut_profile(&self, axis: Axis, points: usize) -> Result<Vec<TautPoint>, PlannerError> {
+        if !(2..=100_000).contains(&points) {
+            return Err(PlannerError::Parameter {
+                name: "points",
+                value: points as f64,
+                allowed: "2 to 100000".into(),
+            });
+        }
+        let m = &self.model;
+        let centre = |a: Axis| 0.5 * (m.axis(a).working_min_m + m.axis(a).working_max_m);
+        let (lo, hi) = (m.axis(axis).working_min_m, m.axis(axis).working_max_m);
+        let mut unscaled = m.clone();
+        unscaled.step_ripple_factor = 1.0;
+        (0..points)
+            .map(|i| {
+                let p = lo + (hi - lo) * i as f64 / (points - 1) as f64;
+                let (x_m, y_m) = match axis {
+                    Axis::X => (p, centre(Axis::Y)),
+                    Axis::Y => (centre(Axis::X), p),
+                };
+                let k = KinematicState { x_m, y_m, ..Default::default() };
+                let t = cable_tensions(
+                    m,
+                    &SwingParams::nominal(m),
+                    m.load_mass_kg,
+                    &k,
+                    &SwingState::default(),
+                    m.frame_half_width_m,
+                )?;
+                let ripple = unscaled.step_ripple_n(x_m, y_m);
+                let margin = |c: usize| t.cables_n[c] - ripple[c] - m.tension_min_n;
+                let cable = (0..6).min_by(|&a, &b| margin(a).total_cmp(&margin(b))).unwrap_or(0);
+                Ok(TautPoint {
+                    x_m,
+                    y_m,
+                    cable,
+                    static_n: t.cables_n[cable],
+                    ripple_n: ripple[cable],
+                    margin_n: margin(cable),
+                })
+            })
+            .collect()
     }
 
     /// The largest box `[[x_lo, x_hi], [y_lo, y_hi]]` (m) around the working area's centre

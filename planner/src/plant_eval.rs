@@ -78,6 +78,41 @@ pub fn snap_to_steps(params: &PlantParams, state: &CraneState) -> CraneState {
     s
 }
 
+/// One motor step of `axis` (`+1` or `−1`) on the plant from rest at `state`'s drum angles
+/// (rounded to steps) after 2 s of settling: each cable's settled tension and its lowest
+/// over the 0.5 s after the step (N, plant order). What one step alone does to the cables,
+/// whatever the plan (the check of [`crate::model::CraneModel::step_ripple_n`]).
+pub fn one_step_from_rest(
+    params: &PlantParams,
+    state: &CraneState,
+    axis: Axis,
+    direction: i64,
+) -> Result<([f64; 6], [f64; 6]), PlannerError> {
+    if direction.abs() != 1 {
+        return Err(PlannerError::Parameter { name: "direction", value: direction as f64, allowed: "+1 or -1".into() });
+    }
+    let dt = 1e-3;
+    let counts = [
+        params.steps_from_alpha(plant::Axis::X, state.alpha.x.alpha_rad),
+        params.steps_from_alpha(plant::Axis::Y, state.alpha.y.alpha_rad),
+    ];
+    let mut p = Plant::new(params, 0, Start::at_rest(counts)).map_err(plant_err)?;
+    for _ in 0..2000 {
+        p.step(dt, counts).map_err(plant_err)?;
+    }
+    let settled = p.truth().tensions_n;
+    let mut target = counts;
+    target[usize::from(axis == Axis::Y)] += direction;
+    let mut lowest = settled;
+    for _ in 0..500 {
+        p.step(dt, target).map_err(plant_err)?;
+        for (l, t) in lowest.iter_mut().zip(p.truth().tensions_n) {
+            *l = l.min(t);
+        }
+    }
+    Ok((settled, lowest))
+}
+
 fn plant_err(e: impl std::fmt::Display) -> PlannerError {
     PlannerError::Plant(e.to_string())
 }

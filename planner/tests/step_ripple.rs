@@ -6,11 +6,10 @@
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::elastic::free_lengths_m;
 use cbrc_model::hmcm::ArcModel;
-use cbrc_model::plant::{self, Plant, Start};
 use cbrc_planner::error::PlannerError;
 use cbrc_planner::params::{PlanMode, PlannerParams};
 use cbrc_planner::planner::{CraneState, PlanRequest, Planner};
-use cbrc_planner::plant_eval::plant_params;
+use cbrc_planner::plant_eval::{one_step_from_rest, plant_params};
 
 fn planner(factor: f64) -> Planner {
     let params = PlannerParams { step_ripple_factor: factor, ..PlannerParams::default() };
@@ -49,26 +48,10 @@ fn ripple_is_the_stretch_change_of_one_step() {
 /// The lowest tension of each cable over 0.5 s after one step of `axis` from rest at `(x, y)`,
 /// below its settled value (N).
 fn plant_drop_after_one_step(x: f64, y: f64, axis: usize, dir: i64) -> [f64; 6] {
-    let cfg = CraneConfig::prototype();
-    let pp = plant_params(&cfg).unwrap();
-    let m = planner(0.0);
-    let st = CraneState::at_rest(m.model(), x, y).unwrap();
-    let spr = [pp.steps_per_rad(plant::Axis::X), pp.steps_per_rad(plant::Axis::Y)];
-    let steps = [(st.alpha.x.alpha_rad * spr[0]).round() as i64, (st.alpha.y.alpha_rad * spr[1]).round() as i64];
-    let mut p = Plant::new(&pp, 0, Start::at_rest(steps)).unwrap();
-    for _ in 0..2000 {
-        p.step(1e-3, steps).unwrap();
-    }
-    let settled = p.truth().tensions_n;
-    let mut target = steps;
-    target[axis] += dir;
-    let mut low = settled;
-    for _ in 0..500 {
-        p.step(1e-3, target).unwrap();
-        for (l, t) in low.iter_mut().zip(p.truth().tensions_n) {
-            *l = l.min(t);
-        }
-    }
+    let pp = plant_params(&CraneConfig::prototype()).unwrap();
+    let st = CraneState::at_rest(planner(0.0).model(), x, y).unwrap();
+    let axis = if axis == 0 { Axis::X } else { Axis::Y };
+    let (settled, low) = one_step_from_rest(&pp, &st, axis, dir).unwrap();
     std::array::from_fn(|c| settled[c] - low[c])
 }
 
@@ -151,4 +134,37 @@ fn robust_mode_keeps_its_lightest_load_taut() {
     let corner = [robust[0][1], robust[1][1]];
     let plan = p.plan(&PlanRequest { start, goal_m: corner, mode: PlanMode::Robust }).unwrap();
     assert!(plan.evaluation.min_rippled_tension_n >= p.model().tension_min_n, "{:?}", plan.evaluation);
+}
+
+#[test]
+fn taut_profile_is_the_static_tension_less_the_unscaled_ripple() {
+    // The profile ignores step_ripple_factor: the same at 0 and 1.
+    let (off, on) = (planner(0.0), planner(1.0));
+    for axis in [Axis::X, Axis::Y] {
+        let a = off.taut_profile(axis, 8).unwrap();
+        assert_eq!(a, on.taut_profile(axis, 8).unwrap());
+        let m = off.model();
+        for p in &a {
+            let mut scaled = m.clone();
+            scaled.step_ripple_factor = 1.0;
+            let ripple = scaled.step_ripple_n(p.x_m, p.y_m);
+            assert_eq!(p.ripple_n, ripple[p.cable]);
+            assert!((p.margin_n - (p.static_n - p.ripple_n - m.tension_min_n)).abs() < 1e-12);
+            // The named cable has the least margin of the six.
+            let k = cbrc_planner::dynamics::KinematicState { x_m: p.x_m, y_m: p.y_m, ..Default::default() };
+            let t = cbrc_planner::dynamics::cable_tensions(
+                m,
+                &cbrc_planner::dynamics::SwingParams::nominal(m),
+                m.load_mass_kg,
+                &k,
+                &cbrc_planner::dynamics::SwingState::default(),
+                m.frame_half_width_m,
+            )
+            .unwrap();
+            for c in 0..6 {
+                assert!(t.cables_n[c] - ripple[c] - m.tension_min_n >= p.margin_n - 1e-12, "cable {c} at {p:?}");
+            }
+        }
+    }
+    assert!(matches!(off.taut_profile(Axis::X, 1), Err(PlannerError::Parameter { name: "points", .. })));
 }
