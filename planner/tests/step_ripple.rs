@@ -161,8 +161,8 @@ fn taut_profile_is_the_static_tension_less_the_unscaled_ripple() {
                 m.frame_half_width_m,
             )
             .unwrap();
-            for c in 0..6 {
-                assert!(t.cables_n[c] - ripple[c] - m.tension_min_n >= p.margin_n - 1e-12, "cable {c} at {p:?}");
+            for (c, (tc, rc)) in t.cables_n.iter().zip(ripple).enumerate() {
+                assert!(tc - rc - m.tension_min_n >= p.margin_n - 1e-12, "cable {c} at {p:?}");
             }
         }
     }
