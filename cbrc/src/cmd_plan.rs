@@ -279,7 +279,8 @@ fn low_tension_warning(
             w,
             " Each motor step rings the cables about the plan's smooth tensions; with step_ripple_factor = {factor} \
              (in [planner]) the plan does not keep that ringing above tension_min_n. With 1 it does, and it refuses \
-             goals where one step alone would take a cable below it: the region left is {region}."
+             goals where one step alone would take a cable below it: the region left is {region} \
+             (`cbrc design taut` shows the margin along each axis)."
         );
     } else {
         let _ = write!(
