@@ -217,9 +217,8 @@ fn taut_reports_each_positions_margin_the_box_and_the_plants_single_step() {
             }
             let plant = p["plant_lowest_n"].as_f64().unwrap();
             assert!((0.0..=st + 0.05).contains(&plant), "{p}");
-            // Where the plant's cable stays taut, its drop is within the README's stated
-            // accuracy of the model (0.35-1.2 x: the model ignores the motor's compliance,
-            // which halves the drop where the VRD's lever arm is long).
+            // Where the plant's cable stays taut, its drop is within the model's measured
+            // accuracy (README, Designing a crane: 0.38-1.12 x over the span).
             if plant > 0.01 && p["plant_lowest_cable"] == p["cable"] {
                 let ratio = (st - plant) / rip;
                 assert!((0.35..=1.2).contains(&ratio), "plant drop / model ripple {ratio} at {p}");

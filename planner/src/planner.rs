@@ -166,6 +166,7 @@ pub const LIMIT_SNAP_RAD: f64 = 1e-4;
 
 /// Feasibility threshold of the total normalized terminal slack.
 const SLACK_TOL: f64 = 1e-5;
+
 /// One position of [`Planner::taut_profile`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TautPoint {
