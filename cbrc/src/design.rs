@@ -119,6 +119,10 @@ pub struct TautArgs {
     /// model checked against the plant.
     #[arg(long)]
     plant: bool,
+    /// Write a plot of each axis' lowest tension after one step (model, and plant with
+    /// --plant) against the position, with tension_min_n, to this SVG file.
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
 }
 
 /// Arguments of `design tension-sweep`.
@@ -536,6 +540,7 @@ fn taut(a: &TautArgs) -> Result<()> {
     let m = planner.model();
     let pp = if a.plant { Some(plant_params(&cfg)?) } else { None };
     let mut axes = Vec::new();
+    let mut series = Vec::new();
     let mut text = format!(
         "At rest with the configured load ({} kg): each cable's static tension less the tension change of one motor step, against tension_min_n = {:.3} N.\n",
         m.load_mass_kg, m.tension_min_n
@@ -559,8 +564,10 @@ fn taut(a: &TautArgs) -> Result<()> {
             if a.plant { "   plant: lowest N after one step of either motor, cable" } else { "" }
         );
         let mut points = Vec::new();
+        let (mut model_curve, mut plant_curve) = (Vec::new(), Vec::new());
         for p in &profile {
             let pos = if axis == Axis::X { p.x_m } else { p.y_m };
+            model_curve.push((pos, p.static_n - p.ripple_n));
             let mut row = json!({
                 "x_m": p.x_m, "y_m": p.y_m, "cable": crate::cmd_plan::cable_name(p.cable),
                 "static_n": p.static_n, "ripple_n": p.ripple_n, "margin_n": p.margin_n,
@@ -583,6 +590,7 @@ fn taut(a: &TautArgs) -> Result<()> {
                         }
                     }
                 }
+                plant_curve.push((pos, low));
                 row["plant_lowest_n"] = json!(low);
                 row["plant_lowest_cable"] = json!(crate::cmd_plan::cable_name(low_cable));
                 line += &format!(
@@ -596,6 +604,28 @@ fn taut(a: &TautArgs) -> Result<()> {
             points.push(row);
         }
         axes.push(json!({ "axis": axis.name(), "other_axis_m": other, "points": points }));
+        series.push(Series {
+            name: format!("{}: model, static less one step's ripple", axis.name()),
+            points: model_curve,
+        });
+        if !plant_curve.is_empty() {
+            series.push(Series { name: format!("{}: plant, lowest after one step", axis.name()), points: plant_curve });
+        }
+    }
+    if let Some(path) = &a.plot {
+        let (lo, hi) = (
+            m.axis(Axis::X).working_min_m.min(m.axis(Axis::Y).working_min_m),
+            m.axis(Axis::X).working_max_m.max(m.axis(Axis::Y).working_max_m),
+        );
+        series
+            .push(Series { name: "tension_min_n".into(), points: vec![(lo, m.tension_min_n), (hi, m.tension_min_n)] });
+        LinePlot {
+            title: "The lowest cable tension after one motor step from rest (the other axis at its centre)",
+            x_label: "position along the axis  [m]",
+            y_label: "tension  [N]",
+            series,
+        }
+        .write_svg(path)?;
     }
     let as_json = |b: Option<[[f64; 2]; 2]>| b.map(|[x, y]| json!({ "x": x, "y": y }));
     let swing_free = planner.taut_box_for_m(PlanMode::SwingFree)?;

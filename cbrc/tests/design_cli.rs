@@ -234,6 +234,11 @@ fn taut_reports_each_positions_margin_the_box_and_the_plants_single_step() {
     assert!(swing_free["x"][1].as_f64().unwrap() < 0.35);
     // Robust mode's box (the lighter load) lies within the swing-free one.
     assert!(boxes["robust"]["x"][1].as_f64().unwrap() <= swing_free["x"][1].as_f64().unwrap());
+    let svg = tmp("taut.svg");
+    let plotted = json_of(&["design", "taut", "--points", "5", "--json", "--plot", svg.to_str().unwrap()]);
+    assert_eq!(plotted["axes"][0]["points"].as_array().unwrap().len(), 5);
+    let drawing = std::fs::read_to_string(&*svg).unwrap();
+    assert!(drawing.starts_with("<svg") && drawing.contains("tension_min_n"), "{}", &drawing[..200.min(drawing.len())]);
     // Without --plant: no plant columns; the text names the box.
     let quick = json_of(&["design", "taut", "--json"]);
     assert!(quick["axes"][0]["points"][0].get("plant_lowest_n").is_none());
