@@ -638,11 +638,14 @@ fn taut(a: &TautArgs) -> Result<()> {
     };
     let (wx, wy) = (m.axis(Axis::X), m.axis(Axis::Y));
     text += &format!(
-        "Taut box (every cable at least tension_min_n + tension_margin_n = {:.3} N above its ripple, over the whole area): {}; \
+        "Taut box (every cable at least tension_min_n + tension_margin_n = {:.3} N above its ripple and at most \
+         tension_max_n = {:.3} N, over the whole area): {}; \
          robust mode's (load {:.0} % lighter and heavier): {}. The working range is x in [{:.3}, {:.3}] m, y in [{:.3}, {:.3}] m.\n\
-         Outside the box one step from rest can take a cable below tension_min_n whatever the plan: with step_ripple_factor = 1 \
+         Outside the box a cable at rest is above tension_max_n, or one step from rest can take one below tension_min_n \
+         whatever the plan: with step_ripple_factor = 1 \
          the planner refuses goals there; with 0 (the default) it plans them and the cables may slacken for milliseconds.",
         m.tension_min_n + planner.params().tension_margin_n,
+        m.tension_max_n,
         describe(swing_free),
         100.0 * planner.params().robust_mass_fraction,
         describe(robust),

@@ -426,7 +426,8 @@ impl Planner {
 
     /// The largest box `[[x_lo, x_hi], [y_lo, y_hi]]` (m) around the working area's centre
     /// in which, at rest, every cable's tension less its step ripple stays at least
-    /// `tension_min_n + tension_margin_n` with the configured load: where a swing-free plan may
+    /// `tension_min_n + tension_margin_n`, and the tension itself at most `tension_max_n`, with
+    /// the configured load: where a swing-free plan may
     /// start and end (a grid of [`TAUT_GRID`]² points over the working area, the box grown
     /// side by side while its new edge is all taut). `None` when even the centre is not.
     pub fn taut_box_m(&self) -> Result<Option<[[f64; 2]; 2]>, PlannerError> {
