@@ -411,14 +411,19 @@ impl CraneModel {
         self.axes.get(axis)
     }
 
-    /// The step ripple of every cable (in [`crate::dynamics::Tensions`] order: HMCM 1's
-    /// cables 1 and 2, HMCM 2's, HMCM 3's) with the x axis at `x_m` and the y axis at `y_m`,
-    /// times `step_ripple_factor` (N).
-    pub fn step_ripple_n(&self, x_m: f64, y_m: f64) -> [f64; 6] {
-        let f = self.step_ripple_factor;
+    /// The modelled step ripple of every cable (in [`crate::dynamics::Tensions`] order: HMCM
+    /// 1's cables 1 and 2, HMCM 2's, HMCM 3's) with the x axis at `x_m` and the y axis at `y_m`,
+    /// not scaled by `step_ripple_factor` (N).
+    pub fn one_step_ripple_n(&self, x_m: f64, y_m: f64) -> [f64; 6] {
         let [y1, y2] = self.axes.y.step_ripple_n(y_m);
         let [x1, x2] = self.axes.x.step_ripple_n(x_m);
-        [f * y1, f * y2, f * y1, f * y2, f * x1, f * x2]
+        [y1, y2, y1, y2, x1, x2]
+    }
+
+    /// [`Self::one_step_ripple_n`] times `step_ripple_factor` (N): what the plans keep above
+    /// `tension_min_n`.
+    pub fn step_ripple_n(&self, x_m: f64, y_m: f64) -> [f64; 6] {
+        self.one_step_ripple_n(x_m, y_m).map(|r| self.step_ripple_factor * r)
     }
 
     /// The gain of the x swing for a load mass `m` (kg): `m / (M_f + m)`.

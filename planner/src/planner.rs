@@ -364,14 +364,20 @@ impl Planner {
         extra_n: f64,
     ) -> Result<Option<(usize, f64, f64)>, PlannerError> {
         let m = &self.model;
-        let k = KinematicState { x_m, y_m, ..Default::default() };
-        let t = cable_tensions(m, &SwingParams::nominal(m), mass_kg, &k, &SwingState::default(), m.frame_half_width_m)?;
+        let t = self.tensions_at_rest(x_m, y_m, mass_kg)?;
         let ripple = m.step_ripple_n(x_m, y_m);
         Ok(t.cables_n
             .iter()
             .zip(ripple)
             .position(|(&t, r)| !(t - r >= m.tension_min_n + extra_n && t <= m.tension_max_n))
             .map(|c| (c, t.cables_n[c], ripple[c])))
+    }
+
+    /// The six cables' tensions at rest, not swinging, at `(x, y)` with a load of `mass_kg`.
+    fn tensions_at_rest(&self, x_m: f64, y_m: f64, mass_kg: f64) -> Result<Tensions, PlannerError> {
+        let m = &self.model;
+        let k = KinematicState { x_m, y_m, ..Default::default() };
+        cable_tensions(m, &SwingParams::nominal(m), mass_kg, &k, &SwingState::default(), m.frame_half_width_m)
     }
 
     /// Along `axis`' working range, at `points` evenly spaced positions with the other axis at
@@ -391,8 +397,6 @@ impl Planner {
         let m = &self.model;
         let centre = |a: Axis| 0.5 * (m.axis(a).working_min_m + m.axis(a).working_max_m);
         let (lo, hi) = (m.axis(axis).working_min_m, m.axis(axis).working_max_m);
-        let mut unscaled = m.clone();
-        unscaled.step_ripple_factor = 1.0;
         (0..points)
             .map(|i| {
                 let p = lo + (hi - lo) * i as f64 / (points - 1) as f64;
@@ -400,16 +404,8 @@ impl Planner {
                     Axis::X => (p, centre(Axis::Y)),
                     Axis::Y => (centre(Axis::X), p),
                 };
-                let k = KinematicState { x_m, y_m, ..Default::default() };
-                let t = cable_tensions(
-                    m,
-                    &SwingParams::nominal(m),
-                    m.load_mass_kg,
-                    &k,
-                    &SwingState::default(),
-                    m.frame_half_width_m,
-                )?;
-                let ripple = unscaled.step_ripple_n(x_m, y_m);
+                let t = self.tensions_at_rest(x_m, y_m, m.load_mass_kg)?;
+                let ripple = m.one_step_ripple_n(x_m, y_m);
                 let margin = |c: usize| t.cables_n[c] - ripple[c] - m.tension_min_n;
                 let cable = (0..6).min_by(|&a, &b| margin(a).total_cmp(&margin(b))).unwrap_or(0);
                 Ok(TautPoint {

@@ -102,7 +102,7 @@ pub fn one_step_from_rest(
     }
     let settled = p.truth().tensions_n;
     let mut target = counts;
-    target[usize::from(axis == Axis::Y)] += direction;
+    target[plant_axis(axis) as usize] += direction;
     let mut lowest = settled;
     for _ in 0..500 {
         p.step(dt, target).map_err(plant_err)?;

@@ -145,9 +145,7 @@ fn taut_profile_is_the_static_tension_less_the_unscaled_ripple() {
         assert_eq!(a, on.taut_profile(axis, 8).unwrap());
         let m = off.model();
         for p in &a {
-            let mut scaled = m.clone();
-            scaled.step_ripple_factor = 1.0;
-            let ripple = scaled.step_ripple_n(p.x_m, p.y_m);
+            let ripple = m.one_step_ripple_n(p.x_m, p.y_m);
             assert_eq!(p.ripple_n, ripple[p.cable]);
             assert!((p.margin_n - (p.static_n - p.ripple_n - m.tension_min_n)).abs() < 1e-12);
             // The named cable has the least margin of the six.
