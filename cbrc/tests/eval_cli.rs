@@ -1,21 +1,13 @@
 //! `cbrc eval estimator` through the real binary: the JSON of the [estimator] issue, a
 //! configuration file, and bad arguments.
 
-use serde_json::Value;
-use std::process::{Command, Output};
+mod common;
 
-fn cbrc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cbrc")).args(args).output().expect("run cbrc")
-}
-
-fn json_of(out: &Output) -> Value {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    serde_json::from_slice(&out.stdout).expect("one JSON object on stdout")
-}
+use common::{cbrc, json};
 
 #[test]
 fn eval_json_has_the_issue_keys_and_a_detected_slip() {
-    let v = json_of(&cbrc(&["eval", "estimator", "--scenario", "step_loss", "--json"]));
+    let v = json(&["eval", "estimator", "--scenario", "step_loss", "--json"]);
     let list = v["scenarios"].as_array().expect("scenarios");
     assert_eq!(list.len(), 1);
     let s = &list[0];
@@ -38,7 +30,7 @@ fn eval_with_a_config_file_and_no_slip_reports_null_detection() {
     let text = include_str!("../../config/prototype.toml").replace("mass_kg = 0.55", "mass_kg = 0.65");
     assert!(text.contains("mass_kg = 0.65"));
     std::fs::write(&path, text).unwrap();
-    let v = json_of(&cbrc(&[
+    let v = json(&[
         "eval",
         "estimator",
         "--config",
@@ -47,14 +39,14 @@ fn eval_with_a_config_file_and_no_slip_reports_null_detection() {
         "workspace",
         "--json",
         "--no-bench",
-    ]));
+    ]);
     let s = &v["scenarios"][0];
     assert_eq!(s["name"], "workspace");
     assert!(s["step_loss_detect_ms"].is_null(), "{s}");
     assert!(s["mass_err_rel"].as_f64().unwrap() < 0.05, "{s}");
     assert!(v["updates_per_s"].is_null());
     // The file was used: the same scenario with the embedded prototype's load differs.
-    let d = json_of(&cbrc(&["eval", "estimator", "--scenario", "workspace", "--json", "--no-bench"]));
+    let d = json(&["eval", "estimator", "--scenario", "workspace", "--json", "--no-bench"]);
     assert_ne!(s["pos_rmse_m"], d["scenarios"][0]["pos_rmse_m"], "{s} / {d}");
 }
 
@@ -76,7 +68,7 @@ fn bad_scenarios_and_configs_exit_2_naming_what_is_wrong() {
 
 #[test]
 fn seeds_report_the_spread_of_the_position_rmse() {
-    let v = json_of(&cbrc(&["eval", "estimator", "--scenario", "noise_x3", "--seeds", "3", "--json", "--no-bench"]));
+    let v = json(&["eval", "estimator", "--scenario", "noise_x3", "--seeds", "3", "--json", "--no-bench"]);
     let s = &v["scenarios"][0];
     let sp = &s["pos_rmse_m_over_seeds"];
     let f = |k: &str| sp[k].as_f64().unwrap_or_else(|| panic!("{k} in {sp}"));
@@ -88,7 +80,7 @@ fn seeds_report_the_spread_of_the_position_rmse() {
     assert!(f("min") <= own && own <= f("max"), "{own} outside {sp}");
     assert!(sp["within_1mm"].as_u64().unwrap() <= 3);
     // Without --seeds there is no spread; out of range is refused.
-    let v = json_of(&cbrc(&["eval", "estimator", "--scenario", "noise_x3", "--json", "--no-bench"]));
+    let v = json(&["eval", "estimator", "--scenario", "noise_x3", "--json", "--no-bench"]);
     assert!(v["scenarios"][0].get("pos_rmse_m_over_seeds").is_none());
     let out = cbrc(&["eval", "estimator", "--seeds", "0", "--no-bench"]);
     assert_eq!(out.status.code(), Some(2));

@@ -2,17 +2,10 @@
 //! [planner] issue, the trajectory CSV against its own kinematics (second differences), the
 //! plot, the low-tension warning, and bad requests.
 
+mod common;
+
+use common::{cbrc, json};
 use serde_json::Value;
-use std::process::{Command, Output};
-
-fn cbrc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cbrc")).args(args).output().expect("run cbrc")
-}
-
-fn json_of(out: &Output) -> Value {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    serde_json::from_slice(&out.stdout).expect("one JSON object on stdout")
-}
 
 fn num(v: &Value, path: &[&str]) -> f64 {
     let mut x = v;
@@ -24,7 +17,7 @@ fn num(v: &Value, path: &[&str]) -> f64 {
 
 #[test]
 fn plan_json_has_every_key_and_a_swing_free_plan() {
-    let v = json_of(&cbrc(&["plan", "--from", "-0.1,0.05", "--to", "0.15,0.2", "--json"]));
+    let v = json(&["plan", "--from", "-0.1,0.05", "--to", "0.15,0.2", "--json"]);
     assert_eq!(v["mode"], "swing-free");
     assert_eq!(v["feasible"], true);
     for key in [
@@ -70,7 +63,7 @@ fn trajectory_csv_matches_its_header_and_its_kinematics() {
     let csv = dir.path().join("plan.csv");
     let svg = dir.path().join("plan.svg");
     let dt = 0.002;
-    let out = cbrc(&[
+    let v = json(&[
         "plan",
         "--from",
         "0,0",
@@ -84,7 +77,6 @@ fn trajectory_csv_matches_its_header_and_its_kinematics() {
         "--dt",
         &dt.to_string(),
     ]);
-    let v = json_of(&out);
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
     assert_eq!(lines.next(), Some("t,alpha_x,alpha_y,dalpha_x,dalpha_y,ddalpha_x,ddalpha_y,x,y,ddx,ddy"));
@@ -123,12 +115,12 @@ fn a_cable_below_the_margin_on_the_plant_is_warned_of() {
     let err = String::from_utf8_lossy(&text.stderr);
     assert!(err.contains("warning: on the plant, cable hmcm3.cable"), "{err}");
     assert!(err.contains("step_ripple_factor") && err.contains("x in ["), "{err}");
-    let v = json_of(&cbrc(&[&args[..], &["--json"]].concat()));
+    let v = json(&[&args[..], &["--json"]].concat());
     assert!(num(&v, &["min_tension_n"]) < 0.5, "{v}");
     assert!(v["min_tension_cable"].as_str().unwrap().starts_with("hmcm3"));
     // And only then: a move whose cables stay above the margin prints nothing on stderr.
     let args = ["plan", "--from", "0,0", "--to", "0.1,0.1"];
-    let v = json_of(&cbrc(&[&args[..], &["--json"]].concat()));
+    let v = json(&[&args[..], &["--json"]].concat());
     let quiet = cbrc(&args);
     let err = String::from_utf8_lossy(&quiet.stderr);
     assert_eq!(err.contains("warning:"), num(&v, &["min_tension_n"]) < 0.5, "{err} / {v}");
@@ -154,7 +146,7 @@ fn bad_requests_exit_2_naming_what_is_wrong() {
 
 #[test]
 fn bench_planner_reports_both_modes() {
-    let v = json_of(&cbrc(&["bench", "planner", "--json"]));
+    let v = json(&["bench", "planner", "--json"]);
     assert!(num(&v, &["moves"]) >= 20.0);
     for mode in ["swing_free", "robust"] {
         for key in [
