@@ -48,7 +48,7 @@ pub enum PlannerError {
     /// At rest at a position, a cable's static tension is outside the tension limits:
     /// no plan can start or end there.
     #[error(
-        "{which}: cable {cable} of {module} carries {tension_n:.3} N at rest at {axis} = {position_m} m with a \
+        "{which}: cable {cable} of {module} carries {tension_n:.3} N at rest at {axis} = {position_m:.3} m with a \
          {mass_kg:.3} kg load, outside [{min_n} N + its step ripple {ripple_n:.3} N, {max_n} N] (tension_min_n plus \
          the ringing of one motor step, times step_ripple_factor; tension_max_n; robust mode checks the lightest \
          and heaviest load it covers, robust_mass_fraction)"

@@ -134,6 +134,15 @@ struct AxisTask {
     goal: f64,
     /// One swing model per variant (index 0 nominal).
     modes: Vec<(SwingMode, Terminal)>,
+    /// The axis may not reverse (speed never against `goal − start`): robust mode, from rest
+    /// without swing, when the plan keeps the motor steps' ringing above `tension_min_n`
+    /// (`step_ripple_factor > 0`). Each reversal passes slowly through standstill, where the
+    /// steps come one by one and ring the cables deepest: on the prototype, the robust plan of
+    /// benchmark move 22 (46 and 56 steps) turned x back twice and y four times and rang a
+    /// cable slack (0 N). Without reversals every benchmark move stays taut and within
+    /// the ZVD-shaped duration. Swing-free mode keeps its reversals: its short moves need them
+    /// to beat ZV, and forbidding them made an axis creep through the resonant step rates.
+    monotone: bool,
 }
 
 /// Why a final horizon failed.
@@ -597,6 +606,11 @@ impl Planner {
                 axis,
                 start: *req.start.alpha.get(axis),
                 goal: *goal.get(axis),
+                monotone: robust && self.params.step_ripple_factor > 0.0 && {
+                    let (phi, dphi) = req.start.swing.of(axis);
+                    let s = req.start.alpha.get(axis);
+                    s.dalpha_rad_s == 0.0 && s.ddalpha_rad_s2 == 0.0 && phi == 0.0 && dphi == 0.0
+                },
                 modes: variants
                     .iter()
                     .enumerate()
@@ -1088,6 +1102,7 @@ impl Planner {
                 end_knot: n,
                 models: &models,
                 lin: &lin,
+                monotone: task.monotone,
             }],
             tension: &rows,
             objective: Objective::Feasibility,
@@ -1362,6 +1377,7 @@ impl Planner {
                         end_knot: ends[*i],
                         models,
                         lin,
+                        monotone: tasks[*i].monotone,
                     })
                     .collect()
             };

@@ -113,6 +113,9 @@ pub(crate) struct AxisBlock<'a> {
     pub end_knot: usize,
     pub models: &'a [ModelSpec],
     pub lin: &'a Linearization,
+    /// The axis never turns against its move's direction (no reversal): robust mode's moves
+    /// from rest (see [`crate::planner`]'s `AxisTask::monotone`).
+    pub monotone: bool,
 }
 
 /// A QP over one or more axis blocks that share the grid and the tension rows.
@@ -530,7 +533,13 @@ impl Qp<'_> {
                 ineq.row(&[e(var, 1.0)], hi);
                 ineq.row(&[e(var, -1.0)], -lo);
             };
+            // Monotone: the speed never against the move's direction, `−sign(Δα) · v_k ≤ 0`.
+            let direction = (block.goal_alpha_rad - block.start.alpha_rad).signum();
+            let monotone = block.monotone && block.goal_alpha_rad != block.start.alpha_rad;
             for k in 1..=n {
+                if monotone {
+                    ineq.row(&[e(lay.v(k), -direction)], 0.0);
+                }
                 if with_angle_boxes {
                     boxed(&mut ineq, lay.alpha(k), l.alpha_min_rad, l.alpha_max_rad);
                 }
@@ -810,6 +819,7 @@ mod tests {
                 end_knot,
                 models,
                 lin,
+                monotone: false,
             }],
             tension: &[],
             objective: Objective::Smooth,
@@ -1016,6 +1026,7 @@ mod tests {
                 end_knot: n,
                 models: &models,
                 lin: &lin,
+                monotone: false,
             }],
             tension: &[],
             objective: Objective::Feasibility,
@@ -1055,6 +1066,7 @@ mod robust_tests {
                 end_knot: n,
                 models,
                 lin: &lin,
+                monotone: false,
             }],
             tension: &[],
             objective: Objective::Feasibility,
@@ -1124,6 +1136,7 @@ mod soc_slack_tests {
                 end_knot: n,
                 models: &models,
                 lin: &lin,
+                monotone: false,
             }],
             tension: &[],
             objective: Objective::Feasibility,
