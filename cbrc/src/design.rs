@@ -33,6 +33,9 @@ pub enum DesignCommand {
     /// Where one motor step cannot slacken a cable: static tension, one step's ripple and the
     /// margin over tension_min_n along each axis, and the planner's taut box.
     Taut(TautArgs),
+    /// Step rates that pump the cables' modes: at one position, each motor of the simulated
+    /// crane stepping steadily at a sweep of rates, and the lowest cable tension at each.
+    Resonance(ResonanceArgs),
 }
 
 /// Options every design command takes.
@@ -125,6 +128,29 @@ pub struct TautArgs {
     plot: Option<PathBuf>,
 }
 
+/// Arguments of `design resonance`.
+#[derive(Debug, Args)]
+pub struct ResonanceArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Load position along x (m, crane frame, within the working range).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
+    x: f64,
+    /// Frame position along y (m, crane frame, within the working range).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
+    y: f64,
+    /// Highest step rate of the sweep (motor steps per second, up to 2000).
+    #[arg(long, default_value_t = 120.0)]
+    max_rate: f64,
+    /// Spacing of the sweep's rates (motor steps per second, > 0; at most 5000 rates).
+    #[arg(long, default_value_t = 1.0)]
+    rate_step: f64,
+    /// Write a plot of each motor's lowest tension against its step rate, with tension_min_n,
+    /// to this SVG file.
+    #[arg(long, value_name = "FILE.svg")]
+    plot: Option<PathBuf>,
+}
+
 /// Arguments of `design tension-sweep`.
 #[derive(Debug, Args)]
 pub struct TensionSweepArgs {
@@ -189,6 +215,7 @@ pub fn run(cmd: DesignCommand) -> Result<()> {
         DesignCommand::Vrd(a) => vrd(&a),
         DesignCommand::Errors(a) => errors(&a),
         DesignCommand::Taut(a) => taut(&a),
+        DesignCommand::Resonance(a) => resonance(&a),
     }
 }
 
@@ -662,6 +689,215 @@ fn taut(a: &TautArgs) -> Result<()> {
             "axes": axes,
             "taut_box_m": { "swing_free": as_json(swing_free), "robust": as_json(robust) },
             "working_range_m": { "x": [wx.working_min_m, wx.working_max_m], "y": [wy.working_min_m, wy.working_max_m] },
+        }),
+        || text,
+    );
+    Ok(())
+}
+
+/// The sweep's rates: `step, 2 step, …` up to `max` (steps/s), validated.
+fn sweep_rates(max: f64, step: f64) -> Result<Vec<f64>> {
+    if !(max.is_finite() && max > 0.0 && max <= 2000.0) {
+        bail!("--max-rate = {max} is out of range: allowed (0, 2000] motor steps per second");
+    }
+    if !(step.is_finite() && step > 0.0 && step <= max) {
+        bail!("--rate-step = {step} is out of range: allowed (0, --max-rate = {max}] motor steps per second");
+    }
+    let n = (max / step + 1e-9).floor() as usize;
+    if n > 5000 {
+        bail!("--max-rate / --rate-step gives {n} rates: allowed at most 5000 (raise --rate-step)");
+    }
+    Ok((1..=n).map(|i| i as f64 * step).collect())
+}
+
+/// The indices of the deepest local minima of `lowest` (at most `count`, deepest first, each at
+/// least two places from a deeper one).
+fn deepest_minima(lowest: &[f64], count: usize) -> Vec<usize> {
+    let n = lowest.len();
+    let mut minima: Vec<usize> = (0..n)
+        .filter(|&i| (i == 0 || lowest[i] <= lowest[i - 1]) && (i + 1 == n || lowest[i] <= lowest[i + 1]))
+        .collect();
+    minima.sort_by(|&a, &b| lowest[a].total_cmp(&lowest[b]));
+    let mut kept: Vec<usize> = Vec::new();
+    for i in minima {
+        if kept.len() == count {
+            break;
+        }
+        if kept.iter().all(|&k| k.abs_diff(i) > 2) {
+            kept.push(i);
+        }
+    }
+    kept
+}
+
+/// Runs of consecutive rates whose lowest tension is below `limit`: `[first, last]` rates.
+fn runs_below(rates: &[f64], lowest: &[f64], limit: f64) -> Vec<[f64; 2]> {
+    let mut runs: Vec<[f64; 2]> = Vec::new();
+    let mut open = false;
+    for (&r, &t) in rates.iter().zip(lowest) {
+        match (t < limit, open) {
+            (true, false) => runs.push([r, r]),
+            (true, true) => runs.last_mut().expect("an open run")[1] = r,
+            _ => {}
+        }
+        open = t < limit;
+    }
+    runs
+}
+
+fn resonance(a: &ResonanceArgs) -> Result<()> {
+    use cbrc_planner::plant_eval::{
+        constant_rate_lowest, one_step_from_rest, plant_params, RATE_SETTLE_S, RATE_WATCH_S,
+    };
+    use cbrc_planner::{CraneState, Planner, PlannerParams};
+    let cfg = load_config(a.common.config.as_deref())?;
+    let rates = sweep_rates(a.max_rate, a.rate_step)?;
+    let planner = Planner::new(&cfg, PlannerParams::from_config(&cfg)?)?;
+    let m = planner.model();
+    for (axis, v) in [(Axis::X, a.x), (Axis::Y, a.y)] {
+        let ax = m.axis(axis);
+        if !(v.is_finite() && v >= ax.working_min_m && v <= ax.working_max_m) {
+            bail!(
+                "--{} = {v} m is outside the working range: allowed [{:.3}, {:.3}] m",
+                axis.name(),
+                ax.working_min_m,
+                ax.working_max_m
+            );
+        }
+    }
+    let pp = plant_params(&cfg)?;
+    let state = CraneState::at_rest(m, a.x, a.y)?;
+    let tmin = m.tension_min_n;
+    let travel_s = RATE_SETTLE_S + RATE_WATCH_S;
+    let mut text = format!(
+        "At x = {:.3} m, y = {:.3} m with the configured load ({} kg), on the simulated crane: each motor alone stepping \
+         steadily at {} to {} steps/s, the lowest tension of any cable over {RATE_WATCH_S} s after {RATE_SETTLE_S} s at \
+         the rate, against tension_min_n = {tmin:.3} N.\n",
+        a.x,
+        a.y,
+        m.load_mass_kg,
+        rates[0],
+        rates[rates.len() - 1],
+    );
+    let mut axes = Vec::new();
+    let mut series = Vec::new();
+    for axis in [Axis::X, Axis::Y] {
+        let ax = m.axis(axis);
+        let alpha = state.alpha.get(axis).alpha_rad;
+        let steps_per_rad = pp.steps_per_rad(match axis {
+            Axis::X => cbrc_model::plant::Axis::X,
+            Axis::Y => cbrc_model::plant::Axis::Y,
+        });
+        let load_m_per_rad = ax.kin(alpha)?.d1.abs();
+        // Step towards the centre of the range, so the run stays in it.
+        let travel_rad = rates[rates.len() - 1] * travel_s / steps_per_rad;
+        let centre = 0.5 * (ax.working_min_m + ax.working_max_m);
+        let end = |d: f64| {
+            ax.position_of(alpha + d * travel_rad).ok().filter(|x| (ax.working_min_m..=ax.working_max_m).contains(x))
+        };
+        let direction = match (end(1.0), end(-1.0)) {
+            (Some(p), Some(q)) => if (p - centre).abs() <= (q - centre).abs() { 1 } else { -1 },
+            (Some(_), None) => 1,
+            (None, Some(_)) => -1,
+            (None, None) => bail!(
+                "at --max-rate = {} steps/s the {travel_s} s run moves axis {} by {travel_rad:.3} rad, out of its working range \
+                 either way: lower --max-rate or start nearer the centre",
+                a.max_rate,
+                axis.name()
+            ),
+        };
+        let (mut one_low, mut one_cable) = (f64::INFINITY, 0);
+        for d in [1, -1] {
+            let (_, lowest) = one_step_from_rest(&pp, &state, axis, d)?;
+            for (c, &t) in lowest.iter().enumerate() {
+                if t < one_low {
+                    (one_low, one_cable) = (t, c);
+                }
+            }
+        }
+        let mut lowest = Vec::with_capacity(rates.len());
+        let mut rows = Vec::with_capacity(rates.len());
+        for &r in &rates {
+            let per_cable = constant_rate_lowest(&pp, &state, axis, direction, r)?;
+            let (c, t) =
+                per_cable
+                    .iter()
+                    .copied()
+                    .enumerate()
+                    .fold((0, f64::INFINITY), |b, (c, t)| if t < b.1 { (c, t) } else { b });
+            lowest.push(t);
+            rows.push(json!({
+                "steps_per_s": r, "drum_rad_s": r / steps_per_rad, "load_m_s": r / steps_per_rad * load_m_per_rad,
+                "lowest_n": t, "cable": crate::cmd_plan::cable_name(c),
+            }));
+        }
+        let worst = deepest_minima(&lowest, 5);
+        let below = runs_below(&rates, &lowest, tmin);
+        text += &format!(
+            "axis {} ({}): one step from rest leaves {one_low:.3} N ({}); steady stepping, the deepest rates:\n",
+            axis.name(),
+            if axis == Axis::X { "HMCM 3" } else { "HMCMs 1 and 2" },
+            crate::cmd_plan::cable_name(one_cable)
+        );
+        for &i in &worst {
+            let r = rates[i];
+            text += &format!(
+                "  {r:>7.1} steps/s  ({:.3} rad/s drum, {:.1} mm/s load)  {:>6.3} N  {}{}\n",
+                r / steps_per_rad,
+                1e3 * r / steps_per_rad * load_m_per_rad,
+                lowest[i],
+                rows[i]["cable"].as_str().unwrap_or(""),
+                if lowest[i] < tmin { "  below tension_min_n" } else { "" }
+            );
+        }
+        let describe_runs = |runs: &[[f64; 2]]| {
+            if runs.is_empty() {
+                "none".to_string()
+            } else {
+                runs.iter()
+                    .map(|[lo, hi]| if lo == hi { format!("{lo}") } else { format!("{lo}-{hi}") })
+                    .collect::<Vec<_>>()
+                    .join(", ")
+                    + " steps/s"
+            }
+        };
+        text += &format!("  below tension_min_n at: {}\n", describe_runs(&below));
+        series.push(Series {
+            name: format!("{}: lowest tension, steady stepping", axis.name()),
+            points: rates.iter().copied().zip(lowest.iter().copied()).collect(),
+        });
+        axes.push(json!({
+            "axis": axis.name(),
+            "direction": direction,
+            "steps_per_rad": steps_per_rad,
+            "load_m_per_rad": load_m_per_rad,
+            "one_step_lowest_n": one_low,
+            "one_step_lowest_cable": crate::cmd_plan::cable_name(one_cable),
+            "rates": rows,
+            "deepest": worst.iter().map(|&i| rates[i]).collect::<Vec<_>>(),
+            "below_tension_min_steps_per_s": below,
+        }));
+    }
+    text += "The cables ring in modes of some 15-30 Hz; a motor stepping near a mode's frequency (or a simple \
+             fraction of it) pumps it step after step. A trajectory should pass through those rates, not cruise at them.";
+    if let Some(path) = &a.plot {
+        series.push(Series { name: "tension_min_n".into(), points: vec![(0.0, tmin), (rates[rates.len() - 1], tmin)] });
+        LinePlot {
+            title: "The lowest cable tension while one motor steps steadily",
+            x_label: "step rate  [motor steps/s]",
+            y_label: "tension  [N]",
+            series,
+        }
+        .write_svg(path)?;
+    }
+    emit(
+        a.common.json,
+        json!({
+            "position_m": { "x": a.x, "y": a.y },
+            "tension_min_n": tmin,
+            "settle_s": RATE_SETTLE_S,
+            "watch_s": RATE_WATCH_S,
+            "axes": axes,
         }),
         || text,
     );

@@ -248,3 +248,94 @@ fn taut_reports_each_positions_margin_the_box_and_the_plants_single_step() {
     assert!(text.contains("Taut box") && text.contains("tension_min_n = 0.500 N"), "{text}");
     assert_input_error(&["design", "taut", "--points", "1"], "--points = 1 is out of range: allowed 2 to 10000");
 }
+
+/// The frequency (Hz) HMCM 3's cable 1 rings at after one x step from rest at the centre,
+/// measured on the plant directly: the mean spacing of its tension minima over 0.3 s. The
+/// independent figure the resonance sweep's deepest rate should match.
+fn one_x_step_ringing_hz_at_centre() -> f64 {
+    use cbrc_model::config::CraneConfig;
+    use cbrc_model::plant::{self, Plant, Start};
+    use cbrc_planner::plant_eval::plant_params;
+    use cbrc_planner::{CraneState, Planner, PlannerParams};
+    let cfg = CraneConfig::prototype();
+    let pp = plant_params(&cfg).unwrap();
+    let planner = Planner::new(&cfg, PlannerParams::default()).unwrap();
+    let st = CraneState::at_rest(planner.model(), 0.0, 0.0).unwrap();
+    let counts = [
+        pp.steps_from_alpha(plant::Axis::X, st.alpha.x.alpha_rad),
+        pp.steps_from_alpha(plant::Axis::Y, st.alpha.y.alpha_rad),
+    ];
+    let mut p = Plant::new(&pp, 0, Start::at_rest(counts)).unwrap();
+    let dt = 1e-4;
+    for _ in 0..20_000 {
+        p.step(dt, counts).unwrap();
+    }
+    let settled = p.truth().tensions_n[4];
+    let target = [counts[0] + 1, counts[1]];
+    let trace: Vec<f64> = (0..3000)
+        .map(|_| {
+            p.step(dt, target).unwrap();
+            p.truth().tensions_n[4] - settled
+        })
+        .collect();
+    let minima: Vec<usize> = (1..trace.len() - 1)
+        .filter(|&i| trace[i] < trace[i - 1] && trace[i] <= trace[i + 1] && trace[i] < -0.05)
+        .collect();
+    assert!(minima.len() >= 4, "minima at {minima:?}");
+    let spacing_s = (minima[minima.len() - 1] - minima[0]) as f64 * dt / (minima.len() - 1) as f64;
+    1.0 / spacing_s
+}
+
+#[test]
+fn resonance_finds_the_step_rate_of_the_cables_ringing() {
+    let v = json_of(&["design", "resonance", "--max-rate", "40", "--json"]);
+    let t_min = v["tension_min_n"].as_f64().unwrap();
+    let axes = v["axes"].as_array().unwrap();
+    assert_eq!(axes.len(), 2);
+    let x = &axes[0];
+    assert_eq!(x["axis"], "x");
+    let rows = x["rates"].as_array().unwrap();
+    assert_eq!(rows.len(), 40);
+    let spr = x["steps_per_rad"].as_f64().unwrap();
+    for (i, r) in rows.iter().enumerate() {
+        let rate = r["steps_per_s"].as_f64().unwrap();
+        assert_eq!(rate, (i + 1) as f64);
+        assert!((r["drum_rad_s"].as_f64().unwrap() - rate / spr).abs() < 1e-12, "{r}");
+        assert!(r["lowest_n"].as_f64().unwrap() >= 0.0, "{r}");
+    }
+    let lowest = |rate: f64| rows[rate as usize - 1]["lowest_n"].as_f64().unwrap();
+    // Steady stepping at the deepest rate between 15 and 35 steps/s pumps the cable below
+    // tension_min_n, far below what one step does (slack reads 0 N, so several rates may tie).
+    let deepest = (15..=35).map(f64::from).min_by(|&a, &b| lowest(a).total_cmp(&lowest(b))).unwrap();
+    assert!(x["deepest"].as_array().unwrap().iter().any(|r| r.as_f64() == Some(deepest)), "{}", x["deepest"]);
+    let one_step = x["one_step_lowest_n"].as_f64().unwrap();
+    assert!(one_step > t_min + 1.0, "one step leaves {one_step} N");
+    assert!(lowest(deepest) < t_min && lowest(deepest) < one_step - 1.0, "{} N at {deepest} steps/s", lowest(deepest));
+    // The rates below tension_min_n around it are centred on the frequency one step rings the
+    // cable at.
+    let runs = x["below_tension_min_steps_per_s"].as_array().unwrap();
+    let run = runs
+        .iter()
+        .map(|r| [r[0].as_f64().unwrap(), r[1].as_f64().unwrap()])
+        .find(|[lo, hi]| (*lo..=*hi).contains(&deepest))
+        .unwrap_or_else(|| panic!("{runs:?} should hold {deepest}"));
+    let ring_hz = one_x_step_ringing_hz_at_centre();
+    let centre = 0.5 * (run[0] + run[1]);
+    assert!((centre - ring_hz).abs() <= 1.0, "slack at {run:?} steps/s, one step rings at {ring_hz:.2} Hz");
+    // Off the resonance (35-40 steps/s) the cable stays taut.
+    assert!((35..=40).all(|r| lowest(f64::from(r)) > t_min), "{rows:?}");
+
+    // Text and plot.
+    let svg = tmp("resonance.svg");
+    let out = cbrc(&["design", "resonance", "--max-rate", "4", "--plot", svg.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("below tension_min_n at:") && text.contains("one step from rest leaves"), "{text}");
+    let drawing = std::fs::read_to_string(&*svg).unwrap();
+    assert!(drawing.starts_with("<svg") && drawing.contains("tension_min_n"));
+
+    assert_input_error(&["design", "resonance", "--max-rate", "0"], "--max-rate = 0 is out of range");
+    assert_input_error(&["design", "resonance", "--rate-step", "0"], "--rate-step = 0 is out of range");
+    assert_input_error(&["design", "resonance", "--max-rate", "2000", "--rate-step", "0.1"], "at most 5000");
+    assert_input_error(&["design", "resonance", "--x", "0.9"], "--x = 0.9 m is outside the working range");
+}

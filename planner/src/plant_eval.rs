@@ -113,6 +113,64 @@ pub fn one_step_from_rest(
     Ok((settled, lowest))
 }
 
+/// Seconds of steady stepping before [`constant_rate_lowest`] starts watching: the ringing of
+/// the start (a jump of the step rate) decays to about 15 % by then (its amplitude's decay time
+/// is about 0.25 s on the prototype).
+pub const RATE_SETTLE_S: f64 = 0.5;
+/// Seconds [`constant_rate_lowest`] watches the cables while the motor keeps its rate.
+pub const RATE_WATCH_S: f64 = 0.5;
+
+/// The plant stepping one motor at a constant rate: from rest at `state`'s drum angles (after
+/// 2 s of settling), motor `axis` steps at `rate_steps_s` motor steps per second in
+/// `direction` (`+1` or `−1`) while the other holds, for [`RATE_SETTLE_S`] and then
+/// [`RATE_WATCH_S`]. Returns each cable's lowest tension over the second part (N, plant
+/// order): what steady stepping at that rate does to the cables once the start's ringing has
+/// died down. A rate near a cable mode's frequency (or a simple fraction of it) pumps the mode
+/// step after step; one step alone rings it only once ([`one_step_from_rest`]).
+pub fn constant_rate_lowest(
+    params: &PlantParams,
+    state: &CraneState,
+    axis: Axis,
+    direction: i64,
+    rate_steps_s: f64,
+) -> Result<[f64; 6], PlannerError> {
+    if direction.abs() != 1 {
+        return Err(PlannerError::Parameter { name: "direction", value: direction as f64, allowed: "+1 or -1".into() });
+    }
+    if !(rate_steps_s.is_finite() && rate_steps_s > 0.0 && rate_steps_s <= 10_000.0) {
+        return Err(PlannerError::Parameter {
+            name: "rate_steps_s",
+            value: rate_steps_s,
+            allowed: "(0, 10000] motor steps per second".into(),
+        });
+    }
+    let dt = 1e-3;
+    let counts = [
+        params.steps_from_alpha(plant::Axis::X, state.alpha.x.alpha_rad),
+        params.steps_from_alpha(plant::Axis::Y, state.alpha.y.alpha_rad),
+    ];
+    let mut p = Plant::new(params, 0, Start::at_rest(counts)).map_err(plant_err)?;
+    for _ in 0..2000 {
+        p.step(dt, counts).map_err(plant_err)?;
+    }
+    let stepped = plant_axis(axis) as usize;
+    let settle = (RATE_SETTLE_S / dt).round() as usize;
+    let total = settle + (RATE_WATCH_S / dt).round() as usize;
+    let mut lowest = [f64::INFINITY; 6];
+    for k in 1..=total {
+        let mut target = counts;
+        // The count the HAL would command: the steps due by the end of this period.
+        target[stepped] += direction * (rate_steps_s * k as f64 * dt).floor() as i64;
+        p.step(dt, target).map_err(plant_err)?;
+        if k > settle {
+            for (l, t) in lowest.iter_mut().zip(p.truth().tensions_n) {
+                *l = l.min(t);
+            }
+        }
+    }
+    Ok(lowest)
+}
+
 fn plant_err(e: impl std::fmt::Display) -> PlannerError {
     PlannerError::Plant(e.to_string())
 }

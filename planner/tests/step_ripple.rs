@@ -166,3 +166,26 @@ fn taut_profile_is_the_static_tension_less_the_unscaled_ripple() {
     }
     assert!(matches!(off.taut_profile(Axis::X, 1), Err(PlannerError::Parameter { name: "points", .. })));
 }
+
+#[test]
+fn constant_rate_stepping_rejects_bad_arguments_and_pumps_the_mode_it_matches() {
+    use cbrc_planner::plant_eval::constant_rate_lowest;
+    let cfg = CraneConfig::prototype();
+    let pp = plant_params(&cfg).unwrap();
+    let p = planner(0.0);
+    let centre = CraneState::at_rest(p.model(), 0.0, 0.0).unwrap();
+    for (direction, rate) in [(0, 10.0), (2, 10.0), (1, 0.0), (1, -5.0), (1, f64::NAN), (1, 2e4)] {
+        let err = constant_rate_lowest(&pp, &centre, Axis::X, direction, rate).unwrap_err();
+        assert!(matches!(err, PlannerError::Parameter { .. }), "{direction}, {rate}: {err}");
+    }
+    // x's cable mode rings at about 25 Hz at the centre (`design resonance`'s test measures it):
+    // stepping at that rate slackens a cable, at twice it none goes near tension_min_n.
+    let (one_step_settled, one_step_lowest) = one_step_from_rest(&pp, &centre, Axis::X, 1).unwrap();
+    let resonant = constant_rate_lowest(&pp, &centre, Axis::X, 1, 25.0).unwrap();
+    let fast = constant_rate_lowest(&pp, &centre, Axis::X, 1, 50.0).unwrap();
+    let min = |t: [f64; 6]| t.iter().copied().fold(f64::INFINITY, f64::min);
+    let tmin = p.model().tension_min_n;
+    assert!(min(resonant) < tmin, "at 25 steps/s: {resonant:?}");
+    assert!(min(fast) > tmin + 1.0 && min(one_step_lowest) > tmin + 1.0, "{fast:?} {one_step_lowest:?}");
+    assert!(min(one_step_settled) > min(one_step_lowest));
+}
