@@ -88,18 +88,9 @@ pub fn one_step_from_rest(
     axis: Axis,
     direction: i64,
 ) -> Result<([f64; 6], [f64; 6]), PlannerError> {
-    if direction.abs() != 1 {
-        return Err(PlannerError::Parameter { name: "direction", value: direction as f64, allowed: "+1 or -1".into() });
-    }
+    check_direction(direction)?;
     let dt = 1e-3;
-    let counts = [
-        params.steps_from_alpha(plant::Axis::X, state.alpha.x.alpha_rad),
-        params.steps_from_alpha(plant::Axis::Y, state.alpha.y.alpha_rad),
-    ];
-    let mut p = Plant::new(params, 0, Start::at_rest(counts)).map_err(plant_err)?;
-    for _ in 0..2000 {
-        p.step(dt, counts).map_err(plant_err)?;
-    }
+    let (mut p, counts) = settled_at(params, state, dt)?;
     let settled = p.truth().tensions_n;
     let mut target = counts;
     target[plant_axis(axis) as usize] += direction;
@@ -134,9 +125,7 @@ pub fn constant_rate_lowest(
     direction: i64,
     rate_steps_s: f64,
 ) -> Result<[f64; 6], PlannerError> {
-    if direction.abs() != 1 {
-        return Err(PlannerError::Parameter { name: "direction", value: direction as f64, allowed: "+1 or -1".into() });
-    }
+    check_direction(direction)?;
     if !(rate_steps_s.is_finite() && rate_steps_s > 0.0 && rate_steps_s <= 10_000.0) {
         return Err(PlannerError::Parameter {
             name: "rate_steps_s",
@@ -145,14 +134,7 @@ pub fn constant_rate_lowest(
         });
     }
     let dt = 1e-3;
-    let counts = [
-        params.steps_from_alpha(plant::Axis::X, state.alpha.x.alpha_rad),
-        params.steps_from_alpha(plant::Axis::Y, state.alpha.y.alpha_rad),
-    ];
-    let mut p = Plant::new(params, 0, Start::at_rest(counts)).map_err(plant_err)?;
-    for _ in 0..2000 {
-        p.step(dt, counts).map_err(plant_err)?;
-    }
+    let (mut p, counts) = settled_at(params, state, dt)?;
     let stepped = plant_axis(axis) as usize;
     let settle = (RATE_SETTLE_S / dt).round() as usize;
     let total = settle + (RATE_WATCH_S / dt).round() as usize;
@@ -169,6 +151,28 @@ pub fn constant_rate_lowest(
         }
     }
     Ok(lowest)
+}
+
+fn check_direction(direction: i64) -> Result<(), PlannerError> {
+    if direction.abs() == 1 {
+        Ok(())
+    } else {
+        Err(PlannerError::Parameter { name: "direction", value: direction as f64, allowed: "+1 or -1".into() })
+    }
+}
+
+/// The plant at rest at `state`'s drum angles (rounded to steps) after 2 s of settling in
+/// periods of `dt` seconds, and those step counts.
+fn settled_at(params: &PlantParams, state: &CraneState, dt: f64) -> Result<(Plant, [i64; 2]), PlannerError> {
+    let counts = [
+        params.steps_from_alpha(plant::Axis::X, state.alpha.x.alpha_rad),
+        params.steps_from_alpha(plant::Axis::Y, state.alpha.y.alpha_rad),
+    ];
+    let mut p = Plant::new(params, 0, Start::at_rest(counts)).map_err(plant_err)?;
+    for _ in 0..(2.0 / dt).round() as usize {
+        p.step(dt, counts).map_err(plant_err)?;
+    }
+    Ok((p, counts))
 }
 
 fn plant_err(e: impl std::fmt::Display) -> PlannerError {
