@@ -726,12 +726,16 @@ pub fn feed_recording(est: &mut Estimator, rec: &Recording, mut after_step: impl
     updates
 }
 
+/// Passes of [`bench_updates_per_s`] (about 25 ms each on the prototype's scenario).
+pub const BENCH_PASSES: usize = 15;
+
 /// The updates per second of the estimator on one core, measured by replaying
-/// [`updates_bench_input`] through a fresh filter, best of three passes.
+/// [`updates_bench_input`] through a fresh filter, the fastest of [`BENCH_PASSES`] passes (on a
+/// shared machine, the pass least disturbed by other work).
 pub fn bench_updates_per_s() -> Result<f64, EvalError> {
     let (ep, rec) = updates_bench_input()?;
     let mut best = 0.0f64;
-    for _ in 0..3 {
+    for _ in 0..BENCH_PASSES {
         let mut est = Estimator::new(ep.clone(), 0, rec.start_counts)?;
         let t0 = std::time::Instant::now();
         let updates = feed_recording(&mut est, &rec, |_| {});
