@@ -78,7 +78,8 @@ pub struct PlannerParams {
     /// Scale of the motor steps' tension ripple kept above `tension_min_n` on every cable
     /// (dimensionless: 1 keeps the modelled ringing of one step, `EA/L0 · |du/dα| · Δα`, above it;
     /// 0 plans the smooth tensions only and lets a step slacken a nearly slack cable; above 0,
-    /// robust mode's moves from rest also never turn an axis back). Default 0
+    /// moves from rest also avoid turning an axis back: never in robust mode, where possible at
+    /// the minimum time in swing-free mode). Default 0
     /// (off: 1 shrinks the prototype's x range to about [−0.25, 0.20] m and lengthens the
     /// moves near the span ends; see the README's planning section). Range [0, 3].
     pub step_ripple_factor: f64,

@@ -134,9 +134,10 @@ struct AxisTask {
     goal: f64,
     /// One swing model per variant (index 0 nominal).
     modes: Vec<(SwingMode, Terminal)>,
-    /// The axis may not reverse (speed never against `goal − start`): robust mode, from rest
-    /// without swing, when the plan keeps the motor steps' ringing above `tension_min_n`
-    /// (`step_ripple_factor > 0`). Each reversal passes slowly through standstill, where the
+    /// The axis may not reverse (speed never against `goal − start`), in the minimum-time
+    /// search and in the final plan: robust mode, from rest without swing, when the plan keeps
+    /// the motor steps' ringing above `tension_min_n` (`step_ripple_factor > 0`). (Swing-free
+    /// mode only prefers such a final plan at its minimum time: see `plan_qp`.) Each reversal passes slowly through standstill, where the
     /// steps come one by one and ring the cables deepest: on the prototype, the robust plan of
     /// benchmark move 22 (46 and 56 steps) turned x back twice and y four times and rang a
     /// cable slack (0 N). Without reversals every benchmark move stays taut and within
@@ -606,11 +607,9 @@ impl Planner {
                 axis,
                 start: *req.start.alpha.get(axis),
                 goal: *goal.get(axis),
-                monotone: robust && self.params.step_ripple_factor > 0.0 && {
-                    let (phi, dphi) = req.start.swing.of(axis);
-                    let s = req.start.alpha.get(axis);
-                    s.dalpha_rad_s == 0.0 && s.ddalpha_rad_s2 == 0.0 && phi == 0.0 && dphi == 0.0
-                },
+                monotone: robust
+                    && self.params.step_ripple_factor > 0.0
+                    && Self::starts_at_rest(axis, req.start.alpha.get(axis), &req.start.swing),
                 modes: variants
                     .iter()
                     .enumerate()
@@ -777,6 +776,40 @@ impl Planner {
                 }
                 grew
             };
+            // Swing-free, with the step ripple planned for: at the minimum time, a final plan
+            // that turns no axis back is preferred where one exists; the smoothness objective
+            // alone often picks a reversal mid-move (benchmark move 8: x back at 2.1 rad/s, y at
+            // 1.2 rad/s) that a monotone plan of the same duration does without, and reversals
+            // pass slowly through the step rates that pump the cables (`cbrc design resonance`).
+            // Short moves need their reversals to beat ZV: there the attempt fails (in about
+            // three solves) and the plan below keeps them.
+            if !robust && self.params.step_ripple_factor > 0.0 {
+                let prefer: Vec<AxisTask> = tasks
+                    .iter()
+                    .map(|t| AxisTask {
+                        monotone: Self::starts_at_rest(t.axis, &t.start, &req.start.swing),
+                        ..t.clone()
+                    })
+                    .collect();
+                if prefer.iter().any(|t| t.monotone) {
+                    let attempt = self.final_scp(
+                        &prefer,
+                        &req.start,
+                        horizon,
+                        ends,
+                        start_refs.clone(),
+                        &variants,
+                        robust,
+                        &mut solves,
+                    );
+                    if let Ok((traj, ev, iters)) = attempt {
+                        return Ok((traj, ev, solves, iters));
+                    }
+                    if debug {
+                        eprintln!("final plan at {horizon:.3} s: no plan without a reversal; keeping them");
+                    }
+                }
+            }
             let failed =
                 match self.final_scp(&tasks, &req.start, horizon, ends, start_refs, &variants, robust, &mut solves) {
                     Ok((traj, ev, iters)) => return Ok((traj, ev, solves, iters)),
@@ -818,14 +851,15 @@ impl Planner {
         }))
     }
 
+    /// An axis that starts at rest and not swinging.
+    fn starts_at_rest(axis: Axis, start: &AxisSample, swing: &SwingState) -> bool {
+        let (phi, dphi) = swing.of(axis);
+        start.dalpha_rad_s == 0.0 && start.ddalpha_rad_s2 == 0.0 && phi == 0.0 && dphi == 0.0
+    }
+
     /// An axis that starts at rest and not swinging, within `distance_rad` of its goal.
     fn at_rest_within(task: &AxisTask, swing: &SwingState, distance_rad: f64) -> bool {
-        let (phi, dphi) = swing.of(task.axis);
-        task.start.dalpha_rad_s == 0.0
-            && task.start.ddalpha_rad_s2 == 0.0
-            && phi == 0.0
-            && dphi == 0.0
-            && (task.goal - task.start.alpha_rad).abs() < distance_rad
+        Self::starts_at_rest(task.axis, &task.start, swing) && (task.goal - task.start.alpha_rad).abs() < distance_rad
     }
 
     /// An axis at rest and not swinging, less than a motor step from its goal.

@@ -533,9 +533,23 @@ impl Qp<'_> {
                 ineq.row(&[e(var, 1.0)], hi);
                 ineq.row(&[e(var, -1.0)], -lo);
             };
-            // Monotone: the speed never against the move's direction, `−sign(Δα) · v_k ≤ 0`.
+            // Monotone: the speed never against the move's direction, `−sign(Δα) · v ≤ 0`, at the
+            // knots and half way between them (`v_k + a_k h/2 + j_k h²/8`: the speed is quadratic
+            // in between, and the knots alone let it dip a few hundredths of a step back).
             let direction = (block.goal_alpha_rad - block.start.alpha_rad).signum();
             let monotone = block.monotone && block.goal_alpha_rad != block.start.alpha_rad;
+            if monotone {
+                for k in 0..n {
+                    ineq.row(
+                        &[
+                            e(lay.v(k), -direction),
+                            e(lay.a(k), -direction * 0.5 * h),
+                            e(lay.jerk(k), -direction * h * h / 8.0),
+                        ],
+                        0.0,
+                    );
+                }
+            }
             for k in 1..=n {
                 if monotone {
                     ineq.row(&[e(lay.v(k), -direction)], 0.0);
