@@ -134,15 +134,15 @@ struct AxisTask {
     goal: f64,
     /// One swing model per variant (index 0 nominal).
     modes: Vec<(SwingMode, Terminal)>,
-    /// The axis may not reverse (speed never against `goal − start`), in the minimum-time
-    /// search and in the final plan: robust mode, from rest without swing, when the plan keeps
-    /// the motor steps' ringing above `tension_min_n` (`step_ripple_factor > 0`). (Swing-free
-    /// mode only prefers such a final plan at its minimum time: see `plan_qp`.) Each reversal passes slowly through standstill, where the
-    /// steps come one by one and ring the cables deepest: on the prototype, the robust plan of
-    /// benchmark move 22 (46 and 56 steps) turned x back twice and y four times and rang a
-    /// cable slack (0 N). Without reversals every benchmark move stays taut and within
-    /// the ZVD-shaped duration. Swing-free mode keeps its reversals: its short moves need them
-    /// to beat ZV, and forbidding them made an axis creep through the resonant step rates.
+    /// The axis may not reverse: its speed never against `goal − start` (in the search and
+    /// the final plan). Set for robust mode's axes that start at rest without swing when the
+    /// plan keeps the motor steps' ringing above `tension_min_n` (`step_ripple_factor > 0`);
+    /// swing-free mode sets it only for a first try of its final plan (see `plan_qp`). A
+    /// reversal passes slowly through standstill, where the steps come one by one and ring the
+    /// cables deepest: on the prototype the robust plan of benchmark move 22 (46 and 56 steps)
+    /// turned x back twice and y four times and rang a cable slack (0 N). Without reversals
+    /// every robust benchmark move stays taut and within the ZVD-shaped duration. Forbidding
+    /// them in swing-free mode's search made its short benchmark moves 0.94 × ZV (0.80 with).
     monotone: bool,
 }
 

@@ -113,8 +113,9 @@ pub(crate) struct AxisBlock<'a> {
     pub end_knot: usize,
     pub models: &'a [ModelSpec],
     pub lin: &'a Linearization,
-    /// The axis never turns against its move's direction (no reversal): robust mode's moves
-    /// from rest (see [`crate::planner`]'s `AxisTask::monotone`).
+    /// The axis never turns against its move's direction (no reversal), at the knots and half
+    /// way between them; the planner sets it for moves from rest with the step ripple planned
+    /// for (`AxisTask::monotone` in [`crate::planner`]).
     pub monotone: bool,
 }
 

@@ -10,11 +10,11 @@
 //! - Robust mode with the ripple off keeps its reversals.
 
 use cbrc_model::config::{Axis, CraneConfig};
-use cbrc_model::plant;
+use cbrc_model::plant::{self, PlantParams};
 use cbrc_planner::bench::{move_positions_for, MOVES};
 use cbrc_planner::plant_eval::{plant_params, run_on_plant, snap_to_steps};
 use cbrc_planner::trajectory::Trajectory;
-use cbrc_planner::{CraneState, PlanMode, PlanRequest, Planner, PlannerParams};
+use cbrc_planner::{CraneState, Plan, PlanMode, PlanRequest, Planner, PlannerParams};
 
 /// How far `axis` ever falls back behind the farthest it has gone in the direction
 /// `goal − start`, sampled every millisecond (rad, ≥ 0). The QP bounds the speed at its knots
@@ -42,11 +42,22 @@ fn count_reversals(traj: &Trajectory, axis: Axis, steps_per_rad: f64) -> usize {
     moves.windows(2).filter(|w| w[0] != w[1]).count()
 }
 
-fn plan(factor: f64, mode: PlanMode) -> (Planner, CraneState, cbrc_planner::Plan) {
+/// Neither axis falls back by more than 5 % of a motor step, and the HAL's counts never step back.
+fn assert_never_steps_back(pp: &PlantParams, start: &CraneState, plan: &Plan) {
+    for axis in [Axis::X, Axis::Y] {
+        let step_rad = 1.0 / pp.steps_per_rad(if axis == Axis::X { plant::Axis::X } else { plant::Axis::Y });
+        let direction = (plan.goal_alpha_rad.get(axis) - start.alpha.get(axis).alpha_rad).signum();
+        let back = largest_retreat_rad(&plan.trajectory, axis, direction);
+        assert!(back < 0.05 * step_rad, "{} falls back {back:.2e} rad (a step is {step_rad:.2e} rad)", axis.name());
+        assert_eq!(count_reversals(&plan.trajectory, axis, 1.0 / step_rad), 0, "{} steps back", axis.name());
+    }
+}
+
+fn plan(factor: f64, mode: PlanMode) -> (Planner, CraneState, Plan) {
     plan_move(22, factor, mode)
 }
 
-fn plan_move(index: usize, factor: f64, mode: PlanMode) -> (Planner, CraneState, cbrc_planner::Plan) {
+fn plan_move(index: usize, factor: f64, mode: PlanMode) -> (Planner, CraneState, Plan) {
     let cfg = CraneConfig::prototype();
     let planner = Planner::new(&cfg, PlannerParams { step_ripple_factor: factor, ..PlannerParams::default() }).unwrap();
     let pp = plant_params(&cfg).unwrap();
@@ -60,13 +71,7 @@ fn plan_move(index: usize, factor: f64, mode: PlanMode) -> (Planner, CraneState,
 fn robust_plans_with_the_ripple_on_never_reverse_and_stay_taut_on_the_plant() {
     let (planner, start, plan) = plan(1.0, PlanMode::Robust);
     let pp = plant_params(&CraneConfig::prototype()).unwrap();
-    for axis in [Axis::X, Axis::Y] {
-        let step_rad = 1.0 / pp.steps_per_rad(if axis == Axis::X { plant::Axis::X } else { plant::Axis::Y });
-        let direction = (plan.goal_alpha_rad.get(axis) - start.alpha.get(axis).alpha_rad).signum();
-        let back = largest_retreat_rad(&plan.trajectory, axis, direction);
-        assert!(back < 0.05 * step_rad, "{} falls back {back:.2e} rad (a step is {step_rad:.2e} rad)", axis.name());
-        assert_eq!(count_reversals(&plan.trajectory, axis, 1.0 / step_rad), 0, "{} steps back", axis.name());
-    }
+    assert_never_steps_back(&pp, &start, &plan);
     assert!(plan.duration_s <= plan.baselines.zvd_s, "{} s against ZVD {} s", plan.duration_s, plan.baselines.zvd_s);
     let r = run_on_plant(&pp, &plan.trajectory, &start, 5.0, None).unwrap();
     let tmin = planner.model().tension_min_n;
@@ -78,13 +83,7 @@ fn robust_plans_with_the_ripple_on_never_reverse_and_stay_taut_on_the_plant() {
 fn swing_free_plans_prefer_no_reversal_at_their_minimum_time() {
     let (planner, start, plan) = plan_move(8, 1.0, PlanMode::SwingFree);
     let pp = plant_params(&CraneConfig::prototype()).unwrap();
-    for axis in [Axis::X, Axis::Y] {
-        let step_rad = 1.0 / pp.steps_per_rad(if axis == Axis::X { plant::Axis::X } else { plant::Axis::Y });
-        let direction = (plan.goal_alpha_rad.get(axis) - start.alpha.get(axis).alpha_rad).signum();
-        let back = largest_retreat_rad(&plan.trajectory, axis, direction);
-        assert!(back < 0.05 * step_rad, "{} falls back {back:.2e} rad (a step is {step_rad:.2e} rad)", axis.name());
-        assert_eq!(count_reversals(&plan.trajectory, axis, 1.0 / step_rad), 0, "{} steps back", axis.name());
-    }
+    assert_never_steps_back(&pp, &start, &plan);
     // Still well within 0.9 x ZV, and taut on the plant.
     assert!(plan.duration_s <= 0.9 * plan.baselines.zv_s, "{} s against ZV {} s", plan.duration_s, plan.baselines.zv_s);
     let r = run_on_plant(&pp, &plan.trajectory, &start, 5.0, None).unwrap();
