@@ -286,7 +286,8 @@ fn low_tension_warning(
         let _ = write!(
             w,
             " The plan keeps {factor} x one step's modelled ringing above tension_min_n; the ringing of a train of \
-             steps (slow stepping near the cables' axial resonance, steps falling in phase) can go deeper              (`cbrc design resonance --x X --y Y` shows the step rates that pump them there)."
+             steps (slow stepping near the cables' axial resonance, steps falling in phase) can go deeper \
+             (`cbrc design resonance --x X --y Y` shows the step rates that pump them there)."
         );
     }
     Ok(Some(w))

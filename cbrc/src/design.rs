@@ -608,13 +608,11 @@ fn taut(a: &TautArgs) -> Result<()> {
             );
             if let Some(pp) = &pp {
                 let state = CraneState::at_rest(m, p.x_m, p.y_m)?;
-                let (mut low, mut low_cable) = (f64::INFINITY, 0);
+                let (mut low_cable, mut low) = (0, f64::INFINITY);
                 for (stepped, direction) in [(Axis::X, 1), (Axis::X, -1), (Axis::Y, 1), (Axis::Y, -1)] {
-                    let (_, lowest) = one_step_from_rest(pp, &state, stepped, direction)?;
-                    for (c, &t) in lowest.iter().enumerate() {
-                        if t < low {
-                            (low, low_cable) = (t, c);
-                        }
+                    let (c, t) = lowest_cable(&one_step_from_rest(pp, &state, stepped, direction)?.1);
+                    if t < low {
+                        (low_cable, low) = (c, t);
                     }
                 }
                 plant_curve.push((pos, low));
@@ -695,6 +693,11 @@ fn taut(a: &TautArgs) -> Result<()> {
     Ok(())
 }
 
+/// The cable with the lowest of six tensions (plant order) and that tension (the first of equals).
+fn lowest_cable(tensions_n: &[f64; 6]) -> (usize, f64) {
+    tensions_n.iter().copied().enumerate().fold((0, f64::INFINITY), |b, (c, t)| if t < b.1 { (c, t) } else { b })
+}
+
 /// The sweep's rates: `step, 2 step, …` up to `max` (steps/s), validated.
 fn sweep_rates(max: f64, step: f64) -> Result<Vec<f64>> {
     if !(max.is_finite() && max > 0.0 && max <= 2000.0) {
@@ -747,7 +750,7 @@ fn runs_below(rates: &[f64], lowest: &[f64], limit: f64) -> Vec<[f64; 2]> {
 
 fn resonance(a: &ResonanceArgs) -> Result<()> {
     use cbrc_planner::plant_eval::{
-        constant_rate_lowest, one_step_from_rest, plant_params, RATE_SETTLE_S, RATE_WATCH_S,
+        constant_rate_lowest, one_step_from_rest, plant_axis, plant_params, RATE_SETTLE_S, RATE_WATCH_S,
     };
     use cbrc_planner::{CraneState, Planner, PlannerParams};
     let cfg = load_config(a.common.config.as_deref())?;
@@ -784,10 +787,7 @@ fn resonance(a: &ResonanceArgs) -> Result<()> {
     for axis in [Axis::X, Axis::Y] {
         let ax = m.axis(axis);
         let alpha = state.alpha.get(axis).alpha_rad;
-        let steps_per_rad = pp.steps_per_rad(match axis {
-            Axis::X => cbrc_model::plant::Axis::X,
-            Axis::Y => cbrc_model::plant::Axis::Y,
-        });
+        let steps_per_rad = pp.steps_per_rad(plant_axis(axis));
         let load_m_per_rad = ax.kin(alpha)?.d1.abs();
         // Step towards the centre of the range, so the run stays in it.
         let travel_rad = rates[rates.len() - 1] * travel_s / steps_per_rad;
@@ -806,25 +806,17 @@ fn resonance(a: &ResonanceArgs) -> Result<()> {
                 axis.name()
             ),
         };
-        let (mut one_low, mut one_cable) = (f64::INFINITY, 0);
+        let (mut one_cable, mut one_low) = (0, f64::INFINITY);
         for d in [1, -1] {
-            let (_, lowest) = one_step_from_rest(&pp, &state, axis, d)?;
-            for (c, &t) in lowest.iter().enumerate() {
-                if t < one_low {
-                    (one_low, one_cable) = (t, c);
-                }
+            let (c, t) = lowest_cable(&one_step_from_rest(&pp, &state, axis, d)?.1);
+            if t < one_low {
+                (one_cable, one_low) = (c, t);
             }
         }
         let mut lowest = Vec::with_capacity(rates.len());
         let mut rows = Vec::with_capacity(rates.len());
         for &r in &rates {
-            let per_cable = constant_rate_lowest(&pp, &state, axis, direction, r)?;
-            let (c, t) =
-                per_cable
-                    .iter()
-                    .copied()
-                    .enumerate()
-                    .fold((0, f64::INFINITY), |b, (c, t)| if t < b.1 { (c, t) } else { b });
+            let (c, t) = lowest_cable(&constant_rate_lowest(&pp, &state, axis, direction, r)?);
             lowest.push(t);
             rows.push(json!({
                 "steps_per_s": r, "drum_rad_s": r / steps_per_rad, "load_m_s": r / steps_per_rad * load_m_per_rad,

@@ -740,6 +740,19 @@ impl Planner {
         let mut own: [Option<f64>; 2] =
             std::array::from_fn(|i| Some(horizons[i]).filter(|_| refs[i].is_some() && !creeps[i]));
         let mut last_err = None;
+        // Swing-free with the step ripple planned for: the tasks of the first try of each final
+        // plan, without reversals (see below); `None` where no axis starts at rest.
+        let prefer_monotone: Option<Vec<AxisTask>> = (!robust && self.params.step_ripple_factor > 0.0)
+            .then(|| {
+                tasks
+                    .iter()
+                    .map(|t| AxisTask {
+                        monotone: Self::starts_at_rest(t.axis, &t.start, &req.start.swing),
+                        ..t.clone()
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .filter(|p| p.iter().any(|t| t.monotone));
         for _attempt in 0..8 {
             let h = horizon / n as f64;
             // Nor one within HOLD_MIN_GAIN of the horizon: slowed down that little it does not
@@ -783,31 +796,22 @@ impl Planner {
             // pass slowly through the step rates that pump the cables (`cbrc design resonance`).
             // Short moves need their reversals to beat ZV: there the attempt fails (in about
             // three solves) and the plan below keeps them.
-            if !robust && self.params.step_ripple_factor > 0.0 {
-                let prefer: Vec<AxisTask> = tasks
-                    .iter()
-                    .map(|t| AxisTask {
-                        monotone: Self::starts_at_rest(t.axis, &t.start, &req.start.swing),
-                        ..t.clone()
-                    })
-                    .collect();
-                if prefer.iter().any(|t| t.monotone) {
-                    let attempt = self.final_scp(
-                        &prefer,
-                        &req.start,
-                        horizon,
-                        ends,
-                        start_refs.clone(),
-                        &variants,
-                        robust,
-                        &mut solves,
-                    );
-                    if let Ok((traj, ev, iters)) = attempt {
-                        return Ok((traj, ev, solves, iters));
-                    }
-                    if debug {
-                        eprintln!("final plan at {horizon:.3} s: no plan without a reversal; keeping them");
-                    }
+            if let Some(prefer) = &prefer_monotone {
+                let attempt = self.final_scp(
+                    prefer,
+                    &req.start,
+                    horizon,
+                    ends,
+                    start_refs.clone(),
+                    &variants,
+                    robust,
+                    &mut solves,
+                );
+                if let Ok((traj, ev, iters)) = attempt {
+                    return Ok((traj, ev, solves, iters));
+                }
+                if debug {
+                    eprintln!("final plan at {horizon:.3} s: no plan without a reversal; keeping them");
                 }
             }
             let failed =

@@ -57,7 +57,8 @@ pub fn with_length_scale(params: &PlantParams, length_scale: f64) -> PlantParams
     p
 }
 
-fn plant_axis(axis: Axis) -> plant::Axis {
+/// The plant's axis (motor) for a crane axis.
+pub fn plant_axis(axis: Axis) -> plant::Axis {
     match axis {
         Axis::X => plant::Axis::X,
         Axis::Y => plant::Axis::Y,

@@ -10,9 +10,9 @@
 //! - Robust mode with the ripple off keeps its reversals.
 
 use cbrc_model::config::{Axis, CraneConfig};
-use cbrc_model::plant::{self, PlantParams};
+use cbrc_model::plant::PlantParams;
 use cbrc_planner::bench::{move_positions_for, MOVES};
-use cbrc_planner::plant_eval::{plant_params, run_on_plant, snap_to_steps};
+use cbrc_planner::plant_eval::{plant_axis, plant_params, run_on_plant, snap_to_steps};
 use cbrc_planner::trajectory::Trajectory;
 use cbrc_planner::{CraneState, Plan, PlanMode, PlanRequest, Planner, PlannerParams};
 
@@ -45,7 +45,7 @@ fn count_reversals(traj: &Trajectory, axis: Axis, steps_per_rad: f64) -> usize {
 /// Neither axis falls back by more than 5 % of a motor step, and the HAL's counts never step back.
 fn assert_never_steps_back(pp: &PlantParams, start: &CraneState, plan: &Plan) {
     for axis in [Axis::X, Axis::Y] {
-        let step_rad = 1.0 / pp.steps_per_rad(if axis == Axis::X { plant::Axis::X } else { plant::Axis::Y });
+        let step_rad = 1.0 / pp.steps_per_rad(plant_axis(axis));
         let direction = (plan.goal_alpha_rad.get(axis) - start.alpha.get(axis).alpha_rad).signum();
         let back = largest_retreat_rad(&plan.trajectory, axis, direction);
         assert!(back < 0.05 * step_rad, "{} falls back {back:.2e} rad (a step is {step_rad:.2e} rad)", axis.name());
