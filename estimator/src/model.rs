@@ -138,71 +138,93 @@ pub struct LoadCellSpec {
     pub noise_sigma_n: f64,
 }
 
-/// Noise and robustness tuning (defaults documented per field).
+/// Noise and robustness tuning: each field documents its unit, default and range, all checked by
+/// [`EstimatorParams::validate`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Tuning {
     /// Standard deviation of a step count as a measure of `α + off` (motor steps): rotor lag and
     /// ringing about the detent. Default 0.3.
+    /// Range [1e-3, 100.0].
     pub count_sigma_steps: f64,
     /// Bandwidth of the drum tracking loop (Hz). Default 25.
+    /// Range [0.1, 100.0].
     pub tracking_hz: f64,
     /// Damping ratio of the tracking loop. Default 1.0.
+    /// Range [0.05, 10.0].
     pub tracking_zeta: f64,
     /// Lag of the rotor behind the commanded trajectory at constant speed (s): the phase currents
     /// follow the step pattern through `L/R` (1 ms on the prototype's drivers) and the rotor trails
     /// the field by its load angle. The tracking law follows `α_c(t − τ)`, and the step counts
     /// (which are the commanded steps) lead the rotor by `τ α̇_c`. Default 1.7 ms (calibrated on the
     /// plant: without it the drum angles carried a bias of about one step at cruise).
+    /// Range [0.0, 0.1].
     pub tracking_lag_s: f64,
     /// White drum-acceleration noise density ((rad/s²)²/Hz). Default 10.
+    /// Range [0.0, 1e8].
     pub q_drum_accel: f64,
     /// White swing angular-acceleration noise density ((rad/s²)²/Hz): unmodelled forces. Default 4e-6
     /// (calibrated on the plant for a consistent NEES once the tracking lag is modelled).
+    /// Range [0.0, 1e3].
     pub q_swing_accel: f64,
     /// Random walk of the step-loss offsets (rad²/s). Default 1e-9.
+    /// Range [0.0, 1.0].
     pub q_offset: f64,
     /// Random walk of the load mass (kg²/s). Default 1e-8.
+    /// Range [0.0, 1.0].
     pub q_mass: f64,
     /// Tension model error at rest added to each cell's noise (N, standard deviation). Default 0.03.
+    /// Range [0.0, 1e3].
     pub model_sigma_n: f64,
     /// Tension model error per drum rate (N per rad/s, standard deviation): the ringing of fast
     /// stepping, beyond the step model. Default 0 (listening to the cells during moves, whose
     /// error is strongly colored, did worse than the open-loop swing prediction).
+    /// Range [0.0, 1e3].
     pub model_sigma_per_rate_n: f64,
     /// Tension model error per drum acceleration (N per rad/s², standard deviation). Default 0.002.
+    /// Range [0.0, 1e3].
     pub model_sigma_per_accel_n: f64,
     /// In-plane ringing of a cable per metre of the load's step-wise displacement (N/m): each motor
     /// step jerks the load by `x'(α)·rad_per_step` and rings the cables' in-plane mode (about 22 Hz),
     /// which the rigid-cable model does not have; its variance is added to the cells' noise.
     /// Default 20000 (calibrated on the plant: the ringing is colored, so this is about three times
     /// the single-step amplitude of about 1 N a half step on the prototype).
+    /// Range [0.0, 1e9].
     pub ring_n_per_m: f64,
     /// Decay time of the ringing's amplitude (s). Default 0.25 (calibrated; 2 % damping at 22 Hz would be 0.36).
+    /// Range [1e-3, 100.0].
     pub ring_time_s: f64,
     /// Step rate above which successive steps' ringing cancels, as `1/(1 + (f/f_c)²)` (Hz). Default 40.
+    /// Range [1e-3, 1e6].
     pub ring_corner_hz: f64,
     /// Fraction of the other axis's ringing variance a cell sees. Default 0.3.
+    /// Range [0.0, 1.0].
     pub ring_cross_coupling: f64,
     /// Step-loss detector: a tension innovation this large (N), [`Self::slip_run_samples`] in a row while the cell's
     /// axis moves, is a slip's ringing (newtons; the step ringing at speed stays below). Default 2.5.
+    /// Range [1e-3, 1e6].
     pub slip_innovation_n: f64,
     /// Consecutive slip-sized innovations (of one cell) that raise the step-loss flag. Default 1.
+    /// Range 1 to 100.
     pub slip_run_samples: u32,
     /// The step-loss detector watches only while the axis turns faster than this (rad/s): slips
     /// happen under load at speed, and the step ringing near standstill is as large. Default 5.
+    /// Range [0.0, 1e4].
     pub slip_min_rate_rad_s: f64,
     /// A slip-sized innovation is a slip only if a later sample of the same cell within this time
     /// (s) has an innovation of at least [`Self::slip_confirm_n`]: a slip rings the cables for a
     /// few tenths of a second, an outlier is one sample. Default 0.05 (four samples at 80 SPS).
+    /// Range [0.0, 10.0].
     pub slip_confirm_s: f64,
     /// The innovation (N) that confirms a slip candidate (the ringing after a slip; during a move
     /// the innovations are otherwise about 0.1-0.3 N). Default 1.
+    /// Range [0.0, 1e6].
     pub slip_confirm_n: f64,
     /// Cross-axis attribution of a slip (s): a slip on either axis rings the cables of every
     /// module, so a slip-sized innovation is attributed to the axis whose cell shows the larger
     /// normalized innovation (of those moving), and one within this time of a suspicion raised on
     /// the other axis is taken as that slip's ringing, not a second slip. Default 0.25 (the
     /// ringing's decay time).
+    /// Range [0.0, 10.0].
     pub slip_attribution_s: f64,
     /// Number of electrical cycles a detected slip is taken to have lost (the mean of the offset's
     /// prior at a detection, in the direction of motion): the tensions resolve the offset only at
@@ -213,12 +235,15 @@ pub struct Tuning {
     /// step-loss scenario's position until each move ended: 1.38 mm RMSE against 0.83 mm; 2, what
     /// the scenario's slips lose, gives 0.52 mm there but would be a cycle off for a one-cycle
     /// loss).
+    /// Range [0.0, 100.0].
     pub slip_mean_cycles: f64,
     /// Uncertainty of the number of cycles lost at a detection (cycles, standard deviation), about
     /// [`Self::slip_mean_cycles`]. Default 1.
+    /// Range [0.01, 100.0].
     pub slip_sigma_cycles: f64,
     /// Step-loss detector threshold on a cell's decaying sum of normalized innovations squared
     /// (`nis_k + 0.6 nis_{k−1} + …`) while its axis moves. Default 400.
+    /// Range [1.0, 1e12].
     pub slip_nis_threshold: f64,
     /// Disturbance detector threshold on a cell's longer decaying NIS sum (factor 0.9, each term
     /// capped at [`Self::disturbance_nis_cap`]; its mean is about 10 without a disturbance).
@@ -226,18 +251,23 @@ pub struct Tuning {
     /// detector is left the large ones (a frame push's swing, 5 N/rad on HMCM 3's cell). At 25 it
     /// also fired on the step ringing after moves (mass 30 % off, step loss, and noise ×3 with
     /// seed 8, whose load swing then took 8 s to re-acquire: 3.44 mm RMSE, 0.85 mm at 50).
+    /// Range [1.0, 1e12].
     pub disturbance_nis_threshold: f64,
     /// Cap of each sample's NIS in the disturbance detector's sum: a single outlier adds at most
     /// this, a push's run of large innovations passes the threshold in a few samples. Default 12.
+    /// Range [1.0, 1e12].
     pub disturbance_nis_cap: f64,
     /// Factor on the disturbance threshold while the modelled step ringing exceeds twice
     /// [`Self::model_sigma_n`] (its NIS is unreliable: the ringing is colored). Default 10.
+    /// Range [1.0, 1e6].
     pub disturbance_ringing_factor: f64,
     /// Shortest time between two disturbance re-openings (s). Default 0.3.
+    /// Range [0.0, 100.0].
     pub disturbance_holdoff_s: f64,
     /// Swing uncertainty added at a disturbance, relative to [`Self::jump_swing_sigma_rad`] and
     /// [`Self::jump_swing_rate_sigma_rad_s`] (standard deviations).
     /// Default 0.5.
+    /// Range [0.0, 100.0].
     pub disturbance_reopen_rel: f64,
     /// Swing-jump detector: time constant of its exponential window (s). The detector is a
     /// generalized likelihood ratio test for a jump of the swing states `[ψ, ψ̇, φ, φ̇]` (a push):
@@ -245,12 +275,14 @@ pub struct Tuning {
     /// made them (the free pendulums' transition back to each sample), accumulate coherently over
     /// the window while noise does not. Default 0.7 (half a swing period; 0.5 to 1 s did about
     /// as well on the push scenarios).
+    /// Range [0.01, 100.0].
     pub jump_window_s: f64,
     /// Threshold of the swing-jump statistic `bᵀ (M + Λ₀)⁻¹ b` (about χ² with 4 degrees of
     /// freedom, or fewer, without a jump: at most 4 on average); above it the estimated jump is
     /// added to the swing states and its uncertainty `(M + Λ₀)⁻¹` to their covariance. Default 10
     /// (no detection without a push even at 8: the 13 scenarios without one, and five of them with
     /// seeds 2 to 7; 12, 15 and 20 detected the same pushes later).
+    /// Range [1.0, 1e12].
     pub jump_threshold: f64,
     /// The swing-jump test takes only samples whose innovation is within this many standard
     /// deviations, and starts afresh after one beyond: a swing error's signature is small per
@@ -258,33 +290,42 @@ pub struct Tuning {
     /// the first steps of a move, an outlier), left to the gate and the disturbance detector.
     /// Default 4 (at 3 the frame push's swing, 2 to 3.5 σ per sample on HMCM 3's cell, kept
     /// restarting the test; at 5 it took a push's own ringing for a swing error).
+    /// Range [0.5, 1e3].
     pub jump_sample_sigma: f64,
     /// The swing-jump test decides only once its window has collected this long since it started
     /// afresh (s): a few samples fit any four swing states. Default 0.2.
+    /// Range [0.0, 100.0].
     pub jump_min_age_s: f64,
     /// Prior standard deviation of a swing jump's angles (rad): the regularization of the
     /// swing-jump test's estimate, and (times [`Self::disturbance_reopen_rel`]) the swing
     /// uncertainty the disturbance detector re-opens. Default 0.05 (a push of about 3°).
+    /// Range [1e-6, 1.0].
     pub jump_swing_sigma_rad: f64,
     /// Prior standard deviation of a swing jump's rates (rad/s), as [`Self::jump_swing_sigma_rad`].
     /// Default 0.2.
+    /// Range [1e-6, 10.0].
     pub jump_swing_rate_sigma_rad_s: f64,
     /// Innovation gate (standard deviations): samples beyond it are rejected and counted (up to
     /// five in a row; then the sample is used, the disturbance detector having re-opened the
     /// swing). Default 6.
+    /// Range [1.0, 1e3].
     pub gate_sigma: f64,
     /// Initial standard deviation of the swing angles (rad). Default 0.005 (0.3°, 2.5 mm at the
     /// load): the stack starts with the load hanging still, and a swing at start-up (a restart
     /// while it still swings, a bump) is found by the swing-jump test as a push is. The cells
     /// see the swing weakly (1 to 2.5 N/rad), so a wide prior is learnt slowly; the README's
     /// Estimation section has the figures of 0.05 against 0.005.
+    /// Range [1e-6, 1.0].
     pub initial_swing_sigma_rad: f64,
     /// Initial standard deviation of the swing rates (rad/s). Default 0.02 (the rate amplitude
     /// of a free swing of [`Self::initial_swing_sigma_rad`], `ω σ`).
+    /// Range [1e-6, 10.0].
     pub initial_swing_rate_sigma_rad_s: f64,
     /// Initial standard deviation of the load mass, relative to the configured mass. Default 0.5.
+    /// Range [1e-4, 10.0].
     pub initial_mass_sigma_rel: f64,
     /// Initial standard deviation of the step-loss offsets (motor steps). Default 0.5 (homed).
+    /// Range [1e-3, 1e4].
     pub initial_offset_sigma_steps: f64,
 }
 
@@ -505,6 +546,9 @@ impl EstimatorParams {
             ("tuning.initial_offset_sigma_steps", t.initial_offset_sigma_steps, 1e-3, 1e4),
         ] {
             check(f, v, lo, hi)?;
+        }
+        if !(1..=100).contains(&t.slip_run_samples) {
+            return Err(bad("tuning.slip_run_samples", t.slip_run_samples, "1 to 100 samples"));
         }
         Ok(())
     }
@@ -774,6 +818,16 @@ mod tests {
             LoadCellSpec { cable: CableId { module: 3, cable: 1 }, window_s: 0.0125, noise_sigma_n: 0.02 },
         ];
         Physics::new(EstimatorParams::from_config(&CraneConfig::prototype(), cells)).unwrap()
+    }
+
+    /// A run length of zero would flag every sample as a slip: refused, naming the field.
+    #[test]
+    fn slip_run_samples_must_be_at_least_one() {
+        let mut p = EstimatorParams::from_config(&CraneConfig::prototype(), Vec::new());
+        assert!(p.validate().is_ok());
+        p.tuning.slip_run_samples = 0;
+        let e = p.validate().unwrap_err().to_string();
+        assert!(e.contains("tuning.slip_run_samples") && e.contains("1 to 100"), "{e}");
     }
 
     /// The gradient leaves out exactly the step-loss offsets.

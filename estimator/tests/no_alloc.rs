@@ -1,25 +1,43 @@
-//! No allocation per update: a counting global allocator around step and tension calls.
+//! No allocation per update: a counting global allocator around the filter's step and tension
+//! calls, and around the estimator process's per-message path (`StreamEstimator` and the
+//! `estimator/state` message).
 
 use cbrc_estimator::eval::{plant_params, run_scenario, scenario, Placement};
 use cbrc_estimator::filter::Estimator;
 use cbrc_estimator::model::EstimatorParams;
+use cbrc_estimator::stream::StreamEstimator;
 use cbrc_model::config::CraneConfig;
+use cbrc_shm_schema::{HalSteps, HalTension};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::cell::Cell;
 
+/// Counts the allocations of the calling thread only (the tests of a file run on parallel
+/// threads, and each counts its own).
 struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn allocations() -> u64 {
+    ALLOCS.with(Cell::get)
+}
+
+fn count() {
+    // `try_with`: a thread's last deallocations may run after its locals are gone.
+    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         System.alloc(l)
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         System.dealloc(p, l)
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         System.realloc(p, l, n)
     }
 }
@@ -34,7 +52,7 @@ fn updates_do_not_allocate() {
     let mut pp = plant_params(&cfg, Placement::Recommended, 1.0).unwrap();
     pp.load_mass_kg = cfg.load.mass_kg;
     let mut est = Estimator::new(EstimatorParams::from_plant(&pp).unwrap(), 0, rec.start_counts).unwrap();
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = allocations();
     let mut n = 0u64;
     for (t, counts, cmd, samples) in &rec.periods {
         for s in samples {
@@ -45,7 +63,53 @@ fn updates_do_not_allocate() {
         n += 1;
         let _ = est.estimate();
     }
-    let after = ALLOCS.load(Ordering::Relaxed);
+    let after = allocations();
     eprintln!("{n} updates (with {} rollbacks), {} allocations", est.counters().rollbacks, after - before);
     assert_eq!(after, before);
+}
+
+#[test]
+fn stream_messages_do_not_allocate() {
+    let cfg = CraneConfig::prototype();
+    let (_, _, rec) = run_scenario(&cfg, &scenario("workspace").unwrap(), false).unwrap();
+    let mut pp = plant_params(&cfg, Placement::Recommended, 1.0).unwrap();
+    pp.load_mass_kg = cfg.load.mass_kg;
+    let mut stream = StreamEstimator::new(EstimatorParams::from_plant(&pp).unwrap()).unwrap();
+    let steps_msg = |seq: u64, t_ns: u64, counts: [i64; 2], cmd: &cbrc_estimator::model::Command| HalSteps {
+        t_ns,
+        seq,
+        steps: counts,
+        commanded_alpha_rad: cmd.alpha_rad,
+        commanded_dalpha_rad_s: cmd.rate_rad_s,
+        commanded_ddalpha_rad_s2: cmd.accel_rad_s2,
+        ..HalSteps::default()
+    };
+    // The first step message starts the filter (set-up, allowed to allocate).
+    let (t0, c0, cmd0, _) = &rec.periods[0];
+    assert!(stream.on_steps(&steps_msg(1, *t0, *c0, cmd0)).is_some());
+    let before = allocations();
+    let (mut published, mut samples, mut sum) = (0u64, 0u64, 0.0f64);
+    for (k, (t, counts, cmd, cells)) in rec.periods.iter().enumerate().skip(1) {
+        for s in cells {
+            samples += 1;
+            stream.on_tension(&HalTension {
+                t_ns: *t,
+                seq: samples,
+                sample_t_ns: s.t_ns,
+                cell_index: s.cell as u64,
+                tension_n: s.value_n,
+                ..HalTension::default()
+            });
+        }
+        if let Some(state) = stream.on_steps(&steps_msg(k as u64 + 1, *t, *counts, cmd)) {
+            published += 1;
+            sum += state.load_pos_m[0];
+        }
+    }
+    let after = allocations();
+    eprintln!("{published} states from {samples} samples, {} allocations", after - before);
+    assert!(sum.is_finite());
+    assert_eq!(published as usize, rec.periods.len() - 1, "every step message gave a state");
+    assert!(samples > 1000, "{samples} samples");
+    assert_eq!(after, before, "the message path allocated");
 }

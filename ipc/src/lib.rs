@@ -158,13 +158,20 @@ fn command_service(
         .max_clients(8)
         .max_active_requests_per_client(4)
         .max_response_buffer_size(4)
+        // A reply never waits for a slow client: the HAL answers inside its control loop.
+        // (iceoryx2's default, stated here so that a configuration file cannot change it.)
+        .enable_safe_overflow_for_responses(true)
         .open_or_create()
         .map_err(|e| iox("open command service", &name, e))
 }
 
 /// The command server of `cbrc/<instance>/<topic>` (`cmd/hal` or `cmd/planner`).
 pub fn command_server(node: &CbrcNode, instance: &str, topic: &str) -> Result<CmdServer, IpcError> {
-    command_service(node, instance, topic)?.server_builder().create().map_err(|e| iox("create server", topic, e))
+    command_service(node, instance, topic)?
+        .server_builder()
+        .backpressure_strategy(BackpressureStrategy::DiscardData)
+        .create()
+        .map_err(|e| iox("create server", topic, e))
 }
 
 /// A command client of `cbrc/<instance>/<topic>`.

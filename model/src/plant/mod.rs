@@ -373,6 +373,13 @@ fn dot(a: V3, b: V3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
+/// Room for every load-cell sample one [`Plant::step`] can complete: a step lasts at most
+/// 1 s, so each cell completes at most `1 s / period + 1` samples. Reserved once, so that
+/// stepping (the HAL's simulated crane, every control period) never allocates.
+fn sample_capacity(params: &PlantParams) -> usize {
+    params.load_cells.iter().map(|c| (1_000_000_000 / c.rate.period_ns()) as usize + 2).sum()
+}
+
 impl Plant {
     /// Builds the plant at `start` with the noise seed `seed`. Errors: invalid parameters,
     /// start steps outside the range, or a static load the motors cannot hold.
@@ -417,7 +424,7 @@ impl Plant {
             tension_max_n: 0.0,
             pushes: Vec::new(),
             cells: params.load_cells.iter().enumerate().map(|(i, c)| LoadCell::new(c, i, seed, 0)).collect(),
-            samples: Vec::new(),
+            samples: Vec::with_capacity(sample_capacity(params)),
         };
         for a in 0..2 {
             p.coil_target[a] = coil_target(&p.d, start.steps[a]);
