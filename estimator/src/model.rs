@@ -232,7 +232,7 @@ pub struct Tuning {
     /// Default 1.5, calibrated on the plant: a slip at speed cascades (the field resumes at speed
     /// with the rotor behind, and it slips again some 30 ms later), so the plant's slips lose one
     /// or two cycles; 1.5 is half a cycle from either (1 left a whole cycle, about 2 mm, on the
-    /// step-loss scenario's position until each move ended: 1.38 mm RMSE against 0.83 mm; 2, what
+    /// step-loss scenario's position until each move ended: 1.38 mm RMSE against 0.81 mm; 2, what
     /// the scenario's slips lose, gives 0.52 mm there but would be a cycle off for a one-cycle
     /// loss).
     /// Range [0.0, 100.0].

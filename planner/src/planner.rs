@@ -730,7 +730,7 @@ impl Planner {
         // An axis whose own minimum time is shorter than the common horizon runs at its own
         // pace and then holds still at its goal (its end knot `⌈N T_i / T⌉`), instead of being
         // slowed down to the common horizon: a short axis that creeps for the whole of a long
-        // move steps slowly for long, and at 23–25 steps/s that pumps HMCM 3's cables' axial
+        // move steps slowly for long, and at about 25 steps/s that pumps HMCM 3's cables' axial
         // mode (README, "Planning"). If its part fails, its own time grows by a quarter of the
         // horizon (at the horizon it is the plain synchronised plan); otherwise the horizon grows.
         // Not an axis that starts at rest, not swinging, less than a motor step from its goal:
