@@ -22,7 +22,8 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use serde_json::json;
 use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// Arguments of `cbrc bench ipc`.
@@ -120,12 +121,15 @@ fn latency_run(mode: &str, n: usize) -> Result<(f64, f64, f64)> {
     let publ = cbrc_ipc::publisher::<HalSteps>(&node, &instance, "bench/steps")?;
     let ev = event_service(&node, &instance)?;
     let notifier = ev.notifier_builder().create().map_err(|e| anyhow!("{e:?}"))?;
-    let mut child = Command::new(std::env::current_exe()?)
-        .args(["bench", "ipc", "--echo", mode, "--echo-instance", &instance, "--messages", &n.to_string()])
-        .stdout(Stdio::piped())
-        .spawn()
-        .context("cannot start the echo child")?;
-    let mut out = BufReader::new(child.stdout.take().context("child stdout")?);
+    let mut child = OwnedChild {
+        child: Command::new(std::env::current_exe()?)
+            .args(["bench", "ipc", "--echo", mode, "--echo-instance", &instance, "--messages", &n.to_string()])
+            .stdout(Stdio::piped())
+            .spawn()
+            .context("cannot start the echo child")?,
+        grace: Duration::from_secs(2),
+    };
+    let mut out = BufReader::new(child.child.stdout.take().context("child stdout")?);
     let mut line = String::new();
     out.read_line(&mut line)?;
     if line.trim() != "ready" {
@@ -149,7 +153,7 @@ fn latency_run(mode: &str, n: usize) -> Result<(f64, f64, f64)> {
     }
     let mut lat = String::new();
     out.read_line(&mut lat)?;
-    let _ = child.wait();
+    let _ = child.child.wait();
     let v: Vec<u64> = lat.split_whitespace().filter_map(|x| x.parse().ok()).collect();
     if v.len() < n / 2 {
         bail!("echo child received {} of {n} messages", v.len());
@@ -281,18 +285,63 @@ struct JitterRun {
     cpu_percent: Vec<(String, f64)>,
 }
 
+/// A child process that is stopped (SIGTERM, then SIGKILL after `grace`) and reaped when this
+/// is dropped, on every way out of the code that started it: an error or an interrupt too.
+struct OwnedChild {
+    child: Child,
+    grace: Duration,
+}
+
+impl OwnedChild {
+    fn stop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            // SAFETY: signalling our own child, not yet reaped.
+            unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
+            let t0 = Instant::now();
+            while matches!(self.child.try_wait(), Ok(None)) && t0.elapsed() < self.grace {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = self.child.kill();
+        }
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for OwnedChild {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// The jitter run's temporary directory (its `cbrc up` records there), removed on drop.
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 fn jitter_run(seconds: f64) -> Result<JitterRun> {
+    // SIGINT/SIGTERM end the run through the normal path: the stack is stopped and the
+    // temporary directory removed (only SIGKILL leaves it behind).
+    let terminating = cbrc_ipc::install_termination_flag();
     let instance = format!("benchj{}", std::process::id());
     let dir = std::env::temp_dir().join(format!("cbrc-bench-ipc-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    let log = dir.join("bench.mcap");
-    let mut up = Command::new(std::env::current_exe()?)
-        .args(["up", "--quiet", "--instance", &instance, "--record", &log.display().to_string()])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .context("cannot start cbrc up")?;
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    // Dropped last (declared first): after the stack that records into it has stopped.
+    let dir = TempDir(dir);
+    let log = dir.0.join("bench.mcap");
+    let mut up = OwnedChild {
+        child: Command::new(std::env::current_exe()?)
+            .args(["up", "--quiet", "--instance", &instance, "--record", &log.display().to_string()])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .context("cannot start cbrc up")?,
+        grace: Duration::from_secs(30),
+    };
     let node = cbrc_ipc::node(&format!("cbrc-bench-j-{}", std::process::id()))?;
     let sub = cbrc_ipc::subscriber::<HalStatus>(&node, &instance, topic::HAL_STATUS)?;
     let (mut p50, mut p99, mut max) = (Vec::new(), Vec::new(), 0u64);
@@ -302,6 +351,10 @@ fn jitter_run(seconds: f64) -> Result<JitterRun> {
     let mut begun: Option<Instant> = None;
     let mut cpu0 = Vec::new();
     while start.elapsed() < Duration::from_secs_f64(seconds + 20.0) {
+        if terminating() {
+            up.stop();
+            bail!("interrupted: the stack is stopped and {} removed", dir.0.display());
+        }
         while let Ok(Some(s)) = sub.receive() {
             // Skip the first 2 s (start-up of the other processes).
             if s.cycles < 2000 {
@@ -331,10 +384,8 @@ fn jitter_run(seconds: f64) -> Result<JitterRun> {
             Some((name.clone(), 100.0 * (t1 - t0) / window_s.max(1e-9)))
         })
         .collect();
-    // SAFETY: stopping our own child.
-    unsafe { libc::kill(up.id() as libc::pid_t, libc::SIGTERM) };
-    let _ = up.wait();
-    let _ = std::fs::remove_dir_all(&dir);
+    up.stop();
+    drop(dir);
     if p99.is_empty() {
         bail!("no HAL status received: the stack did not run");
     }

@@ -38,18 +38,19 @@ pub enum CalibrateCommand {
 
 /// `cbrc calibrate swing`.
 #[derive(Debug, clap::Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["log", "live"])))]
 pub struct SwingArgs {
-    /// A recorded MCAP log of the free-swing test.
-    #[arg(value_name = "LOG", required_unless_present = "live", conflicts_with = "live")]
+    /// A recorded MCAP log of the free-swing test; or --live.
+    #[arg(value_name = "LOG", conflicts_with = "live")]
     pub log: Option<PathBuf>,
     /// Capture from the running stack instead of a log.
     #[arg(long)]
     pub live: bool,
-    /// Live capture: how long (s). Range [5, 600].
-    #[arg(long, default_value_t = 30.0)]
+    /// Live capture (--live only): how long (s). Range [5, 600].
+    #[arg(long, default_value_t = 30.0, requires = "live", conflicts_with = "log")]
     pub duration: f64,
-    /// Live capture: the stack's instance; default $CBRC_INSTANCE or crane0.
-    #[arg(long)]
+    /// Live capture (--live only): the stack's instance; default $CBRC_INSTANCE or crane0.
+    #[arg(long, requires = "live", conflicts_with = "log")]
     pub instance: Option<String>,
     /// Crane configuration (TOML); default: the embedded prototype.
     #[arg(long, value_name = "FILE")]
@@ -265,6 +266,10 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
     };
     let source = a.config.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "<prototype>".into());
     let cfg = CraneConfig::from_toml(&text, &source)?;
+    crate::config_file::check_tables(&cfg, &source)?;
+    if let Some(p) = &a.out {
+        crate::cmd_sim::check_output_path("--out", p)?;
+    }
     let rec = if a.live {
         if !(a.duration.is_finite() && (5.0..=600.0).contains(&a.duration)) {
             bail!("--duration {}: allowed [5, 600] s", a.duration);
@@ -289,12 +294,20 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
             .collect();
         bail!("no swing mode could be identified ({})", why.join("; "));
     }
-    if let Some(p) = &a.out {
-        let edited = edit_config(&text, &reports)?;
-        CraneConfig::from_toml(&edited, &p.display().to_string())
-            .map_err(|e| anyhow!("the measured values do not make a valid configuration: {e}"))?;
-        std::fs::write(p, edited).map_err(|e| crate::SystemError(format!("cannot write {}: {e}", p.display())))?;
-    }
+    // Written before the results are printed, which say whether it was; a failure is reported
+    // after them, so a live capture's results are not lost.
+    let written = match &a.out {
+        Some(p) => (|| -> Result<()> {
+            let edited = edit_config(&text, &reports)?;
+            CraneConfig::from_toml(&edited, &p.display().to_string())
+                .map_err(|e| anyhow!("the measured values do not make a valid configuration: {e}"))?;
+            std::fs::write(p, edited).map_err(|e| crate::SystemError(format!("cannot write {}: {e}", p.display())))?;
+            Ok(())
+        })()
+        .map(|()| Some(p))
+        .map_err(|e| e.context("--out not written (the results are printed on stdout)")),
+        None => Ok(None),
+    };
     let fit_json = |f: &Result<ModeFit, String>| match f {
         Ok(f) => json!(f),
         Err(e) => json!({ "error": e }),
@@ -320,7 +333,7 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
             .collect();
         println!(
             "{}",
-            json!({ "modes": modes, "used_from_s": rec.last_motion_s + AFTER_MOTION_S, "written": a.out.as_ref().map(|p| p.display().to_string()) })
+            json!({ "modes": modes, "used_from_s": rec.last_motion_s + AFTER_MOTION_S, "written": written.as_ref().ok().and_then(|o| *o).map(|p| p.display().to_string()) })
         );
     } else {
         for r in &reports {
@@ -358,11 +371,11 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
                 None => println!("  -> not identified; the configuration keeps the prediction"),
             }
         }
-        if let Some(p) = &a.out {
+        if let Ok(Some(p)) = &written {
             println!("wrote {}", p.display());
         }
     }
-    Ok(())
+    written.map(|_| ())
 }
 
 #[cfg(test)]

@@ -67,7 +67,11 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
     let scenarios = match args.scenario.as_deref() {
         None => eval::standard_scenarios(),
         Some("all") => eval::all_scenarios(),
-        Some(name) => vec![eval::scenario(name)?],
+        Some(name) => vec![eval::scenario(name).map_err(|e| match e {
+            // The CLI also takes "all".
+            eval::EvalError::UnknownScenario(n, known) => eval::EvalError::UnknownScenario(n, format!("{known}, all")),
+            e => e,
+        })?],
     };
     let mut results: Vec<ScenarioResult> = Vec::with_capacity(scenarios.len());
     let mut spreads: Vec<Option<SeedSpread>> = Vec::with_capacity(scenarios.len());

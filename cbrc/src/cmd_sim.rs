@@ -5,8 +5,11 @@
 //! columns ignored; see `cbrc_model::plant::trajectory`) or `--from X,Y --to X,Y` (metres,
 //! crane frame) for the naive jerk-limited move (limits from the configuration's
 //! `naive_move_limits`, overridden by `--v-max/--a-max/--j-max` in drum rad/s, rad/s², rad/s³).
-//! The motion is followed by an observation window (`--observe-s`, default 5 s) in which the
-//! residual swing is measured (`cbrc_model::plant::residual_swing_m`, the one definition).
+//! The motion is followed by an observation window (`--observe-s`, default 5 s, in (0, 3600] s)
+//! whose first 5 s (all of it when shorter; the text output names the window) give the residual
+//! swing (`cbrc_model::plant::residual_swing_m`, the one definition). The motion (a file's first
+//! to last knot, or the naive move) lasts at most [`MAX_SIMULATED_S`]; pushes last more than 0 s
+//! and start before the run ends (motion + observation).
 //!
 //! Output: `--json` prints exactly one JSON object on stdout:
 //! `{"duration_s", "max_swing_rad", "residual_swing_m", "min_tension_n", "max_tension_n",
@@ -15,16 +18,24 @@
 //! `realtime_factor` is simulated seconds per wall second of this run (trace recording
 //! included). Without `--json`, a short human summary. `--trace FILE.csv` writes one row per
 //! control period (columns in `RunOutput::trace_csv`); `--plot FILE.svg` draws the swing
-//! (rad) and the six tensions (N) against time (s).
+//! (rad) and the six tensions (N) against time (s). Their directories are checked before the
+//! run; a write that fails still leaves the results printed (then exit 1).
 
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use cbrc_model::hmcm::ArcModel;
 use cbrc_model::plant::{
-    naive_move, run_trajectory, Axis, Body, CableId, Push, RunOptions, RunOutput, Trajectory, RESIDUAL_WINDOW_S,
+    naive_move, run_trajectory, Axis, Body, CableId, NaiveMoveLimits, PlantError, Push, RunError, RunOptions,
+    RunOutput, SCurve, Trajectory, RESIDUAL_WINDOW_S,
 };
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// Longest trajectory, observation window and push (s of simulated time): the run's one cap.
+pub const MAX_SIMULATED_S: f64 = RunOptions::MAX_SIMULATED_S;
+
+/// Largest push force per component (N), as the plant accepts.
+const MAX_PUSH_FORCE_N: f64 = 1e4;
 
 /// A point `X,Y` in metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,40 +70,85 @@ fn parse_push(s: &str) -> Result<Push, String> {
     for (k, p) in parts[1..].iter().enumerate() {
         v[k] = p.parse().map_err(|_| format!("{p:?} in {s:?} is not a number"))?;
     }
-    Ok(Push { body, start_s: v[0], duration_s: v[1], force_n: [v[2], v[3], v[4]] })
+    let (start_s, duration_s) = (v[0], v[1]);
+    if !(start_s.is_finite() && start_s >= 0.0) {
+        return Err(format!("start T = {start_s} s in {s:?}: allowed 0 s or later (s since the start of the run)"));
+    }
+    if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= MAX_SIMULATED_S) {
+        return Err(format!("duration {duration_s} s in {s:?}: allowed (0, {MAX_SIMULATED_S}] s"));
+    }
+    for f in &v[2..] {
+        if !(f.is_finite() && f.abs() <= MAX_PUSH_FORCE_N) {
+            return Err(format!(
+                "force {f} N in {s:?}: allowed [-{MAX_PUSH_FORCE_N}, {MAX_PUSH_FORCE_N}] N per component"
+            ));
+        }
+    }
+    Ok(Push { body, start_s, duration_s, force_n: [v[2], v[3], v[4]] })
+}
+
+fn format_push(p: &Push) -> String {
+    let body = match p.body {
+        Body::Load => "load",
+        Body::Frame => "frame",
+    };
+    let f = p.force_n;
+    format!("{body},{},{},{},{},{}", p.start_s, p.duration_s, f[0], f[1], f[2])
 }
 
 /// Arguments of `cbrc sim`.
 #[derive(Debug, clap::Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["trajectory", "from"])))]
 pub struct SimArgs {
     /// Trajectory CSV: header with t (s), alpha_x and alpha_y (drum angles, rad); other columns ignored.
-    #[arg(value_name = "TRAJECTORY.csv", conflicts_with_all = ["from", "to"], required_unless_present = "from")]
+    /// At most 3600 s long. Or give --from and --to instead.
+    #[arg(value_name = "TRAJECTORY.csv", conflicts_with_all = ["from", "to"])]
     pub trajectory: Option<PathBuf>,
-    /// Start of a naive (unshaped) jerk-limited move: X,Y in metres (crane frame).
+    /// Start of a naive (unshaped) jerk-limited move: X,Y in metres (crane frame), instead of a trajectory file.
     #[arg(long, value_name = "X,Y", value_parser = parse_xy, requires = "to", allow_hyphen_values = true)]
     pub from: Option<Xy>,
     /// End of the naive move: X,Y in metres.
     #[arg(long, value_name = "X,Y", value_parser = parse_xy, requires = "from", allow_hyphen_values = true)]
     pub to: Option<Xy>,
-    /// Naive move: largest drum speed (rad/s); default from the configuration.
-    #[arg(long, value_name = "RAD_PER_S")]
+    /// Naive move (--from/--to): largest drum speed (rad/s); default from the configuration.
+    #[arg(
+        long,
+        value_name = "RAD_PER_S",
+        requires = "from",
+        conflicts_with = "trajectory",
+        allow_hyphen_values = true
+    )]
     pub v_max: Option<f64>,
-    /// Naive move: largest drum acceleration (rad/s²); default from the configuration.
-    #[arg(long, value_name = "RAD_PER_S2")]
+    /// Naive move (--from/--to): largest drum acceleration (rad/s²); default from the configuration.
+    #[arg(
+        long,
+        value_name = "RAD_PER_S2",
+        requires = "from",
+        conflicts_with = "trajectory",
+        allow_hyphen_values = true
+    )]
     pub a_max: Option<f64>,
-    /// Naive move: largest drum jerk (rad/s³); default from the configuration.
-    #[arg(long, value_name = "RAD_PER_S3")]
+    /// Naive move (--from/--to): largest drum jerk (rad/s³); default from the configuration.
+    #[arg(
+        long,
+        value_name = "RAD_PER_S3",
+        requires = "from",
+        conflicts_with = "trajectory",
+        allow_hyphen_values = true
+    )]
     pub j_max: Option<f64>,
-    /// Control rate (Hz): step targets are given this often.
-    #[arg(long, value_name = "HZ", default_value_t = 1000.0)]
+    /// Control rate (Hz): step targets are given this often. Range 10 to 100000.
+    #[arg(long, value_name = "HZ", default_value_t = 1000.0, allow_hyphen_values = true)]
     pub control_rate_hz: f64,
-    /// Observation after the motion (s); the residual swing uses its first 5 s.
-    #[arg(long, value_name = "S", default_value_t = RESIDUAL_WINDOW_S)]
+    /// Observation after the motion (s), in (0, 3600]; the residual swing is measured over its first 5 s
+    /// (all of it when shorter).
+    #[arg(long, value_name = "S", default_value_t = RESIDUAL_WINDOW_S, allow_hyphen_values = true)]
     pub observe_s: f64,
     /// Seed of the load cells' noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// A push on a body, repeatable: BODY,T,DURATION,FX,FY,FZ (load|frame, s, s, N, N, N).
+    /// A push on a body, repeatable: BODY,T,DURATION,FX,FY,FZ (load|frame, s, s, N, N, N); T from the start
+    /// of the run and before its end (motion + --observe-s), DURATION in (0, 3600] s.
     #[arg(long = "push", value_name = "BODY,T,DUR,FX,FY,FZ", value_parser = parse_push, allow_hyphen_values = true)]
     pub pushes: Vec<Push>,
     /// Print exactly one JSON object on stdout.
@@ -106,6 +162,101 @@ pub struct SimArgs {
     pub plot: Option<PathBuf>,
 }
 
+/// Checks before a long run that `path` (given with option `opt`) can be written: its directory
+/// exists and is a directory, and the path itself is not a directory.
+pub fn check_output_path(opt: &str, path: &Path) -> Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if !dir.exists() {
+        bail!("{opt} {}: the directory {} does not exist (create it first)", path.display(), dir.display());
+    }
+    if !dir.is_dir() {
+        bail!("{opt} {}: {} is not a directory", path.display(), dir.display());
+    }
+    if path.is_dir() {
+        bail!("{opt} {}: is a directory: give a file name", path.display());
+    }
+    Ok(())
+}
+
+/// A number of seconds as `{:.1}` when that is exact, else in full (so 5 reads 5.0, 0.25 reads 0.25).
+fn format_s(v: f64) -> String {
+    let one = format!("{v:.1}");
+    if one.parse::<f64>() == Ok(v) {
+        one
+    } else {
+        format!("{v}")
+    }
+}
+
+/// The configured naive-move limits with `--v-max/--a-max/--j-max` applied, each option checked
+/// against the range the plant accepts (one definition: `NaiveMoveLimits::validate`).
+fn naive_limits(args: &SimArgs, params: &cbrc_model::plant::PlantParams) -> Result<NaiveMoveLimits> {
+    let mut lim = params.naive_move_limits;
+    type Set = fn(&mut NaiveMoveLimits, f64);
+    let options: [(&str, &str, Option<f64>, Set); 3] = [
+        ("--v-max", "speed (rad/s)", args.v_max, |l, v| l.v_max_rad_s = v),
+        ("--a-max", "acceleration (rad/s²)", args.a_max, |l, v| l.a_max_rad_s2 = v),
+        ("--j-max", "jerk (rad/s³)", args.j_max, |l, v| l.j_max_rad_s3 = v),
+    ];
+    for (opt, what, value, set) in options {
+        let Some(v) = value else { continue };
+        let mut probe = NaiveMoveLimits::default();
+        set(&mut probe, v);
+        match probe.validate("") {
+            Ok(()) => set(&mut lim, v),
+            Err(PlantError::InvalidParam { allowed, .. }) => {
+                bail!("{opt} {v}: the naive move's largest drum {what} must lie in {allowed}")
+            }
+            Err(e) => bail!("{opt} {v}: {e}"),
+        }
+    }
+    lim.validate("naive_move_limits")?;
+    Ok(lim)
+}
+
+/// The naive move from `--from` to `--to`, refused when longer than [`MAX_SIMULATED_S`].
+fn naive_trajectory(args: &SimArgs, params: &cbrc_model::plant::PlantParams, from: Xy, to: Xy) -> Result<Trajectory> {
+    let lim = naive_limits(args, params)?;
+    let alpha = |p: Xy, what: &str| -> Result<[f64; 2]> {
+        let mut a = [0.0; 2];
+        for axis in Axis::BOTH {
+            let v = p.0[axis as usize];
+            let limit = params.position_limit_m;
+            if v.abs() > limit {
+                bail!(
+                    "{what} {}: {} = {v} m is outside the simulator's span [-{limit}, {limit}] m (position_limit_m, \
+                     the largest commanded position in each module frame); moves for the stack must also lie in \
+                     the configuration's working range (default [-0.35, 0.35] m, as cbrc plan checks)",
+                    format_xy(p),
+                    axis.name()
+                );
+            }
+            a[axis as usize] = params.hmcm(axis).inverse_kinematics(v, ArcModel::Exact)?.v;
+        }
+        Ok(a)
+    };
+    let (a, b) = (alpha(from, "--from")?, alpha(to, "--to")?);
+    let mut dur: f64 = 0.0;
+    for k in 0..2 {
+        dur = dur.max(SCurve::new(a[k], b[k], &lim)?.duration_s());
+    }
+    if dur > MAX_SIMULATED_S {
+        bail!(
+            "--from {} --to {}: the naive move would last {dur:.0} s at {} rad/s, {} rad/s², {} rad/s³; allowed at \
+             most {MAX_SIMULATED_S} s: raise --v-max/--a-max/--j-max",
+            format_xy(from),
+            format_xy(to),
+            lim.v_max_rad_s,
+            lim.a_max_rad_s2,
+            lim.j_max_rad_s3
+        );
+    }
+    Ok(naive_move(a, b, &lim, 1.0 / args.control_rate_hz)?.0)
+}
+
 /// Runs `cbrc sim` with the plant `params` (from the configuration).
 pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams) -> Result<()> {
     params.validate()?;
@@ -113,50 +264,75 @@ pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams) -> Result<()
     if !(rate.is_finite() && (10.0..=100_000.0).contains(&rate)) {
         bail!("--control-rate-hz {rate} is out of range (10 to 100000 Hz)");
     }
+    let observe = args.observe_s;
+    if !(observe.is_finite() && observe > 0.0 && observe <= MAX_SIMULATED_S) {
+        bail!(
+            "--observe-s {observe}: allowed (0, {MAX_SIMULATED_S}] s (the observation after the motion, whose \
+             first {RESIDUAL_WINDOW_S} s give the residual swing: it needs a window longer than 0 s)"
+        );
+    }
+    for (opt, path) in [("--trace", &args.trace), ("--plot", &args.plot)] {
+        if let Some(p) = path {
+            check_output_path(opt, p)?;
+        }
+    }
     let traj = match (&args.trajectory, args.from, args.to) {
         (Some(path), _, _) => {
             let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-            Trajectory::from_csv(&text).map_err(|e| anyhow::anyhow!("trajectory {}: {e}", path.display()))?
+            let traj = Trajectory::from_csv(&text).map_err(|e| anyhow!("trajectory {}: {e}", path.display()))?;
+            let d = traj.duration_s();
+            if d > MAX_SIMULATED_S {
+                bail!(
+                    "trajectory {}: lasts {d} s (first to last knot); allowed at most {MAX_SIMULATED_S} s",
+                    path.display()
+                );
+            }
+            traj
         }
-        (None, Some(from), Some(to)) => {
-            let mut lim = params.naive_move_limits;
-            lim.v_max_rad_s = args.v_max.unwrap_or(lim.v_max_rad_s);
-            lim.a_max_rad_s2 = args.a_max.unwrap_or(lim.a_max_rad_s2);
-            lim.j_max_rad_s3 = args.j_max.unwrap_or(lim.j_max_rad_s3);
-            lim.validate("--v-max/--a-max/--j-max")?;
-            let alpha = |p: Xy, what: &str| -> Result<[f64; 2]> {
-                let mut a = [0.0; 2];
-                for axis in Axis::BOTH {
-                    let v = p.0[axis as usize];
-                    let limit = params.position_limit_m;
-                    if v.abs() > limit {
-                        bail!("{what} {}: {} = {v} m is outside ±{limit} m", format_xy(p), axis.name());
-                    }
-                    a[axis as usize] = params.hmcm(axis).inverse_kinematics(v, ArcModel::Exact)?.v;
-                }
-                Ok(a)
-            };
-            naive_move(alpha(from, "--from")?, alpha(to, "--to")?, &lim, 1.0 / rate)?.0
-        }
+        (None, Some(from), Some(to)) => naive_trajectory(args, params, from, to)?,
         _ => bail!("give a trajectory file, or both --from X,Y and --to X,Y"),
     };
+    let run_end = traj.duration_s() + observe;
+    for p in &args.pushes {
+        if p.start_s >= run_end {
+            bail!(
+                "--push {}: starts at T = {} s, at or after the end of the run at {run_end:.3} s (motion {:.3} s + \
+                 --observe-s {observe} s): allowed T from 0 s to before {run_end:.3} s",
+                format_push(p),
+                p.start_s,
+                traj.duration_s(),
+            );
+        }
+    }
     let opts = RunOptions {
         control_dt_s: 1.0 / rate,
-        observe_s: args.observe_s,
+        observe_s: observe,
         seed: args.seed,
         record_trace: args.trace.is_some() || args.plot.is_some(),
         pushes: args.pushes.clone(),
     };
     let started = Instant::now();
-    let out = run_trajectory(params, &traj, &opts)?;
+    let out = run_trajectory(params, &traj, &opts).map_err(|e| match (&e, &args.trajectory) {
+        (RunError::Trajectory(_), Some(path)) => anyhow!("trajectory {}: {e}", path.display()),
+        _ => anyhow::Error::new(e),
+    })?;
     let wall = started.elapsed().as_secs_f64();
     let m = &out.metrics;
     let realtime = m.simulated_s / wall.max(1e-9);
+    // Write the files, then print the results whatever happened to them, then report a failure.
+    let mut written = Vec::new();
+    let mut failure = None;
     if let Some(path) = &args.trace {
-        std::fs::write(path, out.trace_csv()).with_context(|| format!("cannot write {}", path.display()))?;
+        match std::fs::write(path, out.trace_csv()).with_context(|| format!("cannot write {}", path.display())) {
+            Ok(()) => written.push(("trace", path)),
+            Err(e) => failure = Some(e.context("--trace not written (the results are printed on stdout)")),
+        }
     }
     if let Some(path) = &args.plot {
-        write_plot(&out, path)?;
+        match write_plot(&out, path) {
+            Ok(()) => written.push(("plot", path)),
+            Err(e) => failure = failure.or(Some(e.context("--plot not written (the results are printed on stdout)"))),
+        }
     }
     if args.json {
         let v = serde_json::json!({
@@ -171,9 +347,11 @@ pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams) -> Result<()
         });
         println!("{v}");
     } else {
-        println!("motion {:.3} s, then {:.1} s observed ({:.0}× real time)", m.duration_s, args.observe_s, realtime);
+        println!("motion {:.3} s, then {} s observed ({:.0}× real time)", m.duration_s, format_s(observe), realtime);
+        // The window `run_trajectory` measures in: the first RESIDUAL_WINDOW_S of the observation.
+        let window = observe.min(RESIDUAL_WINDOW_S);
         println!(
-            "swing: peak {:.4} rad ({:.2}°), residual {:.1} mm in the {RESIDUAL_WINDOW_S} s after the motion",
+            "swing: peak {:.4} rad ({:.2}°), residual {:.1} mm in the {window} s after the motion",
             m.max_swing_rad,
             m.max_swing_rad.to_degrees(),
             1000.0 * m.residual_swing_m
@@ -186,13 +364,14 @@ pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams) -> Result<()
             if m.slack_events == 1 { "" } else { "s" }
         );
         println!("steps lost: x {}, y {}", m.steps_lost[0], m.steps_lost[1]);
-        for (what, path) in [("trace", &args.trace), ("plot", &args.plot)] {
-            if let Some(p) = path {
-                println!("{what}: {}", p.display());
-            }
+        for (what, p) in &written {
+            println!("{what}: {}", p.display());
         }
     }
-    Ok(())
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
 }
 
 fn format_xy(p: Xy) -> String {
@@ -307,5 +486,10 @@ mod tests {
         assert_eq!(p.force_n, [2.0, 0.0, -1.0]);
         assert!(parse_push("cart,1,1,0,0,0").is_err());
         assert!(parse_push("load,1,1,0,0").is_err());
+        assert!(parse_push("load,1,0,1,0,0").unwrap_err().contains("(0, 3600] s"));
+        assert!(parse_push("load,-1,1,1,0,0").unwrap_err().contains("0 s or later"));
+        assert!(parse_push("load,1,1,1e5,0,0").unwrap_err().contains("[-10000, 10000] N"));
+        assert_eq!(format_push(&p), "frame,1.5,0.1,2,0,-1");
+        assert_eq!((format_s(5.0), format_s(0.25), format_s(3600.0)), ("5.0".into(), "0.25".into(), "3600.0".into()));
     }
 }

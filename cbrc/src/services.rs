@@ -5,6 +5,10 @@
 //! and the estimator first — a HAL that loses the planner's heartbeat while moving brakes
 //! within its limits — then the HAL (which brings the axes to rest on SIGTERM), the
 //! recorder last.
+//!
+//! The recorder unit records to a new file at every start (`cbrc-recorder --out-dir`, named
+//! after `--record` with the start time appended): a restart after a crash never replaces the
+//! log of the session that crashed.
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -25,7 +29,9 @@ pub struct InstallArgs {
     /// Crane configuration the processes read (an absolute path; default: the embedded prototype).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// Record every topic to this MCAP file (adds the recorder unit).
+    /// Record every topic (adds the recorder unit): an absolute path in an existing directory;
+    /// every start of the recorder writes a new file named after it, `/dir/NAME.mcap` giving
+    /// `/dir/NAME-YYYYmmdd-HHMMSS.mcap` (UTC), so a restart never replaces a log.
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
 }
@@ -59,7 +65,9 @@ pub fn units(bin_dir: &Path, instance: &str, config: Option<&Path>, record: Opti
     let mut hal_after: Vec<String> = Vec::new();
     if let Some(r) = record {
         let name = format!("cbrc-recorder-{instance}");
-        let exec = format!("{} --instance {instance} --out {} --overwrite", bin("cbrc-recorder"), r.display());
+        let (dir, prefix) = record_series(r);
+        let exec =
+            format!("{} --instance {instance} --out-dir {} --prefix {prefix}", bin("cbrc-recorder"), dir.display());
         out.push((format!("{name}.service"), unit("cbrc recorder (MCAP log of every topic)", &exec, &[], &target)));
         hal_after.push(name);
     }
@@ -86,6 +94,42 @@ pub fn units(bin_dir: &Path, instance: &str, config: Option<&Path>, record: Opti
     out
 }
 
+/// The directory and the file-name start of the recorder's files for `--record FILE`:
+/// FILE's directory, and its name without a trailing `.mcap`.
+fn record_series(record: &Path) -> (PathBuf, String) {
+    let dir = record.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("/"));
+    let name = record.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let prefix = name.strip_suffix(".mcap").unwrap_or(&name).to_string();
+    (dir, prefix)
+}
+
+/// Checks `--record`: absolute, a file name (not an existing directory) made of characters a
+/// unit's command line keeps as they are, in an existing directory.
+fn check_record(r: &Path) -> Result<()> {
+    let shown = r.display();
+    if !r.is_absolute() {
+        bail!("--record {shown} must be an absolute path (systemd starts the recorder elsewhere)");
+    }
+    if r.is_dir() {
+        bail!("--record {shown} is a directory: give a file name in it, e.g. {}", r.join("crane.mcap").display());
+    }
+    let text = r.to_str().with_context(|| format!("--record {shown}: the path is not valid UTF-8"))?;
+    let (dir, prefix) = record_series(r);
+    if prefix.is_empty() || text.ends_with('/') {
+        bail!("--record {shown}: the file name is missing: give /dir/NAME.mcap");
+    }
+    if let Some(c) = text.chars().find(|c| !(c.is_alphanumeric() || "/._-+@".contains(*c))) {
+        bail!(
+            "--record {shown}: character {c:?} is not allowed in a unit's command line: allowed letters, digits              and / . _ - + @"
+        );
+    }
+    match std::fs::metadata(&dir) {
+        Ok(m) if m.is_dir() => Ok(()),
+        Ok(_) => bail!("--record {shown}: {} is not a directory", dir.display()),
+        Err(e) => bail!("--record {shown}: the directory {} does not exist or cannot be read: {e}", dir.display()),
+    }
+}
+
 /// Writes the unit files and says how to start them.
 pub fn install(a: &InstallArgs) -> Result<()> {
     cbrc_shm_schema::check_instance(&a.instance)?;
@@ -96,9 +140,7 @@ pub fn install(a: &InstallArgs) -> Result<()> {
         crate::design::load_config(Some(c))?;
     }
     if let Some(r) = &a.record {
-        if !r.is_absolute() {
-            bail!("--record {} must be an absolute path", r.display());
-        }
+        check_record(r)?;
     }
     let dir = match (&a.dir, a.user) {
         (Some(d), _) => d.clone(),
@@ -158,5 +200,28 @@ mod tests {
         assert!(hal.contains("After=cbrc-recorder-crane7.service") && hal.contains("PartOf=cbrc-crane7.target"));
         assert!(u[2].1.contains("After=cbrc-hal-crane7.service") && u[2].1.contains("Restart=on-failure"));
         assert!(u[4].1.contains("Wants=cbrc-recorder-crane7.service cbrc-hal-crane7.service"));
+        // A restart (Restart=on-failure) records to a new file: never --overwrite.
+        let rec = &u[0].1;
+        assert!(
+            rec.contains("ExecStart=/opt/cbrc/cbrc-recorder --instance crane7 --out-dir /var/log --prefix c\n"),
+            "{rec}"
+        );
+        assert!(!rec.contains("--overwrite") && !rec.contains("--out "), "{rec}");
+    }
+
+    #[test]
+    fn the_record_path_is_checked() {
+        let dir = std::env::temp_dir();
+        let ok = dir.join("cbrc-services-test.mcap");
+        check_record(&ok).unwrap();
+        let e = |p: &Path| check_record(p).unwrap_err().to_string();
+        assert!(e(Path::new("x.mcap")).contains("must be an absolute path"));
+        assert!(e(&dir).contains("is a directory"), "{}", e(&dir));
+        let missing = dir.join("cbrc-no-such-dir-7f3a/x.mcap");
+        assert!(e(&missing).contains("does not exist"), "{}", e(&missing));
+        assert!(e(Path::new("/tmp/a b.mcap")).contains("' ' is not allowed"));
+        assert!(e(Path::new("/tmp/.mcap")).contains("file name is missing"));
+        assert_eq!(record_series(Path::new("/var/log/crane.mcap")), (PathBuf::from("/var/log"), "crane".into()));
+        assert_eq!(record_series(Path::new("/var/log/crane")), (PathBuf::from("/var/log"), "crane".into()));
     }
 }

@@ -231,6 +231,12 @@ impl Objective {
             _ => {}
         }
         let rest = s.strip_prefix("weighted:").ok_or_else(|| anyhow!("--objective {s:?}: {allowed}"))?;
+        if rest.split(',').all(|p| p.trim().is_empty()) {
+            bail!(
+                "--objective {s:?}: the weight list after \"weighted:\" is empty: give weighted:time=A,swing=B,margin=C \
+                 (weights >= 0, at least one above 0, missing ones 0), or weighted alone for time=1,swing=1"
+            );
+        }
         let (mut time, mut swing, mut margin) = (0.0, 0.0, 0.0);
         for part in rest.split(',').filter(|p| !p.trim().is_empty()) {
             let (k, v) = part.split_once('=').ok_or_else(|| anyhow!("--objective {s:?}: {part:?}: {allowed}"))?;
@@ -746,6 +752,10 @@ pub fn run(a: &TuneArgs) -> Result<()> {
         if p.extension().and_then(|e| e.to_str()) != Some("svg") {
             bail!("--plot {}: the plot is SVG: give a file name ending in .svg", p.display());
         }
+        crate::cmd_sim::check_output_path("--plot", p)?;
+    }
+    if let Some(p) = &a.out {
+        crate::cmd_sim::check_output_path("--out", p)?;
     }
     let tuner = Tuner {
         cfg: &cfg,
@@ -765,18 +775,29 @@ pub fn run(a: &TuneArgs) -> Result<()> {
     let default = out.all.first().ok_or_else(|| anyhow!("nothing was evaluated"))?;
     let best = ranked[0];
     let pareto = out.pareto();
-    if let Some(p) = &a.plot {
-        write_plot(p, &out, default, best, &pareto)?;
-    }
-    if let Some(p) = &a.out {
-        let edited = edit_config(&text, &base, &best.params)?;
-        // What is written must load, and give back the best parameters.
-        let back = CraneConfig::from_toml(&edited, &p.display().to_string())?;
-        if PlannerParams::from_config(&back).map_err(|e| anyhow!("{e}"))? != best.params {
-            bail!("internal error: the written configuration does not give back the chosen parameters");
-        }
-        std::fs::write(p, edited).map_err(|e| crate::SystemError(format!("cannot write {}: {e}", p.display())))?;
-    }
+    // Write the files, then print the results whatever happened to them (nothing of a long run is
+    // lost), then report the first failure.
+    let mut failure: Option<anyhow::Error> = None;
+    let plot_written = match &a.plot {
+        Some(p) => match write_plot(p, &out, default, best, &pareto) {
+            Ok(()) => true,
+            Err(e) => {
+                failure = Some(e.context("--plot not written (the results are printed on stdout)"));
+                false
+            }
+        },
+        None => false,
+    };
+    let out_written = match &a.out {
+        Some(p) => match write_config(p, &text, &base, &best.params) {
+            Ok(()) => true,
+            Err(e) => {
+                failure = failure.or(Some(e.context("--out not written (the results are printed on stdout)")));
+                false
+            }
+        },
+        None => false,
+    };
     // The improvement on the objective itself (not on the penalized score).
     let improvement_pct = if default.objective.is_finite() && default.objective.abs() > 0.0 {
         100.0 * (default.objective - best.objective) / default.objective.abs()
@@ -838,13 +859,29 @@ pub fn run(a: &TuneArgs) -> Result<()> {
                 a.max_residual_mm
             );
         }
-        if let Some(p) = &a.out {
+        if let (Some(p), true) = (&a.out, out_written) {
             println!("wrote {}", p.display());
         }
-        if let Some(p) = &a.plot {
+        if let (Some(p), true) = (&a.plot, plot_written) {
             println!("wrote {}", p.display());
         }
     }
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+/// Writes the input configuration `text` with `best`'s changed `[planner]` keys to `path`,
+/// checked to load and give back `best`.
+fn write_config(path: &Path, text: &str, base: &PlannerParams, best: &PlannerParams) -> Result<()> {
+    let edited = edit_config(text, base, best)?;
+    // What is written must load, and give back the best parameters.
+    let back = CraneConfig::from_toml(&edited, &path.display().to_string())?;
+    if PlannerParams::from_config(&back).map_err(|e| anyhow!("{e}"))? != *best {
+        bail!("internal error: the written configuration does not give back the chosen parameters");
+    }
+    std::fs::write(path, edited).map_err(|e| crate::SystemError(format!("cannot write {}: {e}", path.display())))?;
     Ok(())
 }
 
@@ -1097,6 +1134,10 @@ mod tests {
         assert!(Objective::parse("fast").unwrap_err().to_string().contains("allowed time, swing"));
         assert!(Objective::parse("weighted:speed=1").unwrap_err().to_string().contains("unknown term"));
         assert!(Objective::parse("weighted:time=0").unwrap_err().to_string().contains("every weight is 0"));
+        for empty in ["weighted:", "weighted:,"] {
+            let e = Objective::parse(empty).unwrap_err().to_string();
+            assert!(e.contains("is empty") && e.contains("weighted:time=A,swing=B,margin=C"), "{e}");
+        }
     }
 
     #[test]

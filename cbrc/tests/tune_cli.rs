@@ -1,5 +1,6 @@
 //! `cbrc tune` and `cbrc bench tune` run as a user runs them: the real binary, its exit codes,
-//! its one JSON object, the configuration it writes.
+//! its one JSON object, the configuration it writes; and `cbrc calibrate swing`'s arguments
+//! (the configuration it writes is what tune starts from).
 
 use serde_json::Value;
 use std::process::{Command, Output};
@@ -202,12 +203,76 @@ fn bad_input_is_refused_with_what_is_allowed() {
     check(&["tune", "--search", "nelder-mead", "--budget", "2"], &["at least 4 evaluations for 3 parameters"]);
     check(&["tune", "--robust", "80"], &["(0, 50]"]);
     check(&["tune", "--mode", "zv"], &["swing-free, robust"]);
+    for empty in ["weighted:", "weighted:,"] {
+        check(&["tune", "--objective", empty], &["weight list", "is empty", "weighted:time=A,swing=B,margin=C"]);
+    }
+    // Output paths are checked before the run (which takes minutes), not after it.
+    let t0 = std::time::Instant::now();
+    check(&["tune", "--out", "/nonexistent-cbrc/o.toml"], &["--out /nonexistent-cbrc/o.toml", "does not exist"]);
+    check(&["tune", "--plot", "/nonexistent-cbrc/p.svg"], &["--plot", "/nonexistent-cbrc", "does not exist"]);
+    check(&["tune", "--out", dir.path().to_str().unwrap()], &["--out", "is a directory"]);
+    let file = dir.path().join("file");
+    std::fs::write(&file, "").unwrap();
+    let under_file = file.join("o.toml");
+    check(&["tune", "--out", under_file.to_str().unwrap()], &["--out", "is not a directory"]);
+    assert!(t0.elapsed().as_secs_f64() < 20.0, "refused before the run");
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "[[move]]\nname = \"too far\"\nfrom = [0, 0]\nto = [0, 0.45]\n").unwrap();
     check(&["tune", "--moves", bad.to_str().unwrap()], &["\"too far\"", "y = 0.45", "[-0.35, 0.35]"]);
     let cfg = dir.path().join("c.toml");
     std::fs::write(&cfg, format!("{PROTOTYPE}\n[planner]\nswing_max = 0.1\n")).unwrap();
     check(&["tune", "--config", cfg.to_str().unwrap()], &["swing_max", "swing_max_rad"]);
+}
+
+#[test]
+fn a_failed_final_write_still_prints_the_results() {
+    if !std::path::Path::new("/proc/self").is_dir() {
+        return;
+    }
+    // /proc exists and is a directory, but takes no new files: the check before the run passes
+    // and the write after it fails.
+    let dir = tempfile::tempdir().unwrap();
+    let moves = two_moves(dir.path());
+    let args = [
+        "tune",
+        "--moves",
+        moves.to_str().unwrap(),
+        "--param",
+        "swing_max_rad=0.05:0.3:2",
+        "--out",
+        "/proc/cbrc-tune-test.toml",
+    ];
+    let out = cbrc(&[&args[..], &["--json"]].concat());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("--out not written") && err.contains("/proc/cbrc-tune-test.toml"), "{err}");
+    let j: Value = serde_json::from_slice(&out.stdout).expect("the results, one JSON object on stdout");
+    assert_eq!(j["evaluated"], 3, "{j}");
+    assert!(j["best"]["params"]["swing_max_rad"].is_number());
+    // The text output too, without claiming the file was written.
+    let out = cbrc(&args);
+    assert_eq!(out.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("best (#") && !text.contains("wrote"), "{text}");
+}
+
+#[test]
+fn calibrate_swing_refuses_options_of_the_other_source() {
+    let check = |args: &[&str], want: &[&str]| {
+        let out = cbrc(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        for w in want {
+            assert!(err.contains(w), "{args:?}: {err} lacks {w}");
+        }
+        assert!(out.stdout.is_empty());
+    };
+    check(&["calibrate", "swing"], &["<LOG|--live>"]);
+    check(&["calibrate", "swing", "run.mcap", "--duration", "10"], &["--duration", "LOG"]);
+    check(&["calibrate", "swing", "run.mcap", "--instance", "crane7"], &["--instance", "LOG"]);
+    check(&["calibrate", "swing", "run.mcap", "--live"], &["--live", "LOG"]);
+    check(&["calibrate", "swing", "--live", "--duration", "2"], &["--duration 2", "[5, 600]"]);
+    check(&["calibrate", "swing", "--live", "--out", "/nonexistent-cbrc/c.toml"], &["--out", "does not exist"]);
 }
 
 #[test]

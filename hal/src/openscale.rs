@@ -215,8 +215,21 @@ pub struct OpenScaleReader {
 
 impl OpenScaleReader {
     /// Opens `port` at `baud` (the board's default is 9600) and starts reading.
+    /// A port that is missing, not a character device or cannot be opened, and a baud rate
+    /// outside [`crate::serial_backend::BAUD_MIN`] to [`crate::serial_backend::BAUD_MAX`], are
+    /// errors.
     pub fn start(port: PathBuf, baud: u32, cal: Calibration) -> Result<Self, crate::openscale::OpenError> {
         cal.validate()?;
+        if !(crate::serial_backend::BAUD_MIN..=crate::serial_backend::BAUD_MAX).contains(&baud) {
+            return Err(OpenError::Baud { baud });
+        }
+        if let Err(e) = crate::serial_backend::check_port_path("load-cell", &port) {
+            let reason = match e {
+                crate::serial_backend::SerialError::Port { reason, .. } => reason,
+                e => e.to_string(),
+            };
+            return Err(OpenError::Port { port, reason });
+        }
         let p = serialport::new(port.to_string_lossy(), baud)
             .timeout(Duration::from_millis(20))
             .open()
@@ -262,6 +275,8 @@ impl Drop for OpenScaleReader {
 pub enum OpenError {
     #[error("cannot open the load-cell port {port}: {reason}")]
     Port { port: PathBuf, reason: String },
+    #[error("load-cell baud rate {baud} is out of range: allowed {min} to {max}", min = crate::serial_backend::BAUD_MIN, max = crate::serial_backend::BAUD_MAX)]
+    Baud { baud: u32 },
     #[error(transparent)]
     Calibration(#[from] CalibrationError),
 }
@@ -311,6 +326,17 @@ mod tests {
             Calibration { tare: 0.0, scale_n_per_unit: Some(0.0) }.validate(),
             Err(CalibrationError::Scale(0.0))
         );
+    }
+
+    #[test]
+    fn a_port_that_is_no_serial_port_or_a_bad_baud_rate_is_refused() {
+        let cal = Calibration::default();
+        let e = |p: &str, baud: u32| OpenScaleReader::start(p.into(), baud, cal).err().unwrap().to_string();
+        assert!(e("/nonexistent/scale", 9600).starts_with("cannot open the load-cell port /nonexistent/scale: "));
+        let file = std::env::current_exe().unwrap();
+        assert!(e(file.to_str().unwrap(), 9600).contains("it is a regular file, not a serial port"));
+        assert!(e("/dev/null", 9600).starts_with("cannot open the load-cell port /dev/null: "));
+        assert_eq!(e("/dev/null", 0), "load-cell baud rate 0 is out of range: allowed 300 to 2000000");
     }
 
     #[test]

@@ -115,6 +115,25 @@ fn parse_xy(s: &str) -> Result<[f64; 2]> {
     }
 }
 
+/// Checks `--start` (as given: `text`) against the working range of each module.
+fn check_start(cfg: &CraneConfig, text: &str, start_m: [f64; 2]) -> Result<()> {
+    for (i, axis) in [Axis::X, Axis::Y].into_iter().enumerate() {
+        let m = cfg.modules.get(axis);
+        let v = start_m[i];
+        if !(m.working_min_m..=m.working_max_m).contains(&v) {
+            return Err(anyhow!(
+                "--start {text:?}: {} = {v} m is out of range: allowed [{}, {}] m (modules.{}.working_min_m to \
+                 working_max_m of the configuration)",
+                axis.name(),
+                m.working_min_m,
+                m.working_max_m,
+                axis.name()
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The control parameters of a configuration at a control period (the HAL process's; also
 /// used by lockstep simulations that run the same control logic).
 pub fn control_params(cfg: &CraneConfig, period_s: f64) -> Result<ControlParams> {
@@ -247,15 +266,45 @@ fn run() -> Result<()> {
     if !(100.0..=5000.0).contains(&args.rate_hz) {
         return Err(anyhow!("--rate-hz {} is out of range: allowed 100 to 5000", args.rate_hz));
     }
+    if !(0..=99).contains(&args.rt_priority) {
+        return Err(anyhow!("--rt-priority {} is out of range: allowed 0 (off) to 99", args.rt_priority));
+    }
+    if serial {
+        let range = (crate::serial_backend::BAUD_MIN, crate::serial_backend::BAUD_MAX);
+        for (flag, baud) in [("--baud", args.baud), ("--load-cell-baud", args.load_cell_baud)] {
+            if crate::serial_backend::check_baud("", baud).is_err() {
+                return Err(anyhow!("{flag} {baud} is out of range: allowed {} to {}", range.0, range.1));
+            }
+        }
+    }
     let cfg = load_config(args.config.as_deref())?;
     let instance = cbrc_ipc::instance(args.instance.as_deref())?;
     let period_ns = (1e9 / args.rate_hz).round() as u64;
     let period_s = period_ns as f64 * 1e-9;
     let params = control_params(&cfg, period_s)?;
     let start_m = parse_xy(&args.start)?;
-    if !(0..=99).contains(&args.rt_priority) {
-        return Err(anyhow!("--rt-priority {} is out of range: allowed 0 (off) to 99", args.rt_priority));
-    }
+    check_start(&cfg, &args.start, start_m)?;
+    let start_steps = SimBackend::start_steps(&cfg, start_m)?;
+    // Everything is checked before the scheduling changes (and says so): the serial backend's
+    // ports too, a port that cannot be opened is an error here, not a link down for ever.
+    let serial_config = if serial {
+        let calibrations = load_cell_calibrations(&cfg, args.load_cell_tare, args.load_cell_scale)?;
+        let cable_codes =
+            cfg.load_cells.iter().map(|c| c.cable_id().map_or(0, |(m, k)| 10 * m as u64 + k as u64)).collect();
+        let sc = SerialConfig {
+            port: args.port.clone().unwrap_or_default(),
+            baud: args.baud,
+            open_delay_ms: args.open_delay_ms,
+            load_cells: args.load_cells.clone(),
+            load_cell_baud: args.load_cell_baud,
+            calibrations,
+            cable_codes,
+        };
+        SerialBackend::check_config(&sc)?;
+        Some(sc)
+    } else {
+        None
+    };
     // Before the backend starts its threads: the serial backend's I/O threads (the MCU link, the
     // load cells) inherit the control loop's SCHED_FIFO priority, so a busy machine cannot keep
     // them from the port for longer than the MCU queue's lead. They block on their ports between
@@ -269,22 +318,9 @@ fn run() -> Result<()> {
             Err(e) => eprintln!("cbrc-hal: running without real-time scheduling: {e}"),
         }
     }
-    let mut backend = if serial {
-        let calibrations = load_cell_calibrations(&cfg, args.load_cell_tare, args.load_cell_scale)?;
-        let cable_codes =
-            cfg.load_cells.iter().map(|c| c.cable_id().map_or(0, |(m, k)| 10 * m as u64 + k as u64)).collect();
-        let sc = SerialConfig {
-            port: args.port.clone().unwrap_or_default(),
-            baud: args.baud,
-            open_delay_ms: args.open_delay_ms,
-            load_cells: args.load_cells.clone(),
-            load_cell_baud: args.load_cell_baud,
-            calibrations,
-            cable_codes,
-        };
-        Backend::Serial(Box::new(SerialBackend::new(&sc, SimBackend::start_steps(&cfg, start_m)?, monotonic_ns())?))
-    } else {
-        Backend::Sim(Box::new(SimBackend::new(&cfg, start_m, period_s, args.seed)?))
+    let mut backend = match &serial_config {
+        Some(sc) => Backend::Serial(Box::new(SerialBackend::new(sc, start_steps, monotonic_ns())?)),
+        None => Backend::Sim(Box::new(SimBackend::new(&cfg, start_m, period_s, args.seed)?)),
     };
     let initial_steps = match &backend {
         Backend::Sim(s) => s.steps(),
@@ -331,6 +367,8 @@ fn run() -> Result<()> {
         last_state.name()
     );
 
+    // Fault bits already reported on stderr since the last reset.
+    let mut reported_faults = 0u64;
     loop {
         let tick = deadline.wait();
         let now = tick.woke_ns;
@@ -339,10 +377,16 @@ fn run() -> Result<()> {
         let sched = if let Backend::Serial(s) = &mut backend {
             s.poll(now);
             let bits = s.take_faults();
+            if matches!(ctl.state(), HalState::Idle | HalState::Moving | HalState::Stopping) {
+                // Running again after a reset: a fault seen again is news again.
+                reported_faults = 0;
+            }
             if bits != 0 {
-                if ctl.state() != HalState::Fault {
-                    // A lifecycle change: one line on stderr.
+                // One stderr line per new kind of fault (an off-path allocation), not one per
+                // report: a dead port reports every 0.5 s, in Fault and in EStop alike.
+                if bits & !reported_faults != 0 {
                     eprintln!("cbrc-hal: serial backend fault {bits:#x} ({})", s.diagnosis());
+                    reported_faults |= bits;
                 }
                 let _ = ctl.command(Event::Fault(bits));
             }
@@ -610,6 +654,17 @@ mod tests {
         }
         assert_eq!(d.ring.len(), cap);
         assert_eq!(d.at(u64::MAX), st((2 * cap - 1) as f64));
+    }
+
+    #[test]
+    fn the_start_must_lie_in_the_working_range() {
+        let cfg = CraneConfig::prototype();
+        check_start(&cfg, "0,0", [0.0, 0.0]).unwrap();
+        check_start(&cfg, "0.35,-0.35", [0.35, -0.35]).unwrap();
+        let e = check_start(&cfg, "5,5", [5.0, 5.0]).unwrap_err().to_string();
+        assert!(e.starts_with("--start \"5,5\": x = 5 m is out of range: allowed [-0.35, 0.35] m"), "{e}");
+        let e = check_start(&cfg, "0,-0.4", [0.0, -0.4]).unwrap_err().to_string();
+        assert!(e.contains("y = -0.4 m is out of range: allowed [-0.35, 0.35] m"), "{e}");
     }
 
     #[test]

@@ -23,6 +23,8 @@
 //! Faults: the link down, an MCU reset, a command lost, or a position read back that differs
 //! from the schedule by more than [`POSITION_TOLERANCE_STEPS`] raise `MCU_LINK`; a load-cell
 //! board silent for a second raises `LOAD_CELL_LINK`. The MCU's own watchdog stops the motors.
+//! At start-up, a port that is missing, not a character device or cannot be opened, and a
+//! baud rate out of range, are errors ([`SerialBackend::check_config`]), not a link down.
 
 use crate::mcu_io::{McuEvent, McuIo, McuIoConfig};
 use crate::openscale::{Calibration, OpenError, OpenScaleReader, Reading};
@@ -30,7 +32,7 @@ use cbrc_mcu_proto::clock::ClockEstimate;
 use cbrc_mcu_proto::msg::{Command, Response, Segment};
 use cbrc_mcu_proto::MIN_INTERVAL_TICKS;
 use cbrc_shm_schema::{fault, HalTension};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Steps queued ahead of the executed position (ns).
 pub const LEAD_NS: u64 = 110_000_000;
@@ -204,14 +206,96 @@ pub enum SerialError {
     LoadCell(#[from] OpenError),
     #[error("{given} load-cell ports given but the configuration has {configured} load cells")]
     LoadCellCount { given: usize, configured: usize },
+    #[error("{what} baud rate {baud} is out of range: allowed {BAUD_MIN} to {BAUD_MAX}")]
+    Baud { what: &'static str, baud: u32 },
+    #[error("cannot open the {what} port {port}: {reason}")]
+    Port { what: &'static str, port: PathBuf, reason: String },
+}
+
+/// The lowest baud rate the serial backend accepts (MCU and OpenScale ports).
+pub const BAUD_MIN: u32 = 300;
+/// The highest baud rate the serial backend accepts (the UNO's USB serial tops out at 2 Mbaud).
+pub const BAUD_MAX: u32 = 2_000_000;
+
+/// Checks that `port` is there and is a character device (a serial port or a pty).
+pub fn check_port_path(what: &'static str, port: &Path) -> Result<(), SerialError> {
+    use std::os::unix::fs::FileTypeExt;
+    let bad = |reason: String| SerialError::Port { what, port: port.to_path_buf(), reason };
+    let meta = std::fs::metadata(port).map_err(|e| bad(e.to_string()))?;
+    let t = meta.file_type();
+    if t.is_char_device() {
+        return Ok(());
+    }
+    let kind = if t.is_dir() {
+        "a directory"
+    } else if t.is_file() {
+        "a regular file"
+    } else if t.is_fifo() {
+        "a FIFO"
+    } else if t.is_socket() {
+        "a socket"
+    } else if t.is_block_device() {
+        "a block device"
+    } else {
+        "not a device"
+    };
+    Err(bad(format!(
+        "it is {kind}, not a serial port (allowed: a character device such as /dev/ttyACM0, /dev/ttyUSB0 or a pty of \
+         cbrc-mcu-emu)"
+    )))
+}
+
+/// Checks a baud rate against [`BAUD_MIN`] and [`BAUD_MAX`].
+pub fn check_baud(what: &'static str, baud: u32) -> Result<(), SerialError> {
+    if (BAUD_MIN..=BAUD_MAX).contains(&baud) {
+        Ok(())
+    } else {
+        Err(SerialError::Baud { what, baud })
+    }
+}
+
+/// Opens `port` at `baud` once and closes it: a port that cannot be opened is an error at
+/// start-up, not a link that is down for ever.
+fn try_open(what: &'static str, port: &Path, baud: u32) -> Result<(), SerialError> {
+    serialport::new(port.to_string_lossy(), baud)
+        .timeout(std::time::Duration::from_millis(20))
+        .open()
+        .map(drop)
+        .map_err(|e| SerialError::Port {
+            what,
+            port: port.to_path_buf(),
+            reason: format!("{e} (allowed: a serial port that is present and free, or a pty of cbrc-mcu-emu)"),
+        })
 }
 
 impl SerialBackend {
-    /// Starts the I/O threads; `start_steps` is where the crane is (absolute steps).
-    pub fn new(cfg: &SerialConfig, start_steps: [i64; 2], now_ns: u64) -> Result<Self, SerialError> {
+    /// Checks what the backend needs at start-up: the baud rates in range, one port per
+    /// configured load cell (or none), every port a character device that can be opened. The
+    /// backend checks this itself; a process checks it first to fail before it changes its
+    /// scheduling. A link that drops later is a fault ([`fault::MCU_LINK`]), not an error.
+    pub fn check_config(cfg: &SerialConfig) -> Result<(), SerialError> {
+        check_baud("MCU", cfg.baud)?;
+        if !cfg.load_cells.is_empty() {
+            check_baud("load-cell", cfg.load_cell_baud)?;
+        }
         if !cfg.load_cells.is_empty() && cfg.load_cells.len() != cfg.cable_codes.len() {
             return Err(SerialError::LoadCellCount { given: cfg.load_cells.len(), configured: cfg.cable_codes.len() });
         }
+        check_port_path("MCU", &cfg.port)?;
+        for p in &cfg.load_cells {
+            check_port_path("load-cell", p)?;
+        }
+        try_open("MCU", &cfg.port, cfg.baud)?;
+        for p in &cfg.load_cells {
+            try_open("load-cell", p, cfg.load_cell_baud)?;
+        }
+        Ok(())
+    }
+
+    /// Starts the I/O threads; `start_steps` is where the crane is (absolute steps). Fails
+    /// when [`SerialBackend::check_config`] does.
+    pub fn new(cfg: &SerialConfig, start_steps: [i64; 2], now_ns: u64) -> Result<Self, SerialError> {
+        Self::check_config(cfg)?;
         let mut io_cfg = McuIoConfig::new(&cfg.port, cfg.baud);
         io_cfg.open_delay_ms = cfg.open_delay_ms;
         let io = McuIo::start(io_cfg)?;
@@ -666,6 +750,42 @@ mod tests {
                 assert_eq!(w.steps, want.unsigned_abs().min(100));
             }
         }
+    }
+
+    #[test]
+    fn ports_and_baud_rates_are_checked_at_start_up() {
+        let cfg = |port: &str, baud: u32| SerialConfig {
+            port: port.into(),
+            baud,
+            open_delay_ms: 0,
+            load_cells: vec![],
+            load_cell_baud: 9600,
+            calibrations: vec![],
+            cable_codes: vec![],
+        };
+        let e = |c: &SerialConfig| SerialBackend::check_config(c).unwrap_err().to_string();
+        let missing = e(&cfg("/nonexistent/tty", 250_000));
+        assert!(missing.starts_with("cannot open the MCU port /nonexistent/tty: "), "{missing}");
+        let file = std::env::current_exe().unwrap();
+        let f = e(&cfg(file.to_str().unwrap(), 250_000));
+        assert!(f.contains("it is a regular file, not a serial port"), "{f}");
+        assert!(e(&cfg("/tmp", 250_000)).contains("it is a directory"));
+        // A character device that is not a tty: it cannot be opened as a serial port.
+        let null = e(&cfg("/dev/null", 250_000));
+        assert!(null.starts_with("cannot open the MCU port /dev/null: "), "{null}");
+        assert_eq!(e(&cfg("/dev/null", 0)), "MCU baud rate 0 is out of range: allowed 300 to 2000000");
+        assert!(e(&cfg("/dev/null", 3_000_000)).contains("MCU baud rate 3000000 is out of range"));
+        let mut c = cfg("/dev/null", 250_000);
+        c.load_cells = vec!["/nonexistent/scale".into()];
+        c.cable_codes = vec![11];
+        c.load_cell_baud = 0;
+        assert!(e(&c).contains("load-cell baud rate 0 is out of range"));
+        c.load_cell_baud = 9600;
+        let cell = e(&c);
+        assert!(cell.starts_with("cannot open the load-cell port /nonexistent/scale: "), "{cell}");
+        c.cable_codes = vec![11, 31];
+        assert!(e(&c).contains("1 load-cell ports given but the configuration has 2"));
+        assert!(SerialBackend::new(&cfg("/nonexistent/tty", 250_000), [0, 0], 0).is_err());
     }
 
     #[test]

@@ -126,11 +126,13 @@ impl PlannerParams {
     /// A `[planner]` table over the defaults (see [`PlannerParams::from_config`]).
     pub fn from_table(table: &toml::Table) -> Result<Self, PlannerError> {
         let p: PlannerParams = toml::Value::Table(table.clone()).try_into().map_err(|e: toml::de::Error| {
-            PlannerError::Config(format!(
-                "[planner]: {}; the keys are {}",
-                e.message().lines().next().unwrap_or("invalid table"),
-                Self::NAMES.join(", ")
-            ))
+            let first = e.message().lines().next().unwrap_or("invalid table");
+            // serde's unknown-field message lists the keys itself.
+            if first.contains("expected one of") {
+                PlannerError::Config(format!("[planner]: {first}"))
+            } else {
+                PlannerError::Config(format!("[planner]: {first}; the keys are {}", Self::NAMES.join(", ")))
+            }
         })?;
         p.validate()?;
         Ok(p)
@@ -299,6 +301,7 @@ mod tests {
         let t: toml::Table = toml::from_str("swing_max = 0.1").unwrap();
         let e = PlannerParams::from_table(&t).unwrap_err().to_string();
         assert!(e.contains("swing_max") && e.contains("swing_max_rad"), "{e}");
+        assert_eq!(e.matches("swing_max_rad").count(), 1, "the keys are listed once: {e}");
         let t: toml::Table = toml::from_str("swing_max_rad = 0.9").unwrap();
         let e = PlannerParams::from_table(&t).unwrap_err().to_string();
         assert!(e.contains("swing_max_rad") && e.contains("(0, 0.6]"), "{e}");

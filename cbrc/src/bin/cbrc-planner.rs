@@ -38,11 +38,11 @@ struct Args {
     /// Crane configuration (TOML); default: the embedded prototype.
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
-    /// Estimates older than this (ms) refuse new moves.
-    #[arg(long, default_value_t = 250)]
+    /// Estimates older than this (ms) refuse new moves, 1 to 60000.
+    #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     estimate_timeout_ms: u64,
-    /// Lead time between the end of planning and the plan's start (ms).
-    #[arg(long, default_value_t = 30)]
+    /// Lead time between the end of planning and the plan's start (ms), 0 to 10000.
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(0..=10_000))]
     lead_ms: u64,
 }
 

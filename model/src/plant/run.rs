@@ -25,7 +25,7 @@ pub enum RunError {
         /// Its value.
         value: f64,
         /// The allowed range.
-        allowed: &'static str,
+        allowed: String,
     },
 }
 
@@ -43,6 +43,13 @@ pub struct RunOptions {
     pub record_trace: bool,
     /// Disturbances (times since the start of the run).
     pub pushes: Vec<Push>,
+}
+
+impl RunOptions {
+    /// Longest simulated phase (s): the trajectory's duration, the observation window after it
+    /// and a benchmark run each lie within this (an hour; minutes of wall time at the plant's
+    /// real-time factor).
+    pub const MAX_SIMULATED_S: f64 = 3600.0;
 }
 
 impl Default for RunOptions {
@@ -169,10 +176,22 @@ impl RunOutput {
 pub fn run_trajectory(params: &PlantParams, traj: &Trajectory, opts: &RunOptions) -> Result<RunOutput, RunError> {
     let dt = opts.control_dt_s;
     if !(dt.is_finite() && (1e-5..=0.1).contains(&dt)) {
-        return Err(RunError::BadOption { option: "control_dt_s", value: dt, allowed: "1e-5 to 0.1 s" });
+        return Err(RunError::BadOption { option: "control_dt_s", value: dt, allowed: "1e-5 to 0.1 s".into() });
     }
-    if !(opts.observe_s.is_finite() && (0.0..=3600.0).contains(&opts.observe_s)) {
-        return Err(RunError::BadOption { option: "observe_s", value: opts.observe_s, allowed: "0 to 3600 s" });
+    let max_s = RunOptions::MAX_SIMULATED_S;
+    if !(opts.observe_s.is_finite() && (0.0..=max_s).contains(&opts.observe_s)) {
+        return Err(RunError::BadOption {
+            option: "observe_s",
+            value: opts.observe_s,
+            allowed: format!("0 to {max_s} s"),
+        });
+    }
+    if !(traj.duration_s().is_finite() && traj.duration_s() <= max_s) {
+        return Err(RunError::BadOption {
+            option: "trajectory duration_s",
+            value: traj.duration_s(),
+            allowed: format!("at most {max_s} s"),
+        });
     }
     params.validate()?;
     let spr = [params.steps_per_rad(Axis::X), params.steps_per_rad(Axis::Y)];
@@ -233,12 +252,18 @@ pub fn run_trajectory(params: &PlantParams, traj: &Trajectory, opts: &RunOptions
 }
 
 /// Simulated seconds per wall-clock second (one thread) of the plant at a 1 kHz control
-/// rate and the physics step of `params`, over `simulated_s` seconds (at least 1) of naive
+/// rate and the physics step of `params`, over `simulated_s` seconds (in
+/// `(0, RunOptions::MAX_SIMULATED_S]`, at least one control period is run) of naive
 /// moves back and forth across the working area (both axes, ±0.3 m) with the default load
 /// cells. Includes reading the truth and the sensors every control period, as a HAL would.
 pub fn bench_realtime_factor(params: &PlantParams, simulated_s: f64) -> Result<f64, RunError> {
-    if !(simulated_s.is_finite() && (1.0..=1e5).contains(&simulated_s)) {
-        return Err(RunError::BadOption { option: "simulated_s", value: simulated_s, allowed: "1 to 1e5 s" });
+    let max_s = RunOptions::MAX_SIMULATED_S;
+    if !(simulated_s.is_finite() && simulated_s > 0.0 && simulated_s <= max_s) {
+        return Err(RunError::BadOption {
+            option: "simulated_s",
+            value: simulated_s,
+            allowed: format!("(0, {max_s}] s"),
+        });
     }
     let ik = |axis: Axis, x: f64| -> Result<f64, RunError> {
         params.hmcm(axis).inverse_kinematics(x, crate::hmcm::ArcModel::Exact).map(|j| j.v).map_err(|e| {
@@ -257,7 +282,7 @@ pub fn bench_realtime_factor(params: &PlantParams, simulated_s: f64) -> Result<f
     let steps = |al: [f64; 2]| [(al[0] * spr[0]).round() as i64, (al[1] * spr[1]).round() as i64];
     let mut plant = Plant::new(params, 1, Start::at_rest(steps(a)))?;
     let dt = 1e-3;
-    let n = (simulated_s / dt).round() as u64;
+    let n = ((simulated_s / dt).round() as u64).max(1);
     let leg = go.duration_s() + 1.0;
     let started = std::time::Instant::now();
     let mut guard = 0.0;
