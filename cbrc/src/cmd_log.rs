@@ -1,14 +1,21 @@
 //! `cbrc log`: tools on recorded MCAP logs — `info` (topics, counts, rates, time range,
-//! schemas), `plot` (fields against time, SVG), `export` (one topic to CSV), `recover`
-//! (rewrite an unfinished file with its summary and index). Every message type is handled
-//! through its field layout (`cbrc_recorder::fields`), not per-type code.
+//! schemas, damaged parts), `plot` (fields against time, SVG), `export` (one topic to CSV),
+//! `recover` (rewrite an unfinished or damaged file with its summary and index, of every intact
+//! chunk). Every message type is handled through its field layout (`cbrc_recorder::fields`),
+//! not per-type code.
+//!
+//! A damaged log (a chunk whose CRC fails, bytes that are not records; see
+//! `cbrc_recorder::Damage`) is reported by `info` and `recover`; `plot`, `export` (and
+//! `cbrc replay`) refuse it, naming the damaged parts and `cbrc log recover`, rather than use
+//! part of it. An unfinished log (the recorder was killed) is read up to its last chunk, with a
+//! warning on stderr.
 
 use std::io::{BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use cbrc_recorder::fields::{read, Layout, Value};
-use cbrc_recorder::{for_each_message, read_log, recover, LogEnd, LogSummary, TopicSummary};
+use cbrc_recorder::{for_each_message, read_log, recover, Damage, DamageKind, LogEnd, LogSummary, TopicSummary};
 use clap::Subcommand;
 
 /// `cbrc log …`.
@@ -51,9 +58,10 @@ pub enum LogCommand {
         #[arg(long)]
         json: bool,
     },
-    /// Rewrite an unfinished log (killed recorder, power loss) with its summary and index.
+    /// Rewrite an unfinished log (killed recorder, power loss) or a damaged one with its
+    /// summary and index, keeping every intact chunk and saying what was dropped.
     Recover {
-        /// The unfinished MCAP log.
+        /// The unfinished or damaged MCAP log.
         input: PathBuf,
         /// The finished file to write (must not exist).
         #[arg(short = 'o', long = "out", value_name = "OUT.mcap")]
@@ -103,6 +111,61 @@ pub fn time_range(s: &LogSummary) -> Option<(u64, u64)> {
     Some((first, last))
 }
 
+/// The hint of every message about a damaged or unfinished `path`.
+fn recover_hint(path: &Path) -> String {
+    format!("`cbrc log recover {} -o OUT.mcap` writes a finished log of every intact chunk", path.display())
+}
+
+/// `Ok` for a log without damage, else the error that names its damaged parts and
+/// `cbrc log recover`: a command that uses the messages does not use part of them.
+pub fn refuse_damaged(s: &LogSummary) -> Result<()> {
+    match s.check_intact() {
+        Ok(()) => Ok(()),
+        Err(e) => bail!("{e}; {}", recover_hint(&s.path)),
+    }
+}
+
+/// Says on stderr (one line) that `s` is unfinished, what was read of it, and how to
+/// recover it; nothing for a finished log.
+pub fn warn_unfinished(s: &LogSummary) {
+    if s.end == LogEnd::Complete {
+        return;
+    }
+    let read = match time_range(s) {
+        Some((a, b)) => {
+            format!("read {} messages up to t = {:.3} s (log time {b} ns)", s.message_count(), (b - a) as f64 * 1e-9)
+        }
+        None => "read no messages".to_string(),
+    };
+    eprintln!("warning: {} is unfinished (no summary/footer): {read}; {}", s.path.display(), recover_hint(&s.path));
+}
+
+fn damage_json(d: &Damage) -> serde_json::Value {
+    let kind = match d.kind {
+        DamageKind::Summary => "summary",
+        DamageKind::Chunk => "chunk",
+        DamageKind::Bytes => "bytes",
+        DamageKind::Channel => "channel",
+    };
+    serde_json::json!({
+        "kind": kind, "offset": d.offset, "len": d.len, "reason": d.reason, "chunks": d.chunks,
+        "start_ns": d.log_time.map(|t| t.0), "end_ns": d.log_time.map(|t| t.1), "messages": d.messages,
+        "text": d.to_string(),
+    })
+}
+
+/// The text lines about a damaged log: what was lost, each damaged part, the hint.
+fn damage_lines(s: &LogSummary) -> Vec<String> {
+    let lost = match (s.lost_messages(), s.summary_message_count) {
+        (Some(n), Some(total)) => format!("{n} messages lost (the summary counts {total})"),
+        (Some(n), None) => format!("{n} messages lost"),
+        (None, _) => "an unknown number of messages lost (no intact summary)".to_string(),
+    };
+    let mut lines = vec![format!("DAMAGED: {} part(s) could not be read; {lost}:", s.damage.len())];
+    lines.extend(s.damage.iter().map(|d| format!("  {d}")));
+    lines
+}
+
 /// The topic of `s` named `name` (full or without the `cbrc/<instance>/` prefix), or an error
 /// listing the topics there are.
 pub fn find_topic<'a>(s: &'a LogSummary, name: &str) -> Result<&'a TopicSummary> {
@@ -147,6 +210,9 @@ fn info(path: &Path, json: bool) -> Result<()> {
             "indexed_chunks": s.indexed_chunks,
             "summary_message_count": s.summary_message_count,
             "messages": s.message_count(),
+            "damaged": s.is_damaged(),
+            "damage": s.damage.iter().map(damage_json).collect::<Vec<_>>(),
+            "messages_lost": s.lost_messages(),
             "start_ns": range.map(|r| r.0),
             "end_ns": range.map(|r| r.1),
             "duration_s": range.map(|r| (r.1 - r.0) as f64 * 1e-9),
@@ -160,10 +226,19 @@ fn info(path: &Path, json: bool) -> Result<()> {
     }
     println!("{}", s.path.display());
     match &s.end {
+        LogEnd::Complete if s.is_damaged() => {
+            println!("  complete but DAMAGED, {} indexed chunks, written by {}", s.indexed_chunks, s.library)
+        }
         LogEnd::Complete => println!("  complete, {} indexed chunks, written by {}", s.indexed_chunks, s.library),
         LogEnd::Unfinished { reason } => {
             println!("  UNFINISHED ({reason}): read up to the last complete chunk; `cbrc log recover` rewrites it")
         }
+    }
+    if s.is_damaged() {
+        for line in damage_lines(&s) {
+            println!("  {line}");
+        }
+        println!("  {}", recover_hint(path));
     }
     if let Some((a, b)) = range {
         println!("  {} messages over {:.3} s (log time {a} .. {b} ns)", s.message_count(), (b - a) as f64 * 1e-9);
@@ -207,6 +282,8 @@ fn csv_field(v: &Value) -> String {
 
 fn export(path: &Path, topic: &str, out: &Path, json: bool) -> Result<()> {
     let s = read_log(path)?;
+    refuse_damaged(&s)?;
+    warn_unfinished(&s);
     let t = find_topic(&s, topic)?.clone();
     let layout = layout_of(&s, &t)?;
     let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
@@ -262,7 +339,7 @@ fn export(path: &Path, topic: &str, out: &Path, json: bool) -> Result<()> {
         println!(
             "{}",
             serde_json::json!({"topic": t.topic, "messages": messages, "rows": rows, "columns": header.len(),
-                               "out": out.display().to_string()})
+                               "out": out.display().to_string(), "complete": s.end == LogEnd::Complete})
         );
     } else {
         println!("{}: {messages} messages, {rows} rows, {} columns -> {}", t.topic, header.len(), out.display());
@@ -272,6 +349,8 @@ fn export(path: &Path, topic: &str, out: &Path, json: bool) -> Result<()> {
 
 fn plot(path: &Path, topic: &str, fields: &[String], out: &Path) -> Result<()> {
     let s = read_log(path)?;
+    refuse_damaged(&s)?;
+    warn_unfinished(&s);
     let t = find_topic(&s, topic)?.clone();
     let layout = layout_of(&s, &t)?;
     let mut picked = Vec::new();
@@ -338,12 +417,16 @@ fn recover_cmd(input: &Path, out: &Path, json: bool) -> Result<()> {
                 "input": input.display().to_string(), "out": out.display().to_string(),
                 "input_complete": before.end == LogEnd::Complete, "messages": after.message_count(),
                 "indexed_chunks": after.indexed_chunks, "complete": after.end == LogEnd::Complete,
+                "input_damaged": before.is_damaged(), "messages_lost": before.lost_messages(),
+                "dropped": before.damage.iter().map(damage_json).collect::<Vec<_>>(),
             })
         );
     } else {
-        let how = match &before.end {
-            LogEnd::Complete => "was already complete".to_string(),
-            LogEnd::Unfinished { reason } => format!("was unfinished ({reason})"),
+        let how = match (&before.end, before.is_damaged()) {
+            (LogEnd::Complete, false) => "was already complete".to_string(),
+            (LogEnd::Complete, true) => "was complete but damaged".to_string(),
+            (LogEnd::Unfinished { reason }, false) => format!("was unfinished ({reason})"),
+            (LogEnd::Unfinished { reason }, true) => format!("was unfinished ({reason}) and damaged"),
         };
         println!(
             "{} {how}: {} messages rewritten to {} ({} indexed chunks)",
@@ -352,6 +435,11 @@ fn recover_cmd(input: &Path, out: &Path, json: bool) -> Result<()> {
             out.display(),
             after.indexed_chunks
         );
+        if before.is_damaged() {
+            for line in damage_lines(&before) {
+                println!("  {}", line.replacen("DAMAGED: ", "dropped: ", 1));
+            }
+        }
     }
     Ok(())
 }

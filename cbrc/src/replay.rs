@@ -4,7 +4,9 @@
 //! fixes — and compares the result with the estimates recorded in the log (bit for bit, and in
 //! position) and with `sim/truth` where the log has it. Deterministic: the same log and
 //! configuration give byte-identical output. `--realtime` republishes the sensor topics into
-//! a running stack through iceoryx2 instead, at the log's pace times `--rate`.
+//! a running stack through iceoryx2 instead, at the log's pace times `--rate`. A damaged log is
+//! refused, naming its damaged parts and `cbrc log recover`; an unfinished one is replayed up
+//! to its last chunk, with a warning on stderr (see [`crate::cmd_log`]).
 //!
 //! Alignment with the recorded run: the online filter started at the first step message it
 //! received, which is the time of the first recorded estimate; a recorded estimate whose
@@ -47,7 +49,7 @@ use cbrc_recorder::{
 };
 use cbrc_shm_schema::{topic, EstimatorState, HalSteps, HalTension, SimTruth};
 
-use crate::cmd_log::{find_topic, progress};
+use crate::cmd_log::{find_topic, progress, refuse_damaged, warn_unfinished};
 
 /// Arguments of `cbrc replay`.
 #[derive(Debug, clap::Args)]
@@ -891,6 +893,8 @@ const JOBS_PER_BATCH: usize = 2048;
 /// running anything; `keep_full_truth` keeps the whole `sim/truth` messages.
 fn read_buffered(path: &Path, keep_full_truth: bool) -> Result<Inputs> {
     let summary = read_log(path)?;
+    refuse_damaged(&summary)?;
+    warn_unfinished(&summary);
     let steps_topic = find_topic(&summary, topic::HAL_STEPS)?.topic.clone();
     let mut q = Inputs::default();
     let mut dec = Decoder {
@@ -1072,6 +1076,7 @@ fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Com
         let filter_s = wall0.elapsed().saturating_sub(waited).as_secs_f64();
         let (report, cmp) = ls.finish(&q, reporting, wall0).ok()?;
         let filter_cpu_s = thread_cpu_s() - cpu0;
+        warn_unfinished(&summary);
         Some((report, cmp, Timing { decode_s, filter_s, decode_cpu_s, filter_cpu_s, report_cpu_s, pipelined: true }))
     });
     if result.is_none() {
@@ -1233,10 +1238,11 @@ fn realtime(a: &ReplayArgs, inputs: &Inputs, wall0: Instant) -> Result<()> {
 /// Arguments of `cbrc bench replay`.
 #[derive(Debug, clap::Args)]
 pub struct BenchReplayArgs {
-    /// Length of the simulated log (minutes); 0.1 to 120.
+    /// Length of the simulated log (minutes); 0.1 to 120, rounded up to whole repetitions of the
+    /// estimator evaluation's move sequence (about half a minute; the output gives the length).
     #[arg(long, default_value_t = 10.0)]
     pub minutes: f64,
-    /// Keep the generated log here instead of a temporary file.
+    /// Keep the generated log here instead of a temporary file (a new file: never overwritten).
     #[arg(long, value_name = "FILE.mcap")]
     pub keep: Option<PathBuf>,
     /// Timed replays (the median and the best are reported); 1 to 50.
@@ -1369,8 +1375,19 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
     if !(1..=50).contains(&a.runs) {
         bail!("--runs must lie in [1, 50], got {}", a.runs);
     }
-    let dir = tempfile_dir()?;
-    let path = a.keep.clone().unwrap_or_else(|| dir.join("bench-replay.mcap"));
+    if let Some(k) = &a.keep {
+        if k.exists() {
+            bail!("--keep {}: the file exists; give a new file name (a kept log is never overwritten)", k.display());
+        }
+        crate::cmd_sim::check_output_path("--keep", k)?;
+    }
+    // The temporary directory goes when this does, on every path out (errors included).
+    let temp = if a.keep.is_none() { Some(TempDir::create()?) } else { None };
+    let path = match (&a.keep, &temp) {
+        (Some(k), _) => k.clone(),
+        (None, Some(t)) => t.0.join("bench-replay.mcap"),
+        (None, None) => unreachable!("a temporary directory without --keep"),
+    };
     let t0 = Instant::now();
     let written = write_simulated_log(&path, a.minutes)?;
     let gen_s = t0.elapsed().as_secs_f64();
@@ -1386,9 +1403,7 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
         last = Some((report, cmp));
     }
     let load_after = load_average();
-    if a.keep.is_none() {
-        let _ = std::fs::remove_dir_all(&dir);
-    }
+    drop(temp);
     let (report, cmp) = last.expect("at least one run");
     let walls: Vec<f64> = runs.iter().map(|r| r.0).collect();
     let best_wall = walls.iter().copied().fold(f64::INFINITY, f64::min);
@@ -1465,10 +1480,21 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
     Ok(())
 }
 
-fn tempfile_dir() -> Result<PathBuf> {
-    let dir = std::env::temp_dir().join(format!("cbrc-bench-replay-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    Ok(dir)
+/// A directory of this process under the system's temporary directory, removed on drop.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn create() -> Result<Self> {
+        let dir = std::env::temp_dir().join(format!("cbrc-bench-replay-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        Ok(Self(dir))
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 #[cfg(test)]

@@ -259,6 +259,29 @@ fn foreign_truncated_and_corrupted_files_give_clear_errors() {
     assert_eq!(out.status.code(), Some(2), "--rate without --realtime");
 }
 
+/// `cbrc bench replay --keep` never replaces a file, and a run leaves no temporary directory.
+#[test]
+fn bench_replay_keeps_only_new_files_and_cleans_up() {
+    let dir = tempfile::tempdir().unwrap();
+    let precious = dir.path().join("precious.txt");
+    std::fs::write(&precious, "keep me\n").unwrap();
+    let out = cbrc(&["bench", "replay", "--minutes", "0.1", "--runs", "1", "--keep", precious.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("the file exists"), "{out:?}");
+    assert_eq!(std::fs::read_to_string(&precious).unwrap(), "keep me\n");
+    // A short run without --keep: its temporary directory (named after its pid) is gone after.
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
+        .args(["bench", "replay", "--minutes", "0.1", "--runs", "1", "--json"])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let status = child.wait_with_output().unwrap().status;
+    assert!(status.success(), "{status:?}");
+    let leftover = std::env::temp_dir().join(format!("cbrc-bench-replay-{pid}"));
+    assert!(!leftover.exists(), "{} left behind", leftover.display());
+}
+
 /// Runs `cbrc replay --realtime` into a `cbrc-estimator` of its own instance and compares
 /// the states it publishes with those recorded in `log`.
 fn realtime_into_an_estimator_process(log: &Path, recorded_states: u64) {
@@ -319,4 +342,138 @@ fn realtime_into_an_estimator_process(log: &Path, recorded_states: u64) {
     let same = got.iter().zip(&recorded).filter(|(a, b)| a == b).count();
     assert_eq!(same, got.len().min(recorded.len()), "the process's states differ from the recorded ones");
     assert!(cbrc_ipc::services_of(&instance).is_empty() || std::thread::panicking());
+}
+
+/// The top-level chunk records of an MCAP file: (offset, length of the record).
+fn chunk_records(bytes: &[u8]) -> Vec<(usize, usize)> {
+    let le = |b: &[u8]| b.iter().rev().fold(0u64, |a, &x| (a << 8) | u64::from(x)) as usize;
+    let (mut pos, mut chunks) = (8, Vec::new());
+    while pos + 9 <= bytes.len() {
+        let (op, len) = (bytes[pos], le(&bytes[pos + 1..pos + 9]));
+        if op == 0x06 {
+            chunks.push((pos, 9 + len));
+        }
+        pos += 9 + len;
+    }
+    chunks
+}
+
+/// A simulated log as `cbrc bench replay` writes it (the recorder's writer, four topics, a
+/// chunk every 100 ms), damaged as disks and copies do: a chunk overwritten (`info` reports
+/// it, `export`, `plot` and `replay` refuse it naming it and `cbrc log recover`, which drops
+/// exactly that chunk), garbage over the first chunk (the summary's schemas and channels let
+/// every other chunk be read), the end cut off (read with a warning, exit 0).
+#[test]
+fn damaged_and_unfinished_logs_are_reported_refused_and_recovered() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("sim.mcap");
+    let log_s = log.to_str().unwrap();
+    json(&["bench", "replay", "--minutes", "0.1", "--runs", "1", "--keep", log_s, "--json"]);
+    let info = json(&["log", "info", log_s, "--json"]);
+    assert_eq!((info["complete"].as_bool(), info["damaged"].as_bool()), (Some(true), Some(false)), "{info}");
+    let total = info["messages"].as_u64().unwrap();
+    let bytes = std::fs::read(&log).unwrap();
+    let chunks = chunk_records(&bytes);
+    assert!(chunks.len() > 20, "{} chunks", chunks.len());
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+
+    // Eight bytes of 0xff in the middle of a chunk (the audit's dd).
+    let (at, len) = chunks[chunks.len() / 2];
+    let mut hit = bytes.clone();
+    hit[at + len / 2..at + len / 2 + 8].copy_from_slice(&[0xff; 8]);
+    let bad = p("bad.mcap");
+    std::fs::write(&bad, &hit).unwrap();
+    let bi = json(&["log", "info", &bad, "--json"]);
+    assert_eq!((bi["complete"].as_bool(), bi["damaged"].as_bool()), (Some(true), Some(true)), "{bi}");
+    let d = &bi["damage"][0];
+    assert_eq!(
+        (d["kind"].as_str(), d["offset"].as_u64(), d["len"].as_u64()),
+        (Some("chunk"), Some(at as u64), Some(len as u64))
+    );
+    let lost = d["messages"].as_u64().unwrap();
+    assert!(lost > 100 && d["start_ns"].as_u64().is_some(), "{d}");
+    assert_eq!(bi["messages_lost"].as_u64(), Some(lost));
+    assert_eq!(bi["messages"].as_u64(), Some(total - lost));
+    let text = cbrc(&["log", "info", &bad]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(text.contains("complete but DAMAGED") && text.contains(&format!("chunk at byte {at}")), "{text}");
+    let csv = p("bad.csv");
+    for args in [
+        vec!["log", "export", &bad, "--topic", "estimator/state", "-o", &csv],
+        vec!["log", "plot", &bad, "--topic", "estimator/state", "--field", "load_pos_m", "-o", &p("bad.svg")],
+        vec!["replay", &bad, "--json"],
+    ] {
+        let out = cbrc(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(&format!("chunk at byte {at}")) && err.contains("cbrc log recover"), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(out.stdout.is_empty(), "{args:?}");
+    }
+    assert!(!Path::new(&csv).exists(), "no partial export");
+    let fixed = p("bad-fixed.mcap");
+    let rec = json(&["log", "recover", &bad, "-o", &fixed, "--json"]);
+    assert_eq!((rec["input_damaged"].as_bool(), rec["complete"].as_bool()), (Some(true), Some(true)), "{rec}");
+    assert_eq!(rec["messages"].as_u64(), Some(total - lost), "{rec}");
+    assert_eq!(rec["messages_lost"].as_u64(), Some(lost));
+    assert_eq!(rec["dropped"][0]["offset"].as_u64(), Some(at as u64));
+    let fi = json(&["log", "info", &fixed, "--json"]);
+    assert_eq!((fi["complete"].as_bool(), fi["damaged"].as_bool()), (Some(true), Some(false)), "{fi}");
+    assert_eq!(fi["messages"].as_u64(), Some(total - lost));
+    json(&["replay", &fixed, "--json"]);
+
+    // 4000 bytes of garbage at byte 100: over the first chunk (every schema and channel).
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut head = bytes.clone();
+    for b in &mut head[100..4100] {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        *b = (seed >> 24) as u8;
+    }
+    let lost_chunks: Vec<_> = chunks.iter().filter(|(a, l)| *a < 4100 && a + l > 100).collect();
+    let headp = p("head.mcap");
+    std::fs::write(&headp, &head).unwrap();
+    let hi = json(&["log", "info", &headp, "--json"]);
+    assert_eq!(hi["damaged"].as_bool(), Some(true), "{hi}");
+    assert_eq!(hi["topics"].as_array().unwrap().len(), 4, "every topic, from the summary: {hi}");
+    let lost = hi["messages_lost"].as_u64().unwrap();
+    assert!(lost > 0 && lost < 600 * lost_chunks.len() as u64, "{hi}");
+    assert_eq!(hi["messages"].as_u64(), Some(total - lost));
+    let headf = p("head-fixed.mcap");
+    let rec = json(&["log", "recover", &headp, "-o", &headf, "--json"]);
+    assert_eq!(rec["messages"].as_u64(), Some(total - lost), "{rec}");
+    let r = json(&["replay", &headf, "--json"]);
+    assert!(r["estimates"].as_u64().unwrap() > 0, "{r}");
+
+    // The end cut off: read with a one-line warning on stderr, exit 0.
+    let cut = p("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let csv = p("cut.csv");
+    for (args, complete) in [
+        (vec!["log", "export", &cut, "--topic", "hal/steps", "-o", &csv, "--json"], false),
+        (vec!["log", "plot", &cut, "--topic", "estimator/state", "--field", "load_pos_m", "-o", &p("cut.svg")], false),
+        (vec!["replay", &cut, "--json"], false),
+        (vec!["log", "export", log_s, "--topic", "hal/steps", "-o", &csv, "--json"], true),
+        (vec!["replay", log_s, "--json"], true),
+    ] {
+        let out = cbrc(&args);
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        let err = String::from_utf8_lossy(&out.stderr);
+        let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning:")).collect();
+        if complete {
+            assert!(warnings.is_empty(), "{args:?}: {err}");
+        } else {
+            assert_eq!(warnings.len(), 1, "{args:?}: {err}");
+            assert!(
+                warnings[0].contains("is unfinished (no summary/footer): read ")
+                    && warnings[0].contains("cbrc log recover"),
+                "{err}"
+            );
+        }
+        if args[1] == "export" {
+            let e: Value = serde_json::from_slice(&out.stdout).unwrap();
+            assert_eq!(e["complete"].as_bool(), Some(complete), "{e}");
+        }
+    }
 }

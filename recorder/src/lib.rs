@@ -8,8 +8,11 @@
 //! - [`topics`]: the recorded topics and their schemas.
 //! - [`recorder`]: the process's work ([`run`]): an iceoryx2 polling loop on the calling thread
 //!   and an MCAP writer thread joined by a crossbeam channel.
-//! - [`reader`]: [`read_log`] (counts, times, schemas; lenient with unfinished files),
-//!   [`for_each_message`], [`scan_log`] (channels, metadata and messages in one pass), and [`recover`] (rewrites an unfinished file with its summary).
+//! - [`reader`]: [`read_log`] (counts, times, schemas; lenient with unfinished files, and
+//!   reading past damaged parts, which it reports as [`Damage`]), [`for_each_message`],
+//!   [`scan_log`] (channels, metadata and messages in one pass; they stop at damage), and
+//!   [`recover`] (rewrites an unfinished or damaged file, with its summary, of every intact
+//!   chunk). Chunk and summary CRCs are checked (a module of its own computes them).
 //! - [`fields`]: the flat column layout of any message and its values (export, plot).
 //! - [`signal`]: the SIGINT/SIGTERM flag the binary uses to stop.
 //! - [`writer`]: [`LogWriter`], the MCAP side (also used by `cbrc replay`).
@@ -20,6 +23,7 @@
 
 #![warn(missing_docs)]
 
+mod damage;
 pub mod fields;
 pub mod qos;
 pub mod reader;
@@ -31,8 +35,8 @@ pub mod writer;
 
 pub use qos::{open_topic, qos_for, Qos, QosError};
 pub use reader::{
-    for_each_message, read_log, recover, scan_log, LogEnd, LogSummary, LogVisitor, ReadError, RecordedMessage,
-    TopicSummary,
+    for_each_message, read_log, recover, scan_log, Damage, DamageKind, LogEnd, LogSummary, LogVisitor, ReadError,
+    RecordedMessage, TopicSummary,
 };
 pub use recorder::{run, RecordError, RecorderConfig, RecorderStats, TopicStats};
 pub use wire::{decode, encode, DecodeError, Recordable, CDR_HEADER};

@@ -1,29 +1,51 @@
 //! Reading recorded logs back: [`read_log`] (per-topic counts, first and last log time,
-//! schemas and encodings), [`for_each_message`] (every message, in file order), and
-//! [`recover`] (rewrites an unfinished file — a killed recorder — into a finished one with its
-//! summary and index).
+//! schemas and encodings, and the damaged parts), [`for_each_message`] and [`scan_log`] (every
+//! message, in file order), and [`recover`] (rewrites an unfinished or damaged file into a
+//! finished one, with its summary and index, of everything that can be read).
 //!
 //! The reads are linear and streaming (memory scales with one chunk, not the file) and
 //! lenient at the end: a file without its footer is read up to the last complete chunk, which
 //! holds everything the recorder flushed before it died, and is reported as
 //! [`LogEnd::Unfinished`]. A file that does not start with the MCAP magic is refused.
 //!
+//! Damage is detected, never read as data: each chunk's CRC (`uncompressed_crc`, when the
+//! writer computed one, as the `mcap` writer does) is checked after decompression, before any
+//! of its messages is delivered, and so is the summary section's (the footer's
+//! `summary_crc`). The data section's CRC is not: it would cost a pass over every byte of the
+//! file for what the chunk CRCs already cover. A damaged part is skipped and the read goes on
+//! after it ([`Damage`]): a chunk whose framing is intact but whose content is not is skipped
+//! whole; bytes that are not records are skipped up to the next chunk that verifies (found by
+//! scanning forward for a chunk record whose lengths agree and whose content decompresses,
+//! frames and matches its CRC), or up to the summary section or footer of a finished file.
+//! The summary section of a finished file is read first: the schemas and channels it repeats
+//! declare the channels whose records were in a damaged part, and its chunk index says what was
+//! lost. [`read_log`] and [`recover`] read past damage and report it in
+//! [`LogSummary::damage`]; [`for_each_message`] and [`scan_log`], whose callers consume the
+//! data, stop at the first damaged part with [`ReadError::Damaged`].
+//!
 //! The framing is read here rather than through `mcap`'s streaming reader, for speed (a
 //! replay reads hundreds of megabytes): a finished file (footer and end magic) mapped whole,
 //! any other in large blocks into one buffer (see `map_finished` for why only finished files
 //! are mapped), each zstd chunk decompressed at once into one reused buffer, message records
 //! taken apart in place (no allocation per message), message indexes only checked for their
-//! framing (they are not used). Every other record is parsed by `mcap::parse_record`, and
-//! chunks of other compressions go through `mcap`'s chunk reader. Chunk CRCs are not checked
-//! (as `mcap`'s readers by default).
+//! framing (they are only used to count what a damaged chunk held). Every other record is
+//! parsed by `mcap::parse_record`, and chunks of other compressions go through `mcap`'s chunk
+//! reader (which checks their CRC), all their records read before any is delivered.
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
-use mcap::records::{MessageHeader, Record};
+use mcap::records::{op, MessageHeader, Record};
 use mcap::{McapError, WriteOptions, MAGIC};
+
+use crate::damage::{
+    indexed_messages, le_u32, le_u64, read_summary, Known, FOOTER_RECORD_BYTES, MESSAGE_INDEX_ENTRY_BYTES,
+    OPCODE_LEN_BYTES,
+};
+pub use crate::damage::{Damage, DamageKind};
+use crc32fast::hash as crc32;
 
 /// Largest record the reader accepts when the file is smaller (a limit on allocations).
 const MAX_RECORD_BYTES: u64 = 256 << 20;
@@ -54,6 +76,24 @@ pub enum ReadError {
         path: PathBuf,
         /// What is wrong.
         reason: String,
+    },
+    /// Part of the file is damaged: [`for_each_message`] and [`scan_log`] stop at the first
+    /// damaged part (the messages before it were delivered, none of it); [`LogSummary::check_intact`]
+    /// lists every part [`read_log`] found.
+    #[error("{}: damaged log: {}", path.display(), Damage::list(damage))]
+    Damaged {
+        /// The file.
+        path: PathBuf,
+        /// The damaged parts.
+        damage: Vec<Damage>,
+    },
+    /// [`recover`] could not read a single message of a file that had some.
+    #[error("{}: unrecoverable: no message could be read ({})", path.display(), Damage::list(damage))]
+    Unrecoverable {
+        /// The file.
+        path: PathBuf,
+        /// What was damaged.
+        damage: Vec<Damage>,
     },
     /// Writing the recovered file failed.
     #[error("{}: writing recovered MCAP: {reason}", path.display())]
@@ -119,10 +159,14 @@ pub struct LogSummary {
     pub topics: BTreeMap<String, TopicSummary>,
     /// Metadata records by name (`cbrc-recorder`, `cbrc-recorder-stats`, ...).
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
-    /// Chunk index records of the summary section (0 for an unfinished file).
+    /// Chunk index records of the summary section (0 for an unfinished file, or a damaged
+    /// summary).
     pub indexed_chunks: u64,
-    /// The message count of the file's summary statistics, when it has them.
+    /// The message count of the file's summary statistics, when it has them (intact).
     pub summary_message_count: Option<u64>,
+    /// The parts that could not be read, in file order (lost channels last); empty for an
+    /// intact log. The counts and times above are of what was read.
+    pub damage: Vec<Damage>,
 }
 
 impl LogSummary {
@@ -134,6 +178,32 @@ impl LogSummary {
     /// The topic whose name ends with `/<suffix>` (e.g. `hal/steps`), or is `suffix`.
     pub fn topic(&self, suffix: &str) -> Option<&TopicSummary> {
         self.topics.values().find(|t| t.topic == suffix || t.topic.ends_with(&format!("/{suffix}")))
+    }
+
+    /// Whether part of the file could not be read.
+    pub fn is_damaged(&self) -> bool {
+        !self.damage.is_empty()
+    }
+
+    /// Messages lost to damage: 0 for an intact log; the summary's count minus those read when
+    /// the summary is intact; else the sum of the damaged parts' counts when all are known.
+    pub fn lost_messages(&self) -> Option<u64> {
+        if self.damage.is_empty() {
+            return Some(0);
+        }
+        if let Some(total) = self.summary_message_count {
+            return Some(total.saturating_sub(self.message_count()));
+        }
+        self.damage.iter().filter(|d| d.kind != DamageKind::Summary).map(|d| d.messages).sum()
+    }
+
+    /// `Ok` for a log without damage, else [`ReadError::Damaged`] listing every damaged part.
+    pub fn check_intact(&self) -> Result<(), ReadError> {
+        if self.damage.is_empty() {
+            Ok(())
+        } else {
+            Err(ReadError::Damaged { path: self.path.clone(), damage: self.damage.clone() })
+        }
     }
 }
 
@@ -234,31 +304,15 @@ fn map_finished(file: &File, len: u64, footer: bool) -> Option<memmap2::Mmap> {
 
 /// Bytes asked of the file per read: few, large reads.
 const READ_BYTES: usize = 1 << 20;
-/// Opcode and length in front of every record.
-const OPCODE_LEN_BYTES: usize = 9;
-/// A footer record: opcode, length, summary start, summary offset start, summary CRC.
-const FOOTER_RECORD_BYTES: usize = OPCODE_LEN_BYTES + 8 + 8 + 4;
 /// A message record's header: channel id, sequence, log time, publish time.
 const MESSAGE_HEADER_BYTES: usize = 2 + 4 + 8 + 8;
 /// A chunk record's fixed fields: start and end time, uncompressed size and CRC, the length of
 /// the compression name, and (after the name) the compressed size.
 const CHUNK_HEADER_BYTES: usize = 8 + 8 + 8 + 4 + 4 + 8;
-/// A message index entry: log time and offset.
-const MESSAGE_INDEX_ENTRY_BYTES: u64 = 16;
+/// Longest compression name of a chunk the reader looks for when resynchronising.
+const MAX_COMPRESSION_NAME_BYTES: usize = 16;
 /// Index of "no topic" in the channel table.
 const NO_TOPIC: u32 = u32::MAX;
-
-fn le_u64(b: &[u8], at: usize) -> u64 {
-    let mut w = [0u8; 8];
-    w.copy_from_slice(&b[at..at + 8]);
-    u64::from_le_bytes(w)
-}
-
-fn le_u32(b: &[u8], at: usize) -> u32 {
-    let mut w = [0u8; 4];
-    w.copy_from_slice(&b[at..at + 4]);
-    u32::from_le_bytes(w)
-}
 
 /// Where a [`Source`]'s bytes are.
 enum Backing {
@@ -334,6 +388,11 @@ impl Source {
         &self.bytes()[s..s + n]
     }
 
+    /// Passes over `n` available bytes.
+    fn skip(&mut self, n: usize) {
+        self.start += n.min(self.end - self.start);
+    }
+
     /// File offset of the next unread byte.
     fn offset(&self) -> u64 {
         self.read - (self.end - self.start) as u64
@@ -342,24 +401,29 @@ impl Source {
 
 /// Checks a message index record's body as `mcap::parse_record` would parse it (a channel id,
 /// then entries of 16 bytes, as many as its byte length covers, rounded up), without building
-/// it: the reader does not use the indexes, and a log has one per channel and chunk.
-fn check_message_index(body: &[u8]) -> Result<(), String> {
+/// it: the reader does not use the indexes, and a log has one per channel and chunk. Returns
+/// the number of entries.
+fn check_message_index(body: &[u8]) -> Result<u64, String> {
     if body.len() < 6 {
         return Err(format!("message index of {} bytes is shorter than its header", body.len()));
     }
     let entries_len = u64::from(le_u32(body, 2));
-    let need = entries_len.div_ceil(MESSAGE_INDEX_ENTRY_BYTES) * MESSAGE_INDEX_ENTRY_BYTES;
-    if need > (body.len() - 6) as u64 {
+    let entries = entries_len.div_ceil(MESSAGE_INDEX_ENTRY_BYTES);
+    if entries * MESSAGE_INDEX_ENTRY_BYTES > (body.len() - 6) as u64 {
         return Err(format!("message index entries of {entries_len} bytes overrun the record"));
     }
-    Ok(())
+    Ok(entries)
 }
 
-/// Why a scan stopped early.
+/// Why a scan stopped reading records where it was.
 enum Halt {
-    /// The bytes stop making sense as records (a cut or partly written file): the read ends here
-    /// and the file is reported unfinished (or not MCAP, before its header).
+    /// The bytes stop making sense as records (a cut or partly written file, or damage): the
+    /// scan resynchronises after them, or, when nothing readable follows, ends there and the
+    /// file is reported unfinished (or not MCAP, before its header).
     Framing(String),
+    /// A complete chunk record (its lengths agree) whose content is damaged: what is wrong,
+    /// and the time range its header gives. The chunk is skipped.
+    BadChunk(String, (u64, u64)),
     /// An error the caller gets as it is.
     Fatal(ReadError),
 }
@@ -368,6 +432,151 @@ impl From<ReadError> for Halt {
     fn from(e: ReadError) -> Self {
         Halt::Fatal(e)
     }
+}
+
+/// A chunk record's fields, borrowed from its body.
+struct ChunkHead<'b> {
+    log_time: (u64, u64),
+    uncompressed: u64,
+    crc: u32,
+    compression: &'b [u8],
+    data: &'b [u8],
+    /// Whether the compressed data ends the record (as every writer leaves it).
+    exact: bool,
+}
+
+/// Takes a chunk record's body apart; `Err` when its lengths do not agree with each other.
+fn chunk_head(body: &[u8]) -> Result<ChunkHead<'_>, String> {
+    if body.len() < CHUNK_HEADER_BYTES {
+        return Err(format!("a chunk record of {} bytes is shorter than its header", body.len()));
+    }
+    let name_len = le_u32(body, 28) as usize;
+    if name_len > body.len() - CHUNK_HEADER_BYTES {
+        return Err(format!("a chunk's compression name of {name_len} bytes overruns it"));
+    }
+    let compressed = le_u64(body, 32 + name_len);
+    let data_start = CHUNK_HEADER_BYTES + name_len;
+    if compressed > (body.len() - data_start) as u64 {
+        return Err(format!("a chunk's {compressed} compressed bytes overrun it"));
+    }
+    Ok(ChunkHead {
+        log_time: (le_u64(body, 0), le_u64(body, 8)),
+        uncompressed: le_u64(body, 16),
+        crc: le_u32(body, 24),
+        compression: &body[32..32 + name_len],
+        data: &body[data_start..data_start + compressed as usize],
+        exact: compressed == (body.len() - data_start) as u64,
+    })
+}
+
+/// A chunk's records, checked.
+enum ChunkRecords<'b> {
+    /// Uncompressed or zstd: the records' bytes (framing checked).
+    Bytes(&'b [u8]),
+    /// Another compression, through `mcap`'s chunk reader.
+    Parsed(Vec<Record<'static>>),
+}
+
+/// Checks the framing of a chunk's decompressed records, and parses those that are not
+/// messages, so that delivering them cannot fail half-way.
+fn check_records(records: &[u8]) -> Result<(), String> {
+    let mut pos = 0;
+    while pos < records.len() {
+        if records.len() - pos < OPCODE_LEN_BYTES {
+            return Err(format!("its records end inside a record header at their byte {pos}"));
+        }
+        let opcode = records[pos];
+        let len = le_u64(records, pos + 1);
+        let start = pos + OPCODE_LEN_BYTES;
+        if len > (records.len() - start) as u64 {
+            return Err(format!("its record 0x{opcode:02x} of {len} bytes at their byte {pos} overruns it"));
+        }
+        let body = &records[start..start + len as usize];
+        if opcode == op::MESSAGE {
+            if body.len() < MESSAGE_HEADER_BYTES {
+                return Err(format!("its message record of {len} bytes at their byte {pos} is too short"));
+            }
+        } else if opcode != op::CHUNK {
+            mcap::parse_record(opcode, body)
+                .map_err(|e| format!("its record 0x{opcode:02x} at their byte {pos} does not parse: {e}"))?;
+        }
+        pos = start + len as usize;
+    }
+    Ok(())
+}
+
+/// Decompresses a chunk (zstd at once into `buf`, reused) and checks its CRC (when not 0) and
+/// its records; `Err` says why its content cannot be read.
+fn decode_chunk<'b>(
+    head: &ChunkHead<'b>,
+    body: &'b [u8],
+    limit: usize,
+    zstd: &mut Option<zstd::bulk::Decompressor<'static>>,
+    buf: &'b mut Vec<u8>,
+) -> Result<ChunkRecords<'b>, String> {
+    let records: &'b [u8] = match head.compression {
+        b"" => {
+            if head.uncompressed != head.data.len() as u64 {
+                return Err(format!(
+                    "an uncompressed chunk of {} bytes, its header says {}",
+                    head.data.len(),
+                    head.uncompressed
+                ));
+            }
+            head.data
+        }
+        b"zstd" => {
+            let size = usize::try_from(head.uncompressed)
+                .ok()
+                .filter(|&n| n <= limit)
+                .ok_or_else(|| format!("it claims {} uncompressed bytes, more than the limit", head.uncompressed))?;
+            if zstd.is_none() {
+                *zstd = Some(zstd::bulk::Decompressor::new().map_err(|e| format!("zstd: {e}"))?);
+            }
+            let Some(dec) = zstd.as_mut() else {
+                return Err("zstd decompressor unavailable".into());
+            };
+            buf.clear();
+            buf.reserve(size);
+            let n = dec.decompress_to_buffer(head.data, buf).map_err(|e| format!("it does not decompress: {e}"))?;
+            if n != size {
+                return Err(format!("it decompressed to {n} bytes, its header says {size}"));
+            }
+            buf
+        }
+        _ => {
+            // Parsed again to own its header; `mcap`'s chunk reader checks the CRC.
+            let Ok(Record::Chunk { header, data }) = mcap::parse_record(op::CHUNK, body) else {
+                return Err("it does not parse".into());
+            };
+            let reader = mcap::read::ChunkReader::new(header, &data).map_err(|e| e.to_string())?;
+            let records = reader.map(|r| r.map(Record::into_owned)).collect::<Result<Vec<_>, _>>();
+            let records = records.map_err(|e| e.to_string())?;
+            return Ok(ChunkRecords::Parsed(records));
+        }
+    };
+    if head.crc != 0 {
+        let crc = crc32(records);
+        if crc != head.crc {
+            return Err(format!("CRC mismatch: its records' CRC-32 is {crc:08x}, its header says {:08x}", head.crc));
+        }
+    } else {
+        // Without a CRC, only the framing tells garbage from records: check it all before
+        // delivering any. (Records that match their CRC are what the writer wrote; should
+        // they not frame, the delivery stops with a `Corrupt` error.)
+        check_records(records)?;
+    }
+    Ok(ChunkRecords::Bytes(records))
+}
+
+/// Messages on a channel whose declaration was lost (see [`DamageKind::Channel`]).
+struct Orphan {
+    /// The channel's topic, when its channel record was read (and its schema lost).
+    topic: Option<String>,
+    count: u64,
+    log_time: (u64, u64),
+    /// Offset of the record (chunk) of the first one.
+    first_at: u64,
 }
 
 /// What a scan has learnt so far.
@@ -385,6 +594,24 @@ struct ScanState<'p> {
     in_summary: bool,
     /// Largest decompressed chunk accepted (a limit on allocations).
     limit: usize,
+    /// The summary section, read first (finished files with an intact one).
+    known: Option<Known>,
+    /// Stop at the first damage ([`ReadError::Damaged`]) instead of reading past it.
+    strict: bool,
+    /// Channels whose declaration was lost, and their messages.
+    orphans: BTreeMap<u16, Orphan>,
+    /// The damaged chunk (index into `summary.damage`) whose message index records are being
+    /// counted: those that follow it.
+    counting: Option<usize>,
+    /// Offset of the (outer) record being read.
+    record_at: u64,
+    /// Where the data section ends: the summary section's start when the footer points at it
+    /// (the scan stops there), else the file's length.
+    data_end: u64,
+    /// Offset of the footer of a finished file.
+    footer_at: Option<u64>,
+    /// The file's length.
+    file_len: u64,
 }
 
 impl ScanState<'_> {
@@ -393,14 +620,23 @@ impl ScanState<'_> {
     }
 
     fn parse<'b>(&self, opcode: u8, body: &'b [u8]) -> Result<Record<'b>, Halt> {
-        mcap::parse_record(opcode, body).map_err(|e| self.corrupt(format!("bad record 0x{opcode:02x}: {e}")))
+        mcap::parse_record(opcode, body).map_err(|e| Halt::Framing(format!("bad record 0x{opcode:02x}: {e}")))
+    }
+
+    /// Records a damaged part; in a strict scan, the error that stops it.
+    fn damaged(&mut self, damage: Damage) -> Result<usize, ReadError> {
+        if self.strict {
+            return Err(ReadError::Damaged { path: self.path.to_path_buf(), damage: vec![damage] });
+        }
+        self.summary.damage.push(damage);
+        Ok(self.summary.damage.len() - 1)
     }
 
     /// One message (the hot path: no parsing beyond its fixed header, no allocation).
     fn message(&mut self, visitor: &mut dyn Visitor, header: MessageHeader, data: &[u8]) -> Result<(), Halt> {
         let index = self.channel_topic.get(usize::from(header.channel_id)).copied().unwrap_or(NO_TOPIC);
         if index == NO_TOPIC {
-            return Err(self.corrupt(format!("message on undeclared channel {}", header.channel_id)));
+            return self.undeclared(visitor, header, data);
         }
         let index = index as usize;
         let t = &self.topics[index];
@@ -424,12 +660,99 @@ impl ScanState<'_> {
         Ok(())
     }
 
+    /// A message on a channel not declared (yet): declared from the summary section if it
+    /// repeats it (its record was in a damaged part), counted as lost if its declaration was
+    /// lost otherwise, refused in a file without damage.
+    #[cold]
+    fn undeclared(&mut self, visitor: &mut dyn Visitor, header: MessageHeader, data: &[u8]) -> Result<(), Halt> {
+        let id = header.channel_id;
+        if !self.orphans.contains_key(&id) && self.declare_known(visitor, id)? {
+            return self.message(visitor, header, data);
+        }
+        if self.summary.damage.is_empty() && !self.orphans.contains_key(&id) {
+            return Err(self.corrupt(format!("message on undeclared channel {id}")));
+        }
+        let at = self.record_at;
+        let o = self.orphans.entry(id).or_insert(Orphan {
+            topic: None,
+            count: 0,
+            log_time: (header.log_time, header.log_time),
+            first_at: at,
+        });
+        o.count += 1;
+        o.log_time = (o.log_time.0.min(header.log_time), o.log_time.1.max(header.log_time));
+        Ok(())
+    }
+
+    /// Declares channel `id` (and its schema) from the summary section; `false` when the
+    /// summary does not have them.
+    fn declare_known(&mut self, visitor: &mut dyn Visitor, id: u16) -> Result<bool, Halt> {
+        let Some(known) = &self.known else { return Ok(false) };
+        let Some(c) = known.channels.get(&id).cloned() else { return Ok(false) };
+        if c.schema_id != 0 && !self.schemas.contains_key(&c.schema_id) {
+            let Some(s) = known.schemas.get(&c.schema_id) else { return Ok(false) };
+            visitor.schema(c.schema_id, &s.name, &s.encoding, &s.data)?;
+            self.schemas.insert(c.schema_id, Schema { name: s.name.clone(), encoding: s.encoding.clone() });
+        }
+        self.declare_channel(visitor, c)?;
+        Ok(true)
+    }
+
+    /// A channel record of the data section (the first one of its id).
+    fn declare_channel(&mut self, visitor: &mut dyn Visitor, c: mcap::records::Channel) -> Result<(), Halt> {
+        if c.schema_id != 0 && !self.schemas.contains_key(&c.schema_id) {
+            let known = self.known.as_ref().and_then(|k| k.schemas.get(&c.schema_id));
+            if let Some(s) = known {
+                visitor.schema(c.schema_id, &s.name, &s.encoding, &s.data)?;
+                self.schemas.insert(c.schema_id, Schema { name: s.name.clone(), encoding: s.encoding.clone() });
+            } else if !self.summary.damage.is_empty() {
+                // Its schema was in a damaged part: its messages cannot be read.
+                let at = self.record_at;
+                self.orphans
+                    .entry(c.id)
+                    .or_insert(Orphan { topic: None, count: 0, log_time: (0, 0), first_at: at })
+                    .topic = Some(format!("{}, schema {}", c.topic, c.schema_id));
+                return Ok(());
+            } else {
+                return Err(
+                    self.corrupt(format!("channel {} ({}) names unknown schema {}", c.id, c.topic, c.schema_id))
+                );
+            }
+        }
+        let schema = self.schemas.get(&c.schema_id);
+        let schema_name = schema.map(|s| s.name.clone()).unwrap_or_default();
+        visitor.channel(&c, &schema_name)?;
+        let t = TopicSummary {
+            topic: c.topic.clone(),
+            channel_id: c.id,
+            schema_name,
+            schema_encoding: schema.map(|s| s.encoding.clone()).unwrap_or_default(),
+            message_encoding: c.message_encoding.clone(),
+            count: 0,
+            first_log_time: None,
+            last_log_time: None,
+            log_time_regressions: 0,
+        };
+        // A second channel of the same topic starts the topic's summary afresh.
+        let index = match self.topic_index.get(&c.topic) {
+            Some(&i) => {
+                self.topics[i] = t;
+                i
+            }
+            None => {
+                self.topics.push(t);
+                self.topic_index.insert(c.topic, self.topics.len() - 1);
+                self.topics.len() - 1
+            }
+        };
+        self.channel_topic[usize::from(c.id)] = index as u32;
+        Ok(())
+    }
+
     /// A message record's body.
     fn message_record(&mut self, visitor: &mut dyn Visitor, body: &[u8]) -> Result<(), Halt> {
         if body.len() < MESSAGE_HEADER_BYTES {
-            // Let the parser name what is missing.
-            self.parse(mcap::records::op::MESSAGE, body)?;
-            return Err(self.corrupt("message record too short".into()));
+            return Err(Halt::Framing(format!("a message record of {} bytes is too short", body.len())));
         }
         let header = MessageHeader {
             channel_id: u16::from_le_bytes([body[0], body[1]]),
@@ -454,47 +777,21 @@ impl ScanState<'_> {
                 visitor.schema(header.id, &header.name, &header.encoding, &data)?;
                 self.schemas.insert(header.id, Schema { name: header.name, encoding: header.encoding });
             }
-            Record::Channel(c) if !self.in_summary && self.channel_topic[usize::from(c.id)] == NO_TOPIC => {
-                if c.schema_id != 0 && !self.schemas.contains_key(&c.schema_id) {
-                    return Err(
-                        self.corrupt(format!("channel {} ({}) names unknown schema {}", c.id, c.topic, c.schema_id))
-                    );
-                }
-                let schema = self.schemas.get(&c.schema_id);
-                let schema_name = schema.map(|s| s.name.clone()).unwrap_or_default();
-                visitor.channel(&c, &schema_name)?;
-                let t = TopicSummary {
-                    topic: c.topic.clone(),
-                    channel_id: c.id,
-                    schema_name,
-                    schema_encoding: schema.map(|s| s.encoding.clone()).unwrap_or_default(),
-                    message_encoding: c.message_encoding.clone(),
-                    count: 0,
-                    first_log_time: None,
-                    last_log_time: None,
-                    log_time_regressions: 0,
-                };
-                // A second channel of the same topic starts the topic's summary afresh.
-                let index = match self.topic_index.get(&c.topic) {
-                    Some(&i) => {
-                        self.topics[i] = t;
-                        i
-                    }
-                    None => {
-                        self.topics.push(t);
-                        self.topic_index.insert(c.topic, self.topics.len() - 1);
-                        self.topics.len() - 1
-                    }
-                };
-                self.channel_topic[usize::from(c.id)] = index as u32;
+            Record::Channel(c)
+                if !self.in_summary
+                    && self.channel_topic[usize::from(c.id)] == NO_TOPIC
+                    && !self.orphans.contains_key(&c.id) =>
+            {
+                self.declare_channel(visitor, c)?
             }
             Record::Message { header, data } => self.message(visitor, header, &data)?,
             Record::Metadata(m) if !self.in_summary => {
                 visitor.metadata(&m)?;
                 self.summary.metadata.insert(m.name, m.metadata);
             }
-            Record::ChunkIndex(_) => self.summary.indexed_chunks += 1,
-            Record::Statistics(s) => self.summary.summary_message_count = Some(s.message_count),
+            // Read here when the summary section was not read first.
+            Record::ChunkIndex(_) if self.known.is_none() => self.summary.indexed_chunks += 1,
+            Record::Statistics(s) if self.known.is_none() => self.summary.summary_message_count = Some(s.message_count),
             Record::DataEnd(_) => self.in_summary = true,
             Record::Footer(_) => {
                 self.seen_footer = true;
@@ -505,24 +802,24 @@ impl ScanState<'_> {
         Ok(true)
     }
 
-    /// The records of one chunk, decompressed.
+    /// The records of one chunk, decompressed and checked by [`check_records`].
     fn chunk_records(&mut self, visitor: &mut dyn Visitor, records: &[u8]) -> Result<(), Halt> {
         let mut pos = 0;
         while pos < records.len() {
             if records.len() - pos < OPCODE_LEN_BYTES {
-                return Err(Halt::Framing("a chunk ends inside a record's opcode and length".into()));
+                return Err(self.corrupt("a chunk ends inside a record's opcode and length".into()));
             }
             let opcode = records[pos];
             let len = le_u64(records, pos + 1);
             let start = pos + OPCODE_LEN_BYTES;
             if len > (records.len() - start) as u64 {
-                return Err(Halt::Framing(format!("a record of {len} bytes overruns its chunk")));
+                return Err(self.corrupt(format!("a record of {len} bytes overruns its chunk")));
             }
             let body = &records[start..start + len as usize];
             pos = start + len as usize;
-            if opcode == mcap::records::op::MESSAGE {
+            if opcode == op::MESSAGE {
                 self.message_record(visitor, body)?;
-            } else if opcode != mcap::records::op::CHUNK {
+            } else if opcode != op::CHUNK {
                 let record = self.parse(opcode, body)?;
                 self.record(visitor, record)?;
             }
@@ -530,8 +827,7 @@ impl ScanState<'_> {
         Ok(())
     }
 
-    /// A chunk record's body: zstd and uncompressed chunks decompressed at once into `buf`
-    /// (reused), other compressions through the `mcap` crate's chunk reader.
+    /// A chunk record's body: its records, once its CRC and framing are checked.
     fn chunk(
         &mut self,
         visitor: &mut dyn Visitor,
@@ -539,72 +835,120 @@ impl ScanState<'_> {
         zstd: &mut Option<zstd::bulk::Decompressor<'static>>,
         buf: &mut Vec<u8>,
     ) -> Result<(), Halt> {
-        if body.len() < CHUNK_HEADER_BYTES {
-            return Err(Halt::Framing(format!("a chunk record of {} bytes is shorter than its header", body.len())));
-        }
-        let uncompressed = le_u64(body, 16);
-        let name_len = le_u32(body, 28) as usize;
-        if name_len > body.len() - CHUNK_HEADER_BYTES {
-            return Err(Halt::Framing(format!("a chunk's compression name of {name_len} bytes overruns it")));
-        }
-        let name = &body[32..32 + name_len];
-        let compressed = le_u64(body, 32 + name_len);
-        let data_start = CHUNK_HEADER_BYTES + name_len;
-        if compressed > (body.len() - data_start) as u64 {
-            return Err(Halt::Framing(format!("a chunk's {compressed} compressed bytes overrun it")));
-        }
-        let data = &body[data_start..data_start + compressed as usize];
-        match name {
-            b"" => self.chunk_records(visitor, data),
-            b"zstd" => {
-                let size = usize::try_from(uncompressed).ok().filter(|&n| n <= self.limit).ok_or_else(|| {
-                    Halt::Framing(format!("a chunk claims {uncompressed} uncompressed bytes, more than the limit"))
-                })?;
-                if zstd.is_none() {
-                    *zstd = Some(zstd::bulk::Decompressor::new().map_err(|e| Halt::Framing(format!("zstd: {e}")))?);
-                }
-                let Some(dec) = zstd.as_mut() else {
-                    return Err(Halt::Framing("zstd decompressor unavailable".into()));
-                };
-                buf.clear();
-                buf.reserve(size);
-                let n = dec
-                    .decompress_to_buffer(data, buf)
-                    .map_err(|e| Halt::Framing(format!("zstd chunk does not decompress: {e}")))?;
-                if n != size {
-                    return Err(Halt::Framing(format!("a chunk decompressed to {n} bytes, its header says {size}")));
-                }
-                self.chunk_records(visitor, buf)
-            }
-            _ => {
-                let Record::Chunk { header, data } = self.parse(mcap::records::op::CHUNK, body)? else {
-                    return Err(self.corrupt("chunk record".into()));
-                };
-                let reader = mcap::read::ChunkReader::new(header, &data).map_err(|e| Halt::Framing(e.to_string()))?;
-                for record in reader {
-                    let record = record.map_err(|e| Halt::Framing(e.to_string()))?;
+        let head = chunk_head(body).map_err(Halt::Framing)?;
+        match decode_chunk(&head, body, self.limit, zstd, buf) {
+            Ok(ChunkRecords::Bytes(records)) => self.chunk_records(visitor, records),
+            Ok(ChunkRecords::Parsed(records)) => {
+                for record in records {
                     if !matches!(record, Record::Chunk { .. }) {
                         self.record(visitor, record)?;
                     }
                 }
                 Ok(())
             }
+            Err(reason) => Err(Halt::BadChunk(reason, head.log_time)),
+        }
+    }
+
+    /// Whether a chunk record that verifies starts at `src`'s position and ends before `limit`:
+    /// its lengths agree (exactly, as writers leave them), its compression is one the reader
+    /// knows, and its content decompresses, matches its CRC and frames.
+    fn probe_chunk(
+        &self,
+        src: &mut Source,
+        limit: u64,
+        zstd: &mut Option<zstd::bulk::Decompressor<'static>>,
+        buf: &mut Vec<u8>,
+    ) -> std::io::Result<bool> {
+        let room = limit.saturating_sub(src.offset() + OPCODE_LEN_BYTES as u64).min(MAX_RECORD_BYTES);
+        if !src.fill(OPCODE_LEN_BYTES + CHUNK_HEADER_BYTES)? {
+            return Ok(false);
+        }
+        let a = src.available();
+        let (rlen, name_len) = (le_u64(a, 1), le_u32(a, OPCODE_LEN_BYTES + 28) as usize);
+        if a[0] != op::CHUNK
+            || rlen > room
+            || rlen < CHUNK_HEADER_BYTES as u64
+            || name_len > MAX_COMPRESSION_NAME_BYTES
+            || le_u64(a, OPCODE_LEN_BYTES) > le_u64(a, OPCODE_LEN_BYTES + 8)
+        {
+            return Ok(false);
+        }
+        if !src.fill(OPCODE_LEN_BYTES + CHUNK_HEADER_BYTES + name_len)? {
+            return Ok(false);
+        }
+        let compressed = le_u64(src.available(), OPCODE_LEN_BYTES + 32 + name_len);
+        if compressed != rlen - (CHUNK_HEADER_BYTES + name_len) as u64 {
+            return Ok(false);
+        }
+        let total = OPCODE_LEN_BYTES + rlen as usize;
+        if !src.fill(total)? {
+            return Ok(false);
+        }
+        let body = &src.available()[OPCODE_LEN_BYTES..total];
+        let Ok(head) = chunk_head(body) else { return Ok(false) };
+        let known = matches!(head.compression, b"" | b"zstd" | b"lz4");
+        Ok(known && head.exact && decode_chunk(&head, body, self.limit, zstd, buf).is_ok())
+    }
+
+    /// After bytes that are not a record (at `src`'s position): moves `src` to where records
+    /// resume and returns its offset — the next chunk record that verifies
+    /// ([`Self::probe_chunk`]), or the summary section or footer of a finished file, whichever
+    /// comes first. `None`, with `src` at the end, when nothing readable follows: the unfinished
+    /// tail of a file being written or cut short.
+    fn resync(
+        &self,
+        src: &mut Source,
+        zstd: &mut Option<zstd::bulk::Decompressor<'static>>,
+        buf: &mut Vec<u8>,
+    ) -> std::io::Result<Option<u64>> {
+        let from = src.offset();
+        let len = self.file_len;
+        let bound = [Some(self.data_end).filter(|&e| e < len), self.footer_at]
+            .into_iter()
+            .flatten()
+            .filter(|&b| b > from)
+            .min();
+        let limit = bound.unwrap_or(len);
+        src.skip(1);
+        loop {
+            let off = src.offset();
+            if off >= limit {
+                return Ok(bound.filter(|_| off == limit));
+            }
+            let want = usize::try_from(limit - off).unwrap_or(usize::MAX).min(READ_BYTES);
+            src.fill(want)?;
+            let n = src.available().len().min(want);
+            if n == 0 {
+                return Ok(None);
+            }
+            match src.available()[..n].iter().position(|&b| b == op::CHUNK) {
+                None => src.skip(n),
+                Some(i) => {
+                    src.skip(i);
+                    if self.probe_chunk(src, limit, zstd, buf)? {
+                        return Ok(Some(src.offset()));
+                    }
+                    src.skip(1);
+                }
+            }
         }
     }
 }
 
-fn scan(path: &Path, visitor: &mut dyn Visitor) -> Result<LogSummary, ReadError> {
-    scan_with(path, visitor, true)
+fn scan(path: &Path, visitor: &mut dyn Visitor, strict: bool) -> Result<LogSummary, ReadError> {
+    scan_with(path, visitor, true, strict)
 }
 
 /// [`scan`], mapping a finished file if `allow_map` (the tests compare both ways).
-fn scan_with(path: &Path, visitor: &mut dyn Visitor, allow_map: bool) -> Result<LogSummary, ReadError> {
+fn scan_with(path: &Path, visitor: &mut dyn Visitor, allow_map: bool, strict: bool) -> Result<LogSummary, ReadError> {
     let mut file = File::open(path).map_err(io_err(path))?;
     let len = file.metadata().map_err(io_err(path))?.len();
     if len < MAGIC.len() as u64 {
         return Err(ReadError::NotMcap { path: path.to_path_buf(), reason: format!("{len} bytes") });
     }
     let (magic_at_end, footer_at_end) = finished_tail(&mut file, len).map_err(io_err(path))?;
+    let end = if footer_at_end { Some(read_summary(&mut file, len).map_err(io_err(path))?) } else { None };
     let mut src = match map_finished(&file, len, footer_at_end && allow_map) {
         Some(map) => Source::mapped(map),
         None => Source::read(file),
@@ -620,6 +964,7 @@ fn scan_with(path: &Path, visitor: &mut dyn Visitor, allow_map: bool) -> Result<
             metadata: BTreeMap::new(),
             indexed_chunks: 0,
             summary_message_count: None,
+            damage: Vec::new(),
         },
         schemas: BTreeMap::new(),
         channel_topic: vec![NO_TOPIC; usize::from(u16::MAX) + 1],
@@ -632,61 +977,111 @@ fn scan_with(path: &Path, visitor: &mut dyn Visitor, allow_map: bool) -> Result<
         // corrupt length (such as the placeholder of a chunk being written) from making the
         // reader allocate without bound.
         limit: usize::try_from(len.max(MAX_RECORD_BYTES)).unwrap_or(usize::MAX),
+        known: None,
+        strict,
+        orphans: BTreeMap::new(),
+        counting: None,
+        record_at: 0,
+        data_end: len,
+        footer_at: None,
+        file_len: len,
     };
+    if let Some(end) = end {
+        st.footer_at = Some(end.footer_at);
+        st.data_end = end.data_end.unwrap_or(len);
+        if let Some(known) = &end.known {
+            st.summary.indexed_chunks = known.chunks.len() as u64;
+            st.summary.summary_message_count = known.message_count;
+        }
+        st.known = end.known;
+        if let Some(d) = end.damage {
+            st.damaged(d)?;
+        }
+    }
     if !src.fill(MAGIC.len()).map_err(io_err(path))? || src.take(MAGIC.len()) != MAGIC {
         return Err(ReadError::NotMcap { path: path.to_path_buf(), reason: "no MCAP magic at the start".into() });
     }
     let mut zstd = None;
     let mut chunk_buf = Vec::new();
+    // Where the records stopped, when the rest of an unfinished file is not readable.
+    let mut tail_at = None;
     let halt = loop {
-        match src.fill(OPCODE_LEN_BYTES) {
-            Ok(true) => {}
-            Ok(false) if src.available().is_empty() => break None,
-            Ok(false) => break Some(Halt::Framing("the file ends inside a record's opcode and length".into())),
-            Err(e) => break Some(Halt::Fatal(io_err(path)(e))),
-        }
-        let head = src.available();
-        let opcode = head[0];
-        let rlen = le_u64(head, 1);
-        let remaining = len.saturating_sub(src.offset() + OPCODE_LEN_BYTES as u64);
-        if rlen > remaining {
-            break Some(Halt::Framing(format!(
-                "record 0x{opcode:02x} of {rlen} bytes at offset {} runs past the end of the file",
-                src.offset()
-            )));
-        }
-        let total = OPCODE_LEN_BYTES + rlen as usize;
-        match src.fill(total) {
-            Ok(true) => {}
-            Ok(false) => break Some(Halt::Framing("the file ends inside a record".into())),
-            Err(e) => break Some(Halt::Fatal(io_err(path)(e))),
-        }
-        let body = &src.take(total)[OPCODE_LEN_BYTES..];
-        let step = match opcode {
-            mcap::records::op::CHUNK => st.chunk(visitor, body, &mut zstd, &mut chunk_buf).map(|()| true),
-            mcap::records::op::MESSAGE => st.message_record(visitor, body).map(|()| true),
-            mcap::records::op::MESSAGE_INDEX => {
-                check_message_index(body).map(|()| true).map_err(|e| st.corrupt(format!("bad record 0x07: {e}")))
+        let offset = src.offset();
+        st.record_at = offset;
+        if offset >= st.data_end && st.data_end < len {
+            // The summary section, read first.
+            st.seen_footer = true;
+            if let Err(e) = visitor.position(len) {
+                break Some(Halt::Fatal(e));
             }
-            _ => st.parse(opcode, body).and_then(|r| st.record(visitor, r)),
+            break None;
+        }
+        let step = match src.fill(OPCODE_LEN_BYTES) {
+            Ok(true) => st.next_record(visitor, &mut src, &mut zstd, &mut chunk_buf),
+            Ok(false) if src.available().is_empty() => break None,
+            Ok(false) => Err(Halt::Framing("the file ends inside a record's opcode and length".into())),
+            Err(e) => break Some(Halt::Fatal(io_err(path)(e))),
         };
         match step {
             Ok(true) => {}
             Ok(false) => break None,
-            Err(h) => break Some(h),
+            Err(Halt::Fatal(e)) => break Some(Halt::Fatal(e)),
+            Err(Halt::BadChunk(reason, log_time)) => {
+                // Its lengths agree: skip it whole (the records after it are read as usual).
+                let total = OPCODE_LEN_BYTES + le_u64(src.available(), 1) as usize;
+                let damage = Damage {
+                    kind: DamageKind::Chunk,
+                    offset,
+                    len: total as u64,
+                    reason,
+                    chunks: Some(1),
+                    // A chunk without messages has times 0..0.
+                    log_time: Some(log_time).filter(|&t| t != (0, 0)),
+                    messages: None,
+                };
+                match st.damaged(damage) {
+                    Ok(i) => st.counting = Some(i),
+                    Err(e) => break Some(Halt::Fatal(e)),
+                }
+                src.skip(total);
+            }
+            Err(Halt::Framing(reason)) if !st.seen_header => break Some(Halt::Framing(reason)),
+            Err(Halt::Framing(reason)) => match st.resync(&mut src, &mut zstd, &mut chunk_buf) {
+                Err(e) => break Some(Halt::Fatal(io_err(path)(e))),
+                // Nothing readable after: the tail of an unfinished file.
+                Ok(None) => {
+                    tail_at = Some(offset);
+                    break Some(Halt::Framing(reason));
+                }
+                Ok(Some(next)) => {
+                    let damage = Damage {
+                        kind: DamageKind::Bytes,
+                        offset,
+                        len: next - offset,
+                        reason: format!("not records ({reason}) up to the next record that verifies"),
+                        chunks: None,
+                        log_time: None,
+                        messages: None,
+                    };
+                    if let Err(e) = st.damaged(damage) {
+                        break Some(Halt::Fatal(e));
+                    }
+                    st.counting = None;
+                }
+            },
         }
         if let Err(e) = visitor.position(src.offset()) {
             break Some(Halt::Fatal(e));
         }
     };
-    let offset = src.offset();
+    let offset = tail_at.unwrap_or_else(|| src.offset());
     match halt {
         None => {}
         Some(Halt::Fatal(e)) => return Err(e),
         Some(Halt::Framing(reason)) if !st.seen_header => {
             return Err(ReadError::NotMcap { path: path.to_path_buf(), reason });
         }
-        Some(Halt::Framing(reason)) => {
+        Some(Halt::Framing(reason) | Halt::BadChunk(reason, _)) => {
             st.summary.end = LogEnd::Unfinished {
                 reason: format!(
                     "read stopped after {offset} of {len} bytes: {reason} (the rest is a partly written chunk or record)"
@@ -706,6 +1101,7 @@ fn scan_with(path: &Path, visitor: &mut dyn Visitor, allow_map: bool) -> Result<
             },
         };
     }
+    st.account_for_damage(visitor)?;
     let mut summary = st.summary;
     for t in st.topics {
         summary.topics.insert(t.topic.clone(), t);
@@ -713,13 +1109,162 @@ fn scan_with(path: &Path, visitor: &mut dyn Visitor, allow_map: bool) -> Result<
     Ok(summary)
 }
 
+impl ScanState<'_> {
+    /// Reads the record at `src`'s position (its opcode and length available) and passes over
+    /// it; on `Err`, `src` is still at its start. `Ok(false)` after the footer.
+    fn next_record(
+        &mut self,
+        visitor: &mut dyn Visitor,
+        src: &mut Source,
+        zstd: &mut Option<zstd::bulk::Decompressor<'static>>,
+        buf: &mut Vec<u8>,
+    ) -> Result<bool, Halt> {
+        let offset = src.offset();
+        let head = src.available();
+        let opcode = head[0];
+        let rlen = le_u64(head, 1);
+        // Records of the data section end where the summary section starts.
+        let room = self.data_end.saturating_sub(offset + OPCODE_LEN_BYTES as u64);
+        if opcode == 0 {
+            return Err(Halt::Framing(format!("no record at offset {offset} (opcode 0x00)")));
+        }
+        if rlen > room {
+            let end =
+                if self.data_end < self.file_len { "the start of the summary section" } else { "the end of the file" };
+            return Err(Halt::Framing(format!(
+                "record 0x{opcode:02x} of {rlen} bytes at offset {offset} runs past {end}"
+            )));
+        }
+        let total = OPCODE_LEN_BYTES + rlen as usize;
+        match src.fill(total) {
+            Ok(true) => {}
+            Ok(false) => return Err(Halt::Framing("the file ends inside a record".into())),
+            Err(e) => return Err(Halt::Fatal(io_err(self.path)(e))),
+        }
+        let body = &src.available()[OPCODE_LEN_BYTES..total];
+        let go = match opcode {
+            op::CHUNK => {
+                self.counting = None;
+                self.chunk(visitor, body, zstd, buf).map(|()| true)
+            }
+            op::MESSAGE_INDEX => {
+                let entries = check_message_index(body).map_err(|e| Halt::Framing(format!("bad record 0x07: {e}")))?;
+                // After a damaged chunk, its message indexes say how many messages it held.
+                if let Some(d) = self.counting.and_then(|i| self.summary.damage.get_mut(i)) {
+                    d.messages = Some(d.messages.unwrap_or(0) + entries);
+                }
+                Ok(true)
+            }
+            _ => {
+                self.counting = None;
+                if opcode == op::MESSAGE {
+                    self.message_record(visitor, body).map(|()| true)
+                } else {
+                    let record = self.parse(opcode, body)?;
+                    self.record(visitor, record)
+                }
+            }
+        }?;
+        src.skip(total);
+        Ok(go)
+    }
+
+    /// At the end of a scan that met damage: declares the channels the summary repeats that
+    /// were not seen (their records were lost: the topics are listed, with no messages), turns
+    /// the lost channels into damage, completes each damaged part with what the summary's chunk
+    /// index says of it (chunks, times, message counts), and sorts them.
+    fn account_for_damage(&mut self, visitor: &mut dyn Visitor) -> Result<(), ReadError> {
+        if self.summary.damage.is_empty() {
+            return Ok(());
+        }
+        let unseen: Vec<u16> = self.known.as_ref().map_or(Vec::new(), |k| {
+            k.channels
+                .keys()
+                .copied()
+                .filter(|&id| self.channel_topic[usize::from(id)] == NO_TOPIC && !self.orphans.contains_key(&id))
+                .collect()
+        });
+        for id in unseen {
+            match self.declare_known(visitor, id) {
+                Ok(_) => {}
+                Err(Halt::Fatal(e)) => return Err(e),
+                Err(Halt::Framing(reason) | Halt::BadChunk(reason, _)) => {
+                    return Err(ReadError::Corrupt { path: self.path.to_path_buf(), reason });
+                }
+            }
+        }
+        for (id, o) in std::mem::take(&mut self.orphans) {
+            let what = match &o.topic {
+                Some(topic) => format!("channel {id} ({topic}): its schema record"),
+                None => format!("channel {id}: its channel record"),
+            };
+            self.summary.damage.push(Damage {
+                kind: DamageKind::Channel,
+                offset: o.first_at,
+                len: 0,
+                reason: format!("{what} was in a damaged part and no intact summary repeats it"),
+                chunks: None,
+                log_time: (o.count > 0).then_some(o.log_time),
+                messages: Some(o.count),
+            });
+        }
+        if let Some(known) = &self.known {
+            let mut file = File::open(self.path).ok();
+            // A chunk without message index records has no messages, if the writer wrote them.
+            let indexes_written = known.chunks.values().any(|c| !c.message_index_offsets.is_empty());
+            for d in &mut self.summary.damage {
+                if !matches!(d.kind, DamageKind::Chunk | DamageKind::Bytes) {
+                    continue;
+                }
+                let lost: Vec<_> = known.chunks.range(d.offset..d.offset + d.len).map(|(_, c)| c).collect();
+                if d.kind == DamageKind::Bytes {
+                    d.chunks = Some(lost.len() as u64);
+                }
+                let counts: Vec<Option<u64>> = lost
+                    .iter()
+                    .map(|c| match file.as_mut() {
+                        _ if c.message_index_offsets.is_empty() && indexes_written => Some(0),
+                        Some(f) => indexed_messages(f, c),
+                        None => None,
+                    })
+                    .collect();
+                if d.messages.is_none() {
+                    d.messages = counts.iter().copied().sum();
+                }
+                // The times of the chunks that had messages.
+                let times: Vec<(u64, u64)> = lost
+                    .iter()
+                    .zip(&counts)
+                    .filter(|(_, n)| **n != Some(0))
+                    .map(|(c, _)| (c.message_start_time, c.message_end_time))
+                    .collect();
+                d.log_time = times.iter().map(|t| t.0).min().zip(times.iter().map(|t| t.1).max());
+            }
+            // With the statistics intact, the one part whose count is unknown lost the rest.
+            let unknown: Vec<usize> = (0..self.summary.damage.len())
+                .filter(|&i| {
+                    self.summary.damage[i].kind != DamageKind::Summary && self.summary.damage[i].messages.is_none()
+                })
+                .collect();
+            if let (Some(total), [i]) = (self.summary.summary_message_count, unknown.as_slice()) {
+                let read: u64 = self.topics.iter().map(|t| t.count).sum();
+                let counted: u64 = self.summary.damage.iter().filter_map(|d| d.messages).sum();
+                self.summary.damage[*i].messages = total.checked_sub(read + counted);
+            }
+        }
+        self.summary.damage.sort_by_key(|d| (d.kind == DamageKind::Channel, d.offset));
+        Ok(())
+    }
+}
+
 struct NoOp;
 impl Visitor for NoOp {}
 
-/// Reads a log: counts and times per topic, schemas and encodings, metadata, and whether the
-/// file was finished. An unfinished file is read up to its last complete chunk.
+/// Reads a log: counts and times per topic, schemas and encodings, metadata, whether the file
+/// was finished, and the parts that are damaged ([`LogSummary::damage`]: read past, not
+/// counted). An unfinished file is read up to its last complete chunk.
 pub fn read_log(path: impl AsRef<Path>) -> Result<LogSummary, ReadError> {
-    scan(path.as_ref(), &mut NoOp)
+    scan(path.as_ref(), &mut NoOp, false)
 }
 
 struct Each<F>(F);
@@ -767,18 +1312,20 @@ impl<V: LogVisitor + ?Sized> Visitor for Public<'_, V> {
 }
 
 /// Reads the log once, telling `visitor` its channels, metadata and messages in file order,
-/// and returns what [`read_log`] returns.
+/// and returns what [`read_log`] returns. Stops with [`ReadError::Damaged`] at the first
+/// damaged part: nothing of it reaches `visitor`.
 pub fn scan_log<V: LogVisitor + ?Sized>(path: impl AsRef<Path>, visitor: &mut V) -> Result<LogSummary, ReadError> {
-    scan(path.as_ref(), &mut Public(visitor))
+    scan(path.as_ref(), &mut Public(visitor), true)
 }
 
 /// Calls `f` with every message of the log in file order (as [`read_log`], which it returns);
-/// an `Err` from `f` stops the read with [`ReadError::Visitor`].
+/// an `Err` from `f` stops the read with [`ReadError::Visitor`], the first damaged part with
+/// [`ReadError::Damaged`].
 pub fn for_each_message<F>(path: impl AsRef<Path>, f: F) -> Result<LogSummary, ReadError>
 where
     F: FnMut(&RecordedMessage<'_>) -> Result<(), String>,
 {
-    scan(path.as_ref(), &mut Each(f))
+    scan(path.as_ref(), &mut Each(f), true)
 }
 
 struct Rewrite {
@@ -813,9 +1360,12 @@ impl Visitor for Rewrite {
     }
 }
 
-/// Rewrites the log `src` (typically unfinished) into `dst` (which must not exist) with every
-/// message that can be read, its schemas, channels and metadata, and a summary and index;
-/// returns what was read from `src`. `dst` then opens with indexed readers.
+/// Rewrites the log `src` (unfinished or damaged) into `dst` (which must not exist) with every
+/// message that can be read — every message of every intact chunk — its schemas, channels
+/// and metadata, and a summary and index; returns what was read from `src`, whose
+/// [`LogSummary::damage`] says what was dropped (also recorded in `dst`'s `cbrc-recover`
+/// metadata). `dst` then opens with indexed readers. A damaged file of which no message can be
+/// read gives [`ReadError::Unrecoverable`], and no `dst`.
 pub fn recover(src: impl AsRef<Path>, dst: impl AsRef<Path>) -> Result<LogSummary, ReadError> {
     let (src, dst) = (src.as_ref(), dst.as_ref());
     let file = File::options().write(true).create_new(true).open(dst).map_err(io_err(dst))?;
@@ -827,15 +1377,20 @@ pub fn recover(src: impl AsRef<Path>, dst: impl AsRef<Path>) -> Result<LogSummar
         .create(BufWriter::new(file))
         .map_err(|e| ReadError::Write { path: dst.to_path_buf(), reason: e.to_string() })?;
     let mut rewrite = Rewrite { out: dst.to_path_buf(), w };
-    let result = scan(src, &mut rewrite);
-    let summary = match result {
-        Ok(s) => s,
-        Err(e) => {
-            drop(rewrite);
-            let _ = std::fs::remove_file(dst);
-            return Err(e);
-        }
+    let fail = |rewrite: Rewrite, e: ReadError| {
+        drop(rewrite);
+        let _ = std::fs::remove_file(dst);
+        Err(e)
     };
+    let summary = match scan(src, &mut rewrite, false) {
+        Ok(s) => s,
+        Err(e) => return fail(rewrite, e),
+    };
+    let had_messages = summary.is_damaged() || summary.summary_message_count.is_some_and(|n| n > 0);
+    if summary.message_count() == 0 && had_messages {
+        let e = ReadError::Unrecoverable { path: src.to_path_buf(), damage: summary.damage.clone() };
+        return fail(rewrite, e);
+    }
     let mut meta = BTreeMap::new();
     meta.insert("source".to_string(), src.display().to_string());
     meta.insert(
@@ -845,6 +1400,14 @@ pub fn recover(src: impl AsRef<Path>, dst: impl AsRef<Path>) -> Result<LogSummar
             LogEnd::Unfinished { reason } => reason.clone(),
         },
     );
+    if summary.is_damaged() {
+        let parts: Vec<String> = summary.damage.iter().map(|d| d.to_string()).collect();
+        meta.insert("dropped".to_string(), parts.join("\n"));
+        meta.insert(
+            "messages_lost".to_string(),
+            summary.lost_messages().map_or("unknown".to_string(), |n| n.to_string()),
+        );
+    }
     rewrite.metadata(&mcap::records::Metadata { name: "cbrc-recover".into(), metadata: meta })?;
     rewrite.w.finish().map_err(|e| rewrite.err(e))?;
     Ok(summary)
@@ -905,7 +1468,7 @@ mod tests {
 
     fn trace(path: &Path, allow_map: bool) -> (String, Vec<String>) {
         let mut t = Trace::default();
-        let s = scan_with(path, &mut t, allow_map);
+        let s = scan_with(path, &mut t, allow_map, false);
         (format!("{s:?}"), t.0)
     }
 
