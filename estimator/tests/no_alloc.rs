@@ -8,42 +8,10 @@ use cbrc_estimator::model::EstimatorParams;
 use cbrc_estimator::stream::StreamEstimator;
 use cbrc_model::config::CraneConfig;
 use cbrc_shm_schema::{HalSteps, HalTension};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-/// Counts the allocations of the calling thread only (the tests of a file run on parallel
-/// threads, and each counts its own).
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn allocations() -> u64 {
-    ALLOCS.with(Cell::get)
-}
-
-fn count() {
-    // `try_with`: a thread's last deallocations may run after its locals are gone.
-    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        System.alloc(l)
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        System.realloc(p, l, n)
-    }
-}
+use cbrc_tests::{allocations, assert_counting, ThreadCounting};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: ThreadCounting = ThreadCounting;
 
 #[test]
 fn updates_do_not_allocate() {
@@ -52,6 +20,7 @@ fn updates_do_not_allocate() {
     let mut pp = plant_params(&cfg, Placement::Recommended, 1.0).unwrap();
     pp.load_mass_kg = cfg.load.mass_kg;
     let mut est = Estimator::new(EstimatorParams::from_plant(&pp).unwrap(), 0, rec.start_counts).unwrap();
+    assert_counting();
     let before = allocations();
     let mut n = 0u64;
     for (t, counts, cmd, samples) in &rec.periods {
@@ -87,6 +56,7 @@ fn stream_messages_do_not_allocate() {
     // The first step message starts the filter (set-up, allowed to allocate).
     let (t0, c0, cmd0, _) = &rec.periods[0];
     assert!(stream.on_steps(&steps_msg(1, *t0, *c0, cmd0)).is_some());
+    assert_counting();
     let before = allocations();
     let (mut published, mut samples, mut sum) = (0u64, 0u64, 0.0f64);
     for (k, (t, counts, cmd, cells)) in rec.periods.iter().enumerate().skip(1) {

@@ -9,42 +9,10 @@ use cbrc_hal::process::control_params;
 use cbrc_hal::sim_backend::SimBackend;
 use cbrc_model::config::CraneConfig;
 use cbrc_shm_schema::{HalState, Knot, Trajectory};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-/// Counts the allocations of the calling thread only (the tests of a file run on parallel
-/// threads, and each counts its own).
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn allocations() -> u64 {
-    ALLOCS.with(Cell::get)
-}
-
-fn count() {
-    // `try_with`: a thread's last deallocations may run after its locals are gone.
-    let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        System.alloc(l)
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        System.realloc(p, l, n)
-    }
-}
+use cbrc_tests::{allocations, assert_counting, ThreadCounting};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: ThreadCounting = ThreadCounting;
 
 #[test]
 fn sim_control_period_does_not_allocate() {
@@ -64,6 +32,7 @@ fn sim_control_period_does_not_allocate() {
     t.knots[2] = Knot { t_s: 2.0, alpha_rad: [x0 + 1.0, y0 + 1.0], ..Default::default() };
     ctl.load_trajectory(&t, 0).unwrap();
 
+    assert_counting();
     let before = allocations();
     let (mut samples, mut moving, mut checksum) = (0u64, 0u64, 0.0f64);
     for k in 1..=4000u64 {
