@@ -120,7 +120,7 @@ fn check_record(r: &Path) -> Result<()> {
     }
     if let Some(c) = text.chars().find(|c| !(c.is_alphanumeric() || "/._-+@".contains(*c))) {
         bail!(
-            "--record {shown}: character {c:?} is not allowed in a unit's command line: allowed letters, digits              and / . _ - + @"
+            "--record {shown}: character {c:?} is not allowed in a unit's command line: allowed letters, digits and / . _ - + @"
         );
     }
     match std::fs::metadata(&dir) {
