@@ -221,7 +221,15 @@ pub fn record_from_log(path: &std::path::Path, cells: usize) -> Result<Record> {
         }
         Ok(())
     })
-    .map_err(|e| anyhow!("log {}: {e}", path.display()))?;
+    .map_err(|e| {
+        // The reader's errors name the file; a decoding error of a message does not.
+        let (text, shown) = (e.to_string(), path.display().to_string());
+        if text.contains(&shown) {
+            anyhow!(text)
+        } else {
+            anyhow!("log {shown}: {text}")
+        }
+    })?;
     // The messages' own clocks start at the first message's (log times and message times are
     // both CLOCK_MONOTONIC on one machine).
     Ok(rec)

@@ -44,8 +44,10 @@ impl LinePlot<'_> {
     /// Renders the plot to an SVG file.
     pub fn write_svg(&self, path: &Path) -> Result<()> {
         let root = SVGBackend::new(path, (900, 560)).into_drawing_area();
-        self.draw(&root).map_err(|e| crate::SystemError(format!("cannot draw {}: {e}", path.display())))?;
-        root.present().map_err(|e| crate::SystemError(format!("cannot write {}: {e}", path.display())))?;
+        self.draw(&root)
+            .map_err(|e| crate::SystemError(format!("cannot draw {}: {}", path.display(), plot_error(&e))))?;
+        root.present()
+            .map_err(|e| crate::SystemError(format!("cannot write {}: {}", path.display(), plot_error(&e))))?;
         drop(root);
         std::fs::metadata(path).with_context(|| format!("plot {} was not written", path.display()))?;
         Ok(())
@@ -88,4 +90,14 @@ impl LinePlot<'_> {
         }
         Ok(())
     }
+}
+
+/// A plotters error without its two layers of "backend error: Drawing backend error: ".
+fn plot_error(e: &impl std::fmt::Display) -> String {
+    let text = e.to_string();
+    let mut rest = text.as_str();
+    for prefix in ["backend error: ", "Drawing backend error: "] {
+        rest = rest.strip_prefix(prefix).unwrap_or(rest);
+    }
+    rest.to_string()
 }

@@ -594,7 +594,8 @@ impl Output {
         meta.insert("estimator_config".to_string(), config.to_string());
         meta.insert("schema_version".to_string(), cbrc_shm_schema::SCHEMA_VERSION.to_string());
         let writer = LogWriter::create(path, false, instance, &specs, meta)
-            .with_context(|| format!("creating {}", path.display()))?;
+            // The writer's error names the path.
+            .context("-o: creating the replayed log")?;
         Ok(Self { writer, buf: Vec::with_capacity(1024) })
     }
 
