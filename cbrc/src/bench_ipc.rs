@@ -22,7 +22,6 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use serde_json::json;
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -313,25 +312,14 @@ impl Drop for OwnedChild {
     }
 }
 
-/// The jitter run's temporary directory (its `cbrc up` records there), removed on drop.
-struct TempDir(PathBuf);
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
 fn jitter_run(seconds: f64) -> Result<JitterRun> {
     // SIGINT/SIGTERM end the run through the normal path: the stack is stopped and the
     // temporary directory removed (only SIGKILL leaves it behind).
     let terminating = cbrc_ipc::install_termination_flag();
     let instance = format!("benchj{}", std::process::id());
-    let dir = std::env::temp_dir().join(format!("cbrc-bench-ipc-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     // Dropped last (declared first): after the stack that records into it has stopped.
-    let dir = TempDir(dir);
-    let log = dir.0.join("bench.mcap");
+    let dir = crate::scratch::ScratchDir::create("cbrc-bench-ipc")?;
+    let log = dir.path().join("bench.mcap");
     let mut up = OwnedChild {
         child: Command::new(std::env::current_exe()?)
             .args(["up", "--quiet", "--instance", &instance, "--record", &log.display().to_string()])
@@ -353,7 +341,7 @@ fn jitter_run(seconds: f64) -> Result<JitterRun> {
     while start.elapsed() < Duration::from_secs_f64(seconds + 20.0) {
         if terminating() {
             up.stop();
-            bail!("interrupted: the stack is stopped and {} removed", dir.0.display());
+            bail!("interrupted: the stack is stopped and {} removed", dir.path().display());
         }
         while let Ok(Some(s)) = sub.receive() {
             // Skip the first 2 s (start-up of the other processes).

@@ -21,6 +21,7 @@ mod plan_link;
 mod plot;
 mod ports;
 mod replay;
+mod scratch;
 mod services;
 mod stack;
 mod swing_id;

@@ -50,6 +50,7 @@ use cbrc_recorder::{
 use cbrc_shm_schema::{topic, EstimatorState, HalSteps, HalTension, SimTruth};
 
 use crate::cmd_log::{find_topic, progress, refuse_damaged, warn_unfinished};
+use crate::scratch::ScratchDir;
 
 /// Arguments of `cbrc replay`.
 #[derive(Debug, clap::Args)]
@@ -1383,10 +1384,10 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
         crate::cmd_sim::check_output_path("--keep", k)?;
     }
     // The temporary directory goes when this does, on every path out (errors included).
-    let temp = if a.keep.is_none() { Some(TempDir::create()?) } else { None };
+    let temp = if a.keep.is_none() { Some(ScratchDir::create("cbrc-bench-replay")?) } else { None };
     let path = match (&a.keep, &temp) {
         (Some(k), _) => k.clone(),
-        (None, Some(t)) => t.0.join("bench-replay.mcap"),
+        (None, Some(t)) => t.path().join("bench-replay.mcap"),
         (None, None) => unreachable!("a temporary directory without --keep"),
     };
     let t0 = Instant::now();
@@ -1479,23 +1480,6 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// A directory of this process under the system's temporary directory, removed on drop.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn create() -> Result<Self> {
-        let dir = std::env::temp_dir().join(format!("cbrc-bench-replay-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        Ok(Self(dir))
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
 }
 
 #[cfg(test)]

@@ -274,6 +274,17 @@ impl SerialBackend {
     /// backend checks this itself; a process checks it first to fail before it changes its
     /// scheduling. A link that drops later is a fault ([`fault::MCU_LINK`]), not an error.
     pub fn check_config(cfg: &SerialConfig) -> Result<(), SerialError> {
+        Self::check_ports(cfg)?;
+        try_open("MCU", &cfg.port, cfg.baud)?;
+        for p in &cfg.load_cells {
+            try_open("load-cell", p, cfg.load_cell_baud)?;
+        }
+        Ok(())
+    }
+
+    /// What [`SerialBackend::check_config`] checks without opening a port: the baud rates,
+    /// the number of load-cell ports, each port a character device.
+    fn check_ports(cfg: &SerialConfig) -> Result<(), SerialError> {
         check_baud("MCU", cfg.baud)?;
         if !cfg.load_cells.is_empty() {
             check_baud("load-cell", cfg.load_cell_baud)?;
@@ -285,17 +296,16 @@ impl SerialBackend {
         for p in &cfg.load_cells {
             check_port_path("load-cell", p)?;
         }
-        try_open("MCU", &cfg.port, cfg.baud)?;
-        for p in &cfg.load_cells {
-            try_open("load-cell", p, cfg.load_cell_baud)?;
-        }
         Ok(())
     }
 
-    /// Starts the I/O threads; `start_steps` is where the crane is (absolute steps). Fails
-    /// when [`SerialBackend::check_config`] does.
+    /// Starts the I/O threads; `start_steps` is where the crane is (absolute steps). Fails on
+    /// a baud rate out of range or a port that is missing or not a device, without opening
+    /// anything (the process runs [`SerialBackend::check_config`], which also opens each port
+    /// once, before it changes its scheduling: not again here); the load-cell boards' ports
+    /// are opened by their readers, which report a failure.
     pub fn new(cfg: &SerialConfig, start_steps: [i64; 2], now_ns: u64) -> Result<Self, SerialError> {
-        Self::check_config(cfg)?;
+        Self::check_ports(cfg)?;
         let mut io_cfg = McuIoConfig::new(&cfg.port, cfg.baud);
         io_cfg.open_delay_ms = cfg.open_delay_ms;
         let io = McuIo::start(io_cfg)?;
