@@ -36,6 +36,10 @@ pub enum DesignCommand {
     /// Step rates that pump the cables' modes: at one position, each motor of the simulated
     /// crane stepping steadily at a sweep of rates, and the lowest cable tension at each.
     Resonance(ResonanceArgs),
+    /// Which estimator states a load-cell placement can observe (DESIGN.md §3.8): the
+    /// Cramér–Rao σ of each state from the filter's linearized model at rest at the centre, at
+    /// rest off-centre and moving, against the accuracy the stack needs.
+    Observability(ObservabilityArgs),
 }
 
 /// Options every design command takes.
@@ -205,6 +209,23 @@ pub struct ErrorsArgs {
     plot: Option<PathBuf>,
 }
 
+/// Arguments of `design observability`.
+#[derive(Debug, Args)]
+pub struct ObservabilityArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// A cable with a load cell, `hmcm<1..3>.cable<1..2>`; repeat for more cells (at most
+    /// 2, as the estimator takes). Default: the configuration's `[[load_cells]]`.
+    #[arg(long = "cable", value_name = "CABLE")]
+    cables: Vec<String>,
+    /// Also report the placement with no load cell at all (the step counts alone).
+    #[arg(long, conflicts_with = "cables")]
+    no_cells: bool,
+    /// Seconds of data at each operating point, in [0.1, 60].
+    #[arg(long, default_value_t = 10.0)]
+    horizon_s: f64,
+}
+
 /// Runs one design command.
 pub fn run(cmd: DesignCommand) -> Result<()> {
     match cmd {
@@ -216,6 +237,7 @@ pub fn run(cmd: DesignCommand) -> Result<()> {
         DesignCommand::Errors(a) => errors(&a),
         DesignCommand::Taut(a) => taut(&a),
         DesignCommand::Resonance(a) => resonance(&a),
+        DesignCommand::Observability(a) => observability(&a),
     }
 }
 
@@ -893,5 +915,63 @@ fn resonance(a: &ResonanceArgs) -> Result<()> {
         }),
         || text,
     );
+    Ok(())
+}
+
+fn observability(a: &ObservabilityArgs) -> Result<()> {
+    use cbrc_estimator::model::{EstimatorParams, MAX_CELLS};
+    use cbrc_estimator::observability::{report, OPERATING_POINTS};
+    use cbrc_model::plant::{CableId, PlantParams};
+    let cfg = load_config(a.common.config.as_deref())?;
+    if !(a.horizon_s.is_finite() && (0.1..=60.0).contains(&a.horizon_s)) {
+        bail!("--horizon-s {}: allowed 0.1 to 60 s", a.horizon_s);
+    }
+    let plant = PlantParams::from_config(&cfg)?;
+    let params = EstimatorParams::from_plant(&plant).map_err(|e| anyhow::anyhow!("estimator parameters: {e}"))?;
+    let cables: Vec<CableId> = if a.no_cells {
+        Vec::new()
+    } else if a.cables.is_empty() {
+        params.cells.iter().map(|c| c.cable).collect()
+    } else {
+        let parsed = a
+            .cables
+            .iter()
+            .map(|c| c.parse::<CableId>().map_err(|e| anyhow::anyhow!("--cable: {e}")))
+            .collect::<Result<Vec<_>>>()?;
+        if parsed.len() > MAX_CELLS {
+            bail!("--cable given {} times: the estimator takes at most {MAX_CELLS} load cells", parsed.len());
+        }
+        for (i, c) in parsed.iter().enumerate() {
+            if parsed[..i].contains(c) {
+                bail!("--cable {c} given twice: one load cell per cable");
+            }
+        }
+        parsed
+    };
+    let r = report(&params, &cables, a.horizon_s).map_err(|e| anyhow::anyhow!("observability: {e}"))?;
+    let states: Vec<Value> = r
+        .states
+        .iter()
+        .map(|s| {
+            json!({
+                "state": s.name,
+                "verdict": format!("{:?}", s.verdict).to_lowercase(),
+                "best_sigma": s.best_sigma,
+                "useful_accuracy": s.accuracy,
+                "sigma_per_point": s.sigma_per_point,
+            })
+        })
+        .collect();
+    let value = json!({
+        "cables": r.cables,
+        "horizon_s": r.horizon_s,
+        "operating_points": OPERATING_POINTS,
+        "rank_per_point": r.rank_per_point,
+        "condition_per_point": r.condition_per_point,
+        "states": states,
+        "unobservable": r.unobservable(),
+        "weak": r.weak(),
+    });
+    emit(a.common.json, value, || r.text());
     Ok(())
 }

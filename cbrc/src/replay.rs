@@ -522,6 +522,11 @@ struct Compare {
     truth_swing_se: f64,
     /// Recorded estimates in the log.
     recorded: u64,
+    /// Time and sequence number of the first recorded estimate the replay does not reproduce
+    /// bit for bit: where to look when a replay differs.
+    first_difference: Option<(u64, u64)>,
+    /// Time of the first recorded estimate compared (ns).
+    first_compared_t_ns: Option<u64>,
 }
 
 /// What a replay measured.
@@ -680,7 +685,12 @@ impl Reporting {
         let c = &mut self.cmp;
         if let Some(r) = recorded {
             c.compared += 1;
-            c.identical += (r.hash == fnv1a(as_bytes(state))) as u64;
+            c.first_compared_t_ns.get_or_insert(r.t_ns);
+            if r.hash == fnv1a(as_bytes(state)) {
+                c.identical += 1;
+            } else if c.first_difference.is_none() {
+                c.first_difference = Some((r.t_ns, r.seq));
+            }
             let d = (state.load_pos_m[0] - r.load_pos_m[0]).hypot(state.load_pos_m[1] - r.load_pos_m[1]);
             c.pos_max_abs_m = c.pos_max_abs_m.max(d);
             c.pos_sum_abs_m += d;
@@ -1125,6 +1135,11 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             "compared": cmp.compared,
             "identical": cmp.identical,
             "recorded": cmp.recorded,
+            "first_difference": cmp.first_difference.map(|(t_ns, seq)| serde_json::json!({
+                "t_ns": t_ns,
+                "seq": seq,
+                "s_after_first_estimate": t_ns.saturating_sub(cmp.first_compared_t_ns.unwrap_or(t_ns)) as f64 * 1e-9,
+            })),
         })
     });
     let vs_truth = (cmp.truth_n > 0).then(|| {
@@ -1148,11 +1163,18 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     );
     match vs_recorded {
         Some(_) => println!(
-            "vs recorded: {} of {} estimates bit-identical; load position max |Δ| {:.3e} m, mean {:.3e} m",
+            "vs recorded: {} of {} estimates bit-identical; load position max |Δ| {:.3e} m, mean {:.3e} m{}",
             cmp.identical,
             cmp.compared,
             cmp.pos_max_abs_m,
-            cmp.pos_sum_abs_m / cmp.compared as f64
+            cmp.pos_sum_abs_m / cmp.compared as f64,
+            match (cmp.first_difference, cmp.first_compared_t_ns) {
+                (Some((t, seq)), Some(t0)) => format!(
+                    "; the first that differs: seq {seq}, {:.3} s after the first estimate",
+                    t.saturating_sub(t0) as f64 * 1e-9
+                ),
+                _ => String::new(),
+            }
         ),
         None => println!("vs recorded: the log has no estimator/state"),
     }

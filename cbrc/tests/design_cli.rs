@@ -339,3 +339,46 @@ fn resonance_finds_the_step_rate_of_the_cables_ringing() {
     assert_input_error(&["design", "resonance", "--max-rate", "2000", "--rate-step", "0.1"], "at most 5000");
     assert_input_error(&["design", "resonance", "--x", "0.9"], "--x = 0.9 m is outside the working range");
 }
+
+/// The observability report of the estimator for a placement: the recommended one (the
+/// configuration's two cells) leaves nothing unobservable; the prototype's single cell on
+/// HMCM 1 cannot see HMCM 3's drum angle from the tensions; no cell sees no swing and no mass.
+#[test]
+fn observability_reports_what_each_placement_cannot_see() {
+    let names = |v: &Value, key: &str| -> Vec<String> {
+        v[key].as_array().unwrap().iter().map(|s| s.as_str().unwrap().to_string()).collect()
+    };
+    let both = json_of(&["design", "observability", "--json"]);
+    assert_eq!(names(&both, "cables"), ["hmcm1.cable1", "hmcm3.cable1"], "{both}");
+    assert!(names(&both, "unobservable").is_empty(), "{both}");
+    let states = both["states"].as_array().unwrap();
+    assert_eq!(states.len(), 11, "{both}");
+    for s in states {
+        let name = s["state"].as_str().unwrap();
+        let verdict = s["verdict"].as_str().unwrap();
+        let (sigma, accuracy) = (s["best_sigma"].as_f64().unwrap(), s["useful_accuracy"].as_f64().unwrap());
+        assert_eq!(verdict == "observable", sigma <= accuracy, "{s}");
+        if name.contains("swing") || name == "load_mass" {
+            assert_eq!(verdict, "observable", "{s}");
+        }
+        assert_eq!(s["sigma_per_point"].as_array().unwrap().len(), 3, "{s}");
+    }
+    let one = json_of(&["design", "observability", "--cable", "hmcm1.cable1", "--json"]);
+    assert_eq!(names(&one, "unobservable"), ["alpha_x"], "{one}");
+    let none = json_of(&["design", "observability", "--no-cells", "--json"]);
+    let blind = names(&none, "unobservable");
+    for s in ["frame_swing_psi", "load_swing_phi", "load_mass"] {
+        assert!(blind.iter().any(|b| b == s), "{s} in {none}");
+    }
+    let text = cbrc(&["design", "observability", "--cable", "hmcm3.cable1"]);
+    assert!(text.status.success());
+    assert!(String::from_utf8_lossy(&text.stdout).contains("unobservable: alpha_y, step_offset_y"));
+
+    assert_input_error(&["design", "observability", "--cable", "hmcm4.cable1"], "hmcm4.cable1");
+    assert_input_error(&["design", "observability", "--cable", "hmcm1.cable1", "--cable", "hmcm1.cable1"], "twice");
+    assert_input_error(
+        &["design", "observability", "--cable", "hmcm1.cable1", "--cable", "hmcm2.cable1", "--cable", "hmcm3.cable1"],
+        "at most 2",
+    );
+    assert_input_error(&["design", "observability", "--horizon-s", "0"], "--horizon-s 0");
+}

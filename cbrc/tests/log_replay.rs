@@ -134,6 +134,7 @@ fn a_recorded_run_reads_back_replays_bit_for_bit_and_exports() {
     assert_eq!(vs["compared"].as_u64().unwrap(), states, "{r}");
     assert_eq!(vs["identical"], vs["compared"], "{r}");
     assert_eq!(vs["pos_max_abs_m"].as_f64().unwrap(), 0.0);
+    assert!(vs["first_difference"].is_null(), "{r}");
     assert!(r["vs_truth"]["pos_rmse_m"].as_f64().unwrap() < 0.01, "{r}");
     assert!(r["speedup"].as_f64().unwrap() > 1.0, "{r}");
     assert_eq!(std::fs::read(&out1).unwrap(), std::fs::read(&out2).unwrap(), "replay output differs between runs");
@@ -147,6 +148,10 @@ fn a_recorded_run_reads_back_replays_bit_for_bit_and_exports() {
     std::fs::write(&other, heavier).unwrap();
     let r2 = json(&["replay", log_s, "--json", "--estimator-config", other.to_str().unwrap()]);
     assert!(r2["vs_recorded"]["identical"].as_u64().unwrap() < states, "{r2}");
+    // It names the first estimate that differs: the mass is in every estimate, so the first.
+    let first = &r2["vs_recorded"]["first_difference"];
+    assert_eq!(first["seq"].as_u64(), Some(1), "{r2}");
+    assert_eq!(first["s_after_first_estimate"].as_f64(), Some(0.0), "{r2}");
 
     // Export and plot.
     let csv = dir.path().join("steps.csv");

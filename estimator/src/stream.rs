@@ -22,7 +22,11 @@
 //!
 //! The filter starts at the first step message (and restarts when the HAL's sequence numbers
 //! restart: a new HAL); samples stamped up to that time are dropped, because whether they were
-//! delivered depends on when the subscription began.
+//! delivered depends on when the subscription began. Every sample stamped after the start must
+//! reach the process, so it subscribes `hal/tension` before `hal/steps`, both without the
+//! services' history (`cbrc_ipc::live_subscriber`): an iceoryx2 publisher delivers to the
+//! subscribers that exist when it sends, so every step message received, and every sample
+//! stamped after it, was sent after the tension subscriber existed.
 //!
 //! Nothing here allocates after [`StreamEstimator::new`] except the filter's own start
 //! ([`crate::filter::Estimator::new`], once per start).

@@ -144,6 +144,19 @@ pub fn subscriber<T: Debug + ZeroCopySend + Message>(
     svc.subscriber_builder().create().map_err(|e| iox("create subscriber", topic, e))
 }
 
+/// A subscriber of `T` on `cbrc/<instance>/<topic>` that takes none of the service's history:
+/// every message it receives was sent after it existed (a publisher delivers to the
+/// subscribers that exist when it sends). Two of them created one after the other order what
+/// they can miss: nothing the second receives was sent before the first existed.
+pub fn live_subscriber<T: Debug + ZeroCopySend + Message>(
+    node: &CbrcNode,
+    instance: &str,
+    topic: &str,
+) -> Result<Sub<T>, IpcError> {
+    let svc = service_of::<T>(node, instance, topic)?;
+    svc.subscriber_builder().history_request(0).create().map_err(|e| iox("create subscriber", topic, e))
+}
+
 fn command_service(
     node: &CbrcNode,
     instance: &str,
@@ -239,6 +252,22 @@ mod tests {
             assert_eq!(services_of(&inst), vec![format!("cbrc/{inst}/hal/steps")]);
         }
         assert!(services_of(&inst).is_empty(), "services removed with their last port");
+    }
+
+    /// A late subscriber gets the service's history (the last message); a live one only what
+    /// is sent after it exists.
+    #[test]
+    fn a_live_subscriber_takes_no_history() {
+        let inst = unique_instance("live");
+        let node = node("cbrc-ipc-test-live").unwrap();
+        let p = publisher::<HalSteps>(&node, &inst, topic::HAL_STEPS).unwrap();
+        p.send_copy(HalSteps { seq: 1, ..Default::default() }).unwrap();
+        let late = subscriber::<HalSteps>(&node, &inst, topic::HAL_STEPS).unwrap();
+        let live = live_subscriber::<HalSteps>(&node, &inst, topic::HAL_STEPS).unwrap();
+        p.send_copy(HalSteps { seq: 2, ..Default::default() }).unwrap();
+        let drain = |s: &Sub<HalSteps>| std::iter::from_fn(|| s.receive().unwrap().map(|m| m.seq)).collect::<Vec<_>>();
+        assert_eq!(drain(&late), [1, 2]);
+        assert_eq!(drain(&live), [2]);
     }
 
     #[test]

@@ -48,8 +48,14 @@ fn run() -> Result<()> {
     let params = EstimatorParams::from_plant(&plant).map_err(|e| anyhow!("estimator parameters: {e}"))?;
     let instance = cbrc_ipc::instance(args.instance.as_deref())?;
     let node = cbrc_ipc::node("cbrc-estimator")?;
-    let sub_steps = cbrc_ipc::subscriber::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
-    let sub_tension = cbrc_ipc::subscriber::<HalTension>(&node, &instance, topic::HAL_TENSION)?;
+    // The filter starts at a step message, and every sample stamped after it must reach this
+    // process (the log has them all, and a replay would otherwise differ from the first
+    // estimates on: seen under load, 3 of 4565 estimates identical). The HAL publishes a
+    // cycle's samples before its step message, and a subscriber without history receives only
+    // what was sent after it existed: so the tension subscriber comes first, and every step
+    // message received, and every sample stamped after it, was sent after it existed.
+    let sub_tension = cbrc_ipc::live_subscriber::<HalTension>(&node, &instance, topic::HAL_TENSION)?;
+    let sub_steps = cbrc_ipc::live_subscriber::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
     let pub_state = cbrc_ipc::publisher::<EstimatorState>(&node, &instance, topic::ESTIMATOR_STATE)?;
     eprintln!("cbrc-estimator: instance {instance}, ready");
 
