@@ -5,7 +5,8 @@
 //! `cbrc_estimator::eval`; this is the command-line layer.
 
 use anyhow::Context;
-use cbrc_estimator::eval::{self, ScenarioResult};
+use cbrc_estimator::eval::{self, Placement, ScenarioResult};
+use cbrc_estimator::observability::{self, ObservabilityReport};
 use cbrc_model::config::CraneConfig;
 use serde_json::json;
 
@@ -62,6 +63,14 @@ fn seed_spread(cfg: &CraneConfig, s: &eval::Scenario, own: &ScenarioResult, n: u
     })
 }
 
+/// The observability report of a scenario's placement (`cbrc design observability`), with
+/// the cells the evaluation gives it.
+fn placement_report(cfg: &CraneConfig, placement: Placement) -> anyhow::Result<ObservabilityReport> {
+    let plant = eval::plant_params(cfg, placement, 1.0)?;
+    let params = cbrc_estimator::model::EstimatorParams::from_plant(&plant)?;
+    Ok(observability::report(&params, &placement.cables(), 10.0)?)
+}
+
 /// Runs the evaluation on the crane `cfg`.
 pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
     let scenarios = match args.scenario.as_deref() {
@@ -80,14 +89,26 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
         spreads.push(if args.seeds > 1 { Some(seed_spread(cfg, s, &r, args.seeds)?) } else { None });
         results.push(r);
     }
+    // What each placement cannot observe, once per placement run.
+    let mut reports: Vec<(Placement, ObservabilityReport)> = Vec::new();
+    for s in &scenarios {
+        if !reports.iter().any(|(p, _)| *p == s.placement) {
+            reports.push((s.placement, placement_report(cfg, s.placement)?));
+        }
+    }
+    let report_of = |p: Placement| &reports.iter().find(|(q, _)| *q == p).expect("every placement reported").1;
     let updates_per_s = if args.no_bench { None } else { Some(eval::bench_updates_per_s()?) };
     if args.json {
         let list: Vec<_> = results
             .iter()
             .zip(&spreads)
-            .map(|(r, spread)| {
+            .zip(&scenarios)
+            .map(|((r, spread), s)| {
+                let obs = report_of(s.placement);
                 let mut v = json!({
                     "name": r.name,
+                    "cells": obs.cables,
+                    "unobservable": obs.unobservable(),
                     "pos_rmse_m": r.pos_rmse_m,
                     "swing_rmse_rad": r.swing_rmse_rad,
                     "mass_err_rel": r.mass_err_rel,
@@ -144,6 +165,14 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
                 r.step_loss_detect_ms.map_or("-".to_string(), |v| format!("{v:.0}ms")),
                 r.counters.samples_gated,
                 r.nees.mean
+            );
+        }
+        for (_, obs) in &reports {
+            let un = obs.unobservable();
+            println!(
+                "load cells on {}: unobservable {} (cbrc design observability)",
+                obs.cables.join(" and "),
+                if un.is_empty() { "none".to_string() } else { un.join(", ") }
             );
         }
         match updates_per_s {

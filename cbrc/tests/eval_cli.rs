@@ -86,3 +86,18 @@ fn seeds_report_the_spread_of_the_position_rmse() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("1..=100"));
 }
+
+/// With a single cell, as on the paper's prototype, the evaluation says what that placement
+/// cannot observe; the recommended placement leaves nothing unobservable.
+#[test]
+fn single_cell_scenarios_name_what_their_placement_cannot_observe() {
+    let v = json(&["eval", "estimator", "--scenario", "single_hmcm1", "--json", "--no-bench"]);
+    let s = &v["scenarios"][0];
+    assert_eq!(s["cells"], serde_json::json!(["hmcm1.cable1"]), "{s}");
+    assert_eq!(s["unobservable"], serde_json::json!(["alpha_x"]), "{s}");
+    assert!(s["nees_mean"].as_f64().is_some(), "{s}");
+    let w = json(&["eval", "estimator", "--scenario", "workspace", "--json", "--no-bench"]);
+    let s = &w["scenarios"][0];
+    assert_eq!(s["cells"], serde_json::json!(["hmcm1.cable1", "hmcm3.cable1"]), "{s}");
+    assert_eq!(s["unobservable"], serde_json::json!([]), "{s}");
+}
