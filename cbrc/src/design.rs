@@ -218,7 +218,7 @@ pub struct ObservabilityArgs {
     /// 2, as the estimator takes). Default: the configuration's `[[load_cells]]`.
     #[arg(long = "cable", value_name = "CABLE")]
     cables: Vec<String>,
-    /// Also report the placement with no load cell at all (the step counts alone).
+    /// Report the crane with no load cell at all (the step counts alone) instead.
     #[arg(long, conflicts_with = "cables")]
     no_cells: bool,
     /// Seconds of data at each operating point, in [0.1, 60].
