@@ -123,6 +123,10 @@ fn a_recorded_run_reads_back_replays_bit_for_bit_and_exports() {
     let text = std::fs::read_to_string(&cmds_csv).unwrap();
     assert!(text.lines().next().unwrap().contains("request.kind,") && text.contains("reply.text"));
     assert!(text.contains("grid_steps = 36"), "{text}");
+    // The move to x = 0.30 m (where one step from rest rings HMCM 3's cable 1 below
+    // tension_min_n: `cbrc design taut`) planned with a warning; the one to 0.10 m without.
+    let warned = text.lines().filter(|l| l.contains("warning: one motor step can ring HMCM 3 cable 1")).count();
+    assert_eq!(warned, 1, "{text}");
     assert_eq!(text.lines().count(), 5, "{text}");
 
     // Replay: the same estimates, bit for bit, and the same output bytes twice.

@@ -410,24 +410,40 @@ impl Planner {
         (0..points)
             .map(|i| {
                 let p = lo + (hi - lo) * i as f64 / (points - 1) as f64;
-                let (x_m, y_m) = match axis {
-                    Axis::X => (p, centre(Axis::Y)),
-                    Axis::Y => (centre(Axis::X), p),
-                };
-                let t = self.tensions_at_rest(x_m, y_m, m.load_mass_kg)?;
-                let ripple = m.one_step_ripple_n(x_m, y_m);
-                let margin = |c: usize| t.cables_n[c] - ripple[c] - m.tension_min_n;
-                let cable = (0..6).min_by(|&a, &b| margin(a).total_cmp(&margin(b))).unwrap_or(0);
-                Ok(TautPoint {
-                    x_m,
-                    y_m,
-                    cable,
-                    static_n: t.cables_n[cable],
-                    ripple_n: ripple[cable],
-                    margin_n: margin(cable),
-                })
+                match axis {
+                    Axis::X => self.taut_point(p, centre(Axis::Y)),
+                    Axis::Y => self.taut_point(centre(Axis::X), p),
+                }
             })
             .collect()
+    }
+
+    /// At rest at `(x, y)` with the configured load: the cable whose static tension less one
+    /// motor step's modelled ripple (whatever `step_ripple_factor`) is lowest, and its margin
+    /// over `tension_min_n` (negative: one step from rest can ring it below, whatever the plan).
+    pub fn taut_point(&self, x_m: f64, y_m: f64) -> Result<TautPoint, PlannerError> {
+        let m = &self.model;
+        let t = self.tensions_at_rest(x_m, y_m, m.load_mass_kg)?;
+        let ripple = m.one_step_ripple_n(x_m, y_m);
+        let margin = |c: usize| t.cables_n[c] - ripple[c] - m.tension_min_n;
+        let cable = (0..6).min_by(|&a, &b| margin(a).total_cmp(&margin(b))).unwrap_or(0);
+        Ok(TautPoint { x_m, y_m, cable, static_n: t.cables_n[cable], ripple_n: ripple[cable], margin_n: margin(cable) })
+    }
+
+    /// A warning for a goal where one motor step from rest can ring a cable below
+    /// `tension_min_n` ([`Self::taut_point`]'s margin negative), `None` elsewhere. With
+    /// `step_ripple_factor` ≥ 1 such goals are refused; below it they plan, and the cable may
+    /// go slack for milliseconds at every step there.
+    pub fn goal_step_warning(&self, goal_m: [f64; 2]) -> Result<Option<String>, PlannerError> {
+        let p = self.taut_point(goal_m[0], goal_m[1])?;
+        if p.margin_n >= 0.0 {
+            return Ok(None);
+        }
+        let (module, cable) = Tensions::name(p.cable);
+        Ok(Some(format!(
+            "one motor step can ring {module} cable {cable} {:.2} N below tension_min_n at the goal",
+            -p.margin_n
+        )))
     }
 
     /// The largest box `[[x_lo, x_hi], [y_lo, y_hi]]` (m) around the working area's centre

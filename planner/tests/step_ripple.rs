@@ -189,3 +189,28 @@ fn constant_rate_stepping_rejects_bad_arguments_and_pumps_the_mode_it_matches() 
     assert!(min(fast) > tmin + 1.0 && min(one_step_lowest) > tmin + 1.0, "{fast:?} {one_step_lowest:?}");
     assert!(min(one_step_settled) > min(one_step_lowest));
 }
+
+/// A goal where one step can ring a cable below tension_min_n gets a warning naming the cable
+/// and how far below (the planner process adds it to a move's reply); a goal with margin none.
+/// The warning is the taut profile's sign, and the plant agrees: one step from rest at the
+/// warned goal takes that cable below tension_min_n.
+#[test]
+fn a_goal_where_one_step_can_slacken_a_cable_is_warned_about() {
+    let p = planner(0.0);
+    assert_eq!(p.goal_step_warning([0.0, 0.0]).unwrap(), None);
+    let end = [p.model().axis(Axis::X).working_max_m, 0.0];
+    let point = p.taut_point(end[0], end[1]).unwrap();
+    assert!(point.margin_n < 0.0, "{point:?}");
+    let w = p.goal_step_warning(end).unwrap().expect("a warning at the x span end");
+    assert!(w.contains("HMCM 3 cable") && w.contains(&format!("{:.2} N below tension_min_n", -point.margin_n)), "{w}");
+    // Every point of the profile agrees with taut_point, and the warning with its sign.
+    for q in p.taut_profile(Axis::X, 9).unwrap() {
+        assert_eq!(q, p.taut_point(q.x_m, q.y_m).unwrap());
+        assert_eq!(p.goal_step_warning([q.x_m, q.y_m]).unwrap().is_some(), q.margin_n < 0.0, "{q:?}");
+    }
+    // On the plant, one x step from rest there takes the warned cable below tension_min_n.
+    let pp = plant_params(&CraneConfig::prototype()).unwrap();
+    let st = CraneState::at_rest(p.model(), end[0], end[1]).unwrap();
+    let lowest = [1, -1].map(|dir| one_step_from_rest(&pp, &st, Axis::X, dir).unwrap().1[point.cable]);
+    assert!(lowest[0].min(lowest[1]) < p.model().tension_min_n, "{lowest:?} at {end:?}");
+}

@@ -225,7 +225,12 @@ fn run() -> Result<()> {
                                                 params_hash: planner.params().revision(),
                                                 ..status
                                             };
-                                            reply(c.request_id, true, id, plan.duration_s, &format!("plan {id}: {} s, {:.1} ms", plan.duration_s, plan.solve_ms))
+                                            let mut text = format!("plan {id}: {:.3} s, {:.1} ms", plan.duration_s, plan.solve_ms);
+                                            // Below step_ripple_factor 1 a goal where one step can slacken a cable plans; say so.
+                                            if let Ok(Some(w)) = planner.goal_step_warning(goal) {
+                                                text = format!("{text}; warning: {w}");
+                                            }
+                                            reply(c.request_id, true, id, plan.duration_s, &text)
                                         }
                                     }
                                 }
