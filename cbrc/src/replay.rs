@@ -525,8 +525,11 @@ struct Compare {
     /// Time and sequence number of the first recorded estimate the replay does not reproduce
     /// bit for bit: where to look when a replay differs.
     first_difference: Option<(u64, u64)>,
-    /// Time of the first recorded estimate compared (ns).
-    first_compared_t_ns: Option<u64>,
+    /// Time (ns) and sequence number of the first recorded estimate compared: number 1 when
+    /// the log holds the recorded estimator's start (a log begun later, by a recorder started
+    /// or restarted in a running stack, cannot be reproduced: the replay's filter starts there
+    /// afresh).
+    first_compared: Option<(u64, u64)>,
 }
 
 /// What a replay measured.
@@ -685,7 +688,7 @@ impl Reporting {
         let c = &mut self.cmp;
         if let Some(r) = recorded {
             c.compared += 1;
-            c.first_compared_t_ns.get_or_insert(r.t_ns);
+            c.first_compared.get_or_insert((r.t_ns, r.seq));
             if r.hash == fnv1a(as_bytes(state)) {
                 c.identical += 1;
             } else if c.first_difference.is_none() {
@@ -1128,6 +1131,12 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         return realtime(a, &inputs, wall0);
     }
     let (report, cmp, _) = replay_lockstep(a)?;
+    if let Some((_, seq)) = cmp.first_compared.filter(|f| f.1 != 1) {
+        eprintln!(
+            "note: the log begins after the recorded estimator started (its first estimate here is number {seq}): \
+             the replay's filter starts afresh there, so it cannot reproduce the recorded estimates"
+        );
+    }
     let vs_recorded = (cmp.compared > 0).then(|| {
         serde_json::json!({
             "pos_max_abs_m": cmp.pos_max_abs_m,
@@ -1138,8 +1147,9 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             "first_difference": cmp.first_difference.map(|(t_ns, seq)| serde_json::json!({
                 "t_ns": t_ns,
                 "seq": seq,
-                "s_after_first_estimate": t_ns.saturating_sub(cmp.first_compared_t_ns.unwrap_or(t_ns)) as f64 * 1e-9,
+                "s_after_first_estimate": t_ns.saturating_sub(cmp.first_compared.map_or(t_ns, |f| f.0)) as f64 * 1e-9,
             })),
+            "recorded_start_in_log": cmp.first_compared.map(|f| f.1 == 1),
         })
     });
     let vs_truth = (cmp.truth_n > 0).then(|| {
@@ -1168,8 +1178,8 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             cmp.compared,
             cmp.pos_max_abs_m,
             cmp.pos_sum_abs_m / cmp.compared as f64,
-            match (cmp.first_difference, cmp.first_compared_t_ns) {
-                (Some((t, seq)), Some(t0)) => format!(
+            match (cmp.first_difference, cmp.first_compared) {
+                (Some((t, seq)), Some((t0, _))) => format!(
                     "; the first that differs: seq {seq}, {:.3} s after the first estimate",
                     t.saturating_sub(t0) as f64 * 1e-9
                 ),
@@ -1610,6 +1620,37 @@ mod tests {
         let (rb, cb, _) = replay_buffered(&a, Instant::now()).unwrap();
         assert_eq!((r.messages, r.estimates), (rb.messages, rb.estimates));
         same_compare(&c, &cb);
+    }
+
+    /// The comparison knows whether the log holds the recorded estimator's start (its first
+    /// estimate is number 1) or begins later (a recorder started in a running stack).
+    #[test]
+    fn a_log_begun_after_the_estimators_start_is_recognized() {
+        let dir = tempfile::tempdir().unwrap();
+        let specs =
+            [TopicSpec::of::<HalSteps>(topic::HAL_STEPS), TopicSpec::of::<EstimatorState>(topic::ESTIMATOR_STATE)];
+        let ms = 1_000_000u64;
+        let first_seq_compared = |first_seq: u64| {
+            let log = dir.path().join(format!("from{first_seq}.mcap"));
+            let mut w = LogWriter::create(&log, false, "t", &specs, BTreeMap::new()).unwrap();
+            let rec = |w: &mut LogWriter, i: usize, t_ns: u64, seq: u64, bytes: &[u8]| {
+                let mut data = CDR_HEADER.to_vec();
+                data.extend_from_slice(bytes);
+                w.write(i, seq as u32, t_ns, t_ns, &data).unwrap();
+            };
+            for k in 1..=20u64 {
+                let s = HalSteps { t_ns: k * ms, seq: k + 100, steps: [2900, 2900], ..Default::default() };
+                rec(&mut w, 0, s.t_ns, s.seq, as_bytes(&s));
+                let e = EstimatorState { t_ns: k * ms, seq: first_seq + k - 1, ..Default::default() };
+                rec(&mut w, 1, e.t_ns, e.seq, as_bytes(&e));
+            }
+            w.finish(BTreeMap::new()).unwrap();
+            let (_, c, _) = replay_lockstep(&ReplayArgs::lockstep_of(log)).unwrap();
+            assert_eq!(c.compared, 20);
+            c.first_compared.map(|f| f.1)
+        };
+        assert_eq!(first_seq_compared(1), Some(1));
+        assert_eq!(first_seq_compared(7), Some(7));
     }
 
     #[test]
