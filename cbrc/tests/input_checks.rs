@@ -187,3 +187,38 @@ fn hal_serial_ports_and_rates_are_checked_at_start_up() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("x = 5 m is out of range: allowed [-0.35, 0.35] m"), "{err}");
 }
+
+/// A reader that goes away (`cbrc ... | head`) ends the command quietly with status 0: no
+/// panic message. Both a reader gone before the first line and one gone after a few bytes of
+/// a large output (several MB: the pipe fills, and the next write fails).
+#[test]
+fn a_closed_stdout_ends_the_command_quietly() {
+    use std::io::Read;
+    use std::process::Stdio;
+    let spawn = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_cbrc"))
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("run cbrc")
+    };
+    let finish = |mut child: std::process::Child| {
+        let mut err = String::new();
+        child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+        (child.wait().unwrap().code(), err)
+    };
+    let mut before = spawn(&["design", "ik", "--x", "0.1"]);
+    drop(before.stdout.take());
+    let (code, err) = finish(before);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.is_empty(), "{err}");
+    let mut after = spawn(&["design", "tension", "--points", "200000", "--json"]);
+    let mut head = [0u8; 16];
+    after.stdout.as_mut().unwrap().read_exact(&mut head).unwrap();
+    assert!(head.starts_with(b"{"));
+    drop(after.stdout.take());
+    let (code, err) = finish(after);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
