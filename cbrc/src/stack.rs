@@ -340,6 +340,11 @@ pub fn up(a: &UpArgs) -> Result<()> {
         for p in &mut procs {
             if let Some(status) = p.reap() {
                 cbrc_ipc::cleanup_dead_nodes(&node);
+                if terminating() {
+                    // Ctrl-C reaches the whole process group: the children stop with us.
+                    eprintln!("cbrc up: {} exited ({status})", p.name);
+                    continue;
+                }
                 if p.started.elapsed() > Duration::from_secs(30) {
                     p.backoff = Duration::from_millis(500);
                 }

@@ -262,3 +262,44 @@ fn bench_ipc_reports_latency_and_the_machine_floor() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--messages must be 100 to 1000000"));
 }
+
+/// Ctrl-C in a terminal signals the whole foreground process group: `cbrc up` and every
+/// process it started. The supervisor then stops (nothing restarted, nothing left), and says
+/// the processes exited rather than that it restarts them.
+#[test]
+fn ctrl_c_to_the_process_group_stops_the_stack() {
+    use std::io::Read;
+    use std::os::unix::process::CommandExt;
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let instance = format!("e2e{}ctrlc", std::process::id());
+    let mut up = std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
+        .args(["up", "--instance", &instance])
+        .process_group(0)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start cbrc up");
+    let t0 = Instant::now();
+    while !cbrc(&["status", "--json", "--instance", &instance]).status.success() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "stack {instance} did not come up");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    // SAFETY: signalling the process group of our own child (it leads it).
+    unsafe { libc::kill(-(up.id() as libc::pid_t), libc::SIGINT) };
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = up.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "cbrc up still running after Ctrl-C");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut err = String::new();
+    up.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    assert!(status.success(), "{status}: {err}");
+    assert!(!err.contains("restarting"), "{err}");
+    assert!(err.contains("cbrc up: stopped"), "{err}");
+    assert!(cbrc_ipc::services_of(&instance).is_empty(), "services of {instance} left");
+}
