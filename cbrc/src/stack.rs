@@ -78,6 +78,59 @@ pub fn state_path(instance: &str) -> PathBuf {
     dir.join(format!("cbrc-{instance}.json"))
 }
 
+/// The supervisor's hold on its instance: an exclusive `flock` on `cbrc-<instance>.lock` next
+/// to the state file, for as long as `cbrc up` runs (the kernel releases it when the process
+/// ends, however it ends). Two `cbrc up` of one instance started together both passed the
+/// state-file check and ran two HALs on the same topics; the second now stops at the lock.
+struct InstanceLock {
+    path: PathBuf,
+    _file: std::fs::File,
+}
+
+impl InstanceLock {
+    fn take(instance: &str) -> Result<InstanceLock> {
+        use std::os::unix::fs::MetadataExt;
+        use std::os::unix::io::AsRawFd;
+        let path = state_path(instance).with_extension("lock");
+        loop {
+            let file = std::fs::OpenOptions::new()
+                .create(true)
+                .truncate(false)
+                .read(true)
+                .write(true)
+                .open(&path)
+                .with_context(|| format!("cannot open the instance lock {}", path.display()))?;
+            // SAFETY: flock on a descriptor this function owns.
+            if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+                let e = std::io::Error::last_os_error();
+                if e.kind() == std::io::ErrorKind::WouldBlock {
+                    bail!(
+                        "a stack is already running or starting for instance {instance} (another cbrc up holds {})",
+                        path.display()
+                    );
+                }
+                return Err(crate::SystemError(format!("cannot lock {}: {e}", path.display())).into());
+            }
+            // The previous holder removes the file as it ends: locked but unlinked, try again.
+            let same = match (file.metadata(), std::fs::metadata(&path)) {
+                (Ok(a), Ok(b)) => a.ino() == b.ino() && a.dev() == b.dev(),
+                _ => false,
+            };
+            if same {
+                return Ok(InstanceLock { path, _file: file });
+            }
+        }
+    }
+}
+
+impl Drop for InstanceLock {
+    fn drop(&mut self) {
+        // Removed while still locked (the descriptor closes after this), so nobody else can
+        // have locked this file meanwhile.
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
 /// The file the recorder creates once it subscribes to every topic (see [`up`]).
 fn recorder_ready_path(instance: &str) -> PathBuf {
     state_path(instance).with_extension("recorder-ready")
@@ -306,6 +359,7 @@ pub fn up(a: &UpArgs) -> Result<()> {
     if let Ok(st) = running(&instance) {
         bail!("a stack is already running for instance {instance} (supervisor pid {})", st.supervisor_pid);
     }
+    let _lock = InstanceLock::take(&instance)?;
     let terminating = cbrc_ipc::install_termination_flag();
     let node = cbrc_ipc::node("cbrc-supervisor")?;
     cbrc_ipc::cleanup_dead_nodes(&node);

@@ -303,3 +303,67 @@ fn ctrl_c_to_the_process_group_stops_the_stack() {
     assert!(err.contains("cbrc up: stopped"), "{err}");
     assert!(cbrc_ipc::services_of(&instance).is_empty(), "services of {instance} left");
 }
+
+/// Two `cbrc up` of one instance started together: one runs the stack, the other refuses
+/// (exit 2, naming the instance); one HAL on the instance's topics, not two. `cbrc down` then
+/// leaves nothing, not even the lock file.
+#[test]
+fn two_supervisors_of_one_instance_started_together_run_one_stack() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let instance = format!("e2e{}twice", std::process::id());
+    // Each one's stderr to a file (the winner's processes write there for as long as they run).
+    let dir = tempfile::tempdir().unwrap();
+    let spawn = |i: usize| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
+            .args(["up", "--quiet", "--instance", &instance])
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::fs::File::create(dir.path().join(format!("up{i}.err"))).unwrap())
+            .spawn()
+            .expect("start cbrc up")
+    };
+    let mut ups = [spawn(0), spawn(1)];
+    // The loser exits at once; the winner runs until `cbrc down`.
+    let t0 = Instant::now();
+    let loser = loop {
+        if let Some(i) = (0..2).find(|&i| ups[i].try_wait().unwrap().is_some()) {
+            break i;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "neither cbrc up refused");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let code = ups[loser].wait().unwrap().code();
+    let err = std::fs::read_to_string(dir.path().join(format!("up{loser}.err"))).unwrap();
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("already running") && err.contains(&instance), "{err}");
+    let winner = 1 - loser;
+    let t0 = Instant::now();
+    loop {
+        let out = cbrc(&["status", "--json", "--instance", &instance]);
+        if out.status.success() && serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()["hal"].is_object()
+        {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "the stack did not come up");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let hals = std::process::Command::new("pgrep").args(["-f", &format!("cbrc-hal --instance {instance}")]).output();
+    let hals = String::from_utf8_lossy(&hals.unwrap().stdout).lines().count();
+    assert_eq!(hals, 1, "HAL processes on {instance}");
+    // `cbrc down` waits for the supervisor to be gone, so this process reaps it meanwhile.
+    let down = std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
+        .args(["down", "--instance", &instance])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    assert!(ups[winner].wait().unwrap().success());
+    let down = down.wait_with_output().unwrap();
+    assert!(down.status.success(), "{}", String::from_utf8_lossy(&down.stderr));
+    assert!(cbrc_ipc::services_of(&instance).is_empty(), "services of {instance} left");
+    let lock = std::env::var_os("XDG_RUNTIME_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(std::env::temp_dir)
+        .join(format!("cbrc-{instance}.lock"));
+    assert!(!lock.exists(), "{} left", lock.display());
+}
