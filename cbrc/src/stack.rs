@@ -203,6 +203,20 @@ impl Supervised {
         self.child.as_ref().map(|c| c.id()).unwrap_or(0)
     }
 
+    /// Before a recorder restarts: its `--out` file exists (the recorder never replaces a
+    /// log), so the restart records into the next free `STEM-restartN.mcap` beside it.
+    /// Returns that path; `None` for other processes.
+    fn continue_recording(&mut self) -> Option<PathBuf> {
+        if self.name != "cbrc-recorder" {
+            return None;
+        }
+        let i = self.args.iter().position(|a| a == "--out")? + 1;
+        let current = PathBuf::from(self.args.get(i)?);
+        let next = next_recording_path(&current);
+        self.args[i] = next.display().to_string();
+        Some(next)
+    }
+
     fn signal(&self, sig: libc::c_int) {
         if let Some(c) = &self.child {
             // SAFETY: sending a signal to our own child.
@@ -232,6 +246,21 @@ impl Supervised {
         }
         self.child.is_none()
     }
+}
+
+/// The first free `STEM-restartN.EXT` (N from 1) beside `log`, where `STEM` is `log`'s stem
+/// without an earlier `-restartN`.
+fn next_recording_path(log: &Path) -> PathBuf {
+    let stem = log.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let base = match stem.rsplit_once("-restart") {
+        Some((b, n)) if !n.is_empty() && n.bytes().all(|c| c.is_ascii_digit()) => b.to_string(),
+        _ => stem,
+    };
+    let ext = log.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
+    (1u32..)
+        .map(|n| log.with_file_name(format!("{base}-restart{n}{ext}")))
+        .find(|p| !p.exists())
+        .unwrap_or_else(|| log.with_file_name(format!("{base}-restart{ext}")))
 }
 
 fn write_state(path: &Path, instance: &str, procs: &[Supervised], record: Option<&Path>) {
@@ -408,6 +437,13 @@ pub fn up(a: &UpArgs) -> Result<()> {
             }
             if p.child.is_none() && p.restart_at.is_some_and(|t| Instant::now() >= t) {
                 p.restarts += 1;
+                if let Some(next) = p.continue_recording() {
+                    eprintln!(
+                        "cbrc up: cbrc-recorder continues the log in {} (the previous file ends where it stopped; \
+                         `cbrc log recover` finishes it if it is unfinished)",
+                        next.display()
+                    );
+                }
                 if let Err(e) = p.spawn(a.quiet) {
                     eprintln!("cbrc up: {e:#}");
                     p.restart_at = Some(Instant::now() + p.backoff);

@@ -367,3 +367,38 @@ fn two_supervisors_of_one_instance_started_together_run_one_stack() {
         .join(format!("cbrc-{instance}.lock"));
     assert!(!lock.exists(), "{} left", lock.display());
 }
+
+/// A recorder that dies under `cbrc up --record FILE` is restarted into `STEM-restart1.mcap`
+/// beside FILE (FILE exists, and a log is never replaced): recording goes on, and both files
+/// read back (the first unfinished, as a killed recorder leaves it).
+#[test]
+fn a_killed_recorder_continues_the_log_in_a_new_file() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.mcap");
+    let stack = Stack::start_with("rec", &["--record", log.to_str().unwrap()]);
+    let status = json(&["status", "--json", "--instance", &stack.instance]);
+    let pid = status["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "cbrc-recorder")
+        .and_then(|p| p["pid"].as_u64())
+        .unwrap_or_else(|| panic!("no recorder in {status}"));
+    // SAFETY: killing a process of this test's stack.
+    unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+    let next = dir.path().join("run-restart1.mcap");
+    let t0 = Instant::now();
+    while !next.exists() {
+        assert!(t0.elapsed() < Duration::from_secs(20), "no {} after the recorder was killed", next.display());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(1500));
+    drop(stack); // `cbrc down`: the restarted recorder finishes its file
+    let first = cbrc(&["log", "info", log.to_str().unwrap(), "--json"]);
+    let first: serde_json::Value = serde_json::from_slice(&first.stdout).unwrap();
+    assert_eq!(first["complete"], false, "{first}");
+    let second = json(&["log", "info", next.to_str().unwrap(), "--json"]);
+    assert_eq!(second["complete"], true, "{second}");
+    assert!(second["messages"].as_u64().unwrap() > 1000, "{second}");
+}
