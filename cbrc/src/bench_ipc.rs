@@ -22,7 +22,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use serde_json::json;
 use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 /// Arguments of `cbrc bench ipc`.
@@ -121,7 +121,7 @@ fn latency_run(mode: &str, n: usize) -> Result<(f64, f64, f64)> {
     let ev = event_service(&node, &instance)?;
     let notifier = ev.notifier_builder().create().map_err(|e| anyhow!("{e:?}"))?;
     let mut child = OwnedChild {
-        child: Command::new(std::env::current_exe()?)
+        child: crate::stack::supervised_command(&std::env::current_exe()?)
             .args(["bench", "ipc", "--echo", mode, "--echo-instance", &instance, "--messages", &n.to_string()])
             .stdout(Stdio::piped())
             .spawn()
@@ -321,7 +321,7 @@ fn jitter_run(seconds: f64) -> Result<JitterRun> {
     let dir = crate::scratch::ScratchDir::create("cbrc-bench-ipc")?;
     let log = dir.path().join("bench.mcap");
     let mut up = OwnedChild {
-        child: Command::new(std::env::current_exe()?)
+        child: crate::stack::supervised_command(&std::env::current_exe()?)
             .args(["up", "--quiet", "--instance", &instance, "--record", &log.display().to_string()])
             .stdin(Stdio::null())
             .stdout(Stdio::null())

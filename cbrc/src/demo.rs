@@ -104,7 +104,8 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     let box_mode = if a.mode == "robust" { PlanMode::Robust } else { PlanMode::SwingFree };
     let (sequence, tension_min_n) = sequence(box_mode)?;
     let instance = format!("demo{}", std::process::id());
-    let mut cmd = std::process::Command::new(sibling_binary("cbrc")?);
+    // Its own process group, and SIGTERM should the demo die: the stack never outlives it.
+    let mut cmd = crate::stack::supervised_command(&sibling_binary("cbrc")?);
     cmd.args(["up", "--quiet", "--instance", &instance, "--backend", &a.backend]);
     if a.record.exists() {
         std::fs::remove_file(&a.record).with_context(|| format!("cannot replace {}", a.record.display()))?;

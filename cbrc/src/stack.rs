@@ -174,6 +174,29 @@ pub fn sibling_binary(name: &str) -> Result<PathBuf> {
     }
 }
 
+/// A command for a process the supervisor runs: in a process group of its own, so that a
+/// terminal's Ctrl-C (SIGINT to the foreground group) reaches the supervisor alone, which
+/// then stops the processes in order (the HAL brings the axes to rest first, the emulator
+/// and the recorder stop last: the log holds the braking). Signalled together, the recorder
+/// finished before the HAL had braked and the emulated MCU stopped mid-move. Each child also
+/// gets SIGTERM should the supervisor die without stopping it (`PR_SET_PDEATHSIG`), so a
+/// killed supervisor no longer leaves its processes running.
+pub(crate) fn supervised_command(bin: &Path) -> std::process::Command {
+    use std::os::unix::process::CommandExt;
+    let mut cmd = std::process::Command::new(bin);
+    cmd.process_group(0);
+    // SAFETY: prctl is async-signal-safe and touches no memory of the parent.
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    cmd
+}
+
 struct Supervised {
     name: &'static str,
     args: Vec<String>,
@@ -187,7 +210,7 @@ struct Supervised {
 impl Supervised {
     fn spawn(&mut self, quiet: bool) -> Result<()> {
         let bin = sibling_binary(self.name)?;
-        let mut cmd = std::process::Command::new(&bin);
+        let mut cmd = supervised_command(&bin);
         cmd.args(&self.args).stdin(Stdio::null());
         if quiet {
             cmd.stdout(Stdio::null());
@@ -349,7 +372,7 @@ impl Drop for EmuPorts {
 fn start_emulator(a: &UpArgs, instance: &str) -> Result<EmuPorts> {
     use std::io::BufRead;
     let bin = sibling_binary("cbrc-mcu-emu")?;
-    let mut cmd = std::process::Command::new(&bin);
+    let mut cmd = supervised_command(&bin);
     // The emulator stands in for a microcontroller, which never waits for a CPU: SCHED_FIFO
     // below the HAL's control loop (80) where permitted (it says so and runs on otherwise).
     cmd.args(["--instance", instance, "--rt-priority", "70"]).stdin(Stdio::null()).stdout(Stdio::piped());

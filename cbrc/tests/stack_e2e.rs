@@ -263,17 +263,21 @@ fn bench_ipc_reports_latency_and_the_machine_floor() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--messages must be 100 to 1000000"));
 }
 
-/// Ctrl-C in a terminal signals the whole foreground process group: `cbrc up` and every
-/// process it started. The supervisor then stops (nothing restarted, nothing left), and says
-/// the processes exited rather than that it restarts them.
+/// Ctrl-C in a terminal signals the whole foreground process group. The supervisor's
+/// processes have groups of their own, so it reaches `cbrc up` alone, which stops them in
+/// order during a move: the HAL brakes to rest before the recorder finishes, so the log ends
+/// idle (signalled together, the recorder used to finish first and the log ended mid-brake).
+/// Nothing is restarted or left.
 #[test]
-fn ctrl_c_to_the_process_group_stops_the_stack() {
+fn ctrl_c_to_the_process_group_stops_the_stack_in_order() {
     use std::io::Read;
     use std::os::unix::process::CommandExt;
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let instance = format!("e2e{}ctrlc", std::process::id());
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("ctrlc.mcap");
     let mut up = std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
-        .args(["up", "--instance", &instance])
+        .args(["up", "--instance", &instance, "--record", log.to_str().unwrap()])
         .process_group(0)
         .stdin(std::process::Stdio::null())
         .stdout(std::process::Stdio::null())
@@ -286,6 +290,9 @@ fn ctrl_c_to_the_process_group_stops_the_stack() {
         std::thread::sleep(Duration::from_millis(200));
     }
     std::thread::sleep(Duration::from_millis(1500));
+    assert!(cbrc(&["reset", "--instance", &instance]).status.success());
+    assert!(cbrc(&["move", "--instance", &instance, "--x", "0.15", "--y", "0.1"]).status.success());
+    std::thread::sleep(Duration::from_millis(700));
     // SAFETY: signalling the process group of our own child (it leads it).
     unsafe { libc::kill(-(up.id() as libc::pid_t), libc::SIGINT) };
     let t0 = Instant::now();
@@ -301,7 +308,17 @@ fn ctrl_c_to_the_process_group_stops_the_stack() {
     assert!(status.success(), "{status}: {err}");
     assert!(!err.contains("restarting"), "{err}");
     assert!(err.contains("cbrc up: stopped"), "{err}");
+    assert!(err.contains("moving -> stopping") && err.contains("stopping -> idle"), "{err}");
     assert!(cbrc_ipc::services_of(&instance).is_empty(), "services of {instance} left");
+    // The log holds the braking: its last HAL status is idle.
+    let csv = dir.path().join("status.csv");
+    let out = cbrc(&["log", "export", log.to_str().unwrap(), "--topic", "hal/status", "-o", csv.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+    let state = header.iter().position(|h| *h == "state").unwrap();
+    let last: Vec<&str> = text.lines().last().unwrap().split(',').collect();
+    assert_eq!(last[state], (HalState::Idle as u64).to_string(), "last hal/status: {text}");
 }
 
 /// Two `cbrc up` of one instance started together: one runs the stack, the other refuses
@@ -401,4 +418,38 @@ fn a_killed_recorder_continues_the_log_in_a_new_file() {
     let second = json(&["log", "info", next.to_str().unwrap(), "--json"]);
     assert_eq!(second["complete"], true, "{second}");
     assert!(second["messages"].as_u64().unwrap() > 1000, "{second}");
+}
+
+/// SIGTERM to `cbrc demo` alone (as `kill` or a service manager sends it) also stops the
+/// stack it started: its `cbrc up` gets SIGTERM when the demo dies (it kept running, with
+/// its four processes, adopted by init).
+#[test]
+fn a_terminated_demo_leaves_no_stack_behind() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let mut demo = std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
+        .arg("demo")
+        .current_dir(dir.path())
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start cbrc demo");
+    let instance = format!("demo{}", demo.id());
+    let t0 = Instant::now();
+    while cbrc_ipc::services_of(&instance).is_empty() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "the demo's stack did not come up");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(1000));
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(demo.id() as libc::pid_t, libc::SIGTERM) };
+    let _ = demo.wait();
+    let t0 = Instant::now();
+    while !cbrc_ipc::services_of(&instance).is_empty() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "the demo's stack {instance} still runs");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let left = std::process::Command::new("pgrep").args(["-f", &format!("--instance {instance}")]).output().unwrap();
+    assert!(left.stdout.is_empty(), "processes left: {}", String::from_utf8_lossy(&left.stdout));
 }
