@@ -109,7 +109,7 @@ struct MoveEntry {
 /// Parses and validates a moves file's text against the working range of `cfg`.
 pub fn parse_moves(text: &str, file: &str, cfg: &CraneConfig) -> Result<Vec<Move>, MovesError> {
     let f: MovesFile = toml::from_str(text).map_err(|e| {
-        let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+        let line = e.span().map(|s| cbrc_model::config::line_of_offset(text, s.start));
         let msg = e.message().lines().next().unwrap_or("invalid moves file").to_string();
         MovesError::Parse {
             file: file.to_string(),

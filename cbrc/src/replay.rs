@@ -1225,10 +1225,17 @@ fn realtime(a: &ReplayArgs, inputs: &Inputs, wall0: Instant) -> Result<()> {
         hi += 1;
     }
     let bar = progress(steps.len() as u64, "replay --realtime", a.json);
+    let mut last_t_ns = t_log0;
     for (k, s) in steps.iter().enumerate().skip(first) {
         if terminating() {
-            break;
+            bar.finish_and_clear();
+            bail!(
+                "interrupted: published {messages} messages, {:.1} s of the log's {:.1} s, into instance {instance}",
+                last_t_ns.saturating_sub(t_log0) as f64 * 1e-9,
+                inputs.log_s()
+            );
         }
+        last_t_ns = s.t_ns;
         let due = Duration::from_secs_f64(s.t_ns.saturating_sub(t_log0) as f64 * 1e-9 / a.rate);
         if let Some(wait) = due.checked_sub(start.elapsed()) {
             std::thread::sleep(wait);

@@ -8,7 +8,14 @@
 //!
 //! The recorder unit records to a new file at every start (`cbrc-recorder --out-dir`, named
 //! after `--record` with the start time appended): a restart after a crash never replaces the
-//! log of the session that crashed.
+//! log of the session that crashed. Every unit, the recorder's too, gets the same `--config`,
+//! so the log embeds the configuration the stack runs with.
+//!
+//! An install without `--record` removes the recorder unit of the same instance that an
+//! earlier install with `--record` wrote into the directory (and its `.target.wants` link),
+//! and says so: the new target no longer wants it, and a unit file left behind would still be
+//! started by hand or by an old enablement. A unit of that name that `cbrc services install`
+//! did not write is left alone and reported.
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -45,7 +52,7 @@ fn unit(description: &str, exec: &str, after: &[&str], target: &str) -> String {
         format!("After={}\nWants={}\n", after.join(" "), after.join(" "))
     };
     format!(
-        "# Written by `cbrc services install`.\n[Unit]\nDescription={description}\nPartOf={target}.target\n{after_line}\n[Service]\nExecStart={exec}\nRestart=on-failure\nRestartSec=1\nKillSignal=SIGTERM\nTimeoutStopSec=20\n\n[Install]\nWantedBy={target}.target\n",
+        "{WRITTEN_BY}\n[Unit]\nDescription={description}\nPartOf={target}.target\n{after_line}\n[Service]\nExecStart={exec}\nRestart=on-failure\nRestartSec=1\nKillSignal=SIGTERM\nTimeoutStopSec=20\n\n[Install]\nWantedBy={target}.target\n",
         description = description,
         exec = exec,
         after_line = after_line,
@@ -56,18 +63,19 @@ fn unit(description: &str, exec: &str, after: &[&str], target: &str) -> String {
 /// The unit files (file name, text) of a stack.
 pub fn units(bin_dir: &Path, instance: &str, config: Option<&Path>, record: Option<&Path>) -> Vec<(String, String)> {
     let target = format!("cbrc-{instance}");
-    let common = match config {
-        Some(c) => format!(" --instance {instance} --config {}", c.display()),
-        None => format!(" --instance {instance}"),
-    };
+    let config_arg = config.map_or(String::new(), |c| format!(" --config {}", c.display()));
+    let common = format!(" --instance {instance}{config_arg}");
     let bin = |n: &str| bin_dir.join(n).display().to_string();
     let mut out = Vec::new();
     let mut hal_after: Vec<String> = Vec::new();
     if let Some(r) = record {
-        let name = format!("cbrc-recorder-{instance}");
+        let name = recorder_unit_name(instance);
         let (dir, prefix) = record_series(r);
-        let exec =
-            format!("{} --instance {instance} --out-dir {} --prefix {prefix}", bin("cbrc-recorder"), dir.display());
+        let exec = format!(
+            "{} --instance {instance} --out-dir {} --prefix {prefix}{config_arg}",
+            bin("cbrc-recorder"),
+            dir.display()
+        );
         out.push((format!("{name}.service"), unit("cbrc recorder (MCAP log of every topic)", &exec, &[], &target)));
         hal_after.push(name);
     }
@@ -89,10 +97,18 @@ pub fn units(bin_dir: &Path, instance: &str, config: Option<&Path>, record: Opti
     let wants: Vec<String> = out.iter().map(|(f, _)| f.clone()).collect();
     out.push((
         format!("{target}.target"),
-        format!("# Written by `cbrc services install`.\n[Unit]\nDescription=cbrc crane control stack, instance {instance}\nWants={}\n\n[Install]\nWantedBy=multi-user.target\n", wants.join(" ")),
+        format!("{WRITTEN_BY}\n[Unit]\nDescription=cbrc crane control stack, instance {instance}\nWants={}\n\n[Install]\nWantedBy=multi-user.target\n", wants.join(" ")),
     ));
     out
 }
+
+/// The recorder's unit of an instance, without `.service`.
+fn recorder_unit_name(instance: &str) -> String {
+    format!("cbrc-recorder-{instance}")
+}
+
+/// The first line of every unit file this command writes.
+const WRITTEN_BY: &str = "# Written by `cbrc services install`.";
 
 /// The directory and the file-name start of the recorder's files for `--record FILE`:
 /// FILE's directory, and its name without a trailing `.mcap`.
@@ -101,6 +117,19 @@ fn record_series(record: &Path) -> (PathBuf, String) {
     let name = record.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let prefix = name.strip_suffix(".mcap").unwrap_or(&name).to_string();
     (dir, prefix)
+}
+
+/// Checks that the path given to `option` is made of characters a unit's command line keeps as
+/// they are (no spaces, quotes, `%` specifiers, `$` variables, ...).
+fn check_unit_path(option: &str, p: &Path) -> Result<()> {
+    let shown = p.display();
+    let text = p.to_str().with_context(|| format!("{option} {shown}: the path is not valid UTF-8"))?;
+    if let Some(c) = text.chars().find(|c| !(c.is_alphanumeric() || "/._-+@".contains(*c))) {
+        bail!(
+            "{option} {shown}: character {c:?} is not allowed in a unit's command line: allowed letters, digits and / . _ - + @"
+        );
+    }
+    Ok(())
 }
 
 /// Checks `--record`: absolute, a file name (not an existing directory) made of characters a
@@ -118,11 +147,7 @@ fn check_record(r: &Path) -> Result<()> {
     if prefix.is_empty() || text.ends_with('/') {
         bail!("--record {shown}: the file name is missing: give /dir/NAME.mcap");
     }
-    if let Some(c) = text.chars().find(|c| !(c.is_alphanumeric() || "/._-+@".contains(*c))) {
-        bail!(
-            "--record {shown}: character {c:?} is not allowed in a unit's command line: allowed letters, digits and / . _ - + @"
-        );
-    }
+    check_unit_path("--record", r)?;
     match std::fs::metadata(&dir) {
         Ok(m) if m.is_dir() => Ok(()),
         Ok(_) => bail!("--record {shown}: {} is not a directory", dir.display()),
@@ -137,6 +162,7 @@ pub fn install(a: &InstallArgs) -> Result<()> {
         if !c.is_absolute() {
             bail!("--config {} must be an absolute path (systemd starts the processes elsewhere)", c.display());
         }
+        check_unit_path("--config", c)?;
         crate::design::load_config(Some(c))?;
     }
     if let Some(r) = &a.record {
@@ -165,8 +191,42 @@ pub fn install(a: &InstallArgs) -> Result<()> {
         std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?;
         println!("wrote {}", p.display());
     }
+    if a.record.is_none() {
+        remove_stale_recorder(&dir, &a.instance, a.user)?;
+    }
     let user = if a.user { " --user" } else { "" };
     println!("start with: systemctl{user} daemon-reload && systemctl{user} enable --now cbrc-{}.target", a.instance);
+    Ok(())
+}
+
+/// Without `--record`: removes the recorder unit of `instance` that an earlier install with
+/// `--record` wrote into `dir`, and its link in `cbrc-<instance>.target.wants` (where `systemctl
+/// enable` put it), saying so. A file of that name not written by this command is reported and
+/// kept.
+fn remove_stale_recorder(dir: &Path, instance: &str, user: bool) -> Result<()> {
+    let name = format!("{}.service", recorder_unit_name(instance));
+    let p = dir.join(&name);
+    let text = match std::fs::read_to_string(&p) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}", p.display())),
+    };
+    if !text.starts_with(WRITTEN_BY) {
+        println!(
+            "kept {}: not written by `cbrc services install`, and this install records nothing (no --record)",
+            p.display()
+        );
+        return Ok(());
+    }
+    std::fs::remove_file(&p).with_context(|| format!("cannot remove {}", p.display()))?;
+    println!("removed {} of an earlier install: this install records nothing (no --record)", p.display());
+    let link = dir.join(format!("cbrc-{instance}.target.wants")).join(&name);
+    if std::fs::symlink_metadata(&link).is_ok_and(|m| m.file_type().is_symlink()) {
+        std::fs::remove_file(&link).with_context(|| format!("cannot remove {}", link.display()))?;
+        println!("removed {}", link.display());
+    }
+    let user = if user { " --user" } else { "" };
+    println!("a recorder still running keeps running until: systemctl{user} stop {name}");
     Ok(())
 }
 
@@ -203,7 +263,9 @@ mod tests {
         // A restart (Restart=on-failure) records to a new file: never --overwrite.
         let rec = &u[0].1;
         assert!(
-            rec.contains("ExecStart=/opt/cbrc/cbrc-recorder --instance crane7 --out-dir /var/log --prefix c\n"),
+            rec.contains(
+                "ExecStart=/opt/cbrc/cbrc-recorder --instance crane7 --out-dir /var/log --prefix c --config /etc/cbrc/crane.toml\n"
+            ),
             "{rec}"
         );
         assert!(!rec.contains("--overwrite") && !rec.contains("--out "), "{rec}");

@@ -475,6 +475,33 @@ impl Check<'_> {
     }
 }
 
+/// A TOML parser message on one line: its lines joined with ": ", and a table header that
+/// repeats a table ("invalid table header" / "duplicate key `x` in table `load`") said as
+/// "duplicate table `load.x`".
+fn one_line_message(message: &str) -> String {
+    let lines: Vec<&str> = message.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    if let [first, second] = lines.as_slice() {
+        if *first == "invalid table header" {
+            if let Some((key, place)) = second.strip_prefix("duplicate key `").and_then(|r| r.split_once('`')) {
+                return match place.trim().strip_prefix("in table `").and_then(|t| t.strip_suffix('`')) {
+                    Some(table) => format!("duplicate table `{table}.{key}`"),
+                    None => format!("duplicate table `{key}`"),
+                };
+            }
+        }
+    }
+    if lines.is_empty() {
+        "invalid configuration".to_string()
+    } else {
+        lines.join(": ")
+    }
+}
+
+/// The 1-based line of byte `offset` in `text` (clamped to its end).
+pub fn line_of_offset(text: &str, offset: usize) -> usize {
+    text.as_bytes()[..offset.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1
+}
+
 impl CraneConfig {
     /// The embedded prototype configuration.
     pub fn prototype() -> Self {
@@ -484,8 +511,10 @@ impl CraneConfig {
     /// Parses and validates a configuration; `source_name` names it in errors.
     pub fn from_toml(text: &str, source_name: &str) -> Result<Self, ConfigError> {
         let cfg: CraneConfig = toml::from_str(text).map_err(|e| {
-            let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1)).unwrap_or(0);
-            let message = e.message().lines().next().unwrap_or("invalid configuration").to_string();
+            // 1-based: newlines before the error's start, plus one (`lines()` of the text before it
+            // missed the line when the error starts one).
+            let line = e.span().map(|s| line_of_offset(text, s.start)).unwrap_or(0);
+            let message = one_line_message(e.message());
             ConfigError::Parse { source_name: source_name.to_string(), line, message }
         })?;
         cfg.validate(source_name)?;
@@ -681,6 +710,28 @@ mod tests {
         assert!(e.contains("quarter") || e.contains("variant"), "{e}");
         let text = PROTOTYPE_TOML.replace("mass_kg = 0.55", "mass_kg = \"heavy\"");
         assert!(err_of(&text).contains("line 10"), "{}", err_of(&text));
+        // An error at the start of a line is on that line (it was reported one line up).
+        let e = err_of("[load]\nmass_kg = 0.55\n\n\n\nmass_kg = 0.6\n");
+        assert!(e.contains("line 6"), "{e}");
+        assert_eq!((line_of_offset("a\nb", 0), line_of_offset("a\nb", 2), line_of_offset("a\n", 99)), (1, 2, 2));
+        // The parser's whole message on one line; a repeated table said as one.
+        let parse_err = |text: &str| match CraneConfig::from_toml(text, "c.toml").unwrap_err() {
+            ConfigError::Parse { line, message, .. } => (line, message),
+            e => panic!("not a parse error: {e}"),
+        };
+        assert_eq!(
+            parse_err("[load]\nmass_kg = 0.55\n\n\n\nmass_kg = 0.6\n"),
+            (6, "duplicate key `mass_kg` in table `load`".to_string())
+        );
+        assert_eq!(
+            parse_err("[load]\nmass_kg = 0.55\n[load]\nmass_kg = 0.6\n"),
+            (3, "duplicate table `load`".to_string())
+        );
+        assert_eq!(parse_err("[a]\n[a.b]\n[a.b]\n"), (3, "duplicate table `a.b`".to_string()));
+        assert_eq!(parse_err("[load]\r\nmass_kg = 0.55\r\nmass_lb = 1\r\n").0, 3);
+        let (l, msg) = parse_err("[load]\nmass_kg = = 0.55\n");
+        assert_eq!(l, 2);
+        assert!(msg.starts_with("invalid string: expected"), "{msg}");
         let text = PROTOTYPE_TOML.replace("cable = \"hmcm3.cable1\"", "cable = \"hmcm4.cable1\"");
         let e = err_of(&text);
         assert!(e.contains("load_cells[1].cable") && e.contains("hmcm4.cable1"), "{e}");

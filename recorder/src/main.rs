@@ -5,14 +5,22 @@
 //! `--out-dir DIR` a new file per start, `DIR/<prefix>-YYYYmmdd-HHMMSS.mcap` (UTC; `-2`, `-3`,
 //! ... appended when that name is taken), never replacing one: a service that restarts the
 //! recorder keeps the log of the session before.
+//!
+//! Every argument is checked before anything is subscribed or created, the `--config` file
+//! too (readable, a regular file of at most [`MAX_CONFIG_BYTES`], UTF-8 text: it is embedded
+//! in the log as it is, read when the recording starts). Errors leave through one place
+//! ([`main`]), as `cbrc`'s do: one line `error: ...` (the error chain joined with ": ") on
+//! stderr, exit code 2 for bad arguments or input, 1 for failures of the machine (I/O,
+//! iceoryx2, a service another process created differently).
 
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use std::time::Duration;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Parser;
 
-use cbrc_recorder::recorder::{run, RecorderConfig};
+use cbrc_recorder::recorder::{run, RecordError, RecorderConfig};
 use cbrc_recorder::signal::{install_stop_handler, stop_requested};
 
 /// Record a cbrc instance's topics to MCAP (zstd chunks, ros2msg schemas, CDR messages).
@@ -52,29 +60,141 @@ struct Args {
     ready_file: Option<PathBuf>,
 }
 
-fn main() -> Result<()> {
-    let args = Args::parse();
+/// The largest `--config` file, in bytes: 16 MiB, the cap of `cbrc`'s configuration reader.
+const MAX_CONFIG_BYTES: u64 = 16 * 1024 * 1024;
+
+/// A failure of the machine rather than of the input (exit code 1).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct SystemError(String);
+
+/// 1 for failures of the machine (I/O, iceoryx2, the writer), 2 for bad arguments or input.
+fn exit_code_of(err: &anyhow::Error) -> u8 {
+    let system = err.chain().any(|e| {
+        e.is::<std::io::Error>()
+            || e.is::<SystemError>()
+            || e.downcast_ref::<RecordError>().is_some_and(|r| !matches!(r, RecordError::Config(_)))
+    });
+    if system {
+        1
+    } else {
+        2
+    }
+}
+
+fn main() -> ExitCode {
+    let args = match Args::try_parse() {
+        Ok(a) => a,
+        Err(e) if matches!(e.kind(), clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion) => {
+            e.exit()
+        }
+        Err(e) => {
+            // One line: clap's first lines name the argument and the value; the rest is a hint.
+            let text = e.render().to_string();
+            let first: Vec<&str> = text.lines().map(str::trim).take_while(|l| !l.is_empty()).collect();
+            eprintln!("{} (see --help)", first.join(" "));
+            return ExitCode::from(2);
+        }
+    };
+    match record(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            let msg = err.chain().map(|e| e.to_string()).collect::<Vec<_>>().join(": ");
+            eprintln!("error: {}", msg.replace('\n', " "));
+            ExitCode::from(exit_code_of(&err))
+        }
+    }
+}
+
+/// Checks `--config`: a readable regular file of at most [`MAX_CONFIG_BYTES`] holding UTF-8
+/// text. Not a pipe or a device: the recorder reads it when the recording starts, after the
+/// checks, and a stream would be read without end (`/dev/zero`) or be gone by then.
+fn check_config(p: &Path) -> Result<()> {
+    let shown = p.display();
+    let meta = std::fs::metadata(p).map_err(|e| anyhow::anyhow!("--config {shown}: cannot read it: {e}"))?;
+    if meta.is_dir() {
+        bail!("--config {shown} is a directory: give the crane configuration file (TOML) the stack runs with");
+    }
+    if !meta.is_file() {
+        bail!("--config {shown} is not a regular file (a pipe or a device): give the crane configuration file (TOML) the stack runs with");
+    }
+    if meta.len() > MAX_CONFIG_BYTES {
+        bail!("--config {shown} is larger than {} MiB, the most a configuration may be", MAX_CONFIG_BYTES >> 20);
+    }
+    let bytes = std::fs::read(p).map_err(|e| anyhow::anyhow!("--config {shown}: cannot read it: {e}"))?;
+    if let Err(e) = std::str::from_utf8(&bytes) {
+        bail!("--config {shown} is not UTF-8 text (byte {}): a configuration is a TOML file", e.valid_up_to());
+    }
+    Ok(())
+}
+
+/// Checks `--out FILE`: refused if it exists (unless `--overwrite`; never a directory), and its
+/// directory must exist.
+fn check_out(f: &Path, overwrite: bool) -> Result<()> {
+    let shown = f.display();
+    match std::fs::symlink_metadata(f) {
+        Ok(m) if m.is_dir() => bail!("--out {shown} is a directory: give a file name, or use --out-dir"),
+        Ok(_) if !overwrite => bail!("--out {shown} exists: give a new file name, or --overwrite to replace it"),
+        _ => {}
+    }
+    let dir = match f.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    match std::fs::metadata(dir) {
+        Ok(m) if m.is_dir() => Ok(()),
+        Ok(_) => bail!("--out {shown}: {} is not a directory", dir.display()),
+        Err(e) => bail!("--out {shown}: the directory {} cannot be used: {e}", dir.display()),
+    }
+}
+
+/// Checks `--ready-file FILE`: its directory must exist (the supervisor waits for the file).
+fn check_ready_file(f: &Path) -> Result<()> {
+    let dir = match f.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if std::fs::metadata(f).is_ok_and(|m| m.is_dir()) {
+        bail!("--ready-file {} is a directory: give a file name", f.display());
+    }
+    match std::fs::metadata(dir) {
+        Ok(m) if m.is_dir() => Ok(()),
+        _ => bail!("--ready-file {}: the directory {} does not exist", f.display(), dir.display()),
+    }
+}
+
+/// Checks every argument, then records until SIGINT or SIGTERM.
+fn record(args: Args) -> Result<()> {
     if args.flush_ms == 0 || args.flush_ms > 60_000 {
         bail!("--flush-ms must be 1 to 60000, got {}", args.flush_ms);
     }
     if args.poll_us < 50 || args.poll_us > 100_000 {
         bail!("--poll-us must be 50 to 100000, got {}", args.poll_us);
     }
-    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
-    install_stop_handler().context("installing the SIGINT/SIGTERM handler")?;
     let instance = match args.instance {
         Some(i) => i,
         None => std::env::var("CBRC_INSTANCE").unwrap_or_else(|_| cbrc_shm_schema::DEFAULT_INSTANCE.to_string()),
     };
     cbrc_shm_schema::check_instance(&instance)?;
+    if let Some(c) = &args.config {
+        check_config(c)?;
+    }
+    if let Some(f) = &args.ready_file {
+        check_ready_file(f)?;
+    }
     let out = match (&args.out, &args.out_dir) {
-        (Some(f), _) => f.clone(),
+        (Some(f), _) => {
+            check_out(f, args.overwrite)?;
+            f.clone()
+        }
         (None, Some(dir)) => {
             let prefix = args.prefix.clone().unwrap_or_else(|| format!("cbrc-{instance}"));
             new_file_in(dir, &prefix, std::time::SystemTime::now())?
         }
         (None, None) => bail!("give --out FILE.mcap or --out-dir DIR"),
     };
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
+    install_stop_handler().map_err(|e| SystemError(format!("installing the SIGINT/SIGTERM handler: {e}")))?;
     let mut config = RecorderConfig::new(instance, out);
     config.flush_every = Duration::from_millis(args.flush_ms);
     config.poll_every = Duration::from_micros(args.poll_us);
@@ -91,7 +211,16 @@ fn main() -> Result<()> {
             }
         }
     })
-    .with_context(|| format!("recording instance {} to {}", config.instance, config.out.display()))?;
+    .map_err(|e| {
+        // A configuration that went away after the checks is named as such, not as the log.
+        let about_config = matches!(&e, RecordError::Io { path, .. } if Some(path) == config.crane_config.as_ref());
+        let what = if about_config {
+            "--config".to_string()
+        } else {
+            format!("cannot record instance {} to {}", config.instance, config.out.display())
+        };
+        anyhow::Error::new(e).context(what)
+    })?;
     eprintln!("{} -> {}", stats.summary_line(), config.out.display());
     if let Some(e) = &stats.first_receive_error {
         eprintln!("cbrc-recorder: first receive error: {e}");
