@@ -2,7 +2,7 @@
 //! real-time benchmark.
 
 use super::metrics::{residual_swing_m, swing_magnitude_rad, SimMetrics, RESIDUAL_WINDOW_S};
-use super::params::{Axis, CableId, PlantError, PlantParams};
+use super::params::{Axis, CableId, NaiveMoveLimits, PlantError, PlantParams};
 use super::trajectory::{naive_move, Trajectory, TrajectoryError};
 use super::{command_range, LoadCellSample, Plant, Push, Start, Truth};
 use std::fmt::Write as _;
@@ -276,8 +276,12 @@ pub fn bench_realtime_factor(params: &PlantParams, simulated_s: f64) -> Result<f
     };
     let a = [ik(Axis::X, 0.3)?, ik(Axis::Y, -0.3)?];
     let b = [ik(Axis::X, -0.3)?, ik(Axis::Y, 0.3)?];
-    let (go, _) = naive_move(a, b, &params.naive_move_limits, 1e-3)?;
-    let (back, _) = naive_move(b, a, &params.naive_move_limits, 1e-3)?;
+    // Limits under which the motors never slip (the configured naive limits swing the load
+    // hard enough that a long run's slips walked a rotor out of the modelled range), so any
+    // length of run simulates the same back-and-forth.
+    let limits = NaiveMoveLimits { v_max_rad_s: 10.0, a_max_rad_s2: 15.0, j_max_rad_s3: 150.0 };
+    let (go, _) = naive_move(a, b, &limits, 1e-3)?;
+    let (back, _) = naive_move(b, a, &limits, 1e-3)?;
     let spr = [params.steps_per_rad(Axis::X), params.steps_per_rad(Axis::Y)];
     let steps = |al: [f64; 2]| [(al[0] * spr[0]).round() as i64, (al[1] * spr[1]).round() as i64];
     let mut plant = Plant::new(params, 1, Start::at_rest(steps(a)))?;
