@@ -648,7 +648,8 @@ fn bench_realtime_factor_runs() {
     assert!(bench_realtime_factor(&PlantParams::default(), 0.0).is_err());
     // A long run (many legs) stays in the modelled range: with the configured naive limits the
     // motors slipped, and from about 50 s on a rotor left the range.
-    assert!(bench_realtime_factor(&PlantParams::default(), 120.0).is_ok());
+    let prototype = PlantParams::from_config(&crate::config::CraneConfig::prototype()).unwrap();
+    bench_realtime_factor(&prototype, 120.0).unwrap();
 }
 
 /// The trace CSV: one header, one row per control period, the same number of fields in each,
