@@ -1323,7 +1323,7 @@ fn period_messages(
 /// repeated, on the plant with its load cells, published in the HAL's order (a cycle's samples,
 /// then its steps and truth), with the estimates a `cbrc-estimator` would have published.
 /// Returns the number of messages written.
-fn write_simulated_log(path: &Path, minutes: f64) -> Result<u64> {
+fn write_simulated_log(path: &Path, minutes: f64, terminating: fn() -> bool) -> Result<u64> {
     use cbrc_estimator::eval::{run_scenario, scenario};
     let cfg = CraneConfig::prototype();
     let mut sc = scenario("workspace")?;
@@ -1350,6 +1350,9 @@ fn write_simulated_log(path: &Path, minutes: f64) -> Result<u64> {
     let (mut seq_t, mut n) = (0u64, 0u64);
     let mut tension = Vec::new();
     for (k, (period, row)) in rec.periods.iter().zip(&trace).enumerate() {
+        if k % 4096 == 0 && terminating() {
+            bail!("interrupted while writing the simulated log");
+        }
         let s = period_messages(k, period, &mut seq_t, &mut tension);
         for m in &tension {
             online.on_tension(m);
@@ -1429,8 +1432,20 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
         (None, Some(t)) => t.path().join("bench-replay.mcap"),
         (None, None) => unreachable!("a temporary directory without --keep"),
     };
+    // Ctrl-C ends the benchmark between its steps, through the guards above (the scratch
+    // directory with its log of hundreds of MB; a half-written --keep file).
+    let terminating = cbrc_ipc::install_termination_flag();
+    let interrupted = || if terminating() { Err(anyhow!("interrupted")) } else { Ok(()) };
     let t0 = Instant::now();
-    let written = write_simulated_log(&path, a.minutes)?;
+    let written = match write_simulated_log(&path, a.minutes, terminating).and_then(|w| interrupted().map(|()| w)) {
+        Ok(w) => w,
+        Err(e) => {
+            if a.keep.is_some() {
+                let _ = std::fs::remove_file(&path);
+            }
+            return Err(e);
+        }
+    };
     let gen_s = t0.elapsed().as_secs_f64();
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     let load_before = load_average();
@@ -1439,6 +1454,7 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
     let mut runs = Vec::new();
     let mut last = None;
     for _ in 0..a.runs {
+        interrupted()?;
         let (report, cmp, timing) = replay_lockstep(&args)?;
         runs.push((report.wall_s, timing));
         last = Some((report, cmp));
@@ -1570,7 +1586,7 @@ mod tests {
     fn pipelined_and_buffered_replays_agree_byte_for_byte() {
         let dir = tempfile::tempdir().unwrap();
         let log = dir.path().join("sim.mcap");
-        write_simulated_log(&log, 0.1).unwrap();
+        write_simulated_log(&log, 0.1, || false).unwrap();
         let out = |name: &str| dir.path().join(name);
         let mut a = ReplayArgs::lockstep_of(log.clone());
         a.out = Some(out("p1.mcap"));
