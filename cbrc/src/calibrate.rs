@@ -17,6 +17,9 @@
 //!
 //! The fit is [`crate::swing_id::fit_damped_sinusoid`]. The value written is the load cell's
 //! where one sees the mode, else the estimator's.
+//!
+//! `--out` is the configuration with those two tables edited, so it may be the `--config` file
+//! itself (updated in place); it may not be the LOG (checked before the work).
 
 use crate::swing_id::{fit_damped_sinusoid, ModeFit};
 use anyhow::{anyhow, bail, Context, Result};
@@ -55,7 +58,8 @@ pub struct SwingArgs {
     /// Crane configuration (TOML); default: the embedded prototype.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Write the configuration with the measured [swing.x] and [swing.y] (only those keys edited).
+    /// Write the configuration with the measured [swing.x] and [swing.y] (only those keys edited);
+    /// may be the --config file (updated in place), not the LOG.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
     /// Print one JSON object.
@@ -268,6 +272,11 @@ pub fn record_live(instance: Option<&str>, duration_s: f64, cells: usize) -> Res
 
 /// `cbrc calibrate swing`.
 pub fn run_swing(a: &SwingArgs) -> Result<()> {
+    if let Some(p) = &a.out {
+        // `--out` may be the `--config` file: it is that file with two tables edited.
+        let log: Vec<(&str, &std::path::Path)> = a.log.as_deref().map(|l| ("the input log", l)).into_iter().collect();
+        crate::cmd_sim::check_outputs(&[("--out", p)], &log)?;
+    }
     let text = match &a.config {
         Some(p) => std::fs::read_to_string(p).map_err(|e| anyhow!("cannot read config {}: {e}", p.display()))?,
         None => cbrc_model::config::PROTOTYPE_TOML.to_string(),
@@ -275,9 +284,6 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
     let source = a.config.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "<prototype>".into());
     let cfg = CraneConfig::from_toml(&text, &source)?;
     crate::config_file::check_tables(&cfg, &source)?;
-    if let Some(p) = &a.out {
-        crate::cmd_sim::check_output_path("--out", p)?;
-    }
     let rec = if a.live {
         if !(a.duration.is_finite() && (5.0..=600.0).contains(&a.duration)) {
             bail!("--duration {}: allowed [5, 600] s", a.duration);
@@ -309,8 +315,11 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
             let edited = edit_config(&text, &reports)?;
             CraneConfig::from_toml(&edited, &p.display().to_string())
                 .map_err(|e| anyhow!("the measured values do not make a valid configuration: {e}"))?;
-            std::fs::write(p, edited).map_err(|e| crate::SystemError(format!("cannot write {}: {e}", p.display())))?;
-            Ok(())
+            crate::cmd_sim::write_output(p, || {
+                std::fs::write(p, edited)
+                    .map_err(|e| crate::SystemError(format!("cannot write {}: {e}", p.display())))?;
+                Ok(())
+            })
         })()
         .map(|()| Some(p))
         .map_err(|e| e.context("--out not written (the results are printed on stdout)")),

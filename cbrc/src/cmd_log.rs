@@ -9,6 +9,10 @@
 //! `cbrc replay`) refuse it, naming the damaged parts and `cbrc log recover`, rather than use
 //! part of it. An unfinished log (the recorder was killed) is read up to its last chunk, with a
 //! warning on stderr.
+//!
+//! No `-o` may be the input log (checked before anything is read or written, as the other
+//! commands' outputs are: [`crate::cmd_sim::check_outputs`]); `recover` also refuses an `-o`
+//! that exists. A write that fails leaves no partial output file it created.
 
 use std::io::{BufWriter, IsTerminal, Write};
 use std::path::{Path, PathBuf};
@@ -280,12 +284,34 @@ fn csv_field(v: &Value) -> String {
     }
 }
 
+/// The checks of `-o out` before a command on the log `path` reads it.
+fn check_out(path: &Path, out: &Path) -> Result<()> {
+    crate::cmd_sim::check_outputs(&[("-o", out)], &[("the input log", path)])
+}
+
 fn export(path: &Path, topic: &str, out: &Path, json: bool) -> Result<()> {
+    check_out(path, out)?;
     let s = read_log(path)?;
     refuse_damaged(&s)?;
     warn_unfinished(&s);
     let t = find_topic(&s, topic)?.clone();
     let layout = layout_of(&s, &t)?;
+    let (messages, rows, columns) = crate::cmd_sim::write_output(out, || write_csv(path, &t, &layout, out, json))?;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"topic": t.topic, "messages": messages, "rows": rows, "columns": columns,
+                               "out": out.display().to_string(), "complete": s.end == LogEnd::Complete})
+        );
+    } else {
+        println!("{}: {messages} messages, {rows} rows, {columns} columns -> {}", t.topic, out.display());
+    }
+    Ok(())
+}
+
+/// Writes topic `t` of the log `path` to the CSV file `out` (a progress bar unless `quiet`);
+/// returns the messages, rows and columns written.
+fn write_csv(path: &Path, t: &TopicSummary, layout: &Layout, out: &Path, quiet: bool) -> Result<(u64, u64, usize)> {
     let file = std::fs::File::create(out).with_context(|| format!("creating {}", out.display()))?;
     let mut w = BufWriter::new(file);
     let mut header: Vec<&str> = layout.columns.iter().map(|c| c.name.as_str()).collect();
@@ -293,7 +319,7 @@ fn export(path: &Path, topic: &str, out: &Path, json: bool) -> Result<()> {
         header.extend(r.columns.iter().map(|c| c.name.as_str()));
     }
     writeln!(w, "{}", header.join(",")).with_context(|| format!("writing {}", out.display()))?;
-    let bar = progress(t.count, &format!("export {}", t.topic), json);
+    let bar = progress(t.count, &format!("export {}", t.topic), quiet);
     let (mut messages, mut rows) = (0u64, 0u64);
     let mut write_err: Option<std::io::Error> = None;
     let mut line = String::new();
@@ -335,19 +361,11 @@ fn export(path: &Path, topic: &str, out: &Path, json: bool) -> Result<()> {
     })?;
     w.flush().with_context(|| format!("writing {}", out.display()))?;
     bar.finish_and_clear();
-    if json {
-        println!(
-            "{}",
-            serde_json::json!({"topic": t.topic, "messages": messages, "rows": rows, "columns": header.len(),
-                               "out": out.display().to_string(), "complete": s.end == LogEnd::Complete})
-        );
-    } else {
-        println!("{}: {messages} messages, {rows} rows, {} columns -> {}", t.topic, header.len(), out.display());
-    }
-    Ok(())
+    Ok((messages, rows, header.len()))
 }
 
 fn plot(path: &Path, topic: &str, fields: &[String], out: &Path) -> Result<()> {
+    check_out(path, out)?;
     let s = read_log(path)?;
     refuse_damaged(&s)?;
     warn_unfinished(&s);
@@ -396,19 +414,23 @@ fn plot(path: &Path, topic: &str, fields: &[String], out: &Path) -> Result<()> {
     let names: Vec<&str> = series.iter().map(|s| s.name.as_str()).collect();
     let title = format!("{}: {}", t.topic, names.join(", "));
     let y_label = names.join(", ");
-    crate::plot::LinePlot {
+    let plot = crate::plot::LinePlot {
         title: &title,
         x_label: "time since the topic's first message (s)",
         y_label: &y_label,
         series,
-    }
-    .write_svg(out)?;
+    };
+    crate::cmd_sim::write_output(out, || plot.write_svg(out))?;
     println!("{} -> {}", title, out.display());
     Ok(())
 }
 
 fn recover_cmd(input: &Path, out: &Path, json: bool) -> Result<()> {
-    let before = recover(input, out)?;
+    check_out(input, out)?;
+    if out.symlink_metadata().is_ok() {
+        bail!("-o {} exists: choose another output file (recover never overwrites a file)", out.display());
+    }
+    let before = crate::cmd_sim::write_output(out, || Ok(recover(input, out)?))?;
     let after = read_log(out)?;
     if json {
         println!(

@@ -2,6 +2,11 @@
 //! line. A thin layer: parse, call the library, print one JSON object (`--json`) or a short
 //! human summary, write the plot and the trajectory CSV when asked.
 //!
+//! The output paths are checked before planning (their directories exist, neither is a
+//! directory, the configuration file or the other: [`crate::cmd_sim::check_outputs`]). A write
+//! that fails still leaves the results printed, then is reported (exit 1), as `cbrc sim` does,
+//! and leaves no partial file it created.
+//!
 //! Residual swing, swing and tensions are measured by running the plan on the plant
 //! simulator (`cbrc_model::plant`), as `cbrc sim` would; the planner's own nonlinear model's
 //! figures are under `"model"` in the JSON.
@@ -12,11 +17,12 @@ use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::plant::CableId;
 use cbrc_planner::bench::{self, MOVES};
 use cbrc_planner::plant_eval::{plant_params, run_on_plant, snap_to_steps};
+use cbrc_planner::trajectory::TrajectoryRow;
 use cbrc_planner::{CraneState, PlanMode, PlanRequest, Planner, PlannerParams};
 use clap::ValueEnum;
 use serde_json::{json, Value};
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// A plan mode on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -119,6 +125,12 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
     if !(args.dt.is_finite() && (1e-4..=1.0).contains(&args.dt)) {
         return Err(anyhow!("--dt = {} is out of range: allowed 1e-4 to 1 s", args.dt));
     }
+    let outputs: Vec<(&str, &Path)> = [("--trajectory-out", &args.trajectory_out), ("--plot", &args.plot)]
+        .into_iter()
+        .filter_map(|(opt, p)| p.as_deref().map(|p| (opt, p)))
+        .collect();
+    let inputs: Vec<(&str, &Path)> = args.config.as_deref().map(|c| ("the --config file", c)).into_iter().collect();
+    crate::cmd_sim::check_outputs(&outputs, &inputs)?;
     let mode: PlanMode = args.mode.into();
     let planner = Planner::new(cfg, PlannerParams::from_config(cfg)?)?;
     let pp = plant_params(cfg)?;
@@ -142,50 +154,10 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
     let mut swing_trace = Vec::new();
     let plant = run_on_plant(&pp, &plan.trajectory, &start, 5.0, Some(&mut swing_trace))?;
     let rows = plan.trajectory.rows(planner.model(), args.dt)?;
-    if let Some(path) = &args.trajectory_out {
-        let mut csv = String::from("t,alpha_x,alpha_y,dalpha_x,dalpha_y,ddalpha_x,ddalpha_y,x,y,ddx,ddy\n");
-        for r in &rows {
-            let _ = writeln!(
-                csv,
-                "{},{},{},{},{},{},{},{},{},{},{}",
-                r.t_s,
-                r.alpha.x.alpha_rad,
-                r.alpha.y.alpha_rad,
-                r.alpha.x.dalpha_rad_s,
-                r.alpha.y.dalpha_rad_s,
-                r.alpha.x.ddalpha_rad_s2,
-                r.alpha.y.ddalpha_rad_s2,
-                r.position_m[0],
-                r.position_m[1],
-                r.accel_m_s2[0],
-                r.accel_m_s2[1]
-            );
-        }
-        std::fs::write(path, csv).with_context(|| format!("cannot write {}", path.display()))?;
-    }
-    if let Some(path) = &args.plot {
-        let len = 0.5 * (planner.model().axis(Axis::X).swing.length_m + planner.model().axis(Axis::Y).swing.length_m);
-        LinePlot {
-            title: &format!("cbrc plan ({}), {:.3} s", mode.name(), plan.duration_s),
-            x_label: "time  [s]",
-            y_label: "position, swing displacement  [m]",
-            series: vec![
-                Series {
-                    name: "x (commanded)".into(),
-                    points: rows.iter().map(|r| (r.t_s, r.position_m[0])).collect(),
-                },
-                Series {
-                    name: "y (commanded)".into(),
-                    points: rows.iter().map(|r| (r.t_s, r.position_m[1])).collect(),
-                },
-                Series {
-                    name: "swing displacement ℓ·|φ| (plant)".into(),
-                    points: swing_trace.iter().step_by(5).map(|&(t, s)| (t, len * s)).collect(),
-                },
-            ],
-        }
-        .write_svg(path)?;
-    }
+    // Write the files, then print the results whatever happened to them, then report a failure.
+    let title = format!("cbrc plan ({}), {:.3} s", mode.name(), plan.duration_s);
+    let len = 0.5 * (planner.model().axis(Axis::X).swing.length_m + planner.model().axis(Axis::Y).swing.length_m);
+    let failure = write_files(args, &rows, &title, &swing_trace, len);
     let ev = &plan.evaluation;
     let value = json!({
         "mode": mode.name(),
@@ -238,7 +210,77 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
             eprintln!("{warning}");
         }
     }
-    Ok(())
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+/// Writes `--trajectory-out` and `--plot` (the commanded positions and the plant's swing
+/// displacement `len_m`·|φ| of `swing_trace`); returns the first failure, saying what was not
+/// written.
+fn write_files(
+    args: &PlanArgs,
+    rows: &[TrajectoryRow],
+    title: &str,
+    swing_trace: &[(f64, f64)],
+    len_m: f64,
+) -> Option<anyhow::Error> {
+    let not_written =
+        |opt: &str, e: anyhow::Error| e.context(format!("{opt} not written (the results are printed on stdout)"));
+    let mut failure = None;
+    if let Some(path) = &args.trajectory_out {
+        let write =
+            || std::fs::write(path, trajectory_csv(rows)).with_context(|| format!("cannot write {}", path.display()));
+        failure = crate::cmd_sim::write_output(path, write).err().map(|e| not_written("--trajectory-out", e));
+    }
+    if let Some(path) = &args.plot {
+        let plot = LinePlot {
+            title,
+            x_label: "time  [s]",
+            y_label: "position, swing displacement  [m]",
+            series: vec![
+                Series {
+                    name: "x (commanded)".into(),
+                    points: rows.iter().map(|r| (r.t_s, r.position_m[0])).collect(),
+                },
+                Series {
+                    name: "y (commanded)".into(),
+                    points: rows.iter().map(|r| (r.t_s, r.position_m[1])).collect(),
+                },
+                Series {
+                    name: "swing displacement ℓ·|φ| (plant)".into(),
+                    points: swing_trace.iter().step_by(5).map(|&(t, s)| (t, len_m * s)).collect(),
+                },
+            ],
+        };
+        let result = crate::cmd_sim::write_output(path, || plot.write_svg(path));
+        failure = failure.or_else(|| result.err().map(|e| not_written("--plot", e)));
+    }
+    failure
+}
+
+/// The trajectory as CSV: the header, then one row per sample.
+fn trajectory_csv(rows: &[TrajectoryRow]) -> String {
+    let mut csv = String::from("t,alpha_x,alpha_y,dalpha_x,dalpha_y,ddalpha_x,ddalpha_y,x,y,ddx,ddy\n");
+    for r in rows {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{},{}",
+            r.t_s,
+            r.alpha.x.alpha_rad,
+            r.alpha.y.alpha_rad,
+            r.alpha.x.dalpha_rad_s,
+            r.alpha.y.dalpha_rad_s,
+            r.alpha.x.ddalpha_rad_s2,
+            r.alpha.y.ddalpha_rad_s2,
+            r.position_m[0],
+            r.position_m[1],
+            r.accel_m_s2[0],
+            r.accel_m_s2[1]
+        );
+    }
+    csv
 }
 
 /// The configuration's name of a cable by its index in the plant's order ([`CableId::ALL`]).

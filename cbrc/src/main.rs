@@ -275,7 +275,9 @@ fn run() -> ExitCode {
     };
     let result = match cli.command {
         Command::Design(cmd) => design::run(cmd),
-        Command::Sim(c) => plant_params(c.config.as_deref()).and_then(|p| cmd_sim::run(&c.sim, &p)),
+        Command::Sim(c) => {
+            plant_params(c.config.as_deref()).and_then(|p| cmd_sim::run(&c.sim, &p, c.config.as_deref()))
+        }
         Command::Bench(BenchCommand::Sim(a)) => bench_sim(&a),
         Command::Bench(BenchCommand::Ipc(a)) => bench_ipc::run(&a),
         Command::Bench(BenchCommand::Replay(a)) => replay::bench(&a),

@@ -33,6 +33,13 @@
 //! The input configuration's own parameters (`default`) are always evaluated first. Every
 //! evaluation is deterministic for `--seed` (the plant's noise), and candidates are generated
 //! and ranked without regard to which thread finished first: the same seed gives the same result.
+//!
+//! # Outputs
+//! `--out` is the input configuration with the changed `[planner]` keys edited, so it may be the
+//! `--config` file itself (updated in place). Checked before the search: neither output is the
+//! `--moves` file, `--plot` is not the `--config` file, and the two are not the same file
+//! ([`crate::cmd_sim::check_outputs`]'s parts). A file that cannot be written is reported after
+//! the results are printed, and no partial file the command created is left.
 
 use crate::closed_loop::{run_set, LoopOptions, MoveScore, SetScore};
 use crate::moves::{load_moves, Move};
@@ -114,7 +121,8 @@ pub struct TuneArgs {
     /// Write the trade-off plot (duration against residual swing, Pareto front marked) as SVG.
     #[arg(long, value_name = "FILE.svg")]
     pub plot: Option<PathBuf>,
-    /// Write the configuration with the best parameters (only the changed keys of the input edited).
+    /// Write the configuration with the best parameters (only the changed keys of the input edited);
+    /// may be the --config file (updated in place), not the --moves file or the --plot.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
 }
@@ -709,8 +717,33 @@ pub fn jobs_of(jobs: Option<usize>) -> Result<usize> {
     }
 }
 
+/// The checks of `--plot` and `--out` before the search: writable, neither the `--moves` file,
+/// the plot not the `--config` file (which `--out` may update in place), not the same file.
+fn check_outputs(a: &TuneArgs) -> Result<()> {
+    use crate::cmd_sim::{check_distinct_outputs, check_not_input, check_output_path};
+    let moves: Vec<(&str, &Path)> = a.moves.as_deref().map(|m| ("the --moves file", m)).into_iter().collect();
+    let mut inputs = moves.clone();
+    inputs.extend(a.config.as_deref().map(|c| ("the --config file", c)));
+    if let Some(p) = &a.plot {
+        if p.extension().and_then(|e| e.to_str()) != Some("svg") {
+            bail!("--plot {}: the plot is SVG: give a file name ending in .svg", p.display());
+        }
+        check_output_path("--plot", p)?;
+        check_not_input("--plot", p, &inputs)?;
+    }
+    if let Some(p) = &a.out {
+        check_output_path("--out", p)?;
+        check_not_input("--out", p, &moves)?;
+    }
+    if let (Some(plot), Some(out)) = (&a.plot, &a.out) {
+        check_distinct_outputs(&[("--plot", plot), ("--out", out)])?;
+    }
+    Ok(())
+}
+
 /// `cbrc tune`.
 pub fn run(a: &TuneArgs) -> Result<()> {
+    check_outputs(a)?;
     let text = match &a.config {
         Some(p) => std::fs::read_to_string(p).map_err(|e| anyhow!("cannot read config {}: {e}", p.display()))?,
         None => cbrc_model::config::PROTOTYPE_TOML.to_string(),
@@ -748,15 +781,6 @@ pub fn run(a: &TuneArgs) -> Result<()> {
     if !(min_margin_n.is_finite() && (-100.0..=100.0).contains(&min_margin_n)) {
         bail!("--min-margin-n {min_margin_n}: allowed [-100, 100]");
     }
-    if let Some(p) = &a.plot {
-        if p.extension().and_then(|e| e.to_str()) != Some("svg") {
-            bail!("--plot {}: the plot is SVG: give a file name ending in .svg", p.display());
-        }
-        crate::cmd_sim::check_output_path("--plot", p)?;
-    }
-    if let Some(p) = &a.out {
-        crate::cmd_sim::check_output_path("--out", p)?;
-    }
     let tuner = Tuner {
         cfg: &cfg,
         moves: &moves,
@@ -779,7 +803,7 @@ pub fn run(a: &TuneArgs) -> Result<()> {
     // lost), then report the first failure.
     let mut failure: Option<anyhow::Error> = None;
     let plot_written = match &a.plot {
-        Some(p) => match write_plot(p, &out, default, best, &pareto) {
+        Some(p) => match crate::cmd_sim::write_output(p, || write_plot(p, &out, default, best, &pareto)) {
             Ok(()) => true,
             Err(e) => {
                 failure = Some(e.context("--plot not written (the results are printed on stdout)"));
@@ -789,7 +813,7 @@ pub fn run(a: &TuneArgs) -> Result<()> {
         None => false,
     };
     let out_written = match &a.out {
-        Some(p) => match write_config(p, &text, &base, &best.params) {
+        Some(p) => match crate::cmd_sim::write_output(p, || write_config(p, &text, &base, &best.params)) {
             Ok(()) => true,
             Err(e) => {
                 failure = failure.or(Some(e.context("--out not written (the results are printed on stdout)")));
