@@ -278,7 +278,7 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
         crate::cmd_sim::check_outputs(&[("--out", p)], &log)?;
     }
     let text = match &a.config {
-        Some(p) => std::fs::read_to_string(p).map_err(|e| anyhow!("cannot read config {}: {e}", p.display()))?,
+        Some(p) => crate::config_file::read_text(p)?,
         None => cbrc_model::config::PROTOTYPE_TOML.to_string(),
     };
     let source = a.config.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "<prototype>".into());

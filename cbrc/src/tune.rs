@@ -745,7 +745,7 @@ fn check_outputs(a: &TuneArgs) -> Result<()> {
 pub fn run(a: &TuneArgs) -> Result<()> {
     check_outputs(a)?;
     let text = match &a.config {
-        Some(p) => std::fs::read_to_string(p).map_err(|e| anyhow!("cannot read config {}: {e}", p.display()))?,
+        Some(p) => crate::config_file::read_text(p)?,
         None => cbrc_model::config::PROTOTYPE_TOML.to_string(),
     };
     let source = a.config.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "<prototype>".into());
