@@ -224,7 +224,10 @@ fn exit_code_of(err: &anyhow::Error) -> u8 {
     let system = err.chain().any(|e| {
         e.is::<std::io::Error>()
             || e.is::<SystemError>()
-            || matches!(e.downcast_ref(), Some(cbrc_recorder::ReadError::Io { .. }))
+            || matches!(
+                e.downcast_ref(),
+                Some(cbrc_recorder::ReadError::Io { .. } | cbrc_recorder::ReadError::Write { .. })
+            )
             || matches!(e.downcast_ref(), Some(cbrc_recorder::RecordError::Io { .. }))
     });
     if system {

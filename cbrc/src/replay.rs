@@ -1130,7 +1130,16 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         let inputs = read_buffered(&a.log, true)?;
         return realtime(a, &inputs, wall0);
     }
-    let (report, cmp, _) = replay_lockstep(a)?;
+    let (report, cmp, _) = match replay_lockstep(a) {
+        Ok(v) => v,
+        Err(e) => {
+            // The output did not exist (checked above): what is there is this run's, unfinished.
+            if let Some(o) = &a.out {
+                let _ = std::fs::remove_file(o);
+            }
+            return Err(e);
+        }
+    };
     if let Some((_, seq)) = cmp.first_compared.filter(|f| f.1 != 1) {
         eprintln!(
             "note: the log begins after the recorded estimator started (its first estimate here is number {seq}): \

@@ -227,8 +227,9 @@ fn a_failed_write_leaves_no_partial_file() {
     let d = dir.path();
     make_log(d, "b.mcap");
     make_trajectory(d, "p.csv");
-    let cases: [(&[&str], &str); 3] = [
+    let cases: [(&[&str], &str); 4] = [
         (&["sim", "p.csv", "--trace", "tr.csv"], "tr.csv"),
+        (&["replay", "b.mcap", "-o", "r.mcap"], "r.mcap"),
         (&["log", "export", "b.mcap", "--topic", "hal/steps", "-o", "e.csv"], "e.csv"),
         (&["plan", "--from", "0,0", "--to", "0.1,0.1", "--trajectory-out", "t.csv"], "t.csv"),
     ];

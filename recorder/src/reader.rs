@@ -1335,7 +1335,11 @@ struct Rewrite {
 
 impl Rewrite {
     fn err(&self, e: McapError) -> ReadError {
-        ReadError::Write { path: self.out.clone(), reason: e.to_string() }
+        let reason = match e {
+            McapError::Io(io) => io.to_string(),
+            e => e.to_string(),
+        };
+        ReadError::Write { path: self.out.clone(), reason }
     }
 }
 

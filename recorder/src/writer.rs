@@ -138,8 +138,13 @@ impl LogWriter {
     }
 }
 
+/// The writer's error: an I/O failure as one (its cause in the message, "No space left on
+/// device", and a failure of the machine, exit 1), anything else as the MCAP writer's.
 fn mcap_err(path: &Path, e: mcap::McapError) -> RecordError {
-    RecordError::Mcap { path: path.to_path_buf(), error: e }
+    match e {
+        mcap::McapError::Io(error) => RecordError::Io { path: path.to_path_buf(), error },
+        e => RecordError::Mcap { path: path.to_path_buf(), error: e },
+    }
 }
 
 #[cfg(test)]
