@@ -275,7 +275,7 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
     if let Some(p) = &a.out {
         // `--out` may be the `--config` file: it is that file with two tables edited.
         let log: Vec<(&str, &std::path::Path)> = a.log.as_deref().map(|l| ("the input log", l)).into_iter().collect();
-        crate::cmd_sim::check_outputs(&[("--out", p)], &log)?;
+        crate::outputs::check_outputs(&[("--out", p)], &log)?;
     }
     let text = match &a.config {
         Some(p) => crate::config_file::read_text(p)?,
@@ -315,7 +315,7 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
             let edited = edit_config(&text, &reports)?;
             CraneConfig::from_toml(&edited, &p.display().to_string())
                 .map_err(|e| anyhow!("the measured values do not make a valid configuration: {e}"))?;
-            crate::cmd_sim::write_output(p, || {
+            crate::outputs::write_output(p, || {
                 std::fs::write(p, edited)
                     .map_err(|e| crate::SystemError(format!("cannot write {}: {e}", p.display())))?;
                 Ok(())

@@ -11,7 +11,7 @@
 //! warning on stderr.
 //!
 //! No `-o` may be the input log (checked before anything is read or written, as the other
-//! commands' outputs are: [`crate::cmd_sim::check_outputs`]); `recover` also refuses an `-o`
+//! commands' outputs are: [`crate::outputs::check_outputs`]); `recover` also refuses an `-o`
 //! that exists. A write that fails leaves no partial output file it created.
 
 use std::io::{BufWriter, IsTerminal, Write};
@@ -286,7 +286,7 @@ fn csv_field(v: &Value) -> String {
 
 /// The checks of `-o out` before a command on the log `path` reads it.
 fn check_out(path: &Path, out: &Path) -> Result<()> {
-    crate::cmd_sim::check_outputs(&[("-o", out)], &[("the input log", path)])
+    crate::outputs::check_outputs(&[("-o", out)], &[("the input log", path)])
 }
 
 fn export(path: &Path, topic: &str, out: &Path, json: bool) -> Result<()> {
@@ -296,7 +296,7 @@ fn export(path: &Path, topic: &str, out: &Path, json: bool) -> Result<()> {
     warn_unfinished(&s);
     let t = find_topic(&s, topic)?.clone();
     let layout = layout_of(&s, &t)?;
-    let (messages, rows, columns) = crate::cmd_sim::write_output(out, || write_csv(path, &t, &layout, out, json))?;
+    let (messages, rows, columns) = crate::outputs::write_output(out, || write_csv(path, &t, &layout, out, json))?;
     if json {
         println!(
             "{}",
@@ -420,7 +420,7 @@ fn plot(path: &Path, topic: &str, fields: &[String], out: &Path) -> Result<()> {
         y_label: &y_label,
         series,
     };
-    crate::cmd_sim::write_output(out, || plot.write_svg(out))?;
+    crate::outputs::write_output(out, || plot.write_svg(out))?;
     println!("{} -> {}", title, out.display());
     Ok(())
 }
@@ -430,7 +430,7 @@ fn recover_cmd(input: &Path, out: &Path, json: bool) -> Result<()> {
     if out.symlink_metadata().is_ok() {
         bail!("-o {} exists: choose another output file (recover never overwrites a file)", out.display());
     }
-    let before = crate::cmd_sim::write_output(out, || Ok(recover(input, out)?))?;
+    let before = crate::outputs::write_output(out, || Ok(recover(input, out)?))?;
     let after = read_log(out)?;
     if json {
         println!(

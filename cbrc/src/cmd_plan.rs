@@ -3,7 +3,7 @@
 //! human summary, write the plot and the trajectory CSV when asked.
 //!
 //! The output paths are checked before planning (their directories exist, neither is a
-//! directory, the configuration file or the other: [`crate::cmd_sim::check_outputs`]). A write
+//! directory, the configuration file or the other: [`crate::outputs::check_outputs`]). A write
 //! that fails still leaves the results printed, then is reported (exit 1), as `cbrc sim` does,
 //! and leaves no partial file it created.
 //!
@@ -130,7 +130,7 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
         .filter_map(|(opt, p)| p.as_deref().map(|p| (opt, p)))
         .collect();
     let inputs: Vec<(&str, &Path)> = args.config.as_deref().map(|c| ("the --config file", c)).into_iter().collect();
-    crate::cmd_sim::check_outputs(&outputs, &inputs)?;
+    crate::outputs::check_outputs(&outputs, &inputs)?;
     let mode: PlanMode = args.mode.into();
     let planner = Planner::new(cfg, PlannerParams::from_config(cfg)?)?;
     let pp = plant_params(cfg)?;
@@ -232,7 +232,7 @@ fn write_files(
     if let Some(path) = &args.trajectory_out {
         let write =
             || std::fs::write(path, trajectory_csv(rows)).with_context(|| format!("cannot write {}", path.display()));
-        failure = crate::cmd_sim::write_output(path, write).err().map(|e| not_written("--trajectory-out", e));
+        failure = crate::outputs::write_output(path, write).err().map(|e| not_written("--trajectory-out", e));
     }
     if let Some(path) = &args.plot {
         let plot = LinePlot {
@@ -254,7 +254,7 @@ fn write_files(
                 },
             ],
         };
-        let result = crate::cmd_sim::write_output(path, || plot.write_svg(path));
+        let result = crate::outputs::write_output(path, || plot.write_svg(path));
         failure = failure.or_else(|| result.err().map(|e| not_written("--plot", e)));
     }
     failure

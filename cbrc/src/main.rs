@@ -16,6 +16,7 @@ mod config_file;
 mod demo;
 mod design;
 mod moves;
+mod outputs;
 #[allow(dead_code)] // `significant_swing` is for the planner process, which includes the module too
 mod plan_link;
 mod plot;

@@ -1130,15 +1130,10 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         let inputs = read_buffered(&a.log, true)?;
         return realtime(a, &inputs, wall0);
     }
-    let (report, cmp, _) = match replay_lockstep(a) {
-        Ok(v) => v,
-        Err(e) => {
-            // The output did not exist (checked above): what is there is this run's, unfinished.
-            if let Some(o) = &a.out {
-                let _ = std::fs::remove_file(o);
-            }
-            return Err(e);
-        }
+    // A failed replay leaves no unfinished output (the output did not exist: checked above).
+    let (report, cmp, _) = match &a.out {
+        Some(o) => crate::outputs::write_output(o, || replay_lockstep(a))?,
+        None => replay_lockstep(a)?,
     };
     if let Some((_, seq)) = cmp.first_compared.filter(|f| f.1 != 1) {
         eprintln!(
@@ -1432,7 +1427,7 @@ pub fn bench(a: &BenchReplayArgs) -> Result<()> {
         if k.exists() {
             bail!("--keep {}: the file exists; give a new file name (a kept log is never overwritten)", k.display());
         }
-        crate::cmd_sim::check_output_path("--keep", k)?;
+        crate::outputs::check_output_path("--keep", k)?;
     }
     // The temporary directory goes when this does, on every path out (errors included).
     let temp = if a.keep.is_none() { Some(ScratchDir::create("cbrc-bench-replay")?) } else { None };

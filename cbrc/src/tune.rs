@@ -38,7 +38,7 @@
 //! `--out` is the input configuration with the changed `[planner]` keys edited, so it may be the
 //! `--config` file itself (updated in place). Checked before the search: neither output is the
 //! `--moves` file, `--plot` is not the `--config` file, and the two are not the same file
-//! ([`crate::cmd_sim::check_outputs`]'s parts). A file that cannot be written is reported after
+//! ([`crate::outputs::check_outputs`]'s parts). A file that cannot be written is reported after
 //! the results are printed, and no partial file the command created is left.
 
 use crate::closed_loop::{run_set, LoopOptions, MoveScore, SetScore};
@@ -720,7 +720,7 @@ pub fn jobs_of(jobs: Option<usize>) -> Result<usize> {
 /// The checks of `--plot` and `--out` before the search: writable, neither the `--moves` file,
 /// the plot not the `--config` file (which `--out` may update in place), not the same file.
 fn check_outputs(a: &TuneArgs) -> Result<()> {
-    use crate::cmd_sim::{check_distinct_outputs, check_not_input, check_output_path};
+    use crate::outputs::{check_distinct_outputs, check_not_input, check_output_path};
     let moves: Vec<(&str, &Path)> = a.moves.as_deref().map(|m| ("the --moves file", m)).into_iter().collect();
     let mut inputs = moves.clone();
     inputs.extend(a.config.as_deref().map(|c| ("the --config file", c)));
@@ -803,7 +803,7 @@ pub fn run(a: &TuneArgs) -> Result<()> {
     // lost), then report the first failure.
     let mut failure: Option<anyhow::Error> = None;
     let plot_written = match &a.plot {
-        Some(p) => match crate::cmd_sim::write_output(p, || write_plot(p, &out, default, best, &pareto)) {
+        Some(p) => match crate::outputs::write_output(p, || write_plot(p, &out, default, best, &pareto)) {
             Ok(()) => true,
             Err(e) => {
                 failure = Some(e.context("--plot not written (the results are printed on stdout)"));
@@ -813,7 +813,7 @@ pub fn run(a: &TuneArgs) -> Result<()> {
         None => false,
     };
     let out_written = match &a.out {
-        Some(p) => match crate::cmd_sim::write_output(p, || write_config(p, &text, &base, &best.params)) {
+        Some(p) => match crate::outputs::write_output(p, || write_config(p, &text, &base, &best.params)) {
             Ok(()) => true,
             Err(e) => {
                 failure = failure.or(Some(e.context("--out not written (the results are printed on stdout)")));

@@ -140,8 +140,7 @@ pub fn subscriber<T: Debug + ZeroCopySend + Message>(
     instance: &str,
     topic: &str,
 ) -> Result<Sub<T>, IpcError> {
-    let svc = service_of::<T>(node, instance, topic)?;
-    svc.subscriber_builder().create().map_err(|e| iox("create subscriber", topic, e))
+    subscriber_with::<T>(node, instance, topic, None)
 }
 
 /// A subscriber of `T` on `cbrc/<instance>/<topic>` that takes none of the service's history:
@@ -153,8 +152,23 @@ pub fn live_subscriber<T: Debug + ZeroCopySend + Message>(
     instance: &str,
     topic: &str,
 ) -> Result<Sub<T>, IpcError> {
+    subscriber_with::<T>(node, instance, topic, Some(0))
+}
+
+/// A subscriber taking `history` samples of the service's history (`None`: the service's).
+fn subscriber_with<T: Debug + ZeroCopySend + Message>(
+    node: &CbrcNode,
+    instance: &str,
+    topic: &str,
+    history: Option<usize>,
+) -> Result<Sub<T>, IpcError> {
     let svc = service_of::<T>(node, instance, topic)?;
-    svc.subscriber_builder().history_request(0).create().map_err(|e| iox("create subscriber", topic, e))
+    let builder = svc.subscriber_builder();
+    let builder = match history {
+        Some(h) => builder.history_request(h),
+        None => builder,
+    };
+    builder.create().map_err(|e| iox("create subscriber", topic, e))
 }
 
 fn command_service(
