@@ -2,7 +2,8 @@
 //! command's inputs (the same file by any name: symlink, hard link, `./`) or another of its
 //! outputs, with one line and exit code 2, the input left as it was; `cbrc log recover` refuses
 //! an existing output the same way; `cbrc plan` prints its results when a file cannot be
-//! written; a write that fails leaves no partial file the command created.
+//! written; a write that fails leaves no partial file the command created, and a file it
+//! rewrote holds what it held before.
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -240,11 +241,11 @@ fn a_failed_write_leaves_no_partial_file() {
         assert!(err.contains("File too large"), "cbrc {args:?}: {err}");
         assert!(!d.join(file).exists(), "cbrc {args:?}: a partial {file} was left");
     }
-    // A file that existed is not removed (what was in it is lost, as with any overwrite).
+    // A file that existed keeps what it held.
     std::fs::write(d.join("keep.csv"), "old\n").unwrap();
     let args = ["sim", "p.csv", "--trace", "keep.csv"];
     let out = cbrc_in_small_fs(d, 8, &args);
     assert_eq!(out.status.code(), Some(1), "cbrc {args:?}: {}", stderr(&out));
     assert!(String::from_utf8_lossy(&out.stdout).contains("steps lost"), "the results are printed");
-    assert!(d.join("keep.csv").exists());
+    assert_eq!(std::fs::read_to_string(d.join("keep.csv")).unwrap(), "old\n", "the old content is kept");
 }
