@@ -2,24 +2,20 @@
 //! binary and the process binaries of this crate read a configuration file (`model`
 //! itself does no I/O). A file that cannot be read is an input error naming its path.
 //!
-//! At most [`MAX_CONFIG_BYTES`] (16 MiB) are read: a larger input, or one that never ends
-//! (`/dev/zero`), is refused naming the file and the cap, after reading no more than that. Any
-//! readable file is taken, pipes too (`--config /dev/stdin`).
+//! At most 16 MiB are read ([`cbrc_ipc::read_config_text`], which every process uses): a larger
+//! input, or one that never ends (`/dev/zero`), is refused naming the file and the cap, after
+//! reading no more than that. Any readable file is taken, pipes too (`--config /dev/stdin`).
 //!
 //! The optional tables that `model` keeps unparsed (`[planner]`, the fields of
 //! [`cbrc_planner::params::PlannerParams`]) are checked here too, so every command that takes
 //! `--config` refuses an unknown key or a value out of range with the same message, naming
 //! the file, the key, the value and what is allowed — not only the commands that plan.
 
-use anyhow::{anyhow, bail, Result};
+use anyhow::{bail, Result};
 use cbrc_model::config::CraneConfig;
 use cbrc_planner::error::PlannerError;
 use cbrc_planner::params::PlannerParams;
-use std::io::Read;
 use std::path::Path;
-
-/// The largest configuration read, in bytes: 16 MiB (the prototype's file is a few kB).
-pub const MAX_CONFIG_BYTES: u64 = 16 * 1024 * 1024;
 
 /// The configuration at `path`, or the embedded prototype when there is none.
 pub fn load(path: Option<&Path>) -> Result<CraneConfig> {
@@ -35,20 +31,10 @@ pub fn load(path: Option<&Path>) -> Result<CraneConfig> {
     }
 }
 
-/// The text of the configuration file `p`: at most [`MAX_CONFIG_BYTES`], UTF-8. Every failure
-/// is an input error naming the file.
+/// The text of the configuration file `p`: at most 16 MiB, UTF-8
+/// ([`cbrc_ipc::read_config_text`]). Every failure is an input error naming the file.
 pub fn read_text(p: &Path) -> Result<String> {
-    let shown = p.display();
-    let file = std::fs::File::open(p).map_err(|e| anyhow!("cannot read config {shown}: {e}"))?;
-    let mut bytes = Vec::new();
-    file.take(MAX_CONFIG_BYTES + 1).read_to_end(&mut bytes).map_err(|e| anyhow!("cannot read config {shown}: {e}"))?;
-    if bytes.len() as u64 > MAX_CONFIG_BYTES {
-        bail!("config {shown} is larger than {} MiB, the most a configuration may be", MAX_CONFIG_BYTES >> 20);
-    }
-    String::from_utf8(bytes).map_err(|e| {
-        let at = e.utf8_error().valid_up_to();
-        anyhow!("config {shown} is not UTF-8 text (byte {at}): a configuration is a TOML file")
-    })
+    Ok(cbrc_ipc::read_config_text(p)?)
 }
 
 /// Checks the optional tables of a configuration read from `source` (a file name for the

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// The cap of the configuration reader (`config_file::MAX_CONFIG_BYTES`).
+/// The cap of the configuration reader (`cbrc_ipc::MAX_CONFIG_BYTES`).
 const MAX_CONFIG_BYTES: usize = 16 * 1024 * 1024;
 
 fn prototype() -> String {
@@ -148,6 +148,18 @@ fn a_configuration_is_read_up_to_16_mib() {
     std::fs::write(&binary, [0xffu8, 0xfe]).unwrap();
     let line = refused(&ik_with(binary.to_str().unwrap(), None), "binary");
     assert!(line.contains("is not UTF-8 text"), "{line}");
+    // The HAL and the MCU emulator read theirs the same way (they read /dev/zero to the end).
+    let instance = format!("cfgcap-{}", std::process::id());
+    for (bin, args) in [
+        (env!("CARGO_BIN_EXE_cbrc-hal"), vec!["--instance", &instance, "--config", "/dev/zero"]),
+        (env!("CARGO_BIN_EXE_cbrc-mcu-emu"), vec!["--config", "/dev/zero"]),
+    ] {
+        let line = refused(&run_with(Path::new(bin), &args, None), bin);
+        assert!(
+            line.ends_with("error: config /dev/zero is larger than 16 MiB, the most a configuration may be"),
+            "{line}"
+        );
+    }
 }
 
 /// A `cbrc` of its own in `dir/bin` (a hard link, else a copy) with stand-ins for the process

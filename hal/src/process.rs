@@ -16,7 +16,7 @@ use crate::serial_backend::{SerialBackend, SerialConfig};
 use crate::sim_backend::SimBackend;
 use crate::stop::BrakeLimits;
 use crate::timing::{monotonic_ns, Deadline, PeriodStats, SlotCounter};
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, Result};
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::hmcm::ArcModel;
 use cbrc_shm_schema::{
@@ -84,7 +84,7 @@ fn load_config(path: Option<&std::path::Path>) -> Result<CraneConfig> {
     match path {
         None => Ok(CraneConfig::prototype()),
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read config {}", p.display()))?;
+            let text = cbrc_ipc::read_config_text(p)?;
             Ok(CraneConfig::from_toml(&text, &p.display().to_string())?)
         }
     }

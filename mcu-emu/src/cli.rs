@@ -225,7 +225,7 @@ fn run() -> Result<()> {
     let cfg = match &args.config {
         None => CraneConfig::prototype(),
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read config {}", p.display()))?;
+            let text = cbrc_ipc::read_config_text(p)?;
             CraneConfig::from_toml(&text, &p.display().to_string())?
         }
     };
