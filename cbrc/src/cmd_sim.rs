@@ -31,6 +31,7 @@ use cbrc_model::plant::{
     RunOutput, SCurve, Trajectory, RESIDUAL_WINDOW_S,
 };
 use plotters::prelude::*;
+use std::io::ErrorKind;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -272,7 +273,13 @@ pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams, config: Opti
     check_outputs(&outputs(args), &inputs)?;
     let traj = match (&args.trajectory, args.from, args.to) {
         (Some(path), _, _) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+            // A path that is wrong is bad input; another read error a failure of the machine.
+            let text = std::fs::read_to_string(path).map_err(|e| match e.kind() {
+                ErrorKind::NotFound | ErrorKind::PermissionDenied | ErrorKind::IsADirectory => {
+                    anyhow!("cannot read {}: {e}", path.display())
+                }
+                _ => anyhow::Error::new(e).context(format!("cannot read {}", path.display())),
+            })?;
             let traj = Trajectory::from_csv(&text).map_err(|e| anyhow!("trajectory {}: {e}", path.display()))?;
             let d = traj.duration_s();
             if d > MAX_SIMULATED_S {

@@ -221,14 +221,22 @@ fn bench_sim(a: &BenchSimArgs) -> anyhow::Result<()> {
 #[error("{0}")]
 pub struct SystemError(pub String);
 
+/// The exit code of a failed command: 1 for a failure of the machine (an I/O error, a
+/// [`SystemError`]), 2 for bad input. A log the user named that does not exist, cannot be
+/// opened for lack of permission or is a directory is bad input, as a configuration, moves or
+/// trajectory file is; an output that cannot be written is a failure (its results are printed).
 fn exit_code_of(err: &anyhow::Error) -> u8 {
+    use std::io::ErrorKind;
     let system = err.chain().any(|e| {
         e.is::<std::io::Error>()
             || e.is::<SystemError>()
-            || matches!(
-                e.downcast_ref(),
-                Some(cbrc_recorder::ReadError::Io { .. } | cbrc_recorder::ReadError::Write { .. })
-            )
+            || match e.downcast_ref() {
+                Some(cbrc_recorder::ReadError::Io { error, .. }) => {
+                    !matches!(error.kind(), ErrorKind::NotFound | ErrorKind::PermissionDenied | ErrorKind::IsADirectory)
+                }
+                Some(cbrc_recorder::ReadError::Write { .. }) => true,
+                _ => false,
+            }
             || matches!(e.downcast_ref(), Some(cbrc_recorder::RecordError::Io { .. }))
     });
     if system {

@@ -2,7 +2,7 @@
 //! allowed, and a non-zero exit — a `[planner]` table refused by every command that takes
 //! `--config` with the same message, `services install --record` checked and its recorder unit
 //! never replacing a log, `cbrc-hal`'s serial ports checked at start-up, `bench replay --keep`
-//! never replacing a file.
+//! never replacing a file, a wrong input path bad input (exit 2) for every command.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -221,4 +221,30 @@ fn a_closed_stdout_ends_the_command_quietly() {
     let (code, err) = finish(after);
     assert_eq!(code, Some(0), "{err}");
     assert!(!err.contains("panicked"), "{err}");
+}
+
+/// An input path that does not exist, is a directory or cannot be read for lack of permission
+/// is bad input (exit 2) for every command, naming the path; the log readers said exit 1 (a
+/// failure of the machine), the configuration and moves readers 2.
+#[test]
+fn a_wrong_input_path_is_bad_input_for_every_command() {
+    let s = Scratch::new("wrong-paths");
+    let missing = s.0.join("missing.mcap").display().to_string();
+    let recovered = s.0.join("recovered.mcap").display().to_string();
+    let dir = s.0.display().to_string();
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["log", "info", &missing],
+        vec!["log", "info", &dir],
+        vec!["log", "export", &missing, "--topic", "hal/steps", "-o", "/dev/null"],
+        vec!["log", "recover", &missing, "-o", &recovered],
+        vec!["replay", &missing],
+        vec!["sim", &missing],
+        vec!["plan", "--from", "0,0", "--to", "0.1,0.1", "--config", &missing],
+    ];
+    for args in cases {
+        let (code, _, err) = cbrc(&args);
+        assert_eq!(code, 2, "cbrc {args:?}: {err}");
+        let line = error_line(&err);
+        assert!(line.contains(&*s.0.display().to_string()), "cbrc {args:?}: names the path: {line}");
+    }
 }

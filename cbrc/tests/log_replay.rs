@@ -245,7 +245,7 @@ fn foreign_truncated_and_corrupted_files_give_clear_errors() {
     let missing = dir.path().join("missing.mcap");
     for args in [vec!["log", "info", missing.to_str().unwrap()], vec!["replay", missing.to_str().unwrap()]] {
         let out = cbrc(&args);
-        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains("missing.mcap"), "{args:?}: {err}");
         // The OS error once, not again as a cause.
