@@ -365,6 +365,7 @@ fn write_csv(path: &Path, t: &TopicSummary, layout: &Layout, out: &Path, quiet: 
 }
 
 fn plot(path: &Path, topic: &str, fields: &[String], out: &Path) -> Result<()> {
+    crate::outputs::check_svg_name("-o", out)?;
     check_out(path, out)?;
     let s = read_log(path)?;
     refuse_damaged(&s)?;
@@ -420,7 +421,7 @@ fn plot(path: &Path, topic: &str, fields: &[String], out: &Path) -> Result<()> {
         y_label: &y_label,
         series,
     };
-    crate::outputs::write_output(out, || plot.write_svg(out))?;
+    plot.write_svg_output(out)?;
     println!("{} -> {}", title, out.display());
     Ok(())
 }

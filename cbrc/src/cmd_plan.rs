@@ -131,6 +131,9 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
         .collect();
     let inputs: Vec<(&str, &Path)> = args.config.as_deref().map(|c| ("the --config file", c)).into_iter().collect();
     crate::outputs::check_outputs(&outputs, &inputs)?;
+    if let Some(p) = &args.plot {
+        crate::outputs::check_svg_name("--plot", p)?;
+    }
     let mode: PlanMode = args.mode.into();
     let planner = Planner::new(cfg, PlannerParams::from_config(cfg)?)?;
     let pp = plant_params(cfg)?;
@@ -254,7 +257,7 @@ fn write_files(
                 },
             ],
         };
-        let result = crate::outputs::write_output(path, || plot.write_svg(path));
+        let result = plot.write_svg_output(path);
         failure = failure.or_else(|| result.err().map(|e| not_written("--plot", e)));
     }
     failure

@@ -271,6 +271,9 @@ pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams, config: Opti
             .filter_map(|(name, p)| p.map(|p| (name, p)))
             .collect();
     check_outputs(&outputs(args), &inputs)?;
+    if let Some(p) = &args.plot {
+        crate::outputs::check_svg_name("--plot", p)?;
+    }
     let traj = match (&args.trajectory, args.from, args.to) {
         (Some(path), _, _) => {
             // A path that is wrong is bad input; another read error a failure of the machine.

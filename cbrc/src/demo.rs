@@ -101,6 +101,8 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     if a.backend != "sim" && a.backend != "serial-emu" {
         bail!("--backend {:?} is not available: allowed sim or serial-emu", a.backend);
     }
+    crate::outputs::check_svg_name("--plot", &a.plot)?;
+    crate::outputs::check_outputs(&[("--record", &a.record), ("--plot", &a.plot)], &[])?;
     let box_mode = if a.mode == "robust" { PlanMode::Robust } else { PlanMode::SwingFree };
     let (sequence, tension_min_n) = sequence(box_mode)?;
     let instance = format!("demo{}", std::process::id());
@@ -233,7 +235,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         y_label: "load position [mm]",
         series: vec![Series { name: "x".into(), points: pts(0) }, Series { name: "y".into(), points: pts(1) }],
     }
-    .write_svg(&a.plot)?;
+    .write_svg_output(&a.plot)?;
     let log = a.record.display().to_string();
     if a.json {
         let moves: Vec<_> = results

@@ -247,6 +247,20 @@ pub fn load_config(path: Option<&Path>) -> Result<CraneConfig> {
     crate::config_file::load(path)
 }
 
+/// The configuration of a design command that writes `opt out`, after checking that output:
+/// its directory, not the `--config` file ([`crate::outputs`]), and a `.svg` name when `svg`.
+fn load_config_writing(common: &CommonArgs, opt: &str, out: Option<&Path>, svg: bool) -> Result<CraneConfig> {
+    if let Some(out) = out {
+        if svg {
+            crate::outputs::check_svg_name(opt, out)?;
+        }
+        let inputs: Vec<(&str, &Path)> =
+            common.config.as_deref().map(|c| ("the --config file", c)).into_iter().collect();
+        crate::outputs::check_outputs(&[(opt, out)], &inputs)?;
+    }
+    load_config(common.config.as_deref())
+}
+
 /// Prints `value` as one JSON object, or the human text.
 fn emit(json_out: bool, value: Value, human: impl FnOnce() -> String) {
     if json_out {
@@ -336,7 +350,7 @@ fn linspace(a: f64, b: f64, n: usize) -> Vec<f64> {
 }
 
 fn tension(a: &TensionArgs) -> Result<()> {
-    let cfg = load_config(a.common.config.as_deref())?;
+    let cfg = load_config_writing(&a.common, "--plot", a.plot.as_deref(), true)?;
     check_count("points", a.points, 2, 1_000_000)?;
     let d = match a.d {
         Some(d) => d,
@@ -371,7 +385,7 @@ fn tension(a: &TensionArgs) -> Result<()> {
                 },
             ],
         }
-        .write_svg(p)?;
+        .write_svg_output(p)?;
     }
     let (mx, smx) = max_t1(d, 2000)?;
     emit(a.common.json, json!({ "d": d, "s": s, "t1": t1, "t2": t2 }), || {
@@ -386,7 +400,7 @@ fn tension(a: &TensionArgs) -> Result<()> {
 }
 
 fn tension_sweep(a: &TensionSweepArgs) -> Result<()> {
-    let _cfg = load_config(a.common.config.as_deref())?;
+    let _cfg = load_config_writing(&a.common, "--plot", a.plot.as_deref(), true)?;
     check_count("steps", a.steps, 2, 100_000)?;
     if !(a.d_min.is_finite() && a.d_min > 0.0) {
         bail!("--d-min = {} is out of range: must be > 0", a.d_min);
@@ -417,7 +431,7 @@ fn tension_sweep(a: &TensionSweepArgs) -> Result<()> {
                 },
             ],
         }
-        .write_svg(p)?;
+        .write_svg_output(p)?;
     }
     let d_star = critical_depth_ratio();
     emit(
@@ -465,9 +479,9 @@ fn wound_cable_law(g: Hmcm, arcs: ArcModel) -> impl Fn(f64) -> Jet {
 }
 
 fn vrd(a: &VrdArgs) -> Result<()> {
-    let cfg = load_config(a.common.config.as_deref())?;
-    check_count("points", a.points, 100, 1_000_000)?;
     let format = drum_format(&a.out)?;
+    let cfg = load_config_writing(&a.common, "--out", Some(&a.out), false)?;
+    check_count("points", a.points, 100, 1_000_000)?;
     let axis: Axis = a.axis.into();
     let m = cfg.modules.get(axis);
     let g = geometry(&cfg, axis)?;
@@ -501,7 +515,9 @@ fn vrd(a: &VrdArgs) -> Result<()> {
         DrumFormat::Dxf => to_dxf(&helix_centreline(&profile, m.groove_pitch_m)?)?,
         DrumFormat::Svg => to_svg(&profile, 900)?,
     };
-    std::fs::write(&a.out, text).with_context(|| format!("cannot write {}", a.out.display()))?;
+    crate::outputs::write_output(&a.out, || {
+        std::fs::write(&a.out, text).with_context(|| format!("cannot write {}", a.out.display()))
+    })?;
     let turns = (alpha_end - alpha_start) / std::f64::consts::TAU;
     let (f_lo, f_hi) = covering.or(feasible.largest()).unwrap_or((f64::NAN, f64::NAN));
     emit(
@@ -529,7 +545,7 @@ fn vrd(a: &VrdArgs) -> Result<()> {
 }
 
 fn errors(a: &ErrorsArgs) -> Result<()> {
-    let cfg = load_config(a.common.config.as_deref())?;
+    let cfg = load_config_writing(&a.common, "--plot", a.plot.as_deref(), true)?;
     check_count("points", a.points, 2, 100_000)?;
     let axis: Axis = a.axis.into();
     let g = geometry(&cfg, axis)?;
@@ -558,7 +574,7 @@ fn errors(a: &ErrorsArgs) -> Result<()> {
                 Series { name: "Λy (vertical)".into(), points: rows.iter().map(|r| (r[0], r[3] * 1e3)).collect() },
             ],
         }
-        .write_svg(p)?;
+        .write_svg_output(p)?;
     }
     emit(
         a.common.json,
@@ -582,7 +598,7 @@ fn errors(a: &ErrorsArgs) -> Result<()> {
 fn taut(a: &TautArgs) -> Result<()> {
     use cbrc_planner::plant_eval::{one_step_from_rest, plant_params};
     use cbrc_planner::{CraneState, PlanMode, Planner, PlannerParams};
-    let cfg = load_config(a.common.config.as_deref())?;
+    let cfg = load_config_writing(&a.common, "--plot", a.plot.as_deref(), true)?;
     check_count("points", a.points, 2, 10_000)?;
     let params = PlannerParams { step_ripple_factor: 1.0, ..PlannerParams::from_config(&cfg)? };
     let planner = Planner::new(&cfg, params)?;
@@ -672,7 +688,7 @@ fn taut(a: &TautArgs) -> Result<()> {
             y_label: "tension  [N]",
             series,
         }
-        .write_svg(path)?;
+        .write_svg_output(path)?;
     }
     let as_json = |b: Option<[[f64; 2]; 2]>| b.map(|[x, y]| json!({ "x": x, "y": y }));
     let swing_free = planner.taut_box_for_m(PlanMode::SwingFree)?;
@@ -775,7 +791,7 @@ fn resonance(a: &ResonanceArgs) -> Result<()> {
         constant_rate_lowest, one_step_from_rest, plant_axis, plant_params, RATE_SETTLE_S, RATE_WATCH_S,
     };
     use cbrc_planner::{CraneState, Planner, PlannerParams};
-    let cfg = load_config(a.common.config.as_deref())?;
+    let cfg = load_config_writing(&a.common, "--plot", a.plot.as_deref(), true)?;
     let rates = sweep_rates(a.max_rate, a.rate_step)?;
     let planner = Planner::new(&cfg, PlannerParams::from_config(&cfg)?)?;
     let m = planner.model();
@@ -902,7 +918,7 @@ fn resonance(a: &ResonanceArgs) -> Result<()> {
             y_label: "tension  [N]",
             series,
         }
-        .write_svg(path)?;
+        .write_svg_output(path)?;
     }
     emit(
         a.common.json,

@@ -26,6 +26,17 @@ pub fn check_output_path(opt: &str, path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Checks that an SVG output `opt path` has a name ending in `.svg` (any case), or is a device
+/// or FIFO that exists (`/dev/stdout`): a plot written to `plot.png` would be SVG all the same.
+pub fn check_svg_name(opt: &str, path: &Path) -> Result<()> {
+    let svg = path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("svg"));
+    let special = std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir());
+    if !svg && !special {
+        bail!("{opt} {}: the plot is SVG: give a file name ending in .svg", path.display());
+    }
+    Ok(())
+}
+
 /// Where `path` leads: canonicalized when it exists; a dangling symlink followed to its target;
 /// otherwise its canonicalized directory joined with its file name (as given when even the
 /// directory cannot be resolved).

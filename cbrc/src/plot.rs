@@ -41,6 +41,12 @@ fn bounds(series: &[Series], pick: impl Fn(&(f64, f64)) -> f64) -> (f64, f64) {
 }
 
 impl LinePlot<'_> {
+    /// Renders the plot to the SVG file `path` as an output of a command: the file whole or as
+    /// it was ([`crate::outputs::write_output`]).
+    pub fn write_svg_output(&self, path: &Path) -> Result<()> {
+        crate::outputs::write_output(path, || self.write_svg(path))
+    }
+
     /// Renders the plot to an SVG file.
     pub fn write_svg(&self, path: &Path) -> Result<()> {
         let root = SVGBackend::new(path, (900, 560)).into_drawing_area();

@@ -725,9 +725,7 @@ fn check_outputs(a: &TuneArgs) -> Result<()> {
     let mut inputs = moves.clone();
     inputs.extend(a.config.as_deref().map(|c| ("the --config file", c)));
     if let Some(p) = &a.plot {
-        if p.extension().and_then(|e| e.to_str()) != Some("svg") {
-            bail!("--plot {}: the plot is SVG: give a file name ending in .svg", p.display());
-        }
+        crate::outputs::check_svg_name("--plot", p)?;
         check_output_path("--plot", p)?;
         check_not_input("--plot", p, &inputs)?;
     }

@@ -249,3 +249,41 @@ fn a_failed_write_leaves_no_partial_file() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("steps lost"), "the results are printed");
     assert_eq!(std::fs::read_to_string(d.join("keep.csv")).unwrap(), "old\n", "the old content is kept");
 }
+
+/// Tester's finding (2026-12-24): every `cbrc design` command wrote its output over its own
+/// `--config` (`design vrd --config my.csv --out my.csv`, `design tension --plot` the config), and
+/// plots took any name (`plot.png` got SVG). Now refused before the work, the config kept.
+#[test]
+fn design_outputs_are_checked_and_plots_are_named_svg() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let cfg = copy_config(d, "prototype.toml", "my.csv");
+    let original = std::fs::read_to_string(&cfg).unwrap();
+    let svg_cfg = copy_config(d, "prototype.toml", "my.svg");
+    for args in [
+        vec!["design", "vrd", "--config", "my.csv", "--out", "my.csv"],
+        vec!["design", "vrd", "--config", "my.csv", "--out", "./my.csv"],
+        vec!["design", "tension", "--config", "my.svg", "--plot", "my.svg"],
+        vec!["design", "errors", "--config", "my.svg", "--plot", "my.svg"],
+        vec!["design", "taut", "--config", "my.svg", "--plot", "my.svg"],
+        vec!["design", "tension-sweep", "--config", "my.svg", "--plot", "my.svg"],
+        vec!["design", "resonance", "--config", "my.svg", "--plot", "my.svg"],
+    ] {
+        assert_refused(&args, &cbrc_in(d, &args), &["is the --config file"]);
+    }
+    assert_eq!(std::fs::read_to_string(&cfg).unwrap(), original);
+    assert_eq!(std::fs::read_to_string(&svg_cfg).unwrap(), original);
+    for args in [
+        vec!["design", "tension", "--plot", "t.png"],
+        vec!["plan", "--from", "0,0", "--to", "0.1,0.1", "--plot", "p.png"],
+        vec!["demo", "--plot", "d.png"],
+    ] {
+        assert_refused(&args, &cbrc_in(d, &args), &["the plot is SVG: give a file name ending in .svg"]);
+    }
+    // A name in any case, and a device, are taken.
+    for plot in ["T.SVG", "/dev/null"] {
+        let out = cbrc_in(d, &["design", "tension", "--plot", plot]);
+        assert!(out.status.success(), "--plot {plot}: {}", stderr(&out));
+    }
+    assert!(d.join("T.SVG").exists());
+}
