@@ -31,7 +31,6 @@ use cbrc_model::plant::{
     RunOutput, SCurve, Trajectory, RESIDUAL_WINDOW_S,
 };
 use plotters::prelude::*;
-use std::io::ErrorKind;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -276,13 +275,7 @@ pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams, config: Opti
     }
     let traj = match (&args.trajectory, args.from, args.to) {
         (Some(path), _, _) => {
-            // A path that is wrong is bad input; another read error a failure of the machine.
-            let text = std::fs::read_to_string(path).map_err(|e| match e.kind() {
-                ErrorKind::NotFound | ErrorKind::PermissionDenied | ErrorKind::IsADirectory => {
-                    anyhow!("cannot read {}: {e}", path.display())
-                }
-                _ => anyhow::Error::new(e).context(format!("cannot read {}", path.display())),
-            })?;
+            let text = crate::inputs::read_text(path, "trajectory", "a CSV file", crate::inputs::MAX_TRAJECTORY_BYTES)?;
             let traj = Trajectory::from_csv(&text).map_err(|e| anyhow!("trajectory {}: {e}", path.display()))?;
             let d = traj.duration_s();
             if d > MAX_SIMULATED_S {

@@ -15,6 +15,7 @@ mod cmd_sim;
 mod config_file;
 mod demo;
 mod design;
+mod inputs;
 mod moves;
 mod outputs;
 #[allow(dead_code)] // `significant_swing` is for the planner process, which includes the module too
@@ -246,6 +247,12 @@ fn exit_code_of(err: &anyhow::Error) -> u8 {
     }
 }
 
+/// Whether `err` is a write to a pipe whose reader has closed it (EPIPE).
+fn reader_is_gone(err: &anyhow::Error) -> bool {
+    err.chain()
+        .any(|e| e.downcast_ref::<std::io::Error>().is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe))
+}
+
 /// Whether a panic is the standard library's `print!` failing on a closed stdout pipe (`cbrc ... |
 /// head`): the reader is gone, which is not an error of the command.
 fn is_broken_pipe(payload: &(dyn std::any::Any + Send)) -> bool {
@@ -319,6 +326,9 @@ fn run() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // An output whose reader is gone (`log export -o /dev/stdout | head`): as a closed
+        // stdout, not an error of the command.
+        Err(err) if reader_is_gone(&err) => ExitCode::SUCCESS,
         Err(err) => {
             let msg = err.chain().map(|e| e.to_string()).collect::<Vec<_>>().join(": ");
             eprintln!("error: {}", msg.replace('\n', " "));

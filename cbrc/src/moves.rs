@@ -102,8 +102,28 @@ struct MovesFile {
 #[serde(deny_unknown_fields)]
 struct MoveEntry {
     name: Option<String>,
+    #[serde(default, deserialize_with = "optional_point")]
     from: Option<[f64; 2]>,
+    #[serde(deserialize_with = "point")]
     to: [f64; 2],
+}
+
+/// A position `[x, y]` (m): exactly two numbers (an array of another length is refused, not
+/// cut to two).
+fn point<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 2], D::Error> {
+    let v: Vec<f64> = Deserialize::deserialize(d)?;
+    match v[..] {
+        [x, y] => Ok([x, y]),
+        _ => Err(serde::de::Error::custom(format!(
+            "a position is [x, y] in m, two numbers; got {} number{}",
+            v.len(),
+            if v.len() == 1 { "" } else { "s" }
+        ))),
+    }
+}
+
+fn optional_point<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<[f64; 2]>, D::Error> {
+    point(d).map(Some)
 }
 
 /// Parses and validates a moves file's text against the working range of `cfg`.
@@ -217,8 +237,7 @@ pub fn load_moves(path: Option<&std::path::Path>, cfg: &CraneConfig) -> anyhow::
     match path {
         None => Ok(default_moves(cfg)),
         Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| anyhow::anyhow!("cannot read moves file {}: {e}", p.display()))?;
+            let text = crate::inputs::read_text(p, "moves file", "a TOML file", crate::inputs::MAX_MOVES_BYTES)?;
             Ok(parse_moves(&text, &p.display().to_string(), cfg)?)
         }
     }
@@ -271,5 +290,10 @@ mod tests {
             parse_moves("[[move]]\nfrom = [0, 0]\nto = [0.1, 0]\n[[move]]\nto = [0.1, 0.2]\n", "m.toml", &cfg).unwrap();
         assert_eq!(ok[1].from_m, [0.1, 0.0]);
         assert_eq!(ok[1].name, "move 2");
+        // A position of three numbers was cut to two (tester, 2026-12-24).
+        for text in ["[[move]]\nfrom = [0, 0]\nto = [0.1, 0.1, 0.1]\n", "[[move]]\nfrom = [0]\nto = [0.1, 0.1]\n"] {
+            let e = parse_moves(text, "m.toml", &cfg).unwrap_err().to_string();
+            assert!(e.contains("a position is [x, y] in m, two numbers; got") && e.contains("line"), "{e}");
+        }
     }
 }

@@ -221,6 +221,15 @@ fn a_closed_stdout_ends_the_command_quietly() {
     let (code, err) = finish(after);
     assert_eq!(code, Some(0), "{err}");
     assert!(!err.contains("panicked"), "{err}");
+    // An output file that is the closed pipe (tester: `log export -o /dev/stdout | head` said
+    // "Broken pipe", exit 1): the same.
+    let mut output =
+        spawn(&["plan", "--from", "0,0", "--to", "0.3,0.3", "--dt", "0.0001", "--trajectory-out", "/dev/stdout"]);
+    output.stdout.as_mut().unwrap().read_exact(&mut head).unwrap();
+    drop(output.stdout.take());
+    let (code, err) = finish(output);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.is_empty(), "{err}");
 }
 
 /// An input path that does not exist, is a directory or cannot be read for lack of permission
@@ -246,5 +255,26 @@ fn a_wrong_input_path_is_bad_input_for_every_command() {
         assert_eq!(code, 2, "cbrc {args:?}: {err}");
         let line = error_line(&err);
         assert!(line.contains(&*s.0.display().to_string()), "cbrc {args:?}: names the path: {line}");
+    }
+}
+
+/// Tester's finding (2026-12-24): `cbrc sim /dev/zero` read without end and was killed by the
+/// kernel at 24 GB; `tune --moves /dev/zero` likewise. Trajectories and moves files are read up
+/// to a cap now, and refused as bad input beyond it.
+#[test]
+fn endless_trajectory_and_moves_files_are_refused() {
+    if !Path::new("/dev/zero").exists() {
+        return;
+    }
+    for (args, line) in [
+        (vec!["sim", "/dev/zero"], "error: trajectory /dev/zero is larger than 256 MiB, the most a trajectory may be"),
+        (
+            vec!["tune", "--moves", "/dev/zero", "--budget", "1"],
+            "error: moves file /dev/zero is larger than 16 MiB, the most a moves file may be",
+        ),
+    ] {
+        let (code, _, err) = cbrc(&args);
+        assert_eq!(code, 2, "cbrc {args:?}: {err}");
+        assert_eq!(error_line(&err), line, "cbrc {args:?}");
     }
 }

@@ -209,8 +209,16 @@ pub fn time_optimal(
         Ok(Err(e)) => return Err(PlannerError::Ruckig(e.to_string())),
         Err(_) => return Err(PlannerError::Ruckig("the time-optimal calculation failed internally".into())),
     };
-    if !matches!(res, RuckigResult::Working | RuckigResult::Finished) {
-        return Err(PlannerError::Ruckig(format!("calculation returned {res:?}")));
+    match res {
+        RuckigResult::Working | RuckigResult::Finished => {}
+        RuckigResult::ErrorTrajectoryDuration => {
+            return Err(PlannerError::Ruckig(
+                "the time-optimal move would last longer than rsruckig computes (about 7600 s) with these limits: \
+                 raise the axes' dalpha_max_rad_s, ddalpha_max_rad_s2 and jerk_max_rad_s3, or make the move shorter"
+                    .into(),
+            ))
+        }
+        other => return Err(PlannerError::Ruckig(format!("calculation returned {other:?}"))),
     }
     let duration_s = traj.get_duration();
     let ind = traj.get_independent_min_durations();
@@ -243,6 +251,21 @@ mod tests {
     }
 
     /// Shaped moves keep the limits, end at the goal and last T/2 (ZV) or T (ZVD) longer.
+    #[test]
+    fn limits_too_slow_for_rsruckig_say_what_to_change() {
+        let mut cfg = CraneConfig::prototype();
+        for a in [&mut cfg.axes.x, &mut cfg.axes.y] {
+            a.dalpha_max_rad_s = 1e-3;
+            a.ddalpha_max_rad_s2 = 1e-3;
+            a.jerk_max_rad_s3 = 1e-3;
+        }
+        let m = CraneModel::from_config(&cfg).unwrap();
+        let (ax, ay) = (m.axis(Axis::X).limits, m.axis(Axis::Y).limits);
+        let start = PerAxis { x: AxisSample::rest(ax.alpha_min_rad), y: AxisSample::rest(ay.alpha_min_rad) };
+        let e = time_optimal(&m, &start, &PerAxis { x: ax.alpha_max_rad, y: ay.alpha_max_rad }).unwrap_err();
+        assert!(e.to_string().contains("would last longer than rsruckig computes"), "{e}");
+    }
+
     #[test]
     fn shaped_moves() {
         let m = CraneModel::from_config(&CraneConfig::prototype()).unwrap();
