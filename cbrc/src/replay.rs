@@ -1213,6 +1213,13 @@ fn realtime(a: &ReplayArgs, inputs: &Inputs, wall0: Instant) -> Result<()> {
     let pub_steps = cbrc_ipc::publisher::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
     let pub_tension = cbrc_ipc::publisher::<HalTension>(&node, &instance, topic::HAL_TENSION)?;
     let pub_truth = cbrc_ipc::publisher::<SimTruth>(&node, &instance, topic::SIM_TRUTH)?;
+    // A mistyped instance, or no stack: nothing would receive the log (it said "published").
+    if cbrc_ipc::subscriber_count::<HalSteps>(&node, &instance, topic::HAL_STEPS)? == 0 {
+        bail!(
+            "nothing subscribes to {} on instance {instance}: is the stack running (cbrc up --instance {instance})?",
+            topic::HAL_STEPS
+        );
+    }
     let terminating = cbrc_ipc::install_termination_flag();
     // Start where the recorded estimator started, so a fresh estimator fed this stream starts
     // at the same message (and reproduces the recorded estimates).

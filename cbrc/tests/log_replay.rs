@@ -266,6 +266,35 @@ fn foreign_truncated_and_corrupted_files_give_clear_errors() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("the log has cbrc/t/hal/status"), "{out:?}");
     let out = cbrc(&["replay", empty.to_str().unwrap(), "--rate", "5"]);
     assert_eq!(out.status.code(), Some(2), "--rate without --realtime");
+    // --realtime into an instance where nothing runs (tester: it said "published 42550
+    // messages ... into instance s24nostack"): refused.
+    let no_steps = dir.path().join("no-steps.mcap");
+    {
+        let specs = [cbrc_recorder::topics::TopicSpec::of::<cbrc_shm_schema::HalSteps>("hal/steps")];
+        let w = cbrc_recorder::LogWriter::create(&no_steps, false, "t", &specs, Default::default()).unwrap();
+        w.finish(Default::default()).unwrap();
+    }
+    for realtime in [false, true] {
+        let mut args = vec!["replay", no_steps.to_str().unwrap()];
+        if realtime {
+            args.push("--realtime");
+        }
+        let out = cbrc(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains("no hal/steps messages"), "{args:?}: {err}");
+    }
+    let nobody = format!("nostack{}", std::process::id());
+    let log = dir.path().join("short.mcap");
+    let out = cbrc(&["bench", "replay", "--minutes", "0.1", "--runs", "1", "--keep", log.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{out:?}");
+    let out = cbrc(&["replay", log.to_str().unwrap(), "--realtime", "--rate", "1000", "--instance", &nobody]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("nothing subscribes to hal/steps on instance {nobody}: is the stack running")),
+        "{err}"
+    );
 }
 
 /// `cbrc bench replay --keep` never replaces a file, and a run leaves no temporary directory.

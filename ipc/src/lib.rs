@@ -138,6 +138,17 @@ pub fn publisher<T: Debug + ZeroCopySend + Message>(
     svc.publisher_builder().create().map_err(|e| iox("create publisher", topic, e))
 }
 
+/// How many subscribers `cbrc/<instance>/<topic>` has now (those of dead processes cleaned
+/// up first): 0 says nothing would receive what is published there.
+pub fn subscriber_count<T: Debug + ZeroCopySend + Message>(
+    node: &CbrcNode,
+    instance: &str,
+    topic: &str,
+) -> Result<usize, IpcError> {
+    cleanup_dead_nodes(node);
+    Ok(service_of::<T>(node, instance, topic)?.dynamic_config().number_of_subscribers())
+}
+
 /// A subscriber of `T` on `cbrc/<instance>/<topic>`.
 pub fn subscriber<T: Debug + ZeroCopySend + Message>(
     node: &CbrcNode,
