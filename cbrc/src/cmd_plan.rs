@@ -374,19 +374,29 @@ pub fn run_bench(args: &BenchPlannerArgs, cfg: &CraneConfig) -> Result<()> {
         return Ok(());
     }
     let mut out = format!("{} moves; plant simulator for swing and tensions\n", MOVES.len());
-    for (name, s) in [("swing-free", &sf), ("robust", &rb)] {
+    for (name, s, robust) in [("swing-free", &sf, false), ("robust", &rb, true)] {
+        // The ZVD ratio and the off-nominal residual are robust mode's figures (the JSON's too):
+        // swing-free plans are not run off-nominal.
+        let robust_part = if robust {
+            format!(
+                ", / ZVD {:.3} (≤ 1 on {:.0} %); residual max {:.2} mm (off-nominal {:.2} mm)",
+                s.duration_ratio_to_zvd,
+                100.0 * s.fraction_within_zvd,
+                s.residual_swing_m_max * 1e3,
+                s.residual_swing_off_nominal_m_max * 1e3
+            )
+        } else {
+            format!("; residual max {:.2} mm", s.residual_swing_m_max * 1e3)
+        };
         let _ = writeln!(
             out,
-            "{name:>10}: plan p50 {:.1} ms, p99 {:.1} ms; duration / time-optimal {:.3}, / ZV {:.3} (≤ 0.9 on {:.0} %), / ZVD {:.3}; \
-             residual max {:.2} mm (off-nominal {:.2} mm); tension margin {:.3} N (model {:.3} N); {} moves with slack; {} failures",
+            "{name:>10}: plan p50 {:.1} ms, p99 {:.1} ms; duration / time-optimal {:.3}, / ZV {:.3} (≤ 0.9 on {:.0} %){robust_part}; \
+             tension margin {:.3} N (model {:.3} N); {} moves with slack; {} failures",
             s.plan_ms_p50,
             s.plan_ms_p99,
             s.duration_ratio_to_time_optimal,
             s.duration_ratio_to_zv,
             100.0 * s.fraction_within_0_9_zv,
-            s.duration_ratio_to_zvd,
-            s.residual_swing_m_max * 1e3,
-            s.residual_swing_off_nominal_m_max * 1e3,
             s.min_tension_margin_n,
             s.model_min_tension_margin_n,
             s.moves_with_slack,

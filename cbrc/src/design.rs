@@ -261,6 +261,16 @@ fn load_config_writing(common: &CommonArgs, opt: &str, out: Option<&Path>, svg: 
     load_config(common.config.as_deref())
 }
 
+/// `v` with 4 decimals, or in exponent form when that would print more than a few digits or
+/// none at all (`--d 1e300` printed 300 digits).
+fn fixed_or_exp(v: f64) -> String {
+    if v == 0.0 || (1e-3..1e6).contains(&v.abs()) {
+        format!("{v:.4}")
+    } else {
+        format!("{v:.4e}")
+    }
+}
+
 /// Prints `value` as one JSON object, or the human text.
 fn emit(json_out: bool, value: Value, human: impl FnOnce() -> String) {
     if json_out {
@@ -390,7 +400,8 @@ fn tension(a: &TensionArgs) -> Result<()> {
     let (mx, smx) = max_t1(d, 2000)?;
     emit(a.common.json, json!({ "d": d, "s": s, "t1": t1, "t2": t2 }), || {
         format!(
-            "d = {d:.4}: T1/mg from {:.4} (s = 0) to {:.4} (s = 1), maximum {mx:.4} at s = {smx:.4}; mid-span {:.4}",
+            "d = {}: T1/mg from {:.4} (s = 0) to {:.4} (s = 1), maximum {mx:.4} at s = {smx:.4}; mid-span {:.4}",
+            fixed_or_exp(d),
             t1[0],
             t1[t1.len() - 1],
             normalized_tensions(0.5, d).map(|t| t.0).unwrap_or(f64::NAN)

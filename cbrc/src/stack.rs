@@ -286,13 +286,14 @@ fn next_recording_path(log: &Path) -> PathBuf {
         .unwrap_or_else(|| log.with_file_name(format!("{base}-restart{ext}")))
 }
 
-fn write_state(path: &Path, instance: &str, procs: &[Supervised], record: Option<&Path>) {
+fn write_state(path: &Path, instance: &str, procs: &[Supervised], emu: Option<&EmuPorts>, record: Option<&Path>) {
+    let emu = emu.map(|e| ProcEntry { name: "cbrc-mcu-emu".into(), pid: e.child.id(), restarts: 0 });
     let st = StateFile {
         supervisor_pid: std::process::id(),
         instance: instance.to_string(),
-        processes: procs
-            .iter()
-            .map(|p| ProcEntry { name: p.name.to_string(), pid: p.pid(), restarts: p.restarts })
+        processes: emu
+            .into_iter()
+            .chain(procs.iter().map(|p| ProcEntry { name: p.name.to_string(), pid: p.pid(), restarts: p.restarts }))
             .collect(),
         record: record.map(|r| r.display().to_string()),
     };
@@ -416,7 +417,7 @@ pub fn up(a: &UpArgs) -> Result<()> {
     let node = cbrc_ipc::node("cbrc-supervisor")?;
     cbrc_ipc::cleanup_dead_nodes(&node);
     let sub_hal = cbrc_ipc::subscriber::<HalStatus>(&node, &instance, topic::HAL_STATUS)?;
-    let emu = if a.backend == "serial-emu" { Some(start_emulator(a, &instance)?) } else { None };
+    let mut emu = if a.backend == "serial-emu" { Some(start_emulator(a, &instance)?) } else { None };
     let mut procs = process_table(a, &instance, emu.as_ref());
     let ready = recorder_ready_path(&instance);
     let _ = std::fs::remove_file(&ready);
@@ -429,7 +430,7 @@ pub fn up(a: &UpArgs) -> Result<()> {
             wait_for_file(&ready, Duration::from_secs(20), p)?;
         }
     }
-    write_state(&path, &instance, &procs, a.record.as_deref());
+    write_state(&path, &instance, &procs, emu.as_ref(), a.record.as_deref());
     if !a.quiet {
         let names: Vec<String> = procs.iter().map(|p| format!("{} (pid {})", p.name, p.pid())).collect();
         eprintln!("cbrc up: instance {instance}: {}", names.join(", "));
@@ -437,8 +438,16 @@ pub fn up(a: &UpArgs) -> Result<()> {
     let t0 = Instant::now();
     let mut last_line = Instant::now();
     let mut hal_status: Option<HalStatus> = None;
+    let mut emulator_gone = None;
     while !terminating() {
         std::thread::sleep(Duration::from_millis(50));
+        // The emulated MCU stands for hardware, which a supervisor cannot restart (and the
+        // HAL is bound to its pseudo-terminals): its end is the end of the stack.
+        if let Some(Ok(Some(status))) = emu.as_mut().map(|e| e.child.try_wait()) {
+            eprintln!("cbrc up: cbrc-mcu-emu exited ({status}): the emulated MCU is gone; stopping the stack");
+            emulator_gone = Some(status);
+            break;
+        }
         while let Ok(Some(s)) = sub_hal.receive() {
             hal_status = Some(*s);
         }
@@ -475,7 +484,7 @@ pub fn up(a: &UpArgs) -> Result<()> {
             }
         }
         if changed {
-            write_state(&path, &instance, &procs, a.record.as_deref());
+            write_state(&path, &instance, &procs, emu.as_ref(), a.record.as_deref());
         }
         if !a.quiet && last_line.elapsed() >= Duration::from_secs(1) {
             last_line = Instant::now();
@@ -502,7 +511,10 @@ pub fn up(a: &UpArgs) -> Result<()> {
     if !a.quiet {
         eprintln!("cbrc up: stopped");
     }
-    Ok(())
+    match emulator_gone {
+        Some(status) => Err(crate::SystemError(format!("cbrc-mcu-emu exited ({status}) while the stack ran")).into()),
+        None => Ok(()),
+    }
 }
 
 /// Waits until `path` exists, failing if `p` exits first or `timeout` passes.

@@ -453,3 +453,60 @@ fn a_terminated_demo_leaves_no_stack_behind() {
     let left = std::process::Command::new("pgrep").args(["-f", &format!("--instance {instance}")]).output().unwrap();
     assert!(left.stdout.is_empty(), "processes left: {}", String::from_utf8_lossy(&left.stdout));
 }
+
+/// Tester's finding (2026-12-24): with `--backend serial-emu` the supervisor did not watch the
+/// emulator: killed, it left the HAL faulted for ever and `status` listed everything running.
+/// The emulator is listed now, and its end stops the stack, saying so, exit 1.
+#[test]
+fn a_dead_emulated_mcu_stops_the_stack() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let instance = format!("e2e{}emu", std::process::id());
+    let mut up = std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
+        .args(["up", "--quiet", "--backend", "serial-emu", "--instance", &instance])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let pids = loop {
+        let out = cbrc(&["status", "--json", "--instance", &instance]);
+        if out.status.success() {
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            if v["hal"].is_object() {
+                break v["processes"].as_array().unwrap().clone();
+            }
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "stack {instance} did not come up");
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let emu = pids.iter().find(|p| p["name"] == "cbrc-mcu-emu").expect("the emulator is listed");
+    assert_eq!(emu["alive"], true);
+    // SAFETY: killing a process of this test's stack.
+    unsafe { libc::kill(emu["pid"].as_u64().unwrap() as i32, libc::SIGKILL) };
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = up.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > Duration::from_secs(20) {
+            let _ = cbrc(&["down", "--instance", &instance]);
+            let _ = up.kill();
+            panic!("cbrc up went on without its MCU");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut up.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("cbrc-mcu-emu exited") && err.contains("the emulated MCU is gone; stopping the stack"),
+        "{err}"
+    );
+    for p in &pids {
+        let pid = p["pid"].as_u64().unwrap() as i32;
+        // SAFETY: probing a pid.
+        assert!(unsafe { libc::kill(pid, 0) } != 0, "{} (pid {pid}) left running", p["name"]);
+    }
+    assert!(cbrc_ipc::services_of(&instance).is_empty(), "services of {instance} left");
+}
