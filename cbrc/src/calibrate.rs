@@ -18,6 +18,15 @@
 //! The fit is [`crate::swing_id::fit_damped_sinusoid`]. The value written is the load cell's
 //! where one sees the mode, else the estimator's.
 //!
+//! # The configuration
+//! `--config` if given; else, for a LOG, the configuration the stack recorded in it (its
+//! `cbrc-config` metadata), or the embedded prototype when the log records none or records
+//! that the stack ran the prototype; live, the embedded prototype. The output says which.
+//!
+//! A tension sample is the load cell's of its cable (the message's `cable_code`), not of its
+//! position in a list. When the cables the samples came from are not the configuration's load
+//! cells, the command refuses (naming both) rather than fit a cell to another cable's signal.
+//!
 //! `--out` is the configuration with those two tables edited, so it may be the `--config` file
 //! itself (updated in place); it may not be the LOG (checked before the work).
 
@@ -26,6 +35,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_shm_schema::{topic, EstimatorState, HalSteps, HalTension};
 use serde_json::json;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -55,7 +65,7 @@ pub struct SwingArgs {
     /// Live capture (--live only): the stack's instance; default $CBRC_INSTANCE or crane0.
     #[arg(long, requires = "live", conflicts_with = "log")]
     pub instance: Option<String>,
-    /// Crane configuration (TOML); default: the embedded prototype.
+    /// Crane configuration (TOML); default: the one recorded in the LOG, else the embedded prototype.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Write the configuration with the measured [swing.x] and [swing.y] (only those keys edited);
@@ -67,11 +77,11 @@ pub struct SwingArgs {
     pub json: bool,
 }
 
-/// A free-swing record: tensions per load cell and the estimator's swing angles.
+/// A free-swing record: tensions per cable and the estimator's swing angles.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Record {
-    /// Per load cell (index in the configuration's `load_cells`): `(t_s, tension_n)`.
-    pub tension: Vec<Vec<(f64, f64)>>,
+    /// Per cable (the samples' `cable_code`, `10 × module + cable`): `(t_s, tension_n)`.
+    pub tension: BTreeMap<u64, Vec<(f64, f64)>>,
     /// The estimator's `ψ` (mode x) and `φ` (mode y): `(t_s, angle_rad)`.
     pub swing: [Vec<(f64, f64)>; 2],
     /// The last instant with a commanded motion (s; negative infinity when none).
@@ -80,15 +90,14 @@ pub struct Record {
 
 impl Record {
     /// An empty record.
-    pub fn new(cells: usize) -> Self {
-        Self { tension: vec![Vec::new(); cells], swing: [Vec::new(), Vec::new()], last_motion_s: f64::NEG_INFINITY }
+    pub fn new() -> Self {
+        Self { tension: BTreeMap::new(), swing: [Vec::new(), Vec::new()], last_motion_s: f64::NEG_INFINITY }
     }
 
-    /// A `hal/tension` message.
+    /// A `hal/tension` message, filed under its cable.
     pub fn on_tension(&mut self, t0_ns: u64, m: &HalTension) {
-        if let Some(v) = self.tension.get_mut(m.cell_index as usize) {
-            v.push((m.sample_t_ns.saturating_sub(t0_ns) as f64 * 1e-9, m.tension_n));
-        }
+        let v = self.tension.entry(m.cable_code).or_default();
+        v.push((m.sample_t_ns.saturating_sub(t0_ns) as f64 * 1e-9, m.tension_n));
     }
 
     /// An `estimator/state` message.
@@ -130,6 +139,41 @@ fn segment(v: &[(f64, f64)], from_s: f64) -> (Vec<f64>, Vec<f64>) {
     v.iter().filter(|(t, _)| *t >= from_s).map(|&(t, y)| (t, y)).unzip()
 }
 
+/// The `hal/tension` cable code of a configured load cell (`None`: not a cable name).
+fn cell_code(cell: &cbrc_model::config::LoadCellConfig) -> Option<u64> {
+    cell.cable_id().map(|(m, c)| 10 * u64::from(m) + u64::from(c))
+}
+
+/// A cable code as its name, `hmcm<m>.cable<c>` (`cable code <n>` for one that names none).
+fn cable_name(code: u64) -> String {
+    match cbrc_estimator::stream::cable_of_code(code) {
+        Some(c) => format!("hmcm{}.cable{}", c.module, c.cable),
+        None => format!("cable code {code}"),
+    }
+}
+
+/// Checks that the cables the record's tension samples came from (`origin`: where they were
+/// read, for the message) are the load cells of the configuration read from `source`.
+/// A record without tension samples matches any configuration (the estimator's swing is fitted).
+pub fn check_cells(cfg: &CraneConfig, source: &str, rec: &Record, origin: &str) -> Result<()> {
+    if rec.tension.is_empty() {
+        return Ok(());
+    }
+    let configured: Vec<Option<u64>> = cfg.load_cells.iter().map(cell_code).collect();
+    let set: BTreeSet<u64> = configured.iter().flatten().copied().collect();
+    let logged: BTreeSet<u64> = rec.tension.keys().copied().collect();
+    if configured.iter().all(Option::is_some) && set == logged {
+        return Ok(());
+    }
+    let list = |v: Vec<String>| if v.is_empty() { "none".to_string() } else { v.join(", ") };
+    bail!(
+        "the load cells of {source} ({}) are not the cables of the hal/tension samples of {origin} ({}): \
+         give --config with the stack's load cells",
+        list(cfg.load_cells.iter().map(|c| c.cable.clone()).collect()),
+        list(logged.iter().map(|&c| cable_name(c)).collect()),
+    );
+}
+
 /// Which mode a load cell on `cable` (`hmcm<m>.cable<c>`) sees to first order.
 pub fn mode_seen_by(module: u8) -> Axis {
     if module == 3 {
@@ -149,11 +193,11 @@ pub fn analyze(cfg: &CraneConfig, rec: &Record) -> Vec<ModeReport> {
             let guess = cfg.swing_hz(mode);
             let mut from_tension = Vec::new();
             for (i, cell) in cfg.load_cells.iter().enumerate() {
-                let Some((module, _)) = cell.cable_id() else { continue };
+                let (Some((module, _)), Some(code)) = (cell.cable_id(), cell_code(cell)) else { continue };
                 if mode_seen_by(module) != mode {
                     continue;
                 }
-                let (t, y) = segment(rec.tension.get(i).map(|v| v.as_slice()).unwrap_or(&[]), from);
+                let (t, y) = segment(rec.tension.get(&code).map(|v| v.as_slice()).unwrap_or(&[]), from);
                 let fit = fit_damped_sinusoid(&t, &y, guess, true).map_err(|e| e.to_string());
                 from_tension.push((i, cell.cable.clone(), fit));
             }
@@ -206,12 +250,21 @@ pub fn edit_config(input: &str, reports: &[ModeReport]) -> Result<String> {
     Ok(doc.to_string())
 }
 
-/// Reads a recorded log into a record.
-pub fn record_from_log(path: &std::path::Path, cells: usize) -> Result<Record> {
-    let mut rec = Record::new(cells);
+/// The configuration a log records (its [`cbrc_recorder::META_CONFIG`] metadata).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RecordedConfig {
+    /// The stack ran this configuration text (read from `path`, when the log says).
+    Toml { text: String, path: Option<String> },
+    /// The stack ran the embedded prototype.
+    Prototype,
+}
+
+/// Reads a recorded log into a record, with the configuration it records (`None`: none).
+pub fn record_from_log(path: &std::path::Path) -> Result<(Record, Option<RecordedConfig>)> {
+    let mut rec = Record::new();
     let mut t0: Option<u64> = None;
     let ends = |t: &str, suffix: &str| t.ends_with(&format!("/{suffix}"));
-    cbrc_recorder::for_each_message(path, |m| {
+    let summary = cbrc_recorder::for_each_message(path, |m| {
         let t0v = *t0.get_or_insert(m.log_time);
         if ends(m.topic, topic::HAL_TENSION) {
             let v: HalTension = cbrc_recorder::decode(m.data).map_err(|e| e.to_string())?;
@@ -234,19 +287,23 @@ pub fn record_from_log(path: &std::path::Path, cells: usize) -> Result<Record> {
             anyhow!("log {shown}: {text}")
         }
     })?;
+    let recorded = summary.metadata.get(cbrc_recorder::META_CONFIG).map(|m| match m.get("toml") {
+        Some(text) => RecordedConfig::Toml { text: text.clone(), path: m.get("path").cloned() },
+        None => RecordedConfig::Prototype,
+    });
     // The messages' own clocks start at the first message's (log times and message times are
     // both CLOCK_MONOTONIC on one machine).
-    Ok(rec)
+    Ok((rec, recorded))
 }
 
 /// Captures a record from a running stack for `duration_s`.
-pub fn record_live(instance: Option<&str>, duration_s: f64, cells: usize) -> Result<Record> {
+pub fn record_live(instance: Option<&str>, duration_s: f64) -> Result<Record> {
     let instance = cbrc_ipc::instance(instance)?;
     let node = cbrc_ipc::node(&format!("cbrc-calibrate-{}", std::process::id()))?;
     let sub_t = cbrc_ipc::subscriber::<HalTension>(&node, &instance, topic::HAL_TENSION)?;
     let sub_e = cbrc_ipc::subscriber::<EstimatorState>(&node, &instance, topic::ESTIMATOR_STATE)?;
     let sub_s = cbrc_ipc::subscriber::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
-    let mut rec = Record::new(cells);
+    let mut rec = Record::new();
     let t0 = cbrc_hal::timing::monotonic_ns();
     let start = Instant::now();
     let mut any = false;
@@ -277,18 +334,22 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
         let log: Vec<(&str, &std::path::Path)> = a.log.as_deref().map(|l| ("the input log", l)).into_iter().collect();
         crate::outputs::check_outputs(&[("--out", p)], &log)?;
     }
-    let text = match &a.config {
-        Some(p) => crate::config_file::read_text(p)?,
-        None => cbrc_model::config::PROTOTYPE_TOML.to_string(),
+    // A `--config` is read (and checked) before the work.
+    let given = match &a.config {
+        Some(p) => {
+            let source = p.display().to_string();
+            let text = crate::config_file::read_text(p)?;
+            let cfg = CraneConfig::from_toml(&text, &source)?;
+            crate::config_file::check_tables(&cfg, &source)?;
+            Some((text, cfg, source))
+        }
+        None => None,
     };
-    let source = a.config.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "<prototype>".into());
-    let cfg = CraneConfig::from_toml(&text, &source)?;
-    crate::config_file::check_tables(&cfg, &source)?;
-    let rec = if a.live {
+    let (rec, recorded, origin) = if a.live {
         if !(a.duration.is_finite() && (5.0..=600.0).contains(&a.duration)) {
             bail!("--duration {}: allowed [5, 600] s", a.duration);
         }
-        record_live(a.instance.as_deref(), a.duration, cfg.load_cells.len())?
+        (record_live(a.instance.as_deref(), a.duration)?, None, "the running stack".to_string())
     } else {
         let p = a.log.as_ref().ok_or_else(|| anyhow!("give a LOG or --live"))?;
         if !p.exists() {
@@ -296,8 +357,35 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
                 std::io::Error::new(std::io::ErrorKind::NotFound, format!("log {} not found", p.display())).into()
             );
         }
-        record_from_log(p, cfg.load_cells.len())?
+        let (rec, recorded) = record_from_log(p)?;
+        (rec, recorded, format!("the log {}", p.display()))
     };
+    // The configuration and what the output says of it.
+    let prototype = || cbrc_model::config::PROTOTYPE_TOML.to_string();
+    let (text, cfg, source, config_said) = match (given, recorded) {
+        (Some((text, cfg, source)), _) => {
+            let said = format!("{source} (--config)");
+            (text, cfg, source, said)
+        }
+        (None, Some(RecordedConfig::Toml { text, path })) => {
+            let source = format!("the configuration recorded in {origin}");
+            let cfg = CraneConfig::from_toml(&text, &source)?;
+            crate::config_file::check_tables(&cfg, &source)?;
+            let from = path.map_or(String::new(), |p| format!(", read from {p} when recorded"));
+            let said = format!("{source}{from} (--config overrides it)");
+            (text, cfg, source, said)
+        }
+        (None, Some(RecordedConfig::Prototype)) => {
+            let said = format!("the embedded prototype, which {origin} records the stack ran (--config overrides it)");
+            (prototype(), CraneConfig::prototype(), "the embedded prototype".to_string(), said)
+        }
+        (None, None) => {
+            let why = if a.live { "no --config" } else { "the log records no configuration; no --config" };
+            let said = format!("the embedded prototype ({why})");
+            (prototype(), CraneConfig::prototype(), "the embedded prototype".to_string(), said)
+        }
+    };
+    check_cells(&cfg, &source, &rec, &origin)?;
     let reports = analyze(&cfg, &rec);
     if reports.iter().all(|r| r.chosen.is_none()) {
         let why: Vec<String> = reports
@@ -350,9 +438,10 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
             .collect();
         println!(
             "{}",
-            json!({ "modes": modes, "used_from_s": rec.last_motion_s + AFTER_MOTION_S, "written": written.as_ref().ok().and_then(|o| *o).map(|p| p.display().to_string()) })
+            json!({ "config": config_said, "modes": modes, "used_from_s": rec.last_motion_s + AFTER_MOTION_S, "written": written.as_ref().ok().and_then(|o| *o).map(|p| p.display().to_string()) })
         );
     } else {
+        println!("configuration: {config_said}");
         for r in &reports {
             println!(
                 "mode {} (rope-length prediction {:.4} Hz, configured {:.4} Hz):",
@@ -411,7 +500,7 @@ mod tests {
         let mut ls = Lockstep::with_plant(cfg, &PlannerParams::default(), plant, [-0.25, -0.2], &opts).unwrap();
         ls.run_for(0.5, |_| {}).unwrap();
         ls.start_move([0.2, 0.25]).unwrap();
-        let mut rec = Record::new(cfg.load_cells.len());
+        let mut rec = Record::new();
         let mut truth = [Vec::new(), Vec::new()];
         let mut n = 0u64;
         loop {
@@ -424,6 +513,7 @@ mod tests {
                     &HalTension {
                         sample_t_ns: s.t_ns,
                         cell_index: s.cell as u64,
+                        cable_code: cbrc_estimator::stream::cable_code(s.cable),
                         tension_n: s.value_n,
                         ..Default::default()
                     },

@@ -547,6 +547,8 @@ pub struct ReplayReport {
     pub estimates: u64,
     /// Where the estimator's parameters came from.
     pub estimator_config: String,
+    /// Tension samples not used: the estimator's parameters have no load cell on their cable.
+    pub samples_unknown_cable: u64,
 }
 
 /// Where a lockstep replay's time went (s).
@@ -887,7 +889,9 @@ impl<'a> Lockstep<'a> {
             Some(s) => s,
             None => estimator_params(self.args, q.config_toml())?.1,
         };
+        let samples_unknown_cable = self.est.as_ref().map_or(0, |e| e.counters().samples_unknown_cable);
         let report = ReplayReport {
+            samples_unknown_cable,
             messages: self.messages,
             wall_s,
             log_s,
@@ -1139,6 +1143,13 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         eprintln!(
             "note: the log begins after the recorded estimator started (its first estimate here is number {seq}): \
              the replay's filter starts afresh there, so it cannot reproduce the recorded estimates"
+        );
+    }
+    if report.samples_unknown_cable > 0 {
+        eprintln!(
+            "warning: {} tension samples not used: their cables have no load cell in the estimator's parameters ({}): \
+             the log's load cells are other cables",
+            report.samples_unknown_cable, report.estimator_config
         );
     }
     let vs_recorded = (cmp.compared > 0).then(|| {

@@ -28,6 +28,15 @@
 //! subscribers that exist when it sends, so every step message received, and every sample
 //! stamped after it, was sent after the tension subscriber existed.
 //!
+//! # Which cell a sample belongs to
+//!
+//! A sample is the filter's by its cable (`cable_code`, `10 × module + cable`), never by its
+//! `cell_index`: the HAL numbers its load cells in its own configuration's order, which need
+//! not be the estimator's (a replay with `--estimator-config`). A sample of a cable the
+//! estimator has no cell for is not fed to the filter; it is counted
+//! ([`StreamCounters::samples_unknown_cable`]) and, like the samples the filter rejects, in the
+//! published state's `outliers`.
+//!
 //! Nothing here allocates after [`StreamEstimator::new`] except the filter's own start
 //! ([`crate::filter::Estimator::new`], once per start).
 
@@ -35,11 +44,28 @@ use cbrc_shm_schema::{EstimatorState, HalSteps, HalTension, ESTIMATOR_STATES};
 
 use crate::filter::{EstimateInputs, Estimator, Reporter, StateEstimate};
 use crate::model::{Command, EstimatorParams, ParamError};
+use cbrc_model::plant::CableId;
 
 /// Tension samples held for a later cycle before the oldest is applied early (and counted):
 /// as many as the `hal/tension` subscriber buffers, so an estimator that fell behind (a
 /// backlog of step messages) still applies every sample in its own cycle.
 pub const PENDING_SAMPLES: usize = 1024;
+
+/// Cable codes the lookup from cable to cell covers: `0..CABLE_CODES` (the largest real code is
+/// 32, HMCM 3 cable 2).
+const CABLE_CODES: usize = 33;
+
+/// The `hal/tension` cable code of a cable: `10 × module + cable` (e.g. 31 = HMCM 3 cable 1).
+pub fn cable_code(cable: CableId) -> u64 {
+    10 * u64::from(cable.module) + u64::from(cable.cable)
+}
+
+/// The cable of a `hal/tension` cable code, if it names one of the six cables.
+pub fn cable_of_code(code: u64) -> Option<CableId> {
+    let module = u8::try_from(code / 10).ok()?;
+    let cable = CableId { module, cable: (code % 10) as u8 };
+    CableId::ALL.contains(&cable).then_some(cable)
+}
 
 /// Bits of [`EstimatorState::flags`].
 pub mod flag {
@@ -66,6 +92,9 @@ pub struct StreamCounters {
     pub samples_applied_early: u64,
     /// Step messages the filter refused (bad counts or command).
     pub steps_rejected: u64,
+    /// Samples not fed to the filter because their cable (`cable_code`) has no load cell in
+    /// the estimator's parameters: a HAL configured with other cells than the estimator.
+    pub samples_unknown_cable: u64,
 }
 
 /// The estimator fed by `hal/steps` and `hal/tension` messages.
@@ -77,6 +106,10 @@ pub struct StreamEstimator {
     pending: [HalTension; PENDING_SAMPLES],
     pending_len: usize,
     counters: StreamCounters,
+    /// The filter's cell of each cable code (`None`: no cell on that cable).
+    cell_of_code: [Option<u8>; CABLE_CODES],
+    /// Samples of unknown cables since the filter's start (part of the states' `outliers`).
+    unknown_since_start: u64,
 }
 
 impl StreamEstimator {
@@ -84,6 +117,15 @@ impl StreamEstimator {
     pub fn new(params: EstimatorParams) -> Result<Self, ParamError> {
         // Building a filter validates the parameters; the real start happens on the first steps.
         Estimator::new(params.clone(), 0, [0, 0])?;
+        let mut cell_of_code = [None; CABLE_CODES];
+        for (i, c) in params.cells.iter().enumerate() {
+            let code = cable_code(c.cable) as usize;
+            // The parameters' check allows only real cables and a few cells; the first cell on a
+            // cable takes its samples.
+            if let (Some(slot @ None), Ok(i)) = (cell_of_code.get_mut(code), u8::try_from(i)) {
+                *slot = Some(i);
+            }
+        }
         Ok(Self {
             params,
             filter: None,
@@ -92,7 +134,30 @@ impl StreamEstimator {
             pending: [HalTension::default(); PENDING_SAMPLES],
             pending_len: 0,
             counters: StreamCounters::default(),
+            cell_of_code,
+            unknown_since_start: 0,
         })
+    }
+
+    /// The filter's cell (index into the parameters' cells) of a `hal/tension` cable code.
+    pub fn cell_of_cable_code(&self, code: u64) -> Option<usize> {
+        let i = usize::try_from(code).ok()?;
+        self.cell_of_code.get(i).copied().flatten().map(usize::from)
+    }
+
+    /// Feeds one sample to the running filter, by its cable; counts it if no cell has its cable.
+    fn feed(&mut self, s: &HalTension) {
+        let cell = self.cell_of_cable_code(s.cable_code);
+        let Some(f) = self.filter.as_mut() else { return };
+        match cell {
+            Some(cell) => {
+                let _ = f.tension(s.sample_t_ns, cell, s.tension_n);
+            }
+            None => {
+                self.counters.samples_unknown_cable += 1;
+                self.unknown_since_start += 1;
+            }
+        }
     }
 
     /// Forgets the filter and the queue, as a freshly started process would; the sequence of
@@ -118,11 +183,10 @@ impl StreamEstimator {
         let s = self.pending[0];
         self.pending.copy_within(1..self.pending_len, 0);
         self.pending_len -= 1;
-        match self.filter.as_mut() {
-            Some(f) => {
-                let _ = f.tension(s.sample_t_ns, s.cell_index as usize, s.tension_n);
-            }
-            None => self.counters.samples_before_start += 1,
+        if self.filter.is_some() {
+            self.feed(&s);
+        } else {
+            self.counters.samples_before_start += 1;
         }
     }
 
@@ -154,9 +218,7 @@ impl StreamEstimator {
         for i in 0..self.pending_len {
             let s = self.pending[i];
             if s.t_ns <= steps.t_ns {
-                if let Some(f) = self.filter.as_mut() {
-                    let _ = f.tension(s.sample_t_ns, s.cell_index as usize, s.tension_n);
-                }
+                self.feed(&s);
             } else {
                 self.pending[kept] = s;
                 kept += 1;
@@ -178,7 +240,7 @@ impl StreamEstimator {
         Some(DueState {
             inputs: filter.estimate_inputs(),
             seq: self.state_seq,
-            outliers: c.samples_gated + c.samples_invalid,
+            outliers: c.samples_gated + c.samples_invalid + self.unknown_since_start,
         })
     }
 
@@ -189,6 +251,7 @@ impl StreamEstimator {
             Err(_) => self.filter = None,
         }
         self.counters.starts += 1;
+        self.unknown_since_start = 0;
         let before = self.pending_len;
         let mut kept = 0;
         for i in 0..self.pending_len {
@@ -241,7 +304,8 @@ impl DueState {
     }
 }
 
-/// The `estimator/state` message of an estimate (`outliers`: samples rejected so far).
+/// The `estimator/state` message of an estimate (`outliers`: samples rejected so far, by the
+/// filter or for a cable without a cell).
 pub fn state_message(e: &StateEstimate, seq: u64, outliers: u64) -> EstimatorState {
     let mut cov = [0.0; ESTIMATOR_STATES];
     for (c, s) in cov.iter_mut().zip(e.sigma.iter()) {
@@ -274,5 +338,158 @@ pub fn state_message(e: &StateEstimate, seq: u64, outliers: u64) -> EstimatorSta
         cov_diag: cov,
         flags,
         outliers,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::{plant_params, run_scenario, scenario, Placement, RecordedPeriod};
+    use cbrc_model::config::CraneConfig;
+
+    /// The first `periods` of the `workspace` scenario (both axes moving, the recommended cells
+    /// on `hmcm1.cable1` and `hmcm3.cable1`), and the estimator's parameters for it.
+    fn recording(n: usize) -> (Vec<RecordedPeriod>, EstimatorParams) {
+        let cfg = CraneConfig::prototype();
+        let (_, _, rec) = run_scenario(&cfg, &scenario("workspace").unwrap(), false).unwrap();
+        let mut pp = plant_params(&cfg, Placement::Recommended, 1.0).unwrap();
+        pp.load_mass_kg = cfg.load.mass_kg;
+        let params = EstimatorParams::from_plant(&pp).unwrap();
+        assert_eq!(params.cells.iter().map(|c| cable_code(c.cable)).collect::<Vec<_>>(), [11, 31]);
+        let mut periods = rec.periods;
+        periods.truncate(n);
+        (periods, params)
+    }
+
+    /// The HAL's messages of each period; `cell_index` as a HAL numbering its cells by
+    /// `hal_cell` would give them.
+    fn messages(periods: &[RecordedPeriod], hal_cell: impl Fn(usize) -> usize) -> Vec<(Vec<HalTension>, HalSteps)> {
+        let mut seq = 0;
+        periods
+            .iter()
+            .enumerate()
+            .map(|(k, (t_ns, counts, cmd, samples))| {
+                let tension = samples
+                    .iter()
+                    .map(|s| {
+                        seq += 1;
+                        HalTension {
+                            t_ns: *t_ns,
+                            seq,
+                            sample_t_ns: s.t_ns,
+                            cell_index: hal_cell(s.cell) as u64,
+                            cable_code: cable_code(s.cable),
+                            tension_n: s.value_n,
+                            raw: s.raw_counts as f64,
+                        }
+                    })
+                    .collect();
+                let steps = HalSteps {
+                    t_ns: *t_ns,
+                    seq: k as u64 + 1,
+                    steps: *counts,
+                    commanded_alpha_rad: cmd.alpha_rad,
+                    commanded_dalpha_rad_s: cmd.rate_rad_s,
+                    commanded_ddalpha_rad_s2: cmd.accel_rad_s2,
+                    ..HalSteps::default()
+                };
+                (tension, steps)
+            })
+            .collect()
+    }
+
+    fn run(params: &EstimatorParams, msgs: &[(Vec<HalTension>, HalSteps)]) -> (Vec<EstimatorState>, StreamCounters) {
+        let mut est = StreamEstimator::new(params.clone()).unwrap();
+        let mut states = Vec::new();
+        for (tension, steps) in msgs {
+            for t in tension {
+                est.on_tension(t);
+            }
+            states.extend(est.on_steps(steps));
+        }
+        (states, est.counters())
+    }
+
+    fn bytes(states: &[EstimatorState]) -> Vec<Vec<u8>> {
+        states
+            .iter()
+            .map(|s| {
+                let mut b = Vec::new();
+                for v in s.load_pos_m.iter().chain(&s.swing_rad).chain(&s.cov_diag) {
+                    b.extend(v.to_bits().to_le_bytes());
+                }
+                b.extend(s.outliers.to_le_bytes());
+                b.extend(s.flags.to_le_bytes());
+                b
+            })
+            .collect()
+    }
+
+    /// A sample is the cell's of its cable: the HAL numbering its cells in the other order, or
+    /// the estimator listing them in the other order, changes nothing.
+    #[test]
+    fn samples_are_matched_to_cells_by_cable_code() {
+        let (periods, params) = recording(6000);
+        let in_order = messages(&periods, |c| c);
+        let hal_swapped = messages(&periods, |c| 1 - c);
+        let (a, ca) = run(&params, &in_order);
+        let (b, cb) = run(&params, &hal_swapped);
+        assert!(a.len() > 5000, "{} states", a.len());
+        assert_eq!(ca.samples_unknown_cable, 0);
+        assert_eq!(ca, cb);
+        assert!(bytes(&a) == bytes(&b), "the HAL's cell numbering changed the estimates");
+
+        let mut swapped = params.clone();
+        swapped.cells.swap(0, 1);
+        let (c, cc) = run(&swapped, &in_order);
+        assert_eq!(cc, ca);
+        assert_eq!(c.len(), a.len());
+        let mut max_d: f64 = 0.0;
+        for (x, y) in a.iter().zip(&c) {
+            assert_eq!(x.t_ns, y.t_ns);
+            assert_eq!(x.outliers, y.outliers);
+            for i in 0..2 {
+                max_d = max_d.max((x.load_pos_m[i] - y.load_pos_m[i]).abs());
+                max_d = max_d.max((x.swing_rad[i] - y.swing_rad[i]).abs());
+            }
+        }
+        // The cells' states are the same states in another order: rounding only.
+        assert!(max_d < 1e-9, "estimates differ by {max_d:e} with the cells listed in the other order");
+    }
+
+    /// A sample of a cable without a cell is not fed to the filter (the estimates are those of
+    /// a stream that never received it) and is counted, also in the states' `outliers`.
+    #[test]
+    fn samples_of_a_cable_without_a_cell_are_counted_not_fed() {
+        let (periods, params) = recording(3000);
+        let mut one = params.clone();
+        one.cells.truncate(1);
+        let all = messages(&periods, |c| c);
+        let mut hmcm1_only = all.clone();
+        for (t, _) in &mut hmcm1_only {
+            t.retain(|m| m.cable_code == 11);
+        }
+        let (a, ca) = run(&one, &all);
+        let (b, cb) = run(&one, &hmcm1_only);
+        assert_eq!(a.len(), b.len());
+        let first_t = a[0].t_ns;
+        let unknown = all.iter().flat_map(|(t, _)| t).filter(|m| m.cable_code == 31 && m.t_ns > first_t).count() as u64;
+        assert!(unknown > 100, "{unknown} samples of hmcm3.cable1");
+        assert_eq!(ca.samples_unknown_cable, unknown);
+        assert_eq!(cb.samples_unknown_cable, 0);
+        assert_eq!(a.last().unwrap().outliers, b.last().unwrap().outliers + unknown);
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!((x.t_ns, x.load_pos_m.map(f64::to_bits)), (y.t_ns, y.load_pos_m.map(f64::to_bits)));
+            assert_eq!(x.swing_rad.map(f64::to_bits), y.swing_rad.map(f64::to_bits));
+        }
+        // Neither the HAL's `cell_index` nor a code outside the six cables reaches the filter.
+        let est = StreamEstimator::new(params).unwrap();
+        assert_eq!((est.cell_of_cable_code(11), est.cell_of_cable_code(31)), (Some(0), Some(1)));
+        for code in [0, 1, 12, 21, 32, 33, 99, u64::MAX] {
+            assert_eq!(est.cell_of_cable_code(code), None, "code {code}");
+        }
+        assert_eq!(cable_of_code(31), Some(CableId { module: 3, cable: 1 }));
+        assert_eq!(cable_of_code(13), None);
+        assert_eq!(cable_of_code(40), None);
     }
 }

@@ -67,6 +67,7 @@ fn stream_messages_do_not_allocate() {
                 seq: samples,
                 sample_t_ns: s.t_ns,
                 cell_index: s.cell as u64,
+                cable_code: cbrc_estimator::stream::cable_code(s.cable),
                 tension_n: s.value_n,
                 ..HalTension::default()
             });

@@ -28,6 +28,20 @@ pub enum ConfigError {
         /// The parser's message (names the key).
         message: String,
     },
+    /// Two load cells on one cable.
+    #[error(
+        "{source_name}: load_cells[{index}].cable = {cable:?} is also load_cells[{first}]'s: one load cell per cable"
+    )]
+    DuplicateLoadCell {
+        /// File name or "<prototype>".
+        source_name: String,
+        /// The later cell's index.
+        index: usize,
+        /// Its cable, as written.
+        cable: String,
+        /// The index of the earlier cell on the same cable.
+        first: usize,
+    },
     /// A value outside its range.
     #[error("{source_name}: {key} = {value} is out of range: {allowed}")]
     OutOfRange {
@@ -200,7 +214,7 @@ impl<T> PerAxis<T> {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LoadConfig {
-    /// Payload mass (kg). Required. Range (0, 10000].
+    /// Payload mass (kg). Required. Range (0, 1000] (the simulator's).
     pub mass_kg: f64,
 }
 
@@ -208,7 +222,7 @@ pub struct LoadConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FrameConfig {
-    /// Frame mass with HMCM 3 and motor 2 (kg). Default 1.0 (assumption). Range [0, 100000].
+    /// Frame mass with HMCM 3 and motor 2 (kg). Default 1.0 (assumption). Range (0, 1000] (the simulator's).
     #[serde(default = "d::frame_mass")]
     pub mass_kg: f64,
 }
@@ -223,7 +237,8 @@ impl Default for FrameConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModuleConfig {
-    /// Shaft-to-idle-pulley distance `c_d` (m). Required. Range [0.01, 100].
+    /// Shaft-to-idle-pulley distance `c_d` (m). Required. Range [0.05, 100] (the wound-cable law's
+    /// table needs a margin inside the span).
     pub c_d_m: f64,
     /// Depth `d_L` of the load's line below the pulleys (m). Required. Range (pulley_radius_m, 100].
     pub d_l_m: f64,
@@ -234,13 +249,13 @@ pub struct ModuleConfig {
     /// Cable diameter `2f` (m). Default 0.001 (assumption). Range [0, 0.05].
     #[serde(default = "d::cable_diameter")]
     pub cable_diameter_m: f64,
-    /// Cable axial stiffness `EA` (N). Default 13000 (paper). Range [1, 1e10].
+    /// Cable axial stiffness `EA` (N). Default 13000 (paper). Range [1, 1e9] (the simulator's).
     #[serde(default = "d::cable_ea")]
     pub cable_ea_n: f64,
-    /// Inertia of VRD + CRD + shaft (kg·m²). Default 2e-5 (assumption). Range [0, 1000].
+    /// Inertia of VRD + CRD + shaft (kg·m²). Default 2e-5 (assumption). Range [0, 1] (the simulator's).
     #[serde(default = "d::drum_inertia")]
     pub drum_inertia_kg_m2: f64,
-    /// Inertia of one idle pulley (kg·m²). Default 1e-6 (assumption). Range [0, 100].
+    /// Inertia of one idle pulley (kg·m²). Default 1e-6 (assumption). Range [0, 1] (the simulator's).
     #[serde(default = "d::pulley_inertia")]
     pub pulley_inertia_kg_m2: f64,
     /// Lower end of the working range in the module frame (m). Default −0.35. Inside (−c_d, c_d).
@@ -303,7 +318,8 @@ pub struct AxisConfig {
     /// Full or half steps. Default half.
     #[serde(default)]
     pub step_mode: StepMode,
-    /// Motor revolutions per drum revolution. Default 1.0 (assumption). Range [0.01, 100].
+    /// Motor revolutions per drum revolution. Default 1.0 (assumption). Range [0.01, 100] on axis x;
+    /// exactly 1.0 on axis y (motor 1 drives the shaft of HMCMs 1 and 2 directly).
     #[serde(default = "d::gear_ratio")]
     pub gear_ratio: f64,
     /// Largest drum speed (rad/s). Default 20 (assumption, pull-out torque). Range (0, 1e4].
@@ -545,43 +561,69 @@ impl CraneConfig {
     /// Checks every value against its documented range: the one place where they are checked.
     pub fn validate(&self, source_name: &str) -> Result<(), ConfigError> {
         let c = Check { source: source_name };
-        c.range("load.mass_kg", self.load.mass_kg, Excl(0.0), Incl(1e4), "kg")?;
-        c.range("frame.mass_kg", self.frame.mass_kg, Incl(0.0), Incl(1e5), "kg")?;
+        // Ranges the simulator (`plant::PlantParams`) also accepts: every command that builds it
+        // (plan, sim, tune, eval, replay) takes whatever passes here.
+        c.range("load.mass_kg", self.load.mass_kg, Excl(0.0), Incl(1000.0), "kg")?;
+        c.range("frame.mass_kg", self.frame.mass_kg, Excl(0.0), Incl(1000.0), "kg")?;
         for axis in [Axis::X, Axis::Y] {
             let m = self.modules.get(axis);
             let k = |f: &str| format!("modules.{}.{f}", axis.name());
-            c.range(&k("c_d_m"), m.c_d_m, Incl(0.01), Incl(100.0), "m")?;
+            c.range(&k("c_d_m"), m.c_d_m, Incl(0.05), Incl(100.0), "m")?;
             c.range(&k("pulley_radius_m"), m.pulley_radius_m, Incl(0.0), Incl(1.0), "m")?;
             c.range(&k("d_l_m"), m.d_l_m, Excl(m.pulley_radius_m), Incl(100.0), "m (above pulley_radius_m)")?;
             c.range(&k("crd_radius_m"), m.crd_radius_m, Excl(0.0), Incl(1.0), "m")?;
             c.range(&k("cable_diameter_m"), m.cable_diameter_m, Incl(0.0), Incl(0.05), "m")?;
-            c.range(&k("cable_ea_n"), m.cable_ea_n, Incl(1.0), Incl(1e10), "N")?;
-            c.range(&k("drum_inertia_kg_m2"), m.drum_inertia_kg_m2, Incl(0.0), Incl(1e3), "kg m^2")?;
-            c.range(&k("pulley_inertia_kg_m2"), m.pulley_inertia_kg_m2, Incl(0.0), Incl(100.0), "kg m^2")?;
+            c.range(&k("cable_ea_n"), m.cable_ea_n, Incl(1.0), Incl(1e9), "N")?;
+            c.range(&k("drum_inertia_kg_m2"), m.drum_inertia_kg_m2, Incl(0.0), Incl(1.0), "kg m^2")?;
+            c.range(&k("pulley_inertia_kg_m2"), m.pulley_inertia_kg_m2, Incl(0.0), Incl(1.0), "kg m^2")?;
             c.range(&k("working_min_m"), m.working_min_m, Excl(-m.c_d_m), Excl(m.c_d_m), "m (inside the span)")?;
-            c.range(
-                &k("working_max_m"),
-                m.working_max_m,
-                Excl(m.working_min_m),
-                Excl(m.c_d_m),
-                "m (above working_min_m, inside the span)",
-            )?;
+            c.range(&k("working_max_m"), m.working_max_m, Excl(-m.c_d_m), Excl(m.c_d_m), "m (inside the span)")?;
+            // Both ends inside the span, in the wrong order: either may be the wrong one.
+            if m.working_min_m >= m.working_max_m {
+                return Err(c.err(
+                    &k("working_min_m"),
+                    m.working_min_m.to_string(),
+                    format!(
+                        "allowed below {} = {} m (the working range's lower end)",
+                        k("working_max_m"),
+                        m.working_max_m
+                    ),
+                ));
+            }
             c.range(&k("groove_pitch_m"), m.groove_pitch_m, Excl(0.0), Incl(0.1), "m")?;
             let a = self.axes.get(axis);
             let k = |f: &str| format!("axes.{}.{f}", axis.name());
             c.range(&k("steps_per_rev"), a.steps_per_rev as f64, Incl(4.0), Incl(1e5), "steps")?;
-            c.range(&k("gear_ratio"), a.gear_ratio, Incl(0.01), Incl(100.0), "")?;
+            if axis == Axis::Y {
+                if a.gear_ratio != 1.0 {
+                    return Err(c.err(
+                        &k("gear_ratio"),
+                        a.gear_ratio.to_string(),
+                        "allowed 1.0 only: motor 1 drives the shaft of HMCMs 1 and 2 directly".into(),
+                    ));
+                }
+            } else {
+                c.range(&k("gear_ratio"), a.gear_ratio, Incl(0.01), Incl(100.0), "")?;
+            }
             c.range(&k("dalpha_max_rad_s"), a.dalpha_max_rad_s, Excl(0.0), Incl(1e4), "rad/s")?;
             c.range(&k("ddalpha_max_rad_s2"), a.ddalpha_max_rad_s2, Excl(0.0), Incl(1e6), "rad/s^2")?;
             c.range(&k("jerk_max_rad_s3"), a.jerk_max_rad_s3, Excl(0.0), Incl(1e8), "rad/s^3")?;
         }
         for (i, cell) in self.load_cells.iter().enumerate() {
-            if cell.cable_id().is_none() {
+            let Some(id) = cell.cable_id() else {
                 return Err(c.err(
                     &format!("load_cells[{i}].cable"),
                     format!("{:?}", cell.cable),
                     "allowed hmcm1..3.cable1..2, e.g. \"hmcm1.cable1\"".into(),
                 ));
+            };
+            if let Some(j) = self.load_cells[..i].iter().position(|o| o.cable_id() == Some(id)) {
+                return Err(ConfigError::DuplicateLoadCell {
+                    source_name: c.source.to_string(),
+                    index: i,
+                    cable: cell.cable.clone(),
+                    first: j,
+                });
             }
             if cell.rate_sps != 10 && cell.rate_sps != 80 {
                 return Err(c.err(
@@ -678,6 +720,100 @@ mod tests {
 
     fn err_of(text: &str) -> String {
         CraneConfig::from_toml(text, "t.toml").unwrap_err().to_string()
+    }
+
+    /// The prototype with its first `from` replaced by `to` (which must be there).
+    fn with(from: &str, to: &str) -> String {
+        assert!(PROTOTYPE_TOML.contains(from), "{from}");
+        PROTOTYPE_TOML.replacen(from, to, 1)
+    }
+
+    #[test]
+    fn a_second_load_cell_on_a_cable_is_refused_naming_both() {
+        let text = with("cable = \"hmcm3.cable1\"", "cable = \"hmcm1.cable1\"");
+        assert_eq!(
+            err_of(&text),
+            "t.toml: load_cells[1].cable = \"hmcm1.cable1\" is also load_cells[0]'s: one load cell per cable"
+        );
+        // The same cable written differently is the same cable.
+        let text = with("cable = \"hmcm3.cable1\"", "cable = \" hmcm1.cable1 \"");
+        assert!(err_of(&text).contains("is also load_cells[0]'s"), "{}", err_of(&text));
+        // A third cell on the first one's cable names the first.
+        let third = "\n[[load_cells]]\ncable = \"hmcm1.cable1\"\n";
+        let e = err_of(&format!("{PROTOTYPE_TOML}{third}"));
+        assert!(e.contains("load_cells[2].cable = \"hmcm1.cable1\" is also load_cells[0]'s"), "{e}");
+        // Other cables are fine.
+        let text = with("cable = \"hmcm3.cable1\"", "cable = \"hmcm1.cable2\"");
+        assert_eq!(CraneConfig::from_toml(&text, "t.toml").unwrap().load_cells.len(), 2);
+    }
+
+    /// What the simulator refuses, the configuration refuses, naming the key, the value and the
+    /// range; the ends of the ranges are taken by the simulator too.
+    #[test]
+    fn ranges_are_the_simulators() {
+        use crate::plant::PlantParams;
+        type Edit = fn(&mut CraneConfig);
+        let refused: [(Edit, &str); 7] = [
+            (
+                |c| c.axes.y.gear_ratio = 100.0,
+                "axes.y.gear_ratio = 100 is out of range: allowed 1.0 only: motor 1 drives the shaft of HMCMs 1 and 2 directly",
+            ),
+            (|c| c.frame.mass_kg = 0.0, "frame.mass_kg = 0 is out of range: allowed (0, 1000] kg"),
+            (|c| c.load.mass_kg = 5000.0, "load.mass_kg = 5000 is out of range: allowed (0, 1000] kg"),
+            (|c| c.modules.y.c_d_m = 0.01, "modules.y.c_d_m = 0.01 is out of range: allowed [0.05, 100] m"),
+            (
+                |c| c.modules.x.cable_ea_n = 2e9,
+                "modules.x.cable_ea_n = 2000000000 is out of range: allowed [1, 1000000000] N",
+            ),
+            (
+                |c| c.modules.x.drum_inertia_kg_m2 = 2.0,
+                "modules.x.drum_inertia_kg_m2 = 2 is out of range: allowed [0, 1] kg m^2",
+            ),
+            (
+                |c| c.modules.y.pulley_inertia_kg_m2 = 2.0,
+                "modules.y.pulley_inertia_kg_m2 = 2 is out of range: allowed [0, 1] kg m^2",
+            ),
+        ];
+        for (edit, want) in refused {
+            let mut c = CraneConfig::prototype();
+            edit(&mut c);
+            assert_eq!(c.validate("t.toml").unwrap_err().to_string(), format!("t.toml: {want}"));
+            assert!(PlantParams::from_config(&c).is_err(), "the simulator takes what {want:?} refuses");
+        }
+        // The ends: valid for both.
+        let mut c = CraneConfig::prototype();
+        (c.load.mass_kg, c.frame.mass_kg) = (1000.0, 1000.0);
+        for m in [&mut c.modules.x, &mut c.modules.y] {
+            (m.cable_ea_n, m.drum_inertia_kg_m2, m.pulley_inertia_kg_m2) = (1e9, 1.0, 1.0);
+        }
+        c.validate("ends").unwrap();
+        PlantParams::from_config(&c).unwrap();
+        // Just past them: refused by both.
+        for f in [
+            |c: &mut CraneConfig| c.load.mass_kg = 1000.5,
+            |c: &mut CraneConfig| c.frame.mass_kg = 1000.5,
+            |c: &mut CraneConfig| c.axes.y.gear_ratio = 2.0,
+            |c: &mut CraneConfig| c.modules.x.c_d_m = 0.049,
+            |c: &mut CraneConfig| c.modules.y.drum_inertia_kg_m2 = 1.5,
+        ] {
+            let mut b = CraneConfig::prototype();
+            f(&mut b);
+            assert!(b.validate("past").is_err(), "{b:?}");
+            assert!(PlantParams::from_config(&b).is_err(), "the simulator takes {b:?}");
+        }
+    }
+
+    #[test]
+    fn a_working_range_in_the_wrong_order_names_both_ends() {
+        let text = with("working_min_m = -0.35", "working_min_m = 0.4");
+        assert_eq!(
+            err_of(&text),
+            "t.toml: modules.x.working_min_m = 0.4 is out of range: allowed below modules.x.working_max_m = 0.35 m \
+             (the working range's lower end)"
+        );
+        let text = with("working_max_m = 0.35", "working_max_m = -0.35");
+        let e = err_of(&text);
+        assert!(e.contains("modules.x.working_min_m = -0.35") && e.contains("modules.x.working_max_m = -0.35"), "{e}");
     }
 
     #[test]
