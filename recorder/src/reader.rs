@@ -9,8 +9,9 @@
 //! [`LogEnd::Unfinished`]. A file that does not start with the MCAP magic is refused.
 //!
 //! Damage is detected, never read as data: each chunk's CRC (`uncompressed_crc`, when the
-//! writer computed one, as the `mcap` writer does) is checked after decompression, before any
-//! of its messages is delivered, and so is the summary section's (the footer's
+//! writer computed one, as the `mcap` writer does; in a file of cbrc-recorder, which always
+//! does, a CRC field of 0 is damage) is checked after decompression, before any of its
+//! messages is delivered, and so is the summary section's (the footer's
 //! `summary_crc`). The data section's CRC is not: it would cost a pass over every byte of the
 //! file for what the chunk CRCs already cover. A damaged part is skipped and the read goes on
 //! after it ([`Damage`]): a chunk whose framing is intact but whose content is not is skipped
@@ -506,10 +507,13 @@ fn check_records(records: &[u8]) -> Result<(), String> {
 }
 
 /// Decompresses a chunk (zstd at once into `buf`, reused) and checks its CRC (when not 0) and
-/// its records; `Err` says why its content cannot be read.
+/// its records; `Err` says why its content cannot be read. `crc_written`: the writer always
+/// writes chunk CRCs (cbrc-recorder's do), so a CRC field of 0 ("none", in MCAP) is damage
+/// unless the content's CRC is 0 indeed.
 fn decode_chunk<'b>(
     head: &ChunkHead<'b>,
     body: &'b [u8],
+    crc_written: bool,
     limit: usize,
     zstd: &mut Option<zstd::bulk::Decompressor<'static>>,
     buf: &'b mut Vec<u8>,
@@ -555,6 +559,11 @@ fn decode_chunk<'b>(
             return Ok(ChunkRecords::Parsed(records));
         }
     };
+    if head.crc == 0 && crc_written && crc32(records) != 0 {
+        return Err(
+            "its CRC field is 0 (none), but this writer always writes one: its content cannot be trusted".into()
+        );
+    }
     if head.crc != 0 {
         let crc = crc32(records);
         if crc != head.crc {
@@ -615,6 +624,12 @@ struct ScanState<'p> {
 }
 
 impl ScanState<'_> {
+    /// Whether the file's writer always writes chunk CRCs: cbrc-recorder, its `recover`
+    /// included (the `mcap` writer's default).
+    fn crc_written(&self) -> bool {
+        self.summary.library.starts_with("cbrc-recorder")
+    }
+
     fn corrupt(&self, reason: String) -> Halt {
         Halt::Fatal(ReadError::Corrupt { path: self.path.to_path_buf(), reason })
     }
@@ -836,7 +851,7 @@ impl ScanState<'_> {
         buf: &mut Vec<u8>,
     ) -> Result<(), Halt> {
         let head = chunk_head(body).map_err(Halt::Framing)?;
-        match decode_chunk(&head, body, self.limit, zstd, buf) {
+        match decode_chunk(&head, body, self.crc_written(), self.limit, zstd, buf) {
             Ok(ChunkRecords::Bytes(records)) => self.chunk_records(visitor, records),
             Ok(ChunkRecords::Parsed(records)) => {
                 for record in records {
@@ -888,7 +903,7 @@ impl ScanState<'_> {
         let body = &src.available()[OPCODE_LEN_BYTES..total];
         let Ok(head) = chunk_head(body) else { return Ok(false) };
         let known = matches!(head.compression, b"" | b"zstd" | b"lz4");
-        Ok(known && head.exact && decode_chunk(&head, body, self.limit, zstd, buf).is_ok())
+        Ok(known && head.exact && decode_chunk(&head, body, self.crc_written(), self.limit, zstd, buf).is_ok())
     }
 
     /// After bytes that are not a record (at `src`'s position): moves `src` to where records

@@ -219,6 +219,55 @@ fn only_the_crc_catches_a_flipped_payload_byte() {
     assert_eq!(s.damage[0].messages, Some(50));
 }
 
+/// A chunk whose CRC field is zeroed ("none") and whose payload is changed: in a file of
+/// cbrc-recorder, which always writes chunk CRCs, it is damage (it was read as data); in a
+/// file of another writer, which may write none, it is read.
+#[test]
+fn a_missing_crc_is_damage_in_a_cbrc_recorder_file() {
+    let dir = tempfile::tempdir().unwrap();
+    for (library, damaged) in [("cbrc-recorder 0.1.0", true), ("another writer", false)] {
+        let p = dir.path().join("raw.mcap");
+        let file = std::fs::File::create(&p).unwrap();
+        let mut w =
+            mcap::WriteOptions::new().compression(None).library(library).create(std::io::BufWriter::new(file)).unwrap();
+        let schema = w.add_schema("cbrc/HalTension", "ros2msg", HalTension::ros2msg().as_bytes()).unwrap();
+        let channel = w.add_channel(schema, "cbrc/raw/hal/tension", "cdr", &BTreeMap::new()).unwrap();
+        for k in 1..=200u64 {
+            let h = HalTension { t_ns: k * 1000, seq: k, tension_n: 1.0 + k as f64 * 1e-3, ..Default::default() };
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: k as u32,
+                log_time: h.t_ns,
+                publish_time: 0,
+            };
+            w.write_to_known_channel(&header, &encode(&h)).unwrap();
+            if k % 50 == 0 {
+                w.flush().unwrap();
+            }
+        }
+        w.finish().unwrap();
+        drop(w);
+        let mut bytes = std::fs::read(&p).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        let ci = &summary.chunk_indexes[2];
+        // The chunk record: opcode, length, start and end times, uncompressed size, then the CRC.
+        let crc_at = ci.chunk_start_offset as usize + 1 + 8 + 8 + 8 + 8;
+        bytes[crc_at..crc_at + 4].copy_from_slice(&[0; 4]);
+        let at = (ci.chunk_start_offset + ci.chunk_length) as usize - 8;
+        bytes[at] ^= 0x01;
+        std::fs::write(&p, &bytes).unwrap();
+        let s = read_log(&p).unwrap();
+        if damaged {
+            assert_eq!(s.damage.len(), 1, "{:?}", s.damage);
+            assert!(s.damage[0].reason.contains("CRC field is 0"), "{}", s.damage[0]);
+            assert_eq!(s.message_count(), 150);
+        } else {
+            assert!(s.damage.is_empty(), "{:?}", s.damage);
+            assert_eq!(s.message_count(), 200);
+        }
+    }
+}
+
 /// 4000 bytes of garbage at byte 100 of a finished log (over its first chunk, which holds
 /// every schema and channel, and what follows): the summary section repeats the schemas and
 /// channels, so every other chunk is read with its topics, and `recover` writes every message
