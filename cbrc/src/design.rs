@@ -460,6 +460,9 @@ fn tension_sweep(a: &TensionSweepArgs) -> Result<()> {
                 None => out.push_str("on this grid the maximum stays inside the span; "),
             }
             out.push_str(&format!("the jump lies at d = {d_star:.5}"));
+            if !(a.d_min..=a.d_max).contains(&d_star) {
+                out.push_str(&format!(" (outside the swept range [{}, {}])", a.d_min, a.d_max));
+            }
             out
         },
     );

@@ -24,7 +24,9 @@ pub fn run(json: bool) -> Result<()> {
     }
     if ports.is_empty() {
         println!("no serial ports found");
+        return Ok(());
     }
+    println!("{:<20} {:<9} {:<9} {:<40} {}", "port", "kind", "vid:pid", "manufacturer / product", "likely");
     for p in &ports {
         let ids = match (p.vid, p.pid) {
             (Some(v), Some(d)) => format!("{v:04x}:{d:04x}"),

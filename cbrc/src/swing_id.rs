@@ -64,7 +64,7 @@ pub enum IdError {
     #[error("the record is not a time series: {0}")]
     Invalid(String),
     /// The fitted swing is not above the noise: no free swing in the record.
-    #[error("no free swing found: the fitted swing's signal-to-noise ratio is {snr:.1} (at least {MIN_SNR} needed; it explains {r2_pct:.0} % of the variance); swing the load harder and record it at rest")]
+    #[error("no free swing found: the fitted swing's signal-to-noise ratio is {snr:.1} (at least {MIN_SNR} needed; the whole fit, offset and trend included, explains {r2_pct:.0} % of the variance); swing the load harder and record it at rest")]
     NoSwing {
         /// The SNR found.
         snr: f64,
