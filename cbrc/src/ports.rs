@@ -26,7 +26,7 @@ pub fn run(json: bool) -> Result<()> {
         println!("no serial ports found");
         return Ok(());
     }
-    println!("{:<20} {:<9} {:<9} {:<40} {}", "port", "kind", "vid:pid", "manufacturer / product", "likely");
+    println!("{:<20} {:<9} {:<9} {:<40} likely", "port", "kind", "vid:pid", "manufacturer / product");
     for p in &ports {
         let ids = match (p.vid, p.pid) {
             (Some(v), Some(d)) => format!("{v:04x}:{d:04x}"),
