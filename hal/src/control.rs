@@ -118,6 +118,18 @@ impl Controller {
         self.cmd
     }
 
+    /// The axes are at the step positions `steps` (the backend rebased its schedule on the MCU's
+    /// read-back counters, or on its estimate after an MCU reset): the commanded state holds
+    /// there, at rest, instead of at what was commanded before (the serial backend would
+    /// otherwise step the difference in one window). The lifecycle is not changed; a plan in
+    /// progress (never the case: the backend rebases only while it refuses motion) would go on
+    /// from its own knots.
+    pub fn rebase(&mut self, steps: [i64; 2]) {
+        for (i, a) in self.cmd.iter_mut().enumerate() {
+            *a = AxisState { alpha_rad: steps[i] as f64 * self.params.rad_per_step[i], ..Default::default() };
+        }
+    }
+
     /// Knots of the plan not yet passed at `now_ns`.
     pub fn remaining_knots(&self, now_ns: u64) -> u64 {
         if self.state() != HalState::Moving {
@@ -298,6 +310,16 @@ mod tests {
         let mut bad = ramp(15.7, 1.0, 1.0, true);
         bad.n_knots = 1;
         assert!(matches!(c.load_trajectory(&bad, 0), Err(LoadError::Malformed(_))));
+        assert_eq!(c.state(), HalState::Idle);
+    }
+
+    #[test]
+    fn a_rebase_holds_the_new_position_at_rest() {
+        let mut c = Controller::new(params(), [1000, 1000]);
+        c.command(Event::Reset).unwrap();
+        c.rebase([948, 1001]);
+        assert_eq!(c.cycle(0), [948, 1001]);
+        assert!(c.commanded().iter().all(|a| a.dalpha_rad_s == 0.0 && a.ddalpha_rad_s2 == 0.0));
         assert_eq!(c.state(), HalState::Idle);
     }
 

@@ -1,5 +1,6 @@
 //! The hardware abstraction layer of cbrc: what the `cbrc-hal` process runs.
 //!
+//! - [`fault_names`]: the names of the HAL's and the MCU's fault bits, for stderr and `cbrc status`.
 //! - [`lifecycle`]: the HAL's states and the rules between them (DESIGN.md §4 "Safety").
 //! - [`interp`]: the planner's knots turned into drum angles at any instant.
 //! - [`stop`]: bringing moving axes to rest within the jerk and acceleration limits.
@@ -15,6 +16,7 @@
 //! (except the deadline sleep itself, which is the loop's clock).
 
 pub mod control;
+pub mod fault_names;
 pub mod interp;
 pub mod lifecycle;
 pub mod mcu_io;

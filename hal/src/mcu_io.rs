@@ -8,6 +8,11 @@
 //! `reopen_interval_ms` (waiting `open_delay_ms` after each open: the UNO resets when its port
 //! opens) and connects again. Every command it was given is either answered or reported
 //! [`McuEvent::Lost`]; nothing is dropped silently.
+//!
+//! The thread prints one stderr line when the link connects (the first time, and "again" after
+//! a loss, so "never connected" and "connected, then lost" differ) and one when it goes down
+//! with a reason other than the last one printed ([`LinkDown::describe`]): a dead port retried
+//! every 0.5 s says so once. These lines are the I/O thread's, off the control loop.
 
 use cbrc_mcu_proto::clock::ClockSync;
 use cbrc_mcu_proto::link::{HostLink, LinkConfig, LinkEvent, LinkState};
@@ -59,6 +64,29 @@ pub enum LinkDown {
     NoAnswer,
     /// The MCU speaks another protocol version.
     Version { mcu: u16, host: u16 },
+}
+
+impl LinkDown {
+    /// The reason in words, naming `port`; `was_connected`: the link had been up.
+    pub fn describe(&self, port: &std::path::Path, was_connected: bool) -> String {
+        let port = port.display();
+        match *self {
+            LinkDown::Version { mcu, host } => format!(
+                "the MCU on {port} speaks protocol {mcu}, this host {host}: flash the firmware of this cbrc \
+                 (firmware/, make flash) or run the cbrc that matches the MCU's"
+            ),
+            LinkDown::NoAnswer if was_connected => format!(
+                "the MCU on {port} stopped answering (no answer after {} retransmissions)",
+                LinkConfig::default().max_retransmits
+            ),
+            LinkDown::NoAnswer => format!(
+                "no answer from {port} to Identify: nothing there speaks the cbrc protocol (wrong port, wrong baud \
+                 rate, an MCU without the cbrc firmware, or one still in its bootloader)"
+            ),
+            LinkDown::Port(k) if was_connected => format!("the port {port} failed: {k}"),
+            LinkDown::Port(k) => format!("cannot open or use the port {port}: {k}"),
+        }
+    }
 }
 
 /// What the I/O thread reports.
@@ -205,6 +233,17 @@ fn run(
     let mut buf = [0u8; 512];
     let mut out = Vec::with_capacity(256);
     let mut disconnected = false;
+    // What was last printed: the connections so far, the last down reason, whether the link is up.
+    let mut connections = 0u64;
+    let mut printed_down: Option<LinkDown> = None;
+    let mut up = false;
+    let say_down = |d: LinkDown, up: &mut bool, printed: &mut Option<LinkDown>| {
+        if *printed != Some(d) || *up {
+            eprintln!("cbrc-hal: MCU link down: {}", d.describe(&cfg.port, *up));
+            *printed = Some(d);
+        }
+        *up = false;
+    };
     // The user's commands pending are not sent while down; they are reported lost at a down
     // (the MCU state they assumed is gone).
     let lose_pending = |pending: &mut VecDeque<Command>, ev: &Sender<McuEvent>| {
@@ -232,6 +271,7 @@ fn run(
                 match open(&cfg, seq_base) {
                     Ok(s) => session = Some(s),
                     Err(k) => {
+                        say_down(LinkDown::Port(k), &mut up, &mut printed_down);
                         let _ = ev.try_send(McuEvent::Down(LinkDown::Port(k)));
                         next_open = Instant::now() + Duration::from_millis(cfg.reopen_interval_ms);
                     }
@@ -268,10 +308,27 @@ fn run(
                     s.queued_unanswered = [0; AXES];
                     if info.protocol_version != PROTOCOL_VERSION {
                         down = Some(LinkDown::Version { mcu: info.protocol_version, host: PROTOCOL_VERSION });
+                    } else {
+                        connections += 1;
+                        eprintln!(
+                            "cbrc-hal: MCU link up{} on {} (protocol {}, firmware build {:#010x}, {} axes, queue {}, \
+                             watchdog {} ms)",
+                            if connections > 1 { " again" } else { "" },
+                            cfg.port.display(),
+                            info.protocol_version,
+                            info.build,
+                            info.axes,
+                            info.queue_capacity,
+                            info.watchdog_ms
+                        );
+                        up = true;
+                        printed_down = None;
                     }
                     let _ = ev.send(McuEvent::Connected(info));
                 }
                 LinkEvent::McuReset => {
+                    eprintln!("cbrc-hal: MCU on {} reset (it answered Unsynced): reconnecting", cfg.port.display());
+                    up = false;
                     lose_pending(&mut pending, &ev);
                     let _ = ev.send(McuEvent::McuReset);
                 }
@@ -360,6 +417,7 @@ fn run(
                 }
             }
             lose_pending(&mut pending, &ev);
+            say_down(d, &mut up, &mut printed_down);
             let _ = ev.send(McuEvent::Down(d));
             session = None;
             next_open = Instant::now() + Duration::from_millis(cfg.reopen_interval_ms);

@@ -1,10 +1,15 @@
 //! The OpenScale reader: parses the SparkFun OpenScale board's output (firmware 1.2, NOTES.md):
 //! a banner ending in `Readings:`, then lines `millis,weight,unit,[raw,]localC,remoteC,` with
 //! CRLF, every field comma-terminated, units `lbs` or `kg`. The weight becomes a tension with the
-//! configured tare and scale. Malformed lines are counted and skipped.
+//! configured tare and scale. Malformed lines are counted and skipped; so is a reading whose
+//! tension is not finite (a huge weight times the scale overflows to infinity).
 //!
 //! The reader never writes to the board: a stray `x` opens its menu and stops the stream, so
-//! [`OpenScaleReader`] opens the port and only reads.
+//! [`OpenScaleReader`] opens the port and only reads. A port that fails (the board unplugged,
+//! a pty closed) is closed and reopened by path every [`REOPEN_INTERVAL_MS`], as the MCU's I/O
+//! thread does for its port: a board that comes back at the same path is read again, and the
+//! reader's state ([`OpenScaleReader::port_open`], [`OpenScaleReader::port_failures`],
+//! [`OpenScaleReader::malformed`]) says what happened to a board that went quiet.
 
 use crossbeam_channel::{bounded, Receiver, Sender};
 use std::io::{ErrorKind, Read};
@@ -20,6 +25,8 @@ pub const N_PER_KG: f64 = 9.80665;
 pub const N_PER_LB: f64 = 4.448_221_615_260_5;
 /// The longest line accepted (bytes); longer ones are malformed.
 pub const MAX_LINE: usize = 160;
+/// Between two attempts to reopen a failed board's port (ms).
+pub const REOPEN_INTERVAL_MS: u64 = 500;
 
 /// The unit the board prints.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -128,7 +135,11 @@ pub fn parse_line(line: &str, cal: &Calibration) -> Result<Reading, LineError> {
         Unit::Kg => N_PER_KG,
         Unit::Lbs => N_PER_LB,
     });
-    Ok(Reading { millis, weight, unit, raw, local_c, remote_c, tension_n: (weight - cal.tare) * scale })
+    let tension_n = (weight - cal.tare) * scale;
+    if !tension_n.is_finite() {
+        return Err(bad("weight", f[1], "a weight whose calibrated tension is finite"));
+    }
+    Ok(Reading { millis, weight, unit, raw, local_c, remote_c, tension_n })
 }
 
 /// The streaming parser: bytes in, readings out.
@@ -163,6 +174,14 @@ impl OpenScaleParser {
     /// Whether the banner's `Readings:` (or a first good reading) has been seen.
     pub fn streaming(&self) -> bool {
         self.streaming
+    }
+
+    /// The port was reopened: a partial line is dropped and a banner is expected again (a board
+    /// that comes back has rebooted); the counts are kept.
+    pub fn restart(&mut self) {
+        self.line.clear();
+        self.overlong = false;
+        self.streaming = false;
     }
 
     /// Feeds bytes; calls `out` for each reading.
@@ -209,8 +228,19 @@ impl OpenScaleParser {
 pub struct OpenScaleReader {
     rx: Receiver<Reading>,
     stop: Arc<AtomicBool>,
-    malformed: Arc<AtomicU64>,
+    shared: Arc<Shared>,
+    port: PathBuf,
     handle: Option<JoinHandle<()>>,
+}
+
+/// What the reader thread tells its user.
+#[derive(Debug, Default)]
+struct Shared {
+    malformed: AtomicU64,
+    /// Times the port failed (and was closed to be reopened).
+    failures: AtomicU64,
+    /// The port is closed after a failure, waiting to be reopened.
+    closed: AtomicBool,
 }
 
 impl OpenScaleReader {
@@ -236,13 +266,14 @@ impl OpenScaleReader {
             .map_err(|e| OpenError::Port { port: port.clone(), reason: e.to_string() })?;
         let (tx, rx) = bounded(1024);
         let stop = Arc::new(AtomicBool::new(false));
-        let malformed = Arc::new(AtomicU64::new(0));
-        let (s, m) = (stop.clone(), malformed.clone());
+        let shared = Arc::new(Shared::default());
+        let (s, m) = (stop.clone(), shared.clone());
+        let path = port.clone();
         let handle = std::thread::Builder::new()
             .name("openscale".into())
-            .spawn(move || read_loop(p, OpenScaleParser::new(cal), tx, s, m))
-            .map_err(|e| OpenError::Port { port, reason: e.to_string() })?;
-        Ok(Self { rx, stop, malformed, handle: Some(handle) })
+            .spawn(move || read_loop(p, &path, baud, OpenScaleParser::new(cal), tx, s, m))
+            .map_err(|e| OpenError::Port { port: port.clone(), reason: e.to_string() })?;
+        Ok(Self { rx, stop, shared, port, handle: Some(handle) })
     }
 
     /// The next reading, without blocking.
@@ -257,7 +288,22 @@ impl OpenScaleReader {
 
     /// Malformed lines so far.
     pub fn malformed(&self) -> u64 {
-        self.malformed.load(Ordering::Relaxed)
+        self.shared.malformed.load(Ordering::Relaxed)
+    }
+
+    /// Whether the port is open (false: it failed and is being reopened).
+    pub fn port_open(&self) -> bool {
+        !self.shared.closed.load(Ordering::Relaxed)
+    }
+
+    /// How many times the port failed (and was closed to be reopened) so far.
+    pub fn port_failures(&self) -> u64 {
+        self.shared.failures.load(Ordering::Relaxed)
+    }
+
+    /// The board's port, as given.
+    pub fn port(&self) -> &std::path::Path {
+        &self.port
     }
 }
 
@@ -281,23 +327,51 @@ pub enum OpenError {
     Calibration(#[from] CalibrationError),
 }
 
+/// Reads the board; a failed port is closed and reopened by `path` every
+/// [`REOPEN_INTERVAL_MS`] (sleeping in between: a dead port never spins this thread, which may
+/// run under SCHED_FIFO).
 fn read_loop(
-    mut port: Box<dyn serialport::SerialPort>,
+    port: Box<dyn serialport::SerialPort>,
+    path: &std::path::Path,
+    baud: u32,
     mut parser: OpenScaleParser,
     tx: Sender<Reading>,
     stop: Arc<AtomicBool>,
-    malformed: Arc<AtomicU64>,
+    shared: Arc<Shared>,
 ) {
     let mut buf = [0u8; 256];
+    let mut port = Some(port);
+    let mut next_open = std::time::Instant::now();
     while !stop.load(Ordering::Relaxed) {
-        match port.read(&mut buf) {
+        let Some(p) = port.as_mut() else {
+            if std::time::Instant::now() >= next_open {
+                match serialport::new(path.to_string_lossy(), baud).timeout(Duration::from_millis(20)).open() {
+                    Ok(p) => {
+                        parser.restart();
+                        port = Some(p);
+                        shared.closed.store(false, Ordering::Relaxed);
+                        continue;
+                    }
+                    Err(_) => next_open = std::time::Instant::now() + Duration::from_millis(REOPEN_INTERVAL_MS),
+                }
+            }
+            std::thread::sleep(Duration::from_millis(20));
+            continue;
+        };
+        match p.read(&mut buf) {
             Ok(n) => parser.feed(&buf[..n], |r| {
                 let _ = tx.try_send(r);
             }),
             Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted) => {}
-            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+            Err(_) => {
+                // Gone (unplugged, pty closed): close it and reopen it later.
+                port = None;
+                shared.failures.fetch_add(1, Ordering::Relaxed);
+                shared.closed.store(true, Ordering::Relaxed);
+                next_open = std::time::Instant::now() + Duration::from_millis(REOPEN_INTERVAL_MS);
+            }
         }
-        malformed.store(parser.malformed, Ordering::Relaxed);
+        shared.malformed.store(parser.malformed, Ordering::Relaxed);
     }
 }
 
@@ -322,6 +396,13 @@ mod tests {
         );
         assert!(matches!(parse_line("1,2.5,kg,20.0,0.0", &cal), Err(LineError::FieldCount { .. })));
         assert!(matches!(parse_line("1,nan,kg,20.0,0.0,", &cal), Err(LineError::Field { field: "weight", .. })));
+        // A finite weight whose tension overflows is no reading (it was published as inf).
+        let huge = parse_line("1,1e308,kg,24.50,0.00,", &Calibration::default()).unwrap_err();
+        assert!(huge.to_string().contains("calibrated tension is finite"), "{huge}");
+        let mut p = OpenScaleParser::new(Calibration::default());
+        let mut got = 0;
+        p.feed(b"Readings:\r\n1,1e308,kg,24.50,0.00,\r\n2,1.0,kg,24.50,0.00,\r\n", |_| got += 1);
+        assert_eq!((got, p.malformed), (1, 1), "counted as malformed");
         assert_eq!(
             Calibration { tare: 0.0, scale_n_per_unit: Some(0.0) }.validate(),
             Err(CalibrationError::Scale(0.0))
@@ -353,5 +434,50 @@ mod tests {
         assert!((got[1].weight - 1.25).abs() < 1e-12);
         assert_eq!(p.malformed, 3, "the garbage field, the binary line, the overlong line");
         assert_eq!(p.banner_lines, 3);
+    }
+
+    /// A pty pair (the master plays the board); the slave's path.
+    fn board() -> (serialport::TTYPort, serialport::TTYPort, String) {
+        use serialport::SerialPort;
+        let (master, slave) = serialport::TTYPort::pair().expect("pty pair");
+        let path = slave.name().expect("pty name");
+        // The slave end stays open beside the reader's own, as a board's port may.
+        (master, slave, path)
+    }
+
+    #[test]
+    fn a_board_that_vanishes_and_comes_back_at_its_path_is_read_again() {
+        use std::io::Write;
+        let dir = std::env::temp_dir().join(format!("cbrc-openscale-reopen-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let link = dir.join("scale0");
+        let (mut m1, s1, p1) = board();
+        std::os::unix::fs::symlink(&p1, &link).unwrap();
+        let r = OpenScaleReader::start(link.clone(), 9600, Calibration::default()).unwrap();
+        m1.write_all(b"Readings:\r\n1,1.0,kg,24.5,0.0,\r\n").unwrap();
+        assert_eq!(r.reading_timeout(Duration::from_secs(2)).map(|x| x.millis), Some(1));
+        assert!(r.port_open());
+        // The board goes: its master end closes; the reader sees the port fail.
+        drop(m1);
+        let t = std::time::Instant::now();
+        while r.port_open() && t.elapsed() < Duration::from_secs(3) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert!(!r.port_open() && r.port_failures() >= 1, "the failed port was not closed");
+        // It comes back at the same path (a new pty): read again within the reopen interval.
+        let (mut m2, s2, p2) = board();
+        std::fs::remove_file(&link).unwrap();
+        std::os::unix::fs::symlink(&p2, &link).unwrap();
+        let t = std::time::Instant::now();
+        let mut got = None;
+        while got.is_none() && t.elapsed() < Duration::from_secs(3) {
+            let _ = m2.write_all(b"Readings:\r\n2,1.5,kg,24.5,0.0,\r\n");
+            got = r.reading_timeout(Duration::from_millis(100));
+        }
+        assert_eq!(got.map(|x| x.millis), Some(2), "the board that came back is not read");
+        assert!(r.port_open());
+        drop((r, m2, s1, s2));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

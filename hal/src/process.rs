@@ -6,9 +6,17 @@
 //! Hot path: everything is created before the loop; a cycle polls the ports, runs the
 //! controller, steps the backend and publishes, without allocating or blocking (stderr
 //! is written only on lifecycle changes, which are rare). On SIGTERM or SIGINT the axes
-//! are brought to rest within the limits first, then the process exits.
+//! are brought to rest within the limits first; with the serial backend the MCU is then
+//! disabled (coils off on purpose, waiting at most [`EXIT_DISABLE_TIMEOUT`] for its answer, so
+//! it is not left to trip its watchdog and latch WATCHDOG), then the process exits.
+//!
+//! Fault lines name the bits ([`crate::fault_names::hal_fault_names`]) and, for the serial
+//! backend, say why ([`SerialBackend::diagnosis`]). When the serial backend rebases its schedule
+//! on the MCU (a reconnection, an MCU reset, a disable, an e-stop, a reset) the controller is
+//! rebased with it ([`Controller::rebase`]), so it holds where the crane is.
 
 use crate::control::{ControlParams, Controller};
+use crate::fault_names::hal_fault_names;
 use crate::interp::AxisState;
 use crate::lifecycle::Event;
 use crate::openscale::Calibration;
@@ -193,6 +201,12 @@ impl CommandDelay {
         self.ring.push_back((at_ns, cmd));
     }
 
+    /// Forgets what was commanded: from now on the state is `initial` (after a rebase).
+    fn reset(&mut self, initial: [AxisState; 2]) {
+        self.ring.clear();
+        self.initial = initial;
+    }
+
     /// The last state commanded for `now_ns` or before.
     fn at(&mut self, now_ns: u64) -> [AxisState; 2] {
         while self.ring.len() > 1 && self.ring[1].0 <= now_ns {
@@ -204,6 +218,9 @@ impl CommandDelay {
         }
     }
 }
+
+/// The longest wait for the MCU's answer to `Disable` on the way out.
+pub const EXIT_DISABLE_TIMEOUT: std::time::Duration = std::time::Duration::from_millis(200);
 
 /// Consecutive out-of-band samples of one load cell that make a slack or over-tension fault.
 const SLACK_SAMPLES: u32 = 3;
@@ -376,6 +393,10 @@ fn run() -> Result<()> {
         // commands for `sched` is queued on the MCU now and executed then.
         let sched = if let Backend::Serial(s) = &mut backend {
             s.poll(now);
+            if let Some(at) = s.take_rebase() {
+                ctl.rebase(at);
+                delay.reset(ctl.commanded());
+            }
             let bits = s.take_faults();
             if matches!(ctl.state(), HalState::Idle | HalState::Moving | HalState::Stopping) {
                 // Running again after a reset: a fault seen again is news again.
@@ -385,7 +406,7 @@ fn run() -> Result<()> {
                 // One stderr line per new kind of fault (an off-path allocation), not one per
                 // report: a dead port reports every 0.5 s, in Fault and in EStop alike.
                 if bits & !reported_faults != 0 {
-                    eprintln!("cbrc-hal: serial backend fault {bits:#x} ({})", s.diagnosis());
+                    eprintln!("cbrc-hal: serial backend fault {bits:#x} {} ({})", hal_fault_names(bits), s.diagnosis());
                     reported_faults |= bits;
                 }
                 let _ = ctl.command(Event::Fault(bits));
@@ -611,7 +632,12 @@ fn run() -> Result<()> {
             stats.clear();
             last_status_ns = now;
             if state != last_state {
-                eprintln!("cbrc-hal: {} -> {}", last_state.name(), state.name());
+                if state == HalState::Fault {
+                    let f = ctl.faults();
+                    eprintln!("cbrc-hal: {} -> {} ({f:#x} {})", last_state.name(), state.name(), hal_fault_names(f));
+                } else {
+                    eprintln!("cbrc-hal: {} -> {}", last_state.name(), state.name());
+                }
                 last_state = state;
             }
         }
@@ -623,7 +649,16 @@ fn run() -> Result<()> {
         "cbrc-hal: axes at rest, exiting ({cycles} cycles, {overruns} overruns, longest loop gap {:.1} ms)",
         longest_gap_ns as f64 * 1e-6
     );
-    if let Backend::Serial(s) = &backend {
+    if let Backend::Serial(s) = &mut backend {
+        // Coils off on purpose (not by the MCU's watchdog, which would latch WATCHDOG).
+        if s.disable_and_wait(EXIT_DISABLE_TIMEOUT) {
+            eprintln!("cbrc-hal: MCU disabled (coils off)");
+        } else {
+            eprintln!(
+                "cbrc-hal: the MCU did not confirm Disable within {} ms (link down?): its watchdog switches the coils off",
+                EXIT_DISABLE_TIMEOUT.as_millis()
+            );
+        }
         eprintln!("cbrc-hal: serial backend at exit: {}", s.diagnosis());
     }
     Ok(())

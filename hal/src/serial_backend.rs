@@ -20,16 +20,46 @@
 //! position was read (answers come in the MCU's order of execution), so a segment whose late
 //! start is not yet known is never counted.
 //!
-//! Faults: the link down, an MCU reset, a command lost, or a position read back that differs
-//! from the schedule by more than [`POSITION_TOLERANCE_STEPS`] raise `MCU_LINK`; a load-cell
-//! board silent for a second raises `LOAD_CELL_LINK`. The MCU's own watchdog stops the motors.
-//! At start-up, a port that is missing, not a character device or cannot be opened, and a
-//! baud rate out of range, are errors ([`SerialBackend::check_config`]), not a link down.
+//! Faults: the link down, an MCU reset, a command lost or refused, a polled `Status` carrying
+//! a latched MCU fault (WATCHDOG, ESTOP not commanded by this host, RX_OVERFLOW, OVERRUN, or
+//! STEP_LATE for more than [`STEP_LATE_FAULT_STEPS`] late steps in a second beyond the late
+//! starts already applied), or a position read back
+//! that differs from the schedule by more than [`POSITION_TOLERANCE_STEPS`] raise `MCU_LINK`;
+//! a load-cell board without a reading for a second raises `LOAD_CELL_LINK`. The MCU's own
+//! watchdog stops the motors. [`SerialBackend::diagnosis`] says why in words (the link-down
+//! reason, the MCU's fault names, the reset's position bound, which load cell and how) before
+//! the counters. At start-up, a port that is missing, not a character device or cannot be
+//! opened, and a baud rate out of range, are errors ([`SerialBackend::check_config`]), not a
+//! link down.
+//!
+//! Position across a (re)connection. The MCU's step counters are the only record of where the
+//! motors are, and an MCU reset (brown-out, its hardware watchdog, a USB reset) zeroes them.
+//! The HAL then knows the executed position only as well as its model of the schedule: the MCU
+//! executed the queued segments up to the reset, which came after the last answer it sent with
+//! its clock (the 10 ms polls) and before the `Unsynced` answer that revealed it. The backend
+//! takes the executed position over that window from the segments it queued ([`PositionLoss`]:
+//! the lowest and highest the model allows, the segments the MCU had acknowledged and those it
+//! may have taken), uses the middle as the rebased position (the reconnected MCU's zero) and
+//! keeps the half-width as the bound, which the diagnosis names with the reset. (It used to
+//! rebase on the *planned* position, the lead of 110 ms plus the braking ahead of the
+//! executed one: the next move ended 52 steps, 7 mm, from its goal, reported done.) The bound
+//! is the model's; it cannot see what happened while the coils were off (an UNO's pins float
+//! after a reset): a drum back-driven by the load is not in it. A careful operator re-homes, or
+//! at least checks the position against the load cells, before trusting a position whose bound
+//! matters; the HAL faults (`MCU_LINK`, latched until `reset`) so nothing moves on it unseen,
+//! and after `reset` it runs on the rebased position, as the controller does (the process
+//! rebases the controller on [`SerialBackend::take_rebase`], so no jump is commanded to the old
+//! plan). A link that went down without a known reset may have left the MCU running with its
+//! counters: after the reconnection the counters read back are taken as they are when they lie
+//! within the model's bound of the old zero, else the MCU is taken to have reset. At the first
+//! connection the crane is where the process was told (`--start`) and the MCU's counters,
+//! whatever a previous session left in them, are taken to count from there.
 
-use crate::mcu_io::{McuEvent, McuIo, McuIoConfig};
+use crate::fault_names::{mcu_fault_names, reject_reason_name};
+use crate::mcu_io::{LinkDown, McuEvent, McuIo, McuIoConfig};
 use crate::openscale::{Calibration, OpenError, OpenScaleReader, Reading};
 use cbrc_mcu_proto::clock::ClockEstimate;
-use cbrc_mcu_proto::msg::{Command, Response, Segment};
+use cbrc_mcu_proto::msg::{faults as mcu_faults, Command, Response, Segment};
 use cbrc_mcu_proto::MIN_INTERVAL_TICKS;
 use cbrc_shm_schema::{fault, HalTension};
 use std::path::{Path, PathBuf};
@@ -53,6 +83,12 @@ pub const POSITION_TOLERANCE_STEPS: i64 = 2;
 /// The following windows run at most this much faster than planned (as intervals: 7/8 of the
 /// planned one) to make up a late start's delay.
 pub const CATCH_UP_INTERVAL: (u64, u64) = (7, 8);
+/// Late steps (beyond the late starts the schedule follows) within one second of MCU time that
+/// raise `MCU_LINK` for STEP_LATE. A step over 100 µs late is still executed, in order (the
+/// read-back check would see a lost one; over 1 ms is OVERRUN, which faults at once): the real
+/// firmware has a few when both axes step at the same tick, and a crane is not stopped for
+/// them; a stream of them is a firmware that cannot keep up.
+pub const STEP_LATE_FAULT_STEPS: u64 = 8;
 /// A load-cell board silent this long is a lost link (ns).
 pub const LOAD_CELL_TIMEOUT_NS: u64 = 1_000_000_000;
 const RING: usize = 256;
@@ -146,6 +182,33 @@ impl AxisPlan {
         found
     }
 
+    /// The lowest and highest executed position over MCU ticks `[t0, t1]`, counting either the
+    /// segments numbered below `answered` (those the MCU had surely taken by `t0`) or every
+    /// segment sent (it may have taken those whose answers it never sent). The position is
+    /// monotonic within a segment, so its extremes lie at the window's ends or a segment's.
+    fn range_between(&self, t0: u64, t1: u64, answered: u64) -> (i64, i64) {
+        let (mut lo, mut hi) = (i64::MAX, i64::MIN);
+        let mut at = |t: u64| {
+            for until in [answered, u64::MAX] {
+                let p = self.position_at(t, until);
+                lo = lo.min(p);
+                hi = hi.max(p);
+            }
+        };
+        at(t0);
+        at(t1);
+        for i in 0..self.len {
+            let s = self.ring[(self.head + i) % RING];
+            let end = s.first_tick + s.interval * s.count.saturating_sub(1);
+            for t in [s.first_tick.saturating_sub(1), end] {
+                if (t0..=t1).contains(&t) {
+                    at(t);
+                }
+            }
+        }
+        (lo, hi)
+    }
+
     /// Folds segments that ended before `t` into the base.
     fn forget_before(&mut self, t: u64) {
         while self.len > 0 {
@@ -160,12 +223,78 @@ impl AxisPlan {
     }
 }
 
+/// How the MCU's state was lost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LossCause {
+    /// The MCU answered `Unsynced`: it reset, its counters restart from 0.
+    McuReset,
+    /// The link went down (no answer, the port failed): the MCU may or may not have reset.
+    LinkDown,
+}
+
+/// The executed position when the MCU's state was lost, as the schedule's model has it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PositionLoss {
+    pub cause: LossCause,
+    /// The executed position taken (absolute steps): the middle of what the model allows.
+    pub estimate: [i64; 2],
+    /// The executed position was within `estimate ± bound` (steps), as far as the model knows.
+    pub bound: [i64; 2],
+    /// What the schedule had planned by then (the lead and any braking ahead of `estimate`).
+    pub planned: [i64; 2],
+    /// MCU ticks: the last the MCU was known to have reached, and when the loss was seen
+    /// (`u64::MAX`: the queue may have run to its end).
+    pub window_ticks: (u64, u64),
+    /// After the reconnection: the MCU still had its counters (they lay within the bound of the
+    /// old zero), so the position is exact again.
+    pub counters_kept: bool,
+}
+
+/// Why a load-cell board raised `LOAD_CELL_LINK`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CellTrouble {
+    /// The port failed (unplugged, closed); the reader reopens it.
+    PortFailed,
+    /// Lines come, but none is a reading (this many since the last reading).
+    Malformed(u64),
+    /// Nothing comes.
+    Silent,
+}
+
 /// The serial backend.
 pub struct SerialBackend {
     io: McuIo,
+    port: PathBuf,
     scales: Vec<OpenScaleReader>,
     cable_codes: Vec<u64>,
     last_reading_ns: Vec<u64>,
+    /// Each board's malformed count at its last reading.
+    malformed_at_reading: Vec<u64>,
+    /// The last load-cell trouble: cell index and what.
+    cell_trouble: Option<(usize, CellTrouble)>,
+    /// The last link-down reason, and whether the link had been connected when it went down.
+    last_down: Option<(LinkDown, bool)>,
+    /// The last MCU tick the MCU is known to have reached (a polled answer's clock) and the
+    /// `QueueStep`s answered by then, per axis.
+    alive: Option<(u64, [u64; 2])>,
+    /// The last loss of the MCU's state and the position taken for it.
+    loss: Option<PositionLoss>,
+    /// The loss has not been applied yet: the next resync rebases the MCU's zero.
+    rebase_zero: bool,
+    /// The plan was rebased here (for the controller: [`Self::take_rebase`]).
+    rebased: Option<[i64; 2]>,
+    /// MCU fault bits seen in polled statuses since the last reset (the ones that fault).
+    mcu_faults: u8,
+    /// A `Reset` is on its way: statuses still show the faults it clears until it is answered.
+    status_blind: bool,
+    /// The previous status's late-step count and the MCU's late starts by then.
+    prev_late: Option<(u16, u64)>,
+    /// Every `Queued` with a start delay (the MCU counts each as a late step).
+    mcu_late_starts: u64,
+    /// Late steps the MCU counted beyond its late starts.
+    late_steps: u64,
+    /// The MCU tick a one-second window of late steps began at, and those steps.
+    late_window: (u64, u64),
     readings: Vec<(usize, Reading)>,
     plan: [AxisPlan; 2],
     /// Absolute step position of MCU position 0.
@@ -309,7 +438,7 @@ impl SerialBackend {
         let mut io_cfg = McuIoConfig::new(&cfg.port, cfg.baud);
         io_cfg.open_delay_ms = cfg.open_delay_ms;
         let io = McuIo::start(io_cfg)?;
-        let scales = cfg
+        let scales: Vec<OpenScaleReader> = cfg
             .load_cells
             .iter()
             .enumerate()
@@ -318,12 +447,37 @@ impl SerialBackend {
                 OpenScaleReader::start(p.clone(), cfg.load_cell_baud, cal)
             })
             .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self::with_io(io, cfg.port.clone(), scales, cfg.cable_codes.clone(), start_steps, now_ns))
+    }
+
+    fn with_io(
+        io: McuIo,
+        port: PathBuf,
+        scales: Vec<OpenScaleReader>,
+        cable_codes: Vec<u64>,
+        start_steps: [i64; 2],
+        now_ns: u64,
+    ) -> Self {
         let n = scales.len();
-        Ok(Self {
+        Self {
             io,
+            port,
             scales,
-            cable_codes: cfg.cable_codes.clone(),
+            cable_codes,
             last_reading_ns: vec![now_ns; n],
+            malformed_at_reading: vec![0; n],
+            cell_trouble: None,
+            last_down: None,
+            alive: None,
+            loss: None,
+            rebase_zero: false,
+            rebased: None,
+            mcu_faults: 0,
+            status_blind: false,
+            prev_late: None,
+            mcu_late_starts: 0,
+            late_steps: 0,
+            late_window: (0, 0),
             readings: Vec::with_capacity(64),
             plan: [AxisPlan::new(start_steps[0]), AxisPlan::new(start_steps[1])],
             mcu_zero: start_steps,
@@ -344,15 +498,94 @@ impl SerialBackend {
             pending_faults: 0,
             counts: [0; 5],
             started_ns: now_ns,
-        })
+        }
     }
 
-    /// The counters as text (for the one stderr line of a fault).
+    /// Why the backend faulted, in words (empty when nothing is known): the link-down reason,
+    /// the MCU's latched faults, an MCU reset and the bound of the position taken, the last
+    /// refused command, which load cell and how. Off the hot path (it allocates).
+    pub fn reasons(&self) -> String {
+        use std::fmt::Write;
+        let port = self.port.display();
+        let mut r = String::new();
+        let sep = |r: &mut String| {
+            if !r.is_empty() {
+                r.push_str("; ");
+            }
+        };
+        if let Some((d, was_connected)) = self.last_down {
+            sep(&mut r);
+            r.push_str(&d.describe(&self.port, was_connected));
+        }
+        if let Some(l) = self.loss {
+            sep(&mut r);
+            let what = match l.cause {
+                LossCause::McuReset => "the MCU reset (it answered Unsynced): its queues and step counters are gone",
+                LossCause::LinkDown => "the MCU's state was lost with the link",
+            };
+            let _ = write!(r, "{what}; ");
+            if l.counters_kept {
+                let _ = write!(
+                    r,
+                    "it kept its step counters: the position is exact (x {}, y {} steps)",
+                    l.estimate[0], l.estimate[1]
+                );
+            } else {
+                let _ = write!(
+                    r,
+                    "executed position taken from the schedule: x {} ± {}, y {} ± {} steps (the schedule had planned x {}, \
+                     y {}); the position is uncertain by up to that bound (more if a drum turned with the coils off): \
+                     check it before trusting it",
+                    l.estimate[0], l.bound[0], l.estimate[1], l.bound[1], l.planned[0], l.planned[1]
+                );
+            }
+        }
+        if self.mcu_faults != 0 {
+            sep(&mut r);
+            let _ = write!(r, "the MCU on {port} reports {} latched", mcu_fault_names(self.mcu_faults));
+            if self.mcu_faults & mcu_faults::WATCHDOG != 0 {
+                r.push_str(" (WATCHDOG: no valid frame for 250 ms while enabled: queues cleared, coils off)");
+            }
+            if self.mcu_faults & mcu_faults::OVERRUN != 0 {
+                r.push_str(" (OVERRUN: a step over 1 ms late: queues cleared)");
+            }
+            if self.mcu_faults & mcu_faults::STEP_LATE != 0 {
+                let _ = write!(r, " ({} late steps beyond its late starts)", self.late_steps);
+            }
+        }
+        if let Some((c, Response::Rejected { reason, .. })) = self.last_rejection {
+            sep(&mut r);
+            let _ = write!(r, "the MCU refused {c:?}: {}", reject_reason_name(reason));
+        }
+        if let Some((i, t)) = self.cell_trouble {
+            sep(&mut r);
+            let p = self.scales.get(i).map(|s| s.port().display().to_string()).unwrap_or_default();
+            let _ = write!(r, "load cell {i} ({p}): no reading for {} s: ", LOAD_CELL_TIMEOUT_NS / 1_000_000_000);
+            match t {
+                CellTrouble::PortFailed => {
+                    r.push_str("its port failed (unplugged or closed); reopening it every 500 ms");
+                }
+                CellTrouble::Malformed(n) => {
+                    let _ = write!(
+                        r,
+                        "it sends malformed lines ({n} since its last reading; wrong baud rate or firmware?)"
+                    );
+                }
+                CellTrouble::Silent => r.push_str("the board is silent (unpowered, wrong port, or its menu is open)"),
+            }
+        }
+        r
+    }
+
+    /// The reasons ([`Self::reasons`]) and the counters as text (for the one stderr line of a
+    /// fault, and at exit).
     pub fn diagnosis(&self) -> String {
         let c = self.counts;
+        let reasons = self.reasons();
         format!(
-            "answers {}, lost {}, MCU resets {}, link down {}, position mismatches {} (last: axis, planned, read, tick {:?}), \
+            "{reasons}{}answers {}, lost {}, MCU resets {}, link down {}, position mismatches {} (last: axis, planned, read, tick {:?}), \
              last rejection {:?}, cycles of motion without a ready MCU {}, late starts {} (longest {} ticks), longest I/O thread stall {} ms",
+            if reasons.is_empty() { "" } else { "; counters: " },
             c[0],
             c[1],
             c[2],
@@ -365,6 +598,109 @@ impl SerialBackend {
             self.max_start_delay_ticks,
             self.io.longest_gap_ns() / 1_000_000
         )
+    }
+
+    /// The last loss of the MCU's state (reset or link down) and the position taken for it.
+    pub fn position_loss(&self) -> Option<PositionLoss> {
+        self.loss
+    }
+
+    /// The position the plan was rebased on since the last call (after a reconnection, a
+    /// disable, an e-stop or a reset, from the MCU's read-back counters): the controller must
+    /// hold there, not at what it commanded before.
+    pub fn take_rebase(&mut self) -> Option<[i64; 2]> {
+        self.rebased.take()
+    }
+
+    /// The MCU's state is lost (`cause`) at host time `now_ns`: the executed position from the
+    /// model, over the window from the last tick the MCU is known to have reached.
+    fn lose_position(&mut self, cause: LossCause, now_ns: u64) {
+        if !self.connected || self.rebase_zero {
+            // Down again before the last loss was applied: that one still stands.
+            return;
+        }
+        let planned = self.planned();
+        let mut l = PositionLoss {
+            cause,
+            estimate: planned,
+            bound: [0; 2],
+            planned,
+            window_ticks: (0, 0),
+            counters_kept: false,
+        };
+        if let Some(now) = self.ticks_at(now_ns) {
+            let (t0, answered) = self.alive.unwrap_or((0, [0; 2]));
+            let t1 = match cause {
+                LossCause::McuReset => now.max(t0),
+                LossCause::LinkDown => u64::MAX,
+            };
+            l.window_ticks = (t0, t1);
+            for (i, p) in self.plan.iter().enumerate() {
+                let (lo, hi) = p.range_between(t0, t1, answered[i]);
+                l.estimate[i] = lo + (hi - lo) / 2;
+                l.bound[i] = hi - l.estimate[i];
+            }
+        }
+        self.loss = Some(l);
+    }
+
+    /// The resync read-back `steps` after a (re)connection: the MCU's zero.
+    fn rebase_on_connect(&mut self, steps: [i32; 2]) -> [i64; 2] {
+        let mut pos = self.planned();
+        match &mut self.loss {
+            None => {
+                // The first connection: the crane is where the process was told.
+                for i in 0..2 {
+                    self.mcu_zero[i] = pos[i] - steps[i] as i64;
+                }
+            }
+            Some(l) => {
+                let kept = l.cause == LossCause::LinkDown
+                    && (0..2).all(|i| {
+                        (self.mcu_zero[i] + steps[i] as i64 - l.estimate[i]).abs()
+                            <= l.bound[i] + POSITION_TOLERANCE_STEPS
+                    });
+                for i in 0..2 {
+                    if kept {
+                        pos[i] = self.mcu_zero[i] + steps[i] as i64;
+                    } else {
+                        pos[i] = l.estimate[i];
+                        self.mcu_zero[i] = pos[i] - steps[i] as i64;
+                    }
+                }
+                if kept {
+                    l.counters_kept = true;
+                    l.estimate = pos;
+                    l.bound = [0; 2];
+                }
+            }
+        }
+        pos
+    }
+
+    /// Sends `Disable` and waits up to `timeout` for its answer (for the way out of the process,
+    /// off the control loop: it blocks): the coils are switched off on purpose, and the MCU is
+    /// not left to trip its watchdog. Returns whether the MCU confirmed.
+    pub fn disable_and_wait(&mut self, timeout: std::time::Duration) -> bool {
+        if !self.connected || self.io.send(Command::Disable).is_err() {
+            return false;
+        }
+        self.enabled_sent = Some(false);
+        let end = std::time::Instant::now() + timeout;
+        loop {
+            let left = end.saturating_duration_since(std::time::Instant::now());
+            if left.is_zero() {
+                return false;
+            }
+            match self.io.event_timeout(left) {
+                Some(McuEvent::Answer { command: Command::Disable, response }) => {
+                    return matches!(response, Response::Done { .. })
+                }
+                Some(McuEvent::Lost(Command::Disable)) => return false,
+                Some(ev) => self.on_event(ev, crate::timing::monotonic_ns()),
+                None => return false,
+            }
+        }
     }
 
     /// Whether the MCU is connected and the clock fit is usable.
@@ -389,83 +725,13 @@ impl SerialBackend {
             self.clock = Some(e);
         }
         while let Some(ev) = self.io.try_event() {
-            match ev {
-                McuEvent::Connected(_) => {
-                    // A fresh MCU: position 0 is where the crane is now (as planned), no step clock yet.
-                    self.connected = true;
-                    self.enabled_sent = None;
-                    for (i, p) in self.plan.iter_mut().enumerate() {
-                        self.mcu_zero[i] = p.planned;
-                        *p = AxisPlan::new(p.planned);
-                    }
-                }
-                McuEvent::McuReset => {
-                    self.counts[2] += 1;
-                    self.connected = false;
-                    self.clock = None;
-                    self.pending_faults |= fault::MCU_LINK;
-                }
-                McuEvent::Down(_) => {
-                    self.counts[3] += 1;
-                    self.connected = false;
-                    self.clock = None;
-                    self.pending_faults |= fault::MCU_LINK;
-                }
-                McuEvent::Lost(command) => {
-                    if let Command::QueueStep(q) = command {
-                        self.queue_answered[q.axis as usize % 2] += 1;
-                    }
-                    self.counts[1] += 1;
-                    self.pending_faults |= fault::MCU_LINK;
-                }
-                McuEvent::Answer { command, response } => {
-                    self.counts[0] += 1;
-                    if let Command::QueueStep(q) = command {
-                        let a = q.axis as usize % 2;
-                        let id = self.queue_answered[a];
-                        self.queue_answered[a] += 1;
-                        if let Response::Queued { start_delay_ticks, .. } = response {
-                            let d = start_delay_ticks as u64;
-                            if d > 0 && self.plan[a].delay_from(id, d) {
-                                self.late_starts += 1;
-                                self.max_start_delay_ticks = self.max_start_delay_ticks.max(d);
-                            }
-                        }
-                    }
-                    if matches!(response, Response::Rejected { .. }) {
-                        self.last_rejection = Some((command, response));
-                        self.pending_faults |= fault::MCU_LINK;
-                    }
-                }
-                McuEvent::Position { steps, .. } if self.resync_pending > 0 => {
-                    self.resync_pending -= 1;
-                    if self.resync_pending == 0 {
-                        // Rebase: the executed steps are what the MCU says; new segments start
-                        // from a new step clock.
-                        for (i, p) in self.plan.iter_mut().enumerate() {
-                            *p = AxisPlan::new(self.mcu_zero[i] + steps[i] as i64);
-                        }
-                    }
-                }
-                McuEvent::Position { steps, mcu_ticks } => {
-                    for (i, p) in self.plan.iter().enumerate() {
-                        // Answers come in the MCU's order: the segments answered so far are
-                        // those it had taken when it read the position.
-                        let want = p.position_at(mcu_ticks, self.queue_answered[i]);
-                        if (want - (self.mcu_zero[i] + steps[i] as i64)).abs() > POSITION_TOLERANCE_STEPS {
-                            self.counts[4] += 1;
-                            self.last_mismatch = Some((i, want - self.mcu_zero[i], steps[i], mcu_ticks));
-                            self.pending_faults |= fault::MCU_LINK;
-                        }
-                    }
-                }
-                McuEvent::Status { .. } => {}
-            }
+            self.on_event(ev, now_ns);
         }
         self.readings.clear();
         for (i, s) in self.scales.iter().enumerate() {
             while let Some(r) = s.try_reading() {
                 self.last_reading_ns[i] = now_ns;
+                self.malformed_at_reading[i] = s.malformed();
                 if self.readings.len() < self.readings.capacity() {
                     self.readings.push((i, r));
                 }
@@ -473,11 +739,159 @@ impl SerialBackend {
             if now_ns.saturating_sub(self.last_reading_ns[i].max(self.started_ns)) > LOAD_CELL_TIMEOUT_NS {
                 self.pending_faults |= fault::LOAD_CELL_LINK;
                 self.last_reading_ns[i] = now_ns;
+                let bad = s.malformed() - self.malformed_at_reading[i];
+                self.cell_trouble = Some((
+                    i,
+                    if !s.port_open() {
+                        CellTrouble::PortFailed
+                    } else if bad > 0 {
+                        CellTrouble::Malformed(bad)
+                    } else {
+                        CellTrouble::Silent
+                    },
+                ));
             }
         }
         if let Some(t) = self.ticks_at(now_ns) {
             for p in &mut self.plan {
                 p.forget_before(t.saturating_sub(4_000_000));
+            }
+        }
+    }
+
+    /// One event of the I/O thread (allocation-free).
+    fn on_event(&mut self, ev: McuEvent, now_ns: u64) {
+        match ev {
+            McuEvent::Connected(_) => {
+                // A new session: the MCU's zero is set from its first read-back ([`Self::rebase_on_connect`]);
+                // no step clock yet, no motion until then.
+                self.connected = true;
+                self.enabled_sent = None;
+                self.rebase_zero = true;
+                self.resync_pending = 1;
+                self.last_down = None;
+                self.prev_late = None;
+                self.alive = None;
+                for p in self.plan.iter_mut() {
+                    *p = AxisPlan::new(p.planned);
+                }
+            }
+            McuEvent::McuReset => {
+                self.counts[2] += 1;
+                self.lose_position(LossCause::McuReset, now_ns);
+                self.connected = false;
+                self.clock = None;
+                self.pending_faults |= fault::MCU_LINK;
+            }
+            McuEvent::Down(d) => {
+                self.counts[3] += 1;
+                self.last_down = Some((d, self.connected));
+                self.lose_position(LossCause::LinkDown, now_ns);
+                self.connected = false;
+                self.clock = None;
+                self.pending_faults |= fault::MCU_LINK;
+            }
+            McuEvent::Lost(command) => {
+                if let Command::QueueStep(q) = command {
+                    self.queue_answered[q.axis as usize % 2] += 1;
+                }
+                if command == Command::Reset {
+                    self.status_blind = false;
+                }
+                self.counts[1] += 1;
+                self.pending_faults |= fault::MCU_LINK;
+            }
+            McuEvent::Answer { command, response } => {
+                self.counts[0] += 1;
+                if let Command::QueueStep(q) = command {
+                    let a = q.axis as usize % 2;
+                    let id = self.queue_answered[a];
+                    self.queue_answered[a] += 1;
+                    if let Response::Queued { start_delay_ticks, .. } = response {
+                        let d = start_delay_ticks as u64;
+                        if d > 0 {
+                            self.mcu_late_starts += 1;
+                        }
+                        if d > 0 && self.plan[a].delay_from(id, d) {
+                            self.late_starts += 1;
+                            self.max_start_delay_ticks = self.max_start_delay_ticks.max(d);
+                        }
+                    }
+                }
+                if command == Command::Reset {
+                    // Executed: the statuses from here on show what the reset left.
+                    self.status_blind = false;
+                    self.prev_late = None;
+                    self.mcu_faults = 0;
+                }
+                if matches!(response, Response::Rejected { .. }) {
+                    self.last_rejection = Some((command, response));
+                    self.pending_faults |= fault::MCU_LINK;
+                }
+            }
+            McuEvent::Position { steps, mcu_ticks } => {
+                self.alive = Some((mcu_ticks, self.queue_answered));
+                if self.resync_pending > 0 {
+                    self.resync_pending -= 1;
+                    if self.resync_pending == 0 {
+                        // Rebase: the executed steps are what the MCU says; new segments start
+                        // from a new step clock.
+                        let pos = if std::mem::take(&mut self.rebase_zero) {
+                            self.rebase_on_connect(steps)
+                        } else {
+                            [0, 1].map(|i| self.mcu_zero[i] + steps[i] as i64)
+                        };
+                        for (p, pos) in self.plan.iter_mut().zip(pos) {
+                            *p = AxisPlan::new(pos);
+                        }
+                        self.rebased = Some(pos);
+                    }
+                    return;
+                }
+                for (i, p) in self.plan.iter().enumerate() {
+                    // Answers come in the MCU's order: the segments answered so far are
+                    // those it had taken when it read the position.
+                    let want = p.position_at(mcu_ticks, self.queue_answered[i]);
+                    if (want - (self.mcu_zero[i] + steps[i] as i64)).abs() > POSITION_TOLERANCE_STEPS {
+                        self.counts[4] += 1;
+                        self.last_mismatch = Some((i, want - self.mcu_zero[i], steps[i], mcu_ticks));
+                        self.pending_faults |= fault::MCU_LINK;
+                    }
+                }
+            }
+            McuEvent::Status { status, mcu_ticks } => {
+                self.alive = Some((mcu_ticks, self.queue_answered));
+                if self.status_blind {
+                    return;
+                }
+                let f = status.faults;
+                let mut bad = f & (mcu_faults::WATCHDOG | mcu_faults::RX_OVERFLOW | mcu_faults::OVERRUN);
+                if !self.estop_sent {
+                    bad |= f & mcu_faults::ESTOP;
+                }
+                // STEP_LATE latches at a late start too, which the schedule follows (the
+                // `Queued` answer said by how much), and at a step a little over 100 µs late
+                // (the real firmware has a few when both axes step at once): only late steps
+                // beyond the late starts, more than STEP_LATE_FAULT_STEPS within a second, fault.
+                if let Some((prev, starts)) = self.prev_late {
+                    let counted = status.late_steps.wrapping_sub(prev) as u64;
+                    let explained = self.mcu_late_starts - starts;
+                    if counted > explained {
+                        self.late_steps += counted - explained;
+                        if mcu_ticks.saturating_sub(self.late_window.0) > cbrc_mcu_proto::CLOCK_HZ as u64 {
+                            self.late_window = (mcu_ticks, 0);
+                        }
+                        self.late_window.1 += counted - explained;
+                        if self.late_window.1 > STEP_LATE_FAULT_STEPS {
+                            bad |= mcu_faults::STEP_LATE;
+                        }
+                    }
+                }
+                self.prev_late = Some((status.late_steps, self.mcu_late_starts));
+                if bad != 0 {
+                    self.mcu_faults |= bad;
+                    self.pending_faults |= fault::MCU_LINK;
+                }
             }
         }
     }
@@ -498,10 +912,14 @@ impl SerialBackend {
     /// After the operator's reset: clears the MCU's latched faults and queues; the coils are
     /// enabled again by [`Self::set_enabled`].
     pub fn reset_mcu(&mut self) {
-        let _ = self.io.send(Command::Reset);
+        if self.io.send(Command::Reset).is_ok() {
+            self.status_blind = true;
+        }
         self.enabled_sent = None;
         self.estop_sent = false;
-        self.resync_pending = 2;
+        self.resync_pending = self.resync_pending.max(2);
+        self.cell_trouble = None;
+        self.last_rejection = None;
     }
 
     /// Stops the motors at once (the MCU clears its queues).
@@ -679,6 +1097,7 @@ fn seg(axis: u8, dir: i64, interval: u64, count: u64) -> Command {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cbrc_mcu_proto::msg::IdentifyInfo;
 
     fn segs(w: &Window) -> Vec<Segment> {
         w.commands
@@ -814,5 +1233,192 @@ mod tests {
         assert_eq!(p.last_step_tick, Some(14_500));
         assert!(!p.delay_from(7, 10), "not in this plan");
         assert_eq!(p.last_step_tick, Some(14_500));
+    }
+
+    /// A backend whose I/O thread has no port (its own events are never polled here): the
+    /// tests feed it events as the thread would.
+    fn bare(start: [i64; 2]) -> SerialBackend {
+        let io = McuIo::start(McuIoConfig::new("/nonexistent/cbrc-unit-tty", cbrc_mcu_proto::BAUD)).unwrap();
+        let mut b = SerialBackend::with_io(io, "/nonexistent/cbrc-unit-tty".into(), vec![], vec![], start, 0);
+        // 2 MHz: tick = ns / 500.
+        b.clock = Some(ClockEstimate {
+            ticks_at_ref: 0.0,
+            host_ref_ns: 0,
+            ticks_per_ns: 0.002,
+            drift_ppm: 0.0,
+            min_rtt_ns: 0,
+        });
+        b
+    }
+
+    fn status(faults: u8, late_steps: u16) -> McuEvent {
+        McuEvent::Status {
+            status: cbrc_mcu_proto::msg::StatusInfo {
+                clock_ticks: 0,
+                flags: 1,
+                faults,
+                queue_free: [16; 2],
+                rx_errors: 0,
+                late_steps,
+            },
+            mcu_ticks: 0,
+        }
+    }
+
+    fn info() -> cbrc_mcu_proto::msg::IdentifyInfo {
+        cbrc_mcu_proto::msg::IdentifyInfo {
+            protocol_version: cbrc_mcu_proto::PROTOCOL_VERSION,
+            build: 0,
+            clock_hz: 2_000_000,
+            queue_capacity: 16,
+            watchdog_ms: 250,
+            step_mode: 1,
+            axes: 2,
+        }
+    }
+
+    /// Connected, and the first read-back (`counts`) taken as the start.
+    fn connect(b: &mut SerialBackend, counts: [i32; 2]) {
+        b.on_event(McuEvent::Connected(info()), 0);
+        b.on_event(McuEvent::Position { steps: counts, mcu_ticks: 0 }, 0);
+        assert!(b.take_rebase().is_some());
+    }
+
+    /// Axis 0 runs 1000 steps, one every 100 ticks from tick 1000 (answered); axis 1 stands.
+    fn ramp(b: &mut SerialBackend) {
+        let p = &mut b.plan[0];
+        p.push(Seg { first_tick: 1000, interval: 100, count: 1000, dir: 1, id: 0 });
+        p.planned += 1000;
+        p.last_step_tick = Some(1000 + 100 * 999);
+        b.queue_sent[0] = 1;
+        b.queue_answered[0] = 1;
+    }
+
+    #[test]
+    fn an_mcu_reset_rebases_on_the_executed_position_within_a_stated_bound() {
+        let mut b = bare([1000, -2000]);
+        connect(&mut b, [0, 0]);
+        ramp(&mut b);
+        // Alive at tick 20000 (191 steps executed), the reset seen at tick 40000 (391).
+        b.on_event(McuEvent::Position { steps: [191, 0], mcu_ticks: 20_000 }, 0);
+        assert_eq!(b.take_faults(), 0, "{}", b.diagnosis());
+        b.on_event(McuEvent::McuReset, 40_000 * 500);
+        assert_eq!(b.take_faults(), fault::MCU_LINK);
+        let l = b.position_loss().unwrap();
+        assert_eq!(l.cause, LossCause::McuReset);
+        assert_eq!(l.planned, [2000, -2000], "the plan ran the lead ahead");
+        assert_eq!((l.estimate, l.bound), ([1000 + 291, -2000], [100, 0]));
+        let d = b.diagnosis();
+        assert!(d.contains("the MCU reset") && d.contains("x 1291 ± 100, y -2000 ± 0 steps"), "{d}");
+        assert!(d.contains("MCU resets 1"), "{d}");
+        // The reconnected MCU counts from 0 at the estimate; the controller is told.
+        b.on_event(McuEvent::Connected(info()), 0);
+        assert!(!b.ready() || b.resync_pending > 0, "no motion before the rebase");
+        b.on_event(McuEvent::Position { steps: [0, 0], mcu_ticks: 100 }, 0);
+        assert_eq!(b.take_rebase(), Some([1291, -2000]));
+        assert_eq!(b.planned(), [1291, -2000]);
+        assert_eq!(b.mcu_zero, [1291, -2000]);
+        // Read-backs at rest agree with the rebased plan.
+        b.on_event(McuEvent::Position { steps: [0, 0], mcu_ticks: 200 }, 0);
+        assert_eq!(b.take_faults(), 0, "{}", b.diagnosis());
+    }
+
+    #[test]
+    fn a_link_down_whose_mcu_kept_its_counters_is_exact_again() {
+        let mut b = bare([0, 0]);
+        connect(&mut b, [5, 7]);
+        assert_eq!(b.mcu_zero, [-5, -7], "a previous session's counters count from the start");
+        ramp(&mut b);
+        b.on_event(McuEvent::Position { steps: [5 + 191, 7], mcu_ticks: 20_000 }, 0);
+        b.on_event(McuEvent::Down(LinkDown::NoAnswer), 30_000 * 500);
+        let l = b.position_loss().unwrap();
+        // Executed 191 to 1000 (the queue may have run to its end): the middle, and a bound covering both.
+        assert_eq!((l.cause, l.estimate[0], l.bound[0]), (LossCause::LinkDown, 595, 405));
+        assert!(b.diagnosis().contains("the MCU on /nonexistent/cbrc-unit-tty stopped answering"), "{}", b.diagnosis());
+        // Reconnected: the MCU ran its queue to the end and kept its counters.
+        b.on_event(McuEvent::Connected(info()), 0);
+        b.on_event(McuEvent::Position { steps: [5 + 1000, 7], mcu_ticks: 900_000 }, 0);
+        assert_eq!(b.take_rebase(), Some([1000, 0]));
+        assert!(b.position_loss().unwrap().counters_kept);
+        assert!(b.diagnosis().contains("it kept its step counters"), "{}", b.diagnosis());
+    }
+
+    #[test]
+    fn polled_mcu_faults_raise_the_hal_fault_and_are_named() {
+        let mut b = bare([0, 0]);
+        connect(&mut b, [0, 0]);
+        b.on_event(status(0, 0), 0);
+        assert_eq!(b.take_faults(), 0);
+        b.on_event(status(cbrc_mcu_proto::msg::faults::WATCHDOG, 0), 0);
+        assert_eq!(b.take_faults(), fault::MCU_LINK);
+        let d = b.diagnosis();
+        assert!(d.contains("reports WATCHDOG latched") && d.contains("coils off"), "{d}");
+        // After the operator's reset the statuses still show it until the Reset is answered.
+        b.reset_mcu();
+        b.on_event(status(cbrc_mcu_proto::msg::faults::WATCHDOG, 0), 0);
+        assert_eq!(b.take_faults(), 0);
+        b.on_event(McuEvent::Answer { command: Command::Reset, response: Response::Done { clock_ticks: 0 } }, 0);
+        b.on_event(status(0, 0), 0);
+        assert_eq!(b.take_faults(), 0);
+        assert!(!b.diagnosis().contains("WATCHDOG"), "{}", b.diagnosis());
+        // Its own e-stop is no fault; one it did not send is.
+        b.estop();
+        b.on_event(status(cbrc_mcu_proto::msg::faults::ESTOP, 0), 0);
+        assert_eq!(b.take_faults(), 0);
+        for (bit, name) in [(2u8, "ESTOP"), (4, "RX_OVERFLOW"), (16, "OVERRUN")] {
+            b.reset_mcu();
+            b.on_event(McuEvent::Answer { command: Command::Reset, response: Response::Done { clock_ticks: 0 } }, 0);
+            b.on_event(status(bit, 0), 0);
+            assert_eq!(b.take_faults(), fault::MCU_LINK, "{name}");
+            assert!(b.diagnosis().contains(&format!("reports {name} latched")), "{}", b.diagnosis());
+        }
+    }
+
+    #[test]
+    fn late_steps_beyond_the_late_starts_fault() {
+        let mut b = bare([0, 0]);
+        connect(&mut b, [0, 0]);
+        b.on_event(status(0, 0), 0);
+        // A late start: the MCU counts it and latches STEP_LATE; the schedule follows it.
+        let q =
+            Command::QueueStep(Segment { axis: 0, dir_positive: true, interval_ticks: 500, count: 2, add_ticks: 0 });
+        b.queue_sent[0] = 1;
+        b.on_event(
+            McuEvent::Answer {
+                command: q,
+                response: Response::Queued { axis: 0, free_slots: 15, start_delay_ticks: 900 },
+            },
+            0,
+        );
+        b.on_event(status(cbrc_mcu_proto::msg::faults::STEP_LATE, 1), 0);
+        assert_eq!(b.take_faults(), 0, "{}", b.diagnosis());
+        // A few late steps: counted, no fault; a stream of them within a second: a fault.
+        b.on_event(status(cbrc_mcu_proto::msg::faults::STEP_LATE, 3), 0);
+        assert_eq!(b.take_faults(), 0, "{}", b.diagnosis());
+        b.on_event(status(cbrc_mcu_proto::msg::faults::STEP_LATE, 3 + STEP_LATE_FAULT_STEPS as u16), 0);
+        assert_eq!(b.take_faults(), fault::MCU_LINK);
+        assert!(
+            b.diagnosis().contains("STEP_LATE latched (10 late steps beyond its late starts)"),
+            "{}",
+            b.diagnosis()
+        );
+    }
+
+    #[test]
+    fn link_down_reasons_are_named() {
+        let mut b = bare([0, 0]);
+        b.on_event(McuEvent::Down(LinkDown::NoAnswer), 0);
+        assert!(b.diagnosis().contains("no answer from /nonexistent/cbrc-unit-tty to Identify"), "{}", b.diagnosis());
+        b.on_event(McuEvent::Connected(IdentifyInfo { protocol_version: 1, ..info() }), 0);
+        b.on_event(McuEvent::Down(LinkDown::Version { mcu: 1, host: 2 }), 0);
+        let d = b.diagnosis();
+        assert!(d.starts_with("the MCU on /nonexistent/cbrc-unit-tty speaks protocol 1, this host 2: flash"), "{d}");
+        b.on_event(McuEvent::Down(LinkDown::Port(std::io::ErrorKind::NotFound)), 0);
+        assert!(b.diagnosis().contains("cannot open or use the port /nonexistent/cbrc-unit-tty: entity not found"));
+        b.on_event(
+            McuEvent::Answer { command: Command::Enable, response: Response::Rejected { command_id: 5, reason: 4 } },
+            0,
+        );
+        assert!(b.diagnosis().contains("the MCU refused Enable: FaultLatched"), "{}", b.diagnosis());
     }
 }

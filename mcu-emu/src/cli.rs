@@ -14,7 +14,9 @@
 //! link that answered late. A segment that the host itself sent after its first step was due is still started
 //! late and says so in `Queued`.
 //! `--trace FILE` writes one line per `QueueStep` (tick, axis, queue depth, lead, start delay)
-//! and per loop stall over 5 ms.
+//! and per loop stall over 5 ms; the file is created before `READY` (a trace that cannot be
+//! written fails the start, not the running emulator). A SIGUSR1 reset prints the step counters
+//! it lost on stderr.
 
 use crate::faults::{FaultRates, FaultyPipe};
 use crate::openscale::{self, Unit};
@@ -254,6 +256,14 @@ fn run() -> Result<()> {
         None => None,
     };
     let mut truth_seq = 0u64;
+    // Everything that can fail is done before READY: a supervisor that reads READY may take the
+    // emulator for up.
+    let mut trace = match &args.trace {
+        Some(p) => {
+            Some(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("--trace {}", p.display()))?))
+        }
+        None => None,
+    };
     let mcu_pty = Pty::open().context("cannot open a pseudo-terminal")?;
     let scales: Vec<Pty> =
         (0..cfg.load_cells.len()).map(|_| Pty::open()).collect::<std::io::Result<_>>().context("pseudo-terminal")?;
@@ -269,12 +279,6 @@ fn run() -> Result<()> {
     let rates = FaultRates { drop: args.drop, duplicate: args.duplicate, corrupt: args.corrupt, reorder: args.reorder };
     let mut pipe_in = FaultyPipe::new(rates, args.fault_seed);
     let mut pipe_out = FaultyPipe::new(rates, args.fault_seed.rotate_left(21));
-    let mut trace = match &args.trace {
-        Some(p) => {
-            Some(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("--trace {}", p.display()))?))
-        }
-        None => None,
-    };
     let mut mcu = Emulator::new();
     mcu.set_tracing(trace.is_some());
     let mut base_steps = plant.steps();
@@ -292,10 +296,13 @@ fn run() -> Result<()> {
     let mut in_menu = vec![false; scales.len()];
     while !STOP.load(Ordering::Relaxed) {
         if RESET.swap(false, Ordering::Relaxed) {
+            // Where the motors were (the step counters the reset loses), for a test to compare
+            // with what the host makes of it.
+            let lost = mcu.positions();
             mcu = Emulator::new();
             mcu.set_tracing(trace.is_some());
             base_steps = plant.steps();
-            eprintln!("cbrc-mcu-emu: MCU reset");
+            eprintln!("cbrc-mcu-emu: MCU reset; step counters were [{}, {}]", lost[0], lost[1]);
         }
         let elapsed = t0.elapsed();
         let now_ticks = ticks_of(elapsed);
