@@ -1,8 +1,10 @@
 //! `cbrc sim`: runs a commanded trajectory on the plant simulator (`cbrc_model::plant`) and
 //! reports swing, tensions, slack and lost steps.
 //!
-//! Input: a trajectory CSV (header with `t` in s and `alpha_x`, `alpha_y` in rad; other
-//! columns ignored; see `cbrc_model::plant::trajectory`) or `--from X,Y --to X,Y` (metres,
+//! Input: a trajectory CSV (header with `t` in s and `alpha_x`, `alpha_y` in rad; with
+//! `dalpha_x, dalpha_y` (and `ddalpha_x, ddalpha_y`) interpolated by cubic (quintic) Hermite, as
+//! `cbrc plan --trajectory-out` writes them, else linearly; other columns ignored; see
+//! `cbrc_model::plant::trajectory`) or `--from X,Y --to X,Y` (metres,
 //! crane frame) for the naive jerk-limited move (limits from the configuration's
 //! `naive_move_limits`, overridden by `--v-max/--a-max/--j-max` in drum rad/s, rad/s², rad/s³).
 //! The motion is followed by an observation window (`--observe-s`, default 5 s, in (0, 3600] s)
@@ -103,8 +105,9 @@ fn format_push(p: &Push) -> String {
 #[derive(Debug, clap::Args)]
 #[command(group(clap::ArgGroup::new("source").required(true).args(["trajectory", "from"])))]
 pub struct SimArgs {
-    /// Trajectory CSV: header with t (s), alpha_x and alpha_y (drum angles, rad); other columns ignored.
-    /// At most 3600 s long. Or give --from and --to instead.
+    /// Trajectory CSV: header with t (s), alpha_x and alpha_y (drum angles, rad); with dalpha_x, dalpha_y
+    /// (rad/s) and ddalpha_x, ddalpha_y (rad/s²), as `cbrc plan --trajectory-out` writes them, interpolated
+    /// by Hermite between rows, else linearly; other columns ignored. At most 3600 s long. Or give --from and --to instead.
     #[arg(value_name = "TRAJECTORY.csv", conflicts_with_all = ["from", "to"])]
     pub trajectory: Option<PathBuf>,
     /// Start of a naive (unshaped) jerk-limited move: X,Y in metres (crane frame), instead of a trajectory file.

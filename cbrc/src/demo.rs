@@ -184,10 +184,11 @@ pub fn run(a: &DemoArgs) -> Result<()> {
                         Some(HalState::Idle) => break t_start.elapsed().as_secs_f64(),
                         Some(HalState::Moving | HalState::Stopping) => {}
                         other => bail!(
-                            "move {} ended with the HAL in state {} (faults {:#x})",
+                            "move {} ended with the HAL in state {} (faults {:#x} {})",
                             i + 1,
                             other.map_or(format!("code {}", s.state), |x| x.name().to_string()),
-                            s.faults
+                            s.faults,
+                            cbrc_hal::fault_names::hal_fault_names(s.faults)
                         ),
                     }
                 }

@@ -6,7 +6,7 @@ use crate::plot::{LinePlot, Series};
 use anyhow::{bail, Context, Result};
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::drum_export::{helix_centreline, to_csv, to_dxf, to_svg};
-use cbrc_model::elastic::{accuracy_errors_m_per_n, compensated_alpha, stretched_position};
+use cbrc_model::elastic::{accuracy_errors_m_per_n, compensated_alpha, stretched_position, ElasticError};
 use cbrc_model::hmcm::{ArcModel, Hmcm};
 use cbrc_model::jet::Jet;
 use cbrc_model::statics::{critical_depth_ratio, max_t1, normalized_tensions};
@@ -567,17 +567,50 @@ fn errors(a: &ErrorsArgs) -> Result<()> {
     let mass = module_load_kg(&cfg, axis);
     let s = linspace(0.05, 0.95, a.points);
     let mut rows: Vec<[f64; 7]> = Vec::with_capacity(s.len());
+    // Points where compensation cannot reach the target: (s, why); their compensated error and
+    // sag are NaN in `rows` (null in the JSON), left out of the maxima.
+    let mut unreachable: Vec<(f64, String)> = Vec::new();
     for &si in &s {
         let x = g.x_from_s(si);
         let (lx, ly) = accuracy_errors_m_per_n(&g, &elastic, x, mass)?;
         let a_nom = g.inverse_kinematics(x, ArcModel::Exact)?.v;
         let (p_nom, _) = stretched_position(&g, &elastic, a_nom, mass)?;
-        let (_, p_comp) =
-            compensated_alpha(&g, &elastic, x, mass).with_context(|| format!("compensating at x = {x} m"))?;
-        rows.push([si, x, lx, ly, (p_nom[0] - x).abs(), (p_comp[0] - x).abs(), -(p_comp[1] + g.d_l_m)]);
+        let (e_comp, sag) = match compensated_alpha(&g, &elastic, x, mass) {
+            Ok((_, p_comp)) => ((p_comp[0] - x).abs(), -(p_comp[1] + g.d_l_m)),
+            Err(e @ ElasticError::NotCompensable { .. }) => {
+                unreachable.push((si, e.to_string()));
+                (f64::NAN, f64::NAN)
+            }
+            Err(e) => return Err(anyhow::Error::new(e).context(format!("compensating at x = {x} m"))),
+        };
+        rows.push([si, x, lx, ly, (p_nom[0] - x).abs(), e_comp, sag]);
     }
     let col = |k: usize| rows.iter().map(|r| r[k]).collect::<Vec<_>>();
+    // NaN (not reachable) is left out: f64::max returns the other operand.
     let max_of = |k: usize| rows.iter().map(|r| r[k]).fold(0.0, f64::max);
+    let reached = rows.len() - unreachable.len();
+    let compensated_text = if unreachable.is_empty() {
+        format!("{:.2e} mm compensated", max_of(5) * 1e3)
+    } else {
+        let at: Vec<String> = unreachable.iter().map(|(si, _)| format!("{si:.3}")).collect();
+        let first = &unreachable[0].1;
+        if reached == 0 {
+            format!("compensation not reachable at any of the {} points (first: {first})", rows.len())
+        } else {
+            format!(
+                "{:.2e} mm compensated where reachable; not reachable at {} of {} points (s = {}; first: {first})",
+                max_of(5) * 1e3,
+                unreachable.len(),
+                rows.len(),
+                at.join(", ")
+            )
+        }
+    };
+    let sag_text = if reached > 0 {
+        format!("vertical sag up to {:.3} mm (one motor cannot correct it)", max_of(6) * 1e3)
+    } else {
+        "no compensated point, so no compensated sag".to_string()
+    };
     if let Some(p) = &a.plot {
         LinePlot {
             title: &format!("Accuracy errors from cable stretch, axis {} (paper Fig. 10)", axis.name()),
@@ -596,12 +629,15 @@ fn errors(a: &ErrorsArgs) -> Result<()> {
             "axis": axis.name(), "mass_kg": mass, "ea_n": elastic.ea_n,
             "s": col(0), "x_m": col(1), "lambda_x_m_per_n": col(2), "lambda_y_m_per_n": col(3),
             "error_uncompensated_m": col(4), "error_compensated_m": col(5), "sag_m": col(6),
-            "max_error_uncompensated_m": max_of(4), "max_error_compensated_m": max_of(5), "max_sag_m": max_of(6),
+            "max_error_uncompensated_m": max_of(4),
+            "max_error_compensated_m": if reached > 0 { json!(max_of(5)) } else { Value::Null },
+            "max_sag_m": if reached > 0 { json!(max_of(6)) } else { Value::Null },
+            "compensation_unreachable": unreachable.iter().map(|(si, why)| json!({"s": si, "why": why})).collect::<Vec<_>>(),
         }),
         || {
             format!(
-                "axis {}, {mass:.3} kg per module, EA = {} N: max Λx = {:.3e} m/N, max Λy = {:.3e} m/N; horizontal error {:.3} mm uncompensated, {:.2e} mm compensated; vertical sag up to {:.3} mm (one motor cannot correct it)",
-                axis.name(), elastic.ea_n, max_of(2), max_of(3), max_of(4) * 1e3, max_of(5) * 1e3, max_of(6) * 1e3
+                "axis {}, {mass:.3} kg per module, EA = {} N: max Λx = {:.3e} m/N, max Λy = {:.3e} m/N; horizontal error {:.3} mm uncompensated, {compensated_text}; {sag_text}",
+                axis.name(), elastic.ea_n, max_of(2), max_of(3), max_of(4) * 1e3
             )
         },
     );

@@ -753,7 +753,7 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
         .collect();
     let hal_j = hal.map(|s| {
         json!({
-            "state": HalState::from_code(s.state).map(|x| x.name()), "faults": s.faults, "plan_id": s.plan_id,
+            "state": HalState::from_code(s.state).map(|x| x.name()), "faults": s.faults, "fault_names": cbrc_hal::fault_names::hal_fault_names(s.faults).to_string(), "plan_id": s.plan_id,
             "cycles": s.cycles, "overruns": s.overruns, "period_p50_ms": s.period_p50_ns as f64 * 1e-6,
             "jitter_max_us": s.jitter_max_ns as f64 * 1e-3, "rejected_plans": s.rejected_plans,
         })
@@ -781,9 +781,10 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
         }
         match hal {
             Some(s) => println!(
-                "  hal: {}, faults {:#x}, period {:.3} ms, jitter max {:.0} µs, {} overruns in {} cycles",
+                "  hal: {}, faults {:#x} ({}), period {:.3} ms, jitter max {:.0} µs, {} overruns in {} cycles",
                 HalState::from_code(s.state).map(|x| x.name()).unwrap_or("?"),
                 s.faults,
+                cbrc_hal::fault_names::hal_fault_names(s.faults),
                 s.period_p50_ns as f64 * 1e-6,
                 s.jitter_max_ns as f64 * 1e-3,
                 s.overruns,

@@ -110,6 +110,20 @@ fn errors_report_compensation() {
     let unc = v["max_error_uncompensated_m"].as_f64().unwrap();
     let comp = v["max_error_compensated_m"].as_f64().unwrap();
     assert!(unc > 1e-5 && comp < 1e-9, "{unc} {comp}");
+    assert_eq!(v["compensation_unreachable"].as_array().unwrap().len(), 0, "{v}");
+    // Cables so soft (EA = 1 N) that no drum angle puts the load near the span ends: those
+    // points are reported as not reachable (a "compensated" error larger than the uncompensated
+    // one was shown as the compensated error).
+    let cfg = tmp("soft.toml");
+    let proto = cbrc_model_proto();
+    assert!(proto.contains("cable_ea_n = 13000.0"));
+    std::fs::write(&cfg, proto.replace("cable_ea_n = 13000.0", "cable_ea_n = 1")).unwrap();
+    let v = json_of(&["design", "errors", "--points", "5", "--json", "--config", cfg.to_str().unwrap()]);
+    let unreachable = v["compensation_unreachable"].as_array().unwrap();
+    assert!(!unreachable.is_empty() && unreachable.len() < 5, "{v}");
+    assert!(unreachable[0]["why"].as_str().unwrap().contains("cannot reach"), "{v}");
+    let comp = v["max_error_compensated_m"].as_f64().unwrap();
+    assert!(comp < 1e-9, "the reachable points are compensated: {v}");
 }
 
 #[test]

@@ -57,7 +57,7 @@ const CABLE_CODES: usize = 33;
 
 /// The `hal/tension` cable code of a cable: `10 × module + cable` (e.g. 31 = HMCM 3 cable 1).
 pub fn cable_code(cable: CableId) -> u64 {
-    10 * u64::from(cable.module) + u64::from(cable.cable)
+    cbrc_shm_schema::cable_code(cable.module, cable.cable)
 }
 
 /// The cable of a `hal/tension` cable code, if it names one of the six cables.

@@ -43,7 +43,66 @@ pub enum ElasticError {
         /// Drum angle (rad).
         alpha_rad: f64,
     },
+    /// Stretch compensation cannot put the stretched load at the target within
+    /// [`COMPENSATION_TOLERANCE_M`]: the drum angle it needs is outside the drum's range, or
+    /// the iteration did not converge.
+    #[error(
+        "stretch compensation cannot reach x = {x_target_m:.4} m: {why}; the nearest the search came is \
+         x = {x_reached_m:.4} m (residual {residual_m:.3e} m, tolerance {COMPENSATION_TOLERANCE_M:e} m) at alpha = \
+         {alpha_rad:.4} rad"
+    )]
+    NotCompensable {
+        /// The target position (m).
+        x_target_m: f64,
+        /// The stretched position nearest to it that the search reached (m).
+        x_reached_m: f64,
+        /// `x_reached_m − x_target_m` (m).
+        residual_m: f64,
+        /// The drum angle there (rad).
+        alpha_rad: f64,
+        /// Why.
+        why: CompensationFailure,
+    },
 }
+
+/// Why [`compensated_alpha`] could not reach its target.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CompensationFailure {
+    /// Over the drum's whole range `[0, max_rad]` the stretched load stays between `x_min_m`
+    /// and `x_max_m` (sampled), short of the target: the angle it needs is beyond the range.
+    OutOfReach {
+        /// The drum's range is `[0, max_rad]` (rad).
+        max_rad: f64,
+        /// Lowest stretched position over the range (m).
+        x_min_m: f64,
+        /// Highest stretched position over the range (m).
+        x_max_m: f64,
+    },
+    /// The iteration did not converge within `iterations` (the secant's, then the bisection's
+    /// of a bracket found by sampling the drum's range).
+    NoConvergence {
+        /// Iterations made.
+        iterations: usize,
+    },
+}
+
+impl std::fmt::Display for CompensationFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::OutOfReach { max_rad, x_min_m, x_max_m } => write!(
+                f,
+                "over the drum's range [0, {max_rad:.4}] rad the stretched load only reaches x = {x_min_m:.4} to {x_max_m:.4} m"
+            ),
+            Self::NoConvergence { iterations } => {
+                write!(f, "the iteration did not converge in {iterations} iterations")
+            }
+        }
+    }
+}
+
+/// The largest horizontal error (m) that [`compensated_alpha`] accepts as compensated. Its
+/// iteration stops at 1e-12 m; this is the bound for the cases where it stalls just short of that.
+pub const COMPENSATION_TOLERANCE_M: f64 = 1e-9;
 
 /// Elastic properties of a module's cables.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -149,36 +208,145 @@ pub fn accuracy_errors_m_per_n(
 /// The drum angle that puts the *stretched* load at `x_target_m`, found by a secant
 /// iteration on the stretched position; returns the angle and the stretched position
 /// reached there `(x, z)`. One motor fixes one coordinate: the sag in `z` remains.
+///
+/// Should the secant iteration fail (clamped at an end of the drum's range `[0, alpha_max]`,
+/// stalled, or not converged), the range is sampled for an angle bracketing the target,
+/// nearest the nominal angle (or, with none, a golden-section search for the extremum next to
+/// the nearest sample finds one), and that bracket bisected. [`ElasticError::NotCompensable`]
+/// when the stretched load cannot be put within [`COMPENSATION_TOLERANCE_M`] of the target
+/// that way either: out of reach over the drum's range, or no convergence.
 pub fn compensated_alpha(
     geom: &Hmcm,
     elastic: &CableElasticity,
     x_target_m: f64,
     mass_kg: f64,
 ) -> Result<(f64, [f64; 2]), ElasticError> {
+    const ITERATIONS: usize = 40;
+    const SCAN_POINTS: usize = 256;
+    const BISECTIONS: usize = 200;
+    const GOLDEN_SECTIONS: usize = 80;
     let a0 = geom.inverse_kinematics(x_target_m, ArcModel::Exact)?;
     let err = |a: f64| -> Result<(f64, [f64; 2]), ElasticError> {
         let (p, _) = stretched_position(geom, elastic, a, mass_kg)?;
         Ok((p[0] - x_target_m, p))
     };
     // Newton-like start: dα/dx from the nominal kinematics.
-    let (mut a_prev, (mut e_prev, _)) = (a0.v, err(a0.v)?);
+    let (mut a_prev, (mut e_prev, p0)) = (a0.v, err(a0.v)?);
+    // The iterate closest to the target: (angle, error, position).
+    let mut best = (a0.v, e_prev, p0);
     let mut a = a0.v - e_prev * a0.d1;
     let max = geom.alpha_max_rad(ArcModel::Exact);
-    for _ in 0..40 {
+    let mut iterations = 0;
+    while iterations < ITERATIONS {
+        iterations += 1;
         a = a.clamp(0.0, max);
         let (e, p) = err(a)?;
         if e.abs() < 1e-12 {
             return Ok((a, p));
         }
+        if e.abs() < best.1.abs() {
+            best = (a, e, p);
+        }
         let slope = (e - e_prev) / (a - a_prev);
         if !slope.is_finite() || slope == 0.0 {
-            return Ok((a, p));
+            // Stalled: accepted within the tolerance.
+            if e.abs() <= COMPENSATION_TOLERANCE_M {
+                return Ok((a, p));
+            }
+            break;
         }
         (a_prev, e_prev) = (a, e);
         a -= e / slope;
     }
-    let (_, p) = err(a)?;
-    Ok((a, p))
+    if best.1.abs() <= COMPENSATION_TOLERANCE_M {
+        return Ok((best.0, best.2));
+    }
+    // Sample the drum's range: the span of stretched positions, and the brackets of the target.
+    let (mut x_min, mut x_max) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut bracket: Option<(f64, f64, f64, f64)> = None;
+    let mut last: Option<(f64, f64)> = None;
+    for k in 0..=SCAN_POINTS {
+        let ak = max * k as f64 / SCAN_POINTS as f64;
+        // An angle where the stretched position has no solution breaks the sampled curve.
+        let Ok((e, p)) = err(ak) else {
+            last = None;
+            continue;
+        };
+        if e == 0.0 {
+            return Ok((ak, p));
+        }
+        if e.abs() < best.1.abs() {
+            best = (ak, e, p);
+        }
+        (x_min, x_max) = (x_min.min(p[0]), x_max.max(p[0]));
+        if let Some((al, el)) = last {
+            let nearer = |b: &(f64, f64, f64, f64)| (0.5 * (al + ak) - a0.v).abs() < (0.5 * (b.0 + b.2) - a0.v).abs();
+            if (el < 0.0) != (e < 0.0) && bracket.as_ref().is_none_or(nearer) {
+                bracket = Some((al, el, ak, e));
+            }
+        }
+        last = Some((ak, e));
+    }
+    if bracket.is_none() {
+        // No sign change at the samples: the stretched position's extremum towards the target
+        // may lie between them. Golden-section search around the nearest sample for it.
+        let step = max / SCAN_POINTS as f64;
+        let toward = -best.1.signum();
+        let (ab, eb) = (best.0, best.1);
+        let (mut lo, mut hi) = ((ab - step).max(0.0), (ab + step).min(max));
+        let r = 0.5 * (5f64.sqrt() - 1.0);
+        for _ in 0..GOLDEN_SECTIONS {
+            iterations += 1;
+            let (c, d) = (hi - r * (hi - lo), lo + r * (hi - lo));
+            let (Ok((ec, pc)), Ok((ed, pd))) = (err(c), err(d)) else { break };
+            for (a, e, p) in [(c, ec, pc), (d, ed, pd)] {
+                (x_min, x_max) = (x_min.min(p[0]), x_max.max(p[0]));
+                if e.abs() < best.1.abs() {
+                    best = (a, e, p);
+                }
+                if (e < 0.0) != (eb < 0.0) && bracket.is_none() {
+                    bracket = Some((ab.min(a), if a < ab { e } else { eb }, ab.max(a), if a < ab { eb } else { e }));
+                }
+            }
+            if bracket.is_some() {
+                break;
+            }
+            // Keep the side where the error goes further towards the target.
+            if toward * ec > toward * ed {
+                hi = d;
+            } else {
+                lo = c;
+            }
+        }
+    }
+    if let Some((mut lo, mut e_lo, mut hi, _)) = bracket {
+        for _ in 0..BISECTIONS {
+            iterations += 1;
+            let mid = 0.5 * (lo + hi);
+            let Ok((e, p)) = err(mid) else { break };
+            if e.abs() < best.1.abs() {
+                best = (mid, e, p);
+            }
+            if e.abs() < 1e-12 || mid <= lo || mid >= hi {
+                break;
+            }
+            if (e < 0.0) == (e_lo < 0.0) {
+                (lo, e_lo) = (mid, e);
+            } else {
+                hi = mid;
+            }
+        }
+        if best.1.abs() <= COMPENSATION_TOLERANCE_M {
+            return Ok((best.0, best.2));
+        }
+    }
+    let (alpha_rad, residual_m, p_best) = best;
+    let why = if bracket.is_none() && x_min <= x_max {
+        CompensationFailure::OutOfReach { max_rad: max, x_min_m: x_min, x_max_m: x_max }
+    } else {
+        CompensationFailure::NoConvergence { iterations }
+    };
+    Err(ElasticError::NotCompensable { x_target_m, x_reached_m: p_best[0], residual_m, alpha_rad, why })
 }
 
 /// Scale error of eq. (26) in metres: the error in `x` when the cable lengths to the
@@ -261,6 +429,56 @@ mod tests {
             assert!((p[0] - x).abs() < 1e-10, "x={x}: reached {}", p[0]);
             assert!(a != a_nom);
         }
+    }
+
+    /// Where the stretched load cannot reach the target (cables of EA = 1 N, or 10 t on the
+    /// prototype's cables), compensation is an error naming the target, the residual and why,
+    /// not a "compensated" angle; where it can, the result is reached within 1e-12 m.
+    #[test]
+    fn unreachable_compensation_is_an_error() {
+        let g = Hmcm::PROTOTYPE;
+        let soft = CableElasticity { ea_n: 1.0 };
+        let (mut refused, mut reached) = (0, 0);
+        for (elastic, mass) in [(soft, 0.55), (EA, 10_000.0)] {
+            for i in 0..=18 {
+                let x = g.x_from_s(0.05 + 0.05 * i as f64);
+                match compensated_alpha(&g, &elastic, x, mass) {
+                    Ok((a, p)) => {
+                        reached += 1;
+                        assert!((p[0] - x).abs() < 1e-12, "x={x}: reached {}", p[0]);
+                        assert!((0.0..=g.alpha_max_rad(ArcModel::Exact)).contains(&a));
+                        // Independent check: the stretched position at the angle returned.
+                        let (q, _) = stretched_position(&g, &elastic, a, mass).unwrap();
+                        assert!((q[0] - x).abs() < 1e-12);
+                    }
+                    Err(e) => {
+                        refused += 1;
+                        eprintln!("EA {} N, {mass} kg, x = {x:.4} m: {e}", elastic.ea_n);
+                        let ElasticError::NotCompensable { x_target_m, x_reached_m, residual_m, alpha_rad, why } = e
+                        else {
+                            panic!("x={x}: {e}");
+                        };
+                        assert_eq!(x_target_m, x);
+                        assert!(residual_m.abs() > COMPENSATION_TOLERANCE_M);
+                        assert_eq!(x_reached_m - x_target_m, residual_m);
+                        let (q, _) = stretched_position(&g, &elastic, alpha_rad, mass).unwrap();
+                        assert_eq!(q[0], x_reached_m);
+                        let CompensationFailure::OutOfReach { max_rad, x_min_m, x_max_m } = why else {
+                            panic!("x={x}: {e}");
+                        };
+                        assert_eq!(max_rad, g.alpha_max_rad(ArcModel::Exact));
+                        assert!(x < x_min_m || x > x_max_m, "x={x}: {x_min_m} to {x_max_m}");
+                        // Brute force: no angle of the range reaches the target (the sampled search's
+                        // residual is within a factor 2 of the nearest).
+                        let nearest = (0..=3000)
+                            .filter_map(|k| stretched_position(&g, &elastic, max_rad * k as f64 / 3000.0, mass).ok())
+                            .fold(f64::INFINITY, |m, (q, _)| m.min((q[0] - x).abs()));
+                        assert!(nearest >= 0.5 * residual_m.abs(), "x={x}: {nearest} vs {residual_m}");
+                    }
+                }
+            }
+        }
+        assert!(refused > 0 && reached > 0, "{refused} refused, {reached} reached");
     }
 
     #[test]

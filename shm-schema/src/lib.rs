@@ -215,7 +215,8 @@ message! {
         sample_t_ns: u64,
         /// Index of the load cell in the configuration.
         cell_index: u64,
-        /// Cable: `10 × module + cable` (module 1..3, cable 1..2), e.g. 31 = HMCM 3 cable 1.
+        /// Cable: `10 × module + cable` (module 1..3, cable 1..2), e.g. 31 = HMCM 3 cable 1
+        /// ([`cable_code`]).
         cable_code: u64,
         /// Calibrated tension (N).
         tension_n: f64,
@@ -359,7 +360,8 @@ message! {
         /// Flag bits: 0/1 step loss suspected x/y, 2/3 step loss confirmed x/y, 4.. load cell i
         /// missing, 12 open loop (no load cell), 13 position out of range.
         flags: u64,
-        /// Tension samples rejected as outliers so far.
+        /// Tension samples rejected so far: outliers, invalid values, and samples of a cable
+        /// the estimator has no load cell on.
         outliers: u64,
     }
 }
@@ -567,6 +569,12 @@ pub fn check_instance(instance: &str) -> Result<(), BadInstance> {
     } else {
         Err(BadInstance(instance.to_string()))
     }
+}
+
+/// The `hal/tension` code of HMCM `module`'s cable `cable`: `10 × module + cable` (31 = HMCM
+/// 3 cable 1).
+pub const fn cable_code(module: u8, cable: u8) -> u64 {
+    10 * module as u64 + cable as u64
 }
 
 /// The service name `cbrc/<instance>/<topic>`.

@@ -88,6 +88,9 @@
 //! against its magnetic stiffness and the cables (up to about 1600 rad/s near the span ends);
 //! the in-plane elastic modes are about 120–140 rad/s (20 Hz) and the swing 4.4 rad/s.
 //! Verlet is symplectic: without damping the energy does not drift (measured over 60 s).
+//! A push's force enters as the impulse of its exact overlap with each sub-step, split
+//! between the sub-step's two half kicks, so the momentum it gives is `F·duration` for any
+//! duration and start, shorter than a sub-step or off the sub-steps' grid.
 //! **Default step 0.2 ms** (5 sub-steps per 1 ms control period), chosen by a convergence
 //! study against 12.5 µs: over naive moves, positions agree within 1 µm, residual and peak
 //! swing within 1e-5 relative, tensions within 0.01 N (below the load cells' noise); lost
@@ -442,7 +445,7 @@ impl Plant {
         p.s.fv = [vf * cp, 0.0, vf * sp];
         let vl = rl * start.load_swing_rate_rad_s;
         p.s.lv = [p.s.fv[0], p.s.fv[1] + vl * cl, p.s.fv[2] + vl * sl];
-        p.ev = p.eval(&p.s, 0);
+        p.ev = p.eval(&p.s);
         p.slack_events = 0;
         Ok(p)
     }
@@ -682,13 +685,49 @@ impl Plant {
         }
     }
 
+    /// The velocity changes `[opening, closing]` (each `[frame, load]`, m/s) that the pushes
+    /// give in the sub-step from `t_start_ns` to `t_end_ns`, to be added to its two half kicks.
+    ///
+    /// The momentum given is exactly `∫ F dt` over the part of each push inside the sub-step,
+    /// whatever the push's start and duration (not rounded to whole sub-steps). It is split
+    /// between the two kicks with the weights `(t_end − t)/h` and `(t − t_start)/h` over that
+    /// part: an impulse at time `t` inside the sub-step then also moves the body by
+    /// `(t_end − t) J/m` by the sub-step's end, as it would exactly (for the push alone), and a
+    /// push over whole sub-steps acts as a constant force over them in velocity Verlet.
+    fn push_kicks(&self, t_start_ns: u64, t_end_ns: u64) -> [[V3; 2]; 2] {
+        let mut dv = [[[0.0; 3]; 2]; 2];
+        let h = (t_end_ns - t_start_ns) as f64 * 1e-9;
+        let t_a = t_start_ns as f64 * 1e-9;
+        for p in &self.pushes {
+            // The push's interval relative to the sub-step's start.
+            let rel0 = p.start_s - t_a;
+            let rel1 = rel0 + p.duration_s;
+            if !(rel1 > 0.0 && rel0 < h) || p.duration_s <= 0.0 {
+                continue;
+            }
+            let (lo, hi) = (rel0.max(0.0), rel1.min(h));
+            // Inside the sub-step: the duration itself (no cancellation for short pushes).
+            let overlap = if rel0 >= 0.0 && rel1 <= h { p.duration_s } else { hi - lo };
+            let closing = overlap * (0.5 * (lo + hi) / h).clamp(0.0, 1.0);
+            let (body, inv_m) = if p.body == Body::Load { (1, self.d.inv_m_l) } else { (0, self.d.inv_m_f) };
+            for (kick, w) in [(0, overlap - closing), (1, closing)] {
+                for k in 0..3 {
+                    dv[kick][body][k] += p.force_n[k] * w * inv_m;
+                }
+            }
+        }
+        dv
+    }
+
     /// One velocity-Verlet sub-step of `h` seconds from `t_start_ns` to `t_end_ns`. The
     /// velocity-dependent forces at the end of the step use the predicted velocity
-    /// `v_n + h a_n` (second order), the conservative ones are those of plain Verlet.
+    /// `v_n + h a_n` (second order), the conservative ones are those of plain Verlet. The
+    /// pushes' impulses ([`Self::push_kicks`]) are added to the two half kicks.
     #[inline]
     fn substep(&mut self, h: f64, t_start_ns: u64, t_end_ns: u64) {
         let hh = 0.5 * h;
         let mut s = self.s;
+        let kicks = if self.pushes.is_empty() { None } else { Some(self.push_kicks(t_start_ns, t_end_ns)) };
         let e0 = &self.ev;
         let mut wdot = [0.0; 2];
         for a in 0..2 {
@@ -699,6 +738,12 @@ impl Plant {
         for k in 0..3 {
             s.fv[k] += hh * e0.acc_f[k];
             s.lv[k] += hh * e0.acc_l[k];
+        }
+        if let Some([[f, l], _]) = kicks {
+            for k in 0..3 {
+                s.fv[k] += f[k];
+                s.lv[k] += l[k];
+            }
         }
         for a in 0..2 {
             s.alpha[a] += h * s.omega[a];
@@ -715,8 +760,14 @@ impl Plant {
             pred.fv[k] += hh * e0.acc_f[k];
             pred.lv[k] += hh * e0.acc_l[k];
         }
+        if let Some([_, [f, l]]) = kicks {
+            for k in 0..3 {
+                pred.fv[k] += f[k];
+                pred.lv[k] += l[k];
+            }
+        }
         self.advance_coils(t_start_ns, t_end_ns);
-        let ev = self.eval(&pred, t_end_ns);
+        let ev = self.eval(&pred);
         for a in 0..2 {
             let w = pred.omega[a];
             let tq = ev.torque[a] + self.rotor_torque(a, ev.sin_lag[a], w);
@@ -725,6 +776,12 @@ impl Plant {
         for k in 0..3 {
             s.fv[k] += hh * ev.acc_f[k];
             s.lv[k] += hh * ev.acc_l[k];
+        }
+        if let Some([_, [f, l]]) = kicks {
+            for k in 0..3 {
+                s.fv[k] += f[k];
+                s.lv[k] += l[k];
+            }
         }
         for i in 0..6 {
             if ev.slack[i] && !self.ev.slack[i] {
@@ -800,8 +857,8 @@ impl Plant {
         out
     }
 
-    /// Forces, tensions and inertias at state `s` and time `t_ns` (for the pushes).
-    fn eval(&self, s: &State, t_ns: u64) -> Eval {
+    /// Forces, tensions and inertias at state `s` (without the pushes: [`Self::push_kicks`]).
+    fn eval(&self, s: &State) -> Eval {
         let d = &self.d;
         // HMCMs 1/2: the frame in their (turned) plane.
         let fp = s.fp;
@@ -825,23 +882,11 @@ impl Plant {
         let dl = -d.c_load * dot(ephi, rv);
         let epsi = [-er[2], 0.0, er[0]];
         let df = -d.c_frame * dot(epsi, s.fv);
-        let (mut push_f, mut push_l) = ([0.0; 3], [0.0; 3]);
-        if !self.pushes.is_empty() {
-            let t = t_ns as f64 * 1e-9;
-            for p in &self.pushes {
-                if t >= p.start_s && t < p.start_s + p.duration_s {
-                    let tgt = if p.body == Body::Load { &mut push_l } else { &mut push_f };
-                    for k in 0..3 {
-                        tgt[k] += p.force_n[k];
-                    }
-                }
-            }
-        }
         let mut ev = Eval::default();
         for k in 0..3 {
-            let fl = f3[k] + dl * ephi[k] + push_l[k];
+            let fl = f3[k] + dl * ephi[k];
             ev.acc_l[k] = fl * d.inv_m_l;
-            ev.acc_f[k] = (f12[k] - f3[k] - dl * ephi[k] + df * epsi[k] + push_f[k]) * d.inv_m_f;
+            ev.acc_f[k] = (f12[k] - f3[k] - dl * ephi[k] + df * epsi[k]) * d.inv_m_f;
         }
         ev.acc_l[2] -= d.grav;
         ev.acc_f[2] -= d.grav;
@@ -936,7 +981,7 @@ impl Plant {
     pub fn energy_j(&self) -> f64 {
         let s = &self.s;
         let d = &self.d;
-        let ev = self.eval(s, self.t_ns);
+        let ev = self.eval(s);
         let mut e = 0.5 * d.m_f * dot(s.fv, s.fv) + 0.5 * d.m_l * dot(s.lv, s.lv);
         e += d.grav * (d.m_f * s.fp[2] + d.m_l * s.lp[2]);
         e += ev.elastic_j;
@@ -1172,4 +1217,68 @@ fn check_target(d: &Derived, axis: Axis, target: i64) -> Result<(), PlantError> 
         });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod push_tests {
+    use super::*;
+
+    /// The step counts of the middle of both axes' command ranges.
+    fn centre(p: &PlantParams) -> [i64; 2] {
+        Axis::BOTH.map(|axis| {
+            let (lo, hi) = command_range(p, axis).unwrap().steps;
+            (lo + hi) / 2
+        })
+    }
+
+    /// The load's y position over 2.5 s at 1 ms control periods from rest, the commands held,
+    /// with `push` if any.
+    fn response(p: &PlantParams, push: Option<Push>) -> Vec<f64> {
+        let st = centre(p);
+        let mut pl = Plant::new(p, 0, Start::at_rest(st)).unwrap();
+        if let Some(push) = push {
+            pl.schedule_push(push).unwrap();
+        }
+        (0..2500)
+            .map(|_| {
+                pl.step(1e-3, st).unwrap();
+                pl.truth().load_pos_m[1]
+            })
+            .collect()
+    }
+
+    /// Peak of the response to `push` relative to the run without it (m).
+    fn amplitude(p: &PlantParams, base: &[f64], push: Push) -> f64 {
+        response(p, Some(push)).iter().zip(base).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
+    }
+
+    /// The swing a short push starts from rest is linear in its impulse F·duration, whatever the
+    /// duration (down to far below a 0.2 ms physics sub-step) and wherever it starts on the
+    /// sub-steps' grid, and matches the impulse–momentum estimate J/(m ω).
+    #[test]
+    fn push_impulse_is_force_times_duration() {
+        let p = PlantParams { swing_damping_ratio: 0.0, ..PlantParams::default() };
+        let base = response(&p, None);
+        let load = |start_s, duration_s, f| Push { body: Body::Load, start_s, duration_s, force_n: [0.0, f, 0.0] };
+        let truth = Plant::new(&p, 0, Start::at_rest(centre(&p))).unwrap().truth();
+        let w = (p.gravity_m_s2 / truth.load_pendulum_length_m).sqrt();
+        let expect = 1.0 / (p.load_mass_kg * w);
+        let reference = amplitude(&p, &base, load(0.5, 1e-3, 1.0)) / 1e-3;
+        assert!((reference / expect - 1.0).abs() < 0.02, "{reference} vs {expect}");
+        // Starts on the grid, inside a sub-step, and 50 µs before a sub-step's end.
+        for start in [0.5, 0.500_037, 0.500_15] {
+            for dur in [1e-6, 1e-4, 2e-4, 4e-4, 1e-3] {
+                let per_s = amplitude(&p, &base, load(start, dur, 1.0)) / dur;
+                eprintln!(
+                    "1 N at {start} s for {dur:e} s: amplitude/(F·duration) {per_s:.6} m/(N·s), J/(m ω) {expect:.6}"
+                );
+                assert!((per_s / reference - 1.0).abs() < 1e-3, "{start} {dur}: {per_s} vs {reference}");
+            }
+        }
+        // The same impulse 1e-5 N·s from 1e4 N over 1 ns and from 0.01 N over 1 ms.
+        let short = amplitude(&p, &base, load(0.500_037, 1e-9, 1e4));
+        let long = amplitude(&p, &base, load(0.5, 1e-3, 1e-2));
+        eprintln!("1e-5 N·s over 1 ns: {short:e} m, over 1 ms: {long:e} m");
+        assert!((short / long - 1.0).abs() < 0.01, "{short} vs {long}");
+    }
 }
