@@ -365,8 +365,8 @@ fn write_csv(path: &Path, t: &TopicSummary, layout: &Layout, out: &Path, quiet: 
 }
 
 fn plot(path: &Path, topic: &str, fields: &[String], out: &Path) -> Result<()> {
-    crate::outputs::check_svg_name("-o", out)?;
     check_out(path, out)?;
+    crate::outputs::check_svg_name("-o", out)?;
     let s = read_log(path)?;
     refuse_damaged(&s)?;
     warn_unfinished(&s);

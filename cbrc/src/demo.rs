@@ -101,8 +101,8 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     if a.backend != "sim" && a.backend != "serial-emu" {
         bail!("--backend {:?} is not available: allowed sim or serial-emu", a.backend);
     }
-    crate::outputs::check_svg_name("--plot", &a.plot)?;
     crate::outputs::check_outputs(&[("--record", &a.record), ("--plot", &a.plot)], &[])?;
+    crate::outputs::check_svg_name("--plot", &a.plot)?;
     let box_mode = if a.mode == "robust" { PlanMode::Robust } else { PlanMode::SwingFree };
     let (sequence, tension_min_n) = sequence(box_mode)?;
     let instance = format!("demo{}", std::process::id());

@@ -251,12 +251,12 @@ pub fn load_config(path: Option<&Path>) -> Result<CraneConfig> {
 /// its directory, not the `--config` file ([`crate::outputs`]), and a `.svg` name when `svg`.
 fn load_config_writing(common: &CommonArgs, opt: &str, out: Option<&Path>, svg: bool) -> Result<CraneConfig> {
     if let Some(out) = out {
-        if svg {
-            crate::outputs::check_svg_name(opt, out)?;
-        }
         let inputs: Vec<(&str, &Path)> =
             common.config.as_deref().map(|c| ("the --config file", c)).into_iter().collect();
         crate::outputs::check_outputs(&[(opt, out)], &inputs)?;
+        if svg {
+            crate::outputs::check_svg_name(opt, out)?;
+        }
     }
     load_config(common.config.as_deref())
 }

@@ -60,6 +60,7 @@ fn run() -> Result<()> {
     eprintln!("cbrc-estimator: instance {instance}, ready");
 
     let mut est = StreamEstimator::new(params).map_err(|e| anyhow!("estimator: {e}"))?;
+    let mut warned_unknown_cable = false;
     while !terminating() {
         let mut idle = true;
         // Every sample received is queued; each step message applies those of its cycle first
@@ -76,6 +77,15 @@ fn run() -> Result<()> {
             }
             if let Some(state) = est.on_steps(&s) {
                 let _ = pub_state.send_copy(state);
+            }
+            // Once: a HAL configured with other load cells than this estimator (the samples
+            // are counted in the states' outliers, not fed).
+            if !warned_unknown_cable && est.counters().samples_unknown_cable > 0 {
+                warned_unknown_cable = true;
+                eprintln!(
+                    "cbrc-estimator: warning: hal/tension samples of a cable without a load cell in this \
+                     estimator's configuration are not used: give the HAL and the estimator the same --config"
+                );
             }
         }
         if idle {
