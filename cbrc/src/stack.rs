@@ -703,25 +703,44 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
     let mut final_state = None;
     if a.wait {
         let deadline = Instant::now() + Duration::from_secs_f64(r.value + 15.0);
-        let mut started = false;
-        while Instant::now() < deadline {
-            if let Some(s) = latest(&sub, Duration::from_millis(200)) {
+        let (mut started, mut braked) = (false, false);
+        'wait: while Instant::now() < deadline {
+            // Every status (10 Hz and on each change), so a brief Stopping is not missed.
+            let mut got = false;
+            while let Ok(Some(s)) = sub.receive() {
+                got = true;
+                let state = HalState::from_code(s.state);
                 if s.plan_id == plan_id {
                     started = true;
+                    braked |= state == Some(HalState::Stopping);
                 }
-                let state = HalState::from_code(s.state);
                 // Done when the plan has run (or never showed up) and the HAL has settled.
                 if (started || Instant::now() + Duration::from_secs(14) > deadline) && s.plan_id != plan_id {
+                    braked |= started && state == Some(HalState::Stopping);
                     final_state = state;
                     if !matches!(state, Some(HalState::Moving | HalState::Stopping)) {
-                        break;
+                        break 'wait;
                     }
                 }
             }
+            if !got {
+                std::thread::sleep(Duration::from_millis(5));
+            }
         }
+        // A move that did not reach its goal is a failure of the run (exit 1), not bad input.
         match final_state {
+            Some(HalState::Idle) if braked => {
+                return Err(crate::SystemError(format!(
+                    "plan {plan_id} was stopped before its goal: the HAL brought the axes to rest (a stop, a lost \
+                     planner heartbeat or the HAL stopping)"
+                ))
+                .into())
+            }
+            Some(HalState::Idle) if !started => {
+                return Err(crate::SystemError(format!("plan {plan_id} never ran: the HAL did not take it")).into())
+            }
             Some(HalState::Idle) => {}
-            Some(s) => bail!("plan {plan_id} ended with the HAL {}", s.name()),
+            Some(s) => return Err(crate::SystemError(format!("plan {plan_id} ended with the HAL {}", s.name())).into()),
             None => return Err(crate::SystemError(format!("plan {plan_id} did not finish in time")).into()),
         }
     }
@@ -793,11 +812,13 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
             None => println!("  hal: no status"),
         }
         if let Some(p) = plan {
-            if p.plan_id != 0 {
+            if p.feasible == 1 && p.plan_id != 0 {
                 println!(
                     "  last plan {}: {:.3} s, solved in {:.1} ms, tensions {:.2} to {:.2} N",
                     p.plan_id, p.duration_s, p.solve_ms, p.min_tension_n, p.max_tension_n
                 );
+            } else if p.error_code != 0 {
+                println!("  last move request: refused by the planner after {:.1} ms (no plan)", p.solve_ms);
             }
         }
     }

@@ -510,3 +510,57 @@ fn a_dead_emulated_mcu_stops_the_stack() {
     }
     assert!(cbrc_ipc::services_of(&instance).is_empty(), "services of {instance} left");
 }
+
+/// Live tester's findings (2026-12-24): two moves sent together were both accepted and only the
+/// second ran; `move --wait` said "done", exit 0, for a move a `stop` cut short; a refused plan
+/// left `status` showing the previous plan as infeasible. Now the second move is refused, a
+/// stopped move is a failure (exit 1), and status says the last request was refused.
+#[test]
+fn moves_sent_together_stopped_moves_and_refused_plans_are_reported_as_they_are() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = Stack::start("mt");
+    json(&stack.args(&["reset", "--json"]));
+    let spawn = |x: &str, y: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
+            .args(stack.args(&["move", "--x", x, "--y", y, "--json"]))
+            .output()
+    };
+    let (a, b) = std::thread::scope(|s| {
+        let a = s.spawn(|| spawn("0.15", "0.1").unwrap());
+        let b = s.spawn(|| spawn("-0.15", "-0.1").unwrap());
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    let accepted = [&a, &b].iter().filter(|o| o.status.success()).count();
+    assert_eq!(accepted, 1, "one of two moves sent together runs:\n{a:?}\n{b:?}");
+    let refused = if a.status.success() { &b } else { &a };
+    assert_eq!(refused.status.code(), Some(2), "{refused:?}");
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.contains("has not started yet") || err.contains("the HAL is moving"), "{err}");
+    // Back at rest, then a move cut short by a stop.
+    let t0 = Instant::now();
+    while json(&stack.args(&["status", "--json"]))["hal"]["state"] != "idle" {
+        assert!(t0.elapsed() < Duration::from_secs(20), "the first move never ended");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let mut mv = std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
+        .args(stack.args(&["move", "--x", "-0.25", "--y", "-0.25", "--wait"]))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(900));
+    json(&stack.args(&["stop", "--json"]));
+    let out = mv.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("was stopped before its goal"), "{err}");
+    // A move the planner refuses: status shows no plan for it.
+    json(&stack.args(&["param", "set", "swing_max_rad", "1e-9", "--json"]));
+    let out = cbrc(&stack.args(&["move", "--x", "0.2", "--y", "0.2"]));
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    let v = json(&stack.args(&["status", "--json"]));
+    assert_eq!(v["last_plan"]["feasible"], false, "{v}");
+    assert_eq!(v["last_plan"]["plan_id"], 0, "{v}");
+    let text = String::from_utf8_lossy(&cbrc(&stack.args(&["status"])).stdout).into_owned();
+    assert!(text.contains("last move request: refused by the planner"), "{text}");
+}

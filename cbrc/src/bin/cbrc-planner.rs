@@ -137,6 +137,10 @@ fn run() -> Result<()> {
     let mut status = PlannerStatus::default();
     let (mut seq_status, mut seq_traj, mut next_plan_id) = (0u64, 0u64, 1u64);
     let mut last_beat = Instant::now() - Duration::from_secs(1);
+    // The plan sent last, until the HAL shows it (its id in hal/steps) or its start is a second
+    // past: (id, start time in ns). Two moves sent together were both accepted and the HAL ran
+    // only the second; a move is refused while the one before it has not started.
+    let mut pending_plan: Option<(u64, u64)> = None;
     while !terminating() {
         while let Ok(Some(s)) = sub_steps.receive() {
             last_steps = Some(*s);
@@ -145,10 +149,33 @@ fn run() -> Result<()> {
             last_est = Some((*e, monotonic_ns()));
         }
         while let Ok(Some(req)) = server.receive() {
+            // What the HAL and the estimator said up to now: a plan just made took time, and
+            // the next request must see the state after it.
+            while let Ok(Some(s)) = sub_steps.receive() {
+                last_steps = Some(*s);
+            }
+            while let Ok(Some(e)) = sub_est.receive() {
+                last_est = Some((*e, monotonic_ns()));
+            }
+            let now = monotonic_ns();
+            if let Some((id, start_ns)) = pending_plan {
+                if last_steps.is_some_and(|s| s.plan_id == id) || now > start_ns + 1_000_000_000 {
+                    pending_plan = None;
+                }
+            }
             let c = *req;
             let r = match c.kind {
+                command::MOVE | command::DAMP if pending_plan.is_some() => {
+                    let id = pending_plan.map_or(0, |p| p.0);
+                    reply(
+                        c.request_id,
+                        false,
+                        0,
+                        0.0,
+                        &format!("plan {id} has not started yet: moves are accepted when the HAL is idle"),
+                    )
+                }
                 command::MOVE | command::DAMP => {
-                    let now = monotonic_ns();
                     let est_age_ms = last_est.map(|(_, t)| now.saturating_sub(t) / 1_000_000);
                     match (last_steps, last_est, est_age_ms) {
                         (None, _, _) => reply(c.request_id, false, 0, 0.0, "no HAL steps received: is cbrc-hal running?"),
@@ -201,7 +228,9 @@ fn run() -> Result<()> {
                                     let t_start = now + (lead_s * 1e9) as u64;
                                     match result.expect("planned at least once") {
                                         Err(e) => {
-                                            status = PlannerStatus { feasible: 0, mode: mode_code(mode), error_code: 1, solve_ms: t0.elapsed().as_secs_f64() * 1e3, params_hash: planner.params().revision(), ..status };
+                                            // The status is the last request's: a refused one has no plan (it kept
+                                            // the previous plan's id and duration, reported infeasible).
+                                            status = PlannerStatus { plan_id: 0, feasible: 0, mode: mode_code(mode), error_code: 1, solve_ms: t0.elapsed().as_secs_f64() * 1e3, duration_s: 0.0, min_tension_n: 0.0, max_tension_n: 0.0, max_swing_rad: 0.0, qp_solves: 0, params_hash: planner.params().revision(), ..status };
                                             reply(c.request_id, false, 0, 0.0, &e.to_string())
                                         }
                                         Ok(plan) => {
@@ -210,6 +239,7 @@ fn run() -> Result<()> {
                                             seq_traj += 1;
                                             let msg = to_message(&plan, id, t_start, monotonic_ns(), seq_traj);
                                             let _ = pub_traj.send_copy(*msg);
+                                            pending_plan = Some((id, t_start));
                                             let ev = &plan.evaluation;
                                             status = PlannerStatus {
                                                 plan_id: id,
