@@ -542,7 +542,7 @@ fn moves_sent_together_stopped_moves_and_refused_plans_are_reported_as_they_are(
         assert!(t0.elapsed() < Duration::from_secs(20), "the first move never ended");
         std::thread::sleep(Duration::from_millis(100));
     }
-    let mut mv = std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
+    let mv = std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
         .args(stack.args(&["move", "--x", "-0.25", "--y", "-0.25", "--wait"]))
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
