@@ -141,6 +141,14 @@ fn alive(pid: u32) -> bool {
     unsafe { libc::kill(pid as libc::pid_t, 0) == 0 }
 }
 
+/// The state of an instance whose supervisor is gone (a state file left by a killed `cbrc
+/// up`), if that is what there is.
+fn dead_supervisor(instance: &str) -> Option<StateFile> {
+    let text = std::fs::read_to_string(state_path(instance)).ok()?;
+    let st: StateFile = serde_json::from_str(&text).ok()?;
+    (!alive(st.supervisor_pid)).then_some(st)
+}
+
 /// The running stack of an instance, or an input error saying none runs.
 pub fn running(instance: &str) -> Result<StateFile> {
     let path = state_path(instance);
@@ -151,7 +159,7 @@ pub fn running(instance: &str) -> Result<StateFile> {
         serde_json::from_str(&text).map_err(|e| anyhow!("state file {} is not readable: {e}", path.display()))?;
     if !alive(st.supervisor_pid) {
         bail!(
-            "no stack is running for instance {instance}: its supervisor (pid {}) is gone; remove {}",
+            "no stack is running for instance {instance}: its supervisor (pid {}) is gone; `cbrc down` removes {}",
             st.supervisor_pid,
             path.display()
         );
@@ -555,6 +563,29 @@ fn shutdown(procs: &mut [Supervised]) {
 /// `cbrc down`: stops the stack of an instance and waits until it is gone.
 pub fn down(a: &InstanceArgs, json_out: bool) -> Result<()> {
     let instance = cbrc_ipc::instance(a.instance.as_deref())?;
+    if let Some(st) = dead_supervisor(&instance) {
+        // Killed (SIGKILL): its processes stopped with it (PR_SET_PDEATHSIG); what is left is
+        // its state file, which `down` clears rather than asking the user to.
+        let path = state_path(&instance);
+        let _ = std::fs::remove_file(&path);
+        let still: Vec<String> =
+            st.processes.iter().filter(|p| alive(p.pid)).map(|p| format!("{} (pid {})", p.name, p.pid)).collect();
+        let left = cbrc_ipc::services_of(&instance);
+        if json_out {
+            println!(
+                "{}",
+                json!({ "instance": instance, "stopped": true, "supervisor_had_died": true, "processes_left": still, "services_left": left })
+            );
+        } else {
+            println!(
+                "instance {instance}: its supervisor (pid {}) had died; removed {}{}",
+                st.supervisor_pid,
+                path.display(),
+                if still.is_empty() { String::new() } else { format!("; still running: {}", still.join(", ")) }
+            );
+        }
+        return Ok(());
+    }
     let st = running(&instance)?;
     // SAFETY: asking the supervisor to stop.
     unsafe { libc::kill(st.supervisor_pid as libc::pid_t, libc::SIGTERM) };

@@ -564,3 +564,30 @@ fn moves_sent_together_stopped_moves_and_refused_plans_are_reported_as_they_are(
     let text = String::from_utf8_lossy(&cbrc(&stack.args(&["status"])).stdout).into_owned();
     assert!(text.contains("last move request: refused by the planner"), "{text}");
 }
+
+/// Live tester's finding (2026-12-24): after `kill -9` of `cbrc up` its processes stopped, but
+/// `status` and `down` only said to remove the state file by hand. `down` removes it now.
+#[test]
+fn down_clears_the_state_of_a_killed_supervisor() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut stack = Stack::start("kd");
+    let v = json(&stack.args(&["status", "--json"]));
+    let supervisor = v["supervisor_pid"].as_u64().unwrap() as i32;
+    let pids: Vec<i32> = v["processes"].as_array().unwrap().iter().map(|p| p["pid"].as_u64().unwrap() as i32).collect();
+    // SAFETY: killing the supervisor this test started.
+    unsafe { libc::kill(supervisor, libc::SIGKILL) };
+    stack.reap_supervisor();
+    let t0 = Instant::now();
+    // SAFETY: probing pids.
+    while pids.iter().any(|&p| unsafe { libc::kill(p, 0) } == 0) {
+        assert!(t0.elapsed() < Duration::from_secs(10), "the stack's processes outlived their supervisor");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = cbrc(&stack.args(&["status"]));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("`cbrc down` removes"), "{out:?}");
+    let v = json(&stack.args(&["down", "--json"]));
+    assert_eq!(v["supervisor_had_died"], true, "{v}");
+    let out = cbrc(&stack.args(&["status"]));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("start one with cbrc up"), "{out:?}");
+}

@@ -65,6 +65,13 @@ impl Stack {
         v
     }
 
+    /// Waits for the supervisor (`cbrc up`) this stack started to end (after a kill).
+    pub fn reap_supervisor(&mut self) {
+        if let Some(mut c) = self.up.take() {
+            let _ = c.wait();
+        }
+    }
+
     #[allow(dead_code)]
     pub fn pid_of(&self, name: &str) -> u32 {
         let v = json(&self.args(&["status", "--json"]));
