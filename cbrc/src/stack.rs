@@ -416,6 +416,13 @@ pub fn up(a: &UpArgs) -> Result<()> {
     if let Some(c) = &a.config {
         crate::design::load_config(Some(c))?;
     }
+    if let Some(r) = &a.record {
+        // Checked here, in `cbrc up`'s words (the recorder's own say `--out`, `--overwrite`).
+        crate::outputs::check_output_path("--record", r)?;
+        if r.symlink_metadata().is_ok() {
+            bail!("--record {} exists: give a new file name (a log is never replaced)", r.display());
+        }
+    }
     let path = state_path(&instance);
     if let Ok(st) = running(&instance) {
         bail!("a stack is already running for instance {instance} (supervisor pid {})", st.supervisor_pid);

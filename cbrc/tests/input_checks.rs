@@ -278,3 +278,22 @@ fn endless_trajectory_and_moves_files_are_refused() {
         assert_eq!(error_line(&err), line, "cbrc {args:?}");
     }
 }
+
+/// Live tester's finding (2026-12-24): `cbrc up --record EXISTING` passed on the recorder's
+/// message, which names options `cbrc up` does not have (`--out`, `--overwrite`).
+#[test]
+fn up_checks_its_record_file_in_its_own_words() {
+    let s = Scratch::new("up-record");
+    let existing = s.file("old.mcap", "a log\n");
+    let instance = format!("uprec{}", std::process::id());
+    for (record, want) in [
+        (existing.clone(), format!("--record {existing} exists: give a new file name (a log is never replaced)")),
+        ("/nonexistent-cbrc/x.mcap".to_string(), "the directory /nonexistent-cbrc does not exist".to_string()),
+    ] {
+        let (code, _, err) = cbrc(&["up", "--instance", &instance, "--record", &record]);
+        assert_eq!(code, 2, "--record {record}: {err}");
+        let line = error_line(&err);
+        assert!(line.contains(&want) && !line.contains("--out") && !line.contains("--overwrite"), "{line}");
+    }
+    assert_eq!(std::fs::read_to_string(&existing).unwrap(), "a log\n");
+}
