@@ -12,7 +12,9 @@
 //! the children's pids for `down` and `status`.
 
 use anyhow::{anyhow, bail, Context, Result};
-use cbrc_shm_schema::{command, get_text, topic, Command, CommandReply, HalState, HalStatus, PlannerStatus};
+use cbrc_shm_schema::{
+    command, get_text, topic, Command, CommandReply, HalState, HalStatus, HalSteps, PlannerStatus, Trajectory,
+};
 use clap::Args;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
@@ -616,6 +618,25 @@ pub fn down(a: &InstanceArgs, json_out: bool) -> Result<()> {
     Ok(())
 }
 
+/// The drum angles the HAL commands now and the last knot's of plan `plan_id`, when they differ
+/// by more than a motor step's worth (0.02 rad): the plan did not reach its goal.
+fn short_of_goal(
+    sub_traj: &cbrc_ipc::Sub<Trajectory>,
+    sub_steps: &cbrc_ipc::Sub<HalSteps>,
+    plan_id: u64,
+) -> Option<([f64; 2], [f64; 2])> {
+    let mut goal = None;
+    while let Ok(Some(t)) = sub_traj.receive() {
+        if t.plan_id == plan_id && t.n_knots > 0 {
+            goal = t.knots.get(t.n_knots as usize - 1).map(|k| k.alpha_rad);
+        }
+    }
+    let goal = goal?;
+    let end = latest(sub_steps, Duration::from_millis(300))?.commanded_alpha_rad;
+    let off = (end[0] - goal[0]).abs().max((end[1] - goal[1]).abs());
+    (off > 0.02).then_some((end, goal))
+}
+
 /// Sends one command and waits for its reply.
 pub fn request(instance: &str, topic_name: &str, cmd: Command, timeout: Duration) -> Result<CommandReply> {
     let node = cbrc_ipc::node(&format!("cbrc-cli-{}", std::process::id()))?;
@@ -732,6 +753,14 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
     let sub = cbrc_ipc::subscriber::<HalStatus>(&node, &instance, topic::HAL_STATUS)?;
     let cmd =
         Command { kind: command::MOVE, request_id: 1, x_m: a.x, y_m: a.y, mode: mode as u64, ..Default::default() };
+    // The HAL's count of refused trajectories before this one (10 Hz status), to tell a plan
+    // the HAL refused from one too short to show in a status.
+    let rejected_before =
+        if a.wait { latest(&sub, Duration::from_millis(300)).map(|s| s.rejected_plans) } else { None };
+    // The plan's last knot and the HAL's commanded angles at the end tell a plan that reached
+    // its goal from one brought to rest before it (a stop, a lost planner heartbeat).
+    let sub_traj = cbrc_ipc::subscriber::<Trajectory>(&node, &instance, topic::PLANNER_TRAJECTORY)?;
+    let sub_steps = cbrc_ipc::live_subscriber::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
     let r = request(&instance, topic::CMD_PLANNER, cmd, Duration::from_secs(20))?;
     let text = get_text(&r.text);
     if r.accepted != 1 {
@@ -741,20 +770,19 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
     let mut final_state = None;
     if a.wait {
         let deadline = Instant::now() + Duration::from_secs_f64(r.value + 15.0);
-        let (mut started, mut braked) = (false, false);
+        let (mut started, mut refused) = (false, false);
         'wait: while Instant::now() < deadline {
             // Every status (10 Hz and on each change), so a brief Stopping is not missed.
             let mut got = false;
             while let Ok(Some(s)) = sub.receive() {
                 got = true;
+                refused |= rejected_before.is_some_and(|n| s.rejected_plans > n) && !started;
                 let state = HalState::from_code(s.state);
                 if s.plan_id == plan_id {
                     started = true;
-                    braked |= state == Some(HalState::Stopping);
                 }
                 // Done when the plan has run (or never showed up) and the HAL has settled.
                 if (started || Instant::now() + Duration::from_secs(14) > deadline) && s.plan_id != plan_id {
-                    braked |= started && state == Some(HalState::Stopping);
                     final_state = state;
                     if !matches!(state, Some(HalState::Moving | HalState::Stopping)) {
                         break 'wait;
@@ -766,16 +794,26 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
             }
         }
         // A move that did not reach its goal is a failure of the run (exit 1), not bad input.
+        let short = match final_state {
+            Some(HalState::Idle) => short_of_goal(&sub_traj, &sub_steps, plan_id),
+            _ => None,
+        };
         match final_state {
-            Some(HalState::Idle) if braked => {
+            Some(HalState::Idle) if short.is_some() => {
+                let (end, goal) = short.unwrap_or_default();
                 return Err(crate::SystemError(format!(
-                    "plan {plan_id} was stopped before its goal: the HAL brought the axes to rest (a stop, a lost \
-                     planner heartbeat or the HAL stopping)"
+                    "plan {plan_id} was stopped before its goal: the HAL brought the axes to rest at drum angles \
+                     ({:.3}, {:.3}) rad, the plan ends at ({:.3}, {:.3}) rad (a stop, a lost planner heartbeat or the \
+                     HAL stopping)",
+                    end[0], end[1], goal[0], goal[1]
+                ))
+                .into());
+            }
+            Some(HalState::Idle) if refused => {
+                return Err(crate::SystemError(format!(
+                    "plan {plan_id} never ran: the HAL refused it (see its stderr; cbrc status counts refused plans)"
                 ))
                 .into())
-            }
-            Some(HalState::Idle) if !started => {
-                return Err(crate::SystemError(format!("plan {plan_id} never ran: the HAL did not take it")).into())
             }
             Some(HalState::Idle) => {}
             Some(s) => return Err(crate::SystemError(format!("plan {plan_id} ended with the HAL {}", s.name())).into()),

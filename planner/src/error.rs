@@ -3,6 +3,19 @@
 
 use thiserror::Error;
 
+/// `v` as Rust prints it when that is short, else in exponent form with 4 digits: a goal of
+/// 1e308 m printed 309 characters, more than a command reply holds.
+fn compact(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-4..1e7).contains(&v.abs()) {
+        let s = format!("{v}");
+        if s.len() <= 12 {
+            return s;
+        }
+        return format!("{v:.6}").trim_end_matches('0').to_string();
+    }
+    format!("{v:.4e}")
+}
+
 /// Everything that can go wrong while planning.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum PlannerError {
@@ -10,7 +23,7 @@ pub enum PlannerError {
     #[error("configuration: {0}")]
     Config(String),
     /// A planner parameter is out of its range.
-    #[error("planner parameter {name} = {value} is out of range: {allowed}")]
+    #[error("planner parameter {name} = {} is out of range: {allowed}", compact(*value))]
     Parameter {
         /// Parameter name.
         name: &'static str,
@@ -20,7 +33,7 @@ pub enum PlannerError {
         allowed: String,
     },
     /// A requested position (start or goal) is outside the working range of its axis.
-    #[error("{which} {axis} = {value_m} m is outside the working range [{min_m}, {max_m}] m of axis {axis}")]
+    #[error("{which} {axis} = {} m is outside the working range [{min_m}, {max_m}] m of axis {axis}", compact(*value_m))]
     OutsideWorkspace {
         /// "start" or "goal".
         which: &'static str,
@@ -34,7 +47,7 @@ pub enum PlannerError {
         max_m: f64,
     },
     /// The start state violates a limit (speed, acceleration, swing) that the plan must respect.
-    #[error("start state: {quantity} = {value} on axis {axis} is outside its limit ±{limit}")]
+    #[error("start state: {quantity} = {} on axis {axis} is outside its limit ±{limit}", compact(*value))]
     StartOutsideLimits {
         /// Axis name.
         axis: &'static str,
@@ -132,4 +145,21 @@ pub enum PlannerError {
         /// Why.
         detail: String,
     },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn huge_and_long_numbers_print_short() {
+        assert_eq!(compact(0.36), "0.36");
+        assert_eq!(compact(-0.35), "-0.35");
+        assert_eq!(compact(0.010623456789), "0.010623");
+        assert_eq!(compact(1e308), "1.0000e308");
+        assert_eq!(compact(1e-300), "1.0000e-300");
+        assert_eq!(compact(f64::NAN), "NaN");
+        let e = PlannerError::OutsideWorkspace { which: "goal", axis: "x", value_m: 1e308, min_m: -0.35, max_m: 0.35 };
+        assert_eq!(e.to_string(), "goal x = 1.0000e308 m is outside the working range [-0.35, 0.35] m of axis x");
+    }
 }
