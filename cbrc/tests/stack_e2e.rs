@@ -135,6 +135,11 @@ fn estop_is_honoured_within_one_control_period() {
     eprintln!("e-stop command round trip {:?}", took);
     let refused = cbrc(&stack.args(&["move", "--x", "0", "--y", "0"]));
     assert_eq!(refused.status.code(), Some(2), "a move after an e-stop is refused");
+    // Halted at speed, steppers can slip: the reset says so, once.
+    let r = json(&stack.args(&["reset", "--json"]));
+    assert!(r.to_string().contains("e-stopped in motion: steps may be lost"), "{r}");
+    let r = json(&stack.args(&["reset", "--json"]));
+    assert!(!r.to_string().contains("e-stopped in motion"), "{r}");
 }
 
 #[test]

@@ -366,6 +366,7 @@ fn run() -> Result<()> {
     let start_ns = monotonic_ns();
     let (mut seq_steps, mut seq_tension, mut seq_status, mut seq_truth) = (0u64, 0u64, 0u64, 0u64);
     let mut seq_commands = 0u64;
+    let mut estopped_in_motion = false;
     let (mut cycles, mut overruns, mut overrun_streak, mut rejected) = (0u64, 0u64, 0u64, 0u64);
     let mut last_woke = 0u64;
     let mut longest_gap_ns = 0u64;
@@ -443,19 +444,39 @@ fn run() -> Result<()> {
                 Some(Event::Stop) if ctl.state() != HalState::Moving => {
                     reply(c.request_id, true, format_args!("already at rest"))
                 }
-                Some(ev) => match ctl.command(ev) {
-                    Ok(s) => {
-                        if let Backend::Serial(b) = &mut backend {
-                            match ev {
-                                Event::EStop => b.estop(),
-                                Event::Reset => b.reset_mcu(),
-                                _ => {}
+                Some(ev) => {
+                    let in_motion = matches!(ctl.state(), HalState::Moving | HalState::Stopping);
+                    match ctl.command(ev) {
+                        Ok(s) => {
+                            if let Backend::Serial(b) = &mut backend {
+                                match ev {
+                                    Event::EStop => b.estop(),
+                                    Event::Reset => b.reset_mcu(),
+                                    _ => {}
+                                }
+                            }
+                            // Steppers halted at speed can slip: the count may no longer be the
+                            // position (the live tester's e-stop cost 24 steps, unflagged).
+                            if ev == Event::EStop && in_motion {
+                                estopped_in_motion = true;
+                            }
+                            if ev == Event::Reset && estopped_in_motion {
+                                estopped_in_motion = false;
+                                reply(
+                                    c.request_id,
+                                    true,
+                                    format_args!(
+                                        "{what}: {}; e-stopped in motion: steps may be lost, check the position",
+                                        s.name()
+                                    ),
+                                )
+                            } else {
+                                reply(c.request_id, true, format_args!("{what}: {}", s.name()))
                             }
                         }
-                        reply(c.request_id, true, format_args!("{what}: {}", s.name()))
+                        Err(e) => reply(c.request_id, false, format_args!("{e}")),
                     }
-                    Err(e) => reply(c.request_id, false, format_args!("{e}")),
-                },
+                }
                 None => {
                     reply(c.request_id, false, format_args!("unknown command for the HAL: allowed reset, stop, estop"))
                 }
