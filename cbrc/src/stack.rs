@@ -702,10 +702,10 @@ pub struct MoveArgs {
     #[command(flatten)]
     pub inst: InstanceArgs,
     /// Goal x of the load (m, crane frame).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_hyphen_values = true)]
     pub x: f64,
     /// Goal y of the load (m, crane frame).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_hyphen_values = true)]
     pub y: f64,
     /// Planner mode: swing-free, robust, time-optimal, zv or zvd.
     #[arg(long, default_value = "swing-free")]

@@ -297,3 +297,15 @@ fn up_checks_its_record_file_in_its_own_words() {
     }
     assert_eq!(std::fs::read_to_string(&existing).unwrap(), "a log\n");
 }
+
+/// Live tester's finding (2026-12-24): `cbrc move --y -inf` was read as a flag (`unexpected
+/// argument '-i'`); it is a value, refused for not being finite.
+#[test]
+fn move_takes_negative_non_numbers_as_values() {
+    let (code, _, err) = cbrc(&["move", "--x", "0", "--y", "-inf", "--instance", "nostackhere"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(error_line(&err).contains("must be finite"), "{err}");
+    let (code, _, err) = cbrc(&["move", "--x", "-0.1", "--y", "-0.2", "--instance", "nostackhere"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(error_line(&err).contains("no stack is running for instance nostackhere"), "{err}");
+}

@@ -540,7 +540,7 @@ fn moves_sent_together_stopped_moves_and_refused_plans_are_reported_as_they_are(
     let refused = if a.status.success() { &b } else { &a };
     assert_eq!(refused.status.code(), Some(2), "{refused:?}");
     let err = String::from_utf8_lossy(&refused.stderr);
-    assert!(err.contains("has not started yet") || err.contains("the HAL is moving"), "{err}");
+    assert!(err.contains("has not started yet") || err.contains("the HAL is in state moving"), "{err}");
     // Back at rest, then a move cut short by a stop.
     let t0 = Instant::now();
     while json(&stack.args(&["status", "--json"]))["hal"]["state"] != "idle" {

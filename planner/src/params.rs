@@ -180,6 +180,13 @@ impl PlannerParams {
     /// integer parameter must be given a whole, non-negative value.
     pub fn set(&mut self, name: &str, value: f64) -> Result<(), PlannerError> {
         let whole = |v: f64| -> Result<usize, PlannerError> {
+            // Too large to be a count (1e30 read back as 2^64 once cast): out of range, said
+            // with the value given. Other values are checked by `validate`.
+            if let Some((lo, incl, hi)) = Self::range(name).filter(|r| v.is_finite() && v > r.2 && v >= 9.0e15) {
+                let open = if incl { "[" } else { "(" };
+                let name = Self::NAMES.iter().copied().find(|n| *n == name).unwrap_or("parameter");
+                return Err(PlannerError::Parameter { name, value: v, allowed: format!("{open}{lo}, {hi}]") });
+            }
             if v.is_finite() && v >= 0.0 && v.fract() == 0.0 {
                 Ok(v as usize)
             } else {
@@ -260,6 +267,12 @@ impl PlannerParams {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_huge_whole_number_is_out_of_range_as_given() {
+        let e = PlannerParams::default().set("grid_steps", 1e30).unwrap_err().to_string();
+        assert_eq!(e, "planner parameter grid_steps = 1.0000e30 is out of range: [10, 1000]");
+    }
 
     #[test]
     fn names_get_set_and_ranges_agree() {

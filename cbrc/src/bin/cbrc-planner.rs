@@ -189,7 +189,7 @@ fn run() -> Result<()> {
                         ),
                         (Some(steps), Some(_), _) if steps.hal_state != HalState::Idle as u64 => {
                             let name = HalState::from_code(steps.hal_state).map(|s| s.name()).unwrap_or("unknown");
-                            reply(c.request_id, false, 0, 0.0, &format!("the HAL is {name}: moves are accepted when it is idle"))
+                            reply(c.request_id, false, 0, 0.0, &format!("the HAL is in state {name}: moves are accepted when it is idle"))
                         }
                         (Some(steps), Some((est, _)), _) => {
                             let mode = if c.kind == command::DAMP { Some(PlanMode::SwingFree) } else { mode_of(c.mode) };
