@@ -563,6 +563,10 @@ fn moves_sent_together_stopped_moves_and_refused_plans_are_reported_as_they_are(
     json(&stack.args(&["param", "set", "swing_max_rad", "1e-9", "--json"]));
     let out = cbrc(&stack.args(&["move", "--x", "0.2", "--y", "0.2"]));
     assert_eq!(out.status.code(), Some(2), "{out:?}");
+    // Refused by the planning itself, not for the plan before it (which ran and was stopped:
+    // a plan the HAL has taken is not pending, however soon the next request comes).
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("has not started yet"), "{err}");
     let v = json(&stack.args(&["status", "--json"]));
     assert_eq!(v["last_plan"]["feasible"], false, "{v}");
     assert_eq!(v["last_plan"]["plan_id"], 0, "{v}");

@@ -143,6 +143,10 @@ fn run() -> Result<()> {
     let mut pending_plan: Option<(u64, u64)> = None;
     while !terminating() {
         while let Ok(Some(s)) = sub_steps.receive() {
+            // The HAL has taken the pending plan once a step message carries its id.
+            if pending_plan.is_some_and(|(id, _)| s.plan_id == id) {
+                pending_plan = None;
+            }
             last_steps = Some(*s);
         }
         while let Ok(Some(e)) = sub_est.receive() {
@@ -152,16 +156,19 @@ fn run() -> Result<()> {
             // What the HAL and the estimator said up to now: a plan just made took time, and
             // the next request must see the state after it.
             while let Ok(Some(s)) = sub_steps.receive() {
+                if pending_plan.is_some_and(|(id, _)| s.plan_id == id) {
+                    pending_plan = None;
+                }
                 last_steps = Some(*s);
             }
             while let Ok(Some(e)) = sub_est.receive() {
                 last_est = Some((*e, monotonic_ns()));
             }
             let now = monotonic_ns();
-            if let Some((id, start_ns)) = pending_plan {
-                if last_steps.is_some_and(|s| s.plan_id == id) || now > start_ns + 1_000_000_000 {
-                    pending_plan = None;
-                }
+            // A plan the HAL never showed (it refused it) stops being pending a second after
+            // its start.
+            if pending_plan.is_some_and(|(_, start_ns)| now > start_ns + 1_000_000_000) {
+                pending_plan = None;
             }
             let c = *req;
             let r = match c.kind {
