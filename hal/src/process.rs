@@ -307,7 +307,7 @@ fn run() -> Result<()> {
     let serial_config = if serial {
         let calibrations = load_cell_calibrations(&cfg, args.load_cell_tare, args.load_cell_scale)?;
         let cable_codes =
-            cfg.load_cells.iter().map(|c| c.cable_id().map_or(0, |(m, k)| 10 * m as u64 + k as u64)).collect();
+            cfg.load_cells.iter().map(|c| c.cable_id().map_or(0, |(m, k)| cbrc_shm_schema::cable_code(m, k))).collect();
         let sc = SerialConfig {
             port: args.port.clone().unwrap_or_default(),
             baud: args.baud,

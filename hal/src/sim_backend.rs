@@ -95,7 +95,7 @@ impl SimBackend {
             seq,
             sample_t_ns,
             cell_index: s.cell as u64,
-            cable_code: 10 * s.cable.module as u64 + s.cable.cable as u64,
+            cable_code: cbrc_shm_schema::cable_code(s.cable.module, s.cable.cable),
             tension_n: s.value_n,
             raw: s.raw_counts as f64,
         }

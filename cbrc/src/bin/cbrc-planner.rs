@@ -141,29 +141,26 @@ fn run() -> Result<()> {
     // past: (id, start time in ns). Two moves sent together were both accepted and the HAL ran
     // only the second; a move is refused while the one before it has not started.
     let mut pending_plan: Option<(u64, u64)> = None;
-    while !terminating() {
+    // What the HAL and the estimator have said: the newest of each; the HAL has taken the
+    // pending plan once a step message carries its id.
+    let drain = |last_steps: &mut Option<HalSteps>,
+                 last_est: &mut Option<(EstimatorState, u64)>,
+                 pending: &mut Option<(u64, u64)>| {
         while let Ok(Some(s)) = sub_steps.receive() {
-            // The HAL has taken the pending plan once a step message carries its id.
-            if pending_plan.is_some_and(|(id, _)| s.plan_id == id) {
-                pending_plan = None;
+            if pending.is_some_and(|(id, _)| s.plan_id == id) {
+                *pending = None;
             }
-            last_steps = Some(*s);
+            *last_steps = Some(*s);
         }
         while let Ok(Some(e)) = sub_est.receive() {
-            last_est = Some((*e, monotonic_ns()));
+            *last_est = Some((*e, monotonic_ns()));
         }
+    };
+    while !terminating() {
+        drain(&mut last_steps, &mut last_est, &mut pending_plan);
         while let Ok(Some(req)) = server.receive() {
-            // What the HAL and the estimator said up to now: a plan just made took time, and
-            // the next request must see the state after it.
-            while let Ok(Some(s)) = sub_steps.receive() {
-                if pending_plan.is_some_and(|(id, _)| s.plan_id == id) {
-                    pending_plan = None;
-                }
-                last_steps = Some(*s);
-            }
-            while let Ok(Some(e)) = sub_est.receive() {
-                last_est = Some((*e, monotonic_ns()));
-            }
+            // A plan just made took time: the next request sees the state after it.
+            drain(&mut last_steps, &mut last_est, &mut pending_plan);
             let now = monotonic_ns();
             // A plan the HAL never showed (it refused it) stops being pending a second after
             // its start.
