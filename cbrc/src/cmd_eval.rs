@@ -16,7 +16,7 @@ pub struct EvalEstimatorArgs {
     /// Scenario to run: one of the standard five (workspace, push, step_loss, noise_x3,
     /// mass_off), a robustness scenario (late_out_of_order, cell_lost, all_cells_lost, outliers,
     /// unknown_swing, push_during_move, workspace_aggressive, mass_light, single_hmcm1,
-    /// single_hmcm3), or "all". Default: the standard five.
+    /// single_hmcm3, estop_in_move), or "all". Default: the standard five.
     #[arg(long, value_name = "NAME")]
     pub scenario: Option<String>,
     /// Print one JSON object on stdout and nothing else there.

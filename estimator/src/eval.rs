@@ -140,8 +140,23 @@ pub struct Scenario {
     pub delivery: Delivery,
     /// A sensor fault.
     pub fault: Fault,
+    /// An emergency stop in a move: the command halts at once, as the HAL's does.
+    pub estop: Option<EStopAt>,
     /// Seed of the plant's noise.
     pub seed: u64,
+}
+
+/// An emergency stop during a move of a [`Scenario`]: the commanded drum angles stop where they
+/// are within one period (the HAL's e-stop: no braking ramp), the crane holds for `hold_s` (the
+/// operator's reset) and the move then resumes from there to its waypoint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EStopAt {
+    /// The move stopped (0 = the move to the second waypoint).
+    pub move_index: usize,
+    /// When, as a fraction of that move's duration, in (0, 1).
+    pub at_fraction: f64,
+    /// Hold after the stop before the move resumes (s).
+    pub hold_s: f64,
 }
 
 /// What a scenario measured.
@@ -218,6 +233,7 @@ fn base(name: &'static str) -> Scenario {
         initial_swing_rad: [0.0; 2],
         delivery: Delivery::InTime,
         fault: Fault::None,
+        estop: None,
         seed: 1,
     }
 }
@@ -281,6 +297,9 @@ pub fn robustness_scenarios() -> Vec<Scenario> {
     v.push(s);
     let mut s = base("single_hmcm3");
     s.placement = Placement::SingleHmcm3;
+    v.push(s);
+    let mut s = base("estop_in_move");
+    s.estop = Some(EStopAt { move_index: 0, at_fraction: 0.5, hold_s: 3.0 });
     v.push(s);
     v
 }
@@ -354,12 +373,28 @@ impl Plan {
         pieces.push((t, Piece::Hold(first)));
         t += 1.5;
         let mut here = first;
-        for w in &s.waypoints[1..] {
-            let to = al(*w)?;
-            let cx = SCurve::new(here[0], to[0], &s.limits).map_err(|_| EvalError::Position(w[0]))?;
-            let cy = SCurve::new(here[1], to[1], &s.limits).map_err(|_| EvalError::Position(w[1]))?;
+        let spr = [p.steps_per_rad(Axis::X), p.steps_per_rad(Axis::Y)];
+        let curves = |from: [f64; 2], to: [f64; 2], w: [f64; 2]| -> Result<([SCurve; 2], f64), EvalError> {
+            let cx = SCurve::new(from[0], to[0], &s.limits).map_err(|_| EvalError::Position(w[0]))?;
+            let cy = SCurve::new(from[1], to[1], &s.limits).map_err(|_| EvalError::Position(w[1]))?;
             let d = cx.duration_s().max(cy.duration_s());
-            let c = [cx.stretched(d), cy.stretched(d)];
+            Ok(([cx.stretched(d), cy.stretched(d)], d))
+        };
+        for (i, w) in s.waypoints[1..].iter().enumerate() {
+            let to = al(*w)?;
+            let (mut c, mut d) = curves(here, to, *w)?;
+            if let Some(e) = s.estop.filter(|e| e.move_index == i) {
+                // The e-stop: the move runs to `at`, the command then holds the drum angles of
+                // the last step sent, and after the hold the move starts again from there.
+                let at = e.at_fraction * d;
+                pieces.push((t, Piece::Move(c)));
+                t += at;
+                let stopped = [c[0].eval(at)[0], c[1].eval(at)[0]];
+                let stopped = [(stopped[0] * spr[0]).round() / spr[0], (stopped[1] * spr[1]).round() / spr[1]];
+                pieces.push((t, Piece::Hold(stopped)));
+                t += e.hold_s;
+                (c, d) = curves(stopped, to, *w)?;
+            }
             pieces.push((t, Piece::Move(c)));
             t += d;
             pieces.push((t, Piece::Hold(to)));

@@ -142,6 +142,8 @@ pub struct Counters {
     pub disturbances: u64,
     /// Swing jumps (pushes) detected and corrected by the swing-jump test.
     pub swing_jumps: u64,
+    /// Commanded rate jumps (an e-stop's halt) applied to the swing as impulses.
+    pub command_jumps: u64,
 }
 
 /// Flags of the estimate.
@@ -757,6 +759,7 @@ impl Estimator {
         let t0 = self.t_ns;
         let c0 = self.last_cmd;
         let span = (t_ns - t0) as f64;
+        self.command_jump(&c0, &cmd, span * 1e-9);
         let interp = |t: u64| -> Command {
             let f = (t - t0) as f64 / span;
             let mut c = cmd;
@@ -788,6 +791,41 @@ impl Estimator {
         self.last_counts = counts;
         self.counters.steps += 1;
         self.housekeeping();
+    }
+
+    /// A commanded rate that jumps between two periods (`c0` then `c1`, `dt_s` apart) by more than
+    /// their accelerations explain is an impulse of the drums' acceleration (the HAL's e-stop
+    /// halts the command within a period and reports rate and acceleration 0): the swing it
+    /// starts is added to the swing rates at the period's start, with its uncertainty
+    /// ([`crate::model::Tuning::command_jump_min_rad_s`]). The prediction alone would miss it:
+    /// the pivots' acceleration there is the commanded one, which says nothing of the halt.
+    fn command_jump(&mut self, c0: &Command, c1: &Command, dt_s: f64) {
+        let t = self.phys.p.tuning;
+        let d_rate: [f64; 2] = std::array::from_fn(|a| {
+            let unexplained =
+                (c1.rate_rad_s[a] - c0.rate_rad_s[a]) - 0.5 * (c1.accel_rad_s2[a] + c0.accel_rad_s2[a]) * dt_s;
+            if unexplained.abs() > t.command_jump_min_rad_s {
+                unexplained
+            } else {
+                0.0
+            }
+        });
+        if d_rate == [0.0; 2] {
+            return;
+        }
+        let jump = self.phys.swing_rate_jump(self.x.as_slice(), d_rate);
+        for (a, dj) in jump.iter().enumerate() {
+            let isr = idx::AXIS[a][4];
+            self.x[isr] += dj;
+            // A diagonal entry: P stays symmetric.
+            self.p[(isr, isr)] += (t.command_jump_rel_sigma * dj).powi(2);
+            // The halt's ringing, as the steps' (`update_ringing`), and the swing-jump test
+            // starts afresh: the innovations before the halt no longer describe the swing.
+            let dv_m_s = self.phys.kin[a].eval(self.x[idx::AXIS[a][0]]).d1_m_per_rad * d_rate[a];
+            self.ring_var[a] += (t.command_jump_ring_n_per_m_s * dv_m_s).powi(2);
+        }
+        self.jump = JumpState::fresh(self.t_ns);
+        self.counters.command_jumps += 1;
     }
 
     /// Integrates from the filter's time to `t_ns` with the command `cmd`.

@@ -321,6 +321,24 @@ pub struct Tuning {
     /// of a free swing of [`Self::initial_swing_sigma_rad`], `ω σ`).
     /// Range [1e-6, 10.0].
     pub initial_swing_rate_sigma_rad_s: f64,
+    /// A commanded drum rate that changes within one period by more than its commanded
+    /// acceleration explains, by more than this (rad/s), is an impulse of the pivot's
+    /// acceleration: the HAL's e-stop halts the command at once (its message then says rate 0,
+    /// acceleration 0), and the swing the halt starts is applied to the swing rates
+    /// ([`Physics::swing_rate_jump`]); smooth commands stay far below it (a 1 kHz command of
+    /// 1000 rad/s³ jerk leaves about 1e-4 rad/s). Default 0.05 (a swing of about 0.2 mm).
+    /// Range [1e-4, 1e3].
+    pub command_jump_min_rad_s: f64,
+    /// Uncertainty of such an impulse's effect, relative (standard deviation of the swing-rate
+    /// change over its value): the rotors do not halt exactly with the command. Default 0.2.
+    /// Range [0.0, 10.0].
+    pub command_jump_rel_sigma: f64,
+    /// The cables' ringing after such an impulse, per m/s of the pivot's velocity change (N RMS
+    /// per m/s, decaying as the step ringing, [`Self::ring_time_s`]): the rotors snap to the
+    /// held field and ring the cables' axial modes, which the tension model does not predict.
+    /// Default 30 (the plant's halt at 0.13 m/s rings HMCM 1's cell by 3 to 5 N).
+    /// Range [0.0, 1e6].
+    pub command_jump_ring_n_per_m_s: f64,
     /// Initial standard deviation of the load mass, relative to the configured mass. Default 0.5.
     /// Range [1e-4, 10.0].
     pub initial_mass_sigma_rel: f64,
@@ -380,6 +398,9 @@ impl Default for Tuning {
             initial_swing_rate_sigma_rad_s: 0.02,
             initial_mass_sigma_rel: 0.5,
             initial_offset_sigma_steps: 0.5,
+            command_jump_min_rad_s: 0.05,
+            command_jump_rel_sigma: 0.2,
+            command_jump_ring_n_per_m_s: 30.0,
         }
     }
 }
@@ -544,6 +565,9 @@ impl EstimatorParams {
             ("tuning.initial_swing_rate_sigma_rad_s", t.initial_swing_rate_sigma_rad_s, 1e-6, 10.0),
             ("tuning.initial_mass_sigma_rel", t.initial_mass_sigma_rel, 1e-4, 10.0),
             ("tuning.initial_offset_sigma_steps", t.initial_offset_sigma_steps, 1e-3, 1e4),
+            ("tuning.command_jump_min_rad_s", t.command_jump_min_rad_s, 1e-4, 1e3),
+            ("tuning.command_jump_rel_sigma", t.command_jump_rel_sigma, 0.0, 10.0),
+            ("tuning.command_jump_ring_n_per_m_s", t.command_jump_ring_n_per_m_s, 0.0, 1e6),
         ] {
             check(f, v, lo, hi)?;
         }
@@ -662,6 +686,19 @@ impl Physics {
     /// The pendulum angular frequencies `[ω_f, ω_l]` (rad/s).
     pub fn swing_omega_rad_s(&self) -> [f64; 2] {
         self.swing_omega
+    }
+
+    /// The change of the swing rates `[Δψ̇, Δφ̇]` (rad/s) at the state `x` when the drum rates
+    /// change by `d_rate_rad_s` in an instant (an impulse of the drums' acceleration): the swing
+    /// equations of [`Self::eval`] integrated over the impulse, `ℓ_f Δψ̇ = −(m/M) Δv_Rx cos ψ` and
+    /// `ℓ_l Δφ̇ = −Δv_Fy cos φ`, with the pivots' velocity changes `Δv = x'(α) Δα̇` (the swing
+    /// angles and the drum angles do not move during the impulse).
+    pub fn swing_rate_jump(&self, x: &[f64], d_rate_rad_s: [f64; 2]) -> [f64; 2] {
+        let m = x[idx::MASS];
+        let gain = m / (m + self.p.frame_mass_kg);
+        let dv = [0, 1].map(|a| self.kin[a].eval(x[idx::AXIS[a][0]]).d1_m_per_rad * d_rate_rad_s[a]);
+        let [ell_f, ell_l] = self.ell_m;
+        [-gain * dv[0] * x[idx::PSI].cos() / ell_f, -dv[1] * x[idx::PHI].cos() / ell_l]
     }
 
     /// Positions along the modules `[R_x, F_y]` (m) of the drum angles, with the static stretch's
@@ -818,6 +855,38 @@ mod tests {
             LoadCellSpec { cable: CableId { module: 3, cable: 1 }, window_s: 0.0125, noise_sigma_n: 0.02 },
         ];
         Physics::new(EstimatorParams::from_config(&CraneConfig::prototype(), cells)).unwrap()
+    }
+
+    /// The swing-rate change of an instant drum-rate change, against the model's own swing
+    /// equations integrated through a short pulse of commanded acceleration of the same area
+    /// (an independent path: `eval`'s swing accelerations, not the closed form).
+    #[test]
+    fn swing_rate_jump_is_the_swing_equations_over_an_impulse() {
+        let ph = phys();
+        let mut x = [0.0; N];
+        x[idx::ALPHA_X] = 30.0;
+        x[idx::ALPHA_Y] = 45.0;
+        x[idx::PSI] = 0.05;
+        x[idx::PHI] = -0.08;
+        x[idx::MASS] = ph.p.load_mass_kg;
+        let d_rate = [-10.0, 6.0];
+        let jump = ph.swing_rate_jump(&x, d_rate);
+        // The pulse: accel d/h for h; the swing rate changes by the integral of its acceleration
+        // (the free terms vanish as h → 0; one substep of 1 µs leaves them below 1e-5 of it).
+        let h = 1e-6;
+        let at_rest = Command::hold([x[idx::ALPHA_X], x[idx::ALPHA_Y]]);
+        let pulse = Command { accel_rad_s2: [d_rate[0] / h, d_rate[1] / h], ..at_rest };
+        let free = ph.eval(&x, &at_rest).swing_acc.map(|d| d.v);
+        let driven = ph.eval(&x, &pulse).swing_acc.map(|d| d.v);
+        for a in 0..2 {
+            let integrated = (driven[a] - free[a]) * h;
+            assert!(jump[a].abs() > 0.01, "a real jump on axis {a}: {}", jump[a]);
+            assert!(
+                (jump[a] - integrated).abs() <= 1e-9 * jump[a].abs().max(1.0),
+                "axis {a}: {} vs {integrated}",
+                jump[a]
+            );
+        }
     }
 
     /// A run length of zero would flag every sample as a slip: refused, naming the field.

@@ -204,3 +204,42 @@ fn no_swing_jump_without_a_push() {
         assert_eq!(r.counters.swing_jumps, 0, "{name}");
     }
 }
+
+/// The largest position error (m) of a traced run between `from_s` and `to_s`.
+fn max_error_m(tr: &[cbrc_estimator::eval::TraceRow], from_s: f64, to_s: f64) -> f64 {
+    tr.iter()
+        .filter(|r| r.t_s >= from_s && r.t_s < to_s)
+        .map(|r| (0..3).map(|i| (r.est.load_pos_m[i] - r.truth.load_pos_m[i]).powi(2)).sum::<f64>().sqrt())
+        .fold(0.0, f64::max)
+}
+
+/// An e-stop in a move (the HAL halts the command within a period and reports rate 0): the
+/// halt's swing is applied to the estimate as an impulse. Without it the filter saw the frame
+/// stop and the load hang still, about 30 mm off, until the swing-jump test found the swing.
+#[test]
+fn an_estop_halt_swings_the_estimate_too() {
+    let s = scenario("estop_in_move").unwrap();
+    let (with, tr, _) = run_scenario(&cfg(), &s, true).unwrap();
+    let (without, tr_off, _) = run_scenario_with(&cfg(), &s, true, |p| p.tuning.command_jump_min_rad_s = 1e3).unwrap();
+    // The halt is half way through the first move (1.5 s + half its duration, about 4 s); the
+    // hold after it lasts 3 s.
+    let (halt_with, halt_without) = (max_error_m(&tr, 3.5, 7.0), max_error_m(&tr_off, 3.5, 7.0));
+    eprintln!(
+        "e-stop: pos RMSE {:.3} mm (without the impulse {:.3} mm); largest error in the halt's hold {:.2} mm \
+         ({:.2} mm without); {} command jumps",
+        with.pos_rmse_m * 1e3,
+        without.pos_rmse_m * 1e3,
+        halt_with * 1e3,
+        halt_without * 1e3,
+        with.counters.command_jumps
+    );
+    assert_eq!(with.counters.command_jumps, 1, "one halt; the moves themselves are smooth");
+    assert_eq!(without.counters.command_jumps, 0);
+    // Measured: 2.2 mm against 31.6 mm; RMSE over the run 2.25 mm against 4.18 mm.
+    assert!(halt_with < 3e-3 && halt_without > 5.0 * halt_with, "{halt_with} vs {halt_without}");
+    assert!(with.pos_rmse_m < 0.7 * without.pos_rmse_m);
+    for name in ["workspace", "step_loss", "push", "late_out_of_order"] {
+        let (r, _, _) = run_scenario(&cfg(), &scenario(name).unwrap(), false).unwrap();
+        assert_eq!(r.counters.command_jumps, 0, "{name}: smooth commands are no impulses");
+    }
+}
