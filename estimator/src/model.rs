@@ -691,14 +691,19 @@ impl Physics {
     /// The change of the swing rates `[Δψ̇, Δφ̇]` (rad/s) at the state `x` when the drum rates
     /// change by `d_rate_rad_s` in an instant (an impulse of the drums' acceleration): the swing
     /// equations of [`Self::eval`] integrated over the impulse, `ℓ_f Δψ̇ = −(m/M) Δv_Rx cos ψ` and
-    /// `ℓ_l Δφ̇ = −Δv_Fy cos φ`, with the pivots' velocity changes `Δv = x'(α) Δα̇` (the swing
-    /// angles and the drum angles do not move during the impulse).
+    /// `ℓ_l Δφ̇ = −Δv_Fy cos φ` and the swings' coupling, with the pivots' velocity changes
+    /// `Δv = x'(α) Δα̇` (the swing angles and the drum angles do not move during the impulse).
     pub fn swing_rate_jump(&self, x: &[f64], d_rate_rad_s: [f64; 2]) -> [f64; 2] {
         let m = x[idx::MASS];
         let gain = m / (m + self.p.frame_mass_kg);
         let dv = [0, 1].map(|a| self.kin[a].eval(x[idx::AXIS[a][0]]).d1_m_per_rad * d_rate_rad_s[a]);
         let [ell_f, ell_l] = self.ell_m;
-        [-gain * dv[0] * x[idx::PSI].cos() / ell_f, -dv[1] * x[idx::PHI].cos() / ell_l]
+        let (psi, phi) = (x[idx::PSI], x[idx::PHI]);
+        let uncoupled = [-gain * dv[0] * psi.cos() / ell_f, -dv[1] * phi.cos() / ell_l];
+        // The swings' coupling of `eval`, integrated over the impulse (its rate terms do not
+        // integrate to anything over an instant).
+        let s = psi.sin() * phi.sin();
+        [uncoupled[0] - gain * s * uncoupled[1] * ell_l / ell_f, uncoupled[1] - s * uncoupled[0] * ell_f / ell_l]
     }
 
     /// Positions along the modules `[R_x, F_y]` (m) of the drum angles, with the static stretch's
@@ -788,10 +793,22 @@ impl Physics {
         let (spsi, cpsi) = psi.sin_cos();
         let t_psi = spsi * (-g) + dpsi * (-2.0 * z * wf * ell_f) - gain * axis[0].acc * cpsi;
         let t_phi = sphi * (-g) + dphi * (-2.0 * z * wl * ell_l) - axis[1].acc * cphi;
+        let (dpsi2, dphi2) = (dpsi.sq(), dphi.sq());
+        // The two swings' coupling: the load's vertical acceleration relative to the frame,
+        // `ℓ_l (φ̈ sin φ + φ̇² cos φ)`, loads the frame's pendulum along e_ψ = (cos ψ, 0, sin ψ)
+        // with the share m/M, and the frame's vertical acceleration `ℓ_f (ψ̈ sin ψ + ψ̇² cos ψ)`
+        // adds to the load's gravity along e_φ = (0, cos φ, sin φ):
+        //   ℓ_f ψ̈ = t_ψ − (m/M) ℓ_l (φ̈ sin φ + φ̇² cos φ) sin ψ,
+        //   ℓ_l φ̈ = t_φ − ℓ_f (ψ̈ sin ψ + ψ̇² cos ψ) sin φ.
+        // Second order in the swings (a 0.1 rad swing on both lengthened the plant's period by
+        // 0.2 % more than on one); the accelerations inside the coupling terms are the uncoupled
+        // ones (the error is fourth order).
+        let (psidd0, phidd0) = (t_psi * (1.0 / ell_f), t_phi * (1.0 / ell_l));
+        let t_psi = t_psi - gain * (phidd0 * sphi + dphi2 * cphi) * spsi * ell_l;
+        let t_phi = t_phi - (psidd0 * spsi + dpsi2 * cpsi) * sphi * ell_f;
         let swing_acc = [t_psi * (1.0 / ell_f), t_phi * (1.0 / ell_l)];
         // Accelerations of the frame and of the load relative to it, exact for the two pendulums.
         let (psidd, phidd) = (swing_acc[0], swing_acc[1]);
-        let (dpsi2, dphi2) = (dpsi.sq(), dphi.sq());
         let a_f = [(psidd * cpsi - dpsi2 * spsi) * ell_f, axis[1].acc, (psidd * spsi + dpsi2 * cpsi) * ell_f];
         let a_l = [
             a_f[0] + axis[0].acc,
