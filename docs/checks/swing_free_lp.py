@@ -4,7 +4,7 @@
 The shortest rest-to-rest move of one axis that leaves no swing, under the prototype's drum
 limits (speed 20 rad/s, acceleration 50 rad/s^2, jerk 500 rad/s^3), against the ZV-shaped
 time-optimal move (time-optimal + half a swing period). The drum is linear here, x = c * alpha
-(c = 0.0127 m/rad: the y axis' mid-span speed, 0.254 m/s at 20 rad/s), the pendulum
+(c = 0.01385 m/rad: the y axis' gear at mid-span, x = 0, 0.277 m/s at 20 rad/s), the pendulum
 phi'' = -(g/l) phi - x''/l with l = 0.5 m. Jerk is piecewise constant on N intervals, the
 dynamics are discretized exactly (matrix exponential), and each horizon is an LP feasibility
 problem (SciPy's HiGHS), bisected to 2 ms: the speed and acceleration bounds at the nodes, the
@@ -12,12 +12,14 @@ end at rest at the goal with no swing. Without the swing rows the same search gi
 time-optimal move.
 
     pip install scipy numpy
-    python3 docs/checks/swing_free_lp.py [C_M_PER_RAD] [N]      # defaults 0.0127, 300
-    LENGTHS=0.45,0.50 python3 docs/checks/swing_free_lp.py 0.0127 600
+    python3 docs/checks/swing_free_lp.py [C_M_PER_RAD] [N]      # defaults 0.01385, 300
+    LENGTHS=0.45,0.50 python3 docs/checks/swing_free_lp.py 0.01385 600
 
-Measured on 2026-12-23 (N = 300; N = 600 gives the same at 0.45 m):
+Measured on 2026-12-24 (N = 300):
     length m     0.30   0.40   0.45   0.50   0.55   0.60   0.70
-    ratio to ZV  0.752  0.901  0.913  0.902  0.883  0.865  0.831
+    ratio to ZV  0.762  0.821  0.908  0.913  0.901  0.883  0.849
+(With 0.0127 m/rad, the gear at x = -0.108 m that this said until then: 0.752, 0.901, 0.913,
+0.902, 0.883, 0.865, 0.831.)
 """
 import os
 import sys
@@ -72,7 +74,7 @@ def min_time(dist_rad, c, n, swing, lo, hi, tol=2e-3):
 
 
 def main():
-    c = float(sys.argv[1]) if len(sys.argv) > 1 else 0.0127
+    c = float(sys.argv[1]) if len(sys.argv) > 1 else 0.01385
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 300
     lengths = [float(v) for v in os.environ.get("LENGTHS", "0.30,0.40,0.45,0.50,0.55,0.60,0.70").split(",")]
     period = 2 * np.pi / OMEGA

@@ -208,6 +208,14 @@ impl<T> PerAxis<T> {
             Axis::Y => &self.y,
         }
     }
+
+    /// The value of one axis, to change.
+    pub fn get_mut(&mut self, axis: Axis) -> &mut T {
+        match axis {
+            Axis::X => &mut self.x,
+            Axis::Y => &mut self.y,
+        }
+    }
 }
 
 /// The payload.

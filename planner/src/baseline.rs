@@ -3,10 +3,15 @@
 //! ZVD shapers tuned to each axis' swing mode. They serve as the comparison of the
 //! benchmark, as the lower bound of the minimum-time search, and as fallbacks.
 //!
-//! Shaping is applied to the drum angles (`α_s(t) = Σ A_i α(t − t_i)`), a convex
-//! combination of the time-optimal move: it keeps every drum limit. The swing sees
-//! `ẍ(α_s)`, which differs slightly from the shaped `ẍ` because `x(α)` is nonlinear, so a
-//! shaped move leaves a small residual swing even at the exact frequency.
+//! The baselines' durations are the time-optimal one plus the shaper's delay (`T/2` ZV, `T`
+//! ZVD, the longest of the axes' swing periods), which a shaped copy of the time-optimal
+//! drum-angle move has within the same drum limits (a convex combination of it). The shaped
+//! *trajectories* (`cbrc plan --mode zv|zvd`) shape the crane-frame position the swing sees
+//! instead, `x_s(t) = Σ A_i x(α(t − t_i))` ([`TimeOptimalMove::shaped`]): shaping the drum angle
+//! would leave most of the swing on a variable-radius drum. That bends the drum limits (about
+//! 5 % over the drum speed on a move across the span, where the gear changes between the
+//! copies), so [`shaped_within_limits`] slows the time-optimal move until the shaped one keeps
+//! them; it then lasts a little longer than the baseline's duration.
 
 use crate::error::PlannerError;
 use crate::model::CraneModel;
@@ -165,6 +170,62 @@ pub fn time_optimal(
     start: &PerAxis<AxisSample>,
     goal_alpha_rad: &PerAxis<f64>,
 ) -> Result<TimeOptimalMove, PlannerError> {
+    time_optimal_scaled(model, start, goal_alpha_rad, PerAxis { x: [1.0; 2], y: [1.0; 2] })
+}
+
+/// The move shaped by `shaper` ([`TimeOptimalMove::shaped`]) from a time-optimal move slowed
+/// until the shaped one keeps every drum speed and acceleration limit: each limit the shaped
+/// move exceeds is lowered for the time-optimal move by the excess (with 1e-4 to spare) and the
+/// move planned again, at most [`SHAPED_LIMIT_ITERATIONS`] times (two or three on the
+/// prototype's moves).
+pub fn shaped_within_limits(
+    model: &CraneModel,
+    start: &PerAxis<AxisSample>,
+    goal_alpha_rad: &PerAxis<f64>,
+    shaper: Shaper,
+) -> Result<Trajectory, PlannerError> {
+    let mut scale = PerAxis { x: [1.0; 2], y: [1.0; 2] };
+    let mut worst = 0.0;
+    for _ in 0..SHAPED_LIMIT_ITERATIONS {
+        let mv = time_optimal_scaled(model, start, goal_alpha_rad, scale)?;
+        let traj = mv.shaped(model, shaper)?;
+        let mut within = true;
+        worst = 0.0f64;
+        for axis in [Axis::X, Axis::Y] {
+            let (v, a, _) = traj.peaks(axis);
+            let l = model.axis(axis).limits;
+            let ratios = [v / l.dalpha_max_rad_s, a / l.ddalpha_max_rad_s2];
+            let sc = scale.get_mut(axis);
+            for (k, r) in ratios.into_iter().enumerate() {
+                worst = worst.max(r);
+                if r > 1.0 + 1e-9 {
+                    within = false;
+                    sc[k] /= r * (1.0 + 1e-4);
+                }
+            }
+        }
+        if within {
+            return Ok(traj);
+        }
+    }
+    Err(PlannerError::Ruckig(format!(
+        "the {shaper:?}-shaped move still exceeds a drum limit by {:.2} % after {SHAPED_LIMIT_ITERATIONS} \
+         slower time-optimal moves",
+        (worst - 1.0) * 100.0
+    )))
+}
+
+/// Most time-optimal moves [`shaped_within_limits`] plans.
+pub const SHAPED_LIMIT_ITERATIONS: usize = 8;
+
+/// [`time_optimal`] with each axis' drum speed and acceleration limits multiplied by
+/// `scale` (`[speed, acceleration]`, in (0, 1]).
+fn time_optimal_scaled(
+    model: &CraneModel,
+    start: &PerAxis<AxisSample>,
+    goal_alpha_rad: &PerAxis<f64>,
+    scale: PerAxis<[f64; 2]>,
+) -> Result<TimeOptimalMove, PlannerError> {
     for axis in [Axis::X, Axis::Y] {
         let s = start.get(axis);
         let g = goal_alpha_rad.get(axis);
@@ -188,8 +249,8 @@ pub fn time_optimal(
         input.current_velocity[i] = s.dalpha_rad_s;
         input.current_acceleration[i] = s.ddalpha_rad_s2;
         input.target_position[i] = *goal_alpha_rad.get(axis);
-        input.max_velocity[i] = l.dalpha_max_rad_s;
-        input.max_acceleration[i] = l.ddalpha_max_rad_s2;
+        input.max_velocity[i] = l.dalpha_max_rad_s * scale.get(axis)[0];
+        input.max_acceleration[i] = l.ddalpha_max_rad_s2 * scale.get(axis)[1];
         input.max_jerk[i] = l.jerk_max_rad_s3;
         minp[i] = l.alpha_min_rad.min(s.alpha_rad);
         maxp[i] = l.alpha_max_rad.max(s.alpha_rad);
@@ -301,5 +362,31 @@ mod tests {
         let none = time_optimal(&m, &start, &PerAxis { x: start.x.alpha_rad, y: start.y.alpha_rad }).unwrap();
         assert_eq!(none.duration_s, 0.0);
         assert_eq!(none.shaped_duration_s(&m, Shaper::Zvd), 0.0);
+    }
+    /// The shaped moves a plan runs keep the drum speed and acceleration limits (the shaped
+    /// position alone exceeds the speed by about 5 % across the span), end at the goal, and last
+    /// a little longer than the baseline's duration; their residual swing stays small.
+    #[test]
+    fn shaped_moves_within_limits() {
+        let m = CraneModel::from_config(&CraneConfig::prototype()).unwrap();
+        let at = |axis: Axis, x: f64| m.axis(axis).geom.inverse_kinematics(x, ArcModel::Exact).unwrap().v;
+        let start = PerAxis { x: AxisSample::rest(at(Axis::X, -0.3)), y: AxisSample::rest(at(Axis::Y, -0.3)) };
+        let goal = PerAxis { x: at(Axis::X, 0.3), y: at(Axis::Y, 0.3) };
+        let mv = time_optimal(&m, &start, &goal).unwrap();
+        for sh in [Shaper::Zv, Shaper::Zvd] {
+            let bent = TimeOptimalMove::shaped_limit_excess(&m, &mv.shaped(&m, sh).unwrap());
+            let tr = shaped_within_limits(&m, &start, &goal, sh).unwrap();
+            let excess = TimeOptimalMove::shaped_limit_excess(&m, &tr);
+            let (base, dur) = (mv.shaped_duration_s(&m, sh), tr.duration_s());
+            eprintln!("{sh:?}: position-shaped excess {bent:.4}, within limits {excess:.6}, {dur:.4} s vs {base:.4} s");
+            assert!(bent > 1.03, "the case bends the limits: {bent}");
+            assert!(excess <= 1.0 + 1e-6, "{excess}");
+            assert!(dur > base && dur < 1.06 * base, "{dur} vs {base}");
+            let last = tr.knots.last().unwrap();
+            assert!((last.x.alpha_rad - goal.x).abs() < 1e-9 && (last.y.alpha_rad - goal.y).abs() < 1e-9);
+            assert!(last.x.dalpha_rad_s.abs() < 1e-9 && last.y.dalpha_rad_s.abs() < 1e-9);
+            let ev = crate::evaluate::evaluate(&m, &tr, Default::default()).unwrap();
+            assert!(ev.residual_swing_m < 1e-3, "{}", ev.residual_swing_m);
+        }
     }
 }

@@ -37,7 +37,7 @@
 //!    `⌈N T_i / T⌉` (rest at the goal and swing conditions there, zero jerk after), its
 //!    reference is its own search plan time-scaled to that knot and then held.
 
-use crate::baseline::{time_optimal, Shaper, TimeOptimalMove};
+use crate::baseline::{shaped_within_limits, time_optimal, Shaper, TimeOptimalMove};
 use crate::dynamics::{
     cable_tensions, cable_tensions_with, CableGeometry, KinematicState, SwingParams, SwingState, Tensions,
 };
@@ -307,7 +307,8 @@ impl Planner {
                         detail: "input shaping needs the axes at rest at the start".into(),
                     });
                 }
-                let shaped = mv.shaped(&self.model, if req.mode == PlanMode::Zv { Shaper::Zv } else { Shaper::Zvd })?;
+                let shaper = if req.mode == PlanMode::Zv { Shaper::Zv } else { Shaper::Zvd };
+                let shaped = shaped_within_limits(&self.model, &req.start.alpha, &goal, shaper)?;
                 self.evaluated(shaped, req.start.swing)?
             }
             PlanMode::SwingFree | PlanMode::Robust => {
