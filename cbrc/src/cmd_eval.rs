@@ -16,7 +16,7 @@ pub struct EvalEstimatorArgs {
     /// Scenario to run: one of the standard five (workspace, push, step_loss, noise_x3,
     /// mass_off), a robustness scenario (late_out_of_order, cell_lost, all_cells_lost, outliers,
     /// unknown_swing, push_during_move, workspace_aggressive, mass_light, single_hmcm1,
-    /// single_hmcm3, estop_in_move), or "all". Default: the standard five.
+    /// single_hmcm3, estop_in_move, estop_at_speed), or "all". Default: the standard five.
     #[arg(long, value_name = "NAME")]
     pub scenario: Option<String>,
     /// Print one JSON object on stdout and nothing else there.
@@ -71,6 +71,12 @@ fn placement_report(cfg: &CraneConfig, placement: Placement) -> anyhow::Result<O
     Ok(observability::report(&params, &placement.cables(), 10.0)?)
 }
 
+/// A figure in milliseconds rounded to 1e-6 ms (1 ns), as the JSON gives it: a detection time
+/// computed from seconds read 38.000000000000256.
+fn round_ms(ms: f64) -> f64 {
+    (ms * 1e6).round() / 1e6
+}
+
 /// Runs the evaluation on the crane `cfg`.
 pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
     let scenarios = match args.scenario.as_deref() {
@@ -112,7 +118,7 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
                     "pos_rmse_m": r.pos_rmse_m,
                     "swing_rmse_rad": r.swing_rmse_rad,
                     "mass_err_rel": r.mass_err_rel,
-                    "step_loss_detect_ms": r.step_loss_detect_ms,
+                    "step_loss_detect_ms": r.step_loss_detect_ms.map(round_ms),
                     "pos_max_err_m": r.pos_max_err_m,
                     "frame_swing_rmse_rad": r.frame_swing_rmse_rad,
                     "load_swing_rmse_rad": r.load_swing_rmse_rad,

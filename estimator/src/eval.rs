@@ -301,6 +301,12 @@ pub fn robustness_scenarios() -> Vec<Scenario> {
     let mut s = base("estop_in_move");
     s.estop = Some(EStopAt { move_index: 0, at_fraction: 0.5, hold_s: 3.0 });
     v.push(s);
+    // The planner's drum speed (20 rad/s): the halt overshoots and HMCM 1/2's rotors land three
+    // cycles ahead (23 steps; the live stack's e-stop lost 24).
+    let mut s = base("estop_at_speed");
+    s.limits = NaiveMoveLimits { v_max_rad_s: 20.0, a_max_rad_s2: 15.0, j_max_rad_s3: 150.0 };
+    s.estop = Some(EStopAt { move_index: 0, at_fraction: 0.5, hold_s: 3.0 });
+    v.push(s);
     v
 }
 

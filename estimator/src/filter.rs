@@ -826,6 +826,19 @@ impl Estimator {
         }
         self.jump = JumpState::fresh(self.t_ns);
         self.counters.command_jumps += 1;
+        // A halt at speed: the rotor overshoots the held field and may land cycles ahead (the
+        // live stack's e-stop at 20 rad/s lost 24 steps, three cycles). The step-loss detector
+        // does not watch an axis at rest, so the halt itself raises the suspicion, its offset
+        // prior as wide as the speed makes likely; the tensions at rest resolve it.
+        for a in 0..2 {
+            let (before, after) = (c0.rate_rad_s[a], c1.rate_rad_s[a]);
+            if d_rate[a] != 0.0 && before.abs() > t.slip_min_rate_rad_s && after.abs() < before.abs() {
+                let sigma = t.halt_sigma_cycles_per_rad_s * (before - after).abs() * self.cycle_rad[a];
+                if sigma > 0.0 {
+                    self.suspect_step_loss(a, 0.0, sigma);
+                }
+            }
+        }
     }
 
     /// Integrates from the filter's time to `t_ns` with the command `cmd`.
@@ -1282,12 +1295,19 @@ impl Estimator {
         }
         let rate = self.last_cmd.rate_rad_s[a];
         // Suspect a slip: `slip_mean_cycles` electrical cycles behind in the direction of motion.
+        let cyc = self.cycle_rad[a];
+        self.suspect_step_loss(a, rate.signum() * cyc * t.slip_mean_cycles, t.slip_sigma_cycles * cyc);
+    }
+
+    /// Raises a step-loss suspicion on axis `a`: the offset's prior is `mean_rad` (positive: the
+    /// rotor behind the field in +α) with `sigma_rad`, applied along the signature of an offset
+    /// (the drum angle moves with it, the swing relative to the load the other way); the
+    /// tensions then resolve it, and it snaps to whole cycles ([`Self::housekeeping`]).
+    fn suspect_step_loss(&mut self, a: usize, mean_rad: f64, sigma_rad: f64) {
         self.slip[a].suspected = true;
         self.slip[a].suspected_since_ns = self.t_ns;
         self.slip[a].last_suspicion_ns = Some(self.t_ns);
         self.counters.step_loss_suspicions += 1;
-        let sign = rate.signum();
-        let cyc = self.cycle_rad[a];
         let ph = &self.phys;
         let [ia, iv, io, is, _] = idx::AXIS[a];
         let k = ph.kin[a].eval(self.x[ia]);
@@ -1303,11 +1323,10 @@ impl Estimator {
         g[ia] = -1.0;
         g[is] = gain * k.d1_m_per_rad / ell;
         let _ = iv;
-        let mean = sign * cyc * t.slip_mean_cycles;
         for i in 0..N {
-            self.x[i] += g[i] * mean;
+            self.x[i] += g[i] * mean_rad;
         }
-        let var = (t.slip_sigma_cycles * cyc).powi(2);
+        let var = sigma_rad.powi(2);
         self.p_symmetric = false;
         for i in 0..N {
             for j in 0..N {

@@ -339,6 +339,12 @@ pub struct Tuning {
     /// Default 30 (the plant's halt at 0.13 m/s rings HMCM 1's cell by 3 to 5 N).
     /// Range [0.0, 1e6].
     pub command_jump_ring_n_per_m_s: f64,
+    /// A halt of an axis turning faster than [`Self::slip_min_rate_rad_s`] (such a command jump)
+    /// raises a step-loss suspicion with an offset prior of zero mean and this many electrical
+    /// cycles of standard deviation per rad/s of the halted rate: the rotor overshoots the held
+    /// field and may land whole cycles ahead. Default 0.15 (3 cycles at 20 rad/s). 0 turns it
+    /// off. Range [0.0, 10.0].
+    pub halt_sigma_cycles_per_rad_s: f64,
     /// Initial standard deviation of the load mass, relative to the configured mass. Default 0.5.
     /// Range [1e-4, 10.0].
     pub initial_mass_sigma_rel: f64,
@@ -401,6 +407,7 @@ impl Default for Tuning {
             command_jump_min_rad_s: 0.05,
             command_jump_rel_sigma: 0.2,
             command_jump_ring_n_per_m_s: 30.0,
+            halt_sigma_cycles_per_rad_s: 0.15,
         }
     }
 }
@@ -568,6 +575,7 @@ impl EstimatorParams {
             ("tuning.command_jump_min_rad_s", t.command_jump_min_rad_s, 1e-4, 1e3),
             ("tuning.command_jump_rel_sigma", t.command_jump_rel_sigma, 0.0, 10.0),
             ("tuning.command_jump_ring_n_per_m_s", t.command_jump_ring_n_per_m_s, 0.0, 1e6),
+            ("tuning.halt_sigma_cycles_per_rad_s", t.halt_sigma_cycles_per_rad_s, 0.0, 10.0),
         ] {
             check(f, v, lo, hi)?;
         }

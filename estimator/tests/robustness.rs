@@ -243,3 +243,32 @@ fn an_estop_halt_swings_the_estimate_too() {
         assert_eq!(r.counters.command_jumps, 0, "{name}: smooth commands are no impulses");
     }
 }
+
+/// An e-stop at the planner's drum speed: the rotors of HMCMs 1/2 overshoot the held field
+/// and land three cycles ahead. The step-loss detector does not watch an axis at rest, so the
+/// halt raises the suspicion itself; the tensions at rest find the offset and it snaps to the
+/// whole cycles lost. Without that the estimate kept the counts, 23 steps (about 5 mm) off.
+#[test]
+fn an_estop_at_speed_finds_the_steps_it_lost() {
+    let s = scenario("estop_at_speed").unwrap();
+    let (with, tr, _) = run_scenario(&cfg(), &s, true).unwrap();
+    let (without, _, _) = run_scenario_with(&cfg(), &s, false, |p| p.tuning.halt_sigma_cycles_per_rad_s = 0.0).unwrap();
+    let last = tr.last().unwrap();
+    let lost_rad = last.true_offset_rad[1];
+    eprintln!(
+        "e-stop at 20 rad/s: y lost {:.4} rad, estimated {:.4} rad; pos RMSE {:.3} mm ({:.3} mm without the halt's \
+         suspicion); flags {:?}",
+        lost_rad,
+        last.est.step_offset_rad[1],
+        with.pos_rmse_m * 1e3,
+        without.pos_rmse_m * 1e3,
+        last.est.flags
+    );
+    let cycle_rad = 8.0 * std::f64::consts::TAU / 400.0;
+    assert!(lost_rad > 2.5 * cycle_rad, "the halt loses cycles on the plant: {lost_rad}");
+    assert!((last.est.step_offset_rad[1] - lost_rad).abs() < 0.25 * cycle_rad);
+    assert!(last.est.flags.step_loss[1] && !last.est.flags.step_loss_suspected[1]);
+    assert!(with.counters.step_loss_confirmed >= 1);
+    // Measured: 2.76 mm against 21.3 mm.
+    assert!(with.pos_rmse_m < 4e-3 && without.pos_rmse_m > 4.0 * with.pos_rmse_m);
+}
