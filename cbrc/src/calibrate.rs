@@ -94,15 +94,24 @@ impl Record {
         Self { tension: BTreeMap::new(), swing: [Vec::new(), Vec::new()], last_motion_s: f64::NEG_INFINITY }
     }
 
-    /// A `hal/tension` message, filed under its cable.
+    /// A `hal/tension` message, filed under its cable at its time since `t0_ns`. A sample taken
+    /// before `t0_ns` is dropped: a live capture receives the samples the HAL publishes after it
+    /// subscribed, some taken before (filed at 0 they made a time series that does not increase).
     pub fn on_tension(&mut self, t0_ns: u64, m: &HalTension) {
+        let Some(dt_ns) = m.sample_t_ns.checked_sub(t0_ns) else {
+            return;
+        };
         let v = self.tension.entry(m.cable_code).or_default();
-        v.push((m.sample_t_ns.saturating_sub(t0_ns) as f64 * 1e-9, m.tension_n));
+        v.push((dt_ns as f64 * 1e-9, m.tension_n));
     }
 
-    /// An `estimator/state` message.
+    /// An `estimator/state` message, at its time since `t0_ns`; one from before `t0_ns` is
+    /// dropped, as a tension sample is.
     pub fn on_estimate(&mut self, t0_ns: u64, m: &EstimatorState) {
-        let t = m.t_ns.saturating_sub(t0_ns) as f64 * 1e-9;
+        let Some(dt_ns) = m.t_ns.checked_sub(t0_ns) else {
+            return;
+        };
+        let t = dt_ns as f64 * 1e-9;
         // 200 Hz is plenty for a swing below 2 Hz.
         if self.swing[0].last().is_none_or(|(tl, _)| t - tl >= 0.005 - 1e-9) {
             self.swing[0].push((t, m.swing_rad[0]));
@@ -110,7 +119,8 @@ impl Record {
         }
     }
 
-    /// A `hal/steps` message.
+    /// A `hal/steps` message. A motion before `t0_ns` counts as at `t0_ns` (the samples after
+    /// it may still hold the stop's transient).
     pub fn on_steps(&mut self, t0_ns: u64, m: &HalSteps) {
         if m.commanded_dalpha_rad_s.iter().any(|v| *v != 0.0) {
             self.last_motion_s = m.t_ns.saturating_sub(t0_ns) as f64 * 1e-9;
@@ -287,6 +297,8 @@ pub fn record_from_log(path: &std::path::Path) -> Result<(Record, Option<Recorde
             anyhow!("log {shown}: {text}")
         }
     })?;
+    // An unfinished log (the recorder still writing, or killed) is read up to its last flush.
+    crate::cmd_log::warn_unfinished(&summary);
     let recorded = summary.metadata.get(cbrc_recorder::META_CONFIG).map(|m| match m.get("toml") {
         Some(text) => RecordedConfig::Toml { text: text.clone(), path: m.get("path").cloned() },
         None => RecordedConfig::Prototype,
@@ -534,6 +546,33 @@ mod tests {
         }
         assert!(n as f64 * CONTROL_DT_S > hold_s);
         (rec, truth)
+    }
+
+    /// Tester's finding (2026-12-25): a live capture subscribes at `t0` and then receives
+    /// samples taken before it (published late); filed at 0 they made the cell's series not a
+    /// time series ("time of sample 1 does not increase"), and the cell was dropped. They are
+    /// dropped instead, as estimates from before `t0` are.
+    #[test]
+    fn samples_taken_before_the_capture_began_are_dropped() {
+        let t0 = 5_000_000_000u64;
+        let mut rec = Record::new();
+        let ms = 1_000_000u64;
+        for k in 0..40u64 {
+            // 100 Hz samples from 0.2 s before t0 to 0.2 s after.
+            let t = t0 - 200 * ms + 10 * ms * k;
+            let s = HalTension { sample_t_ns: t, cable_code: 11, tension_n: 10.0 + k as f64, ..Default::default() };
+            rec.on_tension(t0, &s);
+            rec.on_estimate(t0, &EstimatorState { t_ns: t, swing_rad: [0.01, 0.02], ..Default::default() });
+        }
+        let v = &rec.tension[&11];
+        assert_eq!(v.len(), 20, "the 20 samples from t0 on: {v:?}");
+        assert_eq!(v[0], (0.0, 30.0));
+        assert!(v.windows(2).all(|w| w[1].0 > w[0].0), "times increase: {v:?}");
+        let (t, y) = segment(v, 0.0);
+        let fit = crate::swing_id::fit_damped_sinusoid(&t, &y, 0.5, true);
+        assert!(!fit.as_ref().is_err_and(|e| e.to_string().contains("does not increase")), "{fit:?}");
+        assert!(rec.swing[0].iter().all(|(t, _)| *t >= 0.0) && rec.swing[0].windows(2).all(|w| w[1].0 > w[0].0));
+        assert_eq!(rec.swing[0].len(), 20);
     }
 
     #[test]

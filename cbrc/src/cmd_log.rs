@@ -101,9 +101,18 @@ pub fn progress(total: u64, what: &str, quiet: bool) -> indicatif::ProgressBar {
     bar
 }
 
+/// The shortest span of a topic's messages (s) over which `info` gives a rate.
+const RATE_MIN_SPAN_S: f64 = 1.0;
+
+/// A topic's message rate (Hz): `None` (`-` in the text, null in the JSON) for fewer than two
+/// messages or messages within less than [`RATE_MIN_SPAN_S`], where a rate means nothing
+/// (`planner/params`' 11 messages sent within microseconds at start-up read 1.46 MHz).
 fn rate_hz(t: &TopicSummary) -> Option<f64> {
     match (t.first_log_time, t.last_log_time) {
-        (Some(a), Some(b)) if b > a && t.count > 1 => Some((t.count - 1) as f64 / ((b - a) as f64 * 1e-9)),
+        (Some(a), Some(b)) if b > a && t.count > 1 => {
+            let span_s = (b - a) as f64 * 1e-9;
+            (span_s >= RATE_MIN_SPAN_S).then(|| (t.count - 1) as f64 / span_s)
+        }
         _ => None,
     }
 }

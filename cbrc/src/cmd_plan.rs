@@ -191,6 +191,8 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
             "scp_iterations": plan.scp_iterations,
         },
     });
+    // On stderr whichever the output: stdout stays one JSON object with --json.
+    let warning = low_tension_warning(cfg, &planner, mode, &plant)?;
     if args.json {
         println!("{value}");
     } else {
@@ -209,9 +211,9 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
             plant.min_tension_n,
             plant.max_tension_n
         );
-        if let Some(warning) = low_tension_warning(cfg, &planner, mode, &plant)? {
-            eprintln!("{warning}");
-        }
+    }
+    if let Some(warning) = warning {
+        eprintln!("{warning}");
     }
     match failure {
         Some(e) => Err(e),

@@ -379,7 +379,7 @@ fn tension(a: &TensionArgs) -> Result<()> {
         t1.push(a1);
         t2.push(a2);
     }
-    if let Some(p) = &a.plot {
+    let failure = a.plot.as_ref().and_then(|p| {
         LinePlot {
             title: &format!("Static cable tensions over the span, d = {d:.3} (paper Fig. 7)"),
             x_label: "s = (x + c_d) / (2 c_d)  [-]",
@@ -395,8 +395,10 @@ fn tension(a: &TensionArgs) -> Result<()> {
                 },
             ],
         }
-        .write_svg_output(p)?;
-    }
+        .write_svg_output(p)
+        .err()
+        .map(|e| crate::outputs::not_written("--plot", e))
+    });
     let (mx, smx) = max_t1(d, 2000)?;
     emit(a.common.json, json!({ "d": d, "s": s, "t1": t1, "t2": t2 }), || {
         format!(
@@ -407,7 +409,7 @@ fn tension(a: &TensionArgs) -> Result<()> {
             normalized_tensions(0.5, d).map(|t| t.0).unwrap_or(f64::NAN)
         )
     });
-    Ok(())
+    failure.map_or(Ok(()), Err)
 }
 
 fn tension_sweep(a: &TensionSweepArgs) -> Result<()> {
@@ -429,7 +431,7 @@ fn tension_sweep(a: &TensionSweepArgs) -> Result<()> {
     }
     // Where the maximum's position jumps to the span end.
     let jump = ds.iter().zip(&s_at).find(|(_, &s)| s == 0.0).map(|(&d, _)| d);
-    if let Some(p) = &a.plot {
+    let failure = a.plot.as_ref().and_then(|p| {
         LinePlot {
             title: "Maximum of T1 over the span, and its position (paper Fig. 8)",
             x_label: "d = d_L / (2 c_d)  [-]",
@@ -442,8 +444,10 @@ fn tension_sweep(a: &TensionSweepArgs) -> Result<()> {
                 },
             ],
         }
-        .write_svg_output(p)?;
-    }
+        .write_svg_output(p)
+        .err()
+        .map(|e| crate::outputs::not_written("--plot", e))
+    });
     let d_star = critical_depth_ratio();
     emit(
         a.common.json,
@@ -466,7 +470,7 @@ fn tension_sweep(a: &TensionSweepArgs) -> Result<()> {
             out
         },
     );
-    Ok(())
+    failure.map_or(Ok(()), Err)
 }
 
 /// The output formats of `design vrd`, by file extension.
@@ -529,9 +533,12 @@ fn vrd(a: &VrdArgs) -> Result<()> {
         DrumFormat::Dxf => to_dxf(&helix_centreline(&profile, m.groove_pitch_m)?)?,
         DrumFormat::Svg => to_svg(&profile, 900)?,
     };
-    crate::outputs::write_output(&a.out, || {
+    // Write the file, then print the results whatever happened to it, then report a failure.
+    let failure = crate::outputs::write_output(&a.out, || {
         std::fs::write(&a.out, text).with_context(|| format!("cannot write {}", a.out.display()))
-    })?;
+    })
+    .err()
+    .map(|e| crate::outputs::not_written("--out", e));
     let turns = (alpha_end - alpha_start) / std::f64::consts::TAU;
     let (f_lo, f_hi) = covering.or(feasible.largest()).unwrap_or((f64::NAN, f64::NAN));
     emit(
@@ -549,13 +556,14 @@ fn vrd(a: &VrdArgs) -> Result<()> {
         }),
         || {
             format!(
-                "axis {} VRD ({} arcs): alpha {:.4} to {:.4} rad ({:.2} turns, feasible {:.4} to {:.4} rad), surface radius {:.2} to {:.2} mm, {:.4} m of cable wound; round trip max rel. error {:.2e}; arcs neglected vs exact differ by up to {:.3} mm; wrote {}",
+                "axis {} VRD ({} arcs): alpha {:.4} to {:.4} rad ({:.2} turns, feasible {:.4} to {:.4} rad), surface radius {:.2} to {:.2} mm, {:.4} m of cable wound; round trip max rel. error {:.2e}; arcs neglected vs exact differ by up to {:.3} mm; {} {}",
                 axis.name(), if a.exact_arcs { "exact" } else { "neglected" }, alpha_start, alpha_end, turns, f_lo, f_hi,
-                r_min * 1e3, r_max * 1e3, rt.wound_m, rt.max_rel_err, arcs_diff_m * 1e3, a.out.display()
+                r_min * 1e3, r_max * 1e3, rt.wound_m, rt.max_rel_err, arcs_diff_m * 1e3,
+                if failure.is_some() { "could not write" } else { "wrote" }, a.out.display()
             )
         },
     );
-    Ok(())
+    failure.map_or(Ok(()), Err)
 }
 
 fn errors(a: &ErrorsArgs) -> Result<()> {
@@ -611,7 +619,7 @@ fn errors(a: &ErrorsArgs) -> Result<()> {
     } else {
         "no compensated point, so no compensated sag".to_string()
     };
-    if let Some(p) = &a.plot {
+    let failure = a.plot.as_ref().and_then(|p| {
         LinePlot {
             title: &format!("Accuracy errors from cable stretch, axis {} (paper Fig. 10)", axis.name()),
             x_label: "s = (x + c_d) / (2 c_d)  [-]",
@@ -621,8 +629,10 @@ fn errors(a: &ErrorsArgs) -> Result<()> {
                 Series { name: "Λy (vertical)".into(), points: rows.iter().map(|r| (r[0], r[3] * 1e3)).collect() },
             ],
         }
-        .write_svg_output(p)?;
-    }
+        .write_svg_output(p)
+        .err()
+        .map(|e| crate::outputs::not_written("--plot", e))
+    });
     emit(
         a.common.json,
         json!({
@@ -641,7 +651,7 @@ fn errors(a: &ErrorsArgs) -> Result<()> {
             )
         },
     );
-    Ok(())
+    failure.map_or(Ok(()), Err)
 }
 
 /// `design taut`: where the steppers' single steps leave every cable taut.
@@ -725,7 +735,7 @@ fn taut(a: &TautArgs) -> Result<()> {
             series.push(Series { name: format!("{}: plant, lowest after one step", axis.name()), points: plant_curve });
         }
     }
-    if let Some(path) = &a.plot {
+    let failure = a.plot.as_ref().and_then(|path| {
         let (lo, hi) = (
             m.axis(Axis::X).working_min_m.min(m.axis(Axis::Y).working_min_m),
             m.axis(Axis::X).working_max_m.max(m.axis(Axis::Y).working_max_m),
@@ -738,8 +748,10 @@ fn taut(a: &TautArgs) -> Result<()> {
             y_label: "tension  [N]",
             series,
         }
-        .write_svg_output(path)?;
-    }
+        .write_svg_output(path)
+        .err()
+        .map(|e| crate::outputs::not_written("--plot", e))
+    });
     let as_json = |b: Option<[[f64; 2]; 2]>| b.map(|[x, y]| json!({ "x": x, "y": y }));
     let swing_free = planner.taut_box_for_m(PlanMode::SwingFree)?;
     let robust = planner.taut_box_for_m(PlanMode::Robust)?;
@@ -778,7 +790,7 @@ fn taut(a: &TautArgs) -> Result<()> {
         }),
         || text,
     );
-    Ok(())
+    failure.map_or(Ok(()), Err)
 }
 
 /// The cable with the lowest of six tensions (plant order) and that tension (the first of equals).
@@ -960,7 +972,7 @@ fn resonance(a: &ResonanceArgs) -> Result<()> {
     }
     text += "The cables ring in modes of some 15-30 Hz; a motor stepping near a mode's frequency (or a simple \
              fraction of it) pumps it step after step. A trajectory should pass through those rates, not cruise at them.";
-    if let Some(path) = &a.plot {
+    let failure = a.plot.as_ref().and_then(|path| {
         series.push(Series { name: "tension_min_n".into(), points: vec![(0.0, tmin), (rates[rates.len() - 1], tmin)] });
         LinePlot {
             title: "The lowest cable tension while one motor steps steadily",
@@ -968,8 +980,10 @@ fn resonance(a: &ResonanceArgs) -> Result<()> {
             y_label: "tension  [N]",
             series,
         }
-        .write_svg_output(path)?;
-    }
+        .write_svg_output(path)
+        .err()
+        .map(|e| crate::outputs::not_written("--plot", e))
+    });
     emit(
         a.common.json,
         json!({
@@ -981,7 +995,7 @@ fn resonance(a: &ResonanceArgs) -> Result<()> {
         }),
         || text,
     );
-    Ok(())
+    failure.map_or(Ok(()), Err)
 }
 
 fn observability(a: &ObservabilityArgs) -> Result<()> {
@@ -1038,6 +1052,7 @@ fn observability(a: &ObservabilityArgs) -> Result<()> {
         "unobservable": r.unobservable(),
         "weak": r.weak(),
     });
-    emit(a.common.json, value, || r.text());
+    // The report's text ends with a newline, as println! adds one.
+    emit(a.common.json, value, || r.text().trim_end().to_string());
     Ok(())
 }

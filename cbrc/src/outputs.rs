@@ -108,6 +108,12 @@ pub fn check_outputs(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Res
     check_distinct_outputs(outputs)
 }
 
+/// The error of an output `opt` that could not be written, reported after the command has
+/// printed its results (a failure of the machine, exit 1: the cause stays in the chain).
+pub fn not_written(opt: &str, e: anyhow::Error) -> anyhow::Error {
+    e.context(format!("{opt} not written (the results are printed on stdout)"))
+}
+
 /// Writes an output with `write`, which writes `path`, so that `path` ends with either all of
 /// the new content or what it held before:
 ///

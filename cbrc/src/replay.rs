@@ -4,7 +4,8 @@
 //! fixes — and compares the result with the estimates recorded in the log (bit for bit, and in
 //! position) and with `sim/truth` where the log has it. Deterministic: the same log and
 //! configuration give byte-identical output. `--realtime` republishes the sensor topics into
-//! a running stack through iceoryx2 instead, at the log's pace times `--rate`. A damaged log is
+//! a running estimator through iceoryx2 instead, at the log's pace times `--rate` (not where a
+//! HAL publishes them: the estimator would mix the two). A damaged log is
 //! refused, naming its damaged parts and `cbrc log recover`; an unfinished one is replayed up
 //! to its last chunk, with a warning on stderr (see [`crate::cmd_log`]).
 //!
@@ -64,8 +65,9 @@ pub struct ReplayArgs {
     /// recorded in the log.
     #[arg(long, value_name = "FILE")]
     pub estimator_config: Option<PathBuf>,
-    /// Republish the sensor topics into a running stack (instance `--instance`) through
-    /// iceoryx2 at the log's pace, instead of running the estimator here.
+    /// Republish the sensor topics into a running estimator (instance `--instance`, where no
+    /// HAL publishes hal/steps) through iceoryx2 at the log's pace, instead of running the
+    /// estimator here.
     #[arg(long)]
     pub realtime: bool,
     /// Pace of `--realtime` relative to the log (2 = twice as fast); 0.01 to 1000.
@@ -510,9 +512,12 @@ fn instance_of(steps_topic: &str) -> String {
         .to_string()
 }
 
-/// Comparison accumulators.
+/// Comparison accumulators, and the output's write failure.
 #[derive(Default)]
 struct Compare {
+    /// The first failure to create or write `-o` (the replay goes on without the output, so
+    /// its results are printed before the failure is reported).
+    write_failure: Option<anyhow::Error>,
     compared: u64,
     identical: u64,
     pos_max_abs_m: f64,
@@ -631,8 +636,8 @@ struct Pending {
 #[allow(clippy::large_enum_variant)]
 enum Job {
     /// The parameters the filter started with (the reporting side builds its [`Reporter`] of
-    /// them), and the output file.
-    Start(Box<(EstimatorParams, Option<Output>)>),
+    /// them), and the output file (or why it could not be created).
+    Start(Box<(EstimatorParams, Option<Result<Output>>)>),
     Tension(HalTension),
     Steps(HalSteps),
     /// An estimate due, with the recorded estimate and the true state of its time.
@@ -645,7 +650,9 @@ enum Job {
 
 /// The reporting side of a replay: makes the estimates' messages ([`DueState::message`]),
 /// compares them with the recorded and true ones, writes the output. The pipelined replay
-/// runs it on a thread of its own; what it computes depends only on the jobs' order.
+/// runs it on a thread of its own; what it computes depends only on the jobs' order. An output
+/// that cannot be created or written is dropped, its failure kept ([`Compare::write_failure`]),
+/// and the replay goes on.
 #[derive(Default)]
 struct Reporting {
     reporter: Option<Reporter>,
@@ -661,29 +668,38 @@ impl Reporting {
                 Job::Start(b) => {
                     let (params, out) = *b;
                     self.reporter = Some(Reporter::new(params).map_err(|e| anyhow!("estimator parameters: {e}"))?);
-                    self.out = out;
+                    self.out = out.and_then(|o| self.written(o));
                 }
-                Job::Tension(t) => {
-                    if let Some(o) = self.out.as_mut() {
-                        o.write(OUT_TENSION, t.t_ns, t.seq, &t)?;
-                    }
-                }
-                Job::Steps(st) => {
-                    if let Some(o) = self.out.as_mut() {
-                        o.write(OUT_STEPS, st.t_ns, st.seq, &st)?;
-                    }
-                }
+                Job::Tension(t) => self.write(OUT_TENSION, t.t_ns, t.seq, &t),
+                Job::Steps(st) => self.write(OUT_STEPS, st.t_ns, st.seq, &st),
                 Job::State { due, recorded, truth } => {
                     let reporter = self.reporter.as_ref().ok_or_else(|| anyhow!("an estimate before the start"))?;
                     let state = due.message(reporter);
-                    if let Some(o) = self.out.as_mut() {
-                        o.write(OUT_STATE, state.t_ns, state.seq, &state)?;
-                    }
+                    self.write(OUT_STATE, state.t_ns, state.seq, &state);
                     self.compare(&state, recorded.as_ref(), truth.as_ref());
                 }
             }
         }
         Ok(())
+    }
+
+    /// The value of `result`; its error kept as the write failure (the first one only).
+    fn written<T>(&mut self, result: Result<T>) -> Option<T> {
+        match result {
+            Ok(v) => Some(v),
+            Err(e) => {
+                self.cmp.write_failure.get_or_insert(e);
+                None
+            }
+        }
+    }
+
+    /// Writes `msg` to the output, if any; a failure drops the output.
+    fn write<T: Recordable>(&mut self, topic_index: usize, t_ns: u64, seq: u64, msg: &T) {
+        if let Some(mut o) = self.out.take() {
+            let result = o.write(topic_index, t_ns, seq, msg);
+            self.out = self.written(result).map(|()| o);
+        }
     }
 
     fn compare(&mut self, state: &EstimatorState, recorded: Option<&RecordedState>, truth: Option<&TruthPoint>) {
@@ -709,15 +725,15 @@ impl Reporting {
         }
     }
 
-    /// Finishes the output file with the replay's counts.
-    fn finish(&mut self, estimates: u64, messages: u64) -> Result<()> {
+    /// Finishes the output file with the replay's counts (a failure is kept as the others).
+    fn finish(&mut self, estimates: u64, messages: u64) {
         if let Some(o) = self.out.take() {
             let mut stats = BTreeMap::new();
             stats.insert("estimates".to_string(), estimates.to_string());
             stats.insert("messages".to_string(), messages.to_string());
-            o.writer.finish(stats)?;
+            let result = o.writer.finish(stats).map_err(anyhow::Error::from);
+            self.written(result);
         }
-        Ok(())
     }
 }
 
@@ -762,7 +778,7 @@ impl<'a> Lockstep<'a> {
         let out = match &self.args.out {
             Some(p) => {
                 let instance = q.steps_topic.as_deref().map_or_else(|| instance_of(""), instance_of);
-                Some(Output::create(p, &instance, &self.args.log, &source)?)
+                Some(Output::create(p, &instance, &self.args.log, &source))
             }
             None => None,
         };
@@ -882,7 +898,7 @@ impl<'a> Lockstep<'a> {
 
     /// The report, with the comparison of `reporting` (which has run every job).
     fn finish(self, q: &Inputs, mut reporting: Reporting, wall0: Instant) -> Result<(ReplayReport, Compare)> {
-        reporting.finish(self.estimates, self.messages)?;
+        reporting.finish(self.estimates, self.messages);
         let wall_s = wall0.elapsed().as_secs_f64();
         let log_s = q.log_s();
         let source = match self.params_source {
@@ -1134,11 +1150,30 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         let inputs = read_buffered(&a.log, true)?;
         return realtime(a, &inputs, wall0);
     }
-    // A failed replay leaves no unfinished output (the output did not exist: checked above).
-    let (report, cmp, _) = match &a.out {
-        Some(o) => crate::outputs::write_output(o, || replay_lockstep(a))?,
-        None => replay_lockstep(a)?,
+    // A failed replay leaves no unfinished output (the output did not exist: checked above). A
+    // replay whose output could not be written prints its results, then reports the output.
+    let (report, cmp, failure) = match &a.out {
+        Some(o) => {
+            let mut replayed = None;
+            let written = crate::outputs::write_output(o, || {
+                let (report, mut cmp, _) = replay_lockstep(a)?;
+                let failure = cmp.write_failure.take();
+                replayed = Some((report, cmp));
+                failure.map_or(Ok(()), Err)
+            });
+            match (replayed, written) {
+                (Some((report, cmp)), written) => (report, cmp, written.err()),
+                (None, written) => {
+                    return Err(written.err().unwrap_or_else(|| anyhow!("the replay ended without a result")))
+                }
+            }
+        }
+        None => {
+            let (report, cmp, _) = replay_lockstep(a)?;
+            (report, cmp, None)
+        }
     };
+    let failure = failure.map(|e| crate::outputs::not_written("-o", e));
     if let Some((_, seq)) = cmp.first_compared.filter(|f| f.1 != 1) {
         eprintln!(
             "note: the log begins after the recorded estimator started (its first estimate here is number {seq}): \
@@ -1180,7 +1215,7 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         v["vs_truth"] = vs_truth.unwrap_or(serde_json::Value::Null);
         v["out"] = a.out.as_ref().map_or(serde_json::Value::Null, |o| o.display().to_string().into());
         println!("{v}");
-        return Ok(());
+        return failure.map_or(Ok(()), Err);
     }
     println!(
         "replayed {} messages ({:.1} s of log) in {:.3} s: {:.0}x real time; {} estimates (parameters: {})",
@@ -1210,17 +1245,28 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             (cmp.truth_swing_se / cmp.truth_n as f64).sqrt()
         );
     }
-    if let Some(o) = &a.out {
+    if let Some(o) = a.out.as_ref().filter(|_| failure.is_none()) {
         println!("replayed estimates -> {}", o.display());
     }
-    Ok(())
+    failure.map_or(Ok(()), Err)
 }
 
-/// `--realtime`: publishes the sensor topics (and `sim/truth`) into a running stack at the
-/// log's pace, each cycle's samples before its step message as the HAL does.
+/// `--realtime`: publishes the sensor topics (and `sim/truth`) into a running estimator at the
+/// log's pace, each cycle's samples before its step message as the HAL does. Refused where a
+/// HAL publishes `hal/steps` (the live estimator would mix the log's messages, with their old
+/// time stamps, into the HAL's) and where nothing subscribes to it.
 fn realtime(a: &ReplayArgs, inputs: &Inputs, wall0: Instant) -> Result<()> {
     let instance = cbrc_ipc::instance(a.instance.as_deref())?;
     let node = cbrc_ipc::node("cbrc-replay")?;
+    // A HAL publishing there: the estimator would take the log's old samples with the live ones.
+    if cbrc_ipc::publisher_count::<HalSteps>(&node, &instance, topic::HAL_STEPS)? > 0 {
+        bail!(
+            "a HAL publishes {} on instance {instance} (its stack is running): the estimator there would take the \
+             log's sensor data, with their old time stamps, among the live ones; replay into an instance of its own \
+             with a lone estimator (cbrc-estimator --instance NAME)",
+            topic::HAL_STEPS
+        );
+    }
     let pub_steps = cbrc_ipc::publisher::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
     let pub_tension = cbrc_ipc::publisher::<HalTension>(&node, &instance, topic::HAL_TENSION)?;
     let pub_truth = cbrc_ipc::publisher::<SimTruth>(&node, &instance, topic::SIM_TRUTH)?;

@@ -387,6 +387,10 @@ fn observability_reports_what_each_placement_cannot_see() {
     let text = cbrc(&["design", "observability", "--cable", "hmcm3.cable1"]);
     assert!(text.status.success());
     assert!(String::from_utf8_lossy(&text.stdout).contains("unobservable: alpha_y, step_offset_y"));
+    // Tester's finding (2026-12-25): the text ended with an empty line.
+    let text = cbrc(&["design", "observability", "--cable", "hmcm1.cable1"]);
+    let stdout = String::from_utf8_lossy(&text.stdout);
+    assert!(stdout.ends_with('\n') && !stdout.ends_with("\n\n"), "one newline at the end: {stdout:?}");
 
     assert_input_error(&["design", "observability", "--cable", "hmcm4.cable1"], "hmcm4.cable1");
     assert_input_error(&["design", "observability", "--cable", "hmcm1.cable1", "--cable", "hmcm1.cable1"], "twice");

@@ -7,7 +7,17 @@ use common::{cbrc, json};
 
 #[test]
 fn eval_json_has_the_issue_keys_and_a_detected_slip() {
-    let v = json(&["eval", "estimator", "--scenario", "step_loss", "--json"]);
+    // Tester's finding (2026-12-25): the detection time read 38.000000000000256 ms; milliseconds
+    // are rounded to 1e-6 ms in the JSON.
+    let out = cbrc(&["eval", "estimator", "--scenario", "step_loss", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let key = "\"step_loss_detect_ms\":";
+    let at = text.find(key).expect("step_loss_detect_ms") + key.len();
+    let number: String = text[at..].chars().take_while(|c| c.is_ascii_digit() || *c == '.').collect();
+    let decimals = number.split('.').nth(1).map_or(0, str::len);
+    assert!(!number.is_empty() && decimals <= 6, "step_loss_detect_ms = {number}");
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     let list = v["scenarios"].as_array().expect("scenarios");
     assert_eq!(list.len(), 1);
     let s = &list[0];

@@ -297,6 +297,80 @@ fn foreign_truncated_and_corrupted_files_give_clear_errors() {
     );
 }
 
+/// Tester's finding (2026-12-25): `replay --realtime` into a stack whose HAL runs published the
+/// log's sensor data, old time stamps and all, into the live estimator (thousands of time
+/// regressions in the stack's log). Refused, exit 2, naming the instance and the HAL.
+#[test]
+fn realtime_replay_refuses_an_instance_whose_hal_publishes_steps() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("short.mcap");
+    json(&["bench", "replay", "--minutes", "0.1", "--runs", "1", "--keep", log.to_str().unwrap(), "--json"]);
+    let stack = Stack::start("rthal");
+    let node = cbrc_ipc::node(&format!("e2e-rthal-observer-{}", std::process::id())).unwrap();
+    let steps = cbrc_ipc::publisher_count::<cbrc_shm_schema::HalSteps>(
+        &node,
+        &stack.instance,
+        cbrc_shm_schema::topic::HAL_STEPS,
+    )
+    .unwrap();
+    assert_eq!(steps, 1, "the HAL publishes hal/steps");
+    drop(node);
+    let args = stack.args(&["replay", log.to_str().unwrap(), "--realtime", "--rate", "1000"]);
+    let out = cbrc(&args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("a HAL publishes hal/steps on instance {} (its stack is running)", stack.instance)),
+        "{err}"
+    );
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(out.stdout.is_empty());
+}
+
+/// Tester's finding (2026-12-25): `log info` gave `planner/params` (11 messages sent within
+/// microseconds at start-up) a rate of 1461347.4 Hz. A rate is given for two messages or more
+/// over 1 s or more; otherwise `-` in the text, null in the JSON.
+#[test]
+fn log_info_gives_a_rate_only_over_a_second_or_more() {
+    use cbrc_recorder::topics::TopicSpec;
+    use cbrc_shm_schema::{HalStatus, HalSteps};
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("rates.mcap");
+    let specs = [
+        TopicSpec::of::<HalSteps>("burst"),
+        TopicSpec::of::<HalStatus>("steady"),
+        TopicSpec::of::<HalStatus>("single"),
+    ];
+    let mut w = cbrc_recorder::LogWriter::create(&log, false, "t", &specs, Default::default()).unwrap();
+    let data = |bytes: &[u8]| [&cbrc_recorder::CDR_HEADER[..], bytes].concat();
+    let t0 = 1_000_000_000u64;
+    for k in 0..11u64 {
+        let s = HalSteps { t_ns: t0 + 700 * k, seq: k, ..Default::default() };
+        w.write(0, k as u32, s.t_ns, s.t_ns, &data(cbrc_recorder::wire::as_bytes(&s))).unwrap();
+    }
+    for k in 0..21u64 {
+        let t = t0 + 100_000_000 * k;
+        w.write(1, k as u32, t, t, &data(cbrc_recorder::wire::as_bytes(&HalStatus::default()))).unwrap();
+    }
+    w.write(2, 0, t0, t0, &data(cbrc_recorder::wire::as_bytes(&HalStatus::default()))).unwrap();
+    w.finish(Default::default()).unwrap();
+    let log_s = log.to_str().unwrap();
+    let info = json(&["log", "info", log_s, "--json"]);
+    assert_eq!(count(&info, "burst"), 11, "{info}");
+    assert!(topic(&info, "burst")["rate_hz"].is_null(), "{info}");
+    assert!(topic(&info, "single")["rate_hz"].is_null(), "{info}");
+    assert!((rate(&info, "steady") - 10.0).abs() < 1e-9, "{info}");
+    let out = cbrc(&["log", "info", log_s]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    let row = |name: &str| {
+        text.lines().find(|l| l.split_whitespace().next() == Some(&format!("cbrc/t/{name}"))).unwrap_or("").to_string()
+    };
+    assert_eq!(row("burst").split_whitespace().nth(3), Some("-"), "{text}");
+    assert_eq!(row("steady").split_whitespace().nth(3), Some("10.0"), "{text}");
+}
+
 /// `cbrc bench replay --keep` never replaces a file, and a run leaves no temporary directory.
 #[test]
 fn bench_replay_keeps_only_new_files_and_cleans_up() {
@@ -512,6 +586,19 @@ fn damaged_and_unfinished_logs_are_reported_refused_and_recovered() {
         if args[1] == "export" {
             let e: Value = serde_json::from_slice(&out.stdout).unwrap();
             assert_eq!(e["complete"].as_bool(), Some(complete), "{e}");
+        }
+    }
+    // Tester's finding (2026-12-25): `calibrate swing` read an unfinished log without a word. It
+    // warns as the others do (this log holds no free swing: the fit then fails, after the warning).
+    for (log, complete) in [(cut.as_str(), false), (log_s, true)] {
+        let out = cbrc(&["calibrate", "swing", log, "--json"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning:")).collect();
+        if complete {
+            assert!(warnings.is_empty(), "{log}: {err}");
+        } else {
+            assert_eq!(warnings.len(), 1, "{log}: {err}");
+            assert!(warnings[0].contains("is unfinished (no summary/footer): read "), "{err}");
         }
     }
 }

@@ -1,9 +1,9 @@
 //! The commands' output files: an output is refused before the work when it is one of the
 //! command's inputs (the same file by any name: symlink, hard link, `./`) or another of its
 //! outputs, with one line and exit code 2, the input left as it was; `cbrc log recover` refuses
-//! an existing output the same way; `cbrc plan` prints its results when a file cannot be
-//! written; a write that fails leaves no partial file the command created, and a file it
-//! rewrote holds what it held before.
+//! an existing output the same way; `cbrc plan`, `cbrc design` and `cbrc replay` print their
+//! results when a file cannot be written; a write that fails leaves no partial file the command
+//! created, and a file it rewrote holds what it held before.
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -220,6 +220,51 @@ fn plan_prints_its_results_when_a_file_cannot_be_written() {
     assert_refused(&args, &cbrc_in(d, &args), &["--plot p", "is a directory"]);
 }
 
+/// Tester's finding (2026-12-25): a `cbrc design` command whose file could not be written (on a
+/// full disk: a symlink to /dev/full) printed only the error; it prints its results (the JSON
+/// object, or the text), then reports the file, exit 1, as `cbrc plan` does.
+#[test]
+fn design_prints_its_results_when_a_file_cannot_be_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for name in ["full.svg", "full.csv"] {
+        std::os::unix::fs::symlink("/dev/full", d.join(name)).unwrap();
+    }
+    let plot = ["--plot", "full.svg"];
+    let cases: [(&[&str], &[&str]); 6] = [
+        (&["design", "tension"], &plot),
+        (&["design", "tension-sweep", "--steps", "4"], &plot),
+        (&["design", "errors", "--points", "3"], &plot),
+        (&["design", "taut", "--points", "2"], &plot),
+        (&["design", "resonance", "--max-rate", "4", "--rate-step", "2"], &plot),
+        (&["design", "vrd", "--points", "200"], &["--out", "full.csv"]),
+    ];
+    for (command, output) in cases {
+        for json in [true, false] {
+            let mut args = command.to_vec();
+            args.extend(output);
+            if json {
+                args.push("--json");
+            }
+            let out = cbrc_in(d, &args);
+            let err = stderr(&out);
+            assert_eq!(out.status.code(), Some(1), "cbrc {args:?}: {err}");
+            let opt = output[0];
+            assert!(err.contains(&format!("{opt} not written (the results are printed on stdout)")), "{err}");
+            assert!(err.contains("No space left on device"), "{err}");
+            assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+            let stdout = String::from_utf8_lossy(&out.stdout);
+            if json {
+                let v: Value =
+                    serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{args:?}: not JSON: {e}: {stdout}"));
+                assert!(v.is_object(), "{v}");
+            } else {
+                assert!(!stdout.trim().is_empty() && !stdout.trim_start().starts_with('{'), "{args:?}: {stdout}");
+            }
+        }
+    }
+}
+
 /// F11: a write that fails part way (here a file-size limit, as a full disk) removes the partial
 /// file the command created, so "not written" is true; the results are still printed.
 #[test]
@@ -240,6 +285,30 @@ fn a_failed_write_leaves_no_partial_file() {
         assert_eq!(out.status.code(), Some(1), "cbrc {args:?}: {err}");
         assert!(err.contains("File too large"), "cbrc {args:?}: {err}");
         assert!(!d.join(file).exists(), "cbrc {args:?}: a partial {file} was left");
+    }
+    // Tester's finding (2026-12-25): `replay -o` printed only the error; it prints its results
+    // (the text, or the JSON object), then reports the file. (`-o` must be a new file, so a
+    // full disk is the file-size limit here, not /dev/full.)
+    for json in [false, true] {
+        let mut args = vec!["replay", "b.mcap", "-o", "r.mcap"];
+        if json {
+            args.push("--json");
+        }
+        let out = cbrc_in_small_fs(d, 8, &args);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(1), "cbrc {args:?}: {err}");
+        assert!(err.contains("-o not written (the results are printed on stdout)"), "{err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        if json {
+            let v: Value = serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("not JSON: {e}: {stdout}"));
+            assert!(v["estimates"].as_u64().is_some_and(|n| n > 0), "{v}");
+            assert_eq!(v["vs_recorded"]["identical"], v["vs_recorded"]["compared"], "{v}");
+        } else {
+            assert!(stdout.starts_with("replayed ") && stdout.contains("bit-identical"), "{stdout}");
+            assert!(!stdout.contains("replayed estimates ->"), "not written: {stdout}");
+        }
+        assert!(!d.join("r.mcap").exists(), "cbrc {args:?}: a partial r.mcap was left");
     }
     // A file that existed keeps what it held.
     std::fs::write(d.join("keep.csv"), "old\n").unwrap();

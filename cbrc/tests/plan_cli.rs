@@ -115,7 +115,14 @@ fn a_cable_below_the_margin_on_the_plant_is_warned_of() {
     let err = String::from_utf8_lossy(&text.stderr);
     assert!(err.contains("warning: on the plant, cable hmcm3.cable"), "{err}");
     assert!(err.contains("step_ripple_factor") && err.contains("x in ["), "{err}");
-    let v = json(&[&args[..], &["--json"]].concat());
+    // With --json too (tester, 2026-12-25: it was dropped), on stderr: stdout is the JSON alone.
+    let out = cbrc(&[&args[..], &["--json"]].concat());
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("warning: on the plant, cable hmcm3.cable"), "--json: {err}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(stdout.trim_end().lines().count(), 1, "{stdout}");
+    let v: Value = serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("not JSON: {e}: {stdout}"));
     assert!(num(&v, &["min_tension_n"]) < 0.5, "{v}");
     assert!(v["min_tension_cable"].as_str().unwrap().starts_with("hmcm3"));
     // And only then: a move whose cables stay above the margin prints nothing on stderr.

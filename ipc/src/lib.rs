@@ -149,6 +149,17 @@ pub fn subscriber_count<T: Debug + ZeroCopySend + Message>(
     Ok(service_of::<T>(node, instance, topic)?.dynamic_config().number_of_subscribers())
 }
 
+/// How many publishers `cbrc/<instance>/<topic>` has now (those of dead processes cleaned up
+/// first), the caller's own included: on `hal/steps`, one says a HAL runs there.
+pub fn publisher_count<T: Debug + ZeroCopySend + Message>(
+    node: &CbrcNode,
+    instance: &str,
+    topic: &str,
+) -> Result<usize, IpcError> {
+    cleanup_dead_nodes(node);
+    Ok(service_of::<T>(node, instance, topic)?.dynamic_config().number_of_publishers())
+}
+
 /// A subscriber of `T` on `cbrc/<instance>/<topic>`.
 pub fn subscriber<T: Debug + ZeroCopySend + Message>(
     node: &CbrcNode,
