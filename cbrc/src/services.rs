@@ -30,9 +30,9 @@ pub struct InstallArgs {
     /// Write the unit files into this directory instead.
     #[arg(long, value_name = "DIR")]
     dir: Option<PathBuf>,
-    /// Instance name of the installed stack.
-    #[arg(long, default_value = "crane0")]
-    instance: String,
+    /// Instance name of the installed stack; default $CBRC_INSTANCE or crane0.
+    #[arg(long)]
+    instance: Option<String>,
     /// Crane configuration the processes read (an absolute path; default: the embedded prototype).
     #[arg(long, value_name = "FILE")]
     config: Option<PathBuf>,
@@ -157,7 +157,8 @@ fn check_record(r: &Path) -> Result<()> {
 
 /// Writes the unit files and says how to start them.
 pub fn install(a: &InstallArgs) -> Result<()> {
-    cbrc_shm_schema::check_instance(&a.instance)?;
+    // Resolved as every other command resolves it.
+    let instance = cbrc_ipc::instance(a.instance.as_deref())?;
     if let Some(c) = &a.config {
         if !c.is_absolute() {
             bail!("--config {} must be an absolute path (systemd starts the processes elsewhere)", c.display());
@@ -185,17 +186,17 @@ pub fn install(a: &InstallArgs) -> Result<()> {
         crate::stack::sibling_binary("cbrc-recorder")?;
     }
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let files = units(&bin_dir, &a.instance, a.config.as_deref(), a.record.as_deref());
+    let files = units(&bin_dir, &instance, a.config.as_deref(), a.record.as_deref());
     for (name, text) in &files {
         let p = dir.join(name);
         std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?;
         println!("wrote {}", p.display());
     }
     if a.record.is_none() {
-        remove_stale_recorder(&dir, &a.instance, a.user)?;
+        remove_stale_recorder(&dir, &instance, a.user)?;
     }
     let user = if a.user { " --user" } else { "" };
-    println!("start with: systemctl{user} daemon-reload && systemctl{user} enable --now cbrc-{}.target", a.instance);
+    println!("start with: systemctl{user} daemon-reload && systemctl{user} enable --now cbrc-{instance}.target");
     Ok(())
 }
 

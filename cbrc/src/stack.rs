@@ -9,7 +9,11 @@
 //! it stops the HAL first (which brings the axes to rest), then the planner and the
 //! estimator, and the recorder last, so the log holds the whole shutdown.
 //! Its state file, `<runtime dir>/cbrc-<instance>.json`, names the supervisor's and
-//! the children's pids for `down` and `status`.
+//! the children's pids for `down` and `status`. Beside it, per instance and for one run:
+//! `cbrc-<instance>.lock` (the supervisor's hold), `cbrc-<instance>.recorder-ready` (the
+//! recorder's sign that it subscribed) and `cbrc-<instance>.planner.json` (the planner's live
+//! parameters and last plan id, which a restarted planner resumes). `cbrc up` removes stale
+//! ones at a fresh start and all of them at its end; `cbrc down` after a killed supervisor.
 
 use anyhow::{anyhow, bail, Context, Result};
 use cbrc_shm_schema::{
@@ -138,6 +142,23 @@ fn recorder_ready_path(instance: &str) -> PathBuf {
     state_path(instance).with_extension("recorder-ready")
 }
 
+/// The planner's state of the current run (its `--state-file`): the live parameters and the
+/// last plan id, which a planner the supervisor restarts resumes.
+pub fn planner_state_path(instance: &str) -> PathBuf {
+    state_path(instance).with_extension("planner.json")
+}
+
+/// Removes the files of one run of an instance other than the state file and the lock: the
+/// recorder's ready file and the planner's state (and its temporary file).
+fn remove_run_files(instance: &str) {
+    let planner = planner_state_path(instance);
+    let mut tmp = planner.clone().into_os_string();
+    tmp.push(".tmp");
+    for p in [recorder_ready_path(instance), planner, PathBuf::from(tmp)] {
+        let _ = std::fs::remove_file(p);
+    }
+}
+
 fn alive(pid: u32) -> bool {
     // SAFETY: signal 0 only checks for the process's existence.
     unsafe { libc::kill(pid as libc::pid_t, 0) == 0 }
@@ -220,6 +241,13 @@ struct Supervised {
 impl Supervised {
     fn spawn(&mut self, quiet: bool) -> Result<()> {
         let bin = sibling_binary(self.name)?;
+        // A ready file left by a recorder that was killed is stale: only the one starting now
+        // may say it is subscribed.
+        if let Some(i) = self.args.iter().position(|a| a == "--ready-file") {
+            if let Some(f) = self.args.get(i + 1) {
+                let _ = std::fs::remove_file(f);
+            }
+        }
         let mut cmd = supervised_command(&bin);
         cmd.args(&self.args).stdin(Stdio::null());
         if quiet {
@@ -352,7 +380,9 @@ fn process_table(a: &UpArgs, instance: &str, emu: Option<&EmuPorts>) -> Vec<Supe
     }
     v.push(mk("cbrc-hal", hal));
     v.push(mk("cbrc-estimator", common.clone()));
-    v.push(mk("cbrc-planner", common));
+    let mut planner = common;
+    planner.extend(["--state-file".to_string(), planner_state_path(instance).display().to_string()]);
+    v.push(mk("cbrc-planner", planner));
     v
 }
 
@@ -437,7 +467,9 @@ pub fn up(a: &UpArgs) -> Result<()> {
     let mut emu = if a.backend == "serial-emu" { Some(start_emulator(a, &instance)?) } else { None };
     let mut procs = process_table(a, &instance, emu.as_ref());
     let ready = recorder_ready_path(&instance);
-    let _ = std::fs::remove_file(&ready);
+    // A fresh start: what an earlier run left (a killed supervisor) is stale; the planner
+    // starts from the configuration's parameters.
+    remove_run_files(&instance);
     for p in &mut procs {
         p.spawn(a.quiet)?;
         if p.name == "cbrc-recorder" {
@@ -507,9 +539,9 @@ pub fn up(a: &UpArgs) -> Result<()> {
             last_line = Instant::now();
             let hal = match &hal_status {
                 Some(s) => format!(
-                    "hal {} plan {} period {:.3} ms jitter {:.0} µs overruns {}",
+                    "hal {}{} period {:.3} ms jitter {:.0} µs overruns {}",
                     HalState::from_code(s.state).map(|x| x.name()).unwrap_or("?"),
-                    s.plan_id,
+                    if s.plan_id != 0 { format!(" running plan {}", s.plan_id) } else { String::new() },
                     s.period_p50_ns as f64 * 1e-6,
                     s.jitter_max_ns as f64 * 1e-3,
                     s.overruns
@@ -524,6 +556,7 @@ pub fn up(a: &UpArgs) -> Result<()> {
     }
     shutdown(&mut procs);
     cbrc_ipc::cleanup_dead_nodes(&node);
+    remove_run_files(&instance);
     let _ = std::fs::remove_file(&path);
     if !a.quiet {
         eprintln!("cbrc up: stopped");
@@ -577,6 +610,10 @@ pub fn down(a: &InstanceArgs, json_out: bool) -> Result<()> {
         // its state file, which `down` clears rather than asking the user to.
         let path = state_path(&instance);
         let _ = std::fs::remove_file(&path);
+        remove_run_files(&instance);
+        // Its lock file too, unless a new `cbrc up` holds it already: taken and released, it is
+        // removed while locked, as a supervisor removes it at its end.
+        drop(InstanceLock::take(&instance));
         let still: Vec<String> =
             st.processes.iter().filter(|p| alive(p.pid)).map(|p| format!("{} (pid {})", p.name, p.pid)).collect();
         let left = cbrc_ipc::services_of(&instance);
@@ -607,6 +644,8 @@ pub fn down(a: &InstanceArgs, json_out: bool) -> Result<()> {
             crate::SystemError(format!("the supervisor (pid {}) did not stop within 40 s", st.supervisor_pid)).into()
         );
     }
+    // The supervisor removes them as it ends; a supervisor killed meanwhile did not.
+    remove_run_files(&instance);
     let left = cbrc_ipc::services_of(&instance);
     if json_out {
         println!("{}", json!({ "instance": instance, "stopped": true, "services_left": left }));
@@ -848,7 +887,10 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
         .collect();
     let hal_j = hal.map(|s| {
         json!({
-            "state": HalState::from_code(s.state).map(|x| x.name()), "faults": s.faults, "fault_names": cbrc_hal::fault_names::hal_fault_names(s.faults).to_string(), "plan_id": s.plan_id,
+            "state": HalState::from_code(s.state).map(|x| x.name()), "faults": s.faults, "fault_names": cbrc_hal::fault_names::hal_fault_names(s.faults).to_string(),
+            // The plan the HAL is executing now, 0 when none (idle after a plan: 0); the last plan
+            // made is `last_plan.plan_id`.
+            "running_plan_id": s.plan_id,
             "cycles": s.cycles, "overruns": s.overruns, "period_p50_ms": s.period_p50_ns as f64 * 1e-6,
             "jitter_max_us": s.jitter_max_ns as f64 * 1e-3, "rejected_plans": s.rejected_plans,
         })

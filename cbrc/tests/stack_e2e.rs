@@ -4,11 +4,43 @@
 //! its instance is left. They run one at a time (a lock): several 1 kHz stacks at once
 //! would only measure the machine's load.
 
-use cbrc_shm_schema::{topic, HalState, HalStatus, HalSteps, SimTruth};
+use cbrc_planner::PlannerParams;
+use cbrc_shm_schema::{get_text, topic, HalState, HalStatus, HalSteps, ParamRecord, SimTruth};
 use std::time::{Duration, Instant};
 
 mod common;
 use common::{cbrc, json, Stack, ONE_AT_A_TIME};
+
+/// Waits until the supervisor has restarted `name` (restarts 1, alive, a pid other than `old`).
+fn wait_restarted(stack: &Stack, name: &str, old: u32) {
+    let t0 = Instant::now();
+    loop {
+        let v = json(&stack.args(&["status", "--json"]));
+        let p = v["processes"].as_array().unwrap().iter().find(|p| p["name"] == name).unwrap().clone();
+        if p["restarts"].as_u64() == Some(1) && p["alive"] == true && p["pid"].as_u64() != Some(old as u64) {
+            return;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "{name} not restarted: {v}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// `cbrc args...` retried until it succeeds (a process just restarted), as JSON.
+fn json_when_up(args: &[&str]) -> serde_json::Value {
+    let t0 = Instant::now();
+    loop {
+        let out = cbrc(args);
+        if out.status.success() {
+            return serde_json::from_slice(&out.stdout).unwrap();
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "cbrc {args:?} still fails: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::thread::sleep(Duration::from_millis(300));
+    }
+}
 
 /// Observes `sim/truth` and `hal/steps` of an instance from this process.
 struct Observer {
@@ -168,16 +200,65 @@ fn a_killed_planner_brings_the_load_to_rest_and_is_restarted() {
     let min_tension = truth.iter().flat_map(|s| s.tensions_n).fold(f64::INFINITY, f64::min);
     eprintln!("planner killed: max swing {max_swing:.4} rad, min tension {min_tension:.3} N while braking");
     assert!(max_swing < 0.3, "swing bounded: {max_swing}");
-    let t0 = Instant::now();
-    loop {
-        let v = json(&stack.args(&["status", "--json"]));
-        let p = v["processes"].as_array().unwrap().iter().find(|p| p["name"] == "cbrc-planner").unwrap().clone();
-        if p["restarts"].as_u64() == Some(1) && p["alive"] == true && p["pid"].as_u64() != Some(planner as u64) {
-            break;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(10), "planner not restarted: {v}");
-        std::thread::sleep(Duration::from_millis(200));
-    }
+    wait_restarted(&stack, "cbrc-planner", planner);
+}
+
+/// Tester's findings (2026-12-28): a live change (`cbrc param set swing_max_rad 0.1`) was lost
+/// when the supervisor restarted a dead planner (it planned with the configuration's limits
+/// again, and nothing said so); the restarted planner's plan ids began at 1 again; and `status
+/// --json` showed the HAL's `plan_id` 0 right after plan 1 had run. Now the planner resumes its
+/// run's state (`cbrc-<instance>.planner.json`) and says so, plan ids go on, a stale state of an
+/// earlier run is not resumed, `cbrc down` leaves none, and the HAL's field is
+/// `running_plan_id` (0 when no plan runs).
+#[test]
+fn live_parameters_and_plan_ids_survive_a_planner_restart() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let tag = "ps";
+    let instance = common::instance_name(tag);
+    let state = common::runtime_file(&instance, "planner.json");
+    // What an earlier run of this instance left (its supervisor killed): not resumed.
+    std::fs::write(
+        &state,
+        format!(r#"{{"instance":"{instance}","revision":7,"last_plan_id":41,"params":{{"swing_max_rad":"0.05"}}}}"#),
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let err_file = dir.path().join("up.err");
+    let stack = Stack::start_logged(tag, &[], &err_file);
+    let default = PlannerParams::default().swing_max_rad;
+    assert_eq!(json(&stack.args(&["param", "get", "swing_max_rad", "--json"]))["value"], default);
+    json(&stack.args(&["reset", "--json"]));
+    json(&stack.args(&["param", "set", "swing_max_rad", "0.1", "--json"]));
+    assert!(state.exists(), "no {}", state.display());
+    let m = json(&stack.args(&["move", "--x", "0.1", "--y", "0.1", "--wait", "--json"]));
+    assert_eq!(m["plan_id"], 1, "{m}");
+    let v = json(&stack.args(&["status", "--json"]));
+    assert_eq!(v["last_plan"]["plan_id"], 1, "{v}");
+    assert_eq!(v["hal"]["running_plan_id"], 0, "idle after the plan: {v}");
+    assert!(v["hal"].get("plan_id").is_none(), "{v}");
+
+    let planner = stack.pid_of("cbrc-planner");
+    // SAFETY: killing the planner child of the stack under test.
+    unsafe { libc::kill(planner as libc::pid_t, libc::SIGKILL) };
+    wait_restarted(&stack, "cbrc-planner", planner);
+    let got = json_when_up(&stack.args(&["param", "get", "swing_max_rad", "--json"]));
+    assert_eq!(got["value"], 0.1, "the operator's value after the restart: {got}");
+    let m = json_when_up(&stack.args(&["move", "--x", "-0.1", "--y", "0.05", "--wait", "--json"]));
+    assert_eq!(m["plan_id"], 2, "plan ids go on after a restart: {m}");
+    drop(stack);
+    let err = std::fs::read_to_string(&err_file).unwrap();
+    let resumed: Vec<&str> =
+        err.lines().filter(|l| l.contains("cbrc-planner: instance") && l.contains("ready")).collect();
+    assert_eq!(resumed.len(), 2, "{err}");
+    assert!(!resumed[0].contains("resumed"), "a fresh start resumes nothing: {}", resumed[0]);
+    assert!(
+        resumed[1].contains("resumed the saved parameters")
+            && resumed[1].contains("swing_max_rad = 0.1")
+            && resumed[1].contains("plan ids continue after 1"),
+        "{}",
+        resumed[1]
+    );
+    assert!(!state.exists(), "{} left after cbrc down", state.display());
 }
 
 #[test]
@@ -392,13 +473,18 @@ fn two_supervisors_of_one_instance_started_together_run_one_stack() {
 
 /// A recorder that dies under `cbrc up --record FILE` is restarted into `STEM-restart1.mcap`
 /// beside FILE (FILE exists, and a log is never replaced): recording goes on, and both files
-/// read back (the first unfinished, as a killed recorder leaves it).
+/// read back (the first unfinished, as a killed recorder leaves it). Tester's findings
+/// (2026-12-28): the second file had no `planner/params` (published only at the planner's
+/// start), and the recorder's ready file was left after `cbrc down`. The planner now publishes
+/// every parameter again for a new subscriber; no ready file is left.
 #[test]
 fn a_killed_recorder_continues_the_log_in_a_new_file() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("run.mcap");
     let stack = Stack::start_with("rec", &["--record", log.to_str().unwrap()]);
+    let ready = common::runtime_file(&stack.instance, "recorder-ready");
+    json(&stack.args(&["param", "set", "tension_margin_n", "0.06", "--json"]));
     let status = json(&["status", "--json", "--instance", &stack.instance]);
     let pid = status["processes"]
         .as_array()
@@ -423,6 +509,22 @@ fn a_killed_recorder_continues_the_log_in_a_new_file() {
     let second = json(&["log", "info", next.to_str().unwrap(), "--json"]);
     assert_eq!(second["complete"], true, "{second}");
     assert!(second["messages"].as_u64().unwrap() > 1000, "{second}");
+    assert!(!ready.exists(), "{} left after cbrc down", ready.display());
+    // The restarted recorder's log has every parameter, the live change's value last.
+    let mut params = std::collections::BTreeMap::new();
+    cbrc_recorder::for_each_message(&next, |m| {
+        if m.topic.ends_with("/planner/params") {
+            let p: ParamRecord = cbrc_recorder::decode(m.data).map_err(|e| e.to_string())?;
+            params.insert(get_text(&p.name), (p.value, p.revision));
+        }
+        Ok(())
+    })
+    .unwrap();
+    let names: Vec<&str> = params.keys().map(String::as_str).collect();
+    let mut all = PlannerParams::NAMES.to_vec();
+    all.sort();
+    assert_eq!(names, all, "planner/params in {}", next.display());
+    assert_eq!(params["tension_margin_n"], (0.06, 1), "{params:?}");
 }
 
 /// SIGTERM to `cbrc demo` alone (as `kill` or a service manager sends it) also stops the
@@ -597,6 +699,11 @@ fn down_clears_the_state_of_a_killed_supervisor() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("`cbrc down` removes"), "{out:?}");
     let v = json(&stack.args(&["down", "--json"]));
     assert_eq!(v["supervisor_had_died"], true, "{v}");
+    // Nothing of the killed run is left beside the state file, its lock neither.
+    for ext in ["lock", "planner.json", "recorder-ready"] {
+        let f = common::runtime_file(&stack.instance, ext);
+        assert!(!f.exists(), "{} left", f.display());
+    }
     let out = cbrc(&stack.args(&["status"]));
     assert!(String::from_utf8_lossy(&out.stderr).contains("start one with cbrc up"), "{out:?}");
 }

@@ -6,6 +6,9 @@
 //! ... appended when that name is taken), never replacing one: a service that restarts the
 //! recorder keeps the log of the session before.
 //!
+//! `--ready-file` is removed at start (one a killed recorder left is stale), created once every
+//! topic is subscribed, and removed when the recording ends.
+//!
 //! Every argument is checked before anything is subscribed or created, the `--config` file
 //! too (readable, a regular file of at most [`MAX_CONFIG_BYTES`], UTF-8 text: it is embedded
 //! in the log as it is, read when the recording starts). Errors leave through one place
@@ -163,6 +166,15 @@ fn check_ready_file(f: &Path) -> Result<()> {
     }
 }
 
+/// Removes a stale `--ready-file` (none there is fine).
+fn remove_ready_file(f: &Path) -> Result<()> {
+    match std::fs::remove_file(f) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(SystemError(format!("--ready-file {}: cannot remove the stale one: {e}", f.display())).into()),
+    }
+}
+
 /// Checks every argument, then records until SIGINT or SIGTERM.
 fn record(args: Args) -> Result<()> {
     if args.flush_ms == 0 || args.flush_ms > 60_000 {
@@ -203,15 +215,24 @@ fn record(args: Args) -> Result<()> {
     let out = config.out.clone();
     let instance = config.instance.clone();
     let ready_file = args.ready_file.clone();
-    let stats = run(&config, &stop_requested, &mut || {
+    // A ready file from before this start (a recorder that was killed) would say this one is
+    // subscribed before it is: removed first, created once every subscriber exists, removed
+    // again when the recording ends.
+    if let Some(f) = &ready_file {
+        remove_ready_file(f)?;
+    }
+    let result = run(&config, &stop_requested, &mut || {
         eprintln!("cbrc-recorder: recording cbrc/{instance}/* to {}", out.display());
         if let Some(f) = &ready_file {
             if let Err(e) = std::fs::write(f, b"") {
                 eprintln!("cbrc-recorder: cannot create the ready file {}: {e}", f.display());
             }
         }
-    })
-    .map_err(|e| {
+    });
+    if let Some(f) = &ready_file {
+        let _ = std::fs::remove_file(f);
+    }
+    let stats = result.map_err(|e| {
         // A configuration that went away after the checks is named as such, not as the log.
         let about_config = matches!(&e, RecordError::Io { path, .. } if Some(path) == config.crane_config.as_ref());
         let what = if about_config {

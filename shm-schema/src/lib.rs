@@ -473,7 +473,8 @@ message! {
 
 message! {
     /// `planner/params`: the value of one planner parameter, published for every parameter when
-    /// the planner starts and for each accepted change.
+    /// the planner starts, for each accepted change, and again for every parameter when a new
+    /// subscriber appears (a recorder started later gets the current set).
     ParamRecord = "cbrc::ParamRecord" {
         /// Time (ns).
         t_ns: u64,
@@ -583,14 +584,26 @@ pub fn service_name(instance: &str, topic: &str) -> Result<String, BadInstance> 
     Ok(format!("cbrc/{instance}/{topic}"))
 }
 
-/// Writes `text` into a zero-padded fixed byte field, cut at a character boundary.
+/// The mark [`put_text`] ends a cut text with ("…", 3 bytes of UTF-8).
+pub const CUT_MARK: &str = "\u{2026}";
+
+/// Writes `text` into a zero-padded fixed byte field. A text longer than the field is cut at a
+/// character boundary and ends with [`CUT_MARK`], so a reader sees that it was cut (a reply's
+/// reason no longer stops mid-number as if complete); a field shorter than the mark is only cut.
+/// Allocation-free.
 pub fn put_text<const N: usize>(text: &str) -> [u8; N] {
     let mut out = [0u8; N];
-    let mut end = text.len().min(N);
+    if text.len() <= N {
+        out[..text.len()].copy_from_slice(text.as_bytes());
+        return out;
+    }
+    let mark = if N >= CUT_MARK.len() { CUT_MARK } else { "" };
+    let mut end = N - mark.len();
     while !text.is_char_boundary(end) {
         end -= 1;
     }
     out[..end].copy_from_slice(&text.as_bytes()[..end]);
+    out[end..end + mark.len()].copy_from_slice(mark.as_bytes());
     out
 }
 
@@ -677,12 +690,34 @@ mod tests {
     }
 
     #[test]
-    fn fixed_text_round_trips_and_cuts_at_char_boundaries() {
-        let b: [u8; 8] = put_text("planner.t_min");
-        assert_eq!(get_text(&b), "planner.");
-        let b: [u8; 4] = put_text("aéé");
-        assert_eq!(get_text(&b), "aé");
+    fn fixed_text_round_trips_and_a_cut_is_marked_at_a_char_boundary() {
         assert_eq!(get_text(&put_text::<16>("ok")), "ok");
+        // Exactly full: not cut, no mark.
+        assert_eq!(get_text(&put_text::<8>("planner.")), "planner.");
+        let b: [u8; 8] = put_text("planner.t_min");
+        assert_eq!(get_text(&b), "plann\u{2026}");
+        // "aé" + the mark would be 6 bytes: the cut goes back to the boundary before "é".
+        let b: [u8; 5] = put_text("aééé");
+        assert_eq!(get_text(&b), "a\u{2026}");
+        // Too small for the mark: only cut.
+        let b: [u8; 2] = put_text("abc");
+        assert_eq!(get_text(&b), "ab");
+    }
+
+    /// Tester's finding: a refused move's reason was cut at 120 bytes mid-number with nothing
+    /// saying so. A reply's text that does not fit now ends with the mark, within the field.
+    #[test]
+    fn a_reply_text_too_long_for_its_field_ends_with_the_cut_mark() {
+        let reason = "goal (0.3, 0.3) m: one motor step there can ring cable 2 of HMCM 3 below tension_min_n \
+                      (0.412 N against 0.5 N) with its step ripple 2.37 N: lower step_ripple_factor or move the goal";
+        assert!(reason.len() > REPLY_TEXT_BYTES);
+        let r = CommandReply { text: put_text(reason), ..Default::default() };
+        let text = get_text(&r.text);
+        assert!(text.ends_with(CUT_MARK), "{text}");
+        assert!(text.len() <= REPLY_TEXT_BYTES && text.len() > REPLY_TEXT_BYTES - 4 - CUT_MARK.len(), "{text}");
+        assert!(reason.starts_with(text.trim_end_matches(CUT_MARK)));
+        let fits = "plan 3: 2.345 s, 12.0 ms";
+        assert_eq!(get_text(&put_text::<REPLY_TEXT_BYTES>(fits)), fits);
     }
 
     #[test]

@@ -7,6 +7,15 @@
 //! A plan starts at a time a little in the future (`start_t_ns`): the swing state is
 //! propagated to that instant (free linear pendulum), so a damping plan meets the
 //! swing where it will be, not where it was when the request came.
+//!
+//! With `--state-file` (`cbrc up` gives `<runtime dir>/cbrc-<instance>.planner.json`) the live
+//! parameters, their revision and the last plan id are written to that file, atomically (a
+//! temporary file renamed over it), after each accepted change and before each plan is
+//! published, and read at start: a planner the supervisor restarts plans with the limits the
+//! operator set, and its plan ids continue where its predecessor's stopped. The start-up line
+//! says when saved parameters were resumed. `planner/params` carries every parameter at start,
+//! each accepted change, and every parameter again when a new subscriber appears (a recorder
+//! restarted later), checked with the heartbeat.
 
 use anyhow::{anyhow, Result};
 use cbrc_model::config::{Axis, PerAxis};
@@ -18,6 +27,10 @@ use cbrc_shm_schema::{
     PlannerStatus, Trajectory,
 };
 use clap::Parser;
+use iceoryx2::prelude::{CallbackProgression, PortFactory as _, ServiceName};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
 
 #[path = "../config_file.rs"]
 mod config_file;
@@ -44,6 +57,124 @@ struct Args {
     /// Lead time between the end of planning and the plan's start (ms), 0 to 10000.
     #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(0..=10_000))]
     lead_ms: u64,
+    /// Keep the live parameters and the last plan id in this file (written after each accepted
+    /// change and before each plan, read at start): a restarted planner resumes them.
+    #[arg(long, value_name = "FILE")]
+    state_file: Option<PathBuf>,
+}
+
+/// What a restarted planner resumes (the `--state-file`): the live parameters, their revision
+/// and the last plan id handed out. Values are kept as text (Rust's shortest round-trip form),
+/// so a resumed parameter set has exactly the bits, and the hash, of the one saved.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SavedState {
+    /// The instance whose planner wrote it.
+    instance: String,
+    /// Revision of the parameter set (`planner/params`): 0 at the run's start, +1 per change.
+    revision: u64,
+    /// The last plan id handed out (0: none yet).
+    last_plan_id: u64,
+    /// Every parameter's value.
+    params: BTreeMap<String, String>,
+}
+
+/// The largest state file read (a few hundred bytes are written).
+const MAX_STATE_BYTES: u64 = 64 * 1024;
+
+impl SavedState {
+    fn of(instance: &str, params: &PlannerParams, revision: u64, last_plan_id: u64) -> SavedState {
+        let params = PlannerParams::NAMES
+            .iter()
+            .map(|n| (n.to_string(), params.get(n).unwrap_or(f64::NAN).to_string()))
+            .collect();
+        SavedState { instance: instance.to_string(), revision, last_plan_id, params }
+    }
+
+    /// The saved state at `path` for `instance`, its parameters applied over `base` and
+    /// validated; `Ok(None)` when there is no file. The error says what is wrong with it.
+    fn load(path: &Path, instance: &str, base: &PlannerParams) -> Result<Option<(SavedState, PlannerParams)>, String> {
+        use std::io::Read;
+        let file = match std::fs::File::open(path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(format!("cannot read it: {e}")),
+        };
+        let mut text = String::new();
+        file.take(MAX_STATE_BYTES + 1).read_to_string(&mut text).map_err(|e| format!("cannot read it: {e}"))?;
+        if text.len() as u64 > MAX_STATE_BYTES {
+            return Err(format!("it is larger than {MAX_STATE_BYTES} bytes, the most a planner state is"));
+        }
+        let st: SavedState = serde_json::from_str(&text).map_err(|e| format!("not a planner state file: {e}"))?;
+        if st.instance != instance {
+            return Err(format!("it is the state of instance {:?}, not of {instance:?}", st.instance));
+        }
+        let mut p = base.clone();
+        for (name, value) in &st.params {
+            let v: f64 = value.parse().map_err(|_| format!("{name} = {value:?} is not a number"))?;
+            p.set(name, v).map_err(|e| format!("{name} = {value}: {e}"))?;
+        }
+        p.validate().map_err(|e| format!("its parameters are not valid together: {e}"))?;
+        Ok(Some((st, p)))
+    }
+
+    /// Writes the state to `path` atomically: a temporary file beside it, renamed over it.
+    fn save(&self, path: &Path) -> Result<(), String> {
+        let mut tmp = path.as_os_str().to_owned();
+        tmp.push(".tmp");
+        let tmp = PathBuf::from(tmp);
+        let text = serde_json::to_string_pretty(self).map_err(|e| e.to_string())?;
+        std::fs::write(&tmp, text).map_err(|e| format!("cannot write {}: {e}", tmp.display()))?;
+        std::fs::rename(&tmp, path).map_err(|e| format!("cannot rename {} to {}: {e}", tmp.display(), path.display()))
+    }
+}
+
+/// The parameters in `p` that differ from `base`, as `name = value`.
+fn changed_params(p: &PlannerParams, base: &PlannerParams) -> Vec<String> {
+    PlannerParams::NAMES
+        .iter()
+        .filter_map(|n| match (p.get(n), base.get(n)) {
+            (Some(a), Some(b)) if a.to_bits() != b.to_bits() => Some(format!("{n} = {a}")),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The subscribers of `planner/params`, to see a new one (a recorder restarted later) and
+/// publish every parameter for it. `None` when the service cannot be opened (it was said).
+struct ParamSubscribers {
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<cbrc_ipc::Svc, ParamRecord, ()>,
+    known: Vec<iceoryx2::identifiers::UniqueSubscriberId>,
+    now: Vec<iceoryx2::identifiers::UniqueSubscriberId>,
+}
+
+impl ParamSubscribers {
+    fn open(node: &cbrc_ipc::CbrcNode, instance: &str) -> Result<ParamSubscribers> {
+        let name = cbrc_shm_schema::service_name(instance, topic::PLANNER_PARAMS)?;
+        let sn: ServiceName = name.as_str().try_into().map_err(|e| anyhow!("service name {name}: {e:?}"))?;
+        // Open only: the publisher created it with the QoS table's settings, which this checks none of.
+        let service = node
+            .service_builder(&sn)
+            .publish_subscribe::<ParamRecord>()
+            .open()
+            .map_err(|e| anyhow!("cannot open {name}: {e:?}"))?;
+        let mut s = ParamSubscribers { service, known: Vec::new(), now: Vec::new() };
+        s.appeared();
+        Ok(s)
+    }
+
+    /// Whether a subscriber appeared since the last call.
+    fn appeared(&mut self) -> bool {
+        self.now.clear();
+        let now = &mut self.now;
+        self.service.dynamic_config().list_subscribers(|d| {
+            now.push(d.subscriber_id);
+            CallbackProgression::Continue
+        });
+        let new = self.now.iter().any(|id| !self.known.contains(id));
+        std::mem::swap(&mut self.known, &mut self.now);
+        new
+    }
 }
 
 fn mode_code(m: PlanMode) -> u64 {
@@ -99,11 +230,54 @@ fn run() -> Result<()> {
     let args = Args::parse();
     let terminating = cbrc_ipc::install_termination_flag();
     let cfg = config_file::load(args.config.as_deref())?;
-    let mut params = PlannerParams::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
+    let configured = PlannerParams::from_config(&cfg).map_err(|e| anyhow!("{e}"))?;
+    let instance = cbrc_ipc::instance(args.instance.as_deref())?;
+    // The state a planner of this run left (`cbrc up` removes it at a fresh start): its live
+    // parameters, revision and last plan id. A file that cannot be used is said and ignored.
+    let (mut params, mut param_revision, mut next_plan_id, mut start_note) = (configured.clone(), 0u64, 1u64, None);
+    if let Some(path) = &args.state_file {
+        match SavedState::load(path, &instance, &configured) {
+            Ok(None) => {}
+            Ok(Some((st, p))) => {
+                // The planner must be buildable with them, as for a live change.
+                if let Err(e) = Planner::new(&cfg, p.clone()) {
+                    eprintln!(
+                        "cbrc-planner: ignoring the saved state {}: its parameters do not make a planner ({e}); \
+                         starting from the configuration's parameters",
+                        path.display()
+                    );
+                } else {
+                    let changed = changed_params(&p, &configured);
+                    let changed =
+                        if changed.is_empty() { "the configuration's values".to_string() } else { changed.join(", ") };
+                    start_note = Some(format!(
+                        "resumed the saved parameters of this run from {} (revision {}: {changed}); plan ids continue \
+                         after {}",
+                        path.display(),
+                        st.revision,
+                        st.last_plan_id
+                    ));
+                    params = p;
+                    param_revision = st.revision;
+                    next_plan_id = st.last_plan_id + 1;
+                }
+            }
+            Err(e) => eprintln!(
+                "cbrc-planner: ignoring the saved state {}: {e}; starting from the configuration's parameters",
+                path.display()
+            ),
+        }
+    }
     let mut planner = Planner::new(&cfg, params.clone()).map_err(|e| anyhow!("{e}"))?;
+    // Saves the state (when there is a state file); the error says why it could not be.
+    let save = |params: &PlannerParams, revision: u64, last_plan_id: u64| -> Result<(), String> {
+        match &args.state_file {
+            Some(path) => SavedState::of(&instance, params, revision, last_plan_id).save(path),
+            None => Ok(()),
+        }
+    };
     // The swing modes' angular frequencies: measured ([swing.x|y]) or the rope-length prediction.
     let omega = [Axis::X, Axis::Y].map(|m| std::f64::consts::TAU * cfg.swing_hz(m));
-    let instance = cbrc_ipc::instance(args.instance.as_deref())?;
     let node = cbrc_ipc::node("cbrc-planner")?;
     let sub_steps = cbrc_ipc::subscriber::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
     let sub_est = cbrc_ipc::subscriber::<EstimatorState>(&node, &instance, topic::ESTIMATOR_STATE)?;
@@ -112,7 +286,7 @@ fn run() -> Result<()> {
     let server = cbrc_ipc::command_server(&node, &instance, topic::CMD_PLANNER)?;
     let pub_commands = cbrc_ipc::publisher::<CommandRecord>(&node, &instance, topic::PLANNER_COMMANDS)?;
     let pub_params = cbrc_ipc::publisher::<ParamRecord>(&node, &instance, topic::PLANNER_PARAMS)?;
-    let (mut seq_commands, mut seq_params, mut param_revision) = (0u64, 0u64, 0u64);
+    let (mut seq_commands, mut seq_params) = (0u64, 0u64);
     let mut publish_params = |params: &PlannerParams, revision: u64, only: Option<&str>| {
         for name in PlannerParams::NAMES {
             if only.is_some_and(|o| o != name) {
@@ -128,14 +302,26 @@ fn run() -> Result<()> {
             });
         }
     };
+    // The subscribers there are now get the first publication; one that appears later, every
+    // parameter again.
+    let mut param_subscribers = match ParamSubscribers::open(&node, &instance) {
+        Ok(s) => Some(s),
+        Err(e) => {
+            eprintln!("cbrc-planner: {e:#}: a subscriber of planner/params that starts later gets only its history");
+            None
+        }
+    };
     // The log starts with every parameter's value.
     publish_params(&params, param_revision, None);
-    eprintln!("cbrc-planner: instance {instance}, ready");
+    match &start_note {
+        Some(note) => eprintln!("cbrc-planner: instance {instance}, ready; {note}"),
+        None => eprintln!("cbrc-planner: instance {instance}, ready"),
+    }
 
     let mut last_steps: Option<HalSteps> = None;
     let mut last_est: Option<(EstimatorState, u64)> = None;
     let mut status = PlannerStatus::default();
-    let (mut seq_status, mut seq_traj, mut next_plan_id) = (0u64, 0u64, 1u64);
+    let (mut seq_status, mut seq_traj) = (0u64, 0u64);
     let mut last_beat = Instant::now() - Duration::from_secs(1);
     // The plan sent last, until the HAL shows it (its id in hal/steps) or its start is a second
     // past: (id, start time in ns). Two moves sent together were both accepted and the HAL ran
@@ -240,6 +426,11 @@ fn run() -> Result<()> {
                                         Ok(plan) => {
                                             let id = next_plan_id;
                                             next_plan_id += 1;
+                                            // Saved before the plan exists for anyone: a planner
+                                            // restarted after it never hands out its id again.
+                                            if let Err(e) = save(&params, param_revision, id) {
+                                                eprintln!("cbrc-planner: plan {id}: the state was not saved: {e}");
+                                            }
                                             seq_traj += 1;
                                             let msg = to_message(&plan, id, t_start, monotonic_ns(), seq_traj);
                                             let _ = pub_traj.send_copy(*msg);
@@ -302,12 +493,19 @@ fn run() -> Result<()> {
                             planner = pl;
                             param_revision += 1;
                             publish_params(&params, param_revision, Some(&name));
+                            let saved = match save(&params, param_revision, next_plan_id - 1) {
+                                Ok(()) => String::new(),
+                                Err(e) => {
+                                    eprintln!("cbrc-planner: {name} = {}: the state was not saved: {e}", c.value);
+                                    "; not saved: a restarted planner would not keep it".to_string()
+                                }
+                            };
                             reply(
                                 c.request_id,
                                 true,
                                 0,
                                 c.value,
-                                &format!("{name} = {}: takes effect with the next plan", c.value),
+                                &format!("{name} = {}: takes effect with the next plan{saved}", c.value),
                             )
                         }
                         Err(e) => reply(c.request_id, false, 0, c.value, &e),
@@ -328,6 +526,9 @@ fn run() -> Result<()> {
             last_beat = Instant::now() - Duration::from_secs(1);
         }
         if last_beat.elapsed() >= Duration::from_millis(100) {
+            if param_subscribers.as_mut().is_some_and(ParamSubscribers::appeared) {
+                publish_params(&params, param_revision, None);
+            }
             seq_status += 1;
             status.t_ns = monotonic_ns();
             status.seq = seq_status;
@@ -338,4 +539,42 @@ fn run() -> Result<()> {
     }
     eprintln!("cbrc-planner: exiting");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_saved_state_resumes_the_same_bits_and_a_bad_one_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cbrc-x.planner.json");
+        let base = PlannerParams::default();
+        assert_eq!(SavedState::load(&path, "x", &base), Ok(None));
+        let p = with_param(&with_param(&base, "swing_max_rad", 0.1).unwrap(), "tension_margin_n", 1.0 / 3.0).unwrap();
+        SavedState::of("x", &p, 2, 17).save(&path).unwrap();
+        assert!(!dir.path().join("cbrc-x.planner.json.tmp").exists(), "renamed, not copied");
+        let (st, q) = SavedState::load(&path, "x", &base).unwrap().unwrap();
+        assert_eq!((st.revision, st.last_plan_id), (2, 17));
+        assert_eq!(q.revision(), p.revision(), "the same parameter set, bit for bit");
+        assert_eq!(changed_params(&q, &base), ["swing_max_rad = 0.1", &format!("tension_margin_n = {}", 1.0 / 3.0)]);
+        // Saved again over it: replaced.
+        SavedState::of("x", &base, 3, 18).save(&path).unwrap();
+        assert_eq!(SavedState::load(&path, "x", &base).unwrap().unwrap().0.last_plan_id, 18);
+
+        let err = |text: &str| {
+            std::fs::write(&path, text).unwrap();
+            SavedState::load(&path, "x", &base).unwrap_err()
+        };
+        let state = |params: &str| format!(r#"{{"instance":"x","revision":1,"last_plan_id":0,"params":{{{params}}}}}"#);
+        assert!(err("{").contains("not a planner state file"));
+        let e = err(&state(r#""swing_max_rad":"0.1""#).replace("\"x\"", "\"y\""));
+        assert!(e.contains("instance \"y\", not of \"x\""), "{e}");
+        let e = err(&state(r#""swing_max_rad":"5""#));
+        assert!(e.contains("swing_max_rad") && e.contains("(0, 0.6]"), "{e}");
+        let e = err(&state(r#""swing_max_rad":"fast""#));
+        assert!(e.contains("swing_max_rad = \"fast\" is not a number"), "{e}");
+        let e = err(&state(r#""no_such_param":"1""#));
+        assert!(e.contains("no_such_param"), "{e}");
+    }
 }

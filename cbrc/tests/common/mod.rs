@@ -20,6 +20,20 @@ pub fn json(args: &[&str]) -> Value {
     serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("cbrc {args:?}: not JSON: {e}"))
 }
 
+/// The instance of [`Stack::start`]`(tag)` in this test process.
+pub fn instance_name(tag: &str) -> String {
+    format!("e2e{}{tag}", std::process::id())
+}
+
+/// A per-instance file beside the supervisor's state file: `<runtime dir>/cbrc-<instance>.<ext>`
+/// (`XDG_RUNTIME_DIR`, else the temporary directory), e.g. `planner.json`, `recorder-ready`.
+pub fn runtime_file(instance: &str, ext: &str) -> std::path::PathBuf {
+    std::env::var_os("XDG_RUNTIME_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(std::env::temp_dir)
+        .join(format!("cbrc-{instance}.{ext}"))
+}
+
 /// A running stack; stopped (and checked clean) on drop.
 pub struct Stack {
     pub instance: String,
@@ -33,13 +47,22 @@ impl Stack {
 
     /// A stack started with extra `cbrc up` arguments (e.g. `--record FILE`).
     pub fn start_with(tag: &str, extra: &[&str]) -> Stack {
-        let instance = format!("e2e{}{tag}", std::process::id());
+        Self::start_inner(tag, extra, Stdio::null())
+    }
+
+    /// A stack whose supervisor's and processes' stderr goes to the file `stderr`.
+    pub fn start_logged(tag: &str, extra: &[&str], stderr: &std::path::Path) -> Stack {
+        Self::start_inner(tag, extra, std::fs::File::create(stderr).expect("create the stderr file").into())
+    }
+
+    fn start_inner(tag: &str, extra: &[&str], stderr: Stdio) -> Stack {
+        let instance = instance_name(tag);
         let up = Command::new(env!("CARGO_BIN_EXE_cbrc"))
             .args(["up", "--quiet", "--instance", &instance])
             .args(extra)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
+            .stderr(stderr)
             .spawn()
             .expect("start cbrc up");
         let s = Stack { instance, up: Some(up) };
