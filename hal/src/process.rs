@@ -29,7 +29,7 @@ use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::hmcm::ArcModel;
 use cbrc_shm_schema::{
     command, fault, topic, CommandRecord, CommandReply, HalState, HalStatus, HalSteps, HalTension, PlannerStatus,
-    SimTruth, Trajectory, REPLY_TEXT_BYTES,
+    SimTruth, Trajectory, CUT_MARK, REPLY_TEXT_BYTES,
 };
 use clap::Parser;
 use std::path::PathBuf;
@@ -231,17 +231,21 @@ const MAX_CATCH_UP_PERIODS: u64 = 1000;
 /// A command reply whose text is formatted straight into the message's fixed field: the
 /// control loop answers commands without allocating (text past the field is cut).
 fn reply(request_id: u64, accepted: bool, text: std::fmt::Arguments) -> CommandReply {
+    /// The reply's text field, filled without allocating; a text that does not fit is cut at a
+    /// character boundary and ends with [`CUT_MARK`], as `put_text` does for the planner's.
     struct Field {
         bytes: [u8; REPLY_TEXT_BYTES],
         len: usize,
+        cut: bool,
     }
     impl std::fmt::Write for Field {
         fn write_str(&mut self, s: &str) -> std::fmt::Result {
             for ch in s.chars() {
                 let mut buf = [0u8; 4];
                 let enc = ch.encode_utf8(&mut buf).as_bytes();
-                if self.len + enc.len() > self.bytes.len() {
-                    break;
+                if self.cut || self.len + enc.len() > self.bytes.len() {
+                    self.cut = true;
+                    return Ok(());
                 }
                 self.bytes[self.len..self.len + enc.len()].copy_from_slice(enc);
                 self.len += enc.len();
@@ -249,8 +253,19 @@ fn reply(request_id: u64, accepted: bool, text: std::fmt::Arguments) -> CommandR
             Ok(())
         }
     }
-    let mut f = Field { bytes: [0; REPLY_TEXT_BYTES], len: 0 };
+    let mut f = Field { bytes: [0; REPLY_TEXT_BYTES], len: 0, cut: false };
     let _ = std::fmt::write(&mut f, text);
+    if f.cut {
+        let mark = CUT_MARK.as_bytes();
+        // Back to a character boundary with room for the mark.
+        while f.len + mark.len() > f.bytes.len()
+            || (f.len > 0 && f.len < f.bytes.len() && f.bytes[f.len] & 0xC0 == 0x80)
+        {
+            f.len -= 1;
+        }
+        f.bytes[f.len..].fill(0);
+        f.bytes[f.len..f.len + mark.len()].copy_from_slice(mark);
+    }
     CommandReply { request_id, accepted: accepted as u64, code: 0, value: 0.0, text: f.bytes }
 }
 
@@ -688,6 +703,21 @@ fn run() -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A reply longer than its field is cut at a character boundary and ends with the mark (it
+    /// was cut silently); one that fits is kept whole.
+    #[test]
+    fn a_long_reply_is_cut_with_a_mark() {
+        let r = reply(7, false, format_args!("{}", "é".repeat(100)));
+        let text = cbrc_shm_schema::get_text(&r.text);
+        assert!(text.ends_with(CUT_MARK), "{text}");
+        assert!(text.len() <= REPLY_TEXT_BYTES && text.len() > REPLY_TEXT_BYTES - 2 - CUT_MARK.len());
+        assert!(text.trim_end_matches(CUT_MARK).chars().all(|c| c == 'é'));
+        let r = reply(7, true, format_args!("{} and {}", "a".repeat(60), "b".repeat(60)));
+        assert!(cbrc_shm_schema::get_text(&r.text).ends_with(&format!("bbb{CUT_MARK}")));
+        let r = reply(8, true, format_args!("reset: {}", "idle"));
+        assert_eq!(cbrc_shm_schema::get_text(&r.text), "reset: idle");
+    }
 
     #[test]
     fn the_command_delay_gives_what_was_commanded_for_now() {
