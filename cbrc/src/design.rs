@@ -26,7 +26,11 @@ pub enum DesignCommand {
     Tension(TensionArgs),
     /// Maximum of T1 and where it lies, against d (the paper's Fig. 8).
     TensionSweep(TensionSweepArgs),
-    /// Synthesize the VRD profile and export the drum's helical centreline.
+    /// Synthesize the VRD profile and export the drum's helical centreline. "turns" are the
+    /// drum's rotation over the working range, (alpha_max - alpha_min) / 2 pi; the exported
+    /// helix advances one groove pitch per turn of the centreline's polar angle, which sweeps a
+    /// little more (7.40 against 7.39 turns on the prototype's x drum: the tangent point moves
+    /// round the drum as the radius changes).
     Vrd(VrdArgs),
     /// Accuracy errors from cable stretch (Fig. 10), with and without compensation.
     Errors(ErrorsArgs),
