@@ -4,12 +4,16 @@
 //! non-blocking and allocation-free (bounded channels, fixed rings).
 //!
 //! Scheduling: the control loop evaluates its targets `lead` ahead (110 ms: the queue is kept
-//! at least 100 ms ahead, plus one window) and every 10 ms window turns each axis's step delta
-//! into `QueueStep` segments in MCU ticks through the clock fit ([`window_segments`]): one
-//! segment of evenly spaced steps from the axis's previous step to the window's nominal last
-//! step while the axis keeps moving, two (the first step at its exact time, then evenly spaced
-//! steps) when it starts from rest. One segment per window and axis keeps the MCU's 16-slot
-//! queue 160 ms deep, more than the lead: the queue never fills and the lead is kept.
+//! at least 100 ms ahead, plus one window); every cycle's targets are kept, and every 10 ms
+//! window turns each axis's steps into `QueueStep` segments in MCU ticks through the clock fit
+//! ([`timed_segments`]): each step within the control cycle at which its target changed, as the
+//! sim backend executes it, by one segment whose intervals change linearly (`add`), or two when
+//! one cannot (typically a first step after a long interval) and the MCU's queue has room.
+//! (Evenly spaced steps per window, [`window_segments`], now only the fallback, changed the
+//! drums' speed in jumps every 10 ms, put steps up to 4.5 ms off the sim backend's times and
+//! rang the cables up to 1.3 N lower.) About one segment per window and axis keeps the MCU's
+//! 16-slot queue about 160 ms deep, more than the lead; a second segment is sent only while
+//! fewer than 14 may be held: the queue never fills and the lead is kept.
 //!
 //! The executed position at any instant is predicted from the queued segments. A segment that
 //! reaches an idle axis after its first step was due (the host, its I/O thread, the link or an
@@ -60,7 +64,7 @@ use crate::mcu_io::{LinkDown, McuEvent, McuIo, McuIoConfig};
 use crate::openscale::{Calibration, OpenError, OpenScaleReader, Reading};
 use cbrc_mcu_proto::clock::ClockEstimate;
 use cbrc_mcu_proto::msg::{faults as mcu_faults, Command, Response, Segment};
-use cbrc_mcu_proto::MIN_INTERVAL_TICKS;
+use cbrc_mcu_proto::{MIN_INTERVAL_TICKS, QUEUE_CAPACITY};
 use cbrc_shm_schema::{fault, HalTension};
 use std::path::{Path, PathBuf};
 
@@ -112,11 +116,51 @@ pub struct SerialConfig {
 #[derive(Debug, Clone, Copy, Default)]
 struct Seg {
     first_tick: u64,
+    /// The segment's `interval_ticks` (before its first step); the interval before its step
+    /// `k` (0-based) is `interval + k·add`.
     interval: u64,
+    add: i64,
     count: u64,
     dir: i64,
     /// The axis's `QueueStep` number (the n-th sent since start): its answer is the n-th.
     id: u64,
+}
+
+impl Seg {
+    /// Ticks from the segment's first step to its step `i` (0-based), as the MCU times it:
+    /// `i·interval + add·i(i+1)/2` (every interval at least [`MIN_INTERVAL_TICKS`] at both
+    /// ends of a valid segment, so all positive and the offsets increasing).
+    fn offset(&self, i: u64) -> u64 {
+        let i = i as i64;
+        (i * self.interval as i64 + self.add * i * (i + 1) / 2).max(0) as u64
+    }
+
+    /// The tick of the segment's last step.
+    fn end_tick(&self) -> u64 {
+        self.first_tick + self.offset(self.count.saturating_sub(1))
+    }
+
+    /// Steps done by tick `t` (at or after the first step).
+    fn done_by(&self, t: u64) -> u64 {
+        if t < self.first_tick {
+            return 0;
+        }
+        let dt = t - self.first_tick;
+        if self.add == 0 {
+            return (dt / self.interval.max(1) + 1).min(self.count);
+        }
+        // The largest i with offset(i) <= dt (offsets increase with i).
+        let (mut lo, mut hi) = (0u64, self.count - 1);
+        while lo < hi {
+            let mid = (lo + hi).div_ceil(2);
+            if self.offset(mid) <= dt {
+                lo = mid;
+            } else {
+                hi = mid - 1;
+            }
+        }
+        lo + 1
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -157,8 +201,7 @@ impl AxisPlan {
             if t < s.first_tick || s.id >= until_id {
                 break;
             }
-            let done = ((t - s.first_tick) / s.interval.max(1) + 1).min(s.count);
-            p += s.dir * done as i64;
+            p += s.dir * s.done_by(t) as i64;
         }
         p
     }
@@ -199,8 +242,7 @@ impl AxisPlan {
         at(t1);
         for i in 0..self.len {
             let s = self.ring[(self.head + i) % RING];
-            let end = s.first_tick + s.interval * s.count.saturating_sub(1);
-            for t in [s.first_tick.saturating_sub(1), end] {
+            for t in [s.first_tick.saturating_sub(1), s.end_tick()] {
                 if (t0..=t1).contains(&t) {
                     at(t);
                 }
@@ -213,7 +255,7 @@ impl AxisPlan {
     fn forget_before(&mut self, t: u64) {
         while self.len > 0 {
             let s = self.ring[self.head];
-            if s.first_tick + s.interval * s.count.saturating_sub(1) >= t {
+            if s.end_tick() >= t {
                 break;
             }
             self.base_pos += s.dir * s.count as i64;
@@ -320,6 +362,13 @@ pub struct SerialBackend {
     clock: Option<ClockEstimate>,
     next_window_ns: u64,
     window_start_ns: u64,
+    /// The window's control cycles so far: their scheduled time (ns) and targets.
+    cycles: [(u64, [i64; 2]); MAX_WINDOW_CYCLES],
+    n_cycles: usize,
+    /// Windows whose steps were fitted by two segments on an axis, and that fell back to
+    /// evenly spaced steps (diagnostics).
+    pub two_segment_windows: u64,
+    pub even_windows: u64,
     pending_faults: u64,
     /// Events seen (diagnostics): answers, lost commands, resets, downs, position mismatches.
     pub counts: [u64; 5],
@@ -495,6 +544,10 @@ impl SerialBackend {
             clock: None,
             next_window_ns: 0,
             window_start_ns: 0,
+            cycles: [(0, [0; 2]); MAX_WINDOW_CYCLES],
+            n_cycles: 0,
+            two_segment_windows: 0,
+            even_windows: 0,
             pending_faults: 0,
             counts: [0; 5],
             started_ns: now_ns,
@@ -709,9 +762,7 @@ impl SerialBackend {
     }
 
     fn ticks_at(&self, host_ns: u64) -> Option<u64> {
-        let e = self.clock?;
-        let v = e.ticks_at_ref + e.ticks_per_ns * (host_ns as f64 - e.host_ref_ns as f64);
-        Some(v.max(0.0) as u64)
+        Some(ticks_of(&self.clock?, host_ns))
     }
 
     /// Faults raised since the last call (fault bits of `cbrc_shm_schema::fault`).
@@ -937,7 +988,9 @@ impl SerialBackend {
         now_ns + LEAD_NS
     }
 
-    /// Queues steps towards `targets` (absolute steps at `sched_ns = now + lead`) once a window.
+    /// Queues steps towards `targets` (absolute steps at `sched_ns = now + lead`): every cycle's
+    /// targets are kept, and once a window the steps between them are queued at the times the
+    /// cycles give them ([`timed_segments`]).
     pub fn schedule(&mut self, sched_ns: u64, targets: [i64; 2]) {
         if !self.ready() || self.enabled_sent != Some(true) || self.resync_pending > 0 {
             self.next_window_ns = 0;
@@ -951,7 +1004,14 @@ impl SerialBackend {
         if self.next_window_ns == 0 {
             self.window_start_ns = sched_ns;
             self.next_window_ns = sched_ns + WINDOW_NS;
+            self.n_cycles = 0;
             return;
+        }
+        // This cycle's targets (a window with more cycles than kept merges its last ones).
+        if sched_ns > self.cycles[..self.n_cycles].last().map_or(self.window_start_ns, |c| c.0) {
+            let i = self.n_cycles.min(MAX_WINDOW_CYCLES - 1);
+            self.cycles[i] = (sched_ns, targets);
+            self.n_cycles = i + 1;
         }
         if sched_ns < self.next_window_ns {
             return;
@@ -959,15 +1019,35 @@ impl SerialBackend {
         let (w0, w1) = (self.window_start_ns, sched_ns);
         self.window_start_ns = sched_ns;
         self.next_window_ns = sched_ns + WINDOW_NS;
-        let (Some(t0), Some(t1)) = (self.ticks_at(w0), self.ticks_at(w1)) else { return };
-        for (axis, (p, target)) in self.plan.iter_mut().zip(targets).enumerate() {
-            let want = target - p.planned;
+        let n_cycles = std::mem::take(&mut self.n_cycles);
+        let Some(t0) = self.ticks_at(w0) else { return };
+        // Segments the MCU may still hold (running or queued) by the time these arrive: the
+        // ones not ended a lead and a window before this window's end, counted generously.
+        let held_from = self.ticks_at(w1.saturating_sub(LEAD_NS + WINDOW_NS)).unwrap_or(0);
+        let mut ticks = [(0u64, 0i64); MAX_WINDOW_CYCLES];
+        for (axis, p) in self.plan.iter_mut().enumerate() {
+            let want = targets[axis] - p.planned;
             if want == 0 {
                 continue;
             }
-            let w = window_segments(axis as u8, p.last_step_tick, t0, t1, want);
+            for (k, &(ns, tg)) in self.cycles[..n_cycles].iter().enumerate() {
+                ticks[k] = (self.clock.map_or(0, |e| ticks_of(&e, ns)), tg[axis]);
+            }
+            let held = (0..p.len).rev().take_while(|&i| p.ring[(p.head + i) % RING].end_tick() >= held_from).count();
+            let two = held + 2 < QUEUE_CAPACITY as usize;
+            let w = timed_segments(axis as u8, p.last_step_tick, t0, p.planned, &ticks[..n_cycles], two);
+            if w.segments == 2 {
+                self.two_segment_windows += 1;
+            } else if w.even {
+                self.even_windows += 1;
+            }
             let dir = want.signum();
-            let mut t = p.last_step_tick.unwrap_or(w.step_clock);
+            // After a new step clock the segments count from it (also for an axis whose last
+            // step is too long ago for an interval).
+            let mut t = match w.commands[0] {
+                Some(Command::SetStepClock { .. }) => w.step_clock,
+                _ => p.last_step_tick.unwrap_or(w.step_clock),
+            };
             for c in w.commands.into_iter().flatten() {
                 if self.io.send(c).is_err() {
                     self.pending_faults |= fault::MCU_LINK;
@@ -977,14 +1057,16 @@ impl SerialBackend {
                     let first = t + s.interval_ticks as u64;
                     let id = self.queue_sent[axis];
                     self.queue_sent[axis] += 1;
-                    p.push(Seg {
+                    let seg = Seg {
                         first_tick: first,
                         interval: s.interval_ticks as u64,
+                        add: s.add_ticks as i64,
                         count: s.count as u64,
                         dir,
                         id,
-                    });
-                    t = first + s.interval_ticks as u64 * (s.count as u64 - 1);
+                    };
+                    p.push(seg);
+                    t = seg.end_tick();
                 }
             }
             p.last_step_tick = Some(t);
@@ -1023,20 +1105,232 @@ impl SerialBackend {
     }
 }
 
-/// One window's commands for one axis (see [`window_segments`]).
+/// MCU ticks at host time `host_ns` through the clock fit.
+fn ticks_of(e: &ClockEstimate, host_ns: u64) -> u64 {
+    let v = e.ticks_at_ref + e.ticks_per_ns * (host_ns as f64 - e.host_ref_ns as f64);
+    v.max(0.0) as u64
+}
+
+/// The most control cycles one window keeps (10 ms at the HAL's highest rate, 5 kHz, is 50).
+pub const MAX_WINDOW_CYCLES: usize = 64;
+/// The most steps of one window that [`timed_segments`] times one by one (10 ms at the MCU's
+/// 10 kHz is 100); a window with more gets evenly spaced steps.
+pub const MAX_TIMED_STEPS: usize = 128;
+/// A window's steps are fitted by one segment when none of them lies outside its control
+/// cycle's period by more than this (ticks: 50 µs), else by two when the MCU's queue has room.
+pub const FIT_TOLERANCE_TICKS: u64 = 100;
+/// A window whose steps cannot all come at their times with the minimum interval after the
+/// previous step (behind after a late start) by more than this (ticks) is caught up with evenly
+/// spaced steps ([`window_segments`]).
+pub const BEHIND_TICKS: u64 = 1000;
+
+/// One window's commands for one axis (see [`timed_segments`] and [`window_segments`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Window {
     /// In order; `SetStepClock` first when there is one.
-    pub commands: [Option<Command>; 2],
+    pub commands: [Option<Command>; 3],
     /// The step clock set (ticks), if `commands` sets one.
     pub step_clock: u64,
     /// Steps scheduled (at most one per minimum interval; the rest waits for the next window).
     pub steps: u64,
+    /// `QueueStep`s in `commands`.
+    pub segments: u8,
+    /// Evenly spaced steps ([`window_segments`]), not fitted to their times.
+    pub even: bool,
+}
+
+/// When one step of a window is due: its control cycle's period `(lo, hi]` (the step lies
+/// between the cycle before the target changed and the one at which it had: what the cycles
+/// know of it) and the sim backend's time for it, `mid` (the cycle's steps evenly spaced over
+/// its period). Ticks.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct StepTime {
+    lo: u64,
+    mid: u64,
+    hi: u64,
+}
+
+/// A segment fitted to step times: its `interval_ticks` and `add_ticks`, how far its worst step
+/// lies outside its cycle's period (`outside`) and off its sim time (`off`), ticks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Fit {
+    interval: u64,
+    add: i64,
+    outside: u64,
+    off: u64,
+}
+
+impl Fit {
+    /// What the fits minimize: steps outside their cycles first, then off their sim times.
+    fn cost(&self) -> u64 {
+        4 * self.outside + self.off
+    }
+}
+
+/// The segment after a step at `last` whose steps best match `times` (increasing, after
+/// `last`): its last step at that step's sim time (so the next window starts from where the
+/// plan is), the rest as close to their cycles' periods, then to their sim times, as a
+/// segment's intervals, linear in the step number, allow ([`Fit::cost`]). None when no valid
+/// segment (every interval at least [`MIN_INTERVAL_TICKS`], `add` an i16) ends there.
+fn fit(last: u64, times: &[StepTime]) -> Option<Fit> {
+    let min = MIN_INTERVAL_TICKS as i64;
+    let n = times.len() as i64;
+    let total = times.last()?.mid as i64 - last as i64;
+    if total < min * n {
+        return None;
+    }
+    if n == 1 {
+        return (total <= i32::MAX as i64).then_some(Fit { interval: total as u64, add: 0, outside: 0, off: 0 });
+    }
+    let pairs = n * (n - 1) / 2;
+    // Step k (1-based) at last + k·interval + add·k(k−1)/2, the n-th at its time.
+    let eval = |add: i64| -> Option<Fit> {
+        let interval = (total - add * pairs + n / 2).div_euclid(n);
+        if interval < min || interval > i32::MAX as i64 || interval + (n - 1) * add < min {
+            return None;
+        }
+        let (mut outside, mut off) = (0u64, 0u64);
+        for (k, st) in times.iter().enumerate() {
+            let k = k as i64 + 1;
+            let at = last as i64 + k * interval + add * k * (k - 1) / 2;
+            off = off.max(at.abs_diff(st.mid as i64));
+            outside = outside.max((st.lo as i64 - at).max(at - st.hi as i64).max(0) as u64);
+        }
+        Some(Fit { interval: interval as u64, add, outside, off })
+    };
+    // The valid adds: interval ≥ min and the last interval ≥ min (a margin for the rounding).
+    let bound = (total - min * n - n).max(0) * 2 / (n * (n - 1));
+    let (mut lo, mut hi) = ((-bound).max(i16::MIN as i64), bound.min(i16::MAX as i64));
+    // The cost is convex in `add` (maxima of |linear| terms, up to the rounding): ternary
+    // search, then the neighbours.
+    let cost = |add: i64| eval(add).map_or(u64::MAX, |f| f.cost());
+    while hi - lo > 4 {
+        let m1 = lo + (hi - lo) / 3;
+        let m2 = hi - (hi - lo) / 3;
+        if cost(m1) <= cost(m2) {
+            hi = m2;
+        } else {
+            lo = m1;
+        }
+    }
+    (lo..=hi).filter_map(eval).min_by_key(Fit::cost)
+}
+
+/// The segments of `axis` for the window from tick `t0` that move it from `start` through the
+/// control cycles' targets `cycles` (their MCU ticks, increasing, the last one the window's
+/// end, and each target, absolute steps), after its previous step at `last` (None: no step
+/// yet; set the step clock).
+///
+/// Each step is due within the control cycle at which its target changed (the sim backend
+/// executes it there, a cycle's steps evenly spaced over its period), so a window's speed
+/// changes with each cycle's, not once a window: evenly spaced windows ([`window_segments`])
+/// changed the drums' speed in jumps every 10 ms, their steps up to 4.5 ms off the sim
+/// backend's, and rang the cables up to 1.3 N lower. One segment (`interval`, `add`: intervals
+/// linear in the step number) fits them ([`fit`]), its last step at its sim time; when a step
+/// of it would lie more than [`FIT_TOLERANCE_TICKS`] outside its cycle and `two_allowed` (the
+/// MCU's queue has room), two segments do (typically a first step after a long interval, then
+/// the rest). Windows it cannot time — an axis that turns within the window, more than
+/// [`MAX_TIMED_STEPS`] steps, a schedule behind its times by more than [`BEHIND_TICKS`] (a
+/// late start being caught up), or steps no valid segment can end on — get
+/// [`window_segments`]'s evenly spaced steps.
+pub fn timed_segments(
+    axis: u8,
+    last: Option<u64>,
+    t0: u64,
+    start: i64,
+    cycles: &[(u64, i64)],
+    two_allowed: bool,
+) -> Window {
+    let Some(&(t1, end)) = cycles.last() else {
+        return Window { commands: [None; 3], step_clock: 0, steps: 0, segments: 0, even: false };
+    };
+    let want = end - start;
+    let even = || window_segments(axis, last, t0, t1, want);
+    let dir = want.signum();
+    let n = want.unsigned_abs() as usize;
+    let min = MIN_INTERVAL_TICKS as u64;
+    if n == 0 || n > MAX_TIMED_STEPS || n as u64 > t1.saturating_sub(t0) / min {
+        return even();
+    }
+    // The cycles' step times.
+    let mut times = [StepTime::default(); MAX_TIMED_STEPS];
+    let mut k = 0;
+    let (mut from_t, mut from_p) = (t0, start);
+    for &(t, p) in cycles {
+        let d = p - from_p;
+        if d * dir < 0 || t < from_t {
+            return even();
+        }
+        let d = d.unsigned_abs();
+        for i in 0..d {
+            times[k] = StepTime { lo: from_t, mid: from_t + (2 * i + 1) * (t - from_t) / (2 * d), hi: t };
+            k += 1;
+        }
+        (from_t, from_p) = (t, p);
+    }
+    let times = &mut times[..n];
+    let mut commands = [None; 3];
+    let mut c = 0;
+    let (base, step_clock) = match last {
+        Some(l) if times[0].mid.saturating_sub(l) < (1 << 30) => (l, 0),
+        _ => {
+            let iv = if n > 1 { (times[1].mid - times[0].mid).max(min) } else { 2000 };
+            let clock = times[0].mid.saturating_sub(iv);
+            commands[0] = Some(Command::SetStepClock { axis, clock_ticks: clock as u32 });
+            c = 1;
+            (clock, clock)
+        }
+    };
+    // Behind the times (a late start): caught up without a burst.
+    let mut prev = base;
+    for t in times.iter_mut() {
+        if t.mid < prev + min {
+            if prev + min - t.mid > BEHIND_TICKS {
+                return even();
+            }
+            t.mid = prev + min;
+        }
+        prev = t.mid;
+    }
+    let one = fit(base, times);
+    let mut best: Option<(Fit, Option<(usize, Fit)>)> = one.map(|f| (f, None));
+    if two_allowed && n > 1 && one.is_none_or(|f| f.outside > FIT_TOLERANCE_TICKS) {
+        // Split after step s: the first steps, then the rest from the first part's last step
+        // (on its time). The candidates: either end, and around the single fit's worst step.
+        let worst = one.map_or(1, |f| {
+            (0..n)
+                .max_by_key(|&k| {
+                    let k1 = k as i64 + 1;
+                    let at = base as i64 + k1 * f.interval as i64 + f.add * k1 * (k1 - 1) / 2;
+                    (times[k].lo as i64 - at).max(at - times[k].hi as i64)
+                })
+                .unwrap_or(0)
+        });
+        let total = |f: &Fit, two: &Option<(usize, Fit)>| two.map_or(f.cost(), |(_, g)| f.cost().max(g.cost()));
+        for s in [1, 2, worst, worst + 1, n.saturating_sub(2), n - 1] {
+            if s == 0 || s >= n {
+                continue;
+            }
+            if let (Some(a), Some(b)) = (fit(base, &times[..s]), fit(times[s - 1].mid, &times[s..])) {
+                let two = Some((s, b));
+                if best.is_none_or(|(f, t)| total(&a, &two) < total(&f, &t)) {
+                    best = Some((a, two));
+                }
+            }
+        }
+    }
+    let Some((a, two)) = best else { return even() };
+    let first_count = two.map_or(n, |(s, _)| s);
+    commands[c] = Some(ramp(axis, dir, a.interval, first_count as u64, a.add));
+    if let Some((s, b)) = two {
+        commands[c + 1] = Some(ramp(axis, dir, b.interval, (n - s) as u64, b.add));
+    }
+    Window { commands, step_clock, steps: n as u64, segments: 1 + two.is_some() as u8, even: false }
 }
 
 /// The segments of `axis` for the window `[t0, t1]` (MCU ticks) that move it by `want`
-/// steps, after its previous step at `last` (None: no step yet; set the step clock). The
-/// window's nominal steps are evenly spaced, half an interval from its ends.
+/// steps, after its previous step at `last` (None: no step yet; set the step clock), evenly
+/// spaced, half an interval from its ends (the fallback of [`timed_segments`]).
 ///
 /// - Moving on (the previous step about one interval before the first nominal one): one
 ///   segment of evenly spaced steps from the previous step to the nominal last one (each step
@@ -1062,11 +1356,11 @@ pub fn window_segments(axis: u8, last: Option<u64>, t0: u64, t1: u64, want: i64)
             let ideal = (last_nominal as i64 - last as i64 + n as i64 / 2).div_euclid(n as i64);
             if n > 1 && (ideal - even as i64) * (n as i64 - 1) > even as i64 / 2 {
                 // From rest: the first step on time, then the rest.
-                [Some(seg(axis, dir, first_tick - last, 1)), Some(seg(axis, dir, even, n - 1))]
+                [Some(seg(axis, dir, first_tick - last, 1)), Some(seg(axis, dir, even, n - 1)), None]
             } else {
                 let floor = if n > 1 { even * CATCH_UP_INTERVAL.0 / CATCH_UP_INTERVAL.1 } else { even / 2 };
                 let iv = (ideal.max(0) as u64).max(floor).max(min);
-                [Some(seg(axis, dir, iv, n)), None]
+                [Some(seg(axis, dir, iv, n)), None, None]
             }
         }
         _ => {
@@ -1075,13 +1369,27 @@ pub fn window_segments(axis: u8, last: Option<u64>, t0: u64, t1: u64, want: i64)
                 commands: [
                     Some(Command::SetStepClock { axis, clock_ticks: clock as u32 }),
                     Some(seg(axis, dir, even, n)),
+                    None,
                 ],
                 step_clock: clock,
                 steps: n,
+                segments: 1,
+                even: true,
             };
         }
     };
-    Window { commands, step_clock: 0, steps: n }
+    let segments = commands.iter().flatten().count() as u8;
+    Window { commands, step_clock: 0, steps: n, segments, even: true }
+}
+
+fn ramp(axis: u8, dir: i64, interval: u64, count: u64, add: i64) -> Command {
+    Command::QueueStep(Segment {
+        axis,
+        dir_positive: dir > 0,
+        interval_ticks: interval.min(i32::MAX as u64) as u32,
+        count: count.min(u16::MAX as u64) as u16,
+        add_ticks: add.clamp(i16::MIN as i64, i16::MAX as i64) as i16,
+    })
 }
 
 fn seg(axis: u8, dir: i64, interval: u64, count: u64) -> Command {
@@ -1170,6 +1478,150 @@ mod tests {
         assert!(delay[0] > 50_000 && *delay.last().unwrap() <= 1000, "{delay:?}");
     }
 
+    /// The step times of a window's commands, after the previous step at `last` (or its step clock).
+    fn ramp_times(last: Option<u64>, w: &Window) -> Vec<u64> {
+        let mut t = match w.commands[0] {
+            Some(Command::SetStepClock { clock_ticks, .. }) => clock_ticks as u64,
+            _ => last.unwrap(),
+        };
+        let mut v = Vec::new();
+        for s in segs(w) {
+            assert!(cbrc_mcu_proto::stepper::validate(&s).is_ok(), "{s:?}");
+            for o in cbrc_mcu_proto::stepper::step_offsets(&s) {
+                v.push(t + o);
+            }
+            t = *v.last().unwrap();
+        }
+        v
+    }
+
+    /// A drum accelerating from rest at `a` steps/s², sampled by 1 ms cycles (2000 ticks), the
+    /// steps rounded as the controller does: the cycles of the window `[t0, t0 + 20000]`.
+    fn accelerating(t0: u64, a: f64) -> Vec<(u64, i64)> {
+        (1..=10u64)
+            .map(|j| (t0 + 2000 * j, (0.5 * a * ((t0 + 2000 * j) as f64 * 5e-7).powi(2)).round() as i64))
+            .collect()
+    }
+
+    #[test]
+    fn timed_segments_put_every_step_in_its_cycle() {
+        // Accelerating at 20000 steps/s²: windows from 1 to 19 steps; every step within its cycle.
+        let mut last = None;
+        let mut start = 0i64;
+        let mut twos = 0;
+        for k in 0..20u64 {
+            let t0 = 20_000 * k;
+            let cycles = accelerating(t0, 20_000.0);
+            let w = timed_segments(0, last, t0, start, &cycles, true);
+            let end = cycles.last().unwrap().1;
+            if end == start {
+                assert_eq!(w.steps, 0);
+                continue;
+            }
+            assert!(!w.even, "window {k}: {w:?}");
+            assert_eq!(w.steps as i64, end - start);
+            twos += (w.segments == 2) as u32;
+            let times = ramp_times(last, &w);
+            let mut from = (t0, start);
+            let mut i = 0;
+            for &(t, p) in &cycles {
+                for _ in from.1..p {
+                    assert!(
+                        times[i] + FIT_TOLERANCE_TICKS > from.0 && times[i] <= t + FIT_TOLERANCE_TICKS,
+                        "window {k} step {i} at {} outside its cycle ({}, {t}]: {w:?}",
+                        times[i],
+                        from.0
+                    );
+                    i += 1;
+                }
+                from = (t, p);
+            }
+            last = times.last().copied();
+            start = end;
+        }
+        assert!(twos <= 3, "{twos} windows needed two segments");
+    }
+
+    #[test]
+    fn timed_segments_follow_the_speed_within_a_window_where_even_steps_do_not() {
+        // Decelerating from 1200 to 400 steps/s within one window: the intervals grow.
+        let t0 = 1_000_000u64;
+        let v = |t: f64| 1200.0 * t - 40_000.0 * t * t; // steps after t0 (s)
+        let cycles: Vec<(u64, i64)> = (1..=10u64).map(|j| (t0 + 2000 * j, v(j as f64 * 1e-3).round() as i64)).collect();
+        let last = t0 - 800;
+        let w = timed_segments(0, Some(last), t0, 0, &cycles, false);
+        let s = segs(&w);
+        assert_eq!((s.len(), w.steps), (1, 8), "{w:?}");
+        assert!(s[0].add_ticks > 0, "{s:?}");
+        let even = window_segments(0, Some(last), t0, t0 + 20_000, 8);
+        assert_eq!(segs(&even)[0].add_ticks, 0);
+        // The exact crossing times of the half steps, against each schedule.
+        let exact: Vec<f64> = (0..8)
+            .map(|k| {
+                let x = k as f64 + 0.5;
+                let t = (1200.0 - (1200.0f64 * 1200.0 - 4.0 * 40_000.0 * x).sqrt()) / 80_000.0;
+                t0 as f64 + t * 2e6
+            })
+            .collect();
+        let worst = |ts: &[u64]| ts.iter().zip(&exact).map(|(&a, &b)| (a as f64 - b).abs()).fold(0.0, f64::max);
+        let (timed, evenly) = (worst(&ramp_times(Some(last), &w)), worst(&ramp_times(Some(last), &even)));
+        assert!(timed < 1000.0 && evenly > 2.0 * timed, "timed {timed} ticks off, even {evenly}");
+    }
+
+    #[test]
+    fn timed_segments_fall_back_to_even_steps() {
+        let t0 = 100_000u64;
+        // The axis turns within the window.
+        let turn: Vec<(u64, i64)> =
+            (1..=10u64).map(|j| (t0 + 2000 * j, [1, 2, 3, 2, 1, 0, -1, -2, -1, -1][j as usize - 1])).collect();
+        let w = timed_segments(0, Some(t0 - 500), t0, 0, &turn, true);
+        assert!(w.even && w.steps == 1, "{w:?}");
+        // Behind its times (a late start 5 ms ago): caught up over windows as before.
+        let cycles: Vec<(u64, i64)> = (1..=10u64).map(|j| (t0 + 2000 * j, j as i64)).collect();
+        let w = timed_segments(0, Some(t0 + 10_000), t0, 0, &cycles, true);
+        assert!(w.even, "{w:?}");
+        assert_eq!(w, window_segments(0, Some(t0 + 10_000), t0, t0 + 20_000, 10));
+        // No previous step: the step clock, then the steps at their times.
+        let w = timed_segments(1, None, t0, 0, &cycles, true);
+        assert!(matches!(w.commands[0], Some(Command::SetStepClock { axis: 1, .. })) && !w.even, "{w:?}");
+        let times = ramp_times(None, &w);
+        assert_eq!(times, (0..10).map(|k| t0 + 1000 + 2000 * k).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn the_model_times_ramps_as_the_mcu() {
+        let mut p = AxisPlan::new(0);
+        let segs = [
+            Segment { axis: 0, dir_positive: true, interval_ticks: 3000, count: 7, add_ticks: -211 },
+            Segment { axis: 0, dir_positive: true, interval_ticks: 900, count: 12, add_ticks: 37 },
+            Segment { axis: 0, dir_positive: true, interval_ticks: 5000, count: 1, add_ticks: 0 },
+        ];
+        let mut st = cbrc_mcu_proto::stepper::Steppers::default();
+        st.set_step_clock(0, 10_000).unwrap();
+        let mut t = 10_000;
+        for (id, s) in segs.iter().enumerate() {
+            st.push(*s, 0).unwrap();
+            let first = t + s.interval_ticks as u64;
+            let seg = Seg {
+                first_tick: first,
+                interval: s.interval_ticks as u64,
+                add: s.add_ticks as i64,
+                count: s.count as u64,
+                dir: 1,
+                id: id as u64,
+            };
+            p.push(seg);
+            t = seg.end_tick();
+        }
+        let mut executed = Vec::new();
+        st.advance_to(1 << 40, |_, t, _| executed.push(t));
+        assert_eq!(*executed.last().unwrap(), t);
+        for probe in (9_000..t + 2000).step_by(97) {
+            let mcu = executed.iter().filter(|&&e| e <= probe).count() as i64;
+            assert_eq!(p.position_at(probe, u64::MAX), mcu, "tick {probe}");
+        }
+    }
+
     #[test]
     fn every_interval_respects_the_minimum() {
         for want in [1i64, 2, 99, 100, 101, 1000, -1000] {
@@ -1220,9 +1672,9 @@ mod tests {
     #[test]
     fn a_late_start_moves_the_segment_and_the_later_ones_and_unanswered_ones_do_not_count() {
         let mut p = AxisPlan::new(0);
-        p.push(Seg { first_tick: 1000, interval: 500, count: 2, dir: 1, id: 0 });
-        p.push(Seg { first_tick: 3000, interval: 500, count: 2, dir: 1, id: 1 });
-        p.push(Seg { first_tick: 4000, interval: 500, count: 2, dir: 1, id: 2 });
+        p.push(Seg { first_tick: 1000, interval: 500, add: 0, count: 2, dir: 1, id: 0 });
+        p.push(Seg { first_tick: 3000, interval: 500, add: 0, count: 2, dir: 1, id: 1 });
+        p.push(Seg { first_tick: 4000, interval: 500, add: 0, count: 2, dir: 1, id: 2 });
         p.last_step_tick = Some(4500);
         assert_eq!(p.position_at(4600, u64::MAX), 6);
         assert_eq!(p.position_at(4600, 1), 2, "segments 1 and 2 unanswered");
@@ -1287,7 +1739,7 @@ mod tests {
     /// Axis 0 runs 1000 steps, one every 100 ticks from tick 1000 (answered); axis 1 stands.
     fn ramp(b: &mut SerialBackend) {
         let p = &mut b.plan[0];
-        p.push(Seg { first_tick: 1000, interval: 100, count: 1000, dir: 1, id: 0 });
+        p.push(Seg { first_tick: 1000, interval: 100, add: 0, count: 1000, dir: 1, id: 0 });
         p.planned += 1000;
         p.last_step_tick = Some(1000 + 100 * 999);
         b.queue_sent[0] = 1;
