@@ -359,6 +359,7 @@ pub fn run_bench(args: &BenchPlannerArgs, cfg: &CraneConfig) -> Result<()> {
             "residual_swing_m_max": s.residual_swing_m_max,
             "min_tension_margin_n": s.min_tension_margin_n,
             "fraction_within_0_9_zv": s.fraction_within_0_9_zv,
+            "fraction_within_0_9_zv_within_limits": s.fraction_within_0_9_zv_within_limits,
             "model_min_tension_margin_n": s.model_min_tension_margin_n,
             "max_swing_rad": s.max_swing_rad,
             "moves_with_slack": s.moves_with_slack,
@@ -392,13 +393,15 @@ pub fn run_bench(args: &BenchPlannerArgs, cfg: &CraneConfig) -> Result<()> {
         };
         let _ = writeln!(
             out,
-            "{name:>10}: plan p50 {:.1} ms, p99 {:.1} ms; duration / time-optimal {:.3}, / ZV {:.3} (≤ 0.9 on {:.0} %){robust_part}; \
+            "{name:>10}: plan p50 {:.1} ms, p99 {:.1} ms; duration / time-optimal {:.3}, / ZV {:.3} (≤ 0.9 on {:.0} %, \
+             of the ZV move within the drum limits on {:.0} %){robust_part}; \
              tension margin {:.3} N (model {:.3} N); {} moves with slack; {} failures",
             s.plan_ms_p50,
             s.plan_ms_p99,
             s.duration_ratio_to_time_optimal,
             s.duration_ratio_to_zv,
             100.0 * s.fraction_within_0_9_zv,
+            100.0 * s.fraction_within_0_9_zv_within_limits,
             s.min_tension_margin_n,
             s.model_min_tension_margin_n,
             s.moves_with_slack,

@@ -168,6 +168,12 @@ fn bench_planner_reports_both_modes() {
         }
         assert!(num(&v, &[mode, "plan_ms_p50"]) <= num(&v, &[mode, "plan_ms_p99"]));
         assert!(num(&v, &[mode, "duration_ratio_to_time_optimal"]) >= 1.0);
+        // The ZV move within the drum limits lasts at least the ZV baseline: a move within 0.9 of
+        // the baseline is within 0.9 of it.
+        assert!(
+            num(&v, &[mode, "fraction_within_0_9_zv_within_limits"]) >= num(&v, &[mode, "fraction_within_0_9_zv"]),
+            "{v}"
+        );
     }
     num(&v, &["robust", "duration_ratio_to_zvd"]);
     // Swing-free plans leave no residual swing to speak of on the plant; robust ones beat ZVD.

@@ -7,6 +7,7 @@
 //! lengths are off by ±`robust_length_fraction`. Plan times are wall clock, the best of
 //! three runs of each request (the machine is shared; the plans are deterministic).
 
+use crate::baseline::{shaped_within_limits, Shaper};
 use crate::error::PlannerError;
 use crate::params::PlanMode;
 use crate::planner::{CraneState, PlanRequest, Planner};
@@ -69,6 +70,10 @@ pub struct ModeStats {
     pub duration_ratio_to_zvd: f64,
     /// Fraction of moves with duration ≤ 0.9 × ZV.
     pub fraction_within_0_9_zv: f64,
+    /// Fraction of moves with duration ≤ 0.9 × the ZV move that cancels the swing within the
+    /// same drum limits ([`crate::baseline::shaped_within_limits`], a little longer than the ZV
+    /// baseline: shaping the position bends the drum limits, see [`crate::baseline`]).
+    pub fraction_within_0_9_zv_within_limits: f64,
     /// Fraction of moves with duration ≤ ZVD.
     pub fraction_within_zvd: f64,
     /// Worst residual swing on the nominal plant (m).
@@ -99,6 +104,8 @@ pub struct MoveResult {
     pub duration_s: f64,
     /// Baselines (s): time-optimal, ZV, ZVD.
     pub baselines_s: [f64; 3],
+    /// Duration of the ZV-shaped move within the drum limits (s).
+    pub zv_within_limits_s: f64,
     /// The nominal plant.
     pub plant: PlantReport,
     /// Plants with the pendulum lengths scaled by `1 ∓ robust_length_fraction` (robust mode).
@@ -176,6 +183,8 @@ pub fn run(planner: &Planner, plant: &PlantParams, modes: &[PlanMode]) -> Result
             match last {
                 Ok(p) => {
                     let nominal = run_on_plant(plant, &p.trajectory, &start, 5.0, None)?;
+                    let zv_within_limits_s =
+                        shaped_within_limits(m, &start.alpha, &p.goal_alpha_rad, Shaper::Zv)?.duration_s();
                     let off = if mode == PlanMode::Robust {
                         [1.0 - lf, 1.0 + lf]
                             .iter()
@@ -189,6 +198,7 @@ pub fn run(planner: &Planner, plant: &PlantParams, modes: &[PlanMode]) -> Result
                         plan_ms: best_ms,
                         duration_s: p.duration_s,
                         baselines_s: [p.baselines.time_optimal_s, p.baselines.zv_s, p.baselines.zvd_s],
+                        zv_within_limits_s,
                         plant: nominal,
                         plant_off_nominal: off,
                         model_min_tension_n: p.evaluation.min_tension_n,
@@ -224,6 +234,7 @@ pub fn run(planner: &Planner, plant: &PlantParams, modes: &[PlanMode]) -> Result
             duration_ratio_to_zv: mean(&|r| ratio(r.duration_s, r.baselines_s[1])),
             duration_ratio_to_zvd: mean(&|r| ratio(r.duration_s, r.baselines_s[2])),
             fraction_within_0_9_zv: frac(&|r| r.duration_s <= 0.9 * r.baselines_s[1] + 1e-9),
+            fraction_within_0_9_zv_within_limits: frac(&|r| r.duration_s <= 0.9 * r.zv_within_limits_s + 1e-9),
             fraction_within_zvd: frac(&|r| r.duration_s <= r.baselines_s[2] + 1e-9),
             residual_swing_m_max: results.iter().map(|r| r.plant.residual_swing_m).fold(0.0, f64::max),
             residual_swing_off_nominal_m_max: results
