@@ -481,7 +481,7 @@ fn run() -> Result<()> {
                                     c.request_id,
                                     true,
                                     format_args!(
-                                        "{what}: {}; e-stopped in motion: steps may be lost, check the position",
+                                        "{what}: {}; e-stopped in motion: steps may be lost (the estimator's step_loss flags say what it finds)",
                                         s.name()
                                     ),
                                 )
