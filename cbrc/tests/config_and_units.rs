@@ -2,7 +2,8 @@
 //! numbered on the line where it is; a configuration read up to a cap (16 MiB), an endless
 //! one (`/dev/zero`) refused instead of read without limit, `/dev/stdin` still taken; every
 //! installed unit, the recorder's too, given the same `--config`; a recorder unit of an earlier
-//! install removed when the stack no longer records.
+//! install removed when the stack no longer records; `services install` takes its instance as
+//! every command does.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -271,4 +272,41 @@ fn a_config_path_a_unit_cannot_hold_is_refused() {
     let line = refused(&r, "a space in --config");
     assert!(line.contains("character ' ' is not allowed in a unit's command line"), "{line}");
     assert!(!units.exists(), "nothing written");
+}
+
+/// `cbrc services install --dir units` with `CBRC_INSTANCE` set to `env` (or unset).
+fn install_with_env(cbrc: &Path, units: &Path, env: Option<&str>, extra: &[&str]) -> std::process::Output {
+    let mut cmd = Command::new(cbrc);
+    cmd.args(["services", "install", "--dir", units.to_str().unwrap()]).args(extra);
+    match env {
+        Some(i) => cmd.env("CBRC_INSTANCE", i),
+        None => cmd.env_remove("CBRC_INSTANCE"),
+    };
+    cmd.output().unwrap()
+}
+
+/// `cbrc services install` takes its instance as every other command does: `--instance`, else
+/// `$CBRC_INSTANCE`, else `crane0` (README walk-through tester, 2026-12-24: it defaulted to
+/// `crane0` whatever `CBRC_INSTANCE` said).
+#[test]
+fn services_install_follows_cbrc_instance_like_every_command() {
+    let dir = tempfile::tempdir().unwrap();
+    let cbrc = cbrc_in(dir.path());
+    let units = dir.path().join("units");
+    let ok = |o: &std::process::Output| assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = install_with_env(&cbrc, &units, Some("crane9"), &[]);
+    ok(&out);
+    assert!(units.join("cbrc-crane9.target").exists(), "{}", String::from_utf8_lossy(&out.stdout));
+    assert!(!units.join("cbrc-crane0.target").exists());
+    let hal = std::fs::read_to_string(units.join("cbrc-hal-crane9.service")).unwrap();
+    assert!(hal.contains(" --instance crane9"), "{hal}");
+    // --instance wins over the environment; without either, crane0.
+    ok(&install_with_env(&cbrc, &units, Some("crane9"), &["--instance", "crane5"]));
+    assert!(units.join("cbrc-crane5.target").exists());
+    ok(&install_with_env(&cbrc, &units, None, &[]));
+    assert!(units.join("cbrc-crane0.target").exists());
+    // A bad name from the environment is refused as one from --instance is (bad input, 2).
+    let out = install_with_env(&cbrc, &units, Some("no/slash"), &[]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("\"no/slash\" is not allowed"), "{out:?}");
 }
