@@ -28,8 +28,8 @@ use anyhow::{anyhow, Result};
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::hmcm::ArcModel;
 use cbrc_shm_schema::{
-    command, fault, topic, CommandRecord, CommandReply, HalState, HalStatus, HalSteps, HalTension, PlannerStatus,
-    SimTruth, Trajectory, CUT_MARK, REPLY_TEXT_BYTES,
+    command, fault, put_cut_text, topic, CommandRecord, CommandReply, HalState, HalStatus, HalSteps, HalTension,
+    PlannerStatus, SimTruth, Trajectory, REPLY_TEXT_BYTES,
 };
 use clap::Parser;
 use std::path::PathBuf;
@@ -232,7 +232,8 @@ const MAX_CATCH_UP_PERIODS: u64 = 1000;
 /// control loop answers commands without allocating (text past the field is cut).
 fn reply(request_id: u64, accepted: bool, text: std::fmt::Arguments) -> CommandReply {
     /// The reply's text field, filled without allocating; a text that does not fit is cut at a
-    /// character boundary and ends with [`CUT_MARK`], as `put_text` does for the planner's.
+    /// character boundary and ends with the cut mark ([`put_cut_text`], as `put_text` does for
+    /// the planner's).
     struct Field {
         bytes: [u8; REPLY_TEXT_BYTES],
         len: usize,
@@ -256,15 +257,8 @@ fn reply(request_id: u64, accepted: bool, text: std::fmt::Arguments) -> CommandR
     let mut f = Field { bytes: [0; REPLY_TEXT_BYTES], len: 0, cut: false };
     let _ = std::fmt::write(&mut f, text);
     if f.cut {
-        let mark = CUT_MARK.as_bytes();
-        // Back to a character boundary with room for the mark.
-        while f.len + mark.len() > f.bytes.len()
-            || (f.len > 0 && f.len < f.bytes.len() && f.bytes[f.len] & 0xC0 == 0x80)
-        {
-            f.len -= 1;
-        }
-        f.bytes[f.len..].fill(0);
-        f.bytes[f.len..f.len + mark.len()].copy_from_slice(mark);
+        // Whole characters only were written: the bytes are UTF-8.
+        f.bytes = put_cut_text(std::str::from_utf8(&f.bytes[..f.len]).unwrap_or(""));
     }
     CommandReply { request_id, accepted: accepted as u64, code: 0, value: 0.0, text: f.bytes }
 }
@@ -703,6 +697,7 @@ fn run() -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cbrc_shm_schema::CUT_MARK;
 
     /// A reply longer than its field is cut at a character boundary and ends with the mark (it
     /// was cut silently); one that fits is kept whole.

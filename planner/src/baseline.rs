@@ -135,13 +135,7 @@ impl TimeOptimalMove {
     /// How far a shaped trajectory exceeds the drum limits: the largest ratio of
     /// `|α̇|/α̇_max`, `|α̈|/α̈_max` over both axes (1 = at the limit).
     pub fn shaped_limit_excess(model: &CraneModel, traj: &Trajectory) -> f64 {
-        let mut worst: f64 = 0.0;
-        for axis in [Axis::X, Axis::Y] {
-            let (v, a, _) = traj.peaks(axis);
-            let l = model.axis(axis).limits;
-            worst = worst.max(v / l.dalpha_max_rad_s).max(a / l.ddalpha_max_rad_s2);
-        }
-        worst
+        [Axis::X, Axis::Y].into_iter().flat_map(|axis| limit_ratios(model, traj, axis)).fold(0.0, f64::max)
     }
 
     /// Duration of the shaped move (s): each axis that moves is extended by its shaper.
@@ -187,25 +181,18 @@ pub fn shaped_within_limits(
     let mut scale = PerAxis { x: [1.0; 2], y: [1.0; 2] };
     let mut worst = 0.0;
     for _ in 0..SHAPED_LIMIT_ITERATIONS {
-        let mv = time_optimal_scaled(model, start, goal_alpha_rad, scale)?;
-        let traj = mv.shaped(model, shaper)?;
-        let mut within = true;
-        worst = 0.0f64;
+        let traj = time_optimal_scaled(model, start, goal_alpha_rad, scale)?.shaped(model, shaper)?;
+        worst = TimeOptimalMove::shaped_limit_excess(model, &traj);
+        if worst <= 1.0 + 1e-9 {
+            return Ok(traj);
+        }
+        // Each limit exceeded is lowered by its excess.
         for axis in [Axis::X, Axis::Y] {
-            let (v, a, _) = traj.peaks(axis);
-            let l = model.axis(axis).limits;
-            let ratios = [v / l.dalpha_max_rad_s, a / l.ddalpha_max_rad_s2];
-            let sc = scale.get_mut(axis);
-            for (k, r) in ratios.into_iter().enumerate() {
-                worst = worst.max(r);
+            for (sc, r) in scale.get_mut(axis).iter_mut().zip(limit_ratios(model, &traj, axis)) {
                 if r > 1.0 + 1e-9 {
-                    within = false;
-                    sc[k] /= r * (1.0 + 1e-4);
+                    *sc /= r * (1.0 + 1e-4);
                 }
             }
-        }
-        if within {
-            return Ok(traj);
         }
     }
     Err(PlannerError::Ruckig(format!(
@@ -213,6 +200,14 @@ pub fn shaped_within_limits(
          slower time-optimal moves",
         (worst - 1.0) * 100.0
     )))
+}
+
+/// The peak drum speed and acceleration of `axis` in `traj` over their limits
+/// (`[speed, acceleration]`, 1 = at the limit).
+fn limit_ratios(model: &CraneModel, traj: &Trajectory, axis: Axis) -> [f64; 2] {
+    let (v, a, _) = traj.peaks(axis);
+    let l = model.axis(axis).limits;
+    [v / l.dalpha_max_rad_s, a / l.ddalpha_max_rad_s2]
 }
 
 /// Most time-optimal moves [`shaped_within_limits`] plans.

@@ -592,13 +592,22 @@ pub const CUT_MARK: &str = "\u{2026}";
 /// reason no longer stops mid-number as if complete); a field shorter than the mark is only cut.
 /// Allocation-free.
 pub fn put_text<const N: usize>(text: &str) -> [u8; N] {
-    let mut out = [0u8; N];
-    if text.len() <= N {
-        out[..text.len()].copy_from_slice(text.as_bytes());
-        return out;
+    if text.len() > N {
+        return put_cut_text(text);
     }
+    let mut out = [0u8; N];
+    out[..text.len()].copy_from_slice(text.as_bytes());
+    out
+}
+
+/// The field of a text known to have been cut (`text` is what is left of it, of any length):
+/// as much of it as leaves room for [`CUT_MARK`], cut at a character boundary, then the mark
+/// (only cut when the field is shorter than the mark). What [`put_text`] does with a text too
+/// long; the HAL's allocation-free reply writer calls it when its formatted text did not fit.
+pub fn put_cut_text<const N: usize>(text: &str) -> [u8; N] {
+    let mut out = [0u8; N];
     let mark = if N >= CUT_MARK.len() { CUT_MARK } else { "" };
-    let mut end = N - mark.len();
+    let mut end = text.len().min(N - mark.len());
     while !text.is_char_boundary(end) {
         end -= 1;
     }

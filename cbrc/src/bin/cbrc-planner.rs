@@ -79,9 +79,6 @@ struct SavedState {
     params: BTreeMap<String, String>,
 }
 
-/// The largest state file read (a few hundred bytes are written).
-const MAX_STATE_BYTES: u64 = 64 * 1024;
-
 impl SavedState {
     fn of(instance: &str, params: &PlannerParams, revision: u64, last_plan_id: u64) -> SavedState {
         let params = PlannerParams::NAMES
@@ -94,17 +91,14 @@ impl SavedState {
     /// The saved state at `path` for `instance`, its parameters applied over `base` and
     /// validated; `Ok(None)` when there is no file. The error says what is wrong with it.
     fn load(path: &Path, instance: &str, base: &PlannerParams) -> Result<Option<(SavedState, PlannerParams)>, String> {
-        use std::io::Read;
-        let file = match std::fs::File::open(path) {
-            Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        // The capped UTF-8 read every configuration file gets (a state is a few hundred bytes).
+        let text = match cbrc_ipc::read_config_text(path) {
+            Ok(t) => t,
+            Err(cbrc_ipc::ConfigTextError::Read { error, .. }) if error.kind() == std::io::ErrorKind::NotFound => {
+                return Ok(None)
+            }
             Err(e) => return Err(format!("cannot read it: {e}")),
         };
-        let mut text = String::new();
-        file.take(MAX_STATE_BYTES + 1).read_to_string(&mut text).map_err(|e| format!("cannot read it: {e}"))?;
-        if text.len() as u64 > MAX_STATE_BYTES {
-            return Err(format!("it is larger than {MAX_STATE_BYTES} bytes, the most a planner state is"));
-        }
         let st: SavedState = serde_json::from_str(&text).map_err(|e| format!("not a planner state file: {e}"))?;
         if st.instance != instance {
             return Err(format!("it is the state of instance {:?}, not of {instance:?}", st.instance));
