@@ -156,7 +156,13 @@ impl<'a> Lockstep<'a> {
         if !(opts.length_scale.is_finite() && (0.5..=1.5).contains(&opts.length_scale)) {
             anyhow::bail!("pendulum length scale {} is outside [0.5, 1.5]", opts.length_scale);
         }
-        Self::with_plant(cfg, params, &with_length_scale(&plant_of(cfg)?, opts.length_scale), start_m, opts)
+        Self::with_plant(
+            cfg,
+            params,
+            &with_length_scale(&PlantParams::from_config(cfg)?, opts.length_scale),
+            start_m,
+            opts,
+        )
     }
 
     /// As [`Lockstep::new`] with the plant's parameters given (`opts.length_scale` is not applied).
@@ -310,31 +316,8 @@ impl<'a> Lockstep<'a> {
     }
 }
 
-/// The simulated crane of a configuration: [`PlantParams::from_config`], with the measured
-/// swing modes of `[swing.x]`, `[swing.y]` where the configuration has them (a calibrated
-/// crane is simulated as measured): a measured frequency `f` sets the module depth of that
-/// mode's pendulum to `g / (2π f)²` (mode x: HMCMs 1/2, mode y: HMCM 3), a measured damping
-/// ratio the plant's swing damping (the plant has one ratio for both modes: the mean of the
-/// measured ones).
-pub fn plant_of(cfg: &CraneConfig) -> Result<PlantParams> {
-    let mut p = PlantParams::from_config(cfg)?;
-    let depth = |f: f64| p.gravity_m_s2 / (std::f64::consts::TAU * f).powi(2);
-    if let Some(f) = cfg.swing.x.frequency_hz {
-        p.hmcm12.d_l_m = depth(f);
-    }
-    if let Some(f) = cfg.swing.y.frequency_hz {
-        p.hmcm3.d_l_m = depth(f);
-    }
-    let z: Vec<f64> = [cfg.swing.x.damping_ratio, cfg.swing.y.damping_ratio].into_iter().flatten().collect();
-    if !z.is_empty() {
-        p.swing_damping_ratio = z.iter().sum::<f64>() / z.len() as f64;
-    }
-    p.validate()?;
-    Ok(p)
-}
-
 /// The estimator's parameters for a configuration, as the `cbrc-estimator` process builds
-/// them (from the simulated crane's parameters).
+/// them (from the simulated crane's parameters, which have the measured swing modes).
 pub fn estimator_params(cfg: &CraneConfig) -> Result<EstimatorParams> {
     let plant = PlantParams::from_config(cfg)?;
     EstimatorParams::from_plant(&plant).map_err(|e| anyhow!("estimator parameters: {e}"))
@@ -398,17 +381,6 @@ mod tests {
         let sf = run_set(&cfg, &p, mv, &LoopOptions::default()).unwrap();
         assert!(to.residual_swing_m_max > 10.0 * sf.residual_swing_m_max.max(1e-4), "{to:?} vs {sf:?}");
         assert!(to.duration_s_mean < sf.duration_s_mean);
-    }
-
-    #[test]
-    fn a_calibrated_crane_is_simulated_as_measured() {
-        let text =
-            format!("{}\n[swing.y]\nfrequency_hz = 0.72\ndamping_ratio = 0.01\n", cbrc_model::config::PROTOTYPE_TOML);
-        let cfg = CraneConfig::from_toml(&text, "cal").unwrap();
-        let p = plant_of(&cfg).unwrap();
-        let f = (p.gravity_m_s2 / p.hmcm3.d_l_m).sqrt() / std::f64::consts::TAU;
-        assert!((f - 0.72).abs() < 1e-12 && p.swing_damping_ratio == 0.01);
-        assert_eq!(p.hmcm12.d_l_m, 0.5, "mode x not measured: as configured");
     }
 
     #[test]

@@ -431,6 +431,11 @@ pub struct EstimatorParams {
     pub cable_ea_n: f64,
     /// Damping ratio of both swing modes.
     pub swing_damping_ratio: f64,
+    /// Measured swing frequencies `[mode x: ψ, mode y: φ]` (Hz), `None`: the rope's pendulum
+    /// (`[swing.x]`, `[swing.y]` of a calibrated configuration; the plant's
+    /// `swing_frequency_hz`). A measured `ω` adds the horizontal stiffness `κ = ω² − g/ℓ` that
+    /// the simulator models it with; the geometry stays the configured one.
+    pub swing_frequency_hz: [Option<f64>; 2],
     /// Drum angle of one motor step `[x, y]` (rad).
     pub rad_per_step: [f64; 2],
     /// Motor steps per electrical cycle `[x, y]` (8 half steps or 4 full steps): the quantum of step loss.
@@ -459,6 +464,7 @@ impl EstimatorParams {
             gravity_m_s2: cbrc_model::statics::G_M_PER_S2,
             cable_ea_n: cfg.modules.x.cable_ea_n,
             swing_damping_ratio: 0.002,
+            swing_frequency_hz: [cfg.swing.x.frequency_hz, cfg.swing.y.frequency_hz],
             rad_per_step: [cfg.axes.x.drum_rad_per_step(), cfg.axes.y.drum_rad_per_step()],
             steps_per_cycle: [per_cycle(cfg.axes.x.step_mode), per_cycle(cfg.axes.y.step_mode)],
             cells,
@@ -497,6 +503,7 @@ impl EstimatorParams {
             gravity_m_s2: p.gravity_m_s2,
             cable_ea_n: p.cable_ea_n,
             swing_damping_ratio: p.swing_damping_ratio,
+            swing_frequency_hz: p.swing_frequency_hz,
             rad_per_step: [spr(Axis::X), spr(Axis::Y)],
             steps_per_cycle: [per_cycle, per_cycle],
             cells,
@@ -515,6 +522,11 @@ impl EstimatorParams {
         check("gravity_m_s2", self.gravity_m_s2, 0.1, 100.0)?;
         check("cable_ea_n", self.cable_ea_n, 1.0, 1e10)?;
         check("swing_damping_ratio", self.swing_damping_ratio, 0.0, 0.99)?;
+        for (mode, f) in ["x", "y"].into_iter().zip(self.swing_frequency_hz) {
+            if let Some(f) = f {
+                check(&format!("swing_frequency_hz.{mode}"), f, 1e-3, 100.0)?;
+            }
+        }
         for a in 0..2 {
             check(&format!("rad_per_step[{a}]"), self.rad_per_step[a], 1e-7, 1.0)?;
             if !(1..=64).contains(&self.steps_per_cycle[a]) {
@@ -633,6 +645,9 @@ pub struct Physics {
     pub kd: f64,
     /// `[ω_f, ω_l]` (rad/s), see [`Self::swing_omega_rad_s`].
     swing_omega: [f64; 2],
+    /// The horizontal stiffness per swinging mass of a measured frequency `[κ_f, κ_l]`,
+    /// `ω² − g/ℓ` (1/s²; 0 where none was measured), as in the simulator.
+    swing_kappa: [f64; 2],
 }
 
 /// Per-axis kinematic quantities at a state, as duals.
@@ -687,11 +702,16 @@ impl Physics {
         let w = std::f64::consts::TAU * p.tuning.tracking_hz;
         let kp = w * w;
         let kd = 2.0 * p.tuning.tracking_zeta * w;
-        let swing_omega = [(p.gravity_m_s2 / ell_f).sqrt(), (p.gravity_m_s2 / ell_l).sqrt()];
-        Ok(Self { kin: [kin3, kin12], geo, ell_m: [ell_f, ell_l], kp, kd, swing_omega, p })
+        let g = p.gravity_m_s2;
+        let measured = p.swing_frequency_hz.map(|f| f.map(|f| std::f64::consts::TAU * f));
+        let swing_omega = [measured[0].unwrap_or((g / ell_f).sqrt()), measured[1].unwrap_or((g / ell_l).sqrt())];
+        let swing_kappa =
+            [measured[0].map_or(0.0, |w| w * w - g / ell_f), measured[1].map_or(0.0, |w| w * w - g / ell_l)];
+        Ok(Self { kin: [kin3, kin12], geo, ell_m: [ell_f, ell_l], kp, kd, swing_omega, swing_kappa, p })
     }
 
-    /// The pendulum angular frequencies `[ω_f, ω_l]` (rad/s).
+    /// The pendulum angular frequencies `[ω_f, ω_l]` (rad/s): measured ones where
+    /// `swing_frequency_hz` has them, else `√(g/ℓ)`.
     pub fn swing_omega_rad_s(&self) -> [f64; 2] {
         self.swing_omega
     }
@@ -799,8 +819,16 @@ impl Physics {
         // ℓ_l φ̈ = −g sin φ − 2ζω_l ℓ_l φ̇ − a_Fy cos φ (a pendulum on a horizontally driven pivot).
         let (sphi, cphi) = phi.sin_cos();
         let (spsi, cpsi) = psi.sin_cos();
-        let t_psi = spsi * (-g) + dpsi * (-2.0 * z * wf * ell_f) - gain * axis[0].acc * cpsi;
-        let t_phi = sphi * (-g) + dphi * (-2.0 * z * wl * ell_l) - axis[1].acc * cphi;
+        let mut t_psi = spsi * (-g) + dpsi * (-2.0 * z * wf * ell_f) - gain * axis[0].acc * cpsi;
+        let mut t_phi = sphi * (-g) + dphi * (-2.0 * z * wl * ell_l) - axis[1].acc * cphi;
+        // A measured frequency: the simulator's horizontal spring κ ℓ sin θ, along the swing.
+        let [kf, kl] = self.swing_kappa;
+        if kf != 0.0 {
+            t_psi = t_psi - spsi * cpsi * (kf * ell_f);
+        }
+        if kl != 0.0 {
+            t_phi = t_phi - sphi * cphi * (kl * ell_l);
+        }
         let (dpsi2, dphi2) = (dpsi.sq(), dphi.sq());
         // The two swings' coupling: the load's vertical acceleration relative to the frame,
         // `ℓ_l (φ̈ sin φ + φ̇² cos φ)`, loads the frame's pendulum along e_ψ = (cos ψ, 0, sin ψ)

@@ -108,3 +108,28 @@ fn swing_periods_follow_the_plant_with_both_swings_large() {
         }
     }
 }
+
+/// A calibrated crane (`[swing.x]`, `[swing.y]`, 12 % off the ropes' predictions): the plant
+/// swings at the measured frequencies with the configured geometry, and the filter's model
+/// with it, small swings and large.
+#[test]
+fn calibrated_swing_periods_follow_the_plant() {
+    let text = format!(
+        "{}\n[swing.x]\nfrequency_hz = 0.62\n[swing.y]\nfrequency_hz = 0.80\n",
+        cbrc_model::config::PROTOTYPE_TOML
+    );
+    let cfg = CraneConfig::from_toml(&text, "calibrated").unwrap();
+    let pp = plant_params(&cfg, Placement::Recommended, 1.0).unwrap();
+    assert_eq!(pp.swing_frequency_hz, [Some(0.62), Some(0.80)]);
+    let ph = Physics::new(EstimatorParams::from_plant(&pp).unwrap()).unwrap();
+    for amp in [0.01, 0.1] {
+        let (plant, model) = (plant_periods(&pp, amp), model_periods(&pp, &ph, amp));
+        for (i, (name, f)) in [("frame ψ", 0.62), ("load φ", 0.80)].into_iter().enumerate() {
+            eprintln!("{name} at {amp} rad: plant {:.6} s, model {:.6} s, 1/f {:.6} s", plant[i], model[i], 1.0 / f);
+            assert!((model[i] / plant[i] - 1.0).abs() < 6e-4, "{name} at {amp} rad: {} vs {}", model[i], plant[i]);
+            if amp < 0.05 {
+                assert!((plant[i] * f - 1.0).abs() < 1e-3, "{name}: the plant swings as measured");
+            }
+        }
+    }
+}

@@ -321,6 +321,16 @@ struct Derived {
     tau_d: f64,
     c_load: f64,
     c_frame: f64,
+    /// Measured swing frequencies squared `[ω_x², ω_y²]` (rad²/s²), `None`: the rope's pendulum
+    /// ([`PlantParams::swing_frequency_hz`]).
+    swing_w2: [Option<f64>; 2],
+    /// The horizontal stiffness per swinging mass that makes a measured frequency,
+    /// `[κ_x, κ_y] = ω² − g/ρ₀` (1/s², ρ₀ the pendulum's length at the start's rest; 0 where
+    /// none was measured): mode y a spring `m κ_y` between frame and load along y, mode x one
+    /// `(m_f + m) κ_x` between the frame and HMCM 1/2's pulley line along x. Conservative
+    /// (energy `½ m κ h²`); the frequency is the measured one at ρ₀ (the static sag's change
+    /// across the span moves it by a few 1e-4).
+    swing_kappa: [f64; 2],
     inv_half_width: f64,
     /// `A'(ω)` sampled every `amp_dw` rad/s of motor speed (linear in between), and `A(0)`.
     amp_table: Vec<f64>,
@@ -437,6 +447,9 @@ impl Plant {
         let (sp, cp) = start.frame_swing_rad.sin_cos();
         let (sl, cl) = start.load_swing_rad.sin_cos();
         let (rf, rl) = (eq.rho_f, eq.rho_l);
+        let g = p.d.grav;
+        p.d.swing_kappa =
+            [p.d.swing_w2[0].map_or(0.0, |w2| w2 - g / rf), p.d.swing_w2[1].map_or(0.0, |w2| w2 - g / rl)];
         p.s.alpha = eq.alpha;
         p.s.fp = [rf * sp, eq.u_f, -rf * cp];
         let r = [eq.u_l, rl * sl, -rl * cl];
@@ -490,6 +503,10 @@ impl Plant {
             .collect();
         let g = params.gravity_m_s2;
         let z = params.swing_damping_ratio;
+        let swing_w2 = params.swing_frequency_hz.map(|f| f.map(|f| (TAU * f).powi(2)));
+        // The modes' frequencies: measured, else the rope's √(g/d_L).
+        let w_x = swing_w2[0].unwrap_or(g / params.hmcm12.d_l_m).sqrt();
+        let w_y = swing_w2[1].unwrap_or(g / params.hmcm3.d_l_m).sqrt();
         let half = st.step_mode == StepMode::Half;
         let step_e = if half { std::f64::consts::FRAC_PI_4 } else { std::f64::consts::FRAC_PI_2 };
         Ok(Derived {
@@ -509,8 +526,10 @@ impl Plant {
             grav: g,
             ea: params.cable_ea_n,
             tau_d: params.cable_damping_s,
-            c_load: 2.0 * z * params.load_mass_kg * (g / params.hmcm3.d_l_m).sqrt(),
-            c_frame: 2.0 * z * (params.frame_mass_kg + params.load_mass_kg) * (g / params.hmcm12.d_l_m).sqrt(),
+            c_load: 2.0 * z * params.load_mass_kg * w_y,
+            c_frame: 2.0 * z * (params.frame_mass_kg + params.load_mass_kg) * w_x,
+            swing_w2,
+            swing_kappa: [0.0; 2],
             inv_half_width: 1.0 / params.frame_half_width_m,
             amp_table,
             inv_amp_dw: 1.0 / amp_dw,
@@ -890,6 +909,16 @@ impl Plant {
         }
         ev.acc_l[2] -= d.grav;
         ev.acc_f[2] -= d.grav;
+        // Measured swing frequencies: the horizontal springs of `swing_kappa` (the frame carries
+        // the load along x, so mode x's spring acts on both bodies' mass, as its damping does).
+        if d.swing_w2[1].is_some() {
+            let f = d.m_l * d.swing_kappa[1] * r[1];
+            ev.acc_l[1] -= f * d.inv_m_l;
+            ev.acc_f[1] += f * d.inv_m_f;
+        }
+        if d.swing_w2[0].is_some() {
+            ev.acc_f[0] -= (d.m_f + d.m_l) * d.swing_kappa[0] * fp[0] * d.inv_m_f;
+        }
         ev.torque = [m3.torque, 2.0 * m12.torque];
         for (a, m) in [(0usize, &m3), (1, &m12)] {
             let r1 = d.tab[a].hmcm.crd_radius_m;
@@ -976,8 +1005,9 @@ impl Plant {
 
     /// Total mechanical energy (J): kinetic energy of the bodies and drums, gravity (zero at
     /// HMCM 1/2's pulley height), cable strain energy, and the steppers' magnetic potential
-    /// `A₀/N_r (1 − cos(N_r θ − θ_field))` at the holding amplitude. Conserved when all
-    /// damping and friction are zero and the commands do not change.
+    /// `A₀/N_r (1 − cos(N_r θ − θ_field))` at the holding amplitude, and with measured swing
+    /// frequencies their springs' `½ m κ h²`. Conserved when all damping and friction are zero
+    /// and the commands do not change.
     pub fn energy_j(&self) -> f64 {
         let s = &self.s;
         let d = &self.d;
@@ -985,6 +1015,8 @@ impl Plant {
         let mut e = 0.5 * d.m_f * dot(s.fv, s.fv) + 0.5 * d.m_l * dot(s.lv, s.lv);
         e += d.grav * (d.m_f * s.fp[2] + d.m_l * s.lp[2]);
         e += ev.elastic_j;
+        let ry = s.lp[1] - s.fp[1];
+        e += 0.5 * (d.m_l * d.swing_kappa[1] * ry * ry + (d.m_f + d.m_l) * d.swing_kappa[0] * s.fp[0] * s.fp[0]);
         for a in 0..2 {
             e += 0.5 * s.omega[a] * s.omega[a] / ev.inv_j[a];
             let (sn, cs) = (d.rotor_teeth * d.gear[a] * s.alpha[a]).sin_cos();

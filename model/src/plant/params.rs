@@ -469,6 +469,14 @@ pub struct PlantParams {
     pub cable_damping_s: f64,
     /// Damping ratio of the two swing modes (viscous, on the out-of-plane rates), in [0, 1).
     pub swing_damping_ratio: f64,
+    /// Measured swing frequencies `[mode x, mode y]` (Hz); `None`: the rope's pendulum. Mode x is
+    /// the frame (with the load) swinging along x about HMCM 1/2's pulley line, mode y the load
+    /// swinging along y about HMCM 3's (`[swing.x]`, `[swing.y]` of a calibrated configuration).
+    /// A measured `f` makes the mode's out-of-plane restoring force `−m (2π f)² ρ sin θ` in place
+    /// of gravity's `−m g sin θ` (`ρ` the pendulum's length, `m` the swinging mass): a crane whose
+    /// hook, pulleys or ropes swing other than the rope's pendulum, with the configured
+    /// kinematics. Range (0, 100] Hz.
+    pub swing_frequency_hz: [Option<f64>; 2],
     /// Inertia of one module's drums (VRD + CRD + its shaft share) about the drum axis (kg·m²).
     pub drum_inertia_kg_m2: f64,
     /// Inertia of one idle pulley (kg·m²); it enters through eq. (18)'s transmission ratios.
@@ -506,6 +514,7 @@ impl Default for PlantParams {
             cable_ea_n: 13_000.0,
             cable_damping_s: 3e-4,
             swing_damping_ratio: 0.002,
+            swing_frequency_hz: [None, None],
             drum_inertia_kg_m2: 2e-5,
             pulley_inertia_kg_m2: 1e-6,
             gear_ratio_x: 1.0,
@@ -546,6 +555,11 @@ impl PlantParams {
         let z = self.swing_damping_ratio;
         if !(z.is_finite() && (0.0..1.0).contains(&z)) {
             return Err(invalid("swing_damping_ratio", z, "[0, 1)"));
+        }
+        for (mode, f) in ["x", "y"].into_iter().zip(self.swing_frequency_hz) {
+            if let Some(f) = f {
+                check(&format!("swing_frequency_hz.{mode}"), f, 0.0, true, 100.0)?;
+            }
         }
         check("drum_inertia_kg_m2", self.drum_inertia_kg_m2, 0.0, false, 1.0)?;
         check("pulley_inertia_kg_m2", self.pulley_inertia_kg_m2, 0.0, false, 1.0)?;
@@ -701,6 +715,12 @@ impl PlantParams {
     /// steppers, gear ratio and the naive move's limits (the axes' drum limits) from `cfg`; the rest (damping, friction,
     /// the pull-out curve, load cells, physics step) are the documented defaults.
     ///
+    /// A calibrated crane is simulated as measured: the measured swing frequencies of
+    /// `[swing.x]`, `[swing.y]` (`cbrc calibrate swing`) become `swing_frequency_hz`, the measured
+    /// damping ratios the swing damping (the simulator has one ratio for both modes: the mean of
+    /// the measured ones). So the planner's swing model, the plant a plan is checked on, the HAL's
+    /// simulated crane and the estimator agree on the swing.
+    ///
     /// The simulator models one value of some quantities for both modules or both motors;
     /// a configuration that gives them different values is refused, naming both keys,
     /// rather than silently simulating something else.
@@ -737,7 +757,7 @@ impl PlantParams {
         }
         let d = PlantParams::default();
         let lim = |a: CfgAxis| cfg.axes.get(a);
-        let p = PlantParams {
+        let mut p = PlantParams {
             hmcm12: my.hmcm(),
             hmcm3: mx.hmcm(),
             frame_mass_kg: cfg.frame.mass_kg,
@@ -771,6 +791,12 @@ impl PlantParams {
                 .collect(),
             ..d
         };
+        p.swing_frequency_hz = [cfg.swing.x.frequency_hz, cfg.swing.y.frequency_hz];
+        let zetas = [cfg.swing.x.damping_ratio, cfg.swing.y.damping_ratio];
+        let measured = zetas.iter().flatten().count();
+        if measured > 0 {
+            p.swing_damping_ratio = zetas.iter().flatten().sum::<f64>() / measured as f64;
+        }
         p.validate()?;
         Ok(p)
     }

@@ -98,6 +98,66 @@ fn free_swing_period_matches_pendulum_theory() {
     }
 }
 
+/// A calibrated crane (`swing_frequency_hz`): each mode swings at its measured frequency (the
+/// period from zero crossings at 2°, against `1/f`), the rest position is the configured
+/// crane's, and the restoring force's potential keeps the energy.
+#[test]
+fn measured_swing_frequencies_are_simulated() {
+    let measured = [0.62, 0.80];
+    let p = PlantParams { swing_frequency_hz: measured.map(Some), ..no_swing_damping() };
+    let st = steps_at(&p, 0.1, -0.15);
+    let rest = Plant::new(&p, 0, Start::at_rest(st)).unwrap().truth();
+    let rope = Plant::new(&no_swing_damping(), 0, Start::at_rest(st)).unwrap().truth();
+    for k in 0..3 {
+        assert!((rest.load_pos_m[k] - rope.load_pos_m[k]).abs() < 1e-12, "rest moved: {rest:?} vs {rope:?}");
+    }
+    for (mode, f) in measured.into_iter().enumerate() {
+        let mut start = Start::at_rest(st);
+        if mode == 1 {
+            start.load_swing_rad = 2f64.to_radians();
+        } else {
+            start.frame_swing_rad = 2f64.to_radians();
+        }
+        let mut pl = Plant::new(&p, 0, start).unwrap();
+        let (mut t, mut v) = (Vec::new(), Vec::new());
+        for _ in 0..15_000 {
+            pl.step(1e-3, st).unwrap();
+            let tr = pl.truth();
+            t.push(tr.t_ns as f64 * 1e-9);
+            v.push(if mode == 1 { tr.load_swing_rad } else { tr.frame_swing_rad });
+        }
+        let (period, n) = period_from_crossings(&t, &v, 0.5);
+        let err = period * f - 1.0;
+        eprintln!(
+            "mode {mode}: period {period:.6} s over {n} periods, measured-frequency period {:.6} s, error {:.4} %",
+            1.0 / f,
+            100.0 * err
+        );
+        assert!(err.abs() < 1e-3, "mode {mode}: period error {err}");
+    }
+    // Energy with both modes swinging, no damping anywhere.
+    let mut p = PlantParams { cable_damping_s: 0.0, ..p };
+    p.viscous_friction_n_m_s_per_rad = 0.0;
+    p.coulomb_friction_n_m = 0.0;
+    p.stepper.electrical_damping_n_m_s_per_rad = 0.0;
+    let e_rest = Plant::new(&p, 0, Start::at_rest(st)).unwrap().energy_j();
+    let mut start = Start::at_rest(st);
+    start.load_swing_rad = 10f64.to_radians();
+    start.frame_swing_rad = 5f64.to_radians();
+    let mut pl = Plant::new(&p, 0, start).unwrap();
+    let e0 = pl.energy_j();
+    let mut worst: f64 = 0.0;
+    for k in 0..20_000 {
+        pl.step(1e-3, st).unwrap();
+        if k % 10 == 0 {
+            worst = worst.max((pl.energy_j() - e0).abs());
+        }
+    }
+    let rel = worst / (e0 - e_rest);
+    eprintln!("calibrated: largest |ΔE| over 20 s {worst:.3e} J, relative {rel:.3e}");
+    assert!(rel < 1e-4, "relative energy drift {rel}");
+}
+
 /// No damping, no friction, no motion: the total energy over 60 s with both bodies swinging.
 #[test]
 fn energy_is_conserved_without_damping() {
