@@ -216,7 +216,7 @@ fn naive_trajectory(args: &SimArgs, params: &cbrc_model::plant::PlantParams, fro
                 bail!(
                     "{what} {}: {} = {v} m is outside the simulator's span [-{limit}, {limit}] m (position_limit_m, \
                      the largest commanded position in each module frame); moves for the stack must also lie in \
-                     the configuration's working range (default [-0.35, 0.35] m, as cbrc plan checks)",
+                     the configuration's working range (modules.<x|y>.working_min_m / working_max_m, as cbrc plan checks)",
                     format_xy(p),
                     axis.name()
                 );

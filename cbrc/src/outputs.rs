@@ -123,7 +123,8 @@ pub fn not_written(opt: &str, e: anyhow::Error) -> anyhow::Error {
 ///   backup renamed back (a full disk loses nothing: a rename needs no space); in a directory
 ///   that cannot be written the file is written in place;
 /// - a file that did not exist is removed when `write` fails;
-/// - a special file (`/dev/null`, a FIFO, a terminal) is written in place.
+/// - a special file (`/dev/null`, a FIFO, a terminal) and this process's own descriptors
+///   (`/dev/stdout`, `/dev/fd/N`, also when redirected to a regular file) are written in place.
 ///
 /// The same holds when SIGINT, SIGTERM or SIGHUP ends the process during the write (a Ctrl-C
 /// in a long `replay -o`): for that time a handler that restores or removes the file with
@@ -136,6 +137,9 @@ pub fn write_output<T>(path: &Path, write: impl FnOnce() -> Result<T>) -> Result
         Err(_) => None,
     };
     let before = match target {
+        // An open descriptor of this process (`/dev/stdout` redirected to a file): renaming its
+        // file aside would leave the descriptor writing into the backup, then removed.
+        Some(_) if names_a_descriptor(path) => Before::Special,
         Some(t) if t.is_file() => Before::File(t),
         Some(_) => Before::Special,
         None => Before::Nothing,
@@ -174,6 +178,21 @@ pub fn write_output<T>(path: &Path, write: impl FnOnce() -> Result<T>) -> Result
     }
     drop(guard);
     result
+}
+
+/// Whether `path` names one of this process's open descriptors (`/dev/stdout`, `/dev/stderr`,
+/// `/dev/fd/N`, `/proc/self/fd/N`, or a symlink to one): written in place, like a device.
+fn names_a_descriptor(path: &Path) -> bool {
+    let fd_dir =
+        |p: &Path| p.starts_with("/dev/fd") || p.starts_with("/proc/self/fd") || p.starts_with("/proc/thread-self/fd");
+    let std_name = |p: &Path| ["/dev/stdout", "/dev/stderr", "/dev/stdin"].iter().any(|n| p == Path::new(n));
+    if fd_dir(path) || std_name(path) {
+        return true;
+    }
+    // One level of symlink (`/dev/stdout -> /proc/self/fd/1`), and the fd directory itself.
+    let link = std::fs::read_link(path).ok();
+    link.as_deref()
+        .is_some_and(|l| fd_dir(l) || std_name(l) || l.starts_with(format!("/proc/{}/fd", std::process::id())))
 }
 
 /// What an output's path held before it was written.
@@ -332,6 +351,17 @@ mod tests {
         assert_eq!(left.len(), 2, "no backup left: {left:?}");
         // A device is written in place and left.
         write_output(Path::new("/dev/null"), || Ok(std::fs::write("/dev/null", "x")?)).unwrap();
+        // This process's own descriptor on a regular file (`-o /dev/stdout > file`): written
+        // through, not renamed aside (it was: the descriptor wrote into the backup, then removed).
+        let through = dir.path().join("through-fd.csv");
+        std::fs::write(&through, "old\n").unwrap();
+        let f = std::fs::OpenOptions::new().write(true).open(&through).unwrap();
+        let fd_path = PathBuf::from(format!("/proc/self/fd/{}", std::os::fd::AsRawFd::as_raw_fd(&f)));
+        write_output(&fd_path, || Ok(std::fs::write(&fd_path, "new\n")?)).unwrap();
+        drop(f);
+        assert_eq!(std::fs::read_to_string(&through).unwrap(), "new\n");
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert!(!left.iter().any(|n| n.to_string_lossy().contains("cbrc-backup")), "{left:?}");
         assert!(Path::new("/dev/null").exists());
     }
 

@@ -4,13 +4,12 @@
 
 use cbrc_model::config::CraneConfig;
 use cbrc_model::hmcm::ArcModel;
-use cbrc_model::plant::{command_range, Axis, LoadCellSample, Plant, PlantError, PlantParams, Start, Truth};
+use cbrc_model::plant::{Axis, LoadCellSample, Plant, PlantError, PlantParams, Start, Truth};
 use cbrc_shm_schema::{HalTension, SimTruth};
 
 /// The simulated crane behind the HAL.
 pub struct SimBackend {
     plant: Plant,
-    ranges: [(i64, i64); 2],
     dt_s: f64,
 }
 
@@ -24,9 +23,9 @@ impl SimBackend {
     /// As [`SimBackend::new`] with the plant's parameters given (a plant that differs from
     /// the configuration, e.g. with other pendulum lengths, for lockstep evaluations).
     pub fn with_params(params: &PlantParams, start_m: [f64; 2], dt_s: f64, seed: u64) -> Result<Self, PlantError> {
-        let (steps, ranges) = Self::start(params, start_m)?;
+        let steps = Self::start(params, start_m)?;
         let plant = Plant::new(params, seed, Start::at_rest(steps))?;
-        Ok(Self { plant, ranges, dt_s })
+        Ok(Self { plant, dt_s })
     }
 
     /// The simulated crane (its truth, rest position, tension extrema).
@@ -41,13 +40,11 @@ impl SimBackend {
 
     /// The absolute step positions `[x, y]` of the crane at `start_m` (as the sim backend starts).
     pub fn start_steps(cfg: &CraneConfig, start_m: [f64; 2]) -> Result<[i64; 2], PlantError> {
-        Ok(Self::start(&PlantParams::from_config(cfg)?, start_m)?.0)
+        Self::start(&PlantParams::from_config(cfg)?, start_m)
     }
 
-    #[allow(clippy::type_complexity)]
-    fn start(params: &PlantParams, start_m: [f64; 2]) -> Result<([i64; 2], [(i64, i64); 2]), PlantError> {
+    fn start(params: &PlantParams, start_m: [f64; 2]) -> Result<[i64; 2], PlantError> {
         let mut steps = [0i64; 2];
-        let mut ranges = [(0, 0); 2];
         for axis in Axis::BOTH {
             let alpha = params
                 .hmcm(axis)
@@ -59,10 +56,8 @@ impl SimBackend {
                 })?
                 .v;
             steps[axis as usize] = params.steps_from_alpha(axis, alpha);
-            let r = command_range(params, axis)?;
-            ranges[axis as usize] = r.steps;
         }
-        Ok((steps, ranges))
+        Ok(steps)
     }
 
     /// Executed step positions `[x, y]` (motor steps).
@@ -77,10 +72,11 @@ impl SimBackend {
 
     /// One control period of `dt_s` (the time since the previous one: the simulated crane
     /// keeps pace with the HAL's clock, so a late cycle is a longer step, not a burst of
-    /// steps in one nominal period) towards `targets`, clamped to the plant's accepted range.
+    /// steps in one nominal period) towards `targets`. A target outside the simulator's span is
+    /// an error (the HAL faults `OUTSIDE_WORKSPACE`): clamping it would report a move done that
+    /// the crane did not make.
     pub fn step(&mut self, dt_s: f64, targets: [i64; 2]) -> Result<(), PlantError> {
-        let t = [0, 1].map(|i| targets[i].clamp(self.ranges[i].0, self.ranges[i].1));
-        self.plant.step(dt_s.clamp(0.2 * self.dt_s, 0.05), t)
+        self.plant.step(dt_s.clamp(0.2 * self.dt_s, 0.05), targets)
     }
 
     /// The load-cell samples completed in the last period.

@@ -402,7 +402,9 @@ impl CraneModel {
             tension_min_n: cfg.limits.tension_min_n,
             tension_max_n: cfg.limits.tension_max_n,
             step_ripple_factor: 0.0,
-            frame_half_width_m: 0.5,
+            // HMCMs 1/2's planes at the ends of HMCM 3's span (its pulleys at the attachment
+            // points), as the simulator and the estimator take them.
+            frame_half_width_m: cfg.modules.x.c_d_m,
         })
     }
 

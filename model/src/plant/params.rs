@@ -710,9 +710,22 @@ mod tests {
     }
 }
 
+/// The simulator's span for a configuration (m): 90 % of the shorter module span `c_d`, or
+/// the working range's largest |position| plus 2 % of that span if that is more, and at
+/// most the 96 % [`PlantParams::validate`] allows (0.45 m on the prototype).
+fn position_limit_for(cfg: &CraneConfig) -> f64 {
+    let (mx, my) = (&cfg.modules.x, &cfg.modules.y);
+    let span = mx.c_d_m.min(my.c_d_m);
+    let working = [mx.working_min_m, mx.working_max_m, my.working_min_m, my.working_max_m]
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    (0.9 * span).max(working + 0.02 * span).min(0.96 * span)
+}
+
 impl PlantParams {
     /// The simulated crane of a configuration: geometry, masses, cable stiffness, inertias,
-    /// steppers, gear ratio and the naive move's limits (the axes' drum limits) from `cfg`; the rest (damping, friction,
+    /// steppers, gear ratio and the naive move's limits (the axes' drum limits) from `cfg`, the
+    /// frame's half width HMCM 3's `c_d`, the span [`position_limit_for`]; the rest (damping, friction,
     /// the pull-out curve, load cells, physics step) are the documented defaults.
     ///
     /// A calibrated crane is simulated as measured: the measured swing frequencies of
@@ -762,6 +775,9 @@ impl PlantParams {
             hmcm3: mx.hmcm(),
             frame_mass_kg: cfg.frame.mass_kg,
             load_mass_kg: cfg.load.mass_kg,
+            // HMCMs 1/2's planes at the ends of HMCM 3's span (its pulleys at the attachment points).
+            frame_half_width_m: mx.c_d_m,
+            position_limit_m: position_limit_for(cfg),
             cable_ea_n: mx.cable_ea_n,
             drum_inertia_kg_m2: mx.drum_inertia_kg_m2,
             pulley_inertia_kg_m2: mx.pulley_inertia_kg_m2,
@@ -823,6 +839,36 @@ mod from_config_tests {
         );
         assert!(p.load_cells.iter().all(|c| c.rate == Hx711Rate::Sps80 && c.averaging_n == 1));
         assert_eq!(p.naive_move_limits.a_max_rad_s2, 50.0);
+    }
+
+    /// The span and the frame's width follow the configured crane (they were the prototype's
+    /// 0.45 m and 0.5 m for any crane: a small one could not be simulated, a big one's moves
+    /// past 0.45 m were clamped).
+    #[test]
+    fn the_span_and_the_frame_follow_the_configuration() {
+        let p = PlantParams::from_config(&CraneConfig::prototype()).unwrap();
+        assert_eq!((p.position_limit_m, p.frame_half_width_m), (0.45, 0.5));
+        let big = crate::config::PROTOTYPE_TOML
+            .replace("c_d_m = 0.5", "c_d_m = 1.25")
+            .replace("working_min_m = -0.35", "working_min_m = -1.2")
+            .replace("working_max_m = 0.35", "working_max_m = 1.2");
+        let cfg = CraneConfig::from_toml(&big, "big").unwrap();
+        assert_eq!(cfg.modules.x.c_d_m, 1.25, "the test's edit took");
+        let p = PlantParams::from_config(&cfg).unwrap();
+        assert!((p.position_limit_m - 1.2).abs() < 1e-12 && p.frame_half_width_m == 1.25, "{p:?}");
+        for axis in crate::plant::Axis::BOTH {
+            let r = crate::plant::command_range(&p, axis).unwrap();
+            let a = p.hmcm(axis).inverse_kinematics(1.19, crate::hmcm::ArcModel::Exact).unwrap().v;
+            assert!(r.alpha_rad.0 < a && a < r.alpha_rad.1, "the working range is commandable on {axis:?}");
+        }
+        let small = crate::config::PROTOTYPE_TOML
+            .replace("c_d_m = 0.5", "c_d_m = 0.12")
+            .replace("d_l_m = 0.5", "d_l_m = 0.1")
+            .replace("working_min_m = -0.35", "working_min_m = -0.08")
+            .replace("working_max_m = 0.35", "working_max_m = 0.08");
+        let cfg = CraneConfig::from_toml(&small, "small").unwrap();
+        let p = PlantParams::from_config(&cfg).unwrap();
+        assert!((p.position_limit_m - 0.108).abs() < 1e-12, "{}", p.position_limit_m);
     }
 
     #[test]
