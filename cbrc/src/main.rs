@@ -22,6 +22,7 @@ mod outputs;
 mod plan_link;
 mod plot;
 mod ports;
+mod preflight;
 mod replay;
 mod scratch;
 mod services;

@@ -445,9 +445,8 @@ pub fn up(a: &UpArgs) -> Result<()> {
     if a.backend != "sim" && a.backend != "serial-emu" {
         bail!("--backend {:?} is not available: allowed sim or serial-emu", a.backend);
     }
-    if let Some(c) = &a.config {
-        crate::design::load_config(Some(c))?;
-    }
+    // Every process must be able to run the configuration (else it would be restarted forever).
+    crate::preflight::check_stack_config(&crate::design::load_config(a.config.as_deref())?)?;
     if let Some(r) = &a.record {
         // Checked here, in `cbrc up`'s words (the recorder's own say `--out`, `--overwrite`).
         crate::outputs::check_output_path("--record", r)?;

@@ -310,3 +310,23 @@ fn services_install_follows_cbrc_instance_like_every_command() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("\"no/slash\" is not allowed"), "{out:?}");
 }
+
+/// `cbrc up` with a configuration that is a valid crane but one a process of the stack cannot
+/// run (three load cells: the estimator takes two) refuses at once, naming the process and the
+/// field, and starts nothing (it started the processes and restarted the estimator forever).
+#[test]
+fn up_refuses_a_configuration_a_process_cannot_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("three-cells.toml");
+    let text = format!("{}\n[[load_cells]]\ncable = \"hmcm2.cable1\"\nrate_sps = 80\naveraging = 1\n", prototype());
+    std::fs::write(&cfg, text).unwrap();
+    let instance = format!("cfgup{}", std::process::id());
+    let cbrc = Path::new(env!("CARGO_BIN_EXE_cbrc"));
+    let r = run_with(cbrc, &["up", "--instance", &instance, "--config", cfg.to_str().unwrap()], None);
+    let line = refused(&r, "cbrc up with three load cells");
+    assert!(line.contains("cbrc-estimator") && line.contains("cells"), "{line}");
+    assert!(!r.stderr.contains("restarting"), "{}", r.stderr);
+    // The design tools still take it (a valid crane).
+    let ok = run_with(cbrc, &["design", "ik", "--axis", "x", "--x", "0.1", "--config", cfg.to_str().unwrap()], None);
+    assert_eq!(ok.code, 0, "{}", ok.stderr);
+}
