@@ -16,7 +16,7 @@ use anyhow::{anyhow, Context, Result};
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::plant::CableId;
 use cbrc_planner::bench::{self, MOVES};
-use cbrc_planner::plant_eval::{plant_params, run_on_plant, snap_to_steps};
+use cbrc_planner::plant_eval::{plant_params, run_on_plant, snap_to_steps, PlantReport};
 use cbrc_planner::trajectory::TrajectoryRow;
 use cbrc_planner::{CraneState, PlanMode, PlanRequest, Planner, PlannerParams};
 use clap::ValueEnum;
@@ -155,27 +155,31 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
         }
     };
     let mut swing_trace = Vec::new();
-    let plant = run_on_plant(&pp, &plan.trajectory, &start, 5.0, Some(&mut swing_trace))?;
+    // A plan the plant cannot run (its rotor driven out of the modelled range: steps lost) is
+    // still printed, with what the plant said, and the command then fails.
+    let plant = run_on_plant(&pp, &plan.trajectory, &start, 5.0, Some(&mut swing_trace));
     let rows = plan.trajectory.rows(planner.model(), args.dt)?;
     // Write the files, then print the results whatever happened to them, then report a failure.
     let title = format!("cbrc plan ({}), {:.3} s", mode.name(), plan.duration_s);
     let len = 0.5 * (planner.model().axis(Axis::X).swing.length_m + planner.model().axis(Axis::Y).swing.length_m);
     let failure = write_files(args, &rows, &title, &swing_trace, len);
     let ev = &plan.evaluation;
+    let on_plant = |f: &dyn Fn(&PlantReport) -> serde_json::Value| plant.as_ref().map_or(serde_json::Value::Null, f);
     let value = json!({
         "mode": mode.name(),
         "feasible": true,
         "duration_s": plan.duration_s,
         "solve_ms": plan.solve_ms,
         "qp_solves": plan.qp_solves,
-        "max_swing_rad": plant.max_swing_motion_rad,
-        "residual_swing_m": plant.residual_swing_m,
-        "min_tension_n": plant.min_tension_n,
-        "max_tension_n": plant.max_tension_n,
-        "slack_events": plant.slack_events,
-        "min_tension_at_s": plant.min_tension_at.0,
-        "min_tension_cable": cable_name(plant.min_tension_at.1),
-        "steps_lost": plant.steps_lost,
+        "max_swing_rad": on_plant(&|p| json!(p.max_swing_motion_rad)),
+        "residual_swing_m": on_plant(&|p| json!(p.residual_swing_m)),
+        "min_tension_n": on_plant(&|p| json!(p.min_tension_n)),
+        "max_tension_n": on_plant(&|p| json!(p.max_tension_n)),
+        "slack_events": on_plant(&|p| json!(p.slack_events)),
+        "min_tension_at_s": on_plant(&|p| json!(p.min_tension_at.0)),
+        "min_tension_cable": on_plant(&|p| json!(cable_name(p.min_tension_at.1))),
+        "steps_lost": on_plant(&|p| json!(p.steps_lost)),
+        "plant_error": plant.as_ref().err().map(|e| e.to_string()),
         "pendulum_lengths_m": lengths_json(&planner),
         "limits": limits_json(&planner),
         "baselines": {
@@ -192,13 +196,27 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
         },
     });
     // On stderr whichever the output: stdout stays one JSON object with --json.
-    let warning = low_tension_warning(cfg, &planner, mode, &plant)?;
+    let mut warnings = Vec::new();
+    if let Ok(p) = &plant {
+        warnings.extend(low_tension_warning(cfg, &planner, mode, p)?);
+        warnings.extend(plant_warnings(&planner, mode, p, ev.residual_swing_m));
+    }
     if args.json {
         println!("{value}");
     } else {
+        let on_the_plant = match &plant {
+            Ok(p) => format!(
+                "residual swing {:.2} mm, max swing {:.4} rad, tensions {:.3} to {:.3} N",
+                p.residual_swing_m * 1e3,
+                p.max_swing_motion_rad,
+                p.min_tension_n,
+                p.max_tension_n
+            ),
+            Err(e) => format!("failed: {e}"),
+        };
         println!(
             "{}: {:.3} s (time-optimal {:.3} s, ZV {:.3} s, ZVD {:.3} s), planned in {:.1} ms with {} QP solves; \
-             on the plant: residual swing {:.2} mm, max swing {:.4} rad, tensions {:.3} to {:.3} N",
+             on the plant: {on_the_plant}",
             mode.name(),
             plan.duration_s,
             plan.baselines.time_optimal_s,
@@ -206,19 +224,46 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
             plan.baselines.zvd_s,
             plan.solve_ms,
             plan.qp_solves,
-            plant.residual_swing_m * 1e3,
-            plant.max_swing_motion_rad,
-            plant.min_tension_n,
-            plant.max_tension_n
         );
     }
-    if let Some(warning) = warning {
-        eprintln!("{warning}");
+    for w in warnings {
+        eprintln!("{w}");
     }
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(()),
+    match (plant, failure) {
+        (Err(e), _) => Err(anyhow::Error::from(e).context("the plan failed on the plant simulator")),
+        (_, Some(e)) => Err(e),
+        _ => Ok(()),
     }
+}
+
+/// Residual swing above what a mode promises at its end; lost motor steps (the plan asks more
+/// torque than the steppers' pull-out curve gives: the crane would end elsewhere).
+fn plant_warnings(planner: &Planner, mode: PlanMode, plant: &PlantReport, model_residual_m: f64) -> Vec<String> {
+    let mut w = Vec::new();
+    if plant.steps_lost != [0, 0] {
+        w.push(format!(
+            "warning: on the plant, the motors lost steps (x {}, y {}): the plan asks more than the steppers' \
+             pull-out torque gives (lower the drum limits in [axes]); the crane would end elsewhere, and the \
+             figures above include that",
+            plant.steps_lost[0], plant.steps_lost[1]
+        ));
+    }
+    // The swing-cancelling modes: a residual far above the planner's own tolerance means the
+    // plant swings otherwise than the planner's model.
+    let promised_m = (5.0 * planner.params().residual_tol_m).max(1e-3);
+    if mode != PlanMode::TimeOptimal && plant.steps_lost == [0, 0] && plant.residual_swing_m > promised_m {
+        w.push(format!(
+            "warning: on the plant, the load still swings {:.2} mm after the move (the planner's model: {:.2} mm; \
+             more than {:.2} mm): the plant's swing differs from the planner's model there (its pendulum lengths \
+             {:.4} / {:.4} m; a measured [swing] section, or a drum or step size the model resolves poorly)",
+            plant.residual_swing_m * 1e3,
+            model_residual_m * 1e3,
+            promised_m * 1e3,
+            planner.model().axis(Axis::X).swing.length_m,
+            planner.model().axis(Axis::Y).swing.length_m,
+        ));
+    }
+    w
 }
 
 /// Writes `--trajectory-out` and `--plot` (the commanded positions and the plant's swing
@@ -300,7 +345,7 @@ fn low_tension_warning(
     cfg: &CraneConfig,
     planner: &Planner,
     mode: PlanMode,
-    plant: &cbrc_planner::plant_eval::PlantReport,
+    plant: &PlantReport,
 ) -> Result<Option<String>> {
     let t_min = planner.model().tension_min_n;
     if plant.min_tension_n >= t_min {

@@ -330,3 +330,27 @@ fn up_refuses_a_configuration_a_process_cannot_run() {
     let ok = run_with(cbrc, &["design", "ik", "--axis", "x", "--x", "0.1", "--config", cfg.to_str().unwrap()], None);
     assert_eq!(ok.code, 0, "{}", ok.stderr);
 }
+
+/// `cbrc plan` says when the plant does not do what the plan promises: a 1.57 rad motor step
+/// (x gear 0.01) leaves centimetres of swing after a swing-free plan; it printed the figure
+/// with no word (tester). The prototype's plan gives no such warning.
+#[test]
+fn plan_warns_when_the_plant_swings_after_a_swing_free_plan() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("coarse-steps.toml");
+    std::fs::write(&cfg, prototype().replacen("gear_ratio = 1.0", "gear_ratio = 0.01", 1)).unwrap();
+    let cbrc = Path::new(env!("CARGO_BIN_EXE_cbrc"));
+    let plan = |config: Option<&Path>| {
+        let mut args = vec!["plan", "--from", "0,0", "--to", "0.1,0.1"];
+        if let Some(c) = config {
+            args.extend(["--config", c.to_str().unwrap()]);
+        }
+        run_with(cbrc, &args, None)
+    };
+    let r = plan(Some(&cfg));
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stderr.contains("warning: on the plant, the load still swings"), "{}", r.stderr);
+    let r = plan(None);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(!r.stderr.contains("still swings") && !r.stderr.contains("lost steps"), "{}", r.stderr);
+}
