@@ -155,6 +155,26 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[i]
 }
 
+/// A start snapped to motor steps, moved one step inwards on an axis where the rounding took
+/// it past the working range's end (a move from the end itself: up to half a step out, which
+/// the planner refuses).
+fn inside(m: &crate::model::CraneModel, mut s: CraneState) -> CraneState {
+    for axis in [Axis::X, Axis::Y] {
+        let l = m.axis(axis).limits;
+        let step = m.axis(axis).step_rad;
+        let a = match axis {
+            Axis::X => &mut s.alpha.x,
+            Axis::Y => &mut s.alpha.y,
+        };
+        if a.alpha_rad < l.alpha_min_rad {
+            a.alpha_rad += step;
+        } else if a.alpha_rad > l.alpha_max_rad {
+            a.alpha_rad -= step;
+        }
+    }
+    s
+}
+
 /// Runs the set in each of `modes`; `plant` evaluates every plan.
 pub fn run(planner: &Planner, plant: &PlantParams, modes: &[PlanMode]) -> Result<BenchReport, PlannerError> {
     let m = planner.model();
@@ -165,7 +185,7 @@ pub fn run(planner: &Planner, plant: &PlantParams, modes: &[PlanMode]) -> Result
         let mut failures = Vec::new();
         for (i, mv) in MOVES.iter().enumerate() {
             let (from, to) = move_positions_for(planner, mv, mode);
-            let start = snap_to_steps(plant, &CraneState::at_rest(m, from[0], from[1])?);
+            let start = inside(m, snap_to_steps(plant, &CraneState::at_rest(m, from[0], from[1])?));
             let req = PlanRequest { start, goal_m: to, mode };
             // Plan time: the best of three runs of the same request (the plans are identical;
             // the other runs filter out the machine's other load).
