@@ -460,7 +460,35 @@ pub struct TraceRow {
     pub innovation: [(f64, f64, f64); 2],
 }
 
-/// Runs one scenario on the crane `cfg`; returns the result, and the trace and inputs if asked.
+/// The working range the scenarios' waypoints are written for (the prototype's, ±0.35 m).
+const SCENARIO_HALF_RANGE_M: f64 = 0.35;
+
+/// A scenario fitted to the crane `cfg`: its waypoints, written for the prototype's working
+/// range (±0.35 m), mapped onto each axis' configured range (the same fractions of it), and its
+/// drum limits no higher than the configuration's `[axes]` (the tighter axis). The prototype's
+/// scenarios come out unchanged; pushes keep their forces.
+pub fn fitted_to(cfg: &CraneConfig, s: &Scenario) -> Scenario {
+    let map = |axis: cbrc_model::config::Axis, v: f64| {
+        let m = cfg.modules.get(axis);
+        let (mid, half) = (0.5 * (m.working_min_m + m.working_max_m), 0.5 * (m.working_max_m - m.working_min_m));
+        mid + v * (half / SCENARIO_HALF_RANGE_M)
+    };
+    use cbrc_model::config::Axis as A;
+    let (ax, ay) = (&cfg.axes.x, &cfg.axes.y);
+    let limits = NaiveMoveLimits {
+        v_max_rad_s: s.limits.v_max_rad_s.min(ax.dalpha_max_rad_s).min(ay.dalpha_max_rad_s),
+        a_max_rad_s2: s.limits.a_max_rad_s2.min(ax.ddalpha_max_rad_s2).min(ay.ddalpha_max_rad_s2),
+        j_max_rad_s3: s.limits.j_max_rad_s3.min(ax.jerk_max_rad_s3).min(ay.jerk_max_rad_s3),
+    };
+    Scenario {
+        waypoints: s.waypoints.iter().map(|w| [map(A::X, w[0]), map(A::Y, w[1])]).collect(),
+        limits,
+        ..s.clone()
+    }
+}
+
+/// Runs one scenario on the crane `cfg` ([`fitted_to`] it); returns the result, and the trace
+/// and inputs if asked.
 pub fn run_scenario(
     cfg: &CraneConfig,
     s: &Scenario,
@@ -477,6 +505,8 @@ pub fn run_scenario_with(
     keep_trace: bool,
     adjust: impl FnOnce(&mut EstimatorParams),
 ) -> Result<(ScenarioResult, Vec<TraceRow>, Recording), EvalError> {
+    let fitted = fitted_to(cfg, s);
+    let s = &fitted;
     let mut pp = plant_params(cfg, s.placement, s.noise_factor)?;
     let configured = pp.clone();
     pp.load_mass_kg *= s.mass_factor;
@@ -785,4 +815,29 @@ pub fn bench_updates_per_s() -> Result<f64, EvalError> {
         best = best.max(updates as f64 / wall.max(1e-9));
     }
     Ok(best)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The scenarios fit the configured crane: the prototype's unchanged, a crane with a
+    /// narrower, off-centre working range and lower drum limits gets waypoints inside its range
+    /// and limits within its own (they were the prototype's ±0.3 m and 10 rad/s for any crane).
+    #[test]
+    fn scenarios_are_fitted_to_the_configured_crane() {
+        let proto = CraneConfig::prototype();
+        for s in all_scenarios() {
+            assert_eq!(fitted_to(&proto, &s), s, "{}", s.name);
+        }
+        let mut cfg = CraneConfig::prototype();
+        (cfg.modules.x.working_min_m, cfg.modules.x.working_max_m) = (-0.1, 0.3);
+        (cfg.modules.y.working_min_m, cfg.modules.y.working_max_m) = (-0.2, 0.2);
+        cfg.axes.y.dalpha_max_rad_s = 5.0;
+        cfg.axes.x.jerk_max_rad_s3 = 100.0;
+        let f = fitted_to(&cfg, &base("workspace"));
+        assert!(f.waypoints.iter().all(|w| (-0.1..=0.3).contains(&w[0]) && (-0.2..=0.2).contains(&w[1])), "{f:?}");
+        assert!((f.waypoints[1][0] - (0.1 + 0.3 / 0.35 * 0.2)).abs() < 1e-12, "{:?}", f.waypoints[1]);
+        assert_eq!((f.limits.v_max_rad_s, f.limits.a_max_rad_s2, f.limits.j_max_rad_s3), (5.0, 15.0, 100.0));
+    }
 }
