@@ -14,6 +14,7 @@
 //! - `TUNE=key=value,...`: overrides of [`Tuning`] fields (any of its numeric fields, by name),
 //!   applied before the filter is built (its parameters are then validated as usual).
 //! - `SEED=n`: the plant's noise seed instead of the scenario's.
+//! - `CONFIG=FILE`: a crane configuration instead of the prototype's.
 //! - `SWEEP=std|all|name,name,...`: one line per scenario (`std`: the five of the issue and the
 //!   single-cell ones; `all`: every scenario): position RMSE and largest error (mm), swing RMSE
 //!   (°), mass error (%), slip detection and resolution (ms), false step-loss alarms, gated
@@ -100,7 +101,11 @@ fn main() {
 }
 
 fn real_main() -> Result<(), String> {
-    let cfg = CraneConfig::prototype();
+    let cfg = match std::env::var("CONFIG") {
+        Ok(path) => CraneConfig::from_toml(&std::fs::read_to_string(&path).expect("CONFIG: readable"), &path)
+            .expect("CONFIG: a valid configuration"),
+        Err(_) => CraneConfig::prototype(),
+    };
     let tune = overrides()?;
     if std::env::var("TABLE").is_ok() {
         for s in standard_scenarios() {
