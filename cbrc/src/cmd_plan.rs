@@ -29,7 +29,8 @@ use std::path::{Path, PathBuf};
 pub enum ModeArg {
     /// Minimum-time QP plan, zero residual swing.
     SwingFree,
-    /// Minimum-time QP plan robust to ±15 % pendulum length and ±20 % load mass.
+    /// Minimum-time QP plan robust to pendulum-length and load-mass errors ([planner]
+    /// robust_length_fraction and robust_mass_fraction: ±15 % and ±20 % by default).
     Robust,
     /// Time-optimal jerk-limited move (rsruckig), no swing control.
     TimeOptimal,

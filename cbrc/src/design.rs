@@ -974,8 +974,9 @@ fn resonance(a: &ResonanceArgs) -> Result<()> {
             "below_tension_min_steps_per_s": below,
         }));
     }
-    text += "The cables ring in modes of some 15-30 Hz; a motor stepping near a mode's frequency (or a simple \
-             fraction of it) pumps it step after step. A trajectory should pass through those rates, not cruise at them.";
+    text += "The cables ring in their in-plane modes; a motor stepping near a mode's frequency (or a simple \
+             fraction of it) pumps it step after step (the deepest rates above). A trajectory should pass through \
+             those rates, not cruise at them.";
     let failure = a.plot.as_ref().and_then(|path| {
         series.push(Series { name: "tension_min_n".into(), points: vec![(0.0, tmin), (rates[rates.len() - 1], tmin)] });
         LinePlot {

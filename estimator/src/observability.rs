@@ -106,7 +106,8 @@ impl ObservabilityReport {
 }
 
 /// The operating points, in report order.
-pub const OPERATING_POINTS: [&str; 3] = ["rest at the centre", "rest at (0.3, -0.2) m", "moving on both axes"];
+pub const OPERATING_POINTS: [&str; 3] =
+    ["rest at the centre", "rest off centre (x = 0.6 c_d, y = -0.4 c_d of the modules)", "moving on both axes"];
 
 /// Useful accuracies per mechanical state (state units): a quarter step, 0.1 rad/s, a quarter
 /// electrical cycle (filled in per axis), 0.5°, 0.5°·ω, 5 % of the mass (filled in).
@@ -142,7 +143,8 @@ pub fn report(
     let horizon_s = if horizon_s.is_finite() { horizon_s.clamp(0.1, 60.0) } else { 10.0 };
     let ik = |h: &cbrc_model::hmcm::Hmcm, x: f64| h.inverse_kinematics(x, ArcModel::Exact).map(|j| j.v).unwrap_or(0.0);
     let centre = [ik(&p.hmcm3, 0.0), ik(&p.hmcm12, 0.0)];
-    let off = [ik(&p.hmcm3, 0.3), ik(&p.hmcm12, -0.2)];
+    // Off centre on either axis, the same fractions of any crane's spans ((0.3, -0.2) m on the prototype).
+    let off = [ik(&p.hmcm3, 0.6 * p.hmcm3.c_d_m), ik(&p.hmcm12, -0.4 * p.hmcm12.c_d_m)];
     let mut sig = vec![[0.0; NG]; 3];
     let mut ranks = Vec::new();
     let mut conds = Vec::new();
