@@ -52,7 +52,8 @@ fn set(t: &mut Tuning, key: &str, v: f64) -> Result<(), String> {
         disturbance_nis_cap, disturbance_ringing_factor, disturbance_holdoff_s, disturbance_reopen_rel, jump_window_s,
         jump_threshold, jump_sample_sigma, jump_min_age_s, jump_swing_sigma_rad, jump_swing_rate_sigma_rad_s,
         gate_sigma, initial_swing_sigma_rad, initial_swing_rate_sigma_rad_s, initial_mass_sigma_rel,
-        initial_offset_sigma_steps, command_jump_min_rad_s, command_jump_rel_sigma, command_jump_ring_n_per_m_s, halt_sigma_cycles_per_rad_s;
+        initial_offset_sigma_steps, command_jump_min_rad_s, command_jump_rel_sigma, command_jump_ring_n_per_m_s, halt_sigma_cycles_per_rad_s,
+        restart_swing_sigma_rad, swing_unresolved_sigma_rad;
         slip_run_samples);
     Ok(())
 }

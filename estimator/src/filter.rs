@@ -159,6 +159,10 @@ pub struct Flags {
     pub open_loop: bool,
     /// The estimated drum angle left the modelled range (the estimate is clamped there).
     pub out_of_range: bool,
+    /// A swing angle's σ exceeds [`crate::model::Tuning::swing_unresolved_sigma_rad`]: the
+    /// swing is not known well enough to plan from (after a start in motion, until the tensions
+    /// resolve it; in a long open-loop run).
+    pub swing_unresolved: bool,
 }
 
 /// The filter's output (SI units; crane frame as in DESIGN.md §2 and the plant).
@@ -427,6 +431,29 @@ impl Estimator {
     /// rest there (offsets zero: the axes are homed), the swing unknown (zero mean, the initial
     /// covariance of the tuning), the load mass the configured one (with its initial uncertainty).
     pub fn new(params: EstimatorParams, t0_ns: u64, counts: [i64; 2]) -> Result<Self, ParamError> {
+        Self::new_with(params, t0_ns, counts, None)
+    }
+
+    /// A filter started while the crane may be moving (a restarted estimator process): as
+    /// [`Self::new`] if `cmd` is at rest; else the drums at the commanded rates and the swings
+    /// unknown ([`crate::model::Tuning::restart_swing_sigma_rad`], the rates that times each
+    /// mode's ω), which the tensions then resolve ([`Flags::swing_unresolved`] until they have).
+    pub fn new_in_motion(
+        params: EstimatorParams,
+        t0_ns: u64,
+        counts: [i64; 2],
+        cmd: Command,
+    ) -> Result<Self, ParamError> {
+        let moving = cmd.rate_rad_s.iter().chain(&cmd.accel_rad_s2).any(|v| *v != 0.0);
+        Self::new_with(params, t0_ns, counts, moving.then_some(cmd))
+    }
+
+    fn new_with(
+        params: EstimatorParams,
+        t0_ns: u64,
+        counts: [i64; 2],
+        motion: Option<Command>,
+    ) -> Result<Self, ParamError> {
         let phys = Physics::new(params)?;
         let p = &phys.p;
         let t = p.tuning;
@@ -446,6 +473,15 @@ impl Estimator {
             cov[(isr, isr)] = t.initial_swing_rate_sigma_rad_s.powi(2);
         }
         cov[(idx::MASS, idx::MASS)] = (t.initial_mass_sigma_rel * p.load_mass_kg).powi(2);
+        if let Some(c) = motion.filter(|c| c.is_plausible()) {
+            let om = phys.swing_omega_rad_s();
+            for a in 0..2 {
+                let [_, iv, _, is, isr] = idx::AXIS[a];
+                x[iv] = c.rate_rad_s[a];
+                cov[(is, is)] = t.restart_swing_sigma_rad.powi(2);
+                cov[(isr, isr)] = (t.restart_swing_sigma_rad * om[a]).powi(2);
+            }
+        }
         let mut cell_cfg = [None; MAX_CELLS];
         let mut cells = [CellState {
             active: false,
@@ -461,7 +497,7 @@ impl Estimator {
             cell_cfg[i] = Some(*c);
             cells[i].active = true;
         }
-        let cmd = Command::hold(alpha);
+        let cmd = motion.filter(|c| c.is_plausible()).unwrap_or(Command::hold(alpha));
         let snap = Snapshot {
             t_ns: t0_ns,
             x,
@@ -1465,7 +1501,11 @@ impl Estimator {
             p_diag: std::array::from_fn(|i| self.p[(i, i)]),
             p_pos_x: block(idx::PSI, idx::ALPHA_X),
             p_pos_y: block(idx::ALPHA_Y, idx::PHI),
-            flags: self.flags,
+            flags: Flags {
+                swing_unresolved: self.p[(idx::PSI, idx::PSI)].max(self.p[(idx::PHI, idx::PHI)]).sqrt()
+                    > self.phys.p.tuning.swing_unresolved_sigma_rad,
+                ..self.flags
+            },
         }
     }
 

@@ -321,6 +321,16 @@ pub struct Tuning {
     /// of a free swing of [`Self::initial_swing_sigma_rad`], `ω σ`).
     /// Range [1e-6, 10.0].
     pub initial_swing_rate_sigma_rad_s: f64,
+    /// Initial σ of the swing angles of a filter started in motion (a restarted estimator,
+    /// [`crate::filter::Estimator::new_in_motion`]) (rad); the rates' σ is this times each
+    /// mode's ω. Default 0.06 (a move's swing; above `swing_unresolved_sigma_rad`, so the start is
+    /// flagged; 0.1 let the first innovations swing the estimate further: 16.7 against 13.2 mm at 0.05).
+    /// Range [1e-4, 1.0].
+    pub restart_swing_sigma_rad: f64,
+    /// σ of a swing angle above which the estimate flags the swing unresolved (rad). Default
+    /// 0.04 (2.3°: every evaluation scenario stays below 0.026, the e-stop at speed's and the
+    /// push detector's reopened swing). Range [1e-4, 10.0].
+    pub swing_unresolved_sigma_rad: f64,
     /// A commanded drum rate that changes within one period by more than its commanded
     /// acceleration explains, by more than this (rad/s), is an impulse of the pivot's
     /// acceleration: the HAL's e-stop halts the command at once (its message then says rate 0,
@@ -402,6 +412,8 @@ impl Default for Tuning {
             gate_sigma: 6.0,
             initial_swing_sigma_rad: 0.005,
             initial_swing_rate_sigma_rad_s: 0.02,
+            restart_swing_sigma_rad: 0.06,
+            swing_unresolved_sigma_rad: 0.04,
             initial_mass_sigma_rel: 0.5,
             initial_offset_sigma_steps: 0.5,
             command_jump_min_rad_s: 0.05,
@@ -582,6 +594,8 @@ impl EstimatorParams {
             ("tuning.jump_swing_rate_sigma_rad_s", t.jump_swing_rate_sigma_rad_s, 1e-6, 10.0),
             ("tuning.initial_swing_sigma_rad", t.initial_swing_sigma_rad, 1e-6, 1.0),
             ("tuning.initial_swing_rate_sigma_rad_s", t.initial_swing_rate_sigma_rad_s, 1e-6, 10.0),
+            ("tuning.restart_swing_sigma_rad", t.restart_swing_sigma_rad, 1e-4, 1.0),
+            ("tuning.swing_unresolved_sigma_rad", t.swing_unresolved_sigma_rad, 1e-4, 10.0),
             ("tuning.initial_mass_sigma_rel", t.initial_mass_sigma_rel, 1e-4, 10.0),
             ("tuning.initial_offset_sigma_steps", t.initial_offset_sigma_steps, 1e-3, 1e4),
             ("tuning.command_jump_min_rad_s", t.command_jump_min_rad_s, 1e-4, 1e3),

@@ -79,6 +79,9 @@ pub mod flag {
     pub const OPEN_LOOP: u64 = 1 << 12;
     /// The estimated position left the modelled range.
     pub const OUT_OF_RANGE: u64 = 1 << 13;
+    /// The swing is not known well enough to plan from (`Flags::swing_unresolved`: after a
+    /// start in motion, until the tensions resolve it).
+    pub const SWING_UNRESOLVED: u64 = 1 << 14;
 }
 
 /// What the stream adapter did besides filtering (the filter counts its own rejections).
@@ -245,7 +248,13 @@ impl StreamEstimator {
     }
 
     fn start(&mut self, steps: &HalSteps) {
-        match Estimator::new(self.params.clone(), steps.t_ns, steps.steps) {
+        // A start in a move (a restarted estimator process): the HAL's command says so.
+        let cmd = Command {
+            alpha_rad: steps.commanded_alpha_rad,
+            rate_rad_s: steps.commanded_dalpha_rad_s,
+            accel_rad_s2: steps.commanded_ddalpha_rad_s2,
+        };
+        match Estimator::new_in_motion(self.params.clone(), steps.t_ns, steps.steps, cmd) {
             Ok(f) => self.filter = Some(f),
             // `new` checked the parameters; they do not change.
             Err(_) => self.filter = None,
@@ -322,6 +331,7 @@ pub fn state_message(e: &StateEstimate, seq: u64, outliers: u64) -> EstimatorSta
     }
     flags |= (f.open_loop as u64) * flag::OPEN_LOOP;
     flags |= (f.out_of_range as u64) * flag::OUT_OF_RANGE;
+    flags |= (f.swing_unresolved as u64) * flag::SWING_UNRESOLVED;
     EstimatorState {
         t_ns: e.t_ns,
         seq,
@@ -396,6 +406,47 @@ mod tests {
                 (tension, steps)
             })
             .collect()
+    }
+
+    /// A filter started in a move (a restarted estimator process, 1.5 s into the workspace
+    /// scenario's first move, both drums near 10 rad/s) flags the swing unresolved until the
+    /// tensions have it (about 5 s, most of them in motion, where the swing shows little); its
+    /// error from 6 s on is less than half that of one started as at rest (as it was), whose
+    /// first seconds were as wrong (12-13 mm here, 77 mm in a tester's restart) with no flag.
+    #[test]
+    fn a_filter_started_in_a_move_flags_the_swing_until_it_has_it() {
+        let cfg = CraneConfig::prototype();
+        let (_, trace, rec) = run_scenario(&cfg, &scenario("workspace").unwrap(), true).unwrap();
+        let mut pp = plant_params(&cfg, Placement::Recommended, 1.0).unwrap();
+        pp.load_mass_kg = cfg.load.mass_kg;
+        let params = EstimatorParams::from_plant(&pp).unwrap();
+        let k0 = rec.periods.iter().position(|p| p.2.rate_rad_s[0].abs() > 5.0).unwrap() + 50;
+        assert!(rec.periods[k0].2.rate_rad_s.iter().all(|r| r.abs() > 5.0), "both drums move at the restart");
+        let msgs = messages(&rec.periods[k0..k0 + 8000], |c| c);
+        let truth_at =
+            |t_ns: u64| trace.iter().min_by_key(|r| ((r.t_s * 1e9) as i64 - t_ns as i64).abs()).unwrap().truth;
+        let err_mm = |s: &EstimatorState| {
+            let t = truth_at(s.t_ns);
+            1e3 * (s.load_pos_m[0] - t.load_pos_m[0]).hypot(s.load_pos_m[1] - t.load_pos_m[1])
+        };
+        let unresolved = |s: &EstimatorState| s.flags & flag::SWING_UNRESOLVED != 0;
+        let (states, _) = run(&params, &msgs);
+        assert!(unresolved(&states[0]), "flagged at the restart: {:#x}", states[0].flags);
+        assert!(states[6000..].iter().all(|s| !unresolved(s)), "resolved 6 s after the restart");
+        let worst = |v: &[EstimatorState]| v.iter().map(err_mm).fold(0.0, f64::max);
+        // The same start taken as at rest (what a restart did): the command's rates hidden.
+        let mut at_rest = msgs.clone();
+        at_rest[0].1.commanded_dalpha_rad_s = [0.0; 2];
+        at_rest[0].1.commanded_ddalpha_rad_s2 = [0.0; 2];
+        let (old, _) = run(&params, &at_rest);
+        let (new_max, old_max) = (worst(&states), worst(&old));
+        let (new_late, old_late) = (worst(&states[6000..]), worst(&old[6000..]));
+        eprintln!("largest error {new_max:.1} mm (as at rest {old_max:.1}); from 6 s on {new_late:.2} ({old_late:.2})");
+        assert!(new_late < 0.5 * old_late && new_late < 3.0, "from 6 s on {new_late} vs {old_late} mm");
+        assert!(old.iter().all(|s| !unresolved(s)) || old_max < 5.0, "the at-rest start said nothing");
+        // A filter running all along never flags in the same stretch.
+        let (all, _) = run(&params, &messages(&rec.periods[..k0 + 8000], |c| c));
+        assert!(all.iter().all(|s| !unresolved(s)), "a filter running all along never flags");
     }
 
     fn run(params: &EstimatorParams, msgs: &[(Vec<HalTension>, HalSteps)]) -> (Vec<EstimatorState>, StreamCounters) {
