@@ -144,6 +144,8 @@ pub struct Counters {
     pub swing_jumps: u64,
     /// Commanded rate jumps (an e-stop's halt) applied to the swing as impulses.
     pub command_jumps: u64,
+    /// Re-initialisations of a diverged estimate (a non-finite or impossible state).
+    pub divergence_resets: u64,
 }
 
 /// Flags of the estimate.
@@ -426,6 +428,34 @@ pub struct Estimator {
     p_symmetric: bool,
 }
 
+/// The covariance a filter starts with: the counts' and the offsets' σ, the drums' rates nearly
+/// known (a start at rest, or the commanded rates of one in motion), the swings of
+/// [`crate::model::Tuning::initial_swing_sigma_rad`] at rest or of
+/// [`crate::model::Tuning::restart_swing_sigma_rad`] in motion (the rates that times each mode's
+/// ω), the mass of [`crate::model::Tuning::initial_mass_sigma_rel`].
+fn initial_covariance(phys: &Physics, in_motion: bool) -> CovMat {
+    let p = &phys.p;
+    let t = p.tuning;
+    let om = phys.swing_omega_rad_s();
+    let mut cov = CovMat::zeros();
+    for a in 0..2 {
+        let [ia, iv, io, is, isr] = idx::AXIS[a];
+        let step = p.rad_per_step[a];
+        cov[(ia, ia)] = (t.count_sigma_steps * step).powi(2);
+        cov[(iv, iv)] = 1e-4;
+        cov[(io, io)] = (t.initial_offset_sigma_steps * step).powi(2);
+        if in_motion {
+            cov[(is, is)] = t.restart_swing_sigma_rad.powi(2);
+            cov[(isr, isr)] = (t.restart_swing_sigma_rad * om[a]).powi(2);
+        } else {
+            cov[(is, is)] = t.initial_swing_sigma_rad.powi(2);
+            cov[(isr, isr)] = t.initial_swing_rate_sigma_rad_s.powi(2);
+        }
+    }
+    cov[(idx::MASS, idx::MASS)] = (t.initial_mass_sigma_rel * p.load_mass_kg).powi(2);
+    cov
+}
+
 impl Estimator {
     /// A filter for `params`, starting at `t0_ns` with the step counts `counts` and the drum at
     /// rest there (offsets zero: the axes are homed), the swing unknown (zero mean, the initial
@@ -456,30 +486,16 @@ impl Estimator {
     ) -> Result<Self, ParamError> {
         let phys = Physics::new(params)?;
         let p = &phys.p;
-        let t = p.tuning;
         let mut x = StateVec::zeros();
         let alpha = [counts[0] as f64 * p.rad_per_step[0], counts[1] as f64 * p.rad_per_step[1]];
         x[idx::ALPHA_X] = alpha[0];
         x[idx::ALPHA_Y] = alpha[1];
         x[idx::MASS] = p.load_mass_kg;
-        let mut cov = CovMat::zeros();
-        for a in 0..2 {
-            let [ia, iv, io, is, isr] = idx::AXIS[a];
-            let step = p.rad_per_step[a];
-            cov[(ia, ia)] = (t.count_sigma_steps * step).powi(2);
-            cov[(iv, iv)] = 1e-4;
-            cov[(io, io)] = (t.initial_offset_sigma_steps * step).powi(2);
-            cov[(is, is)] = t.initial_swing_sigma_rad.powi(2);
-            cov[(isr, isr)] = t.initial_swing_rate_sigma_rad_s.powi(2);
-        }
-        cov[(idx::MASS, idx::MASS)] = (t.initial_mass_sigma_rel * p.load_mass_kg).powi(2);
-        if let Some(c) = motion.filter(|c| c.is_plausible()) {
-            let om = phys.swing_omega_rad_s();
+        let motion = motion.filter(|c| c.is_plausible());
+        let cov = initial_covariance(&phys, motion.is_some());
+        if let Some(c) = motion {
             for a in 0..2 {
-                let [_, iv, _, is, isr] = idx::AXIS[a];
-                x[iv] = c.rate_rad_s[a];
-                cov[(is, is)] = t.restart_swing_sigma_rad.powi(2);
-                cov[(isr, isr)] = (t.restart_swing_sigma_rad * om[a]).powi(2);
+                x[idx::AXIS[a][1]] = c.rate_rad_s[a];
             }
         }
         let mut cell_cfg = [None; MAX_CELLS];
@@ -497,7 +513,7 @@ impl Estimator {
             cell_cfg[i] = Some(*c);
             cells[i].active = true;
         }
-        let cmd = motion.filter(|c| c.is_plausible()).unwrap_or(Command::hold(alpha));
+        let cmd = motion.unwrap_or(Command::hold(alpha));
         let snap = Snapshot {
             t_ns: t0_ns,
             x,
@@ -1473,9 +1489,51 @@ impl Estimator {
             }
         }
         self.p_symmetric = true;
-        if !self.x.iter().all(|v| v.is_finite()) {
-            self.flags.out_of_range = true;
+        if self.diverged() {
+            self.reinitialise();
         }
+    }
+
+    /// A state no crane has: non-finite, a swing past 1.2 rad or turning faster than 20 rad/s
+    /// (a pendulum of the crane's lengths swings at most a few rad/s), or a non-finite variance.
+    fn diverged(&self) -> bool {
+        let finite = self.x.iter().all(|v| v.is_finite()) && (0..N).all(|i| self.p[(i, i)].is_finite());
+        let swing = [idx::PSI, idx::PHI].iter().all(|&i| self.x[i].abs() <= 1.2)
+            && [idx::PSI_RATE, idx::PHI_RATE].iter().all(|&i| self.x[i].abs() <= 20.0);
+        !(finite && swing)
+    }
+
+    /// A diverged estimate (the model driven far outside what it holds: a drum angle past the
+    /// modelled range after a large step loss, say) started again rather than published as NaN:
+    /// the drums at their counts less the offsets (at the counts where those are not finite)
+    /// and the commanded rates, the swings unknown as in a start in motion (so the estimate
+    /// flags them unresolved until the tensions have them), the mass kept if finite; counted.
+    fn reinitialise(&mut self) {
+        self.counters.divergence_resets += 1;
+        let p = &self.phys.p;
+        for a in 0..2 {
+            let [ia, iv, io, is, isr] = idx::AXIS[a];
+            let counted = self.last_counts[a] as f64 * p.rad_per_step[a];
+            if !(self.x[io].is_finite() && self.x[ia].is_finite()) {
+                self.x[io] = 0.0;
+            }
+            self.x[ia] = counted - self.x[io];
+            self.x[iv] = if self.last_cmd.is_plausible() { self.last_cmd.rate_rad_s[a] } else { 0.0 };
+            self.x[is] = 0.0;
+            self.x[isr] = 0.0;
+        }
+        if !(self.x[idx::MASS].is_finite() && self.x[idx::MASS] > 0.0) {
+            self.x[idx::MASS] = p.load_mass_kg;
+        }
+        for c in 0..MAX_CELLS {
+            self.x[idx::ACC0 + c] = 0.0;
+            self.cells[c].window_start_ns = None;
+        }
+        self.p = initial_covariance(&self.phys, true);
+        self.p_symmetric = true;
+        self.jac = JacobianCache::STALE;
+        self.flags.out_of_range =
+            !(self.phys.kin[0].contains(self.x[idx::ALPHA_X]) && self.phys.kin[1].contains(self.x[idx::ALPHA_Y]));
     }
 
     fn history_start(&self) -> u64 {
@@ -1624,6 +1682,35 @@ mod tests {
     use crate::model::{EstimatorParams, LoadCellSpec};
     use cbrc_model::config::CraneConfig;
     use cbrc_model::plant::{CableId, PlantParams};
+
+    /// A diverged estimate is started again, not published as NaN (a tester's live stack, a
+    /// drum angle driven 368 steps past the modelled range: swing rates of 1e34 rad/s, then NaN
+    /// positions for every later estimate): finite, the drums at their counts, the swings
+    /// flagged unresolved, counted; and the filter then runs on.
+    #[test]
+    fn a_diverged_estimate_is_started_again() {
+        use crate::model::{idx, Command};
+        let params =
+            EstimatorParams::from_plant(&PlantParams::from_config(&CraneConfig::prototype()).unwrap()).unwrap();
+        let counts = [1000, -800];
+        let mut e = Estimator::new(params, 0, counts).unwrap();
+        let cmd =
+            Command::hold([counts[0] as f64 * e.phys.p.rad_per_step[0], counts[1] as f64 * e.phys.p.rad_per_step[1]]);
+        e.step(1_000_000, counts, cmd).unwrap();
+        for (i, bad) in [(idx::PHI_RATE, 1e34), (idx::PSI, f64::NAN), (idx::ALPHA_Y, f64::INFINITY)] {
+            e.x[i] = bad;
+            e.housekeeping();
+            let est = e.estimate();
+            assert!(est.load_pos_m.iter().chain(&est.swing_rad).chain(&est.sigma).all(|v| v.is_finite()), "{est:?}");
+            assert!(est.flags.swing_unresolved, "the swing is unknown again");
+            assert!((est.alpha_rad[1] - counts[1] as f64 * e.phys.p.rad_per_step[1]).abs() < 1e-9);
+        }
+        assert_eq!(e.counters.divergence_resets, 3);
+        for k in 2..2000u64 {
+            e.step(k * 1_000_000, counts, cmd).unwrap();
+        }
+        assert!(e.estimate().load_pos_m.iter().all(|v| v.is_finite()) && e.counters.divergence_resets == 3);
+    }
 
     /// A snapshot after every period (what the filter kept before they became sparse) and one
     /// after every `SNAPSHOT_EVERY`-th give the same estimates, sample outcomes and counters,
