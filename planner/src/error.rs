@@ -46,6 +46,17 @@ pub enum PlannerError {
         /// Upper end of the working range (m).
         max_m: f64,
     },
+    /// A value of the start state is not a finite number (a diverged estimate): refused before
+    /// any limit is compared with it, since `NaN > limit` is false.
+    #[error("start state: {field} on axis {axis} is {value}, not a finite number: no plan starts from it")]
+    StartNotFinite {
+        /// Axis name.
+        axis: &'static str,
+        /// The field, with its unit (e.g. "swing angle (rad)").
+        field: &'static str,
+        /// Offending value (NaN or an infinity).
+        value: f64,
+    },
     /// The start state violates a limit (speed, acceleration, swing) that the plan must respect.
     #[error("start state: {quantity} = {} on axis {axis} is outside its limit ±{limit}", compact(*value))]
     StartOutsideLimits {

@@ -516,6 +516,23 @@ impl Planner {
             x: m.axis(Axis::X).alpha_of(req.goal_m[0], "goal")?,
             y: m.axis(Axis::Y).alpha_of(req.goal_m[1], "goal")?,
         };
+        // Every start value finite first: the limit checks below compare, and a NaN must be
+        // named as what it is, not as a value outside a range.
+        for axis in [Axis::X, Axis::Y] {
+            let s = req.start.alpha.get(axis);
+            let (phi, dphi) = req.start.swing.of(axis);
+            for (field, value) in [
+                ("alpha (rad)", s.alpha_rad),
+                ("dalpha (rad/s)", s.dalpha_rad_s),
+                ("ddalpha (rad/s^2)", s.ddalpha_rad_s2),
+                ("swing angle (rad)", phi),
+                ("swing rate (rad/s)", dphi),
+            ] {
+                if !value.is_finite() {
+                    return Err(PlannerError::StartNotFinite { axis: axis.name(), field, value });
+                }
+            }
+        }
         let mut start_pos = [0.0; 2];
         for (i, axis) in [Axis::X, Axis::Y].into_iter().enumerate() {
             let am = m.axis(axis);

@@ -55,6 +55,38 @@ fn swing_bound_too_small_is_named() {
     }
 }
 
+/// A start value that is not finite (a diverged estimate) is refused as such, naming the field
+/// and axis, in every mode: no comparison-based limit check lets a NaN through or calls it
+/// "outside a limit".
+#[test]
+fn a_start_state_that_is_not_finite_names_its_field() {
+    let p = planner();
+    let at_rest = CraneState::at_rest(p.model(), 0.0, 0.0).unwrap();
+    type Set = dyn Fn(&mut CraneState);
+    let cases: [(&Set, &str, &str); 5] = [
+        (&|s| s.alpha.x.alpha_rad = f64::NAN, "x", "alpha (rad)"),
+        (&|s| s.alpha.y.dalpha_rad_s = f64::INFINITY, "y", "dalpha (rad/s)"),
+        (&|s| s.alpha.x.ddalpha_rad_s2 = f64::NEG_INFINITY, "x", "ddalpha (rad/s^2)"),
+        (&|s| s.swing.phi_y_rad = f64::NAN, "y", "swing angle (rad)"),
+        (&|s| s.swing.dphi_x_rad_s = f64::NAN, "x", "swing rate (rad/s)"),
+    ];
+    for (set, axis, field) in cases {
+        let mut start = at_rest;
+        set(&mut start);
+        for mode in PlanMode::ALL {
+            let e = p.plan(&PlanRequest { start, goal_m: [0.1, 0.0], mode }).unwrap_err();
+            match &e {
+                PlannerError::StartNotFinite { axis: a, field: f, value } => {
+                    assert_eq!((*a, *f), (axis, field), "{mode:?}: {e}");
+                    assert!(!value.is_finite());
+                }
+                other => panic!("{mode:?}: {field} on {axis}: unexpected {other}"),
+            }
+            assert!(e.to_string().contains(field) && e.to_string().contains("not a finite number"), "{e}");
+        }
+    }
+}
+
 #[test]
 fn bad_start_states_and_parameters() {
     let p = planner();

@@ -4,6 +4,11 @@
 //! `planner/trajectory` and `planner/status` (also every 100 ms as the heartbeat the
 //! HAL watches). Planning runs here, never in the control loop.
 //!
+//! A move or damp is refused, with the reason, while the estimate cannot be trusted (a value
+//! not finite, `OUT_OF_RANGE`, a step loss being resolved: `plan_link::estimate_refusal` says
+//! which flags and why); the planner library refuses a start state that is not finite, naming
+//! the field.
+//!
 //! A plan starts at a time a little in the future (`start_t_ns`): the swing state is
 //! propagated to that instant (free linear pendulum), so a damping plan meets the
 //! swing where it will be, not where it was when the request came.
@@ -37,7 +42,7 @@ mod config_file;
 #[path = "../plan_link.rs"]
 #[allow(dead_code)]
 mod plan_link;
-use plan_link::{significant_swing, to_message};
+use plan_link::{estimate_refusal, significant_swing, to_message};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -374,6 +379,9 @@ fn run() -> Result<()> {
                         (Some(steps), Some(_), _) if steps.hal_state != HalState::Idle as u64 => {
                             let name = HalState::from_code(steps.hal_state).map(|s| s.name()).unwrap_or("unknown");
                             reply(c.request_id, false, 0, 0.0, &format!("the HAL is in state {name}: moves are accepted when it is idle"))
+                        }
+                        (Some(_), Some((est, _)), _) if estimate_refusal(&est).is_some() => {
+                            reply(c.request_id, false, 0, 0.0, &estimate_refusal(&est).unwrap_or_default())
                         }
                         (Some(steps), Some((est, _)), _) => {
                             let mode = if c.kind == command::DAMP { Some(PlanMode::SwingFree) } else { mode_of(c.mode) };
