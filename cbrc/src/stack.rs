@@ -231,6 +231,8 @@ pub(crate) fn supervised_command(bin: &Path) -> std::process::Command {
 struct Supervised {
     name: &'static str,
     args: Vec<String>,
+    /// Appended to `args` at a restart (the HAL's `--restarted --last-steps X,Y`).
+    restart_args: Vec<String>,
     child: Option<Child>,
     restarts: u32,
     started: Instant,
@@ -249,7 +251,7 @@ impl Supervised {
             }
         }
         let mut cmd = supervised_command(&bin);
-        cmd.args(&self.args).stdin(Stdio::null());
+        cmd.args(&self.args).args(&self.restart_args).stdin(Stdio::null());
         if quiet {
             cmd.stdout(Stdio::null());
         }
@@ -341,6 +343,17 @@ fn write_state(path: &Path, instance: &str, procs: &[Supervised], emu: Option<&E
     }
 }
 
+/// What a restarted HAL is told: that it is a restart (it comes up in fault
+/// POSITION_UNVERIFIED), and the last step counts the previous HAL published when the
+/// supervisor read them (else it assumes `--start` and says so).
+fn hal_restart_args(last_steps: Option<[i64; 2]>) -> Vec<String> {
+    let mut v = vec!["--restarted".to_string()];
+    if let Some([x, y]) = last_steps {
+        v.extend(["--last-steps".to_string(), format!("{x},{y}")]);
+    }
+    v
+}
+
 /// The processes of a stack, in start order.
 fn process_table(a: &UpArgs, instance: &str, emu: Option<&EmuPorts>) -> Vec<Supervised> {
     let mut common = vec!["--instance".to_string(), instance.to_string()];
@@ -351,6 +364,7 @@ fn process_table(a: &UpArgs, instance: &str, emu: Option<&EmuPorts>) -> Vec<Supe
     let mk = |name: &'static str, extra: Vec<String>| Supervised {
         name,
         args: extra,
+        restart_args: Vec::new(),
         child: None,
         restarts: 0,
         started: Instant::now(),
@@ -464,6 +478,10 @@ pub fn up(a: &UpArgs) -> Result<()> {
     let node = cbrc_ipc::node("cbrc-supervisor")?;
     cbrc_ipc::cleanup_dead_nodes(&node);
     let sub_hal = cbrc_ipc::subscriber::<HalStatus>(&node, &instance, topic::HAL_STATUS)?;
+    // The HAL's step counts, the newest kept: a restarted HAL is told where the previous one
+    // left the crane (it still comes up in fault POSITION_UNVERIFIED).
+    let sub_steps = cbrc_ipc::subscriber::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
+    let mut last_steps: Option<[i64; 2]> = None;
     let mut emu = if a.backend == "serial-emu" { Some(start_emulator(a, &instance)?) } else { None };
     let mut procs = process_table(a, &instance, emu.as_ref());
     let ready = recorder_ready_path(&instance);
@@ -500,6 +518,9 @@ pub fn up(a: &UpArgs) -> Result<()> {
         while let Ok(Some(s)) = sub_hal.receive() {
             hal_status = Some(*s);
         }
+        while let Ok(Some(s)) = sub_steps.receive() {
+            last_steps = Some(s.steps);
+        }
         let mut changed = false;
         for p in &mut procs {
             if let Some(status) = p.reap() {
@@ -518,6 +539,9 @@ pub fn up(a: &UpArgs) -> Result<()> {
             }
             if p.child.is_none() && p.restart_at.is_some_and(|t| Instant::now() >= t) {
                 p.restarts += 1;
+                if p.name == "cbrc-hal" {
+                    p.restart_args = hal_restart_args(last_steps);
+                }
                 if let Some(next) = p.continue_recording() {
                     eprintln!(
                         "cbrc up: cbrc-recorder continues the log in {} (the previous file ends where it stopped; \

@@ -276,7 +276,7 @@ fn commands_without_a_stack_fail_clearly() {
 }
 
 #[test]
-fn a_killed_estimator_blocks_moves_until_it_is_back_and_a_killed_hal_restarts_disabled() {
+fn a_killed_estimator_blocks_moves_until_it_is_back_and_a_killed_hal_restarts_where_it_was_unverified() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let stack = Stack::start("ek");
     json(&stack.args(&["reset", "--json"]));
@@ -303,7 +303,16 @@ fn a_killed_estimator_blocks_moves_until_it_is_back_and_a_killed_hal_restarts_di
         );
         std::thread::sleep(Duration::from_millis(300));
     }
-    // HAL killed: restarted by the supervisor in `disabled`, moves refused until a reset.
+    // HAL killed at (0.1, 0.1): restarted by the supervisor at the counts the previous HAL
+    // published (the simulated crane where it was, not at the origin), in fault
+    // POSITION_UNVERIFIED; moves refused until a reset, whose reply says what it assumes.
+    let obs = Observer::new(&stack.instance);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut before = None;
+    while let Ok(Some(s)) = obs.steps.receive() {
+        before = Some(s.steps);
+    }
+    let before = before.expect("hal/steps of the running HAL");
     let hal = stack.pid_of("cbrc-hal");
     // SAFETY: killing the HAL child of the stack under test.
     unsafe { libc::kill(hal as libc::pid_t, libc::SIGKILL) };
@@ -311,16 +320,28 @@ fn a_killed_estimator_blocks_moves_until_it_is_back_and_a_killed_hal_restarts_di
     loop {
         let v = json(&stack.args(&["status", "--json"]));
         let p = v["processes"].as_array().unwrap().iter().find(|p| p["name"] == "cbrc-hal").unwrap().clone();
-        if p["restarts"].as_u64() == Some(1) && p["alive"] == true && v["hal"]["state"] == "disabled" {
+        if p["restarts"].as_u64() == Some(1) && p["alive"] == true && v["hal"]["state"] == "fault" {
+            assert_eq!(v["hal"]["fault_names"], "POSITION_UNVERIFIED", "{v}");
             break;
         }
-        assert!(t0.elapsed() < Duration::from_secs(15), "HAL not back disabled: {v}");
+        assert!(t0.elapsed() < Duration::from_secs(15), "HAL not back in fault POSITION_UNVERIFIED: {v}");
         std::thread::sleep(Duration::from_millis(200));
     }
     std::thread::sleep(Duration::from_millis(500));
+    let mut after = None;
+    while let Ok(Some(s)) = obs.steps.receive() {
+        after = Some(s.steps);
+    }
+    assert_eq!(after, Some(before), "the restarted HAL counts from where the previous one was");
+    while let Ok(Some(_)) = obs.truth.receive() {}
+    let truth = obs.truth_for(Duration::from_millis(200));
+    let at = truth.last().expect("sim/truth of the restarted HAL").load_pos_m;
+    assert!((at[0] - 0.1).abs() < 0.01 && (at[1] - 0.1).abs() < 0.01, "the simulated crane restarted at {at:?}");
     let out = cbrc(&stack.args(&["move", "--x", "0", "--y", "0"]));
-    assert_eq!(out.status.code(), Some(2), "a disabled HAL refuses: {}", String::from_utf8_lossy(&out.stderr));
-    json(&stack.args(&["reset", "--json"]));
+    assert_eq!(out.status.code(), Some(2), "a HAL in fault refuses: {}", String::from_utf8_lossy(&out.stderr));
+    let r = json(&stack.args(&["reset", "--json"]));
+    let said = r["message"].as_str().unwrap();
+    assert!(said.contains(&format!("assumed at the last step counts {},{}", before[0], before[1])), "{r}");
     let m = json(&stack.args(&["move", "--x", "0", "--y", "0", "--wait", "--json"]));
     assert_eq!(m["final_state"], "idle");
 }
@@ -706,4 +727,148 @@ fn down_clears_the_state_of_a_killed_supervisor() {
     }
     let out = cbrc(&stack.args(&["status"]));
     assert!(String::from_utf8_lossy(&out.stderr).contains("start one with cbrc up"), "{out:?}");
+}
+
+/// A `cbrc-planner` alone, fed by this test's `hal/steps` and `estimator/state`: stopped (SIGTERM,
+/// then SIGKILL) on drop, panic or not.
+struct LonePlanner(std::process::Child);
+
+impl Drop for LonePlanner {
+    fn drop(&mut self) {
+        // SAFETY: signalling the child this test started.
+        unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM) };
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(5) {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Tester's finding: with the estimator's position NaN and OUT_OF_RANGE flagged, `cbrc move`
+/// was planned and answered `done` (a NaN swing failed the significance test and was taken as
+/// "no swing"). The planner now refuses, naming why, while the estimate cannot be trusted; and
+/// plans again once it can.
+#[test]
+fn the_planner_refuses_moves_while_the_estimate_cannot_be_trusted() {
+    use cbrc_shm_schema::{command, Command, CommandReply, EstimatorState};
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let instance = common::instance_name("pe");
+    let node = cbrc_ipc::node(&format!("e2e-planner-feed-{}", std::process::id())).unwrap();
+    let pub_steps = cbrc_ipc::publisher::<HalSteps>(&node, &instance, topic::HAL_STEPS).unwrap();
+    let pub_est = cbrc_ipc::publisher::<EstimatorState>(&node, &instance, topic::ESTIMATOR_STATE).unwrap();
+    let planner = LonePlanner(
+        std::process::Command::new(env!("CARGO_BIN_EXE_cbrc-planner"))
+            .args(["--instance", &instance])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let p =
+        cbrc_planner::Planner::new(&cbrc_model::config::CraneConfig::prototype(), PlannerParams::default()).unwrap();
+    let alpha = [cbrc_model::config::Axis::X, cbrc_model::config::Axis::Y]
+        .map(|a| p.model().axis(a).alpha_of(0.0, "start").unwrap());
+    let steps = HalSteps { commanded_alpha_rad: alpha, hal_state: HalState::Idle as u64, ..Default::default() };
+    // Sends a move to (0.1, 0.05) with the estimate `est`, fed every 5 ms until the reply.
+    let ask = |est: EstimatorState, id: u64| -> CommandReply {
+        let t0 = Instant::now();
+        let mut client = None;
+        let mut pending = None;
+        loop {
+            let _ = pub_steps.send_copy(HalSteps { t_ns: cbrc_hal::timing::monotonic_ns(), ..steps });
+            let _ = pub_est.send_copy(EstimatorState { t_ns: cbrc_hal::timing::monotonic_ns(), ..est });
+            if client.is_none() && t0.elapsed() > Duration::from_millis(300) {
+                client = cbrc_ipc::command_client(&node, &instance, topic::CMD_PLANNER).ok();
+            }
+            if let (Some(c), None) = (&client, &pending) {
+                let cmd = Command { kind: command::MOVE, request_id: id, x_m: 0.1, y_m: 0.05, ..Default::default() };
+                pending = c.send_copy(cmd).ok();
+            }
+            if let Some(Ok(Some(r))) = pending.as_ref().map(|p| p.receive()) {
+                return *r;
+            }
+            assert!(t0.elapsed() < Duration::from_secs(30), "no reply from the planner");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    let good = EstimatorState { alpha_rad: alpha, ..Default::default() };
+    let flagged = EstimatorState { flags: cbrc_estimator::stream::flag::OUT_OF_RANGE, ..good };
+    let r = ask(flagged, 1);
+    assert_eq!(r.accepted, 0, "{}", get_text(&r.text));
+    assert!(get_text(&r.text).contains("OUT_OF_RANGE"), "{}", get_text(&r.text));
+    let mut nan = EstimatorState { flags: cbrc_estimator::stream::flag::OUT_OF_RANGE, ..good };
+    nan.load_pos_m = [f64::NAN; 2];
+    nan.swing_rad = [f64::NAN; 2];
+    let r = ask(nan, 2);
+    assert_eq!(r.accepted, 0, "{}", get_text(&r.text));
+    assert!(get_text(&r.text).contains("not valid (load_pos_m is NaN)"), "{}", get_text(&r.text));
+    // NaN swing alone (flags clear): never read as "no swing".
+    let mut swing = good;
+    swing.swing_rate_rad_s[1] = f64::NAN;
+    let r = ask(swing, 3);
+    assert_eq!(r.accepted, 0, "{}", get_text(&r.text));
+    assert!(get_text(&r.text).contains("swing_rate_rad_s is NaN"), "{}", get_text(&r.text));
+    let r = ask(EstimatorState { flags: cbrc_estimator::stream::flag::STEP_LOSS_SUSPECTED_X, ..good }, 4);
+    assert_eq!(r.accepted, 0, "{}", get_text(&r.text));
+    assert!(get_text(&r.text).contains("step loss on axis x"), "{}", get_text(&r.text));
+    // A valid estimate plans.
+    let r = ask(good, 5);
+    assert_eq!(r.accepted, 1, "{}", get_text(&r.text));
+    drop(planner);
+    drop((pub_steps, pub_est, node));
+    assert!(cbrc_ipc::services_of(&instance).is_empty(), "services of {instance} left");
+}
+
+/// Tester's finding: with the serial backend, a HAL killed at (0.15, 0.15) was restarted with
+/// its step counts at the origin while the crane stood at 0.15, 0.15, with no fault; the
+/// estimator diverged and every later move was refused. The restarted HAL now counts from
+/// the last counts the previous one published, in fault POSITION_UNVERIFIED until a reset
+/// that says so, and moves again afterwards.
+#[test]
+fn a_killed_serial_hal_restarts_at_its_last_counts_unverified() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = Stack::start_with("sh", &["--backend", "serial-emu"]);
+    std::thread::sleep(Duration::from_millis(1000));
+    json_when_up(&stack.args(&["reset", "--json"]));
+    let m = json_when_up(&stack.args(&["move", "--x", "0.15", "--y", "0.15", "--wait", "--json"]));
+    assert_eq!(m["final_state"], "idle", "{m}");
+    let obs = Observer::new(&stack.instance);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut before = None;
+    while let Ok(Some(s)) = obs.steps.receive() {
+        before = Some(s.steps);
+    }
+    let before = before.expect("hal/steps of the running HAL");
+    assert!(before[0] != 0 && before[1] != 0, "{before:?}");
+    let hal = stack.pid_of("cbrc-hal");
+    // SAFETY: killing the HAL child of the stack under test.
+    unsafe { libc::kill(hal as libc::pid_t, libc::SIGKILL) };
+    let t0 = Instant::now();
+    loop {
+        let v = json(&stack.args(&["status", "--json"]));
+        let p = v["processes"].as_array().unwrap().iter().find(|p| p["name"] == "cbrc-hal").unwrap().clone();
+        let names = v["hal"]["fault_names"].as_str().unwrap_or_default().to_string();
+        if p["restarts"].as_u64() == Some(1) && p["alive"] == true && names.contains("POSITION_UNVERIFIED") {
+            assert_eq!(v["hal"]["state"], "fault", "{v}");
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "HAL not back in fault POSITION_UNVERIFIED: {v}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let mut after = None;
+    while let Ok(Some(s)) = obs.steps.receive() {
+        after = Some(s.steps);
+    }
+    assert_eq!(after, Some(before), "the restarted HAL counts from where the previous one was");
+    let r = json(&stack.args(&["reset", "--json"]));
+    let said = r["message"].as_str().unwrap();
+    assert!(said.contains(&format!("assumed at the last step counts {},{}", before[0], before[1])), "{r}");
+    let m = json_when_up(&stack.args(&["move", "--x", "0", "--y", "0", "--wait", "--json"]));
+    assert_eq!(m["final_state"], "idle", "{m}");
 }

@@ -9,7 +9,7 @@ use cbrc_shm_schema::fault;
 use std::fmt;
 
 /// The HAL fault bits with their names, in bit order.
-pub const HAL_FAULTS: [(u64, &str); 8] = [
+pub const HAL_FAULTS: [(u64, &str); 9] = [
     (fault::SLACK_CABLE, "SLACK_CABLE"),
     (fault::OVER_TENSION, "OVER_TENSION"),
     (fault::OUTSIDE_WORKSPACE, "OUTSIDE_WORKSPACE"),
@@ -18,6 +18,7 @@ pub const HAL_FAULTS: [(u64, &str); 8] = [
     (fault::LOAD_CELL_LINK, "LOAD_CELL_LINK"),
     (fault::OVERRUN_STREAK, "OVERRUN_STREAK"),
     (fault::PLANNER_LOST, "PLANNER_LOST"),
+    (fault::POSITION_UNVERIFIED, "POSITION_UNVERIFIED"),
 ];
 
 /// The MCU's latched fault bits (`Status.faults`) with their names, in bit order.
@@ -110,12 +111,13 @@ mod tests {
         assert_eq!(hal_fault_names(0).to_string(), "none");
         assert_eq!(hal_fault_names(0x30).to_string(), "MCU_LINK|LOAD_CELL_LINK");
         assert_eq!(hal_fault_names(0x1).to_string(), "SLACK_CABLE");
-        assert_eq!(hal_fault_names(0x101).to_string(), "SLACK_CABLE|0x100");
+        assert_eq!(hal_fault_names(0x101).to_string(), "SLACK_CABLE|POSITION_UNVERIFIED");
+        assert_eq!(hal_fault_names(0x201).to_string(), "SLACK_CABLE|0x200");
         assert_eq!(mcu_fault_names(mcu::WATCHDOG | mcu::OVERRUN).to_string(), "WATCHDOG|OVERRUN");
         assert_eq!(mcu_fault_names(0x40).to_string(), "0x40");
         assert_eq!(reject_reason_name(4), "FaultLatched");
         assert_eq!(reject_reason_name(99), "unknown");
         // Every HAL bit is in the table once.
-        assert_eq!(HAL_FAULTS.iter().fold(0, |a, (b, _)| a | b), 0xff);
+        assert_eq!(HAL_FAULTS.iter().fold(0, |a, (b, _)| a | b), 0x1ff);
     }
 }

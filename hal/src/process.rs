@@ -14,6 +14,12 @@
 //! backend, say why ([`SerialBackend::diagnosis`]). When the serial backend rebases its schedule
 //! on the MCU (a reconnection, an MCU reset, a disable, an e-stop, a reset) the controller is
 //! rebased with it ([`Controller::rebase`]), so it holds where the crane is.
+//!
+//! A HAL restarted by the supervisor (`--restarted`) does not know where the crane is: it
+//! assumes the last step counts the previous HAL published (`--last-steps`, which the supervisor
+//! passes when it read them; the sim backend's plant is recreated there), or `--start` when
+//! they are not known, and comes up in `Fault` with `POSITION_UNVERIFIED`. Only an operator's
+//! `reset` clears it, and its reply says what position is assumed.
 
 use crate::control::{ControlParams, Controller};
 use crate::fault_names::hal_fault_names;
@@ -76,6 +82,14 @@ struct Args {
     /// Start position of the sim backend `X,Y` (m, crane frame).
     #[arg(long, default_value = "0,0", allow_hyphen_values = true)]
     start: String,
+    /// Started again after this instance's HAL died (the supervisor says so): the position is
+    /// not known, the HAL comes up in fault POSITION_UNVERIFIED until a reset.
+    #[arg(long)]
+    restarted: bool,
+    /// With --restarted: the last step counts `X,Y` the previous HAL published; the crane is
+    /// assumed there (instead of at --start).
+    #[arg(long, value_name = "X,Y", allow_hyphen_values = true, requires = "restarted")]
+    last_steps: Option<String>,
     /// Seed of the sim backend's noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -120,6 +134,29 @@ fn parse_xy(s: &str) -> Result<[f64; 2]> {
     match v.as_slice() {
         [x, y] if x.is_finite() && y.is_finite() => Ok([*x, *y]),
         _ => Err(anyhow!("--start {s:?}: expected X,Y in metres")),
+    }
+}
+
+/// The reply to a `stop` that has nothing to start: braking already (a second `stop`), or at
+/// rest. `None` while moving: the stop brings the axes to rest.
+fn stop_needs_no_event(state: HalState) -> Option<&'static str> {
+    match state {
+        HalState::Moving => None,
+        HalState::Stopping => Some("already stopping: the axes are braking to rest"),
+        _ => Some("already at rest"),
+    }
+}
+
+/// `--last-steps X,Y`: two step counts.
+fn parse_steps(s: &str) -> Result<[i64; 2]> {
+    let v: Vec<i64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<i64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| anyhow!("--last-steps {s:?}: {e}"))?;
+    match v.as_slice() {
+        [x, y] => Ok([*x, *y]),
+        _ => Err(anyhow!("--last-steps {s:?}: expected X,Y in motor steps")),
     }
 }
 
@@ -310,7 +347,11 @@ fn run() -> Result<()> {
     let params = control_params(&cfg, period_s)?;
     let start_m = parse_xy(&args.start)?;
     check_start(&cfg, &args.start, start_m)?;
-    let start_steps = SimBackend::start_steps(&cfg, start_m)?;
+    let mut start_steps = SimBackend::start_steps(&cfg, start_m)?;
+    let last_steps = args.last_steps.as_deref().map(parse_steps).transpose()?;
+    if let Some(last) = last_steps {
+        start_steps = last;
+    }
     // Everything is checked before the scheduling changes (and says so): the serial backend's
     // ports too, a port that cannot be opened is an error here, not a link down for ever.
     let serial_config = if serial {
@@ -346,13 +387,34 @@ fn run() -> Result<()> {
     }
     let mut backend = match &serial_config {
         Some(sc) => Backend::Serial(Box::new(SerialBackend::new(sc, start_steps, monotonic_ns())?)),
-        None => Backend::Sim(Box::new(SimBackend::new(&cfg, start_m, period_s, args.seed)?)),
+        None => match last_steps {
+            // The simulated crane restarts where the previous HAL left it.
+            Some(last) => Backend::Sim(Box::new(SimBackend::at_steps(&cfg, last, period_s, args.seed)?)),
+            None => Backend::Sim(Box::new(SimBackend::new(&cfg, start_m, period_s, args.seed)?)),
+        },
     };
     let initial_steps = match &backend {
         Backend::Sim(s) => s.steps(),
         Backend::Serial(s) => s.planned(),
     };
     let mut ctl = Controller::new(params, initial_steps);
+    // Restarted: the position is an assumption until an operator resets (and is told which).
+    let mut unverified = args.restarted.then_some(last_steps);
+    if let Some(last) = unverified {
+        let _ = ctl.command(Event::Fault(fault::POSITION_UNVERIFIED));
+        match last {
+            Some(s) => eprintln!(
+                "cbrc-hal: restarted: assuming the crane is at the previous HAL's last step counts {},{} \
+                 (unverified): fault POSITION_UNVERIFIED until a reset",
+                s[0], s[1]
+            ),
+            None => eprintln!(
+                "cbrc-hal: restarted without the previous HAL's step counts: assuming the crane is at --start {} \
+                 (unverified): fault POSITION_UNVERIFIED until a reset",
+                args.start
+            ),
+        }
+    }
     let mut delay = CommandDelay::new(crate::serial_backend::LEAD_NS, period_ns, ctl.commanded());
     let slack_n = 0.5 * cfg.limits.tension_min_n;
     let over_n = cfg.limits.tension_max_n;
@@ -450,8 +512,8 @@ fn run() -> Result<()> {
                 _ => (None, "unknown"),
             };
             let r = match event {
-                Some(Event::Stop) if ctl.state() != HalState::Moving => {
-                    reply(c.request_id, true, format_args!("already at rest"))
+                Some(Event::Stop) if stop_needs_no_event(ctl.state()).is_some() => {
+                    reply(c.request_id, true, format_args!("{}", stop_needs_no_event(ctl.state()).unwrap_or_default()))
                 }
                 Some(ev) => {
                     let in_motion = matches!(ctl.state(), HalState::Moving | HalState::Stopping);
@@ -469,7 +531,31 @@ fn run() -> Result<()> {
                             if ev == Event::EStop && in_motion {
                                 estopped_in_motion = true;
                             }
-                            if ev == Event::Reset && estopped_in_motion {
+                            if ev == Event::Reset && unverified.is_some() {
+                                let assumed = unverified.take().flatten();
+                                estopped_in_motion = false;
+                                match assumed {
+                                    Some(st) => reply(
+                                        c.request_id,
+                                        true,
+                                        format_args!(
+                                            "{what}: {}; after the restart the crane is assumed at the last step counts {},{}",
+                                            s.name(),
+                                            st[0],
+                                            st[1]
+                                        ),
+                                    ),
+                                    None => reply(
+                                        c.request_id,
+                                        true,
+                                        format_args!(
+                                            "{what}: {}; after the restart the crane is assumed at --start {} (counts unknown)",
+                                            s.name(),
+                                            args.start
+                                        ),
+                                    ),
+                                }
+                            } else if ev == Event::Reset && estopped_in_motion {
                                 estopped_in_motion = false;
                                 reply(
                                     c.request_id,
@@ -735,6 +821,23 @@ mod tests {
         }
         assert_eq!(d.ring.len(), cap);
         assert_eq!(d.at(u64::MAX), st((2 * cap - 1) as f64));
+    }
+
+    #[test]
+    fn a_second_stop_while_braking_says_it_is_stopping_not_at_rest() {
+        assert_eq!(stop_needs_no_event(HalState::Moving), None);
+        assert_eq!(stop_needs_no_event(HalState::Stopping), Some("already stopping: the axes are braking to rest"));
+        for s in [HalState::Idle, HalState::Disabled, HalState::Fault, HalState::EStop] {
+            assert_eq!(stop_needs_no_event(s), Some("already at rest"), "{s:?}");
+        }
+    }
+
+    #[test]
+    fn last_steps_are_two_counts() {
+        assert_eq!(parse_steps("12,-34").unwrap(), [12, -34]);
+        for bad in ["1", "1,2,3", "1.5,2", "x,y"] {
+            assert!(parse_steps(bad).unwrap_err().to_string().starts_with("--last-steps"), "{bad}");
+        }
     }
 
     #[test]

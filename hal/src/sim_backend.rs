@@ -29,6 +29,28 @@ impl SimBackend {
         Ok(Self { plant, ranges, dt_s })
     }
 
+    /// A plant from the configuration, at rest at the step counts `steps` (a HAL restarted
+    /// where the previous one left the simulated crane, `--last-steps`). Counts outside the
+    /// plant's accepted range are refused.
+    pub fn at_steps(cfg: &CraneConfig, steps: [i64; 2], dt_s: f64, seed: u64) -> Result<Self, PlantError> {
+        let params = PlantParams::from_config(cfg)?;
+        let mut ranges = [(0, 0); 2];
+        for axis in Axis::BOTH {
+            let (lo, hi) = command_range(&params, axis)?.steps;
+            let v = steps[axis as usize];
+            if !(lo..=hi).contains(&v) {
+                return Err(PlantError::InvalidParam {
+                    field: format!("start steps {}", axis.name()),
+                    value: v.to_string(),
+                    allowed: format!("[{lo}, {hi}] (the plant's range)"),
+                });
+            }
+            ranges[axis as usize] = (lo, hi);
+        }
+        let plant = Plant::new(&params, seed, Start::at_rest(steps))?;
+        Ok(Self { plant, ranges, dt_s })
+    }
+
     /// The simulated crane (its truth, rest position, tension extrema).
     pub fn plant(&self) -> &Plant {
         &self.plant
@@ -123,5 +145,23 @@ impl SimBackend {
             lost_steps: tr.lost_steps,
             slack_mask,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_plant_made_at_step_counts_is_where_they_say_and_counts_outside_its_range_are_refused() {
+        let cfg = CraneConfig::prototype();
+        let at = SimBackend::new(&cfg, [0.15, -0.1], 1e-3, 1).unwrap();
+        let again = SimBackend::at_steps(&cfg, at.steps(), 1e-3, 1).unwrap();
+        assert_eq!(again.steps(), at.steps());
+        let e = match SimBackend::at_steps(&cfg, [i64::MAX / 4, 0], 1e-3, 1) {
+            Ok(_) => panic!("counts outside the range accepted"),
+            Err(e) => e.to_string(),
+        };
+        assert!(e.contains("start steps x"), "{e}");
     }
 }

@@ -180,6 +180,11 @@ pub mod fault {
     pub const OVERRUN_STREAK: u64 = 1 << 6;
     /// The planner's heartbeat stopped during a move.
     pub const PLANNER_LOST: u64 = 1 << 7;
+    /// The HAL was restarted (by the supervisor, after the previous one died) and does not know
+    /// the position: it assumes the crane is at the last step counts the previous HAL
+    /// published (`--last-steps`), or at `--start` when they were not known, and stays in
+    /// `Fault` until an operator's `reset`, whose reply says what it assumes.
+    pub const POSITION_UNVERIFIED: u64 = 1 << 8;
 }
 
 message! {
