@@ -30,7 +30,10 @@ pub fn significant_swing(est: &EstimatorState, always: bool) -> SwingState {
 /// - `OUT_OF_RANGE`: the estimated drum angle left the modelled range (the filter clamps it, or
 ///   its state is not finite): the estimate is not where the crane is;
 /// - `STEP_LOSS_SUSPECTED_X/Y`: a slip-like transient is being resolved; until it is, the
-///   estimator does not know the drum angle (and the swing it infers from it) of that axis.
+///   estimator does not know the drum angle (and the swing it infers from it) of that axis;
+/// - `SWING_UNRESOLVED`: a swing angle's σ is above the estimator's threshold (after its start
+///   in a move, or its re-start of a diverged estimate, until the tensions have the swing): a
+///   plan would cancel a swing the estimator does not know.
 ///
 /// Not refused: `STEP_LOSS_X/Y` (confirmed, resolved to a whole number of electrical cycles:
 /// the estimate has converged again; the HAL executes in its own step frame, and the offset is
@@ -59,6 +62,11 @@ pub fn estimate_refusal(est: &EstimatorState) -> Option<String> {
     if est.flags & flag::OUT_OF_RANGE != 0 {
         return Some(
             "the estimator flags OUT_OF_RANGE (its position left the modelled range): moves are refused".into(),
+        );
+    }
+    if est.flags & flag::SWING_UNRESOLVED != 0 {
+        return Some(
+            "the estimator has not resolved the swing yet (SWING_UNRESOLVED): moves are refused until it has".into(),
         );
     }
     for (i, axis) in ["x", "y"].into_iter().enumerate() {
@@ -142,12 +150,18 @@ mod tests {
         assert!(r.contains("OUT_OF_RANGE"), "{r}");
         let r = with(&|e| e.flags = flag::STEP_LOSS_SUSPECTED_X << 1);
         assert!(r.contains("step loss on axis y"), "{r}");
+        let r = with(&|e| e.flags = flag::SWING_UNRESOLVED);
+        assert!(r.contains("SWING_UNRESOLVED"), "{r}");
         // Confirmed step loss, open loop and a missing cell do not refuse.
         let mut e = ok;
         e.flags = flag::STEP_LOSS_X | flag::OPEN_LOOP | flag::CELL_MISSING_0;
         assert_eq!(estimate_refusal(&e), None);
         // Every refusal fits a command reply whole.
-        for r in [with(&|e| e.flags = flag::OUT_OF_RANGE), with(&|e| e.cov_diag[15] = f64::NEG_INFINITY)] {
+        for r in [
+            with(&|e| e.flags = flag::OUT_OF_RANGE),
+            with(&|e| e.flags = flag::SWING_UNRESOLVED),
+            with(&|e| e.cov_diag[15] = f64::NEG_INFINITY),
+        ] {
             assert!(r.len() <= cbrc_shm_schema::REPLY_TEXT_BYTES, "{} bytes: {r}", r.len());
         }
     }

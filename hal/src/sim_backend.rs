@@ -4,7 +4,7 @@
 
 use cbrc_model::config::CraneConfig;
 use cbrc_model::hmcm::ArcModel;
-use cbrc_model::plant::{Axis, LoadCellSample, Plant, PlantError, PlantParams, Start, Truth};
+use cbrc_model::plant::{command_range, Axis, LoadCellSample, Plant, PlantError, PlantParams, Start, Truth};
 use cbrc_shm_schema::{HalTension, SimTruth};
 
 /// The simulated crane behind the HAL.
@@ -33,7 +33,6 @@ impl SimBackend {
     /// plant's accepted range are refused.
     pub fn at_steps(cfg: &CraneConfig, steps: [i64; 2], dt_s: f64, seed: u64) -> Result<Self, PlantError> {
         let params = PlantParams::from_config(cfg)?;
-        let mut ranges = [(0, 0); 2];
         for axis in Axis::BOTH {
             let (lo, hi) = command_range(&params, axis)?.steps;
             let v = steps[axis as usize];
@@ -44,10 +43,9 @@ impl SimBackend {
                     allowed: format!("[{lo}, {hi}] (the plant's range)"),
                 });
             }
-            ranges[axis as usize] = (lo, hi);
         }
         let plant = Plant::new(&params, seed, Start::at_rest(steps))?;
-        Ok(Self { plant, ranges, dt_s })
+        Ok(Self { plant, dt_s })
     }
 
     /// The simulated crane (its truth, rest position, tension extrema).
