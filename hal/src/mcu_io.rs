@@ -15,13 +15,13 @@
 //! every 0.5 s says so once. These lines are the I/O thread's, off the control loop.
 
 use cbrc_mcu_proto::clock::ClockSync;
-use cbrc_mcu_proto::link::{HostLink, LinkConfig, LinkEvent, LinkState};
+use cbrc_mcu_proto::link::{FailCause, HostLink, LinkConfig, LinkEvent, LinkState};
 use cbrc_mcu_proto::msg::{Command, IdentifyInfo, Response, StatusInfo, AXES};
 use cbrc_mcu_proto::{CLOCK_HZ, PROTOCOL_VERSION, QUEUE_CAPACITY};
 use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError, TrySendError};
 use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -62,18 +62,36 @@ pub enum LinkDown {
     Port(ErrorKind),
     /// No answer within the retransmission limit.
     NoAnswer,
+    /// Every frame was answered `Nak` through the retransmission limit (`naks` of them; the
+    /// MCU expected sequence `expected_seq`): it heard the frames and refused them.
+    Naked { naks: u32, expected_seq: u8 },
+    /// The MCU answered the command `command` (a message name) with `answered` (another
+    /// message's name), `count` times, through the retransmission limit.
+    WrongAnswer { command: &'static str, answered: &'static str, count: u32 },
     /// The MCU speaks another protocol version.
     Version { mcu: u16, host: u16 },
 }
 
 impl LinkDown {
     /// The reason in words, naming `port`; `was_connected`: the link had been up.
-    pub fn describe(&self, port: &std::path::Path, was_connected: bool) -> String {
+    pub fn describe(&self, port: &Path, was_connected: bool) -> String {
         let port = port.display();
         match *self {
             LinkDown::Version { mcu, host } => format!(
                 "the MCU on {port} speaks protocol {mcu}, this host {host}: flash the firmware of this cbrc \
                  (firmware/, make flash) or run the cbrc that matches the MCU's"
+            ),
+            LinkDown::Naked { naks, expected_seq } => format!(
+                "the MCU on {port} refused every frame with Nak through {} retransmissions ({naks} Naks, the last \
+                 expecting sequence {expected_seq}): it hears the host but does not take its sequence numbers \
+                 (firmware fault or another host on the port)",
+                LinkConfig::default().max_retransmits
+            ),
+            LinkDown::WrongAnswer { command, answered, count } => format!(
+                "the MCU on {port} answered {command} with {answered} ({count} times, retried at the \
+                 retransmission timeout {} times): it does not speak the cbrc protocol as this host does (firmware \
+                 of another cbrc, or a faulty one)",
+                LinkConfig::default().max_retransmits
             ),
             LinkDown::NoAnswer if was_connected => format!(
                 "the MCU on {port} stopped answering (no answer after {} retransmissions)",
@@ -341,7 +359,15 @@ fn run(
                         let _ = ev.send(McuEvent::Lost(command));
                     }
                 }
-                LinkEvent::Failed { .. } => down = Some(LinkDown::NoAnswer),
+                LinkEvent::Failed { .. } => {
+                    down = Some(match s.link.failure_cause() {
+                        FailCause::Silent => LinkDown::NoAnswer,
+                        FailCause::Naked { naks, expected_seq } => LinkDown::Naked { naks, expected_seq },
+                        FailCause::WrongAnswer { command, response, count } => {
+                            LinkDown::WrongAnswer { command: command.name(), answered: response.name(), count }
+                        }
+                    })
+                }
                 LinkEvent::Response { command, response, sent_ns, received_ns, retransmitted, .. } => {
                     let mut ext = 0;
                     if let (Some(t), Ok(mut c)) = (response.clock_ticks(), clock.lock()) {
@@ -429,4 +455,131 @@ fn run(
 /// but the thread cannot tell them apart: all GetStatus/GetPosition are polls here).
 fn is_poll(c: &Command) -> bool {
     matches!(c, Command::GetStatus | Command::GetPosition)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cbrc_mcu_proto::frame::{Decoder, Frame};
+
+    /// A misbehaving MCU on a pty: answers each frame's command with `answer`; counts the
+    /// frames and bytes it received. Stopped and its pty closed on drop.
+    struct FakeMcu {
+        path: String,
+        stop: Arc<AtomicBool>,
+        frames: Arc<AtomicU64>,
+        bytes: Arc<AtomicU64>,
+        handle: Option<JoinHandle<()>>,
+    }
+
+    impl FakeMcu {
+        fn start(mut answer: impl FnMut(Command) -> Response + Send + 'static) -> FakeMcu {
+            use serialport::SerialPort;
+            let (mut master, slave) = serialport::TTYPort::pair().expect("pty pair");
+            let path = slave.name().expect("pty name");
+            master.set_timeout(Duration::from_millis(2)).unwrap();
+            let stop = Arc::new(AtomicBool::new(false));
+            let frames = Arc::new(AtomicU64::new(0));
+            let bytes = Arc::new(AtomicU64::new(0));
+            let (st, fr, by) = (stop.clone(), frames.clone(), bytes.clone());
+            let handle = std::thread::spawn(move || {
+                let _slave = slave;
+                let mut dec = Decoder::new();
+                let mut buf = [0u8; 512];
+                while !st.load(Ordering::Relaxed) {
+                    let n = match master.read(&mut buf) {
+                        Ok(n) => n,
+                        Err(_) => continue,
+                    };
+                    by.fetch_add(n as u64, Ordering::Relaxed);
+                    for f in dec.feed_collect(&buf[..n]).into_iter().flatten() {
+                        fr.fetch_add(1, Ordering::Relaxed);
+                        if let Ok(c) = Command::decode(f.payload()) {
+                            let r = answer(c);
+                            let _ = master.write_all(&Frame::new(f.seq, &r.to_payload()).unwrap().to_bytes());
+                        }
+                    }
+                }
+            });
+            FakeMcu { path, stop, frames, bytes, handle: Some(handle) }
+        }
+    }
+
+    impl Drop for FakeMcu {
+        fn drop(&mut self) {
+            self.stop.store(true, Ordering::Relaxed);
+            if let Some(h) = self.handle.take() {
+                let _ = h.join();
+            }
+        }
+    }
+
+    /// The I/O thread's events against `mcu` for `for_ms`.
+    fn events(mcu: &FakeMcu, cfg: impl FnOnce(&mut McuIoConfig), for_ms: u64) -> Vec<McuEvent> {
+        let mut c = McuIoConfig::new(&mcu.path, cbrc_mcu_proto::BAUD);
+        cfg(&mut c);
+        let io = McuIo::start(c).unwrap();
+        let end = Instant::now() + Duration::from_millis(for_ms);
+        let mut ev = Vec::new();
+        while let Some(left) = end.checked_duration_since(Instant::now()) {
+            if let Some(e) = io.event_timeout(left) {
+                ev.push(e);
+            }
+        }
+        ev
+    }
+
+    pub(crate) fn identify() -> IdentifyInfo {
+        IdentifyInfo {
+            protocol_version: PROTOCOL_VERSION,
+            build: 1,
+            clock_hz: CLOCK_HZ,
+            queue_capacity: QUEUE_CAPACITY,
+            watchdog_ms: cbrc_mcu_proto::WATCHDOG_MS,
+            step_mode: 2,
+            axes: AXES as u8,
+        }
+    }
+
+    #[test]
+    fn an_mcu_answering_identify_wrongly_is_retried_paced_and_the_link_goes_down_saying_so() {
+        // It answered every Identify with Done: the thread sent 45069 Identify frames in 3 s
+        // (150 kB/s on a 25 kB/s line), never went down and never faulted.
+        let mcu = FakeMcu::start(|_| Response::Done { clock_ticks: 0 });
+        let ev = events(&mcu, |_| {}, 2000);
+        let (frames, bytes) = (mcu.frames.load(Ordering::Relaxed), mcu.bytes.load(Ordering::Relaxed));
+        // One Identify per 40 ms retransmit timeout, 9 per attempt, an attempt per ~0.86 s.
+        assert!(frames <= 40, "{frames} frames ({bytes} bytes) in 2 s");
+        assert!(bytes < 2 * 25_000 / 10, "{bytes} bytes in 2 s: over a tenth of the line");
+        assert!(!ev.iter().any(|e| matches!(e, McuEvent::Connected(_))), "{ev:?}");
+        let down = ev.iter().find_map(|e| match e {
+            McuEvent::Down(d) => Some(*d),
+            _ => None,
+        });
+        let Some(d @ LinkDown::WrongAnswer { command: "Identify", answered: "Done", .. }) = down else {
+            panic!("no link down naming the wrong answer: {ev:?}")
+        };
+        let text = d.describe(Path::new(&mcu.path), false);
+        assert!(text.contains("answered Identify with Done"), "{text}");
+    }
+
+    #[test]
+    fn an_mcu_that_naks_every_frame_is_said_to_refuse_them() {
+        let mut synced = false;
+        let mcu = FakeMcu::start(move |c| match c {
+            Command::Identify { .. } if !synced => {
+                synced = true;
+                Response::Identify(identify())
+            }
+            _ => Response::Nak { expected_seq: 3 },
+        });
+        let ev = events(&mcu, |_| {}, 1200);
+        let down = ev.iter().find_map(|e| match e {
+            McuEvent::Down(d) => Some(*d),
+            _ => None,
+        });
+        let Some(d @ LinkDown::Naked { expected_seq: 3, .. }) = down else { panic!("{ev:?}") };
+        let text = d.describe(Path::new(&mcu.path), true);
+        assert!(text.contains("refused every frame with Nak") && !text.contains("no answer"), "{text}");
+    }
 }

@@ -88,6 +88,19 @@ pub enum LinkEvent {
     Failed { rounds: u32 },
 }
 
+/// Why the link failed: what the MCU did during the rounds without progress.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FailCause {
+    /// Nothing that answered a frame in flight arrived.
+    Silent,
+    /// The MCU answered with `Nak` (`naks` of them; the last said it expected `expected_seq`):
+    /// it heard the frames and refused their sequence numbers.
+    Naked { naks: u32, expected_seq: u8 },
+    /// The MCU answered `command` with a response of another kind (the last one: `response`),
+    /// `count` times.
+    WrongAnswer { command: Command, response: Response, count: u32 },
+}
+
 /// Counters of the link.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LinkStats {
@@ -128,6 +141,10 @@ pub struct HostLink {
     events: VecDeque<LinkEvent>,
     last_goback_ns: Option<u64>,
     rounds_without_progress: u32,
+    /// Since the last progress: the Naks (and the last one's expected sequence) and the
+    /// answers of the wrong kind (their count, the last command and answer).
+    naks_since_progress: (u32, u8),
+    mismatches_since_progress: Option<(u32, Command, Response)>,
     stats: LinkStats,
     rx_frames: Vec<Frame>,
 }
@@ -167,6 +184,8 @@ impl HostLink {
             events: VecDeque::with_capacity(16),
             last_goback_ns: None,
             rounds_without_progress: 0,
+            naks_since_progress: (0, 0),
+            mismatches_since_progress: None,
             stats: LinkStats::default(),
             rx_frames: Vec::with_capacity(8),
         };
@@ -221,23 +240,43 @@ impl HostLink {
         }
     }
 
+    /// What the MCU did in the rounds without progress (why the link failed, after
+    /// [`LinkEvent::Failed`]): answers of the wrong kind first, then Naks, else silence.
+    pub fn failure_cause(&self) -> FailCause {
+        match (self.mismatches_since_progress, self.naks_since_progress) {
+            (Some((count, command, response)), _) => FailCause::WrongAnswer { command, response, count },
+            (None, (naks, expected_seq)) if naks > 0 => FailCause::Naked { naks, expected_seq },
+            _ => FailCause::Silent,
+        }
+    }
+
     fn start_connect(&mut self, now_ns: u64) {
         self.state = LinkState::Connecting;
         self.rounds_without_progress = 0;
+        self.naks_since_progress = (0, 0);
+        self.mismatches_since_progress = None;
         self.last_goback_ns = None;
         self.push(Command::Identify { resync: true }, now_ns);
     }
 
     fn push(&mut self, command: Command, now_ns: u64) -> u8 {
+        self.push_frame(command, now_ns, true)
+    }
+
+    /// Puts `command` in flight with the next sequence number; its bytes go out now (`send`)
+    /// or at the retransmit timer.
+    fn push_frame(&mut self, command: Command, now_ns: u64, send: bool) -> u8 {
         let seq = self.next_seq;
         self.next_seq = seq.wrapping_add(1);
         let mut p = [0u8; MAX_PAYLOAD];
         let n = command.encode(&mut p);
         let mut frame = [0u8; MAX_FRAME];
         let len = Frame::new(seq, &p[..n]).map(|f| f.encode(&mut frame)).unwrap_or(0);
-        self.tx.extend_from_slice(&frame[..len]);
         self.stats.commands_sent += 1;
-        self.stats.frames_sent += 1;
+        if send {
+            self.tx.extend_from_slice(&frame[..len]);
+            self.stats.frames_sent += 1;
+        }
         self.in_flight.push_back(InFlight {
             seq,
             command,
@@ -345,8 +384,9 @@ impl HostLink {
                 }
                 return;
             }
-            Response::Nak { .. } => {
+            Response::Nak { expected_seq } => {
                 self.stats.naks += 1;
+                self.naks_since_progress = (self.naks_since_progress.0.saturating_add(1), expected_seq);
                 let held = self.last_goback_ns.is_some_and(|t| now_ns.saturating_sub(t) < self.cfg.nak_holdoff_ns);
                 if !held && !self.in_flight.is_empty() && self.state != LinkState::Failed {
                     self.go_back(now_ns);
@@ -362,16 +402,24 @@ impl HostLink {
         let f = self.in_flight[i];
         if !answers(&f.command, &response) {
             // A cached answer to an older command with this sequence number (a host that
-            // reconnected onto a stale number): connect again further on.
+            // reconnected onto a stale number), or an MCU that answers wrongly: no progress.
             self.stats.mismatched_dropped += 1;
+            let n = self.mismatches_since_progress.map_or(0, |m| m.0);
+            self.mismatches_since_progress = Some((n.saturating_add(1), f.command, response));
             if self.state == LinkState::Connecting {
+                // Connect again further on, but at the retransmit timer (a round without
+                // progress), not at once: an MCU that answers every Identify with something
+                // else would otherwise get one per answer, as fast as the line carries them,
+                // and never fail the link.
                 self.in_flight.clear();
                 self.next_seq = self.next_seq.wrapping_add(32);
-                self.start_connect(now_ns);
+                self.push_frame(Command::Identify { resync: true }, now_ns, false);
             }
             return;
         }
         self.rounds_without_progress = 0;
+        self.naks_since_progress = (0, 0);
+        self.mismatches_since_progress = None;
         self.stats.responses += 1;
         if let (LinkState::Connecting, Response::Identify(info)) = (self.state, response) {
             self.in_flight.remove(i);

@@ -237,6 +237,22 @@ impl<'a> R<'a> {
 }
 
 impl Command {
+    /// The message's name, as in `docs/protocol.md`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Command::Identify { .. } => "Identify",
+            Command::GetClock => "GetClock",
+            Command::GetStatus => "GetStatus",
+            Command::GetPosition => "GetPosition",
+            Command::Enable => "Enable",
+            Command::Disable => "Disable",
+            Command::EStop => "EStop",
+            Command::Reset => "Reset",
+            Command::SetStepClock { .. } => "SetStepClock",
+            Command::QueueStep(_) => "QueueStep",
+        }
+    }
+
     /// The message id.
     pub fn id(&self) -> u8 {
         match self {
@@ -325,6 +341,21 @@ impl Command {
 }
 
 impl Response {
+    /// The message's name, as in `docs/protocol.md`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Response::Identify(_) => "Identify",
+            Response::Done { .. } => "Done",
+            Response::Queued { .. } => "Queued",
+            Response::Clock { .. } => "Clock",
+            Response::Status(_) => "Status",
+            Response::Position { .. } => "Position",
+            Response::Nak { .. } => "Nak",
+            Response::Unsynced => "Unsynced",
+            Response::Rejected { .. } => "Rejected",
+        }
+    }
+
     /// The message id.
     pub fn id(&self) -> u8 {
         match self {

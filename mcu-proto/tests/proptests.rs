@@ -4,7 +4,7 @@
 
 use cbrc_mcu_proto::device::{Action, McuLink};
 use cbrc_mcu_proto::frame::{Decoder, Frame, FrameError, MAX_FRAME, MAX_PAYLOAD, SYNC};
-use cbrc_mcu_proto::link::{HostLink, LinkConfig, LinkEvent, LinkState};
+use cbrc_mcu_proto::link::{FailCause, HostLink, LinkConfig, LinkEvent, LinkState};
 use cbrc_mcu_proto::msg::{Command, IdentifyInfo, Response, Segment, StatusInfo};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
@@ -411,4 +411,81 @@ fn mcu_reset_reports_lost_commands_and_reconnects() {
     let ev: Vec<_> = std::iter::from_fn(|| host.next_event()).collect();
     assert!(ev.contains(&LinkEvent::Lost { seq: 13, command: Command::GetStatus }), "{ev:?}");
     assert!(ev.iter().any(|e| matches!(e, LinkEvent::Failed { rounds: 8 })), "{ev:?}");
+}
+
+/// An MCU that answers every frame with `answer(seq)`: the host's frames sent and its events
+/// over `ms` milliseconds (the answers arrive 1 ms after their frame).
+fn against(answer: impl Fn(u8) -> Response, ms: u64) -> (HostLink, usize, Vec<LinkEvent>) {
+    let mut host = HostLink::new(LinkConfig::default(), 7, 0);
+    let (mut dec, mut frames, mut events) = (Decoder::new(), 0, Vec::new());
+    let mut out = Vec::new();
+    for t in 0..ms {
+        let now = t * 1_000_000;
+        host.poll(now);
+        host.take_tx(&mut out);
+        let mut back = Vec::new();
+        for f in dec.feed_collect(&out).into_iter().flatten() {
+            frames += 1;
+            back.extend(Frame::new(f.seq, &answer(f.seq).to_payload()).unwrap().to_bytes());
+        }
+        out.clear();
+        host.on_bytes(&back, now + 500_000);
+        events.extend(std::iter::from_fn(|| host.next_event()));
+        if host.state() == LinkState::Failed {
+            break;
+        }
+    }
+    (host, frames, events)
+}
+
+#[test]
+fn an_mcu_answering_identify_wrongly_gets_paced_retries_then_a_failed_link_that_says_so() {
+    // It answered every Identify with Done: the host sent one at once per answer (45069 in 3 s
+    // on a pty, 150 kB/s on a 25 kB/s line) and never failed.
+    let (host, frames, events) = against(|_| Response::Done { clock_ticks: 5 }, 3000);
+    assert_eq!(host.state(), LinkState::Failed, "{events:?}");
+    assert!(frames <= 10, "{frames} Identify frames: one per retransmit timeout, 9 at most");
+    assert!(events.iter().any(|e| matches!(e, LinkEvent::Failed { rounds: 8 })), "{events:?}");
+    assert_eq!(
+        host.failure_cause(),
+        FailCause::WrongAnswer {
+            command: Command::Identify { resync: true },
+            response: Response::Done { clock_ticks: 5 },
+            count: frames as u32
+        }
+    );
+    assert!(!events.iter().any(|e| matches!(e, LinkEvent::Connected(_))));
+}
+
+#[test]
+fn a_link_whose_frames_are_all_naked_fails_naming_the_naks() {
+    let identify = Response::Identify(IdentifyInfo {
+        protocol_version: 2,
+        build: 1,
+        clock_hz: 2_000_000,
+        queue_capacity: 16,
+        watchdog_ms: 250,
+        step_mode: 2,
+        axes: 2,
+    });
+    let (mut host, _, events) = against(|_| identify, 2);
+    assert!(matches!(events[..], [LinkEvent::Connected(_)]), "{events:?}");
+    host.submit(Command::GetStatus, 2_000_000).unwrap();
+    let (mut dec, mut out, mut naks) = (Decoder::new(), Vec::new(), 0);
+    for t in 2..2000u64 {
+        let now = t * 1_000_000;
+        host.poll(now);
+        host.take_tx(&mut out);
+        for f in dec.feed_collect(&out).into_iter().flatten() {
+            naks += 1;
+            let b = Frame::new(f.seq, &Response::Nak { expected_seq: 99 }.to_payload()).unwrap().to_bytes();
+            host.on_bytes(&b, now);
+        }
+        out.clear();
+        if host.state() == LinkState::Failed {
+            break;
+        }
+    }
+    assert_eq!(host.state(), LinkState::Failed);
+    assert_eq!(host.failure_cause(), FailCause::Naked { naks, expected_seq: 99 });
 }
