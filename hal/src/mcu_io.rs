@@ -17,7 +17,7 @@
 use cbrc_mcu_proto::clock::ClockSync;
 use cbrc_mcu_proto::link::{FailCause, HostLink, LinkConfig, LinkEvent, LinkState};
 use cbrc_mcu_proto::msg::{Command, IdentifyInfo, Response, StatusInfo, AXES};
-use cbrc_mcu_proto::{CLOCK_HZ, PROTOCOL_VERSION, QUEUE_CAPACITY};
+use cbrc_mcu_proto::{CLOCK_HZ, PROTOCOL_VERSION, QUEUE_CAPACITY, WATCHDOG_MS};
 use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError, TrySendError};
 use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};
@@ -39,6 +39,9 @@ pub struct McuIoConfig {
     /// `GetStatus` and `GetPosition` period (ms), below half the MCU watchdog.
     pub poll_period_ms: u64,
     pub link: LinkConfig,
+    /// The step mode the configuration drives the motors in (`Identify.step_mode`: 1 full,
+    /// 2 half); an MCU that steps otherwise is refused. None: 1 or 2 is accepted.
+    pub step_mode: Option<u8>,
 }
 
 impl McuIoConfig {
@@ -51,7 +54,66 @@ impl McuIoConfig {
             reopen_interval_ms: 500,
             poll_period_ms: 20,
             link: LinkConfig::default(),
+            step_mode: None,
         }
+    }
+}
+
+/// A field of the MCU's `Identify` that the host checks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IdentifyField {
+    ClockHz,
+    QueueCapacity,
+    WatchdogMs,
+    StepMode,
+    Axes,
+}
+
+impl IdentifyField {
+    /// The field's name in `docs/protocol.md`.
+    pub fn name(self) -> &'static str {
+        match self {
+            IdentifyField::ClockHz => "clock_hz",
+            IdentifyField::QueueCapacity => "queue_capacity",
+            IdentifyField::WatchdogMs => "watchdog_ms",
+            IdentifyField::StepMode => "step_mode",
+            IdentifyField::Axes => "axes",
+        }
+    }
+}
+
+fn step_mode_name(m: u32) -> &'static str {
+    match m {
+        1 => " (full steps)",
+        2 => " (half steps)",
+        _ => "",
+    }
+}
+
+/// Checks the MCU's `Identify` against the protocol (its version, the 2 MHz clock every step
+/// time counts in, the 16-slot queues the scheduling fills, the 250 ms watchdog the polls feed,
+/// 2 axes) and the configured step mode (`step_mode`, or 1 or 2 when None).
+pub fn check_identify(info: &IdentifyInfo, step_mode: Option<u8>) -> Result<(), LinkDown> {
+    if info.protocol_version != PROTOCOL_VERSION {
+        return Err(LinkDown::Version { mcu: info.protocol_version, host: PROTOCOL_VERSION });
+    }
+    let bad = |field, value: u32, expected: u32| Err(LinkDown::Identify { field, value, expected });
+    if info.clock_hz != CLOCK_HZ {
+        return bad(IdentifyField::ClockHz, info.clock_hz, CLOCK_HZ);
+    }
+    if info.queue_capacity != QUEUE_CAPACITY {
+        return bad(IdentifyField::QueueCapacity, info.queue_capacity.into(), QUEUE_CAPACITY.into());
+    }
+    if info.watchdog_ms != WATCHDOG_MS {
+        return bad(IdentifyField::WatchdogMs, info.watchdog_ms.into(), WATCHDOG_MS.into());
+    }
+    if info.axes as usize != AXES {
+        return bad(IdentifyField::Axes, info.axes.into(), AXES as u32);
+    }
+    match step_mode {
+        Some(m) if info.step_mode != m => bad(IdentifyField::StepMode, info.step_mode.into(), m.into()),
+        None if !(1..=2).contains(&info.step_mode) => bad(IdentifyField::StepMode, info.step_mode.into(), 0),
+        _ => Ok(()),
     }
 }
 
@@ -70,6 +132,9 @@ pub enum LinkDown {
     WrongAnswer { command: &'static str, answered: &'static str, count: u32 },
     /// The MCU speaks another protocol version.
     Version { mcu: u16, host: u16 },
+    /// The MCU's `Identify` has `field` = `value` where the protocol or the configuration
+    /// wants `expected` (step mode 0: 1 or 2): the link is refused.
+    Identify { field: IdentifyField, value: u32, expected: u32 },
 }
 
 impl LinkDown {
@@ -81,6 +146,32 @@ impl LinkDown {
                 "the MCU on {port} speaks protocol {mcu}, this host {host}: flash the firmware of this cbrc \
                  (firmware/, make flash) or run the cbrc that matches the MCU's"
             ),
+            LinkDown::Identify { field, value, expected } => {
+                let want = match field {
+                    IdentifyField::ClockHz => format!(
+                        "{expected} (protocol {PROTOCOL_VERSION}: Timer1 at clk/8 of a 16 MHz AVR; every step time is in \
+                         these ticks)"
+                    ),
+                    IdentifyField::QueueCapacity => format!(
+                        "{expected} (protocol {PROTOCOL_VERSION}: the host keeps 100 ms of steps in {expected} segments \
+                         per axis)"
+                    ),
+                    IdentifyField::WatchdogMs => {
+                        format!("{expected} (protocol {PROTOCOL_VERSION}: the host's polls keep it fed)")
+                    }
+                    IdentifyField::Axes => format!("{expected} (protocol {PROTOCOL_VERSION})"),
+                    IdentifyField::StepMode if expected == 0 => "1 (full steps) or 2 (half steps)".to_string(),
+                    IdentifyField::StepMode => {
+                        format!("{expected}{}, as the configuration's step_mode", step_mode_name(expected))
+                    }
+                };
+                let shown = if field == IdentifyField::StepMode { step_mode_name(value) } else { "" };
+                format!(
+                    "the MCU on {port} identifies with {} {value}{shown}, expected {want}: link refused (flash the \
+                     firmware of this cbrc, or configure the crane as the MCU is built)",
+                    field.name()
+                )
+            }
             LinkDown::Naked { naks, expected_seq } => format!(
                 "the MCU on {port} refused every frame with Nak through {} retransmissions ({naks} Naks, the last \
                  expecting sequence {expected_seq}): it hears the host but does not take its sequence numbers \
@@ -324,8 +415,9 @@ fn run(
                     }
                     s.reported_free = [info.queue_capacity; AXES];
                     s.queued_unanswered = [0; AXES];
-                    if info.protocol_version != PROTOCOL_VERSION {
-                        down = Some(LinkDown::Version { mcu: info.protocol_version, host: PROTOCOL_VERSION });
+                    if let Err(d) = check_identify(&info, cfg.step_mode) {
+                        // Refused: no Connected (the user never sees an MCU it cannot drive).
+                        down = Some(d);
                     } else {
                         connections += 1;
                         eprintln!(
@@ -341,8 +433,8 @@ fn run(
                         );
                         up = true;
                         printed_down = None;
+                        let _ = ev.send(McuEvent::Connected(info));
                     }
-                    let _ = ev.send(McuEvent::Connected(info));
                 }
                 LinkEvent::McuReset => {
                     eprintln!("cbrc-hal: MCU on {} reset (it answered Unsynced): reconnecting", cfg.port.display());
@@ -561,6 +653,50 @@ mod tests {
         };
         let text = d.describe(Path::new(&mcu.path), false);
         assert!(text.contains("answered Identify with Done"), "{text}");
+    }
+
+    #[test]
+    fn an_identify_contradicting_the_protocol_or_the_configuration_refuses_the_link_naming_the_field() {
+        // It was taken: "MCU link up ... queue 0", and the HAL went on.
+        type Change = fn(&mut IdentifyInfo);
+        let cases: [(Change, &str); 5] = [
+            (|i| i.clock_hz = 16_000_000, "identifies with clock_hz 16000000, expected 2000000 (protocol 2"),
+            (|i| i.queue_capacity = 0, "identifies with queue_capacity 0, expected 16 (protocol 2"),
+            (
+                |i| i.step_mode = 1,
+                "identifies with step_mode 1 (full steps), expected 2 (half steps), as the configuration's",
+            ),
+            (|i| i.axes = 3, "identifies with axes 3, expected 2 (protocol 2)"),
+            (|i| i.watchdog_ms = 0, "identifies with watchdog_ms 0, expected 250"),
+        ];
+        for (change, want) in cases {
+            let mut info = identify();
+            change(&mut info);
+            let mcu = FakeMcu::start(move |c| match c {
+                Command::Identify { .. } => Response::Identify(info),
+                _ => Response::Done { clock_ticks: 0 },
+            });
+            let ev = events(&mcu, |c| c.step_mode = Some(2), 300);
+            assert!(!ev.iter().any(|e| matches!(e, McuEvent::Connected(_))), "{want}: {ev:?}");
+            let Some(McuEvent::Down(d @ LinkDown::Identify { .. })) = ev.first() else { panic!("{want}: {ev:?}") };
+            let text = d.describe(Path::new(&mcu.path), false);
+            assert!(text.contains(want) && text.contains("link refused"), "{text}");
+        }
+        // Unconfigured step mode: 1 and 2 are taken, others not.
+        let mut i = identify();
+        assert_eq!(check_identify(&i, None), Ok(()));
+        i.step_mode = 1;
+        assert_eq!(check_identify(&i, None), Ok(()));
+        i.step_mode = 4;
+        let d = check_identify(&i, None).unwrap_err();
+        assert!(d.describe(Path::new("/p"), false).contains("step_mode 4, expected 1 (full steps) or 2 (half steps)"));
+        // A valid one connects.
+        let mcu = FakeMcu::start(|c| match c {
+            Command::Identify { .. } => Response::Identify(identify()),
+            _ => Response::Done { clock_ticks: 0 },
+        });
+        let ev = events(&mcu, |c| c.step_mode = Some(2), 200);
+        assert!(matches!(ev.first(), Some(McuEvent::Connected(_))), "{ev:?}");
     }
 
     #[test]

@@ -483,9 +483,21 @@ impl SerialBackend {
     /// once, before it changes its scheduling: not again here); the load-cell boards' ports
     /// are opened by their readers, which report a failure.
     pub fn new(cfg: &SerialConfig, start_steps: [i64; 2], now_ns: u64) -> Result<Self, SerialError> {
+        Self::with_step_mode(cfg, None, start_steps, now_ns)
+    }
+
+    /// [`Self::new`], refusing an MCU whose `Identify.step_mode` is not `step_mode` (1 full,
+    /// 2 half: the configuration's; None: 1 or 2 accepted).
+    pub fn with_step_mode(
+        cfg: &SerialConfig,
+        step_mode: Option<u8>,
+        start_steps: [i64; 2],
+        now_ns: u64,
+    ) -> Result<Self, SerialError> {
         Self::check_ports(cfg)?;
         let mut io_cfg = McuIoConfig::new(&cfg.port, cfg.baud);
         io_cfg.open_delay_ms = cfg.open_delay_ms;
+        io_cfg.step_mode = step_mode;
         let io = McuIo::start(io_cfg)?;
         let scales: Vec<OpenScaleReader> = cfg
             .load_cells
