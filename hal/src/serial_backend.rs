@@ -349,6 +349,10 @@ pub struct SerialBackend {
     /// may have been asked before the MCU cleared its queues). 0: none pending.
     resync_pending: u8,
     last_rejection: Option<(Command, Response)>,
+    /// Answers that contradict their command (a `Queued` naming another axis, or more free
+    /// slots than a queue has after a segment was queued): counted, and the last one.
+    pub protocol_errors: u64,
+    last_protocol_error: Option<(Command, Response)>,
     /// Cycles that asked for motion while the MCU could not take it.
     no_mcu_motion: u64,
     /// Axis, planned and read-back positions (relative to the MCU's zero) and the MCU tick.
@@ -547,6 +551,8 @@ impl SerialBackend {
             estop_sent: false,
             resync_pending: 0,
             last_rejection: None,
+            protocol_errors: 0,
+            last_protocol_error: None,
             no_mcu_motion: 0,
             last_mismatch: None,
             queue_sent: [0; 2],
@@ -621,6 +627,25 @@ impl SerialBackend {
         if let Some((c, Response::Rejected { reason, .. })) = self.last_rejection {
             sep(&mut r);
             let _ = write!(r, "the MCU refused {c:?}: {}", reject_reason_name(reason));
+        }
+        if let Some((Command::QueueStep(q), Response::Queued { axis, free_slots, .. })) = self.last_protocol_error {
+            sep(&mut r);
+            let _ = write!(
+                r,
+                "the MCU on {port} answered a QueueStep on axis {} with Queued naming axis {axis} and {free_slots} free \
+                 slots (a queue holds {QUEUE_CAPACITY}, so at most {} after a segment was queued): {} protocol \
+                 error(s)",
+                q.axis,
+                QUEUE_CAPACITY - 1,
+                self.protocol_errors
+            );
+            if axis != q.axis {
+                r.push_str(
+                    "; which axis holds the segment is unknown: the schedule's model of the MCU's queues is broken",
+                );
+            } else {
+                r.push_str("; the free slots are not believed (the link waits for the next Status)");
+            }
         }
         if let Some((i, t)) = self.cell_trouble {
             sep(&mut r);
@@ -870,8 +895,20 @@ impl SerialBackend {
                     let a = q.axis as usize % 2;
                     let id = self.queue_answered[a];
                     self.queue_answered[a] += 1;
-                    if let Response::Queued { start_delay_ticks, .. } = response {
-                        let d = start_delay_ticks as u64;
+                    if let Response::Queued { axis, free_slots, .. } = response {
+                        // After a segment was queued at most capacity - 1 slots are free.
+                        if axis != q.axis || free_slots >= QUEUE_CAPACITY {
+                            self.protocol_errors += 1;
+                            self.last_protocol_error = Some((command, response));
+                        }
+                        if axis != q.axis {
+                            // Which axis holds the segment is unknown: the schedule's model of
+                            // both is broken (its start delay is not applied either).
+                            self.pending_faults |= fault::MCU_LINK;
+                        }
+                    }
+                    if let Response::Queued { start_delay_ticks, axis, .. } = response {
+                        let d = if axis == q.axis { start_delay_ticks as u64 } else { 0 };
                         if d > 0 {
                             self.mcu_late_starts += 1;
                         }
@@ -1865,6 +1902,32 @@ mod tests {
             b.diagnosis().contains("STEP_LATE latched (10 late steps beyond its late starts)"),
             "{}",
             b.diagnosis()
+        );
+    }
+
+    #[test]
+    fn a_queued_answer_contradicting_its_queue_step_is_a_named_protocol_error() {
+        let mut b = bare([0, 0]);
+        connect(&mut b, [0, 0]);
+        let q =
+            Command::QueueStep(Segment { axis: 1, dir_positive: true, interval_ticks: 500, count: 3, add_ticks: 0 });
+        b.queue_sent[1] = 2;
+        // The right axis but 255 free slots: counted, named, no fault (the link does not believe it).
+        let lie = Response::Queued { axis: 1, free_slots: 255, start_delay_ticks: 0 };
+        b.on_event(McuEvent::Answer { command: q, response: lie }, 0);
+        assert_eq!((b.take_faults(), b.protocol_errors), (0, 1));
+        assert!(b.diagnosis().contains("with Queued naming axis 1 and 255 free slots"), "{}", b.diagnosis());
+        // The other axis (what the tester's MCU answered during a move): accepted silently before.
+        let wrong = Response::Queued { axis: 0, free_slots: 255, start_delay_ticks: 700 };
+        b.on_event(McuEvent::Answer { command: q, response: wrong }, 0);
+        assert_eq!(b.take_faults(), fault::MCU_LINK);
+        assert_eq!((b.protocol_errors, b.late_starts), (2, 0), "its start delay is not applied");
+        let d = b.diagnosis();
+        assert!(
+            d.contains("answered a QueueStep on axis 1 with Queued naming axis 0 and 255 free slots")
+                && d.contains("2 protocol error(s)")
+                && d.contains("the schedule's model of the MCU's queues is broken"),
+            "{d}"
         );
     }
 
