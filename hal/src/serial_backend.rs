@@ -68,6 +68,24 @@ use cbrc_mcu_proto::{MIN_INTERVAL_TICKS, QUEUE_CAPACITY};
 use cbrc_shm_schema::{fault, HalTension};
 use std::path::{Path, PathBuf};
 
+/// A command in words, for the lines people read ("QueueStep (axis 1, 3 steps up, interval
+/// 500 ticks, add 0)", not its Debug form).
+pub fn command_words(c: &Command) -> String {
+    match *c {
+        Command::Identify { resync: true } => "Identify (resync)".to_string(),
+        Command::SetStepClock { axis, clock_ticks } => format!("SetStepClock (axis {axis}, clock {clock_ticks} ticks)"),
+        Command::QueueStep(s) => format!(
+            "QueueStep (axis {}, {} steps {}, interval {} ticks, add {})",
+            s.axis,
+            s.count,
+            if s.dir_positive { "up" } else { "down" },
+            s.interval_ticks,
+            s.add_ticks
+        ),
+        _ => c.name().to_string(),
+    }
+}
+
 /// Steps queued ahead of the executed position (ns).
 pub const LEAD_NS: u64 = 110_000_000;
 /// One scheduling window (ns).
@@ -626,7 +644,7 @@ impl SerialBackend {
         }
         if let Some((c, Response::Rejected { reason, .. })) = self.last_rejection {
             sep(&mut r);
-            let _ = write!(r, "the MCU refused {c:?}: {}", reject_reason_name(reason));
+            let _ = write!(r, "the MCU refused {}: {}", command_words(&c), reject_reason_name(reason));
         }
         if let Some((Command::QueueStep(q), Response::Queued { axis, free_slots, .. })) = self.last_protocol_error {
             sep(&mut r);
@@ -672,17 +690,28 @@ impl SerialBackend {
     pub fn diagnosis(&self) -> String {
         let c = self.counts;
         let reasons = self.reasons();
+        let mismatch = match self.last_mismatch {
+            Some((axis, planned, read, tick)) => {
+                format!("last: axis {axis} planned {planned}, read back {read} steps at MCU tick {tick}")
+            }
+            None => "last: none".to_string(),
+        };
+        let rejection = match self.last_rejection {
+            Some((c, Response::Rejected { reason, .. })) => {
+                format!("{} ({})", command_words(&c), reject_reason_name(reason))
+            }
+            _ => "none".to_string(),
+        };
         format!(
-            "{reasons}{}answers {}, lost {}, MCU resets {}, link down {}, position mismatches {} (last: axis, planned, read, tick {:?}), \
-             last rejection {:?}, cycles of motion without a ready MCU {}, late starts {} (longest {} ticks), longest I/O thread stall {} ms",
+            "{reasons}{}answers {}, lost {}, MCU resets {}, link down {}, position mismatches {} ({mismatch}), \
+             last rejection {rejection}, protocol errors {}, cycles of motion without a ready MCU {}, late starts {} (longest {} ticks), longest I/O thread stall {} ms",
             if reasons.is_empty() { "" } else { "; counters: " },
             c[0],
             c[1],
             c[2],
             c[3],
             c[4],
-            self.last_mismatch,
-            self.last_rejection,
+            self.protocol_errors,
             self.no_mcu_motion,
             self.late_starts,
             self.max_start_delay_ticks,
@@ -1947,5 +1976,21 @@ mod tests {
             0,
         );
         assert!(b.diagnosis().contains("the MCU refused Enable: FaultLatched"), "{}", b.diagnosis());
+        // In words, not Debug ("last rejection Some((QueueStep(Segment { axis: 1, ...").
+        let q =
+            Command::QueueStep(Segment { axis: 1, dir_positive: false, interval_ticks: 500, count: 3, add_ticks: -2 });
+        b.on_event(McuEvent::Answer { command: q, response: Response::Rejected { command_id: 10, reason: 1 } }, 0);
+        b.last_mismatch = Some((1, 40, 37, 9000));
+        let d = b.diagnosis();
+        assert!(
+            d.contains("the MCU refused QueueStep (axis 1, 3 steps down, interval 500 ticks, add -2): QueueFull")
+                && d.contains(
+                    "last rejection QueueStep (axis 1, 3 steps down, interval 500 ticks, add -2) (QueueFull)"
+                )
+                && d.contains("(last: axis 1 planned 40, read back 37 steps at MCU tick 9000)")
+                && !d.contains("Some(")
+                && !d.contains("Segment {"),
+            "{d}"
+        );
     }
 }
