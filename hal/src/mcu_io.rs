@@ -15,13 +15,13 @@
 //! every 0.5 s says so once. These lines are the I/O thread's, off the control loop.
 
 use cbrc_mcu_proto::clock::ClockSync;
-use cbrc_mcu_proto::link::{HostLink, LinkConfig, LinkEvent, LinkState};
+use cbrc_mcu_proto::link::{FailCause, HostLink, LinkConfig, LinkEvent, LinkState};
 use cbrc_mcu_proto::msg::{Command, IdentifyInfo, Response, StatusInfo, AXES};
-use cbrc_mcu_proto::{CLOCK_HZ, PROTOCOL_VERSION, QUEUE_CAPACITY};
+use cbrc_mcu_proto::{CLOCK_HZ, PROTOCOL_VERSION, QUEUE_CAPACITY, WATCHDOG_MS};
 use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError, TrySendError};
 use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -39,6 +39,9 @@ pub struct McuIoConfig {
     /// `GetStatus` and `GetPosition` period (ms), below half the MCU watchdog.
     pub poll_period_ms: u64,
     pub link: LinkConfig,
+    /// The step mode the configuration drives the motors in (`Identify.step_mode`: 1 full,
+    /// 2 half); an MCU that steps otherwise is refused. None: 1 or 2 is accepted.
+    pub step_mode: Option<u8>,
 }
 
 impl McuIoConfig {
@@ -51,7 +54,66 @@ impl McuIoConfig {
             reopen_interval_ms: 500,
             poll_period_ms: 20,
             link: LinkConfig::default(),
+            step_mode: None,
         }
+    }
+}
+
+/// A field of the MCU's `Identify` that the host checks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum IdentifyField {
+    ClockHz,
+    QueueCapacity,
+    WatchdogMs,
+    StepMode,
+    Axes,
+}
+
+impl IdentifyField {
+    /// The field's name in `docs/protocol.md`.
+    pub fn name(self) -> &'static str {
+        match self {
+            IdentifyField::ClockHz => "clock_hz",
+            IdentifyField::QueueCapacity => "queue_capacity",
+            IdentifyField::WatchdogMs => "watchdog_ms",
+            IdentifyField::StepMode => "step_mode",
+            IdentifyField::Axes => "axes",
+        }
+    }
+}
+
+fn step_mode_name(m: u32) -> &'static str {
+    match m {
+        1 => " (full steps)",
+        2 => " (half steps)",
+        _ => "",
+    }
+}
+
+/// Checks the MCU's `Identify` against the protocol (its version, the 2 MHz clock every step
+/// time counts in, the 16-slot queues the scheduling fills, the 250 ms watchdog the polls feed,
+/// 2 axes) and the configured step mode (`step_mode`, or 1 or 2 when None).
+pub fn check_identify(info: &IdentifyInfo, step_mode: Option<u8>) -> Result<(), LinkDown> {
+    if info.protocol_version != PROTOCOL_VERSION {
+        return Err(LinkDown::Version { mcu: info.protocol_version, host: PROTOCOL_VERSION });
+    }
+    let bad = |field, value: u32, expected: u32| Err(LinkDown::Identify { field, value, expected });
+    if info.clock_hz != CLOCK_HZ {
+        return bad(IdentifyField::ClockHz, info.clock_hz, CLOCK_HZ);
+    }
+    if info.queue_capacity != QUEUE_CAPACITY {
+        return bad(IdentifyField::QueueCapacity, info.queue_capacity.into(), QUEUE_CAPACITY.into());
+    }
+    if info.watchdog_ms != WATCHDOG_MS {
+        return bad(IdentifyField::WatchdogMs, info.watchdog_ms.into(), WATCHDOG_MS.into());
+    }
+    if info.axes as usize != AXES {
+        return bad(IdentifyField::Axes, info.axes.into(), AXES as u32);
+    }
+    match step_mode {
+        Some(m) if info.step_mode != m => bad(IdentifyField::StepMode, info.step_mode.into(), m.into()),
+        None if !(1..=2).contains(&info.step_mode) => bad(IdentifyField::StepMode, info.step_mode.into(), 0),
+        _ => Ok(()),
     }
 }
 
@@ -62,18 +124,65 @@ pub enum LinkDown {
     Port(ErrorKind),
     /// No answer within the retransmission limit.
     NoAnswer,
+    /// Every frame was answered `Nak` through the retransmission limit (`naks` of them; the
+    /// MCU expected sequence `expected_seq`): it heard the frames and refused them.
+    Naked { naks: u32, expected_seq: u8 },
+    /// The MCU answered the command `command` (a message name) with `answered` (another
+    /// message's name), `count` times, through the retransmission limit.
+    WrongAnswer { command: &'static str, answered: &'static str, count: u32 },
     /// The MCU speaks another protocol version.
     Version { mcu: u16, host: u16 },
+    /// The MCU's `Identify` has `field` = `value` where the protocol or the configuration
+    /// wants `expected` (step mode 0: 1 or 2): the link is refused.
+    Identify { field: IdentifyField, value: u32, expected: u32 },
 }
 
 impl LinkDown {
     /// The reason in words, naming `port`; `was_connected`: the link had been up.
-    pub fn describe(&self, port: &std::path::Path, was_connected: bool) -> String {
+    pub fn describe(&self, port: &Path, was_connected: bool) -> String {
         let port = port.display();
         match *self {
             LinkDown::Version { mcu, host } => format!(
                 "the MCU on {port} speaks protocol {mcu}, this host {host}: flash the firmware of this cbrc \
                  (firmware/, make flash) or run the cbrc that matches the MCU's"
+            ),
+            LinkDown::Identify { field, value, expected } => {
+                let want = match field {
+                    IdentifyField::ClockHz => format!(
+                        "{expected} (protocol {PROTOCOL_VERSION}: Timer1 at clk/8 of a 16 MHz AVR; every step time is in \
+                         these ticks)"
+                    ),
+                    IdentifyField::QueueCapacity => format!(
+                        "{expected} (protocol {PROTOCOL_VERSION}: the host keeps 100 ms of steps in {expected} segments \
+                         per axis)"
+                    ),
+                    IdentifyField::WatchdogMs => {
+                        format!("{expected} (protocol {PROTOCOL_VERSION}: the host's polls keep it fed)")
+                    }
+                    IdentifyField::Axes => format!("{expected} (protocol {PROTOCOL_VERSION})"),
+                    IdentifyField::StepMode if expected == 0 => "1 (full steps) or 2 (half steps)".to_string(),
+                    IdentifyField::StepMode => {
+                        format!("{expected}{}, as the configuration's step_mode", step_mode_name(expected))
+                    }
+                };
+                let shown = if field == IdentifyField::StepMode { step_mode_name(value) } else { "" };
+                format!(
+                    "the MCU on {port} identifies with {} {value}{shown}, expected {want}: link refused (flash the \
+                     firmware of this cbrc, or configure the crane as the MCU is built)",
+                    field.name()
+                )
+            }
+            LinkDown::Naked { naks, expected_seq } => format!(
+                "the MCU on {port} refused every frame with Nak through {} retransmissions ({naks} Naks, the last \
+                 expecting sequence {expected_seq}): it hears the host but does not take its sequence numbers \
+                 (firmware fault or another host on the port)",
+                LinkConfig::default().max_retransmits
+            ),
+            LinkDown::WrongAnswer { command, answered, count } => format!(
+                "the MCU on {port} answered {command} with {answered} ({count} times, retried at the \
+                 retransmission timeout {} times): it does not speak the cbrc protocol as this host does (firmware \
+                 of another cbrc, or a faulty one)",
+                LinkConfig::default().max_retransmits
             ),
             LinkDown::NoAnswer if was_connected => format!(
                 "the MCU on {port} stopped answering (no answer after {} retransmissions)",
@@ -306,8 +415,9 @@ fn run(
                     }
                     s.reported_free = [info.queue_capacity; AXES];
                     s.queued_unanswered = [0; AXES];
-                    if info.protocol_version != PROTOCOL_VERSION {
-                        down = Some(LinkDown::Version { mcu: info.protocol_version, host: PROTOCOL_VERSION });
+                    if let Err(d) = check_identify(&info, cfg.step_mode) {
+                        // Refused: no Connected (the user never sees an MCU it cannot drive).
+                        down = Some(d);
                     } else {
                         connections += 1;
                         eprintln!(
@@ -323,8 +433,8 @@ fn run(
                         );
                         up = true;
                         printed_down = None;
+                        let _ = ev.send(McuEvent::Connected(info));
                     }
-                    let _ = ev.send(McuEvent::Connected(info));
                 }
                 LinkEvent::McuReset => {
                     eprintln!("cbrc-hal: MCU on {} reset (it answered Unsynced): reconnecting", cfg.port.display());
@@ -341,7 +451,15 @@ fn run(
                         let _ = ev.send(McuEvent::Lost(command));
                     }
                 }
-                LinkEvent::Failed { .. } => down = Some(LinkDown::NoAnswer),
+                LinkEvent::Failed { .. } => {
+                    down = Some(match s.link.failure_cause() {
+                        FailCause::Silent => LinkDown::NoAnswer,
+                        FailCause::Naked { naks, expected_seq } => LinkDown::Naked { naks, expected_seq },
+                        FailCause::WrongAnswer { command, response, count } => {
+                            LinkDown::WrongAnswer { command: command.name(), answered: response.name(), count }
+                        }
+                    })
+                }
                 LinkEvent::Response { command, response, sent_ns, received_ns, retransmitted, .. } => {
                     let mut ext = 0;
                     if let (Some(t), Ok(mut c)) = (response.clock_ticks(), clock.lock()) {
@@ -354,8 +472,12 @@ fn run(
                         (Command::QueueStep(q), r) => {
                             let a = q.axis as usize % AXES;
                             s.queued_unanswered[a] = s.queued_unanswered[a].saturating_sub(1);
-                            if let Response::Queued { free_slots, .. } = r {
-                                s.reported_free[a] = free_slots;
+                            if let Response::Queued { axis, free_slots, .. } = r {
+                                // An answer naming another axis or more free slots than a queue
+                                // has after a segment was queued is not believed: nothing more
+                                // for the axis until the next Status says (the backend faults).
+                                let sane = axis == q.axis && free_slots < QUEUE_CAPACITY;
+                                s.reported_free[a] = if sane { free_slots } else { 0 };
                             }
                             let _ = ev.send(McuEvent::Answer { command, response });
                         }
@@ -429,4 +551,175 @@ fn run(
 /// but the thread cannot tell them apart: all GetStatus/GetPosition are polls here).
 fn is_poll(c: &Command) -> bool {
     matches!(c, Command::GetStatus | Command::GetPosition)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cbrc_mcu_proto::frame::{Decoder, Frame};
+
+    /// A misbehaving MCU on a pty: answers each frame's command with `answer`; counts the
+    /// frames and bytes it received. Stopped and its pty closed on drop.
+    struct FakeMcu {
+        path: String,
+        stop: Arc<AtomicBool>,
+        frames: Arc<AtomicU64>,
+        bytes: Arc<AtomicU64>,
+        handle: Option<JoinHandle<()>>,
+    }
+
+    impl FakeMcu {
+        fn start(mut answer: impl FnMut(Command) -> Response + Send + 'static) -> FakeMcu {
+            use serialport::SerialPort;
+            let (mut master, slave) = serialport::TTYPort::pair().expect("pty pair");
+            let path = slave.name().expect("pty name");
+            master.set_timeout(Duration::from_millis(2)).unwrap();
+            let stop = Arc::new(AtomicBool::new(false));
+            let frames = Arc::new(AtomicU64::new(0));
+            let bytes = Arc::new(AtomicU64::new(0));
+            let (st, fr, by) = (stop.clone(), frames.clone(), bytes.clone());
+            let handle = std::thread::spawn(move || {
+                let _slave = slave;
+                let mut dec = Decoder::new();
+                let mut buf = [0u8; 512];
+                while !st.load(Ordering::Relaxed) {
+                    let n = match master.read(&mut buf) {
+                        Ok(n) => n,
+                        Err(_) => continue,
+                    };
+                    by.fetch_add(n as u64, Ordering::Relaxed);
+                    for f in dec.feed_collect(&buf[..n]).into_iter().flatten() {
+                        fr.fetch_add(1, Ordering::Relaxed);
+                        if let Ok(c) = Command::decode(f.payload()) {
+                            let r = answer(c);
+                            let _ = master.write_all(&Frame::new(f.seq, &r.to_payload()).unwrap().to_bytes());
+                        }
+                    }
+                }
+            });
+            FakeMcu { path, stop, frames, bytes, handle: Some(handle) }
+        }
+    }
+
+    impl Drop for FakeMcu {
+        fn drop(&mut self) {
+            self.stop.store(true, Ordering::Relaxed);
+            if let Some(h) = self.handle.take() {
+                let _ = h.join();
+            }
+        }
+    }
+
+    /// The I/O thread's events against `mcu` for `for_ms`.
+    fn events(mcu: &FakeMcu, cfg: impl FnOnce(&mut McuIoConfig), for_ms: u64) -> Vec<McuEvent> {
+        let mut c = McuIoConfig::new(&mcu.path, cbrc_mcu_proto::BAUD);
+        cfg(&mut c);
+        let io = McuIo::start(c).unwrap();
+        let end = Instant::now() + Duration::from_millis(for_ms);
+        let mut ev = Vec::new();
+        while let Some(left) = end.checked_duration_since(Instant::now()) {
+            if let Some(e) = io.event_timeout(left) {
+                ev.push(e);
+            }
+        }
+        ev
+    }
+
+    pub(crate) fn identify() -> IdentifyInfo {
+        IdentifyInfo {
+            protocol_version: PROTOCOL_VERSION,
+            build: 1,
+            clock_hz: CLOCK_HZ,
+            queue_capacity: QUEUE_CAPACITY,
+            watchdog_ms: cbrc_mcu_proto::WATCHDOG_MS,
+            step_mode: 2,
+            axes: AXES as u8,
+        }
+    }
+
+    #[test]
+    fn an_mcu_answering_identify_wrongly_is_retried_paced_and_the_link_goes_down_saying_so() {
+        // It answered every Identify with Done: the thread sent 45069 Identify frames in 3 s
+        // (150 kB/s on a 25 kB/s line), never went down and never faulted.
+        let mcu = FakeMcu::start(|_| Response::Done { clock_ticks: 0 });
+        let ev = events(&mcu, |_| {}, 2000);
+        let (frames, bytes) = (mcu.frames.load(Ordering::Relaxed), mcu.bytes.load(Ordering::Relaxed));
+        // One Identify per 40 ms retransmit timeout, 9 per attempt, an attempt per ~0.86 s.
+        assert!(frames <= 40, "{frames} frames ({bytes} bytes) in 2 s");
+        assert!(bytes < 2 * 25_000 / 10, "{bytes} bytes in 2 s: over a tenth of the line");
+        assert!(!ev.iter().any(|e| matches!(e, McuEvent::Connected(_))), "{ev:?}");
+        let down = ev.iter().find_map(|e| match e {
+            McuEvent::Down(d) => Some(*d),
+            _ => None,
+        });
+        let Some(d @ LinkDown::WrongAnswer { command: "Identify", answered: "Done", .. }) = down else {
+            panic!("no link down naming the wrong answer: {ev:?}")
+        };
+        let text = d.describe(Path::new(&mcu.path), false);
+        assert!(text.contains("answered Identify with Done"), "{text}");
+    }
+
+    #[test]
+    fn an_identify_contradicting_the_protocol_or_the_configuration_refuses_the_link_naming_the_field() {
+        // It was taken: "MCU link up ... queue 0", and the HAL went on.
+        type Change = fn(&mut IdentifyInfo);
+        let cases: [(Change, &str); 5] = [
+            (|i| i.clock_hz = 16_000_000, "identifies with clock_hz 16000000, expected 2000000 (protocol 2"),
+            (|i| i.queue_capacity = 0, "identifies with queue_capacity 0, expected 16 (protocol 2"),
+            (
+                |i| i.step_mode = 1,
+                "identifies with step_mode 1 (full steps), expected 2 (half steps), as the configuration's",
+            ),
+            (|i| i.axes = 3, "identifies with axes 3, expected 2 (protocol 2)"),
+            (|i| i.watchdog_ms = 0, "identifies with watchdog_ms 0, expected 250"),
+        ];
+        for (change, want) in cases {
+            let mut info = identify();
+            change(&mut info);
+            let mcu = FakeMcu::start(move |c| match c {
+                Command::Identify { .. } => Response::Identify(info),
+                _ => Response::Done { clock_ticks: 0 },
+            });
+            let ev = events(&mcu, |c| c.step_mode = Some(2), 300);
+            assert!(!ev.iter().any(|e| matches!(e, McuEvent::Connected(_))), "{want}: {ev:?}");
+            let Some(McuEvent::Down(d @ LinkDown::Identify { .. })) = ev.first() else { panic!("{want}: {ev:?}") };
+            let text = d.describe(Path::new(&mcu.path), false);
+            assert!(text.contains(want) && text.contains("link refused"), "{text}");
+        }
+        // Unconfigured step mode: 1 and 2 are taken, others not.
+        let mut i = identify();
+        assert_eq!(check_identify(&i, None), Ok(()));
+        i.step_mode = 1;
+        assert_eq!(check_identify(&i, None), Ok(()));
+        i.step_mode = 4;
+        let d = check_identify(&i, None).unwrap_err();
+        assert!(d.describe(Path::new("/p"), false).contains("step_mode 4, expected 1 (full steps) or 2 (half steps)"));
+        // A valid one connects.
+        let mcu = FakeMcu::start(|c| match c {
+            Command::Identify { .. } => Response::Identify(identify()),
+            _ => Response::Done { clock_ticks: 0 },
+        });
+        let ev = events(&mcu, |c| c.step_mode = Some(2), 200);
+        assert!(matches!(ev.first(), Some(McuEvent::Connected(_))), "{ev:?}");
+    }
+
+    #[test]
+    fn an_mcu_that_naks_every_frame_is_said_to_refuse_them() {
+        let mut synced = false;
+        let mcu = FakeMcu::start(move |c| match c {
+            Command::Identify { .. } if !synced => {
+                synced = true;
+                Response::Identify(identify())
+            }
+            _ => Response::Nak { expected_seq: 3 },
+        });
+        let ev = events(&mcu, |_| {}, 1200);
+        let down = ev.iter().find_map(|e| match e {
+            McuEvent::Down(d) => Some(*d),
+            _ => None,
+        });
+        let Some(d @ LinkDown::Naked { expected_seq: 3, .. }) = down else { panic!("{ev:?}") };
+        let text = d.describe(Path::new(&mcu.path), true);
+        assert!(text.contains("refused every frame with Nak") && !text.contains("no answer"), "{text}");
+    }
 }

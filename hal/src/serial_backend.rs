@@ -68,6 +68,24 @@ use cbrc_mcu_proto::{MIN_INTERVAL_TICKS, QUEUE_CAPACITY};
 use cbrc_shm_schema::{fault, HalTension};
 use std::path::{Path, PathBuf};
 
+/// A command in words, for the lines people read ("QueueStep (axis 1, 3 steps up, interval
+/// 500 ticks, add 0)", not its Debug form).
+pub fn command_words(c: &Command) -> String {
+    match *c {
+        Command::Identify { resync: true } => "Identify (resync)".to_string(),
+        Command::SetStepClock { axis, clock_ticks } => format!("SetStepClock (axis {axis}, clock {clock_ticks} ticks)"),
+        Command::QueueStep(s) => format!(
+            "QueueStep (axis {}, {} steps {}, interval {} ticks, add {})",
+            s.axis,
+            s.count,
+            if s.dir_positive { "up" } else { "down" },
+            s.interval_ticks,
+            s.add_ticks
+        ),
+        _ => c.name().to_string(),
+    }
+}
+
 /// Steps queued ahead of the executed position (ns).
 pub const LEAD_NS: u64 = 110_000_000;
 /// One scheduling window (ns).
@@ -349,6 +367,10 @@ pub struct SerialBackend {
     /// may have been asked before the MCU cleared its queues). 0: none pending.
     resync_pending: u8,
     last_rejection: Option<(Command, Response)>,
+    /// Answers that contradict their command (a `Queued` naming another axis, or more free
+    /// slots than a queue has after a segment was queued): counted, and the last one.
+    pub protocol_errors: u64,
+    last_protocol_error: Option<(Command, Response)>,
     /// Cycles that asked for motion while the MCU could not take it.
     no_mcu_motion: u64,
     /// Axis, planned and read-back positions (relative to the MCU's zero) and the MCU tick.
@@ -483,9 +505,21 @@ impl SerialBackend {
     /// once, before it changes its scheduling: not again here); the load-cell boards' ports
     /// are opened by their readers, which report a failure.
     pub fn new(cfg: &SerialConfig, start_steps: [i64; 2], now_ns: u64) -> Result<Self, SerialError> {
+        Self::with_step_mode(cfg, None, start_steps, now_ns)
+    }
+
+    /// [`Self::new`], refusing an MCU whose `Identify.step_mode` is not `step_mode` (1 full,
+    /// 2 half: the configuration's; None: 1 or 2 accepted).
+    pub fn with_step_mode(
+        cfg: &SerialConfig,
+        step_mode: Option<u8>,
+        start_steps: [i64; 2],
+        now_ns: u64,
+    ) -> Result<Self, SerialError> {
         Self::check_ports(cfg)?;
         let mut io_cfg = McuIoConfig::new(&cfg.port, cfg.baud);
         io_cfg.open_delay_ms = cfg.open_delay_ms;
+        io_cfg.step_mode = step_mode;
         let io = McuIo::start(io_cfg)?;
         let scales: Vec<OpenScaleReader> = cfg
             .load_cells
@@ -535,6 +569,8 @@ impl SerialBackend {
             estop_sent: false,
             resync_pending: 0,
             last_rejection: None,
+            protocol_errors: 0,
+            last_protocol_error: None,
             no_mcu_motion: 0,
             last_mismatch: None,
             queue_sent: [0; 2],
@@ -608,7 +644,26 @@ impl SerialBackend {
         }
         if let Some((c, Response::Rejected { reason, .. })) = self.last_rejection {
             sep(&mut r);
-            let _ = write!(r, "the MCU refused {c:?}: {}", reject_reason_name(reason));
+            let _ = write!(r, "the MCU refused {}: {}", command_words(&c), reject_reason_name(reason));
+        }
+        if let Some((Command::QueueStep(q), Response::Queued { axis, free_slots, .. })) = self.last_protocol_error {
+            sep(&mut r);
+            let _ = write!(
+                r,
+                "the MCU on {port} answered a QueueStep on axis {} with Queued naming axis {axis} and {free_slots} free \
+                 slots (a queue holds {QUEUE_CAPACITY}, so at most {} after a segment was queued): {} protocol \
+                 error(s)",
+                q.axis,
+                QUEUE_CAPACITY - 1,
+                self.protocol_errors
+            );
+            if axis != q.axis {
+                r.push_str(
+                    "; which axis holds the segment is unknown: the schedule's model of the MCU's queues is broken",
+                );
+            } else {
+                r.push_str("; the free slots are not believed (the link waits for the next Status)");
+            }
         }
         if let Some((i, t)) = self.cell_trouble {
             sep(&mut r);
@@ -635,17 +690,28 @@ impl SerialBackend {
     pub fn diagnosis(&self) -> String {
         let c = self.counts;
         let reasons = self.reasons();
+        let mismatch = match self.last_mismatch {
+            Some((axis, planned, read, tick)) => {
+                format!("last: axis {axis} planned {planned}, read back {read} steps at MCU tick {tick}")
+            }
+            None => "last: none".to_string(),
+        };
+        let rejection = match self.last_rejection {
+            Some((c, Response::Rejected { reason, .. })) => {
+                format!("{} ({})", command_words(&c), reject_reason_name(reason))
+            }
+            _ => "none".to_string(),
+        };
         format!(
-            "{reasons}{}answers {}, lost {}, MCU resets {}, link down {}, position mismatches {} (last: axis, planned, read, tick {:?}), \
-             last rejection {:?}, cycles of motion without a ready MCU {}, late starts {} (longest {} ticks), longest I/O thread stall {} ms",
+            "{reasons}{}answers {}, lost {}, MCU resets {}, link down {}, position mismatches {} ({mismatch}), \
+             last rejection {rejection}, protocol errors {}, cycles of motion without a ready MCU {}, late starts {} (longest {} ticks), longest I/O thread stall {} ms",
             if reasons.is_empty() { "" } else { "; counters: " },
             c[0],
             c[1],
             c[2],
             c[3],
             c[4],
-            self.last_mismatch,
-            self.last_rejection,
+            self.protocol_errors,
             self.no_mcu_motion,
             self.late_starts,
             self.max_start_delay_ticks,
@@ -858,8 +924,20 @@ impl SerialBackend {
                     let a = q.axis as usize % 2;
                     let id = self.queue_answered[a];
                     self.queue_answered[a] += 1;
-                    if let Response::Queued { start_delay_ticks, .. } = response {
-                        let d = start_delay_ticks as u64;
+                    if let Response::Queued { axis, free_slots, .. } = response {
+                        // After a segment was queued at most capacity - 1 slots are free.
+                        if axis != q.axis || free_slots >= QUEUE_CAPACITY {
+                            self.protocol_errors += 1;
+                            self.last_protocol_error = Some((command, response));
+                        }
+                        if axis != q.axis {
+                            // Which axis holds the segment is unknown: the schedule's model of
+                            // both is broken (its start delay is not applied either).
+                            self.pending_faults |= fault::MCU_LINK;
+                        }
+                    }
+                    if let Response::Queued { start_delay_ticks, axis, .. } = response {
+                        let d = if axis == q.axis { start_delay_ticks as u64 } else { 0 };
                         if d > 0 {
                             self.mcu_late_starts += 1;
                         }
@@ -1857,6 +1935,32 @@ mod tests {
     }
 
     #[test]
+    fn a_queued_answer_contradicting_its_queue_step_is_a_named_protocol_error() {
+        let mut b = bare([0, 0]);
+        connect(&mut b, [0, 0]);
+        let q =
+            Command::QueueStep(Segment { axis: 1, dir_positive: true, interval_ticks: 500, count: 3, add_ticks: 0 });
+        b.queue_sent[1] = 2;
+        // The right axis but 255 free slots: counted, named, no fault (the link does not believe it).
+        let lie = Response::Queued { axis: 1, free_slots: 255, start_delay_ticks: 0 };
+        b.on_event(McuEvent::Answer { command: q, response: lie }, 0);
+        assert_eq!((b.take_faults(), b.protocol_errors), (0, 1));
+        assert!(b.diagnosis().contains("with Queued naming axis 1 and 255 free slots"), "{}", b.diagnosis());
+        // The other axis (what the tester's MCU answered during a move): accepted silently before.
+        let wrong = Response::Queued { axis: 0, free_slots: 255, start_delay_ticks: 700 };
+        b.on_event(McuEvent::Answer { command: q, response: wrong }, 0);
+        assert_eq!(b.take_faults(), fault::MCU_LINK);
+        assert_eq!((b.protocol_errors, b.late_starts), (2, 0), "its start delay is not applied");
+        let d = b.diagnosis();
+        assert!(
+            d.contains("answered a QueueStep on axis 1 with Queued naming axis 0 and 255 free slots")
+                && d.contains("2 protocol error(s)")
+                && d.contains("the schedule's model of the MCU's queues is broken"),
+            "{d}"
+        );
+    }
+
+    #[test]
     fn link_down_reasons_are_named() {
         let mut b = bare([0, 0]);
         b.on_event(McuEvent::Down(LinkDown::NoAnswer), 0);
@@ -1872,5 +1976,21 @@ mod tests {
             0,
         );
         assert!(b.diagnosis().contains("the MCU refused Enable: FaultLatched"), "{}", b.diagnosis());
+        // In words, not Debug ("last rejection Some((QueueStep(Segment { axis: 1, ...").
+        let q =
+            Command::QueueStep(Segment { axis: 1, dir_positive: false, interval_ticks: 500, count: 3, add_ticks: -2 });
+        b.on_event(McuEvent::Answer { command: q, response: Response::Rejected { command_id: 10, reason: 1 } }, 0);
+        b.last_mismatch = Some((1, 40, 37, 9000));
+        let d = b.diagnosis();
+        assert!(
+            d.contains("the MCU refused QueueStep (axis 1, 3 steps down, interval 500 ticks, add -2): QueueFull")
+                && d.contains(
+                    "last rejection QueueStep (axis 1, 3 steps down, interval 500 ticks, add -2) (QueueFull)"
+                )
+                && d.contains("(last: axis 1 planned 40, read back 37 steps at MCU tick 9000)")
+                && !d.contains("Some(")
+                && !d.contains("Segment {"),
+            "{d}"
+        );
     }
 }
