@@ -159,6 +159,8 @@ fn damage_json(d: &Damage) -> serde_json::Value {
         DamageKind::Chunk => "chunk",
         DamageKind::Bytes => "bytes",
         DamageKind::Channel => "channel",
+        DamageKind::Metadata => "metadata",
+        DamageKind::Message => "message",
     };
     serde_json::json!({
         "kind": kind, "offset": d.offset, "len": d.len, "reason": d.reason, "chunks": d.chunks,
@@ -177,6 +179,23 @@ fn damage_lines(s: &LogSummary) -> Vec<String> {
     let mut lines = vec![format!("DAMAGED: {} part(s) could not be read; {lost}:", s.damage.len())];
     lines.extend(s.damage.iter().map(|d| format!("  {d}")));
     lines
+}
+
+/// The line about the metadata records `s` lost (`None` when none): the configuration's loss
+/// said as such.
+pub fn lost_metadata_line(s: &LogSummary) -> Option<String> {
+    if s.lost_metadata.is_empty() {
+        return None;
+    }
+    let config = if s.metadata_lost(cbrc_recorder::META_CONFIG) {
+        format!(
+            ": the configuration the stack ran with ({}) is unknown, `cbrc replay` needs --estimator-config",
+            cbrc_recorder::META_CONFIG
+        )
+    } else {
+        String::new()
+    };
+    Some(format!("metadata records lost: {}{config}", s.lost_metadata.join(", ")))
 }
 
 /// The topic of `s` named `name` (full or without the `cbrc/<instance>/` prefix), or an error
@@ -232,6 +251,8 @@ fn info(path: &Path, json: bool) -> Result<()> {
             "topics": topics,
             "metadata": s.metadata.keys().collect::<Vec<_>>(),
             "config": config,
+            "config_lost": s.metadata_lost(cbrc_recorder::META_CONFIG),
+            "lost_metadata": s.lost_metadata,
             "recorder_stats": s.metadata.get(cbrc_recorder::META_STATS),
         });
         println!("{out}");
@@ -258,6 +279,11 @@ fn info(path: &Path, json: bool) -> Result<()> {
     }
     if let Some(c) = &config {
         println!("  configuration: {c}");
+    } else if s.metadata_lost(cbrc_recorder::META_CONFIG) {
+        println!("  configuration: LOST");
+    }
+    if let Some(line) = lost_metadata_line(&s) {
+        println!("  {line}");
     }
     println!("  {:<34} {:<22} {:>9} {:>10}  encoding", "topic", "schema", "messages", "rate Hz");
     for t in s.topics.values() {
@@ -336,7 +362,9 @@ fn write_csv(path: &Path, t: &TopicSummary, layout: &Layout, out: &Path, quiet: 
         if m.topic != t.topic {
             return Ok(());
         }
-        let body = layout.body(m.data).map_err(|e| e.to_string())?;
+        let body = layout.body(m.data).map_err(|e| {
+            format!("{}: {} message {} (log time {} ns): {e}", path.display(), m.topic, m.sequence, m.log_time)
+        })?;
         line.clear();
         for (i, c) in layout.columns.iter().enumerate() {
             if i > 0 {
@@ -450,6 +478,8 @@ fn recover_cmd(input: &Path, out: &Path, json: bool) -> Result<()> {
                 "input_complete": before.end == LogEnd::Complete, "messages": after.message_count(),
                 "indexed_chunks": after.indexed_chunks, "complete": after.end == LogEnd::Complete,
                 "input_damaged": before.is_damaged(), "messages_lost": before.lost_messages(),
+                "lost_metadata": before.lost_metadata,
+                "config_lost": before.metadata_lost(cbrc_recorder::META_CONFIG),
                 "dropped": before.damage.iter().map(damage_json).collect::<Vec<_>>(),
             })
         );
@@ -471,6 +501,9 @@ fn recover_cmd(input: &Path, out: &Path, json: bool) -> Result<()> {
             for line in damage_lines(&before) {
                 println!("  {}", line.replacen("DAMAGED: ", "dropped: ", 1));
             }
+        }
+        if let Some(line) = lost_metadata_line(&before) {
+            println!("  {line}");
         }
     }
     Ok(())

@@ -50,8 +50,16 @@ pub enum DamageKind {
     /// that verifies, or to the summary section or footer of a finished file.
     Bytes,
     /// Messages on a channel whose channel (or schema) record was in a damaged part and which
-    /// no intact summary repeats: their topic and schema are unknown, so they are not read.
+    /// no intact summary repeats, or which is declared nowhere: their topic and schema are
+    /// unknown, so they are not read.
     Channel,
+    /// A metadata record that the summary's metadata index lists and that was not read (it was
+    /// in a damaged part, or its record is not one): e.g. the configuration the stack ran with
+    /// (`cbrc-config`). No messages are lost with it.
+    Metadata,
+    /// Messages of a topic whose records do not have their schema's size (or CDR header): in an
+    /// intact chunk, but not what the writer wrote. Not read.
+    Message,
 }
 
 /// A part of a log that could not be read. Nothing of it reaches a reader's visitor.
@@ -81,9 +89,12 @@ impl fmt::Display for Damage {
             DamageKind::Summary => write!(f, "summary section at byte {}: {}", self.offset, self.reason)?,
             DamageKind::Chunk => write!(f, "chunk at byte {} ({} bytes): {}", self.offset, self.len, self.reason)?,
             DamageKind::Bytes => write!(f, "bytes {}..{end}: {}", self.offset, self.reason)?,
-            DamageKind::Channel => write!(f, "{} (first at byte {})", self.reason, self.offset)?,
+            DamageKind::Channel | DamageKind::Message => write!(f, "{} (first at byte {})", self.reason, self.offset)?,
+            DamageKind::Metadata => {
+                write!(f, "metadata record at byte {} ({} bytes): {}; lost it", self.offset, self.len, self.reason)?
+            }
         }
-        if self.kind == DamageKind::Summary {
+        if matches!(self.kind, DamageKind::Summary | DamageKind::Metadata) {
             return Ok(());
         }
         let mut lost = Vec::new();
@@ -129,6 +140,8 @@ pub(crate) struct Known {
     pub chunks: BTreeMap<u64, ChunkIndex>,
     /// The statistics record's message count.
     pub message_count: Option<u64>,
+    /// The metadata index: offset, length and name of every metadata record of the data section.
+    pub metadata: Vec<(u64, u64, String)>,
 }
 
 /// What the end of a finished file (footer and end magic) says.
@@ -246,6 +259,7 @@ fn parse_summary(mut b: &[u8]) -> Result<Known, String> {
                 known.chunks.insert(c.chunk_start_offset, c);
             }
             Record::Statistics(s) => known.message_count = Some(s.message_count),
+            Record::MetadataIndex(m) => known.metadata.push((m.offset, m.length, m.name)),
             _ => {}
         }
         at += OPCODE_LEN_BYTES as u64 + len;

@@ -38,6 +38,14 @@ pub enum FieldError {
         /// Expected record length.
         expected: usize,
     },
+    /// A record of the message's size that does not start with the CDR header.
+    #[error("{schema}: record does not start with the CDR header 00 01 00 00 (found {found})")]
+    BadHeader {
+        /// Schema.
+        schema: String,
+        /// Its first bytes, in hex.
+        found: String,
+    },
 }
 
 /// The type of one column.
@@ -217,8 +225,12 @@ impl Layout {
     /// The message bytes of a record (CDR header + message), checked for length.
     pub fn body<'a>(&self, record: &'a [u8]) -> Result<&'a [u8], FieldError> {
         let expected = CDR_HEADER.len() + self.size;
-        if record.len() != expected || record[..CDR_HEADER.len()] != CDR_HEADER {
+        if record.len() != expected {
             return Err(FieldError::BadLength { schema: self.schema.clone(), got: record.len(), expected });
+        }
+        if record[..CDR_HEADER.len()] != CDR_HEADER {
+            let found: Vec<String> = record[..CDR_HEADER.len()].iter().map(|b| format!("{b:02x}")).collect();
+            return Err(FieldError::BadHeader { schema: self.schema.clone(), found: found.join(" ") });
         }
         Ok(&record[CDR_HEADER.len()..])
     }

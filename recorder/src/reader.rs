@@ -20,7 +20,14 @@
 //! frames and matches its CRC), or up to the summary section or footer of a finished file.
 //! The summary section of a finished file is read first: the schemas and channels it repeats
 //! declare the channels whose records were in a damaged part, and its chunk index says what was
-//! lost. [`read_log`] and [`recover`] read past damage and report it in
+//! lost. What a CRC cannot catch is damage too: a record where the chunk index has a chunk
+//! that is not one (a changed opcode), a record of an unknown opcode in a file of
+//! cbrc-recorder, a chunk whose records do not frame (checked before any is delivered, CRC or
+//! not), a message on a channel declared nowhere, a message whose record does not have its
+//! schema's size or CDR header ([`DamageKind::Message`]), a chunk of the chunk index that was
+//! not read, and a metadata record of the metadata index that was not read
+//! ([`DamageKind::Metadata`], named in [`LogSummary::lost_metadata`], which [`recover`] carries
+//! into its output). [`read_log`] and [`recover`] read past damage and report it in
 //! [`LogSummary::damage`]; [`for_each_message`] and [`scan_log`], whose callers consume the
 //! data, stop at the first damaged part with [`ReadError::Damaged`].
 //!
@@ -33,7 +40,7 @@
 //! parsed by `mcap::parse_record`, and chunks of other compressions go through `mcap`'s chunk
 //! reader (which checks their CRC), all their records read before any is delivered.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::io::{BufWriter, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
@@ -47,6 +54,11 @@ use crate::damage::{
 };
 pub use crate::damage::{Damage, DamageKind};
 use crc32fast::hash as crc32;
+
+/// Name of the metadata record [`recover`] writes: the source, how it ended, what was dropped.
+pub const RECOVER_META: &str = "cbrc-recover";
+/// Key of [`RECOVER_META`]: the names of the metadata records the source had lost, one a line.
+pub const RECOVER_METADATA_LOST: &str = "metadata_lost";
 
 /// Largest record the reader accepts when the file is smaller (a limit on allocations).
 const MAX_RECORD_BYTES: u64 = 256 << 20;
@@ -168,6 +180,11 @@ pub struct LogSummary {
     /// The parts that could not be read, in file order (lost channels last); empty for an
     /// intact log. The counts and times above are of what was read.
     pub damage: Vec<Damage>,
+    /// Names of the metadata records the file had and that were not read: those of
+    /// [`DamageKind::Metadata`] parts, and, in a file [`recover`] wrote, those its source had
+    /// lost (its `cbrc-recover` record's `metadata_lost`). A [`crate::META_CONFIG`] here means
+    /// the configuration the stack ran with is unknown.
+    pub lost_metadata: Vec<String>,
 }
 
 impl LogSummary {
@@ -179,6 +196,11 @@ impl LogSummary {
     /// The topic whose name ends with `/<suffix>` (e.g. `hal/steps`), or is `suffix`.
     pub fn topic(&self, suffix: &str) -> Option<&TopicSummary> {
         self.topics.values().find(|t| t.topic == suffix || t.topic.ends_with(&format!("/{suffix}")))
+    }
+
+    /// Whether the metadata record `name` was lost (see [`Self::lost_metadata`]).
+    pub fn metadata_lost(&self, name: &str) -> bool {
+        self.lost_metadata.iter().any(|n| n == name)
     }
 
     /// Whether part of the file could not be read.
@@ -425,6 +447,10 @@ enum Halt {
     /// A complete chunk record (its lengths agree) whose content is damaged: what is wrong,
     /// and the time range its header gives. The chunk is skipped.
     BadChunk(String, (u64, u64)),
+    /// A record whose lengths fit but which is not what the writer writes there (an unknown
+    /// opcode in a file of cbrc-recorder, or another record where the summary's chunk index
+    /// has a chunk): skipped whole, as damage.
+    BadRecord(String),
     /// An error the caller gets as it is.
     Fatal(ReadError),
 }
@@ -569,12 +595,11 @@ fn decode_chunk<'b>(
         if crc != head.crc {
             return Err(format!("CRC mismatch: its records' CRC-32 is {crc:08x}, its header says {:08x}", head.crc));
         }
-    } else {
-        // Without a CRC, only the framing tells garbage from records: check it all before
-        // delivering any. (Records that match their CRC are what the writer wrote; should
-        // they not frame, the delivery stops with a `Corrupt` error.)
-        check_records(records)?;
     }
+    // The framing is checked before any record is delivered, CRC or not: a chunk whose CRC
+    // matches can still hold records that do not frame (a writer's bug, or a crafted file), and
+    // is then skipped whole as damage rather than delivered in part.
+    check_records(records)?;
     Ok(ChunkRecords::Bytes(records))
 }
 
@@ -586,6 +611,25 @@ struct Orphan {
     log_time: (u64, u64),
     /// Offset of the record (chunk) of the first one.
     first_at: u64,
+    /// Declared nowhere: met in a file without damage, where no part could have held its
+    /// channel record.
+    nowhere: bool,
+}
+
+/// Messages of a topic whose records do not have their schema's size (see
+/// [`DamageKind::Message`]).
+struct BadMessages {
+    count: u64,
+    log_time: (u64, u64),
+    first_at: u64,
+    /// What is wrong with the first one.
+    reason: String,
+}
+
+/// The expected record length (CDR header + message) of schema `schema_name`, when the
+/// reader knows its layout.
+fn record_len(schema_name: &str) -> Option<usize> {
+    crate::fields::Layout::of(schema_name).ok().map(|l| crate::wire::CDR_HEADER.len() + l.size)
 }
 
 /// What a scan has learnt so far.
@@ -596,6 +640,12 @@ struct ScanState<'p> {
     /// Channel id → index into `topics` (`NO_TOPIC` when undeclared).
     channel_topic: Vec<u32>,
     topics: Vec<TopicSummary>,
+    /// Per entry of `topics`: the record length its schema has (`None`: not checked).
+    topic_len: Vec<Option<usize>>,
+    /// Messages whose length is not their schema's, by channel.
+    bad_messages: BTreeMap<u16, BadMessages>,
+    /// Offsets of the chunk records read (or found damaged).
+    chunks_seen: BTreeSet<u64>,
     /// Topic name → index into `topics`.
     topic_index: BTreeMap<String, usize>,
     seen_header: bool,
@@ -654,6 +704,11 @@ impl ScanState<'_> {
             return self.undeclared(visitor, header, data);
         }
         let index = index as usize;
+        if let Some(n) = self.topic_len[index] {
+            if data.len() != n || data[..crate::wire::CDR_HEADER.len()] != crate::wire::CDR_HEADER {
+                return self.bad_message(index, header, data.len(), n);
+            }
+        }
         let t = &self.topics[index];
         let m = RecordedMessage {
             topic: &t.topic,
@@ -675,16 +730,56 @@ impl ScanState<'_> {
         Ok(())
     }
 
+    /// A message whose record does not have its schema's length `n` or CDR header: counted as
+    /// damage (a strict scan stops), not delivered.
+    #[cold]
+    fn bad_message(&mut self, index: usize, header: MessageHeader, got: usize, n: usize) -> Result<(), Halt> {
+        let t = &self.topics[index];
+        let what = if got == n {
+            "does not start with the CDR header 00 01 00 00".to_string()
+        } else {
+            format!("is {got} bytes")
+        };
+        let reason = format!(
+            "{} message {} (log time {} ns): its record {what}, its schema {} has {n} (4 header + message)",
+            t.topic, header.sequence, header.log_time, t.schema_name
+        );
+        let at = self.record_at;
+        if self.strict {
+            let damage = Damage {
+                kind: DamageKind::Message,
+                offset: at,
+                len: 0,
+                reason,
+                chunks: None,
+                log_time: Some((header.log_time, header.log_time)),
+                messages: Some(1),
+            };
+            return Err(Halt::Fatal(ReadError::Damaged { path: self.path.to_path_buf(), damage: vec![damage] }));
+        }
+        let b = self.bad_messages.entry(header.channel_id).or_insert(BadMessages {
+            count: 0,
+            log_time: (header.log_time, header.log_time),
+            first_at: at,
+            reason,
+        });
+        b.count += 1;
+        b.log_time = (b.log_time.0.min(header.log_time), b.log_time.1.max(header.log_time));
+        Ok(())
+    }
+
     /// A message on a channel not declared (yet): declared from the summary section if it
     /// repeats it (its record was in a damaged part), counted as lost if its declaration was
-    /// lost otherwise, refused in a file without damage.
+    /// lost otherwise; in a file without damage, refused by a strict scan and counted as
+    /// damage (declared nowhere) by the others.
     #[cold]
     fn undeclared(&mut self, visitor: &mut dyn Visitor, header: MessageHeader, data: &[u8]) -> Result<(), Halt> {
         let id = header.channel_id;
         if !self.orphans.contains_key(&id) && self.declare_known(visitor, id)? {
             return self.message(visitor, header, data);
         }
-        if self.summary.damage.is_empty() && !self.orphans.contains_key(&id) {
+        let nowhere = self.summary.damage.is_empty();
+        if nowhere && self.strict && !self.orphans.contains_key(&id) {
             return Err(self.corrupt(format!("message on undeclared channel {id}")));
         }
         let at = self.record_at;
@@ -693,6 +788,7 @@ impl ScanState<'_> {
             count: 0,
             log_time: (header.log_time, header.log_time),
             first_at: at,
+            nowhere,
         });
         o.count += 1;
         o.log_time = (o.log_time.0.min(header.log_time), o.log_time.1.max(header.log_time));
@@ -725,7 +821,7 @@ impl ScanState<'_> {
                 let at = self.record_at;
                 self.orphans
                     .entry(c.id)
-                    .or_insert(Orphan { topic: None, count: 0, log_time: (0, 0), first_at: at })
+                    .or_insert(Orphan { topic: None, count: 0, log_time: (0, 0), first_at: at, nowhere: false })
                     .topic = Some(format!("{}, schema {}", c.topic, c.schema_id));
                 return Ok(());
             } else {
@@ -737,6 +833,7 @@ impl ScanState<'_> {
         let schema = self.schemas.get(&c.schema_id);
         let schema_name = schema.map(|s| s.name.clone()).unwrap_or_default();
         visitor.channel(&c, &schema_name)?;
+        let expected_len = record_len(&schema_name);
         let t = TopicSummary {
             topic: c.topic.clone(),
             channel_id: c.id,
@@ -756,10 +853,12 @@ impl ScanState<'_> {
             }
             None => {
                 self.topics.push(t);
+                self.topic_len.push(None);
                 self.topic_index.insert(c.topic, self.topics.len() - 1);
                 self.topics.len() - 1
             }
         };
+        self.topic_len[index] = expected_len;
         self.channel_topic[usize::from(c.id)] = index as u32;
         Ok(())
     }
@@ -801,6 +900,15 @@ impl ScanState<'_> {
             }
             Record::Message { header, data } => self.message(visitor, header, &data)?,
             Record::Metadata(m) if !self.in_summary => {
+                if m.name == RECOVER_META {
+                    // What the file's source had lost, carried into every recovered copy.
+                    let lost = m.metadata.get(RECOVER_METADATA_LOST).map_or("", String::as_str);
+                    for name in lost.split('\n').filter(|n| !n.is_empty()) {
+                        if !self.summary.lost_metadata.iter().any(|l| l == name) {
+                            self.summary.lost_metadata.push(name.to_string());
+                        }
+                    }
+                }
                 visitor.metadata(&m)?;
                 self.summary.metadata.insert(m.name, m.metadata);
             }
@@ -980,10 +1088,14 @@ fn scan_with(path: &Path, visitor: &mut dyn Visitor, allow_map: bool, strict: bo
             indexed_chunks: 0,
             summary_message_count: None,
             damage: Vec::new(),
+            lost_metadata: Vec::new(),
         },
         schemas: BTreeMap::new(),
         channel_topic: vec![NO_TOPIC; usize::from(u16::MAX) + 1],
         topics: Vec::new(),
+        topic_len: Vec::new(),
+        bad_messages: BTreeMap::new(),
+        chunks_seen: BTreeSet::new(),
         topic_index: BTreeMap::new(),
         seen_header: false,
         seen_footer: false,
@@ -1060,6 +1172,24 @@ fn scan_with(path: &Path, visitor: &mut dyn Visitor, allow_map: bool, strict: bo
                 }
                 src.skip(total);
             }
+            Err(Halt::BadRecord(reason)) => {
+                let total = OPCODE_LEN_BYTES + le_u64(src.available(), 1) as usize;
+                let indexed = st.known.as_ref().and_then(|k| k.chunks.get(&offset));
+                let damage = Damage {
+                    kind: if indexed.is_some() { DamageKind::Chunk } else { DamageKind::Bytes },
+                    offset,
+                    len: total as u64,
+                    reason,
+                    chunks: Some(u64::from(indexed.is_some())),
+                    log_time: indexed.map(|c| (c.message_start_time, c.message_end_time)),
+                    messages: None,
+                };
+                match st.damaged(damage) {
+                    Ok(i) => st.counting = Some(i),
+                    Err(e) => break Some(Halt::Fatal(e)),
+                }
+                src.skip(total);
+            }
             Err(Halt::Framing(reason)) if !st.seen_header => break Some(Halt::Framing(reason)),
             Err(Halt::Framing(reason)) => match st.resync(&mut src, &mut zstd, &mut chunk_buf) {
                 Err(e) => break Some(Halt::Fatal(io_err(path)(e))),
@@ -1096,7 +1226,7 @@ fn scan_with(path: &Path, visitor: &mut dyn Visitor, allow_map: bool, strict: bo
         Some(Halt::Framing(reason)) if !st.seen_header => {
             return Err(ReadError::NotMcap { path: path.to_path_buf(), reason });
         }
-        Some(Halt::Framing(reason) | Halt::BadChunk(reason, _)) => {
+        Some(Halt::Framing(reason) | Halt::BadChunk(reason, _) | Halt::BadRecord(reason)) => {
             st.summary.end = LogEnd::Unfinished {
                 reason: format!(
                     "read stopped after {offset} of {len} bytes: {reason} (the rest is a partly written chunk or record)"
@@ -1116,6 +1246,7 @@ fn scan_with(path: &Path, visitor: &mut dyn Visitor, allow_map: bool, strict: bo
             },
         };
     }
+    st.check_against_summary()?;
     st.account_for_damage(visitor)?;
     let mut summary = st.summary;
     for t in st.topics {
@@ -1156,9 +1287,22 @@ impl ScanState<'_> {
             Ok(false) => return Err(Halt::Framing("the file ends inside a record".into())),
             Err(e) => return Err(Halt::Fatal(io_err(self.path)(e))),
         }
+        let indexed_chunk = self.known.as_ref().is_some_and(|k| k.chunks.contains_key(&offset));
+        if opcode != op::CHUNK && indexed_chunk {
+            return Err(Halt::BadRecord(format!(
+                "a record of opcode 0x{opcode:02x} ({rlen} bytes) where the summary's chunk index has a chunk \
+                 (opcode 0x06)"
+            )));
+        }
+        if opcode > op::DATA_END && self.crc_written() {
+            return Err(Halt::BadRecord(format!(
+                "a record of unknown opcode 0x{opcode:02x} ({rlen} bytes), which this writer never writes"
+            )));
+        }
         let body = &src.available()[OPCODE_LEN_BYTES..total];
         let go = match opcode {
             op::CHUNK => {
+                self.chunks_seen.insert(offset);
                 self.counting = None;
                 self.chunk(visitor, body, zstd, buf).map(|()| true)
             }
@@ -1184,12 +1328,79 @@ impl ScanState<'_> {
         Ok(go)
     }
 
+    /// At the end of a scan: turns the messages of the wrong size into damage, and checks what
+    /// was read against the summary section's indexes — a chunk the chunk index has and that
+    /// was not read (nor is within a damaged part), a metadata record the metadata index has and
+    /// that was not read, are damage (a strict scan stops at the first).
+    fn check_against_summary(&mut self) -> Result<(), ReadError> {
+        for (id, b) in std::mem::take(&mut self.bad_messages) {
+            let topic = self.channel_topic[usize::from(id)];
+            let topic = self.topics.get(topic as usize).map_or("?", |t| t.topic.as_str());
+            let damage = Damage {
+                kind: DamageKind::Message,
+                offset: b.first_at,
+                len: 0,
+                reason: format!(
+                    "{} message{} of {topic} whose record{} not what its schema says (the first: {})",
+                    b.count,
+                    if b.count == 1 { "" } else { "s" },
+                    if b.count == 1 { " is" } else { "s are" },
+                    b.reason
+                ),
+                chunks: None,
+                log_time: Some(b.log_time),
+                messages: Some(b.count),
+            };
+            self.damaged(damage)?;
+        }
+        let Some(known) = &self.known else { return Ok(()) };
+        let covered = |damage: &[Damage], at: u64| {
+            damage.iter().any(|d| {
+                matches!(d.kind, DamageKind::Chunk | DamageKind::Bytes) && (d.offset..d.offset + d.len).contains(&at)
+            })
+        };
+        let mut found = Vec::new();
+        for (&at, c) in &known.chunks {
+            if !self.chunks_seen.contains(&at) && !covered(&self.summary.damage, at) {
+                found.push(Damage {
+                    kind: DamageKind::Chunk,
+                    offset: at,
+                    len: c.chunk_length,
+                    reason: "the summary's chunk index has a chunk here, which was not read as one".into(),
+                    chunks: Some(1),
+                    log_time: Some((c.message_start_time, c.message_end_time)),
+                    messages: None,
+                });
+            }
+        }
+        for (at, len, name) in &known.metadata {
+            if !self.summary.metadata.contains_key(name) {
+                found.push(Damage {
+                    kind: DamageKind::Metadata,
+                    offset: *at,
+                    len: *len,
+                    reason: format!("\"{name}\", which the summary's metadata index lists, could not be read"),
+                    chunks: None,
+                    log_time: None,
+                    messages: Some(0),
+                });
+                if !self.summary.lost_metadata.contains(name) {
+                    self.summary.lost_metadata.push(name.clone());
+                }
+            }
+        }
+        for d in found {
+            self.damaged(d)?;
+        }
+        Ok(())
+    }
+
     /// At the end of a scan that met damage: declares the channels the summary repeats that
     /// were not seen (their records were lost: the topics are listed, with no messages), turns
     /// the lost channels into damage, completes each damaged part with what the summary's chunk
     /// index says of it (chunks, times, message counts), and sorts them.
     fn account_for_damage(&mut self, visitor: &mut dyn Visitor) -> Result<(), ReadError> {
-        if self.summary.damage.is_empty() {
+        if self.summary.damage.is_empty() && self.orphans.is_empty() {
             return Ok(());
         }
         let unseen: Vec<u16> = self.known.as_ref().map_or(Vec::new(), |k| {
@@ -1203,21 +1414,28 @@ impl ScanState<'_> {
             match self.declare_known(visitor, id) {
                 Ok(_) => {}
                 Err(Halt::Fatal(e)) => return Err(e),
-                Err(Halt::Framing(reason) | Halt::BadChunk(reason, _)) => {
+                Err(Halt::Framing(reason) | Halt::BadChunk(reason, _) | Halt::BadRecord(reason)) => {
                     return Err(ReadError::Corrupt { path: self.path.to_path_buf(), reason });
                 }
             }
         }
         for (id, o) in std::mem::take(&mut self.orphans) {
-            let what = match &o.topic {
-                Some(topic) => format!("channel {id} ({topic}): its schema record"),
-                None => format!("channel {id}: its channel record"),
+            let reason = match &o.topic {
+                Some(topic) => {
+                    format!("channel {id} ({topic}): its schema record was in a damaged part and no intact summary repeats it")
+                }
+                None if o.nowhere => format!(
+                    "channel {id}: declared nowhere (no channel record before its messages, none in the summary), its messages cannot be read"
+                ),
+                None => {
+                    format!("channel {id}: its channel record was in a damaged part and no intact summary repeats it")
+                }
             };
             self.summary.damage.push(Damage {
                 kind: DamageKind::Channel,
                 offset: o.first_at,
                 len: 0,
-                reason: format!("{what} was in a damaged part and no intact summary repeats it"),
+                reason,
                 chunks: None,
                 log_time: (o.count > 0).then_some(o.log_time),
                 messages: Some(o.count),
@@ -1419,6 +1637,9 @@ pub fn recover(src: impl AsRef<Path>, dst: impl AsRef<Path>) -> Result<LogSummar
             LogEnd::Unfinished { reason } => reason.clone(),
         },
     );
+    if !summary.lost_metadata.is_empty() {
+        meta.insert(RECOVER_METADATA_LOST.to_string(), summary.lost_metadata.join("\n"));
+    }
     if summary.is_damaged() {
         let parts: Vec<String> = summary.damage.iter().map(|d| d.to_string()).collect();
         meta.insert("dropped".to_string(), parts.join("\n"));
@@ -1427,7 +1648,7 @@ pub fn recover(src: impl AsRef<Path>, dst: impl AsRef<Path>) -> Result<LogSummar
             summary.lost_messages().map_or("unknown".to_string(), |n| n.to_string()),
         );
     }
-    rewrite.metadata(&mcap::records::Metadata { name: "cbrc-recover".into(), metadata: meta })?;
+    rewrite.metadata(&mcap::records::Metadata { name: RECOVER_META.into(), metadata: meta })?;
     rewrite.w.finish().map_err(|e| rewrite.err(e))?;
     Ok(summary)
 }

@@ -9,8 +9,11 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use cbrc_recorder::fields::Layout;
 use cbrc_recorder::topics::TopicSpec;
-use cbrc_recorder::{encode, for_each_message, read_log, recover, DamageKind, LogEnd, LogWriter, ReadError};
+use cbrc_recorder::{
+    encode, for_each_message, read_log, recover, DamageKind, LogEnd, LogWriter, ReadError, META_CONFIG,
+};
 use cbrc_shm_schema::{topic, EstimatorState, HalSteps, HalTension, Message, SimTruth};
 
 /// A message as both readers name it: topic, sequence, log time.
@@ -51,6 +54,12 @@ impl Log {
 /// message, an estimate, and a tension sample every other period — flushing (closing the chunk)
 /// every 25 periods, and reads it back with the `mcap` crate.
 fn write_log(path: &Path) -> Log {
+    write_log_with(path, None)
+}
+
+/// [`write_log`], with a `cbrc-config` metadata record written after the start (as the recorder
+/// writes the configuration the stack ran with) when `config` is given.
+fn write_log_with(path: &Path, config: Option<&str>) -> Log {
     let specs = [
         TopicSpec::of::<HalSteps>(topic::HAL_STEPS),
         TopicSpec::of::<HalTension>(topic::HAL_TENSION),
@@ -58,6 +67,10 @@ fn write_log(path: &Path) -> Log {
         TopicSpec::of::<SimTruth>(topic::SIM_TRUTH),
     ];
     let mut w = LogWriter::create(path, false, "dmg", &specs, BTreeMap::new()).unwrap();
+    if let Some(toml) = config {
+        let meta = BTreeMap::from([("path".to_string(), "crane.toml".to_string()), ("toml".to_string(), toml.into())]);
+        w.write_metadata(META_CONFIG, meta).unwrap();
+    }
     for k in 1..=600u64 {
         let t = 1_000_000_000 + k * 10_000_000;
         let x = (k as f64 * 0.01).sin();
@@ -296,8 +309,12 @@ fn a_damaged_first_chunk_loses_only_the_chunks_it_overlaps() {
     assert!(s.damage[0].offset <= 100, "{:?}", s.damage);
     let counted: u64 = s.damage.iter().map(|d| d.messages.unwrap()).sum();
     assert_eq!(counted, s.lost_messages().unwrap(), "{:?}", s.damage);
-    let chunks: u64 = s.damage.iter().map(|d| d.chunks.unwrap()).sum();
+    let chunks: u64 = s.damage.iter().filter(|d| d.kind != DamageKind::Metadata).map(|d| d.chunks.unwrap()).sum();
     assert_eq!(chunks, lost.len() as u64, "{:?}", s.damage);
+    // The start metadata record, after the first chunk, was hit too: named, from the summary's
+    // metadata index.
+    assert_eq!(s.lost_metadata, ["cbrc-recorder"], "{:?}", s.damage);
+    assert!(s.damage.iter().any(|d| d.kind == DamageKind::Metadata && d.to_string().contains("\"cbrc-recorder\"")));
 
     let fixed = dir.path().join("fixed.mcap");
     recover(&p, &fixed).unwrap();
@@ -490,4 +507,253 @@ mod any_damage {
             let _ = std::fs::remove_file(&fixed);
         }
     }
+}
+
+/// The chunk of `log` with messages in the middle of the file.
+fn middle_chunk(log: &Log) -> usize {
+    let with: Vec<usize> = (0..log.chunks.len()).filter(|&k| !log.chunks[k].1.is_empty()).collect();
+    with[with.len() / 2]
+}
+
+/// One changed byte, the opcode of a chunk (0x06 → 0x99): its length still frames, so a reader
+/// skipping unknown records (as MCAP allows) would pass over it in silence. The summary's chunk
+/// index has a chunk there: reported as that chunk's damage (its offset, its messages), refused
+/// by `for_each_message`, dropped by `recover`. Without the summary (an unfinished copy), the
+/// unknown opcode in a file of cbrc-recorder is damage too.
+#[test]
+fn a_chunk_whose_opcode_is_changed_is_damage_not_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = write_log(&dir.path().join("intact.mcap"));
+    let total = log.all().len() as u64;
+    let k = middle_chunk(&log);
+    let (ci, msgs) = &log.chunks[k];
+    let p = dir.path().join("opcode.mcap");
+    std::fs::write(&p, overwrite(&log.bytes, ci.chunk_start_offset as usize, &[0x99])).unwrap();
+
+    let s = read_log(&p).unwrap();
+    assert_eq!(s.damage.len(), 1, "{:?}", s.damage);
+    let d = &s.damage[0];
+    assert_eq!((d.kind, d.offset, d.len), (DamageKind::Chunk, ci.chunk_start_offset, ci.chunk_length), "{d}");
+    assert_eq!(d.messages, Some(msgs.len() as u64), "{d}");
+    assert!(d.reason.contains("0x99") && d.reason.contains("chunk index"), "{d}");
+    assert_eq!(s.message_count(), total - msgs.len() as u64);
+    assert_eq!(s.lost_messages(), Some(msgs.len() as u64));
+    let (_, r) = delivered(&p);
+    assert!(matches!(r, Err(ReadError::Damaged { .. })), "{r:?}");
+    let fixed = dir.path().join("fixed.mcap");
+    recover(&p, &fixed).unwrap();
+    assert_eq!(recovered(&fixed), log.without(&[k]));
+
+    // Without the summary: the unknown opcode alone.
+    let cut = dir.path().join("cut.mcap");
+    let end = log.chunks.last().unwrap().0.chunk_start_offset as usize;
+    std::fs::write(&cut, &overwrite(&log.bytes, ci.chunk_start_offset as usize, &[0x99])[..end]).unwrap();
+    let s = read_log(&cut).unwrap();
+    assert_eq!(s.damage.len(), 1, "{:?}", s.damage);
+    assert_eq!((s.damage[0].kind, s.damage[0].offset), (DamageKind::Bytes, ci.chunk_start_offset));
+    assert!(s.damage[0].reason.contains("unknown opcode 0x99"), "{}", s.damage[0]);
+    assert_eq!(s.damage[0].messages, Some(msgs.len() as u64), "its message indexes counted");
+}
+
+/// The configuration record (`cbrc-config`) damaged: its length made huge, its opcode changed, or
+/// run over by garbage with the first chunk. No message is lost, but the configuration is: the
+/// summary's metadata index names it, `read_log` reports it (a `Metadata` part, and in
+/// `lost_metadata`), and `recover` says so in its output, whose `lost_metadata` has it too.
+#[test]
+fn a_lost_configuration_record_is_reported_and_carried_by_recover() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = "[crane]\nname = \"custom\"\n".repeat(20);
+    let log = write_log_with(&dir.path().join("intact.mcap"), Some(&toml));
+    let intact = read_log(dir.path().join("intact.mcap")).unwrap();
+    assert!(intact.damage.is_empty() && intact.lost_metadata.is_empty(), "{:?}", intact.damage);
+    assert_eq!(intact.metadata[META_CONFIG]["toml"], toml);
+    let summary = mcap::Summary::read(&log.bytes).unwrap().unwrap();
+    let mi = summary.metadata_indexes.iter().find(|m| m.name == META_CONFIG).unwrap();
+    let at = mi.offset as usize;
+    let first = &log.chunks[0].0;
+    let cases = [
+        ("len", overwrite(&log.bytes, at + 1, &(1u64 << 40).to_le_bytes())),
+        ("opcode", overwrite(&log.bytes, at, &[0x42])),
+        (
+            "garbage",
+            overwrite(
+                &log.bytes,
+                first.chunk_start_offset as usize + 30,
+                &garbage(at + 20 - 30 - first.chunk_start_offset as usize, 3),
+            ),
+        ),
+    ];
+    for (name, bytes) in cases {
+        let p = dir.path().join(format!("{name}.mcap"));
+        std::fs::write(&p, bytes).unwrap();
+        let s = read_log(&p).unwrap();
+        assert!(s.metadata_lost(META_CONFIG), "{name}: {:?}", s.damage);
+        assert!(!s.metadata.contains_key(META_CONFIG), "{name}");
+        let d = s.damage.iter().find(|d| d.kind == DamageKind::Metadata && d.offset == mi.offset);
+        let d = d.unwrap_or_else(|| panic!("{name}: {:?}", s.damage));
+        assert!(d.to_string().contains("\"cbrc-config\""), "{name}: {d}");
+        let fixed = dir.path().join(format!("{name}-fixed.mcap"));
+        let from = recover(&p, &fixed).unwrap();
+        assert!(from.metadata_lost(META_CONFIG), "{name}");
+        let after = read_log(&fixed).unwrap();
+        assert!(after.damage.is_empty(), "{name}: {:?}", after.damage);
+        assert!(after.metadata_lost(META_CONFIG), "{name}: the recovered file says the configuration was lost");
+        let lost = &after.metadata["cbrc-recover"]["metadata_lost"];
+        assert!(lost.lines().any(|l| l == META_CONFIG), "{name}: {lost}");
+        // A copy of the copy still says so.
+        let again = dir.path().join(format!("{name}-again.mcap"));
+        recover(&fixed, &again).unwrap();
+        assert!(read_log(&again).unwrap().metadata_lost(META_CONFIG), "{name}");
+    }
+}
+
+/// The log up to its last chunk's records (no summary, footer: as the crafted files are) with
+/// chunk `k`'s records changed by `edit` and the chunk written again, its CRC valid.
+fn rewrite_chunk(log: &Log, k: usize, edit: impl FnOnce(&mut Vec<u8>)) -> Vec<u8> {
+    let le = |b: &[u8]| b.iter().rev().fold(0u64, |a, &x| (a << 8) | u64::from(x));
+    let ci = &log.chunks[k].0;
+    let (start, len) = (ci.chunk_start_offset as usize, ci.chunk_length as usize);
+    let body = &log.bytes[start + 9..start + len];
+    let name_len = le(&body[28..32]) as usize;
+    assert_eq!(&body[32..32 + name_len], b"zstd");
+    let data = &body[40 + name_len..];
+    let mut records = zstd::bulk::decompress(data, le(&body[16..24]) as usize).unwrap();
+    edit(&mut records);
+    let packed = zstd::bulk::compress(&records, 1).unwrap();
+    let mut chunk = body[..16].to_vec();
+    chunk.extend((records.len() as u64).to_le_bytes());
+    chunk.extend(crc32fast::hash(&records).to_le_bytes());
+    chunk.extend((name_len as u32).to_le_bytes());
+    chunk.extend(b"zstd");
+    chunk.extend((packed.len() as u64).to_le_bytes());
+    chunk.extend(&packed);
+    let mut out = log.bytes[..start].to_vec();
+    out.push(0x06);
+    out.extend((chunk.len() as u64).to_le_bytes());
+    out.extend(&chunk);
+    let end = &log.chunks.last().unwrap().0;
+    out.extend(&log.bytes[start + len..(end.chunk_start_offset + end.chunk_length) as usize]);
+    out
+}
+
+/// The byte offsets of the message records in a chunk's records.
+fn message_records(records: &[u8]) -> Vec<usize> {
+    let le = |b: &[u8]| b.iter().rev().fold(0u64, |a, &x| (a << 8) | u64::from(x));
+    let (mut pos, mut found) = (0, Vec::new());
+    while pos < records.len() {
+        if records[pos] == 0x05 {
+            found.push(pos);
+        }
+        pos += 9 + le(&records[pos + 1..pos + 9]) as usize;
+    }
+    found
+}
+
+/// Chunks whose CRC is valid but whose content is not what a writer writes (crafted): a message
+/// on a channel declared nowhere, a message record whose length overruns its chunk, a `HalSteps`
+/// record 20 bytes short, one whose CDR header is 0xff. `read_log` reports each (what, where,
+/// how many) instead of failing on the whole file; `recover` drops just that, keeps every other
+/// message, and writes a file every message of which has its schema's size.
+#[test]
+fn malformed_records_in_a_valid_chunk_are_dropped_and_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = write_log(&dir.path().join("intact.mcap"));
+    let k = middle_chunk(&log);
+    let msgs = &log.chunks[k].1;
+    let all_but_k = log.without(&[k]);
+    let le = |b: &[u8]| b.iter().rev().fold(0u64, |a, &x| (a << 8) | u64::from(x));
+    // The first hal/steps message of the chunk.
+    let summary = mcap::Summary::read(&log.bytes).unwrap().unwrap();
+    let steps = summary.channels.values().find(|c| c.topic.ends_with("hal/steps")).unwrap().id;
+    let steps_at = |r: &[u8]| *message_records(r).iter().find(|&&p| le(&r[p + 9..p + 11]) == u64::from(steps)).unwrap();
+    let first_steps = msgs.iter().position(|m| m.0.ends_with("hal/steps")).unwrap();
+    let mut one_less = all_but_k.clone();
+    let before: usize = log.chunks[..k].iter().map(|(_, m)| m.len()).sum();
+    one_less.splice(before..before, msgs.iter().enumerate().filter(|(i, _)| *i != first_steps).map(|(_, m)| m.clone()));
+    /// A crafted file: its name, bytes, the damage expected (kind and text) and the messages kept.
+    type Case = (&'static str, Vec<u8>, DamageKind, &'static str, Vec<Msg>);
+    let mut cases: Vec<Case> = Vec::new();
+    cases.push((
+        "channel",
+        rewrite_chunk(&log, k, |r| {
+            let p = steps_at(r);
+            r[p + 9..p + 11].copy_from_slice(&999u16.to_le_bytes());
+        }),
+        DamageKind::Channel,
+        "channel 999: declared nowhere",
+        one_less.clone(),
+    ));
+    cases.push((
+        "overrun",
+        rewrite_chunk(&log, k, |r| {
+            let p = message_records(r)[3];
+            let n = r.len() as u64;
+            r[p + 1..p + 9].copy_from_slice(&n.to_le_bytes());
+        }),
+        DamageKind::Chunk,
+        "overruns",
+        all_but_k.clone(),
+    ));
+    cases.push((
+        "short",
+        rewrite_chunk(&log, k, |r| {
+            let p = steps_at(r);
+            let n = le(&r[p + 1..p + 9]);
+            r[p + 1..p + 9].copy_from_slice(&(n - 20).to_le_bytes());
+            let end = p + 9 + n as usize;
+            r.drain(end - 20..end);
+        }),
+        DamageKind::Message,
+        "its record is 80 bytes, its schema cbrc/HalSteps has 100",
+        one_less.clone(),
+    ));
+    cases.push((
+        "header",
+        rewrite_chunk(&log, k, |r| {
+            let p = steps_at(r);
+            r[p + 9 + 22..p + 9 + 26].copy_from_slice(&[0xff; 4]);
+        }),
+        DamageKind::Message,
+        "does not start with the CDR header",
+        one_less.clone(),
+    ));
+    for (name, bytes, kind, says, kept) in cases {
+        let p = dir.path().join(format!("{name}.mcap"));
+        std::fs::write(&p, bytes).unwrap();
+        let s = read_log(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(s.damage.len(), 1, "{name}: {:?}", s.damage);
+        let d = &s.damage[0];
+        assert_eq!(d.kind, kind, "{name}: {d}");
+        assert!(d.to_string().contains(says), "{name}: {d}");
+        let lost = (log.all().len() - kept.len()) as u64;
+        assert_eq!(d.messages, Some(lost), "{name}: {d}");
+        assert_eq!(s.lost_messages(), Some(lost), "{name}");
+        let (_, r) = delivered(&p);
+        assert!(r.is_err(), "{name}: a reader of the messages stops");
+
+        let fixed = dir.path().join(format!("{name}-fixed.mcap"));
+        let from = recover(&p, &fixed).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(from.damage, s.damage, "{name}");
+        assert_eq!(recovered(&fixed), kept, "{name}");
+        let meta = &read_log(&fixed).unwrap().metadata["cbrc-recover"];
+        assert_eq!(meta["messages_lost"], lost.to_string(), "{name}");
+        // Every message of the output has its schema's size (what `cbrc log export` checks).
+        for_each_message(&fixed, |m| {
+            Layout::of(m.schema_name).unwrap().body(m.data).map(|_| ()).map_err(|e| e.to_string())
+        })
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+}
+
+/// A record of a message's size whose CDR header is wrong is told apart from a record of the
+/// wrong size (both were "record of N bytes, expected N").
+#[test]
+fn a_wrong_cdr_header_is_named_as_such() {
+    let layout = Layout::of("cbrc/HalSteps").unwrap();
+    let mut r = encode(&HalSteps::default());
+    r[..4].copy_from_slice(&[0xff; 4]);
+    let e = layout.body(&r).unwrap_err().to_string();
+    assert!(e.contains("does not start with the CDR header") && e.contains("ff ff ff ff"), "{e}");
+    let e = layout.body(&r[..80]).unwrap_err().to_string();
+    assert!(e.contains("record of 80 bytes, expected 100"), "{e}");
 }
