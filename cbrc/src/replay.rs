@@ -7,7 +7,10 @@
 //! a running estimator through iceoryx2 instead, at the log's pace times `--rate` (not where a
 //! HAL publishes them: the estimator would mix the two). A damaged log is
 //! refused, naming its damaged parts and `cbrc log recover`; an unfinished one is replayed up
-//! to its last chunk, with a warning on stderr (see [`crate::cmd_log`]).
+//! to its last chunk, with a warning on stderr (see [`crate::cmd_log`]). A log whose
+//! configuration record (`cbrc-config`) is known to be lost — its summary's metadata index names
+//! it, or it is a recovered copy of such a log — is refused unless `--estimator-config` gives
+//! the configuration: the embedded prototype's parameters would replay another crane.
 //!
 //! Alignment with the recorded run: the online filter started at the first step message it
 //! received, which is the time of the first recorded estimate; a recorded estimate whose
@@ -62,7 +65,8 @@ pub struct ReplayArgs {
     #[arg(short = 'o', long = "out", value_name = "OUT.mcap")]
     pub out: Option<PathBuf>,
     /// Crane configuration to derive the estimator's parameters from, instead of the one
-    /// recorded in the log.
+    /// recorded in the log. Required for a log whose configuration record was lost (damaged,
+    /// or a recovered copy of such a log): without it such a log is refused.
     #[arg(long, value_name = "FILE")]
     pub estimator_config: Option<PathBuf>,
     /// Republish the sensor topics into a running estimator (instance `--instance`, where no
@@ -488,7 +492,8 @@ impl Inputs {
 }
 
 /// The estimator parameters: from `--estimator-config`, else the configuration recorded in the
-/// log, else the embedded prototype (what a stack without `--config` runs). Returns a label
+/// log, else the embedded prototype (what a stack without `--config` runs; a log whose
+/// configuration record was lost is refused before: [`refuse_lost_config`]). Returns a label
 /// saying which.
 fn estimator_params(a: &ReplayArgs, recorded: Option<&str>) -> Result<(EstimatorParams, String)> {
     let (cfg, source) = match (&a.estimator_config, recorded) {
@@ -501,6 +506,23 @@ fn estimator_params(a: &ReplayArgs, recorded: Option<&str>) -> Result<(Estimator
     let plant = PlantParams::from_config(&cfg)?;
     let params = EstimatorParams::from_plant(&plant).map_err(|e| anyhow!("estimator parameters: {e}"))?;
     Ok((params, source))
+}
+
+/// Refuses a log whose configuration record is known to be lost (see
+/// [`LogSummary::lost_metadata`]: its summary's metadata index lists it and it could not be
+/// read, or the log is a recovered copy of such a log): replaying it with the embedded prototype
+/// would compare the estimates of another crane with the recorded ones. `--estimator-config`
+/// (the configuration the run used) replays it.
+fn refuse_lost_config(s: &LogSummary) -> Result<()> {
+    if s.metadata_lost(META_CONFIG) {
+        bail!(
+            "{}: the log's configuration record ({META_CONFIG}) was lost, so the estimator parameters the run \
+             used are unknown (the embedded prototype's would not be the recorded run's): give \
+             --estimator-config FILE, the configuration the stack ran with",
+            s.path.display()
+        );
+    }
+    Ok(())
 }
 
 /// The instance of a steps topic `cbrc/<instance>/hal/steps`.
@@ -926,9 +948,12 @@ const JOBS_PER_BATCH: usize = 2048;
 
 /// Reads the whole log (a summary pass, then the messages of the topics it names) without
 /// running anything; `keep_full_truth` keeps the whole `sim/truth` messages.
-fn read_buffered(path: &Path, keep_full_truth: bool) -> Result<Inputs> {
+fn read_buffered(path: &Path, keep_full_truth: bool, config_given: bool) -> Result<Inputs> {
     let summary = read_log(path)?;
     refuse_damaged(&summary)?;
+    if !config_given {
+        refuse_lost_config(&summary)?;
+    }
     warn_unfinished(&summary);
     let steps_topic = find_topic(&summary, topic::HAL_STEPS)?.topic.clone();
     let mut q = Inputs::default();
@@ -957,7 +982,7 @@ fn read_buffered(path: &Path, keep_full_truth: bool) -> Result<Inputs> {
 /// The lockstep replay with the whole log read first.
 fn replay_buffered(a: &ReplayArgs, wall0: Instant) -> Result<(ReplayReport, Compare, Timing)> {
     let cpu0 = thread_cpu_s();
-    let mut q = read_buffered(&a.log, false)?;
+    let mut q = read_buffered(&a.log, false, a.estimator_config.is_some())?;
     let decode_s = wall0.elapsed().as_secs_f64();
     let cpu1 = thread_cpu_s();
     let t1 = Instant::now();
@@ -1104,7 +1129,10 @@ fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Com
             .all(|((t, _), c)| summary.topic(t).map(|t| t.topic.as_str()) == c.as_deref());
         let final_config = summary.metadata.get(META_CONFIG).and_then(|m| m.get("toml").cloned());
         let same_config = a.estimator_config.is_some() || ls.used_config.as_ref().is_none_or(|c| *c == final_config);
-        let exact = same_topics && same_config && !router.changed_late && !q.recorded_regressed;
+        // A log that lost its configuration is refused by the buffered replay (without
+        // `--estimator-config`).
+        let config_known = a.estimator_config.is_some() || !summary.metadata_lost(META_CONFIG);
+        let exact = same_topics && same_config && config_known && !router.changed_late && !q.recorded_regressed;
         if !exact || q.steps_total == 0 || router.steps_topic().is_none() {
             return None;
         }
@@ -1147,7 +1175,8 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     }
     if a.realtime {
         let wall0 = Instant::now();
-        let inputs = read_buffered(&a.log, true)?;
+        // The running estimator has its own configuration.
+        let inputs = read_buffered(&a.log, true, true)?;
         return realtime(a, &inputs, wall0);
     }
     // A failed replay leaves no unfinished output (the output did not exist: checked above). A
@@ -1711,6 +1740,52 @@ mod tests {
         let (rb, cb, _) = replay_buffered(&a, Instant::now()).unwrap();
         assert_eq!((r.messages, r.estimates), (rb.messages, rb.estimates));
         same_compare(&c, &cb);
+    }
+
+    /// A log whose configuration record was lost (its opcode changed: the summary's metadata
+    /// index still names it) is refused by the replay, damaged or recovered, naming the loss and
+    /// `--estimator-config`, rather than replayed with the embedded prototype; with
+    /// `--estimator-config` it is replayed.
+    #[test]
+    fn a_log_that_lost_its_configuration_is_refused_without_estimator_config() {
+        let dir = tempfile::tempdir().unwrap();
+        let specs =
+            [TopicSpec::of::<HalSteps>(topic::HAL_STEPS), TopicSpec::of::<EstimatorState>(topic::ESTIMATOR_STATE)];
+        let log = dir.path().join("run.mcap");
+        let toml_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/prototype.toml");
+        let toml = std::fs::read_to_string(&toml_path).unwrap();
+        let mut w = LogWriter::create(&log, false, "t", &specs, BTreeMap::new()).unwrap();
+        let meta = BTreeMap::from([("path".to_string(), "c.toml".to_string()), ("toml".to_string(), toml)]);
+        w.write_metadata(META_CONFIG, meta).unwrap();
+        for k in 1..=20u64 {
+            let s = HalSteps { t_ns: k * 1_000_000, seq: k, steps: [2900, 2900], ..Default::default() };
+            w.write(0, k as u32, s.t_ns, s.t_ns, &cbrc_recorder::encode(&s)).unwrap();
+        }
+        w.finish(BTreeMap::new()).unwrap();
+        let (r, _, _) = replay_lockstep(&ReplayArgs::lockstep_of(log.clone())).unwrap();
+        assert_eq!(r.estimator_config, "recorded in the log");
+
+        // The configuration record's opcode (0x0c) changed.
+        let mut bytes = std::fs::read(&log).unwrap();
+        let name = META_CONFIG.as_bytes();
+        let at = (0..bytes.len() - name.len())
+            .find(|&i| &bytes[i..i + name.len()] == name && bytes[i - 13] == 0x0c)
+            .unwrap()
+            - 13;
+        bytes[at] = 0x42;
+        let damaged = dir.path().join("damaged.mcap");
+        std::fs::write(&damaged, &bytes).unwrap();
+        let e = replay_lockstep(&ReplayArgs::lockstep_of(damaged.clone())).err().unwrap().to_string();
+        assert!(e.contains("damaged log") && e.contains("\"cbrc-config\""), "{e}");
+
+        let fixed = dir.path().join("fixed.mcap");
+        cbrc_recorder::recover(&damaged, &fixed).unwrap();
+        let e = replay_lockstep(&ReplayArgs::lockstep_of(fixed.clone())).err().unwrap().to_string();
+        assert!(e.contains("configuration record (cbrc-config) was lost") && e.contains("--estimator-config"), "{e}");
+        let mut a = ReplayArgs::lockstep_of(fixed);
+        a.estimator_config = Some(toml_path.clone());
+        let (r, _, _) = replay_lockstep(&a).unwrap();
+        assert_eq!(r.estimator_config, toml_path.display().to_string());
     }
 
     /// The comparison knows whether the log holds the recorded estimator's start (its first
