@@ -386,7 +386,12 @@ fn run() -> Result<()> {
         }
     }
     let mut backend = match &serial_config {
-        Some(sc) => Backend::Serial(Box::new(SerialBackend::new(sc, start_steps, monotonic_ns())?)),
+        Some(sc) => {
+            // The MCU must step as configured (the firmware has one mode for both axes).
+            let (x, y) = (cfg.axes.x.step_mode, cfg.axes.y.step_mode);
+            let mode = (x == y).then(|| x.steps_per_full_step() as u8);
+            Backend::Serial(Box::new(SerialBackend::with_step_mode(sc, mode, start_steps, monotonic_ns())?))
+        }
         None => match last_steps {
             // The simulated crane restarts where the previous HAL left it.
             Some(last) => Backend::Sim(Box::new(SimBackend::at_steps(&cfg, last, period_s, args.seed)?)),

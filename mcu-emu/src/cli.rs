@@ -279,7 +279,10 @@ fn run() -> Result<()> {
     let rates = FaultRates { drop: args.drop, duplicate: args.duplicate, corrupt: args.corrupt, reorder: args.reorder };
     let mut pipe_in = FaultyPipe::new(rates, args.fault_seed);
     let mut pipe_out = FaultyPipe::new(rates, args.fault_seed.rotate_left(21));
+    // The emulated MCU steps as its simulated crane does (the configuration's mode).
+    let step_mode = cfg.axes.x.step_mode.steps_per_full_step() as u8;
     let mut mcu = Emulator::new();
+    mcu.set_step_mode(step_mode);
     mcu.set_tracing(trace.is_some());
     let mut base_steps = plant.steps();
     let mut last_loop = Duration::ZERO;
@@ -300,6 +303,7 @@ fn run() -> Result<()> {
             // with what the host makes of it.
             let lost = mcu.positions();
             mcu = Emulator::new();
+            mcu.set_step_mode(step_mode);
             mcu.set_tracing(trace.is_some());
             base_steps = plant.steps();
             eprintln!("cbrc-mcu-emu: MCU reset; step counters were [{}, {}]", lost[0], lost[1]);

@@ -36,6 +36,9 @@ pub struct Emulator {
     faults: u8,
     late_steps: u16,
     last_valid_ticks: u64,
+    /// `Identify.step_mode`: 1 full, 2 half ([`Emulator::set_step_mode`]; default 1, the
+    /// firmware's default build).
+    step_mode: u8,
     /// Steps executed so far, per axis (counted, for tests).
     pub steps_executed: [u64; 2],
     /// Segments that started late (counted, for tests and the exit line).
@@ -75,10 +78,17 @@ impl Emulator {
             faults: 0,
             late_steps: 0,
             last_valid_ticks: 0,
+            step_mode: 1,
             steps_executed: [0; 2],
             late_starts: 0,
             trace: None,
         }
+    }
+
+    /// The step mode the emulated MCU identifies with (1 full, 2 half): its crane's, which the
+    /// HAL checks against the configuration's.
+    pub fn set_step_mode(&mut self, step_mode: u8) {
+        self.step_mode = step_mode;
     }
 
     /// Starts (or stops) recording every `QueueStep` taken.
@@ -146,7 +156,7 @@ impl Emulator {
                 clock_hz: CLOCK_HZ,
                 queue_capacity: QUEUE_CAPACITY,
                 watchdog_ms: WATCHDOG_MS,
-                step_mode: 1,
+                step_mode: self.step_mode,
                 axes: 2,
             }),
             Command::GetClock => Response::Clock { clock_ticks },
