@@ -474,7 +474,8 @@ fn chunk_records(bytes: &[u8]) -> Vec<(usize, usize)> {
 /// chunk every 100 ms), damaged as disks and copies do: a chunk overwritten (`info` reports
 /// it, `export`, `plot` and `replay` refuse it naming it and `cbrc log recover`, which drops
 /// exactly that chunk), garbage over the first chunk (the summary's schemas and channels let
-/// every other chunk be read), the end cut off (read with a warning, exit 0).
+/// every other chunk be read; the configuration record with it, so replay asks for the
+/// configuration), the end cut off (read with a warning, exit 0).
 #[test]
 fn damaged_and_unfinished_logs_are_reported_refused_and_recovered() {
     let dir = tempfile::tempdir().unwrap();
@@ -555,7 +556,16 @@ fn damaged_and_unfinished_logs_are_reported_refused_and_recovered() {
     let headf = p("head-fixed.mcap");
     let rec = json(&["log", "recover", &headp, "-o", &headf, "--json"]);
     assert_eq!(rec["messages"].as_u64(), Some(total - lost), "{rec}");
-    let r = json(&["replay", &headf, "--json"]);
+    // The first chunk held the configuration record: replay refuses to guess it, and replays
+    // with the configuration given (the bench's stack ran the prototype).
+    let refused = cbrc(&["replay", &headf, "--json"]);
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        !refused.status.success() && err.contains("configuration record") && err.contains("--estimator-config"),
+        "{err}"
+    );
+    let proto = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/prototype.toml");
+    let r = json(&["replay", &headf, "--json", "--estimator-config", proto]);
     assert!(r["estimates"].as_u64().unwrap() > 0, "{r}");
 
     // The end cut off: read with a one-line warning on stderr, exit 0.

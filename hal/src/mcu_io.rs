@@ -473,10 +473,11 @@ fn run(
                             let a = q.axis as usize % AXES;
                             s.queued_unanswered[a] = s.queued_unanswered[a].saturating_sub(1);
                             if let Response::Queued { axis, free_slots, .. } = r {
-                                // An answer naming another axis or more free slots than a queue
-                                // has after a segment was queued is not believed: nothing more
-                                // for the axis until the next Status says (the backend faults).
-                                let sane = axis == q.axis && free_slots < QUEUE_CAPACITY;
+                                // An answer naming another axis or more free slots than the queue
+                                // has is not believed: nothing more for the axis until the next
+                                // Status says (the backend counts it). All of them free is an
+                                // answer: a late segment leaves the queue at once.
+                                let sane = axis == q.axis && free_slots <= QUEUE_CAPACITY;
                                 s.reported_free[a] = if sane { free_slots } else { 0 };
                             }
                             let _ = ev.send(McuEvent::Answer { command, response });

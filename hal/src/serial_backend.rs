@@ -925,8 +925,9 @@ impl SerialBackend {
                     let id = self.queue_answered[a];
                     self.queue_answered[a] += 1;
                     if let Response::Queued { axis, free_slots, .. } = response {
-                        // After a segment was queued at most capacity - 1 slots are free.
-                        if axis != q.axis || free_slots >= QUEUE_CAPACITY {
+                        // No more slots are free than the queue has (all of them are when a late
+                        // segment started at once: the firmware's answer then).
+                        if axis != q.axis || free_slots > QUEUE_CAPACITY {
                             self.protocol_errors += 1;
                             self.last_protocol_error = Some((command, response));
                         }

@@ -136,7 +136,16 @@ fn measured_swing_frequencies_are_simulated() {
         assert!(err.abs() < 1e-3, "mode {mode}: period error {err}");
     }
     // Energy with both modes swinging, no damping anywhere.
-    let mut p = PlantParams { cable_damping_s: 0.0, ..p };
+    let (rel, swing_j, _) = energy_drift(&PlantParams { cable_damping_s: 0.0, ..p }, st, 20.0);
+    eprintln!("calibrated: swing energy {swing_j:.6e} J, largest relative |ΔE| over 20 s {rel:.3e}");
+    assert!(rel < 1e-4, "relative energy drift {rel}");
+}
+
+/// The largest change of the total energy over `seconds` with the load swinging 10° and the
+/// frame 5° at the steps `st`, relative to the swing's energy, with friction and electrical
+/// damping off; that swing energy (J); the plant's truth at the end.
+fn energy_drift(p: &PlantParams, st: [i64; 2], seconds: f64) -> (f64, f64, Truth) {
+    let mut p = p.clone();
     p.viscous_friction_n_m_s_per_rad = 0.0;
     p.coulomb_friction_n_m = 0.0;
     p.stepper.electrical_damping_n_m_s_per_rad = 0.0;
@@ -147,43 +156,24 @@ fn measured_swing_frequencies_are_simulated() {
     let mut pl = Plant::new(&p, 0, start).unwrap();
     let e0 = pl.energy_j();
     let mut worst: f64 = 0.0;
-    for k in 0..20_000 {
+    for k in 0..(seconds * 1e3) as usize {
         pl.step(1e-3, st).unwrap();
         if k % 10 == 0 {
             worst = worst.max((pl.energy_j() - e0).abs());
         }
     }
-    let rel = worst / (e0 - e_rest);
-    eprintln!("calibrated: largest |ΔE| over 20 s {worst:.3e} J, relative {rel:.3e}");
-    assert!(rel < 1e-4, "relative energy drift {rel}");
+    (worst / (e0 - e_rest), e0 - e_rest, pl.truth())
 }
 
 /// No damping, no friction, no motion: the total energy over 60 s with both bodies swinging.
 #[test]
 fn energy_is_conserved_without_damping() {
-    let mut p = PlantParams { swing_damping_ratio: 0.0, cable_damping_s: 0.0, ..PlantParams::default() };
-    p.viscous_friction_n_m_s_per_rad = 0.0;
-    p.coulomb_friction_n_m = 0.0;
-    p.stepper.electrical_damping_n_m_s_per_rad = 0.0;
+    let p = PlantParams { swing_damping_ratio: 0.0, cable_damping_s: 0.0, ..PlantParams::default() };
     let st = steps_at(&p, -0.12, 0.2);
-    let e_rest = Plant::new(&p, 0, Start::at_rest(st)).unwrap().energy_j();
-    let mut start = Start::at_rest(st);
-    start.load_swing_rad = 10f64.to_radians();
-    start.frame_swing_rad = 5f64.to_radians();
-    let mut pl = Plant::new(&p, 0, start).unwrap();
-    let e0 = pl.energy_j();
-    let mut worst: f64 = 0.0;
-    for k in 0..60_000 {
-        pl.step(1e-3, st).unwrap();
-        if k % 10 == 0 {
-            worst = worst.max((pl.energy_j() - e0).abs());
-        }
-    }
-    let rel = worst / (e0 - e_rest);
-    eprintln!("swing energy {:.6e} J, largest |ΔE| over 60 s {worst:.3e} J, relative {rel:.3e}", e0 - e_rest);
+    let (rel, swing_j, t) = energy_drift(&p, st, 60.0);
+    eprintln!("swing energy {swing_j:.6e} J, largest relative |ΔE| over 60 s {rel:.3e}");
     assert!(rel < 1e-4, "relative energy drift {rel}");
     // Both bodies still swing: no hidden damping.
-    let t = pl.truth();
     assert!(t.load_swing_rad.abs() > 0.0 || t.load_swing_rate_rad_s.abs() > 0.0);
 }
 
