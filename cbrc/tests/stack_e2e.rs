@@ -307,32 +307,7 @@ fn a_killed_estimator_blocks_moves_until_it_is_back_and_a_killed_hal_restarts_wh
     // published (the simulated crane where it was, not at the origin), in fault
     // POSITION_UNVERIFIED; moves refused until a reset, whose reply says what it assumes.
     let obs = Observer::new(&stack.instance);
-    std::thread::sleep(Duration::from_millis(300));
-    let mut before = None;
-    while let Ok(Some(s)) = obs.steps.receive() {
-        before = Some(s.steps);
-    }
-    let before = before.expect("hal/steps of the running HAL");
-    let hal = stack.pid_of("cbrc-hal");
-    // SAFETY: killing the HAL child of the stack under test.
-    unsafe { libc::kill(hal as libc::pid_t, libc::SIGKILL) };
-    let t0 = Instant::now();
-    loop {
-        let v = json(&stack.args(&["status", "--json"]));
-        let p = v["processes"].as_array().unwrap().iter().find(|p| p["name"] == "cbrc-hal").unwrap().clone();
-        if p["restarts"].as_u64() == Some(1) && p["alive"] == true && v["hal"]["state"] == "fault" {
-            assert_eq!(v["hal"]["fault_names"], "POSITION_UNVERIFIED", "{v}");
-            break;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(15), "HAL not back in fault POSITION_UNVERIFIED: {v}");
-        std::thread::sleep(Duration::from_millis(200));
-    }
-    std::thread::sleep(Duration::from_millis(500));
-    let mut after = None;
-    while let Ok(Some(s)) = obs.steps.receive() {
-        after = Some(s.steps);
-    }
-    assert_eq!(after, Some(before), "the restarted HAL counts from where the previous one was");
+    let before = kill_hal_and_wait_unverified(&stack, &obs, Duration::from_secs(15));
     while let Ok(Some(_)) = obs.truth.receive() {}
     let truth = obs.truth_for(Duration::from_millis(200));
     let at = truth.last().expect("sim/truth of the restarted HAL").load_pos_m;
@@ -838,13 +813,25 @@ fn a_killed_serial_hal_restarts_at_its_last_counts_unverified() {
     let m = json_when_up(&stack.args(&["move", "--x", "0.15", "--y", "0.15", "--wait", "--json"]));
     assert_eq!(m["final_state"], "idle", "{m}");
     let obs = Observer::new(&stack.instance);
+    let before = kill_hal_and_wait_unverified(&stack, &obs, Duration::from_secs(20));
+    assert!(before[0] != 0 && before[1] != 0, "{before:?}");
+    let r = json(&stack.args(&["reset", "--json"]));
+    let said = r["message"].as_str().unwrap();
+    assert!(said.contains(&format!("assumed at the last step counts {},{}", before[0], before[1])), "{r}");
+    let m = json_when_up(&stack.args(&["move", "--x", "0", "--y", "0", "--wait", "--json"]));
+    assert_eq!(m["final_state"], "idle", "{m}");
+}
+
+/// Kills the stack's HAL and waits (up to `timeout`) until the supervisor has it back in fault
+/// `POSITION_UNVERIFIED`; checks that it counts from the step counts the killed HAL last
+/// published, and returns them.
+fn kill_hal_and_wait_unverified(stack: &Stack, obs: &Observer, timeout: Duration) -> [i64; 2] {
     std::thread::sleep(Duration::from_millis(300));
     let mut before = None;
     while let Ok(Some(s)) = obs.steps.receive() {
         before = Some(s.steps);
     }
     let before = before.expect("hal/steps of the running HAL");
-    assert!(before[0] != 0 && before[1] != 0, "{before:?}");
     let hal = stack.pid_of("cbrc-hal");
     // SAFETY: killing the HAL child of the stack under test.
     unsafe { libc::kill(hal as libc::pid_t, libc::SIGKILL) };
@@ -857,7 +844,7 @@ fn a_killed_serial_hal_restarts_at_its_last_counts_unverified() {
             assert_eq!(v["hal"]["state"], "fault", "{v}");
             break;
         }
-        assert!(t0.elapsed() < Duration::from_secs(20), "HAL not back in fault POSITION_UNVERIFIED: {v}");
+        assert!(t0.elapsed() < timeout, "HAL not back in fault POSITION_UNVERIFIED: {v}");
         std::thread::sleep(Duration::from_millis(200));
     }
     std::thread::sleep(Duration::from_millis(500));
@@ -866,9 +853,5 @@ fn a_killed_serial_hal_restarts_at_its_last_counts_unverified() {
         after = Some(s.steps);
     }
     assert_eq!(after, Some(before), "the restarted HAL counts from where the previous one was");
-    let r = json(&stack.args(&["reset", "--json"]));
-    let said = r["message"].as_str().unwrap();
-    assert!(said.contains(&format!("assumed at the last step counts {},{}", before[0], before[1])), "{r}");
-    let m = json_when_up(&stack.args(&["move", "--x", "0", "--y", "0", "--wait", "--json"]));
-    assert_eq!(m["final_state"], "idle", "{m}");
+    before
 }
