@@ -165,21 +165,22 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
     let len = 0.5 * (planner.model().axis(Axis::X).swing.length_m + planner.model().axis(Axis::Y).swing.length_m);
     let failure = write_files(args, &rows, &title, &swing_trace, len);
     let ev = &plan.evaluation;
-    let on_plant = |f: &dyn Fn(&PlantReport) -> serde_json::Value| plant.as_ref().map_or(serde_json::Value::Null, f);
+    // The plant's figures, null when its check failed.
+    let p = plant.as_ref().ok();
     let value = json!({
         "mode": mode.name(),
         "feasible": true,
         "duration_s": plan.duration_s,
         "solve_ms": plan.solve_ms,
         "qp_solves": plan.qp_solves,
-        "max_swing_rad": on_plant(&|p| json!(p.max_swing_motion_rad)),
-        "residual_swing_m": on_plant(&|p| json!(p.residual_swing_m)),
-        "min_tension_n": on_plant(&|p| json!(p.min_tension_n)),
-        "max_tension_n": on_plant(&|p| json!(p.max_tension_n)),
-        "slack_events": on_plant(&|p| json!(p.slack_events)),
-        "min_tension_at_s": on_plant(&|p| json!(p.min_tension_at.0)),
-        "min_tension_cable": on_plant(&|p| json!(cable_name(p.min_tension_at.1))),
-        "steps_lost": on_plant(&|p| json!(p.steps_lost)),
+        "max_swing_rad": p.map(|p| p.max_swing_motion_rad),
+        "residual_swing_m": p.map(|p| p.residual_swing_m),
+        "min_tension_n": p.map(|p| p.min_tension_n),
+        "max_tension_n": p.map(|p| p.max_tension_n),
+        "slack_events": p.map(|p| p.slack_events),
+        "min_tension_at_s": p.map(|p| p.min_tension_at.0),
+        "min_tension_cable": p.map(|p| cable_name(p.min_tension_at.1)),
+        "steps_lost": p.map(|p| p.steps_lost),
         "plant_error": plant.as_ref().err().map(|e| e.to_string()),
         "pendulum_lengths_m": lengths_json(&planner),
         "limits": limits_json(&planner),

@@ -1474,8 +1474,7 @@ impl Estimator {
             self.flags.step_loss[a] = self.slip[a].cycles != 0;
             self.flags.step_loss_suspected[a] = self.slip[a].suspected;
         }
-        let inr = self.phys.kin[0].contains(self.x[idx::ALPHA_X]) && self.phys.kin[1].contains(self.x[idx::ALPHA_Y]);
-        self.flags.out_of_range = !inr;
+        self.flags.out_of_range = !self.in_modelled_range();
         // Keep P symmetric and its diagonal non-negative.
         let pc = &mut self.p.data.0;
         for i in 0..N {
@@ -1532,8 +1531,12 @@ impl Estimator {
         self.p = initial_covariance(&self.phys, true);
         self.p_symmetric = true;
         self.jac = JacobianCache::STALE;
-        self.flags.out_of_range =
-            !(self.phys.kin[0].contains(self.x[idx::ALPHA_X]) && self.phys.kin[1].contains(self.x[idx::ALPHA_Y]));
+        self.flags.out_of_range = !self.in_modelled_range();
+    }
+
+    /// Both drum angles inside the kinematics tables.
+    fn in_modelled_range(&self) -> bool {
+        self.phys.kin[0].contains(self.x[idx::ALPHA_X]) && self.phys.kin[1].contains(self.x[idx::ALPHA_Y])
     }
 
     fn history_start(&self) -> u64 {

@@ -473,11 +473,9 @@ fn run(
                             let a = q.axis as usize % AXES;
                             s.queued_unanswered[a] = s.queued_unanswered[a].saturating_sub(1);
                             if let Response::Queued { axis, free_slots, .. } = r {
-                                // An answer naming another axis or more free slots than the queue
-                                // has is not believed: nothing more for the axis until the next
-                                // Status says (the backend counts it). All of them free is an
-                                // answer: a late segment leaves the queue at once.
-                                let sane = axis == q.axis && free_slots <= QUEUE_CAPACITY;
+                                // An answer not believed: nothing more for the axis until the next
+                                // Status says (the backend counts it).
+                                let sane = queued_answer_is_consistent(q.axis, axis, free_slots);
                                 s.reported_free[a] = if sane { free_slots } else { 0 };
                             }
                             let _ = ev.send(McuEvent::Answer { command, response });
@@ -550,6 +548,13 @@ fn run(
 
 /// Polls are the thread's own commands (a user's GetStatus is answered as an Answer too,
 /// but the thread cannot tell them apart: all GetStatus/GetPosition are polls here).
+/// Whether a `Queued` answer to a `QueueStep` on `queued_axis` can be true: it names that
+/// axis and no more free slots than the queue has (all of them free is an answer: a late
+/// segment leaves the queue at once).
+pub(crate) fn queued_answer_is_consistent(queued_axis: u8, answer_axis: u8, free_slots: u8) -> bool {
+    answer_axis == queued_axis && free_slots <= QUEUE_CAPACITY
+}
+
 fn is_poll(c: &Command) -> bool {
     matches!(c, Command::GetStatus | Command::GetPosition)
 }

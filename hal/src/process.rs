@@ -125,14 +125,25 @@ fn load_cell_calibrations(cfg: &CraneConfig, tare: Option<f64>, scale: Option<f6
         .collect()
 }
 
-fn parse_xy(s: &str) -> Result<[f64; 2]> {
-    let v: Vec<f64> = s
+/// `X,Y` of option `opt`: two values, `unit` naming them in the error.
+fn parse_pair<T: std::str::FromStr + Copy>(opt: &str, s: &str, unit: &str) -> Result<[T; 2]>
+where
+    T::Err: std::fmt::Display,
+{
+    let v: Vec<T> = s
         .split(',')
-        .map(|p| p.trim().parse::<f64>())
+        .map(|p| p.trim().parse::<T>())
         .collect::<Result<_, _>>()
-        .map_err(|e| anyhow!("--start {s:?}: {e}"))?;
+        .map_err(|e| anyhow!("{opt} {s:?}: {e}"))?;
     match v.as_slice() {
-        [x, y] if x.is_finite() && y.is_finite() => Ok([*x, *y]),
+        [x, y] => Ok([*x, *y]),
+        _ => Err(anyhow!("{opt} {s:?}: expected X,Y in {unit}")),
+    }
+}
+
+fn parse_xy(s: &str) -> Result<[f64; 2]> {
+    match parse_pair::<f64>("--start", s, "metres")? {
+        [x, y] if x.is_finite() && y.is_finite() => Ok([x, y]),
         _ => Err(anyhow!("--start {s:?}: expected X,Y in metres")),
     }
 }
@@ -149,15 +160,7 @@ fn stop_needs_no_event(state: HalState) -> Option<&'static str> {
 
 /// `--last-steps X,Y`: two step counts.
 fn parse_steps(s: &str) -> Result<[i64; 2]> {
-    let v: Vec<i64> = s
-        .split(',')
-        .map(|p| p.trim().parse::<i64>())
-        .collect::<Result<_, _>>()
-        .map_err(|e| anyhow!("--last-steps {s:?}: {e}"))?;
-    match v.as_slice() {
-        [x, y] => Ok([*x, *y]),
-        _ => Err(anyhow!("--last-steps {s:?}: expected X,Y in motor steps")),
-    }
+    parse_pair("--last-steps", s, "motor steps")
 }
 
 /// Checks `--start` (as given: `text`) against the working range of each module.
@@ -516,9 +519,10 @@ fn run() -> Result<()> {
                 command::ESTOP => (Some(Event::EStop), "estop"),
                 _ => (None, "unknown"),
             };
+            let stop_said = stop_needs_no_event(ctl.state());
             let r = match event {
-                Some(Event::Stop) if stop_needs_no_event(ctl.state()).is_some() => {
-                    reply(c.request_id, true, format_args!("{}", stop_needs_no_event(ctl.state()).unwrap_or_default()))
+                Some(Event::Stop) if stop_said.is_some() => {
+                    reply(c.request_id, true, format_args!("{}", stop_said.unwrap_or_default()))
                 }
                 Some(ev) => {
                     let in_motion = matches!(ctl.state(), HalState::Moving | HalState::Stopping);

@@ -368,7 +368,7 @@ pub struct SerialBackend {
     resync_pending: u8,
     last_rejection: Option<(Command, Response)>,
     /// Answers that contradict their command (a `Queued` naming another axis, or more free
-    /// slots than a queue has after a segment was queued): counted, and the last one.
+    /// slots than a queue has): counted, and the last one.
     pub protocol_errors: u64,
     last_protocol_error: Option<(Command, Response)>,
     /// Cycles that asked for motion while the MCU could not take it.
@@ -651,10 +651,8 @@ impl SerialBackend {
             let _ = write!(
                 r,
                 "the MCU on {port} answered a QueueStep on axis {} with Queued naming axis {axis} and {free_slots} free \
-                 slots (a queue holds {QUEUE_CAPACITY}, so at most {} after a segment was queued): {} protocol \
-                 error(s)",
+                 slots (a queue holds {QUEUE_CAPACITY}): {} protocol error(s)",
                 q.axis,
-                QUEUE_CAPACITY - 1,
                 self.protocol_errors
             );
             if axis != q.axis {
@@ -925,9 +923,7 @@ impl SerialBackend {
                     let id = self.queue_answered[a];
                     self.queue_answered[a] += 1;
                     if let Response::Queued { axis, free_slots, .. } = response {
-                        // No more slots are free than the queue has (all of them are when a late
-                        // segment started at once: the firmware's answer then).
-                        if axis != q.axis || free_slots > QUEUE_CAPACITY {
+                        if !crate::mcu_io::queued_answer_is_consistent(q.axis, axis, free_slots) {
                             self.protocol_errors += 1;
                             self.last_protocol_error = Some((command, response));
                         }

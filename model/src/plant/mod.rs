@@ -321,16 +321,13 @@ struct Derived {
     tau_d: f64,
     c_load: f64,
     c_frame: f64,
-    /// Measured swing frequencies squared `[ω_x², ω_y²]` (rad²/s²), `None`: the rope's pendulum
-    /// ([`PlantParams::swing_frequency_hz`]).
-    swing_w2: [Option<f64>; 2],
     /// The horizontal stiffness per swinging mass that makes a measured frequency,
-    /// `[κ_x, κ_y] = ω² − g/ρ₀` (1/s², ρ₀ the pendulum's length at the start's rest; 0 where
-    /// none was measured): mode y a spring `m κ_y` between frame and load along y, mode x one
-    /// `(m_f + m) κ_x` between the frame and HMCM 1/2's pulley line along x. Conservative
+    /// `[κ_x, κ_y] = ω² − g/ρ₀` (1/s², ρ₀ the pendulum's length at the start's rest; `None`
+    /// where none was measured, [`PlantParams::swing_frequency_hz`]): mode y a spring `m κ_y`
+    /// between frame and load along y, mode x one `(m_f + m) κ_x` between the frame and HMCM 1/2's pulley line along x. Conservative
     /// (energy `½ m κ h²`); the frequency is the measured one at ρ₀ (the static sag's change
     /// across the span moves it by a few 1e-4).
-    swing_kappa: [f64; 2],
+    swing_kappa: [Option<f64>; 2],
     inv_half_width: f64,
     /// `A'(ω)` sampled every `amp_dw` rad/s of motor speed (linear in between), and `A(0)`.
     amp_table: Vec<f64>,
@@ -448,8 +445,8 @@ impl Plant {
         let (sl, cl) = start.load_swing_rad.sin_cos();
         let (rf, rl) = (eq.rho_f, eq.rho_l);
         let g = p.d.grav;
-        p.d.swing_kappa =
-            [p.d.swing_w2[0].map_or(0.0, |w2| w2 - g / rf), p.d.swing_w2[1].map_or(0.0, |w2| w2 - g / rl)];
+        let w2 = params.swing_frequency_hz.map(|f| f.map(|f| (TAU * f).powi(2)));
+        p.d.swing_kappa = [w2[0].map(|w2| w2 - g / rf), w2[1].map(|w2| w2 - g / rl)];
         p.s.alpha = eq.alpha;
         p.s.fp = [rf * sp, eq.u_f, -rf * cp];
         let r = [eq.u_l, rl * sl, -rl * cl];
@@ -528,8 +525,7 @@ impl Plant {
             tau_d: params.cable_damping_s,
             c_load: 2.0 * z * params.load_mass_kg * w_y,
             c_frame: 2.0 * z * (params.frame_mass_kg + params.load_mass_kg) * w_x,
-            swing_w2,
-            swing_kappa: [0.0; 2],
+            swing_kappa: [None; 2],
             inv_half_width: 1.0 / params.frame_half_width_m,
             amp_table,
             inv_amp_dw: 1.0 / amp_dw,
@@ -911,13 +907,13 @@ impl Plant {
         ev.acc_f[2] -= d.grav;
         // Measured swing frequencies: the horizontal springs of `swing_kappa` (the frame carries
         // the load along x, so mode x's spring acts on both bodies' mass, as its damping does).
-        if d.swing_w2[1].is_some() {
-            let f = d.m_l * d.swing_kappa[1] * r[1];
+        if let Some(kappa) = d.swing_kappa[1] {
+            let f = d.m_l * kappa * r[1];
             ev.acc_l[1] -= f * d.inv_m_l;
             ev.acc_f[1] += f * d.inv_m_f;
         }
-        if d.swing_w2[0].is_some() {
-            ev.acc_f[0] -= (d.m_f + d.m_l) * d.swing_kappa[0] * fp[0] * d.inv_m_f;
+        if let Some(kappa) = d.swing_kappa[0] {
+            ev.acc_f[0] -= (d.m_f + d.m_l) * kappa * fp[0] * d.inv_m_f;
         }
         ev.torque = [m3.torque, 2.0 * m12.torque];
         for (a, m) in [(0usize, &m3), (1, &m12)] {
@@ -1016,7 +1012,8 @@ impl Plant {
         e += d.grav * (d.m_f * s.fp[2] + d.m_l * s.lp[2]);
         e += ev.elastic_j;
         let ry = s.lp[1] - s.fp[1];
-        e += 0.5 * (d.m_l * d.swing_kappa[1] * ry * ry + (d.m_f + d.m_l) * d.swing_kappa[0] * s.fp[0] * s.fp[0]);
+        let [kx, ky] = d.swing_kappa.map(|k| k.unwrap_or(0.0));
+        e += 0.5 * (d.m_l * ky * ry * ry + (d.m_f + d.m_l) * kx * s.fp[0] * s.fp[0]);
         for a in 0..2 {
             e += 0.5 * s.omega[a] * s.omega[a] / ev.inv_j[a];
             let (sn, cs) = (d.rotor_teeth * d.gear[a] * s.alpha[a]).sin_cos();
