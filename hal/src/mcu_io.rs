@@ -348,7 +348,7 @@ fn run(
     let mut up = false;
     let say_down = |d: LinkDown, up: &mut bool, printed: &mut Option<LinkDown>| {
         if *printed != Some(d) || *up {
-            eprintln!("cbrc-hal: MCU link down: {}", d.describe(&cfg.port, *up));
+            cbrc_ipc::say!("cbrc-hal: MCU link down: {}", d.describe(&cfg.port, *up));
             *printed = Some(d);
         }
         *up = false;
@@ -420,7 +420,7 @@ fn run(
                         down = Some(d);
                     } else {
                         connections += 1;
-                        eprintln!(
+                        cbrc_ipc::say!(
                             "cbrc-hal: MCU link up{} on {} (protocol {}, firmware build {:#010x}, {} axes, queue {}, \
                              watchdog {} ms)",
                             if connections > 1 { " again" } else { "" },
@@ -437,7 +437,10 @@ fn run(
                     }
                 }
                 LinkEvent::McuReset => {
-                    eprintln!("cbrc-hal: MCU on {} reset (it answered Unsynced): reconnecting", cfg.port.display());
+                    cbrc_ipc::say!(
+                        "cbrc-hal: MCU on {} reset (it answered Unsynced): reconnecting",
+                        cfg.port.display()
+                    );
                     up = false;
                     lose_pending(&mut pending, &ev);
                     let _ = ev.send(McuEvent::McuReset);

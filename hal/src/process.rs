@@ -4,8 +4,10 @@
 //! `cmd/hal` (reset, stop, e-stop) and keeps the lifecycle and safety rules of DESIGN.md §4.
 //!
 //! Hot path: everything is created before the loop; a cycle polls the ports, runs the
-//! controller, steps the backend and publishes, without allocating or blocking (stderr
-//! is written only on lifecycle changes, which are rare). On SIGTERM or SIGINT the axes
+//! controller, steps the backend and publishes, without allocating or blocking. Its lines
+//! (lifecycle changes and faults, which are rare) are queued to a thread that writes stderr
+//! ([`crate::stderr_log`]): a stderr nobody reads drops lines, counted, instead of stopping the
+//! loop. On SIGTERM or SIGINT the axes
 //! are brought to rest within the limits first; with the serial backend the MCU is then
 //! disabled (coils off on purpose, waiting at most [`EXIT_DISABLE_TIMEOUT`] for its answer, so
 //! it is not left to trip its watchdog and latch WATCHDOG), then the process exits.
@@ -31,6 +33,8 @@ use crate::sim_backend::SimBackend;
 use crate::stop::BrakeLimits;
 use crate::timing::{monotonic_ns, Deadline, PeriodStats, SlotCounter};
 use anyhow::{anyhow, Result};
+use cbrc_ipc::say;
+use cbrc_ipc::stderr_log::with_logger;
 use cbrc_model::config::{Axis, CraneConfig};
 use cbrc_model::hmcm::ArcModel;
 use cbrc_shm_schema::{
@@ -306,13 +310,15 @@ fn reply(request_id: u64, accepted: bool, text: std::fmt::Arguments) -> CommandR
 /// Runs the HAL process with the command line of this process; the exit code is 2 for
 /// bad input and failures to start.
 pub fn main() -> std::process::ExitCode {
-    match run() {
+    // Every line of the process goes through the logger, in order, so that neither the control
+    // loop nor the MCU link's thread blocks on a stderr nobody reads.
+    with_logger("cbrc-hal", || match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("cbrc-hal: error: {e:#}");
+            say!("cbrc-hal: error: {e:#}");
             std::process::ExitCode::from(2)
         }
-    }
+    })
 }
 
 fn run() -> Result<()> {
@@ -381,11 +387,11 @@ fn run() -> Result<()> {
     // bytes, as the loop sleeps between cycles.
     if args.rt_priority > 0 {
         match crate::timing::request_realtime(args.rt_priority) {
-            Ok(()) => eprintln!(
+            Ok(()) => say!(
                 "cbrc-hal: control loop (and the serial backend's I/O threads) at SCHED_FIFO priority {}, memory locked",
                 args.rt_priority
             ),
-            Err(e) => eprintln!("cbrc-hal: running without real-time scheduling: {e}"),
+            Err(e) => say!("cbrc-hal: running without real-time scheduling: {e}"),
         }
     }
     let mut backend = match &serial_config {
@@ -411,12 +417,13 @@ fn run() -> Result<()> {
     if let Some(last) = unverified {
         let _ = ctl.command(Event::Fault(fault::POSITION_UNVERIFIED));
         match last {
-            Some(s) => eprintln!(
+            Some(s) => say!(
                 "cbrc-hal: restarted: assuming the crane is at the previous HAL's last step counts {},{} \
                  (unverified): fault POSITION_UNVERIFIED until a reset",
-                s[0], s[1]
+                s[0],
+                s[1]
             ),
-            None => eprintln!(
+            None => say!(
                 "cbrc-hal: restarted without the previous HAL's step counts: assuming the crane is at --start {} \
                  (unverified): fault POSITION_UNVERIFIED until a reset",
                 args.start
@@ -457,12 +464,7 @@ fn run() -> Result<()> {
     let mut prev_cycle_ns = 0u64;
     let mut slots = SlotCounter::default();
     let mut busy_until_ns = 0u64;
-    eprintln!(
-        "cbrc-hal: instance {instance}, {} Hz, {} backend, state {}",
-        args.rate_hz,
-        args.backend,
-        last_state.name()
-    );
+    say!("cbrc-hal: instance {instance}, {} Hz, {} backend, state {}", args.rate_hz, args.backend, last_state.name());
 
     // Fault bits already reported on stderr since the last reset.
     let mut reported_faults = 0u64;
@@ -486,7 +488,7 @@ fn run() -> Result<()> {
                 // One stderr line per new kind of fault (an off-path allocation), not one per
                 // report: a dead port reports every 0.5 s, in Fault and in EStop alike.
                 if bits & !reported_faults != 0 {
-                    eprintln!("cbrc-hal: serial backend fault {bits:#x} {} ({})", hal_fault_names(bits), s.diagnosis());
+                    say!("cbrc-hal: serial backend fault {bits:#x} {} ({})", hal_fault_names(bits), s.diagnosis());
                     reported_faults |= bits;
                 }
                 let _ = ctl.command(Event::Fault(bits));
@@ -759,9 +761,9 @@ fn run() -> Result<()> {
             if state != last_state {
                 if state == HalState::Fault {
                     let f = ctl.faults();
-                    eprintln!("cbrc-hal: {} -> {} ({f:#x} {})", last_state.name(), state.name(), hal_fault_names(f));
+                    say!("cbrc-hal: {} -> {} ({f:#x} {})", last_state.name(), state.name(), hal_fault_names(f));
                 } else {
-                    eprintln!("cbrc-hal: {} -> {}", last_state.name(), state.name());
+                    say!("cbrc-hal: {} -> {}", last_state.name(), state.name());
                 }
                 last_state = state;
             }
@@ -770,21 +772,21 @@ fn run() -> Result<()> {
             break;
         }
     }
-    eprintln!(
+    say!(
         "cbrc-hal: axes at rest, exiting ({cycles} cycles, {overruns} overruns, longest loop gap {:.1} ms)",
         longest_gap_ns as f64 * 1e-6
     );
     if let Backend::Serial(s) = &mut backend {
         // Coils off on purpose (not by the MCU's watchdog, which would latch WATCHDOG).
         if s.disable_and_wait(EXIT_DISABLE_TIMEOUT) {
-            eprintln!("cbrc-hal: MCU disabled (coils off)");
+            say!("cbrc-hal: MCU disabled (coils off)");
         } else {
-            eprintln!(
+            say!(
                 "cbrc-hal: the MCU did not confirm Disable within {} ms (link down?): its watchdog switches the coils off",
                 EXIT_DISABLE_TIMEOUT.as_millis()
             );
         }
-        eprintln!("cbrc-hal: serial backend at exit: {}", s.diagnosis());
+        say!("cbrc-hal: serial backend at exit: {}", s.diagnosis());
     }
     Ok(())
 }

@@ -7,9 +7,12 @@
 //! Nodes are created with iceoryx2's signal handling disabled: each process installs
 //! its own SIGINT/SIGTERM handling ([`install_termination_flag`]) so that it can shut
 //! down in its own order (the HAL brings the axes to rest first). The processes read their
-//! configuration file's text through [`read_config_text`] (the size cap, the encoding).
+//! configuration file's text through [`read_config_text`] (the size cap, the encoding), and
+//! write their stderr lines through [`stderr_log`] (queued to a thread, so that a stderr nobody
+//! reads cannot stop a loop).
 
 mod config_text;
+pub mod stderr_log;
 pub use config_text::{read_config_text, ConfigTextError, MAX_CONFIG_BYTES};
 
 use cbrc_shm_schema::{service_name, Command, CommandReply, Message};

@@ -9,6 +9,7 @@
 use anyhow::{anyhow, Result};
 use cbrc_estimator::model::EstimatorParams;
 use cbrc_estimator::stream::StreamEstimator;
+use cbrc_ipc::say;
 use cbrc_model::plant::PlantParams;
 use cbrc_shm_schema::{topic, EstimatorState, HalSteps, HalTension};
 use clap::Parser;
@@ -31,13 +32,14 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
-    match run() {
+    // Its lines go through a logger thread: a stderr nobody reads does not stop the process.
+    cbrc_ipc::stderr_log::with_logger("cbrc-estimator", || match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("cbrc-estimator: error: {e:#}");
+            say!("cbrc-estimator: error: {e:#}");
             std::process::ExitCode::from(2)
         }
-    }
+    })
 }
 
 fn run() -> Result<()> {
@@ -57,7 +59,7 @@ fn run() -> Result<()> {
     let sub_tension = cbrc_ipc::live_subscriber::<HalTension>(&node, &instance, topic::HAL_TENSION)?;
     let sub_steps = cbrc_ipc::live_subscriber::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
     let pub_state = cbrc_ipc::publisher::<EstimatorState>(&node, &instance, topic::ESTIMATOR_STATE)?;
-    eprintln!("cbrc-estimator: instance {instance}, ready");
+    say!("cbrc-estimator: instance {instance}, ready");
 
     let mut est = StreamEstimator::new(params).map_err(|e| anyhow!("estimator: {e}"))?;
     let mut warned_unknown_cable = false;
@@ -82,7 +84,7 @@ fn run() -> Result<()> {
             // are counted in the states' outliers, not fed).
             if !warned_unknown_cable && est.counters().samples_unknown_cable > 0 {
                 warned_unknown_cable = true;
-                eprintln!(
+                say!(
                     "cbrc-estimator: warning: hal/tension samples of a cable without a load cell in this \
                      estimator's configuration are not used: give the HAL and the estimator the same --config"
                 );
@@ -92,6 +94,6 @@ fn run() -> Result<()> {
             std::thread::sleep(Duration::from_micros(200));
         }
     }
-    eprintln!("cbrc-estimator: exiting");
+    say!("cbrc-estimator: exiting");
     Ok(())
 }

@@ -23,6 +23,7 @@
 //! restarted later), checked with the heartbeat.
 
 use anyhow::{anyhow, Result};
+use cbrc_ipc::say;
 use cbrc_model::config::{Axis, PerAxis};
 use cbrc_planner::dynamics::SwingState;
 use cbrc_planner::trajectory::AxisSample;
@@ -212,13 +213,14 @@ fn with_param(p: &PlannerParams, name: &str, value: f64) -> Result<PlannerParams
 }
 
 fn main() -> std::process::ExitCode {
-    match run() {
+    // Its lines go through a logger thread: a stderr nobody reads does not stop the process.
+    cbrc_ipc::stderr_log::with_logger("cbrc-planner", || match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("cbrc-planner: error: {e:#}");
+            say!("cbrc-planner: error: {e:#}");
             std::process::ExitCode::from(2)
         }
-    }
+    })
 }
 
 fn monotonic_ns() -> u64 {
@@ -240,7 +242,7 @@ fn run() -> Result<()> {
             Ok(Some((st, p))) => {
                 // The planner must be buildable with them, as for a live change.
                 if let Err(e) = Planner::new(&cfg, p.clone()) {
-                    eprintln!(
+                    say!(
                         "cbrc-planner: ignoring the saved state {}: its parameters do not make a planner ({e}); \
                          starting from the configuration's parameters",
                         path.display()
@@ -261,7 +263,7 @@ fn run() -> Result<()> {
                     next_plan_id = st.last_plan_id + 1;
                 }
             }
-            Err(e) => eprintln!(
+            Err(e) => say!(
                 "cbrc-planner: ignoring the saved state {}: {e}; starting from the configuration's parameters",
                 path.display()
             ),
@@ -306,15 +308,15 @@ fn run() -> Result<()> {
     let mut param_subscribers = match ParamSubscribers::open(&node, &instance) {
         Ok(s) => Some(s),
         Err(e) => {
-            eprintln!("cbrc-planner: {e:#}: a subscriber of planner/params that starts later gets only its history");
+            say!("cbrc-planner: {e:#}: a subscriber of planner/params that starts later gets only its history");
             None
         }
     };
     // The log starts with every parameter's value.
     publish_params(&params, param_revision, None);
     match &start_note {
-        Some(note) => eprintln!("cbrc-planner: instance {instance}, ready; {note}"),
-        None => eprintln!("cbrc-planner: instance {instance}, ready"),
+        Some(note) => say!("cbrc-planner: instance {instance}, ready; {note}"),
+        None => say!("cbrc-planner: instance {instance}, ready"),
     }
 
     let mut last_steps: Option<HalSteps> = None;
@@ -431,7 +433,7 @@ fn run() -> Result<()> {
                                             // Saved before the plan exists for anyone: a planner
                                             // restarted after it never hands out its id again.
                                             if let Err(e) = save(&params, param_revision, id) {
-                                                eprintln!("cbrc-planner: plan {id}: the state was not saved: {e}");
+                                                say!("cbrc-planner: plan {id}: the state was not saved: {e}");
                                             }
                                             seq_traj += 1;
                                             let msg = to_message(&plan, id, t_start, monotonic_ns(), seq_traj);
@@ -498,7 +500,7 @@ fn run() -> Result<()> {
                             let saved = match save(&params, param_revision, next_plan_id - 1) {
                                 Ok(()) => String::new(),
                                 Err(e) => {
-                                    eprintln!("cbrc-planner: {name} = {}: the state was not saved: {e}", c.value);
+                                    say!("cbrc-planner: {name} = {}: the state was not saved: {e}", c.value);
                                     "; not saved: a restarted planner would not keep it".to_string()
                                 }
                             };
@@ -539,7 +541,7 @@ fn run() -> Result<()> {
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    eprintln!("cbrc-planner: exiting");
+    say!("cbrc-planner: exiting");
     Ok(())
 }
 
