@@ -13,6 +13,8 @@
 //! Environment (all optional, for every mode):
 //! - `TUNE=key=value,...`: overrides of [`Tuning`] fields (any of its numeric fields, by name),
 //!   applied before the filter is built (its parameters are then validated as usual).
+//! - `RING_SCALE=amplitude:time`: both axes' [`RingScale`] (the step mode's ringing factors)
+//!   instead of the configured step mode's.
 //! - `SEED=n`: the plant's noise seed instead of the scenario's.
 //! - `CONFIG=FILE`: a crane configuration instead of the prototype's.
 //! - `SWEEP=std|all|name,name,...`: one line per scenario (`std`: the five of the issue and the
@@ -31,7 +33,7 @@
 //! and of the horizontal position (mm).
 
 use cbrc_estimator::eval::{all_scenarios, run_scenario_with, scenario, standard_scenarios, Scenario, SETTLE_S};
-use cbrc_estimator::model::{EstimatorParams, Tuning};
+use cbrc_estimator::model::{EstimatorParams, RingScale, Tuning};
 use cbrc_model::config::CraneConfig;
 
 /// Sets the numeric [`Tuning`] field `key` to `v`.
@@ -74,6 +76,16 @@ fn overrides() -> Result<Vec<(String, f64)>, String> {
         .collect()
 }
 
+/// The `RING_SCALE=amplitude:time` override of both axes' [`RingScale`].
+fn ring_scale() -> Result<Option<RingScale>, String> {
+    let Ok(spec) = std::env::var("RING_SCALE") else {
+        return Ok(None);
+    };
+    let (a, t) = spec.split_once(':').ok_or_else(|| format!("RING_SCALE {spec:?} is not amplitude:time"))?;
+    let num = |v: &str| v.parse::<f64>().map_err(|e| format!("RING_SCALE {v:?}: {e}"));
+    Ok(Some(RingScale { amplitude: num(a)?, time: num(t)? }))
+}
+
 /// Runs `s` (with `SEED` and the overrides), keeping the trace if asked.
 fn run(
     cfg: &CraneConfig,
@@ -84,10 +96,14 @@ fn run(
     if let Ok(seed) = std::env::var("SEED") {
         s.seed = seed.parse().map_err(|e| format!("SEED: {e}"))?;
     }
+    let scale = ring_scale()?;
     let adjust = |p: &mut EstimatorParams| {
         for (k, v) in tune {
             // Checked in `overrides`.
             let _ = set(&mut p.tuning, k, *v);
+        }
+        if let Some(r) = scale {
+            p.ring_scale = [r; 2];
         }
     };
     let (r, tr, _) = run_scenario_with(cfg, &s, trace, adjust).map_err(|e| e.to_string())?;

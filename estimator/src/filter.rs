@@ -1269,15 +1269,18 @@ impl Estimator {
         v
     }
 
-    /// The in-plane ringing left by the steps of the period just run (see [`crate::model::Tuning::ring_n_per_m`]).
+    /// The in-plane ringing left by the steps of the period just run (see [`crate::model::Tuning::ring_n_per_m`]
+    /// and, per axis, its step mode's [`crate::model::RingScale`]).
     fn update_ringing(&mut self, counts: [i64; 2], dt_s: f64) {
         let t = &self.phys.p.tuning;
-        let decay = (-2.0 * dt_s / t.ring_time_s).exp();
         for a in 0..2 {
+            // The step mode's ringing (`RingScale`: factors 1 for half steps, the calibration).
+            let scale = self.phys.p.ring_scale[a];
+            let decay = (-2.0 * dt_s / (t.ring_time_s * scale.time)).exp();
             let steps = counts[a].abs_diff(self.last_counts[a]) as f64;
             let rate = steps / dt_s.max(1e-9);
             let k = self.phys.kin[a].eval(self.x[idx::AXIS[a][0]]);
-            let amp = t.ring_n_per_m * k.d1_m_per_rad.abs() * self.phys.p.rad_per_step[a];
+            let amp = t.ring_n_per_m * scale.amplitude * k.d1_m_per_rad.abs() * self.phys.p.rad_per_step[a];
             let w = 1.0 / (1.0 + (rate / t.ring_corner_hz).powi(2));
             self.ring_var[a] = self.ring_var[a] * decay + steps * 0.5 * amp * amp * w;
         }

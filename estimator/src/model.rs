@@ -187,10 +187,12 @@ pub struct Tuning {
     /// step jerks the load by `x'(α)·rad_per_step` and rings the cables' in-plane mode (about 22 Hz),
     /// which the rigid-cable model does not have; its variance is added to the cells' noise.
     /// Default 20000 (calibrated on the plant: the ringing is colored, so this is about three times
-    /// the single-step amplitude of about 1 N a half step on the prototype).
+    /// the single-step amplitude of about 1 N a half step on the prototype). A half-step
+    /// calibration: each axis scales it by its step mode's [`RingScale::amplitude`].
     /// Range [0.0, 1e9].
     pub ring_n_per_m: f64,
     /// Decay time of the ringing's amplitude (s). Default 0.25 (calibrated; 2 % damping at 22 Hz would be 0.36).
+    /// A half-step calibration: each axis scales it by its step mode's [`RingScale::time`].
     /// Range [1e-3, 100.0].
     pub ring_time_s: f64,
     /// Step rate above which successive steps' ringing cancels, as `1/(1 + (f/f_c)²)` (Hz). Default 40.
@@ -424,6 +426,62 @@ impl Default for Tuning {
     }
 }
 
+/// How the step ringing of an axis differs from the half-step calibration of [`Tuning`]'s
+/// ringing fields ([`Tuning::ring_n_per_m`], [`Tuning::ring_time_s`]), which were calibrated on the
+/// half-stepped prototype: dimensionless factors on the ringing amplitude per step and on its
+/// decay time, per step mode ([`Self::of`]).
+///
+/// A full step rings the cables harder and longer than a half step of the same drum angle. The
+/// step excites the rotor-and-load mode of the axis (about 20–26 Hz: the cables' in-plane mode
+/// with the rotor on its magnetic spring), damped mostly through the electrical damping of the
+/// rotor's motion (the plant's `c_e (ω − ω_cmd)`). Full steps hold the rotor with the full field
+/// at every position, where half steps alternate the full and the 1/√2 field, and at the same
+/// step angle the full-stepped motor has twice the rotor teeth: a stiffer magnetic spring, in
+/// which the rotor takes less part in the mode, which is then damped less; and the field jumps
+/// by π/2 electrical instead of π/4. That is the likely mechanism; the measurement below, not
+/// it, sets the factors (the stiffness alone does not explain them: half steps on the same
+/// 400-step motor decay only 12 % slower than the prototype's).
+///
+/// The factors are measured on the plant (the `ringing` example of this crate: one step from
+/// rest at x or y = −0.2, 0 and +0.2 m on the prototype, the tension of the axis's own cell that
+/// the rigid-cable model leaves unexplained, 1 ms samples over 1 s: its peak, and the decay time
+/// of its RMS per 100 ms, a least-squares fit of its logarithm over 100–600 ms), full steps on a
+/// 400-step motor against the prototype's half steps on its 200-step one, the same 0.9° step:
+/// mean peak 1.765 N against 1.443 N (×1.22), mean decay time 0.209 s against 0.150 s (×1.39).
+/// (Half steps on the 400-step motor, 0.45°: 0.905 N and 0.168 s, the amplitude the model's
+/// proportionality to the step angle gives, within the calibration's accuracy, and about the
+/// same decay; they keep the factors 1.) With these factors the ratio of the unexplained tension
+/// (RMS of window means) to the modelled σ over the workspace scenario, by band of step rate,
+/// comes close to the prototype's (at rest 1.52 and 0.47 on HMCM 1's and 3's cell against 1.46
+/// and 0.36; below 50 steps/s 1.18 and 0.95 against 1.40 and 1.31; above 500 steps/s 0.10
+/// against 0.12); without them it was 2.97 and 0.70 at rest. The ringing after a move decays
+/// slower still than after one step (the last steps of the deceleration pump the lighter-damped
+/// mode): fitted on the RMS per 100 ms after the moves, a time factor of about 1.7 matches the
+/// prototype's ratios there best, but leaves the cells deaf to a push 0.3 s into a hold (push
+/// scenario 4.5 mm against 4.0 mm); the single-step factor is kept.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RingScale {
+    /// Factor on the ringing amplitude per step, [`Tuning::ring_n_per_m`]. Range [0, 100].
+    pub amplitude: f64,
+    /// Factor on the ringing's decay time, [`Tuning::ring_time_s`]. Range [0.01, 100].
+    pub time: f64,
+}
+
+impl RingScale {
+    /// Half steps: the calibration itself.
+    pub const HALF: Self = Self { amplitude: 1.0, time: 1.0 };
+    /// Full steps: measured on the plant (see the type's documentation).
+    pub const FULL: Self = Self { amplitude: 1.22, time: 1.39 };
+
+    /// The factors of a step mode.
+    pub fn of(mode: StepMode) -> Self {
+        match mode {
+            StepMode::Half => Self::HALF,
+            StepMode::Full => Self::FULL,
+        }
+    }
+}
+
 /// Everything the filter needs to know about the crane and its sensors (SI units).
 #[derive(Debug, Clone, PartialEq)]
 pub struct EstimatorParams {
@@ -452,6 +510,9 @@ pub struct EstimatorParams {
     pub rad_per_step: [f64; 2],
     /// Motor steps per electrical cycle `[x, y]` (8 half steps or 4 full steps): the quantum of step loss.
     pub steps_per_cycle: [u32; 2],
+    /// How each axis's step ringing differs from the half-step calibration of [`Tuning`]'s
+    /// ringing fields `[x, y]`: [`RingScale::of`] its step mode.
+    pub ring_scale: [RingScale; 2],
     /// The load cells, at most [`MAX_CELLS`].
     pub cells: Vec<LoadCellSpec>,
     /// Noise and robustness tuning.
@@ -479,6 +540,7 @@ impl EstimatorParams {
             swing_frequency_hz: [cfg.swing.x.frequency_hz, cfg.swing.y.frequency_hz],
             rad_per_step: [cfg.axes.x.drum_rad_per_step(), cfg.axes.y.drum_rad_per_step()],
             steps_per_cycle: [per_cycle(cfg.axes.x.step_mode), per_cycle(cfg.axes.y.step_mode)],
+            ring_scale: [RingScale::of(cfg.axes.x.step_mode), RingScale::of(cfg.axes.y.step_mode)],
             cells,
             tuning: Tuning::default(),
         }
@@ -518,6 +580,7 @@ impl EstimatorParams {
             swing_frequency_hz: p.swing_frequency_hz,
             rad_per_step: [spr(Axis::X), spr(Axis::Y)],
             steps_per_cycle: [per_cycle, per_cycle],
+            ring_scale: [RingScale::of(p.stepper.step_mode); 2],
             cells,
             tuning: Tuning::default(),
         })
@@ -544,6 +607,10 @@ impl EstimatorParams {
             if !(1..=64).contains(&self.steps_per_cycle[a]) {
                 return Err(bad(format!("steps_per_cycle[{a}]"), self.steps_per_cycle[a], "1 to 64"));
             }
+        }
+        for (a, r) in self.ring_scale.iter().enumerate() {
+            check(&format!("ring_scale[{a}].amplitude"), r.amplitude, 0.0, 100.0)?;
+            check(&format!("ring_scale[{a}].time"), r.time, 0.01, 100.0)?;
         }
         if self.cells.len() > MAX_CELLS {
             return Err(bad("cells", format!("{} cells", self.cells.len()), format!("0 to {MAX_CELLS} cells")));
