@@ -14,7 +14,9 @@
 //!   [`recover`] (rewrites an unfinished or damaged file, with its summary, of every intact
 //!   chunk). Chunk and summary CRCs are checked (a module of its own computes them).
 //! - [`fields`]: the flat column layout of any message and its values (export, plot).
-//! - [`signal`]: the SIGINT/SIGTERM flag the binary uses to stop.
+//! - [`signal`]: the SIGINT/SIGTERM flag the binary uses to stop, and [`signal::Parent`], which
+//!   tells whether the supervisor that started the recorder is gone (the stop then waits for the
+//!   HAL to exit: [`StopRequest::WhenHalGone`]).
 //! - [`writer`]: [`LogWriter`], the MCAP side (also used by `cbrc replay`).
 //!
 //! Request-response services (`cmd/*`) cannot be observed by a third party in iceoryx2: the
@@ -38,6 +40,6 @@ pub use reader::{
     for_each_message, read_log, recover, scan_log, Damage, DamageKind, LogEnd, LogSummary, LogVisitor, ReadError,
     RecordedMessage, TopicSummary,
 };
-pub use recorder::{run, RecordError, RecorderConfig, RecorderStats, TopicStats};
+pub use recorder::{run, HalWait, RecordError, RecorderConfig, RecorderStats, StopRequest, TopicStats};
 pub use wire::{decode, encode, DecodeError, Recordable, CDR_HEADER};
 pub use writer::{LogWriter, META_CONFIG, META_START, META_STATS};

@@ -1,6 +1,13 @@
 //! `cbrc-recorder`: records every publish-subscribe topic of a cbrc instance into an MCAP file
 //! until SIGINT or SIGTERM, then finishes the file and prints one summary line to stderr.
 //!
+//! A stop signal from a live parent (the supervisor, which stops the HAL first and the recorder
+//! last, or a shell) finishes the file at once. A stop signal when the parent that started the
+//! recorder is gone ([`Parent`]: a killed `cbrc up`, whose children all got SIGTERM at once
+//! through `PR_SET_PDEATHSIG`) keeps recording until the HAL has exited (no `hal/*` topic has a
+//! publisher) or [`ORPHAN_GRACE`] has passed, so the log holds the HAL's braking; a second
+//! signal ends the recorder at once, as always.
+//!
 //! The output is `--out FILE` (refused if it exists, unless `--overwrite`), or with
 //! `--out-dir DIR` a new file per start, `DIR/<prefix>-YYYYmmdd-HHMMSS.mcap` (UTC; `-2`, `-3`,
 //! ... appended when that name is taken), never replacing one: a service that restarts the
@@ -23,8 +30,8 @@ use std::time::Duration;
 use anyhow::{bail, Result};
 use clap::Parser;
 
-use cbrc_recorder::recorder::{run, RecordError, RecorderConfig};
-use cbrc_recorder::signal::{install_stop_handler, stop_requested};
+use cbrc_recorder::recorder::{run, RecordError, RecorderConfig, StopRequest};
+use cbrc_recorder::signal::{install_stop_handler, stop_requested, Parent};
 
 /// Record a cbrc instance's topics to MCAP (zstd chunks, ros2msg schemas, CDR messages).
 #[derive(Debug, Parser)]
@@ -66,6 +73,13 @@ struct Args {
 /// The largest `--config` file, in bytes: 16 MiB, the cap of `cbrc`'s configuration reader.
 const MAX_CONFIG_BYTES: u64 = 16 * 1024 * 1024;
 
+/// The longest a recorder whose supervisor is gone records on after its stop signal, waiting for
+/// the HAL to exit: 10 s. The HAL brakes the axes to rest within the jerk and acceleration
+/// limits on SIGTERM, a few seconds at most from full speed, then exits; the grace period is
+/// over twice that, and bounded so that a HAL that cannot exit (stopped, hung) does not keep the
+/// recorder, and its unfinished file, for ever.
+const ORPHAN_GRACE: Duration = Duration::from_secs(10);
+
 /// A failure of the machine rather than of the input (exit code 1).
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
@@ -86,6 +100,8 @@ fn exit_code_of(err: &anyhow::Error) -> u8 {
 }
 
 fn main() -> ExitCode {
+    // First: the parent to compare with when a stop comes (see `Parent`).
+    let parent = Parent::at_start();
     let args = match Args::try_parse() {
         Ok(a) => a,
         Err(e) if matches!(e.kind(), clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion) => {
@@ -99,7 +115,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match record(args) {
+    match record(args, parent) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             let msg = err.chain().map(|e| e.to_string()).collect::<Vec<_>>().join(": ");
@@ -175,8 +191,9 @@ fn remove_ready_file(f: &Path) -> Result<()> {
     }
 }
 
-/// Checks every argument, then records until SIGINT or SIGTERM.
-fn record(args: Args) -> Result<()> {
+/// Checks every argument, then records until SIGINT or SIGTERM (with the parent `parent` gone:
+/// until the HAL has exited too, at most [`ORPHAN_GRACE`] longer).
+fn record(args: Args, parent: Parent) -> Result<()> {
     if args.flush_ms == 0 || args.flush_ms > 60_000 {
         bail!("--flush-ms must be 1 to 60000, got {}", args.flush_ms);
     }
@@ -221,7 +238,27 @@ fn record(args: Args) -> Result<()> {
     if let Some(f) = &ready_file {
         remove_ready_file(f)?;
     }
-    let result = run(&config, &stop_requested, &mut || {
+    let announced = std::cell::Cell::new(false);
+    let stop = || {
+        if !stop_requested() {
+            return StopRequest::Run;
+        }
+        match parent.gone() {
+            None => StopRequest::Now,
+            Some(now) => {
+                if !announced.replace(true) {
+                    eprintln!(
+                        "cbrc-recorder: stop signal with the supervisor gone (parent pid {} is now {now}): \
+                         recording until the HAL exits, at most {} s",
+                        parent.pid_at_start(),
+                        ORPHAN_GRACE.as_secs()
+                    );
+                }
+                StopRequest::WhenHalGone { grace: ORPHAN_GRACE }
+            }
+        }
+    };
+    let result = run(&config, &stop, &mut || {
         eprintln!("cbrc-recorder: recording cbrc/{instance}/* to {}", out.display());
         if let Some(f) = &ready_file {
             if let Err(e) = std::fs::write(f, b"") {
@@ -242,6 +279,16 @@ fn record(args: Args) -> Result<()> {
         };
         anyhow::Error::new(e).context(what)
     })?;
+    if let Some(w) = &stats.hal_wait {
+        if w.hal_exited {
+            eprintln!("cbrc-recorder: the HAL exited {:.2} s after the stop signal", w.waited.as_secs_f64());
+        } else {
+            eprintln!(
+                "cbrc-recorder: the HAL still had publishers {:.2} s after the stop signal; finishing the file anyway",
+                w.waited.as_secs_f64()
+            );
+        }
+    }
     eprintln!("{} -> {}", stats.summary_line(), config.out.display());
     if let Some(e) = &stats.first_receive_error {
         eprintln!("cbrc-recorder: first receive error: {e}");

@@ -8,6 +8,12 @@
 //! `sequence = seq` (truncated to the 32 bits of MCAP), and flushes at least every
 //! `flush_every`.
 //!
+//! The caller's stop check ([`StopRequest`]) either lets the loop run, ends it at once, or asks
+//! it to record on until the HAL has exited ([`StopRequest::WhenHalGone`]: no recorded `hal/*`
+//! topic has a publisher left) or a grace period has passed. That is the recorder's stop when
+//! its supervisor was killed and every process got SIGTERM at once: the HAL still brakes, and the
+//! log must hold the braking.
+//!
 //! Losses are counted, never silent: a gap in a publisher's `seq` is a subscriber-buffer
 //! overflow (safe overflow replaced the oldest samples); a full writer channel drops the
 //! sample as "backlog". Both appear in [`RecorderStats`], the summary line and the file's
@@ -23,6 +29,7 @@ use iceoryx2::node::{Node, NodeBuilder};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{ipc, NodeName, SignalHandlingMode, ZeroCopySend};
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use iceoryx2::service::port_factory::PortFactory as _;
 
 use cbrc_shm_schema::{
     topic, CommandRecord, EstimatorState, HalStatus, HalSteps, HalTension, ParamRecord, PlannerStatus, SimTruth,
@@ -46,6 +53,40 @@ pub const WRITER_QUEUE: usize = 1 << 16;
 const POOL_BUFFERS: usize = 4096;
 /// Largest buffer returned to the pool (bigger ones, trajectories, are freed).
 const POOL_MAX_CAPACITY: usize = 4096;
+
+/// The topics whose publishers are the HAL's (`hal/steps`, `hal/tension`, `hal/status`,
+/// `hal/commands`): none left means the HAL has exited.
+pub const HAL_TOPIC_PREFIX: &str = "hal/";
+/// How often, while waiting for the HAL to exit, the publishers are counted (after a cleanup of
+/// the dead nodes, so that a HAL killed with SIGKILL counts as gone): 50 ms, a few polls.
+const HAL_CHECK_EVERY: Duration = Duration::from_millis(50);
+
+/// What the polling loop is asked to do, as the caller's stop check returns it at each poll.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopRequest {
+    /// Keep recording.
+    Run,
+    /// Drain the subscribers once more and finish the file.
+    Now,
+    /// Keep recording until no recorded `hal/*` topic has a publisher (the HAL has exited: its
+    /// last messages are then in the subscribers' buffers and are drained) or `grace` has
+    /// passed since this was first returned, then finish as for [`StopRequest::Now`]. A
+    /// [`StopRequest::Now`] returned later ends the wait.
+    WhenHalGone {
+        /// The longest wait.
+        grace: Duration,
+    },
+}
+
+/// How a [`StopRequest::WhenHalGone`] wait ended.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct HalWait {
+    /// From the first `WhenHalGone` to the end of the recording's polling.
+    pub waited: Duration,
+    /// Whether the HAL's publishers were gone (else the grace period passed, or a
+    /// [`StopRequest::Now`] came first).
+    pub hal_exited: bool,
+}
 
 /// What to record and where.
 #[derive(Debug, Clone)]
@@ -152,6 +193,8 @@ pub struct RecorderStats {
     pub longest_flush_interval: Duration,
     /// The first receive error, if any.
     pub first_receive_error: Option<String>,
+    /// The wait for the HAL to exit, when the stop asked for one ([`StopRequest::WhenHalGone`]).
+    pub hal_wait: Option<HalWait>,
 }
 
 impl RecorderStats {
@@ -210,6 +253,10 @@ impl RecorderStats {
         }
         m.insert("duration_s".into(), format!("{:.3}", self.duration.as_secs_f64()));
         m.insert("longest_flush_interval_ms".into(), format!("{:.1}", self.longest_flush_interval.as_secs_f64() * 1e3));
+        if let Some(w) = &self.hal_wait {
+            m.insert("hal_wait_s".into(), format!("{:.3}", w.waited.as_secs_f64()));
+            m.insert("hal_exited".into(), w.hal_exited.to_string());
+        }
         m
     }
 }
@@ -260,6 +307,8 @@ impl Sink {
 trait Drain {
     /// Receives everything available and passes it to the sink.
     fn drain(&mut self, sink: &mut Sink, stats: &mut TopicStats, first_error: &mut Option<String>);
+    /// The publishers the topic's service has now (those of dead nodes until a cleanup).
+    fn publishers(&self) -> usize;
 }
 
 /// Most publishers whose last `seq` is remembered per topic.
@@ -269,7 +318,7 @@ struct Port<T: Recordable + ZeroCopySend> {
     index: usize,
     // Field order is drop order: the subscriber before its service.
     subscriber: Subscriber<ipc::Service, T, ()>,
-    _service: PortFactory<ipc::Service, T, ()>,
+    service: PortFactory<ipc::Service, T, ()>,
     last_seq: Vec<(iceoryx2::identifiers::UniquePublisherId, u64)>,
 }
 
@@ -288,7 +337,7 @@ impl<T: Recordable + ZeroCopySend> Port<T> {
             .subscriber_builder()
             .create()
             .map_err(|e| RecordError::Ipc(format!("cannot subscribe to {}: {e:?}", spec.topic)))?;
-        Ok(Box::new(Self { index, subscriber, _service: service, last_seq: Vec::new() }))
+        Ok(Box::new(Self { index, subscriber, service, last_seq: Vec::new() }))
     }
 
     fn track(&mut self, publisher: iceoryx2::identifiers::UniquePublisherId, seq: u64, stats: &mut TopicStats) {
@@ -336,6 +385,10 @@ impl<T: Recordable + ZeroCopySend> Drain for Port<T> {
                 }
             }
         }
+    }
+
+    fn publishers(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
     }
 }
 
@@ -411,16 +464,16 @@ fn writer_loop(
     }
 }
 
-/// Records instance `config.instance` into `config.out` until `stop()` returns true, then
-/// drains the subscribers once more, finishes the file (summary and index) and returns the
-/// counters.
+/// Records instance `config.instance` into `config.out` until `stop()` asks it to end (see
+/// [`StopRequest`]), then drains the subscribers once more, finishes the file (summary and
+/// index) and returns the counters.
 ///
 /// Runs iceoryx2 on the calling thread; creates the node with
 /// `SignalHandlingMode::Disabled` (the caller handles signals, see [`crate::signal`]).
 /// `ready` is called once every subscriber exists.
 pub fn run(
     config: &RecorderConfig,
-    stop: &dyn Fn() -> bool,
+    stop: &dyn Fn() -> StopRequest,
     ready: &mut dyn FnMut(),
 ) -> Result<RecorderStats, RecordError> {
     cbrc_shm_schema::check_instance(&config.instance).map_err(|e| RecordError::Config(e.to_string()))?;
@@ -476,9 +529,45 @@ pub fn run(
     };
     let mut ports = ports;
     let mut sink = Sink { tx, pool: pool_rx, writer_gone: false };
+    let hal_ports: Vec<usize> =
+        specs.iter().enumerate().filter(|(_, s)| s.topic.starts_with(HAL_TOPIC_PREFIX)).map(|(i, _)| i).collect();
+    // While waiting for the HAL: when the wait began and its deadline; when the publishers were
+    // last counted.
+    let mut waiting: Option<(Instant, Instant)> = None;
+    let mut last_check: Option<Instant> = None;
     ready();
     loop {
-        let stopping = stop();
+        // Decided before the drain: a HAL whose publishers are gone now sent its last message
+        // before, and that message is in a buffer the drain below empties.
+        let stopping = match stop() {
+            StopRequest::Run => false,
+            StopRequest::Now => true,
+            StopRequest::WhenHalGone { grace } => {
+                let now = Instant::now();
+                let (since, until) = *waiting.get_or_insert((now, now + grace));
+                if now >= until {
+                    stats.hal_wait = Some(HalWait { waited: now - since, hal_exited: false });
+                    true
+                } else if last_check.is_none_or(|t| now - t >= HAL_CHECK_EVERY) {
+                    last_check = Some(now);
+                    // A HAL killed with SIGKILL leaves its ports until someone cleans up.
+                    let _ = node.try_cleanup_dead_nodes();
+                    let gone = hal_ports.iter().filter_map(|&i| ports.get(i)).all(|p| p.publishers() == 0);
+                    if gone {
+                        stats.hal_wait = Some(HalWait { waited: now - since, hal_exited: true });
+                    }
+                    gone
+                } else {
+                    false
+                }
+            }
+        };
+        if stopping && stats.hal_wait.is_none() {
+            if let Some((since, _)) = waiting {
+                // A stop at once cut the wait short.
+                stats.hal_wait = Some(HalWait { waited: since.elapsed(), hal_exited: false });
+            }
+        }
         for (port, topic_stats) in ports.iter_mut().zip(stats.topics.iter_mut()) {
             port.drain(&mut sink, topic_stats, &mut stats.first_receive_error);
         }

@@ -1,5 +1,7 @@
 //! The stop request of the recorder process: SIGINT and SIGTERM set a flag that the polling
 //! loop reads; a second signal exits at once (the file stays recoverable up to its last flush).
+//! [`Parent`] tells whether the process that started the recorder (the supervisor, `cbrc up`)
+//! is gone, which decides how a stop ends (see `cbrc-recorder`'s `main`).
 //!
 //! The recorder installs its own handler and creates its iceoryx2 node with
 //! `SignalHandlingMode::Disabled`, because iceoryx2 0.10 installs its handler lazily, on the
@@ -38,4 +40,58 @@ pub fn install_stop_handler() -> std::io::Result<&'static AtomicBool> {
 /// Whether a stop was requested.
 pub fn stop_requested() -> bool {
     STOP.load(Ordering::SeqCst)
+}
+
+/// The parent process the recorder had when it started, to tell later whether it is gone.
+///
+/// The test is "`getppid()` differs from its value at start": when a parent dies, the kernel
+/// reparents its children to the nearest child subreaper (systemd's user manager, a container's
+/// init, a test harness) or to init, before it sends them their `PR_SET_PDEATHSIG` signal, so
+/// by the time the recorder handles that signal `getppid()` has changed. Testing for 1 would
+/// miss every subreaper; comparing with the pid at start needs no knowledge of who adopts us,
+/// and the new parent is a live ancestor, never a process that reused the old parent's pid. A
+/// recorder whose parent died before [`Parent::at_start`] ran takes its adopter for its parent
+/// and stops as if signalled by it (at once).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Parent {
+    at_start: libc::pid_t,
+}
+
+impl Parent {
+    /// The parent now, as the one to compare with later (call it first thing in `main`).
+    pub fn at_start() -> Parent {
+        Parent { at_start: current_parent() }
+    }
+
+    /// The parent's pid at start.
+    pub fn pid_at_start(&self) -> libc::pid_t {
+        self.at_start
+    }
+
+    /// Whether the parent at start is gone: the recorder has another parent now (the new
+    /// parent's pid when it has, else `None`).
+    pub fn gone(&self) -> Option<libc::pid_t> {
+        let now = current_parent();
+        (now != self.at_start).then_some(now)
+    }
+}
+
+fn current_parent() -> libc::pid_t {
+    // SAFETY: getppid has no preconditions and cannot fail.
+    unsafe { libc::getppid() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_live_parent_is_not_gone() {
+        let p = Parent::at_start();
+        assert_eq!(p.gone(), None);
+        // SAFETY: getppid cannot fail.
+        assert_eq!(p.pid_at_start(), unsafe { libc::getppid() });
+        let other = Parent { at_start: p.pid_at_start() + 1 };
+        assert_eq!(other.gone(), Some(p.pid_at_start()));
+    }
 }
