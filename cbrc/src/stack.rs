@@ -14,6 +14,13 @@
 //! recorder's sign that it subscribed) and `cbrc-<instance>.planner.json` (the planner's live
 //! parameters and last plan id, which a restarted planner resumes). `cbrc up` removes stale
 //! ones at a fresh start and all of them at its end; `cbrc down` after a killed supervisor.
+//!
+//! A killed supervisor's children get SIGTERM at once (`PR_SET_PDEATHSIG`): the HAL brakes and
+//! exits, the recorder records on until the HAL has exited (see `cbrc-recorder`). Until they
+//! have, they still run on the instance's services: a new `cbrc up` waits for the ones its state
+//! file names ([`ORPHAN_EXIT_WAIT`]; a pid is theirs only if `/proc` shows the same binary and
+//! instance, see [`orphan_of`]) and refuses while one is left; `cbrc down` stops them in the
+//! supervisor's order (SIGTERM, a HAL killed only after [`ORPHAN_HAL_KILL_AFTER`]).
 
 use anyhow::{anyhow, bail, Context, Result};
 use cbrc_shm_schema::{
@@ -61,7 +68,8 @@ pub struct StateFile {
     pub supervisor_pid: u32,
     /// Instance.
     pub instance: String,
-    /// Children: name and pid.
+    /// Children: name and pid (a new `cbrc up` and `cbrc down` look for them when this
+    /// supervisor has died).
     pub processes: Vec<ProcEntry>,
     /// Recording file, if any.
     pub record: Option<String>,
@@ -70,9 +78,9 @@ pub struct StateFile {
 /// One supervised process.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ProcEntry {
-    /// Binary name.
+    /// Binary name (the file name of its executable, e.g. `cbrc-hal`).
     pub name: String,
-    /// Current pid.
+    /// Current pid; 0 while the process is down (waiting for its restart).
     pub pid: u32,
     /// Restarts so far.
     pub restarts: u32,
@@ -159,9 +167,11 @@ fn remove_run_files(instance: &str) {
     }
 }
 
+/// Whether process `pid` exists (0, the pid of a process waiting for its restart, never does:
+/// `kill(0, 0)` would ask about the caller's process group).
 fn alive(pid: u32) -> bool {
     // SAFETY: signal 0 only checks for the process's existence.
-    unsafe { libc::kill(pid as libc::pid_t, 0) == 0 }
+    pid != 0 && unsafe { libc::kill(pid as libc::pid_t, 0) == 0 }
 }
 
 /// The state of an instance whose supervisor is gone (a state file left by a killed `cbrc
@@ -170,6 +180,187 @@ fn dead_supervisor(instance: &str) -> Option<StateFile> {
     let text = std::fs::read_to_string(state_path(instance)).ok()?;
     let st: StateFile = serde_json::from_str(&text).ok()?;
     (!alive(st.supervisor_pid)).then_some(st)
+}
+
+/// How long a new `cbrc up` waits for the processes of a killed supervisor to exit before it
+/// refuses: 15 s. They got SIGTERM when the supervisor died: the HAL brakes to rest (a few
+/// seconds at most) and exits, the recorder then finishes its file (it waits for the HAL at
+/// most its own 10 s grace period, `cbrc-recorder`'s `ORPHAN_GRACE`), the others exit at once.
+pub const ORPHAN_EXIT_WAIT: Duration = Duration::from_secs(15);
+
+/// How long `cbrc down` waits for an orphaned HAL to stop after its SIGTERM before it kills it
+/// (SIGKILL): 30 s, ten times the longest braking, so that a HAL still bringing the axes to
+/// rest is never killed mid-brake; only one that cannot stop (hung) is.
+pub const ORPHAN_HAL_KILL_AFTER: Duration = Duration::from_secs(30);
+
+/// How long `cbrc down` waits for an orphaned estimator, planner or emulator after its SIGTERM,
+/// and for an orphaned recorder after the HAL is gone, before it kills it: 15 s, as the
+/// supervisor's own shutdown.
+const ORPHAN_KILL_AFTER: Duration = Duration::from_secs(15);
+
+/// The one-letter state of process `pid` (`/proc/<pid>/stat`: `R`, `S`, `T`, `Z`, ...).
+fn proc_state(pid: u32) -> Option<char> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // "pid (comm) S ...": the comm may hold spaces and parentheses; the state follows the last ')'.
+    stat.rsplit_once(')').and_then(|(_, rest)| rest.trim_start().chars().next())
+}
+
+/// Whether process `pid` is still `entry` of `instance` as a dead supervisor's state file
+/// recorded it: alive and not a zombie, its executable's file name `entry.name`
+/// (`/proc/<pid>/exe`, whose " (deleted)" suffix a rebuilt binary gets is dropped; where the
+/// link cannot be read, `/proc/<pid>/comm`, which holds the first 15 bytes of the name), and
+/// `--instance <instance>` in its command line (every supervised process gets it). So a pid the
+/// kernel has given to another process since, another instance's process among them, is not
+/// taken for the orphan.
+fn orphan_of(entry: &ProcEntry, instance: &str) -> bool {
+    if entry.pid == 0 || !alive(entry.pid) || matches!(proc_state(entry.pid), None | Some('Z') | Some('X')) {
+        return false;
+    }
+    let pid = entry.pid;
+    let same_binary = match std::fs::read_link(format!("/proc/{pid}/exe")) {
+        Ok(exe) => {
+            let name = exe.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            name.strip_suffix(" (deleted)").unwrap_or(&name) == entry.name
+        }
+        Err(_) => std::fs::read_to_string(format!("/proc/{pid}/comm")).is_ok_and(|comm| {
+            let comm = comm.trim_end_matches('\n');
+            !comm.is_empty() && entry.name.as_bytes().starts_with(comm.as_bytes())
+        }),
+    };
+    if !same_binary {
+        return false;
+    }
+    let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+    let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+    args.windows(2).any(|w| w[0] == b"--instance" && w[1] == instance.as_bytes())
+}
+
+/// The processes of a dead supervisor's state file `st` that still run (see [`orphan_of`]).
+fn orphans(st: &StateFile) -> Vec<ProcEntry> {
+    st.processes.iter().filter(|p| orphan_of(p, &st.instance)).cloned().collect()
+}
+
+/// "cbrc-hal (pid 123), cbrc-recorder (pid 124)".
+fn named_pids(procs: &[ProcEntry]) -> String {
+    procs.iter().map(|p| format!("{} (pid {})", p.name, p.pid)).collect::<Vec<_>>().join(", ")
+}
+
+/// Before a new `cbrc up` of `instance` starts anything: waits up to [`ORPHAN_EXIT_WAIT`] for the
+/// processes a killed supervisor left (its state file `st`) to exit, and refuses, naming them,
+/// if any is left: a second HAL would drive the same services as the one still running.
+fn wait_for_orphans(instance: &str, st: &StateFile) -> Result<()> {
+    let mut left = orphans(st);
+    if left.is_empty() {
+        return Ok(());
+    }
+    eprintln!(
+        "cbrc up: instance {instance}: the supervisor (pid {}) was killed and its processes got SIGTERM; \
+         waiting up to {} s for {} to exit",
+        st.supervisor_pid,
+        ORPHAN_EXIT_WAIT.as_secs(),
+        named_pids(&left)
+    );
+    let t0 = Instant::now();
+    while !left.is_empty() && t0.elapsed() < ORPHAN_EXIT_WAIT {
+        std::thread::sleep(Duration::from_millis(50));
+        left = orphans(st);
+    }
+    if left.is_empty() {
+        return Ok(());
+    }
+    bail!(
+        "instance {instance}: {} of the killed supervisor (pid {}) still {} {} s after its SIGTERM; \
+         a new stack would run beside it on the same services. `cbrc down --instance {instance}` stops it \
+         (SIGTERM; a HAL is killed only if it has not stopped after {} s), then start again",
+        named_pids(&left),
+        st.supervisor_pid,
+        if left.len() == 1 { "runs" } else { "run" },
+        ORPHAN_EXIT_WAIT.as_secs(),
+        ORPHAN_HAL_KILL_AFTER.as_secs()
+    )
+}
+
+/// What `cbrc down` did to one process a killed supervisor left.
+#[derive(Debug, Clone, Serialize)]
+struct OrphanStop {
+    /// Binary name.
+    name: String,
+    /// Its pid.
+    pid: u32,
+    /// `stopped` (it exited), `killed` (SIGKILL after its timeout), `left` (still there).
+    outcome: &'static str,
+    /// From `cbrc down`'s first signal to it to its end, in s (to the give-up when `left`).
+    after_s: f64,
+}
+
+/// Waits up to `timeout` for `entry`'s process to be gone; true when it is.
+fn orphan_gone_within(entry: &ProcEntry, instance: &str, timeout: Duration) -> bool {
+    let t0 = Instant::now();
+    while orphan_of(entry, instance) {
+        if t0.elapsed() >= timeout {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    true
+}
+
+fn signal_pid(pid: u32, sig: libc::c_int) {
+    // SAFETY: signalling a pid `orphan_of` has just identified as a process of this instance.
+    unsafe { libc::kill(pid as libc::pid_t, sig) };
+}
+
+/// `cbrc down` after a killed supervisor: stops what its state file `st` names and still runs,
+/// in the supervisor's order (HAL, estimator and planner, emulator, recorder last). Each gets
+/// SIGTERM and SIGCONT (a stopped process could not act on the SIGTERM; it already got one when
+/// the supervisor died, and a second is harmless to all but the recorder), and SIGKILL only if
+/// it has not stopped in time: a HAL after [`ORPHAN_HAL_KILL_AFTER`], the others after
+/// [`ORPHAN_KILL_AFTER`]. The recorder is not sent a second SIGTERM (which ends it at once,
+/// unfinished): it finishes its file once the HAL is gone, so it gets SIGCONT, and SIGTERM only
+/// if it has not ended [`ORPHAN_KILL_AFTER`] later.
+fn stop_orphans(st: &StateFile) -> Vec<OrphanStop> {
+    let order: [&[&str]; 4] =
+        [&["cbrc-hal"], &["cbrc-estimator", "cbrc-planner"], &["cbrc-mcu-emu"], &["cbrc-recorder"]];
+    let left = orphans(st);
+    let mut done = Vec::new();
+    for group in order {
+        let procs: Vec<&ProcEntry> = left.iter().filter(|p| group.contains(&p.name.as_str())).collect();
+        let t0 = Instant::now();
+        for p in &procs {
+            if p.name != "cbrc-recorder" {
+                signal_pid(p.pid, libc::SIGTERM);
+            }
+            signal_pid(p.pid, libc::SIGCONT);
+        }
+        for p in procs {
+            let timeout = if p.name == "cbrc-hal" { ORPHAN_HAL_KILL_AFTER } else { ORPHAN_KILL_AFTER };
+            let mut outcome = "stopped";
+            if !orphan_gone_within(p, &st.instance, timeout) {
+                if p.name == "cbrc-recorder" {
+                    signal_pid(p.pid, libc::SIGTERM);
+                    if orphan_gone_within(p, &st.instance, Duration::from_secs(5)) {
+                        done.push(OrphanStop {
+                            name: p.name.clone(),
+                            pid: p.pid,
+                            outcome,
+                            after_s: t0.elapsed().as_secs_f64(),
+                        });
+                        continue;
+                    }
+                }
+                eprintln!(
+                    "cbrc down: {} (pid {}) did not stop {:.0} s after SIGTERM; killing it (SIGKILL)",
+                    p.name,
+                    p.pid,
+                    t0.elapsed().as_secs_f64()
+                );
+                signal_pid(p.pid, libc::SIGKILL);
+                outcome = if orphan_gone_within(p, &st.instance, Duration::from_secs(2)) { "killed" } else { "left" };
+            }
+            done.push(OrphanStop { name: p.name.clone(), pid: p.pid, outcome, after_s: t0.elapsed().as_secs_f64() });
+        }
+    }
+    done
 }
 
 /// The running stack of an instance, or an input error saying none runs.
@@ -473,6 +664,11 @@ pub fn up(a: &UpArgs) -> Result<()> {
         bail!("a stack is already running for instance {instance} (supervisor pid {})", st.supervisor_pid);
     }
     let _lock = InstanceLock::take(&instance)?;
+    // Held now: no other `cbrc up` of this instance runs or starts. A killed one's processes
+    // may still (the HAL braking, or one that cannot exit): none may run beside the new ones.
+    if let Some(st) = dead_supervisor(&instance) {
+        wait_for_orphans(&instance, &st)?;
+    }
     let terminating = cbrc_ipc::install_termination_flag();
     let node = cbrc_ipc::node("cbrc-supervisor")?;
     cbrc_ipc::cleanup_dead_nodes(&node);
@@ -487,8 +683,12 @@ pub fn up(a: &UpArgs) -> Result<()> {
     // A fresh start: what an earlier run left (a killed supervisor) is stale; the planner
     // starts from the configuration's parameters.
     remove_run_files(&instance);
-    for p in &mut procs {
-        p.spawn(a.quiet)?;
+    for i in 0..procs.len() {
+        procs[i].spawn(a.quiet)?;
+        // Written as each process starts: a supervisor killed while starting the others leaves
+        // the pids of those already running for the next `cbrc up` and `cbrc down`.
+        write_state(&path, &instance, &procs, emu.as_ref(), a.record.as_deref());
+        let p = &mut procs[i];
         if p.name == "cbrc-recorder" {
             // The log must hold every message from the first one: the others start only once
             // the recorder subscribes to every topic (a late subscriber gets one sample of
@@ -629,29 +829,52 @@ fn shutdown(procs: &mut [Supervised]) {
 pub fn down(a: &InstanceArgs, json_out: bool) -> Result<()> {
     let instance = cbrc_ipc::instance(a.instance.as_deref())?;
     if let Some(st) = dead_supervisor(&instance) {
-        // Killed (SIGKILL): its processes stopped with it (PR_SET_PDEATHSIG); what is left is
-        // its state file, which `down` clears rather than asking the user to.
+        // Killed (SIGKILL): its processes got SIGTERM (PR_SET_PDEATHSIG) and end on their own,
+        // unless one cannot (a HAL still braking is waited for): stopped here in order. Then its
+        // state file is cleared rather than left for the user to remove.
+        let stops = stop_orphans(&st);
         let path = state_path(&instance);
         let _ = std::fs::remove_file(&path);
         remove_run_files(&instance);
         // Its lock file too, unless a new `cbrc up` holds it already: taken and released, it is
         // removed while locked, as a supervisor removes it at its end.
         drop(InstanceLock::take(&instance));
-        let still: Vec<String> =
-            st.processes.iter().filter(|p| alive(p.pid)).map(|p| format!("{} (pid {})", p.name, p.pid)).collect();
+        let still: Vec<String> = st
+            .processes
+            .iter()
+            .filter(|p| orphan_of(p, &instance))
+            .map(|p| format!("{} (pid {})", p.name, p.pid))
+            .collect();
         let left = cbrc_ipc::services_of(&instance);
         if json_out {
             println!(
                 "{}",
-                json!({ "instance": instance, "stopped": true, "supervisor_had_died": true, "processes_left": still, "services_left": left })
+                json!({ "instance": instance, "stopped": still.is_empty(), "supervisor_had_died": true,
+                        "orphans": stops, "processes_left": still, "services_left": left })
             );
         } else {
+            let what: Vec<String> = stops
+                .iter()
+                .map(|o| match o.outcome {
+                    "stopped" => format!("stopped {} (pid {}) in {:.1} s", o.name, o.pid, o.after_s),
+                    "killed" => format!("killed {} (pid {}) after {:.0} s without stopping", o.name, o.pid, o.after_s),
+                    _ => format!("could not stop {} (pid {})", o.name, o.pid),
+                })
+                .collect();
             println!(
-                "instance {instance}: its supervisor (pid {}) had died; removed {}{}",
+                "instance {instance}: its supervisor (pid {}) had died; {}removed {}{}",
                 st.supervisor_pid,
+                if what.is_empty() { String::new() } else { format!("{}; ", what.join(", ")) },
                 path.display(),
                 if still.is_empty() { String::new() } else { format!("; still running: {}", still.join(", ")) }
             );
+        }
+        if !still.is_empty() {
+            return Err(crate::SystemError(format!(
+                "instance {instance}: {} still running after SIGKILL",
+                still.join(", ")
+            ))
+            .into());
         }
         return Ok(());
     }
@@ -1078,5 +1301,49 @@ pub fn param(cmd: &ParamCommand) -> Result<()> {
             }
             Ok(())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A process is taken for a dead supervisor's child only with that binary and that instance
+    /// in `/proc`: not a pid 0, not another binary or instance, not once it has exited.
+    #[test]
+    fn an_orphan_is_the_binary_and_instance_the_state_file_names() {
+        let mut child = std::process::Command::new("sh")
+            .args(["-c", "sleep 30", "--instance", "orphantest"])
+            .spawn()
+            .expect("start sh");
+        let pid = child.id();
+        let exe = std::fs::read_link(format!("/proc/{pid}/exe")).unwrap();
+        let name = exe.file_name().unwrap().to_string_lossy().into_owned();
+        let entry = |name: &str, pid: u32| ProcEntry { name: name.to_string(), pid, restarts: 0 };
+        assert!(orphan_of(&entry(&name, pid), "orphantest"));
+        assert!(!orphan_of(&entry(&name, pid), "other"), "another instance");
+        assert!(!orphan_of(&entry("cbrc-hal", pid), "orphantest"), "another binary");
+        assert!(!orphan_of(&entry(&name, 0), "orphantest"), "pid 0");
+        assert_eq!(proc_state(pid).map(|c| c != 'Z'), Some(true));
+        let _ = child.kill();
+        let _ = child.wait();
+        assert!(!orphan_of(&entry(&name, pid), "orphantest"), "exited");
+        let st = StateFile {
+            supervisor_pid: 1,
+            instance: "orphantest".into(),
+            processes: vec![entry(&name, pid)],
+            record: None,
+        };
+        assert!(orphans(&st).is_empty());
+    }
+
+    /// The state file's format is that of earlier runs (the children's pids were in it already):
+    /// a file an earlier `cbrc up` left parses, for the checks after a killed supervisor.
+    #[test]
+    fn an_older_state_file_parses() {
+        let text = r#"{"supervisor_pid": 12, "instance": "crane0",
+            "processes": [{"name": "cbrc-hal", "pid": 13, "restarts": 0}], "record": null}"#;
+        let st: StateFile = serde_json::from_str(text).unwrap();
+        assert_eq!((st.processes[0].name.as_str(), st.processes[0].pid), ("cbrc-hal", 13));
     }
 }

@@ -553,8 +553,10 @@ fn a_terminated_demo_leaves_no_stack_behind() {
         assert!(t0.elapsed() < Duration::from_secs(30), "the demo's stack {instance} still runs");
         std::thread::sleep(Duration::from_millis(100));
     }
-    let left = std::process::Command::new("pgrep").args(["-f", &format!("--instance {instance}")]).output().unwrap();
-    assert!(left.stdout.is_empty(), "processes left: {}", String::from_utf8_lossy(&left.stdout));
+    // (This asked `pgrep -f "--instance X"`, which took the pattern for an option and matched
+    // nothing, whatever ran.)
+    let left = processes_of(&instance);
+    assert!(left.is_empty(), "processes left: {left}");
 }
 
 /// Tester's finding (2026-12-24): with `--backend serial-emu` the supervisor did not watch the
@@ -854,4 +856,297 @@ fn kill_hal_and_wait_unverified(stack: &Stack, obs: &Observer, timeout: Duration
     }
     assert_eq!(after, Some(before), "the restarted HAL counts from where the previous one was");
     before
+}
+
+/// Pids a test must not leave running, panic or not: on drop each one that is still a process
+/// of the test's instance (its command line names the instance, so a recycled pid is spared) is
+/// resumed (SIGCONT, it may have been stopped) and killed (SIGKILL).
+struct PidGuard {
+    instance: String,
+    pids: Vec<i32>,
+}
+
+impl PidGuard {
+    fn of_stack(instance: &str, status: &serde_json::Value) -> PidGuard {
+        let mut pids: Vec<i32> =
+            status["processes"].as_array().unwrap().iter().map(|p| p["pid"].as_u64().unwrap() as i32).collect();
+        pids.push(status["supervisor_pid"].as_u64().unwrap() as i32);
+        PidGuard { instance: instance.to_string(), pids }
+    }
+}
+
+/// The one-letter state of `pid` (`/proc/<pid>/stat`: `R`, `S`, `T` stopped, `Z` zombie, ...).
+fn proc_state(pid: i32) -> Option<char> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    stat.rsplit_once(')').and_then(|(_, r)| r.trim_start().chars().next())
+}
+
+/// Whether `pid` runs (a zombie does not) with `instance` in its command line.
+fn runs_for(pid: i32, instance: &str) -> bool {
+    if matches!(proc_state(pid), None | Some('Z') | Some('X')) {
+        return false;
+    }
+    let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+    String::from_utf8_lossy(&cmdline).contains(instance)
+}
+
+impl Drop for PidGuard {
+    fn drop(&mut self) {
+        for &pid in &self.pids {
+            if runs_for(pid, &self.instance) {
+                // SAFETY: signalling a process of this test's instance.
+                unsafe {
+                    libc::kill(pid, libc::SIGCONT);
+                    libc::kill(pid, libc::SIGKILL);
+                }
+            }
+        }
+    }
+}
+
+/// The running processes (not zombies) whose arguments hold `--instance <instance>`, one line
+/// each: pid and command line.
+fn processes_of(instance: &str) -> String {
+    let mut lines = String::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Some(pid) = entry.file_name().to_str().and_then(|n| n.parse::<i32>().ok()) else { continue };
+        let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+        if args.windows(2).any(|w| w[0] == b"--instance" && w[1] == instance.as_bytes()) && runs_for(pid, instance) {
+            lines.push_str(&format!("{pid} {}\n", String::from_utf8_lossy(&cmdline).replace('\0', " ")));
+        }
+    }
+    lines
+}
+
+/// Tester's finding (2026-12-24): `cbrc up` killed (SIGKILL) during a move, every process got
+/// SIGTERM at once (`PR_SET_PDEATHSIG`) and the recorder finished its file at once, while the
+/// HAL was still braking: the log lost the braking. The recorder, its supervisor gone, now
+/// records until the HAL has exited: the log ends where the HAL did (its last `hal/steps` and
+/// `hal/status` are the last this test received live), at rest, the file complete, and nothing of
+/// the instance is left running.
+#[test]
+fn a_killed_supervisor_s_log_holds_the_hal_s_braking_to_its_exit() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("killed.mcap");
+    let err_file = dir.path().join("up.err");
+    let mut stack = Stack::start_logged("ks", &["--record", log.to_str().unwrap()], &err_file);
+    let status = json(&stack.args(&["status", "--json"]));
+    let _guard = PidGuard::of_stack(&stack.instance, &status);
+    let pid = |name: &str| {
+        status["processes"].as_array().unwrap().iter().find(|p| p["name"] == name).unwrap()["pid"].as_u64().unwrap()
+            as i32
+    };
+    let (hal, recorder) = (pid("cbrc-hal"), pid("cbrc-recorder"));
+    let obs = Observer::new(&stack.instance);
+    json(&stack.args(&["reset", "--json"]));
+    let out = cbrc(&stack.args(&["move", "--x", "0.15", "--y", "0.1"]));
+    assert!(out.status.success(), "{out:?}");
+    // Moving (the planner's plan taken), then the supervisor is killed.
+    let t0 = Instant::now();
+    let mut last_status: Option<HalStatus> = None;
+    let mut last_steps: Option<HalSteps> = None;
+    loop {
+        while let Ok(Some(s)) = obs.status.receive() {
+            last_status = Some(*s);
+        }
+        if last_status.is_some_and(|s| s.state == HalState::Moving as u64) {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "the HAL did not start moving: {last_status:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(400));
+    let supervisor = status["supervisor_pid"].as_u64().unwrap() as i32;
+    // SAFETY: killing the supervisor this test started.
+    unsafe { libc::kill(supervisor, libc::SIGKILL) };
+    let killed = Instant::now();
+    stack.reap_supervisor();
+    // Everything the HAL sends until it exits, as this process receives it.
+    let mut states = Vec::new();
+    while runs_for(hal, &stack.instance) {
+        while let Ok(Some(s)) = obs.status.receive() {
+            if states.last() != Some(&s.state) {
+                states.push(s.state);
+            }
+            last_status = Some(*s);
+        }
+        while let Ok(Some(s)) = obs.steps.receive() {
+            last_steps = Some(*s);
+        }
+        assert!(killed.elapsed() < Duration::from_secs(20), "the HAL still runs 20 s after its supervisor was killed");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let hal_gone = killed.elapsed();
+    while let Ok(Some(s)) = obs.status.receive() {
+        last_status = Some(*s);
+    }
+    while let Ok(Some(s)) = obs.steps.receive() {
+        last_steps = Some(*s);
+    }
+    while runs_for(recorder, &stack.instance) {
+        assert!(
+            killed.elapsed() < Duration::from_secs(20),
+            "the recorder still runs 20 s after its supervisor was killed"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let recorder_gone = killed.elapsed();
+    eprintln!(
+        "after the kill: the HAL exited in {:.3} s (states {states:?}), the recorder in {:.3} s",
+        hal_gone.as_secs_f64(),
+        recorder_gone.as_secs_f64()
+    );
+    drop(obs);
+    let (last_status, last_steps) = (last_status.unwrap(), last_steps.unwrap());
+    assert_eq!(last_status.state, HalState::Idle as u64, "the HAL exited at rest: states seen {states:?}");
+    // Nothing of the instance runs any more.
+    let t0 = Instant::now();
+    while !processes_of(&stack.instance).is_empty() {
+        assert!(t0.elapsed() < Duration::from_secs(10), "left running: {}", processes_of(&stack.instance));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // The log is complete and ends where the HAL did: at rest, with the last message it sent.
+    let info = json(&["log", "info", log.to_str().unwrap(), "--json"]);
+    assert_eq!(info["complete"], true, "{info}");
+    let (mut log_status, mut log_steps): (Vec<HalStatus>, Option<HalSteps>) = (Vec::new(), None);
+    cbrc_recorder::for_each_message(&log, |m| {
+        if m.topic.ends_with("/hal/status") {
+            log_status.push(cbrc_recorder::decode(m.data).map_err(|e| e.to_string())?);
+        } else if m.topic.ends_with("/hal/steps") {
+            let s: HalSteps = cbrc_recorder::decode(m.data).map_err(|e| e.to_string())?;
+            if log_steps.is_none_or(|l| s.t_ns > l.t_ns) {
+                log_steps = Some(s);
+            }
+        }
+        Ok(())
+    })
+    .unwrap();
+    let log_last = log_status.iter().max_by_key(|s| s.t_ns).unwrap();
+    assert_eq!(log_last.state, HalState::Idle as u64, "last hal/status in the log: {log_last:?}");
+    assert!(log_status.iter().any(|s| s.state == HalState::Stopping as u64), "no braking in the log");
+    assert!(
+        log_last.t_ns + 300_000_000 >= last_status.t_ns,
+        "the log's last hal/status is {:.3} s before the HAL's last",
+        (last_status.t_ns - log_last.t_ns) as f64 * 1e-9
+    );
+    let log_steps = log_steps.unwrap();
+    assert!(
+        log_steps.t_ns + 300_000_000 >= last_steps.t_ns,
+        "the log's last hal/steps is {:.3} s before the HAL's last",
+        (last_steps.t_ns - log_steps.t_ns) as f64 * 1e-9
+    );
+    let err = std::fs::read_to_string(&err_file).unwrap();
+    assert!(err.contains("recording until the HAL exits"), "{err}");
+    let waited: f64 = err
+        .lines()
+        .find_map(|l| l.strip_prefix("cbrc-recorder: the HAL exited ")?.split(' ').next()?.parse().ok())
+        .unwrap_or_else(|| panic!("the recorder did not see the HAL exit: {err}"));
+    eprintln!("the recorder waited {waited:.2} s for the HAL");
+    let v = json(&stack.args(&["down", "--json"]));
+    assert_eq!(v["supervisor_had_died"], true, "{v}");
+    assert_eq!(v["orphans"].as_array().map(Vec::len), Some(0), "{v}");
+}
+
+/// Tester's finding (2026-12-24): after `cbrc up` was killed, a new `cbrc up` of the instance
+/// started while a process of the killed one still ran (the HAL braking, or one that cannot
+/// exit): two HALs on the same services. The new one now waits for them and, with one left (a
+/// HAL stopped with SIGSTOP here, so that it cannot exit), refuses, naming it and its pid; `cbrc
+/// down` then stops it (SIGTERM and SIGCONT, it brakes and exits), and nothing is left.
+#[test]
+fn a_new_up_refuses_while_a_killed_supervisor_s_hal_runs_and_down_stops_it() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut stack = Stack::start("ko");
+    let status = json(&stack.args(&["status", "--json"]));
+    let _guard = PidGuard::of_stack(&stack.instance, &status);
+    let hal = stack.pid_of("cbrc-hal") as i32;
+    let others: Vec<i32> = status["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["name"] != "cbrc-hal")
+        .map(|p| p["pid"].as_u64().unwrap() as i32)
+        .collect();
+    // The supervisor is killed during a move and the HAL stopped (SIGSTOP) while it brakes. In
+    // that order, after the supervisor is reaped: a group with a stopped process that becomes
+    // orphaned (the supervisor's death) gets SIGHUP and SIGCONT from the kernel, and SIGHUP
+    // would end the HAL at once.
+    let obs = Observer::new(&stack.instance);
+    json(&stack.args(&["reset", "--json"]));
+    let out = cbrc(&stack.args(&["move", "--x", "0.15", "--y", "0.1"]));
+    assert!(out.status.success(), "{out:?}");
+    let t0 = Instant::now();
+    loop {
+        let moving = std::iter::from_fn(|| obs.status.receive().ok().flatten().map(|s| s.state))
+            .any(|s| s == HalState::Moving as u64);
+        if moving {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "the HAL did not start moving");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    drop(obs);
+    std::thread::sleep(Duration::from_millis(300));
+    // SAFETY: killing the supervisor this test started, then stopping its HAL.
+    unsafe { libc::kill(status["supervisor_pid"].as_u64().unwrap() as i32, libc::SIGKILL) };
+    stack.reap_supervisor();
+    // SAFETY: as above.
+    unsafe { libc::kill(hal, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(50));
+    assert_eq!(proc_state(hal), Some('T'), "the HAL (pid {hal}) had exited before it was stopped");
+    let t0 = Instant::now();
+    while others.iter().any(|&p| runs_for(p, &stack.instance)) {
+        assert!(t0.elapsed() < Duration::from_secs(10), "the estimator or planner outlived the supervisor");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // A new `cbrc up` waits, then refuses (stopped here if it does not).
+    let dir = tempfile::tempdir().unwrap();
+    let err_file = dir.path().join("up2.err");
+    let mut up = std::process::Command::new(env!("CARGO_BIN_EXE_cbrc"))
+        .args(["up", "--quiet", "--instance", &stack.instance])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::create(&err_file).unwrap())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let code = loop {
+        if let Some(s) = up.try_wait().unwrap() {
+            break s.code();
+        }
+        if t0.elapsed() > Duration::from_secs(40) {
+            let _ = up.kill();
+            let _ = up.wait();
+            panic!("the second cbrc up neither refused nor ended: {}", processes_of(&stack.instance));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let refused_after = t0.elapsed();
+    let err = std::fs::read_to_string(&err_file).unwrap();
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains(&format!("cbrc-hal (pid {hal})")) && err.contains("still runs"), "{err}");
+    assert!(err.contains(&format!("cbrc down --instance {}", stack.instance)), "{err}");
+    assert!(refused_after >= Duration::from_secs(14), "refused after {refused_after:?}, without waiting");
+    assert!(runs_for(hal, &stack.instance), "the stopped HAL is gone");
+    let lines = processes_of(&stack.instance);
+    assert_eq!(lines.lines().count(), 1, "only the old HAL runs: {lines}");
+    // `cbrc down` stops it.
+    let t0 = Instant::now();
+    let v = json(&stack.args(&["down", "--json"]));
+    let down_took = t0.elapsed();
+    assert_eq!(v["supervisor_had_died"], true, "{v}");
+    let orphans = v["orphans"].as_array().unwrap();
+    assert_eq!(orphans.len(), 1, "{v}");
+    assert_eq!(orphans[0]["name"], "cbrc-hal", "{v}");
+    assert_eq!(orphans[0]["pid"].as_i64(), Some(hal as i64), "{v}");
+    assert_eq!(orphans[0]["outcome"], "stopped", "{v}");
+    assert_eq!(v["processes_left"].as_array().map(Vec::len), Some(0), "{v}");
+    assert!(!runs_for(hal, &stack.instance), "the HAL runs after cbrc down");
+    assert!(processes_of(&stack.instance).is_empty(), "left: {}", processes_of(&stack.instance));
+    eprintln!(
+        "second up refused after {:.2} s; down stopped the HAL in {:.2} s",
+        refused_after.as_secs_f64(),
+        down_took.as_secs_f64()
+    );
 }
