@@ -373,7 +373,8 @@ pub fn running(instance: &str) -> Result<StateFile> {
         serde_json::from_str(&text).map_err(|e| anyhow!("state file {} is not readable: {e}", path.display()))?;
     if !alive(st.supervisor_pid) {
         bail!(
-            "no stack is running for instance {instance}: its supervisor (pid {}) is gone; `cbrc down` removes {}",
+            "no stack is running for instance {instance}: its supervisor (pid {}) is gone; `cbrc down` removes {} \
+             and stops any of its processes still running",
             st.supervisor_pid,
             path.display()
         );
