@@ -312,7 +312,9 @@ fn run() -> ExitCode {
         Command::Log(c) => cmd_log::run(&c),
         Command::Replay(a) => replay::run(&a),
         Command::Ports { json } => ports::run(json),
-        Command::Up(a) => stack::up(&a),
+        // The supervisor's lines go through a logger thread: a stderr nobody reads (`cbrc up 2>&1 |
+        // less` left on its first page) does not stop it supervising.
+        Command::Up(a) => cbrc_ipc::stderr_log::with_logger("cbrc up", || stack::up(&a)),
         Command::Param(c) => stack::param(&c),
         Command::Services(ServicesCommand::Install(a)) => services::install(&a),
         Command::Down { inst, json } => stack::down(&inst, json),

@@ -5,7 +5,8 @@
 //! The supervisor (`cbrc up`) spawns each process as a child (binaries found next to
 //! the `cbrc` executable), reaps them, restarts one that died with exponential backoff
 //! (0.5 s doubling to 10 s, reset after 30 s of uptime), cleans up the iceoryx2
-//! resources of dead nodes, and prints one status line a second. On SIGINT/SIGTERM
+//! resources of dead nodes, and prints one status line a second (through the non-blocking
+//! `cbrc_ipc::stderr_log`, so a stderr nobody reads does not stop it). On SIGINT/SIGTERM
 //! it stops the HAL first (which brings the axes to rest), then the planner and the
 //! estimator, and the recorder last, so the log holds the whole shutdown.
 //! Its state file, `<runtime dir>/cbrc-<instance>.json`, names the supervisor's and
@@ -23,6 +24,7 @@
 //! supervisor's order (SIGTERM, a HAL killed only after [`ORPHAN_HAL_KILL_AFTER`]).
 
 use anyhow::{anyhow, bail, Context, Result};
+use cbrc_ipc::say;
 use cbrc_shm_schema::{
     command, get_text, topic, Command, CommandReply, HalState, HalStatus, HalSteps, PlannerStatus, Trajectory,
 };
@@ -253,7 +255,7 @@ fn wait_for_orphans(instance: &str, st: &StateFile) -> Result<()> {
     if left.is_empty() {
         return Ok(());
     }
-    eprintln!(
+    say!(
         "cbrc up: instance {instance}: the supervisor (pid {}) was killed and its processes got SIGTERM; \
          waiting up to {} s for {} to exit",
         st.supervisor_pid,
@@ -348,7 +350,7 @@ fn stop_orphans(st: &StateFile) -> Vec<OrphanStop> {
                         continue;
                     }
                 }
-                eprintln!(
+                say!(
                     "cbrc down: {} (pid {}) did not stop {:.0} s after SIGTERM; killing it (SIGKILL)",
                     p.name,
                     p.pid,
@@ -700,7 +702,7 @@ pub fn up(a: &UpArgs) -> Result<()> {
     write_state(&path, &instance, &procs, emu.as_ref(), a.record.as_deref());
     if !a.quiet {
         let names: Vec<String> = procs.iter().map(|p| format!("{} (pid {})", p.name, p.pid())).collect();
-        eprintln!("cbrc up: instance {instance}: {}", names.join(", "));
+        say!("cbrc up: instance {instance}: {}", names.join(", "));
     }
     let t0 = Instant::now();
     let mut last_line = Instant::now();
@@ -711,7 +713,7 @@ pub fn up(a: &UpArgs) -> Result<()> {
         // The emulated MCU stands for hardware, which a supervisor cannot restart (and the
         // HAL is bound to its pseudo-terminals): its end is the end of the stack.
         if let Some(Ok(Some(status))) = emu.as_mut().map(|e| e.child.try_wait()) {
-            eprintln!("cbrc up: cbrc-mcu-emu exited ({status}): the emulated MCU is gone; stopping the stack");
+            say!("cbrc up: cbrc-mcu-emu exited ({status}): the emulated MCU is gone; stopping the stack");
             emulator_gone = Some(status);
             break;
         }
@@ -727,13 +729,13 @@ pub fn up(a: &UpArgs) -> Result<()> {
                 cbrc_ipc::cleanup_dead_nodes(&node);
                 if terminating() {
                     // Ctrl-C reaches the whole process group: the children stop with us.
-                    eprintln!("cbrc up: {} exited ({status})", p.name);
+                    say!("cbrc up: {} exited ({status})", p.name);
                     continue;
                 }
                 if p.started.elapsed() > Duration::from_secs(30) {
                     p.backoff = Duration::from_millis(500);
                 }
-                eprintln!("cbrc up: {} exited ({status}); restarting in {:.1} s", p.name, p.backoff.as_secs_f64());
+                say!("cbrc up: {} exited ({status}); restarting in {:.1} s", p.name, p.backoff.as_secs_f64());
                 p.restart_at = Some(Instant::now() + p.backoff);
                 p.backoff = (p.backoff * 2).min(Duration::from_secs(10));
             }
@@ -743,14 +745,14 @@ pub fn up(a: &UpArgs) -> Result<()> {
                     p.restart_args = hal_restart_args(last_steps);
                 }
                 if let Some(next) = p.continue_recording() {
-                    eprintln!(
+                    say!(
                         "cbrc up: cbrc-recorder continues the log in {} (the previous file ends where it stopped; \
                          `cbrc log recover` finishes it if it is unfinished)",
                         next.display()
                     );
                 }
                 if let Err(e) = p.spawn(a.quiet) {
-                    eprintln!("cbrc up: {e:#}");
+                    say!("cbrc up: {e:#}");
                     p.restart_at = Some(Instant::now() + p.backoff);
                 }
                 changed = true;
@@ -775,7 +777,7 @@ pub fn up(a: &UpArgs) -> Result<()> {
             let down: Vec<&str> = procs.iter().filter(|p| p.child.is_none()).map(|p| p.name).collect();
             let procs_s =
                 if down.is_empty() { "all processes up".to_string() } else { format!("down: {}", down.join(", ")) };
-            eprintln!("[{:>5.0} s] {hal} | {procs_s}", t0.elapsed().as_secs_f64());
+            say!("[{:>5.0} s] {hal} | {procs_s}", t0.elapsed().as_secs_f64());
         }
     }
     shutdown(&mut procs);
@@ -783,7 +785,7 @@ pub fn up(a: &UpArgs) -> Result<()> {
     remove_run_files(&instance);
     let _ = std::fs::remove_file(&path);
     if !a.quiet {
-        eprintln!("cbrc up: stopped");
+        say!("cbrc up: stopped");
     }
     match emulator_gone {
         Some(status) => Err(crate::SystemError(format!("cbrc-mcu-emu exited ({status}) while the stack ran")).into()),
@@ -818,7 +820,7 @@ fn shutdown(procs: &mut [Supervised]) {
         }
         for p in procs.iter_mut().filter(|p| group.contains(&p.name)) {
             if !p.wait_exit(Duration::from_secs(15)) {
-                eprintln!("cbrc up: {} did not stop in 15 s; killing it", p.name);
+                say!("cbrc up: {} did not stop in 15 s; killing it", p.name);
                 p.signal(libc::SIGKILL);
                 p.wait_exit(Duration::from_secs(2));
             }
