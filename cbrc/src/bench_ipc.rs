@@ -398,7 +398,7 @@ pub fn run(a: &BenchIpcArgs) -> Result<()> {
         bail!(
             "--messages must be 100 to 1000000 and --jitter-s 0 or 1 to 3600 (got {} and {})",
             a.messages,
-            a.jitter_s
+            cbrc_model::num::Num(a.jitter_s)
         );
     }
     if !(0..=99).contains(&a.rt_priority) {
@@ -461,8 +461,12 @@ pub fn run(a: &BenchIpcArgs) -> Result<()> {
         if let Some(j) = &jitter {
             println!(
                 "HAL loop: median period {:.1} µs, jitter p99 {:.1} µs (median of 100 ms intervals), max {:.1} µs, \
-                 {} overruns in {} s",
-                j.period_p50_us, j.jitter_p99_us, j.jitter_max_us, j.overruns, a.jitter_s
+                 {} in {} s",
+                j.period_p50_us,
+                j.jitter_p99_us,
+                j.jitter_max_us,
+                cbrc_model::num::count(j.overruns, "overrun"),
+                a.jitter_s
             );
             let cpu: Vec<String> = j.cpu_percent.iter().map(|(n, p)| format!("{n} {p:.1} %")).collect();
             println!("CPU (share of one core, stack recording to MCAP): {}", cpu.join(", "));

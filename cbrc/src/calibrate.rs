@@ -334,7 +334,7 @@ pub fn record_live(instance: Option<&str>, duration_s: f64) -> Result<Record> {
         std::thread::sleep(Duration::from_millis(2));
     }
     if !any {
-        bail!("no hal/tension or estimator/state messages on instance {instance} in {duration_s} s: is the stack running (cbrc up)?");
+        bail!("no hal/tension or estimator/state messages on instance {instance} in {} s: is the stack running (cbrc up)?", cbrc_model::num::Num(duration_s));
     }
     Ok(rec)
 }
@@ -359,7 +359,7 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
     };
     let (rec, recorded, origin) = if a.live {
         if !(a.duration.is_finite() && (5.0..=600.0).contains(&a.duration)) {
-            bail!("--duration {}: allowed [5, 600] s", a.duration);
+            bail!("--duration {}: allowed [5, 600] s", cbrc_model::num::Num(a.duration));
         }
         (record_live(a.instance.as_deref(), a.duration)?, None, "the running stack".to_string())
     } else {

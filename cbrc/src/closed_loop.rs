@@ -154,7 +154,7 @@ impl<'a> Lockstep<'a> {
     /// pendulum lengths scaled by `opts.length_scale`.
     pub fn new(cfg: &'a CraneConfig, params: &PlannerParams, start_m: [f64; 2], opts: &LoopOptions) -> Result<Self> {
         if !(opts.length_scale.is_finite() && (0.5..=1.5).contains(&opts.length_scale)) {
-            anyhow::bail!("pendulum length scale {} is outside [0.5, 1.5]", opts.length_scale);
+            anyhow::bail!("pendulum length scale {} is outside [0.5, 1.5]", cbrc_model::num::Num(opts.length_scale));
         }
         Self::with_plant(
             cfg,

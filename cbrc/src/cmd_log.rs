@@ -146,7 +146,11 @@ pub fn warn_unfinished(s: &LogSummary) {
     }
     let read = match time_range(s) {
         Some((a, b)) => {
-            format!("read {} messages up to t = {:.3} s (log time {b} ns)", s.message_count(), (b - a) as f64 * 1e-9)
+            format!(
+                "read {} up to t = {:.3} s (log time {b} ns)",
+                cbrc_model::num::count(s.message_count(), "message"),
+                (b - a) as f64 * 1e-9
+            )
         }
         None => "read no messages".to_string(),
     };
@@ -172,8 +176,8 @@ fn damage_json(d: &Damage) -> serde_json::Value {
 /// The text lines about a damaged log: what was lost, each damaged part, the hint.
 fn damage_lines(s: &LogSummary) -> Vec<String> {
     let lost = match (s.lost_messages(), s.summary_message_count) {
-        (Some(n), Some(total)) => format!("{n} messages lost (the summary counts {total})"),
-        (Some(n), None) => format!("{n} messages lost"),
+        (Some(n), Some(total)) => format!("{} lost (the summary counts {total})", cbrc_model::num::count(n, "message")),
+        (Some(n), None) => format!("{} lost", cbrc_model::num::count(n, "message")),
         (None, _) => "an unknown number of messages lost (no intact summary)".to_string(),
     };
     let mut lines = vec![format!("DAMAGED: {} part(s) could not be read; {lost}:", s.damage.len())];
@@ -275,7 +279,11 @@ fn info(path: &Path, json: bool) -> Result<()> {
         println!("  {}", recover_hint(path));
     }
     if let Some((a, b)) = range {
-        println!("  {} messages over {:.3} s (log time {a} .. {b} ns)", s.message_count(), (b - a) as f64 * 1e-9);
+        println!(
+            "  {} over {:.3} s (log time {a} .. {b} ns)",
+            cbrc_model::num::count(s.message_count(), "message"),
+            (b - a) as f64 * 1e-9
+        );
     }
     if let Some(c) = &config {
         println!("  configuration: {c}");
@@ -339,7 +347,14 @@ fn export(path: &Path, topic: &str, out: &Path, json: bool) -> Result<()> {
                                "out": out.display().to_string(), "complete": s.end == LogEnd::Complete})
         );
     } else {
-        println!("{}: {messages} messages, {rows} rows, {columns} columns -> {}", t.topic, out.display());
+        println!(
+            "{}: {}, {}, {} -> {}",
+            t.topic,
+            cbrc_model::num::count(messages, "message"),
+            cbrc_model::num::count(rows, "row"),
+            cbrc_model::num::count(columns, "column"),
+            out.display()
+        );
     }
     Ok(())
 }
@@ -491,11 +506,11 @@ fn recover_cmd(input: &Path, out: &Path, json: bool) -> Result<()> {
             (LogEnd::Unfinished { reason }, true) => format!("was unfinished ({reason}) and damaged"),
         };
         println!(
-            "{} {how}: {} messages rewritten to {} ({} indexed chunks)",
+            "{} {how}: {} rewritten to {} ({})",
             input.display(),
-            after.message_count(),
+            cbrc_model::num::count(after.message_count(), "message"),
             out.display(),
-            after.indexed_chunks
+            cbrc_model::num::count(after.indexed_chunks, "indexed chunk")
         );
         if before.is_damaged() {
             for line in damage_lines(&before) {

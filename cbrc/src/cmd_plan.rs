@@ -14,6 +14,7 @@
 use crate::plot::{LinePlot, Series};
 use anyhow::{anyhow, Context, Result};
 use cbrc_model::config::{Axis, CraneConfig};
+use cbrc_model::num::Num;
 use cbrc_model::plant::CableId;
 use cbrc_planner::bench::{self, MOVES};
 use cbrc_planner::plant_eval::{plant_params, run_on_plant, snap_to_steps, PlantReport};
@@ -124,7 +125,7 @@ fn lengths_json(planner: &Planner) -> Value {
 /// `cbrc plan`.
 pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
     if !(args.dt.is_finite() && (1e-4..=1.0).contains(&args.dt)) {
-        return Err(anyhow!("--dt = {} is out of range: allowed 1e-4 to 1 s", args.dt));
+        return Err(anyhow!("--dt = {} is out of range: allowed 1e-4 to 1 s", Num(args.dt)));
     }
     let outputs: Vec<(&str, &Path)> = [("--trajectory-out", &args.trajectory_out), ("--plot", &args.plot)]
         .into_iter()
@@ -442,7 +443,7 @@ pub fn run_bench(args: &BenchPlannerArgs, cfg: &CraneConfig) -> Result<()> {
             out,
             "{name:>10}: plan p50 {:.1} ms, p99 {:.1} ms; duration / time-optimal {:.3}, / ZV {:.3} (≤ 0.9 on {:.0} %, \
              of the ZV move within the drum limits on {:.0} %){robust_part}; \
-             tension margin {:.3} N (model {:.3} N); {} moves with slack; {} failures",
+             tension margin {:.3} N (model {:.3} N); {} with slack; {}",
             s.plan_ms_p50,
             s.plan_ms_p99,
             s.duration_ratio_to_time_optimal,
@@ -451,8 +452,8 @@ pub fn run_bench(args: &BenchPlannerArgs, cfg: &CraneConfig) -> Result<()> {
             100.0 * s.fraction_within_0_9_zv_within_limits,
             s.min_tension_margin_n,
             s.model_min_tension_margin_n,
-            s.moves_with_slack,
-            s.failures.len()
+            cbrc_model::num::count(s.moves_with_slack, "move"),
+            cbrc_model::num::count(s.failures.len(), "failure")
         );
         for f in &s.failures {
             let _ = writeln!(out, "            {f}");

@@ -28,6 +28,7 @@
 use crate::outputs::{check_outputs, write_output};
 use anyhow::{anyhow, bail, Context, Result};
 use cbrc_model::hmcm::ArcModel;
+use cbrc_model::num::Num;
 use cbrc_model::plant::{
     naive_move, run_trajectory, Axis, Body, CableId, NaiveMoveLimits, PlantError, Push, RunError, RunOptions,
     RunOutput, SCurve, Trajectory, RESIDUAL_WINDOW_S,
@@ -77,15 +78,19 @@ fn parse_push(s: &str) -> Result<Push, String> {
     }
     let (start_s, duration_s) = (v[0], v[1]);
     if !(start_s.is_finite() && start_s >= 0.0) {
-        return Err(format!("start T = {start_s} s in {s:?}: allowed 0 s or later (s since the start of the run)"));
+        return Err(format!(
+            "start T = {} s in {s:?}: allowed 0 s or later (s since the start of the run)",
+            Num(start_s)
+        ));
     }
     if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= MAX_SIMULATED_S) {
-        return Err(format!("duration {duration_s} s in {s:?}: allowed (0, {MAX_SIMULATED_S}] s"));
+        return Err(format!("duration {} s in {s:?}: allowed (0, {MAX_SIMULATED_S}] s", Num(duration_s)));
     }
     for f in &v[2..] {
         if !(f.is_finite() && f.abs() <= MAX_PUSH_FORCE_N) {
             return Err(format!(
-                "force {f} N in {s:?}: allowed [-{MAX_PUSH_FORCE_N}, {MAX_PUSH_FORCE_N}] N per component"
+                "force {} N in {s:?}: allowed [-{MAX_PUSH_FORCE_N}, {MAX_PUSH_FORCE_N}] N per component",
+                Num(*f)
             ));
         }
     }
@@ -98,7 +103,7 @@ fn format_push(p: &Push) -> String {
         Body::Frame => "frame",
     };
     let f = p.force_n;
-    format!("{body},{},{},{},{},{}", p.start_s, p.duration_s, f[0], f[1], f[2])
+    format!("{body},{},{},{},{},{}", Num(p.start_s), Num(p.duration_s), Num(f[0]), Num(f[1]), Num(f[2]))
 }
 
 /// Arguments of `cbrc sim`.
@@ -195,9 +200,9 @@ fn naive_limits(args: &SimArgs, params: &cbrc_model::plant::PlantParams) -> Resu
         match probe.validate("") {
             Ok(()) => set(&mut lim, v),
             Err(PlantError::InvalidParam { allowed, .. }) => {
-                bail!("{opt} {v}: the naive move's largest drum {what} must lie in {allowed}")
+                bail!("{opt} {}: the naive move's largest drum {what} must lie in {allowed}", Num(v))
             }
-            Err(e) => bail!("{opt} {v}: {e}"),
+            Err(e) => bail!("{opt} {}: {e}", Num(v)),
         }
     }
     lim.validate("naive_move_limits")?;
@@ -214,11 +219,14 @@ fn naive_trajectory(args: &SimArgs, params: &cbrc_model::plant::PlantParams, fro
             let limit = params.position_limit_m;
             if v.abs() > limit {
                 bail!(
-                    "{what} {}: {} = {v} m is outside the simulator's span [-{limit}, {limit}] m (position_limit_m, \
+                    "{what} {}: {} = {} m is outside the simulator's span [-{}, {}] m (position_limit_m, \
                      the largest commanded position in each module frame); moves for the stack must also lie in \
                      the configuration's working range (modules.<x|y>.working_min_m / working_max_m, as cbrc plan checks)",
                     format_xy(p),
-                    axis.name()
+                    axis.name(),
+                    Num(v),
+                    Num(limit),
+                    Num(limit)
                 );
             }
             a[axis as usize] = params.hmcm(axis).inverse_kinematics(v, ArcModel::Exact)?.v;
@@ -236,9 +244,9 @@ fn naive_trajectory(args: &SimArgs, params: &cbrc_model::plant::PlantParams, fro
              most {MAX_SIMULATED_S} s: raise --v-max/--a-max/--j-max",
             format_xy(from),
             format_xy(to),
-            lim.v_max_rad_s,
-            lim.a_max_rad_s2,
-            lim.j_max_rad_s3
+            Num(lim.v_max_rad_s),
+            Num(lim.a_max_rad_s2),
+            Num(lim.j_max_rad_s3)
         );
     }
     Ok(naive_move(a, b, &lim, 1.0 / args.control_rate_hz)?.0)
@@ -258,13 +266,14 @@ pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams, config: Opti
     params.validate()?;
     let rate = args.control_rate_hz;
     if !(rate.is_finite() && (10.0..=100_000.0).contains(&rate)) {
-        bail!("--control-rate-hz {rate} is out of range (10 to 100000 Hz)");
+        bail!("--control-rate-hz {} is out of range (10 to 100000 Hz)", Num(rate));
     }
     let observe = args.observe_s;
     if !(observe.is_finite() && observe > 0.0 && observe <= MAX_SIMULATED_S) {
         bail!(
-            "--observe-s {observe}: allowed (0, {MAX_SIMULATED_S}] s (the observation after the motion, whose \
-             first {RESIDUAL_WINDOW_S} s give the residual swing: it needs a window longer than 0 s)"
+            "--observe-s {}: allowed (0, {MAX_SIMULATED_S}] s (the observation after the motion, whose \
+             first {RESIDUAL_WINDOW_S} s give the residual swing: it needs a window longer than 0 s)",
+            Num(observe)
         );
     }
     let inputs: Vec<(&str, &Path)> =
@@ -283,8 +292,9 @@ pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams, config: Opti
             let d = traj.duration_s();
             if d > MAX_SIMULATED_S {
                 bail!(
-                    "trajectory {}: lasts {d} s (first to last knot); allowed at most {MAX_SIMULATED_S} s",
-                    path.display()
+                    "trajectory {}: lasts {} s (first to last knot); allowed at most {MAX_SIMULATED_S} s",
+                    path.display(),
+                    Num(d)
                 );
             }
             traj
@@ -297,10 +307,11 @@ pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams, config: Opti
         if p.start_s >= run_end {
             bail!(
                 "--push {}: starts at T = {} s, at or after the end of the run at {run_end:.3} s (motion {:.3} s + \
-                 --observe-s {observe} s): allowed T from 0 s to before {run_end:.3} s",
+                 --observe-s {} s): allowed T from 0 s to before {run_end:.3} s",
                 format_push(p),
-                p.start_s,
+                Num(p.start_s),
                 traj.duration_s(),
+                Num(observe),
             );
         }
     }
@@ -377,7 +388,7 @@ pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams, config: Opti
 }
 
 fn format_xy(p: Xy) -> String {
-    format!("{},{}", p.0[0], p.0[1])
+    format!("{},{}", Num(p.0[0]), Num(p.0[1]))
 }
 
 /// Value range of `ys` with a margin, never empty.

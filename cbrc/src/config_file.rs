@@ -13,6 +13,7 @@
 
 use anyhow::{bail, Result};
 use cbrc_model::config::CraneConfig;
+use cbrc_model::num::Num;
 use cbrc_planner::error::PlannerError;
 use cbrc_planner::params::PlannerParams;
 use std::path::Path;
@@ -53,15 +54,19 @@ pub fn check_tables(cfg: &CraneConfig, source: &str) -> Result<()> {
         };
         if !ok {
             let kind = if PlannerParams::is_integer(key) { "a whole number" } else { "a number" };
-            let allowed = PlannerParams::range(key)
-                .map_or(String::new(), |(lo, incl, hi)| format!(" in {}{lo}, {hi}]", if incl { "[" } else { "(" }));
+            let allowed = PlannerParams::allowed(key).map_or(String::new(), |a| format!(" in {a}"));
+            // A float as people read it (TOML would print 1e300 with all its digits).
+            let value = match value {
+                toml::Value::Float(f) => Num(*f).to_string(),
+                v => v.to_string(),
+            };
             bail!("{source}: planner.{key} = {value} is not allowed: {key} is {kind}{allowed}");
         }
     }
     match PlannerParams::from_table(&cfg.planner) {
         Ok(_) => Ok(()),
         Err(PlannerError::Parameter { name, value, allowed }) => {
-            bail!("{source}: planner.{name} = {value} is out of range: allowed {allowed}")
+            bail!("{source}: planner.{name} = {} is out of range: allowed {allowed}", Num(value))
         }
         Err(e) => bail!("{source}: [planner]: {e}"),
     }
@@ -97,6 +102,10 @@ mod tests {
             e.contains("planner.time_tol_s = \"fast\" is not allowed: time_tol_s is a number in [0.0001, 1]"),
             "{e}"
         );
+        let e = check_tables(&with_planner("time_tol_s = 1e300"), "c.toml").unwrap_err().to_string();
+        assert_eq!(e, "c.toml: planner.time_tol_s = 1e300 is out of range: allowed [0.0001, 1]");
+        let e = check_tables(&with_planner("grid_steps = 1e300"), "c.toml").unwrap_err().to_string();
+        assert_eq!(e, "c.toml: planner.grid_steps = 1e300 is not allowed: grid_steps is a whole number in [10, 1000]");
         let e = check_tables(&with_planner("time_tol_s = nan"), "c.toml").unwrap_err().to_string();
         assert!(e.contains("planner.time_tol_s = NaN is out of range"), "{e}");
     }

@@ -9,6 +9,7 @@ use crate::plot::{LinePlot, Series};
 use crate::stack::{request, running, sibling_binary};
 use anyhow::{bail, Context, Result};
 use cbrc_model::config::CraneConfig;
+use cbrc_model::num::Num;
 use cbrc_model::plant::{residual_swing_m, RESIDUAL_WINDOW_S};
 use cbrc_planner::{PlanMode, Planner, PlannerParams};
 use cbrc_shm_schema::{command, get_text, topic, Command, HalState, HalStatus, SimTruth};
@@ -169,7 +170,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         };
         let r = request(&instance, topic::CMD_PLANNER, cmd, Duration::from_secs(20))?;
         if r.accepted != 1 {
-            bail!("move {} to ({}, {}) refused: {}", i + 1, goal[0], goal[1], get_text(&r.text));
+            bail!("move {} to ({}, {}) refused: {}", i + 1, Num(goal[0]), Num(goal[1]), get_text(&r.text));
         }
         let plan_id = r.code;
         // Wait for the plan to run and the HAL to be idle again.
@@ -249,7 +250,11 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         let procs: Vec<_> = processes.iter().map(|p| json!({ "name": p.name, "pid": p.pid })).collect();
         println!("{}", json!({ "moves": moves, "log": log, "plot": a.plot.display().to_string(), "processes": procs }));
     } else {
-        println!("cbrc demo on the simulated crane, {} moves ({} mode), separate processes:", results.len(), a.mode);
+        println!(
+            "cbrc demo on the simulated crane, {} ({} mode), separate processes:",
+            cbrc_model::num::count(results.len(), "move"),
+            a.mode
+        );
         for p in &processes {
             println!("  {} pid {}", p.name, p.pid);
         }

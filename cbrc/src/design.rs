@@ -9,6 +9,7 @@ use cbrc_model::drum_export::{helix_centreline, to_csv, to_dxf, to_svg};
 use cbrc_model::elastic::{accuracy_errors_m_per_n, compensated_alpha, stretched_position, ElasticError};
 use cbrc_model::hmcm::{ArcModel, Hmcm};
 use cbrc_model::jet::Jet;
+use cbrc_model::num::Num;
 use cbrc_model::statics::{critical_depth_ratio, max_t1, normalized_tensions};
 use cbrc_model::vrd::{feasible_range, round_trip, synthesize, DrumGeometry};
 use clap::{Args, Subcommand, ValueEnum};
@@ -374,7 +375,7 @@ fn tension(a: &TensionArgs) -> Result<()> {
         }
     };
     if !(d.is_finite() && d > 0.0) {
-        bail!("--d = {d} is out of range: d = d_L / (2 c_d) must be > 0");
+        bail!("--d = {} is out of range: d = d_L / (2 c_d) must be > 0", Num(d));
     }
     let s = linspace(0.0, 1.0, a.points);
     let (mut t1, mut t2) = (Vec::with_capacity(s.len()), Vec::with_capacity(s.len()));
@@ -420,10 +421,10 @@ fn tension_sweep(a: &TensionSweepArgs) -> Result<()> {
     let _cfg = load_config_writing(&a.common, "--plot", a.plot.as_deref(), true)?;
     check_count("steps", a.steps, 2, 100_000)?;
     if !(a.d_min.is_finite() && a.d_min > 0.0) {
-        bail!("--d-min = {} is out of range: must be > 0", a.d_min);
+        bail!("--d-min = {} is out of range: must be > 0", Num(a.d_min));
     }
     if !(a.d_max.is_finite() && a.d_max > a.d_min) {
-        bail!("--d-max = {} is out of range: must be greater than --d-min = {}", a.d_max, a.d_min);
+        bail!("--d-max = {} is out of range: must be greater than --d-min = {}", Num(a.d_max), Num(a.d_min));
     }
     let ds = linspace(a.d_min, a.d_max, a.steps);
     let mut t1_max = Vec::with_capacity(ds.len());
@@ -469,7 +470,7 @@ fn tension_sweep(a: &TensionSweepArgs) -> Result<()> {
             }
             out.push_str(&format!("the jump lies at d = {d_star:.5}"));
             if !(a.d_min..=a.d_max).contains(&d_star) {
-                out.push_str(&format!(" (outside the swept range [{}, {}])", a.d_min, a.d_max));
+                out.push_str(&format!(" (outside the swept range [{}, {}])", Num(a.d_min), Num(a.d_max)));
             }
             out
         },
@@ -593,7 +594,7 @@ fn errors(a: &ErrorsArgs) -> Result<()> {
                 unreachable.push((si, e.to_string()));
                 (f64::NAN, f64::NAN)
             }
-            Err(e) => return Err(anyhow::Error::new(e).context(format!("compensating at x = {x} m"))),
+            Err(e) => return Err(anyhow::Error::new(e).context(format!("compensating at x = {} m", Num(x)))),
         };
         rows.push([si, x, lx, ly, (p_nom[0] - x).abs(), e_comp, sag]);
     }
@@ -805,10 +806,14 @@ fn lowest_cable(tensions_n: &[f64; 6]) -> (usize, f64) {
 /// The sweep's rates: `step, 2 step, …` up to `max` (steps/s), validated.
 fn sweep_rates(max: f64, step: f64) -> Result<Vec<f64>> {
     if !(max.is_finite() && max > 0.0 && max <= 2000.0) {
-        bail!("--max-rate = {max} is out of range: allowed (0, 2000] motor steps per second");
+        bail!("--max-rate = {} is out of range: allowed (0, 2000] motor steps per second", Num(max));
     }
     if !(step.is_finite() && step > 0.0 && step <= max) {
-        bail!("--rate-step = {step} is out of range: allowed (0, --max-rate = {max}] motor steps per second");
+        bail!(
+            "--rate-step = {} is out of range: allowed (0, --max-rate = {}] motor steps per second",
+            Num(step),
+            Num(max)
+        );
     }
     let n = (max / step + 1e-9).floor() as usize;
     if n > 5000 {
@@ -865,8 +870,9 @@ fn resonance(a: &ResonanceArgs) -> Result<()> {
         let ax = m.axis(axis);
         if !(v.is_finite() && v >= ax.working_min_m && v <= ax.working_max_m) {
             bail!(
-                "--{} = {v} m is outside the working range: allowed [{:.3}, {:.3}] m",
+                "--{} = {} m is outside the working range: allowed [{:.3}, {:.3}] m",
                 axis.name(),
+                Num(v),
                 ax.working_min_m,
                 ax.working_max_m
             );
@@ -906,7 +912,7 @@ fn resonance(a: &ResonanceArgs) -> Result<()> {
             (None, None) => bail!(
                 "at --max-rate = {} steps/s the {travel_s} s run moves axis {} by {travel_rad:.3} rad, out of its working range \
                  either way: lower --max-rate or start nearer the centre",
-                a.max_rate,
+                Num(a.max_rate),
                 axis.name()
             ),
         };
@@ -1009,7 +1015,7 @@ fn observability(a: &ObservabilityArgs) -> Result<()> {
     use cbrc_model::plant::{CableId, PlantParams};
     let cfg = load_config(a.common.config.as_deref())?;
     if !(a.horizon_s.is_finite() && (0.1..=60.0).contains(&a.horizon_s)) {
-        bail!("--horizon-s {}: allowed 0.1 to 60 s", a.horizon_s);
+        bail!("--horizon-s {}: allowed 0.1 to 60 s", Num(a.horizon_s));
     }
     let plant = PlantParams::from_config(&cfg)?;
     let params = EstimatorParams::from_plant(&plant).map_err(|e| anyhow::anyhow!("estimator parameters: {e}"))?;

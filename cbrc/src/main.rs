@@ -189,7 +189,11 @@ fn plant_params(config: Option<&std::path::Path>) -> anyhow::Result<cbrc_model::
 
 fn bench_sim(a: &BenchSimArgs) -> anyhow::Result<()> {
     if !(a.seconds.is_finite() && a.seconds > 0.0 && a.seconds <= 3600.0 && (1..=100).contains(&a.repeat)) {
-        anyhow::bail!("--seconds must lie in (0, 3600] and --repeat in 1..=100 (got {} and {})", a.seconds, a.repeat);
+        anyhow::bail!(
+            "--seconds must lie in (0, 3600] and --repeat in 1..=100 (got {} and {})",
+            cbrc_model::num::Num(a.seconds),
+            a.repeat
+        );
     }
     let params = plant_params(a.config.as_deref())?;
     let mut runs = Vec::with_capacity(a.repeat);
@@ -209,9 +213,9 @@ fn bench_sim(a: &BenchSimArgs) -> anyhow::Result<()> {
         );
     } else {
         println!(
-            "plant: {median:.0}x real time (median of {} runs of {} s simulated; 1 kHz control, physics step {} ms)",
-            a.repeat,
-            a.seconds,
+            "plant: {median:.0}x real time (median of {} of {} s simulated; 1 kHz control, physics step {} ms)",
+            cbrc_model::num::count(a.repeat, "run"),
+            cbrc_model::num::Num(a.seconds),
             params.physics_dt_max_s * 1e3
         );
     }

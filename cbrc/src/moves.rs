@@ -55,7 +55,13 @@ pub enum MovesError {
         name: String,
     },
     /// A point outside the working range.
-    #[error("moves file {file}: move {name:?} (#{index}): {which} {axis} = {value_m} m is outside the working range [{min_m}, {max_m}] m of axis {axis}")]
+    #[error(
+        "moves file {file}: move {name:?} (#{index}): {which} {axis} = {} m is outside the working range [{}, {}] m \
+         of axis {axis}",
+        cbrc_model::num::Num(*.value_m),
+        cbrc_model::num::Num(*.min_m),
+        cbrc_model::num::Num(*.max_m)
+    )]
     Outside {
         /// The file.
         file: String,

@@ -1163,7 +1163,7 @@ fn replay_lockstep(a: &ReplayArgs) -> Result<(ReplayReport, Compare, Timing)> {
 /// Runs `cbrc replay`.
 pub fn run(a: &ReplayArgs) -> Result<()> {
     if !(a.rate.is_finite() && (0.01..=1000.0).contains(&a.rate)) {
-        bail!("--rate must lie in [0.01, 1000], got {}", a.rate);
+        bail!("--rate must lie in [0.01, 1000], got {}", cbrc_model::num::Num(a.rate));
     }
     if let Some(o) = &a.out {
         if a.realtime {
@@ -1247,8 +1247,13 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         return failure.map_or(Ok(()), Err);
     }
     println!(
-        "replayed {} messages ({:.1} s of log) in {:.3} s: {:.0}x real time; {} estimates (parameters: {})",
-        report.messages, report.log_s, report.wall_s, report.speedup, report.estimates, report.estimator_config
+        "replayed {} ({:.1} s of log) in {:.3} s: {:.0}x real time; {} (parameters: {})",
+        cbrc_model::num::count(report.messages, "message"),
+        report.log_s,
+        report.wall_s,
+        report.speedup,
+        cbrc_model::num::count(report.estimates, "estimate"),
+        report.estimator_config
     );
     match vs_recorded {
         Some(_) => println!(
@@ -1327,7 +1332,8 @@ fn realtime(a: &ReplayArgs, inputs: &Inputs, wall0: Instant) -> Result<()> {
         if terminating() {
             bar.finish_and_clear();
             bail!(
-                "interrupted: published {messages} messages, {:.1} s of the log's {:.1} s, into instance {instance}",
+                "interrupted: published {}, {:.1} s of the log's {:.1} s, into instance {instance}",
+                cbrc_model::num::count(messages, "message"),
                 last_t_ns.saturating_sub(t_log0) as f64 * 1e-9,
                 inputs.log_s()
             );
@@ -1365,9 +1371,10 @@ fn realtime(a: &ReplayArgs, inputs: &Inputs, wall0: Instant) -> Result<()> {
         );
     } else {
         println!(
-            "published {messages} messages ({:.1} s of log) into instance {instance} in {wall_s:.1} s (rate {})",
+            "published {} ({:.1} s of log) into instance {instance} in {wall_s:.1} s (rate {})",
+            cbrc_model::num::count(messages, "message"),
             inputs.log_s(),
-            a.rate
+            cbrc_model::num::Num(a.rate)
         );
     }
     Ok(())
@@ -1511,7 +1518,7 @@ pub(crate) fn median(v: &[f64]) -> f64 {
 /// `cbrc bench replay`: the replay of a simulated log (default 10 minutes), `--runs` times.
 pub fn bench(a: &BenchReplayArgs) -> Result<()> {
     if !(a.minutes.is_finite() && (0.1..=120.0).contains(&a.minutes)) {
-        bail!("--minutes must lie in [0.1, 120], got {}", a.minutes);
+        bail!("--minutes must lie in [0.1, 120], got {}", cbrc_model::num::Num(a.minutes));
     }
     if !(1..=50).contains(&a.runs) {
         bail!("--runs must lie in [1, 50], got {}", a.runs);

@@ -49,7 +49,11 @@ pub struct ModeFit {
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum IdError {
     /// Too short.
-    #[error("the record has {samples} samples over {duration_s:.2} s: a fit needs at least 50 samples and 5 periods of the predicted {predicted_hz:.3} Hz ({needed_s:.1} s)")]
+    #[error(
+        "the record has {} over {duration_s:.2} s: a fit needs at least 50 samples and 5 periods of the predicted \
+         {predicted_hz:.3} Hz ({needed_s:.1} s)",
+        cbrc_model::num::count(*.samples, "sample")
+    )]
     TooShort {
         /// Samples.
         samples: usize,

@@ -45,6 +45,7 @@ use crate::closed_loop::{run_set, LoopOptions, MoveScore, SetScore};
 use crate::moves::{load_moves, Move};
 use anyhow::{anyhow, bail, Context, Result};
 use cbrc_model::config::CraneConfig;
+use cbrc_model::num::Num;
 use cbrc_planner::{PlanMode, PlannerParams};
 use serde::Serialize;
 use serde_json::json;
@@ -167,12 +168,12 @@ impl ParamRange {
         };
         let (a_lo, incl, a_hi) = PlannerParams::range(name).unwrap_or((f64::NAN, true, f64::NAN));
         let inside = |v: f64| v.is_finite() && (if incl { v >= a_lo } else { v > a_lo }) && v <= a_hi;
-        let allowed = format!("{}{a_lo}, {a_hi}]", if incl { "[" } else { "(" });
+        let allowed = PlannerParams::allowed(name).unwrap_or_default();
         if !(inside(lo) && inside(hi)) {
-            bail!("--param {s:?}: {name} must lie in {allowed} (got {lo}:{hi})");
+            bail!("--param {s:?}: {name} must lie in {allowed} (got {}:{})", Num(lo), Num(hi));
         }
         if lo >= hi {
-            bail!("--param {s:?}: LO must be below HI (got {lo}:{hi})");
+            bail!("--param {s:?}: LO must be below HI (got {}:{})", Num(lo), Num(hi));
         }
         if PlannerParams::is_integer(name) && (lo.fract() != 0.0 || hi.fract() != 0.0) {
             bail!("--param {s:?}: {name} is a whole number: LO and HI must be whole");
@@ -250,7 +251,7 @@ impl Objective {
             let (k, v) = part.split_once('=').ok_or_else(|| anyhow!("--objective {s:?}: {part:?}: {allowed}"))?;
             let w: f64 = v.trim().parse().map_err(|_| anyhow!("--objective {s:?}: weight {v:?} is not a number"))?;
             if !(w.is_finite() && w >= 0.0) {
-                bail!("--objective {s:?}: weight {w} of {k}: {allowed}");
+                bail!("--objective {s:?}: weight {} of {k}: {allowed}", Num(w));
             }
             match k.trim() {
                 "time" => time = w,
@@ -547,9 +548,9 @@ pub fn search(
         Search::NelderMead => {
             if budget_n < ranges.len() + 1 {
                 bail!(
-                    "--budget {budget_n}: nelder-mead needs at least {} evaluations for {} parameters (its first simplex)",
+                    "--budget {budget_n}: nelder-mead needs at least {} evaluations for {} (its first simplex)",
                     ranges.len() + 1,
-                    ranges.len()
+                    cbrc_model::num::count(ranges.len(), "parameter")
                 );
             }
             progress.set_length(budget_n as u64 + 1);
@@ -768,16 +769,16 @@ pub fn run(a: &TuneArgs) -> Result<()> {
     let mut length_scales = vec![1.0];
     if let Some(pct) = a.robust {
         if !(pct.is_finite() && pct > 0.0 && pct <= 50.0) {
-            bail!("--robust {pct}: allowed (0, 50] percent");
+            bail!("--robust {}: allowed (0, 50] percent", Num(pct));
         }
         length_scales.extend([1.0 - pct / 100.0, 1.0 + pct / 100.0]);
     }
     if !(a.max_residual_mm.is_finite() && a.max_residual_mm > 0.0 && a.max_residual_mm <= 1000.0) {
-        bail!("--max-residual-mm {}: allowed (0, 1000]", a.max_residual_mm);
+        bail!("--max-residual-mm {}: allowed (0, 1000]", Num(a.max_residual_mm));
     }
     let min_margin_n = a.min_margin_n.unwrap_or(-cfg.limits.tension_min_n);
     if !(min_margin_n.is_finite() && (-100.0..=100.0).contains(&min_margin_n)) {
-        bail!("--min-margin-n {min_margin_n}: allowed [-100, 100]");
+        bail!("--min-margin-n {}: allowed [-100, 100]", Num(min_margin_n));
     }
     let tuner = Tuner {
         cfg: &cfg,
@@ -849,13 +850,13 @@ pub fn run(a: &TuneArgs) -> Result<()> {
     } else {
         print_table(&ranges, &ranked, default);
         println!(
-            "\n{} candidates on {} moves{} in {:.1} s ({:.2} candidates/s, {} jobs)",
-            out.all.len(),
-            moves.len(),
+            "\n{} on {}{} in {:.1} s ({:.2} candidates/s, {})",
+            cbrc_model::num::count(out.all.len(), "candidate"),
+            cbrc_model::num::count(moves.len(), "move"),
             a.robust.map(|p| format!(" x 3 plants (pendulum +-{p} %)")).unwrap_or_default(),
             out.elapsed_s,
             out.all.len() as f64 / out.elapsed_s.max(1e-9),
-            tuner.jobs
+            cbrc_model::num::count(tuner.jobs, "job")
         );
         println!(
             "best (#{}) against the input configuration: objective {} {:.4} -> {:.4} ({improvement_pct:.1} % better), {} -> {}; failed moves {} -> {}, mean duration {:.3} -> {:.3} s, residual swing {:.2} -> {:.2} mm, tension margin {:.3} -> {:.3} N",
@@ -1105,10 +1106,11 @@ pub fn bench(a: &BenchTuneArgs) -> Result<()> {
         );
     } else {
         println!(
-            "tune: {rate:.2} candidates/s ({} candidates x {} moves, {:.1} simulated s each, {jobs} jobs, {:.0}x real time over all jobs; load average {:.2} before, {:.2} after)",
-            a.candidates,
-            moves.len(),
+            "tune: {rate:.2} candidates/s ({} x {}, {:.1} simulated s each, {}, {:.0}x real time over all jobs; load average {:.2} before, {:.2} after)",
+            cbrc_model::num::count(a.candidates, "candidate"),
+            cbrc_model::num::count(moves.len(), "move"),
             sim_s / a.candidates as f64,
+            cbrc_model::num::count(jobs, "job"),
             sim_s / wall,
             load_before,
             load_after

@@ -94,7 +94,10 @@ fn toml_errors_name_the_line_they_are_on() {
     lines.insert(10, "bogus_key = 1".to_string());
     let unknown = file("unknown.toml", &(lines.join("\n") + "\n"));
     let line = refused(&ik_with(&unknown, None), "unknown key");
-    assert!(line.starts_with(&format!("error: {unknown}: line 11: unknown field `bogus_key`")), "{line}");
+    assert!(
+        line.starts_with(&format!("error: {unknown}: line 11: load.bogus_key: unknown field `bogus_key`")),
+        "{line}"
+    );
     // A duplicate table on line 3.
     let dup_table = file("dup-table.toml", "[load]\nmass_kg = 0.55\n[load]\nmass_kg = 0.6\n");
     let line = refused(&ik_with(&dup_table, None), "duplicate table");
@@ -108,6 +111,37 @@ fn toml_errors_name_the_line_they_are_on() {
     let wrong = file("wrong.toml", &prototype().replace("mass_kg = 0.55", "mass_kg = \"heavy\""));
     let line = refused(&ik_with(&wrong, None), "wrong type");
     assert!(line.contains(&format!("{wrong}: line 10: ")), "{line}");
+}
+
+#[test]
+fn a_bad_value_names_its_dotted_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p.display().to_string()
+    };
+    // An unknown variant on line 60, under [axes.x].
+    let quarter = file("quarter.toml", &prototype().replacen("step_mode = \"half\"", "step_mode = \"quarter\"", 1));
+    let line = refused(&ik_with(&quarter, None), "unknown step mode");
+    assert_eq!(
+        line,
+        format!("error: {quarter}: line 60: axes.x.step_mode: unknown variant `quarter`, expected `full` or `half`")
+    );
+    // The same under [axes.y] (the second step_mode), and a wrong type in the second load cell.
+    let text = prototype();
+    let at = text.rfind("step_mode = \"half\"").unwrap();
+    let y = file("y.toml", &format!("{}step_mode = 2{}", &text[..at], &text[at + "step_mode = \"half\"".len()..]));
+    let line = refused(&ik_with(&y, None), "a number for a step mode");
+    assert!(line.contains(": axes.y.step_mode: wanted string or table"), "{line}");
+    let at = text.rfind("rate_sps = 80").unwrap();
+    let cell = file("cell.toml", &format!("{}rate_sps = \"80\"{}", &text[..at], &text[at + "rate_sps = 80".len()..]));
+    let line = refused(&ik_with(&cell, None), "a string for a rate");
+    assert!(line.contains(": load_cells[1].rate_sps: invalid type: string \"80\""), "{line}");
+    // An unknown field names its table too.
+    let colour = file("colour.toml", &prototype().replacen("step_mode = \"half\"", "colour = \"red\"", 1));
+    let line = refused(&ik_with(&colour, None), "unknown field");
+    assert!(line.contains("line 60: axes.x.colour: unknown field `colour`, expected one of"), "{line}");
 }
 
 #[test]

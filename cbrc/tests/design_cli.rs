@@ -143,6 +143,31 @@ fn bad_input_exits_2_with_one_line() {
     assert_input_error(&["design", "ik", "--x", "zero"], "zero");
 }
 
+/// A huge number given is shown short (not in 300 digits), still naming the value and what is allowed.
+#[test]
+fn huge_numbers_are_shown_short_with_what_is_allowed() {
+    for (args, want) in [
+        (
+            &["design", "fk", "--alpha", "1e300"][..],
+            "alpha = 1e300 rad is outside [0, 63.45168272] rad, the drum angles of the span",
+        ),
+        (&["design", "ik", "--x", "-1e300"], "x = -1e300 m is outside the span [-0.5, 0.5] m"),
+        (&["design", "tension", "--d", "-1e300"], "--d = -1e300 is out of range"),
+        (&["design", "tension", "--d=-1e-300"], "--d = -1e-300 is out of range"),
+        (
+            &["design", "tension-sweep", "--d-min", "1e300", "--d-max", "1e299"],
+            "--d-max = 1e299 is out of range: must be greater than --d-min = 1e300",
+        ),
+        (&["design", "resonance", "--max-rate", "1e300"], "--max-rate = 1e300 is out of range: allowed (0, 2000]"),
+        (&["design", "observability", "--horizon-s", "1e300"], "--horizon-s 1e300: allowed 0.1 to 60 s"),
+    ] {
+        let out = cbrc(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_input_error(args, want);
+        assert!(err.trim_end().len() < 200, "cbrc {args:?}: short: {err}");
+    }
+}
+
 fn cbrc_model_proto() -> String {
     std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/prototype.toml")).unwrap()
 }

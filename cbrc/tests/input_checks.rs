@@ -91,6 +91,66 @@ fn a_bad_planner_table_is_refused_by_every_command_with_the_same_message() {
     assert_eq!(code, 0, "{err}");
 }
 
+/// A huge number given on the command line or in a configuration is shown short (at most ~10
+/// significant digits, exponent form when huge), still naming the value and what is allowed.
+#[test]
+fn huge_numbers_are_shown_short_naming_value_and_range() {
+    let s = Scratch::new("huge");
+    let mass = s.file("mass.toml", &prototype_with("").replacen("mass_kg = 0.55", "mass_kg = 1e300", 1));
+    let tol = s.file("tol.toml", &prototype_with("[planner]\ntime_tol_s = 1e300"));
+    let steps = s.file("steps.toml", &prototype_with("[planner]\ngrid_steps = 1e300"));
+    let cases: Vec<(Vec<&str>, String)> = vec![
+        (
+            vec!["design", "ik", "--x", "0", "--config", &mass],
+            format!("{mass}: load.mass_kg = 1e300 is out of range: allowed (0, 1000] kg"),
+        ),
+        (
+            vec!["design", "ik", "--x", "0", "--config", &tol],
+            format!("{tol}: planner.time_tol_s = 1e300 is out of range: allowed [0.0001, 1]"),
+        ),
+        (
+            vec!["design", "ik", "--x", "0", "--config", &steps],
+            format!("{steps}: planner.grid_steps = 1e300 is not allowed: grid_steps is a whole number in [10, 1000]"),
+        ),
+        (
+            vec!["sim", "--from", "1e300,0", "--to", "0,0"],
+            "--from 1e300,0: x = 1e300 m is outside the simulator's span [-0.45, 0.45] m".into(),
+        ),
+        (
+            vec!["sim", "--from", "0,0", "--to", "0.1,0", "--push", "load,1e300,1,0,0,0"],
+            "--push load,1e300,1,0,0,0: starts at T = 1e300 s".into(),
+        ),
+        (
+            vec!["sim", "--from", "0,0", "--to", "0.1,0", "--push", "load,1,1,2e300,0,0"],
+            "force 2e300 N in \"load,1,1,2e300,0,0\": allowed [-10000, 10000] N".into(),
+        ),
+        (
+            vec!["sim", "--from", "0,0", "--to", "0.1,0", "--observe-s", "1e300"],
+            "--observe-s 1e300: allowed (0, 3600] s".into(),
+        ),
+        (
+            vec!["sim", "--from", "0,0", "--to", "0.1,0", "--v-max", "1e300"],
+            "--v-max 1e300: the naive move's largest drum speed".into(),
+        ),
+        (
+            vec!["tune", "--param", "swing_max_rad=0.1:1e300"],
+            "swing_max_rad must lie in (0, 0.6] (got 0.1:1e300)".into(),
+        ),
+    ];
+    for (args, want) in &cases {
+        let (code, _, err) = cbrc(args);
+        let line = error_line(&err);
+        assert_eq!(code, 2, "cbrc {args:?}: {err}");
+        assert!(line.contains(want.as_str()), "cbrc {args:?}: {line:?} should contain {want:?}");
+        // Short: under 200 characters with the scratch directory's path left out, except the
+        // simulator's span, whose fixed words alone say more.
+        let shown = line.replace(&s.0.display().to_string(), "DIR");
+        let most = if args.contains(&"1e300,0") { 400 } else { 200 };
+        assert!(shown.len() < most, "cbrc {args:?}: short: {line}");
+        assert!(!line.contains("0000000000"), "cbrc {args:?}: no long digits: {line}");
+    }
+}
+
 #[test]
 fn services_install_records_to_a_new_file_per_start_and_checks_record() {
     let s = Scratch::new("services");

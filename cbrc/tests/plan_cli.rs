@@ -151,6 +151,33 @@ fn bad_requests_exit_2_naming_what_is_wrong() {
     }
 }
 
+/// A huge position or time step given is shown short, naming it and what is allowed.
+#[test]
+fn huge_numbers_in_a_request_are_shown_short() {
+    let cases: [(&[&str], &str); 4] = [
+        (
+            &["plan", "--from", "1e300,0", "--to", "0,0"],
+            "start x = 1e300 m is outside the working range [-0.35, 0.35] m",
+        ),
+        (
+            &["plan", "--from", "0,0", "--to", "0,-1e300"],
+            "goal y = -1e300 m is outside the working range [-0.35, 0.35] m",
+        ),
+        (
+            &["plan", "--from", "0,0", "--to", "0.1,0.1", "--dt", "1e300"],
+            "--dt = 1e300 is out of range: allowed 1e-4 to 1 s",
+        ),
+        (&["plan", "--from", "0,0", "--to", "0.1,0.1", "--dt", "1e-300"], "--dt = 1e-300 is out of range"),
+    ];
+    for (args, needle) in cases {
+        let out = cbrc(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(err.trim_end().len() < 200, "{args:?}: short: {err}");
+    }
+}
+
 #[test]
 fn bench_planner_reports_both_modes() {
     let v = json(&["bench", "planner", "--json"]);

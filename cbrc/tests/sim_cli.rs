@@ -88,7 +88,7 @@ fn trajectories_longer_than_the_cap_are_refused_before_the_run() {
     std::fs::write(&path, "t,alpha_x,alpha_y\n0,30,30\n1e9,30,30\n").unwrap();
     let p = path.to_str().unwrap();
     let t0 = std::time::Instant::now();
-    refused(&["sim", p, "--json"], &[&format!("trajectory {p}:"), "1000000000 s", "at most 3600 s"], &[]);
+    refused(&["sim", p, "--json"], &[&format!("trajectory {p}:"), "lasts 1e9 s", "at most 3600 s"], &[]);
     // Just over the cap is refused too; the cap itself is the limit, not a rounding of it.
     std::fs::write(&path, "t,alpha_x,alpha_y\n0,30,30\n3600.5,30,30\n").unwrap();
     refused(&["sim", p], &["3600.5 s", "at most 3600 s"], &[]);

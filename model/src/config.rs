@@ -9,6 +9,7 @@
 
 use crate::elastic::CableElasticity;
 use crate::hmcm::Hmcm;
+use crate::num::Num;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -483,17 +484,17 @@ impl Check<'_> {
             return Ok(());
         }
         let lo_s = match lo {
-            Incl(l) => format!("[{l}"),
-            Excl(l) => format!("({l}"),
+            Incl(l) => format!("[{}", Num(l)),
+            Excl(l) => format!("({}", Num(l)),
         };
         let hi_s = match hi {
-            Incl(h) => format!("{h}]"),
-            Excl(h) => format!("{h})"),
+            Incl(h) => format!("{}]", Num(h)),
+            Excl(h) => format!("{})", Num(h)),
         };
         Err(ConfigError::OutOfRange {
             source_name: self.source.to_string(),
             key: key.to_string(),
-            value: v.to_string(),
+            value: Num(v).to_string(),
             allowed: format!("allowed {lo_s}, {hi_s} {unit}").trim_end().to_string(),
         })
     }
@@ -521,6 +522,129 @@ fn one_line_message(message: &str) -> String {
     }
 }
 
+/// A TOML key as written, without blanks around its dots (`axes . x` → `axes.x`).
+fn tidy_key(key: &str) -> String {
+    key.split('.').map(str::trim).collect::<Vec<_>>().join(".")
+}
+
+/// Whether `s` can be a (dotted, possibly quoted) TOML key: no character of a value or of syntax.
+fn is_key_text(s: &str) -> bool {
+    !s.is_empty() && s.chars().all(|c| c.is_alphanumeric() || " _-.\"'".contains(c))
+}
+
+/// The dotted key of the TOML text at byte `offset` of `text` (a deserialize error's span):
+/// the last `[table]` or `[[array]]` header up to that line (an array's entries numbered from
+/// 0, `load_cells[1]`), then the keys of the line up to `offset`, inline tables included, e.g.
+/// `axes.x.step_mode` for the value of `step_mode = "quarter"` under `[axes.x]`; a header line
+/// gives its table. `None` when the line has no key there (a value continued from an earlier
+/// line, or inside an array).
+fn key_at(text: &str, offset: usize) -> Option<String> {
+    let mut offset = offset.min(text.len());
+    while !text.is_char_boundary(offset) {
+        offset -= 1;
+    }
+    let line_start = text[..offset].rfind('\n').map_or(0, |i| i + 1);
+    let line_end = text[offset..].find('\n').map_or(text.len(), |i| offset + i);
+    let mut table = String::new();
+    let mut arrays: Vec<(String, usize)> = Vec::new();
+    let mut on_header = false;
+    for line in text[..line_end].split('\n') {
+        // A header is a whole line: `[name]` or `[[name]]`, maybe followed by a comment.
+        let t = line.split('#').next().unwrap_or("").trim();
+        on_header = false;
+        if let Some(name) = t.strip_prefix("[[").and_then(|r| r.strip_suffix("]]")) {
+            if is_key_text(name) {
+                let name = tidy_key(name);
+                let i = match arrays.iter_mut().find(|(n, _)| *n == name) {
+                    Some((_, count)) => {
+                        *count += 1;
+                        *count - 1
+                    }
+                    None => {
+                        arrays.push((name.clone(), 1));
+                        0
+                    }
+                };
+                table = format!("{name}[{i}]");
+                on_header = true;
+            }
+        } else if let Some(name) = t.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
+            if is_key_text(name) {
+                table = tidy_key(name);
+                on_header = true;
+            }
+        }
+    }
+    if on_header {
+        return (!table.is_empty()).then_some(table);
+    }
+    // The keys of the line before `offset`: `a = { b = ` is inside `a`, at the value of `b`.
+    let mut path: Vec<String> = Vec::new();
+    let mut pending: Option<String> = None;
+    let mut token = String::new();
+    let mut chars = text[line_start..offset].chars();
+    while let Some(c) = chars.next() {
+        match c {
+            '"' | '\'' => {
+                // A quoted key, or a string value skipped whole.
+                let mut quoted = String::from(c);
+                let mut escaped = false;
+                for q in chars.by_ref() {
+                    quoted.push(q);
+                    if q == c && !escaped {
+                        break;
+                    }
+                    escaped = c == '"' && q == '\\' && !escaped;
+                }
+                if pending.is_none() {
+                    token.push_str(&quoted);
+                }
+            }
+            '=' if pending.is_none() => {
+                let key = token.trim();
+                if !is_key_text(key) {
+                    return None;
+                }
+                pending = Some(tidy_key(key));
+                token.clear();
+            }
+            '{' => path.push(pending.take()?),
+            '}' => {
+                path.pop()?;
+                pending = None;
+            }
+            ',' => {
+                pending = None;
+                token.clear();
+            }
+            // An array value: its entries have no key of their own.
+            '[' if pending.is_some() => break,
+            '#' => return None,
+            _ if pending.is_none() => token.push(c),
+            _ => {}
+        }
+    }
+    let key = match pending {
+        Some(key) => key,
+        // The offset is at a key (an unknown field): the key is what stands there, up to `=`.
+        None => {
+            let rest = &text[offset..line_end];
+            let end = rest.find('=')?;
+            let key = format!("{}{}", token.trim_start(), &rest[..end]);
+            let key = key.trim();
+            if !is_key_text(key) {
+                return None;
+            }
+            tidy_key(key)
+        }
+    };
+    path.push(key);
+    if !table.is_empty() {
+        path.insert(0, table);
+    }
+    Some(path.join("."))
+}
+
 /// The 1-based line of byte `offset` in `text` (clamped to its end).
 pub fn line_of_offset(text: &str, offset: usize) -> usize {
     text.as_bytes()[..offset.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1
@@ -538,7 +662,19 @@ impl CraneConfig {
             // 1-based: newlines before the error's start, plus one (`lines()` of the text before it
             // missed the line when the error starts one).
             let line = e.span().map(|s| line_of_offset(text, s.start)).unwrap_or(0);
-            let message = one_line_message(e.message());
+            let mut message = one_line_message(e.message());
+            // A deserialize error (the text is valid TOML: unknown variant, wrong type, unknown or
+            // missing field) names its dotted key, which the parser's message often lacks; a syntax
+            // error's span need not lie on a key, so it is left as the parser says it.
+            let key = match e.span() {
+                Some(span) if text.parse::<toml::Table>().is_ok() => key_at(text, span.start),
+                _ => None,
+            };
+            if let Some(key) = key {
+                if !message.contains(&format!("`{key}`")) {
+                    message = format!("{key}: {message}");
+                }
+            }
             ConfigError::Parse { source_name: source_name.to_string(), line, message }
         })?;
         cfg.validate(source_name)?;
@@ -590,11 +726,11 @@ impl CraneConfig {
             if m.working_min_m >= m.working_max_m {
                 return Err(c.err(
                     &k("working_min_m"),
-                    m.working_min_m.to_string(),
+                    Num(m.working_min_m).to_string(),
                     format!(
                         "allowed below {} = {} m (the working range's lower end)",
                         k("working_max_m"),
-                        m.working_max_m
+                        Num(m.working_max_m)
                     ),
                 ));
             }
@@ -606,7 +742,7 @@ impl CraneConfig {
                 if a.gear_ratio != 1.0 {
                     return Err(c.err(
                         &k("gear_ratio"),
-                        a.gear_ratio.to_string(),
+                        Num(a.gear_ratio).to_string(),
                         "allowed 1.0 only: motor 1 drives the shaft of HMCMs 1 and 2 directly".into(),
                     ));
                 }
@@ -650,7 +786,7 @@ impl CraneConfig {
             if !cell.tare.is_finite() {
                 return Err(c.err(
                     &format!("load_cells[{i}].tare"),
-                    cell.tare.to_string(),
+                    Num(cell.tare).to_string(),
                     "allowed any finite value".into(),
                 ));
             }
@@ -771,7 +907,7 @@ mod tests {
             (|c| c.modules.y.c_d_m = 0.01, "modules.y.c_d_m = 0.01 is out of range: allowed [0.05, 100] m"),
             (
                 |c| c.modules.x.cable_ea_n = 2e9,
-                "modules.x.cable_ea_n = 2000000000 is out of range: allowed [1, 1000000000] N",
+                "modules.x.cable_ea_n = 2e9 is out of range: allowed [1, 1e9] N",
             ),
             (
                 |c| c.modules.x.drum_inertia_kg_m2 = 2.0,
@@ -881,6 +1017,38 @@ mod tests {
         assert!(e.contains("load_cells[1].cable") && e.contains("hmcm4.cable1"), "{e}");
         let text = PROTOTYPE_TOML.replacen("rate_sps = 80", "rate_sps = 40", 1);
         assert!(err_of(&text).contains("load_cells[0].rate_sps"));
+    }
+
+    #[test]
+    fn a_deserialize_error_names_its_dotted_key() {
+        let text = with("step_mode = \"half\"", "step_mode = \"quarter\"");
+        assert_eq!(
+            err_of(&text),
+            "t.toml: line 60: axes.x.step_mode: unknown variant `quarter`, expected `full` or `half`"
+        );
+        // A wrong type, in an array of tables: the entry's index.
+        let text = with("rate_sps = 80", "rate_sps = \"fast\"");
+        let e = err_of(&text);
+        assert!(e.contains(": load_cells[0].rate_sps: invalid type: string \"fast\""), "{e}");
+        let text = PROTOTYPE_TOML.replace("averaging = 1", "averaging = true");
+        assert!(err_of(&text).contains("load_cells[0].averaging: "), "{}", err_of(&text));
+        // An unknown field: the parser names the key, not its table.
+        let text = with("mass_kg = 0.55", "mass_kg = 0.55\nmass_lb = 1.2");
+        assert!(err_of(&text).contains(": load.mass_lb: unknown field `mass_lb`"), "{}", err_of(&text));
+        // Inline tables, quoted keys, blanks around dots, a top-level key.
+        let e = err_of("[load]\nmass_kg = 1\n[axes]\nx = { steps_per_rev = 200, step_mode = \"third\" }\n");
+        assert!(e.contains("line 4: axes.x.step_mode: unknown variant `third`"), "{e}");
+        let e = err_of("[load]\nmass_kg = 1\n[ axes . \"y\" ]\nstep_mode = 3 # three\n");
+        assert!(e.contains("line 4: axes.\"y\".step_mode: wanted string or table"), "{e}");
+        let e = err_of("load = 3\n");
+        assert!(e.contains("line 1: load: invalid type: integer `3`"), "{e}");
+        // A syntax error keeps the parser's words alone.
+        let e = err_of("[load]\nmass_kg = = 0.55\n");
+        assert!(e.starts_with("t.toml: line 2: invalid string: expected"), "{e}");
+        assert_eq!(key_at("[a]\nb = [1, \"x\"]\n", 10), Some("a.b".into()));
+        assert_eq!(key_at("[a]\nb = [\n  1,\n]\n", 12), None);
+        assert_eq!(key_at("[[c]]\nk = 1\n[[c]]\nk = 2\n", 22), Some("c[1].k".into()));
+        assert_eq!(key_at("[[c]]\nk = 1\n[[c]]\n", 13), Some("c[1]".into()));
     }
 
     #[test]

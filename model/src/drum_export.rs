@@ -30,7 +30,11 @@ use std::fmt::Write as _;
 pub enum ExportError {
     /// The groove pitch is not finite, not positive, or smaller than the cable diameter
     /// `2f` (adjacent turns would overlap).
-    #[error("groove pitch {pitch_m} m is invalid: must be finite, > 0 and >= the cable diameter {cable_diameter_m} m")]
+    #[error(
+        "groove pitch {} m is invalid: must be finite, > 0 and >= the cable diameter {} m",
+        crate::num::Num(*.pitch_m),
+        crate::num::Num(*.cable_diameter_m)
+    )]
     InvalidPitch {
         /// The pitch given (m per turn).
         pitch_m: f64,

@@ -28,7 +28,7 @@ pub enum ElasticError {
     #[error(transparent)]
     Statics(#[from] StaticsError),
     /// A parameter out of range.
-    #[error("{name} = {value} is not allowed ({allowed})")]
+    #[error("{name} = {} is not allowed ({allowed})", crate::num::Num(*.value))]
     Parameter {
         /// Parameter name.
         name: &'static str,
@@ -38,7 +38,7 @@ pub enum ElasticError {
         allowed: &'static str,
     },
     /// The fixed point did not converge (a cable would go slack under its own load).
-    #[error("stretched position did not converge at alpha = {alpha_rad} rad")]
+    #[error("stretched position did not converge at alpha = {} rad", crate::num::Num(*.alpha_rad))]
     NoConvergence {
         /// Drum angle (rad).
         alpha_rad: f64,

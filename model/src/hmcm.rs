@@ -21,6 +21,7 @@
 //! check them against finite differences and the paper's eq. (22).
 
 use crate::jet::Jet;
+use crate::num::Num;
 use thiserror::Error;
 
 /// Whether the cable arcs on the idle pulleys are kept in the kinematics.
@@ -36,7 +37,7 @@ pub enum ArcModel {
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum HmcmError {
     /// A geometry parameter is out of its range.
-    #[error("invalid HMCM geometry: {name} = {value} ({allowed})")]
+    #[error("invalid HMCM geometry: {name} = {} ({allowed})", Num(*.value))]
     Geometry {
         /// Parameter name.
         name: &'static str,
@@ -46,7 +47,12 @@ pub enum HmcmError {
         allowed: String,
     },
     /// A position outside the span between the pulleys.
-    #[error("x = {x_m} m is outside the span [{min_m}, {max_m}] m between the idle pulleys")]
+    #[error(
+        "x = {} m is outside the span [{}, {}] m between the idle pulleys",
+        Num(*.x_m),
+        Num(*.min_m),
+        Num(*.max_m)
+    )]
     OutsideSpan {
         /// Requested position (m).
         x_m: f64,
@@ -56,7 +62,7 @@ pub enum HmcmError {
         max_m: f64,
     },
     /// A drum angle outside the range that the span maps to.
-    #[error("alpha = {alpha_rad} rad is outside [0, {max_rad}] rad, the drum angles of the span")]
+    #[error("alpha = {} rad is outside [0, {}] rad, the drum angles of the span", Num(*.alpha_rad), Num(*.max_rad))]
     OutsideAngleRange {
         /// Requested angle (rad).
         alpha_rad: f64,

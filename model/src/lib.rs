@@ -10,12 +10,14 @@
 //! - [`vrd`]: VRD profile synthesis and the direct kinematics of a profile (eq. 5).
 //! - [`drum_export`]: the helical centreline of the real drum as CSV, DXF, SVG.
 //! - [`config`]: the typed, validated crane configuration (TOML).
+//! - [`num`]: numbers shown to people in messages ([`num::Num`]: short, exponent form when huge).
 
 pub mod config;
 pub mod drum_export;
 pub mod elastic;
 pub mod hmcm;
 pub mod jet;
+pub mod num;
 pub mod plant;
 pub mod statics;
 pub mod vrd;

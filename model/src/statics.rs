@@ -13,6 +13,7 @@
 //! the latter has no `0/0` when the load is under a pulley (`θ1 = 0`).
 
 use crate::hmcm::{Cable, Hmcm};
+use crate::num::Num;
 use thiserror::Error;
 
 /// Standard gravity (m/s²).
@@ -22,13 +23,13 @@ pub const G_M_PER_S2: f64 = 9.80665;
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum StaticsError {
     /// `d` outside its range.
-    #[error("d = {0} is not allowed: d = d_L / (2 c_d) must be a finite number > 0")]
+    #[error("d = {} is not allowed: d = d_L / (2 c_d) must be a finite number > 0", Num(*.0))]
     BadDepth(f64),
     /// `s` outside the span.
-    #[error("s = {0} is outside the span: s must lie in [0, 1]")]
+    #[error("s = {} is outside the span: s must lie in [0, 1]", Num(*.0))]
     BadPosition(f64),
     /// The two cables are parallel: no static solution.
-    #[error("the cables are parallel at x = {0} m: the tensions are undetermined")]
+    #[error("the cables are parallel at x = {} m: the tensions are undetermined", Num(*.0))]
     Degenerate(f64),
 }
 

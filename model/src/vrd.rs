@@ -212,7 +212,7 @@ pub enum Infeasibility {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum VrdError {
     /// A [`DrumGeometry`] field is out of its domain.
-    #[error("drum geometry: {field} = {value} is invalid (must be {requirement})")]
+    #[error("drum geometry: {field} = {} is invalid (must be {requirement})", crate::num::Num(*.value))]
     InvalidGeometry {
         /// The field name.
         field: &'static str,

@@ -280,7 +280,7 @@ fn time_optimal_scaled(
     let ind = traj.get_independent_min_durations();
     let independent_s = PerAxis { x: ind[0], y: ind[1] };
     if !duration_s.is_finite() || duration_s < 0.0 {
-        return Err(PlannerError::Ruckig(format!("duration {duration_s} s")));
+        return Err(PlannerError::Ruckig(format!("duration {} s", cbrc_model::num::Num(duration_s))));
     }
     Ok(TimeOptimalMove { traj, start: *start, duration_s, independent_s })
 }

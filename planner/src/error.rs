@@ -1,20 +1,8 @@
 //! Errors of the planner: every failure is a value naming what failed, with the
 //! offending numbers, never a panic.
 
+use cbrc_model::num::Num;
 use thiserror::Error;
-
-/// `v` as Rust prints it when that is short, else in exponent form with 4 digits: a goal of
-/// 1e308 m printed 309 characters, more than a command reply holds.
-fn compact(v: f64) -> String {
-    if v == 0.0 || !v.is_finite() || (1e-4..1e7).contains(&v.abs()) {
-        let s = format!("{v}");
-        if s.len() <= 12 {
-            return s;
-        }
-        return format!("{v:.6}").trim_end_matches('0').to_string();
-    }
-    format!("{v:.4e}")
-}
 
 /// Everything that can go wrong while planning.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -23,7 +11,7 @@ pub enum PlannerError {
     #[error("configuration: {0}")]
     Config(String),
     /// A planner parameter is out of its range.
-    #[error("planner parameter {name} = {} is out of range: {allowed}", compact(*value))]
+    #[error("planner parameter {name} = {} is out of range: {allowed}", Num(*value))]
     Parameter {
         /// Parameter name.
         name: &'static str,
@@ -33,7 +21,12 @@ pub enum PlannerError {
         allowed: String,
     },
     /// A requested position (start or goal) is outside the working range of its axis.
-    #[error("{which} {axis} = {} m is outside the working range [{min_m}, {max_m}] m of axis {axis}", compact(*value_m))]
+    #[error(
+        "{which} {axis} = {} m is outside the working range [{}, {}] m of axis {axis}",
+        Num(*value_m),
+        Num(*min_m),
+        Num(*max_m)
+    )]
     OutsideWorkspace {
         /// "start" or "goal".
         which: &'static str,
@@ -58,7 +51,7 @@ pub enum PlannerError {
         value: f64,
     },
     /// The start state violates a limit (speed, acceleration, swing) that the plan must respect.
-    #[error("start state: {quantity} = {} on axis {axis} is outside its limit ±{limit}", compact(*value))]
+    #[error("start state: {quantity} = {} on axis {axis} is outside its limit ±{}", Num(*value), Num(*limit))]
     StartOutsideLimits {
         /// Axis name.
         axis: &'static str,
@@ -164,13 +157,9 @@ mod tests {
 
     #[test]
     fn huge_and_long_numbers_print_short() {
-        assert_eq!(compact(0.36), "0.36");
-        assert_eq!(compact(-0.35), "-0.35");
-        assert_eq!(compact(0.010623456789), "0.010623");
-        assert_eq!(compact(1e308), "1.0000e308");
-        assert_eq!(compact(1e-300), "1.0000e-300");
-        assert_eq!(compact(f64::NAN), "NaN");
+        let e = PlannerError::Parameter { name: "time_tol_s", value: 0.010623456789, allowed: "[0.0001, 1]".into() };
+        assert_eq!(e.to_string(), "planner parameter time_tol_s = 0.01062345679 is out of range: [0.0001, 1]");
         let e = PlannerError::OutsideWorkspace { which: "goal", axis: "x", value_m: 1e308, min_m: -0.35, max_m: 0.35 };
-        assert_eq!(e.to_string(), "goal x = 1.0000e308 m is outside the working range [-0.35, 0.35] m of axis x");
+        assert_eq!(e.to_string(), "goal x = 1e308 m is outside the working range [-0.35, 0.35] m of axis x");
     }
 }

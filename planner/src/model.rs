@@ -235,7 +235,10 @@ impl AxisModel {
             let (lo, hi) = self.table.range();
             PlannerError::Kinematics {
                 axis: self.name(),
-                detail: format!("alpha = {alpha_rad} rad is outside the planner's range [{lo:.4}, {hi:.4}] rad"),
+                detail: format!(
+                    "alpha = {} rad is outside the planner's range [{lo:.4}, {hi:.4}] rad",
+                    cbrc_model::num::Num(alpha_rad)
+                ),
             }
         })
     }

@@ -1,6 +1,7 @@
 //! Planner parameters and plan modes.
 
 use crate::error::PlannerError;
+use cbrc_model::num::Num;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
@@ -182,15 +183,16 @@ impl PlannerParams {
         let whole = |v: f64| -> Result<usize, PlannerError> {
             // Too large to be a count (1e30 read back as 2^64 once cast): out of range, said
             // with the value given. Other values are checked by `validate`.
-            if let Some((lo, incl, hi)) = Self::range(name).filter(|r| v.is_finite() && v > r.2 && v >= 9.0e15) {
-                let open = if incl { "[" } else { "(" };
+            if let Some(allowed) =
+                Self::range(name).filter(|r| v.is_finite() && v > r.2 && v >= 9.0e15).and(Self::allowed(name))
+            {
                 let name = Self::NAMES.iter().copied().find(|n| *n == name).unwrap_or("parameter");
-                return Err(PlannerError::Parameter { name, value: v, allowed: format!("{open}{lo}, {hi}]") });
+                return Err(PlannerError::Parameter { name, value: v, allowed });
             }
             if v.is_finite() && v >= 0.0 && v.fract() == 0.0 {
                 Ok(v as usize)
             } else {
-                Err(PlannerError::Config(format!("{name} = {v} is not allowed: {name} is a whole number")))
+                Err(PlannerError::Config(format!("{name} = {} is not allowed: {name} is a whole number", Num(v))))
             }
         };
         match name {
@@ -233,6 +235,12 @@ impl PlannerParams {
         })
     }
 
+    /// The allowed range of a parameter as shown to people, e.g. `[10, 1000]` or `(0, 0.6]`
+    /// ([`PlannerParams::range`], its ends formatted by [`Num`]).
+    pub fn allowed(name: &str) -> Option<String> {
+        Self::range(name).map(|(lo, incl, hi)| format!("{}{}, {}]", if incl { "[" } else { "(" }, Num(lo), Num(hi)))
+    }
+
     /// A 64-bit FNV-1a hash of the parameter values (their bit patterns, in [`PlannerParams::NAMES`]
     /// order): the same parameters give the same revision in every process.
     pub fn revision(&self) -> u64 {
@@ -256,7 +264,7 @@ impl PlannerParams {
                 return Err(PlannerError::Parameter {
                     name,
                     value: v,
-                    allowed: format!("{}{lo}, {hi}]", if lo_incl { "[" } else { "(" }),
+                    allowed: Self::allowed(name).unwrap_or_default(),
                 });
             }
         }
@@ -271,7 +279,7 @@ mod tests {
     #[test]
     fn a_huge_whole_number_is_out_of_range_as_given() {
         let e = PlannerParams::default().set("grid_steps", 1e30).unwrap_err().to_string();
-        assert_eq!(e, "planner parameter grid_steps = 1.0000e30 is out of range: [10, 1000]");
+        assert_eq!(e, "planner parameter grid_steps = 1e30 is out of range: [10, 1000]");
     }
 
     #[test]

@@ -1239,7 +1239,10 @@ impl Planner {
         } else if feasible(true, 0.6, trials) {
             (
                 "swing bound".to_string(),
-                format!("swing_max_rad = {} rad is too small for axis {axis}", self.params.swing_max_rad),
+                format!(
+                    "swing_max_rad = {} rad is too small for axis {axis}",
+                    cbrc_model::num::Num(self.params.swing_max_rad)
+                ),
             )
         } else {
             (

@@ -104,7 +104,7 @@ impl Trajectory {
             return Err(PlannerError::Parameter {
                 name: "dt_s",
                 value: dt_s,
-                allowed: format!("at most 1e7 samples over {total} s"),
+                allowed: format!("at most 1e7 samples over {} s", cbrc_model::num::Num(total)),
             });
         }
         let mut rows = Vec::with_capacity(count + 1);

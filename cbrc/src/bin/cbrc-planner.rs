@@ -498,7 +498,10 @@ fn run() -> Result<()> {
                             let saved = match save(&params, param_revision, next_plan_id - 1) {
                                 Ok(()) => String::new(),
                                 Err(e) => {
-                                    eprintln!("cbrc-planner: {name} = {}: the state was not saved: {e}", c.value);
+                                    eprintln!(
+                                        "cbrc-planner: {name} = {}: the state was not saved: {e}",
+                                        cbrc_model::num::Num(c.value)
+                                    );
                                     "; not saved: a restarted planner would not keep it".to_string()
                                 }
                             };
@@ -546,6 +549,18 @@ fn run() -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The reply of `cbrc param set` to a huge value: short, naming the value and the range.
+    #[test]
+    fn a_huge_parameter_value_is_refused_in_a_short_reply() {
+        let base = PlannerParams::default();
+        let e = with_param(&base, "swing_max_rad", 1e300).unwrap_err();
+        assert_eq!(e, "planner parameter swing_max_rad = 1e300 is out of range: (0, 0.6]");
+        let e = with_param(&base, "grid_steps", 1e300).unwrap_err();
+        assert_eq!(e, "planner parameter grid_steps = 1e300 is out of range: [10, 1000]");
+        let e = with_param(&base, "grid_steps", 40.5).unwrap_err();
+        assert_eq!(e, "grid_steps = 40.5 is not allowed: grid_steps is a whole number");
+    }
 
     #[test]
     fn a_saved_state_resumes_the_same_bits_and_a_bad_one_is_named() {

@@ -135,6 +135,7 @@ pub use run::{bench_realtime_factor, run_trajectory, RunError, RunOptions, RunOu
 pub use trajectory::{naive_move, SCurve, Trajectory, TrajectoryError};
 
 use crate::hmcm::ArcModel;
+use crate::num::Num;
 use loadcell::LoadCell;
 use std::f64::consts::{FRAC_1_SQRT_2, TAU};
 use table::{cable_geo, ModuleTable};
@@ -165,7 +166,8 @@ pub struct Push {
 
 impl Push {
     fn validate(&self) -> Result<(), PlantError> {
-        let bad = |field, value: f64, allowed| Err(PlantError::BadPush { field, value: value.to_string(), allowed });
+        let bad =
+            |field, value: f64, allowed| Err(PlantError::BadPush { field, value: Num(value).to_string(), allowed });
         if !(self.start_s.is_finite() && self.start_s >= 0.0) {
             return bad("start_s", self.start_s, "finite, >= 0 s");
         }
@@ -408,7 +410,7 @@ impl Plant {
             if !(v.is_finite() && v.abs() < 1.5) {
                 return Err(PlantError::InvalidParam {
                     field: name.into(),
-                    value: v.to_string(),
+                    value: Num(v).to_string(),
                     allowed: "finite, |value| < 1.5".into(),
                 });
             }
@@ -1149,7 +1151,7 @@ pub fn command_range(params: &PlantParams, axis: Axis) -> Result<CommandRange, P
     let h = params.hmcm(axis);
     let err = |e: crate::hmcm::HmcmError| PlantError::InvalidParam {
         field: "position_limit_m".into(),
-        value: lim.to_string(),
+        value: Num(lim).to_string(),
         allowed: e.to_string(),
     };
     let lo = h.inverse_kinematics(lim, ArcModel::Exact).map_err(err)?.v;

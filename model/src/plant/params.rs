@@ -18,6 +18,7 @@
 
 use crate::config::{Axis as CfgAxis, CraneConfig};
 use crate::hmcm::Hmcm;
+use crate::num::Num;
 use std::fmt;
 use std::str::FromStr;
 use thiserror::Error;
@@ -46,15 +47,19 @@ pub enum PlantError {
         name: String,
     },
     /// A control time step that is not finite, not positive or above 1 s.
-    #[error("invalid control time step dt = {dt_s} s (allowed: 1 µs to 1 s)")]
+    #[error("invalid control time step dt = {} s (allowed: 1 µs to 1 s)", Num(*.dt_s))]
     BadTimeStep {
         /// The time step given (s).
         dt_s: f64,
     },
     /// A step target outside the drum angles the plant models.
     #[error(
-        "step target {target} of axis {axis} (alpha = {alpha_rad} rad) is outside the steps {min}..={max} \
-         (alpha {alpha_min_rad}..={alpha_max_rad} rad, |position| <= {limit_m} m)"
+        "step target {target} of axis {axis} (alpha = {} rad) is outside the steps {min}..={max} \
+         (alpha {}..={} rad, |position| <= {} m)",
+        Num(*.alpha_rad),
+        Num(*.alpha_min_rad),
+        Num(*.alpha_max_rad),
+        Num(*.limit_m)
     )]
     TargetOutOfRange {
         /// `"x"` or `"y"`.
@@ -76,7 +81,10 @@ pub enum PlantError {
     },
     /// The true rotor left the tabulated drum-angle range (it slipped past the span).
     #[error(
-        "axis {axis}: the rotor reached alpha = {alpha_rad} rad, outside the modelled range {min_rad}..={max_rad} rad"
+        "axis {axis}: the rotor reached alpha = {} rad, outside the modelled range {}..={} rad",
+        Num(*.alpha_rad),
+        Num(*.min_rad),
+        Num(*.max_rad)
     )]
     RotorOutOfRange {
         /// `"x"` or `"y"`.
@@ -119,7 +127,7 @@ pub enum PlantError {
         allowed: &'static str,
     },
     /// The state became non-finite (a parameter set far outside what the integrator's step supports).
-    #[error("the simulation diverged at t = {t_s} s ({what} is not finite)")]
+    #[error("the simulation diverged at t = {} s ({what} is not finite)", Num(*.t_s))]
     Diverged {
         /// Simulated time (s).
         t_s: f64,
@@ -138,7 +146,7 @@ fn check(field: &str, v: f64, lo: f64, open_lo: bool, hi: f64) -> Result<(), Pla
     if ok {
         Ok(())
     } else {
-        Err(invalid(field, v, format!("{}{lo}, {hi}]", if open_lo { "(" } else { "[" })))
+        Err(invalid(field, Num(v), format!("{}{}, {}]", if open_lo { "(" } else { "[" }, Num(lo), Num(hi))))
     }
 }
 
@@ -244,7 +252,11 @@ impl StepperParams {
             return Err(invalid("stepper.pull_out_curve", format!("{} points", c.len()), "1 to 64 points"));
         }
         if c[0].speed_full_steps_per_s != 0.0 {
-            return Err(invalid("stepper.pull_out_curve[0].speed_full_steps_per_s", c[0].speed_full_steps_per_s, "0"));
+            return Err(invalid(
+                "stepper.pull_out_curve[0].speed_full_steps_per_s",
+                Num(c[0].speed_full_steps_per_s),
+                "0",
+            ));
         }
         for (i, p) in c.iter().enumerate() {
             check(&format!("stepper.pull_out_curve[{i}].torque_n_m"), p.torque_n_m, 0.0, false, 100.0)?;
@@ -253,8 +265,8 @@ impl StepperParams {
                 if !(p.speed_full_steps_per_s.is_finite() && p.speed_full_steps_per_s > prev) {
                     return Err(invalid(
                         format!("stepper.pull_out_curve[{i}].speed_full_steps_per_s"),
-                        p.speed_full_steps_per_s,
-                        format!("finite and > the previous point's {prev}"),
+                        Num(p.speed_full_steps_per_s),
+                        format!("finite and > the previous point's {}", Num(prev)),
                     ));
                 }
             }
@@ -746,7 +758,7 @@ impl PlantParams {
             } else {
                 Err(invalid(
                     format!("modules.x.{what} / modules.y.{what}"),
-                    format!("{x} / {y}"),
+                    format!("{} / {}", Num(x), Num(y)),
                     "equal values: the simulator models one value for all modules",
                 ))
             }
@@ -764,7 +776,7 @@ impl PlantParams {
         if ay.gear_ratio != 1.0 {
             return Err(invalid(
                 "axes.y.gear_ratio",
-                ay.gear_ratio,
+                Num(ay.gear_ratio),
                 "1.0: motor 1 drives the shaft of HMCMs 1 and 2 directly",
             ));
         }

@@ -18,7 +18,7 @@ pub enum RunError {
     #[error(transparent)]
     Trajectory(#[from] TrajectoryError),
     /// A run option out of range.
-    #[error("invalid run option {option} = {value} (allowed: {allowed})")]
+    #[error("invalid run option {option} = {} (allowed: {allowed})", crate::num::Num(*.value))]
     BadOption {
         /// The option.
         option: &'static str,
@@ -269,7 +269,7 @@ pub fn bench_realtime_factor(params: &PlantParams, simulated_s: f64) -> Result<f
         params.hmcm(axis).inverse_kinematics(x, crate::hmcm::ArcModel::Exact).map(|j| j.v).map_err(|e| {
             RunError::Plant(PlantError::InvalidParam {
                 field: "bench position".into(),
-                value: x.to_string(),
+                value: crate::num::Num(x).to_string(),
                 allowed: e.to_string(),
             })
         })

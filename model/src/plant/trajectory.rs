@@ -16,6 +16,7 @@
 //! column.
 
 use super::params::NaiveMoveLimits;
+use crate::num::Num;
 use std::fmt;
 use thiserror::Error;
 
@@ -109,7 +110,10 @@ pub enum TrajectoryError {
     },
     /// An angle outside the range the plant accepts.
     #[error(
-        "line {line}, column {column:?}: {value} rad is outside the allowed drum angles [{min_rad}, {max_rad}] rad"
+        "line {line}, column {column:?}: {} rad is outside the allowed drum angles [{}, {}] rad",
+        Num(*.value),
+        Num(*.min_rad),
+        Num(*.max_rad)
     )]
     OutOfRange {
         /// The line (0 for a generated trajectory).
@@ -126,9 +130,13 @@ pub enum TrajectoryError {
     /// Between two knots in range, the interpolated angle (Hermite, from the knots' speeds
     /// and accelerations) leaves the range the plant accepts.
     #[error(
-        "between lines {line} and {next_line}, column {column:?}: the interpolated angle reaches {value} rad at \
-         t = {t_s} s (the knots' speeds and accelerations make it overshoot), outside the allowed drum angles \
-         [{min_rad}, {max_rad}] rad"
+        "between lines {line} and {next_line}, column {column:?}: the interpolated angle reaches {} rad at \
+         t = {} s (the knots' speeds and accelerations make it overshoot), outside the allowed drum angles \
+         [{}, {}] rad",
+        Num(*.value),
+        Num(*.t_s),
+        Num(*.min_rad),
+        Num(*.max_rad)
     )]
     InterpolatedOutOfRange {
         /// The line of the knot before.
@@ -147,7 +155,7 @@ pub enum TrajectoryError {
         max_rad: f64,
     },
     /// Bad limits or end points of a generated move.
-    #[error("invalid move: {what} = {value} ({allowed})")]
+    #[error("invalid move: {what} = {} ({allowed})", Num(*.value))]
     BadMove {
         /// Which quantity.
         what: &'static str,
