@@ -1162,19 +1162,23 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
                 p.name,
                 p.pid,
                 if alive(p.pid) { "running" } else { "not running" },
-                if p.restarts > 0 { format!(", {} restarts", p.restarts) } else { String::new() }
+                if p.restarts > 0 {
+                    format!(", {}", cbrc_model::num::count(p.restarts, "restart"))
+                } else {
+                    String::new()
+                }
             );
         }
         match hal {
             Some(s) => println!(
-                "  hal: {}, faults {:#x} ({}), period {:.3} ms, jitter max {:.0} µs, {} overruns in {} cycles",
+                "  hal: {}, faults {:#x} ({}), period {:.3} ms, jitter max {:.0} µs, {} in {}",
                 HalState::from_code(s.state).map(|x| x.name()).unwrap_or("?"),
                 s.faults,
                 cbrc_hal::fault_names::hal_fault_names(s.faults),
                 s.period_p50_ns as f64 * 1e-6,
                 s.jitter_max_ns as f64 * 1e-3,
-                s.overruns,
-                s.cycles
+                cbrc_model::num::count(s.overruns, "overrun"),
+                cbrc_model::num::count(s.cycles, "cycle")
             ),
             None => println!("  hal: no status"),
         }

@@ -773,7 +773,9 @@ fn run() -> Result<()> {
         }
     }
     say!(
-        "cbrc-hal: axes at rest, exiting ({cycles} cycles, {overruns} overruns, longest loop gap {:.1} ms)",
+        "cbrc-hal: axes at rest, exiting ({}, {}, longest loop gap {:.1} ms)",
+        cbrc_model::num::count(cycles, "cycle"),
+        cbrc_model::num::count(overruns, "overrun"),
         longest_gap_ns as f64 * 1e-6
     );
     if let Backend::Serial(s) = &mut backend {

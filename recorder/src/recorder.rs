@@ -211,9 +211,12 @@ impl RecorderStats {
     /// One line: duration, totals and each topic's count (with its losses when there are any).
     pub fn summary_line(&self) -> String {
         let mut line = format!(
-            "cbrc-recorder: {:.2} s, {} messages, {} dropped, longest flush interval {:.0} ms:",
+            "cbrc-recorder: {:.2} s, {}, {} dropped, longest flush interval {:.0} ms:",
             self.duration.as_secs_f64(),
-            self.written(),
+            match self.written() {
+                1 => "1 message".to_string(),
+                n => format!("{n} messages"),
+            },
             self.dropped(),
             self.longest_flush_interval.as_secs_f64() * 1e3
         );
