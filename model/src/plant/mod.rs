@@ -29,8 +29,9 @@
 //! frame and the load together swing along x about HMCM 1/2's pulley line (angle `ψ`, length
 //! `ρ_f ≈ d_L12`), excited by the reaction of the load's x acceleration. The pivot is the
 //! pulley centre line (the cable leaves a pulley of radius `r` within `r` of it). Swing
-//! damping is viscous on the out-of-plane rates, `c = 2 ζ m ω₀` with `ω₀ = √(g/d_L)`
-//! (load: `m_l`, frame: `m_f + m_l`), reacting on the frame.
+//! damping is viscous on the out-of-plane rates, `c = 2 ζ m ω₀` with `ω₀` the mode's angular
+//! frequency (`√(g/d_L)`, or the measured one) and `ζ` the mode's ratio
+//! ([`PlantParams::mode_damping_ratio`]) (load: `m_l`, frame: `m_f + m_l`), reacting on the frame.
 //!
 //! **Cables.** Each cable's length beyond its pulley's top (straight part plus wrapped
 //! arc, the exact tangent geometry of [`crate::hmcm::Hmcm::cable_line`]) is compared with its
@@ -501,7 +502,6 @@ impl Plant {
             })
             .collect();
         let g = params.gravity_m_s2;
-        let z = params.swing_damping_ratio;
         let swing_w2 = params.swing_frequency_hz.map(|f| f.map(|f| (TAU * f).powi(2)));
         // The modes' frequencies: measured, else the rope's √(g/d_L).
         let w_x = swing_w2[0].unwrap_or(g / params.hmcm12.d_l_m).sqrt();
@@ -525,8 +525,8 @@ impl Plant {
             grav: g,
             ea: params.cable_ea_n,
             tau_d: params.cable_damping_s,
-            c_load: 2.0 * z * params.load_mass_kg * w_y,
-            c_frame: 2.0 * z * (params.frame_mass_kg + params.load_mass_kg) * w_x,
+            c_load: 2.0 * params.mode_damping_ratio(1) * params.load_mass_kg * w_y,
+            c_frame: 2.0 * params.mode_damping_ratio(0) * (params.frame_mass_kg + params.load_mass_kg) * w_x,
             swing_kappa: [None; 2],
             inv_half_width: 1.0 / params.frame_half_width_m,
             amp_table,

@@ -479,8 +479,12 @@ pub struct PlantParams {
     pub cable_ea_n: f64,
     /// Kelvin–Voigt damping time constant of the cables: tension = EA/L0 · (stretch + τ · stretch rate) (s).
     pub cable_damping_s: f64,
-    /// Damping ratio of the two swing modes (viscous, on the out-of-plane rates), in [0, 1).
+    /// Damping ratio of the two swing modes (viscous, on the out-of-plane rates), in [0, 1); a
+    /// mode with a measured ratio in [`Self::swing_damping_ratio_by_mode`] has that instead.
     pub swing_damping_ratio: f64,
+    /// Measured damping ratios `[mode x, mode y]` (`damping_ratio` of `[swing.x]`, `[swing.y]`);
+    /// `None`: [`Self::swing_damping_ratio`]. Range [0, 1).
+    pub swing_damping_ratio_by_mode: [Option<f64>; 2],
     /// Measured swing frequencies `[mode x, mode y]` (Hz); `None`: the rope's pendulum. Mode x is
     /// the frame (with the load) swinging along x about HMCM 1/2's pulley line, mode y the load
     /// swinging along y about HMCM 3's (`[swing.x]`, `[swing.y]` of a calibrated configuration).
@@ -526,6 +530,7 @@ impl Default for PlantParams {
             cable_ea_n: 13_000.0,
             cable_damping_s: 3e-4,
             swing_damping_ratio: 0.002,
+            swing_damping_ratio_by_mode: [None, None],
             swing_frequency_hz: [None, None],
             drum_inertia_kg_m2: 2e-5,
             pulley_inertia_kg_m2: 1e-6,
@@ -549,6 +554,12 @@ impl Default for PlantParams {
 pub const DEFAULT_PHYSICS_DT_S: f64 = 2e-4;
 
 impl PlantParams {
+    /// The damping ratio of swing mode `mode` (0: x, 1: y): its measured one, else
+    /// [`Self::swing_damping_ratio`].
+    pub fn mode_damping_ratio(&self, mode: usize) -> f64 {
+        self.swing_damping_ratio_by_mode[mode].unwrap_or(self.swing_damping_ratio)
+    }
+
     /// Checks every field; the first error names the field, its value and the allowed range.
     pub fn validate(&self) -> Result<(), PlantError> {
         for (name, h) in [("hmcm12", &self.hmcm12), ("hmcm3", &self.hmcm3)] {
@@ -564,9 +575,18 @@ impl PlantParams {
         check("gravity_m_s2", self.gravity_m_s2, 0.0, true, 100.0)?;
         check("cable_ea_n", self.cable_ea_n, 0.0, true, 1e9)?;
         check("cable_damping_s", self.cable_damping_s, 0.0, false, 0.1)?;
-        let z = self.swing_damping_ratio;
-        if !(z.is_finite() && (0.0..1.0).contains(&z)) {
-            return Err(invalid("swing_damping_ratio", z, "[0, 1)"));
+        let ratios = [("swing_damping_ratio".to_string(), Some(self.swing_damping_ratio))].into_iter().chain(
+            ["x", "y"]
+                .into_iter()
+                .zip(self.swing_damping_ratio_by_mode)
+                .map(|(mode, z)| (format!("swing_damping_ratio_by_mode.{mode}"), z)),
+        );
+        for (name, z) in ratios {
+            if let Some(z) = z {
+                if !(z.is_finite() && (0.0..1.0).contains(&z)) {
+                    return Err(invalid(name, z, "[0, 1)"));
+                }
+            }
         }
         for (mode, f) in ["x", "y"].into_iter().zip(self.swing_frequency_hz) {
             if let Some(f) = f {
@@ -742,8 +762,8 @@ impl PlantParams {
     ///
     /// A calibrated crane is simulated as measured: the measured swing frequencies of
     /// `[swing.x]`, `[swing.y]` (`cbrc calibrate swing`) become `swing_frequency_hz`, the measured
-    /// damping ratios the swing damping (the simulator has one ratio for both modes: the mean of
-    /// the measured ones). So the planner's swing model, the plant a plan is checked on, the HAL's
+    /// damping ratios each mode's damping (`swing_damping_ratio_by_mode`; `swing_damping_ratio`,
+    /// the one ratio of the estimator's model, becomes their mean). So the planner's swing model, the plant a plan is checked on, the HAL's
     /// simulated crane and the estimator agree on the swing.
     ///
     /// The simulator models one value of some quantities for both modules or both motors;
@@ -821,6 +841,7 @@ impl PlantParams {
         };
         p.swing_frequency_hz = [cfg.swing.x.frequency_hz, cfg.swing.y.frequency_hz];
         let zetas = [cfg.swing.x.damping_ratio, cfg.swing.y.damping_ratio];
+        p.swing_damping_ratio_by_mode = zetas;
         let measured = zetas.iter().flatten().count();
         if measured > 0 {
             p.swing_damping_ratio = zetas.iter().flatten().sum::<f64>() / measured as f64;

@@ -141,6 +141,44 @@ fn measured_swing_frequencies_are_simulated() {
     assert!(rel < 1e-4, "relative energy drift {rel}");
 }
 
+/// Each mode decays at its own damping ratio (`swing_damping_ratio_by_mode`, a calibrated
+/// crane's `[swing.x]`/`[swing.y]`): the logarithmic decrement of the swing's peaks over 20 s of
+/// free swing at 2°, `ζ = ln(A₀/A_n) / √(4π²n² + ln²(A₀/A_n))`, against the ratio set.
+#[test]
+fn each_swing_mode_decays_at_its_own_damping_ratio() {
+    let zeta = [0.01, 0.03];
+    let p = PlantParams {
+        swing_damping_ratio_by_mode: zeta.map(Some),
+        cable_damping_s: 0.0,
+        viscous_friction_n_m_s_per_rad: 0.0,
+        ..no_swing_damping()
+    };
+    let st = steps_at(&p, 0.05, 0.05);
+    for (mode, z) in zeta.into_iter().enumerate() {
+        let mut start = Start::at_rest(st);
+        if mode == 1 {
+            start.load_swing_rad = 2f64.to_radians();
+        } else {
+            start.frame_swing_rad = 2f64.to_radians();
+        }
+        let mut pl = Plant::new(&p, 0, start).unwrap();
+        let mut v = Vec::new();
+        for _ in 0..20_000 {
+            pl.step(1e-3, st).unwrap();
+            let tr = pl.truth();
+            v.push(if mode == 1 { tr.load_swing_rad } else { tr.frame_swing_rad });
+        }
+        // Positive peaks after the first half second.
+        let peaks: Vec<f64> =
+            (501..v.len() - 1).filter(|&i| v[i] > v[i - 1] && v[i] >= v[i + 1] && v[i] > 0.0).map(|i| v[i]).collect();
+        let n = (peaks.len() - 1) as f64;
+        let ln = (peaks[0] / peaks[peaks.len() - 1]).ln();
+        let measured = ln / (4.0 * std::f64::consts::PI.powi(2) * n * n + ln * ln).sqrt();
+        eprintln!("mode {mode}: damping ratio {measured:.5} over {n} periods, set {z}");
+        assert!((measured / z - 1.0).abs() < 0.05, "mode {mode}: damping ratio {measured}, set {z}");
+    }
+}
+
 /// The largest change of the total energy over `seconds` with the load swinging 10° and the
 /// frame 5° at the steps `st`, relative to the swing's energy, with friction and electrical
 /// damping off; that swing energy (J); the plant's truth at the end.
