@@ -50,6 +50,26 @@ fn period_from_crossings(t: &[f64], v: &[f64], skip_s: f64) -> (f64, usize) {
     ((crossings[n - 1] - crossings[0]) / (n - 1) as f64, n - 1)
 }
 
+/// Free swing of mode `mode` (0: the frame along x, 1: the load along y) from 2° at rest at the
+/// steps `st`, `ms` control periods of 1 ms: the times (s) and the mode's angle (rad).
+fn free_swing(p: &PlantParams, st: [i64; 2], mode: usize, ms: usize) -> (Vec<f64>, Vec<f64>) {
+    let mut start = Start::at_rest(st);
+    if mode == 1 {
+        start.load_swing_rad = 2f64.to_radians();
+    } else {
+        start.frame_swing_rad = 2f64.to_radians();
+    }
+    let mut pl = Plant::new(p, 0, start).unwrap();
+    let (mut t, mut v) = (Vec::with_capacity(ms), Vec::with_capacity(ms));
+    for _ in 0..ms {
+        pl.step(1e-3, st).unwrap();
+        let tr = pl.truth();
+        t.push(tr.t_ns as f64 * 1e-9);
+        v.push(if mode == 1 { tr.load_swing_rad } else { tr.frame_swing_rad });
+    }
+    (t, v)
+}
+
 fn no_swing_damping() -> PlantParams {
     PlantParams { swing_damping_ratio: 0.0, ..PlantParams::default() }
 }
@@ -112,20 +132,7 @@ fn measured_swing_frequencies_are_simulated() {
         assert!((rest.load_pos_m[k] - rope.load_pos_m[k]).abs() < 1e-12, "rest moved: {rest:?} vs {rope:?}");
     }
     for (mode, f) in measured.into_iter().enumerate() {
-        let mut start = Start::at_rest(st);
-        if mode == 1 {
-            start.load_swing_rad = 2f64.to_radians();
-        } else {
-            start.frame_swing_rad = 2f64.to_radians();
-        }
-        let mut pl = Plant::new(&p, 0, start).unwrap();
-        let (mut t, mut v) = (Vec::new(), Vec::new());
-        for _ in 0..15_000 {
-            pl.step(1e-3, st).unwrap();
-            let tr = pl.truth();
-            t.push(tr.t_ns as f64 * 1e-9);
-            v.push(if mode == 1 { tr.load_swing_rad } else { tr.frame_swing_rad });
-        }
+        let (t, v) = free_swing(&p, st, mode, 15_000);
         let (period, n) = period_from_crossings(&t, &v, 0.5);
         let err = period * f - 1.0;
         eprintln!(
@@ -155,19 +162,7 @@ fn each_swing_mode_decays_at_its_own_damping_ratio() {
     };
     let st = steps_at(&p, 0.05, 0.05);
     for (mode, z) in zeta.into_iter().enumerate() {
-        let mut start = Start::at_rest(st);
-        if mode == 1 {
-            start.load_swing_rad = 2f64.to_radians();
-        } else {
-            start.frame_swing_rad = 2f64.to_radians();
-        }
-        let mut pl = Plant::new(&p, 0, start).unwrap();
-        let mut v = Vec::new();
-        for _ in 0..20_000 {
-            pl.step(1e-3, st).unwrap();
-            let tr = pl.truth();
-            v.push(if mode == 1 { tr.load_swing_rad } else { tr.frame_swing_rad });
-        }
+        let (_, v) = free_swing(&p, st, mode, 20_000);
         // Positive peaks after the first half second.
         let peaks: Vec<f64> =
             (501..v.len() - 1).filter(|&i| v[i] > v[i - 1] && v[i] >= v[i + 1] && v[i] > 0.0).map(|i| v[i]).collect();
