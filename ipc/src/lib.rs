@@ -261,13 +261,19 @@ extern "C" fn on_termination(_sig: libc::c_int) {
     TERMINATE.store(true, Ordering::SeqCst);
 }
 
-/// Installs SIGINT and SIGTERM handlers that only set a flag; returns the flag's reader.
+/// Installs SIGINT, SIGTERM and SIGHUP handlers that only set a flag; returns the flag's reader.
+///
+/// SIGHUP is a stop like the others: it comes when the terminal a supervisor runs on closes, and
+/// to a process group left orphaned with a stopped member when its supervisor dies (with
+/// SIGCONT). Its default action ends a process at once, which for the HAL meant axes left at
+/// speed (steps lost, the MCU's watchdog latching) instead of brought to rest.
 pub fn install_termination_flag() -> fn() -> bool {
     let handler = on_termination as extern "C" fn(libc::c_int) as libc::sighandler_t;
     // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
     unsafe {
         libc::signal(libc::SIGINT, handler);
         libc::signal(libc::SIGTERM, handler);
+        libc::signal(libc::SIGHUP, handler);
     }
     || TERMINATE.load(Ordering::SeqCst)
 }

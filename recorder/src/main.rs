@@ -73,6 +73,13 @@ struct Args {
 /// The largest `--config` file, in bytes: 16 MiB, the cap of `cbrc`'s configuration reader.
 const MAX_CONFIG_BYTES: u64 = 16 * 1024 * 1024;
 
+/// How long a stop signal waits to tell whether the supervisor is dying: its threads end one
+/// after the other when it is killed, the first one's end already sends the parent-death SIGTERM,
+/// and `getppid()` changes only after the last (seen with strace: two SIGTERMs from the dead
+/// supervisor's pid, the recorder reparented after the second).
+/// An orderly stop by a live supervisor ends this much later.
+const PARENT_DEATH_SETTLE: Duration = Duration::from_millis(100);
+
 /// The longest a recorder whose supervisor is gone records on after its stop signal, waiting for
 /// the HAL to exit: 10 s. The HAL brakes the axes to rest within the jerk and acceleration
 /// limits on SIGTERM, a few seconds at most from full speed, then exits; the grace period is
@@ -239,11 +246,17 @@ fn record(args: Args, parent: Parent) -> Result<()> {
         remove_ready_file(f)?;
     }
     let announced = std::cell::Cell::new(false);
+    let first_stop: std::cell::Cell<Option<std::time::Instant>> = std::cell::Cell::new(None);
     let stop = || {
         if !stop_requested() {
             return StopRequest::Run;
         }
+        let since = *first_stop.get().get_or_insert_with(std::time::Instant::now);
+        first_stop.set(Some(since));
         match parent.gone() {
+            // A killed supervisor's threads end one after the other, and the recorder is
+            // reparented (getppid changes) only after the last: give it that moment.
+            None if since.elapsed() < PARENT_DEATH_SETTLE => StopRequest::Run,
             None => StopRequest::Now,
             Some(now) => {
                 if !announced.replace(true) {

@@ -1,5 +1,6 @@
-//! The stop request of the recorder process: SIGINT and SIGTERM set a flag that the polling
-//! loop reads; a second signal exits at once (the file stays recoverable up to its last flush).
+//! The stop request of the recorder process: SIGINT, SIGTERM and SIGHUP set a flag that the polling
+//! loop reads; a second signal exits at once (the file stays recoverable up to its last flush),
+//! except a repeat of the parent-death SIGTERM (see [`install_stop_handler`]).
 //! [`Parent`] tells whether the process that started the recorder (the supervisor, `cbrc up`)
 //! is gone, which decides how a stop ends (see `cbrc-recorder`'s `main`).
 //!
@@ -7,26 +8,42 @@
 //! `SignalHandlingMode::Disabled`, because iceoryx2 0.10 installs its handler lazily, on the
 //! first `Node::wait`: a SIGTERM that arrives before that kills the process.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 
 static STOP: AtomicBool = AtomicBool::new(false);
+/// The parent's pid when the handler was installed.
+static PARENT_PID: AtomicI32 = AtomicI32::new(0);
 
-extern "C" fn on_signal(_signal: libc::c_int) {
-    if STOP.swap(true, Ordering::SeqCst) {
+/// A second stop signal exits at once, except a repeat of the parent-death SIGTERM: the kernel
+/// sends `PR_SET_PDEATHSIG` each time the thread the recorder is a child of exits, and a
+/// multi-threaded supervisor killed at once ends its threads one after the other (measured:
+/// two SIGTERMs from the dead supervisor's pid, which ended the recorder before the HAL had
+/// braked, its file unfinished). Those are one stop, not a user's second Ctrl-C.
+extern "C" fn on_signal(signal: libc::c_int, info: *mut libc::siginfo_t, _context: *mut libc::c_void) {
+    // SAFETY: the kernel passes a valid siginfo with SA_SIGINFO; reading its pid is a plain load.
+    let sender = if info.is_null() { 0 } else { unsafe { (*info).si_pid() } };
+    let parent_death = signal == libc::SIGTERM && sender != 0 && sender == PARENT_PID.load(Ordering::SeqCst);
+    if STOP.swap(true, Ordering::SeqCst) && !parent_death {
         // SAFETY: `_exit` is async-signal-safe.
         unsafe { libc::_exit(1) };
     }
 }
 
-/// Installs the SIGINT/SIGTERM handler and returns the flag it sets.
+/// Installs the SIGINT/SIGTERM/SIGHUP handler and returns the flag it sets; a second signal
+/// exits at once unless it repeats the parent-death SIGTERM (`on_signal`). (SIGHUP, which a
+/// closed terminal or an orphaned process group sends, would otherwise end the recorder at once
+/// with its file unfinished).
 pub fn install_stop_handler() -> std::io::Result<&'static AtomicBool> {
-    for signal in [libc::SIGINT, libc::SIGTERM] {
+    // SAFETY: getppid has no preconditions and cannot fail.
+    PARENT_PID.store(unsafe { libc::getppid() }, Ordering::SeqCst);
+    for signal in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
         // SAFETY: a zeroed `sigaction` is a valid starting value; the handler only touches an
         // atomic and calls `_exit`, both async-signal-safe.
         let rc = unsafe {
             let mut action: libc::sigaction = core::mem::zeroed();
-            action.sa_sigaction = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
-            action.sa_flags = libc::SA_RESTART;
+            action.sa_sigaction =
+                on_signal as extern "C" fn(libc::c_int, *mut libc::siginfo_t, *mut libc::c_void) as libc::sighandler_t;
+            action.sa_flags = libc::SA_RESTART | libc::SA_SIGINFO;
             libc::sigemptyset(&mut action.sa_mask);
             libc::sigaction(signal, &action, core::ptr::null_mut())
         };
