@@ -71,14 +71,8 @@ pub fn estimate_refusal(est: &EstimatorState) -> Option<String> {
     }
     for (i, axis) in ["x", "y"].into_iter().enumerate() {
         if est.flags & (flag::STEP_LOSS_SUSPECTED_X << i) != 0 {
-            // Only the tensions resolve a suspicion: with no cell delivering it never ends by itself.
-            if est.flags & flag::OPEN_LOOP != 0 {
-                return Some(format!(
-                    "step loss suspected on axis {axis}, no load cell to resolve it: check the position, restart the estimator"
-                ));
-            }
             return Some(format!(
-                "the estimator suspects a step loss on axis {axis} (being resolved): moves are refused until it is"
+                "the estimator suspects a step loss on axis {axis} (being resolved, or ending unresolved): moves are refused until then"
             ));
         }
     }
@@ -158,15 +152,13 @@ mod tests {
         assert!(r.contains("step loss on axis y"), "{r}");
         let r = with(&|e| e.flags = flag::SWING_UNRESOLVED);
         assert!(r.contains("SWING_UNRESOLVED"), "{r}");
-        let r = with(&|e| e.flags = flag::STEP_LOSS_SUSPECTED_X | flag::OPEN_LOOP);
-        assert!(r.contains("axis x") && r.contains("no load cell") && r.contains("restart the estimator"), "{r}");
-        // Confirmed step loss, open loop and a missing cell do not refuse.
+        // Confirmed or unresolved step loss, open loop and a missing cell do not refuse.
         let mut e = ok;
-        e.flags = flag::STEP_LOSS_X | flag::OPEN_LOOP | flag::CELL_MISSING_0;
+        e.flags = flag::STEP_LOSS_X | flag::OPEN_LOOP | flag::CELL_MISSING_0 | (flag::STEP_LOSS_UNRESOLVED_X << 1);
         assert_eq!(estimate_refusal(&e), None);
         // Every refusal fits a command reply whole.
         for r in [
-            with(&|e| e.flags = flag::STEP_LOSS_SUSPECTED_X | flag::OPEN_LOOP),
+            with(&|e| e.flags = flag::STEP_LOSS_SUSPECTED_X),
             with(&|e| e.flags = flag::OUT_OF_RANGE),
             with(&|e| e.flags = flag::SWING_UNRESOLVED),
             with(&|e| e.cov_diag[15] = f64::NEG_INFINITY),

@@ -138,6 +138,8 @@ pub struct Counters {
     pub step_loss_suspicions: u64,
     /// Offsets snapped to a new whole number of cycles (confirmed step losses).
     pub step_loss_confirmed: u64,
+    /// Suspicions that ended unresolved ([`Flags::step_loss_unresolved`]).
+    pub step_loss_unresolved: u64,
     /// Disturbances (persistent innovations) that re-opened the swing uncertainty.
     pub disturbances: u64,
     /// Swing jumps (pushes) detected and corrected by the swing-jump test.
@@ -155,6 +157,11 @@ pub struct Flags {
     pub step_loss_suspected: [bool; 2],
     /// Per axis: the offset is a non-zero whole number of electrical cycles (steps were lost).
     pub step_loss: [bool; 2],
+    /// Per axis: the last suspicion ended unresolved after
+    /// [`crate::model::Tuning::suspicion_max_s`]: the offset is the tensions' estimate, not a
+    /// confirmed whole number of cycles (its σ says how well it is known). Cleared when a later
+    /// suspicion resolves or the offset snaps.
+    pub step_loss_unresolved: [bool; 2],
     /// Per configured cell: no valid sample for longer than its timeout.
     pub cell_missing: [bool; MAX_CELLS],
     /// No load cell delivers: the filter runs open loop on the step counts, its covariance growing.
@@ -373,6 +380,8 @@ impl JacRow<'_> {
 struct SlipState {
     suspected: bool,
     suspected_since_ns: u64,
+    /// The last suspicion ended unresolved ([`Flags::step_loss_unresolved`]).
+    unresolved: bool,
     /// The last suspicion raised on this axis (ns), for the cross-axis attribution.
     last_suspicion_ns: Option<u64>,
     /// Offset in whole cycles after the last snap.
@@ -1360,6 +1369,7 @@ impl Estimator {
     /// tensions then resolve it, and it snaps to whole cycles ([`Self::housekeeping`]).
     fn suspect_step_loss(&mut self, a: usize, mean_rad: f64, sigma_rad: f64) {
         self.slip[a].suspected = true;
+        self.slip[a].unresolved = false;
         self.slip[a].suspected_since_ns = self.t_ns;
         self.slip[a].last_suspicion_ns = Some(self.t_ns);
         self.counters.step_loss_suspicions += 1;
@@ -1462,18 +1472,27 @@ impl Estimator {
             let k = (off / cyc).round();
             if sd < 0.25 * cyc && (off - k * cyc).abs() < 0.3 * cyc {
                 let ki = k as i64;
-                if self.slip[a].suspected || ki != self.slip[a].cycles {
+                if self.slip[a].suspected || self.slip[a].unresolved || ki != self.slip[a].cycles {
                     if ki != self.slip[a].cycles {
                         self.counters.step_loss_confirmed += 1;
                     }
                     self.slip[a].cycles = ki;
                     self.slip[a].suspected = false;
+                    self.slip[a].unresolved = false;
                     // Snap along the offset/angle pair (counts fix α + off).
                     let d = k * cyc - off;
                     self.x[io] += d;
                     self.x[ia] -= d;
                 }
             }
+            let max_ns = (self.phys.p.tuning.suspicion_max_s * 1e9) as u64;
+            if self.slip[a].suspected && self.t_ns.saturating_sub(self.slip[a].suspected_since_ns) > max_ns {
+                // As resolved as the tensions can: keep their estimate and its σ.
+                self.slip[a].suspected = false;
+                self.slip[a].unresolved = true;
+                self.counters.step_loss_unresolved += 1;
+            }
+            self.flags.step_loss_unresolved[a] = self.slip[a].unresolved;
             self.flags.step_loss[a] = self.slip[a].cycles != 0;
             self.flags.step_loss_suspected[a] = self.slip[a].suspected;
         }

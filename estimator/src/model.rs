@@ -357,6 +357,16 @@ pub struct Tuning {
     /// field and may land whole cycles ahead. Default 0.15 (3 cycles at 20 rad/s). 0 turns it
     /// off. Range [0.0, 10.0].
     pub halt_sigma_cycles_per_rad_s: f64,
+    /// Longest a step-loss suspicion lasts (s). Only the tensions resolve one, and where a cell
+    /// barely sees an axis's position (at rest, its tension changes by a few mN per motor step
+    /// there) or no cell delivers, its offset's σ stops above the quarter cycle that confirms a
+    /// whole number of cycles: after an e-stop at 20 rad/s at x = 0.2 m on the live stack, 5.4
+    /// and 3.0 half steps (0.67 and 0.38 of a cycle) after a minute, against 8 for the eval's
+    /// slips resolved within 4.5 s. After this long the suspicion ends unresolved
+    /// ([`crate::filter::Flags::step_loss_unresolved`]): the estimate keeps the offset the
+    /// tensions gave, with its σ, and is no longer held back from planning. Default 10.
+    /// Range [0.1, 1e6].
+    pub suspicion_max_s: f64,
     /// Initial standard deviation of the load mass, relative to the configured mass. Default 0.5.
     /// Range [1e-4, 10.0].
     pub initial_mass_sigma_rel: f64,
@@ -422,6 +432,7 @@ impl Default for Tuning {
             command_jump_rel_sigma: 0.2,
             command_jump_ring_n_per_m_s: 30.0,
             halt_sigma_cycles_per_rad_s: 0.15,
+            suspicion_max_s: 10.0,
         }
     }
 }
@@ -669,6 +680,7 @@ impl EstimatorParams {
             ("tuning.command_jump_rel_sigma", t.command_jump_rel_sigma, 0.0, 10.0),
             ("tuning.command_jump_ring_n_per_m_s", t.command_jump_ring_n_per_m_s, 0.0, 1e6),
             ("tuning.halt_sigma_cycles_per_rad_s", t.halt_sigma_cycles_per_rad_s, 0.0, 10.0),
+            ("tuning.suspicion_max_s", t.suspicion_max_s, 0.1, 1e6),
         ] {
             check(f, v, lo, hi)?;
         }

@@ -82,6 +82,9 @@ pub mod flag {
     /// The swing is not known well enough to plan from (`Flags::swing_unresolved`: after a
     /// start in motion, until the tensions resolve it).
     pub const SWING_UNRESOLVED: u64 = 1 << 14;
+    /// The last step-loss suspicion on axis x (bit 15) / y (bit 16) ended unresolved
+    /// (`Flags::step_loss_unresolved`): the offset is the tensions' estimate, with its σ.
+    pub const STEP_LOSS_UNRESOLVED_X: u64 = 1 << 15;
 }
 
 /// What the stream adapter did besides filtering (the filter counts its own rejections).
@@ -325,6 +328,7 @@ pub fn state_message(e: &StateEstimate, seq: u64, outliers: u64) -> EstimatorSta
     for i in 0..2 {
         flags |= (f.step_loss_suspected[i] as u64) * (flag::STEP_LOSS_SUSPECTED_X << i);
         flags |= (f.step_loss[i] as u64) * (flag::STEP_LOSS_X << i);
+        flags |= (f.step_loss_unresolved[i] as u64) * (flag::STEP_LOSS_UNRESOLVED_X << i);
     }
     for (i, &m) in f.cell_missing.iter().enumerate() {
         flags |= (m as u64) * (flag::CELL_MISSING_0 << i);

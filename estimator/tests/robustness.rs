@@ -272,3 +272,33 @@ fn an_estop_at_speed_finds_the_steps_it_lost() {
     // Measured: 2.76 mm against 21.3 mm.
     assert!(with.pos_rmse_m < 4e-3 && without.pos_rmse_m > 4.0 * with.pos_rmse_m);
 }
+
+/// A suspicion that no cell can resolve (the halt's, with every cell lost before it) ends after
+/// `suspicion_max_s` unresolved: the planner is no longer held back, and the flag says the offset
+/// is the estimate's, not a confirmed whole number of cycles. Without the limit it never ends
+/// (the live stack refused every move for minutes after an e-stop at x = 0.2 m).
+#[test]
+fn a_suspicion_no_cell_can_resolve_ends_unresolved() {
+    use cbrc_estimator::eval::Fault;
+    let mut s = scenario("estop_at_speed").unwrap();
+    s.fault = Fault::CellLost { cell: usize::MAX, from_s: 0.5 };
+    let suspected = |row: &cbrc_estimator::eval::TraceRow| row.est.flags.step_loss_suspected.iter().any(|&b| b);
+    let (r, tr, _) = run_scenario(&cfg(), &s, true).unwrap();
+    let first = tr.iter().position(suspected).expect("the halt raises a suspicion");
+    let t_raised = tr[first].t_s;
+    let ended = tr[first..].iter().find(|row| !suspected(row)).map(|row| row.t_s);
+    let last = tr.last().unwrap();
+    eprintln!(
+        "suspicion raised at {t_raised:.3} s, ended at {ended:?} s; end of run {:.1} s, flags {:?}, offsets {:?} rad",
+        last.t_s, last.est.flags, last.est.step_offset_rad
+    );
+    assert!(last.t_s - t_raised > 12.0, "the run lasts past the suspicion's limit");
+    assert!(last.est.flags.open_loop, "no cell delivers");
+    let max_s = cbrc_estimator::model::Tuning::default().suspicion_max_s;
+    let ended = ended.expect("the suspicion ends");
+    assert!(ended - t_raised >= max_s && ended - t_raised < max_s + 0.5, "ended {:.3} s after", ended - t_raised);
+    assert!(!suspected(last) && last.est.flags.step_loss_unresolved.iter().any(|&b| b), "{:?}", last.est.flags);
+    assert!(r.counters.step_loss_unresolved >= 1);
+    let (_, tr, _) = run_scenario_with(&cfg(), &s, true, |p| p.tuning.suspicion_max_s = 1e6).unwrap();
+    assert!(suspected(tr.last().unwrap()), "without the limit the suspicion never ends");
+}
