@@ -19,6 +19,9 @@
 //! An infeasible candidate scores `1000 + 100·failures + 10·slack events + the objective +
 //! its violations (mm over the residual limit, N under the margin limit)`, so infeasible
 //! candidates rank after every feasible one and among themselves by how far off they are.
+//! Candidates with the same score rank by the worst residual swing, then by the worst tension
+//! margin (higher first), then by their order: a tie on the objective can still write changed
+//! parameters, for a smaller swing or a wider margin, and the summary says so.
 //!
 //! # Searches
 //! - `grid`: every combination of `N` evenly spaced values per parameter (`NAME=LO:HI:N`,
@@ -876,6 +879,12 @@ pub fn run(a: &TuneArgs) -> Result<()> {
             best.agg.min_tension_margin_n,
         );
         print_moves(default, best);
+        if best.index != default.index && best.score == default.score {
+            println!(
+                "tied with the input configuration on the objective: #{} was chosen for its residual swing, then its tension margin",
+                best.index
+            );
+        }
         if !best.feasible {
             println!(
                 "no candidate met the limits (residual <= {} mm, margin >= {min_margin_n} N, no failed move, no slack)",

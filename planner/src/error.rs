@@ -62,6 +62,23 @@ pub enum PlannerError {
         /// The limit (magnitude).
         limit: f64,
     },
+    /// The load swings at the start with a free amplitude `√(φ² + (φ̇/ω)²)` above
+    /// `swing_max_rad`: the swing would pass the bound before a plan could damp it, or only at
+    /// some phases of the swing, so that the same request was planned or refused by the phase it
+    /// came at (a tester's `stop` mid-move, 0.204–0.211 rad against 0.2). Refused whatever the phase.
+    #[error(
+        "start swing amplitude {} rad on axis {axis} exceeds swing_max_rad {}: wait for it to decay or raise it",
+        Num(*amplitude_rad),
+        Num(*limit_rad)
+    )]
+    StartSwingAmplitude {
+        /// Axis name (of the swing mode it excites).
+        axis: &'static str,
+        /// The free swing's amplitude (rad).
+        amplitude_rad: f64,
+        /// `swing_max_rad` (rad).
+        limit_rad: f64,
+    },
     /// At rest at a position, a cable's static tension is outside the tension limits:
     /// no plan can start or end there.
     #[error(

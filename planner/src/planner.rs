@@ -565,6 +565,14 @@ impl Planner {
             let (phi, dphi) = req.start.swing.of(axis);
             lim("swing angle (rad)", phi, self.params.swing_max_rad)?;
             lim("swing rate (rad/s)", dphi, 10.0)?;
+            let amplitude_rad = phi.hypot(dphi / am.swing.omega_rad_s());
+            if amplitude_rad > self.params.swing_max_rad * (1.0 + 1e-9) {
+                return Err(PlannerError::StartSwingAmplitude {
+                    axis: axis.name(),
+                    amplitude_rad,
+                    limit_rad: self.params.swing_max_rad,
+                });
+            }
         }
         // Static tensions along the straight path, at rest, for every load the mode plans for.
         let masses = self.mass_cases(req.mode == PlanMode::Robust);

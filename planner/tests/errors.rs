@@ -102,6 +102,18 @@ fn bad_start_states_and_parameters() {
     s2.swing.phi_y_rad = 1.0;
     let e = p.plan(&PlanRequest { start: s2, goal_m: [0.1, 0.0], mode: PlanMode::SwingFree }).unwrap_err();
     assert!(e.to_string().contains("swing angle"), "{e}");
+    // Below the bound now, but swinging through it: refused whatever the phase.
+    let omega = p.model().axis(cbrc_model::config::Axis::Y).swing.omega_rad_s();
+    for phase in [0.4, 1.5, 2.5] {
+        let mut s3 = CraneState::at_rest(p.model(), 0.0, 0.0).unwrap();
+        let amplitude = 1.05 * PlannerParams::default().swing_max_rad;
+        s3.swing.phi_y_rad = amplitude * f64::cos(phase);
+        s3.swing.dphi_y_rad_s = -amplitude * omega * f64::sin(phase);
+        let e = p.plan(&PlanRequest { start: s3, goal_m: [0.1, 0.0], mode: PlanMode::SwingFree }).unwrap_err();
+        assert!(matches!(e, PlannerError::StartSwingAmplitude { axis: "y", .. }), "phase {phase}: {e}");
+        // It reaches the operator whole in a command reply (cbrc_shm_schema::REPLY_TEXT_BYTES, 120).
+        assert!(e.to_string().len() <= 120, "{} bytes: {e}", e.to_string().len());
+    }
     for bad in [
         PlannerParams { grid_steps: 3, ..PlannerParams::default() },
         PlannerParams { swing_max_rad: f64::NAN, ..PlannerParams::default() },
