@@ -328,6 +328,12 @@ pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams, config: Opti
         _ => anyhow::Error::new(e),
     })?;
     let wall = started.elapsed().as_secs_f64();
+    // Said once the trajectory has run (a refused one gets its one error line only).
+    if let Some(path) = &args.trajectory {
+        for w in trajectory_warnings(&traj, params) {
+            eprintln!("warning: trajectory {}: {w}", path.display());
+        }
+    }
     let m = &out.metrics;
     let realtime = m.simulated_s / wall.max(1e-9);
     // Write the files, then print the results whatever happened to them, then report a failure.
@@ -385,6 +391,37 @@ pub fn run(args: &SimArgs, params: &cbrc_model::plant::PlantParams, config: Opti
         Some(e) => Err(e),
         None => Ok(()),
     }
+}
+
+/// Knot intervals longer than this are too coarse for a faithful replay (s): `cbrc plan --dt`
+/// up to it gives the plan's own residual swing back on the plant (the tester's 1 s CSV: 15.4 mm
+/// against the plan's 0.17 mm).
+const COARSE_KNOTS_S: f64 = 0.05;
+
+/// What a trajectory file asks that the simulated crane will not do as written: drum speeds
+/// above the configured limit (the motors lose steps), knots too far apart.
+fn trajectory_warnings(traj: &Trajectory, params: &cbrc_model::plant::PlantParams) -> Vec<String> {
+    let (peak, longest) = traj.peak_chord_rates();
+    let limit = params.naive_move_limits.v_max_rad_s;
+    let mut out = Vec::new();
+    for (axis, p) in ["x", "y"].into_iter().zip(peak) {
+        if p > limit * 1.001 {
+            out.push(format!(
+                "drum speed up to {} rad/s on axis {axis}, above the configured limit {} rad/s ([axes] \
+                 dalpha_max_rad_s): the simulated motors may not follow it",
+                Num(p),
+                Num(limit)
+            ));
+        }
+    }
+    if longest > COARSE_KNOTS_S {
+        out.push(format!(
+            "knots up to {} s apart: the simulator interpolates between them, which is not the motion a \
+             plan at a fine step describes (cbrc plan --dt {COARSE_KNOTS_S} or less replays faithfully)",
+            Num(longest)
+        ));
+    }
+    out
 }
 
 fn format_xy(p: Xy) -> String {

@@ -197,3 +197,32 @@ fn output_paths_are_checked_before_the_run_and_results_survive_a_failed_write() 
         assert!(text.contains("residual") && !text.contains("plot:"), "{text}");
     }
 }
+
+/// A trajectory the simulated crane will not follow as written is run, with a warning on stderr
+/// naming what: a drum speed above the configured limit (a tester's 1800 rad/s against 20 ran
+/// with no word), knots too far apart for a faithful replay. A plan's own CSV gets none.
+#[test]
+fn trajectories_past_the_drum_limits_or_too_coarse_are_warned_about() {
+    let dir = tempfile::tempdir().unwrap();
+    let fast = dir.path().join("fast.csv");
+    std::fs::write(&fast, "t,alpha_x,alpha_y\n0,21.88,21.88\n0.01,22.5,21.88\n").unwrap();
+    let out = cbrc(&["sim", fast.to_str().unwrap(), "--observe-s", "1"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("warning") && err.contains("drum speed up to 62 rad/s on axis x") && err.contains("20 rad/s"),
+        "{err}"
+    );
+    let coarse = dir.path().join("coarse.csv");
+    std::fs::write(&coarse, "t,alpha_x,alpha_y\n0,21.88,21.88\n1,22.88,21.88\n").unwrap();
+    let out = cbrc(&["sim", coarse.to_str().unwrap(), "--observe-s", "1"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && err.contains("knots up to 1 s apart"), "{err}");
+    assert!(!err.contains("drum speed"), "{err}");
+    let planned = dir.path().join("plan.csv");
+    let out = cbrc(&["plan", "--from", "-0.2,0", "--to", "0.2,0.1", "--trajectory-out", planned.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = cbrc(&["sim", planned.to_str().unwrap(), "--observe-s", "1"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && !err.contains("warning"), "{err}");
+}

@@ -331,6 +331,21 @@ impl Trajectory {
         self.t_s.last().copied().unwrap_or(0.0)
     }
 
+    /// The largest drum speed between two knots of each axis, `|Δα / Δt|` (rad/s: the chords',
+    /// which the interpolant's peak is at least), and the longest knot interval (s).
+    pub fn peak_chord_rates(&self) -> ([f64; 2], f64) {
+        let mut peak = [0.0f64; 2];
+        let mut longest = 0.0f64;
+        for i in 1..self.t_s.len() {
+            let dt = self.t_s[i] - self.t_s[i - 1];
+            longest = longest.max(dt);
+            for (a, p) in peak.iter_mut().enumerate() {
+                *p = p.max(((self.alpha_rad[a][i] - self.alpha_rad[a][i - 1]) / dt).abs());
+            }
+        }
+        (peak, longest)
+    }
+
     /// Number of knots.
     pub fn len(&self) -> usize {
         self.t_s.len()
