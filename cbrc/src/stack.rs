@@ -1064,11 +1064,13 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
             let mut got = false;
             while let Ok(Some(s)) = sub.receive() {
                 got = true;
-                refused |= rejected_before.is_some_and(|n| s.rejected_plans > n) && !started;
                 let state = HalState::from_code(s.state);
                 if s.plan_id == plan_id {
                     started = true;
                 }
+                // A refusal counted in the status that shows the plan running was another
+                // trajectory's (a tester saw plan 4 run to its goal and reported "never ran").
+                refused |= rejected_before.is_some_and(|n| s.rejected_plans > n) && !started;
                 // Done when the plan has run (or never showed up) and the HAL has settled.
                 if (started || Instant::now() + Duration::from_secs(14) > deadline) && s.plan_id != plan_id {
                     final_state = state;
@@ -1097,7 +1099,7 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
                 ))
                 .into());
             }
-            Some(HalState::Idle) if refused => {
+            Some(HalState::Idle) if refused && !started => {
                 return Err(crate::SystemError(format!(
                     "plan {plan_id} never ran: the HAL refused it (see its stderr; cbrc status counts refused plans)"
                 ))

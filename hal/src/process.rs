@@ -599,7 +599,20 @@ fn run() -> Result<()> {
             newest = Some(t);
         }
         if let Some(t) = newest {
-            if stopping_for_exit || ctl.load_trajectory(&t, t.start_t_ns.max(sched)).is_err() {
+            let loaded = if stopping_for_exit {
+                say!("cbrc-hal: plan {} refused: the HAL is stopping to exit", t.plan_id);
+                false
+            } else {
+                match ctl.load_trajectory(&t, t.start_t_ns.max(sched)) {
+                    Ok(()) => true,
+                    Err(e) => {
+                        // Queued to the logger thread, formatted in place: no allocation, no blocking.
+                        say!("cbrc-hal: plan {} refused: {e}", t.plan_id);
+                        false
+                    }
+                }
+            };
+            if !loaded {
                 rejected += 1;
             }
         }
