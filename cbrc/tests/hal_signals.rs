@@ -5,17 +5,31 @@ use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// Kills the HAL on drop unless it has exited: a failing test leaves nothing running.
+struct Reap(std::process::Child);
+
+impl Drop for Reap {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
 #[test]
 fn sighup_stops_the_hal_in_order() {
     let instance = format!("sig{}", std::process::id());
-    let mut hal = Command::new(env!("CARGO_BIN_EXE_cbrc-hal"))
-        .args(["--instance", &instance, "--backend", "sim"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start cbrc-hal");
-    let mut lines = BufReader::new(hal.stderr.take().unwrap()).lines();
+    let mut hal = Reap(
+        Command::new(env!("CARGO_BIN_EXE_cbrc-hal"))
+            .args(["--instance", &instance, "--backend", "sim"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start cbrc-hal"),
+    );
+    let mut lines = BufReader::new(hal.0.stderr.take().unwrap()).lines();
     // Up (its loop starts after the line naming the instance; the signal handlers are set before).
     let up = format!("cbrc-hal: instance {instance}");
     let mut before = Vec::new();
@@ -27,16 +41,13 @@ fn sighup_stops_the_hal_in_order() {
         before.push(l);
     }
     // SAFETY: signalling our own child.
-    unsafe { libc::kill(hal.id() as libc::pid_t, libc::SIGHUP) };
+    unsafe { libc::kill(hal.0.id() as libc::pid_t, libc::SIGHUP) };
     let t0 = Instant::now();
     let status = loop {
-        if let Some(s) = hal.try_wait().unwrap() {
+        if let Some(s) = hal.0.try_wait().unwrap() {
             break s;
         }
-        if t0.elapsed() > Duration::from_secs(10) {
-            let _ = hal.kill();
-            panic!("cbrc-hal did not stop within 10 s of SIGHUP");
-        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "cbrc-hal did not stop within 10 s of SIGHUP");
         std::thread::sleep(Duration::from_millis(20));
     };
     let rest: Vec<String> = lines.map_while(Result::ok).collect();
