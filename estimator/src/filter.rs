@@ -1464,6 +1464,7 @@ impl Estimator {
         }
         self.flags.open_loop = !any || all_missing;
         // Step loss: resolve suspicions and snap offsets to whole cycles.
+        let max_ns = (self.phys.p.tuning.suspicion_max_s * 1e9) as u64;
         for a in 0..2 {
             let [ia, _, io, _, _] = idx::AXIS[a];
             let cyc = self.cycle_rad[a];
@@ -1485,7 +1486,6 @@ impl Estimator {
                     self.x[ia] -= d;
                 }
             }
-            let max_ns = (self.phys.p.tuning.suspicion_max_s * 1e9) as u64;
             if self.slip[a].suspected && self.t_ns.saturating_sub(self.slip[a].suspected_since_ns) > max_ns {
                 // As resolved as the tensions can: keep their estimate and its σ.
                 self.slip[a].suspected = false;

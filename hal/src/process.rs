@@ -6,7 +6,7 @@
 //! Hot path: everything is created before the loop; a cycle polls the ports, runs the
 //! controller, steps the backend and publishes, without allocating or blocking. Its lines
 //! (lifecycle changes and faults, which are rare) are queued to a thread that writes stderr
-//! ([`crate::stderr_log`]): a stderr nobody reads drops lines, counted, instead of stopping the
+//! ([`cbrc_ipc::stderr_log`]): a stderr nobody reads drops lines, counted, instead of stopping the
 //! loop. On SIGTERM or SIGINT the axes
 //! are brought to rest within the limits first; with the serial backend the MCU is then
 //! disabled (coils off on purpose, waiting at most [`EXIT_DISABLE_TIMEOUT`] for its answer, so

@@ -1,8 +1,8 @@
 //! Lines to stderr that never block the thread that writes them.
 //!
 //! The HAL's control loop and its MCU I/O thread report rare events (state changes, faults,
-//! the MCU link going up or down) on stderr; the estimator and the planner a few more. `eprintln!` writes to the descriptor at once, and a
-//! write to a pipe nobody reads (a supervisor stopped in a debugger, `cbrc up 2>&1 | less` left
+//! the MCU link going up or down) on stderr; the estimator, the planner and the supervisor a
+//! few more. `eprintln!` writes to the descriptor at once, and a write to a pipe nobody reads (a supervisor stopped in a debugger, `cbrc up 2>&1 | less` left
 //! on its first page) blocks until the reader drains it: the loop stood still, the axes with it,
 //! and the watchdogs fired. Here a line is formatted into a fixed buffer on the writer's stack
 //! (no allocation), handed to a bounded, preallocated channel with `try_send` (no blocking), and
@@ -88,12 +88,6 @@ struct Counts {
     queued: AtomicU64,
     written: AtomicU64,
     dropped: AtomicU64,
-}
-
-impl std::fmt::Debug for LogSender {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("LogSender").field("dropped", &self.dropped()).finish()
-    }
 }
 
 impl LogSender {

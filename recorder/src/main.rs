@@ -230,7 +230,7 @@ fn record(args: Args, parent: Parent) -> Result<()> {
         (None, None) => bail!("give --out FILE.mcap or --out-dir DIR"),
     };
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
-    install_stop_handler().map_err(|e| SystemError(format!("installing the SIGINT/SIGTERM handler: {e}")))?;
+    install_stop_handler(&parent).map_err(|e| SystemError(format!("installing the SIGINT/SIGTERM handler: {e}")))?;
     let mut config = RecorderConfig::new(instance, out);
     config.flush_every = Duration::from_millis(args.flush_ms);
     config.poll_every = Duration::from_micros(args.poll_us);
@@ -251,7 +251,7 @@ fn record(args: Args, parent: Parent) -> Result<()> {
         if !stop_requested() {
             return StopRequest::Run;
         }
-        let since = *first_stop.get().get_or_insert_with(std::time::Instant::now);
+        let since = first_stop.get().unwrap_or_else(std::time::Instant::now);
         first_stop.set(Some(since));
         match parent.gone() {
             // A killed supervisor's threads end one after the other, and the recorder is

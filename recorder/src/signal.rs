@@ -11,7 +11,7 @@
 use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 
 static STOP: AtomicBool = AtomicBool::new(false);
-/// The parent's pid when the handler was installed.
+/// The parent's pid at start ([`Parent::pid_at_start`]), for the handler.
 static PARENT_PID: AtomicI32 = AtomicI32::new(0);
 
 /// A second stop signal exits at once, except a repeat of the parent-death SIGTERM: the kernel
@@ -33,9 +33,8 @@ extern "C" fn on_signal(signal: libc::c_int, info: *mut libc::siginfo_t, _contex
 /// exits at once unless it repeats the parent-death SIGTERM (`on_signal`). (SIGHUP, which a
 /// closed terminal or an orphaned process group sends, would otherwise end the recorder at once
 /// with its file unfinished).
-pub fn install_stop_handler() -> std::io::Result<&'static AtomicBool> {
-    // SAFETY: getppid has no preconditions and cannot fail.
-    PARENT_PID.store(unsafe { libc::getppid() }, Ordering::SeqCst);
+pub fn install_stop_handler(parent: &Parent) -> std::io::Result<&'static AtomicBool> {
+    PARENT_PID.store(parent.pid_at_start(), Ordering::SeqCst);
     for signal in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
         // SAFETY: a zeroed `sigaction` is a valid starting value; the handler only touches an
         // atomic and calls `_exit`, both async-signal-safe.
@@ -63,8 +62,10 @@ pub fn stop_requested() -> bool {
 ///
 /// The test is "`getppid()` differs from its value at start": when a parent dies, the kernel
 /// reparents its children to the nearest child subreaper (systemd's user manager, a container's
-/// init, a test harness) or to init, before it sends them their `PR_SET_PDEATHSIG` signal, so
-/// by the time the recorder handles that signal `getppid()` has changed. Testing for 1 would
+/// init, a test harness) or to init, and sends them their `PR_SET_PDEATHSIG` signal. A parent
+/// with several threads sends that signal as each thread ends and the children move to it only
+/// after the last, so `getppid()` may change shortly after the first signal (the recorder's
+/// `main` gives it 100 ms). Testing for 1 would
 /// miss every subreaper; comparing with the pid at start needs no knowledge of who adopts us,
 /// and the new parent is a live ancestor, never a process that reused the old parent's pid. A
 /// recorder whose parent died before [`Parent::at_start`] ran takes its adopter for its parent
