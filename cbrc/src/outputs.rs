@@ -373,6 +373,10 @@ mod tests {
         std::fs::write(&old, "old\n").unwrap();
         for (p, sig) in [(&old, libc::SIGINT), (&new, libc::SIGTERM), (&old, libc::SIGHUP)] {
             let status = in_child(|| {
+                // The signal's default action, whatever this process inherited: under `nohup`
+                // SIGHUP is ignored, and `write_output` rightly keeps an ignored signal ignored.
+                // SAFETY: a plain signal-disposition call in the single-threaded child.
+                unsafe { libc::signal(sig, libc::SIG_DFL) };
                 let _: Result<()> = write_output(p, || {
                     std::fs::write(p, "half").unwrap();
                     // SAFETY: raising a signal at this process.

@@ -169,11 +169,13 @@ fn remove_run_files(instance: &str) {
     }
 }
 
-/// Whether process `pid` exists (0, the pid of a process waiting for its restart, never does:
-/// `kill(0, 0)` would ask about the caller's process group).
+/// Whether process `pid` runs: it exists and has not exited (a zombie, `Z` in `/proc`, has
+/// exited and waits only for its parent to reap it: a supervisor killed under a parent that
+/// does not reap is gone, not running). 0, the pid of a process waiting for its restart, never
+/// runs (`kill(0, 0)` would ask about the caller's process group).
 fn alive(pid: u32) -> bool {
     // SAFETY: signal 0 only checks for the process's existence.
-    pid != 0 && unsafe { libc::kill(pid as libc::pid_t, 0) == 0 }
+    pid != 0 && unsafe { libc::kill(pid as libc::pid_t, 0) == 0 } && !matches!(proc_state(pid), Some('Z' | 'X'))
 }
 
 /// The state of an instance whose supervisor is gone (a state file left by a killed `cbrc
@@ -215,7 +217,7 @@ fn proc_state(pid: u32) -> Option<char> {
 /// kernel has given to another process since, another instance's process among them, is not
 /// taken for the orphan.
 fn orphan_of(entry: &ProcEntry, instance: &str) -> bool {
-    if entry.pid == 0 || !alive(entry.pid) || matches!(proc_state(entry.pid), None | Some('Z') | Some('X')) {
+    if !alive(entry.pid) || proc_state(entry.pid).is_none() {
         return false;
     }
     let pid = entry.pid;
@@ -1319,10 +1321,31 @@ mod tests {
 
     /// A process is taken for a dead supervisor's child only with that binary and that instance
     /// in `/proc`: not a pid 0, not another binary or instance, not once it has exited.
+    /// A process that has exited but is not yet reaped (a zombie) does not run: `cbrc status`
+    /// must not call a killed supervisor whose parent has not reaped it "running".
+    #[test]
+    fn a_zombie_is_not_alive() {
+        let mut child = std::process::Command::new("true").spawn().expect("start true");
+        let pid = child.id();
+        let t0 = Instant::now();
+        while proc_state(pid) != Some('Z') && t0.elapsed() < Duration::from_secs(10) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(proc_state(pid), Some('Z'), "the child exited and is not reaped yet");
+        assert!(unsafe { libc::kill(pid as libc::pid_t, 0) } == 0, "a zombie still answers signal 0");
+        assert!(!alive(pid));
+        let _ = child.wait();
+        assert!(!alive(pid));
+        assert!(alive(std::process::id()));
+    }
+
     #[test]
     fn an_orphan_is_the_binary_and_instance_the_state_file_names() {
         let mut child = std::process::Command::new("sh")
-            .args(["-c", "sleep 30", "--instance", "orphantest"])
+            // `sleep 30; :`, not `sleep 30`: a shell may exec its last command in place, and the
+            // process would then be `sleep` without the `--instance` argument, at a moment that
+            // depends on the machine's load.
+            .args(["-c", "sleep 30; :", "--instance", "orphantest"])
             .spawn()
             .expect("start sh");
         let pid = child.id();
