@@ -1342,17 +1342,34 @@ mod tests {
     #[test]
     fn an_orphan_is_the_binary_and_instance_the_state_file_names() {
         let mut child = std::process::Command::new("sh")
-            // `sleep 30; :`, not `sleep 30`: a shell may exec its last command in place, and the
-            // process would then be `sleep` without the `--instance` argument, at a moment that
-            // depends on the machine's load.
-            .args(["-c", "sleep 30; :", "--instance", "orphantest"])
+            // A shell waiting in its builtin `read` on a pipe: no child of its own to leave behind
+            // when it is killed, and nothing it could exec in place of itself (`sh -c "sleep 30"`
+            // may become `sleep`, without the `--instance` argument, at a moment that depends on
+            // the machine's load).
+            .args(["-c", "read line", "--instance", "orphantest"])
+            .stdin(std::process::Stdio::piped())
             .spawn()
             .expect("start sh");
         let pid = child.id();
+        // `spawn` returns once the exec has closed the pipe it watches, which the kernel does
+        // before it has set up the new program's arguments: `/proc/<pid>/cmdline` is empty for
+        // a moment after (measured: about 1 run in 10 of the whole test binary).
+        let t0 = Instant::now();
+        while std::fs::read(format!("/proc/{pid}/cmdline")).map_or(true, |c| c.is_empty())
+            && t0.elapsed() < Duration::from_secs(10)
+        {
+            std::thread::sleep(Duration::from_millis(2));
+        }
         let exe = std::fs::read_link(format!("/proc/{pid}/exe")).unwrap();
         let name = exe.file_name().unwrap().to_string_lossy().into_owned();
         let entry = |name: &str, pid: u32| ProcEntry { name: name.to_string(), pid, restarts: 0 };
-        assert!(orphan_of(&entry(&name, pid), "orphantest"));
+        let seen = |pid: u32| {
+            let exe = std::fs::read_link(format!("/proc/{pid}/exe"));
+            let cmdline =
+                std::fs::read(format!("/proc/{pid}/cmdline")).map(|c| String::from_utf8_lossy(&c).into_owned());
+            format!("exe {exe:?}, state {:?}, cmdline {cmdline:?}, alive {}", proc_state(pid), alive(pid))
+        };
+        assert!(orphan_of(&entry(&name, pid), "orphantest"), "{name}: {}", seen(pid));
         assert!(!orphan_of(&entry(&name, pid), "other"), "another instance");
         assert!(!orphan_of(&entry("cbrc-hal", pid), "orphantest"), "another binary");
         assert!(!orphan_of(&entry(&name, 0), "orphantest"), "pid 0");
