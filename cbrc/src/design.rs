@@ -333,19 +333,25 @@ fn fk(a: &FkArgs) -> Result<()> {
     let axis: Axis = a.axis.into();
     let g = geometry(&cfg, axis)?;
     let x = g.forward_kinematics(a.alpha, ArcModel::Exact)?;
+    // As `design ik` says of a position: whether the angle's position is inside the configured
+    // working range.
+    let m = cfg.modules.get(axis);
+    let in_working = (m.working_min_m..=m.working_max_m).contains(&x.v);
     emit(
         a.common.json,
         json!({
             "axis": axis.name(), "alpha_rad": a.alpha, "x_m": x.v, "s": g.normalized_s(x.v),
             "l_l_m": g.c_d_m - x.v, "dx_dalpha_m_per_rad": x.d1, "d2x_dalpha2_m_per_rad2": x.d2,
+            "in_working_range": in_working,
         }),
         || {
             format!(
-                "axis {}: alpha = {:.6} rad -> x = {:.6} m (s = {:.4}), dx/dalpha = {:.6e} m/rad",
+                "axis {}: alpha = {:.6} rad -> x = {:.6} m (s = {:.4}{}), dx/dalpha = {:.6e} m/rad",
                 axis.name(),
                 a.alpha,
                 x.v,
                 g.normalized_s(x.v),
+                if in_working { "" } else { ", outside the working range" },
                 x.d1
             )
         },

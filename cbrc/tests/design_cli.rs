@@ -64,6 +64,13 @@ fn ik_and_fk_round_trip_through_the_binary() {
     // The prototype's span end under P_b1 is about 63.5 rad (10 turns).
     let end = json_of(&["design", "ik", "--axis", "y", "--x", "-0.5", "--json"]);
     assert!((end["alpha_rad"].as_f64().unwrap() - 63.45).abs() < 0.05);
+    // Both say whether the position is inside the working range (x in [-0.35, 0.35] m).
+    assert_eq!(ik["in_working_range"], true);
+    assert_eq!(fk["in_working_range"], true);
+    assert_eq!(end["in_working_range"], false);
+    let far =
+        json_of(&["design", "fk", "--axis", "y", "--alpha", &end["alpha_rad"].as_f64().unwrap().to_string(), "--json"]);
+    assert_eq!(far["in_working_range"], false);
 }
 
 #[test]

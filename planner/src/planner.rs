@@ -203,6 +203,10 @@ const COARSE_TOL: f64 = 0.015;
 const FINE_FIRST: f64 = 0.012;
 /// The fine stage's second trial after a feasible first one, this far below it (relative).
 const FINE_FIRST_HIT_STEP: f64 = 0.006;
+/// Most trials the fine stage steps down by [`FINE_FIRST_HIT_STEP`] after a feasible first one
+/// (it stops at the first miss; with the speed bounded between knots, a hit one step below the
+/// first was measured to be followed by another on two long diagonals).
+const FINE_HIT_STEPS: usize = 3;
 /// The fine stage's second trial after an infeasible first one, this far above the slack
 /// line's zero (relative).
 const FINE_NUDGE: f64 = 0.002;
@@ -606,7 +610,25 @@ impl Planner {
                 }
             }
         }
-        Ok(goal)
+        Ok(self.sub_step_goals_held(&req.start, goal))
+    }
+
+    /// `goal` with every axis that starts at rest less than half a motor step from its goal
+    /// given its start angle instead: the HAL commands whole steps (the drum angle rounded), so
+    /// that axis takes no step whatever the plan, and a plan that moves it by a fraction of a
+    /// step only makes the rounding flip back and forth at the half step (a move from a point
+    /// to itself planned as a 0.27 s move with a reversal; a tester). A swinging load is still
+    /// brought to rest: the swing's terminal conditions do not depend on the goal.
+    fn sub_step_goals_held(&self, start: &CraneState, mut goal: PerAxis<f64>) -> PerAxis<f64> {
+        for axis in [Axis::X, Axis::Y] {
+            let s = start.alpha.get(axis);
+            let g = goal.get_mut(axis);
+            let at_rest = s.dalpha_rad_s == 0.0 && s.ddalpha_rad_s2 == 0.0;
+            if at_rest && (*g - s.alpha_rad).abs() < 0.5 * self.model.axis(axis).step_rad {
+                *g = s.alpha_rad;
+            }
+        }
+        goal
     }
 
     /// The swing-model variants: index 0 nominal, then (robust) shorter and longer pendulums.
@@ -983,9 +1005,10 @@ impl Planner {
     /// The last steps of the minimum-time search, on the final grid. A coarse grid's
     /// piecewise-constant jerk cannot follow the time-optimal profile closely: on the
     /// prototype's long moves the 40-step grid reaches 1–1.5 % shorter horizons than the
-    /// 20-step one (a 160-step grid only 0.3 % more). Two or three trials: FINE_FIRST below
-    /// the coarse estimate; then, if that was feasible, FINE_FIRST_HIT_STEP lower (and if
-    /// that misses, where the slack line through the miss reaches zero), and if it missed,
+    /// 20-step one (a 160-step grid only 0.3 % more). Two to five trials: FINE_FIRST below
+    /// the coarse estimate; then, if that was feasible, FINE_FIRST_HIT_STEP lower while that
+    /// hits, up to FINE_HIT_STEPS times (and at the first miss, where the slack line through
+    /// the miss reaches zero), and if the first missed,
     /// just above where the coarse slack line through that miss reaches zero. The shortest
     /// feasible one stands; if none is, the coarse search narrows its bracket to the end.
     #[allow(clippy::too_many_arguments)]
@@ -1014,19 +1037,29 @@ impl Planner {
         };
         match trial(first, &fine_knots, hi)? {
             Ok(sol) => {
-                let knots = knots_of(&sol);
-                let second = (first * (1.0 - FINE_FIRST_HIT_STEP)).max(lower_bound_s);
-                let miss = match trial(second, &knots, first)? {
-                    Ok(sol) => return Ok((second, knots_of(&sol))),
-                    Err(miss) => miss,
-                };
-                // Between a hit and a miss: one more trial on the line, if that gains over 0.1 %.
-                if let Some(third) = past_zero(second, &miss).filter(|&t| t < first * (1.0 - 0.001)) {
-                    if let Ok(sol) = trial(third, &knots, first)? {
-                        return Ok((third, knots_of(&sol)));
+                // Step down by FINE_FIRST_HIT_STEP while the trials hit (at most FINE_HIT_STEPS).
+                let (mut best_s, mut knots) = (first, knots_of(&sol));
+                for _ in 0..FINE_HIT_STEPS {
+                    let next = (best_s * (1.0 - FINE_FIRST_HIT_STEP)).max(lower_bound_s);
+                    if next >= best_s * (1.0 - 1e-4) {
+                        break;
                     }
+                    let miss = match trial(next, &knots, best_s)? {
+                        Ok(sol) => {
+                            (best_s, knots) = (next, knots_of(&sol));
+                            continue;
+                        }
+                        Err(miss) => miss,
+                    };
+                    // Between a hit and a miss: one more trial on the line, if that gains over 0.1 %.
+                    if let Some(third) = past_zero(next, &miss).filter(|&t| t < best_s * (1.0 - 0.001)) {
+                        if let Ok(sol) = trial(third, &knots, best_s)? {
+                            return Ok((third, knots_of(&sol)));
+                        }
+                    }
+                    break;
                 }
-                return Ok((first, knots));
+                return Ok((best_s, knots));
             }
             Err(miss) => {
                 if let Some(second) = past_zero(first, &miss).filter(|&t| t < hi) {

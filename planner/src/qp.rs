@@ -568,6 +568,14 @@ impl Qp<'_> {
             }
             for k in 0..n {
                 boxed(&mut ineq, lay.jerk(k), -l.jerk_max_rad_s3, l.jerk_max_rad_s3);
+                // The speed between knots k and k+1 is quadratic in time (constant jerk), with
+                // Bernstein coefficients v_k, v_k + a_k h/2, v_{k+1}; it lies within their hull.
+                // With the knots' boxes, bounding the middle one keeps |α̇| ≤ dalpha_max over the
+                // whole interval (the knots alone let it bulge 0.2 % over between them), and costs
+                // nothing where the speed peaks at a knot (there the middle one equals it).
+                let mid = [e(lay.v(k), 1.0), e(lay.a(k), 0.5 * h)];
+                ineq.row(&mid, l.dalpha_max_rad_s);
+                ineq.row(&mid.map(|(c, v)| (c, -v)), l.dalpha_max_rad_s);
             }
             // Objective in scaled variables.
             let jerk_w = match self.objective {

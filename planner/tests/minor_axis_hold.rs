@@ -59,43 +59,38 @@ fn short_axis_of_a_long_move_finishes_early_and_holds_still() {
     assert_eq!(r.steps_lost, [0, 0]);
 }
 
-/// An axis at rest less than a motor step from its goal (the start snapped to whole steps,
-/// the goal not) while the other makes a long move needs no minimum-time search of its own:
-/// the plan costs the QP solves of the same move with that axis exactly at its goal (one SCP
-/// iteration more at most), and
-/// still brings it to its goal, at rest, by the end.
+/// An axis at rest less than half a motor step from its goal (the start snapped to whole
+/// steps, the goal not) while the other makes a long move keeps its start angle: the HAL
+/// commands whole steps, so it would take none whatever the plan. The plan is the same move
+/// with that axis' goal exactly at its start: same QP solves, same horizon, and the axis never
+/// moves. (Until 2026-12-24 it was moved the fraction of a step, without a search of its own.)
 #[test]
-fn an_axis_a_sub_step_from_its_goal_is_not_searched() {
+fn an_axis_a_sub_step_from_its_goal_holds_still() {
     let cfg = CraneConfig::prototype();
     let planner = Planner::new(&cfg, PlannerParams::default()).unwrap();
     let pp = plant_params(&cfg).unwrap();
     let (from, to) = move_positions(&planner, &MOVES[7]);
     let start = snap_to_steps(&pp, &CraneState::at_rest(planner.model(), from[0], from[1]).unwrap());
+    let x_goal = planner.model().axis(Axis::X).alpha_of(to[0], "goal").unwrap();
+    let gap = (x_goal - start.alpha.x.alpha_rad).abs();
+    let step_rad = 1.0 / pp.steps_per_rad(plant::Axis::X);
+    assert!(gap > 1e-6 && gap < 0.5 * step_rad, "x is {gap} rad from its goal (a step is {step_rad} rad)");
     let req = PlanRequest { start, goal_m: to, mode: PlanMode::SwingFree };
     let sub_step = planner.plan(&req).unwrap();
-    let gap = (sub_step.goal_alpha_rad.x - start.alpha.x.alpha_rad).abs();
-    let step_rad = 1.0 / pp.steps_per_rad(plant::Axis::X);
-    assert!(gap > 1e-6 && gap < step_rad, "x is {gap} rad from its goal (a step is {step_rad} rad)");
+    assert_eq!(sub_step.goal_alpha_rad.x, start.alpha.x.alpha_rad, "x keeps its start angle");
 
-    let mut exact = start;
-    exact.alpha.x.alpha_rad = sub_step.goal_alpha_rad.x;
-    let at_goal = planner.plan(&PlanRequest { start: exact, ..req }).unwrap();
-    // The final plan may take one SCP iteration more to move x; a search takes 4–8 trials.
+    let x_start_m = planner.model().axis(Axis::X).position_of(start.alpha.x.alpha_rad).unwrap();
+    let at_start = planner.plan(&PlanRequest { goal_m: [x_start_m, to[1]], ..req }).unwrap();
+    assert_eq!(sub_step.qp_solves, at_start.qp_solves);
     assert!(
-        sub_step.qp_solves <= at_goal.qp_solves + 1,
-        "x a sub-step away searched on its own: {} QP solves against {}",
-        sub_step.qp_solves,
-        at_goal.qp_solves
-    );
-    // The same horizon (y's search sees x's position through the tension rows: a sub-step apart).
-    assert!(
-        (sub_step.duration_s - at_goal.duration_s).abs() < 1e-3,
+        (sub_step.duration_s - at_start.duration_s).abs() < 1e-9,
         "{} s against {} s",
         sub_step.duration_s,
-        at_goal.duration_s
+        at_start.duration_s
     );
-
-    let end = sub_step.trajectory.knots.last().unwrap().x;
-    assert!((end.alpha_rad - sub_step.goal_alpha_rad.x).abs() < 1e-6, "x ends at {}", end.alpha_rad);
-    assert!(end.dalpha_rad_s.abs() < 1e-6 && end.ddalpha_rad_s2.abs() < 1e-5);
+    let n = (sub_step.duration_s / 1e-3).ceil() as usize;
+    for i in 0..=n {
+        let x = sub_step.trajectory.sample(i as f64 * 1e-3).x;
+        assert_eq!((x.alpha_rad, x.dalpha_rad_s), (start.alpha.x.alpha_rad, 0.0), "x moves at {} ms", i);
+    }
 }
