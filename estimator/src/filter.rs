@@ -69,8 +69,10 @@ pub const SNAPSHOT_EVERY: usize = 4;
 const EVENT_LOG: usize = 64;
 /// Samples waiting for their time.
 const PENDING: usize = 32;
-/// Largest gap between two control periods the filter integrates (s); longer is rejected.
-const MAX_GAP_S: f64 = 1.0;
+/// Largest gap between two control periods the filter integrates (s); after a longer one (the
+/// HAL stalled, `hal/steps` lost) the filter starts again at the new period's counts
+/// ([`Counters::gap_resets`]).
+pub const MAX_GAP_S: f64 = 1.0;
 /// Integration sub-step (s).
 const MAX_SUBSTEP_S: f64 = 1.0e-3;
 /// Prediction steps one evaluation of the model's Jacobian serves (the first evaluates it with
@@ -107,8 +109,6 @@ pub enum SampleOutcome {
 pub enum StepRejection {
     /// The time does not increase.
     TimeNotIncreasing,
-    /// The time jumps forward by more than the largest gap.
-    GapTooLong,
     /// The command is not finite or absurd.
     BadCommand,
     /// The step counts jump implausibly within the period.
@@ -148,6 +148,9 @@ pub struct Counters {
     pub command_jumps: u64,
     /// Re-initialisations of a diverged estimate (a non-finite or impossible state).
     pub divergence_resets: u64,
+    /// Re-initialisations after a step more than [`MAX_GAP_S`] after the last (the HAL stalled:
+    /// the periods between were never seen), at the new counts and command, the swing unknown.
+    pub gap_resets: u64,
 }
 
 /// Flags of the estimate.
@@ -620,6 +623,8 @@ impl Estimator {
 
     /// One control period ending at `t_ns`: the step counts `[x, y]` at its end and the commanded
     /// trajectory there. Samples queued for times within the period are applied at their times.
+    /// A period longer than [`MAX_GAP_S`] is not integrated: the filter starts again at its end
+    /// (`restart_after_gap`, counted in [`Counters::gap_resets`]) and the swing is unresolved.
     pub fn step(&mut self, t_ns: u64, counts: [i64; 2], cmd: Command) -> Result<(), StepRejection> {
         let rej = |s: &mut Self, r| {
             s.counters.steps_rejected += 1;
@@ -629,9 +634,6 @@ impl Estimator {
             return rej(self, StepRejection::TimeNotIncreasing);
         }
         let dt = (t_ns - self.t_ns) as f64 * 1e-9;
-        if dt > MAX_GAP_S {
-            return rej(self, StepRejection::GapTooLong);
-        }
         if !cmd.is_plausible() {
             return rej(self, StepRejection::BadCommand);
         }
@@ -640,6 +642,13 @@ impl Estimator {
             if jump.is_nan() || jump > 200.0 * dt + 1.0 {
                 return rej(self, StepRejection::BadCounts);
             }
+        }
+        if dt > MAX_GAP_S {
+            // Not integrated (what happened in the gap is not known), nor refused: a refusal
+            // left the filter's time before the gap, so every later step was a gap too and the
+            // estimator published nothing again (a HAL stopped for 2.5 s; tester).
+            self.restart_after_gap(t_ns, counts, cmd);
+            return Ok(());
         }
         self.run_period(t_ns, counts, cmd);
         self.push_history(cmd, counts);
@@ -1531,6 +1540,56 @@ impl Estimator {
     /// flags them unresolved until the tensions have them), the mass kept if finite; counted.
     fn reinitialise(&mut self) {
         self.counters.divergence_resets += 1;
+        self.reset_state();
+    }
+
+    /// A step at `t_ns` more than [`MAX_GAP_S`] after the filter's time: the filter starts again
+    /// there, as [`Self::reinitialise`] starts a diverged one (the drums at the new counts less
+    /// the offsets and at the commanded rates, as [`Self::new_in_motion`] seeds them; the swings
+    /// unknown as in a start in motion, so flagged unresolved until the tensions have them; the
+    /// mass and the offsets kept), and with nothing from before the gap to roll back to: the
+    /// history, the sample windows and the detectors' accumulators start afresh, and samples
+    /// queued up to `t_ns` (in the gap) are dropped as too old. Counted
+    /// ([`Counters::gap_resets`]); allocates nothing.
+    fn restart_after_gap(&mut self, t_ns: u64, counts: [i64; 2], cmd: Command) {
+        self.counters.gap_resets += 1;
+        let mut kept = 0;
+        for i in 0..self.pend_len {
+            if self.pending[i].t_ns > t_ns {
+                self.pending[kept] = self.pending[i];
+                kept += 1;
+            } else {
+                self.counters.samples_too_old += 1;
+            }
+        }
+        self.pend_len = kept;
+        self.t_ns = t_ns;
+        self.last_counts = counts;
+        self.last_cmd = cmd;
+        self.reset_state();
+        for c in &mut self.cells {
+            c.gated_run = 0;
+            c.nis_recent = 0.0;
+            c.nis_long = 0.0;
+            c.slip_run = 0;
+            c.slip_candidate_ns = None;
+        }
+        self.ring_var = [0.0; 2];
+        self.jump = JumpState::fresh(t_ns);
+        self.last_innovation = [(0.0, 0.0, 0.0); MAX_CELLS];
+        self.ev_len = 0;
+        self.ev_head = 0;
+        self.hist_len = 0;
+        self.hist_head = 0;
+        self.in_len = 0;
+        self.in_head = 0;
+        self.period = 0;
+        self.push_history(cmd, counts);
+    }
+
+    /// The state part of a re-initialisation (see [`Self::reinitialise`]), at `last_counts` and
+    /// `last_cmd`.
+    fn reset_state(&mut self) {
         let p = &self.phys.p;
         for a in 0..2 {
             let [ia, iv, io, is, isr] = idx::AXIS[a];

@@ -21,7 +21,9 @@
 //! samples stamped up to its time) makes the same calls in the same order.
 //!
 //! The filter starts at the first step message (and restarts when the HAL's sequence numbers
-//! restart: a new HAL); samples stamped up to that time are dropped, because whether they were
+//! restart: a new HAL; after a step message more than [`crate::filter::MAX_GAP_S`] after the
+//! last, a stalled HAL, the filter itself starts again in place, counted in
+//! [`StreamCounters::gap_resets`]: online and in replay alike); samples stamped up to that time are dropped, because whether they were
 //! delivered depends on when the subscription began. Every sample stamped after the start must
 //! reach the process, so it subscribes `hal/tension` before `hal/steps`, both without the
 //! services' history (`cbrc_ipc::live_subscriber`): an iceoryx2 publisher delivers to the
@@ -101,6 +103,10 @@ pub struct StreamCounters {
     /// Samples not fed to the filter because their cable (`cable_code`) has no load cell in
     /// the estimator's parameters: a HAL configured with other cells than the estimator.
     pub samples_unknown_cable: u64,
+    /// Filter restarts after a step message more than [`crate::filter::MAX_GAP_S`] after the
+    /// last (a stalled HAL), over all the filter's starts (the filter's own
+    /// [`crate::filter::Counters::gap_resets`] counts those since its start).
+    pub gap_resets: u64,
 }
 
 /// The estimator fed by `hal/steps` and `hal/tension` messages.
@@ -237,12 +243,14 @@ impl StreamEstimator {
             rate_rad_s: steps.commanded_dalpha_rad_s,
             accel_rad_s2: steps.commanded_ddalpha_rad_s2,
         };
+        let gap_resets = filter.counters().gap_resets;
         if filter.step(steps.t_ns, steps.steps, cmd).is_err() {
             self.counters.steps_rejected += 1;
             return None;
         }
         self.state_seq += 1;
         let c = filter.counters();
+        self.counters.gap_resets += c.gap_resets - gap_resets;
         Some(DueState {
             inputs: filter.estimate_inputs(),
             seq: self.state_seq,
@@ -451,6 +459,56 @@ mod tests {
         // A filter running all along never flags in the same stretch.
         let (all, _) = run(&params, &messages(&rec.periods[..k0 + 8000], |c| c));
         assert!(all.iter().all(|s| !unresolved(s)), "a filter running all along never flags");
+    }
+
+    /// A HAL stopped for 2.5 s in a move (SIGSTOP; a tester's stack): its step messages jump
+    /// 1.504 s, more than the filter integrates. The estimator must not stop for good (it
+    /// refused that step and, its time left before the gap, every later one: no state was
+    /// published again): it starts again at the new counts and commanded rates, one state per
+    /// step message, the swing flagged unresolved until the tensions have it, counted; and the
+    /// estimate converges again as after a restart in a move.
+    #[test]
+    fn a_gap_in_the_steps_restarts_the_filter_instead_of_stopping_it() {
+        let cfg = CraneConfig::prototype();
+        let (_, trace, rec) = run_scenario(&cfg, &scenario("workspace").unwrap(), true).unwrap();
+        let mut pp = plant_params(&cfg, Placement::Recommended, 1.0).unwrap();
+        pp.load_mass_kg = cfg.load.mass_kg;
+        let params = EstimatorParams::from_plant(&pp).unwrap();
+        let k0 = rec.periods.iter().position(|p| p.2.rate_rad_s[0].abs() > 5.0).unwrap() + 50;
+        let dt_ns = rec.periods[k0 + 1].0 - rec.periods[k0].0;
+        let gap = (1_504_000_000 / dt_ns) as usize;
+        let mut periods = rec.periods[..k0].to_vec();
+        periods.extend_from_slice(&rec.periods[k0 + gap..k0 + gap + 9000]);
+        let msgs = messages(&periods, |c| c);
+        assert!(periods[k0].2.rate_rad_s.iter().any(|r| r.abs() > 5.0), "the gap ends in a move");
+        let (states, counters) = run(&params, &msgs);
+        assert_eq!(states.len(), msgs.len(), "one state per step message, after the gap too");
+        assert_eq!((counters.steps_rejected, counters.gap_resets), (0, 1));
+        let after = &states[k0..];
+        assert_eq!(after[0].t_ns, periods[k0].0);
+        let unresolved = |s: &EstimatorState| s.flags & flag::SWING_UNRESOLVED != 0;
+        assert!(!unresolved(&states[k0 - 1]), "resolved before the gap");
+        assert!(unresolved(&after[0]), "the swing is unknown after the gap: {:#x}", after[0].flags);
+        assert!(after[7000..].iter().all(|s| !unresolved(s)), "resolved 7 s after the gap");
+        let mut est = StreamEstimator::new(params.clone()).unwrap();
+        for (tension, steps) in &msgs {
+            for t in tension {
+                est.on_tension(t);
+            }
+            let _ = est.on_steps(steps);
+        }
+        let c = est.filter().unwrap().counters();
+        assert_eq!((c.gap_resets, c.divergence_resets, c.steps_rejected), (1, 0, 0));
+        let truth_at =
+            |t_ns: u64| trace.iter().min_by_key(|r| ((r.t_s * 1e9) as i64 - t_ns as i64).abs()).unwrap().truth;
+        let err_mm = |s: &EstimatorState| {
+            let t = truth_at(s.t_ns);
+            1e3 * (s.load_pos_m[0] - t.load_pos_m[0]).hypot(s.load_pos_m[1] - t.load_pos_m[1])
+        };
+        let worst = |v: &[EstimatorState]| v.iter().map(err_mm).fold(0.0, f64::max);
+        let (first, late) = (worst(&after[..1000]), worst(&after[7000..]));
+        eprintln!("after the gap: largest error {first:.2} mm in its first second, {late:.2} mm from 7 s on");
+        assert!(late < 3.0, "from 7 s after the gap: {late} mm");
     }
 
     fn run(params: &EstimatorParams, msgs: &[(Vec<HalTension>, HalSteps)]) -> (Vec<EstimatorState>, StreamCounters) {

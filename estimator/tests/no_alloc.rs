@@ -1,6 +1,6 @@
 //! No allocation per update: a counting global allocator around the filter's step and tension
 //! calls, and around the estimator process's per-message path (`StreamEstimator` and the
-//! `estimator/state` message).
+//! `estimator/state` message, through a gap in the step messages that restarts the filter).
 
 use cbrc_estimator::eval::{plant_params, run_scenario, scenario, Placement};
 use cbrc_estimator::filter::Estimator;
@@ -59,7 +59,15 @@ fn stream_messages_do_not_allocate() {
     assert_counting();
     let before = allocations();
     let (mut published, mut samples, mut sum) = (0u64, 0u64, 0.0f64);
+    // 1.504 s of periods never published (a HAL stopped for 2.5 s): the filter starts again
+    // after them, in place.
+    let gap = 3000..4504;
+    let mut fed = 0usize;
     for (k, (t, counts, cmd, cells)) in rec.periods.iter().enumerate().skip(1) {
+        if gap.contains(&k) {
+            continue;
+        }
+        fed += 1;
         for s in cells {
             samples += 1;
             stream.on_tension(&HalTension {
@@ -80,7 +88,8 @@ fn stream_messages_do_not_allocate() {
     let after = allocations();
     eprintln!("{published} states from {samples} samples, {} allocations", after - before);
     assert!(sum.is_finite());
-    assert_eq!(published as usize, rec.periods.len() - 1, "every step message gave a state");
+    assert_eq!(published as usize, fed, "every step message gave a state");
+    assert_eq!(stream.filter().unwrap().counters().gap_resets, 1, "the gap restarted the filter");
     assert!(samples > 1000, "{samples} samples");
     assert_eq!(after, before, "the message path allocated");
 }

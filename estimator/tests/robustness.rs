@@ -120,13 +120,12 @@ fn nan_and_absurd_inputs_are_rejected_and_counted() {
     assert_eq!(e.counters().samples_invalid, 4);
     assert_eq!(e.step(1_000_000, [2000, 2000], cmd), Err(StepRejection::TimeNotIncreasing));
     assert_eq!(e.step(500_000, [2000, 2000], cmd), Err(StepRejection::TimeNotIncreasing));
-    assert_eq!(e.step(10_000_000_000, [2000, 2000], cmd), Err(StepRejection::GapTooLong));
     let mut bad = cmd;
     bad.rate_rad_s[0] = f64::NAN;
     assert_eq!(e.step(2_000_000, [2000, 2000], bad), Err(StepRejection::BadCommand));
     assert_eq!(e.step(2_000_000, [2000, 9_000_000], cmd), Err(StepRejection::BadCounts));
     assert_eq!(e.step(2_000_000, [i64::MIN, i64::MAX], cmd), Err(StepRejection::BadCounts));
-    assert_eq!(e.counters().steps_rejected, 6);
+    assert_eq!(e.counters().steps_rejected, 5);
     assert_eq!(*e.state(), before, "rejected inputs leave the state alone");
     // A sample older than the history is dropped and counted, never a panic.
     for k in 2..400u64 {
@@ -135,6 +134,44 @@ fn nan_and_absurd_inputs_are_rejected_and_counted() {
     assert_eq!(e.tension(1_000, 0, 5.0), SampleOutcome::TooOld);
     assert_eq!(e.counters().samples_too_old, 1);
     assert!(e.state().iter().all(|v| v.is_finite()));
+}
+
+/// A step 1.5 s after the last (a HAL stopped for 2.5 s) is neither integrated nor refused:
+/// the filter starts again there, at its counts and commanded rate, the swing unresolved, and
+/// takes the steps after it. Refused, it kept its time before the gap and refused every later
+/// step too (a tester's stack published no estimate again). Samples queued in the gap and one
+/// from before it are dropped as too old; a sample after it is applied.
+#[test]
+fn a_gap_longer_than_the_filter_integrates_restarts_it() {
+    let mut e = estimator();
+    let rad = e.physics().p.rad_per_step;
+    let hold = |c: [i64; 2]| Command::hold([c[0] as f64 * rad[0], c[1] as f64 * rad[1]]);
+    for k in 1..=500u64 {
+        e.step(k * 1_000_000, [2000, 2000], hold([2000, 2000])).unwrap();
+    }
+    assert!(!e.estimate().flags.swing_unresolved);
+    assert_eq!(e.tension(700_000_000, 0, 5.0), SampleOutcome::Queued, "a sample in the gap");
+    let (t_gap, counts) = (500_000_000 + 1_504_000_000, [2600, 1900]);
+    let mut moving = hold(counts);
+    moving.rate_rad_s = [3.0, -1.5];
+    assert_eq!(e.step(t_gap, counts, moving), Ok(()));
+    let est = e.estimate();
+    assert_eq!(est.t_ns, t_gap);
+    assert!(est.flags.swing_unresolved, "the swing is unknown after the gap");
+    for a in 0..2 {
+        assert!((est.alpha_rad[a] - counts[a] as f64 * rad[a]).abs() < 1e-9, "axis {a} at the new counts");
+        assert_eq!(est.alpha_rate_rad_s[a], moving.rate_rad_s[a], "axis {a} at the commanded rate");
+    }
+    let c = e.counters();
+    assert_eq!((c.gap_resets, c.steps_rejected, c.divergence_resets, c.samples_too_old), (1, 0, 0, 1));
+    assert_eq!(e.tension(400_000_000, 0, 5.0), SampleOutcome::TooOld, "from before the gap");
+    for k in 1..=300u64 {
+        assert_eq!(e.step(t_gap + k * 1_000_000, counts, hold(counts)), Ok(()), "step {k} after the gap");
+    }
+    assert_eq!(e.time_ns(), t_gap + 300_000_000);
+    assert_eq!(e.tension(t_gap + 299_000_000, 0, 5.0), SampleOutcome::Applied);
+    assert!(e.state().iter().all(|v| v.is_finite()));
+    assert_eq!(e.counters().gap_resets, 1);
 }
 
 proptest::proptest! {
