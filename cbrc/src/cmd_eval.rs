@@ -103,6 +103,21 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
         }
     }
     let report_of = |p: Placement| &reports.iter().find(|(q, _)| *q == p).expect("every placement reported").1;
+    // A slip the scenario could not inject is not a slip the estimator missed: say so.
+    for (r, s) in results.iter().zip(&scenarios).filter(|(r, _)| r.slips_not_injected > 0) {
+        let v_max = eval::fitted_to(cfg, s).limits.v_max_rad_s;
+        eprintln!(
+            "warning: scenario {}: {} of its {} slips not injected (not counted as missed): the axis never turned \
+             faster than {} rad/s ({} of the scenario's rate limit of {} rad/s, the configured dalpha_max_rad_s \
+             where lower) after the slip's time",
+            r.name,
+            r.slips_not_injected,
+            s.slips.len(),
+            eval::SLIP_RATE_FRACTION * v_max,
+            eval::SLIP_RATE_FRACTION,
+            v_max
+        );
+    }
     let updates_per_s = if args.no_bench { None } else { Some(eval::bench_updates_per_s()?) };
     if args.json {
         let list: Vec<_> = results
@@ -123,6 +138,7 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
                     "frame_swing_rmse_rad": r.frame_swing_rmse_rad,
                     "load_swing_rmse_rad": r.load_swing_rmse_rad,
                     "slips_missed": r.slips_missed,
+                    "slips_not_injected": r.slips_not_injected,
                     "step_loss_false_alarms": r.false_alarms,
                     "nees_mean": r.nees.mean,
                     "nees_bounds_95": [r.nees.lower_95, r.nees.upper_95],

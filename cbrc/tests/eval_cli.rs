@@ -28,6 +28,7 @@ fn eval_json_has_the_issue_keys_and_a_detected_slip() {
     // The scenario slips a whole electrical cycle while moving: found within the issue's 200 ms.
     let detect_ms = s["step_loss_detect_ms"].as_f64().unwrap();
     assert!(detect_ms > 0.0 && detect_ms <= 200.0, "{s}");
+    assert_eq!((s["slips_missed"].as_u64(), s["slips_not_injected"].as_u64()), (Some(0), Some(0)), "{s}");
     assert!(s["pos_rmse_m"].as_f64().unwrap() < 5e-3, "{s}");
     assert!(v["updates_per_s"].as_f64().is_some_and(|u| u > 0.0), "{v}");
 }

@@ -14,6 +14,9 @@
 //! - `mass_err_rel`: `|m̂ − m| / m` at the end.
 //! - `step_loss_detect_ms`: from the slip to the first step-loss flag of that axis (`None` when no
 //!   slip happened).
+//! - `slips_missed`: slips injected and never flagged; `slips_not_injected`: slips of the
+//!   scenario that could not be injected (the axis never turned fast enough after their time,
+//!   [`SLIP_RATE_FRACTION`]), which are not the estimator's misses.
 //!
 //! # Step loss
 //! The plant has no way to force a single lost cycle (its overload slips cascade and depend on
@@ -178,8 +181,12 @@ pub struct ScenarioResult {
     pub step_loss_detect_ms: Option<f64>,
     /// Time from the slip to the offset snapped to the right whole cycle (ms).
     pub step_loss_resolve_ms: Option<f64>,
-    /// Slips never flagged.
+    /// Slips injected and never flagged.
     pub slips_missed: usize,
+    /// Slips of the scenario never injected: the axis did not turn faster than
+    /// [`SLIP_RATE_FRACTION`] of the scenario's rate limit after the slip's time (a crane whose
+    /// drums are slower than the scenario assumes). Not the estimator's miss: nothing slipped.
+    pub slips_not_injected: usize,
     /// Step-loss suspicions raised with no slip within the preceding second.
     pub false_alarms: u64,
     /// Largest position error over the run after the settling time (m).
@@ -209,6 +216,13 @@ pub struct NeesStats {
     /// Independent samples used (one per 0.5 s).
     pub samples: usize,
 }
+
+/// An emulated slip is injected at the first period after its time in which its axis turns
+/// faster than this fraction of the scenario's rate limit ([`fitted_to`] the crane: the
+/// scenarios' 10 rad/s, or the configured `dalpha_max_rad_s` where lower), as a slip happens
+/// under load, in a move. For the prototype that is 5 rad/s (which it was, fixed, before: a
+/// crane with drums limited to 2 rad/s then never reached it and got no slip at all).
+pub const SLIP_RATE_FRACTION: f64 = 0.5;
 
 /// Move limits of the scenarios (drum angle): 10 rad/s, 15 rad/s², 150 rad/s³ (about
 /// 0.16 m/s and 0.23 m/s² mid-span). Unshaped, these leave swings of a few degrees. The plant's
@@ -541,6 +555,7 @@ pub fn run_scenario_with(
     let mut held: [Option<i64>; 2] = [None; 2];
     let mut slip_times: Vec<(usize, f64)> = Vec::new();
     let mut pending_slips: Vec<(usize, f64)> = s.slips.iter().map(|(a, t)| (*a as usize, *t)).collect();
+    let slip_rate_rad_s = SLIP_RATE_FRACTION * s.limits.v_max_rad_s;
     let mut rng = Lcg(s.seed ^ 0x9E37_79B9_7F4A_7C15);
     let mut delayed: Vec<(u64, LoadCellSample)> = Vec::new();
     let mut sample_count = 0usize;
@@ -561,7 +576,7 @@ pub fn run_scenario_with(
         let mut targets = counts;
         for a in 0..2 {
             if let Some(pos) = pending_slips.iter().position(|(ax, ts)| *ax == a && t >= *ts) {
-                if cmd.rate_rad_s[a].abs() > 5.0 {
+                if cmd.rate_rad_s[a].abs() > slip_rate_rad_s {
                     pending_slips.remove(pos);
                     held[a] = Some(counts[a] - shift[a]);
                     slip_times.push((a, t));
@@ -696,7 +711,8 @@ pub fn run_scenario_with(
             .flatten()
             .copied()
             .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v)))),
-        slips_missed: detect.iter().filter(|d| d.is_none()).count() + pending_slips.len(),
+        slips_missed: detect.iter().filter(|d| d.is_none()).count(),
+        slips_not_injected: pending_slips.len(),
         false_alarms,
         pos_max_err_m: pos_max,
         nees,

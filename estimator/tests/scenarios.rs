@@ -66,10 +66,43 @@ fn moves_with_pushes_position() {
     assert!(r.pos_rmse_m <= POS_MAX_M, "pos RMSE {} m", r.pos_rmse_m);
 }
 
+/// Slow drums (`dalpha_max_rad_s` = 2 on both axes, a tester's configuration): the slips were
+/// injected only above a fixed 5 rad/s, so none was, the scenario's figures were the
+/// workspace's bit for bit, and the two slips never injected were counted as missed. They are
+/// injected in the moves of such a crane too; and a slip that cannot be injected (its time
+/// after the last move) is reported as not injected, never as missed.
+#[test]
+fn slips_follow_the_configured_drum_speed_and_uninjected_ones_are_not_missed() {
+    use cbrc_estimator::eval::run_scenario;
+    use cbrc_model::plant::Axis;
+    let mut slow = CraneConfig::prototype();
+    slow.axes.x.dalpha_max_rad_s = 2.0;
+    slow.axes.y.dalpha_max_rad_s = 2.0;
+    let (ws, _, _) = run_scenario(&slow, &scenario("workspace").unwrap(), false).unwrap();
+    let (sl, _, _) = run_scenario(&slow, &scenario("step_loss").unwrap(), false).unwrap();
+    eprintln!(
+        "slow drums: step_loss pos RMSE {:.3} mm (workspace {:.3}), detected after {:?} ms, missed {}, not injected {}",
+        sl.pos_rmse_m * 1e3,
+        ws.pos_rmse_m * 1e3,
+        sl.step_loss_detect_ms,
+        sl.slips_missed,
+        sl.slips_not_injected
+    );
+    assert_eq!(sl.slips_not_injected, 0, "both slips injected in the slow moves");
+    assert_ne!(sl.pos_rmse_m.to_bits(), ws.pos_rmse_m.to_bits(), "a slip happened: not the workspace's figures");
+    assert_ne!(sl.counters, ws.counters, "a slip happened: the filter saw other tensions");
+    // A slip after the last move cannot be injected: not the estimator's miss.
+    let mut late = scenario("step_loss").unwrap();
+    late.slips = vec![(Axis::Y, 3.0), (Axis::X, 1000.0)];
+    let (r, _, _) = run_scenario(&CraneConfig::prototype(), &late, false).unwrap();
+    assert_eq!((r.slips_missed, r.slips_not_injected), (0, 1), "{r:?}");
+    assert!(r.step_loss_detect_ms.is_some(), "the slip on y was injected and detected");
+}
+
 #[test]
 fn step_loss_is_detected_within_200_ms() {
     let r = run("step_loss");
-    assert_eq!(r.slips_missed, 0);
+    assert_eq!((r.slips_missed, r.slips_not_injected), (0, 0));
     let d = r.step_loss_detect_ms.expect("slips happened");
     assert!(d <= 200.0, "detected after {d} ms");
     assert!(r.step_loss_resolve_ms.is_some(), "the offsets were resolved to whole cycles");
