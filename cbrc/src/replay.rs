@@ -576,6 +576,9 @@ pub struct ReplayReport {
     pub estimator_config: String,
     /// Tension samples not used: the estimator's parameters have no load cell on their cable.
     pub samples_unknown_cable: u64,
+    /// Filter restarts after a gap in the step messages longer than the filter integrates (the
+    /// recorded HAL stalled), as the online estimator made them.
+    pub gap_resets: u64,
 }
 
 /// Where a lockstep replay's time went (s).
@@ -928,8 +931,10 @@ impl<'a> Lockstep<'a> {
             None => estimator_params(self.args, q.config_toml())?.1,
         };
         let samples_unknown_cable = self.est.as_ref().map_or(0, |e| e.counters().samples_unknown_cable);
+        let gap_resets = self.est.as_ref().map_or(0, |e| e.counters().gap_resets);
         let report = ReplayReport {
             samples_unknown_cable,
+            gap_resets,
             messages: self.messages,
             wall_s,
             log_s,
@@ -1214,6 +1219,13 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             "warning: {} tension samples not used: their cables have no load cell in the estimator's parameters ({}): \
              the log's load cells are other cables",
             report.samples_unknown_cable, report.estimator_config
+        );
+    }
+    if report.gap_resets > 0 {
+        eprintln!(
+            "note: the filter started again {} time(s) after a gap in hal/steps longer than it integrates (the \
+             HAL stalled), as the online estimator did: the swing is unresolved after each",
+            report.gap_resets
         );
     }
     let vs_recorded = (cmp.compared > 0).then(|| {

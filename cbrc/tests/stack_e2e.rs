@@ -321,6 +321,65 @@ fn a_killed_estimator_blocks_moves_until_it_is_back_and_a_killed_hal_restarts_wh
     assert_eq!(m["final_state"], "idle");
 }
 
+/// A HAL stopped for 2.5 s (SIGSTOP; a tester's stack) resumes with `hal/steps` about 1.5 s
+/// after its last (it runs at most 1 s of the missed periods), more than the filter
+/// integrates. The estimator refused that step and, its time left before the gap, every later
+/// one: no estimate again, every move refused ("state estimate is 2125 ms old", growing) until
+/// the estimator was killed. Now the same estimator process starts its filter again there,
+/// says so once on stderr, and a move is accepted within seconds; the log's replay makes the
+/// same restart and reproduces every recorded estimate.
+#[test]
+fn a_stalled_hal_does_not_stop_the_estimator_for_good() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("stall.mcap");
+    let err_file = dir.path().join("up.err");
+    let stack = Stack::start_logged("gap", &["--record", log.to_str().unwrap()], &err_file);
+    json(&stack.args(&["reset", "--json"]));
+    let m = json(&stack.args(&["move", "--x", "0.1", "--y", "0.05", "--wait", "--json"]));
+    assert_eq!(m["final_state"], "idle", "{m}");
+    let (hal, est) = (stack.pid_of("cbrc-hal") as libc::pid_t, stack.pid_of("cbrc-estimator"));
+    /// Continues the stopped HAL however the test ends (a stopped HAL ignores `cbrc down`).
+    struct Continue(libc::pid_t);
+    impl Drop for Continue {
+        fn drop(&mut self) {
+            // SAFETY: continuing the HAL child of the stack under test.
+            unsafe { libc::kill(self.0, libc::SIGCONT) };
+        }
+    }
+    {
+        let _cont = Continue(hal);
+        // SAFETY: stopping the HAL child of the stack under test (continued on drop).
+        assert_eq!(unsafe { libc::kill(hal, libc::SIGSTOP) }, 0);
+        std::thread::sleep(Duration::from_millis(2500));
+    }
+    let t0 = Instant::now();
+    let mut last_err = String::new();
+    loop {
+        let out = cbrc(&stack.args(&["move", "--x", "0", "--y", "0", "--wait", "--json"]));
+        if out.status.success() {
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            assert_eq!(v["final_state"], "idle", "{v}");
+            break;
+        }
+        last_err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(t0.elapsed() < Duration::from_secs(20), "moves still refused 20 s after the stall: {last_err}");
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    eprintln!("a move accepted {:.1} s after the HAL continued (last refusal: {last_err})", t0.elapsed().as_secs_f64());
+    let status = json(&stack.args(&["status", "--json"]));
+    let e = status["processes"].as_array().unwrap().iter().find(|p| p["name"] == "cbrc-estimator").unwrap().clone();
+    assert_eq!((e["pid"].as_u64(), e["restarts"].as_u64()), (Some(est as u64), Some(0)), "not restarted: {status}");
+    drop(stack);
+    let err = std::fs::read_to_string(&err_file).unwrap();
+    assert_eq!(err.matches("cbrc-estimator: hal/steps resumed").count(), 1, "said once: {err}");
+    let r = json(&["replay", log.to_str().unwrap(), "--json"]);
+    assert_eq!(r["gap_resets"], 1, "{r}");
+    let vs = &r["vs_recorded"];
+    assert!(vs["compared"].as_u64().unwrap() > 1000, "{r}");
+    assert_eq!(vs["identical"], vs["compared"], "the replay reproduces the online estimates: {r}");
+}
+
 /// `cbrc bench ipc` without the stack run (`--jitter-s 0`): the latency of both modes and the
 /// machine's floor under them, as JSON with ordered percentiles; bad arguments refused.
 #[test]

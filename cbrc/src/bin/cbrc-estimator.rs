@@ -3,10 +3,13 @@
 //! Subscribes `hal/steps` (step counts and the commanded drum state, the filter's input)
 //! and `hal/tension` (load-cell samples, applied by their sample time; late ones are
 //! re-processed by the filter), publishes `estimator/state` after every step message.
-//! A new HAL (its sequence numbers restart) re-initializes the filter. The message handling
+//! A new HAL (its sequence numbers restart) re-initializes the filter, and so does a step
+//! message more than `MAX_GAP_S` after the last (a stalled HAL; said once per gap on stderr,
+//! through the non-blocking `cbrc_ipc::say!`). The message handling
 //! is `cbrc_estimator::stream::StreamEstimator`, which `cbrc replay` runs too.
 
 use anyhow::{anyhow, Result};
+use cbrc_estimator::filter::MAX_GAP_S;
 use cbrc_estimator::model::EstimatorParams;
 use cbrc_estimator::stream::StreamEstimator;
 use cbrc_ipc::say;
@@ -77,8 +80,25 @@ fn run() -> Result<()> {
             while let Ok(Some(t)) = sub_tension.receive() {
                 est.on_tension(&t);
             }
+            let gap_resets = est.counters().gap_resets;
+            let filter_t_ns = est.filter().map_or(0, |f| f.time_ns());
             if let Some(state) = est.on_steps(&s) {
                 let _ = pub_state.send_copy(state);
+            }
+            // Once per gap: the HAL's step messages resumed too long after the last (it was
+            // stopped or starved), and the filter started again there.
+            let c = est.counters();
+            if c.gap_resets > gap_resets {
+                say!(
+                    "cbrc-estimator: hal/steps resumed {} ms after the last (the filter integrates at most {} ms): \
+                     estimate re-initialised at counts {},{} and the commanded rates, swing unresolved until the \
+                     tensions resolve it ({} gap reset(s) so far)",
+                    s.t_ns.saturating_sub(filter_t_ns) / 1_000_000,
+                    (MAX_GAP_S * 1e3) as u64,
+                    s.steps[0],
+                    s.steps[1],
+                    c.gap_resets
+                );
             }
             // Once: a HAL configured with other load cells than this estimator (the samples
             // are counted in the states' outliers, not fed).
