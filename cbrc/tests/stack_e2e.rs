@@ -5,7 +5,7 @@
 //! would only measure the machine's load.
 
 use cbrc_planner::PlannerParams;
-use cbrc_shm_schema::{get_text, topic, HalState, HalStatus, HalSteps, ParamRecord, SimTruth};
+use cbrc_shm_schema::{get_text, topic, EstimatorState, HalState, HalStatus, HalSteps, ParamRecord, SimTruth};
 use std::time::{Duration, Instant};
 
 mod common;
@@ -353,6 +353,40 @@ fn a_stalled_hal_does_not_stop_the_estimator_for_good() {
         assert_eq!(unsafe { libc::kill(hal, libc::SIGSTOP) }, 0);
         std::thread::sleep(Duration::from_millis(2500));
     }
+    // Estimates flow again, as fresh as the HAL's steps (a move right after the stall can be
+    // accepted either way, from the estimates of the periods the HAL ran first on resuming).
+    let node = cbrc_ipc::node(&format!("e2e-gap-{}", std::process::id())).unwrap();
+    let states = cbrc_ipc::subscriber::<EstimatorState>(&node, &stack.instance, topic::ESTIMATOR_STATE).unwrap();
+    let steps = cbrc_ipc::subscriber::<HalSteps>(&node, &stack.instance, topic::HAL_STEPS).unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let t0 = Instant::now();
+    loop {
+        let (mut state_t, mut steps_t) = (0u64, 0u64);
+        let t1 = Instant::now();
+        while t1.elapsed() < Duration::from_millis(300) {
+            while let Ok(Some(s)) = states.receive() {
+                state_t = state_t.max(s.t_ns);
+            }
+            while let Ok(Some(s)) = steps.receive() {
+                steps_t = steps_t.max(s.t_ns);
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        if steps_t > 0 && state_t + 250_000_000 >= steps_t {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "no fresh estimate 10 s after the stall: {}",
+            if state_t == 0 {
+                "none at all".to_string()
+            } else {
+                format!("the last is {} ms older than the HAL's steps", steps_t.saturating_sub(state_t) / 1_000_000)
+            }
+        );
+    }
+    // This process's ports go before the stack's check that nothing of it is left.
+    drop((states, steps, node));
     let t0 = Instant::now();
     let mut last_err = String::new();
     loop {
@@ -366,7 +400,7 @@ fn a_stalled_hal_does_not_stop_the_estimator_for_good() {
         assert!(t0.elapsed() < Duration::from_secs(20), "moves still refused 20 s after the stall: {last_err}");
         std::thread::sleep(Duration::from_millis(300));
     }
-    eprintln!("a move accepted {:.1} s after the HAL continued (last refusal: {last_err})", t0.elapsed().as_secs_f64());
+    eprintln!("a move done {:.1} s after fresh estimates (last refusal: {last_err:?})", t0.elapsed().as_secs_f64());
     let status = json(&stack.args(&["status", "--json"]));
     let e = status["processes"].as_array().unwrap().iter().find(|p| p["name"] == "cbrc-estimator").unwrap().clone();
     assert_eq!((e["pid"].as_u64(), e["restarts"].as_u64()), (Some(est as u64), Some(0)), "not restarted: {status}");
