@@ -688,18 +688,31 @@ pub fn up(a: &UpArgs) -> Result<()> {
     // A fresh start: what an earlier run left (a killed supervisor) is stale; the planner
     // starts from the configuration's parameters.
     remove_run_files(&instance);
-    for i in 0..procs.len() {
-        procs[i].spawn(a.quiet)?;
-        // Written as each process starts: a supervisor killed while starting the others leaves
-        // the pids of those already running for the next `cbrc up` and `cbrc down`.
-        write_state(&path, &instance, &procs, emu.as_ref(), a.record.as_deref());
-        let p = &mut procs[i];
-        if p.name == "cbrc-recorder" {
-            // The log must hold every message from the first one: the others start only once
-            // the recorder subscribes to every topic (a late subscriber gets one sample of
-            // history, and a replay could not start where the online estimator did).
-            wait_for_file(&ready, Duration::from_secs(20), p)?;
+    let started = (|| -> Result<()> {
+        for i in 0..procs.len() {
+            procs[i].spawn(a.quiet)?;
+            // Written as each process starts: a supervisor killed while starting the others
+            // leaves the pids of those already running for the next `cbrc up` and `cbrc down`.
+            write_state(&path, &instance, &procs, emu.as_ref(), a.record.as_deref());
+            let p = &mut procs[i];
+            if p.name == "cbrc-recorder" {
+                // The log must hold every message from the first one: the others start only
+                // once the recorder subscribes to every topic (a late subscriber gets one sample
+                // of history, and a replay could not start where the online estimator did).
+                wait_for_file(&ready, Duration::from_secs(20), p)?;
+            }
         }
+        Ok(())
+    })();
+    if let Err(e) = started {
+        // A supervisor that fails to start leaves nothing: what it started is stopped in the
+        // usual order (the emulator, if any, as `emu` drops), and its state file and run files
+        // are removed (left, they made `status` and `down` report a supervisor that had died).
+        shutdown(&mut procs);
+        cbrc_ipc::cleanup_dead_nodes(&node);
+        remove_run_files(&instance);
+        let _ = std::fs::remove_file(&path);
+        return Err(e);
     }
     write_state(&path, &instance, &procs, emu.as_ref(), a.record.as_deref());
     if !a.quiet {

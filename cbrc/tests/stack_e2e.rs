@@ -1150,3 +1150,48 @@ fn a_new_up_refuses_while_a_killed_supervisor_s_hal_runs_and_down_stops_it() {
         down_took.as_secs_f64()
     );
 }
+
+/// Tester's finding (2026-12-24): a `cbrc up` that failed at start (`--record /proc/x.mcap`: the
+/// recorder exits before it is ready) left its state file, so `status` then said its supervisor
+/// "is gone" and `down` that it "had died". A supervisor that fails to start now stops what it
+/// started and removes its state file: here once where the recorder fails, and once where the
+/// recorder and the HAL run and the estimator cannot be started (a directory holding `cbrc`,
+/// the recorder and the HAL but no estimator).
+#[test]
+fn an_up_that_fails_at_start_leaves_nothing() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let bin = std::path::Path::new(env!("CARGO_BIN_EXE_cbrc")).parent().unwrap().to_path_buf();
+    for name in ["cbrc", "cbrc-recorder", "cbrc-hal"] {
+        std::fs::copy(bin.join(name), dir.path().join(name)).unwrap_or_else(|e| panic!("copy {name}: {e}"));
+    }
+    let partial_cbrc = dir.path().join("cbrc");
+    let log = dir.path().join("run.mcap");
+    let cases: [(&str, &std::path::Path, &str, &str); 2] = [
+        ("failrec", std::path::Path::new(env!("CARGO_BIN_EXE_cbrc")), "/proc/x.mcap", "cbrc-recorder exited before"),
+        ("failest", &partial_cbrc, log.to_str().unwrap(), "cannot find cbrc-estimator"),
+    ];
+    for (tag, exe, record, says) in cases {
+        let instance = common::instance_name(tag);
+        let out = std::process::Command::new(exe)
+            .args(["up", "--quiet", "--instance", &instance, "--record", record])
+            .stdin(std::process::Stdio::null())
+            .output()
+            .expect("run cbrc up");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{tag}: {err}");
+        assert!(err.contains(says), "{tag}: {err}");
+        let state = common::runtime_file(&instance, "json");
+        assert!(!state.exists(), "{tag}: {} left: {}", state.display(), std::fs::read_to_string(&state).unwrap());
+        for ext in ["lock", "recorder-ready", "planner.json"] {
+            assert!(!common::runtime_file(&instance, ext).exists(), "{tag}: {ext} left");
+        }
+        // Nothing of the instance runs (the children were stopped, not left to their
+        // parent-death signal), and `status` says that no stack runs, not that one died.
+        assert_eq!(processes_of(&instance), "", "{tag}: processes left");
+        assert!(cbrc_ipc::services_of(&instance).is_empty(), "{tag}: services left");
+        let st = cbrc(&["status", "--instance", &instance]);
+        let st_err = String::from_utf8_lossy(&st.stderr);
+        assert!(st_err.contains("no stack is running") && !st_err.contains("gone"), "{tag}: {st_err}");
+    }
+}
