@@ -13,7 +13,8 @@
 //! the children's pids for `down` and `status`. Beside it, per instance and for one run:
 //! `cbrc-<instance>.lock` (the supervisor's hold), `cbrc-<instance>.recorder-ready` (the
 //! recorder's sign that it subscribed) and `cbrc-<instance>.planner.json` (the planner's live
-//! parameters and last plan id, which a restarted planner resumes). `cbrc up` removes stale
+//! parameters, last plan id and last plan, which a restarted planner resumes). A `cbrc up` that
+//! fails at start stops the processes it started and removes these files and its state file. `cbrc up` removes stale
 //! ones at a fresh start and all of them at its end; `cbrc down` after a killed supervisor.
 //!
 //! A killed supervisor's children get SIGTERM at once (`PR_SET_PDEATHSIG`): the HAL brakes and
@@ -1161,10 +1162,13 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
             "jitter_max_us": s.jitter_max_ns as f64 * 1e-3, "rejected_plans": s.rejected_plans,
         })
     });
+    // The last plan made (plan 0, infeasible: none yet this run), kept through refusals and
+    // planner restarts; `last_request_refused` says whether the planner refused a move or damp
+    // request after it.
     let plan_j = plan.map(|p| {
         json!({ "plan_id": p.plan_id, "feasible": p.feasible == 1, "duration_s": p.duration_s, "solve_ms": p.solve_ms,
                 "min_tension_n": p.min_tension_n, "max_tension_n": p.max_tension_n,
-                "params_hash": format!("{:016x}", p.params_hash) })
+                "params_hash": format!("{:016x}", p.params_hash), "last_request_refused": p.error_code != 0 })
     });
     if json_out {
         println!(
@@ -1205,8 +1209,12 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
                     "  last plan {}: {:.3} s, solved in {:.1} ms, tensions {:.2} to {:.2} N",
                     p.plan_id, p.duration_s, p.solve_ms, p.min_tension_n, p.max_tension_n
                 );
-            } else if p.error_code != 0 {
-                println!("  last move request: refused by the planner after {:.1} ms (no plan)", p.solve_ms);
+            }
+            if p.error_code != 0 {
+                println!(
+                    "  last move request: refused by the planner (no plan made{})",
+                    if p.plan_id != 0 { format!("; plan {} is the last one", p.plan_id) } else { String::new() }
+                );
             }
         }
     }

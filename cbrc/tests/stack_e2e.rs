@@ -1195,3 +1195,62 @@ fn an_up_that_fails_at_start_leaves_nothing() {
         assert!(st_err.contains("no stack is running") && !st_err.contains("gone"), "{tag}: {st_err}");
     }
 }
+
+/// The planner's last plan as `status --json` reports it, once a planner status has arrived.
+fn last_plan(stack: &Stack) -> serde_json::Value {
+    let t0 = Instant::now();
+    loop {
+        let v = json(&stack.args(&["status", "--json"]));
+        if v["last_plan"].is_object() || t0.elapsed() > Duration::from_secs(10) {
+            return v["last_plan"].clone();
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// Tester's finding (2026-12-24): after a refused move (`--y 0.9`) or a restart of the planner,
+/// `status` reported plan 0, infeasible, and its text lost the "last plan N" line. The last plan
+/// made is now kept through refusals (the refusal is reported as the last request) and, through
+/// the planner's state file, through its restarts.
+#[test]
+fn the_last_plan_survives_a_refused_move_and_a_planner_restart() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = Stack::start("lp");
+    json(&stack.args(&["reset", "--json"]));
+    let m = json(&stack.args(&["move", "--x", "0.1", "--y", "0.1", "--wait", "--json"]));
+    assert_eq!(m["plan_id"], 1, "{m}");
+    let plan = last_plan(&stack);
+    assert_eq!((plan["plan_id"].as_u64(), plan["feasible"].as_bool()), (Some(1), Some(true)), "{plan}");
+    assert_ne!(plan["last_request_refused"], true, "{plan}");
+    let duration = plan["duration_s"].as_f64().unwrap();
+    assert!(duration > 0.0, "{plan}");
+
+    let refused = cbrc(&stack.args(&["move", "--x", "0.1", "--y", "0.9"]));
+    assert_eq!(refused.status.code(), Some(2), "{}", String::from_utf8_lossy(&refused.stderr));
+    std::thread::sleep(Duration::from_millis(300)); // the next planner status
+    let plan = last_plan(&stack);
+    assert_eq!(plan["plan_id"], 1, "a refusal keeps the last plan: {plan}");
+    assert_eq!((plan["feasible"].as_bool(), plan["duration_s"].as_f64()), (Some(true), Some(duration)), "{plan}");
+    assert_eq!(plan["last_request_refused"], true, "{plan}");
+    let text = String::from_utf8_lossy(&cbrc(&stack.args(&["status"])).stdout).into_owned();
+    assert!(text.contains("last plan 1:"), "{text}");
+    assert!(text.contains("last move request: refused by the planner"), "{text}");
+
+    let planner = stack.pid_of("cbrc-planner");
+    // SAFETY: killing the planner child of the stack under test.
+    unsafe { libc::kill(planner as libc::pid_t, libc::SIGKILL) };
+    wait_restarted(&stack, "cbrc-planner", planner);
+    let t0 = Instant::now();
+    let plan = loop {
+        let plan = last_plan(&stack);
+        // The status of the new planner (the old one's history goes with it).
+        if plan["plan_id"] != 0 || t0.elapsed() > Duration::from_secs(5) {
+            break plan;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert_eq!(plan["plan_id"], 1, "the last plan after a planner restart: {plan}");
+    assert_eq!((plan["feasible"].as_bool(), plan["duration_s"].as_f64()), (Some(true), Some(duration)), "{plan}");
+    let text = String::from_utf8_lossy(&cbrc(&stack.args(&["status"])).stdout).into_owned();
+    assert!(text.contains("last plan 1:"), "{text}");
+}

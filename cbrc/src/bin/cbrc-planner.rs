@@ -14,10 +14,12 @@
 //! swing where it will be, not where it was when the request came.
 //!
 //! With `--state-file` (`cbrc up` gives `<runtime dir>/cbrc-<instance>.planner.json`) the live
-//! parameters, their revision and the last plan id are written to that file, atomically (a
-//! temporary file renamed over it), after each accepted change and before each plan is
-//! published, and read at start: a planner the supervisor restarts plans with the limits the
-//! operator set, and its plan ids continue where its predecessor's stopped. The start-up line
+//! parameters, their revision, the last plan id and that plan's outcome are written to that file,
+//! atomically (a temporary file renamed over it), after each accepted change and before each plan
+//! is published, and read at start: a planner the supervisor restarts plans with the limits the
+//! operator set, its plan ids continue where its predecessor's stopped, and its `planner/status`
+//! reports its predecessor's last plan until it makes one. `planner/status` is the last plan made;
+//! a request the planner library refuses sets its `error_code` (1) and keeps the plan's fields. The start-up line
 //! says when saved parameters were resumed. `planner/params` carries every parameter at start,
 //! each accepted change, and every parameter again when a new subscriber appears (a recorder
 //! restarted later), checked with the heartbeat.
@@ -69,9 +71,11 @@ struct Args {
     state_file: Option<PathBuf>,
 }
 
-/// What a restarted planner resumes (the `--state-file`): the live parameters, their revision
-/// and the last plan id handed out. Values are kept as text (Rust's shortest round-trip form),
-/// so a resumed parameter set has exactly the bits, and the hash, of the one saved.
+/// What a restarted planner resumes (the `--state-file`): the live parameters, their revision,
+/// the last plan id handed out and that plan's outcome (so `planner/status`, and `cbrc status`,
+/// still show the last plan made after a restart). Values are kept as text (Rust's shortest
+/// round-trip form), so a resumed parameter set has exactly the bits, and the hash, of the one
+/// saved.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SavedState {
@@ -83,15 +87,74 @@ struct SavedState {
     last_plan_id: u64,
     /// Every parameter's value.
     params: BTreeMap<String, String>,
+    /// The last plan made (`None` before the first, and in the state files of earlier versions).
+    #[serde(default)]
+    last_plan: Option<SavedPlan>,
+}
+
+/// The outcome of the last plan made, as `planner/status` reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SavedPlan {
+    plan_id: u64,
+    mode: u64,
+    qp_solves: u64,
+    solve_ms: f64,
+    duration_s: f64,
+    min_tension_n: f64,
+    max_tension_n: f64,
+    max_swing_rad: f64,
+    params_hash: u64,
+}
+
+impl SavedPlan {
+    /// The plan fields of a status (`None` when it holds no plan).
+    fn of(s: &PlannerStatus) -> Option<SavedPlan> {
+        (s.plan_id != 0 && s.feasible == 1).then_some(SavedPlan {
+            plan_id: s.plan_id,
+            mode: s.mode,
+            qp_solves: s.qp_solves,
+            solve_ms: s.solve_ms,
+            duration_s: s.duration_s,
+            min_tension_n: s.min_tension_n,
+            max_tension_n: s.max_tension_n,
+            max_swing_rad: s.max_swing_rad,
+            params_hash: s.params_hash,
+        })
+    }
+
+    /// The status that reports this plan as the last request's outcome.
+    fn status(&self) -> PlannerStatus {
+        PlannerStatus {
+            plan_id: self.plan_id,
+            feasible: 1,
+            mode: self.mode,
+            qp_solves: self.qp_solves,
+            solve_ms: self.solve_ms,
+            duration_s: self.duration_s,
+            min_tension_n: self.min_tension_n,
+            max_tension_n: self.max_tension_n,
+            max_swing_rad: self.max_swing_rad,
+            error_code: 0,
+            params_hash: self.params_hash,
+            ..PlannerStatus::default()
+        }
+    }
 }
 
 impl SavedState {
-    fn of(instance: &str, params: &PlannerParams, revision: u64, last_plan_id: u64) -> SavedState {
+    fn of(
+        instance: &str,
+        params: &PlannerParams,
+        revision: u64,
+        last_plan_id: u64,
+        last_plan: Option<SavedPlan>,
+    ) -> SavedState {
         let params = PlannerParams::NAMES
             .iter()
             .map(|n| (n.to_string(), params.get(n).unwrap_or(f64::NAN).to_string()))
             .collect();
-        SavedState { instance: instance.to_string(), revision, last_plan_id, params }
+        SavedState { instance: instance.to_string(), revision, last_plan_id, params, last_plan }
     }
 
     /// The saved state at `path` for `instance`, its parameters applied over `base` and
@@ -236,6 +299,9 @@ fn run() -> Result<()> {
     // The state a planner of this run left (`cbrc up` removes it at a fresh start): its live
     // parameters, revision and last plan id. A file that cannot be used is said and ignored.
     let (mut params, mut param_revision, mut next_plan_id, mut start_note) = (configured.clone(), 0u64, 1u64, None);
+    // The last plan made: what `planner/status` reports until the next plan (a refusal says
+    // so in `error_code` and keeps it).
+    let mut status = PlannerStatus::default();
     if let Some(path) = &args.state_file {
         match SavedState::load(path, &instance, &configured) {
             Ok(None) => {}
@@ -261,6 +327,9 @@ fn run() -> Result<()> {
                     params = p;
                     param_revision = st.revision;
                     next_plan_id = st.last_plan_id + 1;
+                    if let Some(plan) = st.last_plan {
+                        status = plan.status();
+                    }
                 }
             }
             Err(e) => say!(
@@ -271,12 +340,15 @@ fn run() -> Result<()> {
     }
     let mut planner = Planner::new(&cfg, params.clone()).map_err(|e| anyhow!("{e}"))?;
     // Saves the state (when there is a state file); the error says why it could not be.
-    let save = |params: &PlannerParams, revision: u64, last_plan_id: u64| -> Result<(), String> {
-        match &args.state_file {
-            Some(path) => SavedState::of(&instance, params, revision, last_plan_id).save(path),
-            None => Ok(()),
-        }
-    };
+    let save =
+        |params: &PlannerParams, revision: u64, last_plan_id: u64, status: &PlannerStatus| -> Result<(), String> {
+            match &args.state_file {
+                Some(path) => {
+                    SavedState::of(&instance, params, revision, last_plan_id, SavedPlan::of(status)).save(path)
+                }
+                None => Ok(()),
+            }
+        };
     // The swing modes' angular frequencies: measured ([swing.x|y]) or the rope-length prediction.
     let omega = [Axis::X, Axis::Y].map(|m| std::f64::consts::TAU * cfg.swing_hz(m));
     let node = cbrc_ipc::node("cbrc-planner")?;
@@ -321,7 +393,6 @@ fn run() -> Result<()> {
 
     let mut last_steps: Option<HalSteps> = None;
     let mut last_est: Option<(EstimatorState, u64)> = None;
-    let mut status = PlannerStatus::default();
     let (mut seq_status, mut seq_traj) = (0u64, 0u64);
     let mut last_beat = Instant::now() - Duration::from_secs(1);
     // The plan sent last, until the HAL shows it (its id in hal/steps) or its start is a second
@@ -390,7 +461,6 @@ fn run() -> Result<()> {
                             match mode {
                                 None => reply(c.request_id, false, 0, 0.0, "unknown planner mode code"),
                                 Some(mode) => {
-                                    let t0 = Instant::now();
                                     let alpha = PerAxis {
                                         x: AxisSample::rest(steps.commanded_alpha_rad[0]),
                                         y: AxisSample::rest(steps.commanded_alpha_rad[1]),
@@ -422,23 +492,15 @@ fn run() -> Result<()> {
                                     let t_start = now + (lead_s * 1e9) as u64;
                                     match result.expect("planned at least once") {
                                         Err(e) => {
-                                            // The status is the last request's: a refused one has no plan (it kept
-                                            // the previous plan's id and duration, reported infeasible).
-                                            status = PlannerStatus { plan_id: 0, feasible: 0, mode: mode_code(mode), error_code: 1, solve_ms: t0.elapsed().as_secs_f64() * 1e3, duration_s: 0.0, min_tension_n: 0.0, max_tension_n: 0.0, max_swing_rad: 0.0, qp_solves: 0, params_hash: planner.params().revision(), ..status };
+                                            // The last request was refused: said by `error_code`, the last plan made
+                                            // kept in the other fields (a refusal that reported plan 0, infeasible,
+                                            // made `cbrc status` lose the last plan).
+                                            status.error_code = 1;
                                             reply(c.request_id, false, 0, 0.0, &e.to_string())
                                         }
                                         Ok(plan) => {
                                             let id = next_plan_id;
                                             next_plan_id += 1;
-                                            // Saved before the plan exists for anyone: a planner
-                                            // restarted after it never hands out its id again.
-                                            if let Err(e) = save(&params, param_revision, id) {
-                                                say!("cbrc-planner: plan {id}: the state was not saved: {e}");
-                                            }
-                                            seq_traj += 1;
-                                            let msg = to_message(&plan, id, t_start, monotonic_ns(), seq_traj);
-                                            let _ = pub_traj.send_copy(*msg);
-                                            pending_plan = Some((id, t_start));
                                             let ev = &plan.evaluation;
                                             status = PlannerStatus {
                                                 plan_id: id,
@@ -454,6 +516,16 @@ fn run() -> Result<()> {
                                                 params_hash: planner.params().revision(),
                                                 ..status
                                             };
+                                            // Saved before the plan exists for anyone: a planner
+                                            // restarted after it never hands out its id again, and
+                                            // reports this plan as the last one made.
+                                            if let Err(e) = save(&params, param_revision, id, &status) {
+                                                say!("cbrc-planner: plan {id}: the state was not saved: {e}");
+                                            }
+                                            seq_traj += 1;
+                                            let msg = to_message(&plan, id, t_start, monotonic_ns(), seq_traj);
+                                            let _ = pub_traj.send_copy(*msg);
+                                            pending_plan = Some((id, t_start));
                                             let mut text = format!("plan {id}: {:.3} s, {:.1} ms", plan.duration_s, plan.solve_ms);
                                             // Below step_ripple_factor 1 a goal where one step can slacken a cable plans; say so.
                                             if let Ok(Some(w)) = planner.goal_step_warning(goal) {
@@ -497,7 +569,7 @@ fn run() -> Result<()> {
                             planner = pl;
                             param_revision += 1;
                             publish_params(&params, param_revision, Some(&name));
-                            let saved = match save(&params, param_revision, next_plan_id - 1) {
+                            let saved = match save(&params, param_revision, next_plan_id - 1, &status) {
                                 Ok(()) => String::new(),
                                 Err(e) => {
                                     say!(
@@ -571,14 +643,14 @@ mod tests {
         let base = PlannerParams::default();
         assert_eq!(SavedState::load(&path, "x", &base), Ok(None));
         let p = with_param(&with_param(&base, "swing_max_rad", 0.1).unwrap(), "tension_margin_n", 1.0 / 3.0).unwrap();
-        SavedState::of("x", &p, 2, 17).save(&path).unwrap();
+        SavedState::of("x", &p, 2, 17, None).save(&path).unwrap();
         assert!(!dir.path().join("cbrc-x.planner.json.tmp").exists(), "renamed, not copied");
         let (st, q) = SavedState::load(&path, "x", &base).unwrap().unwrap();
         assert_eq!((st.revision, st.last_plan_id), (2, 17));
         assert_eq!(q.revision(), p.revision(), "the same parameter set, bit for bit");
         assert_eq!(changed_params(&q, &base), ["swing_max_rad = 0.1", &format!("tension_margin_n = {}", 1.0 / 3.0)]);
         // Saved again over it: replaced.
-        SavedState::of("x", &base, 3, 18).save(&path).unwrap();
+        SavedState::of("x", &base, 3, 18, None).save(&path).unwrap();
         assert_eq!(SavedState::load(&path, "x", &base).unwrap().unwrap().0.last_plan_id, 18);
 
         let err = |text: &str| {
