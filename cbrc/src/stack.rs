@@ -941,19 +941,82 @@ fn short_of_goal(
     (off > 0.02).then_some((end, goal))
 }
 
-/// Sends one command and waits for its reply.
+/// How long [`request`] waits for a server of a command service to appear (a process the
+/// supervisor is restarting: 0.5 s after its first death, the backoff doubling to 10 s) before it
+/// says that none runs.
+const NO_SERVER_WAIT: Duration = Duration::from_secs(5);
+
+/// Sends one command and waits for its reply, at most `timeout`. A command is delivered only to
+/// a server that exists when it is sent: sent while none does (the planner or the HAL being
+/// restarted), or to servers that are all gone before they replied (killed with it in their
+/// queue; the supervisor removes a dead process's ports), it would never be answered, so it is
+/// sent again, every 20 ms, until a server takes it. With no server for [`NO_SERVER_WAIT`] (or
+/// `timeout`, if shorter) it fails, saying that the process is not running. (It waited its
+/// whole timeout, 20 s for a move, for a planner back after 0.5 s.)
 pub fn request(instance: &str, topic_name: &str, cmd: Command, timeout: Duration) -> Result<CommandReply> {
+    use iceoryx2::prelude::PortFactory as _;
     let node = cbrc_ipc::node(&format!("cbrc-cli-{}", std::process::id()))?;
     let client = cbrc_ipc::command_client(&node, instance, topic_name)?;
-    let pending = client.send_copy(cmd).map_err(|e| anyhow!("cannot send the command: {e:?}"))?;
+    // The same service, opened to see its servers (the client created it if it did not exist).
+    let name = cbrc_shm_schema::service_name(instance, topic_name)?;
+    let sn: iceoryx2::prelude::ServiceName =
+        name.as_str().try_into().map_err(|e| anyhow!("service name {name}: {e:?}"))?;
+    let service = node
+        .service_builder(&sn)
+        .request_response::<Command, CommandReply>()
+        .open()
+        .map_err(|e| anyhow!("cannot open {name}: {e:?}"))?;
+    let servers = || {
+        let mut ids = Vec::new();
+        service.dynamic_config().list_servers(|d| {
+            ids.push(d.server_id);
+            iceoryx2::prelude::CallbackProgression::Continue
+        });
+        ids
+    };
+    let process = if topic_name == topic::CMD_HAL { "cbrc-hal" } else { "cbrc-planner" };
     let t0 = Instant::now();
+    // The request a server took and the servers there were when it was sent.
+    let mut pending = None;
+    let mut last_send: Option<Instant> = None;
+    let mut no_server_since: Option<Instant> = None;
     loop {
-        if let Ok(Some(r)) = pending.receive() {
-            return Ok(*r);
+        if pending.is_none() && last_send.is_none_or(|t| t.elapsed() >= Duration::from_millis(20)) {
+            last_send = Some(Instant::now());
+            let p = client.send_copy(cmd).map_err(|e| anyhow!("cannot send the command: {e:?}"))?;
+            if p.number_of_server_connections() > 0 {
+                pending = Some((p, servers()));
+                no_server_since = None;
+            } else {
+                no_server_since.get_or_insert_with(Instant::now);
+            }
         }
-        if t0.elapsed() > timeout {
+        if let Some((p, to)) = &pending {
+            if let Ok(Some(r)) = p.receive() {
+                return Ok(*r);
+            }
+            let now = servers();
+            if !to.iter().any(|id| now.contains(id)) {
+                // Every server it reached is gone without a reply: sent again to the next one.
+                pending = None;
+                last_send = None;
+            }
+        }
+        let elapsed = t0.elapsed();
+        if let Some(since) = no_server_since {
+            if since.elapsed() >= NO_SERVER_WAIT.min(timeout) || elapsed >= timeout {
+                return Err(crate::SystemError(format!(
+                    "{process} is not running (being restarted?): nothing serves {topic_name} of instance \
+                     {instance}, so the command was not delivered (waited {:.1} s); `cbrc status` shows the \
+                     processes and their restarts",
+                    elapsed.as_secs_f64()
+                ))
+                .into());
+            }
+        }
+        if elapsed > timeout {
             return Err(crate::SystemError(format!(
-                "no reply from {topic_name} within {:.1} s",
+                "no reply from {topic_name} within {:.1} s ({process} took the command and did not answer)",
                 timeout.as_secs_f64()
             ))
             .into());

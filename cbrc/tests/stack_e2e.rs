@@ -1254,3 +1254,43 @@ fn the_last_plan_survives_a_refused_move_and_a_planner_restart() {
     let text = String::from_utf8_lossy(&cbrc(&stack.args(&["status"])).stdout).into_owned();
     assert!(text.contains("last plan 1:"), "{text}");
 }
+
+/// Tester's finding (2026-12-24): a move sent while the planner was being restarted was lost and
+/// `cbrc move` waited its whole 20 s ("no reply from cmd/planner"), the planner back in 0.5 s. A
+/// command sent while no server runs, or taken by one that died, is now sent again to the next:
+/// a reply (or an error saying the process is not running) comes well before the timeout. The
+/// same for HAL commands (2 s).
+#[test]
+fn a_command_sent_while_its_server_restarts_is_answered_by_the_next() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = Stack::start("rs");
+    json(&stack.args(&["reset", "--json"]));
+    let planner = stack.pid_of("cbrc-planner");
+    // SAFETY: killing the planner child of the stack under test.
+    unsafe { libc::kill(planner as libc::pid_t, libc::SIGKILL) };
+    let t0 = Instant::now();
+    let out = cbrc(&stack.args(&["move", "--x", "0.1", "--y", "0.1", "--json"]));
+    let took = t0.elapsed();
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("move right after the planner was killed: {took:?}, {}", err.trim());
+    assert!(took < Duration::from_secs(10), "{took:?}: {err}");
+    assert!(!err.contains("no reply"), "{err}");
+    if !out.status.success() {
+        // The restarted planner's answer (a refusal until its first estimates), or that it is not running.
+        assert!(err.contains("move refused") || err.contains("cbrc-planner is not running"), "{err}");
+    }
+
+    let hal = stack.pid_of("cbrc-hal");
+    // SAFETY: killing the HAL child of the stack under test.
+    unsafe { libc::kill(hal as libc::pid_t, libc::SIGKILL) };
+    let t0 = Instant::now();
+    let out = cbrc(&stack.args(&["reset", "--json"]));
+    let took = t0.elapsed();
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("reset right after the HAL was killed: {took:?}, {}", err.trim());
+    assert!(took < Duration::from_secs(3), "{took:?}: {err}");
+    assert!(!err.contains("no reply"), "{err}");
+    if !out.status.success() {
+        assert!(err.contains("cbrc-hal is not running"), "{err}");
+    }
+}
