@@ -32,9 +32,14 @@ pub enum Refusal {
     /// Motion is accepted only in `Idle` and `Moving`.
     #[error("motion refused: the HAL is {0}, motion is accepted only when idle or moving (reset first if disabled, fault or estop)")]
     MotionNotAllowed(&'static str),
-    /// Reset while the axes move.
+    /// Reset while the axes follow a trajectory.
     #[error("reset refused: the HAL is {0}; stop first")]
     ResetWhileMoving(&'static str),
+    /// Reset while the axes brake to rest (a stop is already under way).
+    #[error(
+        "reset refused: the HAL is stopping (braking the axes to rest); wait until they are at rest (idle), then reset"
+    )]
+    ResetWhileStopping,
 }
 
 /// The lifecycle state and the latched fault bits.
@@ -73,7 +78,8 @@ impl Lifecycle {
             (_, Event::EStop) => EStop,
             (Idle | Moving, Event::Motion) => Moving,
             (s, Event::Motion) => return Err(Refusal::MotionNotAllowed(s.name())),
-            (Moving | Stopping, Event::Reset) => return Err(Refusal::ResetWhileMoving(self.state.name())),
+            (Moving, Event::Reset) => return Err(Refusal::ResetWhileMoving(self.state.name())),
+            (Stopping, Event::Reset) => return Err(Refusal::ResetWhileStopping),
             (_, Event::Reset) => {
                 self.faults = 0;
                 Idle
@@ -118,6 +124,22 @@ mod tests {
         assert!(l.apply(Event::Motion).is_err(), "no motion while stopping");
         assert!(l.apply(Event::Reset).is_err());
         assert_eq!(l.apply(Event::AtRest), Ok(Idle));
+    }
+
+    /// Tester's finding: a reset during the braking after a stop said "stop first", to an
+    /// operator who had just stopped. While stopping it says to wait for the axes to be at rest.
+    #[test]
+    fn a_reset_while_braking_says_to_wait_for_rest_not_to_stop() {
+        let mut l = Lifecycle::default();
+        l.apply(Event::Reset).unwrap();
+        l.apply(Event::Motion).unwrap();
+        let moving = l.apply(Event::Reset).unwrap_err().to_string();
+        assert!(moving.contains("moving") && moving.contains("stop first"), "{moving}");
+        l.apply(Event::Stop).unwrap();
+        let stopping = l.apply(Event::Reset).unwrap_err().to_string();
+        assert!(stopping.contains("stopping") && stopping.contains("wait until"), "{stopping}");
+        assert!(!stopping.contains("stop first"), "{stopping}");
+        assert_eq!(l.state(), Stopping, "a refusal leaves the state");
     }
 
     #[test]
