@@ -1054,11 +1054,13 @@ pub fn hal_command(a: &InstanceArgs, which: HalCommand, json_out: bool) -> Resul
     let text = get_text(&r.text);
     if json_out {
         println!("{}", json!({ "accepted": r.accepted == 1, "message": text }));
-    } else {
-        println!("{text}");
     }
     if r.accepted != 1 {
-        bail!("refused: {text}");
+        // Said once, on stderr (the reply names what refused: "reset refused: ...").
+        bail!("{text}");
+    }
+    if !json_out {
+        println!("{text}");
     }
     Ok(())
 }
