@@ -1133,6 +1133,9 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
     let r = request(&instance, topic::CMD_PLANNER, cmd, Duration::from_secs(20))?;
     let text = get_text(&r.text);
     if r.accepted != 1 {
+        if a.json {
+            println!("{}", json!({ "accepted": false, "message": text }));
+        }
         bail!("move refused: {text}");
     }
     let plan_id = r.code;
