@@ -1124,8 +1124,8 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
         Command { kind: command::MOVE, request_id: 1, x_m: a.x, y_m: a.y, mode: mode as u64, ..Default::default() };
     // The HAL's count of refused trajectories before this one (10 Hz status), to tell a plan
     // the HAL refused from one too short to show in a status.
-    let rejected_before =
-        if a.wait { latest(&sub, Duration::from_millis(300)).map(|s| s.rejected_plans) } else { None };
+    let before = if a.wait { latest(&sub, Duration::from_millis(300)) } else { None };
+    let rejected_before = before.map(|s| s.rejected_plans);
     // The plan's last knot and the HAL's commanded angles at the end tell a plan that reached
     // its goal from one brought to rest before it (a stop, a lost planner heartbeat).
     let sub_traj = cbrc_ipc::subscriber::<Trajectory>(&node, &instance, topic::PLANNER_TRAJECTORY)?;
@@ -1140,6 +1140,8 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
     }
     let plan_id = r.code;
     let mut final_state = None;
+    // The HAL's last status while waiting: its pid (a new one: the HAL was restarted) and faults.
+    let mut last_status: Option<HalStatus> = None;
     if a.wait {
         let deadline = Instant::now() + Duration::from_secs_f64(r.value + 15.0);
         let (mut started, mut refused) = (false, false);
@@ -1148,6 +1150,7 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
             let mut got = false;
             while let Ok(Some(s)) = sub.receive() {
                 got = true;
+                last_status = Some(*s);
                 let state = HalState::from_code(s.state);
                 if s.plan_id == plan_id {
                     started = true;
@@ -1190,7 +1193,7 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
                 .into())
             }
             Some(HalState::Idle) => {}
-            Some(s) => return Err(crate::SystemError(format!("plan {plan_id} ended with the HAL {}", s.name())).into()),
+            Some(s) => return Err(crate::SystemError(hal_end_of_plan(plan_id, s, before, last_status)).into()),
             None => return Err(crate::SystemError(format!("plan {plan_id} did not finish in time")).into()),
         }
     }
@@ -1204,6 +1207,34 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
         println!("{text}{}", if a.wait { "; done" } else { "" });
     }
     Ok(())
+}
+
+/// What ended plan `plan_id` with the HAL in `state` (not idle), from its status before the move
+/// (`before`) and its last one (`last`): a HAL restarted meanwhile (another pid) is said to have
+/// died, with the faults it restarted in; otherwise the state and its faults by name.
+fn hal_end_of_plan(plan_id: u64, state: HalState, before: Option<HalStatus>, last: Option<HalStatus>) -> String {
+    let faults = last.map_or(0, |s| s.faults);
+    let names = cbrc_hal::fault_names::hal_fault_names(faults);
+    let in_state = match state {
+        HalState::Fault => format!("in fault {names}"),
+        HalState::EStop => "e-stopped".to_string(),
+        s => s.name().to_string(),
+    };
+    let unverified = faults & cbrc_shm_schema::fault::POSITION_UNVERIFIED != 0;
+    let todo = if unverified {
+        " (its position is not verified: `cbrc reset` accepts the last step counts, then move again)"
+    } else if matches!(state, HalState::Fault | HalState::EStop | HalState::Disabled) {
+        "; `cbrc reset` clears it"
+    } else {
+        ""
+    };
+    match (before, last) {
+        (Some(b), Some(l)) if b.pid != l.pid => format!(
+            "plan {plan_id} did not finish: the HAL (pid {}) died during it and was restarted (pid {}), {in_state}{todo}",
+            b.pid, l.pid
+        ),
+        _ => format!("plan {plan_id} did not finish: the HAL is {in_state}{todo}"),
+    }
 }
 
 /// `cbrc status`.

@@ -1294,3 +1294,64 @@ fn a_command_sent_while_its_server_restarts_is_answered_by_the_next() {
         assert!(err.contains("cbrc-hal is not running"), "{err}");
     }
 }
+
+/// Tester's findings (2026-12-24): a refused `reset` printed its reply on stdout and again on
+/// stderr; a reset while the HAL braked after a stop said "stop first"; `move --json` printed
+/// nothing on stdout when refused (`stop`/`reset --json` print `{"accepted":false,...}`); and a
+/// HAL killed during `move --wait` gave "plan 7 ended with the HAL fault". Now a refusal is said
+/// once (stderr), a braking HAL says to wait for rest, `move --json` prints its refusal, and the
+/// HAL's death is said as such.
+#[test]
+fn refusals_are_said_once_and_a_hal_death_during_a_move_is_named() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = Stack::start("rf");
+    json(&stack.args(&["reset", "--json"]));
+    // A reset while moving: refused once, on stderr, exit 2.
+    json(&stack.args(&["move", "--x", "0.3", "--y", "0.3", "--mode", "time-optimal", "--json"]));
+    std::thread::sleep(Duration::from_millis(300));
+    let out = cbrc(&stack.args(&["reset"]));
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(2), "{stdout} / {stderr}");
+    assert_eq!(stdout, "", "the refusal is not printed on stdout too");
+    assert_eq!(stderr.matches("reset refused").count(), 1, "{stderr}");
+    assert!(stderr.contains("the HAL is moving; stop first"), "{stderr}");
+    // Stopped: a reset during the braking says to wait for rest.
+    json(&stack.args(&["stop", "--json"]));
+    let out = cbrc(&stack.args(&["reset", "--json"]));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    if v["accepted"] == false {
+        let msg = v["message"].as_str().unwrap();
+        assert!(msg.contains("stopping") && msg.contains("wait until") && !msg.contains("stop first"), "{v}");
+        assert_eq!(out.status.code(), Some(2));
+    } else {
+        eprintln!("the braking had ended before the reset: {v}");
+    }
+    std::thread::sleep(Duration::from_secs(3)); // at rest
+    json(&stack.args(&["reset", "--json"]));
+
+    // A refused move with --json: one JSON object on stdout, exit 2.
+    let out = cbrc(&stack.args(&["move", "--x", "0.1", "--y", "0.9", "--json"]));
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("not JSON ({e}): {:?}", String::from_utf8_lossy(&out.stdout)));
+    assert_eq!(v["accepted"], false, "{v}");
+    assert!(!v["message"].as_str().unwrap().is_empty(), "{v}");
+
+    // The HAL killed during `move --wait`: said to have died and been restarted, unverified.
+    let hal = stack.pid_of("cbrc-hal");
+    let args: Vec<String> =
+        stack.args(&["move", "--x", "-0.3", "--y", "-0.3", "--wait"]).iter().map(|s| s.to_string()).collect();
+    let waiter = std::thread::spawn(move || {
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        cbrc(&a)
+    });
+    std::thread::sleep(Duration::from_millis(800));
+    // SAFETY: killing the HAL child of the stack under test.
+    unsafe { libc::kill(hal as libc::pid_t, libc::SIGKILL) };
+    let out = waiter.join().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains(&format!("the HAL (pid {hal}) died during it and was restarted")), "{err}");
+    assert!(err.contains("POSITION_UNVERIFIED") && err.contains("cbrc reset"), "{err}");
+    assert!(!err.contains("ended with the HAL"), "{err}");
+}
