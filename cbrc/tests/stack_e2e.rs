@@ -659,7 +659,8 @@ fn moves_sent_together_stopped_moves_and_refused_plans_are_reported_as_they_are(
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("was stopped before its goal"), "{err}");
-    // A move the planner refuses: status shows no plan for it.
+    // A move the planner refuses: status shows no plan for it, and keeps the last plan made
+    // (the one stopped above).
     json(&stack.args(&["param", "set", "swing_max_rad", "1e-9", "--json"]));
     let out = cbrc(&stack.args(&["move", "--x", "0.2", "--y", "0.2"]));
     assert_eq!(out.status.code(), Some(2), "{out:?}");
@@ -668,8 +669,9 @@ fn moves_sent_together_stopped_moves_and_refused_plans_are_reported_as_they_are(
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("has not started yet"), "{err}");
     let v = json(&stack.args(&["status", "--json"]));
-    assert_eq!(v["last_plan"]["feasible"], false, "{v}");
-    assert_eq!(v["last_plan"]["plan_id"], 0, "{v}");
+    assert_eq!(v["last_plan"]["last_request_refused"], true, "{v}");
+    assert_eq!(v["last_plan"]["feasible"], true, "{v}");
+    assert_eq!(v["last_plan"]["plan_id"], 2, "{v}");
     let text = String::from_utf8_lossy(&cbrc(&stack.args(&["status"])).stdout).into_owned();
     assert!(text.contains("last move request: refused by the planner"), "{text}");
 }
