@@ -13,7 +13,8 @@
 //! the children's pids for `down` and `status`. Beside it, per instance and for one run:
 //! `cbrc-<instance>.lock` (the supervisor's hold), `cbrc-<instance>.recorder-ready` (the
 //! recorder's sign that it subscribed) and `cbrc-<instance>.planner.json` (the planner's live
-//! parameters and last plan id, which a restarted planner resumes). `cbrc up` removes stale
+//! parameters, last plan id and last plan, which a restarted planner resumes). A `cbrc up` that
+//! fails at start stops the processes it started and removes these files and its state file. `cbrc up` removes stale
 //! ones at a fresh start and all of them at its end; `cbrc down` after a killed supervisor.
 //!
 //! A killed supervisor's children get SIGTERM at once (`PR_SET_PDEATHSIG`): the HAL brakes and
@@ -688,18 +689,31 @@ pub fn up(a: &UpArgs) -> Result<()> {
     // A fresh start: what an earlier run left (a killed supervisor) is stale; the planner
     // starts from the configuration's parameters.
     remove_run_files(&instance);
-    for i in 0..procs.len() {
-        procs[i].spawn(a.quiet)?;
-        // Written as each process starts: a supervisor killed while starting the others leaves
-        // the pids of those already running for the next `cbrc up` and `cbrc down`.
-        write_state(&path, &instance, &procs, emu.as_ref(), a.record.as_deref());
-        let p = &mut procs[i];
-        if p.name == "cbrc-recorder" {
-            // The log must hold every message from the first one: the others start only once
-            // the recorder subscribes to every topic (a late subscriber gets one sample of
-            // history, and a replay could not start where the online estimator did).
-            wait_for_file(&ready, Duration::from_secs(20), p)?;
+    let started = (|| -> Result<()> {
+        for i in 0..procs.len() {
+            procs[i].spawn(a.quiet)?;
+            // Written as each process starts: a supervisor killed while starting the others
+            // leaves the pids of those already running for the next `cbrc up` and `cbrc down`.
+            write_state(&path, &instance, &procs, emu.as_ref(), a.record.as_deref());
+            let p = &mut procs[i];
+            if p.name == "cbrc-recorder" {
+                // The log must hold every message from the first one: the others start only
+                // once the recorder subscribes to every topic (a late subscriber gets one sample
+                // of history, and a replay could not start where the online estimator did).
+                wait_for_file(&ready, Duration::from_secs(20), p)?;
+            }
         }
+        Ok(())
+    })();
+    if let Err(e) = started {
+        // A supervisor that fails to start leaves nothing: what it started is stopped in the
+        // usual order (the emulator, if any, as `emu` drops), and its state file and run files
+        // are removed (left, they made `status` and `down` report a supervisor that had died).
+        shutdown(&mut procs);
+        cbrc_ipc::cleanup_dead_nodes(&node);
+        remove_run_files(&instance);
+        let _ = std::fs::remove_file(&path);
+        return Err(e);
     }
     write_state(&path, &instance, &procs, emu.as_ref(), a.record.as_deref());
     if !a.quiet {
@@ -927,19 +941,82 @@ fn short_of_goal(
     (off > 0.02).then_some((end, goal))
 }
 
-/// Sends one command and waits for its reply.
+/// How long [`request`] waits for a server of a command service to appear (a process the
+/// supervisor is restarting: 0.5 s after its first death, the backoff doubling to 10 s) before it
+/// says that none runs.
+const NO_SERVER_WAIT: Duration = Duration::from_secs(5);
+
+/// Sends one command and waits for its reply, at most `timeout`. A command is delivered only to
+/// a server that exists when it is sent: sent while none does (the planner or the HAL being
+/// restarted), or to servers that are all gone before they replied (killed with it in their
+/// queue; the supervisor removes a dead process's ports), it would never be answered, so it is
+/// sent again, every 20 ms, until a server takes it. With no server for [`NO_SERVER_WAIT`] (or
+/// `timeout`, if shorter) it fails, saying that the process is not running. (It waited its
+/// whole timeout, 20 s for a move, for a planner back after 0.5 s.)
 pub fn request(instance: &str, topic_name: &str, cmd: Command, timeout: Duration) -> Result<CommandReply> {
+    use iceoryx2::prelude::PortFactory as _;
     let node = cbrc_ipc::node(&format!("cbrc-cli-{}", std::process::id()))?;
     let client = cbrc_ipc::command_client(&node, instance, topic_name)?;
-    let pending = client.send_copy(cmd).map_err(|e| anyhow!("cannot send the command: {e:?}"))?;
+    // The same service, opened to see its servers (the client created it if it did not exist).
+    let name = cbrc_shm_schema::service_name(instance, topic_name)?;
+    let sn: iceoryx2::prelude::ServiceName =
+        name.as_str().try_into().map_err(|e| anyhow!("service name {name}: {e:?}"))?;
+    let service = node
+        .service_builder(&sn)
+        .request_response::<Command, CommandReply>()
+        .open()
+        .map_err(|e| anyhow!("cannot open {name}: {e:?}"))?;
+    let servers = || {
+        let mut ids = Vec::new();
+        service.dynamic_config().list_servers(|d| {
+            ids.push(d.server_id);
+            iceoryx2::prelude::CallbackProgression::Continue
+        });
+        ids
+    };
+    let process = if topic_name == topic::CMD_HAL { "cbrc-hal" } else { "cbrc-planner" };
     let t0 = Instant::now();
+    // The request a server took and the servers there were when it was sent.
+    let mut pending = None;
+    let mut last_send: Option<Instant> = None;
+    let mut no_server_since: Option<Instant> = None;
     loop {
-        if let Ok(Some(r)) = pending.receive() {
-            return Ok(*r);
+        if pending.is_none() && last_send.is_none_or(|t| t.elapsed() >= Duration::from_millis(20)) {
+            last_send = Some(Instant::now());
+            let p = client.send_copy(cmd).map_err(|e| anyhow!("cannot send the command: {e:?}"))?;
+            if p.number_of_server_connections() > 0 {
+                pending = Some((p, servers()));
+                no_server_since = None;
+            } else {
+                no_server_since.get_or_insert_with(Instant::now);
+            }
         }
-        if t0.elapsed() > timeout {
+        if let Some((p, to)) = &pending {
+            if let Ok(Some(r)) = p.receive() {
+                return Ok(*r);
+            }
+            let now = servers();
+            if !to.iter().any(|id| now.contains(id)) {
+                // Every server it reached is gone without a reply: sent again to the next one.
+                pending = None;
+                last_send = None;
+            }
+        }
+        let elapsed = t0.elapsed();
+        if let Some(since) = no_server_since {
+            if since.elapsed() >= NO_SERVER_WAIT.min(timeout) || elapsed >= timeout {
+                return Err(crate::SystemError(format!(
+                    "{process} is not running (being restarted?): nothing serves {topic_name} of instance \
+                     {instance}, so the command was not delivered (waited {:.1} s); `cbrc status` shows the \
+                     processes and their restarts",
+                    elapsed.as_secs_f64()
+                ))
+                .into());
+            }
+        }
+        if elapsed > timeout {
             return Err(crate::SystemError(format!(
-                "no reply from {topic_name} within {:.1} s",
+                "no reply from {topic_name} within {:.1} s ({process} took the command and did not answer)",
                 timeout.as_secs_f64()
             ))
             .into());
@@ -977,11 +1054,13 @@ pub fn hal_command(a: &InstanceArgs, which: HalCommand, json_out: bool) -> Resul
     let text = get_text(&r.text);
     if json_out {
         println!("{}", json!({ "accepted": r.accepted == 1, "message": text }));
-    } else {
-        println!("{text}");
     }
     if r.accepted != 1 {
-        bail!("refused: {text}");
+        // Said once, on stderr (the reply names what refused: "reset refused: ...").
+        bail!("{text}");
+    }
+    if !json_out {
+        println!("{text}");
     }
     Ok(())
 }
@@ -1045,8 +1124,8 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
         Command { kind: command::MOVE, request_id: 1, x_m: a.x, y_m: a.y, mode: mode as u64, ..Default::default() };
     // The HAL's count of refused trajectories before this one (10 Hz status), to tell a plan
     // the HAL refused from one too short to show in a status.
-    let rejected_before =
-        if a.wait { latest(&sub, Duration::from_millis(300)).map(|s| s.rejected_plans) } else { None };
+    let before = if a.wait { latest(&sub, Duration::from_millis(300)) } else { None };
+    let rejected_before = before.map(|s| s.rejected_plans);
     // The plan's last knot and the HAL's commanded angles at the end tell a plan that reached
     // its goal from one brought to rest before it (a stop, a lost planner heartbeat).
     let sub_traj = cbrc_ipc::subscriber::<Trajectory>(&node, &instance, topic::PLANNER_TRAJECTORY)?;
@@ -1054,10 +1133,15 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
     let r = request(&instance, topic::CMD_PLANNER, cmd, Duration::from_secs(20))?;
     let text = get_text(&r.text);
     if r.accepted != 1 {
+        if a.json {
+            println!("{}", json!({ "accepted": false, "message": text }));
+        }
         bail!("move refused: {text}");
     }
     let plan_id = r.code;
     let mut final_state = None;
+    // The HAL's last status while waiting: its pid (a new one: the HAL was restarted) and faults.
+    let mut last_status: Option<HalStatus> = None;
     if a.wait {
         let deadline = Instant::now() + Duration::from_secs_f64(r.value + 15.0);
         let (mut started, mut refused) = (false, false);
@@ -1066,6 +1150,7 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
             let mut got = false;
             while let Ok(Some(s)) = sub.receive() {
                 got = true;
+                last_status = Some(*s);
                 let state = HalState::from_code(s.state);
                 if s.plan_id == plan_id {
                     started = true;
@@ -1108,7 +1193,7 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
                 .into())
             }
             Some(HalState::Idle) => {}
-            Some(s) => return Err(crate::SystemError(format!("plan {plan_id} ended with the HAL {}", s.name())).into()),
+            Some(s) => return Err(crate::SystemError(hal_end_of_plan(plan_id, s, before, last_status)).into()),
             None => return Err(crate::SystemError(format!("plan {plan_id} did not finish in time")).into()),
         }
     }
@@ -1122,6 +1207,34 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
         println!("{text}{}", if a.wait { "; done" } else { "" });
     }
     Ok(())
+}
+
+/// What ended plan `plan_id` with the HAL in `state` (not idle), from its status before the move
+/// (`before`) and its last one (`last`): a HAL restarted meanwhile (another pid) is said to have
+/// died, with the faults it restarted in; otherwise the state and its faults by name.
+fn hal_end_of_plan(plan_id: u64, state: HalState, before: Option<HalStatus>, last: Option<HalStatus>) -> String {
+    let faults = last.map_or(0, |s| s.faults);
+    let names = cbrc_hal::fault_names::hal_fault_names(faults);
+    let in_state = match state {
+        HalState::Fault => format!("in fault {names}"),
+        HalState::EStop => "e-stopped".to_string(),
+        s => s.name().to_string(),
+    };
+    let unverified = faults & cbrc_shm_schema::fault::POSITION_UNVERIFIED != 0;
+    let todo = if unverified {
+        " (its position is not verified: `cbrc reset` accepts the last step counts, then move again)"
+    } else if matches!(state, HalState::Fault | HalState::EStop | HalState::Disabled) {
+        "; `cbrc reset` clears it"
+    } else {
+        ""
+    };
+    match (before, last) {
+        (Some(b), Some(l)) if b.pid != l.pid => format!(
+            "plan {plan_id} did not finish: the HAL (pid {}) died during it and was restarted (pid {}), {in_state}{todo}",
+            b.pid, l.pid
+        ),
+        _ => format!("plan {plan_id} did not finish: the HAL is {in_state}{todo}"),
+    }
 }
 
 /// `cbrc status`.
@@ -1148,10 +1261,13 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
             "jitter_max_us": s.jitter_max_ns as f64 * 1e-3, "rejected_plans": s.rejected_plans,
         })
     });
+    // The last plan made (plan 0, infeasible: none yet this run), kept through refusals and
+    // planner restarts; `last_request_refused` says whether the planner refused a move or damp
+    // request after it.
     let plan_j = plan.map(|p| {
         json!({ "plan_id": p.plan_id, "feasible": p.feasible == 1, "duration_s": p.duration_s, "solve_ms": p.solve_ms,
                 "min_tension_n": p.min_tension_n, "max_tension_n": p.max_tension_n,
-                "params_hash": format!("{:016x}", p.params_hash) })
+                "params_hash": format!("{:016x}", p.params_hash), "last_request_refused": p.error_code != 0 })
     });
     if json_out {
         println!(
@@ -1192,8 +1308,12 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
                     "  last plan {}: {:.3} s, solved in {:.1} ms, tensions {:.2} to {:.2} N",
                     p.plan_id, p.duration_s, p.solve_ms, p.min_tension_n, p.max_tension_n
                 );
-            } else if p.error_code != 0 {
-                println!("  last move request: refused by the planner after {:.1} ms (no plan)", p.solve_ms);
+            }
+            if p.error_code != 0 {
+                println!(
+                    "  last move request: refused by the planner (no plan made{})",
+                    if p.plan_id != 0 { format!("; plan {} is the last one", p.plan_id) } else { String::new() }
+                );
             }
         }
     }

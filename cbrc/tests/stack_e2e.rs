@@ -752,7 +752,8 @@ fn moves_sent_together_stopped_moves_and_refused_plans_are_reported_as_they_are(
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("was stopped before its goal"), "{err}");
-    // A move the planner refuses: status shows no plan for it.
+    // A move the planner refuses: status shows no plan for it, and keeps the last plan made
+    // (the one stopped above).
     json(&stack.args(&["param", "set", "swing_max_rad", "1e-9", "--json"]));
     let out = cbrc(&stack.args(&["move", "--x", "0.2", "--y", "0.2"]));
     assert_eq!(out.status.code(), Some(2), "{out:?}");
@@ -761,8 +762,9 @@ fn moves_sent_together_stopped_moves_and_refused_plans_are_reported_as_they_are(
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("has not started yet"), "{err}");
     let v = json(&stack.args(&["status", "--json"]));
-    assert_eq!(v["last_plan"]["feasible"], false, "{v}");
-    assert_eq!(v["last_plan"]["plan_id"], 0, "{v}");
+    assert_eq!(v["last_plan"]["last_request_refused"], true, "{v}");
+    assert_eq!(v["last_plan"]["feasible"], true, "{v}");
+    assert_eq!(v["last_plan"]["plan_id"], 2, "{v}");
     let text = String::from_utf8_lossy(&cbrc(&stack.args(&["status"])).stdout).into_owned();
     assert!(text.contains("last move request: refused by the planner"), "{text}");
 }
@@ -1242,4 +1244,209 @@ fn a_new_up_refuses_while_a_killed_supervisor_s_hal_runs_and_down_stops_it() {
         refused_after.as_secs_f64(),
         down_took.as_secs_f64()
     );
+}
+
+/// Tester's finding (2026-12-24): a `cbrc up` that failed at start (`--record /proc/x.mcap`: the
+/// recorder exits before it is ready) left its state file, so `status` then said its supervisor
+/// "is gone" and `down` that it "had died". A supervisor that fails to start now stops what it
+/// started and removes its state file: here once where the recorder fails, and once where the
+/// recorder and the HAL run and the estimator cannot be started (a directory holding `cbrc`,
+/// the recorder and the HAL but no estimator).
+#[test]
+fn an_up_that_fails_at_start_leaves_nothing() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let bin = std::path::Path::new(env!("CARGO_BIN_EXE_cbrc")).parent().unwrap().to_path_buf();
+    for name in ["cbrc", "cbrc-recorder", "cbrc-hal"] {
+        std::fs::copy(bin.join(name), dir.path().join(name)).unwrap_or_else(|e| panic!("copy {name}: {e}"));
+    }
+    let partial_cbrc = dir.path().join("cbrc");
+    let log = dir.path().join("run.mcap");
+    let cases: [(&str, &std::path::Path, &str, &str); 2] = [
+        ("failrec", std::path::Path::new(env!("CARGO_BIN_EXE_cbrc")), "/proc/x.mcap", "cbrc-recorder exited before"),
+        ("failest", &partial_cbrc, log.to_str().unwrap(), "cannot find cbrc-estimator"),
+    ];
+    for (tag, exe, record, says) in cases {
+        let instance = common::instance_name(tag);
+        let out = std::process::Command::new(exe)
+            .args(["up", "--quiet", "--instance", &instance, "--record", record])
+            .stdin(std::process::Stdio::null())
+            .output()
+            .expect("run cbrc up");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{tag}: {err}");
+        assert!(err.contains(says), "{tag}: {err}");
+        let state = common::runtime_file(&instance, "json");
+        assert!(!state.exists(), "{tag}: {} left: {}", state.display(), std::fs::read_to_string(&state).unwrap());
+        for ext in ["lock", "recorder-ready", "planner.json"] {
+            assert!(!common::runtime_file(&instance, ext).exists(), "{tag}: {ext} left");
+        }
+        // Nothing of the instance runs (the children were stopped, not left to their
+        // parent-death signal), and `status` says that no stack runs, not that one died.
+        assert_eq!(processes_of(&instance), "", "{tag}: processes left");
+        assert!(cbrc_ipc::services_of(&instance).is_empty(), "{tag}: services left");
+        let st = cbrc(&["status", "--instance", &instance]);
+        let st_err = String::from_utf8_lossy(&st.stderr);
+        assert!(st_err.contains("no stack is running") && !st_err.contains("gone"), "{tag}: {st_err}");
+    }
+}
+
+/// The planner's last plan as `status --json` reports it, once a planner status has arrived.
+fn last_plan(stack: &Stack) -> serde_json::Value {
+    let t0 = Instant::now();
+    loop {
+        let v = json(&stack.args(&["status", "--json"]));
+        if v["last_plan"].is_object() || t0.elapsed() > Duration::from_secs(10) {
+            return v["last_plan"].clone();
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// Tester's finding (2026-12-24): after a refused move (`--y 0.9`) or a restart of the planner,
+/// `status` reported plan 0, infeasible, and its text lost the "last plan N" line. The last plan
+/// made is now kept through refusals (the refusal is reported as the last request) and, through
+/// the planner's state file, through its restarts.
+#[test]
+fn the_last_plan_survives_a_refused_move_and_a_planner_restart() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = Stack::start("lp");
+    json(&stack.args(&["reset", "--json"]));
+    let m = json(&stack.args(&["move", "--x", "0.1", "--y", "0.1", "--wait", "--json"]));
+    assert_eq!(m["plan_id"], 1, "{m}");
+    let plan = last_plan(&stack);
+    assert_eq!((plan["plan_id"].as_u64(), plan["feasible"].as_bool()), (Some(1), Some(true)), "{plan}");
+    assert_ne!(plan["last_request_refused"], true, "{plan}");
+    let duration = plan["duration_s"].as_f64().unwrap();
+    assert!(duration > 0.0, "{plan}");
+
+    let refused = cbrc(&stack.args(&["move", "--x", "0.1", "--y", "0.9"]));
+    assert_eq!(refused.status.code(), Some(2), "{}", String::from_utf8_lossy(&refused.stderr));
+    std::thread::sleep(Duration::from_millis(300)); // the next planner status
+    let plan = last_plan(&stack);
+    assert_eq!(plan["plan_id"], 1, "a refusal keeps the last plan: {plan}");
+    assert_eq!((plan["feasible"].as_bool(), plan["duration_s"].as_f64()), (Some(true), Some(duration)), "{plan}");
+    assert_eq!(plan["last_request_refused"], true, "{plan}");
+    let text = String::from_utf8_lossy(&cbrc(&stack.args(&["status"])).stdout).into_owned();
+    assert!(text.contains("last plan 1:"), "{text}");
+    assert!(text.contains("last move request: refused by the planner"), "{text}");
+
+    let planner = stack.pid_of("cbrc-planner");
+    // SAFETY: killing the planner child of the stack under test.
+    unsafe { libc::kill(planner as libc::pid_t, libc::SIGKILL) };
+    wait_restarted(&stack, "cbrc-planner", planner);
+    let t0 = Instant::now();
+    let plan = loop {
+        let plan = last_plan(&stack);
+        // The status of the new planner (the old one's history goes with it).
+        if plan["plan_id"] != 0 || t0.elapsed() > Duration::from_secs(5) {
+            break plan;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert_eq!(plan["plan_id"], 1, "the last plan after a planner restart: {plan}");
+    assert_eq!((plan["feasible"].as_bool(), plan["duration_s"].as_f64()), (Some(true), Some(duration)), "{plan}");
+    let text = String::from_utf8_lossy(&cbrc(&stack.args(&["status"])).stdout).into_owned();
+    assert!(text.contains("last plan 1:"), "{text}");
+}
+
+/// Tester's finding (2026-12-24): a move sent while the planner was being restarted was lost and
+/// `cbrc move` waited its whole 20 s ("no reply from cmd/planner"), the planner back in 0.5 s. A
+/// command sent while no server runs, or taken by one that died, is now sent again to the next:
+/// a reply (or an error saying the process is not running) comes well before the timeout. The
+/// same for HAL commands (2 s).
+#[test]
+fn a_command_sent_while_its_server_restarts_is_answered_by_the_next() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = Stack::start("rs");
+    json(&stack.args(&["reset", "--json"]));
+    let planner = stack.pid_of("cbrc-planner");
+    // SAFETY: killing the planner child of the stack under test.
+    unsafe { libc::kill(planner as libc::pid_t, libc::SIGKILL) };
+    let t0 = Instant::now();
+    let out = cbrc(&stack.args(&["move", "--x", "0.1", "--y", "0.1", "--json"]));
+    let took = t0.elapsed();
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("move right after the planner was killed: {took:?}, {}", err.trim());
+    assert!(took < Duration::from_secs(10), "{took:?}: {err}");
+    assert!(!err.contains("no reply"), "{err}");
+    if !out.status.success() {
+        // The restarted planner's answer (a refusal until its first estimates), or that it is not running.
+        assert!(err.contains("move refused") || err.contains("cbrc-planner is not running"), "{err}");
+    }
+
+    let hal = stack.pid_of("cbrc-hal");
+    // SAFETY: killing the HAL child of the stack under test.
+    unsafe { libc::kill(hal as libc::pid_t, libc::SIGKILL) };
+    let t0 = Instant::now();
+    let out = cbrc(&stack.args(&["reset", "--json"]));
+    let took = t0.elapsed();
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("reset right after the HAL was killed: {took:?}, {}", err.trim());
+    assert!(took < Duration::from_secs(3), "{took:?}: {err}");
+    assert!(!err.contains("no reply"), "{err}");
+    if !out.status.success() {
+        assert!(err.contains("cbrc-hal is not running"), "{err}");
+    }
+}
+
+/// Tester's findings (2026-12-24): a refused `reset` printed its reply on stdout and again on
+/// stderr; a reset while the HAL braked after a stop said "stop first"; `move --json` printed
+/// nothing on stdout when refused (`stop`/`reset --json` print `{"accepted":false,...}`); and a
+/// HAL killed during `move --wait` gave "plan 7 ended with the HAL fault". Now a refusal is said
+/// once (stderr), a braking HAL says to wait for rest, `move --json` prints its refusal, and the
+/// HAL's death is said as such.
+#[test]
+fn refusals_are_said_once_and_a_hal_death_during_a_move_is_named() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let stack = Stack::start("rf");
+    json(&stack.args(&["reset", "--json"]));
+    // A reset while moving: refused once, on stderr, exit 2.
+    json(&stack.args(&["move", "--x", "0.3", "--y", "0.3", "--mode", "time-optimal", "--json"]));
+    std::thread::sleep(Duration::from_millis(300));
+    let out = cbrc(&stack.args(&["reset"]));
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(2), "{stdout} / {stderr}");
+    assert_eq!(stdout, "", "the refusal is not printed on stdout too");
+    assert_eq!(stderr.matches("reset refused").count(), 1, "{stderr}");
+    assert!(stderr.contains("the HAL is moving; stop first"), "{stderr}");
+    // Stopped: a reset during the braking says to wait for rest.
+    json(&stack.args(&["stop", "--json"]));
+    let out = cbrc(&stack.args(&["reset", "--json"]));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    if v["accepted"] == false {
+        let msg = v["message"].as_str().unwrap();
+        assert!(msg.contains("stopping") && msg.contains("wait until") && !msg.contains("stop first"), "{v}");
+        assert_eq!(out.status.code(), Some(2));
+    } else {
+        eprintln!("the braking had ended before the reset: {v}");
+    }
+    std::thread::sleep(Duration::from_secs(3)); // at rest
+    json(&stack.args(&["reset", "--json"]));
+
+    // A refused move with --json: one JSON object on stdout, exit 2.
+    let out = cbrc(&stack.args(&["move", "--x", "0.1", "--y", "0.9", "--json"]));
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("not JSON ({e}): {:?}", String::from_utf8_lossy(&out.stdout)));
+    assert_eq!(v["accepted"], false, "{v}");
+    assert!(!v["message"].as_str().unwrap().is_empty(), "{v}");
+
+    // The HAL killed during `move --wait`: said to have died and been restarted, unverified.
+    let hal = stack.pid_of("cbrc-hal");
+    let args: Vec<String> =
+        stack.args(&["move", "--x", "-0.3", "--y", "-0.3", "--wait"]).iter().map(|s| s.to_string()).collect();
+    let waiter = std::thread::spawn(move || {
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        cbrc(&a)
+    });
+    std::thread::sleep(Duration::from_millis(800));
+    // SAFETY: killing the HAL child of the stack under test.
+    unsafe { libc::kill(hal as libc::pid_t, libc::SIGKILL) };
+    let out = waiter.join().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains(&format!("the HAL (pid {hal}) died during it and was restarted")), "{err}");
+    assert!(err.contains("POSITION_UNVERIFIED") && err.contains("cbrc reset"), "{err}");
+    assert!(!err.contains("ended with the HAL"), "{err}");
 }
