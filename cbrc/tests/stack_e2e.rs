@@ -647,9 +647,16 @@ fn a_terminated_demo_leaves_no_stack_behind() {
         std::thread::sleep(Duration::from_millis(100));
     }
     // (This asked `pgrep -f "--instance X"`, which took the pattern for an option and matched
-    // nothing, whatever ran.)
-    let left = processes_of(&instance);
-    assert!(left.is_empty(), "processes left: {left}");
+    // nothing, whatever ran.) A process may still be on its way out when its services are gone
+    // (its ports are dropped before it flushes its stderr logger, up to 2 s): it must be gone
+    // within 15 s, not at once (a check at once failed once in five full runs under load).
+    let t0 = Instant::now();
+    let mut left = processes_of(&instance);
+    while !left.is_empty() && t0.elapsed() < Duration::from_secs(15) {
+        std::thread::sleep(Duration::from_millis(100));
+        left = processes_of(&instance);
+    }
+    assert!(left.is_empty(), "processes left 15 s after the demo's services: {left}");
 }
 
 /// Tester's finding (2026-12-24): with `--backend serial-emu` the supervisor did not watch the

@@ -301,13 +301,14 @@ message! {
 }
 
 message! {
-    /// `planner/status`: the outcome of one planning request.
+    /// `planner/status`: the last plan the planner made, and how its latest request ended.
     PlannerStatus = "cbrc::PlannerStatus" {
         /// Time (ns).
         t_ns: u64,
         /// Sequence number of this publisher.
         seq: u64,
-        /// Plan id (0 when none was produced).
+        /// Id of the last plan made (0 before the first); a refused request keeps it, and the
+        /// fields below describe that plan.
         plan_id: u64,
         /// 1 when a feasible plan was produced.
         feasible: u64,
@@ -325,7 +326,8 @@ message! {
         max_tension_n: f64,
         /// Predicted largest swing angle (rad).
         max_swing_rad: f64,
-        /// Error code (0: none).
+        /// How the latest request ended: 0, it made plan `plan_id`; 1, it was refused (no plan
+        /// made; the reason is in the command's reply).
         error_code: u64,
         /// The planner parameters this plan was made with: `cbrc_planner::PlannerParams::revision`,
         /// a hash of every value (0 before the first plan).
