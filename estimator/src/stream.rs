@@ -366,7 +366,7 @@ pub fn state_message(e: &StateEstimate, seq: u64, outliers: u64) -> EstimatorSta
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::{plant_params, run_scenario, scenario, Placement, RecordedPeriod};
+    use crate::eval::{plant_params, run_scenario, scenario, Placement, RecordedPeriod, Recording, TraceRow};
     use cbrc_model::config::CraneConfig;
 
     /// The first `periods` of the `workspace` scenario (both axes moving, the recommended cells
@@ -385,6 +385,18 @@ mod tests {
 
     /// The HAL's messages of each period; `cell_index` as a HAL numbering its cells by
     /// `hal_cell` would give them.
+    /// The prototype's workspace scenario recorded with its truth, the estimator's parameters for
+    /// it, and a control period 50 ms after the x drum first passes 5 rad/s (in the first move).
+    fn workspace_in_motion() -> (Vec<TraceRow>, Recording, EstimatorParams, usize) {
+        let cfg = CraneConfig::prototype();
+        let (_, trace, rec) = run_scenario(&cfg, &scenario("workspace").unwrap(), true).unwrap();
+        let mut pp = plant_params(&cfg, Placement::Recommended, 1.0).unwrap();
+        pp.load_mass_kg = cfg.load.mass_kg;
+        let params = EstimatorParams::from_plant(&pp).unwrap();
+        let k0 = rec.periods.iter().position(|p| p.2.rate_rad_s[0].abs() > 5.0).unwrap() + 50;
+        (trace, rec, params, k0)
+    }
+
     fn messages(periods: &[RecordedPeriod], hal_cell: impl Fn(usize) -> usize) -> Vec<(Vec<HalTension>, HalSteps)> {
         let mut seq = 0;
         periods
@@ -427,12 +439,7 @@ mod tests {
     /// first seconds were as wrong (12-13 mm here, 77 mm in a tester's restart) with no flag.
     #[test]
     fn a_filter_started_in_a_move_flags_the_swing_until_it_has_it() {
-        let cfg = CraneConfig::prototype();
-        let (_, trace, rec) = run_scenario(&cfg, &scenario("workspace").unwrap(), true).unwrap();
-        let mut pp = plant_params(&cfg, Placement::Recommended, 1.0).unwrap();
-        pp.load_mass_kg = cfg.load.mass_kg;
-        let params = EstimatorParams::from_plant(&pp).unwrap();
-        let k0 = rec.periods.iter().position(|p| p.2.rate_rad_s[0].abs() > 5.0).unwrap() + 50;
+        let (trace, rec, params, k0) = workspace_in_motion();
         assert!(rec.periods[k0].2.rate_rad_s.iter().all(|r| r.abs() > 5.0), "both drums move at the restart");
         let msgs = messages(&rec.periods[k0..k0 + 8000], |c| c);
         let truth_at =
@@ -469,12 +476,7 @@ mod tests {
     /// estimate converges again as after a restart in a move.
     #[test]
     fn a_gap_in_the_steps_restarts_the_filter_instead_of_stopping_it() {
-        let cfg = CraneConfig::prototype();
-        let (_, trace, rec) = run_scenario(&cfg, &scenario("workspace").unwrap(), true).unwrap();
-        let mut pp = plant_params(&cfg, Placement::Recommended, 1.0).unwrap();
-        pp.load_mass_kg = cfg.load.mass_kg;
-        let params = EstimatorParams::from_plant(&pp).unwrap();
-        let k0 = rec.periods.iter().position(|p| p.2.rate_rad_s[0].abs() > 5.0).unwrap() + 50;
+        let (trace, rec, params, k0) = workspace_in_motion();
         let dt_ns = rec.periods[k0 + 1].0 - rec.periods[k0].0;
         let gap = (1_504_000_000 / dt_ns) as usize;
         let mut periods = rec.periods[..k0].to_vec();
