@@ -228,6 +228,13 @@ pub fn run_plan(args: &PlanArgs, cfg: &CraneConfig) -> Result<()> {
             plan.solve_ms,
             plan.qp_solves,
         );
+        if plan.baselines.time_optimal_s == 0.0 {
+            println!(
+                "(the goal is within half a motor step of the start on both axes: the drums are there already, \
+                 and the plan {})",
+                if plan.duration_s > 1e-3 { "only brings the swing to rest" } else { "holds them" }
+            );
+        }
     }
     for w in warnings {
         eprintln!("{w}");

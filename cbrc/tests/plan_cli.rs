@@ -207,3 +207,17 @@ fn bench_planner_reports_both_modes() {
     assert!(num(&v, &["swing_free", "residual_swing_m_max"]) <= 1e-3, "{v}");
     assert!(num(&v, &["robust", "duration_ratio_to_zvd"]) <= 1.0, "{v}");
 }
+
+/// A move from a point to itself is the empty plan, and the text says why (it was a 0.27 s
+/// move in every mode that turned back below its start).
+#[test]
+fn a_move_to_the_start_itself_says_the_drums_are_there() {
+    for mode in ["swing-free", "zv"] {
+        let out = cbrc(&["plan", "--from", "0,0", "--to", "0,0", "--mode", mode]);
+        assert!(out.status.success(), "{out:?}");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.contains("within half a motor step") && text.contains("holds them"), "{mode}: {text}");
+        let v = json(&["plan", "--from", "0,0", "--to", "0,0", "--mode", mode, "--json"]);
+        assert!(num(&v, &["duration_s"]) <= 1e-3, "{mode}: {v}");
+    }
+}
