@@ -400,10 +400,12 @@ fn sigkill_loses_at_most_the_last_flush_period() {
     // that another process of the instance is cleaning up at that moment (seen once in a
     // fresh-clone CI run under load: `failed_cleanups: 1`); then this one waits for it, and
     // the node must be gone once no cleanup is left to fail (the instance's files are checked
-    // below).
+    // below). Nor does it find the node when another node has cleaned it up already: iceoryx2
+    // cleans up dead nodes when a node is created, and this binary's other tests create theirs
+    // in parallel (seen once in a fresh-clone CI run: `cleanups: 0, failed_cleanups: 0`); the
+    // instance's files, checked below, show whether it is gone.
     let cleaned = node.blocking_cleanup_dead_nodes(Duration::from_secs(5));
-    if cleaned.cleanups == 0 {
-        assert!(cleaned.failed_cleanups >= 1, "no dead node found: {cleaned:?}");
+    if cleaned.cleanups == 0 && cleaned.failed_cleanups > 0 {
         let deadline = Instant::now() + Duration::from_secs(5);
         loop {
             let again = node.blocking_cleanup_dead_nodes(Duration::from_secs(1));
