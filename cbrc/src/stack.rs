@@ -218,7 +218,7 @@ fn proc_state(pid: u32) -> Option<char> {
 /// kernel has given to another process since, another instance's process among them, is not
 /// taken for the orphan.
 fn orphan_of(entry: &ProcEntry, instance: &str) -> bool {
-    if !alive(entry.pid) || proc_state(entry.pid).is_none() {
+    if !alive(entry.pid) {
         return false;
     }
     let pid = entry.pid;
@@ -339,20 +339,14 @@ fn stop_orphans(st: &StateFile) -> Vec<OrphanStop> {
         }
         for p in procs {
             let timeout = if p.name == "cbrc-hal" { ORPHAN_HAL_KILL_AFTER } else { ORPHAN_KILL_AFTER };
-            let mut outcome = "stopped";
-            if !orphan_gone_within(p, &st.instance, timeout) {
-                if p.name == "cbrc-recorder" {
+            let gone = |timeout| orphan_gone_within(p, &st.instance, timeout);
+            let outcome = if gone(timeout)
+                || (p.name == "cbrc-recorder" && {
                     signal_pid(p.pid, libc::SIGTERM);
-                    if orphan_gone_within(p, &st.instance, Duration::from_secs(5)) {
-                        done.push(OrphanStop {
-                            name: p.name.clone(),
-                            pid: p.pid,
-                            outcome,
-                            after_s: t0.elapsed().as_secs_f64(),
-                        });
-                        continue;
-                    }
-                }
+                    gone(Duration::from_secs(5))
+                }) {
+                "stopped"
+            } else {
                 say!(
                     "cbrc down: {} (pid {}) did not stop {:.0} s after SIGTERM; killing it (SIGKILL)",
                     p.name,
@@ -360,8 +354,12 @@ fn stop_orphans(st: &StateFile) -> Vec<OrphanStop> {
                     t0.elapsed().as_secs_f64()
                 );
                 signal_pid(p.pid, libc::SIGKILL);
-                outcome = if orphan_gone_within(p, &st.instance, Duration::from_secs(2)) { "killed" } else { "left" };
-            }
+                if gone(Duration::from_secs(2)) {
+                    "killed"
+                } else {
+                    "left"
+                }
+            };
             done.push(OrphanStop { name: p.name.clone(), pid: p.pid, outcome, after_s: t0.elapsed().as_secs_f64() });
         }
     }
@@ -709,10 +707,7 @@ pub fn up(a: &UpArgs) -> Result<()> {
         // A supervisor that fails to start leaves nothing: what it started is stopped in the
         // usual order (the emulator, if any, as `emu` drops), and its state file and run files
         // are removed (left, they made `status` and `down` report a supervisor that had died).
-        shutdown(&mut procs);
-        cbrc_ipc::cleanup_dead_nodes(&node);
-        remove_run_files(&instance);
-        let _ = std::fs::remove_file(&path);
+        tear_down(&mut procs, &node, &instance, &path);
         return Err(e);
     }
     write_state(&path, &instance, &procs, emu.as_ref(), a.record.as_deref());
@@ -796,10 +791,7 @@ pub fn up(a: &UpArgs) -> Result<()> {
             say!("[{:>5.0} s] {hal} | {procs_s}", t0.elapsed().as_secs_f64());
         }
     }
-    shutdown(&mut procs);
-    cbrc_ipc::cleanup_dead_nodes(&node);
-    remove_run_files(&instance);
-    let _ = std::fs::remove_file(&path);
+    tear_down(&mut procs, &node, &instance, &path);
     if !a.quiet {
         say!("cbrc up: stopped");
     }
@@ -844,6 +836,16 @@ fn shutdown(procs: &mut [Supervised]) {
     }
 }
 
+/// The end of a supervisor, at its stop or after a failed start: its processes stopped in order
+/// ([`shutdown`]), their iceoryx2 resources cleaned up, its run files and state file `path`
+/// removed.
+fn tear_down(procs: &mut [Supervised], node: &cbrc_ipc::CbrcNode, instance: &str, path: &Path) {
+    shutdown(procs);
+    cbrc_ipc::cleanup_dead_nodes(node);
+    remove_run_files(instance);
+    let _ = std::fs::remove_file(path);
+}
+
 /// `cbrc down`: stops the stack of an instance and waits until it is gone.
 pub fn down(a: &InstanceArgs, json_out: bool) -> Result<()> {
     let instance = cbrc_ipc::instance(a.instance.as_deref())?;
@@ -858,12 +860,7 @@ pub fn down(a: &InstanceArgs, json_out: bool) -> Result<()> {
         // Its lock file too, unless a new `cbrc up` holds it already: taken and released, it is
         // removed while locked, as a supervisor removes it at its end.
         drop(InstanceLock::take(&instance));
-        let still: Vec<String> = st
-            .processes
-            .iter()
-            .filter(|p| orphan_of(p, &instance))
-            .map(|p| format!("{} (pid {})", p.name, p.pid))
-            .collect();
+        let still: Vec<String> = orphans(&st).iter().map(|p| format!("{} (pid {})", p.name, p.pid)).collect();
         let left = cbrc_ipc::services_of(&instance);
         if json_out {
             println!(
@@ -1439,8 +1436,6 @@ pub fn param(cmd: &ParamCommand) -> Result<()> {
 mod tests {
     use super::*;
 
-    /// A process is taken for a dead supervisor's child only with that binary and that instance
-    /// in `/proc`: not a pid 0, not another binary or instance, not once it has exited.
     /// A process that has exited but is not yet reaped (a zombie) does not run: `cbrc status`
     /// must not call a killed supervisor whose parent has not reaped it "running".
     #[test]
@@ -1459,6 +1454,8 @@ mod tests {
         assert!(alive(std::process::id()));
     }
 
+    /// A process is taken for a dead supervisor's child only with that binary and that instance
+    /// in `/proc`: not a pid 0, not another binary or instance, not once it has exited.
     #[test]
     fn an_orphan_is_the_binary_and_instance_the_state_file_names() {
         let mut child = std::process::Command::new("sh")
