@@ -1,7 +1,7 @@
 //! `cbrc eval estimator`: runs the plant simulator with its sensors through the estimator's
 //! evaluation scenarios in lockstep and prints the errors against the simulator's truth (a table,
-//! or one JSON object with `--json`), and with `--seeds N` the spread of each scenario's
-//! position RMSE over the plant's noise seeds 1 to N. The logic lives in
+//! or one JSON object with `--json`), and with `--seeds N` the spreads of each scenario's
+//! position RMSEs (crane frame and 3-D) over the plant's noise seeds 1 to N. The logic lives in
 //! `cbrc_estimator::eval`; this is the command-line layer.
 
 use anyhow::Context;
@@ -32,7 +32,7 @@ pub struct EvalEstimatorArgs {
     pub seeds: u64,
 }
 
-/// Position RMSE of a scenario over the plant's noise seeds `1..=n` (m).
+/// A position RMSE of a scenario over the plant's noise seeds `1..=n` (m).
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct SeedSpread {
     min: f64,
@@ -42,25 +42,29 @@ struct SeedSpread {
     within_1mm: usize,
 }
 
-/// The spread over seeds `1..=n` of scenario `s`, whose run with its own seed gave `own`.
-fn seed_spread(cfg: &CraneConfig, s: &eval::Scenario, own: &ScenarioResult, n: u64) -> anyhow::Result<SeedSpread> {
-    let mut v = Vec::with_capacity(n as usize);
+/// The spreads over seeds `1..=n` of scenario `s`, whose run with its own seed gave `own`: of
+/// the crane-frame position RMSE and of the 3-D one.
+fn seed_spread(cfg: &CraneConfig, s: &eval::Scenario, own: &ScenarioResult, n: u64) -> anyhow::Result<[SeedSpread; 2]> {
+    let mut runs = Vec::with_capacity(n as usize);
     for seed in 1..=n {
         if seed == s.seed {
-            v.push(own.pos_rmse_m);
+            runs.push([own.pos_rmse_m, own.pos_3d_rmse_m]);
             continue;
         }
         let s = eval::Scenario { seed, ..s.clone() };
         let (r, _, _) =
             eval::run_scenario(cfg, &s, false).with_context(|| format!("scenario {} seed {seed}", s.name))?;
-        v.push(r.pos_rmse_m);
+        runs.push([r.pos_rmse_m, r.pos_3d_rmse_m]);
     }
-    Ok(SeedSpread {
-        min: v.iter().copied().fold(f64::INFINITY, f64::min),
-        median: crate::replay::median(&v),
-        max: v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-        within_1mm: v.iter().filter(|&&p| p <= 1e-3).count(),
-    })
+    Ok([0, 1].map(|i| {
+        let v: Vec<f64> = runs.iter().map(|r| r[i]).collect();
+        SeedSpread {
+            min: v.iter().copied().fold(f64::INFINITY, f64::min),
+            median: crate::replay::median(&v),
+            max: v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            within_1mm: v.iter().filter(|&&p| p <= 1e-3).count(),
+        }
+    }))
 }
 
 /// The observability report of a scenario's placement (`cbrc design observability`), with
@@ -89,7 +93,7 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
         })?],
     };
     let mut results: Vec<ScenarioResult> = Vec::with_capacity(scenarios.len());
-    let mut spreads: Vec<Option<SeedSpread>> = Vec::with_capacity(scenarios.len());
+    let mut spreads: Vec<Option<[SeedSpread; 2]>> = Vec::with_capacity(scenarios.len());
     for s in &scenarios {
         let (r, _, _) = eval::run_scenario(cfg, s, false).with_context(|| format!("scenario {}", s.name))?;
         spreads.push(if args.seeds > 1 { Some(seed_spread(cfg, s, &r, args.seeds)?) } else { None });
@@ -135,6 +139,8 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
                     "mass_err_rel": r.mass_err_rel,
                     "step_loss_detect_ms": r.step_loss_detect_ms.map(round_ms),
                     "pos_max_err_m": r.pos_max_err_m,
+                    "pos_3d_rmse_m": r.pos_3d_rmse_m,
+                    "pos_3d_max_err_m": r.pos_3d_max_err_m,
                     "frame_swing_rmse_rad": r.frame_swing_rmse_rad,
                     "load_swing_rmse_rad": r.load_swing_rmse_rad,
                     "slips_missed": r.slips_missed,
@@ -148,14 +154,18 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
                     "open_loop_at_end": r.open_loop_at_end,
                     "simulated_s": r.simulated_s,
                 });
-                if let Some(sp) = spread {
-                    v["pos_rmse_m_over_seeds"] = json!({
-                        "seeds": args.seeds,
-                        "min": sp.min,
-                        "median": sp.median,
-                        "max": sp.max,
-                        "within_1mm": sp.within_1mm,
-                    });
+                if let Some([crane, space]) = spread {
+                    let of = |sp: &SeedSpread| {
+                        json!({
+                            "seeds": args.seeds,
+                            "min": sp.min,
+                            "median": sp.median,
+                            "max": sp.max,
+                            "within_1mm": sp.within_1mm,
+                        })
+                    };
+                    v["pos_rmse_m_over_seeds"] = of(crane);
+                    v["pos_3d_rmse_m_over_seeds"] = of(space);
                 }
                 v
             })
@@ -163,25 +173,28 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
         println!("{}", json!({ "scenarios": list, "updates_per_s": updates_per_s }));
     } else {
         println!(
-            "{:<22} {:>10} {:>10} {:>9} {:>10} {:>9} {:>6} {:>7}",
-            "scenario", "pos_rmse", "pos_max", "swing", "mass_err", "slip_det", "gated", "NEES"
+            "{:<22} {:>10} {:>10} {:>10} {:>9} {:>10} {:>9} {:>6} {:>7}",
+            "scenario", "pos_rmse", "pos_max", "pos3d_rmse", "swing", "mass_err", "slip_det", "gated", "NEES"
         );
         for (r, spread) in results.iter().zip(&spreads) {
-            let seeds = spread.map_or(String::new(), |sp| {
-                format!(
-                    "   seeds 1-{}: {:.3}/{:.3}/{:.3} mm (min/median/max), {} within 1 mm",
-                    args.seeds,
-                    sp.min * 1e3,
-                    sp.median * 1e3,
-                    sp.max * 1e3,
-                    sp.within_1mm
-                )
+            let seeds = spread.map_or(String::new(), |[crane, space]| {
+                let of = |sp: SeedSpread| {
+                    format!(
+                        "{:.3}/{:.3}/{:.3} mm, {} within 1 mm",
+                        sp.min * 1e3,
+                        sp.median * 1e3,
+                        sp.max * 1e3,
+                        sp.within_1mm
+                    )
+                };
+                format!("   seeds 1-{} (min/median/max): {}; 3-D {}", args.seeds, of(crane), of(space))
             });
             println!(
-                "{:<22} {:>8.3}mm {:>8.2}mm {:>8.3}° {:>9.3}% {:>9} {:>6} {:>7.1}{seeds}",
+                "{:<22} {:>8.3}mm {:>8.2}mm {:>8.3}mm {:>8.3}° {:>9.3}% {:>9} {:>6} {:>7.1}{seeds}",
                 r.name,
                 r.pos_rmse_m * 1e3,
                 r.pos_max_err_m * 1e3,
+                r.pos_3d_rmse_m * 1e3,
                 r.swing_rmse_rad.to_degrees(),
                 r.mass_err_rel * 100.0,
                 r.step_loss_detect_ms.map_or("-".to_string(), |v| format!("{v:.0}ms")),

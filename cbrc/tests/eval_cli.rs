@@ -22,7 +22,7 @@ fn eval_json_has_the_issue_keys_and_a_detected_slip() {
     assert_eq!(list.len(), 1);
     let s = &list[0];
     assert_eq!(s["name"], "step_loss");
-    for key in ["pos_rmse_m", "swing_rmse_rad", "mass_err_rel", "step_loss_detect_ms"] {
+    for key in ["pos_rmse_m", "swing_rmse_rad", "mass_err_rel", "step_loss_detect_ms", "pos_3d_rmse_m"] {
         assert!(s[key].as_f64().is_some_and(f64::is_finite), "{key} in {s}");
     }
     // The scenario slips a whole electrical cycle while moving: found within the issue's 200 ms.
@@ -30,6 +30,8 @@ fn eval_json_has_the_issue_keys_and_a_detected_slip() {
     assert!(detect_ms > 0.0 && detect_ms <= 200.0, "{s}");
     assert_eq!((s["slips_missed"].as_u64(), s["slips_not_injected"].as_u64()), (Some(0), Some(0)), "{s}");
     assert!(s["pos_rmse_m"].as_f64().unwrap() < 5e-3, "{s}");
+    // The crane-frame position leaves the swings out; the 3-D position has them.
+    assert!(s["pos_3d_rmse_m"].as_f64().unwrap() >= s["pos_rmse_m"].as_f64().unwrap(), "{s}");
     assert!(v["updates_per_s"].as_f64().is_some_and(|u| u > 0.0), "{v}");
 }
 
@@ -81,18 +83,22 @@ fn bad_scenarios_and_configs_exit_2_naming_what_is_wrong() {
 fn seeds_report_the_spread_of_the_position_rmse() {
     let v = json(&["eval", "estimator", "--scenario", "noise_x3", "--seeds", "3", "--json", "--no-bench"]);
     let s = &v["scenarios"][0];
-    let sp = &s["pos_rmse_m_over_seeds"];
-    let f = |k: &str| sp[k].as_f64().unwrap_or_else(|| panic!("{k} in {sp}"));
-    assert_eq!(sp["seeds"], 3);
-    assert!(f("min") <= f("median") && f("median") <= f("max"), "{sp}");
-    assert!(f("min") < f("max"), "three seeds, one figure: {sp}");
-    // The scenario's own seed is 1, one of the three.
-    let own = s["pos_rmse_m"].as_f64().unwrap();
-    assert!(f("min") <= own && own <= f("max"), "{own} outside {sp}");
-    assert!(sp["within_1mm"].as_u64().unwrap() <= 3);
+    // The crane-frame position's spread and the 3-D one's.
+    for (spread, own) in [("pos_rmse_m_over_seeds", "pos_rmse_m"), ("pos_3d_rmse_m_over_seeds", "pos_3d_rmse_m")] {
+        let sp = &s[spread];
+        let f = |k: &str| sp[k].as_f64().unwrap_or_else(|| panic!("{k} in {sp}"));
+        assert_eq!(sp["seeds"], 3);
+        assert!(f("min") <= f("median") && f("median") <= f("max"), "{sp}");
+        assert!(f("min") < f("max"), "three seeds, one figure: {sp}");
+        // The scenario's own seed is 1, one of the three.
+        let own = s[own].as_f64().unwrap();
+        assert!(f("min") <= own && own <= f("max"), "{own} outside {sp}");
+        assert!(sp["within_1mm"].as_u64().unwrap() <= 3);
+    }
     // Without --seeds there is no spread; out of range is refused.
     let v = json(&["eval", "estimator", "--scenario", "noise_x3", "--json", "--no-bench"]);
     assert!(v["scenarios"][0].get("pos_rmse_m_over_seeds").is_none());
+    assert!(v["scenarios"][0].get("pos_3d_rmse_m_over_seeds").is_none());
     let out = cbrc(&["eval", "estimator", "--seeds", "0", "--no-bench"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("1..=100"));

@@ -21,7 +21,7 @@
 //!   single-cell ones; `all`: every scenario): position RMSE and largest error (mm), swing RMSE
 //!   (°), mass error (%), slip detection and resolution (ms), false step-loss alarms, gated
 //!   samples, NIS disturbances, swing jumps, NEES and its 95 % bounds.
-//! - `TABLE=1`: the five standard scenarios as `| name | pos_rmse_m | swing_rmse_rad |
+//! - `TABLE=1`: the five standard scenarios as `| name | pos_3d_rmse_m | swing_rmse_rad |
 //!   mass_err_rel | step_loss_detect_ms | NEES | false alarms | swing jumps | disturbances |`.
 //! - `SLIP=t0:t1`: with a scenario, every period between t0 and t1 (s): the step-loss offsets
 //!   (estimated and true, rad), their σ, the flags and both cells' innovations.
@@ -130,7 +130,7 @@ fn real_main() -> Result<(), String> {
             println!(
                 "| {} | {:.6} | {:.6} | {:.5} | {} | {:.2} | {} | {} | {} |",
                 r.name,
-                r.pos_rmse_m,
+                r.pos_3d_rmse_m,
                 r.swing_rmse_rad,
                 r.mass_err_rel,
                 r.step_loss_detect_ms.map_or("null".into(), |v| format!("{v:.0}")),
@@ -159,8 +159,8 @@ fn real_main() -> Result<(), String> {
                 "{:<20} pos {:6.3} max {:6.2} swing {:.3} mass {:.3}% det {:?} res {:?} fa {} gated {} dist {} jump {} \
                  NEES {:.1} [{:.1},{:.1}]",
                 r.name,
-                r.pos_rmse_m * 1e3,
-                r.pos_max_err_m * 1e3,
+                r.pos_3d_rmse_m * 1e3,
+                r.pos_3d_max_err_m * 1e3,
                 r.swing_rmse_rad.to_degrees(),
                 r.mass_err_rel * 100.0,
                 r.step_loss_detect_ms.map(|v| v.round()),
@@ -185,8 +185,8 @@ fn real_main() -> Result<(), String> {
     let (r, trace) = run(&cfg, scenario(name).map_err(|e| e.to_string())?, &tune, true)?;
     println!(
         "{name}: pos RMSE {:.3} mm (max {:.2} mm), swing RMSE {:.3}°",
-        r.pos_rmse_m * 1e3,
-        r.pos_max_err_m * 1e3,
+        r.pos_3d_rmse_m * 1e3,
+        r.pos_3d_max_err_m * 1e3,
         r.swing_rmse_rad.to_degrees()
     );
     if let Ok(win) = std::env::var("SLIP") {

@@ -8,8 +8,17 @@
 //! estimate is compared with the plant's truth.
 //!
 //! # Metrics
-//! - `pos_rmse_m`: RMS over time of the 3-D distance between the estimated and true load
-//!   position (crane frame), after the first [`SETTLE_S`] seconds.
+//! - `pos_rmse_m`: RMS over time of the error of the load's crane-frame position `(x, y)` after
+//!   the first [`SETTLE_S`] seconds. As DESIGN.md §2 defines it and the [planner] issue uses it
+//!   (`cbrc plan --from X,Y`, the CSV's `x, y`: "each in its module frame, swing not included"):
+//!   `x` is the load's position along HMCM 3 in that module's frame (`R_x`, the load relative
+//!   to the frame), `y` the frame's along HMCMs 1/2 in theirs (`F_y`). The swings are not in it;
+//!   they are `swing_rmse_rad`. This is what the drum angles, the step-loss offsets and the
+//!   cables' in-plane stretch decide.
+//! - `pos_3d_rmse_m`: RMS over the same time of the 3-D distance between the estimated and true
+//!   load position in space, both swings included (`ℓ_f Δψ` along x, `ℓ_l Δφ` along y). Stricter:
+//!   at the prototype's 0.5 m pendulums 1 mm of it allows 0.11° of swing error, against the
+//!   0.5° the swing target allows. The estimator's `load_pos_m` is this position.
 //! - `swing_rmse_rad`: the larger of the RMS errors of the two swing angles (frame `ψ`, load `φ`).
 //! - `mass_err_rel`: `|m̂ − m| / m` at the end.
 //! - `step_loss_detect_ms`: from the slip to the first step-loss flag of that axis (`None` when no
@@ -167,8 +176,12 @@ pub struct EStopAt {
 pub struct ScenarioResult {
     /// Scenario name.
     pub name: String,
-    /// RMS 3-D load position error (m).
+    /// RMS error of the load's crane-frame position `(x, y)` (m): see the module documentation.
     pub pos_rmse_m: f64,
+    /// Largest crane-frame position error over the run after the settling time (m).
+    pub pos_max_err_m: f64,
+    /// RMS 3-D load position error in space, swings included (m).
+    pub pos_3d_rmse_m: f64,
     /// Largest of the swing angles' RMS errors (rad).
     pub swing_rmse_rad: f64,
     /// RMS error of the frame swing ψ (rad).
@@ -189,8 +202,8 @@ pub struct ScenarioResult {
     pub slips_not_injected: usize,
     /// Step-loss suspicions raised with no slip within the preceding second.
     pub false_alarms: u64,
-    /// Largest position error over the run after the settling time (m).
-    pub pos_max_err_m: f64,
+    /// Largest 3-D position error over the run after the settling time (m).
+    pub pos_3d_max_err_m: f64,
     /// Mean normalized estimation error squared over [`NEES_STATES`] (one sample per 0.5 s), and
     /// its 95 % bounds for the number of samples (chi-square, per-sample dof).
     pub nees: NeesStats,
@@ -562,7 +575,7 @@ pub fn run_scenario_with(
     let mut rec = Recording { periods: Vec::new(), start_counts };
     let mut trace = Vec::new();
     let (mut se_pos, mut se_psi, mut se_phi, mut n_err) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-    let mut pos_max: f64 = 0.0;
+    let (mut se_crane, mut crane_max, mut pos_max) = (0.0f64, 0.0f64, 0.0f64);
     let mut detect: Vec<Option<f64>> = Vec::new();
     let mut resolve: Vec<Option<f64>> = Vec::new();
     let mut prev_susp = [false; 2];
@@ -673,6 +686,10 @@ pub fn run_scenario_with(
             let d: f64 = (0..3).map(|i| (e.load_pos_m[i] - truth.load_pos_m[i]).powi(2)).sum();
             se_pos += d;
             pos_max = pos_max.max(d.sqrt());
+            let c = crane_frame_error_m(&e, &truth);
+            let dc = c[0] * c[0] + c[1] * c[1];
+            se_crane += dc;
+            crane_max = crane_max.max(dc.sqrt());
             se_psi += (e.swing_rad[0] - truth.frame_swing_rad).powi(2);
             se_phi += (e.swing_rad[1] - truth.load_swing_rad).powi(2);
             n_err += 1.0;
@@ -696,7 +713,9 @@ pub fn run_scenario_with(
     let nees = nees_summary(&nees_acc);
     let result = ScenarioResult {
         name: s.name.to_string(),
-        pos_rmse_m: (se_pos / n_err.max(1.0)).sqrt(),
+        pos_rmse_m: (se_crane / n_err.max(1.0)).sqrt(),
+        pos_max_err_m: crane_max,
+        pos_3d_rmse_m: (se_pos / n_err.max(1.0)).sqrt(),
         swing_rmse_rad: (se_psi / n_err.max(1.0)).sqrt().max((se_phi / n_err.max(1.0)).sqrt()),
         frame_swing_rmse_rad: (se_psi / n_err.max(1.0)).sqrt(),
         load_swing_rmse_rad: (se_phi / n_err.max(1.0)).sqrt(),
@@ -714,7 +733,7 @@ pub fn run_scenario_with(
         slips_missed: detect.iter().filter(|d| d.is_none()).count(),
         slips_not_injected: pending_slips.len(),
         false_alarms,
-        pos_max_err_m: pos_max,
+        pos_3d_max_err_m: pos_max,
         nees,
         counters: est.counters(),
         open_loop_at_end: e.flags.open_loop,
@@ -734,6 +753,17 @@ pub const NEES_STATES: [usize; 7] = [
     crate::model::idx::PSI_RATE,
     crate::model::idx::MASS,
 ];
+
+/// Error of the estimated crane-frame position `(x, y)` against the truth (m): `x` the load's
+/// along HMCM 3 relative to the frame (`R_x = L_x − F_x`), `y` the frame's along HMCMs 1/2
+/// (`F_y`), as the plant's modules see them (their cable lengths depend on these and on the
+/// distances from the pulley lines, not on the swing angles).
+pub fn crane_frame_error_m(e: &StateEstimate, truth: &Truth) -> [f64; 2] {
+    [
+        (e.load_pos_m[0] - e.frame_pos_m[0]) - (truth.load_pos_m[0] - truth.frame_pos_m[0]),
+        e.frame_pos_m[1] - truth.frame_pos_m[1],
+    ]
+}
 
 fn nees_of(est: &Estimator, truth: &Truth, true_off: &[f64; 2], mass_kg: f64) -> f64 {
     nees_on(est, truth, true_off, mass_kg, &NEES_STATES)

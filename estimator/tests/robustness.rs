@@ -17,14 +17,14 @@ fn late_and_out_of_order_samples_give_the_in_time_result() {
     let (base, _, _) = run_scenario(&cfg(), &scenario("workspace").unwrap(), false).unwrap();
     eprintln!(
         "late/out of order: pos {:.3} mm vs in time {:.3} mm; {} rollbacks, {} too old",
-        late.pos_rmse_m * 1e3,
-        base.pos_rmse_m * 1e3,
+        late.pos_3d_rmse_m * 1e3,
+        base.pos_3d_rmse_m * 1e3,
         late.counters.rollbacks,
         late.counters.samples_too_old
     );
     assert!(late.counters.rollbacks > 1000, "samples did arrive late");
-    assert!(late.pos_rmse_m <= 1e-3);
-    assert!((late.pos_rmse_m / base.pos_rmse_m - 1.0).abs() < 0.05);
+    assert!(late.pos_3d_rmse_m <= 1e-3);
+    assert!((late.pos_3d_rmse_m / base.pos_3d_rmse_m - 1.0).abs() < 0.05);
     assert!(late.swing_rmse_rad <= 0.0087);
 }
 
@@ -32,9 +32,9 @@ fn late_and_out_of_order_samples_give_the_in_time_result() {
 fn a_lost_cell_is_flagged_and_the_filter_goes_on() {
     let (r, tr, _) = run_scenario(&cfg(), &scenario("cell_lost").unwrap(), true).unwrap();
     let last = tr.last().unwrap().est;
-    eprintln!("cell 1 lost at 6 s: pos {:.3} mm, flags {:?}", r.pos_rmse_m * 1e3, last.flags);
+    eprintln!("cell 1 lost at 6 s: pos {:.3} mm, flags {:?}", r.pos_3d_rmse_m * 1e3, last.flags);
     assert!(last.flags.cell_missing[1] && !last.flags.cell_missing[0] && !last.flags.open_loop);
-    assert!(r.pos_rmse_m <= 1e-3);
+    assert!(r.pos_3d_rmse_m <= 1e-3);
 }
 
 #[test]
@@ -48,7 +48,7 @@ fn all_cells_lost_runs_open_loop_with_growing_covariance() {
     eprintln!(
         "all cells lost at 6 s: pos {:.3} mm; σ(ψ, φ, m) before {:.2e} {:.2e} {:.2e}, at the end {:.2e} {:.2e} {:.2e} \
          (with the cells {:.2e} {:.2e} {:.2e})",
-        r.pos_rmse_m * 1e3,
+        r.pos_3d_rmse_m * 1e3,
         before.sigma[idx::PSI],
         before.sigma[idx::PHI],
         before.sigma[idx::MASS],
@@ -78,7 +78,7 @@ fn outliers_are_rejected_and_counted() {
         r.counters.samples_invalid,
         r.counters.samples_gated,
         r.false_alarms,
-        r.pos_rmse_m * 1e3,
+        r.pos_3d_rmse_m * 1e3,
         r.swing_rmse_rad.to_degrees()
     );
     // Every 17th sample is corrupted; two in three of those are NaN or 1e9 N.
@@ -89,7 +89,7 @@ fn outliers_are_rejected_and_counted() {
     // A 3 N spike while moving is as large as a slip's first innovation, but it does not ring on:
     // no step loss suspected, and the position stays within the requirement.
     assert_eq!(r.false_alarms, 0, "outliers taken for slips");
-    assert!(r.pos_rmse_m <= 1e-3, "pos RMSE {} m", r.pos_rmse_m);
+    assert!(r.pos_3d_rmse_m <= 1e-3, "pos RMSE {} m", r.pos_3d_rmse_m);
 }
 
 #[test]
@@ -97,9 +97,9 @@ fn unknown_start_swing_is_found() {
     let (r, tr, _) = run_scenario(&cfg(), &scenario("unknown_swing").unwrap(), true).unwrap();
     let last = tr.last().unwrap();
     let e = [last.est.swing_rad[0] - last.truth.frame_swing_rad, last.est.swing_rad[1] - last.truth.load_swing_rad];
-    eprintln!("start swing (1.7°, −2.9°): pos {:.3} mm, final swing errors {:?} rad", r.pos_rmse_m * 1e3, e);
+    eprintln!("start swing (1.7°, −2.9°): pos {:.3} mm, final swing errors {:?} rad", r.pos_3d_rmse_m * 1e3, e);
     assert!(e[0].abs() < 0.002 && e[1].abs() < 0.002);
-    assert!(r.pos_rmse_m <= 1e-3);
+    assert!(r.pos_3d_rmse_m <= 1e-3);
 }
 
 fn estimator() -> Estimator {
@@ -264,8 +264,8 @@ fn an_estop_halt_swings_the_estimate_too() {
     eprintln!(
         "e-stop: pos RMSE {:.3} mm (without the impulse {:.3} mm); largest error in the halt's hold {:.2} mm \
          ({:.2} mm without); {} command jumps",
-        with.pos_rmse_m * 1e3,
-        without.pos_rmse_m * 1e3,
+        with.pos_3d_rmse_m * 1e3,
+        without.pos_3d_rmse_m * 1e3,
         halt_with * 1e3,
         halt_without * 1e3,
         with.counters.command_jumps
@@ -274,7 +274,7 @@ fn an_estop_halt_swings_the_estimate_too() {
     assert_eq!(without.counters.command_jumps, 0);
     // Measured: 2.2 mm against 31.6 mm; RMSE over the run 2.25 mm against 4.18 mm.
     assert!(halt_with < 3e-3 && halt_without > 5.0 * halt_with, "{halt_with} vs {halt_without}");
-    assert!(with.pos_rmse_m < 0.7 * without.pos_rmse_m);
+    assert!(with.pos_3d_rmse_m < 0.7 * without.pos_3d_rmse_m);
     for name in ["workspace", "step_loss", "push", "late_out_of_order"] {
         let (r, _, _) = run_scenario(&cfg(), &scenario(name).unwrap(), false).unwrap();
         assert_eq!(r.counters.command_jumps, 0, "{name}: smooth commands are no impulses");
@@ -297,8 +297,8 @@ fn an_estop_at_speed_finds_the_steps_it_lost() {
          suspicion); flags {:?}",
         lost_rad,
         last.est.step_offset_rad[1],
-        with.pos_rmse_m * 1e3,
-        without.pos_rmse_m * 1e3,
+        with.pos_3d_rmse_m * 1e3,
+        without.pos_3d_rmse_m * 1e3,
         last.est.flags
     );
     let cycle_rad = 8.0 * std::f64::consts::TAU / 400.0;
@@ -307,7 +307,7 @@ fn an_estop_at_speed_finds_the_steps_it_lost() {
     assert!(last.est.flags.step_loss[1] && !last.est.flags.step_loss_suspected[1]);
     assert!(with.counters.step_loss_confirmed >= 1);
     // Measured: 2.76 mm against 21.3 mm.
-    assert!(with.pos_rmse_m < 4e-3 && without.pos_rmse_m > 4.0 * with.pos_rmse_m);
+    assert!(with.pos_3d_rmse_m < 4e-3 && without.pos_3d_rmse_m > 4.0 * with.pos_3d_rmse_m);
 }
 
 /// A suspicion that no cell can resolve (the halt's, with every cell lost before it) ends after

@@ -24,8 +24,8 @@ fn run(cfg: &CraneConfig, name: &str) -> ScenarioResult {
     eprintln!(
         "{name}: pos RMSE {:.3} mm (max {:.2} mm), swing RMSE {:.3}°, step loss detected after {:?} ms (resolved \
          {:?} ms, missed {}, false alarms {}), disturbances {}, swing jumps {}, NEES {:.1}",
-        r.pos_rmse_m * 1e3,
-        r.pos_max_err_m * 1e3,
+        r.pos_3d_rmse_m * 1e3,
+        r.pos_3d_max_err_m * 1e3,
         r.swing_rmse_rad.to_degrees(),
         r.step_loss_detect_ms,
         r.step_loss_resolve_ms,
@@ -75,7 +75,7 @@ fn ring_scale_is_validated() {
 #[test]
 fn full_stepped_workspace_within_1_mm() {
     let r = run(&crane(400, StepMode::Full), "workspace");
-    assert!(r.pos_rmse_m <= 1e-3, "pos RMSE {} m", r.pos_rmse_m);
+    assert!(r.pos_3d_rmse_m <= 1e-3, "pos RMSE {} m", r.pos_3d_rmse_m);
     assert_eq!(r.false_alarms, 0);
     assert!(r.step_loss_detect_ms.is_none());
 }
@@ -88,7 +88,7 @@ fn full_stepped_push_mass_and_noise_near_the_half_stepped_figures() {
     let cfg = crane(400, StepMode::Full);
     for (name, half_stepped_m) in [("push", 3.471e-3), ("mass_off", 0.507e-3), ("noise_x3", 0.991e-3)] {
         let r = run(&cfg, name);
-        assert!(r.pos_rmse_m <= half_stepped_m + 1e-3, "{name}: pos RMSE {} m", r.pos_rmse_m);
+        assert!(r.pos_3d_rmse_m <= half_stepped_m + 1e-3, "{name}: pos RMSE {} m", r.pos_3d_rmse_m);
         assert_eq!(r.false_alarms, 0, "{name}");
     }
 }
@@ -104,6 +104,6 @@ fn full_stepped_step_loss_is_found_and_resolved() {
     let r = run(&crane(400, StepMode::Full), "step_loss");
     assert_eq!(r.slips_missed, 0);
     assert!(r.step_loss_resolve_ms.is_some());
-    assert!(r.pos_rmse_m <= 0.599e-3 + 1e-3, "pos RMSE {} m", r.pos_rmse_m);
+    assert!(r.pos_3d_rmse_m <= 0.599e-3 + 1e-3, "pos RMSE {} m", r.pos_3d_rmse_m);
     assert_eq!(r.false_alarms, 0);
 }
