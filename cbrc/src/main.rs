@@ -15,6 +15,7 @@ mod cmd_sim;
 mod config_file;
 mod demo;
 mod design;
+mod hang;
 mod inputs;
 mod moves;
 mod outputs;

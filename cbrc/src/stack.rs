@@ -4,7 +4,9 @@
 //!
 //! The supervisor (`cbrc up`) spawns each process as a child (binaries found next to
 //! the `cbrc` executable), reaps them, restarts one that died with exponential backoff
-//! (0.5 s doubling to 10 s, reset after 30 s of uptime), cleans up the iceoryx2
+//! (0.5 s doubling to 10 s, reset after 30 s of uptime), kills one that is alive but not
+//! responding (silent for [`crate::hang::HANG_KILL_AFTER`], see `crate::hang` and [`watch_hang`])
+//! so that the same path restarts it, cleans up the iceoryx2
 //! resources of dead nodes, and prints one status line a second (through the non-blocking
 //! `cbrc_ipc::stderr_log`, so a stderr nobody reads does not stop it). On SIGINT/SIGTERM
 //! it stops the HAL first (which brings the axes to rest), then the planner and the
@@ -24,10 +26,13 @@
 //! instance, see [`orphan_of`]) and refuses while one is left; `cbrc down` stops them in the
 //! supervisor's order (SIGTERM, a HAL killed only after [`ORPHAN_HAL_KILL_AFTER`]).
 
+use crate::hang::{Action, SignOfLife, Watch};
 use anyhow::{anyhow, bail, Context, Result};
+use cbrc_hal::timing::monotonic_ns;
 use cbrc_ipc::say;
 use cbrc_shm_schema::{
-    command, get_text, topic, Command, CommandReply, HalState, HalStatus, HalSteps, PlannerStatus, Trajectory,
+    command, get_text, topic, Command, CommandReply, EstimatorState, HalState, HalStatus, HalSteps, PlannerStatus,
+    Trajectory,
 };
 use clap::Args;
 use serde::{Deserialize, Serialize};
@@ -87,6 +92,11 @@ pub struct ProcEntry {
     pub pid: u32,
     /// Restarts so far.
     pub restarts: u32,
+    /// Set while the supervisor finds the process alive but not responding (`crate::hang`): the
+    /// CLOCK_MONOTONIC time (ns) its silence began (its last sample, or the start of a stop), so
+    /// `cbrc status` gives its length. Absent otherwise, and in state files of earlier runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub not_responding_since_ns: Option<u64>,
 }
 
 /// Where the state file of an instance lives.
@@ -433,6 +443,10 @@ struct Supervised {
     started: Instant,
     restart_at: Option<Instant>,
     backoff: Duration,
+    /// Its liveness: the samples it publishes, its `/proc` state (`crate::hang`).
+    watch: Watch,
+    /// Killed by the supervisor because it did not respond (said at its exit).
+    hang_killed: bool,
 }
 
 impl Supervised {
@@ -454,6 +468,8 @@ impl Supervised {
         self.child = Some(child);
         self.started = Instant::now();
         self.restart_at = None;
+        self.watch.start(monotonic_ns());
+        self.hang_killed = false;
         Ok(())
     }
 
@@ -488,6 +504,7 @@ impl Supervised {
         match c.try_wait() {
             Ok(Some(status)) => {
                 self.child = None;
+                self.watch.end();
                 Some(status)
             }
             _ => None,
@@ -522,13 +539,24 @@ fn next_recording_path(log: &Path) -> PathBuf {
 }
 
 fn write_state(path: &Path, instance: &str, procs: &[Supervised], emu: Option<&EmuPorts>, record: Option<&Path>) {
-    let emu = emu.map(|e| ProcEntry { name: "cbrc-mcu-emu".into(), pid: e.child.id(), restarts: 0 });
+    let emu = emu.map(|e| ProcEntry {
+        name: "cbrc-mcu-emu".into(),
+        pid: e.child.id(),
+        restarts: 0,
+        not_responding_since_ns: None,
+    });
+    let now_ns = monotonic_ns();
     let st = StateFile {
         supervisor_pid: std::process::id(),
         instance: instance.to_string(),
         processes: emu
             .into_iter()
-            .chain(procs.iter().map(|p| ProcEntry { name: p.name.to_string(), pid: p.pid(), restarts: p.restarts }))
+            .chain(procs.iter().map(|p| ProcEntry {
+                name: p.name.to_string(),
+                pid: p.pid(),
+                restarts: p.restarts,
+                not_responding_since_ns: p.watch.not_responding_since_ns(now_ns),
+            }))
             .collect(),
         record: record.map(|r| r.display().to_string()),
     };
@@ -565,6 +593,8 @@ fn process_table(a: &UpArgs, instance: &str, emu: Option<&EmuPorts>) -> Vec<Supe
         started: Instant::now(),
         restart_at: None,
         backoff: Duration::from_millis(500),
+        watch: Watch::new(SignOfLife::of(name)),
+        hang_killed: false,
     };
     let mut v = Vec::new();
     if let Some(r) = &a.record {
@@ -681,6 +711,10 @@ pub fn up(a: &UpArgs) -> Result<()> {
     // left the crane (it still comes up in fault POSITION_UNVERIFIED).
     let sub_steps = cbrc_ipc::subscriber::<HalSteps>(&node, &instance, topic::HAL_STEPS)?;
     let mut last_steps: Option<[i64; 2]> = None;
+    // The estimator's and the planner's signs of life (`crate::hang`; the HAL's is `hal/status`),
+    // opened once, before any process starts, and drained without waiting as the two above.
+    let sub_est = cbrc_ipc::subscriber::<EstimatorState>(&node, &instance, topic::ESTIMATOR_STATE)?;
+    let sub_plan = cbrc_ipc::subscriber::<PlannerStatus>(&node, &instance, topic::PLANNER_STATUS)?;
     let mut emu = if a.backend == "serial-emu" { Some(start_emulator(a, &instance)?) } else { None };
     let mut procs = process_table(a, &instance, emu.as_ref());
     let ready = recorder_ready_path(&instance);
@@ -719,6 +753,9 @@ pub fn up(a: &UpArgs) -> Result<()> {
     let mut last_line = Instant::now();
     let mut hal_status: Option<HalStatus> = None;
     let mut emulator_gone = None;
+    // When the supervisor's last turn began, and when a `hal/steps` message last arrived (ns).
+    let mut last_turn = Instant::now();
+    let mut steps_arrived_ns = 0u64;
     while !terminating() {
         std::thread::sleep(Duration::from_millis(50));
         // The emulated MCU stands for hardware, which a supervisor cannot restart (and the
@@ -728,14 +765,58 @@ pub fn up(a: &UpArgs) -> Result<()> {
             emulator_gone = Some(status);
             break;
         }
+        let now_ns = monotonic_ns();
+        // A turn that came this late: the supervisor did not run (the machine stalled, or it was
+        // stopped), and cannot tell which of the others did. Their silences start again.
+        let stalled = last_turn.elapsed() > crate::hang::SUPERVISOR_STALL;
+        last_turn = Instant::now();
+        // Which processes showed a sign of life since the last turn: the HAL by its pid, the
+        // estimator and the planner by a sample stamped after their start (older ones are their
+        // predecessors').
+        let started = |name: &str| procs.iter().find(|p| p.name == name).map_or(0, |p| p.watch.started_ns());
+        let (hal_pid, est_start, plan_start) = (
+            procs.iter().find(|p| p.name == "cbrc-hal").map_or(0, |p| p.pid()),
+            started("cbrc-estimator"),
+            started("cbrc-planner"),
+        );
+        let (mut heard_hal, mut heard_est, mut heard_plan) = (false, false, false);
         while let Ok(Some(s)) = sub_hal.receive() {
+            heard_hal |= hal_pid != 0 && s.pid == u64::from(hal_pid);
             hal_status = Some(*s);
         }
         while let Ok(Some(s)) = sub_steps.receive() {
             last_steps = Some(s.steps);
+            steps_arrived_ns = now_ns;
         }
+        while let Ok(Some(s)) = sub_est.receive() {
+            heard_est |= s.t_ns >= est_start;
+        }
+        while let Ok(Some(s)) = sub_plan.receive() {
+            heard_plan |= s.t_ns >= plan_start;
+        }
+        // The estimator publishes one estimate per step message: while none arrives, its
+        // silence is the HAL's.
+        let hal_silent = now_ns.saturating_sub(steps_arrived_ns) > crate::hang::INPUT_GAP.as_nanos() as u64;
         let mut changed = false;
         for p in &mut procs {
+            let heard = match SignOfLife::of(p.name) {
+                SignOfLife::HalStatus => heard_hal,
+                SignOfLife::EstimatorState => {
+                    if hal_silent {
+                        p.watch.excuse(now_ns);
+                    }
+                    heard_est
+                }
+                SignOfLife::PlannerStatus => heard_plan,
+                SignOfLife::ProcState => false,
+            };
+            if stalled {
+                p.watch.excuse(now_ns);
+            }
+            if heard {
+                p.watch.heard(now_ns);
+            }
+            changed |= watch_hang(p, now_ns);
             if let Some(status) = p.reap() {
                 cbrc_ipc::cleanup_dead_nodes(&node);
                 if terminating() {
@@ -746,7 +827,12 @@ pub fn up(a: &UpArgs) -> Result<()> {
                 if p.started.elapsed() > Duration::from_secs(30) {
                     p.backoff = Duration::from_millis(500);
                 }
-                say!("cbrc up: {} exited ({status}); restarting in {:.1} s", p.name, p.backoff.as_secs_f64());
+                say!(
+                    "cbrc up: {} exited ({status}{}); restarting in {:.1} s",
+                    p.name,
+                    if p.hang_killed { ", killed as not responding" } else { "" },
+                    p.backoff.as_secs_f64()
+                );
                 p.restart_at = Some(Instant::now() + p.backoff);
                 p.backoff = (p.backoff * 2).min(Duration::from_secs(10));
             }
@@ -786,8 +872,13 @@ pub fn up(a: &UpArgs) -> Result<()> {
                 None => "hal: no status yet".into(),
             };
             let down: Vec<&str> = procs.iter().filter(|p| p.child.is_none()).map(|p| p.name).collect();
-            let procs_s =
+            let hung: Vec<&str> =
+                procs.iter().filter(|p| p.watch.not_responding_since_ns(now_ns).is_some()).map(|p| p.name).collect();
+            let mut procs_s =
                 if down.is_empty() { "all processes up".to_string() } else { format!("down: {}", down.join(", ")) };
+            if !hung.is_empty() {
+                procs_s = format!("{procs_s}; not responding: {}", hung.join(", "));
+            }
             say!("[{:>5.0} s] {hal} | {procs_s}", t0.elapsed().as_secs_f64());
         }
     }
@@ -798,6 +889,86 @@ pub fn up(a: &UpArgs) -> Result<()> {
     match emulator_gone {
         Some(status) => Err(crate::SystemError(format!("cbrc-mcu-emu exited ({status}) while the stack ran")).into()),
         None => Ok(()),
+    }
+}
+
+/// One turn of the hang detection of `p` at `now_ns` (its signs of life of this turn already
+/// given to its watch; the rule is `crate::hang`'s): says once that it is not responding, kills it
+/// (SIGKILL) when it is still silent at [`crate::hang::HANG_KILL_AFTER`], and says when it responds
+/// again before that. Returns whether the state file is to be written again.
+///
+/// Why kill and restart rather than wait: a process that publishes nothing for seconds does no
+/// part of its work, and nothing else replaces it; its restart is the same path as a death's
+/// (backoff, counted in `restarts`), which each process is built to come back from saying what it
+/// does not know. A SIGKILL, not a SIGTERM, because a stopped or deadlocked process cannot act
+/// on a SIGTERM.
+/// - The HAL: by then it has not run its control loop for 5 s, so it cannot brake either. On the
+///   serial backend the MCU stopped when its queue (110 ms ahead) ran dry, and its watchdog
+///   de-energizes the motors 250 ms after the last frame: at once for a stopped HAL, at the kill
+///   for one whose MCU I/O thread still polls (the kill closes the port). The sim backend's crane
+///   is inside the hung process. Restarted with `--restarted --last-steps` (the last counts it
+///   published), it comes up in `Fault` with `POSITION_UNVERIFIED` and refuses motion until an
+///   operator's `reset`: the safe outcome. Waiting instead leaves the crane with no controller.
+/// - The estimator: a restarted one starts from the HAL's commanded state and says
+///   `SWING_UNRESOLVED` after a start in motion; the planner refuses moves from stale or
+///   unresolved estimates meanwhile.
+/// - The planner: while it is silent the HAL brakes a move (lost heartbeat, 500 ms); a restarted
+///   one resumes its parameters and plan ids from its state file.
+/// - The recorder: a stopped one records nothing (its buffers overwrite their oldest samples); a
+///   restarted one continues in `STEM-restartN.mcap`, and `cbrc log recover` finishes the file
+///   the killed one left.
+fn watch_hang(p: &mut Supervised, now_ns: u64) -> bool {
+    let pid = p.pid();
+    if p.child.is_none() {
+        return false;
+    }
+    let state = proc_state(pid);
+    if matches!(state, None | Some('Z' | 'X')) {
+        // It has exited: the reap says so, not a silence.
+        return false;
+    }
+    p.watch.proc_state(state, now_ns);
+    let stopped = match state {
+        Some(c @ ('T' | 't')) => format!("; stopped: /proc state {c}"),
+        _ => String::new(),
+    };
+    match p.watch.judge(now_ns) {
+        Action::None => false,
+        Action::NotResponding(d) => {
+            say!(
+                "cbrc up: {} not responding for {:.1} s (pid {pid}){stopped}; killed and restarted if still silent \
+                 after {:.0} s",
+                p.name,
+                d.as_secs_f64(),
+                crate::hang::HANG_KILL_AFTER.as_secs_f64()
+            );
+            true
+        }
+        Action::Kill(d) => {
+            say!(
+                "cbrc up: killing {} (pid {pid}, silent for {:.1} s{stopped}) with SIGKILL; it is restarted as \
+                 after a death",
+                p.name,
+                d.as_secs_f64()
+            );
+            p.signal(libc::SIGKILL);
+            p.hang_killed = true;
+            false
+        }
+        Action::NotExiting(d) => {
+            say!(
+                "cbrc up: {} (pid {pid}) has not exited {:.0} s after its SIGKILL (/proc state {}: in the kernel, \
+                 blocked or frozen, where the signal waits); it is restarted once it exits",
+                p.name,
+                (d - crate::hang::HANG_KILL_AFTER).as_secs_f64(),
+                state.unwrap_or('?')
+            );
+            false
+        }
+        Action::Responding(d) => {
+            say!("cbrc up: {} responds again (pid {pid}) after {:.1} s silent", p.name, d.as_secs_f64());
+            true
+        }
     }
 }
 
@@ -1234,6 +1405,49 @@ fn hal_end_of_plan(plan_id: u64, state: HalState, before: Option<HalStatus>, las
     }
 }
 
+/// How `cbrc status` finds one process of the state file.
+struct Liveness {
+    /// It exists and has not exited.
+    alive: bool,
+    /// Its `/proc` state is `T` (stopped by a signal) or `t` (by a tracer).
+    stopped: Option<char>,
+    /// The supervisor finds it not responding (`crate::hang`): silent this long (s).
+    silent_s: Option<f64>,
+}
+
+impl Liveness {
+    fn of(p: &ProcEntry, now_ns: u64) -> Liveness {
+        let alive = alive(p.pid);
+        let stopped = if alive { proc_state(p.pid).filter(|c| matches!(c, 'T' | 't')) } else { None };
+        let silent_s = p.not_responding_since_ns.filter(|_| alive).map(|t| now_ns.saturating_sub(t) as f64 * 1e-9);
+        Liveness { alive, stopped, silent_s }
+    }
+
+    /// `running`, `stopped` (`/proc` says so, whatever the supervisor found yet),
+    /// `not_responding` (alive, silent past the supervisor's timeout) or `not_running`.
+    fn state(&self) -> &'static str {
+        match (self.alive, self.stopped, self.silent_s) {
+            (false, _, _) => "not_running",
+            (true, Some(_), _) => "stopped",
+            (true, None, Some(_)) => "not_responding",
+            (true, None, None) => "running",
+        }
+    }
+
+    /// The state as `cbrc status` prints it: "running", "not running", "stopped (/proc state
+    /// T)", "not responding for 2.4 s", or both of the last two.
+    fn text(&self) -> String {
+        let silent = self.silent_s.map(|s| format!("not responding for {s:.1} s"));
+        match (self.alive, self.stopped, silent) {
+            (false, _, _) => "not running".to_string(),
+            (true, Some(c), Some(s)) => format!("stopped (/proc state {c}), {s}"),
+            (true, Some(c), None) => format!("stopped (/proc state {c})"),
+            (true, None, Some(s)) => s,
+            (true, None, None) => "running".to_string(),
+        }
+    }
+}
+
 /// `cbrc status`.
 pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
     let instance = cbrc_ipc::instance(a.instance.as_deref())?;
@@ -1243,10 +1457,16 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
     let sub_plan = cbrc_ipc::subscriber::<PlannerStatus>(&node, &instance, topic::PLANNER_STATUS)?;
     let hal = latest(&sub_hal, Duration::from_millis(400));
     let plan = latest(&sub_plan, Duration::from_millis(300));
+    let now_ns = monotonic_ns();
+    let liveness: Vec<Liveness> = st.processes.iter().map(|p| Liveness::of(p, now_ns)).collect();
     let procs: Vec<_> = st
         .processes
         .iter()
-        .map(|p| json!({ "name": p.name, "pid": p.pid, "alive": alive(p.pid), "restarts": p.restarts }))
+        .zip(&liveness)
+        .map(|(p, l)| {
+            json!({ "name": p.name, "pid": p.pid, "alive": l.alive, "state": l.state(), "restarts": p.restarts,
+                    "not_responding": l.silent_s.is_some(), "silent_s": l.silent_s })
+        })
         .collect();
     let hal_j = hal.map(|s| {
         json!({
@@ -1273,12 +1493,12 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
         );
     } else {
         println!("instance {instance}, supervisor pid {}", st.supervisor_pid);
-        for p in &st.processes {
+        for (p, l) in st.processes.iter().zip(&liveness) {
             println!(
                 "  {:<15} pid {:<8} {}{}",
                 p.name,
                 p.pid,
-                if alive(p.pid) { "running" } else { "not running" },
+                l.text(),
                 if p.restarts > 0 {
                     format!(", {}", cbrc_model::num::count(p.restarts, "restart"))
                 } else {
@@ -1479,7 +1699,12 @@ mod tests {
         }
         let exe = std::fs::read_link(format!("/proc/{pid}/exe")).unwrap();
         let name = exe.file_name().unwrap().to_string_lossy().into_owned();
-        let entry = |name: &str, pid: u32| ProcEntry { name: name.to_string(), pid, restarts: 0 };
+        let entry = |name: &str, pid: u32| ProcEntry {
+            name: name.to_string(),
+            pid,
+            restarts: 0,
+            not_responding_since_ns: None,
+        };
         let seen = |pid: u32| {
             let exe = std::fs::read_link(format!("/proc/{pid}/exe"));
             let cmdline =
