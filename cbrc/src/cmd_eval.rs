@@ -118,6 +118,21 @@ pub fn run(args: &EvalEstimatorArgs, cfg: &CraneConfig) -> anyhow::Result<()> {
             v_max
         );
     }
+    // A slip the estimator does not look for on this crane: say where it watches.
+    for (r, s) in results.iter().zip(&scenarios).filter(|(r, _)| r.slips_missed > 0) {
+        let v_max = eval::fitted_to(cfg, s).limits.v_max_rad_s;
+        let plant = eval::plant_params(cfg, s.placement, s.noise_factor)?;
+        let params = cbrc_estimator::model::EstimatorParams::from_plant(&plant)?;
+        let watch = params.slip_watch_rate_rad_s();
+        if watch.iter().any(|w| *w >= v_max) {
+            eprintln!(
+                "warning: scenario {}: {} of its slips missed: the step-loss detector watches an axis only above \
+                 {:.2} / {:.2} rad/s (x / y: at least {} steps/s, below which a slip rings the cells no more than \
+                 the steps), which the scenario's {} rad/s does not exceed",
+                r.name, r.slips_missed, watch[0], watch[1], params.tuning.slip_min_step_rate_hz, v_max
+            );
+        }
+    }
     let updates_per_s = if args.no_bench { None } else { Some(eval::bench_updates_per_s()?) };
     if args.json {
         let list: Vec<_> = results

@@ -49,12 +49,14 @@ fn set(t: &mut Tuning, key: &str, v: f64) -> Result<(), String> {
     }
     fields!(count_sigma_steps, tracking_hz, tracking_zeta, tracking_lag_s, q_drum_accel, q_swing_accel, q_offset,
         q_mass, model_sigma_n, model_sigma_per_rate_n, model_sigma_per_accel_n, ring_n_per_m, ring_time_s,
-        ring_corner_hz, ring_cross_coupling, slip_innovation_n, slip_min_rate_rad_s, slip_confirm_s, slip_confirm_n,
+        ring_corner_hz, ring_cross_coupling, slip_innovation_n, slip_min_rate_rad_s, slip_min_rate_fraction,
+        slip_min_step_rate_hz, slip_confirm_s, slip_confirm_n,
         slip_attribution_s, slip_mean_cycles, slip_sigma_cycles, slip_nis_threshold, disturbance_nis_threshold,
         disturbance_nis_cap, disturbance_ringing_factor, disturbance_holdoff_s, disturbance_reopen_rel, jump_window_s,
         jump_threshold, jump_sample_sigma, jump_min_age_s, jump_swing_sigma_rad, jump_swing_rate_sigma_rad_s,
         gate_sigma, initial_swing_sigma_rad, initial_swing_rate_sigma_rad_s, initial_mass_sigma_rel,
-        initial_offset_sigma_steps, command_jump_min_rad_s, command_jump_rel_sigma, command_jump_ring_n_per_m_s, halt_sigma_cycles_per_rad_s,
+        initial_offset_sigma_steps, command_jump_min_rad_s, command_jump_rel_sigma, command_jump_ring_n_per_m_s,
+        halt_min_rate_rad_s, halt_sigma_cycles_per_rad_s,
         restart_swing_sigma_rad, swing_unresolved_sigma_rad;
         slip_run_samples);
     Ok(())

@@ -30,10 +30,12 @@
 //! The step counts do not see a slip, the tension does: a slip during a move is a violent
 //! hesitation of the drum that rings the cables (several newtons against a model error of about
 //! 0.2 N during moves). When the innovation of a cell exceeds the step-loss threshold while the
-//! axis it watches moves, and a later sample of that cell confirms the ringing (an outlier is one
-//! sample), the filter flags a suspected step loss on that axis and adds the uncertainty of lost
-//! electrical cycles along the slip's signature (the rotor behind the field in the direction of
-//! motion, the pendulum kicked by the pivot's jump), with its mean
+//! axis it watches turns faster than its watch rate (a fraction of the crane's drum speed limit,
+//! within a step-rate floor and a cap: [`crate::model::EstimatorParams::slip_watch_rate_rad_s`]),
+//! and a later sample of that cell confirms the ringing (an outlier is one sample), the filter
+//! flags a suspected step loss on that axis and adds the uncertainty of lost electrical cycles
+//! along the slip's signature (the rotor behind the field in the direction of motion, the
+//! pendulum kicked by the pivot's jump), with its mean
 //! [`crate::model::Tuning::slip_mean_cycles`] behind. The tensions that follow (static level and
 //! swing) then estimate the offset; once it is resolved within a quarter cycle it snaps to whole
 //! cycles. A slip rings the cables of every module: a slip-sized innovation goes to the axis whose
@@ -424,6 +426,9 @@ pub struct Estimator {
     replaying: bool,
     /// Cycle size per axis (rad).
     cycle_rad: [f64; 2],
+    /// The commanded rate above which the step-loss detector watches each axis (rad/s,
+    /// [`EstimatorParams::slip_watch_rate_rad_s`]).
+    slip_watch_rad_s: [f64; 2],
     /// No disturbance inflation before this time (ns).
     disturbance_until_ns: u64,
     /// Variance of the unmodelled in-plane ringing per axis (N²).
@@ -540,6 +545,7 @@ impl Estimator {
         };
         let cycle_rad =
             [p.rad_per_step[0] * f64::from(p.steps_per_cycle[0]), p.rad_per_step[1] * f64::from(p.steps_per_cycle[1])];
+        let slip_watch_rad_s = p.slip_watch_rate_rad_s();
         let mut e = Self {
             phys,
             x,
@@ -569,6 +575,7 @@ impl Estimator {
             flags: Flags::default(),
             replaying: false,
             cycle_rad,
+            slip_watch_rad_s,
             last_innovation: [(0.0, 0.0, 0.0); MAX_CELLS],
             jump: JumpState::fresh(t0_ns),
             jac: JacobianCache::STALE,
@@ -902,7 +909,7 @@ impl Estimator {
         // prior as wide as the speed makes likely; the tensions at rest resolve it.
         for a in 0..2 {
             let (before, after) = (c0.rate_rad_s[a], c1.rate_rad_s[a]);
-            if d_rate[a] != 0.0 && before.abs() > t.slip_min_rate_rad_s && after.abs() < before.abs() {
+            if d_rate[a] != 0.0 && before.abs() > t.halt_min_rate_rad_s && after.abs() < before.abs() {
                 let sigma = t.halt_sigma_cycles_per_rad_s * (before - after).abs() * self.cycle_rad[a];
                 if sigma > 0.0 {
                     self.suspect_step_loss(a, 0.0, sigma);
@@ -1318,7 +1325,7 @@ impl Estimator {
     fn step_loss_check(&mut self, c: usize, nu: f64, s_var: f64) {
         let own = self.cell_axis(c);
         let t = self.phys.p.tuning;
-        let moving = |e: &Self, a: usize| e.last_cmd.rate_rad_s[a].abs() > t.slip_min_rate_rad_s;
+        let moving = |e: &Self, a: usize| e.last_cmd.rate_rad_s[a].abs() > e.slip_watch_rad_s[a];
         let big = nu.abs() > t.slip_innovation_n || self.cells[c].nis_recent > t.slip_nis_threshold;
         self.cells[c].slip_run = if big && moving(self, own) { self.cells[c].slip_run + 1 } else { 0 };
         // A slip rings on; an outlier is one sample: a candidate is confirmed by a later sample of

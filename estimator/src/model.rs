@@ -208,10 +208,43 @@ pub struct Tuning {
     /// Consecutive slip-sized innovations (of one cell) that raise the step-loss flag. Default 1.
     /// Range 1 to 100.
     pub slip_run_samples: u32,
-    /// The step-loss detector watches only while the axis turns faster than this (rad/s): slips
-    /// happen under load at speed, and the step ringing near standstill is as large. Default 5.
+    /// The highest rate the step-loss detector waits for (rad/s, drum): it watches an axis only
+    /// while its commanded rate exceeds [`EstimatorParams::slip_watch_rate_rad_s`], which is
+    /// [`Self::slip_min_rate_fraction`] of the axis' configured drum speed limit, at least
+    /// [`Self::slip_min_step_rate_hz`], and at most this. Slips happen under load at speed, and
+    /// near standstill the step ringing is as large as a slip's. Default 5 (the rate the detector
+    /// watched from on every crane until it followed the crane's limit: the prototype's
+    /// calibration, a quarter of its 20 rad/s; a crane with faster drums watches from here too).
     /// Range [0.0, 1e4].
     pub slip_min_rate_rad_s: f64,
+    /// Fraction of the axis' configured drum speed limit (`dalpha_max_rad_s`,
+    /// [`EstimatorParams::drum_rate_max_rad_s`]) above which the step-loss detector watches
+    /// (dimensionless): a motor slips where its torque margin is smallest, in the upper part of the
+    /// speed range its crane is configured for, whatever that range is. Default 0.25 (5 of the
+    /// prototype's 20 rad/s, which the detector was calibrated at). The cap
+    /// [`Self::slip_min_rate_rad_s`] keeps the prototype's 5 rad/s; the floor
+    /// [`Self::slip_min_step_rate_hz`] keeps a slow crane from watching where a slip cannot be told
+    /// from the steps. Measured on the step-loss scenario (slips at half the drum limit): a crane
+    /// limited to 5 rad/s found no slip at a fixed 5 rad/s (7.39 mm RMSE) and finds its y slip
+    /// after 75 ms now (1.39 mm; its x slip, at 2.5–3 rad/s, rings the cells by 2.2 N, below
+    /// [`Self::slip_innovation_n`]); one limited to 4 rad/s 8.57 → 1.68 mm, but at its 4 rad/s
+    /// cruise the outliers scenario's 3 N spikes are confirmed by the step ringing: 4 false alarms.
+    /// Range [0.0, 1.0].
+    pub slip_min_rate_fraction: f64,
+    /// Step rate (motor steps per second, the axis' own step mode) below which the step-loss
+    /// detector never watches, whatever [`Self::slip_min_rate_fraction`] gives (steps/s, converted
+    /// per axis with its drum angle per step). A slip rings the cables in proportion to the cable
+    /// speed it interrupts (`x'(α) α̇`), the steps in proportion to their size (`x'(α) · rad per
+    /// step`) and as a function of the step rate ([`Self::ring_corner_hz`]): both scale with the
+    /// load's travel per step, so which one is larger depends on the step rate alone (and the
+    /// step mode's [`RingScale`]), not on the gear or the configured limit. On the
+    /// plant (1:1 drive, 400 half steps per turn) a slip at 1.6 rad/s (100 steps/s) rang the
+    /// cells by 0.8–2.2 N and one at 0.8 rad/s by 0.4–0.75 N, against 1.7–1.9 N of step ringing
+    /// while moving at those speeds; at 3.9 rad/s and above 2.9–5.4 N. A crane limited to 2 rad/s
+    /// watched from 0.5 or 1.5 rad/s detected no slip and raised false alarms on the outliers
+    /// scenario (3 and 1). Default 130 (2.04 rad/s on the prototype's drive).
+    /// Range [0.0, 1e6].
+    pub slip_min_step_rate_hz: f64,
     /// A slip-sized innovation is a slip only if a later sample of the same cell within this time
     /// (s) has an innovation of at least [`Self::slip_confirm_n`]: a slip rings the cables for a
     /// few tenths of a second, an outlier is one sample. Default 0.05 (four samples at 80 SPS).
@@ -351,7 +384,16 @@ pub struct Tuning {
     /// Default 30 (the plant's halt at 0.13 m/s rings HMCM 1's cell by 3 to 5 N).
     /// Range [0.0, 1e6].
     pub command_jump_ring_n_per_m_s: f64,
-    /// A halt of an axis turning faster than [`Self::slip_min_rate_rad_s`] (such a command jump)
+    /// A halt (such a command jump) of an axis turning faster than this (rad/s, drum) raises a
+    /// step-loss suspicion ([`Self::halt_sigma_cycles_per_rad_s`]). Whether the rotor overshoots
+    /// the held field by whole cycles depends on its own speed, not on the crane's configured
+    /// limit, so this does not follow the crane as the slip detector's watch rate does: on the
+    /// plant the e-stop scenarios' halts at 2, 5, 8 and 10 rad/s lose nothing, the one at 20 rad/s
+    /// three cycles. Default 5 (the step-loss detector's fixed rate, which this check shared until
+    /// the detector's followed the crane).
+    /// Range [0.0, 1e4].
+    pub halt_min_rate_rad_s: f64,
+    /// A halt of an axis turning faster than [`Self::halt_min_rate_rad_s`] (such a command jump)
     /// raises a step-loss suspicion with an offset prior of zero mean and this many electrical
     /// cycles of standard deviation per rad/s of the halted rate: the rotor overshoots the held
     /// field and may land whole cycles ahead. Default 0.15 (3 cycles at 20 rad/s). 0 turns it
@@ -404,6 +446,8 @@ impl Default for Tuning {
             slip_innovation_n: 2.5,
             slip_run_samples: 1,
             slip_min_rate_rad_s: 5.0,
+            slip_min_rate_fraction: 0.25,
+            slip_min_step_rate_hz: 130.0,
             slip_confirm_s: 0.05,
             slip_confirm_n: 1.0,
             slip_attribution_s: 0.25,
@@ -431,6 +475,7 @@ impl Default for Tuning {
             command_jump_min_rad_s: 0.05,
             command_jump_rel_sigma: 0.2,
             command_jump_ring_n_per_m_s: 30.0,
+            halt_min_rate_rad_s: 5.0,
             halt_sigma_cycles_per_rad_s: 0.15,
             suspicion_max_s: 10.0,
         }
@@ -524,6 +569,9 @@ pub struct EstimatorParams {
     /// How each axis's step ringing differs from the half-step calibration of [`Tuning`]'s
     /// ringing fields `[x, y]`: [`RingScale::of`] its step mode.
     pub ring_scale: [RingScale; 2],
+    /// The configured drum speed limit `[x, y]` (rad/s, `dalpha_max_rad_s` of `[axes]`): where
+    /// the step-loss detector watches follows it ([`Self::slip_watch_rate_rad_s`]).
+    pub drum_rate_max_rad_s: [f64; 2],
     /// The load cells, at most [`MAX_CELLS`].
     pub cells: Vec<LoadCellSpec>,
     /// Noise and robustness tuning.
@@ -552,13 +600,16 @@ impl EstimatorParams {
             rad_per_step: [cfg.axes.x.drum_rad_per_step(), cfg.axes.y.drum_rad_per_step()],
             steps_per_cycle: [per_cycle(cfg.axes.x.step_mode), per_cycle(cfg.axes.y.step_mode)],
             ring_scale: [RingScale::of(cfg.axes.x.step_mode), RingScale::of(cfg.axes.y.step_mode)],
+            drum_rate_max_rad_s: [cfg.axes.x.dalpha_max_rad_s, cfg.axes.y.dalpha_max_rad_s],
             cells,
             tuning: Tuning::default(),
         }
     }
 
     /// From the simulator's parameters (what a simulated crane is), with its load cells. Only
-    /// block averaging is modelled; a moving-average cell is an error.
+    /// block averaging is modelled; a moving-average cell is an error. The drum speed limit of
+    /// both axes is the plant's `naive_move_limits.v_max_rad_s`, which
+    /// [`PlantParams::from_config`] sets to the configuration's tighter `dalpha_max_rad_s`.
     pub fn from_plant(p: &PlantParams) -> Result<Self, ParamError> {
         let mut cells = Vec::new();
         for (i, c) in p.load_cells.iter().enumerate() {
@@ -592,6 +643,9 @@ impl EstimatorParams {
             rad_per_step: [spr(Axis::X), spr(Axis::Y)],
             steps_per_cycle: [per_cycle, per_cycle],
             ring_scale: [RingScale::of(p.stepper.step_mode); 2],
+            // The plant keeps the configuration's drum speed limit as its naive move's, the
+            // tighter of the two axes ([`PlantParams::from_config`]).
+            drum_rate_max_rad_s: [p.naive_move_limits.v_max_rad_s; 2],
             cells,
             tuning: Tuning::default(),
         })
@@ -617,6 +671,11 @@ impl EstimatorParams {
             check(&format!("rad_per_step[{a}]"), self.rad_per_step[a], 1e-7, 1.0)?;
             if !(1..=64).contains(&self.steps_per_cycle[a]) {
                 return Err(bad(format!("steps_per_cycle[{a}]"), self.steps_per_cycle[a], "1 to 64"));
+            }
+        }
+        for (a, v) in self.drum_rate_max_rad_s.iter().enumerate() {
+            if !(v.is_finite() && *v > 0.0 && *v <= 1e4) {
+                return Err(bad(format!("drum_rate_max_rad_s[{a}]"), v, "finite, (0, 1e4]"));
             }
         }
         for (a, r) in self.ring_scale.iter().enumerate() {
@@ -648,6 +707,8 @@ impl EstimatorParams {
             ("tuning.slip_nis_threshold", t.slip_nis_threshold, 1.0, 1e12),
             ("tuning.slip_innovation_n", t.slip_innovation_n, 1e-3, 1e6),
             ("tuning.slip_min_rate_rad_s", t.slip_min_rate_rad_s, 0.0, 1e4),
+            ("tuning.slip_min_rate_fraction", t.slip_min_rate_fraction, 0.0, 1.0),
+            ("tuning.slip_min_step_rate_hz", t.slip_min_step_rate_hz, 0.0, 1e6),
             ("tuning.slip_confirm_s", t.slip_confirm_s, 0.0, 10.0),
             ("tuning.slip_confirm_n", t.slip_confirm_n, 0.0, 1e6),
             ("tuning.slip_attribution_s", t.slip_attribution_s, 0.0, 10.0),
@@ -679,6 +740,7 @@ impl EstimatorParams {
             ("tuning.command_jump_min_rad_s", t.command_jump_min_rad_s, 1e-4, 1e3),
             ("tuning.command_jump_rel_sigma", t.command_jump_rel_sigma, 0.0, 10.0),
             ("tuning.command_jump_ring_n_per_m_s", t.command_jump_ring_n_per_m_s, 0.0, 1e6),
+            ("tuning.halt_min_rate_rad_s", t.halt_min_rate_rad_s, 0.0, 1e4),
             ("tuning.halt_sigma_cycles_per_rad_s", t.halt_sigma_cycles_per_rad_s, 0.0, 10.0),
             ("tuning.suspicion_max_s", t.suspicion_max_s, 0.1, 1e6),
         ] {
@@ -688,6 +750,22 @@ impl EstimatorParams {
             return Err(bad("tuning.slip_run_samples", t.slip_run_samples, "1 to 100 samples"));
         }
         Ok(())
+    }
+
+    /// The commanded drum rate above which the step-loss detector watches each axis `[x, y]`
+    /// (rad/s): [`Tuning::slip_min_rate_fraction`] of its drum speed limit
+    /// ([`Self::drum_rate_max_rad_s`]), at least [`Tuning::slip_min_step_rate_hz`] of its steps,
+    /// and never more than [`Tuning::slip_min_rate_rad_s`] (the cap wins over the floor: no crane
+    /// waits for a higher rate than the fixed one of before). The prototype (20 rad/s, 400 half
+    /// steps per turn): 5 rad/s exactly, as when the rate was fixed; a crane limited to 5 rad/s:
+    /// 2.04 rad/s (the floor, 130 steps/s); one limited to 2 rad/s: 2.04 rad/s too, above its top
+    /// speed, so it does not watch (its slips ring the cells no more than its steps do).
+    pub fn slip_watch_rate_rad_s(&self) -> [f64; 2] {
+        let t = &self.tuning;
+        std::array::from_fn(|a| {
+            let floor = t.slip_min_step_rate_hz * self.rad_per_step[a];
+            (t.slip_min_rate_fraction * self.drum_rate_max_rad_s[a]).max(floor).min(t.slip_min_rate_rad_s)
+        })
     }
 }
 
@@ -1043,6 +1121,58 @@ mod tests {
         p.tuning.slip_run_samples = 0;
         let e = p.validate().unwrap_err().to_string();
         assert!(e.contains("tuning.slip_run_samples") && e.contains("1 to 100"), "{e}");
+    }
+
+    /// The step-loss detector's watch rate follows each axis' configured drum speed limit (a
+    /// quarter of it), never below 130 steps/s of the axis' own steps and never above 5 rad/s: the
+    /// prototype keeps the fixed 5 rad/s of before exactly (so its estimates are bit for bit the
+    /// same), from its configuration and from its plant's parameters alike.
+    #[test]
+    fn slip_watch_rate_follows_the_drum_limit_within_the_step_rate_floor_and_the_cap() {
+        let crane = |vx: f64, vy: f64, gear_x: f64| {
+            let mut c = CraneConfig::prototype();
+            (c.axes.x.dalpha_max_rad_s, c.axes.y.dalpha_max_rad_s, c.axes.x.gear_ratio) = (vx, vy, gear_x);
+            c
+        };
+        let watch = |c: &CraneConfig| EstimatorParams::from_config(c, Vec::new()).slip_watch_rate_rad_s();
+        assert_eq!(watch(&CraneConfig::prototype()), [5.0, 5.0]);
+        let plant = EstimatorParams::from_plant(&PlantParams::from_config(&CraneConfig::prototype()).unwrap()).unwrap();
+        assert_eq!((plant.drum_rate_max_rad_s, plant.slip_watch_rate_rad_s()), ([20.0; 2], [5.0, 5.0]));
+        // The floor: 130 half steps per second of the prototype's 400 per turn.
+        let floor = 130.0 * std::f64::consts::TAU / 400.0;
+        let near = |got: [f64; 2], want: [f64; 2]| {
+            assert!(got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-12), "{got:?} vs {want:?}");
+        };
+        near(watch(&crane(12.0, 40.0, 1.0)), [3.0, 5.0]);
+        near(watch(&crane(5.0, 5.0, 1.0)), [floor, floor]);
+        // Drums limited to 2 rad/s: the floor is above their top speed, so the detector does not
+        // watch (a slip there rings the cells no more than the steps do).
+        let slow = watch(&crane(2.0, 2.0, 1.0));
+        near(slow, [floor, floor]);
+        assert!(slow.iter().all(|w| *w > 2.0), "{slow:?}");
+        // A 5:1 gear on x: five times the steps per drum radian, a fifth of the floor; the quarter
+        // of its 2 rad/s is then the larger.
+        near(watch(&crane(2.0, 2.0, 5.0)), [0.5, floor]);
+        // The plant keeps the tighter axis' limit (its naive move's), for both axes.
+        let pp = PlantParams::from_config(&crane(12.0, 40.0, 1.0)).unwrap();
+        assert_eq!(EstimatorParams::from_plant(&pp).unwrap().drum_rate_max_rad_s, [12.0; 2]);
+    }
+
+    /// The new watch-rate parameters are validated where the others are, naming the field.
+    #[test]
+    fn slip_watch_rate_parameters_are_validated() {
+        let base = EstimatorParams::from_config(&CraneConfig::prototype(), Vec::new());
+        for (field, set) in [
+            ("drum_rate_max_rad_s[1]", (|p: &mut EstimatorParams| p.drum_rate_max_rad_s[1] = 0.0) as fn(&mut _)),
+            ("tuning.slip_min_rate_fraction", |p| p.tuning.slip_min_rate_fraction = 1.5),
+            ("tuning.slip_min_step_rate_hz", |p| p.tuning.slip_min_step_rate_hz = f64::NAN),
+            ("tuning.halt_min_rate_rad_s", |p| p.tuning.halt_min_rate_rad_s = -1.0),
+        ] {
+            let mut p = base.clone();
+            set(&mut p);
+            let e = p.validate().unwrap_err().to_string();
+            assert!(e.contains(field), "{field}: {e}");
+        }
     }
 
     /// The gradient leaves out exactly the step-loss offsets.

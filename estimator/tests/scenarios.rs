@@ -99,6 +99,66 @@ fn slips_follow_the_configured_drum_speed_and_uninjected_ones_are_not_missed() {
     assert!(r.step_loss_detect_ms.is_some(), "the slip on y was injected and detected");
 }
 
+/// The prototype with both axes' drums limited to `v_rad_s` (`dalpha_max_rad_s`).
+fn drums_limited_to(v_rad_s: f64) -> CraneConfig {
+    let mut cfg = CraneConfig::prototype();
+    cfg.axes.x.dalpha_max_rad_s = v_rad_s;
+    cfg.axes.y.dalpha_max_rad_s = v_rad_s;
+    cfg
+}
+
+/// Drums limited to 5 rad/s: the step-loss detector watched an axis only above a fixed 5 rad/s,
+/// which such a crane never exceeds, so both slips went unseen (7.39 mm RMSE, 21.3 mm at most).
+/// It now watches from a quarter of the drum limit but at least 130 steps/s (2.04 rad/s here,
+/// `EstimatorParams::slip_watch_rate_rad_s`). The y slip, in the first move's 5 rad/s, rings
+/// HMCM 1's cell by 3.8 N and is flagged 75 ms after it: 1.39 mm (1.33 to 1.53 mm over seeds 1
+/// to 8, always 75 ms). The x slip, injected at 2.5 to 3 rad/s, rings HMCM 3's cell by 2.2 N,
+/// below the detector's 2.5 N (`slip_innovation_n`), and is still missed: its cycle stays in the
+/// estimate to the end (1.4 to 2.5 mm RMS of x drum error per second after it), which is most of
+/// the excess over the workspace scenario's 0.63 mm on this crane.
+#[test]
+fn slips_are_watched_for_on_a_crane_with_5_rad_s_drums() {
+    let (r, _, _) = run_scenario(&drums_limited_to(5.0), &scenario("step_loss").unwrap(), false).unwrap();
+    eprintln!(
+        "5 rad/s drums: step_loss pos RMSE {:.3} mm (max {:.2} mm), detected after {:?} ms, missed {}, false alarms {}",
+        r.pos_rmse_m * 1e3,
+        r.pos_max_err_m * 1e3,
+        r.step_loss_detect_ms,
+        r.slips_missed,
+        r.false_alarms
+    );
+    assert_eq!(r.slips_not_injected, 0);
+    assert!(r.slips_missed <= 1, "the y slip at 5 rad/s found: {r:?}");
+    let d = r.step_loss_detect_ms.expect("a slip detected");
+    assert!(d <= 200.0, "detected after {d} ms");
+    assert!(r.pos_rmse_m <= 1.5e-3, "pos RMSE {} m", r.pos_rmse_m);
+    assert_eq!(r.false_alarms, 0);
+}
+
+/// Drums limited to 2 rad/s: the step-loss detector cannot tell a slip there from the steps, and
+/// does not watch (its 130 steps/s floor, 2.04 rad/s, lies above their top speed), as with the
+/// fixed 5 rad/s of before. Its slips, at 1.6 to 2 rad/s, ring the cells by 0.8 N (y) and 1.7 N
+/// (x), no more than the steps do at those speeds (1.7 to 1.9 N); lowering the detector's 2.5 N
+/// until it found them (1 to 1.5 N) raised 3 to 5 false alarms in every scenario. And watching
+/// from a quarter of the limit without the floor (0.5 rad/s) found nothing either, while the
+/// outliers scenario's 3 N spikes, confirmed by the step ringing, raised 3 false alarms: checked
+/// here, so that the floor is not lowered unnoticed.
+#[test]
+fn drums_limited_to_2_rad_s_are_not_watched_where_a_slip_rings_no_more_than_the_steps() {
+    use cbrc_estimator::eval::run_scenario_with;
+    let slow = drums_limited_to(2.0);
+    let outliers = scenario("outliers").unwrap();
+    let (r, _, _) = run_scenario(&slow, &outliers, false).unwrap();
+    assert_eq!(r.false_alarms, 0, "{r:?}");
+    let (no_floor, _, _) =
+        run_scenario_with(&slow, &outliers, false, |p| p.tuning.slip_min_step_rate_hz = 0.0).unwrap();
+    eprintln!(
+        "2 rad/s drums, outliers: false alarms {} with the floor, {} without",
+        r.false_alarms, no_floor.false_alarms
+    );
+    assert!(no_floor.false_alarms > 0, "watched from 0.5 rad/s: {no_floor:?}");
+}
+
 #[test]
 fn step_loss_is_detected_within_200_ms() {
     let r = run("step_loss");
