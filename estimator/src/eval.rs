@@ -754,15 +754,13 @@ pub const NEES_STATES: [usize; 7] = [
     crate::model::idx::MASS,
 ];
 
-/// Error of the estimated crane-frame position `(x, y)` against the truth (m): `x` the load's
-/// along HMCM 3 relative to the frame (`R_x = L_x − F_x`), `y` the frame's along HMCMs 1/2
-/// (`F_y`), as the plant's modules see them (their cable lengths depend on these and on the
-/// distances from the pulley lines, not on the swing angles).
+/// Error of the estimated crane-frame position `(x, y)` ([`StateEstimate::crane_pos_m`]) against
+/// the truth (m): `x` the load's along HMCM 3 relative to the frame (`R_x = L_x − F_x`), `y` the
+/// frame's along HMCMs 1/2 (`F_y`), as the plant's modules see them (their cable lengths depend
+/// on these and on the distances from the pulley lines, not on the swing angles).
 pub fn crane_frame_error_m(e: &StateEstimate, truth: &Truth) -> [f64; 2] {
-    [
-        (e.load_pos_m[0] - e.frame_pos_m[0]) - (truth.load_pos_m[0] - truth.frame_pos_m[0]),
-        e.frame_pos_m[1] - truth.frame_pos_m[1],
-    ]
+    let est = e.crane_pos_m();
+    [est[0] - (truth.load_pos_m[0] - truth.frame_pos_m[0]), est[1] - truth.frame_pos_m[1]]
 }
 
 fn nees_of(est: &Estimator, truth: &Truth, true_off: &[f64; 2], mass_kg: f64) -> f64 {

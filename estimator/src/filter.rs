@@ -214,6 +214,21 @@ pub struct StateEstimate {
     pub flags: Flags,
 }
 
+impl StateEstimate {
+    /// The load's crane-frame position `(x, y)` (m), as DESIGN.md §2 defines the crane frame and
+    /// `cbrc plan`/`cbrc move` take positions: `x` the load's along HMCM 3 in that module's frame
+    /// (relative to the frame, `R_x`), `y` the frame's along HMCMs 1/2 in theirs (`F_y`). The
+    /// swings are not in it ([`Self::swing_rad`]); [`Self::load_pos_m`] is the position in space.
+    pub fn crane_pos_m(&self) -> [f64; 2] {
+        [self.load_pos_m[0] - self.frame_pos_m[0], self.frame_pos_m[1]]
+    }
+
+    /// The rate of [`Self::crane_pos_m`] (m/s).
+    pub fn crane_vel_m_s(&self) -> [f64; 2] {
+        [self.load_vel_m_s[0] - self.frame_vel_m_s[0], self.frame_vel_m_s[1]]
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 struct CellState {
     /// Configured.
