@@ -41,10 +41,17 @@ pub struct InstallArgs {
     /// `/dir/NAME-YYYYmmdd-HHMMSS.mcap` (UTC), so a restart never replaces a log.
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
+    /// The HAL's backend: sim (the simulated crane) or serial (the crane's MCU on --port, the
+    /// OpenScale boards on --load-cell).
+    #[arg(long, default_value = "sim")]
+    backend: String,
+    #[command(flatten)]
+    serial: crate::stack::SerialArgs,
 }
 
-/// One unit: description, command line, units it needs to start after.
-fn unit(description: &str, exec: &str, after: &[&str], target: &str) -> String {
+/// One unit: description, command line, units it needs to start after, and lines of its own
+/// `[Service]` section before `ExecStart=` (`pre`) and after it (`post`).
+fn unit(description: &str, exec: &str, after: &[&str], target: &str, pre: &str, post: &str) -> String {
     let after: Vec<String> = after.iter().map(|a| format!("{a}.service")).collect();
     let after_line = if after.is_empty() {
         String::new()
@@ -52,16 +59,49 @@ fn unit(description: &str, exec: &str, after: &[&str], target: &str) -> String {
         format!("After={}\nWants={}\n", after.join(" "), after.join(" "))
     };
     format!(
-        "{WRITTEN_BY}\n[Unit]\nDescription={description}\nPartOf={target}.target\n{after_line}\n[Service]\nExecStart={exec}\nRestart=on-failure\nRestartSec=1\nKillSignal=SIGTERM\nTimeoutStopSec=20\n\n[Install]\nWantedBy={target}.target\n",
-        description = description,
-        exec = exec,
-        after_line = after_line,
-        target = target
+        "{WRITTEN_BY}\n[Unit]\nDescription={description}\nPartOf={target}.target\n{after_line}\n[Service]\n{pre}ExecStart={exec}\n{post}Restart=on-failure\nRestartSec=1\nKillSignal=SIGTERM\nTimeoutStopSec=20\n\n[Install]\nWantedBy={target}.target\n",
     )
 }
 
-/// The unit files (file name, text) of a stack.
-pub fn units(bin_dir: &Path, instance: &str, config: Option<&Path>, record: Option<&Path>) -> Vec<(String, String)> {
+/// The environment variable of the HAL unit's `ExecStart=` that holds `--restarted` after a HAL
+/// that failed (empty at a fresh start).
+pub const HAL_RESTART_VAR: &str = "CBRC_HAL_RESTART";
+
+/// The HAL unit's restart marker, `%t/cbrc-<instance>.hal-restart` (`%t`: /run for system
+/// units, $XDG_RUNTIME_DIR for user units; cleared at boot).
+fn hal_restart_marker(instance: &str) -> String {
+    format!("%t/cbrc-{instance}.hal-restart")
+}
+
+/// The HAL unit's `[Service]` lines before and after its `ExecStart=`, so that a HAL systemd
+/// starts again after a failure (`Restart=on-failure`, or a start after it failed) comes up as
+/// the supervisor's restarted HAL does, in fault `POSITION_UNVERIFIED` until a reset, rather than
+/// assume a fresh start. `ExecStopPost=` (which systemd runs after every end of the process,
+/// with `$SERVICE_RESULT`) writes `CBRC_HAL_RESTART=--restarted` into the marker unless the HAL
+/// ended cleanly (`success`: stopped with SIGTERM, it brought the axes to rest), when it removes
+/// it; `EnvironmentFile=` reads it before each start (systemd reads it after the previous
+/// process's end), and `$CBRC_HAL_RESTART` (empty by default) gives the HAL the argument.
+/// Without the supervisor no one reads the last step counts the dead HAL published
+/// (`--last-steps`): the restarted HAL assumes `--start`, says so, and its `cbrc reset` reply too.
+fn hal_restart_lines(instance: &str) -> (String, String) {
+    let marker = hal_restart_marker(instance);
+    let pre = format!("Environment={HAL_RESTART_VAR}=\nEnvironmentFile=-{marker}\n");
+    let post = format!(
+        "ExecStopPost=/bin/sh -c 'if [ \"$$SERVICE_RESULT\" = success ]; then rm -f {marker}; else echo \
+         {HAL_RESTART_VAR}=--restarted > {marker}; fi'\n"
+    );
+    (pre, post)
+}
+
+/// The unit files (file name, text) of a stack; `hal_backend`: the HAL's `--backend` and its
+/// options (`--backend sim`, or `--backend serial --port ...`).
+pub fn units(
+    bin_dir: &Path,
+    instance: &str,
+    config: Option<&Path>,
+    record: Option<&Path>,
+    hal_backend: &[String],
+) -> Vec<(String, String)> {
     let target = format!("cbrc-{instance}");
     let config_arg = config.map_or(String::new(), |c| format!(" --config {}", c.display()));
     let common = format!(" --instance {instance}{config_arg}");
@@ -76,23 +116,28 @@ pub fn units(bin_dir: &Path, instance: &str, config: Option<&Path>, record: Opti
             bin("cbrc-recorder"),
             dir.display()
         );
-        out.push((format!("{name}.service"), unit("cbrc recorder (MCAP log of every topic)", &exec, &[], &target)));
+        let d = "cbrc recorder (MCAP log of every topic)";
+        out.push((format!("{name}.service"), unit(d, &exec, &[], &target, "", "")));
         hal_after.push(name);
     }
     let hal = format!("cbrc-hal-{instance}");
     let refs: Vec<&str> = hal_after.iter().map(String::as_str).collect();
+    let (pre, post) = hal_restart_lines(instance);
     out.push((
         format!("{hal}.service"),
         unit(
             "cbrc HAL (control loop, safety, backend)",
-            &format!("{}{common} --backend sim", bin("cbrc-hal")),
+            &format!("{}{common} {} ${HAL_RESTART_VAR}", bin("cbrc-hal"), hal_backend.join(" ")),
             &refs,
             &target,
+            &pre,
+            &post,
         ),
     ));
     for (n, d) in [("cbrc-estimator", "cbrc estimator"), ("cbrc-planner", "cbrc planner")] {
         let name = format!("{n}-{instance}");
-        out.push((format!("{name}.service"), unit(d, &format!("{}{common}", bin(n)), &[hal.as_str()], &target)));
+        let exec = format!("{}{common}", bin(n));
+        out.push((format!("{name}.service"), unit(d, &exec, &[hal.as_str()], &target, "", "")));
     }
     let wants: Vec<String> = out.iter().map(|(f, _)| f.clone()).collect();
     out.push((
@@ -122,14 +167,46 @@ fn record_series(record: &Path) -> (PathBuf, String) {
 /// Checks that the path given to `option` is made of characters a unit's command line keeps as
 /// they are (no spaces, quotes, `%` specifiers, `$` variables, ...).
 fn check_unit_path(option: &str, p: &Path) -> Result<()> {
+    check_unit_chars(option, p, "/._-+@")
+}
+
+/// [`check_unit_path`] with `allowed` punctuation (a serial port's `/dev/serial/by-path/` name
+/// has `:` too).
+fn check_unit_chars(option: &str, p: &Path, allowed: &str) -> Result<()> {
     let shown = p.display();
     let text = p.to_str().with_context(|| format!("{option} {shown}: the path is not valid UTF-8"))?;
-    if let Some(c) = text.chars().find(|c| !(c.is_alphanumeric() || "/._-+@".contains(*c))) {
+    if let Some(c) = text.chars().find(|c| !(c.is_alphanumeric() || allowed.contains(*c))) {
+        let shown_allowed: Vec<String> = allowed.chars().map(String::from).collect();
         bail!(
-            "{option} {shown}: character {c:?} is not allowed in a unit's command line: allowed letters, digits and / . _ - + @"
+            "{option} {shown}: character {c:?} is not allowed in a unit's command line: allowed letters, digits and {}",
+            shown_allowed.join(" ")
         );
     }
     Ok(())
+}
+
+/// The HAL's `--backend` arguments of the units: `--backend sim`, or `--backend serial` with its
+/// options (checked as `cbrc up` checks them, but the ports need not be there yet; each an
+/// absolute path a unit's command line keeps as it is).
+fn hal_backend_args(a: &InstallArgs) -> Result<Vec<String>> {
+    match a.backend.as_str() {
+        "sim" | "serial" => {}
+        b => bail!("--backend {b:?} is not available for the units: allowed sim or serial"),
+    }
+    let cells = crate::design::load_config(a.config.as_deref())?.load_cells.len();
+    a.serial.check(&a.backend, cells, false)?;
+    if a.backend == "sim" {
+        return Ok(vec!["--backend".into(), "sim".into()]);
+    }
+    for (option, p) in
+        a.serial.port.iter().map(|p| ("--port", p)).chain(a.serial.load_cells.iter().map(|p| ("--load-cell", p)))
+    {
+        if !p.is_absolute() {
+            bail!("{option} {} must be an absolute path (e.g. /dev/ttyACM0)", p.display());
+        }
+        check_unit_chars(option, p, "/._-+@:")?;
+    }
+    Ok(a.serial.hal_args())
 }
 
 /// Checks `--record`: absolute, a file name (not an existing directory) made of characters a
@@ -169,6 +246,7 @@ pub fn install(a: &InstallArgs) -> Result<()> {
     if let Some(r) = &a.record {
         check_record(r)?;
     }
+    let hal_backend = hal_backend_args(a)?;
     let dir = match (&a.dir, a.user) {
         (Some(d), _) => d.clone(),
         (None, true) => {
@@ -186,7 +264,7 @@ pub fn install(a: &InstallArgs) -> Result<()> {
         crate::stack::sibling_binary("cbrc-recorder")?;
     }
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let files = units(&bin_dir, &instance, a.config.as_deref(), a.record.as_deref());
+    let files = units(&bin_dir, &instance, a.config.as_deref(), a.record.as_deref(), &hal_backend);
     for (name, text) in &files {
         let p = dir.join(name);
         std::fs::write(&p, text).with_context(|| format!("cannot write {}", p.display()))?;
@@ -237,11 +315,13 @@ mod tests {
 
     #[test]
     fn one_unit_per_process_and_a_target() {
+        let sim = ["--backend".to_string(), "sim".to_string()];
         let u = units(
             Path::new("/opt/cbrc"),
             "crane7",
             Some(Path::new("/etc/cbrc/crane.toml")),
             Some(Path::new("/var/log/c.mcap")),
+            &sim,
         );
         let names: Vec<&str> = u.iter().map(|(n, _)| n.as_str()).collect();
         assert_eq!(
@@ -255,9 +335,13 @@ mod tests {
             ]
         );
         let hal = &u[1].1;
-        assert!(
-            hal.contains("ExecStart=/opt/cbrc/cbrc-hal --instance crane7 --config /etc/cbrc/crane.toml --backend sim")
-        );
+        assert!(hal.contains(
+            "ExecStart=/opt/cbrc/cbrc-hal --instance crane7 --config /etc/cbrc/crane.toml --backend sim $CBRC_HAL_RESTART\n"
+        ));
+        // A HAL systemd starts again after a failure is told it is a restart.
+        assert!(hal.contains("Environment=CBRC_HAL_RESTART=\nEnvironmentFile=-%t/cbrc-crane7.hal-restart\n"), "{hal}");
+        assert!(hal.contains("ExecStopPost=/bin/sh -c 'if [ \"$$SERVICE_RESULT\" = success ]; then rm -f"), "{hal}");
+        assert!(!u[2].1.contains("ExecStopPost") && !u[2].1.contains("EnvironmentFile"), "only the HAL's unit");
         assert!(hal.contains("After=cbrc-recorder-crane7.service") && hal.contains("PartOf=cbrc-crane7.target"));
         assert!(u[2].1.contains("After=cbrc-hal-crane7.service") && u[2].1.contains("Restart=on-failure"));
         assert!(u[4].1.contains("Wants=cbrc-recorder-crane7.service cbrc-hal-crane7.service"));

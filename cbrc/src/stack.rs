@@ -57,16 +57,156 @@ pub struct UpArgs {
     /// Crane configuration (TOML); default: the embedded prototype.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// HAL backend: sim (the simulated crane) or serial-emu (the serial backend over a pty to
-    /// cbrc-mcu-emu, whose motors drive the simulated crane).
+    /// HAL backend: sim (the simulated crane), serial (the crane's MCU on --port, the OpenScale
+    /// boards on --load-cell) or serial-emu (the serial backend over a pty to cbrc-mcu-emu, whose
+    /// motors drive the simulated crane).
     #[arg(long, default_value = "sim")]
     pub backend: String,
+    #[command(flatten)]
+    pub serial: SerialArgs,
     /// Record every topic to this MCAP file (starts cbrc-recorder).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
     /// No live status line.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// The HAL's serial-backend options (`cbrc-hal --help`), for `cbrc up --backend serial` and
+/// `cbrc services install --backend serial`: checked here, then passed to `cbrc-hal` as given
+/// (an option not given keeps the HAL's default).
+#[derive(Debug, Args, Clone, Default)]
+pub struct SerialArgs {
+    /// --backend serial: the MCU's port (e.g. /dev/ttyACM0; `cbrc ports` lists them).
+    #[arg(long, value_name = "PATH")]
+    pub port: Option<PathBuf>,
+    /// --backend serial: the MCU's baud rate (the HAL's default: 250000).
+    #[arg(long)]
+    pub baud: Option<u32>,
+    /// --backend serial: wait after opening the MCU port, ms (the HAL's default: 1500, the UNO
+    /// resets on open; a pty needs 0).
+    #[arg(long, value_name = "MS")]
+    pub open_delay_ms: Option<u64>,
+    /// --backend serial: an OpenScale board's port, one per configured load cell, in order.
+    #[arg(long = "load-cell", value_name = "PATH")]
+    pub load_cells: Vec<PathBuf>,
+    /// --backend serial: the OpenScale boards' baud rate (the HAL's default: 9600).
+    #[arg(long)]
+    pub load_cell_baud: Option<u32>,
+    /// --backend serial: the OpenScale reading with the cable unloaded (board units), for every
+    /// cell; default: each cell's `tare` in the configuration.
+    #[arg(long, allow_hyphen_values = true)]
+    pub load_cell_tare: Option<f64>,
+    /// --backend serial: newtons per board unit, for every cell; default: each cell's
+    /// `scale_n_per_unit` in the configuration (else the unit's weight).
+    #[arg(long, allow_hyphen_values = true)]
+    pub load_cell_scale: Option<f64>,
+}
+
+impl SerialArgs {
+    /// The options given, by name.
+    fn given(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        for (given, name) in [
+            (self.port.is_some(), "--port"),
+            (self.baud.is_some(), "--baud"),
+            (self.open_delay_ms.is_some(), "--open-delay-ms"),
+            (!self.load_cells.is_empty(), "--load-cell"),
+            (self.load_cell_baud.is_some(), "--load-cell-baud"),
+            (self.load_cell_tare.is_some(), "--load-cell-tare"),
+            (self.load_cell_scale.is_some(), "--load-cell-scale"),
+        ] {
+            if given {
+                v.push(name);
+            }
+        }
+        v
+    }
+
+    /// Checks the options against `backend` (`sim`, `serial` or `serial-emu`) and the
+    /// configuration's load cells, before anything starts: a HAL that refuses its arguments would
+    /// be restarted for ever. With `ports_present`, each port must exist and be a character
+    /// device (`cbrc up`; `cbrc services install` writes units for a board that may not be
+    /// plugged in yet).
+    pub fn check(&self, backend: &str, configured_cells: usize, ports_present: bool) -> Result<()> {
+        let given = self.given();
+        if backend != "serial" {
+            if !given.is_empty() {
+                let why = if backend == "serial-emu" {
+                    "--backend serial-emu starts cbrc-mcu-emu and uses its ports"
+                } else {
+                    "the sim backend has no serial ports"
+                };
+                bail!(
+                    "{} {} only for --backend serial ({why})",
+                    given.join(", "),
+                    if given.len() == 1 { "is" } else { "are" }
+                );
+            }
+            return Ok(());
+        }
+        let Some(port) = &self.port else {
+            bail!("--backend serial needs --port PATH, the MCU's serial port (e.g. /dev/ttyACM0; `cbrc ports` lists them)");
+        };
+        for (flag, baud) in [("--baud", self.baud), ("--load-cell-baud", self.load_cell_baud)] {
+            if let Some(b) = baud {
+                if cbrc_hal::serial_backend::check_baud("", b).is_err() {
+                    bail!(
+                        "{flag} {b} is out of range: allowed {} to {}",
+                        cbrc_hal::serial_backend::BAUD_MIN,
+                        cbrc_hal::serial_backend::BAUD_MAX
+                    );
+                }
+            }
+        }
+        if !self.load_cells.is_empty() && self.load_cells.len() != configured_cells {
+            bail!(
+                "--load-cell given {}: the configuration has {} (one OpenScale port per configured load cell, in order)",
+                cbrc_model::num::count(self.load_cells.len(), "time"),
+                cbrc_model::num::count(configured_cells, "load cell")
+            );
+        }
+        let cal = cbrc_hal::openscale::Calibration {
+            tare: self.load_cell_tare.unwrap_or(0.0),
+            scale_n_per_unit: self.load_cell_scale,
+        };
+        cal.validate().map_err(|e| anyhow!("--load-cell-tare/--load-cell-scale: {e}"))?;
+        if ports_present {
+            cbrc_hal::serial_backend::check_port_path("MCU", port)?;
+            for p in &self.load_cells {
+                cbrc_hal::serial_backend::check_port_path("load-cell", p)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The `cbrc-hal` arguments of `--backend serial` with these options.
+    pub fn hal_args(&self) -> Vec<String> {
+        let mut v = vec!["--backend".to_string(), "serial".to_string()];
+        let mut opt = |name: &str, value: String| v.extend([name.to_string(), value]);
+        if let Some(p) = &self.port {
+            opt("--port", p.display().to_string());
+        }
+        if let Some(b) = self.baud {
+            opt("--baud", b.to_string());
+        }
+        if let Some(d) = self.open_delay_ms {
+            opt("--open-delay-ms", d.to_string());
+        }
+        for p in &self.load_cells {
+            opt("--load-cell", p.display().to_string());
+        }
+        if let Some(b) = self.load_cell_baud {
+            opt("--load-cell-baud", b.to_string());
+        }
+        if let Some(t) = self.load_cell_tare {
+            opt("--load-cell-tare", t.to_string());
+        }
+        if let Some(s) = self.load_cell_scale {
+            opt("--load-cell-scale", s.to_string());
+        }
+        v
+    }
 }
 
 /// The supervisor's state file.
@@ -253,6 +393,163 @@ fn orphan_of(entry: &ProcEntry, instance: &str) -> bool {
 /// The processes of a dead supervisor's state file `st` that still run (see [`orphan_of`]).
 fn orphans(st: &StateFile) -> Vec<ProcEntry> {
     st.processes.iter().filter(|p| orphan_of(p, &st.instance)).cloned().collect()
+}
+
+/// The binaries of a stack, in the supervisor's start order (the emulator first).
+const STACK_BINARIES: [&str; 5] = ["cbrc-mcu-emu", "cbrc-recorder", "cbrc-hal", "cbrc-estimator", "cbrc-planner"];
+
+/// The file name of process `pid`'s executable (`/proc/<pid>/exe`, its " (deleted)" suffix
+/// dropped), else its `/proc/<pid>/comm` (another user's process: the link needs ptrace rights).
+fn binary_name(pid: u32) -> Option<String> {
+    match std::fs::read_link(format!("/proc/{pid}/exe")) {
+        Ok(exe) => {
+            let name = exe.file_name()?.to_string_lossy().into_owned();
+            Some(name.strip_suffix(" (deleted)").unwrap_or(&name).to_string())
+        }
+        Err(_) => {
+            std::fs::read_to_string(format!("/proc/{pid}/comm")).ok().map(|c| c.trim_end_matches('\n').to_string())
+        }
+    }
+}
+
+/// The instance process `pid` runs for, as it resolves it: `--instance NAME` (or
+/// `--instance=NAME`) in its command line, else `CBRC_INSTANCE` in its environment (readable for
+/// one's own processes), else the default instance.
+fn instance_of_pid(pid: u32) -> Option<String> {
+    let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
+    let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+    if let Some(w) = args.windows(2).find(|w| w[0] == b"--instance") {
+        return Some(String::from_utf8_lossy(w[1]).into_owned());
+    }
+    if let Some(v) = args.iter().find_map(|a| a.strip_prefix(b"--instance=")) {
+        return Some(String::from_utf8_lossy(v).into_owned());
+    }
+    let env = std::fs::read(format!("/proc/{pid}/environ")).unwrap_or_default();
+    let key = format!("{}=", cbrc_ipc::INSTANCE_ENV);
+    let from_env = env.split(|b| *b == 0).find_map(|e| e.strip_prefix(key.as_bytes()));
+    Some(from_env.map_or(cbrc_shm_schema::DEFAULT_INSTANCE.to_string(), |v| String::from_utf8_lossy(v).into_owned()))
+}
+
+/// Every process of `instance` that runs now, whoever started it (`cbrc up`, systemd, a shell):
+/// a stack binary ([`STACK_BINARIES`], by [`binary_name`]) whose instance ([`instance_of_pid`])
+/// is `instance`, alive and not a zombie; in start order, then by pid.
+pub fn instance_processes(instance: &str) -> Vec<ProcEntry> {
+    let me = std::process::id();
+    let mut found: Vec<(usize, ProcEntry)> = Vec::new();
+    let Ok(dir) = std::fs::read_dir("/proc") else { return Vec::new() };
+    for entry in dir.flatten() {
+        let Some(pid) = entry.file_name().to_str().and_then(|n| n.parse::<u32>().ok()) else { continue };
+        if pid == me {
+            continue;
+        }
+        let Some(name) = binary_name(pid) else { continue };
+        let Some(rank) = STACK_BINARIES.iter().position(|b| *b == name) else { continue };
+        if instance_of_pid(pid).as_deref() == Some(instance) && alive(pid) {
+            let p = ProcEntry { name, pid, restarts: 0, not_responding_since_ns: None };
+            found.push((rank, p));
+        }
+    }
+    found.sort_by_key(|(rank, p)| (*rank, p.pid));
+    found.into_iter().map(|(_, p)| p).collect()
+}
+
+/// The systemd unit process `pid` runs in, and whether it is a user unit: the last component
+/// of its cgroup (`/proc/<pid>/cgroup`) when that is a `.service` (`/user@` in the path: a user
+/// manager's).
+fn systemd_unit(pid: u32) -> Option<(String, bool)> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/cgroup")).ok()?;
+    text.lines().find_map(|l| {
+        let path = l.splitn(3, ':').nth(2)?;
+        let unit = path.rsplit('/').next()?;
+        unit.ends_with(".service").then(|| (unit.to_string(), path.contains("/user@")))
+    })
+}
+
+/// Whether `cbrc/<instance>/<topic>`, a command service, exists with a server now (the servers
+/// of dead processes cleaned up first). Opens the service only if it exists: never creates it.
+fn has_command_server(instance: &str, topic_name: &str) -> bool {
+    use iceoryx2::prelude::PortFactory as _;
+    let Ok(node) = cbrc_ipc::node(&format!("cbrc-probe-{}", std::process::id())) else { return false };
+    cbrc_ipc::cleanup_dead_nodes(&node);
+    let Ok(name) = cbrc_shm_schema::service_name(instance, topic_name) else { return false };
+    let sn: iceoryx2::prelude::ServiceName = match name.as_str().try_into() {
+        Ok(sn) => sn,
+        Err(_) => return false,
+    };
+    match node.service_builder(&sn).request_response::<Command, CommandReply>().open() {
+        Ok(service) => service.dynamic_config().number_of_servers() > 0,
+        Err(_) => false,
+    }
+}
+
+/// The stack of an instance as the commands find it.
+pub enum Located {
+    /// Run by a live supervisor (`cbrc up`): its state file.
+    Supervised(StateFile),
+    /// Run without one: started by the units of `cbrc services install`, by hand, or left by a
+    /// killed supervisor.
+    Unsupervised(Unsupervised),
+}
+
+/// An instance whose processes run without a live `cbrc up`.
+pub struct Unsupervised {
+    /// Why there is no supervisor: no state file, or its supervisor gone.
+    pub why: String,
+    /// Its processes found in `/proc` (none when they run where this process cannot see them,
+    /// yet a command service of the instance has a server).
+    pub procs: Vec<ProcEntry>,
+}
+
+impl Unsupervised {
+    /// The units of its processes: (unit, user unit) of each process in one, in its order.
+    fn units(&self) -> Vec<(String, bool)> {
+        self.procs.iter().filter_map(|p| systemd_unit(p.pid)).collect()
+    }
+
+    /// How to stop it: the target of the units of `cbrc services install`, or by hand.
+    fn how_to_stop(&self, instance: &str) -> String {
+        let units = self.units();
+        let user = if units.iter().any(|(_, u)| *u) { " --user" } else { "" };
+        let by_hand = format!(
+            "stop them with SIGTERM in this order: the HAL first (it brings the axes to rest: kill -TERM {}), then \
+             the estimator and the planner, the recorder last; `cbrc estop --instance {instance}` stops the motors at once",
+            self.procs.iter().find(|p| p.name == "cbrc-hal").map_or("<pid of cbrc-hal>".to_string(), |p| p.pid.to_string())
+        );
+        if units.is_empty() {
+            format!(
+                "if they are the units of `cbrc services install`: systemctl stop cbrc-{instance}.target (systemctl \
+                 --user for user units), which stops them in order; if they were started by hand, {by_hand}"
+            )
+        } else {
+            let names: Vec<&str> = units.iter().map(|(u, _)| u.as_str()).collect();
+            format!(
+                "they run as systemd units ({}): systemctl{user} stop cbrc-{instance}.target stops them in order (a unit \
+                 stopped alone with systemctl{user} stop is not restarted)",
+                names.join(", ")
+            )
+        }
+    }
+}
+
+/// The stack of `instance`: the supervisor's if one runs ([`running`]), else the instance's
+/// processes found in `/proc` ([`instance_processes`]) or, if none is seen, a server on one of
+/// `servers` (command services: `cmd/hal`, `cmd/planner`). With none of these nothing of the
+/// instance runs, and the error is [`running`]'s.
+pub fn locate(instance: &str, servers: &[&str]) -> Result<Located> {
+    let err = match running(instance) {
+        Ok(st) => return Ok(Located::Supervised(st)),
+        Err(e) => e,
+    };
+    let procs = instance_processes(instance);
+    if procs.is_empty() && !servers.iter().any(|t| has_command_server(instance, t)) {
+        return Err(err);
+    }
+    let path = state_path(instance);
+    let why = match std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<StateFile>(&t).ok()) {
+        Some(st) => format!("its supervisor (pid {}) is gone", st.supervisor_pid),
+        None => format!("no {}", path.display()),
+    };
+    Ok(Located::Unsupervised(Unsupervised { why, procs }))
 }
 
 /// "cbrc-hal (pid 123), cbrc-recorder (pid 124)".
@@ -607,6 +904,7 @@ fn process_table(a: &UpArgs, instance: &str, emu: Option<&EmuPorts>) -> Vec<Supe
     }
     let mut hal = common.clone();
     match emu {
+        None if a.backend == "serial" => hal.extend(a.serial.hal_args()),
         None => hal.extend(["--backend".to_string(), a.backend.clone()]),
         Some(e) => {
             hal.extend(["--backend", "serial", "--open-delay-ms", "0", "--port"].map(String::from));
@@ -681,11 +979,13 @@ fn start_emulator(a: &UpArgs, instance: &str) -> Result<EmuPorts> {
 /// `cbrc up`: runs the supervisor in the foreground until SIGINT/SIGTERM.
 pub fn up(a: &UpArgs) -> Result<()> {
     let instance = cbrc_ipc::instance(a.inst.instance.as_deref())?;
-    if a.backend != "sim" && a.backend != "serial-emu" {
-        bail!("--backend {:?} is not available: allowed sim or serial-emu", a.backend);
+    if !["sim", "serial", "serial-emu"].contains(&a.backend.as_str()) {
+        bail!("--backend {:?} is not available: allowed sim, serial or serial-emu", a.backend);
     }
     // Every process must be able to run the configuration (else it would be restarted forever).
-    crate::preflight::check_stack_config(&crate::design::load_config(a.config.as_deref())?)?;
+    let cfg = crate::design::load_config(a.config.as_deref())?;
+    a.serial.check(&a.backend, cfg.load_cells.len(), true)?;
+    crate::preflight::check_stack_config(&cfg)?;
     if let Some(r) = &a.record {
         // Checked here, in `cbrc up`'s words (the recorder's own say `--out`, `--overwrite`).
         crate::outputs::check_output_path("--record", r)?;
@@ -702,6 +1002,19 @@ pub fn up(a: &UpArgs) -> Result<()> {
     // may still (the HAL braking, or one that cannot exit): none may run beside the new ones.
     if let Some(st) = dead_supervisor(&instance) {
         wait_for_orphans(&instance, &st)?;
+    }
+    // Nor may a stack started without a supervisor (the units of `cbrc services install`, by hand).
+    let others = instance_processes(&instance);
+    if !others.is_empty() {
+        let u = Unsupervised { why: format!("no {}", path.display()), procs: others };
+        bail!(
+            "instance {instance}: {} already {} without a supervisor; a new stack would run beside {} on the \
+             same services. {}",
+            named_pids(&u.procs),
+            if u.procs.len() == 1 { "runs" } else { "run" },
+            if u.procs.len() == 1 { "it" } else { "them" },
+            u.how_to_stop(&instance)
+        );
     }
     let terminating = cbrc_ipc::install_termination_flag();
     let node = cbrc_ipc::node("cbrc-supervisor")?;
@@ -1031,13 +1344,19 @@ pub fn down(a: &InstanceArgs, json_out: bool) -> Result<()> {
         // Its lock file too, unless a new `cbrc up` holds it already: taken and released, it is
         // removed while locked, as a supervisor removes it at its end.
         drop(InstanceLock::take(&instance));
-        let still: Vec<String> = orphans(&st).iter().map(|p| format!("{} (pid {})", p.name, p.pid)).collect();
+        let still_procs = orphans(&st);
+        let still: Vec<String> = still_procs.iter().map(|p| format!("{} (pid {})", p.name, p.pid)).collect();
+        // Processes of the instance its state file did not name (units, started by hand): not
+        // this `down`'s to stop.
+        let others: Vec<ProcEntry> =
+            instance_processes(&instance).into_iter().filter(|p| !still_procs.iter().any(|o| o.pid == p.pid)).collect();
         let left = cbrc_ipc::services_of(&instance);
         if json_out {
             println!(
                 "{}",
-                json!({ "instance": instance, "stopped": still.is_empty(), "supervisor_had_died": true,
-                        "orphans": stops, "processes_left": still, "services_left": left })
+                json!({ "instance": instance, "stopped": still.is_empty() && others.is_empty(), "supervisor_had_died": true,
+                        "orphans": stops, "processes_left": still, "services_left": left,
+                        "unsupervised_left": others.iter().map(|p| json!({ "name": p.name, "pid": p.pid })).collect::<Vec<_>>() })
             );
         } else {
             let what: Vec<String> = stops
@@ -1063,9 +1382,31 @@ pub fn down(a: &InstanceArgs, json_out: bool) -> Result<()> {
             ))
             .into());
         }
+        if !others.is_empty() {
+            let u = Unsupervised { why: "its supervisor had died".into(), procs: others };
+            bail!("{}", unsupervised_down(&instance, &u));
+        }
         return Ok(());
     }
-    let st = running(&instance)?;
+    let st = match running(&instance) {
+        Ok(st) => st,
+        Err(e) => {
+            let procs = instance_processes(&instance);
+            if procs.is_empty() {
+                return Err(e);
+            }
+            let u = Unsupervised { why: format!("no {}", state_path(&instance).display()), procs };
+            if json_out {
+                println!(
+                    "{}",
+                    json!({ "instance": instance, "stopped": false, "supervised": false,
+                            "processes": u.procs.iter().map(|p| json!({ "name": p.name, "pid": p.pid })).collect::<Vec<_>>(),
+                            "stop_with": u.how_to_stop(&instance) })
+                );
+            }
+            bail!("{}", unsupervised_down(&instance, &u));
+        }
+    };
     // SAFETY: asking the supervisor to stop.
     unsafe { libc::kill(st.supervisor_pid as libc::pid_t, libc::SIGTERM) };
     let t0 = Instant::now();
@@ -1088,6 +1429,20 @@ pub fn down(a: &InstanceArgs, json_out: bool) -> Result<()> {
         println!("instance {instance} stopped; services still present: {}", left.join(", "));
     }
     Ok(())
+}
+
+/// What `cbrc down` says of an instance whose processes run without a supervisor: it does not
+/// stop them (systemd would restart a unit's process it killed, and a process started by hand is
+/// its starter's), and how to.
+fn unsupervised_down(instance: &str, u: &Unsupervised) -> String {
+    format!(
+        "instance {instance} is not supervised by `cbrc up` ({}): {} {} without a supervisor, and `cbrc down` \
+         stops only what `cbrc up` started; {}",
+        u.why,
+        named_pids(&u.procs),
+        if u.procs.len() == 1 { "runs" } else { "run" },
+        u.how_to_stop(instance)
+    )
 }
 
 /// The drum angles the HAL commands now and the last knot's of plan `plan_id`, when they differ
@@ -1207,7 +1562,9 @@ pub enum HalCommand {
 /// `cbrc stop | estop | reset`.
 pub fn hal_command(a: &InstanceArgs, which: HalCommand, json_out: bool) -> Result<()> {
     let instance = cbrc_ipc::instance(a.instance.as_deref())?;
-    running(&instance)?;
+    // Any stack of the instance, supervised or not: an e-stop is sent whenever a HAL serves
+    // `cmd/hal` (and `request` says so when none answers).
+    locate(&instance, &[topic::CMD_HAL])?;
     let kind = match which {
         HalCommand::Stop => command::STOP,
         HalCommand::EStop => command::ESTOP,
@@ -1285,7 +1642,7 @@ pub fn move_to(a: &MoveArgs) -> Result<()> {
     if !(a.x.is_finite() && a.y.is_finite()) {
         bail!("--x and --y must be finite numbers (m)");
     }
-    running(&instance)?;
+    locate(&instance, &[topic::CMD_PLANNER, topic::CMD_HAL])?;
     let node = cbrc_ipc::node(&format!("cbrc-move-{}", std::process::id()))?;
     let sub = cbrc_ipc::subscriber::<HalStatus>(&node, &instance, topic::HAL_STATUS)?;
     let cmd =
@@ -1451,21 +1808,33 @@ impl Liveness {
 /// `cbrc status`.
 pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
     let instance = cbrc_ipc::instance(a.instance.as_deref())?;
-    let st = running(&instance)?;
+    let located = locate(&instance, &[topic::CMD_HAL, topic::CMD_PLANNER])?;
+    let (supervisor_pid, processes, unsupervised) = match &located {
+        Located::Supervised(st) => (Some(st.supervisor_pid), st.processes.clone(), None),
+        Located::Unsupervised(u) => (None, u.procs.clone(), Some(u)),
+    };
     let node = cbrc_ipc::node(&format!("cbrc-status-{}", std::process::id()))?;
     let sub_hal = cbrc_ipc::subscriber::<HalStatus>(&node, &instance, topic::HAL_STATUS)?;
     let sub_plan = cbrc_ipc::subscriber::<PlannerStatus>(&node, &instance, topic::PLANNER_STATUS)?;
     let hal = latest(&sub_hal, Duration::from_millis(400));
     let plan = latest(&sub_plan, Duration::from_millis(300));
     let now_ns = monotonic_ns();
-    let liveness: Vec<Liveness> = st.processes.iter().map(|p| Liveness::of(p, now_ns)).collect();
-    let procs: Vec<_> = st
-        .processes
+    let liveness: Vec<Liveness> = processes.iter().map(|p| Liveness::of(p, now_ns)).collect();
+    // Unsupervised: the restarts are not known here, and a process may run in a systemd unit.
+    let units: Vec<Option<(String, bool)>> =
+        processes.iter().map(|p| unsupervised.and_then(|_| systemd_unit(p.pid))).collect();
+    let procs: Vec<_> = processes
         .iter()
         .zip(&liveness)
-        .map(|(p, l)| {
-            json!({ "name": p.name, "pid": p.pid, "alive": l.alive, "state": l.state(), "restarts": p.restarts,
-                    "not_responding": l.silent_s.is_some(), "silent_s": l.silent_s })
+        .zip(&units)
+        .map(|((p, l), u)| {
+            let mut j = json!({ "name": p.name, "pid": p.pid, "alive": l.alive, "state": l.state(),
+                    "restarts": unsupervised.is_none().then_some(p.restarts),
+                    "not_responding": l.silent_s.is_some(), "silent_s": l.silent_s });
+            if unsupervised.is_some() {
+                j["unit"] = json!(u.as_ref().map(|(n, _)| n));
+            }
+            j
         })
         .collect();
     let hal_j = hal.map(|s| {
@@ -1487,15 +1856,32 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
                 "params_hash": format!("{:016x}", p.params_hash), "last_request_refused": p.error_code != 0 })
     });
     if json_out {
-        println!(
-            "{}",
-            json!({ "instance": instance, "supervisor_pid": st.supervisor_pid, "processes": procs, "hal": hal_j, "last_plan": plan_j })
-        );
+        let mut v = json!({ "instance": instance, "supervised": unsupervised.is_none(), "supervisor_pid": supervisor_pid,
+                            "processes": procs, "hal": hal_j, "last_plan": plan_j });
+        if let Some(u) = unsupervised {
+            v["not_supervised"] = json!({ "why": u.why, "stop_with": u.how_to_stop(&instance) });
+        }
+        println!("{v}");
     } else {
-        println!("instance {instance}, supervisor pid {}", st.supervisor_pid);
-        for (p, l) in st.processes.iter().zip(&liveness) {
+        match (supervisor_pid, unsupervised) {
+            (Some(pid), _) => println!("instance {instance}, supervisor pid {pid}"),
+            (None, Some(u)) => {
+                println!(
+                    "instance {instance}: not supervised by `cbrc up` ({}): cbrc watches no hang and restarts nothing \
+                     here (systemd restarts a unit's process that fails)",
+                    u.why
+                );
+                if processes.is_empty() {
+                    println!(
+                        "  processes: none seen in /proc, but a server answers on the instance's command services"
+                    );
+                }
+            }
+            (None, None) => {}
+        }
+        for ((p, l), u) in processes.iter().zip(&liveness).zip(&units) {
             println!(
-                "  {:<15} pid {:<8} {}{}",
+                "  {:<15} pid {:<8} {}{}{}",
                 p.name,
                 p.pid,
                 l.text(),
@@ -1503,7 +1889,11 @@ pub fn status(a: &InstanceArgs, json_out: bool) -> Result<()> {
                     format!(", {}", cbrc_model::num::count(p.restarts, "restart"))
                 } else {
                     String::new()
-                }
+                },
+                u.as_ref().map_or(String::new(), |(n, user)| format!(
+                    " (systemd{} unit {n})",
+                    if *user { " user" } else { "" }
+                ))
             );
         }
         match hal {
@@ -1593,7 +1983,7 @@ pub fn param(cmd: &ParamCommand) -> Result<()> {
     match cmd {
         ParamCommand::List { inst, json: j } => {
             let instance = cbrc_ipc::instance(inst.instance.as_deref())?;
-            running(&instance)?;
+            locate(&instance, &[topic::CMD_PLANNER])?;
             let mut out = Vec::new();
             let mut index = 0u64;
             loop {
@@ -1620,7 +2010,7 @@ pub fn param(cmd: &ParamCommand) -> Result<()> {
         }
         ParamCommand::Get { name, inst, json: j } => {
             let instance = cbrc_ipc::instance(inst.instance.as_deref())?;
-            running(&instance)?;
+            locate(&instance, &[topic::CMD_PLANNER])?;
             let name = name.strip_prefix("planner.").unwrap_or(name);
             let r = param_request(&instance, command::PARAM_GET, name, 0.0, 0)?;
             if r.accepted != 1 {
@@ -1635,7 +2025,7 @@ pub fn param(cmd: &ParamCommand) -> Result<()> {
         }
         ParamCommand::Set { name, value, inst, json: j } => {
             let instance = cbrc_ipc::instance(inst.instance.as_deref())?;
-            running(&instance)?;
+            locate(&instance, &[topic::CMD_PLANNER])?;
             let name = name.strip_prefix("planner.").unwrap_or(name);
             let r = param_request(&instance, command::PARAM_SET, name, *value, 0)?;
             let text = get_text(&r.text);
