@@ -414,8 +414,9 @@ fn binary_name(pid: u32) -> Option<String> {
 
 /// The instance process `pid` runs for, as it resolves it: `--instance NAME` (or
 /// `--instance=NAME`) in its command line, else `CBRC_INSTANCE` in its environment (readable for
-/// one's own processes), else the default instance.
-fn instance_of_pid(pid: u32) -> Option<String> {
+/// one's own processes), else the default instance; with `explicit`, only the command line's
+/// (`cbrc-mcu-emu` publishes on an instance only when given one).
+fn instance_of_pid(pid: u32, explicit: bool) -> Option<String> {
     let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
     let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
     if let Some(w) = args.windows(2).find(|w| w[0] == b"--instance") {
@@ -423,6 +424,9 @@ fn instance_of_pid(pid: u32) -> Option<String> {
     }
     if let Some(v) = args.iter().find_map(|a| a.strip_prefix(b"--instance=")) {
         return Some(String::from_utf8_lossy(v).into_owned());
+    }
+    if explicit {
+        return None;
     }
     let env = std::fs::read(format!("/proc/{pid}/environ")).unwrap_or_default();
     let key = format!("{}=", cbrc_ipc::INSTANCE_ENV);
@@ -444,7 +448,7 @@ pub fn instance_processes(instance: &str) -> Vec<ProcEntry> {
         }
         let Some(name) = binary_name(pid) else { continue };
         let Some(rank) = STACK_BINARIES.iter().position(|b| *b == name) else { continue };
-        if instance_of_pid(pid).as_deref() == Some(instance) && alive(pid) {
+        if instance_of_pid(pid, name == "cbrc-mcu-emu").as_deref() == Some(instance) && alive(pid) {
             let p = ProcEntry { name, pid, restarts: 0, not_responding_since_ns: None };
             found.push((rank, p));
         }
@@ -1004,7 +1008,9 @@ pub fn up(a: &UpArgs) -> Result<()> {
         wait_for_orphans(&instance, &st)?;
     }
     // Nor may a stack started without a supervisor (the units of `cbrc services install`, by hand).
-    let others = instance_processes(&instance);
+    // An emulator started by hand is the crane `--backend serial --port` drives, not a stack.
+    let others: Vec<ProcEntry> =
+        instance_processes(&instance).into_iter().filter(|p| p.name != "cbrc-mcu-emu").collect();
     if !others.is_empty() {
         let u = Unsupervised { why: format!("no {}", path.display()), procs: others };
         bail!(
