@@ -1,6 +1,8 @@
 //! The stack as a user runs it: `cbrc up` starts and supervises the processes,
 //! `cbrc down`, `cbrc status`, `cbrc move`, `cbrc stop`, `cbrc estop`, `cbrc reset`
-//! talk to a running stack through iceoryx2 and the supervisor's state file.
+//! talk to a running stack through iceoryx2 and the supervisor's state file, or, for a stack no
+//! supervisor runs (systemd units, processes started by hand), through what [`locate`] finds of
+//! the instance: its processes in `/proc`, servers on its command services.
 //!
 //! The supervisor (`cbrc up`) spawns each process as a child (binaries found next to
 //! the `cbrc` executable), reaps them, restarts one that died with exponential backoff
@@ -677,7 +679,8 @@ fn stop_orphans(st: &StateFile) -> Vec<OrphanStop> {
     done
 }
 
-/// The running stack of an instance, or an input error saying none runs.
+/// The running supervised stack of an instance, or an input error saying none runs ([`locate`]
+/// also finds a stack without a supervisor).
 pub fn running(instance: &str) -> Result<StateFile> {
     let path = state_path(instance);
     let text = std::fs::read_to_string(&path).map_err(|_| {
