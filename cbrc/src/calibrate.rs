@@ -289,12 +289,14 @@ pub fn record_from_log(path: &std::path::Path) -> Result<(Record, Option<Recorde
         Ok(())
     })
     .map_err(|e| {
-        // The reader's errors name the file; a decoding error of a message does not.
-        let (text, shown) = (e.to_string(), path.display().to_string());
-        if text.contains(&shown) {
-            anyhow!(text)
+        // The reader's errors name the file; a decoding error of a message does not. The error
+        // is kept (not only its text): `main` tells a missing or unreadable log (exit 2) from a
+        // failure of the machine (exit 1) by it.
+        let shown = path.display().to_string();
+        if e.to_string().contains(&shown) {
+            anyhow::Error::new(e)
         } else {
-            anyhow!("log {shown}: {text}")
+            anyhow::Error::new(e).context(format!("log {shown}"))
         }
     })?;
     // An unfinished log (the recorder still writing, or killed) is read up to its last flush.
@@ -364,11 +366,8 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
         (record_live(a.instance.as_deref(), a.duration)?, None, "the running stack".to_string())
     } else {
         let p = a.log.as_ref().ok_or_else(|| anyhow!("give a LOG or --live"))?;
-        if !p.exists() {
-            return Err(
-                std::io::Error::new(std::io::ErrorKind::NotFound, format!("log {} not found", p.display())).into()
-            );
-        }
+        // A missing log is bad input (exit 2), as for every command that reads one: the reader's
+        // error says so, and `main` maps it.
         let (rec, recorded) = record_from_log(p)?;
         (rec, recorded, format!("the log {}", p.display()))
     };
