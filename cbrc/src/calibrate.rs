@@ -275,7 +275,8 @@ pub fn record_from_log(path: &std::path::Path) -> Result<(Record, Option<Recorde
     let mut t0: Option<u64> = None;
     let ends = |t: &str, suffix: &str| t.ends_with(&format!("/{suffix}"));
     let summary = cbrc_recorder::for_each_message(path, |m| {
-        let t0v = *t0.get_or_insert(m.log_time);
+        // The messages' own stamps (a log's log times are its receive times).
+        let t0v = *t0.get_or_insert(m.t_ns().unwrap_or(m.log_time));
         if ends(m.topic, topic::HAL_TENSION) {
             let v: HalTension = cbrc_recorder::decode(m.data).map_err(|e| e.to_string())?;
             rec.on_tension(t0v, &v);
@@ -305,8 +306,7 @@ pub fn record_from_log(path: &std::path::Path) -> Result<(Record, Option<Recorde
         Some(text) => RecordedConfig::Toml { text: text.clone(), path: m.get("path").cloned() },
         None => RecordedConfig::Prototype,
     });
-    // The messages' own clocks start at the first message's (log times and message times are
-    // both CLOCK_MONOTONIC on one machine).
+    // The messages' own clocks start at the first message's stamp.
     Ok((rec, recorded))
 }
 

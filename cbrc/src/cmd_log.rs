@@ -107,9 +107,10 @@ const RATE_MIN_SPAN_S: f64 = 1.0;
 /// A topic's message rate (Hz): `None` (`-` in the text, null in the JSON) for fewer than two
 /// messages or messages within less than [`RATE_MIN_SPAN_S`], where a rate means nothing
 /// (`planner/params`' 11 messages sent within microseconds at start-up read 1.46 MHz).
-fn rate_hz(t: &TopicSummary) -> Option<f64> {
-    match (t.first_log_time, t.last_log_time) {
-        (Some(a), Some(b)) if b > a && t.count > 1 => {
+/// Over the receive times ([`TopicSummary::received`]; `stamp`: the log's log times are stamps).
+fn rate_hz(t: &TopicSummary, stamp: bool) -> Option<f64> {
+    match t.received(stamp) {
+        Some((a, b)) if b > a && t.count > 1 => {
             let span_s = (b - a) as f64 * 1e-9;
             (span_s >= RATE_MIN_SPAN_S).then(|| (t.count - 1) as f64 / span_s)
         }
@@ -117,11 +118,51 @@ fn rate_hz(t: &TopicSummary) -> Option<f64> {
     }
 }
 
-/// The log's time range `(first, last)` in ns over all topics.
+/// The log's time range `(first, last)` in ns over all topics: from the first message received
+/// to the last, the span of the recording (in a cbrc-recorder log the log times; in one written
+/// until 2026-12-24, whose log times are the messages' stamps, the publish times:
+/// [`LogSummary::log_time_is_stamp`]). A message a restarted recorder received again from a
+/// publisher's history is counted when it was received, not at its old stamp.
 pub fn time_range(s: &LogSummary) -> Option<(u64, u64)> {
-    let first = s.topics.values().filter_map(|t| t.first_log_time).min()?;
-    let last = s.topics.values().filter_map(|t| t.last_log_time).max()?;
+    let stamp = s.log_time_is_stamp();
+    let first = s.topics.values().filter_map(|t| t.received(stamp)).map(|r| r.0).min()?;
+    let last = s.topics.values().filter_map(|t| t.received(stamp)).map(|r| r.1).max()?;
     Some((first, last))
+}
+
+/// The range `(first, last)` in ns of the messages' own stamps (`t_ns`) over all topics.
+fn stamp_range(s: &LogSummary) -> Option<(u64, u64)> {
+    let stamp = s.log_time_is_stamp();
+    let first = s.topics.values().filter_map(|t| t.stamped(stamp)).map(|r| r.0).min()?;
+    let last = s.topics.values().filter_map(|t| t.stamped(stamp)).map(|r| r.1).max()?;
+    Some((first, last))
+}
+
+/// How much earlier than the recording's start a topic's first stamp must be for `info` to name
+/// it (s): less is a message's way from its publisher to the recorder.
+const STAMPED_BEFORE_MIN_S: f64 = 0.1;
+
+/// When the recording began (ns): the recorder's start (its start record's `start_monotonic_ns`,
+/// taken once it has subscribed), else the first receive time.
+fn recording_start(s: &LogSummary) -> Option<u64> {
+    let started = s.metadata.get(cbrc_recorder::META_START).and_then(|m| m.get("start_monotonic_ns")?.parse().ok());
+    started.or(time_range(s).map(|r| r.0))
+}
+
+/// The topics with messages stamped more than [`STAMPED_BEFORE_MIN_S`] before the recording began
+/// ([`recording_start`]): received from a publisher's history (a restarted recorder receives
+/// `planner/params` again, stamped at the planner's start): `(topic, first stamp, seconds
+/// before)`.
+fn stamped_before(s: &LogSummary) -> Vec<(&str, u64, f64)> {
+    let (Some(start), stamp) = (recording_start(s), s.log_time_is_stamp()) else { return Vec::new() };
+    s.topics
+        .values()
+        .filter_map(|t| {
+            let first = t.stamped(stamp)?.0;
+            let before_s = start.saturating_sub(first) as f64 * 1e-9;
+            (before_s > STAMPED_BEFORE_MIN_S).then_some((t.topic.as_str(), first, before_s))
+        })
+        .collect()
 }
 
 /// The hint of every message about a damaged or unfinished `path`.
@@ -147,7 +188,7 @@ pub fn warn_unfinished(s: &LogSummary) {
     let read = match time_range(s) {
         Some((a, b)) => {
             format!(
-                "read {} up to t = {:.3} s (log time {b} ns)",
+                "read {} up to t = {:.3} s (received at {b} ns)",
                 cbrc_model::num::count(s.message_count(), "message"),
                 (b - a) as f64 * 1e-9
             )
@@ -217,6 +258,9 @@ pub fn find_topic<'a>(s: &'a LogSummary, name: &str) -> Result<&'a TopicSummary>
 fn info(path: &Path, json: bool) -> Result<()> {
     let s = read_log(path)?;
     let range = time_range(&s);
+    let stamps = stamp_range(&s);
+    let stamp = s.log_time_is_stamp();
+    let before = stamped_before(&s);
     let (complete, end_reason) = match &s.end {
         LogEnd::Complete => (true, None),
         LogEnd::Unfinished { reason } => (false, Some(reason.clone())),
@@ -231,8 +275,9 @@ fn info(path: &Path, json: bool) -> Result<()> {
             .map(|t| {
                 serde_json::json!({
                     "topic": t.topic, "schema": t.schema_name, "schema_encoding": t.schema_encoding,
-                    "message_encoding": t.message_encoding, "count": t.count, "rate_hz": rate_hz(t),
-                    "first_ns": t.first_log_time, "last_ns": t.last_log_time,
+                    "message_encoding": t.message_encoding, "count": t.count, "rate_hz": rate_hz(t, stamp),
+                    "first_ns": t.received(stamp).map(|r| r.0), "last_ns": t.received(stamp).map(|r| r.1),
+                    "first_stamp_ns": t.stamped(stamp).map(|r| r.0), "last_stamp_ns": t.stamped(stamp).map(|r| r.1),
                     "log_time_regressions": t.log_time_regressions,
                 })
             })
@@ -252,6 +297,13 @@ fn info(path: &Path, json: bool) -> Result<()> {
             "start_ns": range.map(|r| r.0),
             "end_ns": range.map(|r| r.1),
             "duration_s": range.map(|r| (r.1 - r.0) as f64 * 1e-9),
+            "log_time": if stamp { "stamp" } else { "received" },
+            "stamp_start_ns": stamps.map(|r| r.0),
+            "stamp_end_ns": stamps.map(|r| r.1),
+            "recording_start_ns": recording_start(&s),
+            "stamped_before_start": before.iter().map(|(t, first, s_before)| serde_json::json!({
+                "topic": t, "first_stamp_ns": first, "s_before": s_before,
+            })).collect::<Vec<_>>(),
             "topics": topics,
             "metadata": s.metadata.keys().collect::<Vec<_>>(),
             "config": config,
@@ -279,10 +331,23 @@ fn info(path: &Path, json: bool) -> Result<()> {
         println!("  {}", recover_hint(path));
     }
     if let Some((a, b)) = range {
+        let times = if stamp {
+            "received: this older log's publish times; its log times are the messages' stamps"
+        } else {
+            "log time, received"
+        };
         println!(
-            "  {} over {:.3} s (log time {a} .. {b} ns)",
+            "  {} over {:.3} s ({times}: {a} .. {b} ns)",
             cbrc_model::num::count(s.message_count(), "message"),
             (b - a) as f64 * 1e-9
+        );
+    }
+    if !before.is_empty() {
+        let named: Vec<String> =
+            before.iter().map(|(t, _, s_before)| format!("{t} from {s_before:.3} s before")).collect();
+        println!(
+            "  stamped before the recording began (received from a publisher's history, with their stamps): {}",
+            named.join(", ")
         );
     }
     if let Some(c) = &config {
@@ -295,7 +360,7 @@ fn info(path: &Path, json: bool) -> Result<()> {
     }
     println!("  {:<34} {:<22} {:>9} {:>10}  encoding", "topic", "schema", "messages", "rate Hz");
     for t in s.topics.values() {
-        let rate = rate_hz(t).map_or("-".to_string(), |r| format!("{r:.1}"));
+        let rate = rate_hz(t, stamp).map_or("-".to_string(), |r| format!("{r:.1}"));
         println!(
             "  {:<34} {:<22} {:>9} {:>10}  {}/{}",
             t.topic, t.schema_name, t.count, rate, t.schema_encoding, t.message_encoding
@@ -443,7 +508,8 @@ fn plot(path: &Path, topic: &str, fields: &[String], out: &Path) -> Result<()> {
             picked.push(i);
         }
     }
-    let t0 = t.first_log_time.unwrap_or(0);
+    // The messages' own stamps, whatever the log's log times are (receive times).
+    let t0 = t.stamped(s.log_time_is_stamp()).map_or(0, |r| r.0);
     let mut series: Vec<crate::plot::Series> = picked
         .iter()
         .map(|&i| crate::plot::Series { name: layout.columns[i].name.clone(), points: Vec::new() })
@@ -453,7 +519,8 @@ fn plot(path: &Path, topic: &str, fields: &[String], out: &Path) -> Result<()> {
             return Ok(());
         }
         let body = layout.body(m.data).map_err(|e| e.to_string())?;
-        let x = m.log_time.saturating_sub(t0) as f64 * 1e-9;
+        let Some(t_ns) = m.t_ns() else { return Ok(()) };
+        let x = t_ns.saturating_sub(t0) as f64 * 1e-9;
         for (s, &i) in series.iter_mut().zip(&picked) {
             if let Some(y) = read(&layout.columns[i], body, 0).as_f64() {
                 s.points.push((x, y));

@@ -1,11 +1,119 @@
-//! Tester's findings of 2026-12-24 on the logs (session 29): `cbrc calibrate swing` exited 1 for
-//! a missing log.
+//! Tester's findings of 2026-12-24 on the logs (session 29): `cbrc log info` gave a restarted
+//! recorder's log the span of the old stamps it re-received; `cbrc calibrate swing` exited 1 for a
+//! missing log.
 
 mod common;
-use common::cbrc;
+use common::{cbrc, json, Stack, ONE_AT_A_TIME};
+use serde_json::Value;
+use std::time::{Duration, Instant};
+
+fn topic<'a>(info: &'a Value, suffix: &str) -> &'a Value {
+    info["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"].as_str().unwrap().ends_with(&format!("/{suffix}")))
+        .unwrap_or_else(|| panic!("topic {suffix} missing from {info}"))
+}
 
 fn stderr_of(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// Finding B: a recorder killed with SIGKILL and restarted re-receives `planner/params` from
+/// the planner's history, stamped at the planner's start; `cbrc log info` gave its log the span
+/// from those stamps (90.9 s for a recorder that ran 83.5 s). The recorder now writes the receive
+/// time as the log time and the stamp as the publish time (MCAP's meanings), and `info` reports
+/// the span of the recording, naming the topics stamped before it.
+#[test]
+fn a_restarted_recorder_s_log_spans_its_own_recording() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("run.mcap");
+    let stack = Stack::start_with("lfb", &["--record", log.to_str().unwrap()]);
+    json(&stack.args(&["param", "set", "tension_margin_n", "0.06", "--json"]));
+    std::thread::sleep(Duration::from_millis(1000));
+    let pid = stack.pid_of("cbrc-recorder");
+    // SAFETY: killing a process of this test's stack.
+    unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+    let next = dir.path().join("run-restart1.mcap");
+    let t0 = Instant::now();
+    while !next.exists() {
+        assert!(t0.elapsed() < Duration::from_secs(20), "no {} after the recorder was killed", next.display());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(2000));
+    drop(stack);
+    let next_s = next.to_str().unwrap();
+    let info = json(&["log", "info", next_s, "--json"]);
+    assert_eq!(info["complete"], true, "{info}");
+    assert_eq!(info["log_time"], "received", "{info}");
+    let span_s = info["duration_s"].as_f64().unwrap();
+    let recorded_s: f64 = info["recorder_stats"]["duration_s"].as_str().unwrap().parse().unwrap();
+    // The messages were received while the recorder ran.
+    assert!(span_s <= recorded_s + 1e-3 && span_s > recorded_s - 1.0, "{span_s} s of {recorded_s} s: {info}");
+    // The parameters it received again keep their stamps of the planner's start: the span from
+    // the stamps (what `info` said) is longer by the time before the recorder's restart.
+    let params = topic(&info, "planner/params");
+    let start = info["recording_start_ns"].as_u64().unwrap();
+    assert!(start <= info["start_ns"].as_u64().unwrap(), "{info}");
+    assert!(params["first_stamp_ns"].as_u64().unwrap() + 1_000_000_000 < start, "{params}");
+    let stamps_s = (info["stamp_end_ns"].as_u64().unwrap() - info["stamp_start_ns"].as_u64().unwrap()) as f64 * 1e-9;
+    assert!(stamps_s > span_s + 1.0, "stamps over {stamps_s} s, received over {span_s} s");
+    let before = info["stamped_before_start"].as_array().unwrap();
+    assert!(before.iter().any(|b| b["topic"].as_str().unwrap().ends_with("/planner/params")), "{info}");
+    assert!(before.iter().all(|b| !b["topic"].as_str().unwrap().ends_with("/hal/steps")), "{info}");
+    let out = cbrc(&["log", "info", next_s]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text.lines().find(|l| l.contains("stamped before the recording began")).unwrap_or("");
+    assert!(line.contains("planner/params from"), "{text}");
+    assert!(text.contains(&format!("over {span_s:.3} s (log time, received")), "{text}");
+}
+
+/// Finding B, a log of the former convention (log time = the message's stamp, publish time =
+/// receive time; its start record has no `log_time`) reads as the one of today: the span of
+/// the receive times, the old stamps named.
+#[test]
+fn both_time_conventions_give_the_span_of_the_recording() {
+    use cbrc_recorder::topics::TopicSpec;
+    use cbrc_shm_schema::{HalSteps, ParamRecord};
+    let dir = tempfile::tempdir().unwrap();
+    let s = 1_000_000_000u64;
+    let write = |name: &str, received_as_log_time: bool| {
+        let log = dir.path().join(name);
+        let specs = [TopicSpec::of::<HalSteps>("hal/steps"), TopicSpec::of::<ParamRecord>("planner/params")];
+        let mut meta = std::collections::BTreeMap::from([("recorder_version".to_string(), "0.1.0".to_string())]);
+        if received_as_log_time {
+            meta.insert(cbrc_recorder::META_LOG_TIME.to_string(), cbrc_recorder::LOG_TIME_RECEIVED.to_string());
+        }
+        let mut w = cbrc_recorder::LogWriter::create(&log, false, "t", &specs, meta).unwrap();
+        let mut put = |topic: usize, seq: u64, stamp: u64, received: u64, data: &[u8]| {
+            let (log_time, publish_time) = if received_as_log_time { (received, stamp) } else { (stamp, received) };
+            w.write(topic, seq as u32, log_time, publish_time, data).unwrap();
+        };
+        // Two parameters from the planner's history, stamped at 2 s, received at 10 s.
+        for k in 1..=2u64 {
+            let p = ParamRecord { t_ns: 2 * s + k, seq: k, ..Default::default() };
+            put(1, k, p.t_ns, 10 * s + k, &cbrc_recorder::encode(&p));
+        }
+        for k in 0..=2000u64 {
+            let m = HalSteps { t_ns: 10 * s + k * 1_000_000, seq: k + 1, ..Default::default() };
+            put(0, k + 1, m.t_ns, m.t_ns + 50_000, &cbrc_recorder::encode(&m));
+        }
+        w.finish(Default::default()).unwrap();
+        log
+    };
+    for (name, received) in [("old.mcap", false), ("new.mcap", true)] {
+        let log = write(name, received);
+        let info = json(&["log", "info", log.to_str().unwrap(), "--json"]);
+        assert_eq!(info["log_time"], if received { "received" } else { "stamp" }, "{info}");
+        assert!((info["duration_s"].as_f64().unwrap() - 2.00005).abs() < 1e-6, "{name}: {info}");
+        assert_eq!(info["stamp_start_ns"].as_u64(), Some(2 * s + 1), "{name}: {info}");
+        let before = &info["stamped_before_start"][0];
+        assert_eq!(before["topic"], "cbrc/t/planner/params", "{name}: {info}");
+        assert!((before["s_before"].as_f64().unwrap() - 8.0).abs() < 1e-3, "{name}: {info}");
+        assert!((topic(&info, "hal/steps")["rate_hz"].as_f64().unwrap() - 1000.0).abs() < 0.5, "{name}: {info}");
+    }
 }
 
 /// Finding C: every command that reads a file the user names says a missing one is bad input

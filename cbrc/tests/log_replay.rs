@@ -75,7 +75,7 @@ fn a_recorded_run_reads_back_replays_bit_for_bit_and_exports() {
         if m.topic.ends_with("/hal/status") {
             statuses.push(cbrc_recorder::decode::<cbrc_shm_schema::HalStatus>(m.data).map_err(|e| e.to_string())?);
         } else if m.topic.ends_with("/hal/steps") {
-            step_times.push(m.log_time);
+            step_times.push(m.t_ns().unwrap());
         }
         Ok(())
     })

@@ -42,4 +42,4 @@ pub use reader::{
 };
 pub use recorder::{run, HalWait, RecordError, RecorderConfig, RecorderStats, StopRequest, TopicStats};
 pub use wire::{decode, encode, DecodeError, Recordable, CDR_HEADER};
-pub use writer::{LogWriter, META_CONFIG, META_START, META_STATS};
+pub use writer::{LogWriter, LOG_TIME_RECEIVED, META_CONFIG, META_LOG_TIME, META_START, META_STATS};

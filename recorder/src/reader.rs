@@ -155,6 +155,29 @@ pub struct TopicSummary {
     pub last_log_time: Option<u64>,
     /// Messages whose log time was smaller than the previous one of this topic.
     pub log_time_regressions: u64,
+    /// Smallest publish time (ns), `None` without messages.
+    pub first_publish_time: Option<u64>,
+    /// Largest publish time (ns).
+    pub last_publish_time: Option<u64>,
+}
+
+impl TopicSummary {
+    /// The `(first, last)` receive times (ns) of the topic's messages in a log whose log times
+    /// are `stamp`s ([`LogSummary::log_time_is_stamp`]: then the publish times are the receive
+    /// times), else its log times.
+    pub fn received(&self, stamp: bool) -> Option<(u64, u64)> {
+        if stamp {
+            self.first_publish_time.zip(self.last_publish_time)
+        } else {
+            self.first_log_time.zip(self.last_log_time)
+        }
+    }
+
+    /// The `(first, last)` time stamps (ns) of the topic's messages (their `t_ns`, in a
+    /// cbrc-recorder log): the other of the two times ([`Self::received`]).
+    pub fn stamped(&self, stamp: bool) -> Option<(u64, u64)> {
+        self.received(!stamp)
+    }
 }
 
 /// What [`read_log`] found.
@@ -196,6 +219,18 @@ impl LogSummary {
     /// The topic whose name ends with `/<suffix>` (e.g. `hal/steps`), or is `suffix`.
     pub fn topic(&self, suffix: &str) -> Option<&TopicSummary> {
         self.topics.values().find(|t| t.topic == suffix || t.topic.ends_with(&format!("/{suffix}")))
+    }
+
+    /// Whether the log's log times are its messages' own stamps (`t_ns`) and its publish times
+    /// the receive times: a cbrc-recorder log written until 2026-12-24, whose start record
+    /// ([`crate::META_START`], with the recorder's `recorder_version`) has no
+    /// [`crate::META_LOG_TIME`]. Since then the recorder writes the receive time as the log time
+    /// (MCAP's "time at which the message was recorded") and the stamp as the publish time.
+    /// Other files are taken as MCAP defines the two.
+    pub fn log_time_is_stamp(&self) -> bool {
+        self.metadata
+            .get(crate::META_START)
+            .is_some_and(|m| m.contains_key("recorder_version") && !m.contains_key(crate::META_LOG_TIME))
     }
 
     /// Whether the metadata record `name` was lost (see [`Self::lost_metadata`]).
@@ -241,12 +276,28 @@ pub struct RecordedMessage<'a> {
     pub channel_id: u16,
     /// MCAP sequence (the message's `seq`, low 32 bits).
     pub sequence: u32,
-    /// Log time (the message's `t_ns`).
+    /// Log time: in a cbrc-recorder log the recorder's receive time (`CLOCK_MONOTONIC` ns); in
+    /// one written until 2026-12-24 the message's `t_ns` ([`LogSummary::log_time_is_stamp`]).
     pub log_time: u64,
-    /// Publish time (the recorder's receive time).
+    /// Publish time: in a cbrc-recorder log the message's `t_ns`; in one written until
+    /// 2026-12-24 the receive time.
     pub publish_time: u64,
     /// The record: CDR header + struct bytes (see [`crate::decode`]).
     pub data: &'a [u8],
+}
+
+impl RecordedMessage<'_> {
+    /// The message's own time stamp, its `t_ns`, which every recorded cbrc message begins with
+    /// (`None` for a record too short to hold one): the time to plot or fit a message at, in a
+    /// log of either time convention.
+    pub fn t_ns(&self) -> Option<u64> {
+        let at = crate::wire::CDR_HEADER.len();
+        self.data.get(at..at + 8).map(|b| {
+            let mut w = [0u8; 8];
+            w.copy_from_slice(b);
+            u64::from_le_bytes(w)
+        })
+    }
 }
 
 /// Record-level callbacks of a scan.
@@ -727,6 +778,8 @@ impl ScanState<'_> {
         t.count += 1;
         t.first_log_time = Some(t.first_log_time.map_or(header.log_time, |f| f.min(header.log_time)));
         t.last_log_time = Some(header.log_time.max(t.last_log_time.unwrap_or(0)));
+        t.first_publish_time = Some(t.first_publish_time.map_or(header.publish_time, |f| f.min(header.publish_time)));
+        t.last_publish_time = Some(header.publish_time.max(t.last_publish_time.unwrap_or(0)));
         Ok(())
     }
 
@@ -844,6 +897,8 @@ impl ScanState<'_> {
             first_log_time: None,
             last_log_time: None,
             log_time_regressions: 0,
+            first_publish_time: None,
+            last_publish_time: None,
         };
         // A second channel of the same topic starts the topic's summary afresh.
         let index = match self.topic_index.get(&c.topic) {

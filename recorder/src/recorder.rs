@@ -4,9 +4,13 @@
 //!
 //! Each poll drains every subscriber; each sample is copied (CDR header + struct bytes) into
 //! a buffer from a small pool and sent with its topic index and receive time. The writer
-//! writes it with `log_time = t_ns`, `publish_time` = receive time (`CLOCK_MONOTONIC` ns) and
-//! `sequence = seq` (truncated to the 32 bits of MCAP), and flushes at least every
-//! `flush_every`.
+//! writes it with `log_time` = receive time (`CLOCK_MONOTONIC` ns), `publish_time = t_ns` (the
+//! message's own stamp: MCAP's meanings, "recorded" and "published") and `sequence = seq`
+//! (truncated to the 32 bits of MCAP), and flushes at least every `flush_every`. So the file's
+//! log times are those of the recording, never earlier than its start, and in file order: a
+//! message a restarted recorder receives again from a publisher's history (`planner/params`)
+//! keeps its old stamp in `publish_time` and its payload. Until 2026-12-24 the two were the other
+//! way round (such a file lacks the start record's [`crate::META_LOG_TIME`]).
 //!
 //! The caller's stop check ([`StopRequest`]) either lets the loop run, ends it at once, or asks
 //! it to record on until the HAL has exited ([`StopRequest::WhenHalGone`]: no recorded `hal/*`
@@ -433,8 +437,8 @@ fn writer_loop(
     loop {
         let stats = match rx.recv_deadline(next_flush) {
             Ok(ToWriter::Message { topic, recv_ns, data }) => {
-                let (log_time, seq) = time_and_seq(&data[CDR_HEADER.len()..]).unwrap_or((recv_ns, 0));
-                w.write(topic, seq as u32, log_time, recv_ns, &data)?;
+                let (stamp, seq) = time_and_seq(&data[CDR_HEADER.len()..]).unwrap_or((recv_ns, 0));
+                w.write(topic, seq as u32, recv_ns, stamp, &data)?;
                 if let Some(n) = written.get_mut(topic) {
                     *n += 1;
                 }
@@ -503,6 +507,7 @@ pub fn run(
     start_meta.insert("start_monotonic_ns".to_string(), monotonic_ns().to_string());
     start_meta.insert("pid".to_string(), std::process::id().to_string());
     start_meta.insert("flush_ms".to_string(), config.flush_every.as_millis().to_string());
+    start_meta.insert(crate::META_LOG_TIME.to_string(), crate::LOG_TIME_RECEIVED.to_string());
     let mut config_meta = BTreeMap::new();
     match &config.crane_config {
         Some(p) => {

@@ -18,6 +18,14 @@ use crate::topics::{TopicSpec, MESSAGE_ENCODING, SCHEMA_ENCODING};
 
 /// Name of the metadata record written when the file is opened.
 pub const META_START: &str = "cbrc-recorder";
+/// Key of the recorder's [`META_START`] record saying what its messages' log times are:
+/// [`LOG_TIME_RECEIVED`]. A cbrc-recorder log without it is older (until 2026-12-24) and has them
+/// the other way round: log time = the message's `t_ns`, publish time = its receive time
+/// ([`crate::LogSummary::log_time_is_stamp`]).
+pub const META_LOG_TIME: &str = "log_time";
+/// The value of [`META_LOG_TIME`]: a message's log time is when the recorder received it, its
+/// publish time the message's own `t_ns` (MCAP's meanings of the two).
+pub const LOG_TIME_RECEIVED: &str = "received (CLOCK_MONOTONIC ns); publish_time = the message's t_ns";
 /// Name of the metadata record with the configuration the stack ran with (`path` and `toml`,
 /// or `source = "embedded prototype"`).
 pub const META_CONFIG: &str = "cbrc-config";

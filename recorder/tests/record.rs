@@ -146,11 +146,15 @@ fn decoded<T: Recordable>(path: &std::path::Path, suffix: &str) -> Vec<T> {
     for_each_message(path, |m| {
         if m.topic.ends_with(&format!("/{suffix}")) {
             let v = decode::<T>(m.data).map_err(|e| e.to_string())?;
+            // Log time = receive time, in file order; publish time = the message's stamp.
             if m.log_time < last_log {
                 return Err(format!("{suffix}: log time went back from {last_log} to {}", m.log_time));
             }
-            if m.publish_time < m.log_time {
-                return Err(format!("{suffix}: received ({}) before published ({})", m.publish_time, m.log_time));
+            if m.t_ns() != Some(m.publish_time) {
+                return Err(format!("{suffix}: publish time {} is not the stamp {:?}", m.publish_time, m.t_ns()));
+            }
+            if m.log_time < m.publish_time {
+                return Err(format!("{suffix}: received ({}) before published ({})", m.log_time, m.publish_time));
             }
             last_log = m.log_time;
             out.push(v);
@@ -362,7 +366,7 @@ fn sigkill_loses_at_most_the_last_flush_period() {
     // The recorder's side: receive time of the last message that reached the disk.
     let mut last_recv = 0u64;
     for_each_message(&out, |m| {
-        last_recv = last_recv.max(m.publish_time);
+        last_recv = last_recv.max(m.log_time);
         Ok(())
     })
     .unwrap();
