@@ -302,6 +302,9 @@ pub fn record_from_log(path: &std::path::Path) -> Result<(Record, Option<Recorde
     })?;
     // An unfinished log (the recorder still writing, or killed) is read up to its last flush.
     crate::cmd_log::warn_unfinished(&summary);
+    if let Some(why) = crate::cmd_log::no_channels(&summary) {
+        bail!("{}: {why}", path.display());
+    }
     let recorded = summary.metadata.get(cbrc_recorder::META_CONFIG).map(|m| match m.get("toml") {
         Some(text) => RecordedConfig::Toml { text: text.clone(), path: m.get("path").cloned() },
         None => RecordedConfig::Prototype,

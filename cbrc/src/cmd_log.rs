@@ -243,15 +243,37 @@ pub fn lost_metadata_line(s: &LogSummary) -> Option<String> {
     Some(format!("metadata records lost: {}{config}", s.lost_metadata.join(", ")))
 }
 
+/// What to say of a log without a single channel (`None` when it has one): every topic is
+/// declared by a channel record, which the recorder writes in its first chunk, so a file cut
+/// before that chunk was whole has none, and nothing of it can be read, or recovered.
+pub fn no_channels(s: &LogSummary) -> Option<String> {
+    if !s.topics.is_empty() {
+        return None;
+    }
+    Some(match &s.end {
+        // Where the read stopped is said by `info` and the unfinished log's warning.
+        LogEnd::Unfinished { .. } => format!(
+            "the log has no channels (no topics) at all: it is unfinished, cut before its first chunk, which \
+             declares the channels, was complete: a truncated file? `cbrc log recover {} -o OUT.mcap` keeps every \
+             intact chunk, but cannot restore channels the file no longer holds",
+            s.path.display()
+        ),
+        LogEnd::Complete => "the log has no channels (no topics) at all: nothing was recorded in it".to_string(),
+    })
+}
+
 /// The topic of `s` named `name` (full or without the `cbrc/<instance>/` prefix), or an error
-/// listing the topics there are.
+/// listing the topics there are (or saying there are none, [`no_channels`]).
 pub fn find_topic<'a>(s: &'a LogSummary, name: &str) -> Result<&'a TopicSummary> {
     match s.topic(name.trim_matches('/')) {
         Some(t) => Ok(t),
-        None => {
-            let names: Vec<&str> = s.topics.values().map(|t| t.topic.as_str()).collect();
-            bail!("{}: no topic {name:?}: the log has {}", s.path.display(), names.join(", "))
-        }
+        None => match no_channels(s) {
+            Some(why) => bail!("{}: no topic {name:?}: {why}", s.path.display()),
+            None => {
+                let names: Vec<&str> = s.topics.values().map(|t| t.topic.as_str()).collect();
+                bail!("{}: no topic {name:?}: the log has {}", s.path.display(), names.join(", "))
+            }
+        },
     }
 }
 
@@ -304,6 +326,7 @@ fn info(path: &Path, json: bool) -> Result<()> {
             "stamped_before_start": before.iter().map(|(t, first, s_before)| serde_json::json!({
                 "topic": t, "first_stamp_ns": first, "s_before": s_before,
             })).collect::<Vec<_>>(),
+            "no_channels": no_channels(&s),
             "topics": topics,
             "metadata": s.metadata.keys().collect::<Vec<_>>(),
             "config": config,
@@ -349,6 +372,9 @@ fn info(path: &Path, json: bool) -> Result<()> {
             "  stamped before the recording began (received from a publisher's history, with their stamps): {}",
             named.join(", ")
         );
+    }
+    if let Some(why) = no_channels(&s) {
+        println!("  {why}");
     }
     if let Some(c) = &config {
         println!("  configuration: {c}");

@@ -1,10 +1,11 @@
 //! Tester's findings of 2026-12-24 on the logs (session 29): `cbrc log info` gave a restarted
 //! recorder's log the span of the old stamps it re-received; `cbrc calibrate swing` exited 1 for a
-//! missing log.
+//! missing log; a log cut before its first chunk said "the log has " and nothing more.
 
 mod common;
 use common::{cbrc, json, Stack, ONE_AT_A_TIME};
 use serde_json::Value;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 fn topic<'a>(info: &'a Value, suffix: &str) -> &'a Value {
@@ -157,4 +158,56 @@ fn a_missing_input_file_is_exit_2_for_every_command_that_reads_one() {
         assert_eq!(out.status.code(), Some(2), "cbrc {args:?}: {err}");
         assert!(err.contains(dir.path().to_str().unwrap()), "cbrc {args:?} names the path: {err}");
     }
+}
+
+/// Finding D: a log cut before its first chunk (which declares the channels) was complete says
+/// it has no channels at all, suspects a truncated file and names `cbrc log recover` (which
+/// cannot restore them: its copy of such a file has none either, and says that nothing was
+/// recorded in it); it said "no topic "hal/steps": the log has " and nothing more.
+#[test]
+fn a_log_cut_before_its_channels_says_it_has_none() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("whole.mcap");
+    let stack = Stack::start_with("lfd", &["--record", log.to_str().unwrap()]);
+    std::thread::sleep(Duration::from_millis(500));
+    drop(stack);
+    let bytes = std::fs::read(&log).unwrap();
+    assert!(bytes.len() > 10_000);
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..100]).unwrap();
+    let recovered = dir.path().join("recovered.mcap");
+    let rec = cbrc(&["log", "recover", cut.to_str().unwrap(), "-o", recovered.to_str().unwrap()]);
+    assert!(rec.status.success(), "{}", stderr_of(&rec));
+    let check = |path: &Path, words: &[&str]| {
+        let p = path.to_str().unwrap();
+        let csv = dir.path().join("x.csv");
+        let svg = dir.path().join("x.svg");
+        let commands: Vec<Vec<&str>> = vec![
+            vec!["log", "export", p, "--topic", "hal/steps", "-o", csv.to_str().unwrap()],
+            vec!["log", "plot", p, "--topic", "hal/steps", "--field", "steps", "-o", svg.to_str().unwrap()],
+            vec!["replay", p],
+            vec!["calibrate", "swing", p],
+        ];
+        for args in commands {
+            let out = cbrc(&args);
+            let err = stderr_of(&out);
+            assert_eq!(out.status.code(), Some(2), "cbrc {args:?}: {err}");
+            let line = err.lines().find(|l| l.starts_with("error: ")).unwrap_or("");
+            assert!(line.contains("the log has no channels (no topics) at all"), "cbrc {args:?}: {err}");
+            for w in words {
+                assert!(line.contains(w), "cbrc {args:?}: {w:?} in {err}");
+            }
+            assert!(!line.ends_with("the log has "), "{line}");
+        }
+        let info = json(&["log", "info", p, "--json"]);
+        let why = info["no_channels"].as_str().unwrap_or_else(|| panic!("{info}"));
+        for w in words {
+            assert!(why.contains(w), "{w:?} in {why}");
+        }
+        let out = cbrc(&["log", "info", p]);
+        assert!(String::from_utf8_lossy(&out.stdout).contains("no channels (no topics) at all"));
+    };
+    check(&cut, &["unfinished", "truncated", "cbrc log recover"]);
+    check(&recovered, &["nothing was recorded in it"]);
 }
