@@ -2,7 +2,10 @@
 //! state, `hal/tension`) through the estimator library in lockstep — the same
 //! [`StreamEstimator`] the `cbrc-estimator` process runs, fed in the order its processing rule
 //! fixes — and compares the result with the estimates recorded in the log (bit for bit, and in
-//! position) and with `sim/truth` where the log has it. Deterministic: the same log and
+//! position) and with `sim/truth` where the log has it: the truth of each estimate's step
+//! message from the HAL's sim backend, the truth interpolated at the estimate's time on the
+//! emulator's plant clock from `cbrc-mcu-emu` ([`TruthClock`]); where no estimate can be compared
+//! it says why (`vs_truth_skipped`). Deterministic: the same log and
 //! configuration give byte-identical output. `--realtime` republishes the sensor topics into
 //! a running estimator through iceoryx2 instead, at the log's pace times `--rate` (not where a
 //! HAL publishes them: the estimator would mix the two). A damaged log is
@@ -104,10 +107,81 @@ struct RecordedState {
 /// A true state, reduced to what the comparison needs.
 #[derive(Debug, Clone, Copy)]
 struct TruthPoint {
+    /// Its stamp.
     t_ns: u64,
+    seq: u64,
+    /// The time of the state on the emulator's plant clock ([`TruthClock::Emulator`]: set as
+    /// the truth is read, [`Inputs::take`]; unused on the steps' clock).
+    at_ns: u64,
     load_pos_m: [f64; 2],
     swing_rad: [f64; 2],
 }
+
+impl TruthPoint {
+    /// The state `w` of the way from `self` to `next` (0: `self`'s bits).
+    fn lerp(&self, next: &TruthPoint, w: f64) -> TruthPoint {
+        let l = |a: f64, b: f64| a + w * (b - a);
+        TruthPoint {
+            load_pos_m: [l(self.load_pos_m[0], next.load_pos_m[0]), l(self.load_pos_m[1], next.load_pos_m[1])],
+            swing_rad: [l(self.swing_rad[0], next.swing_rad[0]), l(self.swing_rad[1], next.swing_rad[1])],
+            ..*self
+        }
+    }
+}
+
+/// How a log's `sim/truth` is stamped, which decides the estimate each true state is compared
+/// with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TruthClock {
+    /// On the step messages' times: the HAL's sim backend publishes each period's truth with
+    /// its step message's `t_ns` (`cbrc_hal::process`), so an estimate is compared with the
+    /// truth of exactly its time.
+    Steps,
+    /// By `cbrc-mcu-emu`, which steps its plant in [`EMU_PLANT_DT_NS`] steps of its own clock
+    /// (an `Instant`, `CLOCK_MONOTONIC` as the HAL's), numbers each step's truth (`seq` 1 the
+    /// state at the end of its first step) and stamps it with the time it publishes it: up to a
+    /// step before the state's time (the loop runs the plant up to a step ahead), and later after
+    /// a stall of the emulator, when it catches up a burst of steps at once. The state's time is
+    /// taken from the numbering: `origin + seq · dt`, where `origin + (seq − 1) · dt` is the
+    /// earliest stamp any truth so far allows (the emulator's loop wakes every 0.2 ms, so within
+    /// that of its start); a number that goes back starts the origin afresh (a restarted
+    /// emulator). Each estimate is compared with the truth interpolated at its time between two
+    /// consecutive steps (none across a lost truth message).
+    Emulator,
+}
+
+impl TruthClock {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Steps => "hal/steps",
+            Self::Emulator => "cbrc-mcu-emu",
+        }
+    }
+}
+
+/// The plant step of `cbrc-mcu-emu` (its `dt_s`, 1 ms), the time between two of its truth
+/// messages' states.
+const EMU_PLANT_DT_NS: u64 = 1_000_000;
+
+/// Truth messages compared with the step messages' stamps without an equal one, after which the
+/// truth is taken for the emulator's ([`TruthClock::Emulator`]); [`TRUTH_CLOCK_MATCHES`] equal
+/// ones make it the steps' clock first. At start-up the recorder's subscriptions connect to the
+/// HAL's publishers a few cycles apart, so the first truths of a sim-backend log can lack their
+/// step messages: a second of them.
+const TRUTH_CLOCK_WINDOW: u64 = 1000;
+
+/// Truths with a step message's stamp that make the truth's clock the steps' (each of a
+/// sim-backend log's truths has one; an emulator's stamp equals a step's to the nanosecond by
+/// chance about once in a million).
+const TRUTH_CLOCK_MATCHES: u64 = 10;
+
+/// Step stamps kept for the comparison while the truth's clock is undecided (the oldest go).
+const TRUTH_CLOCK_STEPS_KEPT: usize = 1 << 16;
+
+/// A truth of the emulator stamped this much later than the state's time on its numbering means
+/// the numbering is not the emulator's plant clock (a stall of the emulator delays its stamps by
+/// its length, and the HAL catches up at most 1 s): its times are unknown, nothing is compared.
+const EMU_MAX_LAG_NS: u64 = 10_000_000_000;
 
 /// A hash of a message's bytes (every message is a whole number of 8-byte words): FNV-1a on
 /// four interleaved lanes of words (a quarter of the dependent multiplications of one lane),
@@ -320,6 +394,8 @@ impl<S: FnMut(&mut Batch) -> Result<(), String>> LogVisitor for Decoder<S> {
                 let h = decode::<SimTruth>(m.data).map_err(bad)?;
                 b.truth.push(TruthPoint {
                     t_ns: h.t_ns,
+                    seq: h.seq,
+                    at_ns: 0,
                     load_pos_m: [h.load_pos_m[0], h.load_pos_m[1]],
                     swing_rad: h.swing_rad,
                 });
@@ -332,6 +408,8 @@ impl<S: FnMut(&mut Batch) -> Result<(), String>> LogVisitor for Decoder<S> {
                 let swing = std::mem::offset_of!(SimTruth, swing_rad);
                 b.truth.push(TruthPoint {
                     t_ns: u64_at(body, std::mem::offset_of!(SimTruth, t_ns)),
+                    seq: u64_at(body, std::mem::offset_of!(SimTruth, seq)),
+                    at_ns: 0,
                     load_pos_m: [f64_at(body, pos), f64_at(body, pos + 8)],
                     swing_rad: [f64_at(body, swing), f64_at(body, swing + 8)],
                 });
@@ -389,6 +467,13 @@ impl<T: Copy> Fifo<T> {
         self.chunks.front().and_then(|c| c.get(self.head))
     }
 
+    /// The value after the front one.
+    fn second(&self) -> Option<&T> {
+        let mut chunks = self.chunks.iter();
+        let first = chunks.next()?;
+        first.get(self.head + 1).or_else(|| chunks.next().and_then(|c| c.first()))
+    }
+
     fn pop_front(&mut self) -> Option<T> {
         let chunk = self.chunks.front()?;
         let v = *chunk.get(self.head)?;
@@ -443,11 +528,28 @@ struct Inputs {
     /// The configuration records read so far, last one last.
     configs: Vec<Option<String>>,
     steps_topic: Option<String>,
-    /// The whole log has been read.
+    /// The whole log has been read ([`Self::end`]).
     ended: bool,
     /// A recorded estimate's time went back.
     recorded_regressed: bool,
     offset: u64,
+    /// The truth's clock, once known ([`Self::decide_clock`]).
+    truth_clock: Option<TruthClock>,
+    /// While it is not: the stamps of the step messages and of the truths not yet compared,
+    /// and the truths compared without a step message of their stamp.
+    clock_steps: VecDeque<u64>,
+    clock_truth: VecDeque<u64>,
+    clock_matched: u64,
+    clock_unmatched: u64,
+    /// The emulator's plant clock (see [`TruthClock::Emulator`]): the origin since the truth's
+    /// numbering last started, and the last number.
+    emu_origin: Option<u64>,
+    truth_prev_seq: u64,
+    /// The largest delay of a truth's stamp after its state's time on the emulator's clock.
+    emu_max_lag_ns: u64,
+    truth_total: u64,
+    /// First and last truth stamp.
+    truth_span: Option<(u64, u64)>,
 }
 
 impl Inputs {
@@ -456,6 +558,12 @@ impl Inputs {
         for s in &b.steps {
             self.first_step_t.get_or_insert(s.t_ns);
             self.last_step_t = s.t_ns;
+            if self.truth_clock.is_none() {
+                if self.clock_steps.len() == TRUTH_CLOCK_STEPS_KEPT {
+                    self.clock_steps.pop_front();
+                }
+                self.clock_steps.push_back(s.t_ns);
+            }
         }
         self.steps_total += b.steps.len() as u64;
         self.steps.append(&mut b.steps);
@@ -471,6 +579,23 @@ impl Inputs {
         }
         self.recorded_total += b.recorded.len() as u64;
         self.recorded.append(&mut b.recorded);
+        for h in &mut b.truth {
+            if h.seq <= self.truth_prev_seq {
+                self.emu_origin = None;
+            }
+            self.truth_prev_seq = h.seq;
+            let earliest = h.t_ns.saturating_sub(h.seq.saturating_sub(1).saturating_mul(EMU_PLANT_DT_NS));
+            let origin = self.emu_origin.map_or(earliest, |o| o.min(earliest));
+            self.emu_origin = Some(origin);
+            h.at_ns = origin.saturating_add(h.seq.saturating_mul(EMU_PLANT_DT_NS));
+            self.emu_max_lag_ns = self.emu_max_lag_ns.max(h.t_ns.saturating_sub(h.at_ns));
+            self.truth_span = Some(self.truth_span.map_or((h.t_ns, h.t_ns), |(a, _)| (a, h.t_ns)));
+            if self.truth_clock.is_none() {
+                self.clock_truth.push_back(h.t_ns);
+            }
+        }
+        self.truth_total += b.truth.len() as u64;
+        self.decide_clock();
         self.truth.append(&mut b.truth);
         self.truth_full.append(&mut b.truth_full);
         self.configs.append(&mut b.configs);
@@ -478,6 +603,84 @@ impl Inputs {
             self.steps_topic = Some(t);
         }
         self.offset = b.offset;
+    }
+
+    /// Decides the truth's clock as far as the stamps read allow: merges the step messages'
+    /// stamps and the truths' (each in time order) until [`TRUTH_CLOCK_MATCHES`] truths had a step
+    /// message's stamp ([`TruthClock::Steps`]) or [`TRUTH_CLOCK_WINDOW`] had none (the
+    /// emulator's). A function of the log alone, however it was read in batches.
+    fn decide_clock(&mut self) {
+        while self.truth_clock.is_none() {
+            let (Some(&s), Some(&h)) = (self.clock_steps.front(), self.clock_truth.front()) else { break };
+            if s == h {
+                self.clock_steps.pop_front();
+                self.clock_truth.pop_front();
+                self.clock_matched += 1;
+                if self.clock_matched >= TRUTH_CLOCK_MATCHES {
+                    self.truth_clock = Some(TruthClock::Steps);
+                }
+            } else if s < h {
+                self.clock_steps.pop_front();
+            } else {
+                self.clock_truth.pop_front();
+                self.clock_unmatched += 1;
+                if self.clock_unmatched >= TRUTH_CLOCK_WINDOW {
+                    self.truth_clock = Some(TruthClock::Emulator);
+                }
+            }
+        }
+        if self.truth_clock.is_some() {
+            self.clock_steps = VecDeque::new();
+            self.clock_truth = VecDeque::new();
+        }
+    }
+
+    /// The whole log has been read: a truth not decided on (a short log) is the steps' if more
+    /// of its truths had a step message's stamp than not, else the emulator's.
+    fn end(&mut self) {
+        self.ended = true;
+        if self.truth_clock.is_none() && self.truth_total > 0 {
+            let unmatched = self.clock_unmatched + self.clock_truth.len() as u64;
+            self.truth_clock =
+                Some(if self.clock_matched > unmatched { TruthClock::Steps } else { TruthClock::Emulator });
+            self.clock_steps = VecDeque::new();
+            self.clock_truth = VecDeque::new();
+        }
+    }
+
+    /// The true state to compare the estimate of time `t` with, on the truth's clock (`Some(None)`:
+    /// none; `None` when the inputs read do not reach far enough yet). Consumes the truths before.
+    fn truth_at(&mut self, t: u64) -> Option<Option<TruthPoint>> {
+        let more = !self.ended;
+        match self.truth_clock {
+            None if more => None,
+            None => Some(None),
+            Some(TruthClock::Steps) => {
+                while self.truth.front().is_some_and(|h| h.t_ns < t) {
+                    self.truth.pop_front();
+                }
+                if self.truth.is_empty() && more {
+                    return None;
+                }
+                Some(self.truth.front().filter(|h| h.t_ns == t).copied())
+            }
+            Some(TruthClock::Emulator) => {
+                // The last truth of a time at or before `t` first, the next one second.
+                while self.truth.second().is_some_and(|h| h.at_ns <= t) {
+                    self.truth.pop_front();
+                }
+                let (Some(lo), Some(hi)) = (self.truth.front(), self.truth.second()) else {
+                    return if more { None } else { Some(None) };
+                };
+                // Before the truth begins, or across a lost truth message (the next at_ns is
+                // later than `t`, so later than the first's).
+                if lo.at_ns > t || hi.seq != lo.seq + 1 {
+                    return Some(None);
+                }
+                let w = (t - lo.at_ns) as f64 / (hi.at_ns - lo.at_ns) as f64;
+                Some(Some(lo.lerp(hi, w)))
+            }
+        }
     }
 
     /// Time span of the step messages (s).
@@ -557,6 +760,47 @@ struct Compare {
     /// or restarted in a running stack, cannot be reproduced: the replay's filter starts there
     /// afresh).
     first_compared: Option<(u64, u64)>,
+    /// The first and last estimate's time (ns).
+    estimate_span: Option<(u64, u64)>,
+    /// What the log's truth was, for the report ([`Compare::vs_truth_skipped`]).
+    truth_clock: Option<TruthClock>,
+    truth_messages: u64,
+    truth_span: Option<(u64, u64)>,
+    emu_max_lag_ns: u64,
+}
+
+impl Compare {
+    /// Why the estimates were not compared with the truth (`None`: they were).
+    fn vs_truth_skipped(&self) -> Option<String> {
+        let span = |r: Option<(u64, u64)>| r.map_or("none".to_string(), |(a, b)| format!("{a} .. {b} ns"));
+        if self.truth_messages == 0 {
+            return Some("the log has no sim/truth messages".to_string());
+        }
+        if self.truth_clock == Some(TruthClock::Emulator) && self.emu_max_lag_ns > EMU_MAX_LAG_NS {
+            return Some(format!(
+                "the sim/truth messages are stamped up to {:.1} s after their states' times on the emulator's plant \
+                 clock (their numbers at {} ms a step): the truth's times are unknown",
+                self.emu_max_lag_ns as f64 * 1e-9,
+                EMU_PLANT_DT_NS as f64 * 1e-6
+            ));
+        }
+        if self.truth_n > 0 {
+            return None;
+        }
+        Some(match self.truth_clock {
+            Some(TruthClock::Steps) | None => format!(
+                "no sim/truth message has the time of an estimate (truth stamped {}, estimates {})",
+                span(self.truth_span),
+                span(self.estimate_span)
+            ),
+            Some(TruthClock::Emulator) => format!(
+                "no estimate lies between two consecutive sim/truth messages of the emulator's plant clock (truth \
+                 stamped {}, estimates {})",
+                span(self.truth_span),
+                span(self.estimate_span)
+            ),
+        })
+    }
 }
 
 /// What a replay measured.
@@ -741,6 +985,7 @@ impl Reporting {
             c.pos_max_abs_m = c.pos_max_abs_m.max(d);
             c.pos_sum_abs_m += d;
         }
+        c.estimate_span = Some(c.estimate_span.map_or((state.t_ns, state.t_ns), |(a, _)| (a, state.t_ns)));
         if let Some(h) = truth {
             c.truth_n += 1;
             c.truth_pos_se +=
@@ -831,13 +1076,7 @@ impl<'a> Lockstep<'a> {
             }
             p.recorded = Some(r);
         }
-        while q.truth.front().is_some_and(|h| h.t_ns < t) {
-            q.truth.pop_front();
-        }
-        if q.truth.is_empty() && !q.ended {
-            return false;
-        }
-        let truth = q.truth.front().filter(|h| h.t_ns == t).copied();
+        let Some(truth) = q.truth_at(t) else { return false };
         self.jobs.push(Job::State { due: p.due, recorded: p.recorded.flatten(), truth });
         true
     }
@@ -944,6 +1183,10 @@ impl<'a> Lockstep<'a> {
         };
         let mut cmp = reporting.cmp;
         cmp.recorded = q.recorded_total;
+        cmp.truth_clock = q.truth_clock;
+        cmp.truth_messages = q.truth_total;
+        cmp.truth_span = q.truth_span;
+        cmp.emu_max_lag_ns = q.emu_max_lag_ns;
         Ok((report, cmp))
     }
 }
@@ -975,7 +1218,7 @@ fn read_buffered(path: &Path, keep_full_truth: bool, config_given: bool) -> Resu
         scan_log(path, &mut dec).and_then(|s| dec.flush().map(|()| s).map_err(cbrc_recorder::ReadError::Visitor));
     read.with_context(|| format!("reading {}", path.display()))?;
     drop(dec);
-    q.ended = true;
+    q.end();
     q.steps_topic = Some(steps_topic);
     q.configs = vec![summary.metadata.get(META_CONFIG).and_then(|m| m.get("toml").cloned())];
     if q.steps_total == 0 {
@@ -1112,7 +1355,7 @@ fn replay_pipelined(a: &ReplayArgs, wall0: Instant) -> Option<(ReplayReport, Com
                     }
                 }
                 Ok(Feed::End(res, router, decode_s, decode_cpu_s)) => {
-                    q.ended = true;
+                    q.end();
                     break Some((res, router, decode_s, decode_cpu_s));
                 }
                 Err(_) => break None,
@@ -1243,17 +1486,28 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             "recorded_start_in_log": cmp.first_compared.map(|f| f.1 == 1),
         })
     });
-    let vs_truth = (cmp.truth_n > 0).then(|| {
+    let truth_skipped = cmp.vs_truth_skipped();
+    let truth_clock = cmp.truth_clock.map_or("none", TruthClock::name);
+    let vs_truth = truth_skipped.is_none().then(|| {
         serde_json::json!({
             "pos_rmse_m": (cmp.truth_pos_se / cmp.truth_n as f64).sqrt(),
             "swing_rmse_rad": (cmp.truth_swing_se / cmp.truth_n as f64).sqrt(),
             "compared": cmp.truth_n,
+            "without_truth": report.estimates.saturating_sub(cmp.truth_n),
+            "clock": truth_clock,
         })
     });
+    if let Some(why) = truth_skipped.as_ref().filter(|_| cmp.truth_messages > 0) {
+        eprintln!(
+            "warning: the estimates were not compared with the log's {} sim/truth messages: {why}",
+            cmp.truth_messages
+        );
+    }
     if a.json {
         let mut v = serde_json::to_value(&report)?;
         v["vs_recorded"] = vs_recorded.unwrap_or(serde_json::Value::Null);
         v["vs_truth"] = vs_truth.unwrap_or(serde_json::Value::Null);
+        v["vs_truth_skipped"] = truth_skipped.map_or(serde_json::Value::Null, serde_json::Value::from);
         v["out"] = a.out.as_ref().map_or(serde_json::Value::Null, |o| o.display().to_string().into());
         println!("{v}");
         return failure.map_or(Ok(()), Err);
@@ -1284,12 +1538,23 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         ),
         None => println!("vs recorded: the log has no estimator/state"),
     }
-    if cmp.truth_n > 0 {
-        println!(
-            "vs truth: load position RMSE {:.3} mm, swing RMSE {:.4} rad",
+    match &truth_skipped {
+        None => println!(
+            "vs truth: load position RMSE {:.3} mm, swing RMSE {:.4} rad over {} ({}){}",
             (cmp.truth_pos_se / cmp.truth_n as f64).sqrt() * 1e3,
-            (cmp.truth_swing_se / cmp.truth_n as f64).sqrt()
-        );
+            (cmp.truth_swing_se / cmp.truth_n as f64).sqrt(),
+            cbrc_model::num::count(cmp.truth_n, "estimate"),
+            match cmp.truth_clock {
+                Some(TruthClock::Emulator) =>
+                    "the emulator's truth, interpolated at each estimate's time on its plant clock",
+                _ => "the truth of each estimate's step message",
+            },
+            match report.estimates.saturating_sub(cmp.truth_n) {
+                0 => String::new(),
+                n => format!("; {} without a truth of their time", cbrc_model::num::count(n, "estimate")),
+            }
+        ),
+        Some(why) => println!("vs truth: not compared: {why}"),
     }
     if let Some(o) = a.out.as_ref().filter(|_| failure.is_none()) {
         println!("replayed estimates -> {}", o.display());
@@ -1379,6 +1644,7 @@ fn realtime(a: &ReplayArgs, inputs: &Inputs, wall0: Instant) -> Result<()> {
                 "messages": messages, "wall_s": wall_s, "log_s": inputs.log_s(),
                 "speedup": inputs.log_s() / wall_s.max(1e-9), "instance": instance,
                 "vs_recorded": null, "vs_truth": null,
+                "vs_truth_skipped": "a realtime replay compares nothing: the running estimator publishes the estimates",
             })
         );
     } else {
@@ -1728,6 +1994,55 @@ mod tests {
         assert_eq!(bytes("p2.mcap"), bytes("b.mcap"));
     }
 
+    /// The simulated log's truth, stamped as `cbrc-mcu-emu` stamps it (a plant step before the
+    /// state's time, plus up to 0.2 ms of its loop's delay), compares as the sim backend's does:
+    /// on the emulator's plant clock each state falls on its estimate's time. The pipelined and
+    /// the buffered replays of it agree bit for bit.
+    #[test]
+    fn truth_stamped_as_the_emulator_stamps_it_compares_as_the_sim_backend_s() {
+        let dir = tempfile::tempdir().unwrap();
+        let sim = dir.path().join("sim.mcap");
+        write_simulated_log(&sim, 0.1, || false).unwrap();
+        let emu = dir.path().join("emu.mcap");
+        let specs = [
+            TopicSpec::of::<HalSteps>(topic::HAL_STEPS),
+            TopicSpec::of::<HalTension>(topic::HAL_TENSION),
+            TopicSpec::of::<EstimatorState>(topic::ESTIMATOR_STATE),
+            TopicSpec::of::<SimTruth>(topic::SIM_TRUTH),
+        ];
+        let mut w = LogWriter::create(&emu, false, "bench", &specs, BTreeMap::new()).unwrap();
+        let ms = 1_000_000u64;
+        cbrc_recorder::for_each_message(&sim, |m| {
+            let index = specs.iter().position(|s| m.topic.ends_with(s.topic)).unwrap();
+            if index == 3 {
+                let mut h: SimTruth = decode(m.data).unwrap();
+                // Number k holds the state of (k − 1) ms: the emulator's clock with its origin at -1 ms.
+                if h.seq == 1 {
+                    return Ok(());
+                }
+                h.t_ns = h.t_ns - ms + 1 + (h.seq % 5) * 50_000;
+                w.write(3, m.sequence, h.t_ns, h.t_ns, &cbrc_recorder::encode(&h)).unwrap();
+            } else {
+                w.write(index, m.sequence, m.log_time, m.publish_time, m.data).unwrap();
+            }
+            Ok(())
+        })
+        .unwrap();
+        w.finish(BTreeMap::new()).unwrap();
+        let (_, cs, _) = replay_lockstep(&ReplayArgs::lockstep_of(sim)).unwrap();
+        let a = ReplayArgs::lockstep_of(emu);
+        let (_, cp, tp) = replay_pipelined(&a, Instant::now()).expect("the pipelined replay stands");
+        assert!(tp.pipelined);
+        let (_, cb, _) = replay_buffered(&a, Instant::now()).unwrap();
+        same_compare(&cp, &cb);
+        assert_eq!((cs.truth_clock, cb.truth_clock), (Some(TruthClock::Steps), Some(TruthClock::Emulator)));
+        // Not the first two estimates: the states of 0 and 1 ms are taken for 1 ns later.
+        assert!(cs.truth_n > 5000 && cb.truth_n + 2 == cs.truth_n, "{} of {}", cb.truth_n, cs.truth_n);
+        let rmse = |c: &Compare| (c.truth_pos_se / c.truth_n as f64).sqrt();
+        assert!((rmse(&cb) / rmse(&cs) - 1.0).abs() < 1e-3, "{} vs {} m", rmse(&cb), rmse(&cs));
+        assert!(cb.vs_truth_skipped().is_none() && cs.vs_truth_skipped().is_none());
+    }
+
     /// A log whose recorded estimates go back in time breaks an assumption of the pipelined
     /// replay: it declines, and the replay is the buffered one.
     #[test]
@@ -1836,6 +2151,118 @@ mod tests {
         };
         assert_eq!(first_seq_compared(1), Some(1));
         assert_eq!(first_seq_compared(7), Some(7));
+    }
+
+    /// Feeds `steps` and `truth` to fresh [`Inputs`] in batches of `per_batch` of each (the
+    /// pipelined replay's pieces), to the end if `end`.
+    fn inputs_of(steps: &[HalSteps], truth: &[TruthPoint], per_batch: usize, end: bool) -> Inputs {
+        let mut q = Inputs::default();
+        let n = steps.len().max(truth.len()).div_ceil(per_batch);
+        for i in 0..n {
+            let part = |len: usize| (i * per_batch).min(len)..((i + 1) * per_batch).min(len);
+            let mut b = Batch {
+                steps: steps[part(steps.len())].to_vec(),
+                truth: truth[part(truth.len())].to_vec(),
+                ..Default::default()
+            };
+            q.take(&mut b);
+        }
+        if end {
+            q.end();
+        }
+        q
+    }
+
+    /// Tester's finding (2026-12-24): `cbrc replay` of a serial-emu log compared nothing with its
+    /// `sim/truth` (`"vs_truth": null`, no word): the emulator stamps its truth when it publishes
+    /// it, never at a step message's time. Its truth is now taken on its plant clock (the
+    /// numbering at 1 ms a step, [`TruthClock::Emulator`]) and interpolated at each estimate's
+    /// time: within the emulator loop's 0.25 ms of the true state's time, also where a stall made
+    /// it publish a burst of states at once (whose stamps are up to 12 ms late here). The sim
+    /// backend's truth, stamped with its step messages' times, is still paired exactly, also when
+    /// the first truths lack their step messages. Both decided alike however the log is read in
+    /// batches.
+    #[test]
+    fn the_emulator_s_truth_is_paired_on_its_plant_clock_and_the_sim_backend_s_by_its_stamp() {
+        let ms = 1_000_000u64;
+        let origin = 5_000 * ms + 123_456;
+        // The load moves at 1 m/s in x: the true x at a time.
+        let x_at = |t: u64| (t as f64 - origin as f64) * 1e-9;
+        let truth_of = |t_ns: u64, seq: u64, state_t: u64| TruthPoint {
+            t_ns,
+            seq,
+            at_ns: 0,
+            load_pos_m: [x_at(state_t), 0.5],
+            swing_rad: [0.0, 0.01],
+        };
+        // Truth number k holds the state of origin + k ms; published a step before, plus the
+        // loop's delay (20..250 µs), except for 300..=311, published at once after a stall.
+        let mut emu = Vec::new();
+        let mut last = 0u64;
+        for k in 50..=1600u64 {
+            let published = if (300..312).contains(&k) {
+                origin + 311 * ms + 40_000 + (k - 300) * 2_000
+            } else {
+                origin + (k - 1) * ms + 20_000 + (k * 7919 % 231) * 1_000
+            };
+            last = published.max(last + 1_000);
+            emu.push(truth_of(last, k, origin + k * ms));
+        }
+        // The HAL's steps, every ms at a phase of their own (no truth has a step's stamp).
+        let steps: Vec<HalSteps> = (0..1500u64)
+            .map(|j| HalSteps { t_ns: origin + 60 * ms + j * ms + 333_333, seq: j + 1, ..Default::default() })
+            .collect();
+        for per_batch in [1, 7, 100, 5000] {
+            let mut q = inputs_of(&steps, &emu, per_batch, false);
+            assert_eq!(q.truth_clock, Some(TruthClock::Emulator), "{per_batch} a batch");
+            q.end();
+            let mut worst = 0.0f64;
+            for s in &steps {
+                let h = q.truth_at(s.t_ns).expect("the whole log is read").expect("a truth of its time");
+                worst = worst.max((h.load_pos_m[0] - x_at(s.t_ns)).abs());
+                assert_eq!((h.load_pos_m[1], h.swing_rad[1]), (0.5, 0.01));
+            }
+            assert!(worst < 0.25e-3, "{per_batch} a batch: {worst} m off");
+        }
+        // Without the whole log read, the pairing waits for the truth after the estimate's time.
+        let mut q = inputs_of(&steps, &emu[..1200], 100, false);
+        assert!(q.truth_at(steps[1400].t_ns).is_none());
+        // Stamped at the end of the plant's step rather than a step before it, the truth would be
+        // paired a step late; by stamp alone, 12 ms late in the burst: what the numbering avoids.
+        let by_stamp = |t: u64| emu.iter().rposition(|h| h.t_ns <= t).map(|i| emu[i].load_pos_m[0]);
+        let t_burst = origin + 305 * ms + 500_000;
+        assert!((by_stamp(t_burst).unwrap() - x_at(t_burst)).abs() > 5e-3);
+
+        // The sim backend: each step message's truth has its stamp; the first 30 have no step
+        // message (the recorder's subscriptions connected apart).
+        let sim: Vec<TruthPoint> = steps.iter().map(|s| truth_of(s.t_ns, s.seq, s.t_ns)).collect();
+        for per_batch in [1, 7, 5000] {
+            let mut q = inputs_of(&steps[30..], &sim, per_batch, true);
+            assert_eq!(q.truth_clock, Some(TruthClock::Steps), "{per_batch} a batch");
+            for s in &steps[30..] {
+                let h = q.truth_at(s.t_ns).unwrap().unwrap();
+                assert_eq!((h.t_ns, h.load_pos_m[0].to_bits()), (s.t_ns, x_at(s.t_ns).to_bits()));
+            }
+        }
+        // A restarted emulator numbers from 1 again on a new origin; no truth is interpolated
+        // across the restart.
+        let origin2 = origin + 1700 * ms + 77_000;
+        let mut both = emu.clone();
+        both.extend((1..=200u64).map(|k| truth_of(origin2 + (k - 1) * ms + 30_000, k, origin2 + k * ms)));
+        let late: Vec<HalSteps> =
+            (0..300u64).map(|j| HalSteps { t_ns: origin + 1500 * ms + j * ms + 1_000, ..Default::default() }).collect();
+        let mut q = inputs_of(&late, &both, 64, true);
+        assert_eq!(q.truth_clock, Some(TruthClock::Emulator));
+        for s in &late {
+            let h = q.truth_at(s.t_ns).unwrap();
+            // After the first emulator's last state, before the second's first (1 ms and its
+            // 30 µs delay after its start).
+            let gap = s.t_ns > origin + 1600 * ms + 500_000 && s.t_ns < origin2 + ms + 30_000;
+            assert_eq!(h.is_none(), gap, "at {}", s.t_ns);
+            if let Some(h) = h {
+                assert!((h.load_pos_m[0] - x_at(s.t_ns)).abs() < 0.25e-3);
+            }
+        }
     }
 
     #[test]

@@ -1,6 +1,7 @@
-//! Tester's findings of 2026-12-24 on the logs (session 29): `cbrc log info` gave a restarted
-//! recorder's log the span of the old stamps it re-received; `cbrc calibrate swing` exited 1 for a
-//! missing log; a log cut before its first chunk said "the log has " and nothing more.
+//! Tester's findings of 2026-12-24 on the logs (session 29): a serial-emu log's `sim/truth` was
+//! never compared with the replayed estimates; `cbrc log info` gave a restarted recorder's log
+//! the span of the old stamps it re-received; `cbrc calibrate swing` exited 1 for a missing log;
+//! a log cut before its first chunk said "the log has " and nothing more.
 
 mod common;
 use common::{cbrc, json, Stack, ONE_AT_A_TIME};
@@ -19,6 +20,93 @@ fn topic<'a>(info: &'a Value, suffix: &str) -> &'a Value {
 
 fn stderr_of(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// Finding A: `cbrc replay` of a log recorded with `--backend serial-emu` compares the estimates
+/// with the emulator's `sim/truth` (stamped when the emulator publishes it, on its own plant
+/// clock: never a step message's time, so the replay had compared nothing and said nothing:
+/// `"vs_truth": null`).
+#[test]
+fn a_serial_emu_log_is_compared_with_the_emulator_s_truth() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("emu.mcap");
+    let stack = Stack::start_with("lfa", &["--backend", "serial-emu", "--record", log.to_str().unwrap()]);
+    json(&stack.args(&["reset", "--json"]));
+    let m = json(&stack.args(&["move", "--x", "0.25", "--y", "0.20", "--wait", "--json"]));
+    assert_eq!(m["final_state"], "idle", "{m}");
+    std::thread::sleep(Duration::from_millis(500));
+    drop(stack);
+    let log_s = log.to_str().unwrap();
+    let info = json(&["log", "info", log_s, "--json"]);
+    assert!(topic(&info, "sim/truth")["count"].as_u64().unwrap() > 1000, "{info}");
+
+    let out = cbrc(&["replay", log_s, "--json"]);
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let vs = &r["vs_truth"];
+    assert_eq!(vs["clock"], "cbrc-mcu-emu", "{r}");
+    assert!(r["vs_truth_skipped"].is_null(), "{r}");
+    let estimates = r["estimates"].as_u64().unwrap();
+    let compared = vs["compared"].as_u64().unwrap();
+    // All but those after the emulator stopped (it stops before the HAL's last messages).
+    assert!(compared as f64 >= 0.95 * estimates as f64, "{compared} of {estimates} compared: {r}");
+    assert_eq!(vs["without_truth"].as_u64().unwrap(), estimates - compared, "{r}");
+    // The tester's log: 0.59 mm, 0.0008 rad (on the sim backend about 0.3 mm).
+    assert!(vs["pos_rmse_m"].as_f64().unwrap() < 5e-3, "{r}");
+    assert!(vs["swing_rmse_rad"].as_f64().unwrap() < 0.01, "{r}");
+    assert!(!stderr_of(&out).contains("not compared"), "{}", stderr_of(&out));
+    // The replay still reproduces the recorded estimates.
+    assert_eq!(r["vs_recorded"]["identical"], r["vs_recorded"]["compared"], "{r}");
+    let out = cbrc(&["replay", log_s]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("vs truth: load position RMSE") && text.contains("the emulator's truth"), "{text}");
+}
+
+/// Finding A, the other side: where the estimates cannot be compared with the truth the replay
+/// says why, in the JSON (`vs_truth_skipped`) and, when the log has a truth, on stderr.
+#[test]
+fn a_truth_that_cannot_be_paired_is_said_so() {
+    use cbrc_recorder::topics::TopicSpec;
+    use cbrc_shm_schema::{topic as t, HalSteps, SimTruth};
+    let dir = tempfile::tempdir().unwrap();
+    let ms = 1_000_000u64;
+    let write = |name: &str, truth_from_ns: Option<u64>| {
+        let log = dir.path().join(name);
+        let specs = [TopicSpec::of::<HalSteps>(t::HAL_STEPS), TopicSpec::of::<SimTruth>(t::SIM_TRUTH)];
+        let mut w = cbrc_recorder::LogWriter::create(&log, false, "t", &specs, Default::default()).unwrap();
+        for k in 1..=300u64 {
+            let s = HalSteps { t_ns: k * ms + 333, seq: k, steps: [2900, 2900], ..Default::default() };
+            w.write(0, k as u32, s.t_ns, s.t_ns, &cbrc_recorder::encode(&s)).unwrap();
+        }
+        if let Some(from) = truth_from_ns {
+            for k in 1..=300u64 {
+                let h = SimTruth { t_ns: from + k * ms + 40_000, seq: k, ..Default::default() };
+                w.write(1, k as u32, h.t_ns, h.t_ns, &cbrc_recorder::encode(&h)).unwrap();
+            }
+        }
+        w.finish(Default::default()).unwrap();
+        log
+    };
+    // No truth: said in the JSON and the text, no warning.
+    let none = write("none.mcap", None);
+    let out = cbrc(&["replay", none.to_str().unwrap(), "--json"]);
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(r["vs_truth"].is_null(), "{r}");
+    assert_eq!(r["vs_truth_skipped"], "the log has no sim/truth messages", "{r}");
+    assert!(!stderr_of(&out).contains("warning"), "{}", stderr_of(&out));
+    let out = cbrc(&["replay", none.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("vs truth: not compared: the log has no sim/truth"));
+    // A truth of another time (10 s after the estimates): warned about, with the reason.
+    let later = write("later.mcap", Some(10_000 * ms));
+    let out = cbrc(&["replay", later.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(r["vs_truth"].is_null(), "{r}");
+    let why = r["vs_truth_skipped"].as_str().unwrap();
+    assert!(why.contains("no estimate lies between two consecutive sim/truth messages"), "{why}");
+    let err = stderr_of(&out);
+    assert!(err.contains("warning: the estimates were not compared with the log's 300 sim/truth messages"), "{err}");
 }
 
 /// Finding B: a recorder killed with SIGKILL and restarted re-receives `planner/params` from
@@ -69,6 +157,10 @@ fn a_restarted_recorder_s_log_spans_its_own_recording() {
     let line = text.lines().find(|l| l.contains("stamped before the recording began")).unwrap_or("");
     assert!(line.contains("planner/params from"), "{text}");
     assert!(text.contains(&format!("over {span_s:.3} s (log time, received")), "{text}");
+    // A sim-backend log's truth is still paired with the step messages' times.
+    let r = json(&["replay", next_s, "--json"]);
+    assert_eq!(r["vs_truth"]["clock"], "hal/steps", "{r}");
+    assert!(r["vs_truth"]["pos_rmse_m"].as_f64().unwrap() < 0.01, "{r}");
 }
 
 /// Finding B, a log of the former convention (log time = the message's stamp, publish time =
