@@ -275,7 +275,8 @@ pub fn record_from_log(path: &std::path::Path) -> Result<(Record, Option<Recorde
     let mut t0: Option<u64> = None;
     let ends = |t: &str, suffix: &str| t.ends_with(&format!("/{suffix}"));
     let summary = cbrc_recorder::for_each_message(path, |m| {
-        let t0v = *t0.get_or_insert(m.log_time);
+        // The messages' own stamps (a log's log times are its receive times).
+        let t0v = *t0.get_or_insert(m.t_ns().unwrap_or(m.log_time));
         if ends(m.topic, topic::HAL_TENSION) {
             let v: HalTension = cbrc_recorder::decode(m.data).map_err(|e| e.to_string())?;
             rec.on_tension(t0v, &v);
@@ -289,22 +290,26 @@ pub fn record_from_log(path: &std::path::Path) -> Result<(Record, Option<Recorde
         Ok(())
     })
     .map_err(|e| {
-        // The reader's errors name the file; a decoding error of a message does not.
-        let (text, shown) = (e.to_string(), path.display().to_string());
-        if text.contains(&shown) {
-            anyhow!(text)
+        // The reader's errors name the file; a decoding error of a message does not. The error
+        // is kept (not only its text): `main` tells a missing or unreadable log (exit 2) from a
+        // failure of the machine (exit 1) by it.
+        let shown = path.display().to_string();
+        if e.to_string().contains(&shown) {
+            anyhow::Error::new(e)
         } else {
-            anyhow!("log {shown}: {text}")
+            anyhow::Error::new(e).context(format!("log {shown}"))
         }
     })?;
     // An unfinished log (the recorder still writing, or killed) is read up to its last flush.
     crate::cmd_log::warn_unfinished(&summary);
+    if let Some(why) = crate::cmd_log::no_channels(&summary) {
+        bail!("{}: {why}", path.display());
+    }
     let recorded = summary.metadata.get(cbrc_recorder::META_CONFIG).map(|m| match m.get("toml") {
         Some(text) => RecordedConfig::Toml { text: text.clone(), path: m.get("path").cloned() },
         None => RecordedConfig::Prototype,
     });
-    // The messages' own clocks start at the first message's (log times and message times are
-    // both CLOCK_MONOTONIC on one machine).
+    // The messages' own clocks start at the first message's stamp.
     Ok((rec, recorded))
 }
 
@@ -364,11 +369,8 @@ pub fn run_swing(a: &SwingArgs) -> Result<()> {
         (record_live(a.instance.as_deref(), a.duration)?, None, "the running stack".to_string())
     } else {
         let p = a.log.as_ref().ok_or_else(|| anyhow!("give a LOG or --live"))?;
-        if !p.exists() {
-            return Err(
-                std::io::Error::new(std::io::ErrorKind::NotFound, format!("log {} not found", p.display())).into()
-            );
-        }
+        // A missing log is bad input (exit 2), as for every command that reads one: the reader's
+        // error says so, and `main` maps it.
         let (rec, recorded) = record_from_log(p)?;
         (rec, recorded, format!("the log {}", p.display()))
     };
