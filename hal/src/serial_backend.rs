@@ -410,6 +410,11 @@ pub enum SerialError {
     Baud { what: &'static str, baud: u32 },
     #[error("cannot open the {what} port {port}: {reason}")]
     Port { what: &'static str, port: PathBuf, reason: String },
+    #[error(
+        "the {what} port {port} is the same device as the {other} port {other_port} ({device}): every port is \
+         another device (the MCU on --port, each OpenScale board on its own --load-cell)"
+    )]
+    DuplicatePort { what: String, port: PathBuf, other: String, other_port: PathBuf, device: String },
 }
 
 /// The lowest baud rate the serial backend accepts (MCU and OpenScale ports).
@@ -443,6 +448,34 @@ pub fn check_port_path(what: &'static str, port: &Path) -> Result<(), SerialErro
         "it is {kind}, not a serial port (allowed: a character device such as /dev/ttyACM0, /dev/ttyUSB0 or a pty of \
          cbrc-mcu-emu)"
     )))
+}
+
+/// Checks that the MCU's port and the load-cell ports are all different devices: the paths
+/// canonicalized (symbolic links such as `/dev/serial/by-id/...` resolved), and the device
+/// numbers of character devices compared. (The MCU's port given again as a load-cell port
+/// failed as "MCU link down: ... entity not found" and "Unable to acquire exclusive lock".)
+pub fn check_distinct_ports(cfg: &SerialConfig) -> Result<(), SerialError> {
+    use std::os::unix::fs::MetadataExt;
+    let mut seen: Vec<(String, &Path, PathBuf, Option<u64>)> = Vec::new();
+    let named = std::iter::once(("MCU".to_string(), cfg.port.as_path()))
+        .chain(cfg.load_cells.iter().enumerate().map(|(i, p)| (format!("load-cell {i}"), p.as_path())));
+    for (what, port) in named {
+        let canonical = std::fs::canonicalize(port).unwrap_or_else(|_| port.to_path_buf());
+        let rdev = std::fs::metadata(port).ok().filter(|m| m.rdev() != 0).map(|m| m.rdev());
+        if let Some((other, other_port, c, _)) =
+            seen.iter().find(|(_, _, c, d)| *c == canonical || (rdev.is_some() && *d == rdev))
+        {
+            return Err(SerialError::DuplicatePort {
+                what,
+                port: port.to_path_buf(),
+                other: other.clone(),
+                other_port: other_port.to_path_buf(),
+                device: c.display().to_string(),
+            });
+        }
+        seen.push((what, port, canonical, rdev));
+    }
+    Ok(())
 }
 
 /// Checks a baud rate against [`BAUD_MIN`] and [`BAUD_MAX`].
@@ -496,7 +529,7 @@ impl SerialBackend {
         for p in &cfg.load_cells {
             check_port_path("load-cell", p)?;
         }
-        Ok(())
+        check_distinct_ports(cfg)
     }
 
     /// Starts the I/O threads; `start_steps` is where the crane is (absolute steps). Fails on
@@ -1742,6 +1775,55 @@ mod tests {
         c.cable_codes = vec![11, 31];
         assert!(e(&c).contains("1 load-cell ports given but the configuration has 2"));
         assert!(SerialBackend::new(&cfg("/nonexistent/tty", 250_000), [0, 0], 0).is_err());
+    }
+
+    /// The MCU's port given again as a load-cell port (or one board's port twice, through a
+    /// symbolic link) is refused up front, naming both (it failed as "MCU link down: cannot
+    /// open or use the port /dev/pts/0: entity not found" and "Unable to acquire exclusive lock").
+    #[test]
+    fn the_mcu_and_load_cell_ports_must_be_different_devices() {
+        use serialport::SerialPort;
+        let (_m1, s1) = serialport::TTYPort::pair().expect("pty pair");
+        let (_m2, s2) = serialport::TTYPort::pair().expect("pty pair");
+        let (_m3, s3) = serialport::TTYPort::pair().expect("pty pair");
+        let [a, b, c] = [&s1, &s2, &s3].map(|s| PathBuf::from(s.name().unwrap()));
+        let cfg = |port: &Path, cells: &[&Path]| SerialConfig {
+            port: port.into(),
+            baud: 250_000,
+            open_delay_ms: 0,
+            load_cells: cells.iter().map(|p| p.to_path_buf()).collect(),
+            load_cell_baud: 9600,
+            calibrations: vec![],
+            cable_codes: vec![11, 31],
+        };
+        let e = |c: &SerialConfig| SerialBackend::check_config(c).unwrap_err().to_string();
+        let twice = e(&cfg(&a, &[&a, &a]));
+        assert_eq!(
+            twice,
+            format!(
+                "the load-cell 0 port {0} is the same device as the MCU port {0} ({0}): every port is another device \
+                 (the MCU on --port, each OpenScale board on its own --load-cell)",
+                a.display()
+            )
+        );
+        let dir = std::env::temp_dir().join(format!("cbrc-dup-ports-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let link = dir.join("scale1");
+        std::os::unix::fs::symlink(&c, &link).unwrap();
+        let linked = e(&cfg(&a, &[&c, &link]));
+        assert!(
+            linked.starts_with(&format!(
+                "the load-cell 1 port {} is the same device as the load-cell 0 port {}",
+                link.display(),
+                c.display()
+            )),
+            "{linked}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+        // Three devices: checked, and opened.
+        assert!(check_distinct_ports(&cfg(&a, &[&b, &c])).is_ok());
+        SerialBackend::check_config(&cfg(&a, &[&b, &c])).unwrap();
     }
 
     #[test]
