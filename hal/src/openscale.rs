@@ -2,7 +2,12 @@
 //! a banner ending in `Readings:`, then lines `millis,weight,unit,[raw,]localC,remoteC,` with
 //! CRLF, every field comma-terminated, units `lbs` or `kg`. The weight becomes a tension with the
 //! configured tare and scale. Malformed lines are counted and skipped; so is a reading whose
-//! tension is not finite (a huge weight times the scale overflows to infinity).
+//! tension is not finite (a huge weight times the scale overflows to infinity). Every byte and
+//! every line that is not a reading (banner lines included) is counted too, and the last such
+//! line kept, shown safely ([`shown_line`]) with why it is no reading: a board that sends lines
+//! in another format (its timestamp off, say) or bytes without line ends is told from a silent
+//! one ([`EXPECTED_FORMAT`]). (Lines before the banner's `Readings:` counted as banner lines, so
+//! a board powered before the HAL opened its port, its banner long gone, was reported silent.)
 //!
 //! The reader never writes to the board: a stray `x` opens its menu and stops the stream, so
 //! [`OpenScaleReader`] opens the port and only reads. A port that fails (the board unplugged,
@@ -27,6 +32,29 @@ pub const N_PER_LB: f64 = 4.448_221_615_260_5;
 pub const MAX_LINE: usize = 160;
 /// Between two attempts to reopen a failed board's port (ms).
 pub const REOPEN_INTERVAL_MS: u64 = 500;
+
+/// The line format the reader takes, and the OpenScale settings that give it (for messages).
+pub const EXPECTED_FORMAT: &str = "`millis,weight,unit,[raw,]localC,remoteC,` (OpenScale defaults: Timestamp on, kg \
+    or lbs, 9600 baud; its menu: `x` from a terminal, cbrc-hal stopped)";
+
+/// The most bytes of a line [`shown_line`] shows.
+pub const SHOWN_LINE_BYTES: usize = 48;
+
+/// `line` as a message may show it: printable ASCII as it is, other bytes as `\xNN`, cut after
+/// [`SHOWN_LINE_BYTES`] bytes (marked `…`).
+pub fn shown_line(line: &[u8]) -> String {
+    let mut out = String::new();
+    for &b in line.iter().take(SHOWN_LINE_BYTES) {
+        match b {
+            b' '..=b'~' => out.push(b as char),
+            _ => out.push_str(&format!("\\x{b:02x}")),
+        }
+    }
+    if line.len() > SHOWN_LINE_BYTES {
+        out.push('…');
+    }
+    out
+}
 
 /// The unit the board prints.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -57,6 +85,24 @@ pub enum CalibrationError {
     Tare(f64),
     #[error("load-cell scale {0} N per unit out of range: allowed finite and non-zero")]
     Scale(f64),
+}
+
+impl LineError {
+    /// Why the line is no reading, without the line itself.
+    pub fn reason(&self) -> String {
+        match self {
+            LineError::FieldCount { line, fields } => {
+                // `weight,unit,...`: the board prints no timestamp.
+                let no_millis = matches!(line.split(',').nth(1).map(str::trim), Some("kg" | "lbs"));
+                let hint = if no_millis { ", the weight first: its Timestamp is off?" } else { "" };
+                format!("{fields} fields, expected 5 or 6{hint}")
+            }
+            LineError::Field { field, value, expected, .. } => {
+                format!("field {field} = \"{}\" is not {expected}", shown_line(value.as_bytes()))
+            }
+            LineError::TooLong { max } => format!("longer than {max} bytes"),
+        }
+    }
 }
 
 impl Calibration {
@@ -155,6 +201,12 @@ pub struct OpenScaleParser {
     pub banner_lines: u64,
     /// Readings parsed.
     pub readings: u64,
+    /// Bytes fed.
+    pub bytes: u64,
+    /// Lines that were no reading, banner lines included.
+    pub unparsed: u64,
+    /// The last line that was no reading ([`shown_line`]) and why.
+    pub last_unparsed: Option<(String, String)>,
 }
 
 impl OpenScaleParser {
@@ -168,6 +220,9 @@ impl OpenScaleParser {
             malformed: 0,
             banner_lines: 0,
             readings: 0,
+            bytes: 0,
+            unparsed: 0,
+            last_unparsed: None,
         }
     }
 
@@ -186,6 +241,7 @@ impl OpenScaleParser {
 
     /// Feeds bytes; calls `out` for each reading.
     pub fn feed(&mut self, bytes: &[u8], mut out: impl FnMut(Reading)) {
+        self.bytes += bytes.len() as u64;
         for &b in bytes {
             match b {
                 b'\n' | b'\r' => {
@@ -202,14 +258,19 @@ impl OpenScaleParser {
     fn finish_line(&mut self, out: &mut impl FnMut(Reading)) {
         let overlong = std::mem::take(&mut self.overlong);
         let text = String::from_utf8_lossy(&self.line).into_owned();
+        let shown = shown_line(&self.line);
         self.line.clear();
         if overlong {
             self.malformed += 1;
+            self.unparsed += 1;
+            self.last_unparsed = Some((shown, format!("longer than {MAX_LINE} bytes")));
             return;
         }
         if text.trim() == "Readings:" {
             self.streaming = true;
             self.banner_lines += 1;
+            self.unparsed += 1;
+            self.last_unparsed = Some((shown, "the banner's last line".into()));
             return;
         }
         match parse_line(text.trim(), &self.cal) {
@@ -218,8 +279,15 @@ impl OpenScaleParser {
                 self.readings += 1;
                 out(r)
             }
-            Err(_) if !self.streaming => self.banner_lines += 1,
-            Err(_) => self.malformed += 1,
+            Err(e) => {
+                if self.streaming {
+                    self.malformed += 1;
+                } else {
+                    self.banner_lines += 1;
+                }
+                self.unparsed += 1;
+                self.last_unparsed = Some((shown, e.reason()));
+            }
         }
     }
 }
@@ -237,6 +305,12 @@ pub struct OpenScaleReader {
 #[derive(Debug, Default)]
 struct Shared {
     malformed: AtomicU64,
+    /// Bytes received, and lines that were no reading (the parser's counts).
+    bytes: AtomicU64,
+    unparsed: AtomicU64,
+    /// The parser's last line that was no reading, and why (updated without ever blocking the
+    /// reader: `try_lock`; read for messages only).
+    last_unparsed: std::sync::Mutex<Option<(String, String)>>,
     /// Times the port failed (and was closed to be reopened).
     failures: AtomicU64,
     /// The port is closed after a failure, waiting to be reopened.
@@ -289,6 +363,21 @@ impl OpenScaleReader {
     /// Malformed lines so far.
     pub fn malformed(&self) -> u64 {
         self.shared.malformed.load(Ordering::Relaxed)
+    }
+
+    /// Bytes received so far.
+    pub fn bytes(&self) -> u64 {
+        self.shared.bytes.load(Ordering::Relaxed)
+    }
+
+    /// Lines that were no reading so far (banner lines included).
+    pub fn unparsed(&self) -> u64 {
+        self.shared.unparsed.load(Ordering::Relaxed)
+    }
+
+    /// The last line that was no reading, shown safely, and why (allocates: for messages).
+    pub fn last_unparsed(&self) -> Option<(String, String)> {
+        self.shared.last_unparsed.lock().ok()?.clone()
     }
 
     /// Whether the port is open (false: it failed and is being reopened).
@@ -372,6 +461,13 @@ fn read_loop(
             }
         }
         shared.malformed.store(parser.malformed, Ordering::Relaxed);
+        shared.bytes.store(parser.bytes, Ordering::Relaxed);
+        if shared.unparsed.load(Ordering::Relaxed) != parser.unparsed {
+            if let Ok(mut l) = shared.last_unparsed.try_lock() {
+                l.clone_from(&parser.last_unparsed);
+                shared.unparsed.store(parser.unparsed, Ordering::Relaxed);
+            }
+        }
     }
 }
 
@@ -434,6 +530,41 @@ mod tests {
         assert!((got[1].weight - 1.25).abs() < 1e-12);
         assert_eq!(p.malformed, 3, "the garbage field, the binary line, the overlong line");
         assert_eq!(p.banner_lines, 3);
+    }
+
+    /// Lines in another format (the tester's board with its timestamp off, a line without its
+    /// temperatures), and bytes without a line end, are counted and the last shown, before a
+    /// banner as after it (they counted as banner lines: the board was called silent).
+    #[test]
+    fn lines_that_are_no_reading_are_counted_and_the_last_shown_banner_or_not() {
+        let mut p = OpenScaleParser::new(Calibration::default());
+        let mut got = 0;
+        for _ in 0..3 {
+            p.feed(b"0.551,kg,23.50,0.00,\r\n", |_| got += 1);
+        }
+        assert_eq!((got, p.unparsed, p.bytes), (0, 3, 66));
+        let (line, why) = p.last_unparsed.clone().unwrap();
+        assert_eq!(line, "0.551,kg,23.50,0.00,");
+        assert_eq!(why, "4 fields, expected 5 or 6, the weight first: its Timestamp is off?");
+        p.feed(b"1.234,kg,\r\n", |_| got += 1);
+        assert_eq!(
+            p.last_unparsed.clone().unwrap().1,
+            "2 fields, expected 5 or 6, the weight first: its Timestamp is off?"
+        );
+        p.feed(b"1,x1.5,kg,24.5,0.0,\r\n", |_| got += 1);
+        assert_eq!(p.last_unparsed.clone().unwrap().1, "field weight = \"x1.5\" is not a finite number");
+        // No line end: bytes, no line.
+        let mut q = OpenScaleParser::new(Calibration::default());
+        q.feed(&[b'9'; 4000], |_| got += 1);
+        assert_eq!((q.bytes, q.unparsed, q.last_unparsed.clone()), (4000, 0, None));
+        // Shown safely: control and non-ASCII bytes escaped, cut.
+        let mut r = OpenScaleParser::new(Calibration::default());
+        r.feed(b"Readings:\r\n\x1b[2J\xff,kg,\r\n", |_| got += 1);
+        assert_eq!(r.last_unparsed.clone().unwrap().0, "\\x1b[2J\\xff,kg,");
+        assert_eq!(r.malformed, 1);
+        let long = shown_line(&[b'a'; 100]);
+        assert_eq!((long.chars().count(), long.ends_with('…')), (SHOWN_LINE_BYTES + 1, true));
+        assert_eq!(got, 0);
     }
 
     /// A pty pair (the master plays the board); the slave's path.

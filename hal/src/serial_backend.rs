@@ -315,8 +315,11 @@ pub struct PositionLoss {
 pub enum CellTrouble {
     /// The port failed (unplugged, closed); the reader reopens it.
     PortFailed,
-    /// Lines come, but none is a reading (this many since the last reading).
-    Malformed(u64),
+    /// Lines come, but none is a reading (this many within the timeout; the board's last
+    /// one is in the reader, [`OpenScaleReader::last_unparsed`]).
+    Unparsed(u64),
+    /// Bytes come (this many within the timeout) but no line ends.
+    NoLineEnd(u64),
     /// Nothing comes.
     Silent,
 }
@@ -328,8 +331,8 @@ pub struct SerialBackend {
     scales: Vec<OpenScaleReader>,
     cable_codes: Vec<u64>,
     last_reading_ns: Vec<u64>,
-    /// Each board's malformed count at its last reading.
-    malformed_at_reading: Vec<u64>,
+    /// Each board's byte and unparsed-line counts at its last reading or check.
+    cell_counts_at: Vec<(u64, u64)>,
     /// The last load-cell trouble: cell index and what.
     cell_trouble: Option<(usize, CellTrouble)>,
     /// The last link-down reason, and whether the link had been connected when it went down.
@@ -581,7 +584,7 @@ impl SerialBackend {
             scales,
             cable_codes,
             last_reading_ns: vec![now_ns; n],
-            malformed_at_reading: vec![0; n],
+            cell_counts_at: vec![(0, 0); n],
             cell_trouble: None,
             last_down: None,
             alive: None,
@@ -699,18 +702,31 @@ impl SerialBackend {
         if let Some((i, t)) = self.cell_trouble {
             sep(&mut r);
             let p = self.scales.get(i).map(|s| s.port().display().to_string()).unwrap_or_default();
-            let _ = write!(r, "load cell {i} ({p}): no reading for {} s: ", LOAD_CELL_TIMEOUT_NS / 1_000_000_000);
+            let secs = LOAD_CELL_TIMEOUT_NS / 1_000_000_000;
+            let _ = write!(r, "load cell {i} ({p}): no reading for {secs} s: ");
             match t {
                 CellTrouble::PortFailed => {
                     r.push_str("its port failed (unplugged or closed); reopening it every 500 ms");
                 }
-                CellTrouble::Malformed(n) => {
+                CellTrouble::Unparsed(n) => {
+                    let _ = write!(r, "it sends lines that are no readings ({n} in {secs} s");
+                    if let Some((line, why)) = self.scales.get(i).and_then(|s| s.last_unparsed()) {
+                        let _ = write!(r, ", the last \"{line}\": {why}");
+                    }
+                    let _ = write!(r, "); expected {}", crate::openscale::EXPECTED_FORMAT);
+                }
+                CellTrouble::NoLineEnd(n) => {
                     let _ = write!(
                         r,
-                        "it sends malformed lines ({n} since its last reading; wrong baud rate or firmware?)"
+                        "it sends bytes ({n} in {secs} s) but no line ends within {} bytes (a wrong \
+                         --load-cell-baud, or no OpenScale?); expected {}",
+                        crate::openscale::MAX_LINE,
+                        crate::openscale::EXPECTED_FORMAT
                     );
                 }
-                CellTrouble::Silent => r.push_str("the board is silent (unpowered, wrong port, or its menu is open)"),
+                CellTrouble::Silent => {
+                    r.push_str("the board is silent, not a byte (unpowered, wrong port, or its menu is open)")
+                }
             }
         }
         r
@@ -879,7 +895,7 @@ impl SerialBackend {
         for (i, s) in self.scales.iter().enumerate() {
             while let Some(r) = s.try_reading() {
                 self.last_reading_ns[i] = now_ns;
-                self.malformed_at_reading[i] = s.malformed();
+                self.cell_counts_at[i] = (s.bytes(), s.unparsed());
                 if self.readings.len() < self.readings.capacity() {
                     self.readings.push((i, r));
                 }
@@ -887,13 +903,18 @@ impl SerialBackend {
             if now_ns.saturating_sub(self.last_reading_ns[i].max(self.started_ns)) > LOAD_CELL_TIMEOUT_NS {
                 self.pending_faults |= fault::LOAD_CELL_LINK;
                 self.last_reading_ns[i] = now_ns;
-                let bad = s.malformed() - self.malformed_at_reading[i];
+                // Since the last reading or check: bytes that come are not silence.
+                let (bytes0, unparsed0) = self.cell_counts_at[i];
+                let (bytes, unparsed) = (s.bytes(), s.unparsed());
+                self.cell_counts_at[i] = (bytes, unparsed);
                 self.cell_trouble = Some((
                     i,
                     if !s.port_open() {
                         CellTrouble::PortFailed
-                    } else if bad > 0 {
-                        CellTrouble::Malformed(bad)
+                    } else if unparsed > unparsed0 {
+                        CellTrouble::Unparsed(unparsed - unparsed0)
+                    } else if bytes > bytes0 {
+                        CellTrouble::NoLineEnd(bytes - bytes0)
                     } else {
                         CellTrouble::Silent
                     },
@@ -1514,6 +1535,7 @@ fn seg(axis: u8, dir: i64, interval: u64, count: u64) -> Command {
 mod tests {
     use super::*;
     use cbrc_mcu_proto::msg::IdentifyInfo;
+    use std::time::Duration;
 
     fn segs(w: &Window) -> Vec<Segment> {
         w.commands
@@ -1775,6 +1797,46 @@ mod tests {
         c.cable_codes = vec![11, 31];
         assert!(e(&c).contains("1 load-cell ports given but the configuration has 2"));
         assert!(SerialBackend::new(&cfg("/nonexistent/tty", 250_000), [0, 0], 0).is_err());
+    }
+
+    /// A board on a pty that streams lines in another format, or bytes without a line end, is
+    /// not called silent (it was, until a banner had been seen: "the board is silent (unpowered,
+    /// wrong port, or its menu is open)"); a silent one still is.
+    #[test]
+    fn a_board_sending_lines_that_are_no_readings_is_told_from_a_silent_one() {
+        use std::io::Write;
+        let cases: [(&[u8], &str); 4] = [
+            (
+                b"0.551,kg,23.50,0.00,\r\n",
+                "it sends lines that are no readings (4 in 1 s, the last \"0.551,kg,23.50,0.00,\": 4 fields, expected \
+                 5 or 6, the weight first: its Timestamp is off?); expected `millis,weight,unit,[raw,]localC,remoteC,`",
+            ),
+            (b"1.234,kg,\r\n", "the last \"1.234,kg,\": 2 fields, expected 5 or 6"),
+            (&[b'9'; 1000], "it sends bytes (4000 in 1 s) but no line ends within 160 bytes"),
+            (b"", "the board is silent, not a byte"),
+        ];
+        for (bytes, want) in cases {
+            let (mut master, slave) = serialport::TTYPort::pair().expect("pty pair");
+            let path = PathBuf::from(serialport::SerialPort::name(&slave).unwrap());
+            let reader = OpenScaleReader::start(path, 9600, Calibration::default()).unwrap();
+            let io = McuIo::start(McuIoConfig::new("/nonexistent/cbrc-unit-tty", cbrc_mcu_proto::BAUD)).unwrap();
+            let mut b =
+                SerialBackend::with_io(io, "/nonexistent/cbrc-unit-tty".into(), vec![reader], vec![11], [0; 2], 0);
+            for _ in 0..4 {
+                master.write_all(bytes).unwrap();
+            }
+            let t = std::time::Instant::now();
+            while b.scales[0].bytes() < 4 * bytes.len() as u64 && t.elapsed() < Duration::from_secs(3) {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            std::thread::sleep(Duration::from_millis(50));
+            b.poll(LOAD_CELL_TIMEOUT_NS + 1);
+            // (MCU_LINK too: this backend's MCU port does not exist.)
+            assert_ne!(b.take_faults() & fault::LOAD_CELL_LINK, 0);
+            let r = b.reasons();
+            assert!(r.contains("no reading for 1 s: ") && r.contains(want), "{r}\nwanted: {want}");
+            drop(slave);
+        }
     }
 
     /// The MCU's port given again as a load-cell port (or one board's port twice, through a
