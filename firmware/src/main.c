@@ -39,6 +39,8 @@
 #define FLAG_ENABLED 1u
 #define FLAG_AXIS0_MOVING 2u
 #define FLAG_AXIS1_MOVING 4u
+/* The step counters were set by SetPosition since boot (they count in the host's frame). */
+#define FLAG_POSITION_SET 8u
 #define FAULT_WATCHDOG 1u
 #define FAULT_ESTOP 2u
 #define FAULT_RX_OVERFLOW 4u
@@ -84,6 +86,9 @@ static volatile axis_t axes[2];
 static volatile uint16_t late_steps;
 static volatile uint8_t faults;
 static uint8_t enabled;
+/* Set by SetPosition; zero at boot (as the counters): a host that connects later can tell
+ * counters it may take as the motors' position from ones that count from a reset. */
+static uint8_t position_set;
 
 /* ---- time ----
  * The clock is Timer2 at clk/8 (2 MHz), its 8-bit counter extended by its overflow interrupt.
@@ -294,7 +299,8 @@ static uint8_t handle(const uint8_t *p, uint8_t *r) {
         uint8_t s = SREG;
         cli();
         uint8_t flags = (uint8_t)((enabled ? FLAG_ENABLED : 0u) | (axes[0].running ? FLAG_AXIS0_MOVING : 0u) |
-                                  (axes[1].running ? FLAG_AXIS1_MOVING : 0u));
+                                  (axes[1].running ? FLAG_AXIS1_MOVING : 0u) |
+                                  (position_set ? FLAG_POSITION_SET : 0u));
         r[0] = RSP_STATUS;
         proto_put_u32(r + 1, now_locked());
         r[5] = flags;
@@ -344,6 +350,20 @@ static uint8_t handle(const uint8_t *p, uint8_t *r) {
             goto reject;
         }
         axes[axis].last_time = proto_get_u32(p + 2);
+        SREG = s;
+        goto done;
+    }
+    case CMD_SET_POSITION: {
+        uint8_t s = SREG;
+        cli();
+        if (axes[0].running || axes[0].len || axes[1].running || axes[1].len) {
+            SREG = s;
+            r[2] = REJ_BUSY;
+            goto reject;
+        }
+        axes[0].position = (int32_t)proto_get_u32(p + 1);
+        axes[1].position = (int32_t)proto_get_u32(p + 5);
+        position_set = 1;
         SREG = s;
         goto done;
     }

@@ -96,6 +96,7 @@ uint8_t proto_command_len(uint8_t id) {
     case CMD_DISABLE: case CMD_ESTOP: case CMD_RESET: return 1;
     case CMD_SET_STEP_CLOCK: return 6;
     case CMD_QUEUE_STEP: return 11;
+    case CMD_SET_POSITION: return 9;
     default: return 0;
     }
 }

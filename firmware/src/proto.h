@@ -1,4 +1,4 @@
-/* cbrc host<->MCU protocol, version 2 (docs/protocol.md): frame codec, CRC-16/CCITT-FALSE,
+/* cbrc host<->MCU protocol, version 3 (docs/protocol.md): frame codec, CRC-16/CCITT-FALSE,
  * the MCU side of the link (sequence check, response cache) and message layouts.
  * Plain C99 with no AVR dependency, so the host test (firmware/test/host_test.c) checks the
  * same code against the shared vectors (mcu-proto/testdata/vectors.txt). */
@@ -6,7 +6,7 @@
 #define CBRC_PROTO_H
 #include <stdint.h>
 
-#define PROTO_VERSION 2u
+#define PROTO_VERSION 3u
 #define PROTO_SYNC 0x7Eu
 #define PROTO_MAX_PAYLOAD 24u
 #define PROTO_OVERHEAD 5u
@@ -17,7 +17,7 @@
 enum {
     CMD_IDENTIFY = 0x01, CMD_GET_CLOCK = 0x02, CMD_GET_STATUS = 0x03, CMD_GET_POSITION = 0x04,
     CMD_ENABLE = 0x05, CMD_DISABLE = 0x06, CMD_ESTOP = 0x07, CMD_RESET = 0x08,
-    CMD_SET_STEP_CLOCK = 0x09, CMD_QUEUE_STEP = 0x0A
+    CMD_SET_STEP_CLOCK = 0x09, CMD_QUEUE_STEP = 0x0A, CMD_SET_POSITION = 0x0B
 };
 /* Response ids (MCU -> host). */
 enum {

@@ -112,6 +112,14 @@ int main(int argc, char **argv) {
     CHECK(proto_link_on_frame(&l, 42, bad, 1, &r, &rl) == LINK_REPLY && r[3] == RSP_REJECTED &&
               r[5] == REJ_UNKNOWN_COMMAND && l.expected == 43,
           "an unknown command is rejected and consumes its sequence");
+    /* SetPosition (protocol 3): two i32 counters after the id. */
+    CHECK(proto_command_len(CMD_SET_POSITION) == 9, "SetPosition is 9 bytes");
+    uint8_t setpos[9] = {CMD_SET_POSITION, 0x71, 0x05, 0, 0, 0x90, 0xEE, 0xFE, 0xFF};
+    CHECK(proto_link_on_frame(&l, 43, setpos, 9, &r, &rl) == LINK_EXECUTE, "SetPosition executes");
+    proto_link_complete(&l, 43, done, 5, &rl);
+    CHECK(proto_link_on_frame(&l, 44, setpos, 8, &r, &rl) == LINK_REPLY && r[3] == RSP_REJECTED &&
+              r[5] == REJ_BAD_LENGTH,
+          "a short SetPosition is rejected");
     printf("host-test: %d passed, %d failed\n", passed, failed);
     return failed ? 1 : 0;
 }

@@ -673,13 +673,13 @@ mod tests {
         // It was taken: "MCU link up ... queue 0", and the HAL went on.
         type Change = fn(&mut IdentifyInfo);
         let cases: [(Change, &str); 5] = [
-            (|i| i.clock_hz = 16_000_000, "identifies with clock_hz 16000000, expected 2000000 (protocol 2"),
-            (|i| i.queue_capacity = 0, "identifies with queue_capacity 0, expected 16 (protocol 2"),
+            (|i| i.clock_hz = 16_000_000, "identifies with clock_hz 16000000, expected 2000000 (protocol 3"),
+            (|i| i.queue_capacity = 0, "identifies with queue_capacity 0, expected 16 (protocol 3"),
             (
                 |i| i.step_mode = 1,
                 "identifies with step_mode 1 (full steps), expected 2 (half steps), as the configuration's",
             ),
-            (|i| i.axes = 3, "identifies with axes 3, expected 2 (protocol 2)"),
+            (|i| i.axes = 3, "identifies with axes 3, expected 2 (protocol 3)"),
             (|i| i.watchdog_ms = 0, "identifies with watchdog_ms 0, expected 250"),
         ];
         for (change, want) in cases {

@@ -20,15 +20,20 @@
 //! A HAL restarted by the supervisor (`--restarted`) does not know where the crane is: it
 //! assumes the last step counts the previous HAL published (`--last-steps`, which the supervisor
 //! passes when it read them; the sim backend's plant is recreated there), or `--start` when
-//! they are not known, and comes up in `Fault` with `POSITION_UNVERIFIED`. Only an operator's
-//! `reset` clears it, and its reply says what position is assumed.
+//! they are not known, and comes up in `Fault` with `POSITION_UNVERIFIED`. With the serial
+//! backend the MCU is asked first: one that has not reset went on executing the queue the
+//! previous HAL left, and its own counters, read once it is idle, are where the motors are
+//! ([`crate::serial_backend::RestartPosition`]); one that reset cannot tell, and the previous
+//! HAL's counts are assumed with the bound of the motion it may have queued. Only an operator's
+//! `reset` clears the fault (refused until the MCU has answered), and its reply says what
+//! position is taken.
 
 use crate::control::{ControlParams, Controller};
 use crate::fault_names::hal_fault_names;
 use crate::interp::AxisState;
 use crate::lifecycle::Event;
 use crate::openscale::Calibration;
-use crate::serial_backend::{SerialBackend, SerialConfig};
+use crate::serial_backend::{RestartPosition, SerialBackend, SerialConfig};
 use crate::sim_backend::SimBackend;
 use crate::stop::BrakeLimits;
 use crate::timing::{monotonic_ns, Deadline, PeriodStats, SlotCounter};
@@ -263,6 +268,36 @@ impl CommandDelay {
     }
 }
 
+/// The line of a restarted HAL once the MCU has answered: where the crane is taken to be and
+/// why. `told`: the previous HAL's counts were given (else `--start` was assumed);
+/// `queued_steps`: the most steps per axis the previous HAL may have queued.
+fn say_restart_position(r: RestartPosition, told: bool, queued_steps: [i64; 2]) {
+    let what = if told { "the previous HAL's last published step counts" } else { "--start" };
+    match r {
+        RestartPosition::McuCounts { counts, assumed } => say!(
+            "cbrc-hal: restarted: the MCU has not reset (it kept the counters a host set): the crane is at the MCU's \
+             step counts {},{}, not at {what} {},{} (it executed {},{} steps after them, the queue the previous HAL \
+             left); fault POSITION_UNVERIFIED until a reset",
+            counts[0],
+            counts[1],
+            assumed[0],
+            assumed[1],
+            counts[0] - assumed[0],
+            counts[1] - assumed[1]
+        ),
+        RestartPosition::McuReset { assumed } => say!(
+            "cbrc-hal: restarted: the MCU has reset since (its counters count from its boot): assuming {what} \
+             {},{}, up to ±{},{} steps off (what the previous HAL may have queued: {} ms at the drums' top speed; more \
+             if a drum turned with the coils off): check it; fault POSITION_UNVERIFIED until a reset",
+            assumed[0],
+            assumed[1],
+            queued_steps[0],
+            queued_steps[1],
+            crate::serial_backend::QUEUED_AHEAD_NS / 1_000_000
+        ),
+    }
+}
+
 /// The longest wait for the MCU's answer to `Disable` on the way out.
 pub const EXIT_DISABLE_TIMEOUT: std::time::Duration = std::time::Duration::from_millis(200);
 
@@ -411,12 +446,30 @@ fn run() -> Result<()> {
         Backend::Sim(s) => s.steps(),
         Backend::Serial(s) => s.planned(),
     };
+    // A restarted HAL's serial backend takes the MCU's own counters when it kept them.
+    if let (Backend::Serial(s), true) = (&mut backend, args.restarted) {
+        s.set_restarted();
+    }
+    // The most steps the previous HAL may have queued beyond its last published counts: its
+    // queue's reach at the drums' maximum speed.
+    let queued_steps: [i64; 2] = [Axis::X, Axis::Y].map(|a| {
+        let reach_s = crate::serial_backend::QUEUED_AHEAD_NS as f64 * 1e-9;
+        (cfg.axes.get(a).dalpha_max_rad_s * reach_s / cfg.axes.get(a).drum_rad_per_step()).ceil() as i64
+    });
+    let mut restart_said = false;
     let mut ctl = Controller::new(params, initial_steps);
     // Restarted: the position is an assumption until an operator resets (and is told which).
     let mut unverified = args.restarted.then_some(last_steps);
     if let Some(last) = unverified {
         let _ = ctl.command(Event::Fault(fault::POSITION_UNVERIFIED));
         match last {
+            Some(s) if serial => say!(
+                "cbrc-hal: restarted: the previous HAL's last step counts were {},{}; the MCU's own counters are \
+                 read once its axes are idle (the queue the previous HAL left runs out) and taken if it has not reset \
+                 (unverified): fault POSITION_UNVERIFIED until a reset",
+                s[0],
+                s[1]
+            ),
             Some(s) => say!(
                 "cbrc-hal: restarted: assuming the crane is at the previous HAL's last step counts {},{} \
                  (unverified): fault POSITION_UNVERIFIED until a reset",
@@ -479,6 +532,10 @@ fn run() -> Result<()> {
                 ctl.rebase(at);
                 delay.reset(ctl.commanded());
             }
+            if let (Some(r), false) = (s.restart_position(), restart_said) {
+                restart_said = true;
+                say_restart_position(r, last_steps.is_some(), queued_steps);
+            }
             let bits = s.take_faults();
             if matches!(ctl.state(), HalState::Idle | HalState::Moving | HalState::Stopping) {
                 // Running again after a reset: a fault seen again is news again.
@@ -526,6 +583,19 @@ fn run() -> Result<()> {
                 Some(Event::Stop) if stop_said.is_some() => {
                     reply(c.request_id, true, format_args!("{}", stop_said.unwrap_or_default()))
                 }
+                Some(Event::Reset)
+                    if unverified.is_some()
+                        && matches!(&backend, Backend::Serial(s) if s.restart_position().is_none()) =>
+                {
+                    reply(
+                        c.request_id,
+                        false,
+                        format_args!(
+                            "not reset: the MCU's step counters are not read yet (link down, or the old queue still \
+                             runs): reset again"
+                        ),
+                    )
+                }
                 Some(ev) => {
                     let in_motion = matches!(ctl.state(), HalState::Moving | HalState::Stopping);
                     match ctl.command(ev) {
@@ -542,11 +612,53 @@ fn run() -> Result<()> {
                             if ev == Event::EStop && in_motion {
                                 estopped_in_motion = true;
                             }
+                            let restart = match &backend {
+                                Backend::Serial(b) => b.restart_position(),
+                                Backend::Sim(_) => None,
+                            };
                             if ev == Event::Reset && unverified.is_some() {
                                 let assumed = unverified.take().flatten();
                                 estopped_in_motion = false;
-                                match assumed {
-                                    Some(st) => reply(
+                                match (restart, assumed) {
+                                    // Killed at rest: the MCU's counters are the last published ones.
+                                    (Some(RestartPosition::McuCounts { counts, .. }), Some(st)) if counts == st => {
+                                        reply(
+                                            c.request_id,
+                                            true,
+                                            format_args!(
+                                                "{what}: {}; after the restart the crane is assumed at the last step counts \
+                                                 {},{} (the MCU's counters agree)",
+                                                s.name(),
+                                                st[0],
+                                                st[1]
+                                            ),
+                                        )
+                                    }
+                                    (Some(RestartPosition::McuCounts { counts, .. }), _) => reply(
+                                        c.request_id,
+                                        true,
+                                        format_args!(
+                                            "{what}: {}; after the restart the crane is at the MCU's step counts {},{} (it had \
+                                             not reset)",
+                                            s.name(),
+                                            counts[0],
+                                            counts[1]
+                                        ),
+                                    ),
+                                    (Some(RestartPosition::McuReset { assumed: a }), _) => reply(
+                                        c.request_id,
+                                        true,
+                                        format_args!(
+                                            "{what}: {}; after the restart the crane is assumed at the last step counts {},{} \
+                                             (MCU reset: ±{},{} steps)",
+                                            s.name(),
+                                            a[0],
+                                            a[1],
+                                            queued_steps[0],
+                                            queued_steps[1]
+                                        ),
+                                    ),
+                                    (None, Some(st)) => reply(
                                         c.request_id,
                                         true,
                                         format_args!(
@@ -556,7 +668,7 @@ fn run() -> Result<()> {
                                             st[1]
                                         ),
                                     ),
-                                    None => reply(
+                                    (None, None) => reply(
                                         c.request_id,
                                         true,
                                         format_args!(

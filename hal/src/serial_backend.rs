@@ -54,10 +54,24 @@
 //! and after `reset` it runs on the rebased position, as the controller does (the process
 //! rebases the controller on [`SerialBackend::take_rebase`], so no jump is commanded to the old
 //! plan). A link that went down without a known reset may have left the MCU running with its
-//! counters: after the reconnection the counters read back are taken as they are when they lie
-//! within the model's bound of the old zero, else the MCU is taken to have reset. At the first
-//! connection the crane is where the process was told (`--start`) and the MCU's counters,
-//! whatever a previous session left in them, are taken to count from there.
+//! counters: after the reconnection the counters read back are taken as they are when the MCU
+//! says it kept them (`POSITION_SET`, below) and they lie within the model's bound, else the MCU
+//! is taken to have reset.
+//!
+//! Every new session (a connection) first waits for a polled `Status` with both axes idle (the
+//! MCU may still be running a previous session's queue: it executes it after its host died, up
+//! to its 250 ms watchdog; one still moving after [`IDLE_WAIT_TICKS`] is stopped with
+//! `Disable`), then reads the counters, decides the position and sets the MCU's counters to it
+//! (`SetPosition`, protocol 3), so they count absolute steps in the HAL's frame from then on;
+//! only then does the schedule start. The position: at the first connection of a HAL, where
+//! the process was told (`--start`, or the previous HAL's last step counts); after a loss, as
+//! above; and for a HAL restarted by the supervisor ([`SerialBackend::set_restarted`]) the
+//! MCU's own counters when its status has `POSITION_SET` (it has not reset since a host set
+//! them: they are where its motors are, after the queue the previous HAL left ran out), else
+//! (it reset: they count from its boot) the previous HAL's last step counts, as before
+//! ([`RestartPosition`]). The previous HAL's last published counts are the executed position
+//! when it died, not where the MCU stopped: it went on executing its queue (the serial-emu
+//! tester's restarted HAL was 53 to 313 steps off, unflagged).
 
 use crate::fault_names::{mcu_fault_names, reject_reason_name};
 use crate::mcu_io::{LinkDown, McuEvent, McuIo, McuIoConfig};
@@ -111,6 +125,12 @@ pub const CATCH_UP_INTERVAL: (u64, u64) = (7, 8);
 /// firmware has a few when both axes step at the same tick, and a crane is not stopped for
 /// them; a stream of them is a firmware that cannot keep up.
 pub const STEP_LATE_FAULT_STEPS: u64 = 8;
+/// A new session waits this long (MCU ticks, 1 s) for the MCU's axes to come to rest (the
+/// previous session's queue running out) before it stops them with `Disable`.
+pub const IDLE_WAIT_TICKS: u64 = cbrc_mcu_proto::CLOCK_HZ as u64;
+/// How far ahead of the executed position a session's queue reaches at most (ns): the lead and
+/// one window. A host that died left at most this much motion queued.
+pub const QUEUED_AHEAD_NS: u64 = LEAD_NS + WINDOW_NS;
 /// A load-cell board silent this long is a lost link (ns).
 pub const LOAD_CELL_TIMEOUT_NS: u64 = 1_000_000_000;
 const RING: usize = 256;
@@ -310,6 +330,35 @@ pub struct PositionLoss {
     pub counters_kept: bool,
 }
 
+/// Where a HAL restarted by the supervisor takes the crane to be, once the MCU has answered
+/// ([`SerialBackend::restart_position`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RestartPosition {
+    /// The MCU kept its step counters (`POSITION_SET`: no reset since a host set them): the
+    /// crane is at `counts`, read once its axes were idle. `assumed`: what the HAL had been
+    /// told (the previous HAL's last published counts, or `--start`).
+    McuCounts { counts: [i64; 2], assumed: [i64; 2] },
+    /// The MCU has reset since (its counters count from its boot): the crane is assumed at
+    /// `assumed`, which the MCU's queue may have overrun by up to [`QUEUED_AHEAD_NS`] of motion.
+    McuReset { assumed: [i64; 2] },
+}
+
+/// Where a new session is in taking the MCU's counters (module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Sync {
+    /// Waiting for a `Status` with both axes idle: since this MCU tick, and whether `Disable`
+    /// was sent to stop them.
+    AwaitIdle { since_ticks: Option<u64>, stopped: bool },
+    /// The axes are idle: the next `Position` gives the counters (`position_set`: the
+    /// status's `POSITION_SET`).
+    AwaitCounts { position_set: bool },
+    /// `SetPosition { pos }` sent (the counters read were `counts`): the plan is rebased on
+    /// `pos` when it is answered.
+    AwaitSet { pos: [i64; 2], counts: [i32; 2] },
+    /// The session runs.
+    Ready,
+}
+
 /// Why a load-cell board raised `LOAD_CELL_LINK`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CellTrouble {
@@ -342,8 +391,12 @@ pub struct SerialBackend {
     alive: Option<(u64, [u64; 2])>,
     /// The last loss of the MCU's state and the position taken for it.
     loss: Option<PositionLoss>,
-    /// The loss has not been applied yet: the next resync rebases the MCU's zero.
-    rebase_zero: bool,
+    /// Where the session is in taking the MCU's counters (the loss, if any, is applied at its end).
+    sync: Sync,
+    /// Restarted by the supervisor: the first session takes the MCU's counters if it kept them
+    /// (false once decided).
+    restarted: bool,
+    restart_position: Option<RestartPosition>,
     /// The plan was rebased here (for the controller: [`Self::take_rebase`]).
     rebased: Option<[i64; 2]>,
     /// MCU fault bits seen in polled statuses since the last reset (the ones that fault).
@@ -589,7 +642,9 @@ impl SerialBackend {
             last_down: None,
             alive: None,
             loss: None,
-            rebase_zero: false,
+            sync: Sync::Ready,
+            restarted: false,
+            restart_position: None,
             rebased: None,
             mcu_faults: 0,
             status_blind: false,
@@ -781,7 +836,7 @@ impl SerialBackend {
     /// The MCU's state is lost (`cause`) at host time `now_ns`: the executed position from the
     /// model, over the window from the last tick the MCU is known to have reached.
     fn lose_position(&mut self, cause: LossCause, now_ns: u64) {
-        if !self.connected || self.rebase_zero {
+        if !self.connected || self.sync != Sync::Ready {
             // Down again before the last loss was applied: that one still stands.
             return;
         }
@@ -810,38 +865,73 @@ impl SerialBackend {
         self.loss = Some(l);
     }
 
-    /// The resync read-back `steps` after a (re)connection: the MCU's zero.
-    fn rebase_on_connect(&mut self, steps: [i32; 2]) -> [i64; 2] {
-        let mut pos = self.planned();
-        match &mut self.loss {
-            None => {
-                // The first connection: the crane is where the process was told.
-                for i in 0..2 {
-                    self.mcu_zero[i] = pos[i] - steps[i] as i64;
-                }
+    /// This HAL was restarted by the supervisor (`--restarted`): the first session takes the
+    /// MCU's own counters if it kept them ([`RestartPosition`]). Call before the first poll.
+    pub fn set_restarted(&mut self) {
+        if self.loss.is_none() && self.restart_position.is_none() {
+            self.restarted = true;
+        }
+    }
+
+    /// After [`Self::set_restarted`]: where the crane is taken to be, once the MCU has answered.
+    pub fn restart_position(&self) -> Option<RestartPosition> {
+        self.restart_position
+    }
+
+    /// The session's counters `c`, read with both axes idle (`position_set`: the MCU kept
+    /// counters a host set): decides the position (module doc) and sets the MCU's counters to it.
+    fn take_counts(&mut self, c: [i32; 2], position_set: bool) {
+        let planned = self.planned();
+        let counts = c.map(|x| x as i64);
+        let pos = match &mut self.loss {
+            None if std::mem::take(&mut self.restarted) => {
+                let (pos, r) = if position_set {
+                    (counts, RestartPosition::McuCounts { counts, assumed: planned })
+                } else {
+                    (planned, RestartPosition::McuReset { assumed: planned })
+                };
+                self.restart_position = Some(r);
+                pos
             }
+            // The first connection: the crane is where the process was told.
+            None => planned,
             Some(l) => {
                 let kept = l.cause == LossCause::LinkDown
+                    && position_set
                     && (0..2).all(|i| {
-                        (self.mcu_zero[i] + steps[i] as i64 - l.estimate[i]).abs()
-                            <= l.bound[i] + POSITION_TOLERANCE_STEPS
+                        (self.mcu_zero[i] + counts[i] - l.estimate[i]).abs() <= l.bound[i] + POSITION_TOLERANCE_STEPS
                     });
-                for i in 0..2 {
-                    if kept {
-                        pos[i] = self.mcu_zero[i] + steps[i] as i64;
-                    } else {
-                        pos[i] = l.estimate[i];
-                        self.mcu_zero[i] = pos[i] - steps[i] as i64;
-                    }
-                }
                 if kept {
+                    let pos = [0, 1].map(|i| self.mcu_zero[i] + counts[i]);
                     l.counters_kept = true;
                     l.estimate = pos;
                     l.bound = [0; 2];
+                    pos
+                } else {
+                    l.estimate
                 }
             }
+        };
+        let fits = pos.iter().all(|&p| i32::try_from(p).is_ok());
+        if pos == counts {
+            self.finish_sync(pos, [0; 2]);
+        } else if fits && self.io.send(Command::SetPosition { steps: pos.map(|p| p as i32) }).is_ok() {
+            self.sync = Sync::AwaitSet { pos, counts: c };
+        } else {
+            // The counters stay as they are, offset (a later restart cannot take them).
+            self.finish_sync(pos, [0, 1].map(|i| pos[i] - counts[i]));
         }
-        pos
+    }
+
+    /// The session runs from `pos` (absolute steps), the MCU's counters offset by `zero`.
+    fn finish_sync(&mut self, pos: [i64; 2], zero: [i64; 2]) {
+        self.mcu_zero = zero;
+        for (p, pos) in self.plan.iter_mut().zip(pos) {
+            *p = AxisPlan::new(pos);
+        }
+        self.rebased = Some(pos);
+        self.resync_pending = 0;
+        self.sync = Sync::Ready;
     }
 
     /// Sends `Disable` and waits up to `timeout` for its answer (for the way out of the process,
@@ -932,11 +1022,11 @@ impl SerialBackend {
     fn on_event(&mut self, ev: McuEvent, now_ns: u64) {
         match ev {
             McuEvent::Connected(_) => {
-                // A new session: the MCU's zero is set from its first read-back ([`Self::rebase_on_connect`]);
-                // no step clock yet, no motion until then.
+                // A new session: the MCU's counters are taken once its axes are idle
+                // ([`Self::take_counts`]); no step clock yet, no motion until then.
                 self.connected = true;
                 self.enabled_sent = None;
-                self.rebase_zero = true;
+                self.sync = Sync::AwaitIdle { since_ticks: None, stopped: false };
                 self.resync_pending = 1;
                 self.last_down = None;
                 self.prev_late = None;
@@ -998,6 +1088,14 @@ impl SerialBackend {
                         }
                     }
                 }
+                if let (Command::SetPosition { .. }, Sync::AwaitSet { pos, counts }) = (command, self.sync) {
+                    let zero = match response {
+                        Response::Done { .. } => [0; 2],
+                        // Refused (faulted below): the counters stay, offset.
+                        _ => [0, 1].map(|i| pos[i] - counts[i] as i64),
+                    };
+                    self.finish_sync(pos, zero);
+                }
                 if command == Command::Reset {
                     // Executed: the statuses from here on show what the reset left.
                     self.status_blind = false;
@@ -1011,16 +1109,17 @@ impl SerialBackend {
             }
             McuEvent::Position { steps, mcu_ticks } => {
                 self.alive = Some((mcu_ticks, self.queue_answered));
+                match self.sync {
+                    Sync::Ready => {}
+                    Sync::AwaitCounts { position_set } => return self.take_counts(steps, position_set),
+                    Sync::AwaitIdle { .. } | Sync::AwaitSet { .. } => return,
+                }
                 if self.resync_pending > 0 {
                     self.resync_pending -= 1;
                     if self.resync_pending == 0 {
                         // Rebase: the executed steps are what the MCU says; new segments start
                         // from a new step clock.
-                        let pos = if std::mem::take(&mut self.rebase_zero) {
-                            self.rebase_on_connect(steps)
-                        } else {
-                            [0, 1].map(|i| self.mcu_zero[i] + steps[i] as i64)
-                        };
+                        let pos = [0, 1].map(|i| self.mcu_zero[i] + steps[i] as i64);
                         for (p, pos) in self.plan.iter_mut().zip(pos) {
                             *p = AxisPlan::new(pos);
                         }
@@ -1041,6 +1140,20 @@ impl SerialBackend {
             }
             McuEvent::Status { status, mcu_ticks } => {
                 self.alive = Some((mcu_ticks, self.queue_answered));
+                if let Sync::AwaitIdle { since_ticks, stopped } = &mut self.sync {
+                    use cbrc_mcu_proto::msg::flags;
+                    if status.flags & (flags::AXIS0_MOVING | flags::AXIS1_MOVING) == 0 {
+                        self.sync = Sync::AwaitCounts { position_set: status.flags & flags::POSITION_SET != 0 };
+                    } else if !*stopped
+                        && mcu_ticks.saturating_sub(*since_ticks.get_or_insert(mcu_ticks)) > IDLE_WAIT_TICKS
+                    {
+                        // Longer than any queue this HAL leaves: not ours to wait for.
+                        if self.io.send(Command::Disable).is_ok() {
+                            *stopped = true;
+                            self.enabled_sent = Some(false);
+                        }
+                    }
+                }
                 if self.status_blind {
                     return;
                 }
@@ -1534,6 +1647,7 @@ fn seg(axis: u8, dir: i64, interval: u64, count: u64) -> Command {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cbrc_mcu_proto::msg::flags;
     use cbrc_mcu_proto::msg::IdentifyInfo;
     use std::time::Duration;
 
@@ -1948,11 +2062,31 @@ mod tests {
         }
     }
 
+    /// A polled status with these flags (no faults).
+    fn status_flags(flags: u8, mcu_ticks: u64) -> McuEvent {
+        let McuEvent::Status { mut status, .. } = status(0, 0) else { unreachable!() };
+        status.flags = flags;
+        McuEvent::Status { status, mcu_ticks }
+    }
+
+    /// The session's counters read (`counts`, with both axes idle and `flags`), and the
+    /// `SetPosition` the backend sends then answered: the rebased position.
+    fn sync(b: &mut SerialBackend, counts: [i32; 2], flags: u8) -> [i64; 2] {
+        b.on_event(status_flags(flags, 0), 0);
+        b.on_event(McuEvent::Position { steps: counts, mcu_ticks: 0 }, 0);
+        if let Sync::AwaitSet { pos, .. } = b.sync {
+            assert!(b.take_rebase().is_none(), "no rebase before the MCU's counters are set");
+            let command = Command::SetPosition { steps: pos.map(|p| p as i32) };
+            b.on_event(McuEvent::Answer { command, response: Response::Done { clock_ticks: 0 } }, 0);
+        }
+        assert_eq!(b.sync, Sync::Ready);
+        b.take_rebase().expect("rebased")
+    }
+
     /// Connected, and the first read-back (`counts`) taken as the start.
     fn connect(b: &mut SerialBackend, counts: [i32; 2]) {
         b.on_event(McuEvent::Connected(info()), 0);
-        b.on_event(McuEvent::Position { steps: counts, mcu_ticks: 0 }, 0);
-        assert!(b.take_rebase().is_some());
+        sync(b, counts, 1);
     }
 
     /// Axis 0 runs 1000 steps, one every 100 ticks from tick 1000 (answered); axis 1 stands.
@@ -1969,9 +2103,10 @@ mod tests {
     fn an_mcu_reset_rebases_on_the_executed_position_within_a_stated_bound() {
         let mut b = bare([1000, -2000]);
         connect(&mut b, [0, 0]);
+        assert_eq!(b.mcu_zero, [0, 0], "the MCU's counters were set to the start");
         ramp(&mut b);
         // Alive at tick 20000 (191 steps executed), the reset seen at tick 40000 (391).
-        b.on_event(McuEvent::Position { steps: [191, 0], mcu_ticks: 20_000 }, 0);
+        b.on_event(McuEvent::Position { steps: [1191, -2000], mcu_ticks: 20_000 }, 0);
         assert_eq!(b.take_faults(), 0, "{}", b.diagnosis());
         b.on_event(McuEvent::McuReset, 40_000 * 500);
         assert_eq!(b.take_faults(), fault::MCU_LINK);
@@ -1982,15 +2117,15 @@ mod tests {
         let d = b.diagnosis();
         assert!(d.contains("the MCU reset") && d.contains("x 1291 ± 100, y -2000 ± 0 steps"), "{d}");
         assert!(d.contains("MCU resets 1"), "{d}");
-        // The reconnected MCU counts from 0 at the estimate; the controller is told.
+        // The reconnected MCU (counters from 0, POSITION_SET clear) is set to the estimate; the
+        // controller is told.
         b.on_event(McuEvent::Connected(info()), 0);
         assert!(!b.ready() || b.resync_pending > 0, "no motion before the rebase");
-        b.on_event(McuEvent::Position { steps: [0, 0], mcu_ticks: 100 }, 0);
-        assert_eq!(b.take_rebase(), Some([1291, -2000]));
+        assert_eq!(sync(&mut b, [0, 0], 1), [1291, -2000]);
         assert_eq!(b.planned(), [1291, -2000]);
-        assert_eq!(b.mcu_zero, [1291, -2000]);
+        assert_eq!(b.mcu_zero, [0, 0]);
         // Read-backs at rest agree with the rebased plan.
-        b.on_event(McuEvent::Position { steps: [0, 0], mcu_ticks: 200 }, 0);
+        b.on_event(McuEvent::Position { steps: [1291, -2000], mcu_ticks: 200 }, 0);
         assert_eq!(b.take_faults(), 0, "{}", b.diagnosis());
     }
 
@@ -1998,20 +2133,81 @@ mod tests {
     fn a_link_down_whose_mcu_kept_its_counters_is_exact_again() {
         let mut b = bare([0, 0]);
         connect(&mut b, [5, 7]);
-        assert_eq!(b.mcu_zero, [-5, -7], "a previous session's counters count from the start");
+        assert_eq!(b.mcu_zero, [0, 0], "a previous session's counters are set to the start");
         ramp(&mut b);
-        b.on_event(McuEvent::Position { steps: [5 + 191, 7], mcu_ticks: 20_000 }, 0);
+        b.on_event(McuEvent::Position { steps: [191, 0], mcu_ticks: 20_000 }, 0);
         b.on_event(McuEvent::Down(LinkDown::NoAnswer), 30_000 * 500);
         let l = b.position_loss().unwrap();
         // Executed 191 to 1000 (the queue may have run to its end): the middle, and a bound covering both.
         assert_eq!((l.cause, l.estimate[0], l.bound[0]), (LossCause::LinkDown, 595, 405));
         assert!(b.diagnosis().contains("the MCU on /nonexistent/cbrc-unit-tty stopped answering"), "{}", b.diagnosis());
-        // Reconnected: the MCU ran its queue to the end and kept its counters.
+        // Reconnected: the MCU ran its queue to the end and kept its counters (POSITION_SET).
+        let mut again = b;
+        again.on_event(McuEvent::Connected(info()), 0);
+        assert_eq!(sync(&mut again, [1000, 0], 1 | flags::POSITION_SET), [1000, 0]);
+        assert!(again.position_loss().unwrap().counters_kept);
+        assert!(again.diagnosis().contains("it kept its step counters"), "{}", again.diagnosis());
+        // The same counts from an MCU that says it reset (no POSITION_SET): not taken.
+        let mut b = bare([0, 0]);
+        connect(&mut b, [5, 7]);
+        ramp(&mut b);
+        b.on_event(McuEvent::Position { steps: [191, 0], mcu_ticks: 20_000 }, 0);
+        b.on_event(McuEvent::Down(LinkDown::NoAnswer), 30_000 * 500);
         b.on_event(McuEvent::Connected(info()), 0);
-        b.on_event(McuEvent::Position { steps: [5 + 1000, 7], mcu_ticks: 900_000 }, 0);
-        assert_eq!(b.take_rebase(), Some([1000, 0]));
-        assert!(b.position_loss().unwrap().counters_kept);
-        assert!(b.diagnosis().contains("it kept its step counters"), "{}", b.diagnosis());
+        assert_eq!(sync(&mut b, [1000, 0], 1), [595, 0], "the estimate, with its bound");
+        assert!(!b.position_loss().unwrap().counters_kept);
+    }
+
+    /// A HAL restarted on an MCU that did not reset takes the MCU's counters, read once the
+    /// queue the previous HAL left has run out (they were taken as the previous HAL's last
+    /// published counts, 53 to 313 steps behind); on one that reset, the counts it was told.
+    #[test]
+    fn a_restarted_hal_takes_the_counters_of_an_mcu_that_kept_them_once_its_axes_are_idle() {
+        let moving = 1 | flags::AXIS0_MOVING | flags::POSITION_SET;
+        let idle = 1 | flags::POSITION_SET;
+        let mut b = bare([1200, 1200]);
+        b.set_restarted();
+        b.on_event(McuEvent::Connected(info()), 0);
+        // Still running the previous HAL's queue: neither the statuses nor the counters then count.
+        b.on_event(status_flags(moving, 1000), 0);
+        b.on_event(McuEvent::Position { steps: [1250, 1240], mcu_ticks: 2000 }, 0);
+        assert_eq!((b.take_rebase(), b.restart_position()), (None, None));
+        assert!(b.resync_pending > 0, "no motion before the rebase");
+        b.on_event(status_flags(idle, 3000), 0);
+        b.on_event(McuEvent::Position { steps: [1317, 1309], mcu_ticks: 4000 }, 0);
+        // Already in the HAL's frame: no SetPosition, rebased at once.
+        assert_eq!(b.sync, Sync::Ready);
+        assert_eq!(b.take_rebase(), Some([1317, 1309]));
+        assert_eq!(
+            b.restart_position(),
+            Some(RestartPosition::McuCounts { counts: [1317, 1309], assumed: [1200, 1200] })
+        );
+        assert_eq!((b.planned(), b.mcu_zero), ([1317, 1309], [0, 0]));
+        // An MCU that reset (no POSITION_SET): the told counts, the counters set to them.
+        let mut b = bare([1200, 1200]);
+        b.set_restarted();
+        b.on_event(McuEvent::Connected(info()), 0);
+        assert_eq!(sync(&mut b, [117, 109], 1), [1200, 1200]);
+        assert_eq!(b.restart_position(), Some(RestartPosition::McuReset { assumed: [1200, 1200] }));
+        // Not restarted: the start, whatever the counters say.
+        let mut b = bare([1200, 1200]);
+        b.on_event(McuEvent::Connected(info()), 0);
+        assert_eq!(sync(&mut b, [1317, 1309], idle), [1200, 1200]);
+        assert_eq!(b.restart_position(), None);
+    }
+
+    #[test]
+    fn an_mcu_still_moving_after_the_idle_wait_is_stopped() {
+        let mut b = bare([0, 0]);
+        b.on_event(McuEvent::Connected(info()), 0);
+        let moving = 1 | flags::AXIS1_MOVING;
+        b.on_event(status_flags(moving, 10_000), 0);
+        b.on_event(status_flags(moving, 10_000 + IDLE_WAIT_TICKS), 0);
+        assert_eq!(b.sync, Sync::AwaitIdle { since_ticks: Some(10_000), stopped: false });
+        b.on_event(status_flags(moving, 10_001 + IDLE_WAIT_TICKS), 0);
+        assert_eq!(b.sync, Sync::AwaitIdle { since_ticks: Some(10_000), stopped: true }, "Disable sent");
+        assert_eq!(b.enabled_sent, Some(false));
+        assert_eq!(sync(&mut b, [3, 4], 0), [0, 0]);
     }
 
     #[test]

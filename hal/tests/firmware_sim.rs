@@ -343,6 +343,45 @@ fn firmware_watchdog_stops_motors_and_latches() {
     assert_eq!(steps.len() as i32, p, "pins and MCU agree");
 }
 
+/// `SetPosition` (protocol 3) sets the counters of an idle MCU and flags `POSITION_SET`; it is
+/// refused while an axis runs; a host that connects again (a restarted HAL) finds the counters
+/// and the flag as the MCU left them: the counts it may take as the motors' position.
+#[test]
+fn firmware_sets_its_counters_and_keeps_them_for_the_next_host() {
+    use cbrc_mcu_proto::msg::flags;
+    let _one = one_at_a_time();
+    build_firmware();
+    let sim = Sim::start("setpos");
+    let io = connect(&sim);
+    let st = wait_status(&io, |_| true, Duration::from_secs(3));
+    assert_eq!(st.flags & flags::POSITION_SET, 0, "not set at boot: {st:?}");
+    io.send(Command::SetPosition { steps: [1393, -70_000] }).unwrap();
+    assert!(matches!(answer(&io, "SetPosition"), Response::Done { .. }));
+    assert_eq!(read_positions(&io), [1393, -70_000]);
+    io.send(Command::Enable).unwrap();
+    answer(&io, "Enable");
+    let base = mcu_clock(&io).wrapping_add(CLOCK_HZ / 10);
+    io.send(Command::SetStepClock { axis: 0, clock_ticks: base }).unwrap();
+    answer(&io, "SetStepClock");
+    queue(&io, Segment { axis: 0, dir_positive: false, interval_ticks: 2000, count: 300, add_ticks: 0 });
+    io.send(Command::SetPosition { steps: [0, 0] }).unwrap();
+    assert!(
+        matches!(answer(&io, "SetPosition"), Response::Rejected { command_id: 0x0B, reason: 8 }),
+        "refused (Busy) while axis 0 runs"
+    );
+    let st = wait_status(&io, |s| s.flags & flags::AXIS0_MOVING == 0 && s.queue_free[0] == 16, Duration::from_secs(5));
+    assert_ne!(st.flags & flags::POSITION_SET, 0, "{st:?}");
+    // The host goes (its I/O thread stops) and another connects.
+    drop(io);
+    let io = connect(&sim);
+    let st = wait_status(&io, |_| true, Duration::from_secs(3));
+    assert_ne!(st.flags & flags::POSITION_SET, 0, "kept for the next host: {st:?}");
+    assert_eq!(read_positions(&io), [1393 - 300, -70_000]);
+    drop(io);
+    let (_, steps, _) = sim.finish();
+    assert_eq!(steps.len(), 300, "pins and MCU agree");
+}
+
 fn load_average() -> String {
     std::fs::read_to_string("/proc/loadavg").unwrap_or_default().split(' ').take(3).collect::<Vec<_>>().join(" ")
 }

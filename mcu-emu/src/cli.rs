@@ -16,7 +16,8 @@
 //! `--trace FILE` writes one line per `QueueStep` (tick, axis, queue depth, lead, start delay)
 //! and per loop stall over 5 ms; the file is created before `READY` (a trace that cannot be
 //! written fails the start, not the running emulator). A SIGUSR1 reset prints the step counters
-//! it lost on stderr.
+//! it lost on stderr (as the host reads them, and as steps since boot), and the exit line the
+//! crane's motor steps (the plant's: the truth) beside the counters.
 
 use crate::faults::{FaultRates, FaultyPipe};
 use crate::openscale::{self, Unit};
@@ -299,14 +300,20 @@ fn run() -> Result<()> {
     let mut in_menu = vec![false; scales.len()];
     while !STOP.load(Ordering::Relaxed) {
         if RESET.swap(false, Ordering::Relaxed) {
-            // Where the motors were (the step counters the reset loses), for a test to compare
-            // with what the host makes of it.
-            let lost = mcu.positions();
+            // Where the motors were, for a test to compare with what the host makes of it: the
+            // counters as `Position` read them (in the host's frame once it set them), and the
+            // steps since boot (the counters without `SetPosition`'s offset: what the reset
+            // loses, in the emulator's own count; the line tests parse).
+            let (counters, set, motors) = (mcu.positions(), mcu.position_set(), mcu.motor_steps());
             mcu = Emulator::new();
             mcu.set_step_mode(step_mode);
             mcu.set_tracing(trace.is_some());
             base_steps = plant.steps();
-            eprintln!("cbrc-mcu-emu: MCU reset; step counters were [{}, {}]", lost[0], lost[1]);
+            eprintln!(
+                "cbrc-mcu-emu: MCU reset with its counters at {counters:?} ({}), the crane at motor steps {base_steps:?}",
+                if set { "set by the host" } else { "from its boot" }
+            );
+            eprintln!("cbrc-mcu-emu: MCU reset; step counters were [{}, {}]", motors[0], motors[1]);
         }
         let elapsed = t0.elapsed();
         let now_ticks = ticks_of(elapsed);
@@ -348,7 +355,8 @@ fn run() -> Result<()> {
             }
             link.mcu.advance(plant_ticks, |_, _, _| {});
             next_plant += Duration::from_secs_f64(dt_s);
-            let p = link.mcu.positions();
+            // The motors' own steps drive the crane (`SetPosition` sets the counters only).
+            let p = link.mcu.motor_steps();
             let targets = [base_steps[0] + p[0] as i64, base_steps[1] + p[1] as i64];
             if let Err(e) = plant.step(dt_s, targets) {
                 eprintln!("cbrc-mcu-emu: plant: {e}");
@@ -384,9 +392,19 @@ fn run() -> Result<()> {
     if let Some(f) = &mut trace {
         f.flush()?;
     }
+    // The crane's step position (the plant's, the truth) and the MCU's counters: a test compares
+    // them with what the host made of them.
+    let motors = plant.steps();
     eprintln!(
-        "cbrc-mcu-emu: stopped; steps executed {:?}, late starts {}, link faults in {:?} out {:?}",
-        mcu.steps_executed, mcu.late_starts, pipe_in.counts, pipe_out.counts
+        "cbrc-mcu-emu: stopped; steps executed {:?}, motor steps [{}, {}], step counters {:?}, late starts {}, link \
+         faults in {:?} out {:?}",
+        mcu.steps_executed,
+        motors[0],
+        motors[1],
+        mcu.positions(),
+        mcu.late_starts,
+        pipe_in.counts,
+        pipe_out.counts
     );
     Ok(())
 }

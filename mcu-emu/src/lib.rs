@@ -39,6 +39,11 @@ pub struct Emulator {
     /// `Identify.step_mode`: 1 full, 2 half ([`Emulator::set_step_mode`]; default 1, the
     /// firmware's default build).
     step_mode: u8,
+    /// What `SetPosition` added to the motors' own step counts: the counters the protocol
+    /// reports are the motors' counts plus this ([`Self::positions`], [`Self::motor_steps`]).
+    counter_offset: [i32; 2],
+    /// `SetPosition` was executed since this MCU booted (the status flag `POSITION_SET`).
+    position_set: bool,
     /// Steps executed so far, per axis (counted, for tests).
     pub steps_executed: [u64; 2],
     /// Segments that started late (counted, for tests and the exit line).
@@ -79,6 +84,8 @@ impl Emulator {
             late_steps: 0,
             last_valid_ticks: 0,
             step_mode: 1,
+            counter_offset: [0; 2],
+            position_set: false,
             steps_executed: [0; 2],
             late_starts: 0,
             trace: None,
@@ -101,9 +108,22 @@ impl Emulator {
         self.trace.as_mut().map(std::mem::take).unwrap_or_default()
     }
 
-    /// Executed step positions.
+    /// The step counters, as `Position` reports them (executed steps since boot, or since the
+    /// last `SetPosition` from the position it set).
     pub fn positions(&self) -> [i32; 2] {
+        let m = self.motor_steps();
+        [m[0].wrapping_add(self.counter_offset[0]), m[1].wrapping_add(self.counter_offset[1])]
+    }
+
+    /// The motors' executed steps since boot (what drives the crane; `SetPosition` does not
+    /// change them).
+    pub fn motor_steps(&self) -> [i32; 2] {
         [self.steppers.axes[0].position(), self.steppers.axes[1].position()]
+    }
+
+    /// Whether `SetPosition` was executed since boot (the status flag `POSITION_SET`).
+    pub fn position_set(&self) -> bool {
+        self.position_set
     }
 
     /// Whether the coils are energized.
@@ -164,7 +184,8 @@ impl Emulator {
                 clock_ticks,
                 flags: (if self.enabled { flags::ENABLED } else { 0 })
                     | (if self.steppers.axes[0].moving() { flags::AXIS0_MOVING } else { 0 })
-                    | (if self.steppers.axes[1].moving() { flags::AXIS1_MOVING } else { 0 }),
+                    | (if self.steppers.axes[1].moving() { flags::AXIS1_MOVING } else { 0 })
+                    | (if self.position_set { flags::POSITION_SET } else { 0 }),
                 faults: self.faults,
                 queue_free: [self.steppers.axes[0].free(), self.steppers.axes[1].free()],
                 rx_errors: (self.decoder.stats().bad_crc + self.decoder.stats().bad_length).min(u16::MAX as u64) as u16,
@@ -200,6 +221,15 @@ impl Emulator {
                     Ok(()) => Response::Done { clock_ticks },
                     Err(r) => reject(r),
                 }
+            }
+            Command::SetPosition { steps } => {
+                if self.steppers.axes.iter().any(|a| a.moving() || a.queued() > 0) {
+                    return reject(RejectReason::Busy);
+                }
+                let m = self.motor_steps();
+                self.counter_offset = [steps[0].wrapping_sub(m[0]), steps[1].wrapping_sub(m[1])];
+                self.position_set = true;
+                Response::Done { clock_ticks }
             }
             Command::QueueStep(seg) => {
                 if let Err(r) = validate(&seg) {
@@ -309,6 +339,53 @@ mod tests {
             ev.iter().any(|e| matches!(e, LinkEvent::Response { response: Response::Rejected { reason: 4, .. }, .. })),
             "{ev:?}"
         );
+    }
+
+    #[test]
+    fn set_position_sets_the_counters_not_the_motors_and_is_flagged_until_a_boot() {
+        let mut host = HostLink::new(LinkConfig::default(), 5, 0);
+        let mut mcu = Emulator::new();
+        exchange(&mut host, &mut mcu, 10);
+        host.submit(Command::Enable, 0).unwrap();
+        host.submit(Command::SetStepClock { axis: 0, clock_ticks: 1000 }, 0).unwrap();
+        host.submit(
+            Command::QueueStep(Segment { axis: 0, dir_positive: true, interval_ticks: 500, count: 10, add_ticks: 0 }),
+            0,
+        )
+        .unwrap();
+        // Refused while an axis runs or holds a segment.
+        host.submit(Command::SetPosition { steps: [1393, -5] }, 0).unwrap();
+        exchange(&mut host, &mut mcu, 20);
+        let ev: Vec<_> = std::iter::from_fn(|| host.next_event()).collect();
+        assert!(
+            ev.iter().any(|e| matches!(
+                e,
+                LinkEvent::Response { response: Response::Rejected { command_id: 0x0B, reason: 8 }, .. }
+            )),
+            "{ev:?}"
+        );
+        assert!(!mcu.position_set());
+        mcu.advance(20_000, |_, _, _| {});
+        host.submit(Command::SetPosition { steps: [1393, -5] }, 0).unwrap();
+        host.submit(Command::GetStatus, 0).unwrap();
+        exchange(&mut host, &mut mcu, 20_000);
+        let ev: Vec<_> = std::iter::from_fn(|| host.next_event()).collect();
+        assert!(
+            ev.iter().any(|e| matches!(e, LinkEvent::Response { response: Response::Status(s), .. }
+                if s.flags & flags::POSITION_SET != 0)),
+            "{ev:?}"
+        );
+        assert_eq!((mcu.positions(), mcu.motor_steps()), ([1393, -5], [10, 0]));
+        // Steps count on from the position set; Reset keeps the counters and the flag.
+        host.submit(
+            Command::QueueStep(Segment { axis: 0, dir_positive: false, interval_ticks: 500, count: 3, add_ticks: 0 }),
+            0,
+        )
+        .unwrap();
+        host.submit(Command::Reset, 0).unwrap();
+        exchange(&mut host, &mut mcu, 20_100);
+        assert_eq!(mcu.positions(), [1393, -5], "the reset cleared the queue before a step");
+        assert!(mcu.position_set());
     }
 
     #[test]

@@ -19,7 +19,7 @@ pub mod msg;
 pub mod stepper;
 
 /// The protocol version carried by `Identify`.
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;
 /// The MCU clock the step times count in (Hz): Timer1 of a 16 MHz ATmega328P with prescaler 8.
 pub const CLOCK_HZ: u32 = 2_000_000;
 /// The UART's baud rate.

@@ -159,7 +159,12 @@ pub fn answers(command: &Command, response: &Response) -> bool {
             | (Command::GetStatus, Response::Status(_))
             | (Command::GetPosition, Response::Position { .. })
             | (
-                Command::Enable | Command::Disable | Command::EStop | Command::Reset | Command::SetStepClock { .. },
+                Command::Enable
+                    | Command::Disable
+                    | Command::EStop
+                    | Command::Reset
+                    | Command::SetStepClock { .. }
+                    | Command::SetPosition { .. },
                 Response::Done { .. }
             )
             | (Command::QueueStep(_), Response::Queued { .. })

@@ -72,6 +72,10 @@ pub mod flags {
     pub const AXIS0_MOVING: u8 = 2;
     /// Axis 1 is executing a segment.
     pub const AXIS1_MOVING: u8 = 4;
+    /// The step counters were set by `SetPosition` since the MCU booted: they count in the
+    /// host's frame (absolute steps), and a host that connects later may take them as the
+    /// motors' position. Cleared only by a boot (a reset of the MCU zeroes the counters).
+    pub const POSITION_SET: u8 = 8;
 }
 
 /// Latched fault bits (`Status::faults`), cleared by `Reset`.
@@ -124,6 +128,9 @@ pub enum Command {
     SetStepClock { axis: u8, clock_ticks: u32 },
     /// Queues a segment.
     QueueStep(Segment),
+    /// Sets both axes' step counters (absolute steps, the host's frame) and the status flag
+    /// `POSITION_SET`; refused (`Busy`) unless both axes are idle with empty queues.
+    SetPosition { steps: [i32; AXES] },
 }
 
 /// Identification of the firmware.
@@ -250,6 +257,7 @@ impl Command {
             Command::Reset => "Reset",
             Command::SetStepClock { .. } => "SetStepClock",
             Command::QueueStep(_) => "QueueStep",
+            Command::SetPosition { .. } => "SetPosition",
         }
     }
 
@@ -266,6 +274,7 @@ impl Command {
             Command::Reset => 0x08,
             Command::SetStepClock { .. } => 0x09,
             Command::QueueStep(_) => 0x0A,
+            Command::SetPosition { .. } => 0x0B,
         }
     }
 
@@ -280,6 +289,7 @@ impl Command {
                 .put(&s.interval_ticks.to_le_bytes())
                 .put(&s.count.to_le_bytes())
                 .put(&s.add_ticks.to_le_bytes()),
+            Command::SetPosition { steps } => w.put(&steps[0].to_le_bytes()).put(&steps[1].to_le_bytes()),
             _ => w,
         }
         .done(out)
@@ -334,6 +344,10 @@ impl Command {
                     count: r.u16(),
                     add_ticks: r.u16() as i16,
                 })
+            }
+            0x0B => {
+                let mut r = R::new(p, 9)?;
+                Command::SetPosition { steps: [r.u32() as i32, r.u32() as i32] }
             }
             _ => return Err(MsgError::UnknownId { id }),
         })

@@ -43,10 +43,11 @@ fn list() -> Vec<(u8, Msg)> {
                 add_ticks: 0,
             })),
         ),
+        (10, C(Command::SetPosition { steps: [1393, -70_000] })),
         (
             0,
             R(Response::Identify(IdentifyInfo {
-                protocol_version: 2,
+                protocol_version: 3,
                 build: 0xDEAD_BEEF,
                 clock_hz: 2_000_000,
                 queue_capacity: 16,
@@ -67,6 +68,17 @@ fn list() -> Vec<(u8, Msg)> {
                 faults: 1,
                 queue_free: [16, 7],
                 rx_errors: 2,
+                late_steps: 0,
+            })),
+        ),
+        (
+            5,
+            R(Response::Status(StatusInfo {
+                clock_ticks: 7,
+                flags: 9,
+                faults: 0,
+                queue_free: [16, 16],
+                rx_errors: 0,
                 late_steps: 0,
             })),
         ),
@@ -92,7 +104,7 @@ const PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/testdata/vectors.txt");
 
 #[test]
 fn vectors_file_matches_the_codec() {
-    let header = "# cbrc protocol v2 test vectors: <frame bytes, hex> ; <cmd|rsp> seq=<n> <message>\n\
+    let header = "# cbrc protocol v3 test vectors: <frame bytes, hex> ; <cmd|rsp> seq=<n> <message>\n\
                   # Checked by mcu-proto/tests/vectors.rs (Rust) and `make -C firmware host-test` (C).\n";
     let want: String = header.to_string() + &list().iter().map(|(s, m)| line(*s, m) + "\n").collect::<String>();
     if std::env::var_os("CBRC_WRITE_VECTORS").is_some() {
