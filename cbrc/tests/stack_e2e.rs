@@ -9,7 +9,7 @@ use cbrc_shm_schema::{get_text, topic, EstimatorState, HalState, HalStatus, HalS
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{cbrc, json, Stack, ONE_AT_A_TIME};
+use common::{cbrc, json, proc_state, processes_of, runs_for, PidGuard, Stack, ONE_AT_A_TIME};
 
 /// Waits until the supervisor has restarted `name` (restarts 1, alive, a pid other than `old`).
 fn wait_restarted(stack: &Stack, name: &str, old: u32) {
@@ -958,67 +958,6 @@ fn kill_hal_and_wait_unverified(stack: &Stack, obs: &Observer, timeout: Duration
     }
     assert_eq!(after, Some(before), "the restarted HAL counts from where the previous one was");
     before
-}
-
-/// Pids a test must not leave running, panic or not: on drop each one that is still a process
-/// of the test's instance (its command line names the instance, so a recycled pid is spared) is
-/// resumed (SIGCONT, it may have been stopped) and killed (SIGKILL).
-struct PidGuard {
-    instance: String,
-    pids: Vec<i32>,
-}
-
-impl PidGuard {
-    fn of_stack(instance: &str, status: &serde_json::Value) -> PidGuard {
-        let mut pids: Vec<i32> =
-            status["processes"].as_array().unwrap().iter().map(|p| p["pid"].as_u64().unwrap() as i32).collect();
-        pids.push(status["supervisor_pid"].as_u64().unwrap() as i32);
-        PidGuard { instance: instance.to_string(), pids }
-    }
-}
-
-/// The one-letter state of `pid` (`/proc/<pid>/stat`: `R`, `S`, `T` stopped, `Z` zombie, ...).
-fn proc_state(pid: i32) -> Option<char> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    stat.rsplit_once(')').and_then(|(_, r)| r.trim_start().chars().next())
-}
-
-/// Whether `pid` runs (a zombie does not) with `instance` in its command line.
-fn runs_for(pid: i32, instance: &str) -> bool {
-    if matches!(proc_state(pid), None | Some('Z') | Some('X')) {
-        return false;
-    }
-    let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-    String::from_utf8_lossy(&cmdline).contains(instance)
-}
-
-impl Drop for PidGuard {
-    fn drop(&mut self) {
-        for &pid in &self.pids {
-            if runs_for(pid, &self.instance) {
-                // SAFETY: signalling a process of this test's instance.
-                unsafe {
-                    libc::kill(pid, libc::SIGCONT);
-                    libc::kill(pid, libc::SIGKILL);
-                }
-            }
-        }
-    }
-}
-
-/// The running processes (not zombies) whose arguments hold `--instance <instance>`, one line
-/// each: pid and command line.
-fn processes_of(instance: &str) -> String {
-    let mut lines = String::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Some(pid) = entry.file_name().to_str().and_then(|n| n.parse::<i32>().ok()) else { continue };
-        let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-        let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
-        if args.windows(2).any(|w| w[0] == b"--instance" && w[1] == instance.as_bytes()) && runs_for(pid, instance) {
-            lines.push_str(&format!("{pid} {}\n", String::from_utf8_lossy(&cmdline).replace('\0', " ")));
-        }
-    }
-    lines
 }
 
 /// Tester's finding (2026-12-24): `cbrc up` killed (SIGKILL) during a move, every process got

@@ -12,67 +12,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{cbrc, json, Stack, ONE_AT_A_TIME};
-
-/// The one-letter state of `pid` (`/proc/<pid>/stat`: `R`, `S`, `T` stopped, `Z` zombie, ...).
-fn proc_state(pid: i32) -> Option<char> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    stat.rsplit_once(')').and_then(|(_, r)| r.trim_start().chars().next())
-}
-
-/// Whether `pid` runs (a zombie does not) with `instance` in its command line.
-fn runs_for(pid: i32, instance: &str) -> bool {
-    if matches!(proc_state(pid), None | Some('Z') | Some('X')) {
-        return false;
-    }
-    let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-    String::from_utf8_lossy(&cmdline).contains(instance)
-}
-
-/// The processes whose command line has `--instance <instance>`, one line each.
-fn processes_of(instance: &str) -> String {
-    let mut lines = String::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Some(pid) = entry.file_name().to_str().and_then(|n| n.parse::<i32>().ok()) else { continue };
-        let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-        let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
-        if args.windows(2).any(|w| w[0] == b"--instance" && w[1] == instance.as_bytes()) && runs_for(pid, instance) {
-            lines.push_str(&format!("{pid} {}\n", String::from_utf8_lossy(&cmdline).replace('\0', " ")));
-        }
-    }
-    lines
-}
-
-/// Pids a test must not leave running, panic or not: on drop each one still a process of the
-/// test's instance is continued (SIGCONT) and killed (SIGKILL). Dropped before the [`Stack`]
-/// (declared after it), whose `cbrc down` then finds a dead supervisor's state and clears it.
-struct PidGuard {
-    instance: String,
-    pids: Vec<i32>,
-}
-
-impl PidGuard {
-    fn of_stack(instance: &str, status: &Value) -> PidGuard {
-        let mut pids: Vec<i32> =
-            status["processes"].as_array().unwrap().iter().map(|p| p["pid"].as_u64().unwrap() as i32).collect();
-        pids.push(status["supervisor_pid"].as_u64().unwrap() as i32);
-        PidGuard { instance: instance.to_string(), pids }
-    }
-}
-
-impl Drop for PidGuard {
-    fn drop(&mut self) {
-        for &pid in &self.pids {
-            if runs_for(pid, &self.instance) {
-                // SAFETY: signalling a process of this test's instance.
-                unsafe {
-                    libc::kill(pid, libc::SIGCONT);
-                    libc::kill(pid, libc::SIGKILL);
-                }
-            }
-        }
-    }
-}
+use common::{cbrc, json, processes_of, runs_for, PidGuard, Stack, ONE_AT_A_TIME};
 
 /// Process `name`'s entry in a `status --json` object.
 fn entry(v: &Value, name: &str) -> Value {
