@@ -91,6 +91,28 @@ fn stderr_of(path: &Path) -> String {
     std::fs::read_to_string(path).unwrap_or_default()
 }
 
+/// The processes `names` kept their pid, were not restarted and run, against `before` (a
+/// `status --json` object from before the test's stop).
+fn untouched(stack: &Stack, before: &Value, names: &[&str]) {
+    let v = json(&stack.args(&["status", "--json"]));
+    for name in names {
+        let (p, b) = (entry(&v, name), entry(before, name));
+        assert_eq!(
+            (p["restarts"].as_u64(), &p["pid"], p["state"].as_str()),
+            (Some(0), &b["pid"], Some("running")),
+            "{v}"
+        );
+    }
+}
+
+/// The supervisor's stderr (`err_file`), which says exactly once that `name` is not responding.
+fn said_once(err_file: &Path, name: &str) -> String {
+    let err = stderr_of(err_file);
+    let line = format!("cbrc up: {name} not responding for ");
+    assert_eq!(err.matches(&line).count(), 1, "said once: {err}");
+    err
+}
+
 /// A stopped planner (its `planner/status` heartbeat stops) is shown stopped, then not
 /// responding, said once on stderr, killed and restarted; the other processes are left alone.
 #[test]
@@ -108,18 +130,9 @@ fn a_stopped_planner_is_reported_then_killed_and_restarted() {
         assert!(t0.elapsed() < Duration::from_secs(20), "the restarted planner does not answer");
         std::thread::sleep(Duration::from_millis(300));
     }
-    let v = json(&stack.args(&["status", "--json"]));
-    for name in ["cbrc-hal", "cbrc-estimator"] {
-        let (p, b) = (entry(&v, name), entry(&before, name));
-        assert_eq!(
-            (p["restarts"].as_u64(), &p["pid"], p["state"].as_str()),
-            (Some(0), &b["pid"], Some("running")),
-            "{v}"
-        );
-    }
+    untouched(&stack, &before, &["cbrc-hal", "cbrc-estimator"]);
     down_leaves_nothing(&stack);
-    let err = stderr_of(&err_file);
-    assert_eq!(err.matches("cbrc up: cbrc-planner not responding for ").count(), 1, "said once: {err}");
+    let err = said_once(&err_file, "cbrc-planner");
     let said = err.lines().find(|l| l.contains("cbrc up: cbrc-planner not responding for ")).unwrap_or_default();
     assert!(said.contains(&format!("(pid {old})")), "{err}");
     assert!(err.contains(&format!("killing cbrc-planner (pid {old},")), "{err}");
@@ -145,18 +158,9 @@ fn a_stopped_hal_is_restarted_unverified_and_the_estimator_is_not_blamed() {
     assert_eq!(v["hal"]["state"], "fault", "{v}");
     // Estimates flow again from the new HAL's steps: the estimator is still the first one.
     std::thread::sleep(Duration::from_secs(3));
-    let v = json(&stack.args(&["status", "--json"]));
-    for name in ["cbrc-estimator", "cbrc-planner"] {
-        let (p, b) = (entry(&v, name), entry(&before, name));
-        assert_eq!(
-            (p["restarts"].as_u64(), &p["pid"], p["state"].as_str()),
-            (Some(0), &b["pid"], Some("running")),
-            "{v}"
-        );
-    }
+    untouched(&stack, &before, &["cbrc-estimator", "cbrc-planner"]);
     down_leaves_nothing(&stack);
-    let err = stderr_of(&err_file);
-    assert_eq!(err.matches("cbrc up: cbrc-hal not responding for ").count(), 1, "said once: {err}");
+    let err = said_once(&err_file, "cbrc-hal");
     assert!(!err.contains("cbrc-estimator not responding") && !err.contains("cbrc-planner not responding"), "{err}");
 }
 
@@ -182,7 +186,6 @@ fn a_stopped_recorder_is_found_by_its_proc_state_and_restarted() {
     down_leaves_nothing(&stack);
     let second = json(&["log", "info", next.to_str().unwrap(), "--json"]);
     assert_eq!(second["complete"], true, "{second}");
-    let err = stderr_of(&err_file);
-    assert_eq!(err.matches("cbrc up: cbrc-recorder not responding for ").count(), 1, "said once: {err}");
+    let err = said_once(&err_file, "cbrc-recorder");
     assert!(err.contains("; stopped: /proc state T"), "{err}");
 }
